@@ -1,0 +1,179 @@
+"""The :class:`PointCloud` container shared by every reader, writer and the virtual scanner."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from flexdrake.errors import ScanError
+
+
+def as_matrix4(X_AB: Any) -> np.ndarray:
+    """A rigid transform as a (4, 4) float array; accepts a 4x4 array-like or a pydrake
+    ``RigidTransform`` (anything with ``GetAsMatrix4``)."""
+    if hasattr(X_AB, "GetAsMatrix4"):
+        return np.asarray(X_AB.GetAsMatrix4(), dtype=float)
+    X = np.asarray(X_AB, dtype=float)
+    if X.shape != (4, 4):
+        raise ScanError(f"transform: expected a 4x4 matrix or RigidTransform, got shape {X.shape}")
+    return X
+
+
+@dataclasses.dataclass
+class PointCloud:
+    """A measured or simulated point cloud, in world coordinates.
+
+    Attributes
+    ----------
+    points : (n, 3) float64, metres
+    normals : (n, 3) float64 unit vectors, or None
+    colors : (n, 3) float64 in [0, 1], or None
+    intensity : (n,) float64, or None (scanner units, usually in [0, 1])
+    scanner_position_W : (3,) float64, metres, or None
+        Origin of the scanner station in world; orients normals towards the scanner.
+    grid_shape : (rows, cols) or None
+        Size of the scanner's row/column grid for structured scans (E57, organised PCD).
+    grid_index : (n, 2) int64 (row, col), or None
+    source : str
+        Where the cloud came from (file name, scan name or "virtual").
+    dropped : int
+        Number of NaN/inf points dropped when the cloud was read.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray | None = None
+    colors: np.ndarray | None = None
+    intensity: np.ndarray | None = None
+    scanner_position_W: np.ndarray | None = None
+    grid_shape: tuple[int, int] | None = None
+    grid_index: np.ndarray | None = None
+    source: str = ""
+    dropped: int = 0
+
+    def __post_init__(self):
+        self.points = np.ascontiguousarray(np.asarray(self.points, dtype=np.float64))
+        if self.points.ndim != 2 or self.points.shape[1] != 3:
+            raise ScanError(
+                f"{self.source or 'cloud'}: points must be (n, 3), got {self.points.shape}"
+            )
+        n = len(self.points)
+        for name, width, dtype in (
+            ("normals", 3, np.float64),
+            ("colors", 3, np.float64),
+            ("intensity", None, np.float64),
+            ("grid_index", 2, np.int64),
+        ):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            value = np.ascontiguousarray(np.asarray(value, dtype=dtype))
+            expected = (n,) if width is None else (n, width)
+            if value.shape != expected:
+                where = self.source or "cloud"
+                raise ScanError(f"{where}: {name} must be {expected}, got {value.shape}")
+            setattr(self, name, value)
+        if self.scanner_position_W is not None:
+            self.scanner_position_W = np.asarray(self.scanner_position_W, dtype=np.float64)
+            if self.scanner_position_W.shape != (3,):
+                raise ScanError(
+                    f"{self.source or 'cloud'}: scanner_position_W must be (3,), "
+                    f"got {self.scanner_position_W.shape}"
+                )
+        if self.grid_shape is not None:
+            self.grid_shape = (int(self.grid_shape[0]), int(self.grid_shape[1]))
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def fields(self) -> list[str]:
+        """Names of the optional fields present (e.g. ``["intensity", "colors", "grid"]``)."""
+        out = [f for f in ("normals", "colors", "intensity") if getattr(self, f) is not None]
+        if self.grid_index is not None:
+            out.append("grid")
+        if self.scanner_position_W is not None:
+            out.append("scanner_position")
+        return out
+
+    def transformed(self, X_AB: Any) -> PointCloud:
+        """This cloud (expressed in frame B) expressed in frame A.
+
+        Parameters
+        ----------
+        X_AB : (4, 4) float or pydrake ``RigidTransform``
+        """
+        X = as_matrix4(X_AB)
+        R, p = X[:3, :3], X[:3, 3]
+        return dataclasses.replace(
+            self,
+            points=self.points @ R.T + p,
+            normals=None if self.normals is None else self.normals @ R.T,
+            scanner_position_W=(
+                None if self.scanner_position_W is None else R @ self.scanner_position_W + p
+            ),
+        )
+
+    def select(self, mask: np.ndarray) -> PointCloud:
+        """The subset of points picked by ``mask`` ((n,) bool, or an index array)."""
+        mask = np.asarray(mask)
+        if mask.dtype == bool and mask.shape != (len(self),):
+            raise ScanError(f"select: mask must be ({len(self)},) bool, got {mask.shape}")
+
+        def pick(a):
+            return None if a is None else a[mask]
+
+        return dataclasses.replace(
+            self,
+            points=self.points[mask],
+            normals=pick(self.normals),
+            colors=pick(self.colors),
+            intensity=pick(self.intensity),
+            grid_index=pick(self.grid_index),
+        )
+
+    def extent(self) -> np.ndarray:
+        """(3,) float, metres: size of the axis-aligned bounding box (zeros if empty)."""
+        if len(self) == 0:
+            return np.zeros(3)
+        return self.points.max(axis=0) - self.points.min(axis=0)
+
+    def to_open3d(self):
+        """This cloud as an ``open3d.geometry.PointCloud`` (points, normals, colours)."""
+        import open3d as o3d
+
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.points))
+        if self.normals is not None:
+            pcd.normals = o3d.utility.Vector3dVector(self.normals)
+        if self.colors is not None:
+            pcd.colors = o3d.utility.Vector3dVector(np.clip(self.colors, 0.0, 1.0))
+        return pcd
+
+
+def concatenate(clouds: list[PointCloud], source: str = "") -> PointCloud:
+    """Stack clouds into one. A field is kept only if every cloud has it; grids are dropped
+    and the scanner position is kept only if all clouds share it."""
+    if not clouds:
+        raise ScanError(f"{source or 'merge'}: no clouds to concatenate")
+
+    def stack(name):
+        values = [getattr(c, name) for c in clouds]
+        if any(v is None for v in values):
+            return None
+        return np.concatenate(values, axis=0)
+
+    positions = [c.scanner_position_W for c in clouds]
+    same_station = all(p is not None for p in positions) and all(
+        np.allclose(p, positions[0]) for p in positions
+    )
+    if len(clouds) == 1:
+        c = clouds[0]
+        return dataclasses.replace(c, source=source or c.source)
+    return PointCloud(
+        points=np.concatenate([c.points for c in clouds], axis=0),
+        normals=stack("normals"),
+        colors=stack("colors"),
+        intensity=stack("intensity"),
+        scanner_position_W=positions[0] if same_station else None,
+        source=source or "+".join(c.source for c in clouds),
+    )

@@ -1,0 +1,154 @@
+"""E57 (ASTM E2807) reading and writing through pye57: every scan, its pose, intensity,
+colour and row/column grid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from flexdrake.errors import ScanError
+from flexdrake.scans.cloud import PointCloud
+
+
+def _quaternion_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
+    q = np.array([w, x, y, z], dtype=float)
+    norm = np.linalg.norm(q)
+    if not norm > 0:
+        return np.eye(3)
+    w, x, y, z = q / norm
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _pose(node) -> np.ndarray:
+    """X_WS (4, 4) of a data3D scan node (identity where the pose is absent)."""
+    X = np.eye(4)
+    if not node.isDefined("pose"):
+        return X
+    pose = node["pose"]
+    if pose.isDefined("rotation"):
+        r = pose["rotation"]
+        X[:3, :3] = _quaternion_matrix(*(float(r[k].value()) for k in ("w", "x", "y", "z")))
+    if pose.isDefined("translation"):
+        t = pose["translation"]
+        X[:3, 3] = [float(t[k].value()) for k in ("x", "y", "z")]
+    return X
+
+
+def _limit(node, group: str, key: str, default: float) -> float:
+    try:
+        return float(node[group][key].value())
+    except Exception:
+        return default
+
+
+def read_e57(path: Path) -> list[PointCloud]:
+    """Every scan of an E57 file, each in world (its pose applied), in file units."""
+    import pye57
+
+    try:
+        e57 = pye57.E57(str(path))
+    except Exception as exc:
+        raise ScanError(f"{path}: not a readable E57 file ({exc})") from exc
+    clouds = []
+    try:
+        for i in range(e57.scan_count):
+            clouds.append(_read_scan(e57, i, path))
+    finally:
+        e57.close()
+    return clouds
+
+
+def _read_scan(e57, index: int, path: Path) -> PointCloud:
+    try:
+        header = e57.get_header(index)
+        node = header.node
+        name = str(node["name"].value()) if node.isDefined("name") else f"scan {index}"
+        raw = e57.read_scan_raw(index, ignore_unsupported_fields=True)
+    except Exception as exc:
+        raise ScanError(f"{path}: scan {index} cannot be read ({exc})") from exc
+    where = f"{path.name}[{index}:{name}]"
+    if all(k in raw for k in ("cartesianX", "cartesianY", "cartesianZ")):
+        xyz = np.column_stack([raw["cartesianX"], raw["cartesianY"], raw["cartesianZ"]])
+        invalid = raw.get("cartesianInvalidState")
+    elif all(k in raw for k in ("sphericalRange", "sphericalAzimuth", "sphericalElevation")):
+        r, az, el = raw["sphericalRange"], raw["sphericalAzimuth"], raw["sphericalElevation"]
+        xyz = np.column_stack(
+            [r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)]
+        )
+        invalid = raw.get("sphericalInvalidState")
+    else:
+        raise ScanError(f"{where}: no cartesian or spherical coordinates in {sorted(raw)}")
+    keep = np.ones(len(xyz), bool) if invalid is None else invalid == 0
+    colors = None
+    if all(k in raw for k in ("colorRed", "colorGreen", "colorBlue")):
+        maxima = [
+            _limit(node, "colorLimits", f"color{c}Maximum", 255.0) for c in ("Red", "Green", "Blue")
+        ]
+        colors = np.column_stack(
+            [
+                raw[f"color{c}"] / max(m, 1.0)
+                for c, m in zip(("Red", "Green", "Blue"), maxima, strict=True)
+            ]
+        )
+    intensity = raw.get("intensity")
+    grid_index = grid_shape = None
+    if "rowIndex" in raw and "columnIndex" in raw:
+        grid_index = np.column_stack([raw["rowIndex"], raw["columnIndex"]]).astype(np.int64)
+        rows = _limit(node, "indexBounds", "rowMaximum", -1) + 1
+        cols = _limit(node, "indexBounds", "columnMaximum", -1) + 1
+        if len(grid_index):
+            rows = max(rows, grid_index[:, 0].max() + 1)
+            cols = max(cols, grid_index[:, 1].max() + 1)
+        grid_shape = (int(rows), int(cols))
+    X_WS = _pose(node)
+    cloud = PointCloud(
+        points=xyz,
+        colors=colors,
+        intensity=intensity,
+        grid_shape=grid_shape,
+        grid_index=grid_index,
+        scanner_position_W=np.zeros(3),
+        source=where,
+    ).select(keep)
+    return cloud.transformed(X_WS)
+
+
+def write_e57(path: str | Path, clouds: list[PointCloud]) -> None:
+    """Write ``clouds`` (world coordinates) as the scans of one E57 file (not atomic; see
+    :func:`flexdrake.scans.write`). Each scan's pose is a translation to its
+    ``scanner_position_W`` (identity rotation); points are stored relative to it."""
+    import pye57
+
+    with pye57.E57(str(path), mode="w") as e57:
+        for i, cloud in enumerate(clouds):
+            origin = np.zeros(3) if cloud.scanner_position_W is None else cloud.scanner_position_W
+            local = cloud.points - origin
+            data = {
+                "cartesianX": local[:, 0],
+                "cartesianY": local[:, 1],
+                "cartesianZ": local[:, 2],
+            }
+            if cloud.intensity is not None:
+                data["intensity"] = cloud.intensity.astype(np.float32)
+            if cloud.colors is not None:
+                c8 = np.clip(np.rint(cloud.colors * 255.0), 0, 255).astype(np.uint8)
+                data["colorRed"], data["colorGreen"], data["colorBlue"] = c8.T
+            if cloud.grid_index is not None:
+                if cloud.grid_index.max(initial=0) > 65535 or cloud.grid_index.min(initial=0) < 0:
+                    raise ScanError(f"{path}: grid index outside 0..65535 cannot be stored in E57")
+                data["rowIndex"] = cloud.grid_index[:, 0].astype(np.uint16)
+                data["columnIndex"] = cloud.grid_index[:, 1].astype(np.uint16)
+            name = Path(cloud.source).name if cloud.source else f"scan {i}"
+            e57.write_scan_raw(
+                data,
+                name=name or f"scan {i}",
+                rotation=np.array([1.0, 0.0, 0.0, 0.0]),
+                translation=np.asarray(origin, dtype=float),
+            )

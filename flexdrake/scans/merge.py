@@ -1,0 +1,138 @@
+"""Merge scans into one cloud, optionally refining each scan's pose by point-to-plane ICP
+(open3d) against the scans merged before it."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from flexdrake.errors import ScanError
+from flexdrake.scans.cloud import PointCloud, as_matrix4, concatenate
+
+
+@dataclasses.dataclass
+class MergeResult:
+    """Outcome of :func:`merge`.
+
+    Attributes
+    ----------
+    status : "ok", "poor_overlap" (ICP fitness below ``min_fitness`` for some scan) or
+        "not_refined" (ICP off)
+    reason : human-readable explanation
+    cloud : the merged PointCloud (world, metres)
+    transforms : list of (4, 4) float, the correction applied to each scan after its
+        initial pose (identity for the first scan and when ICP is off)
+    fitness_before, fitness_after : list of float, fraction of the scan's (downsampled)
+        points with a correspondence within ``max_correspondence_m`` (1.0 for scan 0)
+    rmse_before, rmse_after : list of float, metres, RMSE of those correspondences
+    """
+
+    status: str
+    reason: str
+    cloud: PointCloud
+    transforms: list[np.ndarray]
+    fitness_before: list[float]
+    fitness_after: list[float]
+    rmse_before: list[float]
+    rmse_after: list[float]
+
+
+def _prepared(cloud: PointCloud, voxel_m: float):
+    import open3d as o3d
+
+    pcd = cloud.to_open3d().voxel_down_sample(voxel_m)
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel_m, max_nn=30))
+    if cloud.scanner_position_W is not None:
+        pcd.orient_normals_towards_camera_location(cloud.scanner_position_W)
+    return pcd
+
+
+def merge(
+    clouds: list[PointCloud],
+    icp: bool = False,
+    voxel_m: float = 0.05,
+    max_correspondence_m: float | None = None,
+    initial: list[Any] | None = None,
+    max_iterations: int = 60,
+    min_fitness: float = 0.3,
+) -> MergeResult:
+    """Merge ``clouds`` (each already in world by its pose) into one.
+
+    Parameters
+    ----------
+    clouds : list of PointCloud
+    icp : refine each scan (after the first) by multi-scale point-to-plane ICP against the
+        union of the scans before it
+    voxel_m : float, metres, voxel size for the downsampled copies ICP works on
+    max_correspondence_m : float, metres, correspondence distance of the finest ICP level
+        and of the reported fitness/RMSE (default ``2 * voxel_m``)
+    initial : optional list of X_W_Wi (4x4 or RigidTransform), one per cloud, applied
+        before ICP (a rough manual alignment)
+    min_fitness : below this final fitness, status is "poor_overlap"
+    """
+    import open3d as o3d
+
+    clouds = list(clouds)
+    if not clouds:
+        raise ScanError("merge: no clouds given")
+    if voxel_m <= 0:
+        raise ScanError(f"merge: voxel_m must be positive, got {voxel_m}")
+    dmax = 2.0 * voxel_m if max_correspondence_m is None else float(max_correspondence_m)
+    if dmax <= 0:
+        raise ScanError(f"merge: max_correspondence_m must be positive, got {dmax}")
+    if initial is not None:
+        if len(initial) != len(clouds):
+            raise ScanError(f"merge: {len(initial)} initial poses for {len(clouds)} clouds")
+        clouds = [c.transformed(as_matrix4(X)) for c, X in zip(clouds, initial, strict=True)]
+    reg = o3d.pipelines.registration
+    placed = [clouds[0]]
+    transforms = [np.eye(4)]
+    fb, fa, rb, ra = [1.0], [1.0], [0.0], [0.0]
+    for cloud in clouds[1:]:
+        if not icp:
+            placed.append(cloud)
+            transforms.append(np.eye(4))
+            continue
+        target_cloud = concatenate(placed)
+        target = _prepared(target_cloud, voxel_m)
+        source = _prepared(cloud, voxel_m)
+        before = reg.evaluate_registration(source, target, dmax, np.eye(4))
+        T = np.eye(4)
+        # coarse to fine: voxel x4, x2, x1 with correspondence distance 2 * level voxel
+        for level in (4.0, 2.0, 1.0):
+            v = voxel_m * level
+            src = source if level == 1.0 else _prepared(cloud, v)
+            tgt = target if level == 1.0 else _prepared(target_cloud, v)
+            res = reg.registration_icp(
+                src,
+                tgt,
+                max(dmax, 2.0 * v) if level > 1.0 else dmax,
+                T,
+                reg.TransformationEstimationPointToPlane(),
+                reg.ICPConvergenceCriteria(max_iteration=max_iterations),
+            )
+            T = np.asarray(res.transformation)
+        after = reg.evaluate_registration(source, target, dmax, T)
+        fb.append(float(before.fitness))
+        rb.append(float(before.inlier_rmse))
+        fa.append(float(after.fitness))
+        ra.append(float(after.inlier_rmse))
+        transforms.append(T)
+        placed.append(cloud.transformed(T))
+    merged = concatenate(placed, source="merged")
+    if not icp:
+        return MergeResult("not_refined", "merged by the given poses, no ICP", merged,
+                           transforms, fb, fb, rb, rb)  # fmt: skip
+    worst = int(np.argmin(fa))
+    if fa[worst] < min_fitness:
+        status = "poor_overlap"
+        reason = (
+            f"scan {worst} ({clouds[worst].source}) overlaps poorly after ICP: fitness "
+            f"{fa[worst]:.2f} < {min_fitness} within {dmax:.3g} m; give a rough initial pose"
+        )
+    else:
+        status = "ok"
+        reason = f"{len(clouds)} scans aligned, worst fitness {fa[worst]:.2f}"
+    return MergeResult(status, reason, merged, transforms, fb, fa, rb, ra)
