@@ -18,7 +18,7 @@ T = TypeVar("T")
 
 
 def load_typed(
-    schema: type[T],
+    schema: type[T],  # a dataclass without `from __future__ import annotations`
     *,
     filename: str | os.PathLike | None = None,
     data: str | None = None,
@@ -45,7 +45,8 @@ def load_typed(
             result = yaml_load_typed(
                 schema=schema, defaults=result, child_name=child_name, **kwargs
             )
-        except RuntimeError as exc:  # Drake reports schema problems as RuntimeError.
+        except (RuntimeError, AssertionError, TypeError, ValueError) as exc:
+            # Drake reports schema problems as RuntimeError (unknown keys) or assertions.
             raise SpecError(f"{where}: {exc}") from exc
     return result
 
@@ -65,6 +66,9 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
     try:
         with os.fdopen(fd, mode) as f:
             f.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -6,6 +6,7 @@ function; defaults come from the library.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import sys
 
 import click
