@@ -9,6 +9,7 @@ cd "$root"
 if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
     echo "bootstrap: installing libusb-1.0-0 (needed by open3d)"
+    export DEBIAN_FRONTEND=noninteractive
     apt-get install -y -q libusb-1.0-0 >/dev/null 2>&1 \
       || { apt-get update -q >/dev/null && apt-get install -y -q libusb-1.0-0 >/dev/null; }
   else
