@@ -58,23 +58,15 @@ def test_console_script_is_installed():
     assert "model" in out
 
 
-def test_demo_example_yaml_smoke(tmp_path):
+def test_demo_pose_is_above_the_floor(tmp_path):
     """The README's main job with the shipped examples/demo.yaml."""
     r = subprocess.run(
-        [
-            sys.executable,
-            str(REPO / "examples/demo.py"),
-            "--config",
-            str(REPO / "examples/demo.yaml"),
-            "--out-dir",
-            str(tmp_path),
-        ],
+        [sys.executable, str(REPO / "examples/demo.py"), "--out-dir", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "demo.json").read_text())
-    html = (tmp_path / "demo.html").read_text()
-    assert "<html" in html.lower() and len(html) > 10_000
-    assert summary["tcp_at_pose_m"][2] > 0.0  # the posed hand stays above the floor
+    assert len((tmp_path / "demo.html").read_text()) > 10_000
+    assert summary["tcp_at_pose_m"][2] > 0.0

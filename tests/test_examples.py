@@ -1,0 +1,36 @@
+"""Every shipped example YAML gets a smoke test: examples/<name>.yaml runs examples/<name>.py."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted((REPO / "examples").glob("*.yaml"))
+
+
+def test_there_are_examples():
+    assert any(p.stem == "demo" for p in EXAMPLES)
+
+
+@pytest.mark.parametrize("yaml_path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_example_runs(yaml_path, tmp_path):
+    script = yaml_path.with_suffix(".py")
+    assert script.is_file(), f"{yaml_path.name} has no {script.name}"
+    r = subprocess.run(
+        [sys.executable, str(script), "--config", str(yaml_path), "--out-dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=REPO,
+    )
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    outputs = list(tmp_path.iterdir())
+    assert outputs, "the example wrote nothing"
+    for p in outputs:
+        if p.suffix == ".json":
+            json.loads(p.read_text())
+        if p.suffix == ".html":
+            assert "<html" in p.read_text()[:2000].lower()
