@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from flexdrake import scans
+from flexdrake.errors import ScanError
 
 
 def _rz(theta, t):
@@ -60,3 +61,28 @@ def test_icp_recovers_known_perturbation(room_pair, refined):
     assert np.linalg.norm(err[:3, 3]) < 0.02 and angle < 0.3, (err[:3, 3], angle)
     # the correction ICP found is the inverse of the perturbation
     np.testing.assert_allclose(r.transforms[1] @ D, np.eye(4), atol=0.02)
+
+
+def test_global_registration_without_a_guess(room_pair, refined):
+    """FPFH + RANSAC then ICP finds the same pose as ICP from the PCL guess."""
+    X_best = refined.transforms[1] @ GUESS
+    r = scans.merge(list(room_pair), icp=True, voxel_m=0.05, coarse="fpfh", seed=0)
+    assert r.status == "ok", r.reason
+    err = np.linalg.inv(X_best) @ r.transforms[1]
+    angle = np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1) / 2, -1, 1)))
+    assert np.linalg.norm(err[:3, 3]) < 0.03 and angle < 0.5, (err[:3, 3], angle)
+    assert r.fitness_after[1] == pytest.approx(refined.fitness_after[1], abs=0.02)
+    with pytest.raises(ScanError, match=r"coarse='magic' unknown"):
+        scans.merge(list(room_pair), icp=True, coarse="magic")
+
+
+def test_icp_keeps_exact_virtual_poses():
+    """Virtual scans have exact poses; on a dense scan ICP must not move them."""
+    from flexdrake.scans import virtual
+
+    clouds = virtual.generate_test_field(200_000, seed=4)
+    r = scans.merge(clouds, icp=True, voxel_m=0.03)
+    assert r.status == "ok", r.reason
+    for T in r.transforms:
+        assert np.abs(T[:3, 3]).max() < 0.003
+        assert np.abs(T[:3, :3] - np.eye(3)).max() < 0.002  # ~0.1 degree

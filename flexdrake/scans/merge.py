@@ -49,6 +49,66 @@ def _prepared(cloud: PointCloud, voxel_m: float):
     return pcd
 
 
+def _icp(cloud, target_cloud, source, target, T, voxel_m, dmax, max_iterations):
+    """Point-to-plane ICP, coarse to fine: voxel x4, x2, x1, correspondences 2 x voxel."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    for level in (4.0, 2.0, 1.0):
+        v = voxel_m * level
+        src = source if level == 1.0 else _prepared(cloud, v)
+        tgt = target if level == 1.0 else _prepared(target_cloud, v)
+        res = reg.registration_icp(
+            src,
+            tgt,
+            max(dmax, 2.0 * v) if level > 1.0 else dmax,
+            T,
+            reg.TransformationEstimationPointToPlane(),
+            reg.ICPConvergenceCriteria(max_iteration=max_iterations),
+        )
+        T = np.asarray(res.transformation)
+    return T
+
+
+def _fpfh_ransac(cloud, target_cloud, voxel_m, seed):
+    """X_target_source (4, 4) from FPFH feature matching and RANSAC (open3d)."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    o3d.utility.random.seed(int(seed))
+
+    def features(c):
+        p = _prepared(c, voxel_m)
+        f = reg.compute_fpfh_feature(
+            p, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel_m, max_nn=100)
+        )
+        return p, f
+
+    src, fs = features(cloud)
+    tgt, ft = features(target_cloud)
+    d = 1.5 * voxel_m
+    res = reg.registration_ransac_based_on_feature_matching(
+        src,
+        tgt,
+        fs,
+        ft,
+        True,
+        d,
+        reg.TransformationEstimationPointToPoint(False),
+        3,
+        [
+            reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+            reg.CorrespondenceCheckerBasedOnDistance(d),
+        ],
+        reg.RANSACConvergenceCriteria(100000, 0.999),
+    )
+    return np.asarray(res.transformation)
+
+
+#: coarse (global) registration methods by name: (cloud, target, voxel_m, seed) -> 4x4.
+COARSE = {"none": None, "fpfh": _fpfh_ransac}
+
+
 def merge(
     clouds: list[PointCloud],
     icp: bool = False,
@@ -57,6 +117,9 @@ def merge(
     initial: list[Any] | None = None,
     max_iterations: int = 60,
     min_fitness: float = 0.3,
+    coarse: str = "none",
+    coarse_voxel_m: float = 0.25,
+    seed: int = 0,
 ) -> MergeResult:
     """Merge ``clouds`` (each already in world by its pose) into one.
 
@@ -71,6 +134,11 @@ def merge(
     initial : optional list of X_W_Wi (4x4 or RigidTransform), one per cloud, applied
         before ICP (a rough manual alignment)
     min_fitness : below this final fitness, status is "poor_overlap"
+    coarse : "none", or "fpfh": before ICP, a global registration (FPFH features + RANSAC,
+        open3d) on copies downsampled to ``coarse_voxel_m``; ICP then starts from both the
+        given pose and the RANSAC pose and keeps the better fit (for scans whose relative
+        pose is unknown)
+    seed : random seed of the RANSAC step
     """
     import open3d as o3d
 
@@ -82,6 +150,8 @@ def merge(
     dmax = 2.0 * voxel_m if max_correspondence_m is None else float(max_correspondence_m)
     if dmax <= 0:
         raise ScanError(f"merge: max_correspondence_m must be positive, got {dmax}")
+    if coarse not in COARSE:
+        raise ScanError(f"merge: coarse={coarse!r} unknown (expected one of {', '.join(COARSE)})")
     if initial is not None:
         if len(initial) != len(clouds):
             raise ScanError(f"merge: {len(initial)} initial poses for {len(clouds)} clouds")
@@ -99,22 +169,17 @@ def merge(
         target = _prepared(target_cloud, voxel_m)
         source = _prepared(cloud, voxel_m)
         before = reg.evaluate_registration(source, target, dmax, np.eye(4))
-        T = np.eye(4)
-        # coarse to fine: voxel x4, x2, x1 with correspondence distance 2 * level voxel
-        for level in (4.0, 2.0, 1.0):
-            v = voxel_m * level
-            src = source if level == 1.0 else _prepared(cloud, v)
-            tgt = target if level == 1.0 else _prepared(target_cloud, v)
-            res = reg.registration_icp(
-                src,
-                tgt,
-                max(dmax, 2.0 * v) if level > 1.0 else dmax,
-                T,
-                reg.TransformationEstimationPointToPlane(),
-                reg.ICPConvergenceCriteria(max_iteration=max_iterations),
-            )
-            T = np.asarray(res.transformation)
-        after = reg.evaluate_registration(source, target, dmax, T)
+        starts = [np.eye(4)]
+        if coarse != "none":
+            starts.append(COARSE[coarse](cloud, target_cloud, coarse_voxel_m, seed))
+        best = None
+        for start in starts:
+            T = _icp(cloud, target_cloud, source, target, start, voxel_m, dmax, max_iterations)
+            score = reg.evaluate_registration(source, target, dmax, T)
+            key = (score.fitness, -score.inlier_rmse)
+            if best is None or key > best[2]:
+                best = (T, score, key)
+        T, after, _ = best
         fb.append(float(before.fitness))
         rb.append(float(before.inlier_rmse))
         fa.append(float(after.fitness))
