@@ -1,0 +1,234 @@
+"""The flexible arm as a chain for spline IK: which position variables are free, where the
+universal joints sit, their bend limits (box per axis and a cone per piston set), fast
+forward kinematics of the joint origins, and the geometric seed that walks a curve.
+
+Everything here reads the robot through the ``flexdrake.robot`` contract (``robot.plant``,
+``robot.arm_joints``, ``robot.arm_arc_lengths``, ``robot.arm_tip_frame``, ``robot.tcp_frame``,
+``spec.arm.sets``); it never edits the robot.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import weakref
+
+import numpy as np
+
+from flexdrake.errors import InputError, SpecError
+
+_CHAINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def arm_chain(robot) -> ArmChain:
+    """The (cached) :class:`ArmChain` of a robot."""
+    try:
+        return _CHAINS[robot]
+    except (KeyError, TypeError):
+        chain = ArmChain(robot)
+        try:
+            _CHAINS[robot] = chain
+        except TypeError:  # robot not weak-referenceable: no cache
+            pass
+        return chain
+
+
+def _set_joint_counts(robot, n_arm: int) -> list[int]:
+    """Joints in each piston set, root to tip (``spec.arm.sets`` with ``joints_per_set``)."""
+    arm = getattr(getattr(robot, "spec", None), "arm", None)
+    sets = getattr(arm, "sets", None)
+    if not sets:
+        return [n_arm]
+    per = getattr(arm, "joints_per_set", None)
+    counts = [int(getattr(s, "joints", per) or 0) for s in sets]
+    if sum(counts) != n_arm or min(counts) < 1:
+        raise SpecError(
+            f"spec.arm.sets: joint counts {counts} do not add up to the {n_arm} arm joints"
+        )
+    return counts
+
+
+class ArmChain:
+    """Kinematic facts of the flexible arm, read once from a built robot.
+
+    Attributes
+    ----------
+    plant : MultibodyPlant
+    context : plant Context (private to the IK; the robot's own context is untouched)
+    names : list[str], position names
+    lower, upper : (nq,) float, position limits
+    qx, qy : (n_joints,) int, position indices of each universal joint's two angles
+    arc : (n_joints + 1,) float, metres, arc length of each joint origin from the arm root;
+        the last entry is the arm tip (swing3 origin)
+    seg : (n_joints,) float, metres, segment lengths
+    sets : list of (joint indices, cone half-angle rad)
+    origin_frames : list of Frame, one per joint origin and the tip
+    """
+
+    def __init__(self, robot):
+        self.robot = robot
+        plant = robot.plant
+        self.plant = plant
+        self.context = plant.CreateDefaultContext()
+        self.nq = plant.num_positions()
+        self.names = list(
+            plant.GetPositionNames(add_model_instance_prefix=False, always_add_suffix=False)
+        )
+        self.lower = np.asarray(plant.GetPositionLowerLimits(), dtype=float)
+        self.upper = np.asarray(plant.GetPositionUpperLimits(), dtype=float)
+        self.joints: dict[str, tuple[int, int]] = {}
+        for index in plant.GetJointIndices():
+            j = plant.get_joint(index)
+            if j.num_positions() > 0:
+                self.joints[j.name()] = (j.position_start(), j.num_positions())
+        arm = list(robot.arm_joints)
+        if not arm:
+            raise SpecError("robot.arm_joints: the robot has no flexible-arm joints")
+        self.arm_names = [j.name() for j in arm]
+        self.qx = np.array([j.position_start() for j in arm])
+        self.qy = self.qx + 1
+        self.arc = np.asarray(robot.arm_arc_lengths, dtype=float)
+        if self.arc.shape != (len(arm) + 1,) or np.any(np.diff(self.arc) <= 0):
+            raise SpecError(
+                f"robot.arm_arc_lengths: expected {len(arm) + 1} increasing values, got {self.arc}"
+            )
+        self.seg = np.diff(self.arc)
+        self.origin_frames = [j.frame_on_child() for j in arm] + [robot.arm_tip_frame]
+        self.parent_frames = [j.frame_on_parent() for j in arm]
+        self.tcp_frame = robot.tcp_frame
+        self.world = plant.world_frame()
+        arm_spec = getattr(getattr(robot, "spec", None), "arm", None)
+        bend = getattr(arm_spec, "bend_limit", getattr(arm_spec, "bend_limit_rad", None))
+        if bend is None:  # fall back to the box limits of the first joint
+            bend = float(min(self.upper[self.qx[0]], -self.lower[self.qx[0]]))
+        self.bend = float(bend)
+        self.sets: list[tuple[np.ndarray, float]] = []
+        k = 0
+        for count in _set_joint_counts(robot, len(arm)):
+            self.sets.append((np.arange(k, k + count), count * self.bend))
+            k += count
+
+    # -- which variables are free ---------------------------------------------------------
+    def free_mask(self, patterns, move_base: bool = False) -> np.ndarray:
+        """(nq,) bool: position variables matched by any pattern (fnmatch on joint names or
+        position names). ``move_base`` also frees the crawler and turn1."""
+        mask = np.zeros(self.nq, dtype=bool)
+        pats = list(patterns) + (["crawler", "turn1"] if move_base else [])
+        for pat in pats:
+            hit = False
+            for name, (start, n) in self.joints.items():
+                if fnmatch.fnmatchcase(name, pat):
+                    mask[start : start + n] = True
+                    hit = True
+            for i, name in enumerate(self.names):
+                if fnmatch.fnmatchcase(name, pat):
+                    mask[i] = True
+                    hit = True
+            if not hit:
+                raise InputError(
+                    f"free_joints: pattern {pat!r} matches no joint; joints are "
+                    f"{sorted(self.joints)}"
+                )
+        return mask
+
+    # -- kinematics -----------------------------------------------------------------------
+    def set_q(self, q) -> None:
+        self.plant.SetPositions(self.context, np.asarray(q, dtype=float))
+
+    def origins_W(self, q) -> np.ndarray:
+        """Joint origins of the arm (root first, tip last) in world: (n_joints + 1, 3)."""
+        self.set_q(q)
+        return np.array([f.CalcPoseInWorld(self.context).translation() for f in self.origin_frames])
+
+    def p_WTcp(self, q) -> np.ndarray:
+        """(3,) tcp position in world, metres."""
+        self.set_q(q)
+        return self.tcp_frame.CalcPoseInWorld(self.context).translation().copy()
+
+    def tcp_axis_W(self, q) -> np.ndarray:
+        """(3,) gripper axis (tcp +z) in world."""
+        self.set_q(q)
+        return self.tcp_frame.CalcPoseInWorld(self.context).rotation().matrix()[:, 2].copy()
+
+    def root_axis_W(self, q) -> np.ndarray:
+        """(3,) direction of the straight arm at its root (the first joint's parent z)."""
+        self.set_q(q)
+        return self.parent_frames[0].CalcPoseInWorld(self.context).rotation().matrix()[:, 2].copy()
+
+    # -- limits ---------------------------------------------------------------------------
+    def set_bends(self, q) -> np.ndarray:
+        """Total bend of each piston set, rad: |(sum qx, sum qy)| over its joints."""
+        q = np.asarray(q)
+        return np.array([np.hypot(q[self.qx[j]].sum(), q[self.qy[j]].sum()) for j, _ in self.sets])
+
+    def limit_violation(self, q) -> float:
+        """Largest violation of the box limits and the set cones (0 when within)."""
+        q = np.asarray(q)
+        box = max(0.0, float(np.max(self.lower - q)), float(np.max(q - self.upper)))
+        cones = self.set_bends(q) - np.array([lim for _, lim in self.sets])
+        return max(box, float(np.max(cones, initial=0.0)))
+
+    def project(self, q) -> np.ndarray:
+        """Clip q into the box limits and scale each set into its cone."""
+        q = np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
+        for (j, lim), b in zip(self.sets, self.set_bends(q), strict=True):
+            if b > lim:
+                q[self.qx[j]] *= lim / b * (1 - 1e-9)
+                q[self.qy[j]] *= lim / b * (1 - 1e-9)
+        return q
+
+    # -- geometric seed from a curve ------------------------------------------------------
+    def seed_from_curve(self, curve, q_start) -> np.ndarray:
+        """Posture whose joint origins lie on ``curve``, built joint by joint: each next origin
+        is where the sphere of the segment length about the current one meets the curve, and
+        the universal joint's angles are read from that direction (R_FM = Rx(qx) Ry(qy)).
+
+        Parameters
+        ----------
+        curve : NurbsCurve in world, starting near the arm root
+        q_start : (nq,) float; joints before the arm and after it are kept
+
+        Returns
+        -------
+        q : (nq,) float, within the limits
+        """
+        q = np.array(q_start, dtype=float)
+        n_s = 400
+        L = curve.length()
+        s_grid = np.linspace(0.0, L, n_s + 1)
+        pts = curve.point_at_length(s_grid)
+        end_tangent = curve.derivative(np.array([curve.domain[1]]))[0]
+        end_tangent /= max(np.linalg.norm(end_tangent), 1e-12)
+        self.set_q(q)
+        p = self.origin_frames[0].CalcPoseInWorld(self.context).translation()
+        k0 = int(np.argmin(np.linalg.norm(pts - p, axis=1)))
+        for i in range(len(self.qx)):
+            self.set_q(q)
+            X_WF = self.parent_frames[i].CalcPoseInWorld(self.context)
+            p = X_WF.translation()
+            d = np.linalg.norm(pts[k0:] - p, axis=1)
+            beyond = np.nonzero(d >= self.seg[i])[0]
+            if beyond.size:
+                k = k0 + int(beyond[0])
+                # Linear interpolation between grid points for the crossing.
+                if k > k0:
+                    d0, d1 = np.linalg.norm(pts[k - 1] - p), np.linalg.norm(pts[k] - p)
+                    t = (self.seg[i] - d0) / max(d1 - d0, 1e-12)
+                    target = pts[k - 1] + t * (pts[k] - pts[k - 1])
+                else:
+                    target = pts[k]
+                k0 = k
+            else:  # past the curve's end: continue along its end tangent
+                e = pts[-1]
+                w = e - p
+                b = np.dot(w, end_tangent)
+                c = np.dot(w, w) - self.seg[i] ** 2
+                t = -b + np.sqrt(max(b * b - c, 0.0))
+                target = e + t * end_tangent
+                k0 = len(pts) - 1
+            d_F = X_WF.rotation().inverse().multiply(target - p)
+            d_F = d_F / max(np.linalg.norm(d_F), 1e-12)
+            # Rx(a) Ry(b) e_z = (sin b, -sin a cos b, cos a cos b)
+            q[self.qy[i]] = np.arcsin(np.clip(d_F[0], -1.0, 1.0))
+            q[self.qx[i]] = np.arctan2(-d_F[1], d_F[2])
+            q = self.project(q)
+        return q

@@ -1,0 +1,158 @@
+"""One spline-IK MathematicalProgram: Drake's InverseKinematics with C++ costs and constraints
+only (PositionCost, PositionConstraint, AngleBetweenVectorsConstraint, QuadraticCost,
+QuadraticConstraint, bounding boxes), solved by SNOPT or IPOPT.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexdrake.errors import InputError
+
+_SOLVER_CACHE: dict[str, object] = {}
+
+
+def get_solver(name: str):
+    """A Drake solver by name ("snopt" or "ipopt") and its options."""
+    from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
+
+    if name not in _SOLVER_CACHE:
+        if name == "snopt":
+            solver = SnoptSolver()
+        elif name == "ipopt":
+            solver = IpoptSolver()
+        else:
+            raise InputError(f"solver: expected 'snopt' or 'ipopt', got {name!r}")
+        if not solver.available() or not solver.enabled():
+            raise InputError(f"solver: {name!r} is not available in this Drake build")
+        options = SolverOptions()
+        sid = solver.solver_id()
+        if name == "snopt":
+            options.SetOption(sid, "Major iterations limit", 400)
+            options.SetOption(sid, "Major optimality tolerance", 1e-6)
+            options.SetOption(sid, "Major feasibility tolerance", 1e-7)
+        else:  # tuned as measured in the issue: default IPOPT is slow on this problem
+            options.SetOption(sid, "tol", 1e-4)
+            options.SetOption(sid, "acceptable_tol", 1e-3)
+            options.SetOption(sid, "constr_viol_tol", 1e-7)
+            options.SetOption(sid, "mu_strategy", "adaptive")
+            options.SetOption(sid, "max_iter", 500)
+            options.SetOption(sid, "print_level", 0)
+        _SOLVER_CACHE[name] = (solver, options)
+    return _SOLVER_CACHE[name]
+
+
+@dataclass
+class Problem:
+    """What one program asks.
+
+    Attributes
+    ----------
+    q_init : (nq,) float, initial guess (and the value of every fixed variable)
+    free : (nq,) bool, decision variables that may move
+    target_p_W : (3,) float or None, tcp position; a constraint, or a cost if ``tcp_as_cost``
+    approach : (3,) float or None, unit gripper-axis direction in world
+    approach_tol_rad : float
+    point_targets : (n_joints + 1, 3) float or None, joint-origin targets (curve points)
+    point_mask : (n_joints + 1,) bool or None, which of those to use
+    q_ref : (nq,) float, posture the free joints are pulled toward
+    tcp_as_cost : bool, minimise the tcp distance instead of constraining it
+    smooth : bool, add the bend-smoothness and bend costs
+    """
+
+    q_init: np.ndarray
+    free: np.ndarray
+    q_ref: np.ndarray
+    target_p_W: np.ndarray | None = None
+    approach: np.ndarray | None = None
+    approach_tol_rad: float = 0.0
+    point_targets: np.ndarray | None = None
+    point_mask: np.ndarray | None = None
+    tcp_as_cost: bool = False
+    smooth: bool = True
+
+
+def _posture_hessian(chain, cfg, problem: Problem):
+    """Quadratic cost 0.5 q'Hq + g'q on all positions: bend smoothness between neighbouring
+    joints, bend, and the pull toward q_ref on free joints."""
+    nq = chain.nq
+    H = np.zeros((nq, nq))
+    g = np.zeros(nq)
+    free = problem.free
+    if problem.smooth:
+        n = len(chain.qx)
+        D = np.diff(np.eye(n), axis=0)  # (n-1, n) first differences along the arm
+        S = cfg.smooth_weight * D.T @ D + cfg.bend_weight * np.eye(n)
+        for idx in (chain.qx, chain.qy):
+            H[np.ix_(idx, idx)] += 2.0 * S
+    w = np.where(free, cfg.posture_weight, 0.0)
+    H += 2.0 * np.diag(w)
+    g -= 2.0 * w * problem.q_ref
+    return H, g
+
+
+def solve_program(chain, cfg, problem: Problem, solver_name: str):
+    """Build and solve one program.
+
+    Returns
+    -------
+    q : (nq,) float, the solver's answer (not yet checked)
+    solver_ok : bool, the solver's own success flag
+    """
+    from pydrake.multibody.inverse_kinematics import InverseKinematics
+    from pydrake.solvers import QuadraticConstraint
+
+    plant = chain.plant
+    ik = InverseKinematics(plant, chain.context, with_joint_limits=True)
+    prog = ik.get_mutable_prog()
+    q = ik.q()
+    fixed = ~problem.free
+    if fixed.any():
+        qf = problem.q_init[fixed]
+        prog.AddBoundingBoxConstraint(qf, qf, q[fixed])
+    # Cone per piston set on the set's summed bend: (sum qx)^2 + (sum qy)^2 <= limit^2.
+    for j, lim in chain.sets:
+        if not problem.free[chain.qx[j]].any():
+            continue
+        k = len(j)
+        ones = np.ones((k, k))
+        Q0 = 2.0 * np.block([[ones, np.zeros((k, k))], [np.zeros((k, k)), ones]])
+        con = QuadraticConstraint(
+            Q0,
+            np.zeros(2 * k),
+            -np.inf,
+            lim * lim,
+            QuadraticConstraint.HessianType.kPositiveSemidefinite,
+        )
+        prog.AddConstraint(con, np.concatenate([q[chain.qx[j]], q[chain.qy[j]]]))
+    H, g = _posture_hessian(chain, cfg, problem)
+    prog.AddQuadraticCost(H, g, q, is_convex=True)
+    world = chain.world
+    zero = np.zeros(3)
+    if problem.point_targets is not None:
+        C = cfg.curve_weight * np.eye(3)
+        mask = problem.point_mask
+        for i, frame in enumerate(chain.origin_frames):
+            if mask is None or mask[i]:
+                ik.AddPositionCost(world, problem.point_targets[i], frame, zero, C)
+    if problem.target_p_W is not None:
+        p = np.asarray(problem.target_p_W, dtype=float)
+        if problem.tcp_as_cost:
+            ik.AddPositionCost(world, p, chain.tcp_frame, zero, 1e4 * np.eye(3))
+        else:
+            ik.AddPositionConstraint(chain.tcp_frame, zero, world, p, p)
+    if problem.approach is not None:
+        ik.AddAngleBetweenVectorsConstraint(
+            world,
+            np.asarray(problem.approach, dtype=float),
+            chain.tcp_frame,
+            np.array([0.0, 0.0, 1.0]),
+            0.0,
+            problem.approach_tol_rad,
+        )
+    solver, options = get_solver(solver_name)
+    q0 = np.clip(problem.q_init, chain.lower, chain.upper)
+    result = solver.Solve(prog, q0, options)
+    return np.asarray(result.GetSolution(q), dtype=float), bool(result.is_success())

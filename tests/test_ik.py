@@ -1,0 +1,228 @@
+"""Spline IK on the real robot model: random reachable targets (from forward kinematics of
+random in-limit postures), limits and cones, two solvers agreeing, invariance under a moved
+base, unreachable targets against the straight arm's reach, the interactive mode, the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from flexdrake.errors import InputError
+from flexdrake.ik import IkConfig, fit_curve, follow, solve
+from flexdrake.ik.chain import arm_chain
+from flexdrake.nurbs import NurbsCurve
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from flexdrake.robot import build, load_spec
+
+    return build(load_spec())
+
+
+def random_reachable(robot, rng, n, cfg=None):
+    """Targets by forward kinematics of random postures within the box limits and set cones."""
+    chain = arm_chain(robot)
+    free = chain.free_mask((cfg or IkConfig()).free_joints)
+    q0 = robot.q_default()
+    out = []
+    while len(out) < n:
+        q = np.where(free, robot.random_q(rng), q0)
+        if chain.limit_violation(q) == 0.0:
+            out.append((q, robot.p_WTcp(q)))
+    return out
+
+
+def assert_within_limits(robot, q):
+    q = np.asarray(q)
+    assert np.all(q >= robot.q_lower - 1e-6) and np.all(q <= robot.q_upper + 1e-6)
+    # Per piston set: the summed bend is inside the cone of joints_per_set * bend limit.
+    arm = robot.spec.arm
+    k = arm.joints_per_set
+    names = robot.position_names
+    for s in range(len(arm.sets)):
+        js = range(s * k, (s + 1) * k)
+        bx = sum(q[names.index(f"arm{j}_qx")] for j in js)
+        by = sum(q[names.index(f"arm{j}_qy")] for j in js)
+        assert np.hypot(bx, by) <= k * arm.bend_limit + 1e-6
+
+
+def test_random_reachable_targets_are_reached_within_limits(robot):
+    rng = np.random.default_rng(2024)
+    cases = random_reachable(robot, rng, 25)
+    errors = []
+    for _, p in cases:
+        r = solve(robot, p)
+        errors.append(r.tcp_error_m)
+        assert r.status in ("solved", "failed")
+        assert_within_limits(robot, r.q_vector)
+        # The result's q is the dict of the vector, keyed by Drake's position names.
+        assert list(r.q) == robot.position_names
+        np.testing.assert_array_equal(list(r.q.values()), r.q_vector)
+        # Independent FK: the reported error is the real one.
+        assert r.tcp_error_m == pytest.approx(
+            np.linalg.norm(robot.p_WTcp(r.q_vector) - p), abs=1e-9
+        )
+        if r.status == "solved":
+            # Fixed joints stay where they were.
+            for name in ("crawler_x", "crawler_y", "crawler_qz", "turn1", "grip"):
+                assert r.q[name] == robot.q_default()[robot.index(name)]
+            # The curve has few controllers, starts at the arm root, and the arm follows it.
+            assert r.curve.control_points.shape == (4, 3)
+            pts = robot.arm_points_W(r.q_vector)
+            np.testing.assert_allclose(r.curve.evaluate(np.array([0.0]))[0], pts[0], atol=1e-9)
+            on_curve = r.curve.point_at_length(robot.arm_arc_lengths)
+            rms = np.sqrt(np.mean(np.sum((pts - on_curve) ** 2, axis=1)))
+            assert r.curve_fit_rms_m == pytest.approx(rms, abs=1e-12)
+            assert rms < 0.01
+    errors = np.array(errors)
+    assert np.mean(errors < 1e-3) >= 0.96
+
+
+def test_exactly_straight_seed_is_no_problem(robot):
+    """The straight arm is singular for a Jacobian IK (det J = 0); the geometric seed is not."""
+    rng = np.random.default_rng(5)
+    q_straight = robot.q_default()
+    solved = 0
+    for _, p in random_reachable(robot, rng, 8):
+        r = solve(robot, p, q_seed=q_straight)
+        solved += r.status == "solved" and r.tcp_error_m < 1e-3
+    assert solved >= 7
+
+
+def test_snopt_and_ipopt_agree(robot):
+    rng = np.random.default_rng(11)
+    for _, p in random_reachable(robot, rng, 4):
+        a = solve(robot, p, config=IkConfig(solver="snopt", fallback_solver=""))
+        b = solve(robot, p, config=IkConfig(solver="ipopt", fallback_solver=""))
+        assert a.status == b.status == "solved"
+        assert a.solver == "snopt" and b.solver == "ipopt"
+        for r in (a, b):
+            assert np.linalg.norm(robot.p_WTcp(r.q_vector) - p) < 1e-4
+            assert_within_limits(robot, r.q_vector)
+        # Same costs, same constraints: the two optima are the same posture.
+        np.testing.assert_allclose(a.q_vector, b.q_vector, atol=5e-3)
+
+
+def test_moving_the_base_moves_the_solution_rigidly(robot):
+    rng = np.random.default_rng(3)
+    chain = arm_chain(robot)
+    free = chain.free_mask(IkConfig().free_joints)
+    for _, p in random_reachable(robot, rng, 3):
+        x, y, yaw = rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-np.pi, np.pi)
+        c, s = np.cos(yaw), np.sin(yaw)
+        p_moved = np.array([c * p[0] - s * p[1] + x, s * p[0] + c * p[1] + y, p[2]])
+        q_base = robot.q_from_dict({"crawler_x": x, "crawler_y": y, "crawler_qz": yaw})
+        a = solve(robot, p)
+        b = solve(robot, p_moved, q_seed=q_base)
+        assert a.status == b.status == "solved"
+        np.testing.assert_allclose(b.q_vector[:3], [x, y, yaw])
+        # Equal up to the solver's tolerance (a frame mistake would be off by far more).
+        np.testing.assert_allclose(a.q_vector[free], b.q_vector[free], atol=1e-3)
+        assert a.curve_fit_rms_m == pytest.approx(b.curve_fit_rms_m, abs=1e-4)
+
+
+def test_unreachable_target_is_a_result_with_the_nearest_point(robot):
+    """With the column fixed, the farthest tcp along the straight arm's axis is the straight
+    arm with the suspension fully extended: the nearest point to a target beyond it."""
+    cfg = IkConfig(free_joints=["arm*", "swing3", "suspension", "turn2"])
+    q0 = robot.q_default()
+    axis = robot.X_WTcp(q0).rotation().matrix()[:, 2]
+    stroke = robot.q_upper[robot.index("suspension")]
+    p_far = robot.p_WTcp(q0) + stroke * axis
+    target = p_far + 3.0 * axis
+    r = solve(robot, target, config=cfg)
+    assert r.status == "unreachable"
+    assert "beyond" in r.reason
+    assert r.remaining_distance_m == pytest.approx(3.0, abs=1e-4)
+    assert r.remaining_distance_m == pytest.approx(np.linalg.norm(target - r.nearest_p_W), abs=1e-9)
+    np.testing.assert_allclose(r.nearest_p_W, robot.p_WTcp(r.q_vector), atol=1e-9)
+    np.testing.assert_allclose(r.nearest_p_W, p_far, atol=1e-3)
+    assert_within_limits(robot, r.q_vector)
+    # With the column free too, the target is still out of reach, but less so.
+    r2 = solve(robot, target)
+    assert r2.status == "unreachable"
+    assert 0.0 < r2.remaining_distance_m < r.remaining_distance_m
+
+
+def test_approach_direction_is_met(robot):
+    rng = np.random.default_rng(8)
+    cfg = IkConfig(approach_tol_deg=3.0)
+    for q_true, p in random_reachable(robot, rng, 4):
+        axis = robot.X_WTcp(q_true).rotation().matrix()[:, 2]
+        r = solve(robot, p, approach=axis, config=cfg)
+        assert r.status == "solved"
+        got = robot.X_WTcp(r.q_vector).rotation().matrix()[:, 2]
+        assert np.degrees(np.arccos(np.clip(got @ axis, -1, 1))) <= 3.0 + 1e-3
+        assert r.tcp_error_m < 1e-4
+
+
+def test_follow_reproduces_a_posture_from_its_curve(robot):
+    """Interactive mode: controllers fitted to a known posture's joint origins bring the arm
+    back to that posture, starting from the straight arm."""
+    rng = np.random.default_rng(21)
+    chain = arm_chain(robot)
+    cfg = IkConfig(free_joints=["arm*"])
+    for q_true, _ in random_reachable(robot, rng, 3, cfg):
+        pts = robot.arm_points_W(q_true)
+        curve, rms = fit_curve(chain, q_true, n_controllers=5, degree=3)
+        r = follow(robot, curve, q_seed=robot.q_default(), config=cfg)
+        assert r.status == "solved"
+        got = robot.arm_points_W(r.q_vector)
+        assert np.sqrt(np.mean(np.sum((got - pts) ** 2, axis=1))) < rms + 2e-3
+        assert_within_limits(robot, r.q_vector)
+
+
+def test_follow_a_circular_arc_from_the_root(robot):
+    """A user's arc (exact NURBS quarter-circle pieces) in the vertical plane: every joint
+    origin lands near the arc, at its arc length."""
+    q0 = robot.q_default()
+    p0 = robot.arm_points_W(q0)[0]
+    R = 3.0  # radius, m; 1.9 m of arc bends 36 deg, within the two cones
+    c = p0 + np.array([0.0, 0.0, -R])
+    w = np.sqrt(0.5)
+    ctrl = [p0, p0 + np.array([R, 0, 0]), c + np.array([R, 0, 0])]
+    curve = NurbsCurve(ctrl, weights=[1, w, 1], degree=2)
+    r = follow(robot, curve, q_seed=q0, config=IkConfig(free_joints=["arm*"]))
+    got = robot.arm_points_W(r.q_vector)
+    np.testing.assert_allclose(np.linalg.norm(got - c, axis=1), R, atol=2e-3)
+    assert r.curve_fit_rms_m < 3e-3
+
+
+def test_bad_inputs_name_the_field(robot):
+    with pytest.raises(InputError, match="target_p_W"):
+        solve(robot, [1.0, 2.0])
+    with pytest.raises(InputError, match="free_joints"):
+        solve(robot, [2.0, 0, 1.5], config=IkConfig(free_joints=["elbow"]))
+    with pytest.raises(InputError, match="solver"):
+        solve(robot, [2.0, 0, 1.5], config=IkConfig(solver="cplex"))
+    with pytest.raises(InputError, match="approach"):
+        solve(robot, [2.0, 0, 1.5], approach=[0, 0, 0])
+    with pytest.raises(InputError, match="q_seed"):
+        solve(robot, [2.0, 0, 1.5], q_seed=np.zeros(3))
+
+
+def test_cli_single_target_and_csv(tmp_path, capsys, robot):
+    from flexdrake.cli import main
+
+    rng = np.random.default_rng(9)
+    cases = random_reachable(robot, rng, 3)
+    p = cases[0][1]
+    assert main(["ik", "--target", *map(str, p), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "solved" and out["tcp_error_m"] < 1e-4
+    csv = tmp_path / "targets.csv"
+    rows = [c[1] for c in cases] + [np.array([20.0, 0.0, 2.0])]
+    csv.write_text("x,y,z\n" + "".join(f"{a},{b},{c}\n" for a, b, c in rows))
+    assert main(["ik", "--targets", str(csv), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [o["status"] for o in out] == ["solved"] * 3 + ["unreachable"]
+    for o, row in zip(out, rows, strict=True):
+        np.testing.assert_allclose(o["target_p_W"], row)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y,z\n1,2,oops\n")
+    assert main(["ik", "--targets", str(bad), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.csv:2" in err and "Traceback" not in err
