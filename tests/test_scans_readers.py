@@ -211,6 +211,29 @@ def test_truncated_files_fail_loudly(shared_scans, tmp_path, name):
             scans.read(cut)
 
 
+def test_text_columns(tmp_path):
+    rng = np.random.default_rng(1)
+    xyz = rng.uniform(-2, 2, (50, 3))
+    inten = rng.integers(-2048, 2047, 50)
+    rgb = rng.integers(0, 256, (50, 3))
+    rows = [
+        f"{x} {y} {z} {i} {r} {g} {b}"
+        for (x, y, z), i, (r, g, b) in zip(xyz, inten, rgb, strict=True)
+    ]
+    (tmp_path / "a.pts").write_text("50\n" + "\n".join(rows) + "\n")
+    cloud = scans.read(tmp_path / "a.pts")
+    np.testing.assert_allclose(cloud.points, xyz)
+    np.testing.assert_allclose(cloud.intensity, inten)
+    np.testing.assert_allclose(cloud.colors, rgb / 255.0)
+    # comma-separated with a header naming the columns, in another order
+    lines = ["# x, y, z, nx, ny, nz"] + [",".join(map(str, [*p, 0, 0, 1])) for p in xyz]
+    (tmp_path / "b.txt").write_text("\n".join(lines) + "\n")
+    cloud = scans.read(tmp_path / "b.txt", unit="in")
+    np.testing.assert_allclose(cloud.points, xyz * 0.0254)
+    np.testing.assert_allclose(cloud.normals, np.tile([0.0, 0.0, 1.0], (50, 1)))
+    assert cloud.colors is None and cloud.intensity is None
+
+
 def test_transformed_and_select_match_drake():
     from pydrake.math import RigidTransform, RollPitchYaw
 

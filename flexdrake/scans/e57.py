@@ -116,8 +116,10 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
         grid_index=grid_index,
         scanner_position_W=np.zeros(3),
         source=where,
-    ).select(keep)
-    return cloud.transformed(X_WS)
+    )
+    if not keep.all():
+        cloud = cloud.select(keep)
+    return cloud if np.array_equal(X_WS, np.eye(4)) else cloud.transformed(X_WS)
 
 
 def write_e57(path: str | Path, clouds: list[PointCloud]) -> None:

@@ -205,10 +205,13 @@ def _read_text(path: Path) -> list[PointCloud]:
             skip = 1
         except ValueError:
             raise ScanError(f"{path}: first line {first.strip()!r} is not a point count") from None
+    delimiter = "," if "," in _first_data_line(path, skip) else None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # numpy warns on empty input; we raise below
-            data = np.loadtxt(path, comments="#", skiprows=skip, ndmin=2, dtype=np.float64)
+            data = np.loadtxt(
+                path, comments="#", skiprows=skip, ndmin=2, dtype=np.float64, delimiter=delimiter
+            )
     except ValueError as exc:
         raise ScanError(f"{path}: malformed or truncated text point file ({exc})") from exc
     if data.size == 0:
@@ -234,6 +237,14 @@ def _read_text(path: Path) -> list[PointCloud]:
             points=pts, normals=normals, colors=colors, intensity=intensity, source=path.name
         )
     ]
+
+
+def _first_data_line(path: Path, skip: int) -> str:
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for i, line in enumerate(f):
+            if i >= skip and line.strip() and not line.lstrip().startswith("#"):
+                return line
+    return ""
 
 
 def _guess_columns(data: np.ndarray) -> list[str]:
