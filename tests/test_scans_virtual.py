@@ -230,6 +230,8 @@ def test_write_scene_keeps_names(field, tmp_path):
 def test_config_errors():
     with pytest.raises(SpecError, match="h_step_deg = -1"):
         V.scan(S.test_field_scene(), S.DEFAULT_STATIONS, V.VirtualScanConfig(h_step_deg=-1))
+    with pytest.raises(InputError, match=r"stations\[1\] = \[2.55, 0.0, 1.0\]: inside a solid"):
+        V.scan(S.test_field_scene(), [[0, 0, 1.5], [2.55, 0.0, 1.0]], FAST)
     with pytest.raises(InputError, match=r"stations: expected \(k, 3\)"):
         V.scan(S.test_field_scene(), [[0, 0]], FAST)
 

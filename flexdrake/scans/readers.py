@@ -343,9 +343,12 @@ def read_scans(path: str | os.PathLike, unit: str = "m") -> list[PointCloud]:
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in READERS:
+        hint = (
+            "; it is a mesh format: use flexdrake.scans.read_mesh" if ext in MESH_EXTENSIONS else ""
+        )
         raise ScanError(
             f"{path}: unknown scan format {ext or '(no extension)'!r} "
-            f"(expected one of {', '.join(sorted(READERS))})"
+            f"(expected one of {', '.join(sorted(READERS))}){hint}"
         )
     path = _check_file(path)
     clouds = READERS[ext](path)

@@ -118,6 +118,16 @@ class _Caster:
             )
             self.part_of_geometry[int(gid)] = i
 
+    def check_stations(self, stations: np.ndarray) -> None:
+        """Raise InputError if a station lies inside a solid part."""
+        occupied = self.rcs.compute_occupancy(
+            self.o3d.core.Tensor(stations.astype(np.float32)), nsamples=3
+        ).numpy()
+        for k in np.flatnonzero(occupied > 0.5):
+            raise InputError(
+                f"stations[{k}] = {stations[k].tolist()}: inside a solid part of the scene"
+            )
+
     def cast(self, origin: np.ndarray, dirs: np.ndarray):
         """(t (n,), normal (n, 3), part (n,) int, -1 where missed) of rays from origin."""
         rays = np.empty((len(dirs), 6), np.float32)
@@ -164,16 +174,27 @@ def scan_labelled(
     config.validate()
     st = _stations(stations)
     caster = _Caster(scene)
-    if config.target_points > 0:
+    caster.check_stations(st)
+    target = config.target_points
+    if target > 0:
         config = _steps_for_target(caster, st, config, seed)
-    clouds, labels = [], []
-    for k, origin in enumerate(st):
-        rng = np.random.default_rng([seed, k])
-        cloud, part = _scan_station(caster, scene, origin, config, rng, k)
-        clouds.append(cloud)
-        labels.append(part)
-    if config.target_points > 0:
-        clouds, labels = _trim(clouds, labels, config.target_points, seed)
+    for _attempt in range(4):
+        clouds, labels = [], []
+        for k, origin in enumerate(st):
+            rng = np.random.default_rng([seed, k])
+            cloud, part = _scan_station(caster, scene, origin, config, rng, k)
+            clouds.append(cloud)
+            labels.append(part)
+        total = sum(len(c) for c in clouds)
+        if target <= 0 or total >= target:
+            break
+        # too few: refine both steps by the shortfall (points ~ 1 / step^2) and rescan
+        shrink = 0.98 * np.sqrt(total / target) if total else 0.5
+        config = dataclasses.replace(
+            config, h_step_deg=config.h_step_deg * shrink, v_step_deg=config.v_step_deg * shrink
+        )
+    if target > 0:
+        clouds, labels = _trim(clouds, labels, target, seed)
     return clouds, labels
 
 
