@@ -248,3 +248,21 @@ def test_committed_small_scan_matches_generator():
         np.testing.assert_allclose(s.points, f.points, atol=2e-5)  # E57 single precision
         np.testing.assert_array_equal(s.grid_index, f.grid_index)
         np.testing.assert_allclose(s.scanner_position_W, f.scanner_position_W)
+
+
+def test_scanned_marker_and_rubble_sizes(field):
+    """Measured from the scan itself: the marker square spans 0.8 m, rubble fits 0.278 m."""
+    cfg = dataclasses.replace(FAST, h_step_deg=0.25, v_step_deg=0.25, v_max_deg=0.0)
+    clouds, labels = V.scan_labelled(field, S.DEFAULT_STATIONS, cfg, seed=0)
+    names = list(field)
+    pts = np.concatenate(clouds_pts(clouds, labels, names.index("marker")))
+    span = np.ptp(pts[:, :2], axis=0)
+    assert np.all(span <= 0.8 + 6 * cfg.range_noise_m) and np.all(span > 0.75), span
+    rub = np.concatenate(clouds_pts(clouds, labels, names.index("rubble")))
+    r = np.linalg.norm(rub[:, :2] - np.array(S.RUBBLE_CENTRE_W), axis=1)
+    assert len(rub) > 50 and r.max() <= 0.139 + 0.01 and r.max() > 0.12
+    assert rub[:, 2].max() <= S.RUBBLE_HEIGHT_M + 0.01
+
+
+def clouds_pts(clouds, labels, part):
+    return [c.points[lab == part] for c, lab in zip(clouds, labels, strict=True)]
