@@ -301,7 +301,8 @@ class NurbsCurve:
         return np.linalg.norm(self.derivative(u, 1), axis=1)
 
     def _arc_table(self):
-        """(u_grid, s_grid): cumulative arc length at a fine grid inside every knot span."""
+        """(u_grid, s_grid, speed_grid): cumulative arc length, and the speed |dC/du|, at a
+        fine grid inside every knot span."""
         if self._table is None:
             breaks = self._breaks
             sub = 16 * max(1, self._p)
@@ -311,14 +312,28 @@ class NurbsCurve:
             ug = np.concatenate([*grid, breaks[-1:]])
             a, b = ug[:-1], ug[1:]
             x = a[:, None] + (b - a)[:, None] * _GL_X[None, :]
-            sp = self._speed(x.reshape(-1)).reshape(x.shape)
-            seg = (sp * _GL_W[None, :]).sum(axis=1) * (b - a)
-            self._table = (ug, np.concatenate([[0.0], np.cumsum(seg)]))
+            # Speeds at each cell's two ends; the right end as a left limit (the speed may
+            # jump at a knot of a C0 curve).
+            b_left = b - 1e-13 * (b - a)
+            sp = self._speed(np.concatenate([x.reshape(-1), a, b_left]))
+            seg = (sp[: x.size].reshape(x.shape) * _GL_W[None, :]).sum(axis=1) * (b - a)
+            ends = sp[x.size :].reshape(2, -1)
+            self._table = (ug, np.concatenate([[0.0], np.cumsum(seg)]), ends)
         return self._table
 
     def length(self) -> float:
         """Total arc length, metres."""
         return float(self._arc_table()[1][-1])
+
+    def _length_and_speed(self, u: np.ndarray):
+        """Arc length to u and the speed at u, from one evaluation."""
+        ug, sg, _ = self._arc_table()
+        k = np.clip(np.searchsorted(ug, u, side="right") - 1, 0, len(ug) - 2)
+        a = ug[k]
+        x = a[:, None] + (u - a)[:, None] * _GL_X[None, :]
+        sp = self._speed(np.concatenate([x.reshape(-1), u]))
+        s = sg[k] + (sp[: x.size].reshape(x.shape) * _GL_W[None, :]).sum(axis=1) * (u - a)
+        return s, sp[x.size :]
 
     def length_at(self, u) -> np.ndarray:
         """Arc length from the start of the domain to each parameter.
@@ -331,16 +346,11 @@ class NurbsCurve:
         -------
         s : (m,) float, metres
         """
-        u = self._params(u)
-        ug, sg = self._arc_table()
-        k = np.clip(np.searchsorted(ug, u, side="right") - 1, 0, len(ug) - 2)
-        a = ug[k]
-        x = a[:, None] + (u - a)[:, None] * _GL_X[None, :]
-        sp = self._speed(x.reshape(-1)).reshape(x.shape)
-        return sg[k] + (sp * _GL_W[None, :]).sum(axis=1) * (u - a)
+        return self._length_and_speed(self._params(u))[0]
 
-    def u_at_length(self, s, newton_steps: int = 4) -> np.ndarray:
-        """Parameters at given arc lengths from the start (the inverse of :meth:`length_at`).
+    def u_at_length(self, s, newton_steps: int = 2) -> np.ndarray:
+        """Parameters at given arc lengths from the start (the inverse of :meth:`length_at`):
+        cubic Hermite interpolation of u(s) in the arc table (du/ds = 1 / speed), then Newton.
 
         Parameters
         ----------
@@ -353,19 +363,29 @@ class NurbsCurve:
         s = np.asarray(s, dtype=float)
         if s.ndim != 1 or not np.all(np.isfinite(s)):
             raise InputError(f"s: expected a finite (m,) array of arc lengths, got shape {s.shape}")
-        ug, sg = self._arc_table()
+        ug, sg, spg = self._arc_table()
         s = np.clip(s, 0.0, sg[-1])
         k = np.clip(np.searchsorted(sg, s, side="right") - 1, 0, len(ug) - 2)
         lo, hi = ug[k], ug[k + 1]
-        ds = sg[k + 1] - sg[k]
+        h = sg[k + 1] - sg[k]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(ds > 0.0, (s - sg[k]) / ds, 0.0)
-        u = lo + t * (hi - lo)
+            t = np.where(h > 0.0, (s - sg[k]) / h, 0.0)
+            sp0, sp1 = spg[0, k], spg[1, k]
+            ok = (sp0 > 0.0) & (sp1 > 0.0)
+            m0 = np.where(ok, h / sp0, hi - lo)
+            m1 = np.where(ok, h / sp1, hi - lo)
+        t2, t3 = t * t, t * t * t
+        u = (
+            (2 * t3 - 3 * t2 + 1) * lo
+            + (t3 - 2 * t2 + t) * m0
+            + (-2 * t3 + 3 * t2) * hi
+            + (t3 - t2) * m1
+        )
+        u = np.clip(u, lo, hi)
         for _ in range(newton_steps):
-            f = self.length_at(u) - s
-            sp = self._speed(u)
+            f, sp = self._length_and_speed(u)
             with np.errstate(divide="ignore", invalid="ignore"):
-                step = np.where(sp > 0.0, f / sp, 0.0)
+                step = np.where(sp > 0.0, (f - s) / sp, 0.0)
             u = np.clip(u - step, lo, hi)  # s is monotone, the root stays in its table cell
         return u
 

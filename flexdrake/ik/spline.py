@@ -148,7 +148,7 @@ def _score(chain, q, target, approach, approach_tol):
     return err, aerr
 
 
-def fit_curve(chain: ArmChain, q, n_controllers: int, degree: int, iterations: int = 3):
+def fit_curve(chain: ArmChain, q, n_controllers: int, degree: int, iterations: int = 2):
     """Fit a NurbsCurve with ``n_controllers`` control points to the arm's joint origins, so
     that the curve point at each joint's arc length lies nearest that joint.
 
@@ -166,7 +166,8 @@ def fit_curve(chain: ArmChain, q, n_controllers: int, degree: int, iterations: i
         # Re-parametrise the origins by the fitted curve's own arc length.
         u = np.clip(curve.u_at_length(s), 0.0, 1.0)
         curve = NurbsCurve.fit(P, n_controllers, degree=degree, params=u)
-    rms = curve_rms(chain, q, curve)
+    C = curve.point_at_length(s)
+    rms = float(np.sqrt(np.mean(np.sum((P - C) ** 2, axis=1))))
     return curve, rms
 
 
