@@ -226,3 +226,28 @@ def test_cli_single_target_and_csv(tmp_path, capsys, robot):
     assert main(["ik", "--targets", str(bad), "--json"]) == 2
     err = capsys.readouterr().err
     assert "bad.csv:2" in err and "Traceback" not in err
+
+
+def test_move_base_reaches_what_the_fixed_base_cannot(robot, tmp_path, capsys):
+    from flexdrake.cli import main
+
+    target = np.array([6.0, 2.0, 1.5])
+    fixed = solve(robot, target)
+    assert fixed.status == "unreachable" and fixed.remaining_distance_m > 1.0
+    moved = solve(robot, target, config=IkConfig(move_base=True))
+    assert moved.status == "solved" and moved.tcp_error_m < 1e-4
+    assert np.linalg.norm(moved.q_vector[:2]) > 1.0  # the crawler drove
+    assert_within_limits(robot, moved.q_vector)
+    # The CLI: --move-base, and an IkConfig YAML.
+    cfg = tmp_path / "ik.yaml"
+    cfg.write_text("n_controllers: 5\napproach_tol_deg: 2.0\n")
+    argv = ["ik", "--target", "6", "2", "1.5", "--json", "--config", str(cfg)]
+    assert main([*argv, "--move-base"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "solved"
+    assert len(out["curve"]["control_points"]) == 5
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["status"] == "unreachable"
+    cfg.write_text("n_controlers: 5\n")
+    assert main(argv) == 2
+    assert "n_controlers" in capsys.readouterr().err

@@ -31,6 +31,13 @@ from flexdrake.errors import InputError
 @click.option("--solver", type=click.Choice(["snopt", "ipopt"]), default=None)
 @click.option("--controllers", type=int, default=None, help="Curve control points (3..5).")
 @click.option("--spec", "spec_path", type=click.Path(dir_okay=False), default=None)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="IkConfig YAML (free_joints, n_controllers, solver, ...); flags override it.",
+)
 @click.option("--json", "as_json", is_flag=True, help="JSON on stdout.")
 def cli(
     target,
@@ -43,9 +50,11 @@ def cli(
     solver,
     controllers,
     spec_path,
+    config_path,
     as_json,
 ):
     """Pose the arm on a curve so that the tcp reaches TARGET (or every row of --targets)."""
+    from flexdrake.config import load_typed
     from flexdrake.ik import IkConfig
     from flexdrake.ik.batch import base_seed, read_targets_csv, solve_targets
     from flexdrake.robot import build, load_spec
@@ -53,7 +62,9 @@ def cli(
     if (target is None) == (targets_csv is None):
         raise InputError("ik: give exactly one of --target X Y Z or --targets FILE.csv")
     targets = [list(target)] if target is not None else read_targets_csv(targets_csv)
-    cfg = IkConfig(move_base=move_base)
+    cfg = load_typed(IkConfig, filename=config_path) if config_path else IkConfig()
+    if move_base:
+        cfg.move_base = True
     if approach_tol_deg is not None:
         cfg.approach_tol_deg = approach_tol_deg
     if solver is not None:

@@ -1,7 +1,5 @@
 """Configuration and result types of the spline IK."""
 
-from __future__ import annotations
-
 import dataclasses
 from dataclasses import dataclass, field
 

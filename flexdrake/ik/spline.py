@@ -148,7 +148,7 @@ def _score(chain, q, target, approach, approach_tol):
     return err, aerr
 
 
-def fit_curve(chain: ArmChain, q, n_controllers: int, degree: int, iterations: int = 2):
+def fit_curve(chain: ArmChain, q, n_controllers: int, degree: int, iterations: int = 1):
     """Fit a NurbsCurve with ``n_controllers`` control points to the arm's joint origins, so
     that the curve point at each joint's arc length lies nearest that joint.
 
@@ -236,15 +236,17 @@ def solve(
     def good(err, aerr):
         return err <= cfg.tcp_tol_m and aerr <= app_tol + 1e-4
 
-    seeds = [_arc_seed(chain, chain.project(q0), target, cfg)]
+    # Seeds, built when needed: the given posture (warm start), the geometric arc seed, then
+    # random in-limit postures.
+    seeds = [lambda: _arc_seed(chain, chain.project(q0), target, cfg)]
     if q_seed is not None:
-        seeds.insert(0, _unstraighten(chain, chain.project(q0), cfg.seed_bend_rad))
+        seeds.insert(0, lambda: _unstraighten(chain, chain.project(q0), cfg.seed_bend_rad))
     best = None  # (q, err, aerr, solver)
     attempts = 0
     nearest = None
     while attempts < cfg.max_attempts:
         if seeds:
-            seed = seeds.pop(0)
+            seed = seeds.pop(0)()
         else:
             seed = _random_seed(chain, q0, free, rng)
         last = attempts == cfg.max_attempts - 1
@@ -266,7 +268,7 @@ def solve(
                     nearest = (qn2, errn2)
                 if nearest[1] > 10.0 * cfg.tcp_tol_m:
                     break
-            seeds.insert(0, nearest[0])
+            seeds.insert(0, lambda q=nearest[0]: q)
     q, err, aerr, solver = best
     deg = min(cfg.curve_degree, cfg.n_controllers - 1)
     if not good(err, aerr):
