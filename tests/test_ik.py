@@ -73,7 +73,12 @@ def test_random_reachable_targets_are_reached_within_limits(robot):
             assert r.curve.control_points.shape == (4, 3)
             pts = robot.arm_points_W(r.q_vector)
             np.testing.assert_allclose(r.curve.evaluate(np.array([0.0]))[0], pts[0], atol=1e-9)
-            on_curve = r.curve.point_at_length(robot.arm_arc_lengths)
+            s = robot.arm_arc_lengths
+            L = r.curve.length()
+            on_curve = r.curve.point_at_length(np.minimum(s, L))
+            if s[-1] > L:  # the arm reaches past the curve's end: along its end tangent
+                tan = r.curve.derivative(np.array([1.0]))[0]
+                on_curve[-1] += (s[-1] - L) * tan / np.linalg.norm(tan)
             rms = np.sqrt(np.mean(np.sum((pts - on_curve) ** 2, axis=1)))
             assert r.curve_fit_rms_m == pytest.approx(rms, abs=1e-12)
             assert rms < 0.01
@@ -251,3 +256,30 @@ def test_move_base_reaches_what_the_fixed_base_cannot(robot, tmp_path, capsys):
     cfg.write_text("n_controlers: 5\n")
     assert main(argv) == 2
     assert "n_controlers" in capsys.readouterr().err
+
+
+def test_follow_with_a_tcp_target_and_a_short_curve(robot):
+    """Mode (b) with the tcp target as a hard constraint; a curve shorter than the arm leaves
+    the arm's rest straight along the curve's end tangent."""
+    rng = np.random.default_rng(31)
+    chain = arm_chain(robot)
+    (q_true, p), *_ = random_reachable(robot, rng, 1)
+    curve, _ = fit_curve(chain, q_true, n_controllers=4, degree=3)
+    r = follow(robot, curve, q_seed=robot.q_default(), target_p_W=p)
+    assert r.status == "solved" and r.tcp_error_m < 1e-4
+    assert r.curve_fit_rms_m < 0.02
+    q0 = robot.q_default()
+    p0 = robot.arm_points_W(q0)[0]
+    offsets = np.array([[0, 0, 0], [0.3, 0, 0], [0.6, 0, -0.05], [0.9, 0, -0.15]])
+    short = NurbsCurve(p0 + offsets)
+    r2 = follow(robot, short, q_seed=q0, config=IkConfig(free_joints=["arm*"]))
+    got = robot.arm_points_W(r2.q_vector)
+    end = short.evaluate(np.array([1.0]))[0]
+    tan = short.derivative(np.array([1.0]))[0]
+    tan /= np.linalg.norm(tan)
+    beyond = robot.arm_arc_lengths > short.length() + 0.3
+    # Joints well past the end lie on the end tangent's line.
+    off = got[beyond] - end
+    perp = off - np.outer(off @ tan, tan)
+    assert np.all(np.linalg.norm(perp, axis=1) < 0.02)
+    assert r2.curve_fit_rms_m < 0.02

@@ -166,7 +166,7 @@ def fit_curve(chain: ArmChain, q, n_controllers: int, degree: int, iterations: i
         # Re-parametrise the origins by the fitted curve's own arc length.
         u = np.clip(curve.u_at_length(s), 0.0, 1.0)
         curve = NurbsCurve.fit(P, n_controllers, degree=degree, params=u)
-    C = curve.point_at_length(s)
+    C = points_at_arc(curve, s)
     rms = float(np.sqrt(np.mean(np.sum((P - C) ** 2, axis=1))))
     return curve, rms
 
@@ -174,8 +174,27 @@ def fit_curve(chain: ArmChain, q, n_controllers: int, degree: int, iterations: i
 def curve_rms(chain: ArmChain, q, curve: NurbsCurve) -> float:
     """RMS distance, metres, of the joint origins to the curve points at their arc lengths."""
     P = chain.origins_W(q)
-    C = curve.point_at_length(chain.arc)
+    C = points_at_arc(curve, chain.arc)
     return float(np.sqrt(np.mean(np.sum((P - C) ** 2, axis=1))))
+
+
+def points_at_arc(curve: NurbsCurve, s) -> np.ndarray:
+    """Curve points at arc lengths ``s`` (m,) from its start; beyond the curve's end, along
+    its end tangent (a curve shorter than the arm leaves the rest of the arm straight).
+
+    Returns
+    -------
+    points : (m, 3) float, metres
+    """
+    s = np.asarray(s, dtype=float)
+    L = curve.length()
+    pts = curve.point_at_length(np.minimum(s, L))
+    over = s > L
+    if over.any():
+        t = curve.derivative(np.array([curve.domain[1]]))[0]
+        t = t / max(np.linalg.norm(t), 1e-12)
+        pts[over] += (s[over] - L)[:, None] * t[None, :]
+    return pts
 
 
 # -- the two modes --------------------------------------------------------------------------
@@ -379,7 +398,7 @@ def follow(
     q0 = _q_start(robot, chain, q_seed)
     free = chain.free_mask(cfg.free_joints, cfg.move_base)
     seed = chain.seed_from_curve(curve, chain.project(q0))
-    targets = curve.point_at_length(chain.arc)
+    targets = points_at_arc(curve, chain.arc)
     prob = Problem(
         q_init=seed,
         free=free,
