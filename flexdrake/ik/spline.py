@@ -272,10 +272,11 @@ def solve(
         solver = cfg.fallback_solver if (last and cfg.fallback_solver) else cfg.solver
         attempts += 1
         q, err, aerr = run(seed, solver)
-        if best is None or err < best[1]:
-            best = (q, err, aerr, solver)
         if good(err, aerr):
+            best = (q, err, aerr, solver)
             break
+        if best is None or err + aerr < best[1] + best[2]:
+            best = (q, err, aerr, solver)
         if nearest is None:
             # Is the target reachable at all? Minimise the distance instead (always feasible).
             qn, errn, _ = run(seed, cfg.solver, tcp_as_cost=True, smooth=False)
