@@ -68,7 +68,7 @@ def row(name, ok, times, err, rms=None):
     t = np.asarray(times) * 1e3
     e = np.asarray(err) * 1e3
     cells = [
-        f"{name:34s}",
+        f"{name:40s}",
         f"{100 * ok.mean():6.1f}%",
         f"{np.median(t):7.1f}",
         f"{np.percentile(t, 95):7.1f}",
@@ -142,18 +142,19 @@ def main():
     print(
         " | ".join(
             [
-                f"{'method':34s}",
+                f"{'method':40s}",
                 "success",
                 "med ms ",
                 "p95 ms ",
-                "tcp med mm",
-                "tcp p95 mm",
-                "rms med mm"[:8],
-                "rms p95 mm"[:8],
+                "tcp med  ",
+                "tcp p95  ",
+                "fit med ",
+                "fit p95 ",
             ]
         )
     )
-    print("-" * 112)
+    print("-" * 118)
+    print("(times in ms; tcp error and curve-fit RMS in mm)")
     row(
         "flexdrake.ik.solve, cold",
         ok_of(cold, P),
