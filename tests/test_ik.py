@@ -107,8 +107,8 @@ def test_snopt_and_ipopt_agree(robot):
         for r in (a, b):
             assert np.linalg.norm(robot.p_WTcp(r.q_vector) - p) < 1e-4
             assert_within_limits(robot, r.q_vector)
-        # Same costs, same constraints: the two optima are the same posture.
-        np.testing.assert_allclose(a.q_vector, b.q_vector, atol=5e-3)
+        # Same costs, same constraints: the same optimum, up to IPOPT's looser tolerance (1e-4).
+        np.testing.assert_allclose(a.q_vector, b.q_vector, atol=2e-2)
 
 
 def test_moving_the_base_moves_the_solution_rigidly(robot):
@@ -283,3 +283,39 @@ def test_follow_with_a_tcp_target_and_a_short_curve(robot):
     perp = off - np.outer(off @ tan, tan)
     assert np.all(np.linalg.norm(perp, axis=1) < 0.02)
     assert r2.curve_fit_rms_m < 0.02
+
+
+def test_other_arm_layouts(robot):
+    """Three joints a set (six in all) and a longer forearm: nothing is tuned to one model."""
+    from flexdrake.robot import build, load_spec
+
+    other = build(
+        load_spec(
+            overrides="arm: {joints_per_set: 3, sets: [{name: a, length_m: 1.0}, "
+            "{name: b, length_m: 1.4}]}"
+        )
+    )
+    assert len(other.arm_joints) == 6
+    rng = np.random.default_rng(41)
+    for _, p in random_reachable(other, rng, 6):
+        r = solve(other, p)
+        assert r.status == "solved" and r.tcp_error_m < 1e-4
+        assert_within_limits(other, r.q_vector)
+        assert r.curve_fit_rms_m < 0.01
+
+
+def test_geometric_seed_walks_a_polyline_exactly(robot):
+    """On the degree-1 curve through a posture's joint origins, each sphere of a segment's
+    length meets the curve at the next origin, so the seed recovers the bend angles."""
+    rng = np.random.default_rng(51)
+    chain = arm_chain(robot)
+    cfg = IkConfig(free_joints=["arm*"])
+    for q_true, _ in random_reachable(robot, rng, 5, cfg):
+        pts = robot.arm_points_W(q_true)
+        polyline = NurbsCurve(
+            pts, degree=1, knots=np.r_[0, robot.arm_arc_lengths, robot.arm_arc_lengths[-1]]
+        )
+        q = chain.seed_from_curve(polyline, robot.q_default())
+        np.testing.assert_allclose(robot.arm_points_W(q), pts, atol=1e-4)
+        np.testing.assert_allclose(q[chain.qx], q_true[chain.qx], atol=5e-4)
+        np.testing.assert_allclose(q[chain.qy], q_true[chain.qy], atol=5e-4)

@@ -211,9 +211,12 @@ class ArmChain:
                 k = k0 + int(beyond[0])
                 # Linear interpolation between grid points for the crossing.
                 if k > k0:
-                    d0, d1 = np.linalg.norm(pts[k - 1] - p), np.linalg.norm(pts[k] - p)
-                    t = (self.seg[i] - d0) / max(d1 - d0, 1e-12)
-                    target = pts[k - 1] + t * (pts[k] - pts[k - 1])
+                    # Refine inside the grid cell, then interpolate linearly.
+                    fine = curve.point_at_length(np.linspace(s_grid[k - 1], s_grid[k], 33))
+                    df = np.linalg.norm(fine - p, axis=1)
+                    m = int(np.clip(np.searchsorted(df, self.seg[i]), 1, 32))
+                    t = (self.seg[i] - df[m - 1]) / max(df[m] - df[m - 1], 1e-12)
+                    target = fine[m - 1] + np.clip(t, 0.0, 1.0) * (fine[m] - fine[m - 1])
                 else:
                     target = pts[k]
                 k0 = k
