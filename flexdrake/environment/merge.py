@@ -1,0 +1,250 @@
+"""The merge stage: adjacent faces whose normals differ by less than ``theta_n_max`` are grown
+into planar regions, and each region is re-triangulated from its boundary only, so that flat
+walls and floors take few faces.
+
+Regions come from connected components of the face-adjacency graph with the edges between
+faces of near-equal normals (scipy.sparse.csgraph). Drift along gently curved surfaces is
+guarded against by a second pass that drops faces farther than ``theta_n_max`` from their
+region's mean normal. A region is re-triangulated (ear clipping of its boundary loops, holes
+included, in its mean plane) only when the result covers the same projected area; otherwise
+it keeps its faces. Boundary vertices are kept, so the mesh stays conforming with its
+neighbours (no cracks or T-junctions).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexdrake.environment.triangulate import _edge_keys
+
+#: Regions with fewer faces than this are left alone.
+MIN_REGION_FACES = 8
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit face normals (f, 3) and face areas (f,) in square metres."""
+    c = np.cross(
+        vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
+    )
+    norm = np.linalg.norm(c, axis=1)
+    return c / np.maximum(norm, 1e-300)[:, None], 0.5 * norm
+
+
+def smooth_face_normals(faces, vertex_normals, geometric) -> np.ndarray:
+    """Face normals (f, 3) as the mean of the vertices' (PCA) normals, signed like the
+    ``geometric`` face normals; the PCA over Ks neighbours averages out the scanner noise that
+    makes the normals of small triangles scatter by several degrees."""
+    n = vertex_normals[faces].sum(axis=1)
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    flip = np.einsum("ij,ij->i", n, geometric) < 0
+    n[flip] *= -1.0
+    return n
+
+
+def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None) -> np.ndarray:
+    """(f,) int labels of planar regions (faces joined across shared edges when their normals
+    differ by less than ``theta_n_max_rad``, and each within it of the region's mean normal).
+
+    ``fn`` (f, 3): smoothed face normals; faces are joined when either their geometric or
+    their smoothed normals agree (geometric ones are exact on clean data up to sharp edges,
+    smoothed ones are robust to noise)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = len(faces)
+    geo, area = face_normals(vertices, faces)
+    fn = geo if fn is None else fn
+    keys, face_of = _edge_keys(faces)
+    order = np.argsort(keys, kind="stable")
+    ks, fs = keys[order], face_of[order]
+    same = np.flatnonzero(ks[1:] == ks[:-1])
+    # Edges with exactly two faces: pairs (fs[i], fs[i+1]) not part of a longer run.
+    lone = np.ones(len(same), dtype=bool)
+    if len(same) > 1:
+        run = np.diff(same) == 1
+        lone[1:] &= ~run
+        lone[:-1] &= ~run
+    same = same[lone]
+    a, b = fs[same], fs[same + 1]
+    cos_n = np.cos(theta_n_max_rad)
+    close = np.einsum("ij,ij->i", fn[a], fn[b]) >= cos_n
+    close |= np.einsum("ij,ij->i", geo[a], geo[b]) >= cos_n
+    a, b = a[close], b[close]
+
+    def components(a, b):
+        g = coo_matrix((np.ones(len(a)), (a, b)), shape=(f, f))
+        return connected_components(g, directed=False)[1]
+
+    labels = components(a, b)
+    for _ in range(2):
+        mean = np.zeros((labels.max() + 1, 3))
+        np.add.at(mean, labels, fn * area[:, None])
+        mean /= np.maximum(np.linalg.norm(mean, axis=1), 1e-300)[:, None]
+        inside = np.einsum("ij,ij->i", fn, mean[labels]) >= cos_n
+        inside |= np.einsum("ij,ij->i", geo, mean[labels]) >= cos_n
+        keep = inside[a] & inside[b]
+        if keep.all():
+            break
+        a, b = a[keep], b[keep]
+        labels = components(a, b)
+    return labels
+
+
+def _loops(directed: np.ndarray) -> list[np.ndarray] | None:
+    """Closed loops (vertex index arrays) from directed boundary edges (e, 2), or None when
+    they do not split into closed loops. A vertex where the region touches itself (a pinch)
+    starts more than one edge; the loops then share that vertex."""
+    out: dict[int, list[int]] = {}
+    for a, b in directed.tolist():
+        out.setdefault(a, []).append(b)
+    loops = []
+    for v0 in list(out):
+        while out.get(v0):
+            loop, v = [v0], out[v0].pop()
+            while v != v0:
+                nxt = out.get(v)
+                if not nxt:
+                    return None
+                loop.append(v)
+                v = nxt.pop()
+            loops.append(np.asarray(loop, dtype=np.int64))
+    return loops
+
+
+def _boundary_half_edges(faces: np.ndarray) -> np.ndarray:
+    """Directed edges (e, 2) of the faces left unmatched by an opposite half-edge. At every
+    vertex they are balanced (as many in as out), so they always split into closed loops."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    fwd = e[:, 0] < e[:, 1]
+    lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
+    uniq, first, inverse = np.unique((lo << 32) | hi, return_index=True, return_inverse=True)
+    net = np.bincount(inverse, weights=np.where(fwd, 1.0, -1.0), minlength=len(uniq))
+    net = np.rint(net).astype(np.int64)
+    reps = np.abs(net)
+    a, b = lo[first], hi[first]
+    src = np.repeat(np.where(net > 0, a, b), reps)
+    dst = np.repeat(np.where(net > 0, b, a), reps)
+    return np.stack([src, dst], axis=1)
+
+
+def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """(p,) bool: which 2D points (p, 2) lie inside a closed polygon (m, 2) (crossing number)."""
+    x, y = points[:, :1], points[:, 1:]
+    xa, ya = polygon[None, :, 0], polygon[None, :, 1]
+    xb, yb = np.roll(xa, -1, axis=1), np.roll(ya, -1, axis=1)
+    cross = (ya > y) != (yb > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = xa + (y - ya) * (xb - xa) / (yb - ya)
+    return np.count_nonzero(cross & (xs > x), axis=1) % 2 == 1
+
+
+def _retriangulate(vertices, faces_r, normal) -> np.ndarray | None:
+    """New faces for one planar region from its boundary loops, or None to keep the old ones."""
+    import mapbox_earcut
+
+    boundary = _boundary_half_edges(faces_r)
+    n_region_vertices = len(np.unique(faces_r))
+    if len(np.unique(boundary)) >= n_region_vertices:
+        return None  # no interior vertex: nothing to gain.
+    loops = _loops(boundary)
+    if not loops:
+        return None
+    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+
+    def area2(loop):
+        x, y = vertices[loop] @ u, vertices[loop] @ v
+        return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+    def plane_xy(loop):
+        return np.c_[vertices[loop] @ u, vertices[loop] @ v]
+
+    areas = np.array([area2(lp) for lp in loops])
+    outers = [i for i in np.argsort(areas) if areas[i] > 0]  # smallest first
+    if not outers:
+        return None
+    holes: dict[int, list[int]] = {i: [] for i in outers}
+    for i in np.flatnonzero(areas <= 0):
+        # Holes may touch their outer loop at pinch vertices: a majority of the vertices decides.
+        probe = plane_xy(loops[i][:64])
+        owner = next(
+            (o for o in outers if _inside(probe, plane_xy(loops[o])).mean() > 0.5), outers[-1]
+        )
+        holes[owner].append(int(i))
+    pieces = []
+    for o in outers:
+        order = [o, *holes[o]]
+        ring = np.concatenate([loops[i] for i in order])
+        ends = np.cumsum([len(loops[i]) for i in order]).astype(np.uint32)
+        tri = mapbox_earcut.triangulate_float64(plane_xy(ring), ends).reshape(-1, 3)
+        pieces.append(ring[tri])
+    tri_count = sum(len(p) for p in pieces)
+    if tri_count == 0 or tri_count >= len(faces_r):
+        return None
+    new = np.concatenate(pieces)
+
+    # The new faces must cover the old projected area (no folds, no overlaps).
+    def proj_area(fc):
+        a, b, c = (vertices[fc[:, i]] for i in range(3))
+        return np.einsum("ij,j->i", np.cross(b - a, c - a), normal) * 0.5
+
+    old_area = proj_area(faces_r).sum()
+    pa = proj_area(new)
+    flip = pa < 0
+    new[flip] = new[flip][:, [0, 2, 1]]
+    # Ear clipping of loops that touch at pinch vertices may overlap slightly: allow 0.1 %.
+    if abs(np.abs(pa).sum() - old_area) > 1e-3 * max(old_area, 1e-12) + 1e-12:
+        return None
+    return new
+
+
+def merge_planar(
+    vertices, faces, theta_n_max_deg: float, vertex_normals=None
+) -> tuple[np.ndarray, dict]:
+    """Merge near-coplanar adjacent faces and re-triangulate the planar regions.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, metres
+    faces : (f, 3) int
+    theta_n_max_deg : float, degrees
+    vertex_normals : (n, 3) float or None; when given, face normals are their means
+        (:func:`smooth_face_normals`), else the geometric face normals
+
+    Returns
+    -------
+    faces : (g, 3) int64, with g <= f (same vertices; interior vertices become unused)
+    stats : dict with ``regions``, ``regions_merged``, ``faces_before_merge``, ``faces_after_merge``
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    stats = {"faces_before_merge": len(faces), "regions": 0, "regions_merged": 0}
+    if len(faces) < MIN_REGION_FACES:
+        stats["faces_after_merge"] = len(faces)
+        return faces, stats
+    fn, area = face_normals(vertices, faces)
+    if vertex_normals is not None:
+        fn = smooth_face_normals(faces, vertex_normals, fn)
+    labels = planar_regions(vertices, faces, np.radians(theta_n_max_deg), fn)
+    sizes = np.bincount(labels)
+    big = np.flatnonzero(sizes >= MIN_REGION_FACES)
+    stats["regions"] = len(big)
+    order = np.argsort(labels, kind="stable")
+    starts = np.r_[0, np.cumsum(sizes)]
+    keep = np.ones(len(faces), dtype=bool)
+    added = []
+    for r in big:
+        members = order[starts[r] : starts[r + 1]]
+        normal = (fn[members] * area[members, None]).sum(axis=0)
+        norm = np.linalg.norm(normal)
+        if norm == 0:
+            continue
+        new = _retriangulate(vertices, faces[members], normal / norm)
+        if new is None:
+            continue
+        keep[members] = False
+        added.append(new)
+        stats["regions_merged"] += 1
+    out = np.concatenate([faces[keep], *added]) if added else faces
+    stats["faces_after_merge"] = len(out)
+    return out, stats

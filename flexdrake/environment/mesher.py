@@ -1,0 +1,256 @@
+"""Mesh a point cloud into an environment mesh: :func:`mesh_cloud` and its backends.
+
+Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
+
+1. ``clean``: drop non-finite points and exact duplicates;
+2. ``subsample``: average by voxels down to ``target_points``;
+3. ``neighbours``: one search of the Ks nearest neighbours (kd-tree, or the scan grid), reused by
+   the outlier test, the distance-weighted PCA normals (oriented to the scanner) and the mesher;
+4. ``mesh``: the backend (``paper``: local projection triangulation with consensus;
+   ``poisson`` / ``bpa``: Open3D's screened Poisson and ball pivoting, for comparison);
+5. ``merge``: planar regions re-triangulated (``paper`` only; counts before/after reported);
+6. ``simplify``: quadric decimation to the preset's face and vertex budget, when over it;
+7. ``deviation``: distances of (a sample of) the cleaned input points to the output mesh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from flexdrake.environment import prepare
+from flexdrake.environment.config import MeshConfig
+from flexdrake.environment.merge import merge_planar
+from flexdrake.environment.triangulate import triangulate
+from flexdrake.errors import InputError, SpecError
+
+
+@dataclasses.dataclass
+class MeshResult:
+    """The outcome of :func:`mesh_cloud`.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh (metres), empty when status is not ``ok``
+    status : ``ok`` or ``failed``
+    reason : why it failed (empty when ok)
+    stats : dict: ``method``, ``n_points_in``, ``n_points_used``, ``voxel_m``, ``outliers``,
+        ``faces_before_merge``, ``faces``, ``vertices``, ``deviation_mean_m``,
+        ``deviation_p99_m``, ``deviation_max_m``, ``timings_s`` (per stage) and ``total_s``.
+    """
+
+    mesh: object
+    status: str
+    reason: str
+    stats: dict
+
+
+@dataclasses.dataclass
+class Prepared:
+    """What the backends receive: cleaned, subsampled points with normals and neighbours.
+
+    points, normals : (n, 3) float (metres; unit, oriented to the scanner)
+    valid : (n,) bool, not an outlier
+    hood : prepare.Neighbourhood
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    valid: np.ndarray
+    hood: prepare.Neighbourhood
+
+
+def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
+    t = time.perf_counter()
+    faces, tri_stats = triangulate(
+        prep.points, prep.normals, prep.hood.idx, prep.hood.dist, prep.valid, cfg
+    )
+    stats.update({f"triangles_{k}": v for k, v in tri_stats.items()})
+    timings["mesh"] = time.perf_counter() - t
+    t = time.perf_counter()
+    stats["faces_before_merge"] = len(faces)
+    if cfg.merge:
+        faces, merge_stats = merge_planar(prep.points, faces, cfg.theta_n_max_deg, prep.normals)
+        stats["planar_regions"] = merge_stats["regions"]
+        stats["planar_regions_merged"] = merge_stats["regions_merged"]
+    timings["merge"] = time.perf_counter() - t
+    return prep.points, faces
+
+
+def _o3d_cloud(prep: Prepared):
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud()
+    pc.points = o3d.utility.Vector3dVector(prep.points[prep.valid])
+    pc.normals = o3d.utility.Vector3dVector(prep.normals[prep.valid])
+    return pc
+
+
+def _poisson(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict, depth: int = 9):
+    """Open3D screened Poisson (depth 9); vertices of the lowest 2 % density are trimmed."""
+    import open3d as o3d
+
+    t = time.perf_counter()
+    mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        _o3d_cloud(prep), depth=depth
+    )
+    density = np.asarray(density)
+    if len(density):
+        mesh.remove_vertices_by_mask(density < np.quantile(density, 0.02))
+    timings["mesh"] = time.perf_counter() - t
+    stats["faces_before_merge"] = len(mesh.triangles)
+    return np.asarray(mesh.vertices), np.asarray(mesh.triangles, dtype=np.int64)
+
+
+def _bpa(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
+    """Open3D ball pivoting with radii 1, 2 and 4 times the median point spacing."""
+    import open3d as o3d
+
+    t = time.perf_counter()
+    spacing = float(np.median(prep.hood.dist[prep.valid, 0]))
+    radii = o3d.utility.DoubleVector([spacing, 2 * spacing, 4 * spacing])
+    mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(_o3d_cloud(prep), radii)
+    timings["mesh"] = time.perf_counter() - t
+    stats["faces_before_merge"] = len(mesh.triangles)
+    return np.asarray(mesh.vertices), np.asarray(mesh.triangles, dtype=np.int64)
+
+
+#: Mesher name -> backend(prepared, config, stats, timings) -> (vertices, faces).
+MESHERS: dict[str, Callable] = {"paper": _paper, "poisson": _poisson, "bpa": _bpa}
+
+
+def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
+    """Stages 1-3; returns (cleaned input points, Prepared)."""
+    t = time.perf_counter()
+    g = prepare.gather(cloud)
+    stats["n_points_in"] = len(g.points)
+    g, counts = prepare.clean(g)
+    stats.update(counts)
+    cleaned = g.points
+    timings["clean"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    use_grid = cfg.neighbours == "grid" or (
+        cfg.neighbours == "auto"
+        and g.grid_index is not None
+        and cfg.voxel_m == 0.0
+        and len(g.points) <= cfg.target_points
+    )
+    if cfg.neighbours == "grid" and g.grid_index is None:
+        raise SpecError("MeshConfig.neighbours: 'grid' needs a single structured scan (grid_index)")
+    if use_grid:
+        voxel = 0.0
+    else:
+        g, voxel = prepare.voxel_subsample(g, cfg.target_points, cfg.voxel_m)
+        order = prepare.locality_order(g.points)
+        g = prepare._select(g, order)
+    if len(g.points) < 3:
+        raise InputError(f"mesh input {g.source}: fewer than 3 points after subsampling")
+    stats["voxel_m"] = voxel
+    stats["n_points_used"] = len(g.points)
+    timings["subsample"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    keep = max(cfg.fan_candidates, cfg.outlier_k, 6)
+    if use_grid:
+        hood = prepare.neighbours_grid(g.points, g.grid_index, cfg.ks, keep)
+    else:
+        hood = prepare.neighbours_kdtree(g.points, cfg.ks, keep)
+    normals, fallback = prepare.orient_normals(g.points, hood.normals, g.viewpoints)
+    valid = ~prepare.outlier_mask(
+        hood.dist, min(cfg.outlier_k, hood.dist.shape[1]), cfg.outlier_std
+    )
+    stats["neighbours"] = hood.method
+    stats["normals_without_scanner_pose"] = fallback
+    stats["outliers"] = int((~valid).sum())
+    timings["neighbours"] = time.perf_counter() - t
+    return cleaned, Prepared(g.points, normals, valid, hood)
+
+
+def simplify(vertices, faces, max_faces: int, max_vertices: int):
+    """Quadric decimation (fast-simplification) to at most ``max_faces`` faces and about
+    ``max_vertices`` vertices; the input is returned unchanged when within budget."""
+    target = min(max_faces, 2 * max_vertices)
+    if len(faces) <= target and len(np.unique(faces)) <= max_vertices:
+        return vertices, faces
+    import fast_simplification
+
+    v, f = fast_simplification.simplify(
+        np.ascontiguousarray(vertices, dtype=np.float64),
+        np.ascontiguousarray(faces, dtype=np.int64),
+        target_count=min(target, len(faces) - 1),
+    )
+    return v, np.asarray(f, dtype=np.int64)
+
+
+def deviation(mesh, points: np.ndarray, samples: int, seed: int = 0) -> dict:
+    """Distances (metres) from up to ``samples`` of ``points`` (n, 3) to ``mesh`` (Open3D
+    RaycastingScene): mean, 99th percentile and maximum."""
+    import open3d as o3d
+
+    if samples == 0 or len(mesh.faces) == 0:
+        return {}
+    if len(points) > samples:
+        pick = np.random.default_rng(seed).choice(len(points), samples, replace=False)
+        points = points[pick]
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
+        o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
+    )
+    d = scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+    return {
+        "deviation_mean_m": float(d.mean()),
+        "deviation_p99_m": float(np.quantile(d, 0.99)),
+        "deviation_max_m": float(d.max()),
+        "deviation_samples": len(points),
+    }
+
+
+def mesh_cloud(cloud, method: str = "paper", config: MeshConfig | None = None) -> MeshResult:
+    """Mesh a point cloud.
+
+    Parameters
+    ----------
+    cloud : PointCloud, list of PointCloud, or (n, 3) float array, metres
+    method : ``paper`` (default), ``poisson`` or ``bpa``
+    config : MeshConfig (defaults when None)
+
+    Returns
+    -------
+    MeshResult; ``status`` is ``failed`` (with ``reason``) when no face could be made.
+    Invalid configuration or input raises :class:`SpecError` / :class:`InputError`.
+    """
+    import trimesh
+
+    cfg = (config or MeshConfig()).validated()
+    if method not in MESHERS:
+        raise SpecError(f"mesh method: got {method!r}, expected one of {sorted(MESHERS)}")
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+    stats: dict = {"method": method, "ks": cfg.ks, "preset": cfg.preset}
+    cleaned, prep = prepare_cloud(cloud, cfg, stats, timings)
+    vertices, faces = MESHERS[method](prep, cfg, stats, timings)
+    stats.setdefault("faces_before_merge", len(faces))
+    stats["faces_after_merge"] = len(faces)
+
+    t = time.perf_counter()
+    vertices, faces = simplify(vertices, faces, cfg.faces_max, cfg.vertex_budget)
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    mesh.remove_unreferenced_vertices()
+    timings["simplify"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    stats.update(deviation(mesh, cleaned, cfg.deviation_samples))
+    timings["deviation"] = time.perf_counter() - t
+    stats["faces"] = len(mesh.faces)
+    stats["vertices"] = len(mesh.vertices)
+    stats["area_m2"] = float(mesh.area)
+    stats["timings_s"] = timings
+    stats["total_s"] = time.perf_counter() - t0
+    if len(mesh.faces) == 0:
+        return MeshResult(mesh, "failed", f"{method}: no face could be made", stats)
+    return MeshResult(mesh, "ok", "", stats)

@@ -1,0 +1,288 @@
+"""The stages before meshing: gather the input, clean it, subsample it by voxels, search the
+neighbours once and estimate oriented normals from them.
+
+Everything is vectorised numpy/scipy; no Python loop runs over points (only over chunks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from flexdrake.errors import InputError
+
+#: Points per chunk in the neighbour search and normal estimation (bounds memory).
+CHUNK = 100_000
+
+
+@dataclasses.dataclass
+class Gathered:
+    """Points from one or more clouds, with what is known about where they were seen from.
+
+    points : (n, 3) float, metres
+    viewpoints : (n, 3) float, metres; NaN rows where the scanner position is unknown
+    grid_index : (n, 2) int or None (only for a single structured scan)
+    """
+
+    points: np.ndarray
+    viewpoints: np.ndarray
+    grid_index: np.ndarray | None = None
+    source: str = ""
+
+
+def gather(cloud) -> Gathered:
+    """Accept a ``PointCloud``, a list of them, or a (n, 3) array of points in metres."""
+    if isinstance(cloud, np.ndarray):
+        clouds = [cloud]
+    elif isinstance(cloud, list | tuple):
+        clouds = list(cloud)
+    else:
+        clouds = [cloud]
+    if not clouds:
+        raise InputError("mesh input: no point cloud given")
+    pts, vps, grids, sources = [], [], [], []
+    for c in clouds:
+        if isinstance(c, np.ndarray):
+            p, vp, grid, src = c, None, None, "array"
+        else:
+            p = c.points
+            vp = getattr(c, "scanner_position_W", None)
+            grid = getattr(c, "grid_index", None)
+            src = getattr(c, "source", "") or "cloud"
+        p = np.asarray(p, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise InputError(f"mesh input {src}: points must be (n, 3), got shape {p.shape}")
+        pts.append(p)
+        v = np.full_like(p, np.nan) if vp is None else np.broadcast_to(vp, p.shape)
+        vps.append(v)
+        grids.append(grid)
+        sources.append(src)
+    grid = grids[0] if len(clouds) == 1 and grids[0] is not None else None
+    return Gathered(
+        points=np.concatenate(pts),
+        viewpoints=np.concatenate(vps),
+        grid_index=None if grid is None else np.asarray(grid, dtype=np.int64),
+        source="+".join(sources),
+    )
+
+
+def clean(g: Gathered) -> tuple[Gathered, dict]:
+    """Drop non-finite points and exact duplicates. Returns the cleaned input and counts."""
+    n0 = len(g.points)
+    finite = np.isfinite(g.points).all(axis=1)
+    g = _select(g, finite)
+    p = g.points
+    order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
+    ps = p[order]
+    dup = np.zeros(len(p), dtype=bool)
+    if len(p) > 1:
+        dup[order[1:]] = (ps[1:] == ps[:-1]).all(axis=1)
+    g = _select(g, ~dup)
+    if len(g.points) < 3:
+        raise InputError(
+            f"mesh input {g.source}: {len(g.points)} usable points after cleaning (of {n0}); "
+            "need at least 3 finite, distinct points"
+        )
+    return g, {"nonfinite": int((~finite).sum()), "duplicates": int(dup.sum())}
+
+
+def _select(g: Gathered, mask: np.ndarray) -> Gathered:
+    return Gathered(
+        points=g.points[mask],
+        viewpoints=g.viewpoints[mask],
+        grid_index=None if g.grid_index is None else g.grid_index[mask],
+        source=g.source,
+    )
+
+
+def _voxel_keys(points: np.ndarray, size: float) -> np.ndarray:
+    """(n,) int64 keys of the voxels of edge ``size`` holding each point (21 bits per axis)."""
+    q = np.floor((points - points.min(axis=0)) / size).astype(np.int64)
+    if q.max() >= 2**21:
+        raise InputError(
+            f"voxel size {size:.3g} m is too small for a cloud "
+            f"{np.ptp(points, axis=0).max():.3g} m across (more than 2**21 voxels along an axis); "
+            "raise voxel_m or lower target_points"
+        )
+    return (q[:, 0] << 42) | (q[:, 1] << 21) | q[:, 2]
+
+
+def voxel_subsample(g: Gathered, target: int, voxel_m: float = 0.0) -> tuple[Gathered, float]:
+    """Average the points in each voxel so that about ``target`` points remain.
+
+    With ``voxel_m > 0`` that voxel size is used; else, when the cloud has more than ``target``
+    points, the size is found by a few rounds of ``v <- v * sqrt(count / target)`` (counts of
+    surface samples scale as 1 / v**2). Returns the subsampled input and the voxel size used
+    (0.0 when nothing was done). The grid index is dropped (the grid no longer applies).
+    """
+    p = g.points
+    n = len(p)
+    if voxel_m <= 0.0 and n <= target:
+        return g, 0.0
+    if voxel_m > 0.0:
+        size = voxel_m
+        keys = _voxel_keys(p, size)
+    else:
+        extent = np.ptp(p, axis=0)
+        area = 2.0 * (extent[0] * extent[1] + extent[1] * extent[2] + extent[0] * extent[2])
+        size = max(float(np.sqrt(area / target)), 1e-6)
+        for _ in range(8):
+            keys = _voxel_keys(p, size)
+            count = len(np.unique(keys))
+            if 0.9 * target <= count <= target:
+                break
+            size *= float(np.sqrt(count / (0.95 * target))) if count else 0.5
+    uniq, inverse = np.unique(keys, return_inverse=True)
+    counts = np.bincount(inverse, minlength=len(uniq)).astype(np.float64)
+    out = np.empty((len(uniq), 3))
+    vps = np.empty((len(uniq), 3))
+    for axis in range(3):
+        out[:, axis] = np.bincount(inverse, weights=p[:, axis], minlength=len(uniq)) / counts
+        vps[:, axis] = (
+            np.bincount(inverse, weights=g.viewpoints[:, axis], minlength=len(uniq)) / counts
+        )
+    return Gathered(points=out, viewpoints=vps, grid_index=None, source=g.source), size
+
+
+def locality_order(points: np.ndarray) -> np.ndarray:
+    """(n,) permutation putting points that are close in space close in memory (coarse voxel
+    order); it roughly halves the time of the neighbour search on large clouds."""
+    extent = float(np.ptp(points, axis=0).max()) or 1.0
+    cell = max(extent / 256.0, 1e-9)
+    return np.argsort(_voxel_keys(points, cell), kind="stable")
+
+
+@dataclasses.dataclass
+class Neighbourhood:
+    """The neighbour search, done once and shared by outliers, normals and triangles.
+
+    idx : (n, m) int32, the nearest ``m`` neighbours of each point by distance, self excluded
+    dist : (n, m) float, metres
+    normals : (n, 3) float, unit, oriented towards the viewpoint
+    planarity : (n,) float, smallest eigenvalue / trace of the weighted covariance
+    """
+
+    idx: np.ndarray
+    dist: np.ndarray
+    normals: np.ndarray
+    planarity: np.ndarray
+    method: str
+
+
+def _pca_normals(points: np.ndarray, centres: np.ndarray, nb: np.ndarray, d: np.ndarray):
+    """Distance-weighted PCA normals of ``centres`` from neighbour rows ``nb`` (self included).
+
+    Weights are Gaussian in the distance, with sigma the mean neighbour distance of the row."""
+    sigma = np.maximum(d.mean(axis=1, keepdims=True), 1e-12)
+    w = np.exp(-0.5 * (d / sigma) ** 2)
+    w /= w.sum(axis=1, keepdims=True)
+    # Per-coordinate (c, k) arrays: broadcasting over a trailing axis of 3 is slow in numpy.
+    comps = [points[:, a][nb] - centres[:, a : a + 1] for a in range(3)]
+    wc = [w * q for q in comps]
+    mean = [x.sum(axis=1) for x in wc]
+    cov = np.empty((len(nb), 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cab = np.einsum("ck,ck->c", wc[a], comps[b]) - mean[a] * mean[b]
+            cov[:, a, b] = cab
+            cov[:, b, a] = cab
+    evals, evecs = np.linalg.eigh(cov)
+    normals = evecs[:, :, 0]
+    planarity = evals[:, 0] / np.maximum(evals.sum(axis=1), 1e-30)
+    return normals, planarity
+
+
+def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
+    """Search the ``ks`` nearest neighbours of every point once (scipy cKDTree, all cores),
+    estimate the normals from all of them and keep the nearest ``keep`` for the later stages."""
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    k = min(ks, n - 1)
+    keep = min(keep, k)
+    tree = cKDTree(points)
+    idx = np.empty((n, keep), dtype=np.int32)
+    dist = np.empty((n, keep))
+    normals = np.empty((n, 3))
+    planarity = np.empty(n)
+    for s in range(0, n, CHUNK):
+        e = min(s + CHUNK, n)
+        d, i = tree.query(points[s:e], k=k + 1, workers=-1)
+        normals[s:e], planarity[s:e] = _pca_normals(points, points[s:e], i, d)
+        idx[s:e] = i[:, 1 : keep + 1]
+        dist[s:e] = d[:, 1 : keep + 1]
+    return Neighbourhood(idx, dist, normals, planarity, "kdtree")
+
+
+def neighbours_grid(points: np.ndarray, grid_index: np.ndarray, ks: int, keep: int):
+    """Neighbours of a structured scan from its row/column grid: the ``ks`` nearest (in 3D) of
+    the points in a square window of the grid around each point. No tree is built."""
+    n = len(points)
+    rc = grid_index - grid_index.min(axis=0)
+    rows, cols = rc.max(axis=0) + 1
+    image = np.full((rows + 0, cols + 0), -1, dtype=np.int64)
+    image[rc[:, 0], rc[:, 1]] = np.arange(n)
+    w = int(np.ceil(np.sqrt(1.5 * (ks + 1)) / 2.0))
+    dr, dc = np.mgrid[-w : w + 1, -w : w + 1]
+    off = np.c_[dr.ravel(), dc.ravel()]
+    off = off[np.argsort((off**2).sum(axis=1), kind="stable")][1:]
+    k = min(ks, len(off))
+    keep = min(keep, k)
+    idx = np.empty((n, keep), dtype=np.int32)
+    dist = np.empty((n, keep))
+    normals = np.empty((n, 3))
+    planarity = np.empty(n)
+    for s in range(0, n, CHUNK):
+        e = min(s + CHUNK, n)
+        r = rc[s:e, 0:1] + off[None, :, 0]
+        c = rc[s:e, 1:2] + off[None, :, 1]
+        inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+        cand = np.where(inside, image[np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1)], -1)
+        d = np.linalg.norm(points[np.maximum(cand, 0)] - points[s:e, None, :], axis=2)
+        d[cand < 0] = np.inf
+        part = np.argpartition(d, k - 1, axis=1)[:, :k]
+        dk = np.take_along_axis(d, part, axis=1)
+        o = np.argsort(dk, axis=1)
+        part = np.take_along_axis(part, o, axis=1)
+        dk = np.take_along_axis(dk, o, axis=1)
+        ik = np.take_along_axis(cand, part, axis=1)
+        self_col = np.arange(s, e)[:, None]
+        # Rows with fewer than k valid points repeat the point itself (zero weight in PCA).
+        missing = ~np.isfinite(dk)
+        ik = np.where(missing, self_col, ik)
+        dk = np.where(missing, 0.0, dk)
+        i_all = np.concatenate([self_col, ik], axis=1)
+        d_all = np.concatenate([np.zeros((e - s, 1)), dk], axis=1)
+        normals[s:e], planarity[s:e] = _pca_normals(points, points[s:e], i_all, d_all)
+        dk = np.where(missing, np.inf, dk)
+        idx[s:e] = ik[:, :keep]
+        dist[s:e] = dk[:, :keep]
+    return Neighbourhood(idx, dist, normals, planarity, "grid")
+
+
+def orient_normals(points, normals, viewpoints) -> tuple[np.ndarray, int]:
+    """Flip normals to face the viewpoint of each point; points with an unknown viewpoint (NaN)
+    face the centre of the bounding box of all points (right for a room scanned from inside).
+    Returns the normals and the number of points that used the fallback."""
+    vp = viewpoints.copy()
+    unknown = ~np.isfinite(vp).all(axis=1)
+    if unknown.any():
+        vp[unknown] = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    flip = np.einsum("ij,ij->i", normals, vp - points) < 0
+    normals = np.where(flip[:, None], -normals, normals)
+    return normals, int(unknown.sum())
+
+
+def outlier_mask(dist: np.ndarray, k: int, std_ratio: float) -> np.ndarray:
+    """(n,) bool, True for statistical outliers: mean distance to the ``k`` nearest neighbours
+    above the global mean by ``std_ratio`` standard deviations (as PCL/Open3D)."""
+    if std_ratio <= 0:
+        return np.zeros(len(dist), dtype=bool)
+    d = dist[:, :k]
+    d = np.where(np.isfinite(d), d, np.nan)
+    mean = np.nanmean(d, axis=1)
+    mean = np.where(np.isfinite(mean), mean, np.inf)
+    finite = np.isfinite(mean)
+    mu, sd = mean[finite].mean(), mean[finite].std()
+    return mean > mu + std_ratio * sd

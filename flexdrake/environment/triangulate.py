@@ -1,0 +1,269 @@
+"""Local projection triangulation with consensus (the ``paper`` mesher's core).
+
+For each point p (vectorised over chunks of points):
+
+1. candidates: its nearest neighbours within ``mu`` times the local spacing whose normals agree
+   with p's within ``theta_s_max``;
+2. project them to p's tangent plane and sort them by angle around p;
+3. keep the *visible* ones: the 2D Delaunay neighbours of p among the candidates. They are the
+   vertices of the convex hull of the candidates inverted about p (q -> q / |q|^2, polar duality
+   of p's Voronoi cell), found by repeatedly dropping reflex vertices of the angle-sorted ring;
+4. fan triangles (p, n_i, n_i+1) between consecutive visible neighbours, kept when every angle
+   lies in [theta_t_min, theta_t_max] and every edge is shorter than the radius.
+
+A triangle {a, b, c} is proposed by each of its vertices whose fan holds it; it is kept when at
+least ``consensus`` of them agree (a sorted-triple hash and counts). Last, faces are accepted
+greedily so that no edge has more than two faces (more votes first, then better angles).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CHUNK = 50_000
+
+
+def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (n, 3) spanning each tangent plane."""
+    a = np.zeros_like(normals)
+    use_x = np.abs(normals[:, 0]) < 0.9
+    a[use_x, 0] = 1.0
+    a[~use_x, 1] = 1.0
+    u = np.cross(normals, a)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(normals, u)
+    return u, v
+
+
+def _ring_neighbours(alive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For a (c, m) bool mask, the column of the previous and next alive entry of each column
+    (circular per row). Rows with no alive entry give garbage (masked by the caller)."""
+    c, m = alive.shape
+    cols = np.broadcast_to(np.arange(m), (c, m))
+    big = np.where(alive, cols, m)
+    # next alive strictly after j: reversed running min of the columns shifted by one.
+    nxt = np.minimum.accumulate(big[:, ::-1], axis=1)[:, ::-1]
+    nxt = np.concatenate([nxt[:, 1:], np.full((c, 1), m)], axis=1)
+    first = big.min(axis=1, keepdims=True)
+    nxt = np.where(nxt >= m, first, nxt)
+    small = np.where(alive, cols, -1)
+    prv = np.maximum.accumulate(small, axis=1)
+    prv = np.concatenate([np.full((c, 1), -1), prv[:, :-1]], axis=1)
+    last = small.max(axis=1, keepdims=True)
+    prv = np.where(prv < 0, last, prv)
+    return np.clip(prv, 0, m - 1), np.clip(nxt, 0, m - 1)
+
+
+def _cross2(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+def _hull_in_place(ix, iy, alive) -> None:
+    """Drop, in ``alive`` (c, m), the candidates that are not vertices of the hull of the
+    inverted, angle-sorted ring (together with the centre when the ring has a gap >= pi).
+
+    A vertex is reflex when it lies in the triangle (centre, previous, next); such a vertex is
+    never a hull vertex, so all reflex vertices of a round can be dropped together. Rows that
+    had no reflex vertex in a round are done and leave the working set."""
+    m = alive.shape[1]
+    active = np.arange(len(alive))
+    for _ in range(m):
+        if len(active) == 0:
+            break
+        al = alive[active]
+        x, y = ix[active], iy[active]
+        prv, nxt = _ring_neighbours(al)
+        ax = np.take_along_axis(x, prv, axis=1)
+        ay = np.take_along_axis(y, prv, axis=1)
+        bx = np.take_along_axis(x, nxt, axis=1)
+        by = np.take_along_axis(y, nxt, axis=1)
+        span = _cross2(ax, ay, bx, by)  # > 0: a -> b turns by less than pi
+        ex, ey = bx - ax, by - ay
+        side_v = _cross2(ex, ey, x - ax, y - ay)
+        side_o = _cross2(ex, ey, -ax, -ay)
+        reflex = al & (span > 0) & (side_v * side_o >= 0) & (prv != nxt)
+        hit = reflex.any(axis=1)
+        alive[active] = al & ~reflex
+        active = active[hit]
+
+
+def propose(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """The fan triangles proposed by every valid point.
+
+    Parameters
+    ----------
+    points, normals : (n, 3) float (metres; unit)
+    idx, dist : (n, m) neighbour indices and distances (metres), sorted by distance
+    valid : (n,) bool, points that take part (outliers excluded)
+    cfg : MeshConfig
+
+    Returns
+    -------
+    faces : (f, 3) int64, vertex indices, counter-clockwise about the centre's normal
+    quality : (f,) float, smallest angle of each triangle, radians
+    """
+    m = min(cfg.fan_candidates, idx.shape[1])
+    cos_s = np.cos(np.radians(cfg.theta_s_max_deg))
+    cos_min = np.cos(np.radians(cfg.theta_t_min_deg))
+    cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
+    out_f, out_q = [], []
+    centres_all = np.flatnonzero(valid)
+    for s in range(0, len(centres_all), CHUNK):
+        ci = centres_all[s : s + CHUNK]
+        c = len(ci)
+        nb = idx[ci, :m].astype(np.int64)
+        d = dist[ci, :m]
+        k6 = min(5, m - 1)
+        spacing = d[:, k6]
+        radius = cfg.mu * spacing
+        p = points[ci]
+        n = normals[ci]
+        ok = valid[nb] & (d <= radius[:, None]) & (d > 0) & np.isfinite(d)
+        ok &= np.einsum("cj,ckj->ck", n, normals[nb]) >= cos_s
+        u, v = _tangent_frames(n)
+        rel = points[nb] - p[:, None, :]
+        x = np.einsum("ckj,cj->ck", rel, u)
+        y = np.einsum("ckj,cj->ck", rel, v)
+        r2 = x * x + y * y
+        ok &= r2 > 0
+        ang = np.where(ok, np.arctan2(y, x), np.inf)
+        order = np.argsort(ang, axis=1)
+        nb = np.take_along_axis(nb, order, axis=1)
+        x = np.take_along_axis(x, order, axis=1)
+        y = np.take_along_axis(y, order, axis=1)
+        r2 = np.take_along_axis(np.where(ok, r2, 1.0), order, axis=1)
+        alive = np.take_along_axis(ok, order, axis=1)
+        # Inverted candidates: hull vertices are the Delaunay (visible) neighbours of p.
+        ix, iy = x / r2, y / r2
+        _hull_in_place(ix, iy, alive)
+        rows = np.arange(c)[:, None]
+        count = alive.sum(axis=1)
+        _, nxt = _ring_neighbours(alive)
+        cols = np.broadcast_to(np.arange(m), (c, m))
+        pair = alive & (nxt != cols) & (count[:, None] >= 2)
+        ax, ay, bx, by = x, y, x[rows, nxt], y[rows, nxt]
+        pair &= _cross2(ax, ay, bx, by) > 0
+        r_i, k_i = np.nonzero(pair)
+        a = nb[r_i, k_i]
+        b = nb[r_i, nxt[r_i, k_i]]
+        ctr = ci[r_i]
+        tri = np.stack([ctr, a, b], axis=1)
+        # Angle and edge-length bounds in 3D.
+        P0, P1, P2 = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
+        e01, e12, e20 = P1 - P0, P2 - P1, P0 - P2
+        l01 = np.linalg.norm(e01, axis=1)
+        l12 = np.linalg.norm(e12, axis=1)
+        l20 = np.linalg.norm(e20, axis=1)
+        rad = radius[r_i]
+        good = (l01 <= rad) & (l12 <= rad) & (l20 <= rad) & (l01 > 0) & (l12 > 0) & (l20 > 0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c0 = -np.einsum("ij,ij->i", e20, e01) / (l20 * l01)
+            c1 = -np.einsum("ij,ij->i", e01, e12) / (l01 * l12)
+            c2 = -np.einsum("ij,ij->i", e12, e20) / (l12 * l20)
+        cosines = np.stack([c0, c1, c2], axis=1)
+        good &= (cosines <= cos_min).all(axis=1) & (cosines >= cos_max).all(axis=1)
+        out_f.append(tri[good])
+        out_q.append(np.arccos(np.clip(cosines[good].max(axis=1), -1.0, 1.0)))
+    if not out_f:
+        return np.empty((0, 3), dtype=np.int64), np.empty(0)
+    return np.concatenate(out_f), np.concatenate(out_q)
+
+
+def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
+    """A (f,) key identifying each face as an unordered vertex triple."""
+    s = np.sort(faces, axis=1)
+    if n < 2**21:
+        return (s[:, 0] << 42) | (s[:, 1] << 21) | s[:, 2]
+    # Larger meshes: rank the triples with a lexsort instead of bit packing.
+    order = np.lexsort((s[:, 2], s[:, 1], s[:, 0]))
+    ss = s[order]
+    new = np.ones(len(s), dtype=bool)
+    new[1:] = (ss[1:] != ss[:-1]).any(axis=1)
+    rank = np.cumsum(new) - 1
+    keys = np.empty(len(s), dtype=np.int64)
+    keys[order] = rank
+    return keys
+
+
+def consensus(faces, quality, n_points, min_votes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unique faces with their number of proposing vertices; keeps those with at least
+    ``min_votes`` votes. Returns faces (k, 3), votes (k,), quality (k,)."""
+    if len(faces) == 0:
+        return faces, np.empty(0, dtype=np.int64), quality
+    keys = _triple_keys(faces, n_points)
+    _, first, votes = np.unique(keys, return_index=True, return_counts=True)
+    keep = votes >= min_votes
+    return faces[first[keep]], votes[keep], quality[first[keep]]
+
+
+def _edge_keys(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(3f,) undirected edge keys and the face of each."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e.sort(axis=1)
+    keys = (e[:, 0] << 32) | e[:, 1]
+    return keys, np.tile(np.arange(len(faces)), 3)
+
+
+def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
+    """(f,) bool: faces accepted so that no edge has more than two faces.
+
+    Greedy by ``priority`` (higher first), in rounds: a pending face is accepted when, on each
+    of its edges, it ranks among the free slots left by the faces already accepted."""
+    f = len(faces)
+    accepted = np.zeros(f, dtype=bool)
+    pending = np.ones(f, dtype=bool)
+    if f == 0:
+        return accepted
+    keys, face_of = _edge_keys(faces)
+    uniq, inverse = np.unique(keys, return_inverse=True)
+    pr = priority[face_of]
+    for _ in range(rounds):
+        used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
+        live = pending[face_of]
+        # Rank pending faces on each edge by priority (0 = best).
+        sel = np.flatnonzero(live)
+        order = sel[np.lexsort((-pr[sel], inverse[sel]))]
+        grp = inverse[order]
+        start = np.r_[0, np.flatnonzero(grp[1:] != grp[:-1]) + 1]
+        rank = np.arange(len(order)) - np.repeat(start, np.diff(np.r_[start, len(order)]))
+        fits = np.zeros(len(keys), dtype=bool)
+        fits[order] = rank < (2 - used[grp])
+        ok_face = np.ones(f, dtype=bool)
+        np.logical_and.at(ok_face, face_of, fits | ~live)
+        new = pending & ok_face
+        if not new.any():
+            break
+        accepted |= new
+        pending &= ~new
+        # Faces that can never fit any more (an edge already full) leave the pending set.
+        used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
+        full = used[inverse] >= 2
+        blocked = np.zeros(f, dtype=bool)
+        np.logical_or.at(blocked, face_of, full & pending[face_of])
+        pending &= ~blocked
+        if not pending.any():
+            break
+    return accepted
+
+
+def triangulate(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, dict]:
+    """Faces (f, 3) int64 of the local triangulation with consensus and manifold selection.
+
+    Returns the faces (oriented to agree with the point normals) and counts per step."""
+    proposed, quality = propose(points, normals, idx, dist, valid, cfg)
+    faces, votes, quality = consensus(proposed, quality, len(points), cfg.consensus)
+    keep = manifold_select(faces, votes * 10.0 + quality)
+    faces = faces[keep]
+    # Orient each face with the mean normal of its vertices.
+    fn = np.cross(
+        points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]]
+    )
+    vn = normals[faces].sum(axis=1)
+    flip = np.einsum("ij,ij->i", fn, vn) < 0
+    faces[flip] = faces[flip][:, [0, 2, 1]]
+    stats = {
+        "proposed": len(proposed),
+        "agreed": len(votes),
+        "manifold": len(faces),
+    }
+    return faces, stats
