@@ -233,6 +233,10 @@ class NurbsCurve:
         last = b.shape[0] - 2
         if self._uniform:
             i = np.floor((u - b[0]) * (last + 1) / (b[-1] - b[0])).astype(np.intp)
+        elif last < 16:  # few spans: counting comparisons beats a binary search
+            i = np.zeros(u.shape[0], dtype=np.intp)
+            for bj in b[1:-1]:
+                i += u >= bj
         else:
             i = np.searchsorted(b, u, side="right") - 1
         np.clip(i, 0, last, out=i)
