@@ -135,6 +135,39 @@ def main():
             ok = err < tol and chain.limit_violation(qs) <= 1e-6
             out.append((ok, dt, err))
 
+    # Interactive mode (b): the controllers of each true posture (4 control points fitted to
+    # its joint origins) and the tcp target; ours from the geometric seed, and the same
+    # program (PositionCost per joint origin + tcp PositionConstraint) from the straight arm.
+    from flexdrake.ik import fit_curve, follow
+    from flexdrake.ik.program import Problem, solve_program
+    from flexdrake.ik.spline import points_at_arc
+
+    fol, fol_plain = [], []
+    for q, p in zip(Q, P, strict=True):
+        curve, _ = fit_curve(chain, q, cfg.n_controllers, cfg.curve_degree)
+        r = follow(robot, curve, q_seed=q_straight, target_p_W=p, config=cfg)
+        fol.append((r.q_vector, r.solve_time_s, r.curve_fit_rms_m))
+        t0 = time.perf_counter()
+        prob = Problem(
+            q_init=q_straight,
+            free=free,
+            q_ref=q_straight,
+            target_p_W=p,
+            point_targets=points_at_arc(curve, chain.arc),
+            smooth=False,
+        )
+        qs, _ = solve_program(chain, cfg, prob, args.solver)
+        dt = time.perf_counter() - t0
+        pts = chain.origins_W(qs)
+        rms = float(np.sqrt(np.mean(np.sum((pts - points_at_arc(curve, chain.arc)) ** 2, 1))))
+        fol_plain.append((qs, dt, rms))
+
+    def follow_row(name, res):
+        qs, dt, rms = zip(*res, strict=True)
+        err = [np.linalg.norm(chain.p_WTcp(q) - p) for q, p in zip(qs, P, strict=True)]
+        ok = [e < tol and chain.limit_violation(q) <= 1e-6 for e, q in zip(err, qs, strict=True)]
+        row(name, ok, dt, err, rms)
+
     print(
         f"Spline IK, {args.n} random reachable targets (FK of random in-limit postures), "
         f"solver {args.solver}, success = tcp < {tol * 1e3:.0f} mm within limits and cones"
@@ -175,6 +208,8 @@ def main():
     ):
         ok, dt, err = map(np.array, zip(*res, strict=True))
         row(name, ok, dt, err)
+    follow_row("flexdrake.ik.follow, mode (b) + tcp", fol)
+    follow_row("same program, straight start", fol_plain)
     statuses = [r.status for r in cold]
     print(
         f"cold statuses: { {s: statuses.count(s) for s in sorted(set(statuses))} }, "
