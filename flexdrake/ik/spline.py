@@ -142,7 +142,7 @@ def _angle(a, b) -> float:
 
 
 def _score(chain, q, target, approach, approach_tol):
-    """(ok, tcp error, approach error) of a candidate, after projecting it into the limits."""
+    """(tcp error m, approach error rad) of a candidate posture, by forward kinematics."""
     err = float(np.linalg.norm(chain.p_WTcp(q) - target)) if target is not None else 0.0
     aerr = _angle(chain.tcp_axis_W(q), approach) if approach is not None else 0.0
     return err, aerr
@@ -298,7 +298,8 @@ def solve(
             curve, rms = fit_curve(chain, qn, cfg.n_controllers, deg)
             return IkResult(
                 status="unreachable",
-                reason=f"target is {nearest[1]:.4f} m beyond the reach of the free joints",
+                reason=f"target is {nearest[1]:.4f} m beyond the reach of the free joints"
+                + ("" if app is None else f" with the approach within {cfg.approach_tol_deg} deg"),
                 q=_qdict(chain, qn),
                 q_vector=qn,
                 tcp_error_m=float(nearest[1]),
