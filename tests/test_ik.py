@@ -319,3 +319,25 @@ def test_geometric_seed_walks_a_polyline_exactly(robot):
         np.testing.assert_allclose(robot.arm_points_W(q), pts, atol=1e-4)
         np.testing.assert_allclose(q[chain.qx], q_true[chain.qx], atol=5e-4)
         np.testing.assert_allclose(q[chain.qy], q_true[chain.qy], atol=5e-4)
+
+
+def test_approach_out_of_reach_is_unreachable_with_the_approach_met(robot):
+    """Gripper straight down at random reachable positions: some can, some cannot. Each
+    result is solved, or unreachable with a nearest posture that meets the approach."""
+    rng = np.random.default_rng(4)
+    cfg = IkConfig(approach_tol_deg=5.0)
+    down = np.array([0.0, 0.0, -1.0])
+    statuses = []
+    for _, p in random_reachable(robot, rng, 16):
+        r = solve(robot, p, approach=down, config=cfg)
+        statuses.append(r.status)
+        axis = robot.X_WTcp(r.q_vector).rotation().matrix()[:, 2]
+        assert np.degrees(np.arccos(np.clip(axis @ down, -1, 1))) <= 5.0 + 0.01
+        assert_within_limits(robot, r.q_vector)
+        if r.status == "solved":
+            assert r.tcp_error_m < 1e-4
+        else:
+            assert r.status == "unreachable" and "approach" in r.reason
+            assert r.remaining_distance_m == pytest.approx(np.linalg.norm(p - r.nearest_p_W))
+            assert r.remaining_distance_m > 1e-3
+    assert "solved" in statuses and "unreachable" in statuses

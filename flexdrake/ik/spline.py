@@ -255,6 +255,10 @@ def solve(
     def good(err, aerr):
         return err <= cfg.tcp_tol_m and aerr <= app_tol + 1e-4
 
+    def far(cand):
+        """A nearest-point answer that meets the approach but stays clearly off target."""
+        return cand[1] > 10.0 * cfg.tcp_tol_m and cand[2] <= app_tol + 1e-4
+
     # Seeds, built when needed: the given posture (warm start), the geometric arc seed, then
     # random in-limit postures.
     seeds = [lambda: _arc_seed(chain, chain.project(q0), target, cfg)]
@@ -278,21 +282,23 @@ def solve(
         if best is None or err + aerr < best[1] + best[2]:
             best = (q, err, aerr, solver)
         if nearest is None:
-            # Is the target reachable at all? Minimise the distance instead (always feasible).
-            qn, errn, _ = run(seed, cfg.solver, tcp_as_cost=True, smooth=False)
-            nearest = (qn, errn)
-            if errn > 10.0 * cfg.tcp_tol_m:
+            # Is the target reachable at all? Minimise the distance instead (feasible unless
+            # the approach is), from this seed and one random one.
+            nearest = run(seed, cfg.solver, tcp_as_cost=True, smooth=False)
+            if far(nearest):
                 qr = _random_seed(chain, q0, free, rng)
-                qn2, errn2, _ = run(qr, cfg.solver, tcp_as_cost=True, smooth=False)
-                if errn2 < errn:
-                    nearest = (qn2, errn2)
-                if nearest[1] > 10.0 * cfg.tcp_tol_m:
+                other = run(qr, cfg.solver, tcp_as_cost=True, smooth=False)
+                if other[2] <= app_tol + 1e-4 and (other[1] < nearest[1] or not far(nearest)):
+                    nearest = other
+                if far(nearest):
                     break
             seeds.insert(0, lambda q=nearest[0]: q)
     q, err, aerr, solver = best
     deg = min(cfg.curve_degree, cfg.n_controllers - 1)
     if not good(err, aerr):
-        if nearest is not None and nearest[1] > 10.0 * cfg.tcp_tol_m and nearest[1] < err + 1e-9:
+        if nearest is not None and far(nearest):
+            if aerr <= app_tol + 1e-4 and err < nearest[1]:
+                nearest = (q, err, aerr)
             qn = nearest[0]
             p_near = chain.p_WTcp(qn)
             curve, rms = fit_curve(chain, qn, cfg.n_controllers, deg)
@@ -308,7 +314,7 @@ def solve(
                 solve_time_s=time.perf_counter() - t_start,
                 nearest_p_W=p_near,
                 remaining_distance_m=float(nearest[1]),
-                approach_error_rad=_score(chain, qn, target, app, app_tol)[1],
+                approach_error_rad=float(nearest[2]),
                 solver=cfg.solver,
                 attempts=attempts,
             )
