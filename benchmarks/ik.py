@@ -156,7 +156,7 @@ def main():
             point_targets=points_at_arc(curve, chain.arc),
             smooth=False,
         )
-        qs, _ = solve_program(chain, cfg, prob, args.solver)
+        qs, _, _ = solve_program(chain, cfg, prob, args.solver)
         dt = time.perf_counter() - t0
         pts = chain.origins_W(qs)
         rms = float(np.sqrt(np.mean(np.sum((pts - points_at_arc(curve, chain.arc)) ** 2, 1))))

@@ -341,3 +341,45 @@ def test_approach_out_of_reach_is_unreachable_with_the_approach_met(robot):
             assert r.remaining_distance_m == pytest.approx(np.linalg.norm(p - r.nearest_p_W))
             assert r.remaining_distance_m > 1e-3
     assert "solved" in statuses and "unreachable" in statuses
+
+
+def test_extra_constraints_hook(robot):
+    """A caller's constraint (here: the wrist stays above a height) is added to every program
+    and decides success together with the tcp target."""
+    rng = np.random.default_rng(61)
+    (q_true, p), *_ = random_reachable(robot, rng, 1)
+    z_tip = robot.X_WF(q_true, robot.arm_tip_frame).translation()[2]
+    z_min = z_tip - 0.05
+
+    def above(ik):
+        big = 1e3
+        b = ik.AddPositionConstraint(
+            robot.arm_tip_frame,
+            np.zeros(3),
+            robot.plant.world_frame(),
+            np.array([-big, -big, z_min]),
+            np.array([big, big, big]),
+        )
+        return [b]
+
+    r = solve(robot, p, extra_constraints=above)
+    assert r.status == "solved" and r.tcp_error_m < 1e-4
+    assert robot.X_WF(r.q_vector, robot.arm_tip_frame).translation()[2] >= z_min - 1e-5
+    # Impossible together with the target: unreachable, the nearest point obeys the hook.
+    p_low = p.copy()
+
+    def too_high(ik):
+        return [
+            ik.AddPositionConstraint(
+                robot.tcp_frame,
+                np.zeros(3),
+                robot.plant.world_frame(),
+                np.array([-1e3, -1e3, p_low[2] + 0.5]),
+                np.array([1e3, 1e3, 1e3]),
+            )
+        ]
+
+    r2 = solve(robot, p_low, extra_constraints=too_high, config=IkConfig(max_attempts=2))
+    assert r2.status == "unreachable"
+    assert r2.remaining_distance_m >= 0.5 - 1e-4
+    assert r2.nearest_p_W[2] >= p_low[2] + 0.5 - 1e-5

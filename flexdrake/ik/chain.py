@@ -53,7 +53,7 @@ class ArmChain:
     Attributes
     ----------
     plant : MultibodyPlant
-    context : plant Context (private to the IK; the robot's own context is untouched)
+    context : plant Context, private to the IK (the robot's own context is untouched)
     names : list[str], position names
     lower, upper : (nq,) float, position limits
     qx, qy : (n_joints,) int, position indices of each universal joint's two angles
@@ -68,7 +68,14 @@ class ArmChain:
         self.robot = robot
         plant = robot.plant
         self.plant = plant
-        self.context = plant.CreateDefaultContext()
+        # A private context; inside a copy of the robot's diagram context when there is one,
+        # so that geometry queries (e.g. minimum-distance constraints) work in the IK.
+        diagram = getattr(robot, "diagram", None)
+        if diagram is not None:
+            self._root_context = diagram.CreateDefaultContext()
+            self.context = plant.GetMyMutableContextFromRoot(self._root_context)
+        else:
+            self.context = plant.CreateDefaultContext()
         self.nq = plant.num_positions()
         self.names = list(
             plant.GetPositionNames(add_model_instance_prefix=False, always_add_suffix=False)

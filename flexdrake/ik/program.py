@@ -5,6 +5,7 @@ QuadraticConstraint, bounding boxes), solved by SNOPT or IPOPT.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +61,9 @@ class Problem:
     q_ref : (nq,) float, posture the free joints are pulled toward
     tcp_as_cost : bool, minimise the tcp distance instead of constraining it
     smooth : bool, add the bend-smoothness and bend costs
+    extra : callable(ik) or None, adds further costs or constraints to the
+        InverseKinematics ``ik`` (e.g. ``ik.AddMinimumDistanceLowerBoundConstraint``) and
+        returns the constraint bindings whose satisfaction decides success (or None)
     """
 
     q_init: np.ndarray
@@ -72,6 +76,7 @@ class Problem:
     point_mask: np.ndarray | None = None
     tcp_as_cost: bool = False
     smooth: bool = True
+    extra: Callable | None = None
 
 
 def _posture_hessian(chain, cfg, problem: Problem):
@@ -100,6 +105,7 @@ def solve_program(chain, cfg, problem: Problem, solver_name: str):
     -------
     q : (nq,) float, the solver's answer (not yet checked)
     solver_ok : bool, the solver's own success flag
+    extra_ok : bool, the bindings returned by ``problem.extra`` hold (tolerance 1e-5)
     """
     from pydrake.multibody.inverse_kinematics import InverseKinematics
     from pydrake.solvers import QuadraticConstraint
@@ -152,7 +158,13 @@ def solve_program(chain, cfg, problem: Problem, solver_name: str):
             0.0,
             problem.approach_tol_rad,
         )
+    extra = list((problem.extra(ik) or []) if problem.extra is not None else [])
     solver, options = get_solver(solver_name)
     q0 = np.clip(problem.q_init, chain.lower, chain.upper)
+    if prog.num_vars() > len(q0):  # the hook added variables: start them at zero
+        x0 = np.zeros(prog.num_vars())
+        x0[prog.FindDecisionVariableIndices(q)] = q0
+        q0 = x0
     result = solver.Solve(prog, q0, options)
-    return np.asarray(result.GetSolution(q), dtype=float), bool(result.is_success())
+    extra_ok = not extra or bool(prog.CheckSatisfied(extra, result.get_x_val(), 1e-5))
+    return np.asarray(result.GetSolution(q), dtype=float), bool(result.is_success()), extra_ok

@@ -204,6 +204,7 @@ def solve(
     approach=None,
     q_seed=None,
     config: IkConfig | None = None,
+    extra_constraints=None,
 ) -> IkResult:
     """Planner mode: reach a tcp target with the arm on a curve of few controllers.
 
@@ -216,6 +217,9 @@ def solve(
     q_seed : (nq,) float or dict, optional, seed posture; joints not free keep its values
         (default ``robot.q_default()``)
     config : IkConfig, optional
+    extra_constraints : callable(ik), optional, adds costs or constraints to each program's
+        ``pydrake.multibody.inverse_kinematics.InverseKinematics`` (say a minimum distance to
+        the environment); the context is the robot's diagram, so geometry queries work
 
     Returns
     -------
@@ -245,19 +249,21 @@ def solve(
             target_p_W=target,
             approach=app,
             approach_tol_rad=app_tol,
+            extra=extra_constraints,
             **kw,
         )
-        q, _ = solve_program(chain, cfg, prob, solver)
+        q, _, extra_ok = solve_program(chain, cfg, prob, solver)
         q = chain.project(np.where(free, q, q0))
         err, aerr = _score(chain, q, target, app, app_tol)
-        return q, err, aerr
+        return q, err, aerr, extra_ok
 
-    def good(err, aerr):
-        return err <= cfg.tcp_tol_m and aerr <= app_tol + 1e-4
+    def good(err, aerr, extra_ok=True):
+        return err <= cfg.tcp_tol_m and aerr <= app_tol + 1e-4 and extra_ok
 
     def far(cand):
-        """A nearest-point answer that meets the approach but stays clearly off target."""
-        return cand[1] > 10.0 * cfg.tcp_tol_m and cand[2] <= app_tol + 1e-4
+        """A nearest-point answer that meets the approach (and any extra constraints) but
+        stays clearly off target."""
+        return cand[1] > 10.0 * cfg.tcp_tol_m and cand[2] <= app_tol + 1e-4 and cand[3]
 
     # Seeds, built when needed: the given posture (warm start), the geometric arc seed, then
     # random in-limit postures.
@@ -275,12 +281,12 @@ def solve(
         last = attempts == cfg.max_attempts - 1
         solver = cfg.fallback_solver if (last and cfg.fallback_solver) else cfg.solver
         attempts += 1
-        q, err, aerr = run(seed, solver)
-        if good(err, aerr):
-            best = (q, err, aerr, solver)
+        q, err, aerr, xok = run(seed, solver)
+        if good(err, aerr, xok):
+            best = (q, err, aerr, solver, xok)
             break
-        if best is None or err + aerr < best[1] + best[2]:
-            best = (q, err, aerr, solver)
+        if best is None or (xok, -err - aerr) > (best[4], -best[1] - best[2]):
+            best = (q, err, aerr, solver, xok)
         if nearest is None:
             # Is the target reachable at all? Minimise the distance instead (feasible unless
             # the approach is), from this seed and one random one.
@@ -288,17 +294,21 @@ def solve(
             if far(nearest):
                 qr = _random_seed(chain, q0, free, rng)
                 other = run(qr, cfg.solver, tcp_as_cost=True, smooth=False)
-                if other[2] <= app_tol + 1e-4 and (other[1] < nearest[1] or not far(nearest)):
+                if (
+                    other[2] <= app_tol + 1e-4
+                    and other[3]
+                    and (other[1] < nearest[1] or not far(nearest))
+                ):
                     nearest = other
                 if far(nearest):
                     break
             seeds.insert(0, lambda q=nearest[0]: q)
-    q, err, aerr, solver = best
+    q, err, aerr, solver, xok = best
     deg = min(cfg.curve_degree, cfg.n_controllers - 1)
-    if not good(err, aerr):
+    if not good(err, aerr, xok):
         if nearest is not None and far(nearest):
-            if aerr <= app_tol + 1e-4 and err < nearest[1]:
-                nearest = (q, err, aerr)
+            if aerr <= app_tol + 1e-4 and xok and err < nearest[1]:
+                nearest = (q, err, aerr, xok)
             qn = nearest[0]
             p_near = chain.p_WTcp(qn)
             curve, rms = fit_curve(chain, qn, cfg.n_controllers, deg)
@@ -319,9 +329,12 @@ def solve(
                 attempts=attempts,
             )
         curve, rms = fit_curve(chain, q, cfg.n_controllers, deg)
-        why = f"tcp error {err:.2e} m" if err > cfg.tcp_tol_m else ""
+        why = [f"tcp error {err:.2e} m"] if err > cfg.tcp_tol_m else []
         if aerr > app_tol + 1e-4:
-            why += (", " if why else "") + f"approach off by {np.rad2deg(aerr):.2f} deg"
+            why.append(f"approach off by {np.rad2deg(aerr):.2f} deg")
+        if not xok:
+            why.append("extra constraints not met")
+        why = ", ".join(why)
         return IkResult(
             status="failed",
             reason=f"no solution after {attempts} attempts ({why})",
@@ -338,9 +351,9 @@ def solve(
     curve, rms = fit_curve(chain, q, cfg.n_controllers, deg)
     if cfg.refine_on_curve:
         targets = curve.point_at_length(chain.arc)
-        q2, err2, aerr2 = run(q, solver, point_targets=targets, smooth=False)
+        q2, err2, aerr2, xok2 = run(q, solver, point_targets=targets, smooth=False)
         attempts += 1
-        if good(err2, aerr2):
+        if good(err2, aerr2, xok2):
             # The controllers of the final posture: refit, so the curve starts at its root.
             curve2, rms2 = fit_curve(chain, q2, cfg.n_controllers, deg)
             if rms2 <= rms:
@@ -371,6 +384,7 @@ def follow(
     target_p_W=None,
     approach=None,
     config: IkConfig | None = None,
+    extra_constraints=None,
 ) -> IkResult:
     """Interactive mode: the arm follows the curve whose controllers a user moved.
 
@@ -383,6 +397,7 @@ def follow(
     target_p_W : (3,) float, optional, also constrain the tcp to this position
     approach : (3,) float, optional, gripper axis direction (needs ``config.approach_tol_deg``)
     config : IkConfig, optional
+    extra_constraints : callable(ik), optional, as in :func:`solve`
 
     Returns
     -------
@@ -416,13 +431,17 @@ def follow(
         approach_tol_rad=app_tol,
         point_targets=targets,
         smooth=False,
+        extra=extra_constraints,
     )
-    q, _ = solve_program(chain, cfg, prob, cfg.solver)
+    q, _, extra_ok = solve_program(chain, cfg, prob, cfg.solver)
     q = chain.project(np.where(free, q, q0))
     err, aerr = _score(chain, q, target, app, app_tol)
     rms = curve_rms(chain, q, curve)
     ok = (target is None or err <= cfg.tcp_tol_m) and (app is None or aerr <= app_tol + 1e-4)
     reason = "" if ok else f"tcp error {err:.2e} m, approach error {np.rad2deg(aerr):.2f} deg"
+    if not extra_ok:
+        ok = False
+        reason = (reason + "; " if reason else "") + "extra constraints not met"
     return IkResult(
         status="solved" if ok else "failed",
         reason=reason,
