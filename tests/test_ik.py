@@ -226,6 +226,19 @@ def test_cli_single_target_and_csv(tmp_path, capsys, robot):
     assert [o["status"] for o in out] == ["solved"] * 3 + ["unreachable"]
     for o, row in zip(out, rows, strict=True):
         np.testing.assert_allclose(o["target_p_W"], row)
+    # Per-row approach columns (empty cells: none).
+    q_true, p = cases[1]
+    a = robot.X_WTcp(q_true).rotation().matrix()[:, 2]
+    both = tmp_path / "approach.csv"
+    both.write_text(
+        f"x,y,z,ax,ay,az\n{p[0]},{p[1]},{p[2]},{a[0]},{a[1]},{a[2]}\n{p[0]},{p[1]},{p[2]},,,\n"
+    )
+    assert main(["ik", "--targets", str(both), "--json", "--approach-tol-deg", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [o["status"] for o in out] == ["solved", "solved"]
+    assert out[0]["approach_error_rad"] <= np.radians(1.0) + 1e-4
+    got = robot.X_WTcp(np.array(out[0]["q_vector"])).rotation().matrix()[:, 2]
+    assert np.degrees(np.arccos(np.clip(got @ a, -1, 1))) <= 1.0 + 1e-2
     bad = tmp_path / "bad.csv"
     bad.write_text("x,y,z\n1,2,oops\n")
     assert main(["ik", "--targets", str(bad), "--json"]) == 2

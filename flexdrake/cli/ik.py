@@ -17,7 +17,7 @@ from flexdrake.errors import InputError
     "targets_csv",
     type=click.Path(dir_okay=False),
     default=None,
-    help="CSV with columns x, y, z (metres): one solve per row.",
+    help="CSV with columns x, y, z (metres) and optionally ax, ay, az: one solve per row.",
 )
 @click.option(
     "--approach", nargs=3, type=float, default=None, help="Gripper axis direction AX AY AZ."
@@ -61,7 +61,12 @@ def cli(
 
     if (target is None) == (targets_csv is None):
         raise InputError("ik: give exactly one of --target X Y Z or --targets FILE.csv")
-    targets = [list(target)] if target is not None else read_targets_csv(targets_csv)
+    if target is not None:
+        targets, approaches = [list(target)], None
+    else:
+        targets, approaches = read_targets_csv(targets_csv, with_approach=True)
+        if approach is not None:  # --approach applies to rows without their own
+            approaches = [a if a is not None else list(approach) for a in approaches]
     cfg = load_typed(IkConfig, filename=config_path) if config_path else IkConfig()
     if move_base:
         cfg.move_base = True
@@ -76,7 +81,9 @@ def cli(
     if base is not None or base_yaw_deg:
         xy = base if base is not None else (0.0, 0.0)
         q_seed = base_seed(robot, (xy[0], xy[1], math.radians(base_yaw_deg)))
-    results = solve_targets(robot, targets, approach=approach, q_seed=q_seed, config=cfg)
+    if approaches is None:
+        approaches = approach
+    results = solve_targets(robot, targets, approach=approaches, q_seed=q_seed, config=cfg)
     if as_json:
         payload = results if targets_csv is not None else results[0]
         click.echo(json.dumps(payload, indent=1))
