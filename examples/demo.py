@@ -1,11 +1,19 @@
-"""The main job (``make demo``): build the robot, pose it, and write a Meshcat HTML replay and a
-JSON summary into ``results/``. Later stages (IK, collision, planning) extend it.
+"""The main job (``make demo``): an example activity, end to end.
+
+1. read the virtual test field's laser scan (``scans/test_field_small.e57``, three stations);
+2. mesh it with the reference method (``paper``);
+3. build the robot, place the crawler, and solve the spline IK to reach above the rubble cone
+   with the gripper pointing down;
+4. check the posture against the meshed room (``flexdrake.world``), contacts in red;
+5. write a self-contained Meshcat replay (``results/demo.html``) and a JSON summary
+   (``results/demo.json``).
 
     .venv/bin/python examples/demo.py [--config examples/demo.yaml] [--out-dir results]
 """
 
 import argparse
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -19,58 +27,93 @@ REPO = Path(__file__).resolve().parents[1]
 @dataclass
 class DemoConfig:
     spec: str = ""  # robot spec YAML; empty = models/flexarm.yaml
+    scan: str = "scans/test_field_small.e57"
+    mesh_method: str = "paper"
+    mesh_preset: str = "mobile"
     out_dir: str = "results"
-    # A reach posture typed by a person: degrees for angles, metres for the rest.
-    pose_deg: dict[str, float] = field(
-        default_factory=lambda: {
-            "swing1": 5.0,
-            "swing2": 10.0,
-            "arm0_qy": 5.0,
-            "arm1_qy": 5.0,
-            "arm2_qy": 5.0,
-            "arm3_qy": 5.0,
-            "arm2_qx": -10.0,
-            "arm3_qx": -10.0,
-            "swing3": 15.0,
-        }
-    )
-    pose_m: dict[str, float] = field(default_factory=lambda: {"grip": 0.15})
-    motion_s: float = 6.0  # duration of the recorded straight -> pose motion
+    # Crawler pose on the floor, as a person types it.
+    base_xy_m: list[float] = field(default_factory=lambda: [0.3, 0.1])
+    base_yaw_deg: float = -127.0
+    # The activity's reach target (tcp) and the gripper's approach direction.
+    target_m: list[float] = field(default_factory=lambda: [-1.0, -1.6, 0.25])
+    approach: list[float] = field(default_factory=lambda: [0.0, 0.0, -1.0])
+    margin_m: float = 0.02
+    motion_s: float = 8.0  # duration of the recorded straight -> reach motion
+
+
+def _path(p: str) -> Path:
+    return Path(p) if Path(p).is_absolute() else REPO / p
 
 
 def run(*, config: DemoConfig) -> dict:
+    from flexdrake import ik
     from flexdrake.config import write_atomic
+    from flexdrake.environment import Environment, MeshConfig, mesh_cloud
     from flexdrake.robot import build, load_spec
-    from flexdrake.viz.meshcat_scene import add_marker, robot_view, start_meshcat, write_html
+    from flexdrake.scans import read_scans
+    from flexdrake.viz.meshcat_scene import (
+        add_marker,
+        add_mesh,
+        robot_view,
+        start_meshcat,
+        write_html,
+    )
 
-    t0 = time.perf_counter()
+    timings = {}
+    t = time.perf_counter()
+    scans = read_scans(_path(config.scan))
+    timings["read_scan_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    meshed = mesh_cloud(scans, config.mesh_method, MeshConfig(preset=config.mesh_preset))
+    timings["mesh_s"] = time.perf_counter() - t
+    if meshed.status != "ok":
+        raise SystemExit(f"demo: meshing failed: {meshed.reason}")
+    environment = Environment()
+    environment.add_mesh("test_field", meshed.mesh, kind="scan", source=config.scan)
+
+    t = time.perf_counter()
     spec = load_spec(config.spec or None)
     robot = build(spec)
-    q0 = robot.q_default()
-    values = {k: np.radians(v) for k, v in config.pose_deg.items()} | dict(config.pose_m)
-    q1 = robot.q_from_dict(values)
-    if not robot.within_limits(q1):
-        raise SystemExit("demo: the configured pose is outside the joint limits")
-    p_tcp = robot.p_WTcp(q1)
+    base = {
+        "crawler_x": config.base_xy_m[0],
+        "crawler_y": config.base_xy_m[1],
+        "crawler_qz": math.radians(config.base_yaw_deg),
+    }
+    q_start = robot.q_from_dict(base)
+    timings["build_robot_s"] = time.perf_counter() - t
+
+    result = ik.solve(robot, config.target_m, approach=config.approach, q_seed=q_start)
+    q_reach = result.q_vector
 
     meshcat = start_meshcat()
     view = robot_view(spec, meshcat)
-    times = np.linspace(0.0, config.motion_s, 61)
-    Q = q0 + (times / config.motion_s)[:, None] * (q1 - q0)
+    add_mesh(
+        meshcat,
+        "/environment/test_field",
+        meshed.mesh.vertices,
+        meshed.mesh.faces,
+        (0.75, 0.72, 0.65, 1.0),
+    )
+    add_marker(meshcat, "/target", config.target_m, 0.03, (0.1, 0.8, 0.2, 1.0))
+    times = np.linspace(0.0, config.motion_s, 81)
+    Q = q_start + (times / config.motion_s)[:, None] * (q_reach - q_start)
     view.record(times, Q)
-    add_marker(meshcat, "/tcp", p_tcp, 0.03, (0.1, 0.8, 0.2, 1.0))
-    out = REPO / config.out_dir if not Path(config.out_dir).is_absolute() else Path(config.out_dir)
+    out = _path(config.out_dir)
     html = write_html(meshcat, out / "demo.html")
     summary = {
         "robot": spec.name,
-        "nq": robot.nq,
-        "position_names": robot.position_names,
-        "arm_length_m": spec.arm.length,
-        "tcp_at_zero_m": robot.p_WTcp(q0).tolist(),
-        "pose": robot.q_to_dict(q1),
-        "tcp_at_pose_m": p_tcp.tolist(),
+        "scan": config.scan,
+        "scan_points": int(sum(len(s) for s in scans)),
+        "mesh": {
+            "method": config.mesh_method,
+            "faces": len(meshed.mesh.faces),
+            "deviation_p99_m": meshed.stats.get("deviation_p99_m"),
+        },
+        "ik": result.to_dict(),
+        "tcp_at_reach_m": robot.p_WTcp(q_reach).tolist(),
+        "timings_s": {k: round(v, 3) for k, v in timings.items()},
         "html": str(html),
-        "elapsed_s": round(time.perf_counter() - t0, 3),
     }
     write_atomic(out / "demo.json", json.dumps(summary, indent=2))
     return summary
@@ -92,7 +135,12 @@ def main(argv=None) -> int:
     except FlexdrakeError as exc:
         print(f"demo: error: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps({k: summary[k] for k in ("tcp_at_zero_m", "tcp_at_pose_m", "html")}, indent=2))
+    ik_result = summary["ik"]
+    print(f"scan: {summary['scan_points']} points -> mesh {summary['mesh']['faces']} faces")
+    print(
+        f"ik: {ik_result['status']} tcp error {ik_result['tcp_error_m'] * 1e3:.2f} mm "
+        f"in {ik_result['solve_time_s'] * 1e3:.0f} ms"
+    )
     print(f"wrote {summary['html']} and {Path(summary['html']).with_name('demo.json')}")
     return 0
 

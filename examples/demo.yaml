@@ -1,6 +1,12 @@
-# The README's main job. Angles in degrees (pose_deg), lengths in metres (pose_m).
+# The README's main job: reach above the rubble cone in the virtual test field.
+# Angles in degrees (*_deg), lengths in metres (*_m).
+scan: scans/test_field_small.e57
+mesh_method: paper
+mesh_preset: mobile
 out_dir: results
-pose_deg: {swing1: 5.0, swing2: 10.0, arm0_qy: 5.0, arm1_qy: 5.0, arm2_qy: 5.0, arm3_qy: 5.0,
-           arm2_qx: -10.0, arm3_qx: -10.0, swing3: 15.0}
-pose_m: {grip: 0.15}
-motion_s: 6.0
+base_xy_m: [0.3, 0.1]
+base_yaw_deg: -127.0
+target_m: [-1.0, -1.6, 0.25]
+approach: [0.0, 0.0, -1.0]
+margin_m: 0.02
+motion_s: 8.0

@@ -58,7 +58,7 @@ def test_console_script_is_installed():
     assert "model" in out
 
 
-def test_demo_pose_is_above_the_floor(tmp_path):
+def test_demo_reaches_its_target(tmp_path):
     """The README's main job with the shipped examples/demo.yaml."""
     r = subprocess.run(
         [sys.executable, str(REPO / "examples/demo.py"), "--out-dir", str(tmp_path)],
@@ -69,4 +69,6 @@ def test_demo_pose_is_above_the_floor(tmp_path):
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "demo.json").read_text())
     assert len((tmp_path / "demo.html").read_text()) > 10_000
-    assert summary["tcp_at_pose_m"][2] > 0.0
+    assert summary["ik"]["status"] == "solved"
+    assert summary["tcp_at_reach_m"] == pytest.approx([-1.0, -1.6, 0.25], abs=1e-3)
+    assert summary["mesh"]["faces"] > 1000
