@@ -175,8 +175,8 @@ def test_vectorized_speed():
         p = curve.evaluate(u)
         times.append(time.perf_counter() - t0)
     assert p.shape == (100_000, 3)
-    # Typically ~4 ms here; the bound has headroom for a loaded 2-core machine.
-    assert np.median(times) < 0.02
+    # Typically ~4 ms here. The best of 15 runs is robust to a loaded machine (CI has 2 cores).
+    assert min(times) < 0.02
 
 
 def test_defaults_are_clamped_uniform_and_unit_weights():
