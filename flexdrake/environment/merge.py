@@ -19,6 +19,8 @@ from flexdrake.environment.triangulate import _edge_keys
 
 #: Regions with fewer faces than this are left alone.
 MIN_REGION_FACES = 8
+#: Holes inside a planar region with at most this many edges, and no face beyond, are filled.
+FILL_HOLE_EDGES = 8
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,8 +140,12 @@ def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     return np.count_nonzero(cross & (xs > x), axis=1) % 2 == 1
 
 
-def _retriangulate(vertices, faces_r, normal) -> np.ndarray | None:
-    """New faces for one planar region from its boundary loops, or None to keep the old ones."""
+def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None:
+    """New faces for one planar region from its boundary loops, or None to keep the old ones.
+
+    ``is_open(edges (e, 2)) -> (e,) bool`` tells which edges have no face at all on their other
+    side in the whole mesh; small holes (at most ``FILL_HOLE_EDGES`` edges) that are open all
+    round are filled (a missing triangle or two inside a plane)."""
     import mapbox_earcut
 
     boundary = _boundary_half_edges(faces_r)
@@ -152,49 +158,70 @@ def _retriangulate(vertices, faces_r, normal) -> np.ndarray | None:
     u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
     v = np.cross(normal, u)
-
-    def area2(loop):
-        x, y = vertices[loop] @ u, vertices[loop] @ v
-        return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-    def plane_xy(loop):
-        return np.c_[vertices[loop] @ u, vertices[loop] @ v]
-
-    areas = np.array([area2(lp) for lp in loops])
-    outers = [i for i in np.argsort(areas) if areas[i] > 0]  # smallest first
-    if not outers:
+    lens = np.array([len(lp) for lp in loops])
+    ring_all = np.concatenate(loops)
+    starts = np.r_[0, np.cumsum(lens)[:-1]]
+    seg = np.repeat(np.arange(len(loops)), lens)
+    nxt = np.arange(len(ring_all)) + 1
+    nxt[starts + lens - 1] = starts
+    xy = np.c_[vertices[ring_all] @ u, vertices[ring_all] @ v]
+    cross = xy[:, 0] * xy[nxt, 1] - xy[nxt, 0] * xy[:, 1]
+    areas = 0.5 * np.bincount(seg, weights=cross, minlength=len(loops))
+    outers = np.flatnonzero(areas > 0)
+    if len(outers) == 0:
         return None
-    holes: dict[int, list[int]] = {i: [] for i in outers}
-    for i in np.flatnonzero(areas <= 0):
-        # Holes may touch their outer loop at pinch vertices: a majority of the vertices decides.
-        probe = plane_xy(loops[i][:64])
-        owner = next(
-            (o for o in outers if _inside(probe, plane_xy(loops[o])).mean() > 0.5), outers[-1]
-        )
-        holes[owner].append(int(i))
+    outers = outers[np.argsort(areas[outers])]  # smallest first
+    holes = np.flatnonzero(areas <= 0)
+    fill = np.zeros(len(loops), dtype=bool)
+    if is_open is not None and len(holes):
+        small = holes[lens[holes] <= FILL_HOLE_EDGES]
+        if len(small):
+            idx = np.concatenate([np.arange(starts[h], starts[h] + lens[h]) for h in small])
+            open_e = is_open(np.c_[ring_all[idx], ring_all[nxt[idx]]])
+            all_open = np.bincount(seg[idx], weights=~open_e, minlength=len(loops)) == 0
+            fill[small[all_open[small]]] = True
+    holes = holes[~fill[holes]]
+    owner = np.full(len(loops), outers[-1])
+    if len(outers) > 1 and len(holes):
+        # Assign each hole to the smallest outer loop holding the mean of its vertices.
+        probes = np.c_[
+            np.bincount(seg, weights=xy[:, 0], minlength=len(loops)) / lens,
+            np.bincount(seg, weights=xy[:, 1], minlength=len(loops)) / lens,
+        ][holes]
+        todo = np.ones(len(holes), dtype=bool)
+        for o in outers[:-1]:
+            if not todo.any():
+                break
+            sel = np.flatnonzero(todo)
+            poly = xy[starts[o] : starts[o] + lens[o]]
+            hit = sel[_inside(probes[sel], poly)]
+            owner[holes[hit]] = o
+            todo[hit] = False
     pieces = []
     for o in outers:
-        order = [o, *holes[o]]
+        order = [o, *holes[owner[holes] == o]]
         ring = np.concatenate([loops[i] for i in order])
-        ends = np.cumsum([len(loops[i]) for i in order]).astype(np.uint32)
-        tri = mapbox_earcut.triangulate_float64(plane_xy(ring), ends).reshape(-1, 3)
+        ends = np.cumsum(lens[order]).astype(np.uint32)
+        tri = mapbox_earcut.triangulate_float64(
+            np.c_[vertices[ring] @ u, vertices[ring] @ v], ends
+        ).reshape(-1, 3)
         pieces.append(ring[tri])
     tri_count = sum(len(p) for p in pieces)
     if tri_count == 0 or tri_count >= len(faces_r):
         return None
     new = np.concatenate(pieces)
 
-    # The new faces must cover the old projected area (no folds, no overlaps).
+    # The new faces must cover the old projected area plus the filled holes (no folds).
     def proj_area(fc):
         a, b, c = (vertices[fc[:, i]] for i in range(3))
         return np.einsum("ij,j->i", np.cross(b - a, c - a), normal) * 0.5
 
-    old_area = proj_area(faces_r).sum()
+    expected = proj_area(faces_r).sum() - areas[fill].sum()
     pa = proj_area(new)
     flip = pa < 0
     new[flip] = new[flip][:, [0, 2, 1]]
     # Ear clipping of loops that touch at pinch vertices may overlap slightly: allow 0.1 %.
-    if abs(np.abs(pa).sum() - old_area) > 1e-3 * max(old_area, 1e-12) + 1e-12:
+    if abs(np.abs(pa).sum() - expected) > 1e-3 * max(expected, 1e-12) + 1e-12:
         return None
     return new
 
@@ -222,6 +249,14 @@ def merge_planar(
     if len(faces) < MIN_REGION_FACES:
         stats["faces_after_merge"] = len(faces)
         return faces, stats
+    edge_keys, _ = _edge_keys(faces)
+    uniq_e, count_e = np.unique(edge_keys, return_counts=True)
+
+    def is_open(edges):
+        e = np.sort(edges, axis=1)
+        pos = np.searchsorted(uniq_e, (e[:, 0] << 32) | e[:, 1])
+        return count_e[np.minimum(pos, len(uniq_e) - 1)] == 1
+
     fn, area = face_normals(vertices, faces)
     if vertex_normals is not None:
         fn = smooth_face_normals(faces, vertex_normals, fn)
@@ -239,7 +274,7 @@ def merge_planar(
         norm = np.linalg.norm(normal)
         if norm == 0:
             continue
-        new = _retriangulate(vertices, faces[members], normal / norm)
+        new = _retriangulate(vertices, faces[members], normal / norm, is_open)
         if new is None:
             continue
         keep[members] = False

@@ -170,18 +170,24 @@ class Neighbourhood:
     method: str
 
 
-def _pca_normals(points: np.ndarray, centres: np.ndarray, nb: np.ndarray, d: np.ndarray):
+def _columns(points: np.ndarray) -> list[np.ndarray]:
+    """Contiguous float32 coordinate columns, relative to the cloud's centre (fast gathers)."""
+    c = points.mean(axis=0)
+    return [np.ascontiguousarray(points[:, a] - c[a], dtype=np.float32) for a in range(3)]
+
+
+def _pca_normals(cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np.ndarray):
     """Distance-weighted PCA normals of ``centres`` from neighbour rows ``nb`` (self included).
 
     Weights are Gaussian in the distance, with sigma the mean neighbour distance of the row."""
     sigma = np.maximum(d.mean(axis=1, keepdims=True), 1e-12)
     w = np.exp(-0.5 * (d / sigma) ** 2)
-    w /= w.sum(axis=1, keepdims=True)
+    w = (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
     # Per-coordinate (c, k) arrays: broadcasting over a trailing axis of 3 is slow in numpy.
-    comps = [points[:, a][nb] - centres[:, a : a + 1] for a in range(3)]
+    comps = [col[nb] - col[rows][:, None] for col in cols]
     wc = [w * q for q in comps]
     mean = [x.sum(axis=1) for x in wc]
-    cov = np.empty((len(nb), 3, 3))
+    cov = np.empty((len(nb), 3, 3))  # float64 for eigh
     for a in range(3):
         for b in range(a, 3):
             cab = np.einsum("ck,ck->c", wc[a], comps[b]) - mean[a] * mean[b]
@@ -202,6 +208,7 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
     k = min(ks, n - 1)
     keep = min(keep, k)
     tree = cKDTree(points)
+    coords = _columns(points)
     idx = np.empty((n, keep), dtype=np.int32)
     dist = np.empty((n, keep))
     normals = np.empty((n, 3))
@@ -209,7 +216,7 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
     for s in range(0, n, CHUNK):
         e = min(s + CHUNK, n)
         d, i = tree.query(points[s:e], k=k + 1, workers=-1)
-        normals[s:e], planarity[s:e] = _pca_normals(points, points[s:e], i, d)
+        normals[s:e], planarity[s:e] = _pca_normals(coords, np.arange(s, e), i, d)
         idx[s:e] = i[:, 1 : keep + 1]
         dist[s:e] = d[:, 1 : keep + 1]
     return Neighbourhood(idx, dist, normals, planarity, "kdtree")
@@ -233,6 +240,7 @@ def neighbours_grid(points: np.ndarray, grid_index: np.ndarray, ks: int, keep: i
     dist = np.empty((n, keep))
     normals = np.empty((n, 3))
     planarity = np.empty(n)
+    coords = _columns(points)
     for s in range(0, n, CHUNK):
         e = min(s + CHUNK, n)
         r = rc[s:e, 0:1] + off[None, :, 0]
@@ -254,7 +262,7 @@ def neighbours_grid(points: np.ndarray, grid_index: np.ndarray, ks: int, keep: i
         dk = np.where(missing, 0.0, dk)
         i_all = np.concatenate([self_col, ik], axis=1)
         d_all = np.concatenate([np.zeros((e - s, 1)), dk], axis=1)
-        normals[s:e], planarity[s:e] = _pca_normals(points, points[s:e], i_all, d_all)
+        normals[s:e], planarity[s:e] = _pca_normals(coords, np.arange(s, e), i_all, d_all)
         dk = np.where(missing, np.inf, dk)
         idx[s:e] = ik[:, :keep]
         dist[s:e] = dk[:, :keep]

@@ -108,6 +108,10 @@ def propose(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, np.ndar
     cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
     out_f, out_q = [], []
     centres_all = np.flatnonzero(valid)
+    # Contiguous float32 columns (relative to the centre of the cloud) make the gathers fast.
+    origin = points.mean(axis=0)
+    pc = [np.ascontiguousarray(points[:, a] - origin[a], dtype=np.float32) for a in range(3)]
+    nc = [np.ascontiguousarray(normals[:, a], dtype=np.float32) for a in range(3)]
     for s in range(0, len(centres_all), CHUNK):
         ci = centres_all[s : s + CHUNK]
         c = len(ci)
@@ -116,14 +120,18 @@ def propose(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, np.ndar
         k6 = min(5, m - 1)
         spacing = d[:, k6]
         radius = cfg.mu * spacing
-        p = points[ci]
         n = normals[ci]
         ok = valid[nb] & (d <= radius[:, None]) & (d > 0) & np.isfinite(d)
-        ok &= np.einsum("cj,ckj->ck", n, normals[nb]) >= cos_s
+        agree = sum(nc[a][nb] * nc[a][ci][:, None] for a in range(3))
+        ok &= agree >= cos_s
         u, v = _tangent_frames(n)
-        rel = points[nb] - p[:, None, :]
-        x = np.einsum("ckj,cj->ck", rel, u)
-        y = np.einsum("ckj,cj->ck", rel, v)
+        u, v = u.astype(np.float32), v.astype(np.float32)
+        x = np.zeros(nb.shape, dtype=np.float32)
+        y = np.zeros(nb.shape, dtype=np.float32)
+        for a in range(3):
+            rel = pc[a][nb] - pc[a][ci][:, None]
+            x += rel * u[:, a : a + 1]
+            y += rel * v[:, a : a + 1]
         r2 = x * x + y * y
         ok &= r2 > 0
         ang = np.where(ok, np.arctan2(y, x), np.inf)
