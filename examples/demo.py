@@ -96,6 +96,7 @@ def run(*, config: DemoConfig) -> dict:
         (0.75, 0.72, 0.65, 1.0),
     )
     add_marker(meshcat, "/target", config.target_m, 0.03, (0.1, 0.8, 0.2, 1.0))
+    meshcat.SetCameraPose(np.array([1.5, 3.5, 5.5]), np.array([-0.3, -0.8, 0.3]))
     times = np.linspace(0.0, config.motion_s, 81)
     Q = q_start + (times / config.motion_s)[:, None] * (q_reach - q_start)
     view.record(times, Q)

@@ -86,233 +86,233 @@
     </collision>
   </link>
   <link name='boom'>
-    <inertial><mass value='10'/><inertia ixx='0.06808333333' iyy='0.06808333333' izz='0.032' ixy='0' ixz='0' iyz='0'/></inertial>
+    <inertial><mass value='10'/><inertia ixx='0.07233333333' iyy='0.07233333333' izz='0.0405' ixy='0' ixz='0' iyz='0'/></inertial>
     <visual>
       <origin xyz='0 0 0.125' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.25'/></geometry>
+      <geometry><cylinder radius='0.09' length='0.25'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0.25' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <collision>
       <origin xyz='0 0 0.125' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.25'/></geometry>
+      <geometry><cylinder radius='0.09' length='0.25'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0.25' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
   </link>
   <link name='segment0'>
-    <inertial><mass value='20'/><inertia ixx='0.4486666667' iyy='0.4486666667' izz='0.064' ixy='0' ixz='0' iyz='0'/></inertial>
+    <inertial><mass value='20'/><inertia ixx='0.4571666667' iyy='0.4571666667' izz='0.081' ixy='0' ixz='0' iyz='0'/></inertial>
     <visual>
       <origin xyz='0 0 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.5'/></geometry>
+      <geometry><cylinder radius='0.054' length='0.5'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.054'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0.5' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.054'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
-      <origin xyz='-0.06 0 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.4'/></geometry>
+      <origin xyz='-0.065 0 0.25' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.4'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0.06 0 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.4'/></geometry>
+      <origin xyz='0.065 0 0.25' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.4'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 0.06 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.4'/></geometry>
+      <origin xyz='0 0.065 0.25' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.4'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 -0.06 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.4'/></geometry>
+      <origin xyz='0 -0.065 0.25' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.4'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <collision>
       <origin xyz='0 0 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.5'/></geometry>
+      <geometry><cylinder radius='0.09' length='0.5'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0.5' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
   </link>
   <link name='segment1'>
-    <inertial><mass value='20'/><inertia ixx='0.4486666667' iyy='0.4486666667' izz='0.064' ixy='0' ixz='0' iyz='0'/></inertial>
+    <inertial><mass value='20'/><inertia ixx='0.4571666667' iyy='0.4571666667' izz='0.081' ixy='0' ixz='0' iyz='0'/></inertial>
     <visual>
       <origin xyz='0 0 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.5'/></geometry>
+      <geometry><cylinder radius='0.054' length='0.5'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.054'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0.5' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.054'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
-      <origin xyz='-0.06 0 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.4'/></geometry>
+      <origin xyz='-0.065 0 0.25' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.4'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0.06 0 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.4'/></geometry>
+      <origin xyz='0.065 0 0.25' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.4'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 0.06 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.4'/></geometry>
+      <origin xyz='0 0.065 0.25' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.4'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 -0.06 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.4'/></geometry>
+      <origin xyz='0 -0.065 0.25' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.4'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <collision>
       <origin xyz='0 0 0.25' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.5'/></geometry>
+      <geometry><cylinder radius='0.09' length='0.5'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0.5' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
   </link>
   <link name='segment2'>
-    <inertial><mass value='18'/><inertia ixx='0.33255' iyy='0.33255' izz='0.0576' ixy='0' ixz='0' iyz='0'/></inertial>
+    <inertial><mass value='18'/><inertia ixx='0.3402' iyy='0.3402' izz='0.0729' ixy='0' ixz='0' iyz='0'/></inertial>
     <visual>
       <origin xyz='0 0 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.45'/></geometry>
+      <geometry><cylinder radius='0.054' length='0.45'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.054'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0.45' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.054'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
-      <origin xyz='-0.06 0 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.36'/></geometry>
+      <origin xyz='-0.065 0 0.225' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.36'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0.06 0 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.36'/></geometry>
+      <origin xyz='0.065 0 0.225' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.36'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 0.06 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.36'/></geometry>
+      <origin xyz='0 0.065 0.225' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.36'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 -0.06 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.36'/></geometry>
+      <origin xyz='0 -0.065 0.225' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.36'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <collision>
       <origin xyz='0 0 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.45'/></geometry>
+      <geometry><cylinder radius='0.09' length='0.45'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0.45' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
   </link>
   <link name='segment3'>
-    <inertial><mass value='18'/><inertia ixx='0.33255' iyy='0.33255' izz='0.0576' ixy='0' ixz='0' iyz='0'/></inertial>
+    <inertial><mass value='18'/><inertia ixx='0.3402' iyy='0.3402' izz='0.0729' ixy='0' ixz='0' iyz='0'/></inertial>
     <visual>
       <origin xyz='0 0 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.45'/></geometry>
+      <geometry><cylinder radius='0.054' length='0.45'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.054'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
       <origin xyz='0 0 0.45' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.054'/></geometry>
       <material name=''><color rgba='0.9 0.9 0.88 1'/></material>
     </visual>
     <visual>
-      <origin xyz='-0.06 0 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.36'/></geometry>
+      <origin xyz='-0.065 0 0.225' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.36'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0.06 0 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.36'/></geometry>
+      <origin xyz='0.065 0 0.225' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.36'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 0.06 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.36'/></geometry>
+      <origin xyz='0 0.065 0.225' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.36'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 -0.06 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.018' length='0.36'/></geometry>
+      <origin xyz='0 -0.065 0.225' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.02' length='0.36'/></geometry>
       <material name=''><color rgba='0.2 0.45 0.85 1'/></material>
     </visual>
     <collision>
       <origin xyz='0 0 0.225' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.08' length='0.45'/></geometry>
+      <geometry><cylinder radius='0.09' length='0.45'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0.45' rpy='0 0 0'/>
-      <geometry><sphere radius='0.08'/></geometry>
+      <geometry><sphere radius='0.09'/></geometry>
     </collision>
   </link>
   <link name='wrist'>

@@ -30,14 +30,14 @@ arm:
     - {name: upper_arm, length_m: 1.0}
     - {name: forearm, length_m: 0.9}
   joints_per_set: 2
-  radius_m: 0.08
+  radius_m: 0.09               # collision capsule around the tube and its pistons
   mass_per_m_kg: 40.0
   bend_limit_deg: 22.5         # the piston limit of each ball joint, per bend axis
   bend_rate_deg_s: 10.0
   bend_accel_deg_s2: 20.0
-  piston_offset_m: 0.06
+  piston_offset_m: 0.065
   piston_span_m: 0.12
-  piston_radius_m: 0.018
+  piston_radius_m: 0.02
 wrist:
   length_m: 0.2
   radius_m: 0.07

@@ -267,6 +267,7 @@ def test_console_parts_move_the_hand_the_named_way(robot):
         ("wrist: {grip: {rate_m_s: 0.0}}", "wrist.grip.rate_m_s"),
         ("arm: {lenght_m: 1.0}", "lenght_m"),
         ("crawler: {floor_clearance_m: -0.01}", "crawler.floor_clearance_m"),
+        ("arm: {piston_offset_m: 0.2}", "arm.piston_offset_m"),
     ],
 )
 def test_bad_spec_names_the_field(override, field):

@@ -239,7 +239,9 @@ def describe(spec: RobotSpec) -> Description:
     b = arm.bend_limit
     for i, seg in enumerate(arm.segment_lengths()):
         m = arm.mass_per_m_kg * seg
-        visuals = [rod(f"segment{i}", arm.radius_m, seg, COLORS["arm"])]
+        # Visual: a thinner core tube with the four pistons around it, all inside the
+        # collision capsule.
+        visuals = [rod(f"segment{i}", 0.6 * arm.radius_m, seg, COLORS["arm"])]
         for p in PISTONS:
             dx, dy = PISTON_DIRECTIONS[p]
             visuals.append(

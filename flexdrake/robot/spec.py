@@ -128,14 +128,14 @@ class ArmSpec:
         default_factory=lambda: [ArmSetSpec("upper_arm", 1.0), ArmSetSpec("forearm", 0.9)]
     )
     joints_per_set: int = 2
-    radius_m: float = 0.08
+    radius_m: float = 0.09  # collision capsule around the tube and its pistons
     mass_per_m_kg: float = 40.0
     bend_limit_deg: float = 22.5
     bend_rate_deg_s: float = 10.0
     bend_accel_deg_s2: float = 20.0
-    piston_offset_m: float = 0.06  # piston line from the arm axis
+    piston_offset_m: float = 0.065  # piston line from the arm axis
     piston_span_m: float = 0.12  # piston attachment distance across a joint (h)
-    piston_radius_m: float = 0.018
+    piston_radius_m: float = 0.02
 
     @property
     def bend_limit(self) -> float:
@@ -246,8 +246,13 @@ def validate(spec: RobotSpec, source: str = "<spec>") -> None:
         bad("arm.joints_per_set", arm.joints_per_set, "an integer >= 1")
     if not arm.sets:
         bad("arm.sets", arm.sets, "at least one piston set")
-    if arm.piston_offset_m >= arm.radius_m + 0.05:
-        bad("arm.piston_offset_m", arm.piston_offset_m, "an offset near the arm radius")
+    if arm.piston_offset_m + arm.piston_radius_m > arm.radius_m:
+        bad(
+            "arm.piston_offset_m",
+            arm.piston_offset_m,
+            f"pistons inside the arm's collision radius (offset + piston_radius_m <= "
+            f"radius_m = {arm.radius_m})",
+        )
     names = [s.name for s in arm.sets]
     if len(set(names)) != len(names):
         bad("arm.sets[].name", names, "unique set names")
