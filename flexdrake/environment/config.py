@@ -64,8 +64,8 @@ class MeshConfig:
     deviation_samples : int
         Input points sampled to measure the deviation of the mesh (default 200000).
     neighbours : str
-        ``auto`` (grid for one structured scan that needs no subsampling, else kd-tree),
-        ``kdtree`` or ``grid``.
+        ``auto`` (the kd-tree: measured faster than the grid path here), ``kdtree``, or
+        ``grid`` (a window of a single structured scan's row/column grid; no subsampling).
     """
 
     ks: int = 50

@@ -21,6 +21,10 @@ from flexdrake.environment.triangulate import _edge_keys
 MIN_REGION_FACES = 8
 #: Holes inside a planar region with at most this many edges, and no face beyond, are filled.
 FILL_HOLE_EDGES = 8
+#: Rounds of removing the faces at pinch vertices before a region is given up.
+PINCH_ROUNDS = 30
+#: Regions with more faces are re-triangulated tile by tile (tiles of about this many faces).
+TILE_FACES = 5000
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -148,7 +152,22 @@ def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None
     round are filled (a missing triangle or two inside a plane)."""
     import mapbox_earcut
 
-    boundary = _boundary_half_edges(faces_r)
+    # Where the region touches itself at a vertex (a pinch: two boundary edges leave it), ear
+    # clipping may overlap; faces at pinch vertices leave the region (they are kept as they are).
+    stay = np.zeros(len(faces_r), dtype=bool)
+    for _ in range(PINCH_ROUNDS):
+        boundary = _boundary_half_edges(faces_r[~stay])
+        starts_v, counts_v = np.unique(boundary[:, 0], return_counts=True)
+        pinch = starts_v[counts_v > 1]
+        if len(pinch) == 0:
+            break
+        stay |= np.isin(faces_r, pinch).any(axis=1)
+    else:
+        return None
+    kept_faces = faces_r[stay]
+    faces_r = faces_r[~stay]
+    if len(faces_r) < MIN_REGION_FACES:
+        return None
     n_region_vertices = len(np.unique(faces_r))
     if len(np.unique(boundary)) >= n_region_vertices:
         return None  # no interior vertex: nothing to gain.
@@ -207,7 +226,7 @@ def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None
         ).reshape(-1, 3)
         pieces.append(ring[tri])
     tri_count = sum(len(p) for p in pieces)
-    if tri_count == 0 or tri_count >= len(faces_r):
+    if tri_count == 0 or tri_count + len(kept_faces) >= len(faces_r) + len(kept_faces):
         return None
     new = np.concatenate(pieces)
 
@@ -223,7 +242,26 @@ def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None
     # Ear clipping of loops that touch at pinch vertices may overlap slightly: allow 0.1 %.
     if abs(np.abs(pa).sum() - expected) > 1e-3 * max(expected, 1e-12) + 1e-12:
         return None
-    return new
+    return np.concatenate([kept_faces, new])
+
+
+def _tiles(members, centroids, area, normal) -> list[np.ndarray]:
+    """Split a large region into square tiles of about ``TILE_FACES`` faces in its plane, so
+    that one bad spot (a fold, an overlap) costs one tile and not the whole region."""
+    if len(members) <= TILE_FACES:
+        return [members]
+    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    size = np.sqrt(area[members].sum() * TILE_FACES / len(members))
+    c = centroids[members]
+    iu = np.floor(c @ u / size).astype(np.int64)
+    iv = np.floor(c @ v / size).astype(np.int64)
+    _, tile = np.unique(np.c_[iu, iv], axis=0, return_inverse=True)
+    tile = tile.ravel()
+    order = np.argsort(tile, kind="stable")
+    cuts = np.flatnonzero(np.diff(tile[order])) + 1
+    return np.split(members[order], cuts)
 
 
 def merge_planar(
@@ -268,18 +306,23 @@ def merge_planar(
     starts = np.r_[0, np.cumsum(sizes)]
     keep = np.ones(len(faces), dtype=bool)
     added = []
+    centroids = vertices[faces].mean(axis=1)
     for r in big:
         members = order[starts[r] : starts[r + 1]]
         normal = (fn[members] * area[members, None]).sum(axis=0)
         norm = np.linalg.norm(normal)
         if norm == 0:
             continue
-        new = _retriangulate(vertices, faces[members], normal / norm, is_open)
-        if new is None:
-            continue
-        keep[members] = False
-        added.append(new)
-        stats["regions_merged"] += 1
+        normal /= norm
+        merged = False
+        for part in _tiles(members, centroids, area, normal):
+            new = _retriangulate(vertices, faces[part], normal, is_open)
+            if new is None:
+                continue
+            keep[part] = False
+            added.append(new)
+            merged = True
+        stats["regions_merged"] += int(merged)
     out = np.concatenate([faces[keep], *added]) if added else faces
     stats["faces_after_merge"] = len(out)
     return out, stats

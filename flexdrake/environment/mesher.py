@@ -133,12 +133,7 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     timings["clean"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    use_grid = cfg.neighbours == "grid" or (
-        cfg.neighbours == "auto"
-        and g.grid_index is not None
-        and cfg.voxel_m == 0.0
-        and len(g.points) <= cfg.target_points
-    )
+    use_grid = cfg.neighbours == "grid"
     if cfg.neighbours == "grid" and g.grid_index is None:
         raise SpecError("MeshConfig.neighbours: 'grid' needs a single structured scan (grid_index)")
     if use_grid:

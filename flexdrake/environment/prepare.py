@@ -10,10 +10,11 @@ import dataclasses
 
 import numpy as np
 
+from flexdrake.environment.triangulate import parallel_map
 from flexdrake.errors import InputError
 
 #: Points per chunk in the neighbour search and normal estimation (bounds memory).
-CHUNK = 100_000
+CHUNK = 50_000
 
 
 @dataclasses.dataclass
@@ -213,12 +214,18 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
     dist = np.empty((n, keep))
     normals = np.empty((n, 3))
     planarity = np.empty(n)
-    for s in range(0, n, CHUNK):
-        e = min(s + CHUNK, n)
-        d, i = tree.query(points[s:e], k=k + 1, workers=-1)
+
+    def chunk(s):
+        e = min(s + step, n)
+        d, i = tree.query(points[s:e], k=k + 1)
         normals[s:e], planarity[s:e] = _pca_normals(coords, np.arange(s, e), i, d)
         idx[s:e] = i[:, 1 : keep + 1]
         dist[s:e] = d[:, 1 : keep + 1]
+
+    # One chunk per thread: the query and the numpy work release the GIL. Chunks hold about
+    # 2.5e6 neighbour entries, whatever Ks, to bound memory.
+    step = max(1000, min(CHUNK, 2_500_000 // (k + 1)))
+    parallel_map(chunk, list(range(0, n, step)))
     return Neighbourhood(idx, dist, normals, planarity, "kdtree")
 
 

@@ -23,6 +23,19 @@ import numpy as np
 CHUNK = 50_000
 
 
+def parallel_map(fn, items):
+    """``map`` over a thread pool with one thread per core (numpy releases the GIL in the
+    heavy array operations, so chunks of points run side by side); results in order."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    workers = min(os.cpu_count() or 1, len(items))
+    if workers <= 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(workers) as pool:
+        return list(pool.map(fn, items))
+
+
 def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (n, 3) spanning each tangent plane."""
     a = np.zeros_like(normals)
@@ -112,8 +125,8 @@ def propose(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, np.ndar
     origin = points.mean(axis=0)
     pc = [np.ascontiguousarray(points[:, a] - origin[a], dtype=np.float32) for a in range(3)]
     nc = [np.ascontiguousarray(normals[:, a], dtype=np.float32) for a in range(3)]
-    for s in range(0, len(centres_all), CHUNK):
-        ci = centres_all[s : s + CHUNK]
+
+    def chunk(ci):
         c = len(ci)
         nb = idx[ci, :m].astype(np.int64)
         d = dist[ci, :m]
@@ -170,8 +183,12 @@ def propose(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, np.ndar
             c2 = -np.einsum("ij,ij->i", e12, e20) / (l12 * l20)
         cosines = np.stack([c0, c1, c2], axis=1)
         good &= (cosines <= cos_min).all(axis=1) & (cosines >= cos_max).all(axis=1)
-        out_f.append(tri[good])
-        out_q.append(np.arccos(np.clip(cosines[good].max(axis=1), -1.0, 1.0)))
+        return tri[good], np.arccos(np.clip(cosines[good].max(axis=1), -1.0, 1.0))
+
+    chunks = [centres_all[s : s + CHUNK] for s in range(0, len(centres_all), CHUNK)]
+    for f, q in parallel_map(chunk, chunks):
+        out_f.append(f)
+        out_q.append(q)
     if not out_f:
         return np.empty((0, 3), dtype=np.int64), np.empty(0)
     return np.concatenate(out_f), np.concatenate(out_q)
