@@ -1,0 +1,98 @@
+"""The model of record: the robot and the environment in a Drake RobotDiagram.
+
+The robot's collision primitives are SceneGraph proximity geometry, so robot self-collision
+(Drake filters parent-child pairs) is Drake's own exact signed distance. The environment's
+meshes are registered for *illustration only* (Meshcat): Drake's proximity queries would
+treat a non-convex Mesh as its convex hull, so room clearance goes through the distance field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class SelfPair:
+    """A robot-robot pair within the query distance: link names, signed distance (m) and the
+    witness point on link_a in world (3,)."""
+
+    link_a: str
+    link_b: str
+    distance_m: float
+    point_W: np.ndarray
+
+
+def _in_memory_mesh(mesh, name: str):
+    import trimesh
+    from pydrake.common import MemoryFile
+    from pydrake.geometry import InMemoryMesh, Mesh
+
+    text = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False)
+    return Mesh(InMemoryMesh(mesh_file=MemoryFile(text, ".obj", f"{name}.obj")), 1.0)
+
+
+class DrakeModel:
+    """RobotDiagram (plant + SceneGraph) with the robot and the environment's meshes."""
+
+    def __init__(self, spec, parts, colors=None):
+        from pydrake.math import RigidTransform
+        from pydrake.planning import RobotDiagramBuilder
+
+        from flexdrake.robot.model import add_robot
+
+        builder = RobotDiagramBuilder(0.0)
+        plant = builder.plant()
+        self.instance = add_robot(plant, spec)
+        self.env_geometry = {}
+        for p in parts:
+            rgba = np.array((colors or {}).get(p.name, (0.7, 0.7, 0.7, 1.0)), float)
+            gid = plant.RegisterVisualGeometry(
+                plant.world_body(), RigidTransform(), _in_memory_mesh(p.mesh, p.name), p.name, rgba
+            )
+            self.env_geometry[p.name] = gid
+        plant.Finalize()
+        self.diagram = builder.Build()
+        self.plant = plant
+        self.scene_graph = self.diagram.scene_graph()
+        self.context = self.diagram.CreateDefaultContext()
+        self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        self.sg_context = self.scene_graph.GetMyContextFromRoot(self.context)
+        self.position_names = list(
+            plant.GetPositionNames(
+                self.instance, add_model_instance_prefix=False, always_add_suffix=False
+            )
+        )
+        inspector = self.scene_graph.model_inspector()
+        self._body_of = {}
+        for gid in inspector.GetAllGeometryIds():
+            body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
+            if body is not None:
+                self._body_of[gid] = body.name()
+
+    def self_pairs(self, q: np.ndarray, max_distance: float) -> list[SelfPair]:
+        """Robot-robot pairs closer than ``max_distance`` (m) at ``q``, exact (SceneGraph)."""
+        self.plant.SetPositions(self.plant_context, q)
+        qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
+        out = []
+        for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):
+            X_WA = qo.GetPoseInWorld(r.id_A)
+            out.append(
+                SelfPair(
+                    self._body_of.get(r.id_A, "?"),
+                    self._body_of.get(r.id_B, "?"),
+                    float(r.distance),
+                    X_WA.multiply(r.p_ACa),
+                )
+            )
+        return out
+
+    def min_self_distance(self, q: np.ndarray, max_distance: float) -> float:
+        """Smallest robot-robot signed distance (m) at ``q``; ``max_distance`` if none closer."""
+        self.plant.SetPositions(self.plant_context, q)
+        qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
+        best = max_distance
+        for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):
+            best = min(best, r.distance)
+        return float(best)

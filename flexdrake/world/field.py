@@ -1,0 +1,381 @@
+"""A distance field of the environment on a regular grid with *provable* bounds.
+
+Node values: exact distances to the true triangles (open3d ``RaycastingScene``) for nodes in a
+narrow band around the surface; outside the band, bounds from a Euclidean distance transform
+of the surface-sample voxels (``lo = EDT - cover - sqrt(3)/2 h``, ``hi = EDT + sqrt(3)/2 h``).
+Nodes inside a solid part are negative (signed distance; the sign of far nodes is taken per
+connected component, which cannot cross a surface).
+
+At a point x in a cell with corners c (trilinear weights w_c, offsets r_c = |x - c|), the true
+signed distance d is 1-Lipschitz, and the squared unsigned distance satisfies
+``|x|^2 - d(x)^2`` convex, so
+
+* ``d(x) >= max_c (lo_c - r_c)``                          (Lipschitz),
+* ``d(x) >= sum_c w_c lo_c - J(x)``, J = h sqrt(sum_axes t (1 - t)) <= sqrt(3)/2 h  (Jensen),
+* ``d(x)^2 >= sum_c w_c lo_c^2 - J(x)^2`` when x is outside (all corners lo >= 0 and the
+  bound exceeds the distance to a corner),
+* ``d(x) <= min_c (hi_c + r_c)`` and ``<= sum_c w_c hi_c + J(x)``.
+
+:meth:`DistanceField.bounds` returns the best of these; outside the grid the lower bound is
+the distance to the environment's bounding box.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexdrake.errors import InputError
+
+F32_EPS_M = 2e-5  # slack for open3d's float32 geometry (also covers 1e-6 relative at 10 m)
+
+
+@dataclass
+class FieldPart:
+    """A part as the field sees it: triangles, and whether it encloses material.
+
+    sign : ``solid`` (closed, outward faces: inside is material), ``hollow`` (closed, inward
+        faces: outside is material) or ``surface`` (open: unsigned)
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    sign: str = "surface"
+    occupancy_scene: object = field(default=None, repr=False, compare=False)
+    occupancy_of: FieldPart | None = field(default=None, repr=False)  # closed original
+    z_min: float = -math.inf  # material only above this height (the floor cut)
+
+
+def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """The part of the triangles (V (n, 3), F (f, 3)) with height >= z, exactly (triangles
+    crossing the plane are cut into one or two). Returns (vertices (k, 3), faces (g, 3))."""
+    T = V[F]  # (f, 3, 3)
+    above = T[:, :, 2] >= z
+    n_up = above.sum(axis=1)
+    out = [T[n_up == 3]]
+    for count in (1, 2):
+        sel = T[n_up == count]
+        if not len(sel):
+            continue
+        ab = above[n_up == count]
+        # rotate each triangle so that the lone vertex (above if count 1, below if 2) is first
+        lone = np.argmax(ab if count == 1 else ~ab, axis=1)
+        idx = (lone[:, None] + np.arange(3)[None, :]) % 3
+        R = np.take_along_axis(sel, idx[:, :, None], axis=1)
+        a, b, c = R[:, 0], R[:, 1], R[:, 2]
+
+        def cut(p, q):
+            t = (z - p[:, 2]) / (q[:, 2] - p[:, 2])
+            return p + t[:, None] * (q - p)
+
+        ab_, ac_ = cut(a, b), cut(a, c)
+        if count == 1:
+            out.append(np.stack([a, ab_, ac_], axis=1))
+        else:
+            out.append(np.stack([ab_, b, c], axis=1))
+            out.append(np.stack([ab_, c, ac_], axis=1))
+    tri = np.concatenate(out) if out else np.zeros((0, 3, 3))
+    return tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
+
+
+def sample_triangles(V: np.ndarray, F: np.ndarray, spacing: float) -> tuple[np.ndarray, float]:
+    """Points on every triangle such that each surface point lies within ``spacing`` of one.
+
+    A triangle whose longest edge e exceeds ``spacing`` is split into k^2 similar triangles
+    (k = ceil(e / spacing)) and their vertices are taken; every point of a triangle is within
+    its longest edge of a vertex. Returns (points (n, 3), cover = spacing)."""
+    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    e = np.max(
+        np.stack(
+            [
+                np.linalg.norm(B - A, axis=1),
+                np.linalg.norm(C - B, axis=1),
+                np.linalg.norm(A - C, axis=1),
+            ]
+        ),
+        axis=0,
+    )
+    k = np.maximum(1, np.ceil(e / spacing)).astype(np.int64)
+    out = [V]
+    for kk in np.unique(k[k > 1]):
+        sel = np.flatnonzero(k == kk)
+        i, j = np.meshgrid(np.arange(kk + 1), np.arange(kk + 1), indexing="ij")
+        m = (i + j) <= kk
+        u, v = i[m] / kk, j[m] / kk
+        a, b, c = A[sel], B[sel], C[sel]
+        for lo in range(0, len(sel), max(1, 2_000_000 // len(u))):
+            sl = slice(lo, lo + max(1, 2_000_000 // len(u)))
+            P = (
+                a[sl, None, :]
+                + u[None, :, None] * (b[sl] - a[sl])[:, None, :]
+                + v[None, :, None] * (c[sl] - a[sl])[:, None, :]
+            )
+            out.append(P.reshape(-1, 3))
+    return np.concatenate(out), float(spacing)
+
+
+@dataclass
+class DistanceField:
+    """Node bounds ``lo <= d <= hi`` (float32, shape ``dims``) on the grid
+    ``origin + h * index``; ``env_lo``, ``env_hi`` the environment's bounding box."""
+
+    origin: np.ndarray
+    h: float
+    dims: tuple[int, int, int]
+    lo: np.ndarray
+    hi: np.ndarray
+    env_lo: np.ndarray
+    env_hi: np.ndarray
+    has_hollow: bool = False
+    info: dict = field(default_factory=dict)
+
+    def bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lower (n,), upper (n,)) bounds on the signed distance at points x (n, 3), m."""
+        x = np.asarray(x, float)
+        n = len(x)
+        g = (x - self.origin) / self.h
+        i0 = np.floor(g).astype(np.int64)
+        dims = np.array(self.dims)
+        inside = np.all((i0 >= 0) & (i0 <= dims - 2), axis=1)
+        lower = np.empty(n)
+        upper = np.full(n, np.inf)
+        out = ~inside
+        if out.any():
+            if self.has_hollow:
+                lower[out] = -np.inf
+            else:
+                gap = np.maximum(np.maximum(self.env_lo - x[out], x[out] - self.env_hi), 0.0)
+                lower[out] = np.linalg.norm(gap, axis=1)
+        idx = np.flatnonzero(inside)
+        if len(idx) == 0:
+            return lower, upper
+        i0, t = i0[idx], g[idx] - i0[idx]
+        sy, sz = self.dims[1] * self.dims[2], self.dims[2]
+        base = i0[:, 0] * sy + i0[:, 1] * sz + i0[:, 2]
+        lo_f, hi_f = self.lo.reshape(-1), self.hi.reshape(-1)
+        tt = t * t
+        lip_lo = np.full(len(idx), -np.inf)
+        lip_hi = np.full(len(idx), np.inf)
+        r_min = np.full(len(idx), np.inf)
+        I_lo = np.zeros(len(idx))
+        I_hi = np.zeros(len(idx))
+        I_sq = np.zeros(len(idx))
+        all_pos = np.ones(len(idx), bool)
+        for cx in (0, 1):
+            wx = t[:, 0] if cx else 1.0 - t[:, 0]
+            dx2 = (1.0 - t[:, 0]) ** 2 if cx else tt[:, 0]
+            for cy in (0, 1):
+                wy = t[:, 1] if cy else 1.0 - t[:, 1]
+                dy2 = (1.0 - t[:, 1]) ** 2 if cy else tt[:, 1]
+                for cz in (0, 1):
+                    wz = t[:, 2] if cz else 1.0 - t[:, 2]
+                    dz2 = (1.0 - t[:, 2]) ** 2 if cz else tt[:, 2]
+                    k = base + (cx * sy + cy * sz + cz)
+                    lc = lo_f[k].astype(np.float64)
+                    hc = hi_f[k].astype(np.float64)
+                    r = self.h * np.sqrt(dx2 + dy2 + dz2)
+                    w = wx * wy * wz
+                    np.maximum(lip_lo, lc - r, out=lip_lo)
+                    np.minimum(lip_hi, hc + r, out=lip_hi)
+                    np.minimum(r_min, r, out=r_min)
+                    I_lo += w * lc
+                    I_hi += w * hc
+                    I_sq += w * lc * lc
+                    all_pos &= lc >= 0
+        J2 = self.h**2 * np.sum(t * (1.0 - t), axis=1)
+        J = np.sqrt(J2)
+        lb = np.maximum(lip_lo, I_lo - J)
+        sq = np.sqrt(np.maximum(I_sq - J2, 0.0))
+        use = all_pos & (sq > r_min)
+        lb[use] = np.maximum(lb[use], sq[use])
+        lower[idx] = lb
+        upper[idx] = np.minimum(lip_hi, I_hi + J)
+        return lower, upper
+
+    def worst_gap_m(self) -> float:
+        """Worst case of upper - lower inside the band (exact nodes), metres: sqrt(3) h."""
+        return math.sqrt(3.0) * self.h + 2 * F32_EPS_M
+
+
+def _occupancy(part: FieldPart, points: np.ndarray) -> np.ndarray:
+    """(n,) bool: points inside the closed part (open3d ray parity, 5 rays, majority)."""
+    import open3d as o3d
+
+    if part.occupancy_of is not None:
+        return _occupancy(part.occupancy_of, points)
+
+    if part.occupancy_scene is None:
+        import trimesh
+
+        # one scene per connected component: parity is wrong where components overlap or
+        # share faces (CAD assemblies), so each is tested alone and the results are OR-ed
+        whole = trimesh.Trimesh(part.vertices, part.faces, process=False)
+        comps = whole.split(only_watertight=False) if part.sign == "solid" else [whole]
+        part.occupancy_scene = []
+        for c in comps:
+            sc = o3d.t.geometry.RaycastingScene()
+            sc.add_triangles(
+                o3d.core.Tensor(np.asarray(c.vertices, np.float32)),
+                o3d.core.Tensor(np.asarray(c.faces, np.uint32)),
+            )
+            lo, hi = np.asarray(c.vertices).min(axis=0), np.asarray(c.vertices).max(axis=0)
+            part.occupancy_scene.append((sc, lo, hi))
+    # open3d casts fixed ray directions: a point aligned with mesh edges or coincident faces
+    # can get the wrong parity, so jitter the queries by far less than the node slack
+    rng = np.random.default_rng(len(points))
+    jitter = rng.uniform(-0.25 * F32_EPS_M, 0.25 * F32_EPS_M, points.shape)
+    pj = points + jitter
+    inside = np.zeros(len(points), bool)
+    for sc, lo, hi in part.occupancy_scene:
+        box = np.all((pj >= lo) & (pj <= hi), axis=1)
+        if box.any():
+            q = o3d.core.Tensor(pj[box].astype(np.float32))
+            inside[box] |= sc.compute_occupancy(q, nsamples=5).numpy() > 0.5
+    return inside
+
+
+def material(parts: list[FieldPart], points: np.ndarray) -> np.ndarray:
+    """(n,) bool: points inside material (a solid part, or outside a hollow one)."""
+    mat = np.zeros(len(points), bool)
+    for p in parts:
+        if p.sign == "surface":
+            continue
+        src = p.occupancy_of or p
+        lo, hi = src.vertices.min(axis=0), src.vertices.max(axis=0)
+        box = np.all((points >= lo) & (points <= hi), axis=1)
+        inside = np.zeros(len(points), bool)
+        if box.any():
+            inside[box] = _occupancy(p, points[box])
+        m = inside if p.sign == "solid" else ~inside
+        mat |= m & (points[:, 2] > p.z_min)
+    return mat
+
+
+def build_field(
+    parts: list[FieldPart],
+    h: float,
+    band_m: float,
+    pad_m: float,
+    z_range: tuple[float, float] | None = None,
+    max_nodes: int = 60_000_000,
+) -> DistanceField:
+    """Build the field of ``parts`` (world, metres) with spacing ``h``; exact node values within
+    ``band_m`` of the surface; the grid covers the parts' bounds padded by ``pad_m`` (and is
+    clipped to ``z_range`` when given)."""
+    import time
+
+    import open3d as o3d
+    from scipy import ndimage
+
+    t0 = time.perf_counter()
+    if not parts:
+        raise InputError("distance field: no environment parts")
+    V = np.concatenate([p.vertices for p in parts])
+    offs = np.cumsum([0] + [len(p.vertices) for p in parts])
+    F = np.concatenate([p.faces + o for p, o in zip(parts, offs[:-1], strict=True)])
+    env_lo, env_hi = V.min(axis=0), V.max(axis=0)
+    lo = env_lo - pad_m
+    hi = env_hi + pad_m
+    if z_range is not None:
+        lo[2], hi[2] = max(lo[2], z_range[0]), min(hi[2], z_range[1])
+        if hi[2] <= lo[2]:
+            lo[2], hi[2] = z_range
+    dims = tuple(int(v) for v in np.ceil((hi - lo) / h).astype(int) + 1)
+    if int(np.prod(dims)) > max_nodes:
+        raise InputError(
+            f"distance field: {dims} = {np.prod(dims):,} nodes at h = {h} m exceeds max_nodes "
+            f"{max_nodes:,}; raise the grid spacing (WorldConfig.grid_m)"
+        )
+    origin = lo
+    # 1. surface samples -> occupied nodes -> EDT
+    samples, cover = sample_triangles(V, F, h)
+    occ = np.zeros(dims, bool)
+    ij = np.rint((samples - origin) / h).astype(np.int64)
+    ok = np.all((ij >= 0) & (ij < np.array(dims)), axis=1)
+    ij = ij[ok]
+    occ[ij[:, 0], ij[:, 1], ij[:, 2]] = True
+    t1 = time.perf_counter()
+    edt = ndimage.distance_transform_edt(~occ, sampling=h).astype(np.float32)
+    t2 = time.perf_counter()
+    half_diag = 0.5 * math.sqrt(3.0) * h
+    lo_v = edt - np.float32(cover + half_diag)
+    np.maximum(lo_v, 0.0, out=lo_v)
+    hi_v = edt + np.float32(half_diag)
+    # 2. exact distances in the band
+    band = np.flatnonzero((edt.reshape(-1) - (cover + half_diag)) <= band_m)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
+    pts = np.column_stack(np.unravel_index(band, dims)) * h + origin
+    chunk = 1_000_000
+    d = np.empty(len(band), np.float32)
+    for s in range(0, len(band), chunk):
+        q = o3d.core.Tensor(pts[s : s + chunk].astype(np.float32))
+        d[s : s + chunk] = scene.compute_distance(q).numpy()
+    t3 = time.perf_counter()
+    lo_f, hi_f = lo_v.reshape(-1), hi_v.reshape(-1)
+    lo_f[band] = d - F32_EPS_M
+    hi_f[band] = d + F32_EPS_M
+    # 3. signs: band nodes one by one; far nodes per connected component
+    signed = [p for p in parts if p.sign != "surface"]
+    n_inside = 0
+    if signed:
+        mat_band = material(signed, pts)
+        far = np.ones(dims, bool)
+        far.reshape(-1)[band] = False
+        labels, n_comp = ndimage.label(far)
+        flat = labels.reshape(-1)
+        mat_nodes = np.zeros(flat.shape, bool)
+        mat_nodes[band] = mat_band
+        if n_comp:
+            first = np.full(n_comp + 1, -1, np.int64)
+            nz = np.flatnonzero(flat)
+            first_idx = np.unique(flat[nz], return_index=True)
+            first[first_idx[0]] = nz[first_idx[1]]
+            reps = first[1:]
+            rep_pts = np.column_stack(np.unravel_index(reps, dims)) * h + origin
+            comp_mat = np.concatenate([[False], material(signed, rep_pts)])
+            mat_nodes |= comp_mat[flat]
+        n_inside = int(mat_nodes.sum())
+        # inside: d in [-hi_u, -lo_u]; with a floor cut the boundary also holds the cap at
+        # z = z_min: inside d <= -min(lo_u, z - z_min), below the cut d >= min(lo_u, z_min - z)
+        z_min = max(p.z_min for p in signed)
+        hi_in = lo_f
+        lo_out = lo_f
+        if math.isfinite(z_min):
+            zn = (np.arange(dims[2]) * h + origin[2]).astype(np.float32)
+            zf = np.broadcast_to(zn, dims).reshape(-1)
+            hi_in = np.minimum(lo_f, np.maximum(zf - z_min, 0.0))
+            lo_out = np.where(zf < z_min, np.minimum(lo_f, z_min - zf), lo_f)
+        lo_new = np.where(mat_nodes, -hi_f, lo_out)
+        hi_new = np.where(mat_nodes, -hi_in, hi_f)
+        lo_f, hi_f = lo_new, hi_new
+    t4 = time.perf_counter()
+    info = {
+        "grid_m": h,
+        "dims": list(dims),
+        "nodes": int(np.prod(dims)),
+        "band_nodes": len(band),
+        "band_m": band_m,
+        "inside_nodes": n_inside,
+        "triangles": len(F),
+        "samples": len(samples),
+        "time_samples_s": t1 - t0,
+        "time_edt_s": t2 - t1,
+        "time_exact_s": t3 - t2,
+        "time_sign_s": t4 - t3,
+        "time_total_s": t4 - t0,
+    }
+    return DistanceField(
+        origin=origin,
+        h=float(h),
+        dims=dims,
+        lo=lo_f.reshape(dims).astype(np.float32),
+        hi=hi_f.reshape(dims).astype(np.float32),
+        env_lo=env_lo,
+        env_hi=env_hi,
+        has_hollow=any(p.sign == "hollow" for p in parts),
+        info=info,
+    )

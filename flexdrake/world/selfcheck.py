@@ -1,0 +1,105 @@
+"""A conservative screen for robot self-collision with the same sphere trees.
+
+For every link pair that SceneGraph does not filter (Drake excludes parent-child pairs), the
+root spheres are paired and refined (the larger sphere of a pair is split) while a pair's
+lower bound ``|c_a - c_b| - r_a - r_b`` is below the margin. A configuration whose leaves
+still come within the margin is *undecided* and goes to Drake's exact query; every other
+configuration is free of self-collision with the pair bound as a lower bound on the clearance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexdrake.world.spheres import SphereTree
+
+
+def candidate_link_pairs(drake_model, link_names: list[str]) -> list[tuple[int, int]]:
+    """Link index pairs (a < b) that SceneGraph checks for collision (not filtered)."""
+    inspector = drake_model.scene_graph.model_inspector()
+    index = {n: i for i, n in enumerate(link_names)}
+    pairs = set()
+    for ga, gb in inspector.GetCollisionCandidates():
+        a = drake_model._body_of.get(ga)
+        b = drake_model._body_of.get(gb)
+        if a in index and b in index and a != b:
+            i, j = sorted((index[a], index[b]))
+            pairs.add((i, j))
+    return sorted(pairs)
+
+
+class SelfScreen:
+    """Sphere-pair screen of self-collision (see the module docstring)."""
+
+    def __init__(self, tree: SphereTree, link_pairs: list[tuple[int, int]], margin_m: float):
+        self.tree = tree
+        self.margin = margin_m
+        roots_of = {}
+        for r in tree.roots:
+            roots_of.setdefault(int(tree.link[r]), []).append(int(r))
+        a, b = [], []
+        for i, j in link_pairs:
+            for ra in roots_of.get(i, []):
+                for rb in roots_of.get(j, []):
+                    a.append(ra)
+                    b.append(rb)
+        self.a0 = np.array(a, np.int64)
+        self.b0 = np.array(b, np.int64)
+
+    def root_bound(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """(m,) lower bound on the self clearance from the root sphere pairs alone."""
+        t = self.tree
+        la, lb_ = t.link[self.a0], t.link[self.b0]
+        ca = np.einsum("mnij,nj->mni", R[:, la], t.centre_L[self.a0]) + p[:, la]
+        cb = np.einsum("mnij,nj->mni", R[:, lb_], t.centre_L[self.b0]) + p[:, lb_]
+        low = np.linalg.norm(ca - cb, axis=2) - t.radius[self.a0] - t.radius[self.b0]
+        return low.min(axis=1) if low.shape[1] else np.full(len(R), np.inf)
+
+    def screen(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Link poses R (m, nl, 3, 3), p (m, nl, 3) -> (lower (m,), undecided (m,) bool)."""
+        from flexdrake.world.world import _group_min
+
+        m = len(R)
+        t = self.tree
+        lower = np.full(m, np.inf)
+        undecided = np.zeros(m, bool)
+        n0 = len(self.a0)
+        if n0 == 0:
+            return lower, undecided
+        cfg = np.repeat(np.arange(m), n0)
+        a = np.tile(self.a0, m)
+        b = np.tile(self.b0, m)
+        while len(a):
+            la, lb_ = t.link[a], t.link[b]
+            ca = np.einsum("nij,nj->ni", R[cfg, la], t.centre_L[a]) + p[cfg, la]
+            cb = np.einsum("nij,nj->ni", R[cfg, lb_], t.centre_L[b]) + p[cfg, lb_]
+            low = np.linalg.norm(ca - cb, axis=1) - t.radius[a] - t.radius[b]
+            close = low < self.margin
+            both_leaf = t.leaf[a] & t.leaf[b]
+            stuck = close & both_leaf
+            undecided[cfg[stuck]] = True
+            refine = close & ~both_leaf & ~undecided[cfg]
+            final = ~refine
+            _group_min(low[final], cfg[final], lower)
+            # split the larger non-leaf sphere of each pair
+            split_a = refine & ~t.leaf[a] & ((t.radius[a] >= t.radius[b]) | t.leaf[b])
+            split_b = refine & ~split_a
+            new_cfg, new_a, new_b = [], [], []
+            for sel, which in ((split_a, "a"), (split_b, "b")):
+                if not sel.any():
+                    continue
+                ch = t.children[(a if which == "a" else b)[sel]]
+                valid = ch >= 0
+                k = valid.sum(axis=1)
+                other = np.repeat((b if which == "a" else a)[sel], k)
+                new_cfg.append(np.repeat(cfg[sel], k))
+                new_a.append(ch[valid] if which == "a" else other)
+                new_b.append(other if which == "a" else ch[valid])
+            if not new_cfg:
+                break
+            cfg = np.concatenate(new_cfg)
+            order = np.argsort(cfg, kind="stable")
+            cfg = cfg[order]
+            a = np.concatenate(new_a)[order]
+            b = np.concatenate(new_b)[order]
+        return lower, undecided

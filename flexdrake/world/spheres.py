@@ -1,0 +1,188 @@
+"""Sphere trees that *contain* the robot's collision primitives.
+
+Each primitive is split into cells; every cell gets the sphere that circumscribes it, so the
+union of a level's spheres contains the primitive. A cell's children split it (boxes and
+cylinders: axis-aligned sub-boxes, cylinders keep only those touching the shape; capsules:
+halves of the axis interval, plus one sphere of the capsule's radius at each end). The
+queries start from the roots and refine a sphere only where its clearance bound is too low
+to decide, so most configurations touch a few dozen spheres while the leaves stay tight.
+
+Every node stores ``overshoot`` = radius + sd_S(centre): no point of the sphere lies farther
+than that from the shape, and the shape's true clearance is at most the centre's clearance
+plus sd_S(centre). Leaves are built so that the overshoot is <= ``leaf_overshoot_m`` where the
+shape allows it (thin plates: a little more; the actual maximum is reported).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexdrake.world.shapes import RobotShape, signed_distance
+
+MAX_CHILDREN = 8
+
+
+@dataclass
+class SphereTree:
+    """All nodes of every shape's tree, flat.
+
+    centre_L (n, 3) m in the link frame; radius (n,); overshoot (n,) m; link (n,) int;
+    shape (n,) int (index into ``shapes``); children (n, 8) int (-1: none); leaf (n,) bool;
+    roots (k,) int.
+    """
+
+    shapes: list[RobotShape]
+    centre_L: np.ndarray
+    radius: np.ndarray
+    overshoot: np.ndarray
+    link: np.ndarray
+    shape: np.ndarray
+    children: np.ndarray
+    leaf: np.ndarray
+    roots: np.ndarray
+
+    @property
+    def leaf_overshoot_max(self) -> float:
+        """Largest overshoot of any leaf sphere beyond its shape, metres."""
+        return float(self.overshoot[self.leaf].max())
+
+    def summary(self) -> dict:
+        return {
+            "shapes": len(self.shapes),
+            "root_spheres": len(self.roots),
+            "nodes": len(self.radius),
+            "leaf_spheres": int(self.leaf.sum()),
+            "leaf_overshoot_max_m": self.leaf_overshoot_max,
+        }
+
+
+class _Builder:
+    def __init__(self):
+        self.c, self.r, self.o, self.link, self.shape, self.kids, self.leaf = ([] for _ in range(7))
+
+    def add(self, c, r, o, link, shape, leaf) -> int:
+        self.c.append(c)
+        self.r.append(r)
+        self.o.append(o)
+        self.link.append(link)
+        self.shape.append(shape)
+        self.kids.append([])
+        self.leaf.append(leaf)
+        return len(self.r) - 1
+
+
+def _box_cells(lo, hi, leaf_a: float, tau: float, keep, node_of, b: _Builder, depth: int = 0):
+    """Recursively add the cell [lo, hi] (shape frame) and its children; returns its id.
+    A cell is a leaf when it is small (<= leaf_a) and overshoots by <= tau, or when it is
+    four times smaller than that (curved boundaries)."""
+    ext = hi - lo
+    c = 0.5 * (lo + hi)
+    nid = node_of(c, 0.5 * float(np.linalg.norm(ext)), False)
+    small = ext.max() <= leaf_a
+    if (small and b.o[nid] <= 1.05 * tau) or ext.max() <= 0.25 * leaf_a or depth > 14:
+        b.leaf[nid] = True
+        return nid
+    split = ext > 0.6 * ext.max()
+    cuts = [
+        np.array([lo[i], c[i], hi[i]]) if split[i] else np.array([lo[i], hi[i]]) for i in range(3)
+    ]
+    kids = []
+    for ix in range(len(cuts[0]) - 1):
+        for iy in range(len(cuts[1]) - 1):
+            for iz in range(len(cuts[2]) - 1):
+                clo = np.array([cuts[0][ix], cuts[1][iy], cuts[2][iz]])
+                chi = np.array([cuts[0][ix + 1], cuts[1][iy + 1], cuts[2][iz + 1]])
+                if keep(clo, chi):
+                    kids.append(_box_cells(clo, chi, leaf_a, tau, keep, node_of, b, depth + 1))
+    b.kids[nid] = kids
+    return nid
+
+
+def _tile(lo, hi, size):
+    """Split [lo, hi] into equal cells no larger than ``size`` along each axis."""
+    n = np.maximum(1, np.ceil((hi - lo) / size - 1e-9)).astype(int)
+    edges = [np.linspace(lo[i], hi[i], n[i] + 1) for i in range(3)]
+    for ix in range(n[0]):
+        for iy in range(n[1]):
+            for iz in range(n[2]):
+                yield (
+                    np.array([edges[0][ix], edges[1][iy], edges[2][iz]]),
+                    np.array([edges[0][ix + 1], edges[1][iy + 1], edges[2][iz + 1]]),
+                )
+
+
+def build_sphere_tree(
+    shapes: list[RobotShape], leaf_overshoot_m: float = 0.01, root_size_m: float = 0.4
+) -> SphereTree:
+    """Sphere trees for ``shapes``; leaves overshoot their shape by about
+    ``leaf_overshoot_m`` at most (cubic cells of side 2.73 x that)."""
+    b = _Builder()
+    roots: list[int] = []
+    leaf_a = leaf_overshoot_m / (math.sqrt(3) / 2 - 0.5)
+    for si, s in enumerate(shapes):
+
+        def node_of(c_S, r, is_leaf, s=s, si=si):
+            sd = float(signed_distance(s.kind, s.dims, c_S[None])[0])
+            c_L = s.R_LS @ c_S + s.p_LS
+            return b.add(c_L, r, r + sd, s.link, si, is_leaf)
+
+        if s.kind in ("box", "cylinder"):
+            if s.kind == "box":
+                h = 0.5 * np.asarray(s.dims, float)
+
+                def keep(lo, hi):
+                    return True
+            else:
+                rad, half = s.dims[0], 0.5 * s.dims[1]
+                h = np.array([rad, rad, half])
+
+                def keep(lo, hi, rad=rad):
+                    nearest = np.clip(0.0, lo[:2], hi[:2])
+                    return float(np.hypot(*nearest)) < rad
+
+            for lo, hi in _tile(-h, h, root_size_m):
+                if keep(lo, hi):
+                    roots.append(_box_cells(lo, hi, leaf_a, leaf_overshoot_m, keep, node_of, b))
+        elif s.kind == "capsule":
+            rad, half = s.dims
+            rad, half = float(rad), 0.5 * float(half)
+            s_leaf = 2.0 * math.sqrt((rad + leaf_overshoot_m) ** 2 - rad**2)
+
+            def interval(a, z1, node_of=node_of, rad=rad, s_leaf=s_leaf):
+                length = z1 - a
+                r = math.hypot(rad, 0.5 * length)
+                is_leaf = length <= s_leaf
+                nid = node_of(np.array([0.0, 0.0, 0.5 * (a + z1)]), r, is_leaf)
+                if not is_leaf:
+                    m = 0.5 * (a + z1)
+                    b.kids[nid] = [interval(a, m), interval(m, z1)]
+                return nid
+
+            n_root = max(1, math.ceil(2 * half / root_size_m))
+            edges = np.linspace(-half, half, n_root + 1)
+            for a, z1 in itertools.pairwise(edges):
+                roots.append(interval(float(a), float(z1)))
+            for z in (-half, half):
+                roots.append(node_of(np.array([0.0, 0.0, z]), rad, True))
+        elif s.kind == "sphere":
+            roots.append(node_of(np.zeros(3), float(s.dims[0]), True))
+        else:
+            raise NotImplementedError(f"shape kind {s.kind!r}")
+    children = np.full((len(b.r), MAX_CHILDREN), -1, dtype=np.int64)
+    for i, k in enumerate(b.kids):
+        children[i, : len(k)] = k
+    return SphereTree(
+        shapes=shapes,
+        centre_L=np.array(b.c, float),
+        radius=np.array(b.r, float),
+        overshoot=np.array(b.o, float),
+        link=np.array(b.link, np.int64),
+        shape=np.array(b.shape, np.int64),
+        children=children,
+        leaf=np.array(b.leaf, bool),
+        roots=np.array(roots, np.int64),
+    )

@@ -1,0 +1,542 @@
+"""The collision world: :func:`build_world` and :class:`World`.
+
+Fast path (conservative): sphere trees that contain the robot's primitives, placed by
+vectorised forward kinematics, against a distance field of the room with provable lower
+bounds (:mod:`.field`); a sphere is refined only where its bound cannot decide. Robot
+self-collision: Drake's exact SceneGraph signed distance (parent-child pairs filtered).
+
+Floor rule (the crawler): the crawler's primitives start ``floor_clearance_m`` (10 mm) above
+the floor at z = 0, and a scanned floor is noisy, so the crawler's links (the children of the
+planar joint) are checked against the environment *cut at z = floor band* (every part sliced
+by the plane, solids capped): the floor itself, markings and noise below the band are
+exempt; walls, rubble and anything else reaching above the band still count, with the
+full margin. Every other link sees the whole environment (the floor included).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexdrake.errors import InputError
+from flexdrake.world.drake_model import DrakeModel
+from flexdrake.world.field import DistanceField, FieldPart, build_field, clip_above
+from flexdrake.world.kinematics import Kinematics
+from flexdrake.world.parts import WorldPart, environment_parts
+from flexdrake.world.reports import CollisionReport, Contact, ManyReport, PathReport
+from flexdrake.world.selfcheck import SelfScreen, candidate_link_pairs
+from flexdrake.world.shapes import robot_shapes
+from flexdrake.world.spheres import SphereTree, build_sphere_tree
+from flexdrake.world.verify import ExactVerifier
+
+
+@dataclass
+class WorldConfig:
+    """Settings of :func:`build_world` (SI).
+
+    margin_m : safety margin; a configuration whose clearance is below it is colliding
+    grid_m : distance-field spacing h
+    leaf_overshoot_m : how far the finest robot spheres may stick out of the primitives
+    root_size_m : size of the coarsest sphere cells
+    band_m : exact node values within this distance of the surface (0: margin + 2 x the
+        largest leaf radius + 2 h)
+    floor_band_m : the crawler ignores the environment below this height (< 0: the spec's
+        ``crawler.floor_clearance_m``)
+    horizon_m : clearances below this are refined to the leaves (above it the reported
+        clearance is still a valid lower bound, just looser)
+    verify_spacing_m : sample spacing of the exact verifier on the robot's surfaces
+    threads : worker threads of check_many (0: all cores)
+    max_nodes : largest distance-field grid
+    """
+
+    margin_m: float = 0.02
+    grid_m: float = 0.025
+    leaf_overshoot_m: float = 0.01
+    root_size_m: float = 0.4
+    band_m: float = 0.0
+    floor_band_m: float = -1.0
+    horizon_m: float = 0.3
+    verify_spacing_m: float = 0.005
+    threads: int = 0
+    max_nodes: int = 60_000_000
+    chunk: int = 1024
+
+    def validate(self) -> None:
+        for name in ("grid_m", "leaf_overshoot_m", "root_size_m", "horizon_m", "verify_spacing_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"WorldConfig.{name} = {v!r}: expected a positive length (m)")
+        if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
+            raise InputError(f"WorldConfig.margin_m = {self.margin_m!r}: expected >= 0 m")
+
+
+def _field_part(p: WorldPart) -> FieldPart:
+    return FieldPart(
+        p.name, np.asarray(p.mesh.vertices, float), np.asarray(p.mesh.faces, np.int64), p.sign
+    )
+
+
+def _floor_cut(fparts: list[FieldPart], z_cut: float) -> list[FieldPart]:
+    """The environment above the plane z = z_cut: triangles clipped to it; closed parts keep
+    their material (above the cut) through the original mesh's occupancy."""
+    out = []
+    for p in fparts:
+        V, F = clip_above(p.vertices, p.faces, z_cut)
+        if len(F) == 0:
+            continue
+        if p.sign == "surface":
+            out.append(FieldPart(p.name, V, F, "surface"))
+        else:
+            out.append(FieldPart(p.name, V, F, p.sign, occupancy_of=p, z_min=z_cut))
+    return out
+
+
+def _group_min(values: np.ndarray, group: np.ndarray, out: np.ndarray) -> None:
+    """out[g] = min(out[g], min of values in group g); ``group`` sorted ascending."""
+    if len(values) == 0:
+        return
+    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    mins = np.minimum.reduceat(values, starts)
+    g = group[starts]
+    out[g] = np.minimum(out[g], mins)
+
+
+class World:
+    """The robot and its environment; see :func:`build_world`."""
+
+    def __init__(self, robot, parts: list[WorldPart], config: WorldConfig):
+        self.config = config
+        self.robot = robot
+        self.spec = robot.spec
+        self.parts = parts
+        self.position_names = list(robot.position_names)
+        self.nq = len(self.position_names)
+        self.kin = Kinematics(self.spec, self.position_names)
+        self.shapes = robot_shapes(self.spec, self.kin.link_names)
+        self.tree: SphereTree = build_sphere_tree(
+            self.shapes, config.leaf_overshoot_m, config.root_size_m
+        )
+        h = config.grid_m
+        leaf_r = float(self.tree.radius[self.tree.leaf].max())
+        band = config.band_m or (config.margin_m + min(leaf_r, 0.06) + 2.0 * h)
+        band = max(band, 2.0 * h)
+        pad = band + 2.0 * h
+        self.floor_links = set(self.kin.planar_children)
+        self.floor_z = (
+            config.floor_band_m
+            if config.floor_band_m >= 0
+            else float(self.spec.crawler.floor_clearance_m)
+        )
+        fparts = [_field_part(p) for p in parts]
+        floor_parts = _floor_cut(fparts, self.floor_z)
+        self.field: DistanceField | None = None
+        self.floor_field: DistanceField | None = None
+        if fparts:
+            self.field = build_field(fparts, h, band, pad, max_nodes=config.max_nodes)
+        is_floor = np.array([self.kin.link_names[k] in self.floor_links for k in self.tree.link])
+        self._node_floor = is_floor
+        if floor_parts:
+            top = float((self.tree.centre_L[is_floor, 2] + self.tree.radius[is_floor]).max())
+            self.floor_field = build_field(
+                floor_parts, h, band, pad, z_range=(-pad, top + pad), max_nodes=config.max_nodes
+            )
+        self.drake = DrakeModel(self.spec, parts)
+        if self.drake.position_names != self.position_names:
+            raise InputError("world: the robot's position names differ from the diagram's")
+        import threading
+
+        self._lock = threading.Lock()
+        self._spare = [self.drake]
+        self.self_screen = SelfScreen(
+            self.tree, candidate_link_pairs(self.drake, self.kin.link_names), config.margin_m
+        )
+        self.verifier = ExactVerifier(
+            self.shapes, fparts, floor_parts, self.floor_links, config.verify_spacing_m
+        )
+        self.deviation_bound_m = self.tree.leaf_overshoot_max + (
+            self.field.worst_gap_m() if self.field is not None else 0.0
+        )
+        self._angle_idx, self._linear_idx = self._joint_kinds()
+
+    # -- inputs ---------------------------------------------------------------------------
+    @property
+    def margin_m(self) -> float:
+        return self.config.margin_m
+
+    def check_q(self, q, name: str = "q") -> np.ndarray:
+        """``q`` as (nq,) float; InputError naming the problem (length, NaN)."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise InputError(
+                f"{name}: expected shape ({self.nq},) (positions {self.position_names}), "
+                f"got {q.shape}"
+            )
+        if not np.isfinite(q).all():
+            bad = [self.position_names[i] for i in np.flatnonzero(~np.isfinite(q))]
+            raise InputError(f"{name}: non-finite values for {bad}")
+        return q
+
+    def check_Q(self, Q, name: str = "Q") -> np.ndarray:
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != self.nq:
+            raise InputError(f"{name}: expected shape (m, {self.nq}), got {Q.shape}")
+        bad = ~np.isfinite(Q)
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
+            raise InputError(f"{name}: row {r}, {self.position_names[c]} is {Q[r, c]}")
+        return Q
+
+    def q_from_dict(self, values: dict[str, float]) -> np.ndarray:
+        return self.robot.q_from_dict(values)
+
+    # -- the fast path --------------------------------------------------------------------
+    def _field_bounds(self, c: np.ndarray, floor: np.ndarray):
+        lo = np.full(len(c), np.inf)
+        hi = np.full(len(c), np.inf)
+        for fld, sel in ((self.field, ~floor), (self.floor_field, floor)):
+            if fld is None or not sel.any():
+                continue
+            a, b = fld.bounds(c[sel])
+            lo[sel], hi[sel] = a, b
+        return lo, hi
+
+    def _env(self, R: np.ndarray, p: np.ndarray, keep_contacts: bool = False, decide=False):
+        """Robot-environment clearance bounds for link poses R (m, nl, 3, 3), p (m, nl, 3).
+
+        A sphere is refined while its lower bound is below max(margin, U) (U: the config's
+        best upper bound, capped at the horizon), unless its upper bound is already below the
+        margin (a certain contact). With ``decide``, a configuration stops as soon as its
+        verdict is fixed (a final sphere below the margin); its lower bound then is the
+        minimum over its current spheres (still a valid lower bound).
+
+        Returns (lower (m,), upper (m,), contacts) where contacts is a list of
+        (config, node, centre_W, lower) for final spheres below the margin."""
+        m = len(R)
+        t = self.tree
+        margin, horizon = self.config.margin_m, self.config.horizon_m
+        lower = np.full(m, np.inf)
+        upper = np.full(m, np.inf)
+        contacts = []
+        if self.field is None and self.floor_field is None:
+            return lower, upper, contacts
+        cfg = np.repeat(np.arange(m), len(t.roots))
+        node = np.tile(t.roots, m)
+        while len(node):
+            lk = t.link[node]
+            c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
+            flo, fhi = self._field_bounds(c, self._node_floor[node])
+            slb = flo - t.radius[node]
+            # the shape's clearance is at most d(c) + sd_S(c) when c is outside the shape;
+            # inside (depth delta), at most d(c) - min(delta, d(c)) (walk towards the room)
+            sd = t.overshoot[node] - t.radius[node]
+            sub = np.where(sd >= 0, fhi + sd, fhi - np.clip(flo, 0.0, -sd))
+            _group_min(sub, cfg, upper)
+            thr = np.maximum(margin, np.minimum(upper, horizon))[cfg]
+            refine = (slb < thr) & ~t.leaf[node] & (sub >= margin)
+            final = ~refine
+            _group_min(slb[final], cfg[final], lower)
+            if keep_contacts:
+                hit = final & (slb < margin)
+                for i in np.flatnonzero(hit):
+                    contacts.append((int(cfg[i]), int(node[i]), c[i], float(slb[i])))
+            if decide:
+                done = (lower < margin)[cfg]
+                _group_min(slb[refine & done], cfg[refine & done], lower)
+                refine &= ~done
+            ch = t.children[node[refine]]
+            valid = ch >= 0
+            cfg = np.repeat(cfg[refine], valid.sum(axis=1))
+            node = ch[valid]
+        return lower, upper, contacts
+
+    def _env_contacts(self, raw) -> list[Contact]:
+        """Group raw sphere contacts by (link, part); the part and the point come from the
+        true mesh (closest point to the sphere centre)."""
+        import open3d as o3d
+
+        best: dict[tuple[str, str], Contact] = {}
+        for floor in (False, True):
+            sc = self.verifier.floor if floor else self.verifier.full
+            sel = [r for r in raw if self._node_floor[r[1]] == floor]
+            if not sel or sc is None:
+                continue
+            P = np.array([r[2] for r in sel], np.float32)
+            res = sc.scene.compute_closest_points(o3d.core.Tensor(P))
+            cp = res["points"].numpy().astype(float)
+            gid = res["geometry_ids"].numpy().astype(np.int64)
+            for (_, nd, _, lb), point, g in zip(sel, cp, gid, strict=True):
+                link = self.kin.link_names[self.tree.link[nd]]
+                key = (link, sc.names[int(g)])
+                if key not in best or lb < best[key].distance_m:
+                    best[key] = Contact(link, key[1], "environment", lb, point)
+        return sorted(best.values(), key=lambda c: c.distance_m)
+
+    def check(self, q) -> CollisionReport:
+        """Conservative check of one configuration ``q`` (nq,): never free when touching."""
+        q = self.check_q(q)
+        R, p = self.kin.poses(q[None])
+        lo, up, raw = self._env(R, p, keep_contacts=True)
+        horizon = self.config.horizon_m
+        pairs = self.drake.self_pairs(q, max(horizon, self.margin_m))
+        self_d = min([s.distance_m for s in pairs], default=max(horizon, self.margin_m))
+        contacts = self._env_contacts(raw)
+        for s in pairs:
+            if s.distance_m < self.margin_m:
+                contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
+        env_lo, env_up = float(lo[0]), float(up[0])
+        lower = min(env_lo, self_d)
+        upper = min(env_up, self_d)
+        colliding = lower < self.margin_m
+        return CollisionReport(
+            colliding=bool(colliding),
+            min_clearance_m=lower,
+            contacts=contacts,
+            margin_m=self.margin_m,
+            deviation_m=float(max(upper - lower, 0.0)) if math.isfinite(upper) else math.inf,
+            status="colliding" if colliding else "free",
+            reason=(
+                f"{len(contacts)} contact(s) within the {self.margin_m} m margin"
+                if colliding
+                else f"clearance >= {lower:.4f} m"
+            ),
+            env_clearance_m=env_lo,
+            self_clearance_m=self_d,
+        )
+
+    def _many_chunk(self, Q: np.ndarray):
+        """Environment bounds for a chunk; self clearance exactly (Drake) where the
+        environment says free, else the root-sphere-pair lower bound (the verdict is already
+        colliding, and the minimum stays a valid lower bound)."""
+        R, p = self.kin.poses(Q)
+        env, _, _ = self._env(R, p, decide=True)
+        self_d = np.empty(len(Q))
+        col = env < self.margin_m
+        if col.any():
+            self_d[col] = self.self_screen.root_bound(R[col], p[col])
+        horizon = max(self.config.horizon_m, self.margin_m)
+        model = self._acquire_drake()
+        try:
+            for i in np.flatnonzero(~col):
+                self_d[i] = model.min_self_distance(Q[i], horizon)
+        finally:
+            self._release_drake(model)
+        return env, self_d
+
+    def _acquire_drake(self) -> DrakeModel:
+        with self._lock:
+            if self._spare:
+                return self._spare.pop()
+        return DrakeModel(self.spec, [])  # robot only: self-collision needs nothing else
+
+    def _release_drake(self, model: DrakeModel) -> None:
+        with self._lock:
+            self._spare.append(model)
+
+    def check_many(self, Q) -> ManyReport:
+        """Check every row of Q (m, nq): arrays ``colliding`` (m,) and ``min_clearance_m``
+        (m,) (lower bounds), in threads over chunks (one Drake context per thread)."""
+        Q = self.check_Q(Q)
+        m = len(Q)
+        n_threads = self.config.threads or os.cpu_count() or 1
+        chunk = self.config.chunk
+        pieces = [Q[s : s + chunk] for s in range(0, m, chunk)]
+        if n_threads > 1 and len(pieces) > 1:
+            with ThreadPoolExecutor(n_threads) as pool:
+                out = list(pool.map(self._many_chunk, pieces))
+        else:
+            out = [self._many_chunk(x) for x in pieces]
+        if not out:
+            z = np.zeros(0)
+            return ManyReport(z.astype(bool), z, z, z)
+        env = np.concatenate([o[0] for o in out])
+        self_d = np.concatenate([o[1] for o in out])
+        lower = np.minimum(env, self_d)
+        return ManyReport(lower < self.margin_m, lower, env, self_d)
+
+    # -- paths ----------------------------------------------------------------------------
+    def _joint_kinds(self):
+        ang, lin = [], []
+        for s in self.kin.steps:
+            if s.type == "planar":
+                lin += s.qi[:2]
+                ang.append(s.qi[2])
+            elif s.type == "prismatic":
+                lin += s.qi
+            elif s.type != "fixed":
+                ang += s.qi
+        return np.array(ang, int), np.array(lin, int)
+
+    def max_displacement(self, Qa: np.ndarray, Qb: np.ndarray) -> np.ndarray:
+        """(k,) upper bound (m) on how far any point of the robot's primitives moves between
+        each row of Qa and Qb (k, nq) (root spheres: |dc| + radius x rotation angle)."""
+        Ra, pa = self.kin.poses(Qa)
+        Rb, pb = self.kin.poses(Qb)
+        t = self.tree
+        roots = t.roots
+        lk = t.link[roots]
+        ca = np.einsum("knij,nj->kni", Ra[:, lk], t.centre_L[roots]) + pa[:, lk]
+        cb = np.einsum("knij,nj->kni", Rb[:, lk], t.centre_L[roots]) + pb[:, lk]
+        dR = np.einsum("knji,knjl->knil", Ra[:, lk], Rb[:, lk])
+        cos = np.clip((np.trace(dR, axis1=2, axis2=3) - 1.0) / 2.0, -1.0, 1.0)
+        ang = np.arccos(cos)
+        disp = np.linalg.norm(cb - ca, axis=2) + ang * t.radius[roots]
+        return disp.max(axis=1)
+
+    def interpolate(self, qs, max_step_rad: float, max_step_m: float):
+        """Samples along the piecewise-linear path through ``qs`` (k, nq) such that no angle
+        moves more than ``max_step_rad``, no length more than ``max_step_m``, and no point of
+        the robot more than ``max_step_m`` between consecutive samples.
+        Returns (Q (n, nq), segment index (n,), t in [0, 1] (n,))."""
+        qs = self.check_Q(qs, "qs")
+        Qs, segs, ts = [qs[:1]], [np.array([0])], [np.array([0.0])]
+        for i in range(len(qs) - 1):
+            a, b = qs[i], qs[i + 1]
+            dq = np.abs(b - a)
+            n = 1
+            if len(self._angle_idx):
+                n = max(n, math.ceil(dq[self._angle_idx].max() / max_step_rad))
+            if len(self._linear_idx):
+                n = max(n, math.ceil(dq[self._linear_idx].max() / max_step_m))
+            tt = np.linspace(0.0, 1.0, n + 1)
+            for _ in range(4):
+                Q = a + tt[:, None] * (b - a)
+                disp = self.max_displacement(Q[:-1], Q[1:])
+                if disp.max() <= max_step_m or len(tt) > 200_000:
+                    break
+                k = np.maximum(1, np.ceil(disp / max_step_m).astype(int))
+                tt = np.concatenate(
+                    [np.linspace(tt[j], tt[j + 1], k[j] + 1)[:-1] for j in range(len(k))] + [[1.0]]
+                )
+            Q = a + tt[:, None] * (b - a)
+            Qs.append(Q[1:])
+            segs.append(np.full(len(tt) - 1, i))
+            ts.append(tt[1:])
+        return np.concatenate(Qs), np.concatenate(segs), np.concatenate(ts)
+
+    def check_path(
+        self, qs, max_step_rad: float = math.radians(0.5), max_step_m: float = 0.005
+    ) -> PathReport:
+        """Check the piecewise-linear path through ``qs`` (k, nq) at every interpolated step
+        (see :meth:`interpolate`). Between two checked steps no point of the robot moves more
+        than ``max_step_m``, so the clearance between steps is >= the checked clearance minus
+        ``max_step_m``: with the margin larger than the step no contact slips through.
+        Returns the first colliding step (segment index, t, s) or status ``free``."""
+        if not (max_step_rad > 0 and max_step_m > 0):
+            raise InputError(
+                f"check_path: steps must be positive, got {max_step_rad}, {max_step_m}"
+            )
+        Q, seg, tt = self.interpolate(qs, max_step_rad, max_step_m)
+        many = self.check_many(Q)
+        n_seg = max(1, len(np.atleast_2d(qs)) - 1)
+        hit = np.flatnonzero(many.colliding)
+        if len(hit) == 0:
+            return PathReport(
+                "free",
+                f"{len(Q)} steps, all clear by >= {many.min_clearance_m.min():.4f} m",
+                n_checked=len(Q),
+                clearances_m=many.min_clearance_m,
+            )
+        k = int(hit[0])
+        return PathReport(
+            "colliding",
+            f"first contact at step {k} of {len(Q)} (segment {int(seg[k])}, t = {tt[k]:.4f})",
+            index=int(seg[k]),
+            t=float(tt[k]),
+            s=float((seg[k] + tt[k]) / n_seg),
+            q=Q[k],
+            report=self.check(Q[k]),
+            n_checked=len(Q),
+            clearances_m=many.min_clearance_m,
+        )
+
+    # -- exact ----------------------------------------------------------------------------
+    def verify(self, q) -> CollisionReport:
+        """The exact answer, independent of the field and the sphere trees: dense samples of
+        every primitive against the true triangles (open3d), robot-robot by SceneGraph.
+        ``min_clearance_m`` is the sampled clearance (>= the truth by at most
+        ``deviation_m`` = the sample cover); ``colliding`` uses the lower end."""
+        q = self.check_q(q)
+        R, p = self.kin.poses(q[None])
+        horizon = max(self.config.horizon_m, self.margin_m)
+        res, skipped = self.verifier.shape_results(R[0], p[0], horizon)
+        cover = self.verifier.cover_m
+        pairs = self.drake.self_pairs(q, horizon)
+        env_d = min([r.distance_m for r in res], default=skipped)
+        self_d = min([s.distance_m for s in pairs], default=horizon)
+        contacts = []
+        seen = {}
+        for r in res:
+            if r.distance_m - cover < self.margin_m:
+                key = (r.link, r.part)
+                if key not in seen or r.distance_m < seen[key].distance_m:
+                    seen[key] = Contact(r.link, r.part, "environment", r.distance_m, r.point_env_W)
+        contacts += sorted(seen.values(), key=lambda c: c.distance_m)
+        for s in pairs:
+            if s.distance_m < self.margin_m:
+                contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
+        sampled = min(env_d, self_d)
+        lower = min(env_d - cover, self_d)
+        colliding = lower < self.margin_m
+        return CollisionReport(
+            colliding=bool(colliding),
+            min_clearance_m=float(sampled),
+            contacts=contacts,
+            margin_m=self.margin_m,
+            deviation_m=cover,
+            status="colliding" if colliding else "free",
+            reason="exact: sampled primitives vs the true triangles; robot-robot by SceneGraph",
+            exact=True,
+            env_clearance_m=float(env_d),
+            self_clearance_m=float(self_d),
+        )
+
+    # -- drawing --------------------------------------------------------------------------
+    def contact_points(self, report: CollisionReport) -> np.ndarray:
+        """(k, 3) world points of the report's contacts, metres (for red markers)."""
+        if not report.contacts:
+            return np.zeros((0, 3))
+        return np.array([c.point_W for c in report.contacts], float)
+
+    def environment_meshes(self):
+        """Yield (name, trimesh.Trimesh) of every environment part, for drawing."""
+        for p in self.parts:
+            yield p.name, p.mesh
+
+    def info(self) -> dict:
+        """What the world is made of, and how conservative it is."""
+        return {
+            "parts": [{"name": p.name, "kind": p.kind, "sign": p.sign} for p in self.parts],
+            "margin_m": self.margin_m,
+            "floor_band_m": self.floor_z,
+            "floor_links": sorted(self.floor_links),
+            "spheres": self.tree.summary(),
+            "field": None if self.field is None else self.field.info,
+            "floor_field": None if self.floor_field is None else self.floor_field.info,
+            "deviation_bound_m": self.deviation_bound_m,
+            "verify_cover_m": self.verifier.cover_m,
+        }
+
+
+def build_world(robot=None, environment=None, margin_m: float = 0.02, config=None) -> World:
+    """Build the collision world of ``robot`` (a :class:`flexdrake.robot.Robot`, a
+    RobotSpec, or None for the default spec) in ``environment`` (see
+    :func:`flexdrake.world.parts.environment_parts`: an Environment, a dict of meshes, files,
+    primitives, or a list of them).
+
+    margin_m : safety margin (m), overrides ``config.margin_m``
+    config : :class:`WorldConfig`
+    """
+    import dataclasses
+
+    from flexdrake.robot import RobotSpec, build, load_spec
+
+    config = dataclasses.replace(config or WorldConfig(), margin_m=float(margin_m))
+    config.validate()
+    if robot is None or isinstance(robot, RobotSpec):
+        robot = build(robot or load_spec())
+    parts = environment_parts(environment)
+    return World(robot, parts, config)
