@@ -80,6 +80,23 @@ def test_angle_bounds_hold_for_every_triangle_before_merge():
     assert counts.max() <= 2
 
 
+def boundary_edges(mesh):
+    _, counts = np.unique(np.sort(mesh.edges, axis=1), axis=0, return_counts=True)
+    return int((counts == 1).sum())
+
+
+def test_mending_closes_sliver_holes_within_the_angle_bounds():
+    # Random samples of a closed sphere: the only holes are where the local Delaunay
+    # triangles break the angle bounds.
+    pts = sphere_points(15_000, 1.0, 0.0, seed=11)
+    plain = mesh_cloud(pts, config=MeshConfig(merge=False, outlier_std=0.0))
+    mended = mesh_cloud(pts, config=MeshConfig(merge=False, outlier_std=0.0, mend_rounds=2))
+    assert boundary_edges(mended.mesh) < 0.2 * boundary_edges(plain.mesh)
+    assert mended.mesh.area > plain.mesh.area
+    ang = triangle_angles_deg(mended.mesh)
+    assert ang.min() >= 10.0 - 1e-6 and ang.max() <= 120.0 + 1e-6
+
+
 def test_flat_box_merges_to_few_faces_and_stays_on_the_box():
     size = (2.0, 1.0, 0.5)
     pts, box = box_points(40_000, size, seed=3)

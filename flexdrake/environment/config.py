@@ -45,6 +45,11 @@ class MeshConfig:
         (default 24); the others only weigh into the normal.
     consensus : int
         A triangle is kept when at least this many of its 3 vertices propose it (1..3, default 2).
+    mend_rounds : int
+        Rounds of mending agreed triangles that break the angle bounds by dropping the point
+        that forces them and triangulating its neighbours again (default 0: off). One round
+        closes most sliver holes (boundary edges -80 % on the test field) but the dropped
+        points raise the deviation (pump room p99 17 -> 30 mm), hence off by default.
     target_points : int
         Subsample by voxels to about this many points when the cleaned cloud has more
         (default 10**6).
@@ -76,6 +81,7 @@ class MeshConfig:
     mu: float = 3.0
     fan_candidates: int = 24
     consensus: int = 2
+    mend_rounds: int = 0
     target_points: int = 1_000_000
     voxel_m: float = 0.0
     outlier_k: int = 8
@@ -110,6 +116,8 @@ class MeshConfig:
             bad("fan_candidates", self.fan_candidates, "an integer in 3..1000")
         if self.consensus not in (1, 2, 3):
             bad("consensus", self.consensus, "1, 2 or 3")
+        if not 0 <= self.mend_rounds <= 10:
+            bad("mend_rounds", self.mend_rounds, "an integer in 0..10")
         if self.target_points < 100:
             bad("target_points", self.target_points, "an integer >= 100")
         if not (math.isfinite(self.voxel_m) and self.voxel_m >= 0.0):

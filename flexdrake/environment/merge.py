@@ -257,8 +257,9 @@ def _tiles(members, centroids, area, normal) -> list[np.ndarray]:
     c = centroids[members]
     iu = np.floor(c @ u / size).astype(np.int64)
     iv = np.floor(c @ v / size).astype(np.int64)
-    _, tile = np.unique(np.c_[iu, iv], axis=0, return_inverse=True)
-    tile = tile.ravel()
+    iu -= iu.min()
+    iv -= iv.min()
+    _, tile = np.unique(iu * (iv.max() + 1) + iv, return_inverse=True)
     order = np.argsort(tile, kind="stable")
     cuts = np.flatnonzero(np.diff(tile[order])) + 1
     return np.split(members[order], cuts)

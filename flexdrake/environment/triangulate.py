@@ -100,8 +100,8 @@ def _hull_in_place(ix, iy, alive) -> None:
         active = active[hit]
 
 
-def propose(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, np.ndarray]:
-    """The fan triangles proposed by every valid point.
+def propose(points, normals, idx, dist, valid, cfg, centres=None):
+    """The fan triangles proposed by every valid point (or by ``centres``).
 
     Parameters
     ----------
@@ -114,13 +114,17 @@ def propose(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, np.ndar
     -------
     faces : (f, 3) int64, vertex indices, counter-clockwise about the centre's normal
     quality : (f,) float, smallest angle of each triangle, radians
+    in_bounds : (f,) bool, every angle within [theta_t_min, theta_t_max]
+    culprit : (f,) int64, for a triangle out of bounds the vertex to drop to mend it: the
+        vertex of the largest angle when that is too large (a cap), else the later end of the
+        shortest edge (a needle: two points too close)
     """
     m = min(cfg.fan_candidates, idx.shape[1])
     cos_s = np.cos(np.radians(cfg.theta_s_max_deg))
     cos_min = np.cos(np.radians(cfg.theta_t_min_deg))
     cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
-    out_f, out_q = [], []
-    centres_all = np.flatnonzero(valid)
+    outs = []
+    centres_all = np.flatnonzero(valid) if centres is None else np.asarray(centres)
     # Contiguous float32 columns (relative to the centre of the cloud) make the gathers fast.
     origin = points.mean(axis=0)
     pc = [np.ascontiguousarray(points[:, a] - origin[a], dtype=np.float32) for a in range(3)]
@@ -182,16 +186,24 @@ def propose(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, np.ndar
             c1 = -np.einsum("ij,ij->i", e01, e12) / (l01 * l12)
             c2 = -np.einsum("ij,ij->i", e12, e20) / (l12 * l20)
         cosines = np.stack([c0, c1, c2], axis=1)
-        good &= (cosines <= cos_min).all(axis=1) & (cosines >= cos_max).all(axis=1)
-        return tri[good], np.arccos(np.clip(cosines[good].max(axis=1), -1.0, 1.0))
+        inb = (cosines <= cos_min).all(axis=1) & (cosines >= cos_max).all(axis=1)
+        tri, cosines, inb = tri[good], cosines[good], inb[good]
+        rows3 = np.arange(len(tri))
+        cap = tri[rows3, np.argmin(cosines, axis=1)]
+        # Edge i of (e01, e12, e20) joins vertices (i, i+1); the shortest edge's later index.
+        lengths = np.stack([l01, l12, l20], axis=1)[good]
+        k = np.argmin(lengths, axis=1)
+        ends = np.stack([tri[rows3, k], tri[rows3, (k + 1) % 3]], axis=1)
+        culprit = np.where(cosines.min(axis=1) < cos_max, cap, ends.max(axis=1))
+        quality = np.arccos(np.clip(cosines.max(axis=1), -1.0, 1.0))
+        return tri, quality, inb, culprit
 
     chunks = [centres_all[s : s + CHUNK] for s in range(0, len(centres_all), CHUNK)]
-    for f, q in parallel_map(chunk, chunks):
-        out_f.append(f)
-        out_q.append(q)
-    if not out_f:
-        return np.empty((0, 3), dtype=np.int64), np.empty(0)
-    return np.concatenate(out_f), np.concatenate(out_q)
+    outs = parallel_map(chunk, chunks)
+    if not outs:
+        e = np.empty(0, dtype=np.int64)
+        return np.empty((0, 3), dtype=np.int64), np.empty(0), np.empty(0, dtype=bool), e
+    return tuple(np.concatenate(part) for part in zip(*outs, strict=True))
 
 
 def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
@@ -274,9 +286,41 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
 def triangulate(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, dict]:
     """Faces (f, 3) int64 of the local triangulation with consensus and manifold selection.
 
-    Returns the faces (oriented to agree with the point normals) and counts per step."""
-    proposed, quality = propose(points, normals, idx, dist, valid, cfg)
-    faces, votes, quality = consensus(proposed, quality, len(points), cfg.consensus)
+    Triangles out of the angle bounds that the neighbours agree on (the local Delaunay
+    triangulation forces them: points too close, or one next to an edge) are mended by
+    dropping their culprit vertex and triangulating again the points that had it as a
+    candidate (``cfg.mend_rounds`` times). Returns the faces (oriented to agree with the point
+    normals) and counts per step."""
+    n = len(points)
+    valid = valid.copy()
+    tri, quality, inb, culprit = propose(points, normals, idx, dist, valid, cfg)
+    proposed = len(tri)
+    dropped = 0
+    m = min(cfg.fan_candidates, idx.shape[1])
+    for _ in range(cfg.mend_rounds):
+        bad = ~inb
+        if not bad.any():
+            break
+        keys = _triple_keys(tri, n)
+        _, inverse, votes = np.unique(keys, return_inverse=True, return_counts=True)
+        agreed_bad = bad & (votes[inverse] >= cfg.consensus)
+        drop = np.unique(culprit[agreed_bad])
+        drop = drop[valid[drop]]
+        if len(drop) == 0:
+            break
+        dropped += len(drop)
+        gone = np.zeros(n, dtype=bool)
+        gone[drop] = True
+        valid &= ~gone
+        affected = valid & gone[idx[:, :m]].any(axis=1)
+        keep = ~affected[tri[:, 0]] & ~gone[tri].any(axis=1)
+        t2, q2, i2, c2 = propose(points, normals, idx, dist, valid, cfg, np.flatnonzero(affected))
+        tri = np.concatenate([tri[keep], t2])
+        quality = np.concatenate([quality[keep], q2])
+        inb = np.concatenate([inb[keep], i2])
+        culprit = np.concatenate([culprit[keep], c2])
+    tri, quality = tri[inb], quality[inb]
+    faces, votes, quality = consensus(tri, quality, n, cfg.consensus)
     keep = manifold_select(faces, votes * 10.0 + quality)
     faces = faces[keep]
     # Orient each face with the mean normal of its vertices.
@@ -287,7 +331,8 @@ def triangulate(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, dic
     flip = np.einsum("ij,ij->i", fn, vn) < 0
     faces[flip] = faces[flip][:, [0, 2, 1]]
     stats = {
-        "proposed": len(proposed),
+        "proposed": proposed,
+        "points_dropped_to_mend": dropped,
         "agreed": len(votes),
         "manifold": len(faces),
     }
