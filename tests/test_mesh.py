@@ -149,6 +149,14 @@ def test_ks_validation(ks):
         mesh_cloud(sphere_points(500), config=MeshConfig(ks=ks))
 
 
+def test_clean_drops_nan_and_duplicates():
+    pts = sphere_points(3000, seed=12)
+    dirty = np.concatenate([pts, pts[:100], [[np.nan, 0.0, 0.0], [0.0, np.inf, 1.0]]])
+    res = mesh_cloud(dirty, config=MeshConfig(outlier_std=0.0))
+    assert res.stats["nonfinite"] == 2 and res.stats["duplicates"] == 100
+    assert res.stats["n_points_used"] == 3000
+
+
 def test_other_config_validation():
     with pytest.raises(SpecError, match="theta_t_max_deg"):
         MeshConfig(theta_t_max_deg=200).validated()

@@ -47,10 +47,11 @@ def smooth_face_normals(faces, vertex_normals, geometric) -> np.ndarray:
     return n
 
 
-def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None) -> np.ndarray:
+def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None, geometric=None):
     """(f,) int labels of planar regions (faces joined across shared edges when their normals
     differ by less than ``theta_n_max_rad``, and each within it of the region's mean normal).
 
+    ``geometric``: (normals, areas) of the faces when already computed.
     ``fn`` (f, 3): smoothed face normals; faces are joined when either their geometric or
     their smoothed normals agree (geometric ones are exact on clean data up to sharp edges,
     smoothed ones are robust to noise)."""
@@ -58,7 +59,7 @@ def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None) -> np.ndarr
     from scipy.sparse.csgraph import connected_components
 
     f = len(faces)
-    geo, area = face_normals(vertices, faces)
+    geo, area = face_normals(vertices, faces) if geometric is None else geometric
     fn = geo if fn is None else fn
     keys, face_of = _edge_keys(faces)
     order = np.argsort(keys, kind="stable")
@@ -296,10 +297,9 @@ def merge_planar(
         pos = np.searchsorted(uniq_e, (e[:, 0] << 32) | e[:, 1])
         return count_e[np.minimum(pos, len(uniq_e) - 1)] == 1
 
-    fn, area = face_normals(vertices, faces)
-    if vertex_normals is not None:
-        fn = smooth_face_normals(faces, vertex_normals, fn)
-    labels = planar_regions(vertices, faces, np.radians(theta_n_max_deg), fn)
+    geo, area = face_normals(vertices, faces)
+    fn = geo if vertex_normals is None else smooth_face_normals(faces, vertex_normals, geo)
+    labels = planar_regions(vertices, faces, np.radians(theta_n_max_deg), fn, (geo, area))
     sizes = np.bincount(labels)
     big = np.flatnonzero(sizes >= MIN_REGION_FACES)
     stats["regions"] = len(big)

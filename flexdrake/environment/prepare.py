@@ -73,12 +73,17 @@ def clean(g: Gathered) -> tuple[Gathered, dict]:
     n0 = len(g.points)
     finite = np.isfinite(g.points).all(axis=1)
     g = _select(g, finite)
-    p = g.points
-    order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
-    ps = p[order]
-    dup = np.zeros(len(p), dtype=bool)
-    if len(p) > 1:
-        dup[order[1:]] = (ps[1:] == ps[:-1]).all(axis=1)
+    # Exact duplicates by a 64-bit hash of the coordinates' bit patterns (a false match
+    # between distinct points has odds of about n**2 / 2**65).
+    bits = np.ascontiguousarray(g.points + 0.0).view(np.uint64)  # + 0.0 turns -0.0 into 0.0
+    h = (
+        bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)
+        ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
+        ^ bits[:, 2] * np.uint64(0x165667B19E3779F9)
+    )
+    _, first = np.unique(h, return_index=True)
+    dup = np.ones(len(h), dtype=bool)
+    dup[first] = False
     g = _select(g, ~dup)
     if len(g.points) < 3:
         raise InputError(

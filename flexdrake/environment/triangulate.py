@@ -49,19 +49,19 @@ def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _ring_neighbours(alive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For a (c, m) bool mask, the column of the previous and next alive entry of each column
-    (circular per row). Rows with no alive entry give garbage (masked by the caller)."""
+    """For a (c, m) bool mask, the column (int16) of the previous and next alive entry of each
+    column (circular per row). Rows with no alive entry give garbage (masked by the caller)."""
     c, m = alive.shape
-    cols = np.broadcast_to(np.arange(m), (c, m))
-    big = np.where(alive, cols, m)
+    cols = np.arange(m, dtype=np.int16)
+    big = np.where(alive, cols, np.int16(m))
     # next alive strictly after j: reversed running min of the columns shifted by one.
     nxt = np.minimum.accumulate(big[:, ::-1], axis=1)[:, ::-1]
-    nxt = np.concatenate([nxt[:, 1:], np.full((c, 1), m)], axis=1)
+    nxt = np.concatenate([nxt[:, 1:], np.full((c, 1), m, dtype=np.int16)], axis=1)
     first = big.min(axis=1, keepdims=True)
     nxt = np.where(nxt >= m, first, nxt)
-    small = np.where(alive, cols, -1)
+    small = np.where(alive, cols, np.int16(-1))
     prv = np.maximum.accumulate(small, axis=1)
-    prv = np.concatenate([np.full((c, 1), -1), prv[:, :-1]], axis=1)
+    prv = np.concatenate([np.full((c, 1), -1, dtype=np.int16), prv[:, :-1]], axis=1)
     last = small.max(axis=1, keepdims=True)
     prv = np.where(prv < 0, last, prv)
     return np.clip(prv, 0, m - 1), np.clip(nxt, 0, m - 1)
@@ -252,9 +252,16 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
     if f == 0:
         return accepted
     keys, face_of = _edge_keys(faces)
-    uniq, inverse = np.unique(keys, return_inverse=True)
+    uniq, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    # Faces whose edges all have at most two faces are accepted at once; only the others
+    # (usually well under 1 %) compete in the greedy rounds.
+    conflicted = np.bincount(face_of, weights=counts[inverse] > 2, minlength=f) > 0
+    accepted[~conflicted] = True
+    pending[~conflicted] = False
     pr = priority[face_of]
     for _ in range(rounds):
+        if not pending.any():
+            break
         used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
         live = pending[face_of]
         # Rank pending faces on each edge by priority (0 = best).
@@ -265,8 +272,7 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
         rank = np.arange(len(order)) - np.repeat(start, np.diff(np.r_[start, len(order)]))
         fits = np.zeros(len(keys), dtype=bool)
         fits[order] = rank < (2 - used[grp])
-        ok_face = np.ones(f, dtype=bool)
-        np.logical_and.at(ok_face, face_of, fits | ~live)
+        ok_face = np.bincount(face_of, weights=~(fits | ~live), minlength=f) == 0
         new = pending & ok_face
         if not new.any():
             break
@@ -275,8 +281,7 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
         # Faces that can never fit any more (an edge already full) leave the pending set.
         used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
         full = used[inverse] >= 2
-        blocked = np.zeros(f, dtype=bool)
-        np.logical_or.at(blocked, face_of, full & pending[face_of])
+        blocked = np.bincount(face_of, weights=full & pending[face_of], minlength=f) > 0
         pending &= ~blocked
         if not pending.any():
             break
