@@ -316,10 +316,10 @@
     </collision>
   </link>
   <link name='wrist'>
-    <inertial><mass value='16'/><inertia ixx='0.07293333333' iyy='0.07293333333' izz='0.0392' ixy='0' ixz='0' iyz='0'/></inertial>
+    <inertial><mass value='16'/><inertia ixx='0.1829333333' iyy='0.1829333333' izz='0.0392' ixy='0' ixz='0' iyz='0'/></inertial>
     <visual>
-      <origin xyz='0 0 0.1' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.07' length='0.2'/></geometry>
+      <origin xyz='0 0 0.175' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.07' length='0.35'/></geometry>
       <material name=''><color rgba='0.95 0.65 0.1 1'/></material>
     </visual>
     <visual>
@@ -328,20 +328,20 @@
       <material name=''><color rgba='0.95 0.65 0.1 1'/></material>
     </visual>
     <visual>
-      <origin xyz='0 0 0.2' rpy='0 0 0'/>
+      <origin xyz='0 0 0.35' rpy='0 0 0'/>
       <geometry><sphere radius='0.07'/></geometry>
       <material name=''><color rgba='0.95 0.65 0.1 1'/></material>
     </visual>
     <collision>
-      <origin xyz='0 0 0.1' rpy='0 0 0'/>
-      <geometry><cylinder radius='0.07' length='0.2'/></geometry>
+      <origin xyz='0 0 0.175' rpy='0 0 0'/>
+      <geometry><cylinder radius='0.07' length='0.35'/></geometry>
     </collision>
     <collision>
       <origin xyz='0 0 0' rpy='0 0 0'/>
       <geometry><sphere radius='0.07'/></geometry>
     </collision>
     <collision>
-      <origin xyz='0 0 0.2' rpy='0 0 0'/>
+      <origin xyz='0 0 0.35' rpy='0 0 0'/>
       <geometry><sphere radius='0.07'/></geometry>
     </collision>
   </link>
@@ -510,7 +510,7 @@
   <joint name='suspension' type='prismatic'>
     <parent link='wrist'/>
     <child link='slider'/>
-    <origin xyz='1.224646799e-17 0 0.2' rpy='0 0 0'/>
+    <origin xyz='2.143131899e-17 0 0.35' rpy='0 0 0'/>
     <axis xyz='0 0 1'/>
     <limit lower='-0.15' upper='0.15' velocity='0.05' effort='1e6'/>
   </joint>

@@ -39,7 +39,7 @@ arm:
   piston_span_m: 0.12
   piston_radius_m: 0.02
 wrist:
-  length_m: 0.2
+  length_m: 0.35               # swing3 axis to the suspension housing end; clears the arm at full contraction
   radius_m: 0.07
   slider_length_m: 0.25
   palm_length_m: 0.1

@@ -28,7 +28,7 @@ def test_model_info_json(capsys):
         for key in ("lower", "upper", "rate", "part"):
             assert len(j[key]) == len(j["positions"])
     assert data["arm_length_m"] == pytest.approx(1.9)
-    assert data["tcp_at_zero_m"] == pytest.approx([3.06, 0.0, 1.95])
+    assert data["tcp_at_zero_m"] == pytest.approx([3.21, 0.0, 1.95])
 
 
 def test_model_info_text_and_bad_spec(capsys, tmp_path):

@@ -205,6 +205,19 @@ def test_no_self_collision_at_zero_and_adjacent_links_filtered(robot):
     assert not inspector.CollisionFiltered(geoms("crawler_body")[0], geoms("segment2")[0])
 
 
+def test_wrist_extremes_keep_the_hand_clear_of_the_arm(robot):
+    """swing3 and the suspension at their limits: no self-contact closer than 20 mm."""
+    query_port = robot.plant.get_geometry_query_input_port()
+    inspector = robot.scene_graph.model_inspector()
+    for swing3 in (robot.q_lower[robot.index("swing3")], robot.q_upper[robot.index("swing3")]):
+        for susp in (robot.q_lower[robot.index("suspension")], 0.0):
+            robot.set_q(robot.q_from_dict({"swing3": swing3, "suspension": susp}))
+            query = query_port.Eval(robot.plant_context)
+            pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.02)
+            names = [(inspector.GetName(p.id_A), inspector.GetName(p.id_B)) for p in pairs]
+            assert not pairs, (swing3, susp, names)
+
+
 def test_urdf_export_has_the_same_kinematics(spec, robot, tmp_path):
     path = tmp_path / "flexarm.urdf"
     path.write_text(generate_urdf(spec))

@@ -161,7 +161,7 @@ class WristSpec:
     """swing3 (pitches the hand), suspension (prismatic along the hand, + extends), turn2
     (roll), gripper (one moving jaw; ``grip`` = jaw opening, m)."""
 
-    length_m: float = 0.2  # swing3 axis to the suspension's base
+    length_m: float = 0.35  # swing3 axis to the suspension housing end
     radius_m: float = 0.07
     slider_length_m: float = 0.25  # suspension cylinder at q = 0
     palm_length_m: float = 0.1
