@@ -242,7 +242,8 @@ def neighbours_grid(points: np.ndarray, grid_index: np.ndarray, ks: int, keep: i
     rows, cols = rc.max(axis=0) + 1
     image = np.full((rows + 0, cols + 0), -1, dtype=np.int64)
     image[rc[:, 0], rc[:, 1]] = np.arange(n)
-    w = int(np.ceil(np.sqrt(1.5 * (ks + 1)) / 2.0))
+    # The smallest square window with about 1.5 Ks cells (rows and columns are anisotropic).
+    w = max(1, int(np.ceil((np.sqrt(1.5 * ks + 1) - 1) / 2)))
     dr, dc = np.mgrid[-w : w + 1, -w : w + 1]
     off = np.c_[dr.ravel(), dc.ravel()]
     off = off[np.argsort((off**2).sum(axis=1), kind="stable")][1:]
@@ -253,31 +254,41 @@ def neighbours_grid(points: np.ndarray, grid_index: np.ndarray, ks: int, keep: i
     normals = np.empty((n, 3))
     planarity = np.empty(n)
     coords = _columns(points)
-    for s in range(0, n, CHUNK):
+    rc32, off32 = rc.astype(np.int32), off.astype(np.int32)
+    image_flat = image.ravel().astype(np.int32)
+
+    def chunk(s):
         e = min(s + CHUNK, n)
-        r = rc[s:e, 0:1] + off[None, :, 0]
-        c = rc[s:e, 1:2] + off[None, :, 1]
+        r = rc32[s:e, 0:1] + off32[None, :, 0]
+        c = rc32[s:e, 1:2] + off32[None, :, 1]
         inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-        cand = np.where(inside, image[np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1)], -1)
-        d = np.linalg.norm(points[np.maximum(cand, 0)] - points[s:e, None, :], axis=2)
-        d[cand < 0] = np.inf
-        part = np.argpartition(d, k - 1, axis=1)[:, :k]
-        dk = np.take_along_axis(d, part, axis=1)
+        flat = np.where(inside, r * cols + c, 0)
+        cand = np.where(inside, image_flat[flat], -1)
+        safe = np.maximum(cand, 0)
+        d2 = sum((x[safe] - x[s:e, None]) ** 2 for x in coords)
+        d2[cand < 0] = np.inf
+        part = np.argpartition(d2, k - 1, axis=1)[:, :k]
+        dk = np.take_along_axis(d2, part, axis=1)
         o = np.argsort(dk, axis=1)
         part = np.take_along_axis(part, o, axis=1)
-        dk = np.take_along_axis(dk, o, axis=1)
+        dk = np.sqrt(np.take_along_axis(dk, o, axis=1).astype(np.float64))
         ik = np.take_along_axis(cand, part, axis=1)
         self_col = np.arange(s, e)[:, None]
-        # Rows with fewer than k valid points repeat the point itself (zero weight in PCA).
         missing = ~np.isfinite(dk)
-        ik = np.where(missing, self_col, ik)
-        dk = np.where(missing, 0.0, dk)
-        i_all = np.concatenate([self_col, ik], axis=1)
-        d_all = np.concatenate([np.zeros((e - s, 1)), dk], axis=1)
+        # Rows with fewer than k valid points repeat their farthest valid neighbour in the PCA.
+        n_ok = (~missing).sum(axis=1, keepdims=True)
+        last = np.maximum(n_ok - 1, 0)
+        ik_pca = np.where(missing, np.take_along_axis(ik, last, axis=1), ik)
+        dk_pca = np.where(missing, np.take_along_axis(dk, last, axis=1), dk)
+        ik_pca = np.where(ik_pca < 0, self_col, ik_pca)
+        dk_pca = np.where(np.isfinite(dk_pca), dk_pca, 0.0)
+        i_all = np.concatenate([self_col, ik_pca], axis=1)
+        d_all = np.concatenate([np.zeros((e - s, 1)), dk_pca], axis=1)
         normals[s:e], planarity[s:e] = _pca_normals(coords, np.arange(s, e), i_all, d_all)
-        dk = np.where(missing, np.inf, dk)
-        idx[s:e] = ik[:, :keep]
+        idx[s:e] = np.where(missing, self_col, ik)[:, :keep]
         dist[s:e] = dk[:, :keep]
+
+    parallel_map(chunk, list(range(0, n, CHUNK)))
     return Neighbourhood(idx, dist, normals, planarity, "grid")
 
 
@@ -300,9 +311,11 @@ def outlier_mask(dist: np.ndarray, k: int, std_ratio: float) -> np.ndarray:
     if std_ratio <= 0:
         return np.zeros(len(dist), dtype=bool)
     d = dist[:, :k]
-    d = np.where(np.isfinite(d), d, np.nan)
-    mean = np.nanmean(d, axis=1)
-    mean = np.where(np.isfinite(mean), mean, np.inf)
+    finite_d = np.isfinite(d)
+    count = finite_d.sum(axis=1)
+    total = np.where(finite_d, d, 0.0).sum(axis=1)
+    # A point without any finite neighbour distance is an outlier.
+    mean = np.where(count > 0, total / np.maximum(count, 1), np.inf)
     finite = np.isfinite(mean)
     mu, sd = mean[finite].mean(), mean[finite].std()
     return mean > mu + std_ratio * sd
