@@ -1,10 +1,12 @@
 """Benchmark of the environment mesher against Open3D's own meshers, on the same input.
 
-Prints one table row per (cloud, method): per-stage timings (medians over --runs runs for
-clouds up to 2e5 points, one run above), total, faces before/after the planar merge, faces
-and vertices out, and the deviation of the input points from the mesh. Then a scaling block:
-the paper mesher at Ks = 50, 100 and 1000 on 1e5 points (the reference implementation grew
-from 4 min at Ks=100 to 18 min at Ks=1000 on its data; this one should grow about linearly).
+Prints one table row per (cloud, method): per-stage wall-clock timings (medians over --runs
+runs for clouds up to 2e5 points, one run above), total, faces before/after the planar merge,
+faces and vertices out, and the deviation of the input points from the mesh. "cpu s" is the
+process CPU time (all threads): it does not depend on what else runs on the machine. Then a
+scaling block: the paper mesher at Ks = 50, 100 and 1000 on 1e5 points (the reference
+implementation grew from 4 min at Ks=100 to 18 min at Ks=1000 on its data; this one should
+grow about linearly).
 
 Clouds: the virtual test field (flexdrake.scans.virtual.generate_test_field) at 1e5 and 1e6
 points, and the real pump_room.e57 at its native size (../shared/scans).
@@ -28,7 +30,11 @@ STAGES = ("clean", "subsample", "neighbours", "mesh", "merge", "simplify", "devi
 def run(cloud, method, runs, **cfg):
     from flexdrake.environment import MeshConfig, mesh_cloud
 
-    results = [mesh_cloud(cloud, method=method, config=MeshConfig(**cfg)) for _ in range(runs)]
+    results, cpu = [], []
+    for _ in range(runs):
+        c0 = time.process_time()
+        results.append(mesh_cloud(cloud, method=method, config=MeshConfig(**cfg)))
+        cpu.append(time.process_time() - c0)
     best = results[-1]
     row = dict(best.stats)
     row["timings_s"] = {
@@ -36,6 +42,7 @@ def run(cloud, method, runs, **cfg):
     }
     row["total_s"] = statistics.median(r.stats["total_s"] for r in results)
     row["status"] = best.status
+    row["cpu_s"] = statistics.median(cpu)
     return row
 
 
@@ -46,7 +53,7 @@ def fmt_row(name, method, row):
     return (
         f"| {name} | {method} | {row['n_points_used']:,} | "
         + " | ".join(f"{t[k]:.2f}" for k in STAGES)
-        + f" | **{row['total_s']:.2f}** | {row['faces_before_merge']:,} | "
+        + f" | **{row['total_s']:.2f}** | {row['cpu_s']:.1f} | {row['faces_before_merge']:,} | "
         f"{row['faces_after_merge']:,} | {row['faces']:,} | {row['vertices']:,} | "
         f"{dev:.2f} | {p99:.1f} |"
     )
@@ -73,7 +80,9 @@ def main(argv=None):
 
     print(f"cores: {os.cpu_count()}; runs per cloud <= 2e5 points: {runs} (median)\n")
     head = (
-        "| cloud | method | points | " + " | ".join(STAGES) + " | total s | faces before merge"
+        "| cloud | method | points | "
+        + " | ".join(STAGES)
+        + " | total s | cpu s | faces before merge"
         " | after merge | faces out | vertices out | dev mean mm | dev p99 mm |"
     )
     print(head)
