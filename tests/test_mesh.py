@@ -231,6 +231,18 @@ def test_face_budget_is_respected():
     assert res.mesh.area == pytest.approx(4 * np.pi, rel=0.05)
 
 
+def test_simplify_meets_vertex_budget():
+    from flexdrake.environment.mesher import simplify
+
+    sphere = trimesh.creation.icosphere(subdivisions=5)  # 10242 vertices
+    v, f = simplify(sphere.vertices, sphere.faces, max_faces=10**9, max_vertices=2000)
+    assert len(np.unique(f)) <= 2000
+    out = trimesh.Trimesh(v, f)
+    assert out.area == pytest.approx(sphere.area, rel=0.02)
+    _, same_f = simplify(sphere.vertices, sphere.faces, 10**9, 10**6)
+    assert len(same_f) == len(sphere.faces)
+
+
 def test_cli_writes_mesh_and_json(tmp_path, capsys, shared_scans):
     from flexdrake.cli import main
 

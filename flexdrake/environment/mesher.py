@@ -166,19 +166,25 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
 
 
 def simplify(vertices, faces, max_faces: int, max_vertices: int):
-    """Quadric decimation (fast-simplification) to at most ``max_faces`` faces and about
-    ``max_vertices`` vertices; the input is returned unchanged when within budget."""
+    """Quadric decimation (fast-simplification) to at most ``max_faces`` faces and at most
+    ``max_vertices`` used vertices; the input is returned unchanged when within budget."""
     target = min(max_faces, 2 * max_vertices)
-    if len(faces) <= target and len(np.unique(faces)) <= max_vertices:
-        return vertices, faces
-    import fast_simplification
+    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    for _ in range(4):
+        used = len(np.unique(f)) if len(f) else 0
+        if len(f) <= max_faces and used <= max_vertices:
+            break
+        import fast_simplification
 
-    v, f = fast_simplification.simplify(
-        np.ascontiguousarray(vertices, dtype=np.float64),
-        np.ascontiguousarray(faces, dtype=np.int64),
-        target_count=min(target, len(faces) - 1),
-    )
-    return v, np.asarray(f, dtype=np.int64)
+        # Decimation keeps about two faces per vertex; aim lower when vertices are over.
+        target = min(target, len(f) - 1)
+        if used > max_vertices:
+            target = min(target, int(len(f) * max_vertices / used * 0.98))
+        v, f = fast_simplification.simplify(
+            np.ascontiguousarray(v), np.ascontiguousarray(f), target_count=max(target, 4)
+        )
+        f = np.asarray(f, dtype=np.int64)
+    return v, f
 
 
 def deviation(mesh, points: np.ndarray, samples: int, seed: int = 0) -> dict:
