@@ -4,7 +4,8 @@
 2. mesh it with the reference method (``paper``);
 3. build the robot, place the crawler, and solve the spline IK to reach above the rubble cone
    with the gripper pointing down;
-4. check the posture against the meshed room (``flexdrake.world``), contacts in red;
+4. check the posture against the meshed room (``flexdrake.world``: the fast conservative check
+   and the exact verifier), and mark any contacts in red;
 5. write a self-contained Meshcat replay (``results/demo.html``) and a JSON summary
    (``results/demo.json``).
 
@@ -34,6 +35,8 @@ class DemoConfig:
     # Crawler pose on the floor, as a person types it.
     base_xy_m: list[float] = field(default_factory=lambda: [0.3, 0.1])
     base_yaw_deg: float = -127.0
+    # Start posture: the arm raised (transport posture), angles in degrees.
+    start_pose_deg: dict[str, float] = field(default_factory=lambda: {"swing2": -45.0})
     # The activity's reach target (tcp) and the gripper's approach direction.
     target_m: list[float] = field(default_factory=lambda: [-1.0, -1.6, 0.25])
     approach: list[float] = field(default_factory=lambda: [0.0, 0.0, -1.0])
@@ -58,6 +61,7 @@ def run(*, config: DemoConfig) -> dict:
         start_meshcat,
         write_html,
     )
+    from flexdrake.world import build_world
 
     timings = {}
     t = time.perf_counter()
@@ -80,11 +84,26 @@ def run(*, config: DemoConfig) -> dict:
         "crawler_y": config.base_xy_m[1],
         "crawler_qz": math.radians(config.base_yaw_deg),
     }
-    q_start = robot.q_from_dict(base)
+    start = {k: math.radians(v) for k, v in config.start_pose_deg.items()}
+    q_start = robot.q_from_dict(base | start)
     timings["build_robot_s"] = time.perf_counter() - t
 
     result = ik.solve(robot, config.target_m, approach=config.approach, q_seed=q_start)
     q_reach = result.q_vector
+
+    t = time.perf_counter()
+    world = build_world(robot, environment, margin_m=config.margin_m)
+    timings["build_world_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    fast = world.check(q_reach)
+    timings["check_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    exact = world.verify(q_reach)
+    timings["verify_s"] = time.perf_counter() - t
+    # The straight joint-space motion from the start posture (not yet a planned motion).
+    t = time.perf_counter()
+    path = world.check_path(np.array([q_start, q_reach]))
+    timings["check_path_s"] = time.perf_counter() - t
 
     meshcat = start_meshcat()
     view = robot_view(spec, meshcat)
@@ -97,6 +116,9 @@ def run(*, config: DemoConfig) -> dict:
     )
     add_marker(meshcat, "/target", config.target_m, 0.03, (0.1, 0.8, 0.2, 1.0))
     meshcat.SetCameraPose(np.array([1.5, 3.5, 5.5]), np.array([-0.3, -0.8, 0.3]))
+    contacts = exact.contacts + fast.contacts + (path.report.contacts if path.report else [])
+    for k, contact in enumerate(contacts):
+        add_marker(meshcat, f"/contacts/{k}", contact.point_W, 0.06, (1.0, 0.0, 0.0, 1.0))
     times = np.linspace(0.0, config.motion_s, 81)
     Q = q_start + (times / config.motion_s)[:, None] * (q_reach - q_start)
     view.record(times, Q)
@@ -113,6 +135,12 @@ def run(*, config: DemoConfig) -> dict:
         },
         "ik": result.to_dict(),
         "tcp_at_reach_m": robot.p_WTcp(q_reach).tolist(),
+        "collision": {
+            "check": fast.to_json(),
+            "verify": exact.to_json(),
+            "deviation_bound_m": world.info().get("deviation_bound_m"),
+            "path": {"status": path.status, "reason": path.reason, "n_checked": path.n_checked},
+        },
         "timings_s": {k: round(v, 3) for k, v in timings.items()},
         "html": str(html),
     }
@@ -141,6 +169,16 @@ def main(argv=None) -> int:
     print(
         f"ik: {ik_result['status']} tcp error {ik_result['tcp_error_m'] * 1e3:.2f} mm "
         f"in {ik_result['solve_time_s'] * 1e3:.0f} ms"
+    )
+    col = summary["collision"]
+    for name in ("check", "verify"):
+        c = col[name]
+        print(
+            f"collision ({name}): colliding={c['colliding']} min clearance "
+            f"{c['min_clearance_m']:.3f} m, {len(c['contacts'])} contacts"
+        )
+    print(
+        f"straight motion to the reach posture: {col['path']['status']} ({col['path']['reason']})"
     )
     print(f"wrote {summary['html']} and {Path(summary['html']).with_name('demo.json')}")
     return 0

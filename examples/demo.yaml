@@ -6,6 +6,7 @@ mesh_preset: mobile
 out_dir: results
 base_xy_m: [0.3, 0.1]
 base_yaw_deg: -127.0
+start_pose_deg: {swing2: -45.0}   # arm raised: the transport posture
 target_m: [-1.0, -1.6, 0.25]
 approach: [0.0, 0.0, -1.0]
 margin_m: 0.02

@@ -56,19 +56,3 @@ def test_console_script_is_installed():
         [sys.executable, "-m", "flexdrake", "--help"], capture_output=True, text=True, check=True
     ).stdout
     assert "model" in out
-
-
-def test_demo_reaches_its_target(tmp_path):
-    """The README's main job with the shipped examples/demo.yaml."""
-    r = subprocess.run(
-        [sys.executable, str(REPO / "examples/demo.py"), "--out-dir", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr
-    summary = json.loads((tmp_path / "demo.json").read_text())
-    assert len((tmp_path / "demo.html").read_text()) > 10_000
-    assert summary["ik"]["status"] == "solved"
-    assert summary["tcp_at_reach_m"] == pytest.approx([-1.0, -1.6, 0.25], abs=1e-3)
-    assert summary["mesh"]["faces"] > 1000

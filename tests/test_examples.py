@@ -34,3 +34,20 @@ def test_example_runs(yaml_path, tmp_path):
             json.loads(p.read_text())
         if p.suffix == ".html":
             assert "<html" in p.read_text()[:2000].lower()
+    if yaml_path.stem == "demo":
+        check_demo(tmp_path)
+
+
+def check_demo(out):
+    """The README's main job: it reaches its target and checks it truthfully."""
+    summary = json.loads((out / "demo.json").read_text())
+    assert len((out / "demo.html").read_text()) > 10_000
+    assert summary["ik"]["status"] == "solved"
+    assert summary["tcp_at_reach_m"] == pytest.approx([-1.0, -1.6, 0.25], abs=1e-3)
+    assert summary["mesh"]["faces"] > 1000
+    col = summary["collision"]
+    # The fast check is conservative: whatever the exact verifier finds, it finds too.
+    if col["verify"]["colliding"]:
+        assert col["check"]["colliding"]
+    assert col["check"]["min_clearance_m"] <= col["verify"]["min_clearance_m"] + 1e-9
+    assert col["path"]["status"] in ("free", "colliding") and col["path"]["n_checked"] > 10
