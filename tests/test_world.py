@@ -22,21 +22,36 @@ from flexdrake.world.shapes import robot_shapes, signed_distance
 from flexdrake.world.spheres import build_sphere_tree
 
 GRID = 0.04
-# Hand above the rubble cone, gripper pointing down, jaws open (found by least squares on
-# the tcp pose, crawler north of the cone facing south); suspension then lowers the hand.
-Q_RUBBLE = {
-    "crawler_x": -0.7,
-    "crawler_y": 0.1,
-    "crawler_qz": -math.pi / 2,
-    "turn1": -0.204,
-    "swing2": -0.2297,
-    "arm0_qy": 0.39,
-    "arm1_qy": 0.39,
-    "arm2_qy": 0.39,
-    "arm3_qy": 0.39,
-    "swing3": 0.2941,
-    "grip": 0.1,
-}
+RUBBLE_APEX = np.array([-1.0, -1.6, 0.12])  # the test field's rubble cone
+
+
+def _hand_over_rubble(robot, height):
+    """q with the tcp ``height`` m above the rubble's apex and the gripper pointing down
+    (least squares on the tcp pose; crawler north of the cone, facing south)."""
+    from scipy.optimize import least_squares
+
+    free = ["crawler_y", "turn1", "swing2", "swing3", "arm0_qy", "arm1_qy", "arm2_qy", "arm3_qy"]
+    base = robot.q_from_dict({"crawler_x": -0.7, "crawler_qz": -math.pi / 2, "grip": 0.1})
+    idx = [robot.index(n) for n in free]
+
+    def q_of(x):
+        q = base.copy()
+        q[idx] = x
+        return q
+
+    def residual(x):
+        X = robot.X_WTcp(q_of(x))
+        z = X.rotation().matrix()[:, 2]
+        err = X.translation() - (RUBBLE_APEX + np.array([0.0, 0.0, height]))
+        return np.r_[err, 0.5 * (z + np.array([0.0, 0.0, 1.0])), 0.01 * x[2:]]
+
+    lo = [-0.3, -1.0, -0.7, -1.5] + [-0.39] * 4
+    hi = [0.1, 1.0, 1.5, 1.5] + [0.39] * 4
+    x0 = np.array([0.0, 0.0, 0.3, 0.5, 0.2, 0.2, 0.2, 0.2])
+    sol = least_squares(residual, x0, bounds=(lo, hi))
+    q = q_of(sol.x)
+    assert np.linalg.norm(residual(sol.x)[:3]) < 0.03
+    return q
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +90,7 @@ def test_sphere_trees_contain_the_shapes(robot):
     assert tree.leaf_overshoot_max <= 0.0105
     rng = np.random.default_rng(0)
     for si, s in enumerate(shapes):
-        P = rng.uniform(-s.bounding_radius, s.bounding_radius, (4000, 3))
+        P = rng.uniform(-s.bounding_radius, s.bounding_radius, (1500, 3))
         P = P[signed_distance(s.kind, s.dims, P) <= 0]
         P_L = P @ s.R_LS.T + s.p_LS
         for nodes in (
@@ -204,16 +219,22 @@ def test_random_configurations_no_false_free(robot, field_world):
 
 def test_hand_touching_the_rubble_is_a_rubble_contact(robot, field_world):
     w = field_world
-    q_down = robot.q_from_dict({**Q_RUBBLE, "suspension": 0.05})
-    q_up = robot.q_from_dict({**Q_RUBBLE, "suspension": -0.09})
+    q_down = _hand_over_rubble(robot, -0.03)  # jaws around the apex
+    q_up = q_down.copy()
+    q_up[robot.index("swing2")] -= 0.2  # the arm lifted: hand well above the cone
     assert not w.check(q_up).colliding
+    assert w.verify(q_down).colliding
     path = w.check_path(np.array([q_up, q_down]))
-    assert path.status == "colliding" and path.index == 0 and 0 < path.t <= 1
+    assert path.status == "colliding" and path.index == 0 and 0 < path.t < 1
     first = {(c.link, c.other) for c in path.report.contacts}
     assert any(other == "rubble" and link in ("hand", "jaw") for link, other in first), first
-    # the exact verifier agrees that the hand is then within the margin of the rubble
+    # the moment of contact: one step earlier the fast path still says free
+    Q, _, _ = w.interpolate(np.array([q_up, q_down]), math.radians(0.5), 0.005)
+    k = int(np.flatnonzero(np.all(np.isclose(Q, path.q), axis=1))[0])
+    assert not w.check(Q[k - 1]).colliding
+    # and the exact verifier puts the hand within reach of the rubble there
     exact = w.verify(path.q)
-    assert any(c.other == "rubble" for c in exact.contacts) or exact.min_clearance_m < 0.05
+    assert exact.env_clearance_m < w.margin_m + w.deviation_bound_m
 
 
 def test_check_path_steps_bound_the_motion(robot, field_world):

@@ -29,7 +29,10 @@ import numpy as np
 
 from flexdrake.errors import InputError
 
-F32_EPS_M = 2e-5  # slack for open3d's float32 geometry (also covers 1e-6 relative at 10 m)
+F32_EPS_M = 2e-5
+_BITS = np.array(
+    [[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], bool
+)  # cell corners  # slack for open3d's float32 geometry (also covers 1e-6 relative at 10 m)
 
 
 @dataclass
@@ -155,44 +158,20 @@ class DistanceField:
         i0, t = i0[idx], g[idx] - i0[idx]
         sy, sz = self.dims[1] * self.dims[2], self.dims[2]
         base = i0[:, 0] * sy + i0[:, 1] * sz + i0[:, 2]
-        lo_f, hi_f = self.lo.reshape(-1), self.hi.reshape(-1)
-        tt = t * t
-        lip_lo = np.full(len(idx), -np.inf)
-        lip_hi = np.full(len(idx), np.inf)
-        r_min = np.full(len(idx), np.inf)
-        I_lo = np.zeros(len(idx))
-        I_hi = np.zeros(len(idx))
-        I_sq = np.zeros(len(idx))
-        all_pos = np.ones(len(idx), bool)
-        for cx in (0, 1):
-            wx = t[:, 0] if cx else 1.0 - t[:, 0]
-            dx2 = (1.0 - t[:, 0]) ** 2 if cx else tt[:, 0]
-            for cy in (0, 1):
-                wy = t[:, 1] if cy else 1.0 - t[:, 1]
-                dy2 = (1.0 - t[:, 1]) ** 2 if cy else tt[:, 1]
-                for cz in (0, 1):
-                    wz = t[:, 2] if cz else 1.0 - t[:, 2]
-                    dz2 = (1.0 - t[:, 2]) ** 2 if cz else tt[:, 2]
-                    k = base + (cx * sy + cy * sz + cz)
-                    lc = lo_f[k].astype(np.float64)
-                    hc = hi_f[k].astype(np.float64)
-                    r = self.h * np.sqrt(dx2 + dy2 + dz2)
-                    w = wx * wy * wz
-                    np.maximum(lip_lo, lc - r, out=lip_lo)
-                    np.minimum(lip_hi, hc + r, out=lip_hi)
-                    np.minimum(r_min, r, out=r_min)
-                    I_lo += w * lc
-                    I_hi += w * hc
-                    I_sq += w * lc * lc
-                    all_pos &= lc >= 0
+        k = base[:, None] + (_BITS @ np.array([sy, sz, 1]))[None, :]  # (n, 8)
+        lc = self.lo.reshape(-1)[k].astype(np.float64)
+        hc = self.hi.reshape(-1)[k].astype(np.float64)
+        tb = t[:, None, :]
+        r = self.h * np.sqrt(np.where(_BITS, (1.0 - tb) ** 2, tb**2).sum(axis=2))  # (n, 8)
+        w = np.where(_BITS, tb, 1.0 - tb).prod(axis=2)
         J2 = self.h**2 * np.sum(t * (1.0 - t), axis=1)
         J = np.sqrt(J2)
-        lb = np.maximum(lip_lo, I_lo - J)
-        sq = np.sqrt(np.maximum(I_sq - J2, 0.0))
-        use = all_pos & (sq > r_min)
+        lb = np.maximum((lc - r).max(axis=1), (w * lc).sum(axis=1) - J)
+        sq = np.sqrt(np.maximum((w * lc * lc).sum(axis=1) - J2, 0.0))
+        use = (lc.min(axis=1) >= 0) & (sq > r.min(axis=1))
         lb[use] = np.maximum(lb[use], sq[use])
         lower[idx] = lb
-        upper[idx] = np.minimum(lip_hi, I_hi + J)
+        upper[idx] = np.minimum((hc + r).min(axis=1), (w * hc).sum(axis=1) + J)
         return lower, upper
 
     def worst_gap_m(self) -> float:

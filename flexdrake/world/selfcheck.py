@@ -49,11 +49,15 @@ class SelfScreen:
     def root_bound(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
         """(m,) lower bound on the self clearance from the root sphere pairs alone."""
         t = self.tree
-        la, lb_ = t.link[self.a0], t.link[self.b0]
-        ca = np.einsum("mnij,nj->mni", R[:, la], t.centre_L[self.a0]) + p[:, la]
-        cb = np.einsum("mnij,nj->mni", R[:, lb_], t.centre_L[self.b0]) + p[:, lb_]
-        low = np.linalg.norm(ca - cb, axis=2) - t.radius[self.a0] - t.radius[self.b0]
-        return low.min(axis=1) if low.shape[1] else np.full(len(R), np.inf)
+        if not len(self.a0):
+            return np.full(len(R), np.inf)
+        roots = t.roots
+        C = np.einsum("mnij,nj->mni", R[:, t.link[roots]], t.centre_L[roots]) + p[:, t.link[roots]]
+        pos = {int(r): i for i, r in enumerate(roots)}
+        ia = np.array([pos[int(r)] for r in self.a0])
+        ib = np.array([pos[int(r)] for r in self.b0])
+        gap = np.linalg.norm(C[:, ia] - C[:, ib], axis=2) - (t.radius[self.a0] + t.radius[self.b0])
+        return gap.min(axis=1)
 
     def screen(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Link poses R (m, nl, 3, 3), p (m, nl, 3) -> (lower (m,), undecided (m,) bool)."""

@@ -15,6 +15,7 @@ shape allows it (thin plates: a little more; the actual maximum is reported).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -115,11 +116,32 @@ def _tile(lo, hi, size):
                 )
 
 
+_CACHE: dict = {}
+
+
 def build_sphere_tree(
     shapes: list[RobotShape], leaf_overshoot_m: float = 0.01, root_size_m: float = 0.4
 ) -> SphereTree:
     """Sphere trees for ``shapes``; leaves overshoot their shape by about
-    ``leaf_overshoot_m`` at most (cubic cells of side 2.73 x that)."""
+    ``leaf_overshoot_m`` at most (cubic cells of side 2.73 x that). Trees are cached by the
+    shapes' geometry (building one takes a few seconds)."""
+    key = (
+        float(leaf_overshoot_m),
+        float(root_size_m),
+        tuple(
+            (s.kind, s.dims, s.link, s.R_LS.round(12).tobytes(), s.p_LS.round(12).tobytes())
+            for s in shapes
+        ),
+    )
+    if key not in _CACHE:
+        if len(_CACHE) > 8:
+            _CACHE.clear()
+        _CACHE[key] = _build(shapes, leaf_overshoot_m, root_size_m)
+    tree = _CACHE[key]
+    return dataclasses.replace(tree, shapes=list(shapes))
+
+
+def _build(shapes: list[RobotShape], leaf_overshoot_m: float, root_size_m: float) -> SphereTree:
     b = _Builder()
     roots: list[int] = []
     leaf_a = leaf_overshoot_m / (math.sqrt(3) / 2 - 0.5)

@@ -12,6 +12,7 @@ The result brackets the true clearance: ``lower_m = sampled - cover <= true <= s
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,8 +65,44 @@ class ShapeResult:
     point_env_W: np.ndarray
 
 
+@dataclass
+class _Samples:
+    """A primitive's surface samples grouped into patches (cells of ``PATCH_M``)."""
+
+    points: np.ndarray  # (n, 3) shape frame
+    order: np.ndarray  # sample indices grouped by patch
+    starts: np.ndarray  # (k + 1,) patch boundaries in ``order``
+    centre: np.ndarray  # (k, 3) patch centres, shape frame
+    radius: np.ndarray  # (k,) every sample of a patch lies within this of its centre
+
+
+PATCH_M = 0.08
+
+
+def _patches(points: np.ndarray) -> _Samples:
+    key = np.floor(points / PATCH_M).astype(np.int64)
+    _, label = np.unique(key, axis=0, return_inverse=True)
+    label = label.reshape(-1)
+    order = np.argsort(label, kind="stable")
+    counts = np.bincount(label)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    spans = list(itertools.pairwise(starts))
+    centre = np.array([points[order[a:b]].mean(axis=0) for a, b in spans])
+    radius = np.array(
+        [
+            np.linalg.norm(points[order[a:b]] - c, axis=1).max()
+            for (a, b), c in zip(spans, centre, strict=True)
+        ]
+    )
+    return _Samples(points, order, starts, centre, radius + 1e-9)
+
+
 class ExactVerifier:
-    """Exact clearance of the robot's primitives to the true environment triangles."""
+    """Exact clearance of the robot's primitives to the true environment triangles.
+
+    Samples are grouped in patches; a patch whose centre is farther than the horizon plus its
+    radius from every triangle is not sampled (its clearance is above the horizon), but its
+    centre's side (inside material or not) is still tested: the whole patch shares it."""
 
     def __init__(
         self,
@@ -79,54 +116,93 @@ class ExactVerifier:
         self.floor_links = floor_links
         self.full = _make_scene(parts)
         self.floor = _make_scene(floor_parts)
-        self.samples = []
+        self.samples: list[_Samples] = []
+        self.spacing_m = spacing_m
         self.cover_m = 0.0
         for s in shapes:
             pts, cover = surface_samples(s.kind, s.dims, spacing_m)
-            self.samples.append(pts)
+            self.samples.append(_patches(pts))
             self.cover_m = max(self.cover_m, cover)
 
     def shape_results(self, R_WL: np.ndarray, p_WL: np.ndarray, horizon_m: float):
         """One :class:`ShapeResult` per primitive whose clearance may be below ``horizon_m``
         (the others are certainly farther), and the smallest lower bound of those skipped
-        (centre distance minus bounding radius; inf if none). R_WL (n_links, 3, 3),
-        p_WL (n_links, 3)."""
+        (inf if none). R_WL (n_links, 3, 3), p_WL (n_links, 3)."""
         import open3d as o3d
 
         out = []
         skipped = np.inf
-        for s, pts_S in zip(self.shapes, self.samples, strict=True):
+        for s, smp in zip(self.shapes, self.samples, strict=True):
             sc = self.floor if s.link_name in self.floor_links else self.full
             if sc is None:
                 continue
             R = R_WL[s.link] @ s.R_LS
             p = R_WL[s.link] @ s.p_LS + p_WL[s.link]
-            d0 = sc.scene.compute_distance(o3d.core.Tensor(p[None].astype(np.float32))).numpy()
-            if float(d0[0]) - s.bounding_radius > horizon_m:
-                skipped = min(skipped, float(d0[0]) - s.bounding_radius)
-                continue
-            P = pts_S @ R.T + p
-            res = sc.scene.compute_closest_points(o3d.core.Tensor(P.astype(np.float32)))
-            cp = res["points"].numpy().astype(np.float64)
-            gid = res["geometry_ids"].numpy().astype(np.int64)
-            d = np.linalg.norm(P - cp, axis=1)
             signed = [q for q in sc.parts if q.sign != "surface"]
-            if signed:
-                inside = material(signed, P)
-                d[inside] = -d[inside]
-            k = int(np.argmin(d))
-            best = ShapeResult(s.name, s.link_name, sc.names[gid[k]], float(d[k]), P[k], cp[k])
+            C = smp.centre @ R.T + p
+            dc = sc.scene.compute_distance(o3d.core.Tensor(C.astype(np.float32))).numpy()
+            lb_patch = dc.astype(np.float64) - smp.radius
+            far = lb_patch > horizon_m
+            best = None
+            if far.any():
+                deep = material(signed, C[far]) if signed else np.zeros(far.sum(), bool)
+                if deep.any():  # a whole patch inside material
+                    k = np.flatnonzero(far)[np.argmax(np.where(deep, lb_patch[far], -np.inf))]
+                    best = ShapeResult(s.name, s.link_name, "?", -float(lb_patch[k]), C[k], C[k])
+                else:
+                    skipped = min(skipped, float(lb_patch[far].min()))
+            near = np.flatnonzero(~far)
+            if len(near):
+                idx = np.concatenate([smp.order[smp.starts[k] : smp.starts[k + 1]] for k in near])
+                P = smp.points[idx] @ R.T + p
+                res = sc.scene.compute_closest_points(o3d.core.Tensor(P.astype(np.float32)))
+                cp = res["points"].numpy().astype(np.float64)
+                gid = res["geometry_ids"].numpy().astype(np.int64)
+                d = np.linalg.norm(P - cp, axis=1)
+                if signed:
+                    d = self._sign(signed, smp, near, P, d)
+                k = int(np.argmin(d))
+                if best is None or d[k] < best.distance_m:
+                    best = ShapeResult(
+                        s.name, s.link_name, sc.names[gid[k]], float(d[k]), P[k], cp[k]
+                    )
             # environment vertices inside the primitive (a triangle wholly inside it)
-            near = sc.tree.query_ball_point(p, s.bounding_radius)
-            if near:
-                near = np.asarray(near)
-                V_S = (sc.vertices[near] - p) @ R
+            inside = sc.tree.query_ball_point(p, s.bounding_radius)
+            if inside:
+                inside = np.asarray(inside)
+                V_S = (sc.vertices[inside] - p) @ R
                 sd = signed_distance(s.kind, s.dims, V_S)
                 j = int(np.argmin(sd))
-                if sd[j] < 0 and sd[j] < best.distance_m:
-                    v = sc.vertices[near[j]]
-                    best = ShapeResult(
-                        s.name, s.link_name, sc.names[sc.vertex_part[near[j]]], float(sd[j]), v, v
-                    )
-            out.append(best)
+                if sd[j] < 0 and (best is None or sd[j] < best.distance_m):
+                    v = sc.vertices[inside[j]]
+                    part = sc.names[sc.vertex_part[inside[j]]]
+                    best = ShapeResult(s.name, s.link_name, part, float(sd[j]), v, v)
+            if best is not None:
+                out.append(best)
         return out, skipped
+
+    def _sign(self, signed, smp: _Samples, near, P, d):
+        """Negate the samples inside material. A patch whose samples all stay farther than
+        2 x spacing from the triangles cannot cross a surface: one test decides it."""
+        d = d.copy()
+        pos = 0
+        reps, rep_rows, full_rows = [], [], []
+        for k in near:
+            n = smp.starts[k + 1] - smp.starts[k]
+            rows = np.arange(pos, pos + n)
+            if d[rows].min() > 2.0 * self.spacing_m:
+                reps.append(rows[0])
+                rep_rows.append(rows)
+            else:
+                full_rows.append(rows)
+            pos += n
+        if reps:
+            inside = material(signed, P[np.array(reps)])
+            for flag, rows in zip(inside, rep_rows, strict=True):
+                if flag:
+                    d[rows] = -d[rows]
+        if full_rows:
+            rows = np.concatenate(full_rows)
+            inside = material(signed, P[rows])
+            d[rows[inside]] = -d[rows[inside]]
+        return d

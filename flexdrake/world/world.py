@@ -48,6 +48,8 @@ class WorldConfig:
         ``crawler.floor_clearance_m``)
     horizon_m : clearances below this are refined to the leaves (above it the reported
         clearance is still a valid lower bound, just looser)
+    self_horizon_m : robot-robot distances are computed up to this (a larger self clearance
+        is reported as this value, still a lower bound)
     verify_spacing_m : sample spacing of the exact verifier on the robot's surfaces
     threads : worker threads of check_many (0: all cores)
     max_nodes : largest distance-field grid
@@ -60,6 +62,7 @@ class WorldConfig:
     band_m: float = 0.0
     floor_band_m: float = -1.0
     horizon_m: float = 0.3
+    self_horizon_m: float = 0.1
     verify_spacing_m: float = 0.005
     threads: int = 0
     max_nodes: int = 60_000_000
@@ -280,9 +283,9 @@ class World:
         q = self.check_q(q)
         R, p = self.kin.poses(q[None])
         lo, up, raw = self._env(R, p, keep_contacts=True)
-        horizon = self.config.horizon_m
-        pairs = self.drake.self_pairs(q, max(horizon, self.margin_m))
-        self_d = min([s.distance_m for s in pairs], default=max(horizon, self.margin_m))
+        self_h = max(self.config.self_horizon_m, self.margin_m)
+        pairs = self.drake.self_pairs(q, self_h)
+        self_d = min([s.distance_m for s in pairs], default=self_h)
         contacts = self._env_contacts(raw)
         for s in pairs:
             if s.distance_m < self.margin_m:
@@ -317,7 +320,7 @@ class World:
         col = env < self.margin_m
         if col.any():
             self_d[col] = self.self_screen.root_bound(R[col], p[col])
-        horizon = max(self.config.horizon_m, self.margin_m)
+        horizon = max(self.config.self_horizon_m, self.margin_m)
         model = self._acquire_drake()
         try:
             for i in np.flatnonzero(~col):

@@ -1,0 +1,243 @@
+"""Collision world benchmark: build time, check / check_many speed, agreement with the exact
+verifier, and Drake's plain Mesh queries (convex hulls) side by side.
+
+Environments: the virtual test field as ONE room mesh (like a scan mesh) subdivided to about
+10^4, 10^5 and 10^6 triangles, and the real ``pump_room.e57`` meshed by the environment
+mesher (floor moved to z = 0). Random configurations: crawler in the middle of the room, all
+joints uniform within their limits.
+
+    .venv/bin/python benchmarks/collision.py [--quick] [--only field_1e6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "scans"
+
+
+def field_room(target_faces: int):
+    """The test field's parts as one mesh, subdivided (edge length found by bisection) to
+    about ``target_faces``."""
+    import trimesh
+
+    from flexdrake.scans.virtual import test_field_scene
+
+    room = test_field_scene().combined()
+    if len(room.faces) >= target_faces:
+        return room
+    lo, hi = 1e-3, float(room.extents.max())
+    best = room
+    for _ in range(30):
+        edge = math.sqrt(lo * hi)
+        V, F = trimesh.remesh.subdivide_to_size(room.vertices, room.faces, max_edge=edge)
+        best = trimesh.Trimesh(V, F, process=False)
+        if abs(len(F) / target_faces - 1) < 0.15:
+            break
+        if len(F) > target_faces:
+            lo = edge
+        else:
+            hi = edge
+    return best
+
+
+def pump_room():
+    from flexdrake import scans
+    from flexdrake.environment import mesh_cloud
+
+    path = SHARED / "pump_room.e57"
+    if not path.is_file():
+        return None, f"{path} missing"
+    res = mesh_cloud(scans.read(str(path)), method="paper")
+    if res.status != "ok":
+        return None, res.reason
+    mesh = res.mesh
+    floor = float(np.percentile(mesh.vertices[:, 2], 2.0))
+    mesh.apply_translation([0, 0, -floor])
+    return mesh, f"paper mesher, {res.stats.get('total_s', float('nan')):.1f} s"
+
+
+def random_configs(robot, bounds, n, rng):
+    lo, hi = bounds
+    centre = 0.5 * (lo + hi)
+    half = np.maximum(0.5 * (hi - lo) - 1.2, 0.2)
+    Q = np.array([robot.random_q(rng, 0.0) for _ in range(n)])
+    for name, k in (("crawler_x", 0), ("crawler_y", 1)):
+        Q[:, robot.index(name)] = rng.uniform(centre[k] - half[k], centre[k] + half[k], n)
+    return Q
+
+
+def drake_plain(robot_spec, mesh, margin):
+    """A RobotDiagram with the room as ONE proximity Mesh (Drake uses its convex hull)."""
+    from pydrake.geometry import ProximityProperties
+    from pydrake.math import RigidTransform
+    from pydrake.planning import RobotDiagramBuilder
+
+    from flexdrake.robot import add_robot
+    from flexdrake.world.drake_model import _in_memory_mesh
+
+    b = RobotDiagramBuilder(0.0)
+    plant = b.plant()
+    add_robot(plant, robot_spec)
+    plant.RegisterCollisionGeometry(
+        plant.world_body(),
+        RigidTransform(),
+        _in_memory_mesh(mesh, "room"),
+        "room",
+        ProximityProperties(),
+    )
+    plant.Finalize()
+    d = b.Build()
+    ctx = d.CreateDefaultContext()
+    pc = plant.GetMyMutableContextFromRoot(ctx)
+    sg = d.scene_graph()
+    sgc = sg.GetMyContextFromRoot(ctx)
+    room_ids = {
+        g
+        for g in sg.model_inspector().GetAllGeometryIds()
+        if sg.model_inspector().GetName(g).endswith("room")
+    }
+
+    def colliding(q):
+        plant.SetPositions(pc, q)
+        qo = sg.get_query_output_port().Eval(sgc)
+        for r in qo.ComputeSignedDistancePairwiseClosestPoints(margin):
+            if (r.id_A in room_ids or r.id_B in room_ids) and r.distance < margin:
+                return True
+        return False
+
+    return colliding
+
+
+def run(name, mesh, note, robot, n, n_single, n_verify, rng):
+    from flexdrake.world import WorldConfig, build_world
+
+    t0 = time.perf_counter()
+    world = build_world(robot, {"room": mesh}, config=WorldConfig())
+    t_build = time.perf_counter() - t0
+    info = world.info()
+    Q = random_configs(robot, mesh.bounds, n, rng)
+    world.check_many(Q[:50])  # warm up (thread contexts)
+    t0 = time.perf_counter()
+    many = world.check_many(Q)
+    t_many = time.perf_counter() - t0
+    ts = []
+    for q in Q[:n_single]:
+        t = time.perf_counter()
+        world.check(q)
+        ts.append(time.perf_counter() - t)
+    ts = np.array(ts) * 1e3
+    # agreement with the exact verifier
+    t_ver, ff, amb, fc, n_free_true = [], 0, 0, 0, 0
+    exact_col = np.zeros(n_verify, bool)
+    env_col = np.zeros(n_verify, bool)  # the room alone (Drake's plain query sees only it)
+    for i, q in enumerate(Q[:n_verify]):
+        t = time.perf_counter()
+        v = world.verify(q)
+        t_ver.append(time.perf_counter() - t)
+        lower = min(v.env_clearance_m - v.deviation_m, v.self_clearance_m)
+        truly_free = lower >= world.margin_m
+        truly_col = v.min_clearance_m < world.margin_m
+        exact_col[i] = not truly_free
+        env_col[i] = v.env_clearance_m - v.deviation_m < world.margin_m
+        n_free_true += truly_free
+        if not many.colliding[i]:
+            ff += truly_col
+            amb += (not truly_col) and (not truly_free)
+        elif truly_free:
+            fc += 1
+    # Drake's plain Mesh queries (convex hull) on the same configurations
+    t0 = time.perf_counter()
+    plain = drake_plain(robot.spec, mesh, world.margin_m)
+    t_plain_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    plain_col = np.array([plain(q) for q in Q[:n_verify]])
+    t_plain = (time.perf_counter() - t0) / max(n_verify, 1)
+    f = info["field"]
+    print(f"\n== {name}: {len(mesh.faces):,} triangles ({note})")
+    print(
+        f"build {t_build:6.1f} s  (field {f['time_total_s']:.1f} s: {f['dims']} nodes, "
+        f"{f['band_nodes']:,} exact; floor field {info['floor_field']['time_total_s']:.1f} s)"
+    )
+    print(
+        f"deviation bound {info['deviation_bound_m'] * 1e3:.1f} mm worst case "
+        f"(spheres {info['spheres']['leaf_overshoot_max_m'] * 1e3:.1f} mm + grid "
+        f"{(info['deviation_bound_m'] - info['spheres']['leaf_overshoot_max_m']) * 1e3:.1f} mm)"
+    )
+    print(
+        f"check    median {np.median(ts):6.3f} ms   p95 {np.percentile(ts, 95):6.3f} ms "
+        f"({n_single} configs)"
+    )
+    print(
+        f"check_many {t_many / n * 1e3:6.3f} ms/config  ({n / t_many:,.0f} configs/s, {n:,} "
+        f"configs, {world.config.threads or 'all'} threads); colliding {many.colliding.mean():.1%}"
+    )
+    print(
+        f"verify   median {np.median(t_ver) * 1e3:6.1f} ms; on {n_verify} configs: false free "
+        f"{ff} (must be 0), within the sample cover {amb}, false colliding "
+        f"{fc / max(n_verify - exact_col.sum(), 1):.1%} of the truly free "
+        f"({n_free_true} truly free)"
+    )
+    hull_wrong = (plain_col & ~env_col).sum() / max((~env_col).sum(), 1)
+    print(
+        f"Drake plain Mesh (convex hull): {t_plain * 1e3:.3f} ms/config (+{t_plain_build:.1f} s "
+        f"build); robot-room colliding {plain_col.mean():.1%} vs exact {env_col.mean():.1%}; "
+        f"of the truly room-free it calls colliding {hull_wrong:.1%}"
+    )
+    return {
+        "name": name,
+        "triangles": len(mesh.faces),
+        "build_s": t_build,
+        "check_median_ms": float(np.median(ts)),
+        "check_p95_ms": float(np.percentile(ts, 95)),
+        "many_ms": t_many / n * 1e3,
+        "false_free": int(ff),
+        "false_colliding": fc / max(n_verify - exact_col.sum(), 1),
+        "plain_colliding_free": float(hull_wrong),
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="fewer configurations")
+    ap.add_argument("--only", default="", help="run one environment (e.g. field_1e5)")
+    args = ap.parse_args()
+    from flexdrake.robot import build, load_spec
+
+    robot = build(load_spec())
+    rng = np.random.default_rng(0)
+    n, n_single, n_verify = (2000, 200, 150) if args.quick else (10_000, 1000, 1000)
+    envs = [("field_1e4", 1e4), ("field_1e5", 1e5), ("field_1e6", 1e6), ("pump_room", None)]
+    rows = []
+    for name, target in envs:
+        if args.only and name != args.only:
+            continue
+        if target is None:
+            mesh, note = pump_room()
+            if mesh is None:
+                print(f"\n== {name}: skipped ({note})")
+                continue
+        else:
+            mesh, note = field_room(int(target)), "test field, one mesh, subdivided"
+        rows.append(run(name, mesh, note, robot, n, n_single, n_verify, rng))
+    print(
+        "\n| env | triangles | build s | check median / p95 ms | check_many ms/config | "
+        "false free | false colliding | Drake hull: free called colliding |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        print(
+            f"| {r['name']} | {r['triangles']:,} | {r['build_s']:.1f} | "
+            f"{r['check_median_ms']:.2f} / {r['check_p95_ms']:.2f} | {r['many_ms']:.3f} | "
+            f"{r['false_free']} | {r['false_colliding']:.1%} | {r['plain_colliding_free']:.1%} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
