@@ -200,6 +200,32 @@ def test_pump_room_meshes_with_bounded_deviation(shared_scans):
     assert np.all(np.ptp(res.mesh.vertices, axis=0) > 3.0)
 
 
+def test_virtual_test_field_mesh_lies_on_the_cad_scene():
+    import open3d as o3d
+
+    from flexdrake.scans import virtual
+    from flexdrake.scans.scene import test_field_scene
+
+    clouds = virtual.generate_test_field(40_000, seed=3)
+    res = mesh_cloud(clouds)
+    assert res.stats["normals_without_scanner_pose"] == 0
+    truth = test_field_scene().combined()
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(truth.vertices, dtype=np.float32)),
+        o3d.core.Tensor(np.asarray(truth.faces, dtype=np.uint32)),
+    )
+    v = np.asarray(res.mesh.vertices, dtype=np.float32)
+    d = scene.compute_distance(o3d.core.Tensor(v)).numpy()
+    # Range noise is 2 mm (1 sigma); vertices are measured points.
+    assert np.median(d) < 0.003
+    assert np.quantile(d, 0.99) < 0.012
+    # Faces lie on the truth too: their centroids.
+    c = np.asarray(res.mesh.triangles_center, dtype=np.float32)
+    dc = scene.compute_distance(o3d.core.Tensor(c)).numpy()
+    assert np.quantile(dc, 0.99) < 0.025
+
+
 def test_grid_neighbours_agree_with_kdtree(shared_scans):
     from flexdrake import scans
 
