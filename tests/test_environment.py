@@ -83,6 +83,10 @@ def test_add_files_mesh_and_point_cloud(tmp_path, shared_scans):
     assert env["milk"].kind == "scan" and len(env["milk"].mesh.faces) > 1000
     env.add_mesh("pipe2", trimesh.creation.cylinder(radius=0.05, height=1.0))
     assert env.names == ["crate", "milk", "pipe2"]
+    # A mesh written by `flexdrake mesh` comes back as a scan part when told so.
+    env["milk"].mesh.export(tmp_path / "milk_mesh.ply")
+    part = env.add_file(tmp_path / "milk_mesh.ply", kind="scan")
+    assert part.kind == "scan" and len(part.mesh.faces) == len(env["milk"].mesh.faces)
 
 
 def test_bad_input_is_named(tmp_path):

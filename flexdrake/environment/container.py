@@ -86,10 +86,17 @@ class Environment:
         return self._add(EnvPart(name, mesh, kind, source or "mesh"))
 
     def add_file(
-        self, path, name: str | None = None, unit: str = "m", method: str = "paper", config=None
+        self,
+        path,
+        name: str | None = None,
+        unit: str = "m",
+        method: str = "paper",
+        config=None,
+        kind: str | None = None,
     ) -> EnvPart:
         """Add a file: a mesh file (OBJ/STL/GLB/glTF/OFF, PLY with faces) is loaded with
-        trimesh (kind ``cad``); a point cloud file (E57, LAS/LAZ, PCD, XYZ/PTS, PLY without
+        trimesh (kind ``cad`` unless ``kind`` says otherwise, e.g. ``scan`` for the output of
+        ``flexdrake mesh``); a point cloud file (E57, LAS/LAZ, PCD, XYZ/PTS, PLY without
         faces) is meshed with :func:`flexdrake.environment.mesh_cloud` (kind ``scan``).
         ``name`` defaults to the file's stem."""
         from flexdrake import scans
@@ -108,13 +115,14 @@ class Environment:
             header = ply_header(path)
             is_mesh = any(el[0] == "face" and el[1] > 0 for el in header["elements"])
         if is_mesh:
-            return self._add(EnvPart(name, scans.read_mesh(path, unit=unit), "cad", str(path)))
+            mesh = scans.read_mesh(path, unit=unit)
+            return self._add(EnvPart(name, mesh, kind or "cad", str(path)))
         from flexdrake.environment.mesher import mesh_cloud
 
         result = mesh_cloud(scans.read(path, unit=unit), method=method, config=config)
         if result.status != "ok":
             raise InputError(f"{path}: meshing failed: {result.reason}")
-        return self._add(EnvPart(name, result.mesh, "scan", str(path)))
+        return self._add(EnvPart(name, result.mesh, kind or "scan", str(path)))
 
     def add_box(self, name: str, size, X_WP=None) -> EnvPart:
         """A box of ``size`` (3,) metres (full extents), centred at the pose X_WP (4, 4)."""
