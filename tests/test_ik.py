@@ -361,6 +361,8 @@ def test_extra_constraints_hook(robot):
     and decides success together with the tcp target."""
     rng = np.random.default_rng(61)
     (q_true, p), *_ = random_reachable(robot, rng, 1)
+    while p[2] < 0.3:  # a target above the floor, as a real one is
+        (q_true, p), *_ = random_reachable(robot, rng, 1)
     z_tip = robot.X_WF(q_true, robot.arm_tip_frame).translation()[2]
     z_min = z_tip - 0.05
 
