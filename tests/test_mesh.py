@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from flexdrake.environment import MESHERS, MeshConfig, mesh_cloud
-from flexdrake.errors import SpecError
+from flexdrake.errors import InputError, SpecError
 
 
 def sphere_points(n, radius=1.0, noise=0.0, seed=0):
@@ -155,6 +155,16 @@ def test_clean_drops_nan_and_duplicates():
     res = mesh_cloud(dirty, config=MeshConfig(outlier_std=0.0))
     assert res.stats["nonfinite"] == 2 and res.stats["duplicates"] == 100
     assert res.stats["n_points_used"] == 3000
+
+
+def test_degenerate_input_fails_with_a_reason():
+    line = np.c_[np.linspace(0, 1, 100), np.zeros(100), np.zeros(100)]
+    res = mesh_cloud(line)
+    assert res.status == "failed" and "no face" in res.reason
+    with pytest.raises(InputError, match="usable points"):
+        mesh_cloud(np.ones((50, 3)))
+    with pytest.raises(InputError, match=r"\(n, 3\)"):
+        mesh_cloud(np.zeros((10, 2)))
 
 
 def test_other_config_validation():
