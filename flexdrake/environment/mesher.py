@@ -10,7 +10,14 @@ Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
    ``poisson`` / ``bpa``: Open3D's screened Poisson and ball pivoting, for comparison);
 5. ``merge``: planar regions re-triangulated (``paper`` only; counts before/after reported);
 6. ``simplify``: quadric decimation to the preset's face and vertex budget, when over it;
-7. ``deviation``: distances of (a sample of) the cleaned input points to the output mesh.
+7. ``deviation``: distances of (a random sample of) the cleaned input points to the output
+   mesh (outliers and points merged by the voxels included; a point over a hole is measured to
+   the nearest face, so holes show up as large distances): mean, p99 and max.
+
+The ``paper`` mesher is close to PCL's greedy projection triangulation (Marton et al. 2009):
+local projection to the tangent plane, angle bounds, consensus between neighbours, then a merge
+of coplanar faces; see :mod:`flexdrake.environment.triangulate` and
+:mod:`flexdrake.environment.merge`.
 """
 
 from __future__ import annotations
