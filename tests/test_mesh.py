@@ -133,14 +133,19 @@ def test_invariance_under_random_rigid_transform():
     a = mesh_cloud(pts, config=cfg).mesh
     X = random_rigid(6)
     b = mesh_cloud(pts @ X[:3, :3].T + X[:3, 3], config=cfg).mesh
-    assert abs(len(a.faces) - len(b.faces)) <= 0.002 * len(a.faces)
-    assert b.area == pytest.approx(a.area, rel=2e-3)
+    assert len(a.faces) == len(b.faces)
+    assert b.area == pytest.approx(a.area, rel=1e-6)
     # The same set of triangles, moved: compare sorted vertex triples by their positions.
     a.apply_transform(X)
     ca = np.sort(np.round(a.triangles_center, 6).view("f8,f8,f8").ravel())
     cb = np.sort(np.round(b.triangles_center, 6).view("f8,f8,f8").ravel())
     common = np.intersect1d(ca, cb)
     assert len(common) >= 0.99 * len(ca)
+    # The full pipeline (outliers, merge) too: same counts and area.
+    full_a = mesh_cloud(pts, config=MeshConfig()).mesh
+    full_b = mesh_cloud(pts @ X[:3, :3].T + X[:3, 3], config=MeshConfig()).mesh
+    assert len(full_a.faces) == len(full_b.faces)
+    assert full_b.area == pytest.approx(full_a.area, rel=1e-4)
 
 
 @pytest.mark.parametrize("ks", [5, 9, 1001, 2.5])
