@@ -64,12 +64,29 @@ class DrakeModel:
                 self.instance, add_model_instance_prefix=False, always_add_suffix=False
             )
         )
+        self._bodies = {}
         inspector = self.scene_graph.model_inspector()
         self._body_of = {}
         for gid in inspector.GetAllGeometryIds():
             body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
             if body is not None:
                 self._body_of[gid] = body.name()
+
+    def link_poses(self, q: np.ndarray, link_names: list[str]):
+        """(R (1, n, 3, 3), p (1, n, 3)) world poses of the named links at q (Drake's FK,
+        faster than the batched numpy FK for a single configuration)."""
+        bodies = self._bodies.get(tuple(link_names))
+        if bodies is None:
+            bodies = [self.plant.GetBodyByName(n, self.instance) for n in link_names]
+            self._bodies[tuple(link_names)] = bodies
+        self.plant.SetPositions(self.plant_context, q)
+        R = np.empty((1, len(bodies), 3, 3))
+        p = np.empty((1, len(bodies), 3))
+        for i, b in enumerate(bodies):
+            X = b.EvalPoseInWorld(self.plant_context)
+            R[0, i] = X.rotation().matrix()
+            p[0, i] = X.translation()
+        return R, p
 
     def self_pairs(self, q: np.ndarray, max_distance: float) -> list[SelfPair]:
         """Robot-robot pairs closer than ``max_distance`` (m) at ``q``, exact (SceneGraph)."""

@@ -281,7 +281,7 @@ class World:
     def check(self, q) -> CollisionReport:
         """Conservative check of one configuration ``q`` (nq,): never free when touching."""
         q = self.check_q(q)
-        R, p = self.kin.poses(q[None])
+        R, p = self.drake.link_poses(q, self.kin.link_names)
         lo, up, raw = self._env(R, p, keep_contacts=True)
         self_h = max(self.config.self_horizon_m, self.margin_m)
         pairs = self.drake.self_pairs(q, self_h)
@@ -463,7 +463,7 @@ class World:
         ``min_clearance_m`` is the sampled clearance (>= the truth by at most
         ``deviation_m`` = the sample cover); ``colliding`` uses the lower end."""
         q = self.check_q(q)
-        R, p = self.kin.poses(q[None])
+        R, p = self.drake.link_poses(q, self.kin.link_names)
         horizon = max(self.config.horizon_m, self.margin_m)
         res, skipped = self.verifier.shape_results(R[0], p[0], horizon)
         cover = self.verifier.cover_m
