@@ -62,7 +62,7 @@ def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None, geometric=N
     geo, area = face_normals(vertices, faces) if geometric is None else geometric
     fn = geo if fn is None else fn
     keys, face_of = _edge_keys(faces)
-    order = np.argsort(keys, kind="stable")
+    order = np.argsort(keys)
     ks, fs = keys[order], face_of[order]
     same = np.flatnonzero(ks[1:] == ks[:-1])
     # Edges with exactly two faces: pairs (fs[i], fs[i+1]) not part of a longer run.
@@ -84,8 +84,10 @@ def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None, geometric=N
 
     labels = components(a, b)
     for _ in range(2):
-        mean = np.zeros((labels.max() + 1, 3))
-        np.add.at(mean, labels, fn * area[:, None])
+        nl = labels.max() + 1
+        mean = np.stack(
+            [np.bincount(labels, weights=fn[:, i] * area, minlength=nl) for i in range(3)], axis=1
+        )
         mean /= np.maximum(np.linalg.norm(mean, axis=1), 1e-300)[:, None]
         inside = np.einsum("ij,ij->i", fn, mean[labels]) >= cos_n
         inside |= np.einsum("ij,ij->i", geo, mean[labels]) >= cos_n

@@ -153,11 +153,10 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
         ok &= r2 > 0
         ang = np.where(ok, np.arctan2(y, x), np.inf)
         order = np.argsort(ang, axis=1)
-        nb = np.take_along_axis(nb, order, axis=1)
         x = np.take_along_axis(x, order, axis=1)
         y = np.take_along_axis(y, order, axis=1)
-        r2 = np.take_along_axis(np.where(ok, r2, 1.0), order, axis=1)
         alive = np.take_along_axis(ok, order, axis=1)
+        r2 = np.where(alive, x * x + y * y, 1.0)
         # Inverted candidates: hull vertices are the Delaunay (visible) neighbours of p.
         ix, iy = x / r2, y / r2
         _hull_in_place(ix, iy, alive)
@@ -169,8 +168,8 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
         ax, ay, bx, by = x, y, x[rows, nxt], y[rows, nxt]
         pair &= _cross2(ax, ay, bx, by) > 0
         r_i, k_i = np.nonzero(pair)
-        a = nb[r_i, k_i]
-        b = nb[r_i, nxt[r_i, k_i]]
+        a = nb[r_i, order[r_i, k_i]]
+        b = nb[r_i, order[r_i, nxt[r_i, k_i]]]
         ctr = ci[r_i]
         tri = np.stack([ctr, a, b], axis=1)
         # Angle and edge-length bounds in 3D.
