@@ -70,6 +70,20 @@ OUT_SUFFIXES = (".ply", ".obj", ".stl", ".glb", ".off")
 )
 @click.option("--face-budget", type=int, default=0, help="Most faces (0: the preset's).")
 @click.option("--no-merge", is_flag=True, help="Skip the planar merge stage.")
+@click.option(
+    "--neighbours",
+    type=click.Choice(["auto", "kdtree", "grid"]),
+    default="auto",
+    show_default=True,
+    help="Neighbour search; grid: a single structured scan's row/column grid.",
+)
+@click.option(
+    "--mend-rounds",
+    type=int,
+    default=_DEFAULTS.mend_rounds,
+    show_default=True,
+    help="Rounds of mending out-of-bounds triangles by dropping the point that forces them.",
+)
 @click.option("--unit", default="m", show_default=True, help="Unit of the input coordinates.")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
 def cli(
@@ -84,6 +98,8 @@ def cli(
     target_points,
     face_budget,
     no_merge,
+    neighbours,
+    mend_rounds,
     unit,
     as_json,
 ):
@@ -105,6 +121,8 @@ def cli(
         preset=preset,
         face_budget=face_budget,
         merge=not no_merge,
+        neighbours=neighbours,
+        mend_rounds=mend_rounds,
     ).validated()
     clouds = [scans.read(path, unit=unit) for path in inputs]
     result = mesh_cloud(clouds, method=method, config=config)
