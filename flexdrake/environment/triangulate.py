@@ -14,6 +14,10 @@ For each point p (vectorised over chunks of points):
 A triangle {a, b, c} is proposed by each of its vertices whose fan holds it; it is kept when at
 least ``consensus`` of them agree (a sorted-triple hash and counts). Last, faces are accepted
 greedily so that no edge has more than two faces (more votes first, then better angles).
+
+Optionally (``mend_rounds``), triangles out of the angle bounds that the neighbours agree on are
+mended by dropping the point that forces them and triangulating its neighbours again.
+Work runs in chunks of points on a thread per core.
 """
 
 from __future__ import annotations
