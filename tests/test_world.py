@@ -198,8 +198,11 @@ def test_random_configurations_no_false_free(robot, field_world):
     rng = np.random.default_rng(7)
     Q = _random_q(robot, rng, 60, 1.2)
     many = w.check_many(Q)
+    acc = w.check_many(Q, accurate=True)
     for i, q in enumerate(Q):
         exact = w.verify(q)
+        if not acc.colliding[i]:
+            assert exact.min_clearance_m >= w.margin_m, i
         # the sampled exact clearance is >= the truth >= the fast lower bound (depths of
         # penetration are measured differently, so compare where nothing penetrates)
         if exact.min_clearance_m > 0:
@@ -207,8 +210,9 @@ def test_random_configurations_no_false_free(robot, field_world):
         if not many.colliding[i]:
             assert exact.min_clearance_m >= w.margin_m, i
     # clearances agree with the truth within the per-check deviation bound
-    for q in Q[:25]:
+    for i, q in enumerate(Q[:25]):
         rep = w.check(q)
+        assert rep.colliding == acc.colliding[i]
         exact = w.verify(q)
         if 0 < exact.min_clearance_m < w.config.horizon_m:
             assert rep.min_clearance_m <= exact.min_clearance_m + 1e-6

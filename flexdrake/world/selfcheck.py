@@ -45,19 +45,29 @@ class SelfScreen:
                     b.append(rb)
         self.a0 = np.array(a, np.int64)
         self.b0 = np.array(b, np.int64)
+        # one bounding sphere per link, for link_bound
+        self.links = np.array(sorted(roots_of), np.int64)
+        pos = {int(k): i for i, k in enumerate(self.links)}
+        self.link_centre = np.zeros((len(self.links), 3))
+        self.link_radius = np.zeros(len(self.links))
+        for k, rs in roots_of.items():
+            c = tree.centre_L[rs].mean(axis=0)
+            self.link_centre[pos[k]] = c
+            self.link_radius[pos[k]] = float(
+                (np.linalg.norm(tree.centre_L[rs] - c, axis=1) + tree.radius[rs]).max()
+            )
+        pairs = [(pos[i], pos[j]) for i, j in link_pairs if i in pos and j in pos]
+        self.la = np.array([i for i, _ in pairs], np.int64)
+        self.lb = np.array([j for _, j in pairs], np.int64)
 
-    def root_bound(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """(m,) lower bound on the self clearance from the root sphere pairs alone."""
-        t = self.tree
-        if not len(self.a0):
+    def link_bound(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """(m,) lower bound on the self clearance from one sphere per link (containing the
+        link's root spheres), over the candidate link pairs. Cheap and loose."""
+        if not len(self.la):
             return np.full(len(R), np.inf)
-        roots = t.roots
-        C = np.einsum("mnij,nj->mni", R[:, t.link[roots]], t.centre_L[roots]) + p[:, t.link[roots]]
-        pos = {int(r): i for i, r in enumerate(roots)}
-        ia = np.array([pos[int(r)] for r in self.a0])
-        ib = np.array([pos[int(r)] for r in self.b0])
-        gap = np.linalg.norm(C[:, ia] - C[:, ib], axis=2) - (t.radius[self.a0] + t.radius[self.b0])
-        return gap.min(axis=1)
+        C = np.einsum("mnij,nj->mni", R[:, self.links], self.link_centre) + p[:, self.links]
+        gap = np.linalg.norm(C[:, self.la] - C[:, self.lb], axis=2)
+        return (gap - self.link_radius[self.la] - self.link_radius[self.lb]).min(axis=1)
 
     def screen(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Link poses R (m, nl, 3, 3), p (m, nl, 3) -> (lower (m,), undecided (m,) bool)."""

@@ -207,20 +207,22 @@ class World:
             lo[sel], hi[sel] = a, b
         return lo, hi
 
-    def _env(self, R: np.ndarray, p: np.ndarray, keep_contacts: bool = False, decide=False):
+    def _env(self, R, p, keep_contacts: bool = False, decide: bool = False, horizon=None):
         """Robot-environment clearance bounds for link poses R (m, nl, 3, 3), p (m, nl, 3).
 
         A sphere is refined while its lower bound is below max(margin, U) (U: the config's
         best upper bound, capped at the horizon), unless its upper bound is already below the
         margin (a certain contact). With ``decide``, a configuration stops as soon as its
         verdict is fixed (a final sphere below the margin); its lower bound then is the
-        minimum over its current spheres (still a valid lower bound).
+        minimum over its current spheres (still a valid lower bound). ``horizon`` overrides
+        the config's (0: refine only to decide the verdict).
 
         Returns (lower (m,), upper (m,), contacts) where contacts is a list of
         (config, node, centre_W, lower) for final spheres below the margin."""
         m = len(R)
         t = self.tree
-        margin, horizon = self.config.margin_m, self.config.horizon_m
+        margin = self.config.margin_m
+        horizon = self.config.horizon_m if horizon is None else horizon
         lower = np.full(m, np.inf)
         upper = np.full(m, np.inf)
         contacts = []
@@ -228,11 +230,14 @@ class World:
             return lower, upper, contacts
         cfg = np.repeat(np.arange(m), len(t.roots))
         node = np.tile(t.roots, m)
+        parent_lb = np.full(len(node), -np.inf)
         while len(node):
             lk = t.link[node]
             c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
             flo, fhi = self._field_bounds(c, self._node_floor[node])
-            slb = flo - t.radius[node]
+            # a child holds part of its parent's piece of the shape, so the parent's bound
+            # holds for it too: bounds only rise with refinement (verdicts are monotone)
+            slb = np.maximum(flo - t.radius[node], parent_lb)
             # the shape's clearance is at most d(c) + sd_S(c) when c is outside the shape;
             # inside (depth delta), at most d(c) - min(delta, d(c)) (walk towards the room)
             sd = t.overshoot[node] - t.radius[node]
@@ -252,7 +257,9 @@ class World:
                 refine &= ~done
             ch = t.children[node[refine]]
             valid = ch >= 0
-            cfg = np.repeat(cfg[refine], valid.sum(axis=1))
+            k = valid.sum(axis=1)
+            cfg = np.repeat(cfg[refine], k)
+            parent_lb = np.repeat(slb[refine], k)
             node = ch[valid]
         return lower, upper, contacts
 
@@ -310,16 +317,16 @@ class World:
             self_clearance_m=self_d,
         )
 
-    def _many_chunk(self, Q: np.ndarray):
+    def _many_chunk(self, Q: np.ndarray, accurate: bool = False):
         """Environment bounds for a chunk; self clearance exactly (Drake) where the
         environment says free, else the root-sphere-pair lower bound (the verdict is already
         colliding, and the minimum stays a valid lower bound)."""
         R, p = self.kin.poses(Q)
-        env, _, _ = self._env(R, p, decide=True)
+        env, _, _ = self._env(R, p, decide=True, horizon=None if accurate else 0.0)
         self_d = np.empty(len(Q))
         col = env < self.margin_m
         if col.any():
-            self_d[col] = self.self_screen.root_bound(R[col], p[col])
+            self_d[col] = self.self_screen.link_bound(R[col], p[col])
         horizon = max(self.config.self_horizon_m, self.margin_m)
         model = self._acquire_drake()
         try:
@@ -339,9 +346,15 @@ class World:
         with self._lock:
             self._spare.append(model)
 
-    def check_many(self, Q) -> ManyReport:
+    def check_many(self, Q, accurate: bool = False) -> ManyReport:
         """Check every row of Q (m, nq): arrays ``colliding`` (m,) and ``min_clearance_m``
-        (m,) (lower bounds), in threads over chunks (one Drake context per thread)."""
+        (m,), in threads over chunks (one Drake context per thread).
+
+        The verdicts are those of :meth:`check`. ``min_clearance_m`` is always a lower bound;
+        by default spheres are refined only as far as the verdict needs (fast), with
+        ``accurate`` as far as :meth:`check` refines (within its deviation bound below the
+        horizon). For colliding configurations the self-collision part of the bound is
+        coarse (one sphere per link)."""
         Q = self.check_Q(Q)
         m = len(Q)
         n_threads = self.config.threads or os.cpu_count() or 1
@@ -349,9 +362,9 @@ class World:
         pieces = [Q[s : s + chunk] for s in range(0, m, chunk)]
         if n_threads > 1 and len(pieces) > 1:
             with ThreadPoolExecutor(n_threads) as pool:
-                out = list(pool.map(self._many_chunk, pieces))
+                out = list(pool.map(lambda x: self._many_chunk(x, accurate), pieces))
         else:
-            out = [self._many_chunk(x) for x in pieces]
+            out = [self._many_chunk(x, accurate) for x in pieces]
         if not out:
             z = np.zeros(0)
             return ManyReport(z.astype(bool), z, z, z)
