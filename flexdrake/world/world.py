@@ -217,8 +217,9 @@ class World:
         minimum over its current spheres (still a valid lower bound). ``horizon`` overrides
         the config's (0: refine only to decide the verdict).
 
-        Returns (lower (m,), upper (m,), contacts) where contacts is a list of
-        (config, node, centre_W, lower) for final spheres below the margin."""
+        Returns (lower (m,), upper (m,), contacts) where contacts is a list of arrays
+        (config (k,), node (k,), centre_W (k, 3), lower (k,)) of final spheres below the
+        margin, one entry per level."""
         m = len(R)
         t = self.tree
         margin = self.config.margin_m
@@ -231,6 +232,7 @@ class World:
         cfg = np.repeat(np.arange(m), len(t.roots))
         node = np.tile(t.roots, m)
         parent_lb = np.full(len(node), -np.inf)
+        link_hit = np.zeros((m, len(self.kin.link_names)), bool) if keep_contacts else None
         while len(node):
             lk = t.link[node]
             c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
@@ -249,8 +251,14 @@ class World:
             _group_min(slb[final], cfg[final], lower)
             if keep_contacts:
                 hit = final & (slb < margin)
-                for i in np.flatnonzero(hit):
-                    contacts.append((int(cfg[i]), int(node[i]), c[i], float(slb[i])))
+                if hit.any():
+                    contacts.append((cfg[hit], node[hit], c[hit], slb[hit]))
+                    link_hit[cfg[hit], lk[hit]] = True
+                # a link already in contact needs no finer spheres below the margin
+                drop = refine & (slb < margin) & link_hit[cfg, lk]
+                if drop.any():
+                    _group_min(slb[drop], cfg[drop], lower)
+                    refine &= ~drop
             if decide:
                 done = (lower < margin)[cfg]
                 _group_min(slb[refine & done], cfg[refine & done], lower)
@@ -264,26 +272,39 @@ class World:
         return lower, upper, contacts
 
     def _env_contacts(self, raw) -> list[Contact]:
-        """Group raw sphere contacts by (link, part); the part and the point come from the
-        true mesh (closest point to the sphere centre)."""
+        """Group raw sphere contacts (one configuration) by (link, part); the part and the
+        point come from the true mesh (closest point to the sphere centre)."""
         import open3d as o3d
 
-        best: dict[tuple[str, str], Contact] = {}
+        if not raw:
+            return []
+        node = np.concatenate([r[1] for r in raw])
+        centre = np.concatenate([r[2] for r in raw])
+        lb = np.concatenate([r[3] for r in raw])
+        out = []
         for floor in (False, True):
             sc = self.verifier.floor if floor else self.verifier.full
-            sel = [r for r in raw if self._node_floor[r[1]] == floor]
-            if not sel or sc is None:
+            sel = np.flatnonzero(self._node_floor[node] == floor)
+            if not len(sel) or sc is None:
                 continue
-            P = np.array([r[2] for r in sel], np.float32)
-            res = sc.scene.compute_closest_points(o3d.core.Tensor(P))
+            res = sc.scene.compute_closest_points(o3d.core.Tensor(centre[sel].astype(np.float32)))
             cp = res["points"].numpy().astype(float)
             gid = res["geometry_ids"].numpy().astype(np.int64)
-            for (_, nd, _, lb), point, g in zip(sel, cp, gid, strict=True):
-                link = self.kin.link_names[self.tree.link[nd]]
-                key = (link, sc.names[int(g)])
-                if key not in best or lb < best[key].distance_m:
-                    best[key] = Contact(link, key[1], "environment", lb, point)
-        return sorted(best.values(), key=lambda c: c.distance_m)
+            link = self.tree.link[node[sel]]
+            key = link * (len(sc.names) + 1) + gid
+            order = np.lexsort((lb[sel], key))
+            first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
+            for i in first:
+                out.append(
+                    Contact(
+                        self.kin.link_names[link[i]],
+                        sc.names[int(gid[i])],
+                        "environment",
+                        float(lb[sel][i]),
+                        cp[i],
+                    )
+                )
+        return sorted(out, key=lambda c: c.distance_m)
 
     def check(self, q) -> CollisionReport:
         """Conservative check of one configuration ``q`` (nq,): never free when touching."""
