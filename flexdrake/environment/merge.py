@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexdrake.environment.keys import unique
 from flexdrake.environment.triangulate import _edge_keys
 
 #: Regions with fewer faces than this are left alone.
@@ -126,7 +127,7 @@ def _boundary_half_edges(faces: np.ndarray) -> np.ndarray:
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     fwd = e[:, 0] < e[:, 1]
     lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
-    uniq, first, inverse = np.unique((lo << 32) | hi, return_index=True, return_inverse=True)
+    uniq, first, inverse = unique((lo << 32) | hi, return_index=True, return_inverse=True)
     net = np.bincount(inverse, weights=np.where(fwd, 1.0, -1.0), minlength=len(uniq))
     net = np.rint(net).astype(np.int64)
     reps = np.abs(net)
@@ -160,7 +161,7 @@ def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None
     stay = np.zeros(len(faces_r), dtype=bool)
     for _ in range(PINCH_ROUNDS):
         boundary = _boundary_half_edges(faces_r[~stay])
-        starts_v, counts_v = np.unique(boundary[:, 0], return_counts=True)
+        starts_v, counts_v = unique(boundary[:, 0], return_counts=True)
         pinch = starts_v[counts_v > 1]
         if len(pinch) == 0:
             break
@@ -171,8 +172,8 @@ def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None
     faces_r = faces_r[~stay]
     if len(faces_r) < MIN_REGION_FACES:
         return None
-    n_region_vertices = len(np.unique(faces_r))
-    if len(np.unique(boundary)) >= n_region_vertices:
+    n_region_vertices = len(unique(faces_r))
+    if len(unique(boundary)) >= n_region_vertices:
         return None  # no interior vertex: nothing to gain.
     loops = _loops(boundary)
     if not loops:
@@ -262,7 +263,7 @@ def _tiles(members, centroids, area, normal) -> list[np.ndarray]:
     iv = np.floor(c @ v / size).astype(np.int64)
     iu -= iu.min()
     iv -= iv.min()
-    _, tile = np.unique(iu * (iv.max() + 1) + iv, return_inverse=True)
+    _, tile = unique(iu * (iv.max() + 1) + iv, return_inverse=True)
     order = np.argsort(tile, kind="stable")
     cuts = np.flatnonzero(np.diff(tile[order])) + 1
     return np.split(members[order], cuts)
@@ -292,7 +293,7 @@ def merge_planar(
         stats["faces_after_merge"] = len(faces)
         return faces, stats
     edge_keys, _ = _edge_keys(faces)
-    uniq_e, count_e = np.unique(edge_keys, return_counts=True)
+    uniq_e, count_e = unique(edge_keys, return_counts=True)
 
     def is_open(edges):
         e = np.sort(edges, axis=1)

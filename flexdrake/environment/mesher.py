@@ -30,6 +30,7 @@ import numpy as np
 
 from flexdrake.environment import prepare
 from flexdrake.environment.config import MeshConfig
+from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
 from flexdrake.environment.triangulate import triangulate
 from flexdrake.errors import InputError, SpecError
@@ -134,13 +135,15 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     t = time.perf_counter()
     g = prepare.gather(cloud)
     stats["n_points_in"] = len(g.points)
-    g, counts = prepare.clean(g)
+    use_grid = cfg.neighbours == "grid"
+    # Voxel averaging merges exact duplicates: look for them only when there is no voxel stage.
+    voxels = not use_grid and (cfg.voxel_m > 0.0 or len(g.points) > cfg.target_points)
+    g, counts = prepare.clean(g, dedup=not voxels)
     stats.update(counts)
     cleaned = g.points
     timings["clean"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    use_grid = cfg.neighbours == "grid"
     if cfg.neighbours == "grid" and g.grid_index is None:
         raise SpecError("MeshConfig.neighbours: 'grid' needs a single structured scan (grid_index)")
     if use_grid:
@@ -178,7 +181,7 @@ def simplify(vertices, faces, max_faces: int, max_vertices: int):
     target = min(max_faces, 2 * max_vertices)
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     for _ in range(4):
-        used = len(np.unique(f)) if len(f) else 0
+        used = len(unique(f)) if len(f) else 0
         if len(f) <= max_faces and used <= max_vertices:
             break
         import fast_simplification

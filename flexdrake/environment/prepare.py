@@ -10,6 +10,7 @@ import dataclasses
 
 import numpy as np
 
+from flexdrake.environment.keys import unique
 from flexdrake.environment.triangulate import parallel_map
 from flexdrake.errors import InputError
 
@@ -68,23 +69,27 @@ def gather(cloud) -> Gathered:
     )
 
 
-def clean(g: Gathered) -> tuple[Gathered, dict]:
-    """Drop non-finite points and exact duplicates. Returns the cleaned input and counts."""
+def clean(g: Gathered, dedup: bool = True) -> tuple[Gathered, dict]:
+    """Drop non-finite points and (with ``dedup``) exact duplicates; voxel subsampling merges
+    duplicates anyway. Returns the cleaned input and counts."""
     n0 = len(g.points)
     finite = np.isfinite(g.points).all(axis=1)
-    g = _select(g, finite)
-    # Exact duplicates by a 64-bit hash of the coordinates' bit patterns (a false match
-    # between distinct points has odds of about n**2 / 2**65).
-    bits = np.ascontiguousarray(g.points + 0.0).view(np.uint64)  # + 0.0 turns -0.0 into 0.0
-    h = (
-        bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)
-        ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
-        ^ bits[:, 2] * np.uint64(0x165667B19E3779F9)
-    )
-    _, first = np.unique(h, return_index=True)
-    dup = np.ones(len(h), dtype=bool)
-    dup[first] = False
-    g = _select(g, ~dup)
+    if not finite.all():
+        g = _select(g, finite)
+    dup = np.zeros(len(g.points), dtype=bool)
+    if dedup:
+        # Exact duplicates by a 64-bit hash of the coordinates' bit patterns (a false match
+        # between distinct points has odds of about n**2 / 2**65).
+        bits = np.ascontiguousarray(g.points + 0.0).view(np.uint64)  # + 0.0 turns -0.0 into 0.0
+        h = (
+            bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)
+            ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
+            ^ bits[:, 2] * np.uint64(0x165667B19E3779F9)
+        )
+        _, first = unique(h, return_index=True)
+        dup = np.ones(len(h), dtype=bool)
+        dup[first] = False
+        g = _select(g, ~dup)
     if len(g.points) < 3:
         raise InputError(
             f"mesh input {g.source}: {len(g.points)} usable points after cleaning (of {n0}); "
@@ -102,49 +107,89 @@ def _select(g: Gathered, mask: np.ndarray) -> Gathered:
     )
 
 
-def _voxel_keys(points: np.ndarray, size: float) -> np.ndarray:
-    """(n,) int64 keys of the voxels of edge ``size`` holding each point (21 bits per axis)."""
-    q = np.floor((points - points.min(axis=0)) / size).astype(np.int64)
-    if q.max() >= 2**21:
-        raise InputError(
-            f"voxel size {size:.3g} m is too small for a cloud "
-            f"{np.ptp(points, axis=0).max():.3g} m across (more than 2**21 voxels along an axis); "
-            "raise voxel_m or lower target_points"
-        )
-    return (q[:, 0] << 42) | (q[:, 1] << 21) | q[:, 2]
+def _voxel_keys(points: np.ndarray, size: float, columns=None) -> np.ndarray:
+    """(n,) int64 keys of the voxels of edge ``size`` holding each point (21 bits per axis).
+
+    ``columns``: the points' coordinates as three contiguous arrays, offset to start at 0
+    (faster when keys are made several times)."""
+    if columns is None:
+        lo = points.min(axis=0)
+        columns = [np.ascontiguousarray(points[:, a] - lo[a]) for a in range(3)]
+    inv = 1.0 / size
+    key = np.zeros(len(columns[0]), dtype=np.int64)
+    for a, shift in zip(range(3), (42, 21, 0), strict=True):
+        q = (columns[a] * inv).astype(np.int64)  # non-negative: truncation is floor
+        if len(q) and q.max() >= 2**21:
+            raise InputError(
+                f"voxel size {size:.3g} m is too small for a cloud "
+                f"{np.ptp(points, axis=0).max():.3g} m across (more than 2**21 voxels along an "
+                "axis); raise voxel_m or lower target_points"
+            )
+        key |= q << shift
+    return key
+
+
+def _search_voxel_size(points, columns, target: float, size: float, rounds: int = 8):
+    """(size, keys): secant rounds on ``count ~ size**-alpha`` until the number of occupied
+    voxels is within 80..110 % of ``target`` (alpha = 2, a surface, at first)."""
+    tried: list[tuple[float, int]] = []
+    for _ in range(rounds):
+        keys = _voxel_keys(points, size, columns)
+        count = len(unique(keys))
+        tried.append((size, count))
+        if 0.8 * target <= count <= 1.1 * target:
+            break
+        alpha = 2.0
+        if len(tried) >= 2:
+            (s0, c0), (s1, c1) = tried[-2], tried[-1]
+            if s0 != s1 and c0 > 0 and c1 > 0 and c0 != c1:
+                alpha = float(np.clip(-np.log(c1 / c0) / np.log(s1 / s0), 0.5, 3.0))
+        size *= float((max(count, 1) / (0.95 * target)) ** (1.0 / alpha))
+    else:
+        keys = _voxel_keys(points, size, columns)
+    return size, keys
 
 
 def voxel_subsample(g: Gathered, target: int, voxel_m: float = 0.0) -> tuple[Gathered, float]:
     """Average the points in each voxel so that about ``target`` points remain.
 
     With ``voxel_m > 0`` that voxel size is used; else, when the cloud has more than ``target``
-    points, the size is found by a few rounds of ``v <- v * sqrt(count / target)`` (counts of
-    surface samples scale as 1 / v**2). Returns the subsampled input and the voxel size used
-    (0.0 when nothing was done). The grid index is dropped (the grid no longer applies).
+    points, the size is found by a few secant rounds on ``count ~ v**-alpha`` (alpha = 2 for a
+    surface at first), until the count is within 80..110 % of ``target``. Returns the
+    subsampled input and the voxel size used (0.0 when nothing was done). The grid index is
+    dropped (the grid no longer applies).
     """
     p = g.points
     n = len(p)
     if voxel_m <= 0.0 and n <= target:
         return g, 0.0
+    lo = p.min(axis=0)
+    columns = [np.ascontiguousarray(p[:, a] - lo[a]) for a in range(3)]
     if voxel_m > 0.0:
         size = voxel_m
-        keys = _voxel_keys(p, size)
+        keys = _voxel_keys(p, size, columns)
     else:
         extent = np.ptp(p, axis=0)
         area = 2.0 * (extent[0] * extent[1] + extent[1] * extent[2] + extent[0] * extent[2])
         size = max(float(np.sqrt(area / target)), 1e-6)
-        for _ in range(8):
-            keys = _voxel_keys(p, size)
-            count = len(np.unique(keys))
-            if 0.9 * target <= count <= target:
-                break
-            size *= float(np.sqrt(count / (0.95 * target))) if count else 0.5
-    uniq, inverse = np.unique(keys, return_inverse=True)
+        if n > 8 * target:
+            # First search on a random 1/f of the points for target/f voxels: the points per
+            # voxel, hence the occupancy, are the same, and on a surface the size scales by
+            # sqrt(f). The full cloud then needs one or two rounds only.
+            f = n / (4.0 * target)
+            pick = np.random.default_rng(0).integers(0, n, int(n / f))
+            sub = [c[pick] for c in columns]
+            size = _search_voxel_size(p[pick], sub, target / f, size * np.sqrt(f))[0]
+            size /= np.sqrt(f)
+        size, keys = _search_voxel_size(p, columns, target, size, rounds=4 if n > 8 * target else 8)
+    uniq, inverse = unique(keys, return_inverse=True)
     counts = np.bincount(inverse, minlength=len(uniq)).astype(np.float64)
     out = np.empty((len(uniq), 3))
     vps = np.empty((len(uniq), 3))
     for axis in range(3):
-        out[:, axis] = np.bincount(inverse, weights=p[:, axis], minlength=len(uniq)) / counts
+        out[:, axis] = (
+            np.bincount(inverse, weights=columns[axis], minlength=len(uniq)) / counts + lo[axis]
+        )
         vps[:, axis] = (
             np.bincount(inverse, weights=g.viewpoints[:, axis], minlength=len(uniq)) / counts
         )

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexdrake.environment.keys import unique
+
 CHUNK = 50_000
 
 
@@ -231,7 +233,7 @@ def consensus(faces, quality, n_points, min_votes) -> tuple[np.ndarray, np.ndarr
     if len(faces) == 0:
         return faces, np.empty(0, dtype=np.int64), quality
     keys = _triple_keys(faces, n_points)
-    _, first, votes = np.unique(keys, return_index=True, return_counts=True)
+    _, first, votes = unique(keys, return_index=True, return_counts=True)
     keep = votes >= min_votes
     return faces[first[keep]], votes[keep], quality[first[keep]]
 
@@ -255,7 +257,7 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
     if f == 0:
         return accepted
     keys, face_of = _edge_keys(faces)
-    uniq, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    uniq, inverse, counts = unique(keys, return_inverse=True, return_counts=True)
     # Faces whose edges all have at most two faces are accepted at once; only the others
     # (usually well under 1 %) compete in the greedy rounds.
     conflicted = np.bincount(face_of, weights=counts[inverse] > 2, minlength=f) > 0
@@ -310,9 +312,9 @@ def triangulate(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, dic
         if not bad.any():
             break
         keys = _triple_keys(tri, n)
-        _, inverse, votes = np.unique(keys, return_inverse=True, return_counts=True)
+        _, inverse, votes = unique(keys, return_inverse=True, return_counts=True)
         agreed_bad = bad & (votes[inverse] >= cfg.consensus)
-        drop = np.unique(culprit[agreed_bad])
+        drop = unique(culprit[agreed_bad])
         drop = drop[valid[drop]]
         if len(drop) == 0:
             break
