@@ -137,10 +137,13 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
     t_ver, ff, amb, fc, n_free_true = [], 0, 0, 0, 0
     exact_col = np.zeros(n_verify, bool)
     env_col = np.zeros(n_verify, bool)  # the room alone (Drake's plain query sees only it)
+    dev = []  # sampled exact clearance minus the fast lower bound of check()
     for i, q in enumerate(Q[:n_verify]):
         t = time.perf_counter()
         v = world.verify(q)
         t_ver.append(time.perf_counter() - t)
+        if 0 < v.min_clearance_m < world.config.horizon_m:
+            dev.append(v.min_clearance_m - world.check(q).min_clearance_m)
         lower = min(v.env_clearance_m - v.deviation_m, v.self_clearance_m)
         truly_free = lower >= world.margin_m
         truly_col = v.min_clearance_m < world.margin_m
@@ -184,6 +187,12 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         f"{fc / max(n_verify - exact_col.sum(), 1):.1%} of the truly free "
         f"({n_free_true} truly free)"
     )
+    dev = np.array(dev) if dev else np.zeros(1)
+    print(
+        f"measured deviation (exact - fast clearance, {len(dev)} configs with 0 < clearance < "
+        f"horizon): median {np.median(dev) * 1e3:.1f} mm, p95 {np.percentile(dev, 95) * 1e3:.1f}"
+        f" mm, max {dev.max() * 1e3:.1f} mm, min {dev.min() * 1e3:.2f} mm (>= -cover)"
+    )
     hull_wrong = (plain_col & ~env_col).sum() / max((~env_col).sum(), 1)
     print(
         f"Drake plain Mesh (convex hull): {t_plain * 1e3:.3f} ms/config (+{t_plain_build:.1f} s "
@@ -200,6 +209,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         "false_free": int(ff),
         "false_colliding": fc / max(n_verify - exact_col.sum(), 1),
         "plain_colliding_free": float(hull_wrong),
+        "dev_p95_mm": float(np.percentile(dev, 95) * 1e3),
     }
 
 
@@ -228,14 +238,15 @@ def main():
         rows.append(run(name, mesh, note, robot, n, n_single, n_verify, rng))
     print(
         "\n| env | triangles | build s | check median / p95 ms | check_many ms/config | "
-        "false free | false colliding | Drake hull: free called colliding |"
+        "false free | false colliding | deviation p95 mm | Drake hull: free called colliding |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(
             f"| {r['name']} | {r['triangles']:,} | {r['build_s']:.1f} | "
             f"{r['check_median_ms']:.2f} / {r['check_p95_ms']:.2f} | {r['many_ms']:.3f} | "
-            f"{r['false_free']} | {r['false_colliding']:.1%} | {r['plain_colliding_free']:.1%} |"
+            f"{r['false_free']} | {r['false_colliding']:.1%} | {r['dev_p95_mm']:.1f} | "
+            f"{r['plain_colliding_free']:.1%} |"
         )
 
 

@@ -297,3 +297,31 @@ def test_bad_input_gives_named_errors(robot, field_world, tmp_path):
         build_world(robot, str(empty))
     with pytest.raises(FlexdrakeError, match="not found"):
         build_world(robot, str(tmp_path / "missing.stl"))
+
+
+def test_clearance_gradient_matches_finite_differences(robot, field_world):
+    w = field_world
+    # arm straight towards the east wall (x = 2.5): moving the crawler by +dx closes the gap
+    q = robot.q_from_dict({"crawler_x": -0.95})
+    cg = w.clearance_gradient(q)
+    assert 0.02 < cg.env_clearance_m < 0.4, cg.env_clearance_m
+    assert cg.env_gradient[robot.index("crawler_x")] == pytest.approx(-1.0, abs=0.03)
+    assert abs(cg.env_gradient[robot.index("crawler_y")]) < 0.03
+    # robot-robot: Drake's witness gradient against finite differences of the exact distance
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        q = robot.random_q(rng, 0.0)
+        cg = w.clearance_gradient(q)
+        if cg.self_links[0] != "crawler_body" and 0.005 < cg.self_clearance_m < 0.09:
+            break
+    else:
+        pytest.fail("no configuration with a nearby robot-robot pair")
+    d = cg.self_gradient / np.linalg.norm(cg.self_gradient)
+
+    def pair(qq):
+        dists = [s.distance_m for s in w.drake.self_pairs(qq, 0.3)]
+        names = [(s.link_a, s.link_b) for s in w.drake.self_pairs(qq, 0.3)]
+        return dists[names.index(cg.self_links)]
+
+    fd = (pair(q + 1e-5 * d) - pair(q - 1e-5 * d)) / 2e-5
+    assert fd == pytest.approx(np.linalg.norm(cg.self_gradient), rel=1e-3)

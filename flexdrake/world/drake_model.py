@@ -22,6 +22,8 @@ class SelfPair:
     link_b: str
     distance_m: float
     point_W: np.ndarray
+    point_b_W: np.ndarray | None = None
+    nhat_BA_W: np.ndarray | None = None
 
 
 def _in_memory_mesh(mesh, name: str):
@@ -88,6 +90,22 @@ class DrakeModel:
             p[0, i] = X.translation()
         return R, p
 
+    def point_jacobian(self, body_name: str, p_W: np.ndarray) -> np.ndarray:
+        """(3, nq) d p_W / d q of a point fixed to a body at the last set configuration."""
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        body = self.plant.GetBodyByName(body_name, self.instance)
+        X_WB = body.EvalPoseInWorld(self.plant_context)
+        p_BQ = X_WB.inverse().multiply(np.asarray(p_W, float))
+        return self.plant.CalcJacobianTranslationalVelocity(
+            self.plant_context,
+            JacobianWrtVariable.kQDot,
+            body.body_frame(),
+            p_BQ,
+            self.plant.world_frame(),
+            self.plant.world_frame(),
+        )
+
     def self_pairs(self, q: np.ndarray, max_distance: float) -> list[SelfPair]:
         """Robot-robot pairs closer than ``max_distance`` (m) at ``q``, exact (SceneGraph)."""
         self.plant.SetPositions(self.plant_context, q)
@@ -95,12 +113,15 @@ class DrakeModel:
         out = []
         for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):
             X_WA = qo.GetPoseInWorld(r.id_A)
+            X_WB = qo.GetPoseInWorld(r.id_B)
             out.append(
                 SelfPair(
                     self._body_of.get(r.id_A, "?"),
                     self._body_of.get(r.id_B, "?"),
                     float(r.distance),
                     X_WA.multiply(r.p_ACa),
+                    X_WB.multiply(r.p_BCb),
+                    np.asarray(r.nhat_BA_W, float).reshape(3),
                 )
             )
         return out

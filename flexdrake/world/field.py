@@ -174,6 +174,31 @@ class DistanceField:
         upper[idx] = np.minimum((hc + r).min(axis=1), (w * hc).sum(axis=1) + J)
         return lower, upper
 
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """(n, 3) gradient of the trilinear interpolation of the lower node values at x (n, 3)
+        (about the distance's gradient: unit length near a surface); zero outside the grid."""
+        x = np.asarray(x, float)
+        g = (x - self.origin) / self.h
+        i0 = np.floor(g).astype(np.int64)
+        dims = np.array(self.dims)
+        inside = np.all((i0 >= 0) & (i0 <= dims - 2), axis=1)
+        out = np.zeros((len(x), 3))
+        idx = np.flatnonzero(inside)
+        if not len(idx):
+            return out
+        i0, t = i0[idx], g[idx] - i0[idx]
+        sy, sz = self.dims[1] * self.dims[2], self.dims[2]
+        k = (i0[:, 0] * sy + i0[:, 1] * sz + i0[:, 2])[:, None] + (_BITS @ np.array([sy, sz, 1]))
+        lc = self.lo.reshape(-1)[k].astype(np.float64)  # (n, 8)
+        tb = t[:, None, :]
+        f = np.where(_BITS, tb, 1.0 - tb)  # (n, 8, 3) factors
+        df = np.where(_BITS, 1.0, -1.0) / self.h  # (8, 3) their derivatives
+        for a in range(3):
+            others = [b for b in range(3) if b != a]
+            w_a = df[None, :, a] * f[:, :, others[0]] * f[:, :, others[1]]
+            out[idx, a] = (w_a * lc).sum(axis=1)
+        return out
+
     def worst_gap_m(self) -> float:
         """Worst case of upper - lower inside the band (exact nodes), metres: sqrt(3) h."""
         return math.sqrt(3.0) * self.h + 2 * F32_EPS_M

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdrake.errors import InputError
+from flexdrake.world import paths
 from flexdrake.world.drake_model import DrakeModel
 from flexdrake.world.field import DistanceField, FieldPart, build_field, clip_above
 from flexdrake.world.kinematics import Kinematics
@@ -163,7 +164,7 @@ class World:
         self.deviation_bound_m = self.tree.leaf_overshoot_max + (
             self.field.worst_gap_m() if self.field is not None else 0.0
         )
-        self._angle_idx, self._linear_idx = self._joint_kinds()
+        self._angle_idx, self._linear_idx = paths.joint_kinds(self)
 
     # -- inputs ---------------------------------------------------------------------------
     @property
@@ -207,7 +208,7 @@ class World:
             lo[sel], hi[sel] = a, b
         return lo, hi
 
-    def _env(self, R, p, keep_contacts: bool = False, decide: bool = False, horizon=None):
+    def _env(self, R, p, keep_contacts=False, decide=False, horizon=None, witness=None):
         """Robot-environment clearance bounds for link poses R (m, nl, 3, 3), p (m, nl, 3).
 
         A sphere is refined while its lower bound is below max(margin, U) (U: the config's
@@ -249,6 +250,8 @@ class World:
             refine = (slb < thr) & ~t.leaf[node] & (sub >= margin)
             final = ~refine
             _group_min(slb[final], cfg[final], lower)
+            if witness is not None:
+                witness.append((cfg[final], node[final], c[final], slb[final]))
             if keep_contacts:
                 hit = final & (slb < margin)
                 if hit.any():
@@ -395,100 +398,21 @@ class World:
         return ManyReport(lower < self.margin_m, lower, env, self_d)
 
     # -- paths ----------------------------------------------------------------------------
-    def _joint_kinds(self):
-        ang, lin = [], []
-        for s in self.kin.steps:
-            if s.type == "planar":
-                lin += s.qi[:2]
-                ang.append(s.qi[2])
-            elif s.type == "prismatic":
-                lin += s.qi
-            elif s.type != "fixed":
-                ang += s.qi
-        return np.array(ang, int), np.array(lin, int)
-
+    # -- paths (see :mod:`.paths`) ---------------------------------------------------------
     def max_displacement(self, Qa: np.ndarray, Qb: np.ndarray) -> np.ndarray:
-        """(k,) upper bound (m) on how far any point of the robot's primitives moves between
-        each row of Qa and Qb (k, nq) (root spheres: |dc| + radius x rotation angle)."""
-        Ra, pa = self.kin.poses(Qa)
-        Rb, pb = self.kin.poses(Qb)
-        t = self.tree
-        roots = t.roots
-        lk = t.link[roots]
-        ca = np.einsum("knij,nj->kni", Ra[:, lk], t.centre_L[roots]) + pa[:, lk]
-        cb = np.einsum("knij,nj->kni", Rb[:, lk], t.centre_L[roots]) + pb[:, lk]
-        dR = np.einsum("knji,knjl->knil", Ra[:, lk], Rb[:, lk])
-        cos = np.clip((np.trace(dR, axis1=2, axis2=3) - 1.0) / 2.0, -1.0, 1.0)
-        ang = np.arccos(cos)
-        disp = np.linalg.norm(cb - ca, axis=2) + ang * t.radius[roots]
-        return disp.max(axis=1)
+        """(k,) bound (m) on how far any point of the robot moves between rows of Qa, Qb."""
+        return paths.max_displacement(self, Qa, Qb)
 
     def interpolate(self, qs, max_step_rad: float, max_step_m: float):
-        """Samples along the piecewise-linear path through ``qs`` (k, nq) such that no angle
-        moves more than ``max_step_rad``, no length more than ``max_step_m``, and no point of
-        the robot more than ``max_step_m`` between consecutive samples.
-        Returns (Q (n, nq), segment index (n,), t in [0, 1] (n,))."""
-        qs = self.check_Q(qs, "qs")
-        Qs, segs, ts = [qs[:1]], [np.array([0])], [np.array([0.0])]
-        for i in range(len(qs) - 1):
-            a, b = qs[i], qs[i + 1]
-            dq = np.abs(b - a)
-            n = 1
-            if len(self._angle_idx):
-                n = max(n, math.ceil(dq[self._angle_idx].max() / max_step_rad))
-            if len(self._linear_idx):
-                n = max(n, math.ceil(dq[self._linear_idx].max() / max_step_m))
-            tt = np.linspace(0.0, 1.0, n + 1)
-            for _ in range(4):
-                Q = a + tt[:, None] * (b - a)
-                disp = self.max_displacement(Q[:-1], Q[1:])
-                if disp.max() <= max_step_m or len(tt) > 200_000:
-                    break
-                k = np.maximum(1, np.ceil(disp / max_step_m).astype(int))
-                tt = np.concatenate(
-                    [np.linspace(tt[j], tt[j + 1], k[j] + 1)[:-1] for j in range(len(k))] + [[1.0]]
-                )
-            Q = a + tt[:, None] * (b - a)
-            Qs.append(Q[1:])
-            segs.append(np.full(len(tt) - 1, i))
-            ts.append(tt[1:])
-        return np.concatenate(Qs), np.concatenate(segs), np.concatenate(ts)
+        """(Q (n, nq), segment (n,), t (n,)) samples of the path through qs (k, nq)."""
+        return paths.interpolate(self, qs, max_step_rad, max_step_m)
 
     def check_path(
         self, qs, max_step_rad: float = math.radians(0.5), max_step_m: float = 0.005
     ) -> PathReport:
-        """Check the piecewise-linear path through ``qs`` (k, nq) at every interpolated step
-        (see :meth:`interpolate`). Between two checked steps no point of the robot moves more
-        than ``max_step_m``, so the clearance between steps is >= the checked clearance minus
-        ``max_step_m``: with the margin larger than the step no contact slips through.
-        Returns the first colliding step (segment index, t, s) or status ``free``."""
-        if not (max_step_rad > 0 and max_step_m > 0):
-            raise InputError(
-                f"check_path: steps must be positive, got {max_step_rad}, {max_step_m}"
-            )
-        Q, seg, tt = self.interpolate(qs, max_step_rad, max_step_m)
-        many = self.check_many(Q)
-        n_seg = max(1, len(np.atleast_2d(qs)) - 1)
-        hit = np.flatnonzero(many.colliding)
-        if len(hit) == 0:
-            return PathReport(
-                "free",
-                f"{len(Q)} steps, all clear by >= {many.min_clearance_m.min():.4f} m",
-                n_checked=len(Q),
-                clearances_m=many.min_clearance_m,
-            )
-        k = int(hit[0])
-        return PathReport(
-            "colliding",
-            f"first contact at step {k} of {len(Q)} (segment {int(seg[k])}, t = {tt[k]:.4f})",
-            index=int(seg[k]),
-            t=float(tt[k]),
-            s=float((seg[k] + tt[k]) / n_seg),
-            q=Q[k],
-            report=self.check(Q[k]),
-            n_checked=len(Q),
-            clearances_m=many.min_clearance_m,
-        )
+        """First contact along the piecewise-linear path through qs (k, nq), checked at
+        every interpolated step (see :func:`flexdrake.world.paths.check_path`)."""
+        return paths.check_path(self, qs, max_step_rad, max_step_m)
 
     # -- exact ----------------------------------------------------------------------------
     def verify(self, q) -> CollisionReport:
@@ -532,6 +456,13 @@ class World:
         )
 
     # -- drawing --------------------------------------------------------------------------
+    def clearance_gradient(self, q):
+        """The clearance lower bound at q (nq,) and its gradient (nq,) for optimisers (see
+        :func:`flexdrake.world.gradient.clearance_gradient`)."""
+        from flexdrake.world.gradient import clearance_gradient
+
+        return clearance_gradient(self, q)
+
     def contact_points(self, report: CollisionReport) -> np.ndarray:
         """(k, 3) world points of the report's contacts, metres (for red markers)."""
         if not report.contacts:

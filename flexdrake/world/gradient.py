@@ -1,0 +1,95 @@
+"""The clearance and its gradient with respect to q, for planners and optimisers.
+
+The clearance is the fast path's lower bound (as :meth:`World.check`), split into the
+robot-environment and the robot-robot parts (a planner usually wants both: some robot-robot
+pairs sit at a constant distance). The environment gradient follows the critical sphere: its
+field gradient times the Jacobian of its centre; the robot-robot gradient uses Drake's
+witness points and normal, ``nhat_BA_W . (J_A(p_Ca) - J_B(p_Cb))``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class ClearanceGradient:
+    """env_clearance_m / self_clearance_m : lower bounds (m) with their gradients (nq,);
+    clearance_m, gradient : the smaller of the two; env_link, self_links : the critical
+    link(s). A part with nothing within its horizon has a zero gradient."""
+
+    status: str
+    clearance_m: float
+    gradient: np.ndarray
+    env_clearance_m: float
+    env_gradient: np.ndarray
+    self_clearance_m: float
+    self_gradient: np.ndarray
+    env_link: str = ""
+    self_links: tuple[str, str] = field(default_factory=lambda: ("", ""))
+
+
+def _distance_gradient(world, fld, node: int, c: np.ndarray) -> np.ndarray:
+    """(3,) gradient of the true distance at c: away from the nearest point of the true
+    triangles (open3d), towards it inside material; the field's gradient as fallback."""
+    import open3d as o3d
+
+    sc = world.verifier.floor if world._node_floor[node] else world.verifier.full
+    if sc is not None:
+        res = sc.scene.compute_closest_points(o3d.core.Tensor(c[None].astype(np.float32)))
+        v = c - res["points"].numpy()[0].astype(float)
+        n = np.linalg.norm(v)
+        if n > 1e-6:
+            _, up = fld.bounds(c[None])
+            return (-v if up[0] < 0 else v) / n
+    return fld.gradient(c[None])[0]
+
+
+def clearance_gradient(world, q) -> ClearanceGradient:
+    """See the module docstring. q : (nq,) float."""
+    q = world.check_q(q)
+    dm = world.drake
+    R, p = dm.link_poses(q, world.kin.link_names)
+    witness = []
+    lo, _, _ = world._env(R, p, witness=witness)
+    env = float(lo[0])
+    g_env = np.zeros(world.nq)
+    env_link = ""
+    if witness and np.isfinite(env):
+        node = np.concatenate([w[1] for w in witness])
+        centre = np.concatenate([w[2] for w in witness])
+        lb = np.concatenate([w[3] for w in witness])
+        k = int(np.argmin(lb))
+        nd = int(node[k])
+        fld = world.floor_field if world._node_floor[nd] else world.field
+        if fld is not None:
+            g = _distance_gradient(world, fld, nd, centre[k])
+            env_link = world.kin.link_names[world.tree.link[nd]]
+            dm.plant.SetPositions(dm.plant_context, q)
+            g_env = g @ dm.point_jacobian(env_link, centre[k])
+    self_h = max(world.config.self_horizon_m, world.margin_m)
+    pairs = dm.self_pairs(q, self_h)
+    best = min(pairs, key=lambda s: s.distance_m, default=None)
+    self_d = best.distance_m if best is not None else self_h
+    g_self = np.zeros(world.nq)
+    links = ("", "")
+    if best is not None:
+        dm.plant.SetPositions(dm.plant_context, q)
+        Ja = dm.point_jacobian(best.link_a, best.point_W)
+        Jb = dm.point_jacobian(best.link_b, best.point_b_W)
+        g_self = best.nhat_BA_W @ (Ja - Jb)
+        links = (best.link_a, best.link_b)
+    use_env = env <= self_d
+    return ClearanceGradient(
+        "ok",
+        min(env, self_d),
+        g_env if use_env else g_self,
+        env,
+        g_env,
+        self_d,
+        g_self,
+        env_link,
+        links,
+    )
