@@ -168,10 +168,11 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         f"build {t_build:6.1f} s  (field {f['time_total_s']:.1f} s: {f['dims']} nodes, "
         f"{f['band_nodes']:,} exact; floor field {info['floor_field']['time_total_s']:.1f} s)"
     )
+    sph = info["spheres"]["leaf_overshoot_max_m"] * 1e3
     print(
-        f"deviation bound {info['deviation_bound_m'] * 1e3:.1f} mm worst case "
-        f"(spheres {info['spheres']['leaf_overshoot_max_m'] * 1e3:.1f} mm + grid "
-        f"{(info['deviation_bound_m'] - info['spheres']['leaf_overshoot_max_m']) * 1e3:.1f} mm)"
+        f"deviation bound {info['deviation_bound_m'] * 1e3:.1f} mm worst case for clearances "
+        f"< {info['near_band_m']:.2f} m (spheres {sph:.1f} mm + grid), "
+        f"{info['deviation_bound_far_m'] * 1e3:.1f} mm beyond"
     )
     print(
         f"check    median {np.median(ts):6.3f} ms   p95 {np.percentile(ts, 95):6.3f} ms "

@@ -218,7 +218,9 @@ def test_random_configurations_no_false_free(robot, field_world):
             assert rep.min_clearance_m <= exact.min_clearance_m + 1e-6
             truth_low = exact.min_clearance_m - exact.deviation_m
             assert truth_low - rep.min_clearance_m <= rep.deviation_m + 1e-6
-            assert rep.deviation_m <= w.deviation_bound_m + 1e-6
+            assert rep.deviation_m <= w.deviation_bound_far_m + 1e-6
+            if exact.min_clearance_m < w.near_band_m:
+                assert truth_low - rep.min_clearance_m <= w.deviation_bound_m + 1e-6
 
 
 def test_hand_touching_the_rubble_is_a_rubble_contact(robot, field_world):

@@ -161,9 +161,12 @@ class World:
         self.verifier = ExactVerifier(
             self.shapes, fparts, floor_parts, self.floor_links, config.verify_spacing_m
         )
-        self.deviation_bound_m = self.tree.leaf_overshoot_max + (
-            self.field.worst_gap_m() if self.field is not None else 0.0
-        )
+        # worst cases of (true clearance - reported lower bound): within the band of exact
+        # node values (clearances up to near_band_m), and beyond it (EDT node bounds)
+        self.band_m = band
+        self.near_band_m = band - leaf_r
+        self.deviation_bound_m = self.tree.leaf_overshoot_max + math.sqrt(3.0) * h + 4e-5
+        self.deviation_bound_far_m = self.deviation_bound_m + (1.0 + math.sqrt(3.0)) * h
         self._angle_idx, self._linear_idx = paths.joint_kinds(self)
 
     # -- inputs ---------------------------------------------------------------------------
@@ -485,6 +488,8 @@ class World:
             "field": None if self.field is None else self.field.info,
             "floor_field": None if self.floor_field is None else self.floor_field.info,
             "deviation_bound_m": self.deviation_bound_m,
+            "deviation_bound_far_m": self.deviation_bound_far_m,
+            "near_band_m": self.near_band_m,
             "verify_cover_m": self.verifier.cover_m,
         }
 
