@@ -142,8 +142,8 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         t = time.perf_counter()
         v = world.verify(q)
         t_ver.append(time.perf_counter() - t)
-        if 0 < v.min_clearance_m < world.config.horizon_m:
-            dev.append(v.min_clearance_m - world.check(q).min_clearance_m)
+        if 0 < v.env_clearance_m < world.config.horizon_m:
+            dev.append(v.env_clearance_m - world.check(q).env_clearance_m)
         lower = min(v.env_clearance_m - v.deviation_m, v.self_clearance_m)
         truly_free = lower >= world.margin_m
         truly_col = v.min_clearance_m < world.margin_m
@@ -190,7 +190,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
     )
     dev = np.array(dev) if dev else np.zeros(1)
     print(
-        f"measured deviation (exact - fast clearance, {len(dev)} configs with 0 < clearance < "
+        f"measured deviation (exact - fast room clearance, {len(dev)} configs with 0 < it < "
         f"horizon): median {np.median(dev) * 1e3:.1f} mm, p95 {np.percentile(dev, 95) * 1e3:.1f}"
         f" mm, max {dev.max() * 1e3:.1f} mm, min {dev.min() * 1e3:.2f} mm (>= -cover)"
     )
