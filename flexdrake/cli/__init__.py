@@ -29,8 +29,8 @@ class LazyGroup(click.Group):
         return [n for n, (mod, _) in SUBCOMMANDS.items() if importlib.util.find_spec(mod)]
 
     def get_command(self, ctx, name):
-        if name not in SUBCOMMANDS:
-            return None
+        if name not in SUBCOMMANDS or importlib.util.find_spec(SUBCOMMANDS[name][0]) is None:
+            return None  # click then says "No such command"
         module = importlib.import_module(SUBCOMMANDS[name][0])
         return module.cli
 
