@@ -129,7 +129,8 @@ def test_cylinder_vertices_within_noise():
 
 def test_invariance_under_random_rigid_transform():
     pts = sphere_points(8000, 1.0, 0.0, seed=5)
-    cfg = MeshConfig(merge=False, outlier_std=0.0)
+    # Voxels are not rotation invariant: no regularising voxels for the exact comparison.
+    cfg = MeshConfig(merge=False, outlier_std=0.0, regularise=0.0)
     a = mesh_cloud(pts, config=cfg).mesh
     X = random_rigid(6)
     b = mesh_cloud(pts @ X[:3, :3].T + X[:3, 3], config=cfg).mesh
@@ -141,11 +142,17 @@ def test_invariance_under_random_rigid_transform():
     cb = np.sort(np.round(b.triangles_center, 6).view("f8,f8,f8").ravel())
     common = np.intersect1d(ca, cb)
     assert len(common) >= 0.99 * len(ca)
-    # The full pipeline (outliers, merge) too: same counts and area.
-    full_a = mesh_cloud(pts, config=MeshConfig()).mesh
-    full_b = mesh_cloud(pts @ X[:3, :3].T + X[:3, 3], config=MeshConfig()).mesh
+    # The full pipeline without voxels (outliers, merge): same counts and area.
+    full = MeshConfig(regularise=0.0)
+    full_a = mesh_cloud(pts, config=full).mesh
+    full_b = mesh_cloud(pts @ X[:3, :3].T + X[:3, 3], config=full).mesh
     assert len(full_a.faces) == len(full_b.faces)
     assert full_b.area == pytest.approx(full_a.area, rel=1e-4)
+    # With the default regularising voxels the surface is the same up to the voxel sampling.
+    vox_a = mesh_cloud(pts).mesh
+    vox_b = mesh_cloud(pts @ X[:3, :3].T + X[:3, 3]).mesh
+    assert abs(len(vox_a.faces) - len(vox_b.faces)) < 0.05 * len(vox_a.faces)
+    assert vox_b.area == pytest.approx(vox_a.area, rel=0.01)
 
 
 @pytest.mark.parametrize("ks", [5, 9, 1001, 2.5])
@@ -157,7 +164,7 @@ def test_ks_validation(ks):
 def test_clean_drops_nan_and_duplicates():
     pts = sphere_points(3000, seed=12)
     dirty = np.concatenate([pts, pts[:100], [[np.nan, 0.0, 0.0], [0.0, np.inf, 1.0]]])
-    res = mesh_cloud(dirty, config=MeshConfig(outlier_std=0.0))
+    res = mesh_cloud(dirty, config=MeshConfig(outlier_std=0.0, regularise=0.0))
     assert res.stats["nonfinite"] == 2 and res.stats["duplicates"] == 100
     assert res.stats["n_points_used"] == 3000
 

@@ -3,7 +3,8 @@
 Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
 
 1. ``clean``: drop non-finite points and exact duplicates;
-2. ``subsample``: average by voxels down to ``target_points``;
+2. ``subsample``: average by voxels down to ``target_points``; a cloud that needs no
+   subsampling is still regularised by voxels of ``regularise`` times its median point spacing;
 3. ``neighbours``: one search of the Ks nearest neighbours (kd-tree, or the scan grid), reused by
    the outlier test, the distance-weighted PCA normals (oriented to the scanner) and the mesher;
 4. ``mesh``: the backend (``paper``: local projection triangulation with consensus;
@@ -150,6 +151,11 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
         voxel = 0.0
     else:
         g, voxel = prepare.voxel_subsample(g, cfg.target_points, cfg.voxel_m)
+        if voxel == 0.0 and cfg.regularise > 0.0:
+            # Not voxelised: regularise the sampling (scan lines are dense along, sparse across).
+            spacing = prepare.median_spacing(g.points)
+            if spacing > 0.0:
+                g, voxel = prepare.voxel_subsample(g, cfg.target_points, cfg.regularise * spacing)
         order = prepare.locality_order(g.points)
         g = prepare._select(g, order)
     if len(g.points) < 3:

@@ -196,6 +196,20 @@ def voxel_subsample(g: Gathered, target: int, voxel_m: float = 0.0) -> tuple[Gat
     return Gathered(points=out, viewpoints=vps, grid_index=None, source=g.source), size
 
 
+def median_spacing(points: np.ndarray, samples: int = 20_000) -> float:
+    """Median distance (metres) from a random sample of the points to their nearest other
+    point (a kd-tree on all points; 0.0 when undefined)."""
+    from scipy.spatial import cKDTree
+
+    if len(points) < 2:
+        return 0.0
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(points), min(samples, len(points)), replace=False)
+    d, _ = cKDTree(points).query(points[pick], k=2, workers=-1)
+    d = d[:, 1][np.isfinite(d[:, 1])]
+    return float(np.median(d)) if len(d) else 0.0
+
+
 def locality_order(points: np.ndarray) -> np.ndarray:
     """(n,) permutation putting points that are close in space close in memory (coarse voxel
     order); it roughly halves the time of the neighbour search on large clouds."""
