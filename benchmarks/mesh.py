@@ -80,7 +80,7 @@ def main(argv=None):
 
     print(f"cores: {os.cpu_count()}; runs per cloud <= 2e5 points: {runs} (median)\n")
     head = (
-        "| cloud | method | points | "
+        "| cloud | method | points used | "
         + " | ".join(STAGES)
         + " | total s | cpu s | faces before merge"
         " | after merge | faces out | vertices out | dev mean mm | dev p99 mm |"
