@@ -43,8 +43,9 @@ class WorldConfig:
     grid_m : distance-field spacing h
     leaf_overshoot_m : how far the finest robot spheres may stick out of the primitives
     root_size_m : size of the coarsest sphere cells
-    band_m : exact node values within this distance of the surface (0: margin + 2 x the
-        largest leaf radius + 2 h)
+    band_m : exact node values within this distance of the surface (0: margin + the
+        largest leaf radius + 2 h, so that clearances up to the margin + 2 h stay within
+        ``deviation_bound_m``)
     floor_band_m : the crawler ignores the environment below this height (< 0: the spec's
         ``crawler.floor_clearance_m``)
     horizon_m : clearances below this are refined to the leaves (above it the reported
@@ -126,7 +127,7 @@ class World:
         )
         h = config.grid_m
         leaf_r = float(self.tree.radius[self.tree.leaf].max())
-        band = config.band_m or (config.margin_m + min(leaf_r, 0.06) + 2.0 * h)
+        band = config.band_m or (config.margin_m + leaf_r + 2.0 * h)
         band = max(band, 2.0 * h)
         pad = band + 2.0 * h
         self.floor_links = set(self.kin.planar_children)
