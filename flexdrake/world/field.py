@@ -50,6 +50,13 @@ class FieldPart:
     occupancy_scene: object = field(default=None, repr=False, compare=False)
     occupancy_of: FieldPart | None = field(default=None, repr=False)  # closed original
     z_min: float = -math.inf  # material only above this height (the floor cut)
+    _bbox: tuple | None = field(default=None, repr=False, compare=False)
+
+    def bbox(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo (3,), hi (3,)) of the vertices, metres (cached)."""
+        if self._bbox is None:
+            self._bbox = (self.vertices.min(axis=0), self.vertices.max(axis=0))
+        return self._bbox
 
 
 def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
@@ -248,7 +255,7 @@ def material(parts: list[FieldPart], points: np.ndarray) -> np.ndarray:
         if p.sign == "surface":
             continue
         src = p.occupancy_of or p
-        lo, hi = src.vertices.min(axis=0), src.vertices.max(axis=0)
+        lo, hi = src.bbox()
         box = np.all((points >= lo) & (points <= hi), axis=1)
         inside = np.zeros(len(points), bool)
         if box.any():
