@@ -77,18 +77,38 @@ class DrakeModel:
     def link_poses(self, q: np.ndarray, link_names: list[str]):
         """(R (1, n, 3, 3), p (1, n, 3)) world poses of the named links at q (Drake's FK,
         faster than the batched numpy FK for a single configuration)."""
-        bodies = self._bodies.get(tuple(link_names))
-        if bodies is None:
-            bodies = [self.plant.GetBodyByName(n, self.instance) for n in link_names]
-            self._bodies[tuple(link_names)] = bodies
         self.plant.SetPositions(self.plant_context, q)
-        R = np.empty((1, len(bodies), 3, 3))
-        p = np.empty((1, len(bodies), 3))
-        for i, b in enumerate(bodies):
-            X = b.EvalPoseInWorld(self.plant_context)
-            R[0, i] = X.rotation().matrix()
-            p[0, i] = X.translation()
-        return R, p
+        return self._poses(link_names)
+
+    def _poses(self, link_names: list[str]):
+        """Link poses at the configuration already set in the context (see link_poses)."""
+        index = self._bodies.get(tuple(link_names))
+        if index is None:
+            index = [int(self.plant.GetBodyByName(n, self.instance).index()) for n in link_names]
+            self._bodies[tuple(link_names)] = index
+        X = self.plant.get_body_poses_output_port().Eval(self.plant_context)
+        M = np.array([X[i].GetAsMatrix4() for i in index])  # (n, 4, 4)
+        return M[None, :, :3, :3].copy(), M[None, :, :3, 3].copy()
+
+    def poses_and_self(
+        self, q: np.ndarray, link_names: list[str], max_distance: float, detail_below: float
+    ):
+        """:meth:`link_poses` and the robot-robot clearance at q in one kinematics update.
+
+        Returns (R (1, n, 3, 3), p (1, n, 3), d, pairs): d the smallest robot-robot signed
+        distance (m; ``max_distance`` if none closer, exact as :meth:`self_pairs`) and pairs
+        the :class:`SelfPair` closer than ``detail_below`` (m)."""
+        self.plant.SetPositions(self.plant_context, q)
+        R, p = self._poses(link_names)
+        qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
+        best = float(max_distance)
+        out = []
+        for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):
+            d = float(r.distance)
+            best = min(best, d)
+            if d < detail_below:
+                out.append(self._pair(qo, r))
+        return R, p, best, out
 
     def point_jacobian(self, body_name: str, p_W: np.ndarray) -> np.ndarray:
         """(3, nq) d p_W / d q of a point fixed to a body at the last set configuration."""
@@ -110,21 +130,21 @@ class DrakeModel:
         """Robot-robot pairs closer than ``max_distance`` (m) at ``q``, exact (SceneGraph)."""
         self.plant.SetPositions(self.plant_context, q)
         qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        out = []
-        for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):
-            X_WA = qo.GetPoseInWorld(r.id_A)
-            X_WB = qo.GetPoseInWorld(r.id_B)
-            out.append(
-                SelfPair(
-                    self._body_of.get(r.id_A, "?"),
-                    self._body_of.get(r.id_B, "?"),
-                    float(r.distance),
-                    X_WA.multiply(r.p_ACa),
-                    X_WB.multiply(r.p_BCb),
-                    np.asarray(r.nhat_BA_W, float).reshape(3),
-                )
-            )
-        return out
+        return [
+            self._pair(qo, r) for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance)
+        ]
+
+    def _pair(self, qo, r) -> SelfPair:
+        X_WA = qo.GetPoseInWorld(r.id_A)
+        X_WB = qo.GetPoseInWorld(r.id_B)
+        return SelfPair(
+            self._body_of.get(r.id_A, "?"),
+            self._body_of.get(r.id_B, "?"),
+            float(r.distance),
+            X_WA.multiply(r.p_ACa),
+            X_WB.multiply(r.p_BCb),
+            np.asarray(r.nhat_BA_W, float).reshape(3),
+        )
 
     def min_self_distance(self, q: np.ndarray, max_distance: float) -> float:
         """Smallest robot-robot signed distance (m) at ``q``; ``max_distance`` if none closer."""

@@ -142,43 +142,73 @@ class DistanceField:
     has_hollow: bool = False
     info: dict = field(default_factory=dict)
 
+    def _cache(self) -> tuple:
+        """Per-field constants of :meth:`bounds` (flat node arrays, corner offsets)."""
+        c = self.__dict__.get("_consts")
+        if c is None or c[0] is not self.lo or c[1] is not self.hi:
+            sy, sz = self.dims[1] * self.dims[2], self.dims[2]
+            c = (
+                self.lo,
+                self.hi,
+                self.lo.reshape(-1),
+                self.hi.reshape(-1),
+                (_BITS @ np.array([sy, sz, 1])).astype(np.int64),
+                np.array([sy, sz, 1], np.int64),
+                np.array(self.dims, np.int64) - 2,
+            )
+            self.__dict__["_consts"] = c
+        return c
+
     def bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lower (n,), upper (n,)) bounds on the signed distance at points x (n, 3), m."""
+        _, _, lo_f, hi_f, corner, stride, top = self._cache()
         x = np.asarray(x, float)
         n = len(x)
         g = (x - self.origin) / self.h
         i0 = np.floor(g).astype(np.int64)
-        dims = np.array(self.dims)
-        inside = np.all((i0 >= 0) & (i0 <= dims - 2), axis=1)
-        lower = np.empty(n)
-        upper = np.full(n, np.inf)
-        out = ~inside
-        if out.any():
+        inside = ((i0 >= 0) & (i0 <= top)).all(axis=1)
+        if inside.all():
+            lower = upper = None
+            t = g - i0
+        else:
+            lower = np.empty(n)
+            upper = np.full(n, np.inf)
+            out = ~inside
             if self.has_hollow:
                 lower[out] = -np.inf
             else:
                 gap = np.maximum(np.maximum(self.env_lo - x[out], x[out] - self.env_hi), 0.0)
                 lower[out] = np.linalg.norm(gap, axis=1)
-        idx = np.flatnonzero(inside)
-        if len(idx) == 0:
-            return lower, upper
-        i0, t = i0[idx], g[idx] - i0[idx]
-        sy, sz = self.dims[1] * self.dims[2], self.dims[2]
-        base = i0[:, 0] * sy + i0[:, 1] * sz + i0[:, 2]
-        k = base[:, None] + (_BITS @ np.array([sy, sz, 1]))[None, :]  # (n, 8)
-        lc = self.lo.reshape(-1)[k].astype(np.float64)
-        hc = self.hi.reshape(-1)[k].astype(np.float64)
-        tb = t[:, None, :]
-        r = self.h * np.sqrt(np.where(_BITS, (1.0 - tb) ** 2, tb**2).sum(axis=2))  # (n, 8)
-        w = np.where(_BITS, tb, 1.0 - tb).prod(axis=2)
-        J2 = self.h**2 * np.sum(t * (1.0 - t), axis=1)
+            idx = np.flatnonzero(inside)
+            if len(idx) == 0:
+                return lower, upper
+            i0, t = i0[idx], g[idx] - i0[idx]
+        m = len(t)
+        k = (i0 @ stride)[:, None] + corner  # (m, 8)
+        lc = lo_f[k].astype(np.float64)
+        hc = hi_f[k].astype(np.float64)
+        # corner c = 4 bx + 2 by + bz: offsets r_c and trilinear weights w_c as outer
+        # sums / products over the axes; f[:, 1] = t (bit 1: the far corner), f[:, 0] = 1 - t
+        f = np.empty((m, 2, 3))
+        f[:, 1] = t
+        np.subtract(1.0, t, out=f[:, 0])
+        u = f[:, 0]
+        s2 = f[:, ::-1] ** 2  # squared offsets along each axis: t^2 (bit 0), (1 - t)^2 (bit 1)
+        r2 = (s2[:, :, None, None, 0] + s2[:, None, :, None, 1]) + s2[:, None, None, :, 2]
+        r = self.h * np.sqrt(r2.reshape(m, 8))
+        w = (f[:, :, None, None, 0] * f[:, None, :, None, 1] * f[:, None, None, :, 2]).reshape(m, 8)
+        J2 = self.h**2 * np.sum(t * u, axis=1)
         J = np.sqrt(J2)
-        lb = np.maximum((lc - r).max(axis=1), (w * lc).sum(axis=1) - J)
-        sq = np.sqrt(np.maximum((w * lc * lc).sum(axis=1) - J2, 0.0))
+        wl = w * lc
+        lb = np.maximum((lc - r).max(axis=1), wl.sum(axis=1) - J)
+        sq = np.sqrt(np.maximum((wl * lc).sum(axis=1) - J2, 0.0))
         use = (lc.min(axis=1) >= 0) & (sq > r.min(axis=1))
-        lb[use] = np.maximum(lb[use], sq[use])
+        np.maximum(lb, sq, out=lb, where=use)
+        ub = np.minimum((hc + r).min(axis=1), (w * hc).sum(axis=1) + J)
+        if lower is None:
+            return lb, ub
         lower[idx] = lb
-        upper[idx] = np.minimum((hc + r).min(axis=1), (w * hc).sum(axis=1) + J)
+        upper[idx] = ub
         return lower, upper
 
     def gradient(self, x: np.ndarray) -> np.ndarray:

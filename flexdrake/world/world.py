@@ -104,7 +104,10 @@ def _group_min(values: np.ndarray, group: np.ndarray, out: np.ndarray) -> None:
     """out[g] = min(out[g], min of values in group g); ``group`` sorted ascending."""
     if len(values) == 0:
         return
-    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    first = np.empty(len(group), bool)
+    first[0] = True
+    np.not_equal(group[1:], group[:-1], out=first[1:])
+    starts = np.flatnonzero(first)
     mins = np.minimum.reduceat(values, starts)
     g = group[starts]
     out[g] = np.minimum(out[g], mins)
@@ -203,6 +206,12 @@ class World:
 
     # -- the fast path --------------------------------------------------------------------
     def _field_bounds(self, c: np.ndarray, floor: np.ndarray):
+        # one field for every sphere: no split (same values as the split below)
+        n_floor = int(np.count_nonzero(floor))
+        if n_floor == 0 and self.field is not None:
+            return self.field.bounds(c)
+        if n_floor == len(c) and self.floor_field is not None:
+            return self.floor_field.bounds(c)
         lo = np.full(len(c), np.inf)
         hi = np.full(len(c), np.inf)
         for fld, sel in ((self.field, ~floor), (self.floor_field, floor)):
@@ -316,15 +325,14 @@ class World:
     def check(self, q) -> CollisionReport:
         """Conservative check of one configuration ``q`` (nq,): never free when touching."""
         q = self.check_q(q)
-        R, p = self.drake.link_poses(q, self.kin.link_names)
-        lo, up, raw = self._env(R, p, keep_contacts=True)
         self_h = max(self.config.self_horizon_m, self.margin_m)
-        pairs = self.drake.self_pairs(q, self_h)
-        self_d = min([s.distance_m for s in pairs], default=self_h)
+        R, p, self_d, pairs = self.drake.poses_and_self(
+            q, self.kin.link_names, self_h, self.margin_m
+        )
+        lo, up, raw = self._env(R, p, keep_contacts=True)
         contacts = self._env_contacts(raw)
         for s in pairs:
-            if s.distance_m < self.margin_m:
-                contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
+            contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
         env_lo, env_up = float(lo[0]), float(up[0])
         lower = min(env_lo, self_d)
         upper = min(env_up, self_d)
