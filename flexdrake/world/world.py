@@ -104,6 +104,10 @@ def _group_min(values: np.ndarray, group: np.ndarray, out: np.ndarray) -> None:
     """out[g] = min(out[g], min of values in group g); ``group`` sorted ascending."""
     if len(values) == 0:
         return
+    if group[0] == group[-1]:  # one group (a single configuration)
+        g = group[0]
+        out[g] = np.minimum(out[g], values.min())
+        return
     first = np.empty(len(group), bool)
     first[0] = True
     np.not_equal(group[1:], group[:-1], out=first[1:])
