@@ -205,6 +205,9 @@ def test_bad_inputs_name_the_field(robot):
         solve(robot, [2.0, 0, 1.5], config=IkConfig(solver="cplex"))
     with pytest.raises(InputError, match="approach"):
         solve(robot, [2.0, 0, 1.5], approach=[0, 0, 0])
+    line = [[0.5, 0.0, 1.95], [1.5, 0.0, 1.95], [2.4, 0.0, 1.95]]
+    with pytest.raises(InputError, match="approach"):  # the interactive mode too
+        follow(robot, line, approach=[0, 0, 0])
     with pytest.raises(InputError, match="q_seed"):
         solve(robot, [2.0, 0, 1.5], q_seed=np.zeros(3))
 

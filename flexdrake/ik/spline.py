@@ -35,6 +35,17 @@ def _vec3(x, name: str) -> np.ndarray:
     return v
 
 
+def _unit_approach(approach) -> np.ndarray | None:
+    """The approach direction as a unit (3,) vector, or None; InputError when zero."""
+    if approach is None:
+        return None
+    app = _vec3(approach, "approach")
+    norm = np.linalg.norm(app)
+    if norm < 1e-9:
+        raise InputError("approach: must be a non-zero direction")
+    return app / norm
+
+
 def _check_config(cfg: IkConfig) -> None:
     if cfg.solver not in SOLVERS:
         raise InputError(f"IkConfig.solver: expected one of {SOLVERS}, got {cfg.solver!r}")
@@ -230,12 +241,7 @@ def solve(
     _check_config(cfg)
     chain = arm_chain(robot)
     target = _vec3(target_p_W, "target_p_W")
-    app = None
-    if approach is not None:
-        app = _vec3(approach, "approach")
-        if np.linalg.norm(app) < 1e-9:
-            raise InputError("approach: must be a non-zero direction")
-        app = app / np.linalg.norm(app)
+    app = _unit_approach(approach)
     app_tol = np.deg2rad(cfg.approach_tol_deg)
     q0 = _q_start(robot, chain, q_seed)
     free = chain.free_mask(cfg.free_joints, cfg.move_base)
@@ -414,9 +420,7 @@ def follow(
             raise InputError(f"curve: expected (k, 3) control points, got shape {P.shape}")
         curve = NurbsCurve(P, degree=min(3, P.shape[0] - 1))
     target = None if target_p_W is None else _vec3(target_p_W, "target_p_W")
-    app = None if approach is None else _vec3(approach, "approach")
-    if app is not None:
-        app = app / np.linalg.norm(app)
+    app = _unit_approach(approach)
     app_tol = np.deg2rad(cfg.approach_tol_deg)
     q0 = _q_start(robot, chain, q_seed)
     free = chain.free_mask(cfg.free_joints, cfg.move_base)
