@@ -174,9 +174,58 @@ class Robot:
             raise InputError(f"{name}: non-finite values for {bad}")
         return q
 
+    # -- the one feasible set ---------------------------------------------------------------
+    def limit_violation(self, q) -> float | np.ndarray:
+        """How far ``q`` lies outside the robot's feasible set (0 inside).
+
+        The feasible set is the plant's box of position limits, the same as the spec's, as
+        ``model info --json`` prints and as the IK, the planners and every sampler use: each
+        flexible joint bends at most ``bend_limit_deg`` per axis (22.5 deg), so a set of two
+        bends 45 deg per axis and the arm 90 deg.
+
+        q : (nq,) or (m, nq) float, SI
+        Returns a float (rad or m, the largest excess over all positions) for one
+        configuration, or an (m,) float array for m of them.
+        """
+        Q = np.asarray(q, dtype=float)
+        if Q.shape[-1:] != (self.nq,) or Q.ndim not in (1, 2):
+            raise InputError(f"q: expected shape ({self.nq},) or (m, {self.nq}), got {Q.shape}")
+        excess = np.maximum(self.q_lower - Q, Q - self.q_upper)
+        v = np.maximum(excess.max(axis=-1), 0.0)
+        v = np.where(np.isfinite(Q).all(axis=-1), v, np.inf)
+        return float(v) if Q.ndim == 1 else v
+
+    def limit_problems(self, q, tol: float = 1e-9) -> list[str]:
+        """One line per position of ``q`` (nq,) outside its limits, naming the position, its
+        value and the limit (angles in degrees, as a person reads them); [] inside."""
+        q = np.asarray(q, dtype=float).reshape(-1)
+        out = []
+        angular = self.angular_mask()
+        for i, name in enumerate(self.position_names):
+            v, lo, hi = q[i], self.q_lower[i], self.q_upper[i]
+            if not np.isfinite(v):
+                out.append(f"{name} = {v}: not a finite number")
+            elif v < lo - tol or v > hi + tol:
+                if angular[i]:
+                    out.append(
+                        f"{name} = {v:.6g} rad ({math.degrees(v):.4g} deg) is outside "
+                        f"[{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg"
+                    )
+                else:
+                    out.append(f"{name} = {v:.6g} m is outside [{lo:.4g}, {hi:.4g}] m")
+        return out
+
+    def angular_mask(self) -> np.ndarray:
+        """(nq,) bool: True for positions in radians, False for lengths in metres."""
+        mask = np.ones(self.nq, bool)
+        for j in self.joints:
+            for k, p in enumerate(j.positions):
+                linear = j.type == "prismatic" or (j.type == "planar" and k < 2)
+                mask[self._index[p]] = not linear
+        return mask
+
     def within_limits(self, q, tol: float = 1e-9) -> bool:
-        q = self.check_q(q)
-        return bool(np.all(q >= self.q_lower - tol) and np.all(q <= self.q_upper + tol))
+        return bool(self.limit_violation(self.check_q(q)) <= tol)
 
     # -- kinematics ------------------------------------------------------------------------
     def set_q(self, q) -> None:
