@@ -42,7 +42,7 @@ def check_demo(out):
     """The README's main job: it reaches its target and checks it truthfully."""
     summary = json.loads((out / "demo.json").read_text())
     assert len((out / "demo.html").read_text()) > 10_000
-    assert summary["ik"]["status"] == "solved"
+    assert summary["ik"]["status"] == "ok"
     assert summary["tcp_at_reach_m"] == pytest.approx([-1.0, -1.6, 0.25], abs=1e-3)
     assert summary["mesh"]["faces"] > 1000
     col = summary["collision"]

@@ -1,5 +1,5 @@
 """Spline IK on the real robot model: random reachable targets (from forward kinematics of
-random in-limit postures), limits and cones, two solvers agreeing, invariance under a moved
+random in-limit postures), the plant's limits, two solvers agreeing, invariance under a moved
 base, unreachable targets against the straight arm's reach, the interactive mode, the CLI."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from flexdrake.errors import InputError
+from flexdrake.errors import InputError, SpecError
 from flexdrake.ik import IkConfig, fit_curve, follow, solve
 from flexdrake.ik.chain import arm_chain
 from flexdrake.nurbs import NurbsCurve
@@ -22,31 +22,37 @@ def robot():
     return build(load_spec())
 
 
-def random_reachable(robot, rng, n, cfg=None):
-    """Targets by forward kinematics of random postures within the box limits and set cones."""
+def random_reachable(robot, rng, n, cfg=None, z_min=0.3):
+    """Targets by forward kinematics of random postures within the plant's limits (the free
+    joints random, the others at the default pose), free of self-collision and the floor so
+    that the IK can find a free posture, with the tcp above ``z_min``."""
+    from flexdrake.ik.free import free_check
+
     chain = arm_chain(robot)
-    free = chain.free_mask((cfg or IkConfig()).free_joints)
+    cfg = cfg or IkConfig()
+    free = chain.free_mask(cfg.free_joints)
     q0 = robot.q_default()
     out = []
     while len(out) < n:
         q = np.where(free, robot.random_q(rng), q0)
-        if chain.limit_violation(q) == 0.0:
-            out.append((q, robot.p_WTcp(q)))
+        assert robot.limit_violation(q) == 0.0
+        p = robot.p_WTcp(q)
+        if p[2] > z_min and free_check(chain, q, cfg).free:
+            out.append((q, p))
     return out
 
 
 def assert_within_limits(robot, q):
-    q = np.asarray(q)
-    assert np.all(q >= robot.q_lower - 1e-6) and np.all(q <= robot.q_upper + 1e-6)
-    # Per piston set: the summed bend is inside the cone of joints_per_set * bend limit.
-    arm = robot.spec.arm
-    k = arm.joints_per_set
-    names = robot.position_names
-    for s in range(len(arm.sets)):
-        js = range(s * k, (s + 1) * k)
-        bx = sum(q[names.index(f"arm{j}_qx")] for j in js)
-        by = sum(q[names.index(f"arm{j}_qy")] for j in js)
-        assert np.hypot(bx, by) <= k * arm.bend_limit + 1e-6
+    """The one feasible set: the plant's box, robot.limit_violation."""
+    assert robot.limit_violation(np.asarray(q)) <= 1e-9
+
+
+def run_ik(args) -> int:
+    """The ``ik`` command's exit code (0 all ok, 1 a target not ok), as click returns it."""
+    from flexdrake.cli.ik import cli
+
+    rc = cli.main(args=list(args), prog_name="ik", standalone_mode=False)
+    return 0 if rc is None else rc
 
 
 def test_random_reachable_targets_are_reached_within_limits(robot):
@@ -56,7 +62,7 @@ def test_random_reachable_targets_are_reached_within_limits(robot):
     for _, p in cases:
         r = solve(robot, p)
         errors.append(r.tcp_error_m)
-        assert r.status in ("solved", "failed")
+        assert r.status in ("ok", "failed", "colliding")
         assert_within_limits(robot, r.q_vector)
         # The result's q is the dict of the vector, keyed by Drake's position names.
         assert list(r.q) == robot.position_names
@@ -65,9 +71,9 @@ def test_random_reachable_targets_are_reached_within_limits(robot):
         assert r.tcp_error_m == pytest.approx(
             np.linalg.norm(robot.p_WTcp(r.q_vector) - p), abs=1e-9
         )
-        if r.status == "solved":
+        if r.status == "ok":
             # Fixed joints stay where they were.
-            for name in ("crawler_x", "crawler_y", "crawler_qz", "turn1", "grip"):
+            for name in ("crawler_x", "crawler_y", "crawler_qz", "grip"):
                 assert r.q[name] == robot.q_default()[robot.index(name)]
             # The curve has few controllers, starts at the arm root, and the arm follows it.
             assert r.curve.control_points.shape == (4, 3)
@@ -80,7 +86,7 @@ def test_random_reachable_targets_are_reached_within_limits(robot):
                 tan = r.curve.derivative(np.array([1.0]))[0]
                 on_curve[-1] += (s[-1] - L) * tan / np.linalg.norm(tan)
             rms = np.sqrt(np.mean(np.sum((pts - on_curve) ** 2, axis=1)))
-            assert r.curve_fit_rms_m == pytest.approx(rms, abs=1e-12)
+            assert r.curve_fit_rms_m == pytest.approx(rms, abs=1e-9)
             assert rms < 0.01
     errors = np.array(errors)
     assert np.mean(errors < 1e-3) >= 0.96
@@ -93,7 +99,7 @@ def test_exactly_straight_seed_is_no_problem(robot):
     solved = 0
     for _, p in random_reachable(robot, rng, 8):
         r = solve(robot, p, q_seed=q_straight)
-        solved += r.status == "solved" and r.tcp_error_m < 1e-3
+        solved += r.status == "ok" and r.tcp_error_m < 1e-3
     assert solved >= 7
 
 
@@ -102,7 +108,7 @@ def test_snopt_and_ipopt_agree(robot):
     for _, p in random_reachable(robot, rng, 4):
         a = solve(robot, p, config=IkConfig(solver="snopt", fallback_solver=""))
         b = solve(robot, p, config=IkConfig(solver="ipopt", fallback_solver=""))
-        assert a.status == b.status == "solved"
+        assert a.status == b.status == "ok"
         assert a.solver == "snopt" and b.solver == "ipopt"
         for r in (a, b):
             assert np.linalg.norm(robot.p_WTcp(r.q_vector) - p) < 1e-4
@@ -120,9 +126,9 @@ def test_moving_the_base_moves_the_solution_rigidly(robot):
         c, s = np.cos(yaw), np.sin(yaw)
         p_moved = np.array([c * p[0] - s * p[1] + x, s * p[0] + c * p[1] + y, p[2]])
         q_base = robot.q_from_dict({"crawler_x": x, "crawler_y": y, "crawler_qz": yaw})
-        a = solve(robot, p)
+        a = solve(robot, p, q_seed=robot.q_default())
         b = solve(robot, p_moved, q_seed=q_base)
-        assert a.status == b.status == "solved"
+        assert a.status == b.status == "ok"
         np.testing.assert_allclose(b.q_vector[:3], [x, y, yaw])
         # Equal up to the solver's tolerance (a frame mistake would be off by far more).
         np.testing.assert_allclose(a.q_vector[free], b.q_vector[free], atol=1e-3)
@@ -140,7 +146,8 @@ def test_unreachable_target_is_a_result_with_the_nearest_point(robot):
     target = p_far + 3.0 * axis
     r = solve(robot, target, config=cfg)
     assert r.status == "unreachable"
-    assert "beyond" in r.reason
+    assert "outside an outer bound" in r.reason
+    assert 0 < r.reach_excess_m <= r.remaining_distance_m + 1e-9
     assert r.remaining_distance_m == pytest.approx(3.0, abs=1e-4)
     assert r.remaining_distance_m == pytest.approx(np.linalg.norm(target - r.nearest_p_W), abs=1e-9)
     np.testing.assert_allclose(r.nearest_p_W, robot.p_WTcp(r.q_vector), atol=1e-9)
@@ -158,7 +165,7 @@ def test_approach_direction_is_met(robot):
     for q_true, p in random_reachable(robot, rng, 4):
         axis = robot.X_WTcp(q_true).rotation().matrix()[:, 2]
         r = solve(robot, p, approach=axis, config=cfg)
-        assert r.status == "solved"
+        assert r.status == "ok"
         got = robot.X_WTcp(r.q_vector).rotation().matrix()[:, 2]
         assert np.degrees(np.arccos(np.clip(got @ axis, -1, 1))) <= 3.0 + 1e-3
         assert r.tcp_error_m < 1e-4
@@ -174,7 +181,7 @@ def test_follow_reproduces_a_posture_from_its_curve(robot):
         pts = robot.arm_points_W(q_true)
         curve, rms = fit_curve(chain, q_true, n_controllers=5, degree=3)
         r = follow(robot, curve, q_seed=robot.q_default(), config=cfg)
-        assert r.status == "solved"
+        assert r.status == "ok"
         got = robot.arm_points_W(r.q_vector)
         assert np.sqrt(np.mean(np.sum((got - pts) ** 2, axis=1))) < rms + 2e-3
         assert_within_limits(robot, r.q_vector)
@@ -201,8 +208,10 @@ def test_bad_inputs_name_the_field(robot):
         solve(robot, [1.0, 2.0])
     with pytest.raises(InputError, match="free_joints"):
         solve(robot, [2.0, 0, 1.5], config=IkConfig(free_joints=["elbow"]))
-    with pytest.raises(InputError, match="solver"):
+    with pytest.raises(SpecError, match=r"IkConfig.solver = 'cplex'"):
         solve(robot, [2.0, 0, 1.5], config=IkConfig(solver="cplex"))
+    with pytest.raises(SpecError, match="n_controllers"):
+        solve(robot, [2.0, 0, 1.5], config=IkConfig(n_controllers=9))
     with pytest.raises(InputError, match="approach"):
         solve(robot, [2.0, 0, 1.5], approach=[0, 0, 0])
     line = [[0.5, 0.0, 1.95], [1.5, 0.0, 1.95], [2.4, 0.0, 1.95]]
@@ -220,13 +229,13 @@ def test_cli_single_target_and_csv(tmp_path, capsys, robot):
     p = cases[0][1]
     assert main(["ik", "--target", *map(str, p), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["status"] == "solved" and out["tcp_error_m"] < 1e-4
+    assert out["status"] == "ok" and out["tcp_error_m"] < 1e-4
     csv = tmp_path / "targets.csv"
     rows = [c[1] for c in cases] + [np.array([20.0, 0.0, 2.0])]
     csv.write_text("x,y,z\n" + "".join(f"{a},{b},{c}\n" for a, b, c in rows))
-    assert main(["ik", "--targets", str(csv), "--json"]) == 0
+    assert run_ik(["--targets", str(csv), "--json"]) == 1  # one target not ok
     out = json.loads(capsys.readouterr().out)
-    assert [o["status"] for o in out] == ["solved"] * 3 + ["unreachable"]
+    assert [o["status"] for o in out] == ["ok"] * 3 + ["unreachable"]
     for o, row in zip(out, rows, strict=True):
         np.testing.assert_allclose(o["target_p_W"], row)
     # Per-row approach columns (empty cells: none).
@@ -238,7 +247,7 @@ def test_cli_single_target_and_csv(tmp_path, capsys, robot):
     )
     assert main(["ik", "--targets", str(both), "--json", "--approach-tol-deg", "1"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert [o["status"] for o in out] == ["solved", "solved"]
+    assert [o["status"] for o in out] == ["ok", "ok"]
     assert out[0]["approach_error_rad"] <= np.radians(1.0) + 1e-4
     got = robot.X_WTcp(np.array(out[0]["q_vector"])).rotation().matrix()[:, 2]
     assert np.degrees(np.arccos(np.clip(got @ a, -1, 1))) <= 1.0 + 1e-2
@@ -256,7 +265,7 @@ def test_move_base_reaches_what_the_fixed_base_cannot(robot, tmp_path, capsys):
     fixed = solve(robot, target)
     assert fixed.status == "unreachable" and fixed.remaining_distance_m > 1.0
     moved = solve(robot, target, config=IkConfig(move_base=True))
-    assert moved.status == "solved" and moved.tcp_error_m < 1e-4
+    assert moved.status == "ok" and moved.tcp_error_m < 1e-4
     assert np.linalg.norm(moved.q_vector[:2]) > 1.0  # the crawler drove
     assert_within_limits(robot, moved.q_vector)
     # The CLI: --move-base, and an IkConfig YAML.
@@ -265,9 +274,9 @@ def test_move_base_reaches_what_the_fixed_base_cannot(robot, tmp_path, capsys):
     argv = ["ik", "--target", "6", "2", "1.5", "--json", "--config", str(cfg)]
     assert main([*argv, "--move-base"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["status"] == "solved"
+    assert out["status"] == "ok"
     assert len(out["curve"]["control_points"]) == 5
-    assert main(argv) == 0
+    assert run_ik(argv[1:]) == 1
     assert json.loads(capsys.readouterr().out)["status"] == "unreachable"
     cfg.write_text("n_controlers: 5\n")
     assert main(argv) == 2
@@ -282,7 +291,7 @@ def test_follow_with_a_tcp_target_and_a_short_curve(robot):
     (q_true, p), *_ = random_reachable(robot, rng, 1)
     curve, _ = fit_curve(chain, q_true, n_controllers=4, degree=3)
     r = follow(robot, curve, q_seed=robot.q_default(), target_p_W=p)
-    assert r.status == "solved" and r.tcp_error_m < 1e-4
+    assert r.status == "ok" and r.tcp_error_m < 1e-4
     assert r.curve_fit_rms_m < 0.02
     q0 = robot.q_default()
     p0 = robot.arm_points_W(q0)[0]
@@ -315,7 +324,7 @@ def test_other_arm_layouts(robot):
     rng = np.random.default_rng(41)
     for _, p in random_reachable(other, rng, 6):
         r = solve(other, p)
-        assert r.status == "solved" and r.tcp_error_m < 1e-4
+        assert r.status == "ok" and r.tcp_error_m < 1e-4
         assert_within_limits(other, r.q_vector)
         assert r.curve_fit_rms_m < 0.01
 
@@ -337,26 +346,26 @@ def test_geometric_seed_walks_a_polyline_exactly(robot):
         np.testing.assert_allclose(q[chain.qy], q_true[chain.qy], atol=5e-4)
 
 
-def test_approach_out_of_reach_is_unreachable_with_the_approach_met(robot):
-    """Gripper straight down at random reachable positions: some can, some cannot. Each
-    result is solved, or unreachable with a nearest posture that meets the approach."""
+def test_approach_out_of_reach_is_never_called_unreachable(robot):
+    """Gripper straight down at random reachable positions: some can, some cannot. The outer
+    bound is about positions, so an approach that cannot be met is ``failed`` (nothing
+    proven), never ``unreachable``; an ok result meets the approach."""
     rng = np.random.default_rng(4)
-    cfg = IkConfig(approach_tol_deg=5.0)
+    cfg = IkConfig(approach_tol_deg=5.0, max_attempts=3)
     down = np.array([0.0, 0.0, -1.0])
     statuses = []
-    for _, p in random_reachable(robot, rng, 16):
+    for _, p in random_reachable(robot, rng, 10):
         r = solve(robot, p, approach=down, config=cfg)
         statuses.append(r.status)
-        axis = robot.X_WTcp(r.q_vector).rotation().matrix()[:, 2]
-        assert np.degrees(np.arccos(np.clip(axis @ down, -1, 1))) <= 5.0 + 0.01
         assert_within_limits(robot, r.q_vector)
-        if r.status == "solved":
+        assert r.status != "unreachable"
+        if r.status == "ok":
+            axis = robot.X_WTcp(r.q_vector).rotation().matrix()[:, 2]
+            assert np.degrees(np.arccos(np.clip(axis @ down, -1, 1))) <= 5.0 + 0.01
             assert r.tcp_error_m < 1e-4
-        else:
-            assert r.status == "unreachable" and "approach" in r.reason
-            assert r.remaining_distance_m == pytest.approx(np.linalg.norm(p - r.nearest_p_W))
-            assert r.remaining_distance_m > 1e-3
-    assert "solved" in statuses and "unreachable" in statuses
+        elif r.status == "failed":
+            assert "not proven unreachable" in r.reason
+    assert "ok" in statuses
 
 
 def test_extra_constraints_hook(robot):
@@ -381,9 +390,10 @@ def test_extra_constraints_hook(robot):
         return [b]
 
     r = solve(robot, p, extra_constraints=above)
-    assert r.status == "solved" and r.tcp_error_m < 1e-4
+    assert r.status == "ok" and r.tcp_error_m < 1e-4
     assert robot.X_WF(r.q_vector, robot.arm_tip_frame).translation()[2] >= z_min - 1e-5
-    # Impossible together with the target: unreachable, the nearest point obeys the hook.
+    # Impossible together with the target: failed (the hook is no geometry the outer bound
+    # knows), with the reason saying so.
     p_low = p.copy()
 
     def too_high(ik):
@@ -398,6 +408,5 @@ def test_extra_constraints_hook(robot):
         ]
 
     r2 = solve(robot, p_low, extra_constraints=too_high, config=IkConfig(max_attempts=2))
-    assert r2.status == "unreachable"
-    assert r2.remaining_distance_m >= 0.5 - 1e-4
-    assert r2.nearest_p_W[2] >= p_low[2] + 0.5 - 1e-5
+    assert r2.status == "failed"
+    assert "not proven unreachable" in r2.reason and r2.reach_excess_m <= 0

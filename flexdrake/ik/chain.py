@@ -1,10 +1,10 @@
 """The flexible arm as a chain for spline IK: which position variables are free, where the
-universal joints sit, their bend limits (box per axis and a cone per piston set), fast
-forward kinematics of the joint origins, and the geometric seed that walks a curve.
+universal joints sit, the feasible set (the plant's box of limits, ``robot.limit_violation``),
+fast forward kinematics of the joint origins, and the geometric seeds.
 
 Everything here reads the robot through the ``flexdrake.robot`` contract (``robot.plant``,
 ``robot.arm_joints``, ``robot.arm_arc_lengths``, ``robot.arm_tip_frame``, ``robot.tcp_frame``,
-``spec.arm.sets``); it never edits the robot.
+``robot.limit_violation``); it never edits the robot.
 """
 
 from __future__ import annotations
@@ -32,21 +32,6 @@ def arm_chain(robot) -> ArmChain:
         return chain
 
 
-def _set_joint_counts(robot, n_arm: int) -> list[int]:
-    """Joints in each piston set, root to tip (``spec.arm.sets`` with ``joints_per_set``)."""
-    arm = getattr(getattr(robot, "spec", None), "arm", None)
-    sets = getattr(arm, "sets", None)
-    if not sets:
-        return [n_arm]
-    per = getattr(arm, "joints_per_set", None)
-    counts = [int(getattr(s, "joints", per) or 0) for s in sets]
-    if sum(counts) != n_arm or min(counts) < 1:
-        raise SpecError(
-            f"spec.arm.sets: joint counts {counts} do not add up to the {n_arm} arm joints"
-        )
-    return counts
-
-
 class ArmChain:
     """Kinematic facts of the flexible arm, read once from a built robot.
 
@@ -60,7 +45,7 @@ class ArmChain:
     arc : (n_joints + 1,) float, metres, arc length of each joint origin from the arm root;
         the last entry is the arm tip (swing3 origin)
     seg : (n_joints,) float, metres, segment lengths
-    sets : list of (joint indices, cone half-angle rad)
+    bend : float, rad, the per-axis bend limit of one arm joint
     origin_frames : list of Frame, one per joint origin and the tip
     """
 
@@ -74,8 +59,13 @@ class ArmChain:
         if diagram is not None:
             self._root_context = diagram.CreateDefaultContext()
             self.context = plant.GetMyMutableContextFromRoot(self._root_context)
+            sg = getattr(robot, "scene_graph", None)
+            self.sg_context = (
+                sg.GetMyContextFromRoot(self._root_context) if sg is not None else None
+            )
         else:
             self.context = plant.CreateDefaultContext()
+            self.sg_context = None
         self.nq = plant.num_positions()
         self.names = list(
             plant.GetPositionNames(add_model_instance_prefix=False, always_add_suffix=False)
@@ -108,18 +98,20 @@ class ArmChain:
         if bend is None:  # fall back to the box limits of the first joint
             bend = float(min(self.upper[self.qx[0]], -self.lower[self.qx[0]]))
         self.bend = float(bend)
-        self.sets: list[tuple[np.ndarray, float]] = []
-        k = 0
-        for count in _set_joint_counts(robot, len(arm)):
-            self.sets.append((np.arange(k, k + count), count * self.bend))
-            k += count
 
     # -- which variables are free ---------------------------------------------------------
     def free_mask(self, patterns, move_base: bool = False) -> np.ndarray:
         """(nq,) bool: position variables matched by any pattern (fnmatch on joint names or
-        position names). ``move_base`` also frees the crawler and turn1."""
+        position names). ``move_base`` also frees the crawler."""
+        cache = self.__dict__.setdefault("_mask_cache", {})
+        key = (tuple(patterns), bool(move_base))
+        if key not in cache:
+            cache[key] = self._free_mask(patterns, move_base)
+        return cache[key].copy()
+
+    def _free_mask(self, patterns, move_base: bool) -> np.ndarray:
         mask = np.zeros(self.nq, dtype=bool)
-        pats = list(patterns) + (["crawler", "turn1"] if move_base else [])
+        pats = list(patterns) + (["crawler"] if move_base else [])
         for pat in pats:
             hit = False
             for name, (start, n) in self.joints.items():
@@ -161,27 +153,14 @@ class ArmChain:
         self.set_q(q)
         return self.parent_frames[0].CalcPoseInWorld(self.context).rotation().matrix()[:, 2].copy()
 
-    # -- limits ---------------------------------------------------------------------------
-    def set_bends(self, q) -> np.ndarray:
-        """Total bend of each piston set, rad: |(sum qx, sum qy)| over its joints."""
-        q = np.asarray(q)
-        return np.array([np.hypot(q[self.qx[j]].sum(), q[self.qy[j]].sum()) for j, _ in self.sets])
-
+    # -- limits: the one feasible set ------------------------------------------------------
     def limit_violation(self, q) -> float:
-        """Largest violation of the box limits and the set cones (0 when within)."""
-        q = np.asarray(q)
-        box = max(0.0, float(np.max(self.lower - q)), float(np.max(q - self.upper)))
-        cones = self.set_bends(q) - np.array([lim for _, lim in self.sets])
-        return max(box, float(np.max(cones, initial=0.0)))
+        """``robot.limit_violation(q)``: largest excess over the plant's box (0 within)."""
+        return float(self.robot.limit_violation(np.asarray(q, dtype=float)))
 
     def project(self, q) -> np.ndarray:
-        """Clip q into the box limits and scale each set into its cone."""
-        q = np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
-        for (j, lim), b in zip(self.sets, self.set_bends(q), strict=True):
-            if b > lim:
-                q[self.qx[j]] *= lim / b * (1 - 1e-9)
-                q[self.qy[j]] *= lim / b * (1 - 1e-9)
-        return q
+        """Clip q into the plant's box of limits (the feasible set)."""
+        return np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
 
     # -- geometric seed from a curve ------------------------------------------------------
     def seed_from_curve(self, curve, q_start) -> np.ndarray:

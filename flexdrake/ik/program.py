@@ -1,6 +1,11 @@
-"""One spline-IK MathematicalProgram: Drake's InverseKinematics with C++ costs and constraints
+"""Spline-IK MathematicalPrograms: Drake's InverseKinematics with C++ costs and constraints
 only (PositionCost, PositionConstraint, AngleBetweenVectorsConstraint, QuadraticCost,
-QuadraticConstraint, bounding boxes), solved by SNOPT or IPOPT.
+bounding boxes), solved by SNOPT or IPOPT.
+
+:class:`TargetProgram` is built once per robot and re-used: between solves only its bounds
+(the fixed positions, the tcp target), its quadratic cost's coefficients and the initial
+guess change (the approach constraint is swapped when given). :func:`solve_program` builds a
+one-off program (the interactive mode, caller hooks, the nearest-point search).
 """
 
 from __future__ import annotations
@@ -108,7 +113,6 @@ def solve_program(chain, cfg, problem: Problem, solver_name: str):
     extra_ok : bool, the bindings returned by ``problem.extra`` hold (tolerance 1e-5)
     """
     from pydrake.multibody.inverse_kinematics import InverseKinematics
-    from pydrake.solvers import QuadraticConstraint
 
     plant = chain.plant
     ik = InverseKinematics(plant, chain.context, with_joint_limits=True)
@@ -118,21 +122,6 @@ def solve_program(chain, cfg, problem: Problem, solver_name: str):
     if fixed.any():
         qf = problem.q_init[fixed]
         prog.AddBoundingBoxConstraint(qf, qf, q[fixed])
-    # Cone per piston set on the set's summed bend: (sum qx)^2 + (sum qy)^2 <= limit^2.
-    for j, lim in chain.sets:
-        if not problem.free[chain.qx[j]].any():
-            continue
-        k = len(j)
-        ones = np.ones((k, k))
-        Q0 = 2.0 * np.block([[ones, np.zeros((k, k))], [np.zeros((k, k)), ones]])
-        con = QuadraticConstraint(
-            Q0,
-            np.zeros(2 * k),
-            -np.inf,
-            lim * lim,
-            QuadraticConstraint.HessianType.kPositiveSemidefinite,
-        )
-        prog.AddConstraint(con, np.concatenate([q[chain.qx[j]], q[chain.qy[j]]]))
     H, g = _posture_hessian(chain, cfg, problem)
     prog.AddQuadraticCost(H, g, q, is_convex=True)
     world = chain.world
@@ -168,3 +157,76 @@ def solve_program(chain, cfg, problem: Problem, solver_name: str):
     result = solver.Solve(prog, q0, options)
     extra_ok = not extra or bool(prog.CheckSatisfied(extra, result.get_x_val(), 1e-5))
     return np.asarray(result.GetSolution(q), dtype=float), bool(result.is_success()), extra_ok
+
+
+class TargetProgram:
+    """The planner mode's program, built once: tcp PositionConstraint, joint limits, a box on
+    every position (fixed positions pinned by it), the quadratic posture cost, and an optional
+    approach constraint. :meth:`solve` changes bounds, coefficients and the initial guess."""
+
+    def __init__(self, chain):
+        from pydrake.multibody.inverse_kinematics import InverseKinematics
+
+        self.chain = chain
+        self.ik = InverseKinematics(chain.plant, chain.context, with_joint_limits=True)
+        self.prog = self.ik.get_mutable_prog()
+        self.q = self.ik.q()
+        lo = np.where(np.isfinite(chain.lower), chain.lower, -1e6)
+        hi = np.where(np.isfinite(chain.upper), chain.upper, 1e6)
+        self.box = self.prog.AddBoundingBoxConstraint(lo, hi, self.q)
+        self.cost = self.prog.AddQuadraticCost(
+            np.eye(chain.nq), np.zeros(chain.nq), self.q, is_convex=True
+        )
+        zero = np.zeros(3)
+        self.pos = self.ik.AddPositionConstraint(chain.tcp_frame, zero, chain.world, zero, zero)
+        self.approach = None
+        self._approach_key = None
+        self._cost_key = None
+
+    def solve(self, cfg, problem: Problem, solver_name: str):
+        """Returns (q (nq,), solver_ok) as :func:`solve_program` (no hooks here)."""
+        chain = self.chain
+        fixed = ~problem.free
+        lo = np.where(np.isfinite(chain.lower), chain.lower, -1e6)
+        hi = np.where(np.isfinite(chain.upper), chain.upper, 1e6)
+        lo = np.where(fixed, problem.q_init, lo)
+        hi = np.where(fixed, problem.q_init, hi)
+        self.box.evaluator().set_bounds(lo, hi)
+        key = (problem.free.tobytes(), problem.q_ref.tobytes(), problem.smooth)
+        if key != self._cost_key:
+            H, g = _posture_hessian(chain, cfg, problem)
+            self.cost.evaluator().UpdateCoefficients(H, g, 0.0, is_convex=True)
+            self._cost_key = key
+        p = np.asarray(problem.target_p_W, dtype=float)
+        self.pos.evaluator().set_bounds(p, p)
+        akey = (
+            None
+            if problem.approach is None
+            else (np.asarray(problem.approach, float).tobytes(), problem.approach_tol_rad)
+        )
+        if akey != self._approach_key:
+            if self.approach is not None:
+                self.prog.RemoveConstraint(self.approach)
+                self.approach = None
+            if problem.approach is not None:
+                self.approach = self.ik.AddAngleBetweenVectorsConstraint(
+                    chain.world,
+                    np.asarray(problem.approach, dtype=float),
+                    chain.tcp_frame,
+                    np.array([0.0, 0.0, 1.0]),
+                    0.0,
+                    problem.approach_tol_rad,
+                )
+            self._approach_key = akey
+        solver, options = get_solver(solver_name)
+        q0 = np.clip(problem.q_init, lo, hi)
+        result = solver.Solve(self.prog, q0, options)
+        return np.asarray(result.GetSolution(self.q), dtype=float), bool(result.is_success())
+
+
+def target_program(chain) -> TargetProgram:
+    """The chain's (cached) :class:`TargetProgram`."""
+    prog = getattr(chain, "_target_program", None)
+    if prog is None:
+        prog = chain._target_program = TargetProgram(chain)
+    return prog
