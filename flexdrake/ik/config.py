@@ -48,6 +48,8 @@ class IkConfig:
         world's default margin)
     floor_z_m : float or None, metres, without a world every robot point but the crawler's
         stays at or above this plane; None: no floor check
+    world_cut_iterations : int, with a world, re-solves of a colliding attempt, each with the
+        world's clearance linearised at the last posture as a constraint
     """
 
     free_joints: list[str] = field(default_factory=_default_free_joints)
@@ -69,6 +71,7 @@ class IkConfig:
     check_self: bool = True
     self_margin_m: float = 0.02
     floor_z_m: float | None = 0.0
+    world_cut_iterations: int = 4
 
     def validate(self) -> None:
         """SpecError naming ``IkConfig.field = value: expected ...``."""

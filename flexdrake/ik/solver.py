@@ -108,6 +108,7 @@ class _Task:
         self.attempts = 0
         self.avoid_self: set = set()  # pairs learnt from colliding attempts: constrained next
         self.avoid_floor: set = set()  # geometry ids found below the floor plane
+        self.cuts: list = []  # world clearance linearisations (g (nq,), lower bound) of an attempt
         self.best_fail = None  # (err + aerr, q, err, aerr, solver, why)
         self.colliding = []  # (clearance, q, err, aerr, solver, verdict)
 
@@ -122,7 +123,7 @@ class _Task:
             approach_tol_rad=self.app_tol,
             extra=self.extra,
         )
-        if self.extra is None and not self.avoid_self and not self.avoid_floor:
+        if self.extra is None and not (self.avoid_self or self.avoid_floor or self.cuts):
             q, _ = target_program(self.chain).solve(self.cfg, prob, solver)
             xok = True
         else:
@@ -148,7 +149,27 @@ class _Task:
         from flexdrake.ik.free import add_avoidance
 
         add_avoidance(self.chain, ik, self.cfg, self.avoid_self, self.avoid_floor)
+        q = ik.q()
+        for g, lb in self.cuts:
+            ik.get_mutable_prog().AddLinearConstraint(g[None, :], [lb], [np.inf], q)
         return list(self.extra(ik) or []) if self.extra is not None else []
+
+    def add_cuts(self, q) -> bool:
+        """Linearise the world's clearance lower bounds (room and robot-robot parts, each with
+        its gradient, ``world.clearance_gradient``) at the colliding posture q: the next
+        solve keeps ``c(q) + g (q' - q) >= margin + 1 cm``. False when nothing to cut."""
+        cg = self.world.clearance_gradient(q)
+        target = float(self.world.margin_m) + 0.01
+        added = False
+        for c, g in (
+            (cg.env_clearance_m, cg.env_gradient),
+            (cg.self_clearance_m, cg.self_gradient),
+        ):
+            g = np.asarray(g, dtype=float) * self.free
+            if np.isfinite(c) and c < target and np.linalg.norm(g) > 1e-9:
+                self.cuts.append((g, float(g @ q + target - c)))
+                added = True
+        return added
 
     def learn(self, verdict) -> None:
         """After a colliding attempt: constrain what collided in the next attempts (without a
@@ -169,7 +190,20 @@ class _Task:
     def attempt(self, q_init, q_ref, solver):
         """One solve and its checks: the verdict (ok / colliding / failed) and the posture."""
         q, xok = self.program(q_init, q_ref, solver)
-        return self.check(q, xok, solver)
+        out = self.check(q, xok, solver)
+        if self.world is None or out[0] is not Status.COLLIDING:
+            return out
+        # In a world: push the posture out along the clearance gradient (cutting planes).
+        self.cuts = []
+        for _ in range(self.cfg.world_cut_iterations):
+            if not self.add_cuts(out[1]):
+                break
+            q, xok = self.program(out[1], q_ref, solver)
+            out = self.check(q, xok, solver)
+            if out[0] is not Status.COLLIDING:
+                break
+        self.cuts = []
+        return out
 
     def check(self, q, xok, solver):
         """The verdict of a candidate posture: reached, within the box, free."""
