@@ -1,85 +1,94 @@
 """Spline IK benchmark: random reachable tcp targets, side by side with Drake's plain
-InverseKinematics started from the straight arm.
+InverseKinematics on the same targets.
 
-Targets come from forward kinematics of random postures inside the box limits and the piston
-set cones (crawler and turn1 fixed), so each is reachable by construction.
+Targets: forward kinematics of random postures inside the plant's limits (every position
+random except the crawler, which stays at its default pose), tcp z > 5 cm: reachable by
+construction. The spline IK's ok also means free of self-collision and above the floor;
+the rows "free targets" keep only targets whose generating posture is itself free (so a free
+answer is known to exist). Warm: each target's neighbour (the generating posture moved by a
+random step of up to --step-rad per position) solved seeded with the target's cold solution,
+as a planner's inner loop does.
 
     .venv/bin/python benchmarks/ik.py            # 1000 targets
     .venv/bin/python benchmarks/ik.py --n 200 --solver ipopt
+
+Timings are wall-clock medians on whatever else the machine runs: quote them with the load.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
 
 
-def reachable_targets(robot, chain, free, rng, n):
+def reachable_targets(robot, rng, n, z_min=0.05):
+    """(Q (n, nq), P (n, 3)): random in-limit postures, crawler at its default pose."""
     q0 = robot.q_default()
     Q, P = [], []
+    crawler = [robot.index(k) for k in ("crawler_x", "crawler_y", "crawler_qz")]
     while len(P) < n:
-        q = np.where(free, robot.random_q(rng), q0)
-        if chain.limit_violation(q) == 0.0:
+        q = robot.random_q(rng)
+        q[crawler] = q0[crawler]
+        assert robot.limit_violation(q) == 0.0
+        p = robot.p_WTcp(q)
+        if p[2] > z_min:
             Q.append(q)
-            P.append(robot.p_WTcp(q))
+            P.append(p)
     return np.array(Q), np.array(P)
 
 
-def plain_ik(chain, free, q_init, target, solver_name="snopt"):
+class PlainIK:
     """Drake's InverseKinematics as usually written: tcp position constraint, joint limits,
-    the same set cones, and a quadratic pull to the start posture; no curve, no seed."""
-    from pydrake.multibody.inverse_kinematics import InverseKinematics
-    from pydrake.solvers import QuadraticConstraint
+    a quadratic pull to the start posture, started from the start posture; built once, the
+    target changed by its bounds (as the spline IK's own program)."""
 
-    from flexdrake.ik.program import get_solver
+    def __init__(self, chain, free, q_init, solver_name):
+        from pydrake.multibody.inverse_kinematics import InverseKinematics
 
-    t0 = time.perf_counter()
-    ik = InverseKinematics(chain.plant, chain.context, with_joint_limits=True)
-    prog = ik.get_mutable_prog()
-    q = ik.q()
-    fixed = ~free
-    prog.AddBoundingBoxConstraint(q_init[fixed], q_init[fixed], q[fixed])
-    for j, lim in chain.sets:
-        k = len(j)
-        ones = np.ones((k, k))
-        Q0 = 2.0 * np.block([[ones, np.zeros((k, k))], [np.zeros((k, k)), ones]])
-        prog.AddConstraint(
-            QuadraticConstraint(
-                Q0,
-                np.zeros(2 * k),
-                -np.inf,
-                lim * lim,
-                QuadraticConstraint.HessianType.kPositiveSemidefinite,
-            ),
-            np.concatenate([q[chain.qx[j]], q[chain.qy[j]]]),
-        )
-    ik.AddPositionConstraint(chain.tcp_frame, np.zeros(3), chain.world, target, target)
-    prog.AddQuadraticErrorCost(np.eye(int(free.sum())), q_init[free], q[free])
-    solver, options = get_solver(solver_name)
-    result = solver.Solve(prog, q_init, options)
-    qs = np.asarray(result.GetSolution(q))
-    return qs, time.perf_counter() - t0
+        from flexdrake.ik.program import get_solver
+
+        self.chain, self.q_init = chain, q_init
+        self.ik = InverseKinematics(chain.plant, chain.context, with_joint_limits=True)
+        prog = self.ik.get_mutable_prog()
+        q = self.ik.q()
+        prog.AddBoundingBoxConstraint(q_init[~free], q_init[~free], q[~free])
+        prog.AddQuadraticErrorCost(np.eye(int(free.sum())), q_init[free], q[free])
+        z = np.zeros(3)
+        self.pos = self.ik.AddPositionConstraint(chain.tcp_frame, z, chain.world, z, z)
+        self.prog, self.q = prog, q
+        self.solver, self.options = get_solver(solver_name)
+
+    def solve(self, target):
+        t0 = time.perf_counter()
+        self.pos.evaluator().set_bounds(target, target)
+        result = self.solver.Solve(self.prog, self.q_init, self.options)
+        qs = np.asarray(result.GetSolution(self.q))
+        return qs, time.perf_counter() - t0
 
 
-def row(name, ok, times, err, rms=None):
-    ok = np.asarray(ok)
+def row(name, ok, times, err=None, rms=None):
+    ok = np.asarray(ok, bool)
     t = np.asarray(times) * 1e3
-    e = np.asarray(err) * 1e3
     cells = [
-        f"{name:40s}",
+        f"{name:44s}",
+        f"{len(ok):5d}",
         f"{100 * ok.mean():6.1f}%",
-        f"{np.median(t):7.1f}",
+        f"{np.median(t):7.2f}",
         f"{np.percentile(t, 95):7.1f}",
-        f"{np.median(e):9.2e}",
-        f"{np.percentile(e, 95):9.2e}",
     ]
-    if rms is None:
-        cells += [f"{'-':>8s}", f"{'-':>8s}"]
+    if err is not None and ok.any():
+        e = np.asarray(err)[ok] * 1e3
+        cells.append(f"{np.median(e):9.1e}")
     else:
-        r = np.asarray(rms) * 1e3
-        cells += [f"{np.median(r):8.3f}", f"{np.percentile(r, 95):8.3f}"]
+        cells.append(f"{'-':>9s}")
+    if rms is not None and ok.any():
+        r = np.asarray(rms)[ok] * 1e3
+        cells.append(f"{np.median(r):7.3f}")
+    else:
+        cells.append(f"{'-':>7s}")
     print(" | ".join(cells))
 
 
@@ -88,11 +97,13 @@ def main():
     ap.add_argument("--n", type=int, default=1000, help="number of targets")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--solver", choices=["snopt", "ipopt"], default="snopt")
-    ap.add_argument("--step-rad", type=float, default=0.05, help="warm-start drag step, rad")
+    ap.add_argument("--step-rad", type=float, default=0.05, help="warm-start step, rad")
     args = ap.parse_args()
 
     from flexdrake.ik import IkConfig, solve
     from flexdrake.ik.chain import arm_chain
+    from flexdrake.ik.free import free_check
+    from flexdrake.results import Status
     from flexdrake.robot import build, load_spec
 
     robot = build(load_spec())
@@ -101,120 +112,113 @@ def main():
     free = chain.free_mask(cfg.free_joints)
     rng = np.random.default_rng(args.seed)
     t_all = time.perf_counter()
-    Q, P = reachable_targets(robot, chain, free, rng, args.n)
-    tol = 1e-3  # success: tcp within 1 mm and every limit and cone kept
-    q_straight = robot.q_default()
-    solve(robot, P[0], config=cfg)  # load the solver once, outside the timings
+    Q, P = reachable_targets(robot, rng, args.n)
+    gen_free = np.array([free_check(chain, q, cfg).free for q in Q])
+    solve(robot, P[0], config=cfg)  # build the program and load the solver once
 
     cold = [solve(robot, p, config=cfg) for p in P]
 
-    # Warm start: the target moves a little (a drag step of a random in-limit joint motion
-    # of up to step-rad), seeded with the previous solution.
     warm, P2 = [], []
     for q, r in zip(Q, cold, strict=True):
         dq = rng.uniform(-args.step_rad, args.step_rad, q.shape) * free
-        q2 = chain.project(q + dq)
-        p2 = robot.p_WTcp(q2)
+        p2 = robot.p_WTcp(chain.project(q + dq))
         P2.append(p2)
-        warm.append(solve(robot, p2, q_seed=r.q_vector, config=cfg))
+        seed = r.q_vector if r.success else None
+        warm.append(solve(robot, p2, q_seed=seed, config=cfg) if seed is not None else None)
 
+    # The verdicts must be honest: check every ok answer independently.
     def ok_of(res, targets):
-        return [
-            np.linalg.norm(chain.p_WTcp(r.q_vector) - p) < tol
-            and chain.limit_violation(r.q_vector) <= 1e-6
-            for r, p in zip(res, targets, strict=True)
-        ]
+        out = []
+        for r, p in zip(res, targets, strict=True):
+            good = (
+                r is not None
+                and r.status == Status.OK
+                and np.linalg.norm(robot.p_WTcp(r.q_vector) - p) <= cfg.tcp_tol_m
+                and robot.limit_violation(r.q_vector) <= 1e-9
+            )
+            out.append(good)
+        return np.array(out)
 
-    plain, plain_bent = [], []
+    cold_ok = ok_of(cold, P)
+    warm_idx = [i for i, w in enumerate(warm) if w is not None]
+    warm_res = [warm[i] for i in warm_idx]
+    warm_ok = ok_of(warm_res, [P2[i] for i in warm_idx])
+    # the same neighbour targets solved cold: a warm start may be faster, never worse
+    cold2 = [solve(robot, P2[i], config=cfg) for i in warm_idx]
+    cold2_ok = ok_of(cold2, [P2[i] for i in warm_idx])
+
+    q_straight = robot.q_default()
     q_bent = q_straight.copy()
     q_bent[chain.qy] = 0.05
-    for p in P:
-        for out, q_init in ((plain, q_straight), (plain_bent, q_bent)):
-            qs, dt = plain_ik(chain, free, q_init, p, args.solver)
-            err = float(np.linalg.norm(chain.p_WTcp(qs) - p))
-            ok = err < tol and chain.limit_violation(qs) <= 1e-6
-            out.append((ok, dt, err))
+    plain = {}
+    for label, q_init in (("straight", q_straight), ("bent 0.05 rad", q_bent)):
+        solver = PlainIK(chain, free, q_init, args.solver)
+        solver.solve(P[0])
+        res = []
+        for p in P:
+            qs, dt = solver.solve(p)
+            qs = chain.project(qs)
+            err = float(np.linalg.norm(robot.p_WTcp(qs) - p))
+            reached = err <= cfg.tcp_tol_m and robot.limit_violation(qs) <= 1e-9
+            res.append((reached, reached and free_check(chain, qs, cfg).free, dt, err))
+        plain[label] = res
 
-    # Interactive mode (b): the controllers of each true posture (4 control points fitted to
-    # its joint origins) and the tcp target; ours from the geometric seed, and the same
-    # program (PositionCost per joint origin + tcp PositionConstraint) from the straight arm.
-    from flexdrake.ik import fit_curve, follow
-    from flexdrake.ik.program import Problem, solve_program
-    from flexdrake.ik.spline import points_at_arc
-
-    fol, fol_plain = [], []
-    for q, p in zip(Q, P, strict=True):
-        curve, _ = fit_curve(chain, q, cfg.n_controllers, cfg.curve_degree)
-        r = follow(robot, curve, q_seed=q_straight, target_p_W=p, config=cfg)
-        fol.append((r.q_vector, r.solve_time_s, r.curve_fit_rms_m))
-        t0 = time.perf_counter()
-        prob = Problem(
-            q_init=q_straight,
-            free=free,
-            q_ref=q_straight,
-            target_p_W=p,
-            point_targets=points_at_arc(curve, chain.arc),
-            smooth=False,
-        )
-        qs, _, _ = solve_program(chain, cfg, prob, args.solver)
-        dt = time.perf_counter() - t0
-        pts = chain.origins_W(qs)
-        rms = float(np.sqrt(np.mean(np.sum((pts - points_at_arc(curve, chain.arc)) ** 2, 1))))
-        fol_plain.append((qs, dt, rms))
-
-    def follow_row(name, res):
-        qs, dt, rms = zip(*res, strict=True)
-        err = [np.linalg.norm(chain.p_WTcp(q) - p) for q, p in zip(qs, P, strict=True)]
-        ok = [e < tol and chain.limit_violation(q) <= 1e-6 for e, q in zip(err, qs, strict=True)]
-        row(name, ok, dt, err, rms)
-
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
-        f"Spline IK, {args.n} random reachable targets (FK of random in-limit postures), "
-        f"solver {args.solver}, success = tcp < {tol * 1e3:.0f} mm within limits and cones"
+        f"Spline IK, {args.n} targets = FK of random in-limit postures (crawler at its default "
+        f"pose, tcp z > 5 cm), solver {args.solver}; load average {load:.1f} on "
+        f"{os.cpu_count()} cores"
     )
     print(
-        " | ".join(
-            [
-                f"{'method':40s}",
-                "success",
-                "med ms ",
-                "p95 ms ",
-                "tcp med  ",
-                "tcp p95  ",
-                "fit med ",
-                "fit p95 ",
-            ]
-        )
+        f"ok = tcp within {cfg.tcp_tol_m * 1e3:.1f} mm (independent FK), in the plant's box, "
+        "free of self-collision and above the floor (for Drake IK: 'reached' ignores "
+        "collisions, 'reached+free' applies the same check)"
     )
-    print("-" * 118)
-    print("(times in ms; tcp error and curve-fit RMS in mm)")
-    row(
-        "flexdrake.ik.solve, cold",
-        ok_of(cold, P),
-        [r.solve_time_s for r in cold],
-        [r.tcp_error_m for r in cold],
-        [r.curve_fit_rms_m for r in cold],
-    )
+    head = ["method", "    n", "success", " med ms", " p95 ms", "tcp med mm", "fit mm"]
+    print(" | ".join([f"{head[0]:44s}", *head[1:]]))
+    print("-" * 104)
+    times = np.array([r.solve_time_s for r in cold])
+    errs = np.array([r.tcp_error_m for r in cold])
+    rms = np.array([r.curve_fit_rms_m for r in cold])
+    row("flexdrake.ik.solve, cold, all targets", cold_ok, times, errs, rms)
+    row("flexdrake.ik.solve, cold, free targets", cold_ok[gen_free], times[gen_free],
+        errs[gen_free], rms[gen_free])  # fmt: skip
+    wt = np.array([r.solve_time_s for r in warm_res])
     row(
         f"flexdrake.ik.solve, warm ({args.step_rad} rad step)",
-        ok_of(warm, P2),
-        [r.solve_time_s for r in warm],
-        [r.tcp_error_m for r in warm],
-        [r.curve_fit_rms_m for r in warm],
+        warm_ok,
+        wt,
+        [r.tcp_error_m for r in warm_res],
+        [r.curve_fit_rms_m for r in warm_res],
     )
-    for name, res in (
-        ("Drake IK, straight start", plain),
-        ("Drake IK, bent 0.05 rad start", plain_bent),
-    ):
-        ok, dt, err = map(np.array, zip(*res, strict=True))
-        row(name, ok, dt, err)
-    follow_row("flexdrake.ik.follow, mode (b) + tcp", fol)
-    follow_row("same program, straight start", fol_plain)
-    statuses = [r.status for r in cold]
+    row(
+        "  the same neighbour targets, cold",
+        cold2_ok,
+        [r.solve_time_s for r in cold2],
+        [r.tcp_error_m for r in cold2],
+        [r.curve_fit_rms_m for r in cold2],
+    )
+    for label, res in plain.items():
+        reached, free_ok, dt, err = map(np.array, zip(*res, strict=True))
+        row(f"Drake IK from {label}, reached", reached, dt, err)
+        row(f"Drake IK from {label}, reached+free", free_ok, dt, err)
+    statuses = [str(r.status) for r in cold]
+    ws = [str(r.status) for r in warm_res]
     print(
-        f"cold statuses: { {s: statuses.count(s) for s in sorted(set(statuses))} }, "
-        f"attempts (cold) median {np.median([r.attempts for r in cold]):.0f}, "
-        f"max {max(r.attempts for r in cold)}; total wall time {time.perf_counter() - t_all:.0f} s"
+        f"cold statuses: { {s: statuses.count(s) for s in sorted(set(statuses))} } "
+        f"(free targets: {int(gen_free.sum())}); attempts median "
+        f"{np.median([r.attempts for r in cold]):.0f}, max {max(r.attempts for r in cold)}"
+    )
+    print(
+        f"warm statuses: { {s: ws.count(s) for s in sorted(set(ws))} }; answered by the "
+        f"Newton projection: {sum(r.solver == 'newton' for r in warm_res)}, "
+        f"cold fallbacks: {sum(not r.warm for r in warm_res)}; warm not ok where cold ok: "
+        f"{int(np.sum(cold2_ok & ~warm_ok))}, warm ok where cold not: "
+        f"{int(np.sum(warm_ok & ~cold2_ok))}"
+    )
+    print(
+        f"false 'unreachable' on reachable targets: "
+        f"{statuses.count('unreachable')}; total wall time {time.perf_counter() - t_all:.0f} s"
     )
 
 
