@@ -11,6 +11,13 @@ import importlib
 
 from flexdrake.scans.cloud import PointCloud, concatenate
 from flexdrake.scans.merge import MergeResult, merge
+from flexdrake.scans.placement import (
+    Placement,
+    apply_placement,
+    apply_placement_mesh,
+    find_floor,
+    read_placed,
+)
 from flexdrake.scans.readers import DroppedPointsWarning, read, read_mesh, read_scans
 from flexdrake.scans.units import UNITS, unit_scale
 from flexdrake.scans.writers import write, write_scans
@@ -19,11 +26,16 @@ __all__ = [
     "UNITS",
     "DroppedPointsWarning",
     "MergeResult",
+    "Placement",
     "PointCloud",
+    "apply_placement",
+    "apply_placement_mesh",
     "concatenate",
+    "find_floor",
     "merge",
     "read",
     "read_mesh",
+    "read_placed",
     "read_scans",
     "unit_scale",
     "write",
