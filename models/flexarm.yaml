@@ -51,3 +51,18 @@ wrist:
   suspension: {lower_m: -0.15, upper_m: 0.15, rate_m_s: 0.05, accel_m_s2: 0.1}
   turn2: {lower_deg: -180.0, upper_deg: 180.0, rate_deg_s: 10.0, accel_deg_s2: 20.0}
   grip: {lower_m: 0.0, upper_m: 0.2, rate_m_s: 0.02, accel_m_s2: 0.05}
+# Water hydraulics: one pump feeds every cylinder and motor, so coordinated motion is limited
+# by flow as well as by each joint's rate (see docs/plan.md for where the numbers come from).
+hydraulics:
+  pump_flow_l_min: 30.0          # a water pump of the Danfoss Nessie PAH 20-25 class (~30-36 l/min)
+  volumetric_efficiency: 0.9     # flow drawn = displaced volume / 0.9 (water: more leakage than oil)
+  arm_piston_bore_m: 0.032       # the four pistons of every flexible joint (strokes: piston_strokes)
+  arm_piston_rod_m: 0.018
+  actuators:
+    - {position: swing1, kind: cylinder, bore_m: 0.08, rod_m: 0.045, lever_m_rad: 0.25}
+    - {position: swing2, kind: cylinder, bore_m: 0.08, rod_m: 0.045, lever_m_rad: 0.25}
+    - {position: swing3, kind: cylinder, bore_m: 0.05, rod_m: 0.028, lever_m_rad: 0.12}
+    - {position: suspension, kind: cylinder, bore_m: 0.05, rod_m: 0.028, lever_m_rad: 1.0}
+    - {position: grip, kind: cylinder, bore_m: 0.04, rod_m: 0.02, lever_m_rad: 1.0}
+    - {position: turn1, kind: motor, displacement_m3_rad: 4.8e-4}   # 50 cm3/rev motor, 60:1 slewing gear
+    - {position: turn2, kind: motor, displacement_m3_rad: 9.5e-5}   # 20 cm3/rev motor, 30:1 gear

@@ -175,6 +175,84 @@ class WristSpec:
     grip: LinearAxis = field(default_factory=lambda: LinearAxis(0.0, 0.2, 0.02, 0.05))
 
 
+def _default_actuators() -> list["ActuatorSpec"]:
+    # Sizes plausible for a 1.5 t water-hydraulic carrier with a 3 m arm (see
+    # docs/plan.md): swing cylinders of 80/45 mm on 0.25 m levers, a wrist cylinder of
+    # 50/28 mm, a 50/28 mm suspension and a 40/20 mm gripper cylinder; slewing and roll
+    # motors (displacement per radian of the joint, through their gears).
+    return [
+        ActuatorSpec("swing1", "cylinder", bore_m=0.08, rod_m=0.045, lever_m_rad=0.25),
+        ActuatorSpec("swing2", "cylinder", bore_m=0.08, rod_m=0.045, lever_m_rad=0.25),
+        ActuatorSpec("swing3", "cylinder", bore_m=0.05, rod_m=0.028, lever_m_rad=0.12),
+        ActuatorSpec("suspension", "cylinder", bore_m=0.05, rod_m=0.028, lever_m_rad=1.0),
+        ActuatorSpec("grip", "cylinder", bore_m=0.04, rod_m=0.02, lever_m_rad=1.0),
+        ActuatorSpec("turn1", "motor", displacement_m3_rad=4.8e-4),
+        ActuatorSpec("turn2", "motor", displacement_m3_rad=9.5e-5),
+    ]
+
+
+@dataclass
+class ActuatorSpec:
+    """One hydraulic cylinder or motor driving one position.
+
+    position : the position name it drives (``swing1``, ``suspension``, ...)
+    kind : ``cylinder`` (bore_m, rod_m: piston and rod diameters; lever_m_rad: stroke per
+        unit of the position, m/rad for a revolute joint, 1 for a prismatic one) or ``motor``
+        (displacement_m3_rad: volume per unit of the position, m^3/rad, either direction)
+    """
+
+    position: str = ""
+    kind: str = "cylinder"
+    bore_m: float = 0.0
+    rod_m: float = 0.0
+    lever_m_rad: float = 1.0
+    displacement_m3_rad: float = 0.0
+
+
+@dataclass
+class HydraulicsSpec:
+    """The pump and the actuators that share its flow (water hydraulics).
+
+    pump_flow_l_min : the pump's delivery, l/min
+    volumetric_efficiency : the actuators' volumetric efficiency (flow drawn = displaced / eta)
+    arm_piston_bore_m, arm_piston_rod_m : the four pistons of every flexible joint (their
+        strokes from :func:`flexdrake.robot.pistons.piston_strokes`)
+    actuators : every other cylinder and motor
+    """
+
+    pump_flow_l_min: float = 30.0
+    volumetric_efficiency: float = 0.9
+    arm_piston_bore_m: float = 0.032
+    arm_piston_rod_m: float = 0.018
+    actuators: list[ActuatorSpec] = field(default_factory=_default_actuators)
+
+    @property
+    def pump_flow_m3_s(self) -> float:
+        return self.pump_flow_l_min / 60_000.0
+
+    def validate(self, source: str = "<spec>") -> None:
+        def bad(name, value, expected):
+            raise SpecError(f"{source}: field 'hydraulics.{name}' = {value!r}: expected {expected}")
+
+        if not (math.isfinite(self.pump_flow_l_min) and self.pump_flow_l_min > 0):
+            bad("pump_flow_l_min", self.pump_flow_l_min, "a positive flow in l/min")
+        if not 0 < self.volumetric_efficiency <= 1:
+            bad("volumetric_efficiency", self.volumetric_efficiency, "a value in (0, 1]")
+        if not 0 <= self.arm_piston_rod_m < self.arm_piston_bore_m:
+            bad("arm_piston_rod_m", self.arm_piston_rod_m, "0 <= rod < arm_piston_bore_m")
+        for i, a in enumerate(self.actuators):
+            where = f"actuators[{i}]"
+            if a.kind not in ("cylinder", "motor"):
+                bad(f"{where}.kind", a.kind, "cylinder or motor")
+            if a.kind == "cylinder":
+                if not 0 <= a.rod_m < a.bore_m:
+                    bad(f"{where}.rod_m", a.rod_m, f"0 <= rod < bore ({a.bore_m})")
+                if not a.lever_m_rad > 0:
+                    bad(f"{where}.lever_m_rad", a.lever_m_rad, "a positive stroke per unit")
+            elif not a.displacement_m3_rad > 0:
+                bad(f"{where}.displacement_m3_rad", a.displacement_m3_rad, "a positive volume")
+
+
 @dataclass
 class RobotSpec:
     name: str = "flexarm"
@@ -182,6 +260,7 @@ class RobotSpec:
     column: ColumnSpec = field(default_factory=ColumnSpec)
     arm: ArmSpec = field(default_factory=ArmSpec)
     wrist: WristSpec = field(default_factory=WristSpec)
+    hydraulics: HydraulicsSpec = field(default_factory=HydraulicsSpec)
 
     @property
     def tcp_offset_m(self) -> float:
@@ -236,6 +315,7 @@ def validate(spec: RobotSpec, source: str = "<spec>") -> None:
                 bad(name, value, "an angle within [-180, 180] degrees")
         if leaf == "floor_clearance_m" and value < 0:
             bad(name, value, "a non-negative clearance")
+    spec.hydraulics.validate(source)
     for axis_name, axis in _axes(spec):
         if axis.lower > axis.upper:
             bad(f"{axis_name}.lower", axis.lower, f"<= {axis_name}.upper ({axis.upper})")

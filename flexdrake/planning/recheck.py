@@ -1,0 +1,126 @@
+"""The re-check of every timed trajectory: a plan is called feasible only after it.
+
+The trajectory is sampled every ``dt`` (0.01 s) and the polyline through the samples is
+interpolated so that no angle moves more than 0.5 deg and no point of the robot (held object
+included) more than 5 mm between checks (``World.interpolate``); every sample goes through the
+conservative check (``World.check_many``: never free when touching). Between samples the
+trajectory leaves the polyline by less than ``a dt^2 / 8`` (4e-6 rad at 0.35 rad/s^2). The
+clearance reported is exact: ``World.verify`` at the worst samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STEP_RAD = math.radians(0.5)
+STEP_M = 0.005
+
+
+@dataclass
+class Recheck:
+    """status : free | colliding; min_clearance_m : exact (verify) at the worst samples;
+    t_s : time (s, from the trajectory's start) of that minimum, or of the first contact;
+    parts : [robot link, other part] at the minimum or at the first contact;
+    contacts : one line per contact at the first colliding sample; n_checked samples."""
+
+    status: str
+    min_clearance_m: float = math.inf
+    t_s: float = 0.0
+    parts: list[str] = field(default_factory=list)
+    contacts: list[str] = field(default_factory=list)
+    n_checked: int = 0
+
+    @property
+    def free(self) -> bool:
+        return self.status == "free"
+
+
+def _parts_of_min(world, q, report) -> list[str]:
+    """[link, other] of the smallest clearance at q (from the exact report when it has
+    contacts, else from the verifier's per-shape results or the self pairs)."""
+    if report.contacts:
+        c = min(report.contacts, key=lambda c: c.distance_m)
+        return [c.link, c.other]
+    extra = getattr(report, "held_parts", None)
+    if extra:
+        return list(extra)
+    try:
+        R, p = world.drake.link_poses(q, world.kin.link_names)
+        res, _ = world.verifier.shape_results(R[0], p[0], max(world.config.horizon_m, 0.05))
+        env = min(res, key=lambda r: r.distance_m, default=None)
+        pairs = world.drake.self_pairs(q, max(world.config.self_horizon_m, world.margin_m))
+        slf = min(pairs, key=lambda s: s.distance_m, default=None)
+        if slf is not None and (env is None or slf.distance_m <= env.distance_m):
+            return [slf.link_a, slf.link_b]
+        if env is not None:
+            return [env.link, env.part]
+    except (AttributeError, IndexError, TypeError):
+        pass
+    return []
+
+
+def contact_lines(report) -> list[str]:
+    return [
+        f"{c.link} - {c.other} ({c.kind}) at {c.distance_m * 1000:.1f} mm"
+        for c in report.contacts[:6]
+    ]
+
+
+def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
+    """Re-check a :class:`~flexdrake.planning.timing.TimedPath` against ``world`` (a World
+    or a held-object view of one)."""
+    ts, Q = timed.sample(dt)
+    if len(Q) == 1:
+        Q = np.vstack([Q, Q])
+        ts = np.array([0.0, 0.0])
+    Qd, seg, tt = world.interpolate(Q, STEP_RAD, STEP_M)
+    seg = np.minimum(seg, len(ts) - 2)
+    t_dense = ts[seg] + tt * (ts[seg + 1] - ts[seg])
+    many = world.check_many(Qd)
+    hit = np.flatnonzero(many.colliding)
+    if len(hit):
+        k = int(hit[0])
+        rep = world.check(Qd[k])
+        parts = [rep.contacts[0].link, rep.contacts[0].other] if rep.contacts else []
+        return Recheck(
+            "colliding",
+            float(rep.min_clearance_m),
+            float(t_dense[k]),
+            parts,
+            contact_lines(rep),
+            len(Qd),
+        )
+    # exact clearance at the worst samples (distinct local minima)
+    order = np.argsort(many.min_clearance_m)
+    picked: list[int] = []
+    for i in order:
+        if all(abs(int(i) - j) > 20 for j in picked):
+            picked.append(int(i))
+        if len(picked) >= n_verify:
+            break
+    best = None
+    for i in picked:
+        rep = world.verify(Qd[i])
+        if best is None or rep.min_clearance_m < best[1].min_clearance_m:
+            best = (i, rep)
+    i, rep = best
+    if rep.colliding:
+        return Recheck(
+            "colliding",
+            float(rep.min_clearance_m),
+            float(t_dense[i]),
+            _parts_of_min(world, Qd[i], rep),
+            contact_lines(rep),
+            len(Qd),
+        )
+    return Recheck(
+        "free",
+        float(rep.min_clearance_m),
+        float(t_dense[i]),
+        _parts_of_min(world, Qd[i], rep),
+        [],
+        len(Qd),
+    )

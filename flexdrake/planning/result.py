@@ -1,0 +1,145 @@
+"""The plan's results: :class:`PlanStep`, :class:`Plan`, :class:`Trajectory`, and the files
+``plan.json`` and ``trajectory.csv``.
+
+plan.json::
+
+    {status, reason, duration_s, planning_time_s,
+     min_clearance_m, t_s, parts,                      # exact, with the time and the parts
+     hydraulics: {pump_flow_l_min, peak_flow_l_min, time_at_limit_s},
+     steps: [{status, reason, name, kind, t_start_s, t_end_s, duration_s, lower_bound_s,
+              min_clearance_m, planner, refined}, ...]}
+
+trajectory.csv: a header ``t`` then Drake's position names (grip included), one row every
+0.01 s.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexdrake.results import Result, Status
+
+
+@dataclass
+class PlanStep(Result):
+    """One step of a plan (times in s from the plan's start, clearance exact in m)."""
+
+    status: Status
+    reason: str
+    name: str = ""
+    kind: str = ""
+    t_start_s: float = 0.0
+    t_end_s: float = 0.0
+    duration_s: float = 0.0
+    lower_bound_s: float = 0.0
+    min_clearance_m: float = math.inf
+    planner: str = ""
+    refined: bool = False
+
+
+@dataclass
+class Trajectory:
+    """t (n,) s; q (n, nq) SI; position_names (nq,): Drake's names, in q order."""
+
+    t: np.ndarray
+    q: np.ndarray
+    position_names: list[str]
+
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        buf.write(",".join(["t", *self.position_names]) + "\n")
+        data = np.column_stack([self.t, self.q])
+        np.savetxt(buf, data, delimiter=",", fmt="%.9g")
+        return buf.getvalue()
+
+
+@dataclass
+class Plan(Result):
+    """A planned activity. ``trajectory`` is the whole plan sampled every 0.01 s (the steps
+    before an infeasible one); ``steps`` one :class:`PlanStep` each (up to the one that
+    failed)."""
+
+    status: Status
+    reason: str
+    duration_s: float = 0.0
+    planning_time_s: float = 0.0
+    min_clearance_m: float = math.inf
+    t_s: float = 0.0
+    parts: list[str] = field(default_factory=list)
+    hydraulics: dict = field(default_factory=dict)
+    steps: list[PlanStep] = field(default_factory=list)
+    trajectory: Trajectory | None = field(default=None, metadata={"json": False})
+    info: dict = field(default_factory=dict, metadata={"json": False})
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    def step(self, name: str) -> PlanStep:
+        for s in self.steps:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+
+def write_plan_files(plan: Plan, out_dir, *, robot=None, world=None, environment=None) -> dict:
+    """Write plan.json, trajectory.csv and plan.html to ``out_dir`` (each atomically).
+    Returns {name: path}."""
+    from pathlib import Path
+
+    from flexdrake.config import write_atomic
+
+    out = Path(out_dir)
+    paths = {"plan.json": out / "plan.json", "trajectory.csv": out / "trajectory.csv"}
+    write_atomic(paths["plan.json"], plan.to_json())
+    if plan.trajectory is not None:
+        write_atomic(paths["trajectory.csv"], plan.trajectory.to_csv())
+    if robot is not None and plan.trajectory is not None:
+        from flexdrake.planning.html import write_plan_html
+
+        paths["plan.html"] = out / "plan.html"
+        write_plan_html(paths["plan.html"], plan, robot=robot, world=world, environment=environment)
+    return {k: str(v) for k, v in paths.items()}
+
+
+def steps_table(plan: Plan) -> str:
+    """A short text table of the steps."""
+    rows = [("step", "kind", "status", "start s", "dur s", "bound s", "clear mm", "planner")]
+    for s in plan.steps:
+        cl = s.min_clearance_m
+        rows.append(
+            (
+                s.name,
+                s.kind,
+                str(Status(s.status).value),
+                f"{s.t_start_s:.1f}",
+                f"{s.duration_s:.2f}",
+                f"{s.lower_bound_s:.2f}",
+                "-" if not math.isfinite(cl) else f"{cl * 1000:.0f}",
+                s.planner + ("+kto" if s.refined else ""),
+            )
+        )
+    w = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(r)) for r in rows]
+    lines.insert(1, "  ".join("-" * x for x in w))
+    h = plan.hydraulics
+    lines.append(
+        f"{Status(plan.status).value}: {plan.duration_s:.1f} s planned in "
+        f"{plan.planning_time_s:.1f} s; min clearance "
+        + (f"{plan.min_clearance_m * 1000:.0f} mm" if math.isfinite(plan.min_clearance_m) else "-")
+        + (f" ({' - '.join(plan.parts)} at t = {plan.t_s:.1f} s)" if plan.parts else "")
+        + (
+            f"; pump {h.get('pump_flow_l_min', 0):.0f} l/min, peak "
+            f"{h.get('peak_flow_l_min', 0):.1f} l/min, "
+            f"{h.get('time_at_limit_s', 0):.1f} s at the limit"
+            if h
+            else ""
+        )
+    )
+    if plan.reason:
+        lines.append(plan.reason)
+    return "\n".join(lines)
