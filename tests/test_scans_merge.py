@@ -40,7 +40,7 @@ def test_icp_improves_alignment(room_pair, refined):
     assert r.rmse_after[1] < r.rmse_before[1]
     # far better than the identity pose (which only lines up floor and ceiling)
     plain = scans.merge(list(room_pair), icp=False)
-    assert plain.status == "not_refined"
+    assert plain.status == "ok" and not plain.refined and plain.fitness_after[1] is None
     import open3d as o3d
 
     reg = o3d.pipelines.registration

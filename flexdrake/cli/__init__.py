@@ -1,19 +1,36 @@
-"""The ``flexdrake`` command line. Thin: each subcommand lives in its own module, which is
-imported only when that subcommand runs, and each calls a library ``run(*, config)``-style
-function; defaults come from the library.
+"""The ``flexdrake`` command line. Thin: each subcommand lives in its own module, imported only
+when that subcommand runs; the command parses its options and calls the library, whose
+defaults it shows (``--help`` prints the default of every option).
+
+Habits every command shares (set up here, in :func:`main`):
+
+* stdout carries only what was asked for (a table, or the JSON of ``--json``): commands write
+  it with :func:`emit`. Everything else, including what native libraries (Open3D, libE57)
+  print, goes to stderr: during a command, file descriptor 1 points at stderr.
+* exit codes: 0 everything asked for is ok; 1 the command ran but a result is not ok
+  (unreachable, colliding, infeasible, a poor merge); 2 bad input or usage. A command returns
+  its code (``return 1``) or raises a :class:`~flexdrake.errors.FlexdrakeError` (code 2,
+  printed as one line).
+* an OSError (an unwritable folder, a full disk) is one line naming the file, code 2.
+* progress bars (:mod:`flexdrake.progress`) are quiet under ``--json``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
+import os
 import sys
+import warnings
+from typing import TextIO
 
 import click
 
 from flexdrake.errors import FlexdrakeError
 
 # name -> (module, short help). Modules are imported lazily, so `flexdrake --help` is fast.
+# Each module defines `cli` (a click command or group).
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "model": ("flexdrake.cli.model", "Inspect the robot model (info, show, export)."),
     "ik": ("flexdrake.cli.ik", "Spline inverse kinematics for tcp targets."),
@@ -22,6 +39,28 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "collide": ("flexdrake.cli.collide", "Collision and clearance of robot configurations."),
     "plan": ("flexdrake.cli.plan", "Plan an activity and compare optimal vs manual durations."),
 }
+
+#: Where :func:`emit` writes while :func:`main` runs a command (the real stdout), else None.
+_STDOUT: TextIO | None = None
+
+
+def emit(text: str = "", nl: bool = True) -> None:
+    """Write a command's result (its table or JSON) to the real stdout. Everything else a
+    command prints (progress, warnings, notes) goes to stderr (``click.echo(..., err=True)``).
+    """
+    click.echo(text, nl=nl, file=_STDOUT)  # None: click's stdout (e.g. under CliRunner)
+    if _STDOUT is not None:
+        _STDOUT.flush()
+
+
+def note(text: str) -> None:
+    """A human-readable note on stderr (not part of the result)."""
+    click.echo(text, err=True)
+
+
+def warn(text: str) -> None:
+    """``flexdrake: warning: ...`` on stderr."""
+    click.echo(f"flexdrake: warning: {text}", err=True)
 
 
 class LazyGroup(click.Group):
@@ -41,28 +80,105 @@ class LazyGroup(click.Group):
                 formatter.write_dl(rows)
 
 
-@click.group(cls=LazyGroup)
+#: Applied to every command below the group: show each option's default in --help.
+CONTEXT_SETTINGS = {"show_default": True}
+
+
+@click.group(cls=LazyGroup, context_settings=CONTEXT_SETTINGS)
 @click.version_option(package_name="flexdrake")
 def cli():
     """flexdrake: can the flexible-arm robot do this activity in the scanned room, and how long
-    will it take?"""
+    will it take?
+
+    Exit codes: 0 all ok; 1 ran, but a result is not ok (unreachable, colliding, infeasible,
+    a poor merge); 2 bad input or usage. Output files are replaced when they exist (written
+    atomically), except files made read-only. Only the result goes to stdout.
+    """
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """During the block, fd 1 (what native code and stray prints write to) is stderr;
+    :func:`emit` writes to the real stdout."""
+    global _STDOUT
+    try:
+        sys.stdout.flush()
+        if sys.stdout.fileno() != 1:
+            raise ValueError("sys.stdout is not fd 1")
+        saved = os.dup(1)
+    except (OSError, ValueError, AttributeError):
+        # no usable fd 1 (closed), or sys.stdout replaced (a test harness capturing it):
+        # leave things as they are; emit() then writes to sys.stdout
+        yield
+        return
+    previous = _STDOUT
+    real = os.fdopen(saved, "w", encoding="utf-8", errors="replace", closefd=False)
+    try:
+        os.dup2(2, 1)
+        _STDOUT = real
+        yield
+    finally:
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+        with contextlib.suppress(Exception):
+            real.flush()
+        _STDOUT = previous
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Python warnings as one line on stderr: ``flexdrake: warning: ...``."""
+    click.echo(f"flexdrake: warning: {message}", err=True)
+
+
+def _os_error_line(exc: OSError) -> str:
+    name = exc.filename
+    what = exc.strerror or str(exc)
+    if name is None:
+        return f"flexdrake: error: {what}"
+    if exc.filename2:
+        return f"flexdrake: error: {name} -> {exc.filename2}: {what}"
+    return f"flexdrake: error: {name}: {what}"
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point. Library errors become one clear line on stderr and exit code 2."""
+    """Entry point; returns the exit code (0 ok, 1 a result not ok, 2 bad input/usage).
+    Library errors and OS errors become one clear line on stderr."""
+    from flexdrake import progress
+
+    args = sys.argv[1:] if argv is None else list(argv)
+    # --help and --version print what was asked for through click, to sys.stdout: keep it
+    asks_help = any(a in ("--help", "--version") for a in args)
+    redirect = contextlib.nullcontext() if asks_help else _stdout_to_stderr()
     try:
-        cli.main(args=argv, prog_name="flexdrake", standalone_mode=False)
+        with redirect, progress.quiet("--json" in args), warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            rv = cli.main(args=args, prog_name="flexdrake", standalone_mode=False)
     except FlexdrakeError as exc:
         click.echo(f"flexdrake: error: {exc}", err=True)
         return 2
     except click.exceptions.Abort:
+        return 130
+    except KeyboardInterrupt:
+        click.echo("flexdrake: interrupted", err=True)
         return 130
     except click.ClickException as exc:
         exc.show()
         return exc.exit_code
     except click.exceptions.Exit as exc:
         return exc.exit_code
-    return 0
+    except BrokenPipeError:
+        # the reader of stdout went away (e.g. `| head`): nothing more to say
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+        return 1
+    except OSError as exc:
+        click.echo(_os_error_line(exc), err=True)
+        return 2
+    if isinstance(rv, bool):
+        return int(not rv)
+    return rv if isinstance(rv, int) else 0
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""``flexdrake scan``: inspect, convert, merge and simulate laser scans."""
+"""``flexdrake scan``: inspect, convert, merge and simulate laser scans, and put them into the
+robot's frame (``--unit``, ``--level-floor``, ``--transform``, ``--crop``)."""
 
 from __future__ import annotations
 
@@ -8,26 +9,105 @@ from pathlib import Path
 
 import click
 
+from flexdrake.cli import emit, warn
 from flexdrake.scans.units import UNITS
 
 _UNIT = click.option(
     "--unit",
     default="m",
-    show_default=True,
     type=click.Choice(list(UNITS)),
     help="Length unit of the input file(s).",
 )
+_JSON = click.option("--json", "as_json", is_flag=True, help="Print JSON to stdout.")
+
+
+def placement_options(f):
+    """``--unit``, ``--level-floor``, ``--transform``, ``--transform-file`` and ``--crop``
+    (the fields of :class:`flexdrake.scans.placement.Placement`); any command reading scans
+    can reuse them and build the placement with :func:`placement_from_options`."""
+    for option in reversed(
+        [
+            _UNIT,
+            click.option(
+                "--level-floor",
+                is_flag=True,
+                help="Find the floor (RANSAC plane), rotate it level and move it to z = 0.",
+            ),
+            click.option(
+                "--transform",
+                nargs=4,
+                type=float,
+                default=None,
+                metavar="X Y Z YAW_DEG",
+                help="Then move the scan: a yaw about +z (degrees), then a shift (metres).",
+            ),
+            click.option(
+                "--transform-file",
+                type=click.Path(path_type=Path),
+                default=None,
+                help="Like --transform, a 4x4 rigid matrix (text, 4 rows of 4 numbers).",
+            ),
+            click.option(
+                "--crop",
+                nargs=6,
+                type=float,
+                default=None,
+                metavar="X0 Y0 Z0 X1 Y1 Z1",
+                help="Then keep only this box (metres, in the placed frame).",
+            ),
+        ]
+    ):
+        f = option(f)
+    return f
+
+
+def placement_from_options(unit="m", level_floor=False, transform=None, transform_file=None,
+                           crop=None):  # fmt: skip
+    """The validated :class:`Placement` of the options of :func:`placement_options`."""
+    from flexdrake.errors import InputError
+    from flexdrake.scans.placement import Placement, read_transform_file
+
+    if transform and transform_file is not None:
+        raise InputError("give --transform or --transform-file, not both")
+    values = list(transform) if transform else []
+    if transform_file is not None:
+        values = read_transform_file(transform_file)
+    return Placement(
+        unit=unit, level_floor=bool(level_floor), transform=values, crop=list(crop or [])
+    ).validate()
 
 
 def _round(a, nd=4):
     return None if a is None else [round(float(x), nd) for x in a]
 
 
-def scan_summary(path, unit: str = "m") -> dict:
-    """Per-scan point count, bounds, extent, scanner position and fields of a scan file."""
-    from flexdrake import scans
+def _floor_summary(points) -> dict:
+    from flexdrake.errors import ScanError
+    from flexdrake.scans.placement import find_floor_plane
 
-    clouds = scans.read_scans(path, unit=unit)
+    try:
+        floor = find_floor_plane(points)
+    except ScanError as exc:
+        return {"found": False, "reason": str(exc)}
+    return {
+        "found": True,
+        "height_m": round(floor.height_m, 4),
+        "tilt_deg": round(floor.tilt_deg, 3),
+        "inlier_fraction": round(floor.inlier_fraction, 4),
+        "plane": _round(floor.plane, 6),
+    }
+
+
+def scan_summary(path, unit: str = "m", placement=None, floor: bool = True) -> dict:
+    """Per-scan point count, bounds, extent, scanner position and fields of a scan file, the
+    placement applied (if any) and the floor found (height in the output frame, metres)."""
+    import numpy as np
+
+    from flexdrake.results import jsonable
+    from flexdrake.scans.placement import Placement
+
+    placement = placement or Placement(unit=unit)
+    clouds, applied = _read_placed_scans(path, placement)
     rows = []
     for i, c in enumerate(clouds):
         lo, hi = c.points.min(axis=0), c.points.max(axis=0)
@@ -45,131 +125,217 @@ def scan_summary(path, unit: str = "m") -> dict:
                 "fields": c.fields(),
             }
         )
-    return {
+    out = {
         "file": str(path),
-        "unit": unit,
+        "unit": placement.unit,
         "scans": rows,
         "total_points": sum(r["points"] for r in rows),
+        "dropped_invalid": sum(r["dropped_invalid"] for r in rows),
+        "placement": None if applied is None else jsonable(applied),
     }
-
-
-def _show_warning(message, category, filename, lineno, file=None, line=None):
-    click.echo(f"flexdrake: warning: {message}", err=True)
+    if floor:
+        out["floor"] = _floor_summary(np.concatenate([c.points for c in clouds]))
+    return out
 
 
 @click.group()
 def cli():
-    """Read, convert, merge and simulate laser scans (E57, LAS/LAZ, PLY, PCD, XYZ/PTS)."""
-    import warnings
+    """Read, convert, merge and simulate laser scans (E57, LAS/LAZ, PLY, PCD, XYZ/PTS).
 
-    warnings.showwarning = _show_warning
+    A real scan is in its scanner's frame; --level-floor, --transform and --crop put it
+    into the robot's frame (in that order, after --unit). Outputs are replaced when they
+    exist (atomically), except read-only files."""
 
 
 @cli.command()
 @click.argument("file", type=click.Path(path_type=Path))
-@_UNIT
-@click.option("--json", "as_json", is_flag=True, help="Print JSON to stdout.")
-def info(file, unit, as_json):
-    """Per-scan point count, extent, scanner position and fields of FILE."""
-    summary = scan_summary(file, unit)
+@placement_options
+@click.option("--no-floor", is_flag=True, help="Skip the floor search (faster).")
+@_JSON
+def info(file, unit, level_floor, transform, transform_file, crop, no_floor, as_json):
+    """Per-scan point count, extent, scanner position and fields of FILE, and the height of
+    the floor found (RANSAC; in the frame after any placement options)."""
+    placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
+    summary = scan_summary(file, placement=placement, floor=not no_floor)
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
-        return
-    click.echo(
+        emit(json.dumps(summary, indent=2))
+        return 0
+    dropped = (
+        f", {summary['dropped_invalid']} NaN/inf dropped" if summary["dropped_invalid"] else ""
+    )
+    emit(
         f"{summary['file']}: {len(summary['scans'])} scan(s), "
-        f"{summary['total_points']} points (unit {unit})"
+        f"{summary['total_points']} points (unit {summary['unit']}{dropped})"
     )
     for r in summary["scans"]:
         dropped = f" ({r['dropped_invalid']} NaN/inf dropped)" if r["dropped_invalid"] else ""
-        click.echo(f"  [{r['index']}] {r['source']}: {r['points']} points{dropped}")
-        click.echo(f"      extent {r['extent_m']} m, min {r['min_m']}, max {r['max_m']}")
-        click.echo(
-            f"      scanner position {r['scanner_position_m']}, grid {r['grid_shape']}, "
+        emit(f"  [{r['index']}] {r['source']}: {r['points']} points{dropped}")
+        emit(f"      extent {r['extent_m']} m, min {r['min_m']} m, max {r['max_m']} m")
+        emit(
+            f"      scanner position {r['scanner_position_m']} m, grid {r['grid_shape']}, "
             f"fields {', '.join(r['fields']) or '-'}"
         )
+    p = summary["placement"]
+    if p:
+        if p["floor_height_m"] is not None:
+            emit(
+                f"  levelled: the floor was at {p['floor_height_m']:.3f} m, tilted "
+                f"{p['floor_tilt_deg']:.2f} deg; now at z = 0"
+            )
+        if p["crop"]:
+            emit(f"  cropped to {p['crop']} m: {p['cropped_out']} points removed")
+    f = summary.get("floor")
+    if f is not None:
+        if f["found"]:
+            emit(
+                f"  floor: z = {f['height_m']:.3f} m (plane offset along its normal), tilt "
+                f"{f['tilt_deg']:.2f} deg, {f['inlier_fraction']:.0%} of the points on it"
+            )
+        else:
+            emit(f"  floor: none found ({f['reason']})")
+    return 0
+
+
+def _read_placed_scans(path, placement):
+    """Every scan of ``path`` read in ``placement.unit`` and placed (one transform)."""
+    import dataclasses
+
+    from flexdrake import scans
+    from flexdrake.scans.placement import apply_placement_many
+
+    clouds = scans.read_scans(path, unit=placement.unit)
+    rest = dataclasses.replace(placement, unit="m")
+    if rest.is_identity:
+        return clouds, None
+    clouds, _, info_ = apply_placement_many(clouds, rest)
+    info_["unit"], info_["unit_scale"] = placement.unit, scans.unit_scale(placement.unit)
+    return clouds, info_
 
 
 @cli.command()
 @click.argument("src", type=click.Path(path_type=Path))
 @click.argument("dst", type=click.Path(path_type=Path))
-@_UNIT
-def convert(src, dst, unit):
-    """Convert SRC to DST (format by extension; E57 keeps one scan per input scan)."""
+@placement_options
+@_JSON
+def convert(src, dst, unit, level_floor, transform, transform_file, crop, as_json):
+    """Convert SRC to DST (format by extension; E57 keeps one scan per input scan), placed
+    by the placement options. DST is replaced if it exists (unless read-only)."""
     from flexdrake import scans
+    from flexdrake.results import jsonable
 
-    clouds = scans.read_scans(src, unit=unit)
+    placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
+    clouds, applied = _read_placed_scans(src, placement)
     scans.write_scans(dst, clouds)
-    click.echo(
-        f"wrote {dst}: {sum(len(c) for c in clouds)} points, {len(clouds)} scan(s)", err=True
-    )
+    summary = {
+        "status": "ok",
+        "reason": "",
+        "out": str(dst),
+        "points": sum(len(c) for c in clouds),
+        "scans": len(clouds),
+        "dropped_invalid": sum(c.dropped for c in clouds),
+        "placement": jsonable(applied),
+    }
+    if as_json:
+        emit(json.dumps(summary, indent=2))
+    else:
+        click.echo(f"wrote {dst}: {summary['points']} points, {len(clouds)} scan(s)", err=True)
+    return 0
+
+
+def _r(v, nd):
+    return None if v is None else round(float(v), nd)
 
 
 @cli.command()
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--out", "out", required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--out", "out", required=True, type=click.Path(path_type=Path),
+              help="Merged output (.ply, .pcd, .xyz, .e57); replaced if it exists.")  # fmt: skip
 @click.option("--icp", is_flag=True, help="Refine each scan's pose by point-to-plane ICP.")
 @click.option(
     "--coarse",
     default="none",
-    show_default=True,
     type=click.Choice(["none", "fpfh"]),
     help="Global registration before ICP (fpfh: FPFH + RANSAC) for unknown poses.",
 )
-@click.option("--voxel", "voxel_m", default=0.05, show_default=True, help="ICP voxel, metres.")
-@_UNIT
-@click.option("--json", "as_json", is_flag=True, help="Print the merge report as JSON.")
-def merge(inputs, out, icp, coarse, voxel_m, unit, as_json):
-    """Merge the scans of INPUTS (every scan of every file) into OUT."""
-    from flexdrake import scans
+@click.option("--voxel", "voxel_m", default=0.05, type=float, help="ICP voxel, metres.")
+@click.option(
+    "--min-fitness",
+    default=0.3,
+    type=click.FloatRange(0.0, 1.0),
+    help="A scan whose ICP fitness stays below this is a poor merge (exit code 1).",
+)
+@placement_options
+@_JSON
+def merge(inputs, out, icp, coarse, voxel_m, min_fitness, unit, level_floor, transform,
+          transform_file, crop, as_json):  # fmt: skip
+    """Merge the scans of INPUTS (every scan of every file) into OUT, then place the merged
+    cloud by the placement options. Exit code 1 when ICP leaves a scan overlapping poorly."""
+    import dataclasses
 
-    clouds = [c for path in inputs for c in scans.read_scans(path, unit=unit)]
-    result = scans.merge(clouds, icp=icp, voxel_m=voxel_m, coarse=coarse)
-    scans.write(out, result.cloud)
+    from flexdrake import scans
+    from flexdrake.results import jsonable
+    from flexdrake.scans.placement import apply_placement
+
+    placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
+    clouds = [c for path in inputs for c in scans.read_scans(path, unit=placement.unit)]
+    result = scans.merge(clouds, icp=icp, voxel_m=voxel_m, coarse=coarse, min_fitness=min_fitness)
+    cloud, applied = result.cloud, None
+    rest = dataclasses.replace(placement, unit="m")
+    if not rest.is_identity:
+        cloud, _, applied = apply_placement(cloud, rest)
+        applied["unit"] = placement.unit
+    per_scan = [
+        {
+            "source": c.source,
+            "fitness_before": _r(fb, 4),
+            "fitness_after": _r(fa, 4),
+            "rmse_before_m": _r(rb, 5),
+            "rmse_after_m": _r(ra, 5),
+            "correction": [[round(float(x), 6) for x in row] for row in T],
+        }
+        for c, fb, fa, rb, ra, T in zip(
+            clouds,
+            result.fitness_before,
+            result.fitness_after,
+            result.rmse_before,
+            result.rmse_after,
+            result.transforms,
+            strict=True,
+        )
+    ]
     report = {
-        "status": result.status,
+        "status": result.status.value,
         "reason": result.reason,
         "out": str(out),
-        "points": len(result.cloud),
-        "scans": [
-            {
-                "source": c.source,
-                "fitness_before": round(fb, 4),
-                "fitness_after": round(fa, 4),
-                "rmse_before_m": round(rb, 5),
-                "rmse_after_m": round(ra, 5),
-                "correction": [[round(float(x), 6) for x in row] for row in T],
-            }
-            for c, fb, fa, rb, ra, T in zip(
-                clouds,
-                result.fitness_before,
-                result.fitness_after,
-                result.rmse_before,
-                result.rmse_after,
-                result.transforms,
-                strict=True,
-            )
-        ],
+        "points": len(cloud),
+        "refined": result.refined,
+        "min_fitness": result.min_fitness,
+        "scans": per_scan,
+        "placement": jsonable(applied),
     }
+    scans.write(out, cloud)  # only once everything above has worked
     if as_json:
-        click.echo(json.dumps(report, indent=2))
+        emit(json.dumps(report, indent=2))
     else:
-        click.echo(f"{result.status}: {result.reason}; wrote {out} ({len(result.cloud)} points)")
-        for s in report["scans"][1:] if icp else []:
-            click.echo(
+        emit(f"{result.status.value}: {result.reason}; wrote {out} ({len(cloud)} points)")
+        for s in per_scan[1:] if icp else []:
+            emit(
                 f"  {s['source']}: fitness {s['fitness_before']} -> {s['fitness_after']}, "
                 f"rmse {s['rmse_before_m']} -> {s['rmse_after_m']} m"
             )
-    if result.status == "poor_overlap":
-        click.echo(f"flexdrake: warning: {result.reason}", err=True)
+    if not result.ok:
+        warn(result.reason)
+        return 1
+    return 0
 
 
 @cli.command()
 @click.option(
     "--points",
     "n_points",
-    type=int,
+    type=click.IntRange(min=1),
     default=None,
-    help="Total points over all stations (default: the config's n_points).",
+    help="Total points over all stations, > 0 (default: the config's n_points).",
 )
 @click.option("--seed", type=int, default=None, help="Random seed (default: the config's).")
 @click.option(
@@ -181,11 +347,12 @@ def merge(inputs, out, icp, coarse, voxel_m, unit, as_json):
     "when present, else built-in defaults.",
 )
 @click.option(
+    "-o",
     "--out",
     "out",
     required=True,
     type=click.Path(path_type=Path),
-    help="Output scan (.e57: one scan per station; .ply/.pcd/.xyz: merged).",
+    help="Output scan (.e57: one scan per station; .ply/.pcd/.xyz: merged); replaced if it exists.",
 )
 @click.option(
     "--scene-out",
@@ -193,12 +360,13 @@ def merge(inputs, out, icp, coarse, voxel_m, unit, as_json):
     default=None,
     help="Also write the CAD scene (.glb, or a folder with one .ply per part).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print a summary as JSON.")
+@_JSON
 def virtual(n_points, seed, config, out, scene_out, as_json):
     """Simulate a terrestrial laser scan of the reference test field."""
     import time
 
     from flexdrake import scans
+    from flexdrake.config import check_output
     from flexdrake.scans import scene as scene_mod
     from flexdrake.scans import virtual as v
 
@@ -209,6 +377,9 @@ def virtual(n_points, seed, config, out, scene_out, as_json):
         spec.n_points = n_points
     if seed is not None:
         spec.seed = seed
+    check_output(out)  # fail before the simulation, not after
+    if scene_out is not None and scene_out.suffix:
+        check_output(scene_out)
     t0 = time.perf_counter()
     clouds = v.generate_from_spec(spec)
     seconds = time.perf_counter() - t0
@@ -216,6 +387,8 @@ def virtual(n_points, seed, config, out, scene_out, as_json):
     if scene_out is not None:
         scene_mod.write_scene(scene_out, scene_mod.test_field_scene())
     summary = {
+        "status": "ok",
+        "reason": "",
         "out": str(out),
         "scene_out": None if scene_out is None else str(scene_out),
         "points": sum(len(c) for c in clouds),
@@ -225,13 +398,14 @@ def virtual(n_points, seed, config, out, scene_out, as_json):
         "simulate_s": round(seconds, 3),
     }
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        emit(json.dumps(summary, indent=2))
     else:
         click.echo(
             f"wrote {out}: {summary['points']} points from {len(clouds)} stations "
             f"(seed {spec.seed}, {seconds:.2f} s)",
             err=True,
         )
+    return 0
 
 
 if __name__ == "__main__":

@@ -238,7 +238,10 @@ def validate(spec: RobotSpec, source: str = "<spec>") -> None:
             bad(name, value, "a non-negative clearance")
     for axis_name, axis in _axes(spec):
         if axis.lower > axis.upper:
-            bad(f"{axis_name}.lower", axis.lower, f"<= {axis_name}.upper ({axis.upper})")
+            # report in the unit the person typed: lower_deg / upper_deg or lower_m / upper_m
+            unit = "deg" if isinstance(axis, AngleAxis) else "m"
+            lo, hi = getattr(axis, f"lower_{unit}"), getattr(axis, f"upper_{unit}")
+            bad(f"{axis_name}.lower_{unit}", lo, f"<= {axis_name}.upper_{unit} ({hi} {unit})")
     arm = spec.arm
     if not 0 < arm.bend_limit_deg <= 90:
         bad("arm.bend_limit_deg", arm.bend_limit_deg, "a piston limit in (0, 90] degrees")

@@ -9,6 +9,7 @@ import numpy as np
 
 from flexdrake.errors import ScanError
 from flexdrake.scans.cloud import PointCloud
+from flexdrake.scans.native import captured, first_line
 
 
 def _quaternion_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
@@ -49,19 +50,28 @@ def _limit(node, group: str, key: str, default: float) -> float:
 
 
 def read_e57(path: Path) -> list[PointCloud]:
-    """Every scan of an E57 file, each in world (its pose applied), in file units."""
+    """Every scan of an E57 file, each in world (its pose applied), in file units.
+    libE57's own output is kept off the terminal; its errors become one line."""
     import pye57
 
-    try:
-        e57 = pye57.E57(str(path))
-    except Exception as exc:
-        raise ScanError(f"{path}: not a readable E57 file ({exc})") from exc
-    clouds = []
-    try:
-        for i in range(e57.scan_count):
-            clouds.append(_read_scan(e57, i, path))
-    finally:
-        e57.close()
+    with captured():
+        try:
+            e57 = pye57.E57(str(path))
+        except Exception as exc:
+            raise ScanError(f"{path}: not a readable E57 file ({first_line(exc)})") from None
+        clouds = []
+        try:
+            try:
+                count = int(e57.scan_count)
+            except Exception as exc:
+                raise ScanError(f"{path}: not a readable E57 file ({first_line(exc)})") from None
+            for i in range(count):
+                clouds.append(_read_scan(e57, i, path))
+        finally:
+            try:
+                e57.close()
+            except Exception:
+                pass  # a broken file may also fail to close; the error above says why
     return clouds
 
 
@@ -72,7 +82,7 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
         name = str(node["name"].value()) if node.isDefined("name") else f"scan {index}"
         raw = e57.read_scan_raw(index, ignore_unsupported_fields=True)
     except Exception as exc:
-        raise ScanError(f"{path}: scan {index} cannot be read ({exc})") from exc
+        raise ScanError(f"{path}: scan {index} cannot be read ({first_line(exc)})") from None
     where = f"{path.name}[{index}:{name}]"
     if all(k in raw for k in ("cartesianX", "cartesianY", "cartesianZ")):
         xyz = np.column_stack([raw["cartesianX"], raw["cartesianY"], raw["cartesianZ"]])
@@ -128,6 +138,16 @@ def write_e57(path: str | Path, clouds: list[PointCloud]) -> None:
     ``scanner_position_W`` (identity rotation); points are stored relative to it."""
     import pye57
 
+    with captured():
+        try:
+            _write_e57(pye57, path, clouds)
+        except ScanError:
+            raise
+        except Exception as exc:
+            raise ScanError(f"{path}: cannot write E57 ({first_line(exc)})") from None
+
+
+def _write_e57(pye57, path, clouds) -> None:
     with pye57.E57(str(path), mode="w") as e57:
         for i, cloud in enumerate(clouds):
             origin = np.zeros(3) if cloud.scanner_position_W is None else cloud.scanner_position_W

@@ -9,34 +9,40 @@ from typing import Any
 import numpy as np
 
 from flexdrake.errors import ScanError
+from flexdrake.progress import bar
+from flexdrake.results import Result, Status
 from flexdrake.scans.cloud import PointCloud, as_matrix4, concatenate
 
 
 @dataclasses.dataclass
-class MergeResult:
+class MergeResult(Result):
     """Outcome of :func:`merge`.
 
     Attributes
     ----------
-    status : "ok", "poor_overlap" (ICP fitness below ``min_fitness`` for some scan) or
-        "not_refined" (ICP off)
+    status : Status.OK (merged; ICP, when asked, aligned every scan to at least
+        ``min_fitness``) or Status.FAILED (ICP left some scan overlapping poorly)
     reason : human-readable explanation
-    cloud : the merged PointCloud (world, metres)
+    cloud : the merged PointCloud (world, metres); not in ``to_dict``
     transforms : list of (4, 4) float, the correction applied to each scan after its
         initial pose (identity for the first scan and when ICP is off)
-    fitness_before, fitness_after : list of float, fraction of the scan's (downsampled)
-        points with a correspondence within ``max_correspondence_m`` (1.0 for scan 0)
+    fitness_before, fitness_after : list of float, one per scan, fraction of the scan's
+        (downsampled) points with a correspondence within ``max_correspondence_m``
+        (1.0 for scan 0; without ICP, both None: not measured)
     rmse_before, rmse_after : list of float, metres, RMSE of those correspondences
+    refined : whether ICP refined the poses
     """
 
-    status: str
+    status: Status
     reason: str
-    cloud: PointCloud
+    cloud: PointCloud = dataclasses.field(metadata={"json": False})
     transforms: list[np.ndarray]
-    fitness_before: list[float]
-    fitness_after: list[float]
-    rmse_before: list[float]
-    rmse_after: list[float]
+    fitness_before: list[float | None]
+    fitness_after: list[float | None]
+    rmse_before: list[float | None]
+    rmse_after: list[float | None]
+    refined: bool = False
+    min_fitness: float = 0.3
 
 
 def _prepared(cloud: PointCloud, voxel_m: float):
@@ -133,7 +139,7 @@ def merge(
         and of the reported fitness/RMSE (default ``2 * voxel_m``)
     initial : optional list of X_W_Wi (4x4 or RigidTransform), one per cloud, applied
         before ICP (a rough manual alignment)
-    min_fitness : below this final fitness, status is "poor_overlap"
+    min_fitness : below this final fitness (some scan), status is FAILED ("overlaps poorly")
     coarse : "none", or "fpfh": before ICP, a global registration (FPFH features + RANSAC,
         open3d) on copies downsampled to ``coarse_voxel_m``; ICP then starts from both the
         given pose and the RANSAC pose and keeps the better fit (for scans whose relative
@@ -159,12 +165,18 @@ def merge(
     reg = o3d.pipelines.registration
     placed = [clouds[0]]
     transforms = [np.eye(4)]
+    if not icp:
+        none = [None] * len(clouds)
+        return MergeResult(
+            Status.OK,
+            f"{len(clouds)} scan(s) merged by their given poses (no ICP: alignment not checked)",
+            concatenate(clouds, source="merged"),
+            [np.eye(4) for _ in clouds],
+            none, list(none), list(none), list(none),
+            refined=False, min_fitness=min_fitness,
+        )  # fmt: skip
     fb, fa, rb, ra = [1.0], [1.0], [0.0], [0.0]
-    for cloud in clouds[1:]:
-        if not icp:
-            placed.append(cloud)
-            transforms.append(np.eye(4))
-            continue
+    for cloud in bar(clouds[1:], desc="ICP merge", unit="scan"):
         target_cloud = concatenate(placed)
         target = _prepared(target_cloud, voxel_m)
         source = _prepared(cloud, voxel_m)
@@ -187,17 +199,16 @@ def merge(
         transforms.append(T)
         placed.append(cloud.transformed(T))
     merged = concatenate(placed, source="merged")
-    if not icp:
-        return MergeResult("not_refined", "merged by the given poses, no ICP", merged,
-                           transforms, fb, fb, rb, rb)  # fmt: skip
     worst = int(np.argmin(fa))
     if fa[worst] < min_fitness:
-        status = "poor_overlap"
+        status = Status.FAILED
         reason = (
             f"scan {worst} ({clouds[worst].source}) overlaps poorly after ICP: fitness "
             f"{fa[worst]:.2f} < {min_fitness} within {dmax:.3g} m; give a rough initial pose"
         )
     else:
-        status = "ok"
+        status = Status.OK
         reason = f"{len(clouds)} scans aligned, worst fitness {fa[worst]:.2f}"
-    return MergeResult(status, reason, merged, transforms, fb, fa, rb, ra)
+    return MergeResult(
+        status, reason, merged, transforms, fb, fa, rb, ra, refined=True, min_fitness=min_fitness
+    )

@@ -18,6 +18,7 @@ import numpy as np
 
 from flexdrake.errors import ScanError
 from flexdrake.scans.cloud import PointCloud, concatenate
+from flexdrake.scans.native import captured, first_line
 from flexdrake.scans.units import check_extent, unit_scale
 
 
@@ -59,24 +60,107 @@ def ply_header(path: Path) -> dict:
     """Parse a PLY header: ``{"format", "elements": [(name, count, [props])], "size"}``
     where ``size`` is the header length in bytes."""
     with open(path, "rb") as f:
-        if f.readline().strip() != b"ply":
+        if f.readline(64).strip() != b"ply":
             raise ScanError(f"{path}: not a PLY file (no 'ply' magic line)")
         fmt, elements = None, []
-        while True:
-            line = f.readline()
+        for _ in range(100_000):
+            line = f.readline(4096)
             if not line:
                 raise ScanError(f"{path}: truncated PLY header (no end_header)")
             words = line.decode("ascii", "replace").split()
             if not words:
                 continue
-            if words[0] == "format":
-                fmt = words[1]
-            elif words[0] == "element":
-                elements.append((words[1], int(words[2]), []))
-            elif words[0] == "property" and elements:
-                elements[-1][2].append(words[1:])
-            elif words[0] == "end_header":
-                return {"format": fmt, "elements": elements, "size": f.tell()}
+            try:
+                if words[0] == "format":
+                    fmt = words[1]
+                elif words[0] == "element":
+                    count = int(words[2])
+                    if count < 0:
+                        raise ValueError(f"negative count {count}")
+                    elements.append((words[1], count, []))
+                elif words[0] == "property" and elements:
+                    if len(words) < 3 or (words[1] == "list" and len(words) < 5):
+                        raise ValueError(f"incomplete property line {line.strip()!r}")
+                    elements[-1][2].append(words[1:])
+                elif words[0] == "end_header":
+                    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+                        raise ValueError(f"unknown format {fmt!r}")
+                    return {"format": fmt, "elements": elements, "size": f.tell()}
+            except (IndexError, ValueError) as exc:
+                raise ScanError(f"{path}: bad PLY header ({exc})") from None
+    raise ScanError(f"{path}: bad PLY header (no end_header in 100000 lines)")
+
+
+_PLY_COLOR = {
+    ("red", "green", "blue"),
+    ("r", "g", "b"),
+    ("diffuse_red", "diffuse_green", "diffuse_blue"),
+}
+_PLY_INTENSITY = ("intensity", "scalar_intensity", "scalar_Intensity", "reflectance")
+
+
+def _read_ply_ascii(path: Path, header: dict) -> list[PointCloud]:
+    """An ASCII PLY's vertices, parsed here (Python's float reads nan and inf; open3d's RPly
+    fails on them and returns garbage)."""
+    skip, vertex = 0, None
+    for name, count, props in header["elements"]:
+        if name == "vertex":
+            vertex = (count, props)
+            break
+        skip += count
+    if vertex is None or vertex[0] == 0:
+        raise ScanError(f"{path}: the file holds no points (no vertex element)")
+    count, props = vertex
+    if any(p[0] == "list" for p in props):
+        raise ScanError(f"{path}: ASCII PLY vertices with list properties are not supported")
+    names = [p[1] for p in props]
+    col = {n: i for i, n in enumerate(names)}
+    if not all(k in col for k in ("x", "y", "z")):
+        raise ScanError(f"{path}: PLY vertex has no x y z properties (it has {names})")
+    with open(path, "rb") as f:
+        f.seek(header["size"])
+        lines = [line for line in f.read().decode("ascii", "replace").splitlines() if line.strip()]
+    rows = lines[skip : skip + count]
+    if len(rows) < count:
+        raise ScanError(f"{path}: truncated PLY: {len(rows)} vertex lines, header promises {count}")
+    data = np.empty((count, len(names)), dtype=np.float64)
+    for i, line in enumerate(rows):
+        words = line.split()
+        if len(words) != len(names):
+            raise ScanError(
+                f"{path}: vertex {i} (data line {skip + i + 1}) has {len(words)} values, "
+                f"expected {len(names)} ({' '.join(names)})"
+            )
+        try:
+            data[i] = [float(w) for w in words]
+        except ValueError:
+            raise ScanError(
+                f"{path}: vertex {i} (data line {skip + i + 1}): {line.strip()[:60]!r} is not "
+                "numbers"
+            ) from None
+    pts = data[:, [col["x"], col["y"], col["z"]]]
+    normals = colors = intensity = None
+    if all(k in col for k in ("nx", "ny", "nz")):
+        normals = data[:, [col["nx"], col["ny"], col["nz"]]]
+    for triple in _PLY_COLOR:
+        if all(k in col for k in triple):
+            types = {props[col[k]][0] for k in triple}
+            rgb = data[:, [col[k] for k in triple]]
+            if types & {"ushort", "uint16"}:
+                rgb = rgb / 65535.0
+            elif types & {"uchar", "uint8", "char", "int8"} or np.nanmax(rgb, initial=0) > 1:
+                rgb = rgb / 255.0
+            colors = np.clip(np.nan_to_num(rgb), 0.0, 1.0)
+            break
+    for key in _PLY_INTENSITY:
+        if key in col:
+            intensity = data[:, col[key]]
+            break
+    return [
+        PointCloud(
+            points=pts, normals=normals, colors=colors, intensity=intensity, source=path.name
+        )
+    ]
 
 
 def _check_ply_complete(path: Path, header: dict) -> None:
@@ -106,11 +190,16 @@ def _check_ply_complete(path: Path, header: dict) -> None:
         )
 
 
+def _plain_text(line: str) -> str:
+    """A native message without terminal colour codes."""
+    return re.sub(r"\x1b\[[0-9;]*m", "", line).strip()
+
+
 def _pcd_header(path: Path) -> dict:
     head = {}
     with open(path, "rb") as f:
         for _ in range(64):
-            line = f.readline().decode("ascii", "replace").strip()
+            line = f.readline(4096).decode("ascii", "replace").strip()
             if not line or line.startswith("#"):
                 continue
             key, _, value = line.partition(" ")
@@ -143,10 +232,20 @@ def _read_open3d(path: Path) -> list[PointCloud]:
                 scanner = np.array(vp[:3])
         except ValueError as exc:
             raise ScanError(f"{path}: bad PCD header ({exc})") from exc
-    try:
-        pcd = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False)
-    except Exception as exc:
-        raise ScanError(f"{path}: open3d cannot read it ({exc})") from exc
+    if ext == ".ply" and header["format"] == "ascii":
+        return _read_ply_ascii(path, header)
+    with captured() as native:
+        try:
+            pcd = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False)
+        except Exception as exc:
+            raise ScanError(f"{path}: open3d cannot read it ({first_line(exc)})") from None
+    failure = [
+        line.strip()
+        for line in native.text.splitlines()
+        if "fail" in line.lower() or "error" in line.lower()
+    ]
+    if failure:
+        raise ScanError(f"{path}: unreadable or corrupt ({_plain_text(failure[0])})")
     attrs = dict(pcd.point.items())
     if "positions" not in attrs:
         if expected == 0:

@@ -42,26 +42,59 @@ def likely_unit(extent_m: float, unit: str) -> str | None:
     return best
 
 
+#: Beyond this distance from the origin a cloud is not in a robot's frame (georeferenced).
+FAR_FROM_ORIGIN_M = 1e4
+#: Coordinates beyond this are not a scan at all (a corrupt file or a mis-read format).
+ABSURD_COORDINATE_M = 1e7
+
+
+class ExtentWarning(UserWarning):
+    """A cloud's size or position is implausible for a scan read in the given unit."""
+
+
 def check_extent(points: np.ndarray, unit: str, source: str) -> None:
-    """Warn (``warnings.warn``) if the extent of ``points`` ((n, 3) float, metres) is not
-    plausible for a scan read in ``unit``, naming the likely unit."""
+    """Warn (``warnings.warn``, :class:`ExtentWarning`) if ``points`` ((n, 3) float, metres,
+    finite) are implausible for a scan read in ``unit``:
+
+    * coordinates beyond 10,000 km: not a scan (a corrupt file, a wrong format); no unit
+      is blamed;
+    * an extent outside 5 cm - 500 m: the likely unit is named when one fits;
+    * a centre more than 10 km from the origin: georeferenced (survey) coordinates, not the
+      robot's frame (then the extent does not hint at a unit).
+    """
     if len(points) == 0:
         return
-    extent = float(np.max(points.max(axis=0) - points.min(axis=0)))
-    lo, hi = PLAUSIBLE_EXTENT_M
-    if lo <= extent <= hi:
-        return
-    centre = float(np.linalg.norm(0.5 * (points.max(axis=0) + points.min(axis=0))))
-    if centre > 1e4 * unit_scale(unit) and extent > hi:
-        hint = (
-            f"; its centre is {centre:.4g} m from the origin: georeferenced survey coordinates "
-            "(e.g. US state plane, often in ft: pass unit='ft'), not a room scan"
+    with np.errstate(over="ignore", invalid="ignore"):
+        lo_p, hi_p = points.min(axis=0), points.max(axis=0)
+        extent = float(np.max(hi_p - lo_p))
+        reach = float(np.max(np.abs(points)))
+        centre = float(np.linalg.norm(0.5 * lo_p + 0.5 * hi_p))
+    if not np.isfinite(extent) or reach > ABSURD_COORDINATE_M:
+        warnings.warn(
+            f"{source}: coordinates reach {reach:.3g} m (read as unit={unit!r}): not "
+            "plausible for a scan in any unit (a corrupt file, garbage values or a wrong "
+            "format?)",
+            ExtentWarning,
+            stacklevel=3,
         )
-    else:
+        return
+    lo, hi = PLAUSIBLE_EXTENT_M
+    if centre > FAR_FROM_ORIGIN_M:
+        # survey coordinates: the extent says nothing about the unit (outdoor surveys are big)
+        warnings.warn(
+            f"{source}: its centre is {centre / 1e3:.4g} km from the origin (extent "
+            f"{extent:.4g} m): georeferenced survey coordinates, not the robot's frame; crop "
+            "and place it (--crop, --transform X Y Z YAW_DEG)",
+            ExtentWarning,
+            stacklevel=3,
+        )
+        return
+    if not lo <= extent <= hi:
         guess = likely_unit(extent, unit)
         hint = f"; probably in {guess} (pass unit={guess!r})" if guess else ""
-    warnings.warn(
-        f"{source}: extent {extent:.4g} m read as unit={unit!r} is outside the plausible "
-        f"range {lo}-{hi} m for a scan{hint}",
-        stacklevel=3,
-    )
+        warnings.warn(
+            f"{source}: extent {extent:.4g} m read as unit={unit!r} is outside the plausible "
+            f"range {lo}-{hi} m for a scan{hint}",
+            ExtentWarning,
+            stacklevel=3,
+        )

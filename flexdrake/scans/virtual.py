@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from flexdrake.errors import InputError, SpecError
+from flexdrake.progress import bar
 from flexdrake.scans.cloud import PointCloud
 from flexdrake.scans.scene import DEFAULT_STATIONS, Scene, test_field_scene
 
@@ -180,7 +181,7 @@ def scan_labelled(
         config = _steps_for_target(caster, st, config, seed)
     for _attempt in range(4):
         clouds, labels = [], []
-        for k, origin in enumerate(st):
+        for k, origin in enumerate(bar(st, desc="virtual scan", unit="station")):
             rng = np.random.default_rng([seed, k])
             cloud, part = _scan_station(caster, scene, origin, config, rng, k)
             clouds.append(cloud)
@@ -334,6 +335,11 @@ def load_spec(path: str | os.PathLike | None = None, overrides: str | None = Non
 
 def generate_from_spec(spec: TestFieldSpec) -> list[PointCloud]:
     """Scans of the test field as described by ``spec`` (``n_points`` 0: the spec's steps)."""
+    if spec.n_points < 0:
+        raise InputError(
+            f"TestFieldSpec.n_points = {spec.n_points}: expected a positive point count "
+            "(or 0: the scanner's own steps)"
+        )
     config = spec.scanner
     if spec.n_points > 0:
         config = dataclasses.replace(config, target_points=int(spec.n_points))

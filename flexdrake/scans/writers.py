@@ -4,7 +4,6 @@ Writes are atomic: a temporary file in the same folder, then ``os.replace``."""
 from __future__ import annotations
 
 import os
-import uuid
 from collections.abc import Callable
 from pathlib import Path
 
@@ -86,20 +85,20 @@ def write_scans(path: str | os.PathLike, clouds: list[PointCloud]) -> Path:
     for c in clouds:
         if not np.isfinite(c.points).all():
             raise ScanError(f"{path}: cloud {c.source!r} has NaN/inf points; drop them first")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # open3d and pye57 choose the format by extension, so the temp name keeps it.
-    tmp = path.parent / f".{path.stem}.tmp-{uuid.uuid4().hex[:8]}{ext}"
-    try:
-        WRITERS[ext](tmp, clouds)
-        if not tmp.is_file() or tmp.stat().st_size == 0:
-            raise ScanError(f"{path}: writer produced no output")
-        os.replace(tmp, path)
-    except ScanError:
-        raise
-    except Exception as exc:
-        raise ScanError(f"{path}: write failed ({type(exc).__name__}: {exc})") from exc
-    finally:
-        tmp.unlink(missing_ok=True)
+    from flexdrake.config import atomic_output
+
+    # open3d and pye57 choose the format by extension, so the temporary name keeps it; any
+    # error names the output, never the temporary file.
+    with atomic_output(path, suffix=ext) as tmp:
+        try:
+            WRITERS[ext](tmp, clouds)
+        except Exception as exc:
+            message = str(exc).replace(str(tmp), str(path))
+            if isinstance(exc, ScanError) and message.startswith(str(path)):
+                raise ScanError(message) from None
+            raise ScanError(f"{path}: write failed ({type(exc).__name__}: {message})") from None
+        if tmp.stat().st_size == 0:
+            raise ScanError(f"{path}: the writer produced no output")
     return path
 
 
