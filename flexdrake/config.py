@@ -283,12 +283,12 @@ def check_output(path: str | os.PathLike) -> Path:
     """Check that ``path`` can be written as an output; create its folder.
 
     Raises :class:`InputError` (naming ``path``) when it is a folder, when the user made an
-    existing file read-only (it is never replaced), or when the folder cannot be created or
-    written."""
+    existing file read-only (no write permission bit, or not writable by this user: it is
+    never replaced, even by root), or when the folder cannot be created or written."""
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a folder (expected an output file name)")
-    if path.exists() and not os.access(path, os.W_OK):
+    if path.exists() and (not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222):
         raise InputError(
             f"{path}: the file is read-only; not replacing it (make it writable or choose "
             "another output)"

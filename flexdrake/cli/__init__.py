@@ -5,8 +5,9 @@ defaults it shows (``--help`` prints the default of every option).
 Habits every command shares (set up here, in :func:`main`):
 
 * stdout carries only what was asked for (a table, or the JSON of ``--json``): commands write
-  it with :func:`emit`. Everything else, including what native libraries (Open3D, libE57)
-  print, goes to stderr: during a command, file descriptor 1 points at stderr.
+  it with :func:`emit`, notes and warnings with :func:`note`/:func:`warn` (stderr). What
+  native libraries (Open3D, OMPL, libE57) print goes to stderr: during a command, file
+  descriptor 1 points at stderr, and only Python's ``sys.stdout`` at the real stdout.
 * exit codes: 0 everything asked for is ok; 1 the command ran but a result is not ok
   (unreachable, colliding, infeasible, a poor merge); 2 bad input or usage. A command returns
   its code (``return 1``) or raises a :class:`~flexdrake.errors.FlexdrakeError` (code 2,
@@ -98,8 +99,9 @@ def cli():
 
 @contextlib.contextmanager
 def _stdout_to_stderr():
-    """During the block, fd 1 (what native code and stray prints write to) is stderr;
-    :func:`emit` writes to the real stdout."""
+    """During the block, file descriptor 1 (where native code such as Open3D prints) is
+    stderr, while Python's ``sys.stdout`` (click, :func:`emit`) still writes to the real
+    stdout."""
     global _STDOUT
     try:
         sys.stdout.flush()
@@ -111,18 +113,17 @@ def _stdout_to_stderr():
         # leave things as they are; emit() then writes to sys.stdout
         yield
         return
-    previous = _STDOUT
-    real = os.fdopen(saved, "w", encoding="utf-8", errors="replace", closefd=False)
+    previous, previous_stdout = _STDOUT, sys.stdout
+    encoding = getattr(sys.stdout, "encoding", None) or "utf-8"
+    real = os.fdopen(saved, "w", encoding=encoding, errors="replace", closefd=False)
     try:
         os.dup2(2, 1)
-        _STDOUT = real
+        _STDOUT = sys.stdout = real
         yield
     finally:
         with contextlib.suppress(Exception):
-            sys.stdout.flush()
-        with contextlib.suppress(Exception):
             real.flush()
-        _STDOUT = previous
+        _STDOUT, sys.stdout = previous, previous_stdout
         os.dup2(saved, 1)
         os.close(saved)
 
@@ -148,11 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     from flexdrake import progress
 
     args = sys.argv[1:] if argv is None else list(argv)
-    # --help and --version print what was asked for through click, to sys.stdout: keep it
-    asks_help = any(a in ("--help", "--version") for a in args)
-    redirect = contextlib.nullcontext() if asks_help else _stdout_to_stderr()
     try:
-        with redirect, progress.quiet("--json" in args), warnings.catch_warnings():
+        with _stdout_to_stderr(), progress.quiet("--json" in args), warnings.catch_warnings():
             warnings.showwarning = _show_warning
             rv = cli.main(args=args, prog_name="flexdrake", standalone_mode=False)
     except FlexdrakeError as exc:

@@ -6,6 +6,8 @@ import json
 
 import click
 
+from flexdrake.cli import emit
+
 
 @click.command()
 @click.option(
@@ -31,12 +33,10 @@ def cli(env_files, configs, margin, exact, as_json):
 
     results = collide(list(env_files), configs, margin_m=margin, exact=exact)
     if as_json:
-        click.echo(json.dumps(results, indent=1))
+        emit(json.dumps(results, indent=1))
         return
-    click.echo(f"{'row':>4} {'verdict':<10} {'clearance_m':>12}  contacts")
+    emit(f"{'row':>4} {'verdict':<10} {'clearance_m':>12}  contacts")
     for r in results:
         c = r["min_clearance_m"]
         contacts = ", ".join(f"{k['link']}-{k['other']}" for k in r["contacts"][:4])
-        click.echo(
-            f"{r['row']:>4} {r['status']:<10} {'n/a' if c is None else f'{c:12.4f}'}  {contacts}"
-        )
+        emit(f"{r['row']:>4} {r['status']:<10} {'n/a' if c is None else f'{c:12.4f}'}  {contacts}")

@@ -7,6 +7,7 @@ import math
 
 import click
 
+from flexdrake.cli import emit
 from flexdrake.errors import InputError
 
 
@@ -86,7 +87,7 @@ def cli(
     results = solve_targets(robot, targets, approach=approaches, q_seed=q_seed, config=cfg)
     if as_json:
         payload = results if targets_csv is not None else results[0]
-        click.echo(json.dumps(payload, indent=1))
+        emit(json.dumps(payload, indent=1))
         return
     for r in results:
         x, y, z = r["target_p_W"]
@@ -99,10 +100,10 @@ def cli(
             line += f", {r['remaining_distance_m']:.3f} m short"
         elif r["reason"]:
             line += f" ({r['reason']})"
-        click.echo(line)
+        emit(line)
         if r["status"] == "solved" and len(results) == 1:
             for name, v in r["q"].items():
-                click.echo(f"  {name:14s} {v: .6f}")
+                emit(f"  {name:14s} {v: .6f}")
 
 
 def _mm(v):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from flexdrake.cli import emit
 from flexdrake.environment.config import MeshConfig
 
 _DEFAULTS = MeshConfig()
@@ -131,20 +132,20 @@ def cli(
     write_atomic(out, result.mesh.export(file_type=out.suffix.lower().lstrip(".")))
     stats = {**result.stats, "out": str(out), "status": result.status}
     if as_json:
-        click.echo(json.dumps(stats, indent=2, default=float))
+        emit(json.dumps(stats, indent=2, default=float))
         return
     t = stats["timings_s"]
-    click.echo(
+    emit(
         f"{out}: {stats['faces']} faces, {stats['vertices']} vertices from "
         f"{stats['n_points_used']} of {stats['n_points_in']} points ({method}); "
         f"faces before merge {stats['faces_before_merge']}"
     )
     if "deviation_mean_m" in stats:
-        click.echo(
+        emit(
             f"deviation of the points from the mesh: mean {stats['deviation_mean_m']:.4f} m, "
             f"p99 {stats['deviation_p99_m']:.4f} m, max {stats['deviation_max_m']:.4f} m"
         )
-    click.echo(
+    emit(
         "timings: "
         + ", ".join(f"{k} {v:.2f} s" for k, v in t.items())
         + f"; total {stats['total_s']:.2f} s"

@@ -8,6 +8,8 @@ import time
 import click
 import numpy as np
 
+from flexdrake.cli import emit, note
+
 
 def model_info(spec_path=None) -> dict:
     """The joint table, the arm's straight length and the tcp at q = 0 (SI units)."""
@@ -44,11 +46,9 @@ def info(spec_path, as_json):
     """Every joint: type, limits, rates and the console part that drives it."""
     data = model_info(spec_path)
     if as_json:
-        click.echo(json.dumps(data, indent=2))
-        return
-    click.echo(
-        f"{'joint':<10} {'type':<10} {'position':<12} {'lower':>9} {'upper':>9} {'rate':>8}  part"
-    )
+        emit(json.dumps(data, indent=2))
+        return 0
+    emit(f"{'joint':<10} {'type':<10} {'position':<12} {'lower':>9} {'upper':>9} {'rate':>8}  part")
     for j in data["joints"]:
         unit_rad = j["type"] in ("revolute", "universal")
         for k, name in enumerate(j["positions"]):
@@ -57,20 +57,24 @@ def info(spec_path, as_json):
             lo = "-inf" if j["lower"][k] is None else f"{conv(j['lower'][k]):.2f}"
             hi = "inf" if j["upper"][k] is None else f"{conv(j['upper'][k]):.2f}"
             unit = "deg" if ang else "m"
-            click.echo(
+            emit(
                 f"{j['name']:<10} {j['type']:<10} {name:<12} {lo:>9} {hi:>9} "
                 f"{conv(j['rate'][k]):>6.3f}{unit}/s  {j['part'][k]}"
             )
-    click.echo(f"arm straight length: {data['arm_length_m']:.3f} m")
+    emit(f"arm straight length: {data['arm_length_m']:.3f} m")
     x, y, z = data["tcp_at_zero_m"]
-    click.echo(f"tcp at q = 0: ({x:.3f}, {y:.3f}, {z:.3f}) m")
+    emit(f"tcp at q = 0: ({x:.3f}, {y:.3f}, {z:.3f}) m")
+    return 0
 
 
 @cli.command()
-@click.option("--spec", "spec_path", type=click.Path(), default=None)
+@click.option("--spec", "spec_path", type=click.Path(), default=None,
+              help="Robot spec YAML (default: models/flexarm.yaml).")  # fmt: skip
 @click.option("--out-dir", type=click.Path(), default=None, help="Default: models/.")
-def export(spec_path, out_dir):
-    """Write the SDFormat and URDF files generated from the spec."""
+@click.option("--json", "as_json", is_flag=True, help="Print the written paths as JSON.")
+def export(spec_path, out_dir, as_json):
+    """Write the SDFormat and URDF files generated from the spec (replacing existing files,
+    except read-only ones)."""
     from pathlib import Path
 
     from flexdrake.config import write_atomic
@@ -79,17 +83,23 @@ def export(spec_path, out_dir):
     spec = load_spec(spec_path)
     out = Path(out_dir) if out_dir else MODELS_DIR
     src = "models/flexarm.yaml" if spec_path is None else str(spec_path)
-    for path, text in (
+    files = [
         (out / f"{spec.name}.sdf", generate_sdf(spec, source=src)),
         (out / f"{spec.name}.urdf", generate_urdf(spec)),
-    ):
+    ]
+    for path, text in files:
         write_atomic(path, text)
-        click.echo(f"wrote {path}")
+        if not as_json:
+            emit(f"wrote {path}")
+    if as_json:
+        emit(json.dumps({"status": "ok", "reason": "", "files": [str(p) for p, _ in files]}))
+    return 0
 
 
 @cli.command()
-@click.option("--spec", "spec_path", type=click.Path(), default=None)
-@click.option("--port", type=int, default=None)
+@click.option("--spec", "spec_path", type=click.Path(), default=None,
+              help="Robot spec YAML (default: models/flexarm.yaml).")  # fmt: skip
+@click.option("--port", type=int, default=None, help="Meshcat port (default: a free one).")
 @click.option(
     "--duration",
     type=float,
@@ -106,15 +116,51 @@ def show(spec_path, port, duration):
     meshcat = start_meshcat(port)
     view = robot_view(spec, meshcat)
     q0 = robot.q_default()
+    view.show(q0)
+    camera, target = default_camera(view)
+    meshcat.SetCameraPose(camera, target)
     sliders = part_sliders(robot)
     for name, (lo, hi, step) in sliders.items():
         meshcat.AddSlider(name, lo, hi, step, 0.0)
-    click.echo(f"Meshcat: {meshcat.web_url()}  (Ctrl-C to stop)")
+    note(f"Meshcat: {meshcat.web_url()}  (Ctrl-C to stop)")
     end = time.monotonic() + duration
     while time.monotonic() < end:
         values = {n: meshcat.GetSliderValue(n) for n in sliders}
         view.show(q_from_parts(robot, values, q0))
         time.sleep(0.05)
+    return 0
+
+
+def robot_bounds(view) -> tuple[np.ndarray, np.ndarray]:
+    """(lo (3,), hi (3,)) metres: the box of every body origin at the view's current
+    configuration, in world (pad it by the bodies' size)."""
+    from pydrake.multibody.tree import BodyIndex
+
+    plant, ctx = view.plant, view.plant_context
+    world = plant.world_body().index()
+    points = [
+        plant.EvalBodyPoseInWorld(ctx, plant.get_body(BodyIndex(i))).translation()
+        for i in range(plant.num_bodies())
+        if BodyIndex(i) != world
+    ]
+    pts = np.array(points) if points else np.zeros((1, 3))
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+def default_camera(view, fov_deg: float = 75.0, margin_m: float = 0.6):
+    """(camera p_WC (3,), target p_WT (3,)) metres: looking at the robot's box (padded by
+    ``margin_m``) from the front-left and above, far enough that the whole robot fits in
+    Meshcat's vertical field of view ``fov_deg``."""
+    lo, hi = robot_bounds(view)
+    lo = lo - margin_m
+    hi = hi + margin_m
+    lo[2] = min(lo[2], 0.0)
+    centre = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.linalg.norm(hi - lo))
+    distance = radius / np.tan(np.radians(fov_deg) / 2.0)
+    direction = np.array([0.35, -1.0, 0.45])
+    direction /= np.linalg.norm(direction)
+    return centre + distance * direction, centre
 
 
 def part_sliders(robot) -> dict[str, tuple[float, float, float]]:

@@ -68,11 +68,19 @@ def read_e57(path: Path) -> list[PointCloud]:
             for i in range(count):
                 clouds.append(_read_scan(e57, i, path))
         finally:
-            try:
-                e57.close()
-            except Exception:
-                pass  # a broken file may also fail to close; the error above says why
+            _close(e57)
     return clouds
+
+
+def _close(e57) -> None:
+    """Close a pye57 file; a broken one may fail to close (the error raised before says
+    why): then make sure its ``__del__`` does not try again and print a traceback."""
+    try:
+        e57.close()
+    except Exception:
+        pass
+    finally:
+        e57.__dict__.pop("image_file", None)
 
 
 def _read_scan(e57, index: int, path: Path) -> PointCloud:
@@ -148,29 +156,39 @@ def write_e57(path: str | Path, clouds: list[PointCloud]) -> None:
 
 
 def _write_e57(pye57, path, clouds) -> None:
-    with pye57.E57(str(path), mode="w") as e57:
-        for i, cloud in enumerate(clouds):
-            origin = np.zeros(3) if cloud.scanner_position_W is None else cloud.scanner_position_W
-            local = cloud.points - origin
-            data = {
-                "cartesianX": local[:, 0],
-                "cartesianY": local[:, 1],
-                "cartesianZ": local[:, 2],
-            }
-            if cloud.intensity is not None:
-                data["intensity"] = cloud.intensity.astype(np.float32)
-            if cloud.colors is not None:
-                c8 = np.clip(np.rint(cloud.colors * 255.0), 0, 255).astype(np.uint8)
-                data["colorRed"], data["colorGreen"], data["colorBlue"] = c8.T
-            if cloud.grid_index is not None:
-                if cloud.grid_index.max(initial=0) > 65535 or cloud.grid_index.min(initial=0) < 0:
-                    raise ScanError(f"{path}: grid index outside 0..65535 cannot be stored in E57")
-                data["rowIndex"] = cloud.grid_index[:, 0].astype(np.uint16)
-                data["columnIndex"] = cloud.grid_index[:, 1].astype(np.uint16)
-            name = Path(cloud.source).name if cloud.source else f"scan {i}"
-            e57.write_scan_raw(
-                data,
-                name=name or f"scan {i}",
-                rotation=np.array([1.0, 0.0, 0.0, 0.0]),
-                translation=np.asarray(origin, dtype=float),
-            )
+    e57 = pye57.E57(str(path), mode="w")
+    try:
+        _write_scans(e57, path, clouds)
+        e57.close()  # finishes the file: its errors count
+    except BaseException:
+        _close(e57)
+        raise
+    e57.__dict__.pop("image_file", None)
+
+
+def _write_scans(e57, path, clouds) -> None:
+    for i, cloud in enumerate(clouds):
+        origin = np.zeros(3) if cloud.scanner_position_W is None else cloud.scanner_position_W
+        local = cloud.points - origin
+        data = {
+            "cartesianX": local[:, 0],
+            "cartesianY": local[:, 1],
+            "cartesianZ": local[:, 2],
+        }
+        if cloud.intensity is not None:
+            data["intensity"] = cloud.intensity.astype(np.float32)
+        if cloud.colors is not None:
+            c8 = np.clip(np.rint(cloud.colors * 255.0), 0, 255).astype(np.uint8)
+            data["colorRed"], data["colorGreen"], data["colorBlue"] = c8.T
+        if cloud.grid_index is not None:
+            if cloud.grid_index.max(initial=0) > 65535 or cloud.grid_index.min(initial=0) < 0:
+                raise ScanError(f"{path}: grid index outside 0..65535 cannot be stored in E57")
+            data["rowIndex"] = cloud.grid_index[:, 0].astype(np.uint16)
+            data["columnIndex"] = cloud.grid_index[:, 1].astype(np.uint16)
+        name = Path(cloud.source).name if cloud.source else f"scan {i}"
+        e57.write_scan_raw(
+            data,
+            name=name or f"scan {i}",
+            rotation=np.array([1.0, 0.0, 0.0, 0.0]),
+            translation=np.asarray(origin, dtype=float),
+        )
