@@ -8,8 +8,6 @@ from pathlib import Path
 import numpy as np
 
 from flexdrake.config import write_atomic
-from flexdrake.robot.model import add_robot
-from flexdrake.robot.spec import RobotSpec
 
 
 def start_meshcat(port: int | None = None):
@@ -24,47 +22,52 @@ def start_meshcat(port: int | None = None):
 
 @dataclass
 class RobotView:
-    """The robot's own plant + SceneGraph + MeshcatVisualizer, for drawing configurations."""
+    """The robot drawn in Meshcat from its own plant and SceneGraph (no second plant): one
+    Meshcat node per body under ``prefix``, posed from ``robot.plant``."""
 
     meshcat: object
-    diagram: object
-    plant: object
-    context: object
-    plant_context: object
-    visualizer: object
+    robot: object
+    bodies: list
+    prefix: str = "/robot"
 
     def show(self, q) -> None:
         """Draw configuration ``q`` (nq,) float."""
-        self.plant.SetPositions(self.plant_context, np.asarray(q, float))
-        self.diagram.ForcedPublish(self.context)
+        from flexdrake.viz.scene import body_poses
 
-    def record(self, times, Q) -> None:
-        """Record frames: times (m,) s, Q (m, nq); the HTML export then replays them."""
-        vis = self.visualizer
-        vis.StartRecording(set_transforms_while_recording=False)
-        for t, q in zip(times, Q, strict=True):
-            self.context.SetTime(float(t))
-            self.show(q)
-        vis.StopRecording()
-        vis.PublishRecording()
+        X = body_poses(self.robot, self.bodies, self.robot.check_q(q))[0]
+        for b, X_WB in zip(self.bodies, X, strict=True):
+            self.meshcat.SetTransform(f"{self.prefix}/{b.name}", X_WB)
+
+    def record(self, times, Q, fps: int = 30) -> None:
+        """Animate rows of Q (m, nq) at ``times`` (m,) s (real time at ``fps``); the HTML
+        export (:func:`write_html`) then replays them with Meshcat's animation controls."""
+        from flexdrake.viz.replay import _Anim, _resample
+        from flexdrake.viz.scene import body_poses
+
+        times = np.asarray(times, float)
+        Q = np.asarray(Q, float)
+        n = int(np.floor((times[-1] - times[0]) * fps + 1e-9)) + 1
+        frames_t = times[0] + np.arange(n) / fps
+        X = body_poses(self.robot, self.bodies, _resample(times, Q, frames_t))
+        anim = _Anim(fps)
+        for j, b in enumerate(self.bodies):
+            anim.poses(f"{self.prefix}/{b.name}", X[:, j])
+        self.meshcat.SetAnimation(anim.a)
 
 
-def robot_view(spec: RobotSpec, meshcat) -> RobotView:
-    """Build the robot in a fresh diagram with a MeshcatVisualizer on ``meshcat``."""
-    from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
-    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-    from pydrake.systems.framework import DiagramBuilder
+def robot_view(robot, meshcat, prefix: str = "/robot") -> RobotView:
+    """Draw ``robot`` (a :class:`flexdrake.robot.Robot`; its own plant and SceneGraph) in
+    ``meshcat``. A RobotSpec is still accepted (built once here) for old callers."""
+    from flexdrake.robot import RobotSpec, build
+    from flexdrake.viz.scene import robot_bodies, set_robot
 
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    add_robot(plant, spec)
-    plant.Finalize()
-    params = MeshcatVisualizerParams(role=Role.kIllustration)
-    vis = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    return RobotView(meshcat, diagram, plant, context, plant_context, vis)
+    if isinstance(robot, RobotSpec):
+        robot = build(robot)
+    bodies = robot_bodies(robot)
+    set_robot(meshcat, bodies, prefix)
+    view = RobotView(meshcat, robot, bodies, prefix)
+    view.show(robot.q_default())
+    return view
 
 
 def add_mesh(meshcat, path: str, vertices, faces, rgba=(0.7, 0.7, 0.7, 1.0)) -> None:

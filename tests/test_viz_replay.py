@@ -1,0 +1,129 @@
+"""Replays: keyframe reduction (against an independent interpolation), the HTML's content and
+size, contact and held-object tracks, and the room's display budget."""
+
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation, Slerp
+
+from flexdrake.errors import InputError
+from flexdrake.viz.keyframes import change_frames, keep_frames, quaternions
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from flexdrake.robot import build
+
+    return build()
+
+
+@pytest.fixture(scope="module")
+def env():
+    import trimesh
+
+    from flexdrake.environment import Environment
+
+    e = Environment()
+    X = np.eye(4)
+    X[2, 3] = -0.01
+    e.add_box("floor", [8, 8, 0.02], X)
+    # a dense sphere: 327k faces, over the display budget
+    e.add_mesh("rubble", trimesh.creation.icosphere(7, 0.3).apply_translation([-1, -1.6, 0.3]))
+    return e
+
+
+def _interp_check(P, R, keep, frames):
+    """Independent re-interpolation (scipy Slerp) of the kept frames at every frame."""
+    slerp = Slerp(keep, Rotation.from_matrix(R[keep]))
+    Rf = slerp(frames)
+    P_i = np.stack([np.interp(frames, keep, P[keep, j]) for j in range(3)], axis=1)
+    dp = np.linalg.norm(P_i - P, axis=1).max()
+    da = (Rf.inv() * Rotation.from_matrix(R)).magnitude().max()
+    return dp, da
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(3, 400))
+def test_keyframes_reproduce_every_frame(seed, m):
+    rng = np.random.default_rng(seed)
+    # a smooth random motion with still phases
+    s = np.cumsum(np.maximum(rng.normal(0, 1, m), 0)) / m
+    P = np.stack([np.sin(3 * s), np.cos(2 * s), s**2], axis=1)
+    R = Rotation.from_rotvec(np.stack([s, 0.5 * s**2, np.sin(s)], axis=1)).as_matrix()
+    tol = 5e-4
+    keep = keep_frames(P, quaternions(R), tol, tol)
+    assert keep[0] == 0 and keep[-1] == m - 1 and np.all(np.diff(keep) > 0)
+    dp, da = _interp_check(P, R, keep, np.arange(m))
+    assert dp <= tol + 1e-12 and da <= tol + 1e-9
+
+
+def test_keyframes_of_a_still_body_are_two():
+    P = np.zeros((500, 3))
+    R = np.repeat(np.eye(3)[None], 500, axis=0)
+    assert list(keep_frames(P, quaternions(R))) == [0, 499]
+    assert list(change_frames(np.array([0, 0, 1, 1, 0]))) == [0, 2, 4]
+
+
+def _payload(html: str) -> dict:
+    m = re.search(r'<script type="application/json" id="flexdrake-data">(.*?)</script>', html)
+    return json.loads(m.group(1))
+
+
+def test_replay_html(robot, env, tmp_path):
+    from flexdrake.viz.replay import write_replay_html
+
+    t = np.arange(0, 20.0 + 1e-9, 0.01)
+    q0 = robot.q_from_dict({"swing2": -math.radians(45)})
+    q1 = robot.q_from_dict({"crawler_x": 0.5, "turn1": 1.0, "swing2": -0.2})
+    s = np.clip(t / 10.0, 0, 1)
+    Q = q0 + s[:, None] * (q1 - q0)
+    result = {
+        "steps": [
+            {"name": "go", "kind": "reach", "t_start_s": 0, "t_end_s": 10, "min_clearance_m": 0.1},
+            {"name": "cut", "kind": "wait", "t_start_s": 10, "t_end_s": 20},
+        ],
+        "contacts": [{"t_start_s": 2, "t_end_s": 3, "parts": ["jaw"], "p_W": [1, 2, 3]}],
+    }
+    info = write_replay_html(
+        tmp_path / "r.html",
+        robot=robot,
+        environment=env,
+        t=t,
+        Q=Q,
+        result=result,
+        held=[{"t_start_s": 5, "t_end_s": 15, "radius_m": 0.1, "height_m": 0.2}],
+        title="a <test>",
+    )
+    html = (tmp_path / "r.html").read_text()
+    assert info.size_bytes == len(html.encode())
+    # the room within the display budget; the robot drawn per body; frames at 30/s
+    assert info.room_faces <= 100_000 and info.room_faces > 50_000
+    assert info.frames == 601
+    assert 0 < info.keyframes < info.frames * 14
+    data = _payload(html)
+    assert data["t_end"] == pytest.approx(20.0)
+    assert [s["name"] for s in data["steps"]] == ["go", "cut"]
+    assert data["contacts"][0]["parts"] == ["jaw"]
+    assert set(data["cameras"]) == {"iso", "top", "front", "side"}
+    assert "a &lt;test&gt;" in html and "a <test>" not in html
+    # self-contained: no external script or stylesheet
+    assert not re.search(r'<script[^>]+src=|<link[^>]+href="http', html)
+
+
+def test_replay_bad_input(robot, tmp_path):
+    from flexdrake.viz.replay import write_replay_html
+
+    with pytest.raises(InputError, match="shape"):
+        write_replay_html(
+            tmp_path / "x.html", robot=robot, environment=None, t=[0, 1], Q=np.zeros((2, 3))
+        )
+    Q = np.zeros((2, robot.nq))
+    Q[1, 0] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        write_replay_html(tmp_path / "x.html", robot=robot, environment=None, t=[0, 1], Q=Q)
+    assert not (tmp_path / "x.html").exists()
