@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "mesh": ("flexdrake.cli.mesh", "Mesh a point cloud into an environment mesh."),
     "collide": ("flexdrake.cli.collide", "Collision and clearance of robot configurations."),
     "plan": ("flexdrake.cli.plan", "Plan an activity and compare optimal vs manual durations."),
+    "view": ("flexdrake.cli.view", "Meshcat replay (HTML) of a plan, manual run or comparison."),
 }
 
 

@@ -48,11 +48,19 @@ _JS = r"""
       ? 'step ' + (step.index + 1) + '/' + D.steps.length + ': ' + step.name +
         (step.kind ? ' (' + step.kind + ')' : '') + ', clearance ' + fmt(step.min_clearance_m)
       : (D.steps.length ? 'step: -' : '');
+    let g = null;
+    for (const s of (D.ghost_steps || [])) {
+      if (t >= s.t_start_s - 1e-9 && t <= s.t_end_s + 1e-9) g = s;
+    }
+    el('fd-ghost').textContent = g
+      ? D.ghost_label + ' ' + (g.index + 1) + '/' + D.ghost_steps.length + ': ' + g.name : '';
     const c = clearanceAt(t);
     el('fd-clear').textContent = (c === null) ? '' : 'clearance now ' + fmt(c);
     const hits = D.contacts.filter((k) => t >= k.t_start_s - 1e-9 && t <= k.t_end_s + 1e-9);
     el('fd-contact').textContent = hits.length
       ? 'CONTACT: ' + hits.map((k) => k.parts.join(', ')).join('; ') : '';
+    const holding = (D.held || []).some((h) => t >= h.t_start_s && t <= h.t_end_s);
+    el('fd-held').textContent = holding ? 'holding the object' : '';
     window.flexdrakeTime = t;
     requestAnimationFrame(update);
   }
@@ -103,7 +111,8 @@ def overlay_html(data: dict) -> str:
         f"<style>{_CSS}</style>\n"
         '<div id="flexdrake-overlay">'
         f'<div class="fd-title">{title}</div>'
-        '<div id="fd-time"></div><div id="fd-step"></div><div id="fd-clear"></div>'
+        '<div id="fd-time"></div><div id="fd-step"></div><div id="fd-ghost"></div>'
+        '<div id="fd-clear"></div><div id="fd-held"></div>'
         f'<div id="fd-contact" class="fd-contact"></div>{legend}<div id="fd-cams"></div></div>\n'
         f'<script type="application/json" id="flexdrake-data">{payload}</script>\n'
         f"<script>{_JS}</script>\n"

@@ -235,10 +235,11 @@ def write_replay_html(
     t, Q = _check_traj(robot, t, Q, "replay")
     res = _as_dict(result)
     g_t = g_Q = None
-    g_label = "ghost"
+    g_label, g_res = "ghost", {}
     if ghost is not None:
         if isinstance(ghost, dict):
-            g_t, g_Q, g_label = ghost["t"], ghost["Q"], str(ghost.get("label", "ghost"))
+            g_t, g_Q, g_label = ghost["t"], ghost["Q"], str(ghost.get("label") or "ghost")
+            g_res = {"steps": ghost.get("steps") or [], "contacts": ghost.get("contacts") or []}
         else:
             g_t, g_Q = ghost
         g_t, g_Q = _check_traj(robot, g_t, g_Q, "replay ghost")
@@ -284,31 +285,44 @@ def write_replay_html(
 
     # contacts: red copies of the bodies involved, and markers, visible in their intervals
     cts = _contacts(contacts, res)
-    for k, c in enumerate(cts):
-        on = (times >= c["t_start_s"] - 0.5 / fps) & (times <= c["t_end_s"] + 0.5 / fps)
-        if not on.any():  # shorter than a frame: show it on the nearest frame
-            on[int(np.argmin(np.abs(times - c["t_start_s"])))] = True
-        for j, p in enumerate(c["p_W"]):
-            mp = f"/contacts/{k}/marker{j}"
-            scene.set_marker(meshcat, mp, p, 0.05, scene.RED)
-            meshcat.SetProperty(mp, "visible", False)
-            anim.visible(mp, on)
-        for b in bodies:
-            if _body_matches(b.name, c["parts"]):
-                hp = f"/robot/{b.name}/contact{k}"
-                scene.set_highlight(meshcat, b, hp, scene.RED)
-                anim.visible(hp, on)
+    tracks = [("/robot", "", cts)]
+    if g_t is not None:
+        tracks.append(("/ghost", g_label, _contacts(None, g_res)))
+    n_contacts = 0
+    overlay_contacts = []
+    for prefix, label, track_cts in tracks:
+        for c in track_cts:
+            k = n_contacts
+            n_contacts += 1
+            on = (times >= c["t_start_s"] - 0.5 / fps) & (times <= c["t_end_s"] + 0.5 / fps)
+            if not on.any():  # shorter than a frame: show it on the nearest frame
+                on[int(np.argmin(np.abs(times - c["t_start_s"])))] = True
+            for j, p in enumerate(c["p_W"]):
+                mp = f"/contacts/{k}/marker{j}"
+                scene.set_marker(meshcat, mp, p, 0.05, scene.RED)
+                meshcat.SetProperty(mp, "visible", False)
+                anim.visible(mp, on)
+            for b in bodies:
+                if _body_matches(b.name, c["parts"]):
+                    hp = f"{prefix}/{b.name}/contact{k}"
+                    scene.set_highlight(meshcat, b, hp, scene.RED)
+                    anim.visible(hp, on)
+            overlay_contacts.append(
+                {
+                    "t_start_s": c["t_start_s"],
+                    "t_end_s": c["t_end_s"],
+                    "parts": ([f"{label}:"] if label else []) + c["parts"],
+                }
+            )
 
     # held objects, attached to the tcp while held
+    held_spans = []
     for k, h in enumerate(held or []):
         h = dict(h)
+        held_spans.append({"t_start_s": float(h["t_start_s"]), "t_end_s": float(h["t_end_s"])})
         hp = f"/held/{k}"
         meshcat.SetObject(f"{hp}/shape", _held_shape(h), Rgba(*scene.HELD_RGBA))
-        X_TH = np.asarray(h.get("X_TH", np.eye(4)), float)
-        if h.get("mesh") is None:
-            meshcat.SetTransform(f"{hp}/shape", _cylinder_z(X_TH))
-        else:
-            meshcat.SetTransform(f"{hp}/shape", X_TH)
+        meshcat.SetTransform(f"{hp}/shape", _X_TH(h))
         on = (times >= float(h["t_start_s"])) & (times <= float(h["t_end_s"]))
         meshcat.SetProperty(hp, "visible", False)
         anim.visible(hp, on)
@@ -336,8 +350,11 @@ def write_replay_html(
         "t0": t0,
         "t_end": t_end,
         "steps": [{**s, "min_clearance_m": _finite(s["min_clearance_m"])} for s in _steps(res)],
-        "contacts": [
-            {"t_start_s": c["t_start_s"], "t_end_s": c["t_end_s"], "parts": c["parts"]} for c in cts
+        "contacts": overlay_contacts,
+        "held": held_spans,
+        "ghost_label": g_label if g_t is not None else "",
+        "ghost_steps": [
+            {**s, "min_clearance_m": _finite(s["min_clearance_m"])} for s in _steps(g_res)
         ],
         "clearance": clear,
         "cameras": cams,
@@ -354,7 +371,7 @@ def write_replay_html(
         duration_s=t_end - t0,
         room_faces=room_faces,
         write_time_s=time.perf_counter() - t_wall,
-        contacts=len(cts),
+        contacts=n_contacts,
     )
 
 
@@ -366,6 +383,18 @@ def _finite(v):
     return f if math.isfinite(f) else None
 
 
-def _cylinder_z(X_TH: np.ndarray) -> np.ndarray:
-    """Drake's Cylinder is along its z axis, like the tcp's gripper axis: X_TH as given."""
-    return np.asarray(X_TH, float)
+def _X_TH(h: dict) -> np.ndarray:
+    """The held object's pose in the tcp frame (4, 4): ``X_TH`` when given, else along the
+    gripper axis (tcp +z) at ``offset_m`` (default: half the height, as the planner holds it;
+    Drake's Cylinder is along its own z)."""
+    if h.get("X_TH") is not None:
+        X = np.asarray(h["X_TH"], float)
+        if X.shape != (4, 4):
+            raise InputError(f"replay: held X_TH must be 4x4, got {X.shape}")
+        return X
+    X = np.eye(4)
+    offset = h.get("offset_m")
+    if offset is None:
+        offset = 0.5 * float(h.get("height_m") or 0.0)
+    X[2, 3] = float(offset)
+    return X
