@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "mesh": ("flexdrake.cli.mesh", "Mesh a point cloud into an environment mesh."),
     "collide": ("flexdrake.cli.collide", "Collision and clearance of robot configurations."),
     "plan": ("flexdrake.cli.plan", "Plan an activity and compare optimal vs manual durations."),
+    "schedule": ("flexdrake.cli.schedule", "Schedules: critical path, updates, recovery, Gantt."),
 }
 
 

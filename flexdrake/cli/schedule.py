@@ -1,0 +1,237 @@
+"""``flexdrake schedule``: CPM, updates from plans, recovery from delays, Gantt charts."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+CAL_HELP = "Calendar for every activity: continuous (default for CSV) or DAYSxHOURS, e.g. 5x8."
+START_HELP = "Project start of a CSV, ISO date or date-time (default: today 08:00)."
+
+
+def _start(value):
+    import datetime as dt
+
+    from flexdrake.errors import InputError
+
+    if value is None:
+        return None
+    try:
+        d = dt.datetime.fromisoformat(value)
+    except ValueError:
+        raise InputError(f"--start {value!r}: expected an ISO date such as 2027-01-04") from None
+    return d if "T" in value or " " in value else d.replace(hour=8)
+
+
+def _load(path, start):
+    from flexdrake.schedule.io import load_schedule
+
+    return load_schedule(path, start=_start(start))
+
+
+def _emit(result, as_json, table):
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=1))
+    else:
+        table(result)
+    if result.exit_code:
+        sys.exit(result.exit_code)
+
+
+def cpm_table(r) -> None:
+    dated = any(a.es_date for a in r.activities)
+    head = f"{'id':<10} {'dur_h':>7} {'es_h':>8} {'ef_h':>8} {'ls_h':>8} {'lf_h':>8}"
+    head += f" {'TF_h':>7} {'FF_h':>7}"
+    click.echo(head + ("  es_date           ef_date" if dated else "") + "  name")
+    for a in r.activities:
+        mark = "*" if a.critical else " "
+        line = (
+            f"{a.id:<10} {a.duration_h:7.2f} {a.es_h:8.2f} {a.ef_h:8.2f} {a.ls_h:8.2f} "
+            f"{a.lf_h:8.2f} {a.total_float_h:7.2f} {a.free_float_h:7.2f}{mark}"
+        )
+        if dated:
+            line += f" {a.es_date[:16]:<17} {a.ef_date[:16]:<17}"
+        click.echo(line + f" {'[robot] ' if a.robot else ''}{a.name}")
+    fin = f" ({r.project_finish_date})" if r.project_finish_date else ""
+    click.echo(f"project finish: {r.project_finish_h:g} h{fin}")
+    click.echo(f"critical path: {' -> '.join(r.critical_path)}")
+
+
+def run_cpm(*, path, calendar=None, start=None):
+    from flexdrake.schedule.critical import cpm
+
+    return cpm(_load(path, start), calendar)
+
+
+@click.group()
+def cli():
+    """Schedules (CSV, P6 XER, MS Project MSPDI XML): critical path, updates, recovery."""
+
+
+@cli.command("cpm")
+@click.argument("sched", type=click.Path())
+@click.option("--calendar", default=None, help=CAL_HELP)
+@click.option("--start", default=None, help=START_HELP)
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def cpm_cmd(sched, calendar, start, as_json):
+    """Early/late dates, floats and the critical path of SCHED."""
+    _emit(run_cpm(path=sched, calendar=calendar, start=start), as_json, cpm_table)
+
+
+def run_update(*, path, sets=(), plans=(), overhead_h=0.0, out=None, calendar=None, start=None):
+    """Update SCHED from results (``sets``: ID=RESULT[:mode]) and plans (``plans``: ids of
+    CSV rows with an activity YAML, planned and compared now)."""
+    from pathlib import Path
+
+    from flexdrake.schedule.io import FORMATS, save_schedule
+    from flexdrake.schedule.model import ScheduleError
+    from flexdrake.schedule.updates import parse_set, result_hours, update
+
+    s = _load(path, start)
+    hours, src = {}, {}
+    for text in sets:
+        aid, res, mode = parse_set(text)
+        hours[aid] = result_hours(res, mode) + overhead_h
+        src[aid] = f"{res}:{mode or 'optimal'}"
+    for aid in plans:
+        a = s.activities.get(aid)
+        if a is None or not a.activity:
+            raise ScheduleError(f"--plan {aid}: no such activity with an 'activity' YAML in {path}")
+        hours[aid] = _plan_hours(Path(path).parent, a.activity) + overhead_h
+        src[aid] = f"compare {a.activity}"
+    if not hours:
+        raise ScheduleError("nothing to update: give --set ID=RESULT or --plan ID")
+    new, report = update(s, hours, calendar=calendar, source=src)
+    out = out or path
+    if Path(out).suffix.lower() not in FORMATS:
+        raise ScheduleError(f"-o {out}: expected a .csv, .xer or .xml file")
+    save_schedule(out, new)
+    report.output = str(out)
+    return report
+
+
+def _plan_hours(base, yaml_path) -> float:
+    from pathlib import Path
+
+    from flexdrake.schedule.model import ScheduleError
+
+    try:
+        from flexdrake.compare import compare
+        from flexdrake.planning import Activity
+    except ImportError as exc:
+        raise ScheduleError(
+            f"--plan needs flexdrake.compare and flexdrake.planning ({exc})"
+        ) from None
+    p = Path(yaml_path)
+    if not p.is_absolute() and not p.exists():
+        p = base / p
+    result = compare(Activity.load(p))
+    d = result.to_dict() if hasattr(result, "to_dict") else dict(result)
+    if d.get("status", "ok") != "ok" or d.get("optimal_s") is None:
+        raise ScheduleError(f"{p}: the comparison is {d.get('status')}: {d.get('reason', '')}")
+    return float(d["optimal_s"]) / 3600.0
+
+
+def update_table(r) -> None:
+    click.echo(f"{'id':<10} {'old_h':>8} {'new_h':>8} {'TF_before':>10} {'TF_after':>9}  source")
+    for c in r.changed:
+        click.echo(
+            f"{c.id:<10} {c.old_duration_h:8.3f} {c.new_duration_h:8.3f} "
+            f"{c.float_before_h:10.3f} {c.float_after_h:9.3f}  {c.source}"
+        )
+    click.echo(f"finish: {r.finish_before_h:g} h -> {r.finish_after_h:g} h")
+    click.echo(f"critical before: {' -> '.join(r.critical_before)}")
+    click.echo(f"critical after:  {' -> '.join(r.critical_after)}")
+    click.echo(f"written: {r.output}", err=True)
+
+
+@cli.command("update")
+@click.argument("sched", type=click.Path())
+@click.option("--set", "sets", multiple=True, help="ID=RESULT.json[:optimal|:manual]; repeatable.")
+@click.option(
+    "--plan", "plans", multiple=True, help="Plan and compare this CSV row's activity YAML."
+)
+@click.option(
+    "--overhead-h", default=0.0, show_default=True, help="Hours added (setup, inspection)."
+)
+@click.option("-o", "out", default=None, type=click.Path(), help="Output (default: SCHED itself).")
+@click.option("--calendar", default=None, help=CAL_HELP)
+@click.option("--start", default=None, help=START_HELP)
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+def update_cmd(sched, sets, plans, overhead_h, out, calendar, start, as_json):
+    """Put result durations into SCHED's activities; finish and critical path before/after."""
+    r = run_update(path=sched, sets=sets, plans=plans, overhead_h=overhead_h, out=out,
+                   calendar=calendar, start=start)  # fmt: skip
+    _emit(r, as_json, update_table)
+
+
+def run_recover(*, path, delays=(), options=None, calendar=None, start=None):
+    from flexdrake.schedule.model import ScheduleError
+    from flexdrake.schedule.recovery import load_options, parse_delay, recover
+
+    if not delays:
+        raise ScheduleError("give at least one --delay ID=+HOURS")
+    s = _load(path, start)
+    opts = load_options(options) if options else {}
+    return recover(s, [parse_delay(d) for d in delays], opts, calendar=calendar)
+
+
+def recover_table(r) -> None:
+    click.echo(f"original finish: {r.original_finish_h:g} h")
+    click.echo(f"delayed finish:  {r.delayed_finish_h:g} h")
+    click.echo(f"recovered:       {r.finish_h:g} h at cost {r.cost:g} ({r.method})")
+    for aid, label in r.choices.items():
+        click.echo(f"  {aid}: {label} ({r.durations_h[aid]:g} h)")
+    if not r.recoverable:
+        click.echo(r.reason)
+
+
+@cli.command("recover")
+@click.argument("sched", type=click.Path())
+@click.option("--delay", "delays", multiple=True, help="ID=+HOURS (runs late) or ID=start+HOURS.")
+@click.option("--options", default=None, type=click.Path(), help="OPTIONS.yaml of alternatives.")
+@click.option("--calendar", default=None, help=CAL_HELP)
+@click.option("--start", default=None, help=START_HELP)
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def recover_cmd(sched, delays, options, calendar, start, as_json):
+    """The least-cost choice of alternatives that restores the finish after a delay."""
+    r = run_recover(path=sched, delays=delays, options=options, calendar=calendar, start=start)
+    _emit(r, as_json, recover_table)
+
+
+@cli.command("gantt")
+@click.argument("sched", type=click.Path())
+@click.option("-o", "out", default="gantt.html", show_default=True, type=click.Path(),
+              help="gantt.html (plotly) or gantt.png (matplotlib).")  # fmt: skip
+@click.option("--set", "sets", multiple=True, help="Overlay an update: ID=RESULT[:mode].")
+@click.option("--delay", "delays", multiple=True, help="Overlay a recovery: ID=+HOURS.")
+@click.option("--options", default=None, type=click.Path(), help="OPTIONS.yaml for --delay.")
+@click.option("--calendar", default=None, help=CAL_HELP)
+@click.option("--start", default=None, help=START_HELP)
+def gantt_cmd(sched, out, sets, delays, options, calendar, start):
+    """Draw SCHED as a Gantt chart (critical path red, robot activities marked)."""
+    from flexdrake.schedule.charts import gantt
+    from flexdrake.schedule.critical import cpm
+    from flexdrake.schedule.updates import parse_set, result_hours, update
+
+    s = _load(sched, start)
+    before = None
+    title = s.path
+    if sets:
+        hours = {}
+        for text in sets:
+            aid, res, mode = parse_set(text)
+            hours[aid] = result_hours(res, mode)
+        _, rep = update(s, hours, calendar=calendar)
+        before, after = rep.before, rep.after
+        title += " (update: before in grey)"
+    elif delays:
+        r = run_recover(path=sched, delays=delays, options=options, calendar=calendar, start=start)
+        before, after = cpm(s, calendar), cpm(r.schedule, calendar)
+        title += " (recovery: original in grey)"
+    else:
+        after = cpm(s, calendar)
+    gantt(after, out, before=before, title=title)
+    click.echo(out)

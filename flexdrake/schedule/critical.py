@@ -1,0 +1,237 @@
+"""The critical path method: forward and backward passes with FS/SS/FF/SF and lags.
+
+Each activity runs on its calendar; a lag counts on the predecessor's calendar (P6's
+default); floats are working hours on the activity's own calendar. With one calendar for
+all (the continuous default, or ``--calendar 5x8``) the passes run directly on its working
+hours, which is exact and fast. Activities start no earlier than the data date (the project
+start for a plain CSV); completed ones take no time; those in progress count their
+remaining duration.
+
+Forward pass (E = early, d = duration, L = lag)::
+
+    FS: ES_j >= EF_i + L    SS: ES_j >= ES_i + L    FF: EF_j >= EF_i + L    SF: EF_j >= ES_i + L
+
+and the backward pass mirrors it from the project finish (the latest early finish).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+
+from flexdrake.results import Result, Status
+from flexdrake.schedule.calendars import Calendar, continuous, parse_calendar
+from flexdrake.schedule.model import Schedule, check_schedule
+
+TOL_H = 1e-6
+
+
+@dataclasses.dataclass
+class ActivityDates:
+    """Hours from the project start (working hours of the project calendar), floats in
+    working hours of the activity's calendar; dates as ISO 8601 local times (with a
+    calendar)."""
+
+    id: str
+    es_h: float
+    ef_h: float
+    ls_h: float
+    lf_h: float
+    total_float_h: float
+    free_float_h: float
+    critical: bool
+    duration_h: float = 0.0
+    name: str = ""
+    robot: bool = False
+    es_date: str | None = None
+    ef_date: str | None = None
+    ls_date: str | None = None
+    lf_date: str | None = None
+
+    def to_dict(self) -> dict:
+        out = {
+            k: getattr(self, k)
+            for k in ("id", "es_h", "ef_h", "ls_h", "lf_h", "total_float_h", "free_float_h")
+        }
+        out["critical"] = self.critical
+        out.update(duration_h=self.duration_h, name=self.name, robot=self.robot)
+        if self.es_date is not None:
+            out.update(
+                es_date=self.es_date,
+                ef_date=self.ef_date,
+                ls_date=self.ls_date,
+                lf_date=self.lf_date,
+            )
+        return out
+
+
+@dataclasses.dataclass
+class CpmResult(Result):
+    status: Status
+    reason: str
+    project_finish_h: float
+    critical_path: list[str]
+    activities: list[ActivityDates]
+    calendar: str = "continuous"
+    project_start: str | None = None
+    project_finish_date: str | None = None
+    data_date_h: float = 0.0
+
+    def by_id(self) -> dict[str, ActivityDates]:
+        return {a.id: a for a in self.activities}
+
+
+def resolve_calendars(schedule: Schedule, calendar=None) -> tuple[list[Calendar], Calendar]:
+    """(the calendar of each activity in file order, the project calendar). ``calendar``
+    (a :class:`Calendar` or a spec such as ``5x8``) overrides every activity's."""
+    start = schedule.start or dt.datetime.combine(dt.date.today(), dt.time(8))
+    if calendar is not None:
+        cal = calendar if isinstance(calendar, Calendar) else parse_calendar(calendar, start=start)
+        return [cal] * len(schedule), cal
+    cals: dict[str, Calendar] = {}
+    for name, c in schedule.calendars.items():
+        cals[name] = c
+    default = cals.get(schedule.default_calendar) or continuous(start)
+    out = []
+    for a in schedule.activities.values():
+        if a.calendar and a.calendar not in cals:
+            cals[a.calendar] = parse_calendar(a.calendar, start=start)
+        out.append(cals[a.calendar] if a.calendar else default)
+    return out, default
+
+
+def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
+    """Early/late dates, total and free float and the critical path of ``schedule``.
+
+    calendar : None (each activity's own; continuous when none), a spec such as ``"5x8"``
+        or a :class:`Calendar`, for every activity.
+    """
+    from flexdrake.schedule.graph import topological_order
+
+    if check:
+        check_schedule(schedule)
+    acts = list(schedule.activities.values())
+    index = {a.id: i for i, a in enumerate(acts)}
+    cals, pcal = resolve_calendars(schedule, calendar)
+    single = all(c is cals[0] for c in cals)
+    ident = continuous(pcal.start)
+    ecal = [ident] * len(acts) if single else cals  # the calendars the passes run on
+    axis = cals[0] if single else ident  # converts pass times to hours / dates
+    order = [index[k] for k in topological_order(schedule)]
+    dd = 0.0
+    if schedule.data_date is not None and schedule.start is not None:
+        dd = (schedule.data_date - schedule.start).total_seconds() / 3600.0
+        dd = axis.work(dd) if single else dd
+    n = len(acts)
+    dur = [a.work_h for a in acts]
+    preds = [[(index[r.pred], r.type, r.lag_h) for r in a.preds] for a in acts]
+    succs: list[list[tuple[int, str, float]]] = [[] for _ in range(n)]
+    for j in range(n):
+        for i, typ, lag in preds[j]:
+            succs[i].append((j, typ, lag))
+    es, ef, ls, lf = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+    for j in order:
+        cj, dj, a = ecal[j], dur[j], acts[j]
+        lo = dd
+        if a.snet_h is not None:
+            lo = max(lo, axis.work(a.snet_h) if single else a.snet_h)
+        best = cj.next_start(lo) if not single else lo
+        for i, typ, lag in preds[j]:
+            ci = ecal[i]
+            if typ == "FS":
+                t = cj.next_start(_shift(ci, ef[i], lag, True)) if not single else ef[i] + lag
+            elif typ == "SS":
+                t = cj.next_start(_shift(ci, es[i], lag, True)) if not single else es[i] + lag
+            else:
+                ref = ef[i] if typ == "FF" else es[i]
+                if single:
+                    t = ref + lag - dj
+                else:
+                    t = cj.at_start(cj.work(_shift(ci, ref, lag, False)) - dj)
+            if t > best:
+                best = t
+        es[j] = best
+        ef[j] = best + dj if single else (cj.at_finish(cj.work(best) + dj) if dj else best)
+    finish = max(ef) if n else 0.0
+    free = [0.0] * n
+    for i in reversed(order):
+        ci, di = ecal[i], dur[i]
+        late = early = finish if single else ci.prev_finish(finish)
+        for j, typ, lag in succs[i]:
+            for k, (sj, fj) in enumerate(((ls[j], lf[j]), (es[j], ef[j]))):
+                if single:
+                    t = (sj - lag) if typ == "FS" else (fj - lag) if typ == "FF" else None
+                    if t is None:
+                        t = (sj if typ == "SS" else fj) - lag + di
+                elif typ in ("FS", "FF"):
+                    t = ci.prev_finish(_shift(ci, sj if typ == "FS" else fj, -lag, False))
+                else:
+                    t0 = _shift(ci, sj if typ == "SS" else fj, -lag, True)
+                    t = ci.at_finish(ci.work(t0) + di)
+                if k == 0:
+                    late = min(late, t)
+                else:
+                    early = min(early, t)
+        lf[i] = late
+        ls[i] = late - di if single else (ci.at_start(ci.work(late) - di) if di else late)
+        free[i] = (early - ef[i]) if single else ci.work(early) - ci.work(ef[i])
+    rows = []
+    for i, a in enumerate(acts):
+        ci = ecal[i]
+        tf = (lf[i] - ef[i]) if single else ci.work(lf[i]) - ci.work(ef[i])
+        h = (lambda t: t) if single else pcal.work
+        row = ActivityDates(
+            a.id,
+            _r(h(es[i])),
+            _r(h(ef[i])),
+            _r(h(ls[i])),
+            _r(h(lf[i])),
+            _r(tf),
+            _r(min(free[i], tf)),
+            tf <= TOL_H,
+            duration_h=dur[i],
+            name=a.name,
+            robot=a.robot,
+        )
+        if not cals[i].continuous or schedule.start is not None:
+            c = cals[i]
+            if single:
+                row.es_date = _iso(c, c.at_start(es[i]))
+                row.ef_date = _iso(c, c.at_finish(ef[i]) if dur[i] else c.at_start(ef[i]))
+                row.ls_date = _iso(c, c.at_start(ls[i]))
+                row.lf_date = _iso(c, c.at_finish(lf[i]) if dur[i] else c.at_start(lf[i]))
+            else:
+                row.es_date, row.ef_date = _iso(c, es[i]), _iso(c, ef[i])
+                row.ls_date, row.lf_date = _iso(c, ls[i]), _iso(c, lf[i])
+        rows.append(row)
+    crit = [a.id for a in sorted((r for r in rows if r.critical), key=lambda r: (r.es_h, r.ef_h))]
+    pf_h = _r(finish if single else pcal.work(finish))
+    dated = any(r.es_date for r in rows)
+    return CpmResult(
+        Status.OK,
+        "",
+        pf_h,
+        crit,
+        rows,
+        calendar=pcal.name if single else "per activity",
+        project_start=_iso(pcal, 0.0) if dated else None,
+        project_finish_date=(
+            _iso(pcal, axis.at_finish(finish) if single else finish) if dated else None
+        ),
+        data_date_h=_r(dd if single else pcal.work(dd)),
+    )
+
+
+def _shift(cal: Calendar, t: float, lag: float, start: bool) -> float:
+    if lag == 0:
+        return t
+    w = cal.work(t) + lag
+    return cal.at_start(w) if start else cal.at_finish(w)
+
+
+def _r(x: float) -> float:
+    return round(x, 6) + 0.0
+
+
+def _iso(cal: Calendar, t: float) -> str:
+    return cal.date(t).isoformat()
