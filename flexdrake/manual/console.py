@@ -1,0 +1,287 @@
+"""The console model: how the robot moves when an operator works the levers.
+
+* one part moves at a time (``max_parts_at_once: 1``); with more, consecutive operations on
+  parts that share no position run together, up to that many;
+* each part moves at its rate with the acceleration ramps (a rest-to-rest trapezoid; the
+  rate and the acceleration of a part are the smallest over the positions it drives, from
+  ``robot.v_max`` / ``robot.a_max``);
+* a switching time (the operator's reaction, ``switch_s``) separates two operations; each
+  operation starts on a sample of the ``dt_s`` grid (rounded up);
+* a part pushed past a limit stops there (its stroke is cut to the limit), with a warning.
+
+:func:`timeline` turns operations into timed :class:`Motion` pieces; :func:`sample` gives the
+trajectory every ``dt_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexdrake.errors import SpecError
+from flexdrake.manual.ops import WAIT, Operation
+
+POLICIES = ("continue", "stop")
+
+
+@dataclass
+class ConsoleConfig:
+    """Settings of the console model and of the manual simulation (SI).
+
+    max_parts_at_once : how many parts the operator moves together (1: one at a time)
+    switch_s : time between two operations (reaction), s
+    dt_s : sample period of the trajectory, s
+    on_contact : ``continue`` (record the contact and go on) or ``stop`` (stop at the first
+        moment within the margin, as a careful operator would)
+    max_verify : most exact checks (world.verify) spent on one run's minimum clearance
+        search (contacts are always resolved)
+    """
+
+    max_parts_at_once: int = 1
+    switch_s: float = 1.0
+    dt_s: float = 0.01
+    on_contact: str = "continue"
+    max_verify: int = 12
+
+    def validate(self) -> None:
+        if not (isinstance(self.max_parts_at_once, int) and self.max_parts_at_once >= 1):
+            raise SpecError(
+                f"ConsoleConfig.max_parts_at_once = {self.max_parts_at_once!r}: expected an "
+                "integer >= 1"
+            )
+        if not (math.isfinite(self.switch_s) and self.switch_s >= 0):
+            raise SpecError(f"ConsoleConfig.switch_s = {self.switch_s!r}: expected >= 0 s")
+        if not (math.isfinite(self.dt_s) and 0 < self.dt_s <= 1.0):
+            raise SpecError(f"ConsoleConfig.dt_s = {self.dt_s!r}: expected 0 < dt_s <= 1 s")
+        if self.on_contact not in POLICIES:
+            raise SpecError(
+                f"ConsoleConfig.on_contact = {self.on_contact!r}: expected one of {POLICIES}"
+            )
+        if not (isinstance(self.max_verify, int) and self.max_verify >= 1):
+            raise SpecError(f"ConsoleConfig.max_verify = {self.max_verify!r}: expected >= 1")
+
+
+@dataclass
+class Motion:
+    """One timed operation.
+
+    index : operation number (0-based, file order); group : the operations moving together
+    part : console part (or ``wait``); t_start_s, duration_s : when and how long (s)
+    stroke : signed stroke actually moved (rad or m); commanded : what was asked
+    rate, accel : the part's rate and acceleration used (SI)
+    idx, signs : positions moved and their signs; heading : yaw (rad) for crawler_forward
+    limited : True when a limit cut the stroke
+    """
+
+    index: int
+    group: int
+    part: str
+    t_start_s: float
+    duration_s: float
+    stroke: float
+    commanded: float
+    rate: float
+    accel: float
+    idx: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    signs: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    kind: str = "joint"
+    heading: float = 0.0
+    limited: bool = False
+    note: str = ""
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t_start_s + self.duration_s
+
+    def to_dict(self, unit: str) -> dict:
+        scale = math.degrees(1.0) if unit == "rad" else 1.0
+        key = "deg" if unit == "rad" else "m"
+        d = {
+            "index": self.index,
+            "part": self.part,
+            "t_start_s": self.t_start_s,
+            "t_end_s": self.t_end_s,
+            "duration_s": self.duration_s,
+        }
+        if self.part != WAIT:
+            d[f"amount_{key}"] = self.stroke * scale
+            d[f"commanded_{key}"] = self.commanded * scale
+            d["limited"] = self.limited
+        if self.note:
+            d["note"] = self.note
+        return d
+
+
+def trapezoid_time(distance, rate: float, accel: float):
+    """Rest-to-rest time (s) of a stroke |distance| at ``rate`` with ``accel`` (arrays ok)."""
+    d = np.abs(np.asarray(distance, float))
+    full = d >= rate * rate / accel
+    t = np.where(full, d / rate + rate / accel, 2.0 * np.sqrt(d / accel))
+    return t if t.ndim else float(t)
+
+
+def trapezoid_distance(duration: float, rate: float, accel: float) -> float:
+    """Stroke (>= 0) of a lever held ``duration`` s: ramp up, cruise, ramp down within it."""
+    if duration >= 2.0 * rate / accel:
+        return rate * (duration - rate / accel)
+    return accel * duration * duration / 4.0
+
+
+def trapezoid_stroke(tau: np.ndarray, distance: float, rate: float, accel: float) -> np.ndarray:
+    """Stroke travelled (signed like ``distance``) at times ``tau`` (s) after the start."""
+    D = abs(distance)
+    if D == 0.0:
+        return np.zeros_like(tau)
+    ta = min(rate / accel, math.sqrt(D / accel))
+    vp = accel * ta
+    T = 2.0 * ta + (D - accel * ta * ta) / vp
+    tau = np.clip(tau, 0.0, T)
+    s = np.where(
+        tau < ta,
+        0.5 * accel * tau * tau,
+        np.where(
+            tau <= T - ta,
+            0.5 * accel * ta * ta + vp * (tau - ta),
+            D - 0.5 * accel * (T - tau) ** 2,
+        ),
+    )
+    return np.sign(distance) * np.minimum(s, D)
+
+
+def part_rate(robot, part) -> tuple[float, float]:
+    """(rate, accel) of a console part: the smallest over its positions (SI)."""
+    idx = [robot.index(n) for n, _ in part.positions]
+    return float(np.min(robot.v_max[idx])), float(np.min(robot.a_max[idx]))
+
+
+def _limit_stroke(robot, idx, signs, q, stroke: float) -> float:
+    """The largest stroke towards sign(stroke), at most |stroke|, that keeps every moved
+    position within its limits (0 when one is already at or past its limit)."""
+    if stroke == 0.0:
+        return 0.0
+    direction = np.sign(stroke) * signs
+    room = np.where(direction > 0, robot.q_upper[idx] - q[idx], q[idx] - robot.q_lower[idx])
+    room = np.maximum(room / np.abs(signs), 0.0)
+    return float(np.sign(stroke) * min(abs(stroke), float(room.min())))
+
+
+def _groups(ops: list[Operation], parts: dict, n: int) -> list[list[int]]:
+    """Operation indices that move together: up to ``n`` consecutive operations whose parts
+    share no position (``wait`` always alone; crawler_forward never with crawler_turn)."""
+    groups: list[list[int]] = []
+    used: set[str] = set()
+    for k, op in enumerate(ops):
+        pos = set() if op.part == WAIT else {p for p, _ in parts[op.part].positions}
+        if op.part in ("crawler_forward", "crawler_turn"):
+            pos |= {"crawler_x", "crawler_y", "crawler_qz"}
+        fits = (
+            groups
+            and n > 1
+            and op.part != WAIT
+            and ops[groups[-1][0]].part != WAIT
+            and len(groups[-1]) < n
+            and not (pos & used)
+        )
+        if fits:
+            groups[-1].append(k)
+            used |= pos
+        else:
+            groups.append([k])
+            used = set(pos)
+    return groups
+
+
+def timeline(ops: list[Operation], robot, start_q, config: ConsoleConfig):
+    """Timed motions of ``ops`` from ``start_q`` (nq,). Returns (motions, q_end (nq,),
+    warnings: list[str])."""
+    q = robot.check_q(start_q, "start_q").copy()
+    motions: list[Motion] = []
+    warnings: list[str] = []
+    t = 0.0
+    for g, members in enumerate(_groups(ops, robot.parts, config.max_parts_at_once)):
+        if g > 0:
+            # an operation starts on a sample (the console is read every dt_s), so that
+            # no sample step holds the end of one operation and the start of the next
+            t = math.ceil((t + config.switch_s) / config.dt_s - 1e-9) * config.dt_s
+        q_next = q.copy()
+        group_end = 0.0
+        for k in members:
+            op = ops[k]
+            if op.part == WAIT:
+                d = float(op.duration_s or 0.0)
+                motions.append(Motion(k, g, WAIT, t, d, 0.0, 0.0, 0.0, 0.0, note=op.note))
+                group_end = max(group_end, d)
+                continue
+            part = robot.parts[op.part]
+            rate, accel = part_rate(robot, part)
+            idx = np.array([robot.index(n) for n, _ in part.positions], int)
+            signs = np.array([s for _, s in part.positions], float)
+            if op.amount is not None:
+                commanded = float(op.amount)
+            else:
+                commanded = op.direction * trapezoid_distance(op.duration_s, rate, accel)
+            heading = 0.0
+            if part.kind == "heading":
+                heading = float(q[robot.index("crawler_qz")])
+                stroke = commanded
+            else:
+                stroke = _limit_stroke(robot, idx, signs, q, commanded)
+            limited = abs(stroke - commanded) > 1e-12
+            dur = float(trapezoid_time(stroke, rate, accel))
+            if op.amount is None:
+                dur = max(dur, float(op.duration_s))
+            if limited:
+                where = f" (line {op.line})" if op.line else ""
+                unit = "deg" if part.unit == "rad" else "m"
+                scale = math.degrees(1.0) if part.unit == "rad" else 1.0
+                warnings.append(
+                    f"operation {k + 1}{where}: {op.part} stopped at its limit after "
+                    f"{stroke * scale:.4g} {unit} of {commanded * scale:.4g} {unit}"
+                )
+            m = Motion(
+                k, g, op.part, t, dur, stroke, commanded, rate, accel, idx, signs,
+                part.kind, heading, limited, op.note,
+            )  # fmt: skip
+            motions.append(m)
+            _apply(q_next, m, stroke)
+            group_end = max(group_end, dur)
+        q = q_next
+        t += group_end
+    return motions, q, warnings
+
+
+def _apply(q: np.ndarray, m: Motion, s) -> None:
+    """Add stroke ``s`` (float or (n,) array) of motion ``m`` to q ((nq,) or (n, nq))."""
+    if m.kind == "heading":
+        ix, iy = m.idx
+        q[..., ix] += np.cos(m.heading) * s
+        q[..., iy] += np.sin(m.heading) * s
+    else:
+        q[..., m.idx] += np.multiply.outer(s, m.signs)
+
+
+def sample(motions: list[Motion], start_q: np.ndarray, dt_s: float):
+    """The trajectory every ``dt_s``: (t (n,), Q (n, nq)); the last sample is at the end."""
+    total = max((m.t_end_s for m in motions), default=0.0)
+    n = int(math.ceil(total / dt_s - 1e-9)) + 1
+    t = np.minimum(np.arange(n) * dt_s, total)
+    Q = np.tile(np.asarray(start_q, float), (n, 1))
+    for m in motions:
+        if m.part == WAIT or m.stroke == 0.0:
+            continue
+        s = trapezoid_stroke(t - m.t_start_s, m.stroke, m.rate, m.accel)
+        _apply(Q, m, s)
+    return t, Q
+
+
+def moving_parts(robot, Q: np.ndarray, tol: float = 1e-12) -> list[set[str]]:
+    """For each step of Q (n, nq) -> (n - 1) sets of the console parts whose positions moved
+    (a position moved by both parts of a pair, e.g. arm0_qy, names the pair's first part)."""
+    owner = {}
+    for part in robot.parts.values():
+        for name, _ in part.positions:
+            owner.setdefault(robot.index(name), part.name)
+    dQ = np.abs(np.diff(Q, axis=0)) > tol
+    return [{owner[i] for i in np.flatnonzero(row)} for row in dQ]
