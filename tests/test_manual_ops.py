@@ -156,7 +156,7 @@ def test_crawler_forward_follows_heading(robot):
     motions, q_end, _ = timeline(o, robot, q0, ConsoleConfig())
     x, y = q_end[robot.index("crawler_x")], q_end[robot.index("crawler_y")]
     assert (x, y) == pytest.approx((math.cos(math.radians(30)), math.sin(math.radians(30))))
-    t, Q = sample(motions, q0, 0.01)
+    _t, Q = sample(motions, q0, 0.01)
     assert np.allclose(Q[-1], q_end)
 
 

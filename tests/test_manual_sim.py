@@ -99,7 +99,7 @@ def test_free_run_is_ok_and_serialises(world, tmp_path):
     assert np.allclose(np.diff(data[:, 0]), 0.01, atol=1e-6)
     assert math.degrees(data[-1, 1 + robot.index("turn1")]) == pytest.approx(-40, abs=1e-5)
     # an independent exact check at the reported minimum
-    k = int(round(run.t_s / 0.01))
+    k = round(run.t_s / 0.01)
     assert world.verify(run.Q[k]).min_clearance_m == pytest.approx(run.min_clearance_m)
 
 

@@ -7,9 +7,8 @@
 """
 
 from flexdrake.manual.console import ConsoleConfig, Motion, sample, timeline
-from flexdrake.manual.ops import CSV_HEADER, Operation, make_operation
+from flexdrake.manual.ops import CSV_HEADER, Operation, make_operation, to_csv_text, to_yaml_text
 from flexdrake.manual.ops import load as load_operations
-from flexdrake.manual.ops import to_csv_text, to_yaml_text
 from flexdrake.manual.simulate import ManualRun, simulate, trajectory_csv
 
 __all__ = [

@@ -265,7 +265,7 @@ def _apply(q: np.ndarray, m: Motion, s) -> None:
 def sample(motions: list[Motion], start_q: np.ndarray, dt_s: float):
     """The trajectory every ``dt_s``: (t (n,), Q (n, nq)); the last sample is at the end."""
     total = max((m.t_end_s for m in motions), default=0.0)
-    n = int(math.ceil(total / dt_s - 1e-9)) + 1
+    n = math.ceil(total / dt_s - 1e-9) + 1
     t = np.minimum(np.arange(n) * dt_s, total)
     Q = np.tile(np.asarray(start_q, float), (n, 1))
     for m in motions:

@@ -119,10 +119,10 @@ def make_operation(
     where = _where(source, line)
     name = str(part or "").strip()
     if not name:
-        raise InputError(f"{where}: part is empty; expected one of {sorted(parts) + [WAIT]}")
+        raise InputError(f"{where}: part is empty; expected one of {[*sorted(parts), WAIT]}")
     if name != WAIT and name not in parts:
         raise InputError(
-            f"{where}: part = {name!r}: unknown part; expected one of {list(parts) + [WAIT]}"
+            f"{where}: part = {name!r}: unknown part; expected one of {[*list(parts), WAIT]}"
         )
     has_duration = duration_s is not None and str(duration_s).strip() != ""
     has_amount = amount is not None and str(amount).strip() not in ("", "+", "-")
@@ -153,10 +153,8 @@ def make_operation(
     u = str(unit or "").strip() or ("deg" if unit_kind == "rad" else "m")
     if u not in table:
         expect = "an angle unit (deg, rad)" if unit_kind == "rad" else "a length unit (m, mm)"
-        raise InputError(
-            f"{where}: unit = {u!r}: part {name} moves {'an angle' if unit_kind == 'rad' else 'a length'}; "
-            f"expected {expect}"
-        )
+        moves = "an angle" if unit_kind == "rad" else "a length"
+        raise InputError(f"{where}: unit = {u!r}: part {name} moves {moves}; expected {expect}")
     return Operation(name, value * table[u], None, 1.0, str(note or ""), line)
 
 
