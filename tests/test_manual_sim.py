@@ -26,7 +26,7 @@ def world():
     from flexdrake.world import build_world
 
     env = Environment()
-    env.add_box("floor", [8, 8, 0.1], RigidTransform([0, 0, -0.05]))
+    env.add_box("floor", [6, 6, 0.1], RigidTransform([1.0, 0.5, -0.05]))
     # a post beside the straight arm (arm along +x at z ~ 1.95 m): turn1 + sweeps into it
     env.add_box("post", [0.4, 0.3, 1.0], RigidTransform([2.3, 1.25, 1.9]))
     return build_world(build(load_spec()), env, margin_m=0.02)
