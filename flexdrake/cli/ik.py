@@ -8,23 +8,12 @@ from dataclasses import dataclass, field
 
 import click
 
+from flexdrake.cli import emit, warn
 from flexdrake.errors import InputError
 from flexdrake.ik.config import N_CONTROLLERS, IkConfig
 
 _D = IkConfig()
 _LO, _HI = N_CONTROLLERS
-
-
-def _emit(text: str) -> None:
-    try:
-        from flexdrake.cli import emit
-    except ImportError:  # older trees
-        emit = click.echo
-    emit(text)
-
-
-def _warn(text: str) -> None:
-    click.echo(f"flexdrake: warning: {text}", err=True)
 
 
 @dataclass
@@ -180,7 +169,7 @@ def cli(
     if target is not None:
         targets, approaches = [list(target)], None
     else:
-        targets, approaches = read_targets_csv(targets_csv, with_approach=True, warn=_warn)
+        targets, approaches = read_targets_csv(targets_csv, with_approach=True, warn=warn)
         if approach is not None:  # --approach applies to rows without their own
             approaches = [a if a is not None else list(approach) for a in approaches]
     if approaches is None:
@@ -212,7 +201,7 @@ def cli(
         write_atomic(out_csv, postures_csv(done.robot, results))
         n_bad = sum(not r.success for r in results)
         if n_bad:
-            _warn(f"{out_csv}: {n_bad} of {len(results)} target(s) not ok: not written")
+            warn(f"{out_csv}: {n_bad} of {len(results)} target(s) not ok: not written")
     dicts = []
     for r, p in zip(results, targets, strict=True):
         d = r.to_dict()
@@ -220,7 +209,7 @@ def cli(
         dicts.append(d)
     if as_json:
         payload = dicts if targets_csv is not None else dicts[0]
-        _emit(json.dumps(payload, indent=1))
+        emit(json.dumps(payload, indent=1))
     else:
         for d in dicts:
             x, y, z = d["target_p_W"]
@@ -231,16 +220,15 @@ def cli(
             )
             if d["reason"]:
                 line += f" ({d['reason']})"
-            _emit(line)
+            emit(line)
             if d["status"] == "ok" and len(dicts) == 1:
                 angular = done.robot.angular_mask()
                 for (name, v), ang in zip(d["q"].items(), angular, strict=True):
                     if ang:
-                        _emit(f"  {name:14s} {math.degrees(v): 10.4f} deg")
+                        emit(f"  {name:14s} {math.degrees(v): 10.4f} deg")
                     else:
-                        _emit(f"  {name:14s} {v: 10.6f} m")
-    if not all(r.success for r in results):
-        raise click.exceptions.Exit(1)
+                        emit(f"  {name:14s} {v: 10.6f} m")
+    return 0 if all(r.success for r in results) else 1
 
 
 def _mm(v):
