@@ -106,8 +106,8 @@ def test_exactly_straight_seed_is_no_problem(robot):
 def test_snopt_and_ipopt_agree(robot):
     rng = np.random.default_rng(11)
     for _, p in random_reachable(robot, rng, 4):
-        a = solve(robot, p, config=IkConfig(solver="snopt", fallback_solver=""))
-        b = solve(robot, p, config=IkConfig(solver="ipopt", fallback_solver=""))
+        a = solve(robot, p, config=IkConfig(solver="snopt", fallback_solver="", newton_first=False))
+        b = solve(robot, p, config=IkConfig(solver="ipopt", fallback_solver="", newton_first=False))
         assert a.status == b.status == "ok"
         assert a.solver == "snopt" and b.solver == "ipopt"
         for r in (a, b):

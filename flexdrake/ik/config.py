@@ -50,6 +50,8 @@ class IkConfig:
         stays at or above this plane; None: no floor check
     world_cut_iterations : int, with a world, re-solves of a colliding attempt, each with the
         world's clearance linearised at the last posture as a constraint
+    newton_first : bool, project each seed (the warm one, the geometric one) onto the target
+        by Newton steps before solving a program from it (fast; the program when it fails)
     """
 
     free_joints: list[str] = field(default_factory=_default_free_joints)
@@ -72,6 +74,7 @@ class IkConfig:
     self_margin_m: float = 0.02
     floor_z_m: float | None = 0.0
     world_cut_iterations: int = 4
+    newton_first: bool = True
 
     def validate(self) -> None:
         """SpecError naming ``IkConfig.field = value: expected ...``."""

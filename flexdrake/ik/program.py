@@ -18,13 +18,17 @@ import numpy as np
 from flexdrake.errors import InputError
 
 _SOLVER_CACHE: dict[str, object] = {}
+QUICK_ITERATIONS = 60
 
 
-def get_solver(name: str):
-    """A Drake solver by name ("snopt" or "ipopt") and its options."""
+def get_solver(name: str, quick: bool = False):
+    """A Drake solver by name ("snopt" or "ipopt") and its options. ``quick``: a looser
+    optimality tolerance and fewer iterations (feasibility as tight), for the programs with
+    collision constraints, where a feasible posture is what is wanted."""
     from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
 
-    if name not in _SOLVER_CACHE:
+    key = (name, bool(quick))
+    if key not in _SOLVER_CACHE:
         if name == "snopt":
             solver = SnoptSolver()
         elif name == "ipopt":
@@ -36,18 +40,18 @@ def get_solver(name: str):
         options = SolverOptions()
         sid = solver.solver_id()
         if name == "snopt":
-            options.SetOption(sid, "Major iterations limit", 400)
-            options.SetOption(sid, "Major optimality tolerance", 1e-6)
+            options.SetOption(sid, "Major iterations limit", QUICK_ITERATIONS if quick else 400)
+            options.SetOption(sid, "Major optimality tolerance", 1e-3 if quick else 1e-6)
             options.SetOption(sid, "Major feasibility tolerance", 1e-7)
         else:  # tuned as measured in the issue: default IPOPT is slow on this problem
-            options.SetOption(sid, "tol", 1e-4)
-            options.SetOption(sid, "acceptable_tol", 1e-3)
+            options.SetOption(sid, "tol", 1e-2 if quick else 1e-4)
+            options.SetOption(sid, "acceptable_tol", 1e-2 if quick else 1e-3)
             options.SetOption(sid, "constr_viol_tol", 1e-7)
             options.SetOption(sid, "mu_strategy", "adaptive")
-            options.SetOption(sid, "max_iter", 500)
+            options.SetOption(sid, "max_iter", QUICK_ITERATIONS if quick else 500)
             options.SetOption(sid, "print_level", 0)
-        _SOLVER_CACHE[name] = (solver, options)
-    return _SOLVER_CACHE[name]
+        _SOLVER_CACHE[key] = (solver, options)
+    return _SOLVER_CACHE[key]
 
 
 @dataclass
@@ -69,6 +73,7 @@ class Problem:
     extra : callable(ik) or None, adds further costs or constraints to the
         InverseKinematics ``ik`` (e.g. ``ik.AddMinimumDistanceLowerBoundConstraint``) and
         returns the constraint bindings whose satisfaction decides success (or None)
+    quick : solve with the quick options (see :func:`get_solver`)
     """
 
     q_init: np.ndarray
@@ -82,6 +87,7 @@ class Problem:
     tcp_as_cost: bool = False
     smooth: bool = True
     extra: Callable | None = None
+    quick: bool = False
 
 
 def _posture_hessian(chain, cfg, problem: Problem):
@@ -148,7 +154,7 @@ def solve_program(chain, cfg, problem: Problem, solver_name: str):
             problem.approach_tol_rad,
         )
     extra = list((problem.extra(ik) or []) if problem.extra is not None else [])
-    solver, options = get_solver(solver_name)
+    solver, options = get_solver(solver_name, problem.quick)
     q0 = np.clip(problem.q_init, chain.lower, chain.upper)
     if prog.num_vars() > len(q0):  # the hook added variables: start them at zero
         x0 = np.zeros(prog.num_vars())

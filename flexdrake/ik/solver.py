@@ -12,8 +12,12 @@ Verdicts, and what each rests on:
 * ``colliding``: postures reaching the target were found, but none is free (contacts named);
 * ``failed``: nothing found after restarts from diverse seeds; nothing proven.
 
-Attempts: a warm start (the given ``q_seed``) first; when it fails, the cold sequence: the
-geometric seed, then random seeds (deterministic: ``config.random_seed``). A cold solve runs
+Attempts: with a ``q_seed`` (a warm start) first its Newton projection onto the target
+(:mod:`flexdrake.ik.newton`), then SNOPT from it; when both fail, the cold sequence: the
+geometric seed, then random seeds (deterministic: ``config.random_seed``), each colliding
+attempt teaching the next ones what to keep clear of (without a world: Drake distance
+constraints on the robot's colliding shape pairs and floor constraints on the shapes found
+low; with one: the world's clearance linearised at the colliding posture). A cold solve runs
 the same cold sequence, so a warm start may be faster, never worse.
 """
 
@@ -128,19 +132,20 @@ class _Task:
             xok = True
         else:
             prob.extra = self._hook
+            prob.quick = bool(self.avoid_self or self.avoid_floor or self.cuts)
             q, _, xok = solve_program(self.chain, self.cfg, prob, solver)
         self.attempts += 1
         return self.chain.project(np.where(self.free, q, self.q_given)), xok
 
-    def attempt_newton(self):
-        """The warm fast path (:mod:`flexdrake.ik.newton`) from the given seed, checked as
-        every attempt. Without an approach only (the projection keeps no axis)."""
+    def attempt_newton(self, q_init, q_ref):
+        """The fast path (:mod:`flexdrake.ik.newton`) from a seed, checked as every attempt
+        (an approach too: the projection keeps no axis, the check does)."""
         from flexdrake.ik.newton import newton_project
         from flexdrake.ik.program import _posture_hessian
 
-        prob = Problem(q_init=self.q_given, free=self.free, q_ref=self.q_given)
+        prob = Problem(q_init=q_init, free=self.free, q_ref=q_ref)
         W = _posture_hessian(self.chain, self.cfg, prob)[0] + 1e-6 * np.eye(self.chain.nq)
-        q, _ = newton_project(self.chain, self.q_given, self.free, self.target, W)
+        q, _ = newton_project(self.chain, q_init, self.free, self.target, W)
         self.attempts += 1
         return self.check(q, True, "newton")
 
@@ -191,7 +196,19 @@ class _Task:
         """One solve and its checks: the verdict (ok / colliding / failed) and the posture."""
         q, xok = self.program(q_init, q_ref, solver)
         out = self.check(q, xok, solver)
-        if self.world is None or out[0] is not Status.COLLIDING:
+        if out[0] is not Status.COLLIDING:
+            return out
+        if self.world is None:
+            # Re-solve from the colliding posture with what collided constrained (learnt in
+            # check), while new shape pairs or low shapes turn up.
+            for _ in range(3):
+                known = (len(self.avoid_self), len(self.avoid_floor))
+                q, xok = self.program(out[1], q_ref, solver)
+                out = self.check(q, xok, solver)
+                if out[0] is not Status.COLLIDING:
+                    break
+                if (len(self.avoid_self), len(self.avoid_floor)) == known:
+                    break
             return out
         # In a world: push the posture out along the clearance gradient (cutting planes).
         self.cuts = []
@@ -229,15 +246,15 @@ class _Task:
     def seed_sequence(self):
         """(name, q_init, q_ref) of every attempt: warm, geometric, random (deterministic)."""
         cfg, chain = self.cfg, self.chain
+        newton = self.extra is None and cfg.newton_first
         if self.warm:
-            if self.app is None and self.extra is None:
-                yield "newton", None, None
+            if newton:
+                yield "warm-newton", self.q_given, self.q_given
             yield "warm", seeds.unstraighten(chain, chain.project(self.q_given), 0.05), self.q_given
-        yield (
-            "geometric",
-            seeds.geometric_seed(chain, self.q_cold, self.target, self.free, cfg),
-            (self.q_cold),
-        )
+        geo = seeds.geometric_seed(chain, self.q_cold, self.target, self.free, cfg)
+        if newton:
+            yield "cold-newton", geo, self.q_cold
+        yield "geometric", geo, self.q_cold
         rng = np.random.default_rng(cfg.random_seed)
         k = 0
         while True:
@@ -361,17 +378,19 @@ def solve(
     if excess > _REACH_TOL_M:
         return _unreachable(task, bound, excess, t0)
     n_cold = 0
+    reset = False
     for name, q_init, q_ref in task.seed_sequence():
-        if name not in ("warm", "newton"):
+        if not name.startswith("warm") and not reset:
+            # the cold sequence, exactly as a cold solve runs it
+            task.avoid_self, task.avoid_floor, reset = set(), set(), True
+        if name in ("geometric", "random"):
             if n_cold >= cfg.max_attempts:
                 break
-            if n_cold == 0:  # the cold sequence, exactly as a cold solve runs it
-                task.avoid_self, task.avoid_floor = set(), set()
             n_cold += 1
         last = n_cold == cfg.max_attempts
         solver = cfg.fallback_solver if (last and cfg.fallback_solver) else cfg.solver
-        if name == "newton":
-            status, q, err, aerr, verdict = task.attempt_newton()
+        if name.endswith("newton"):
+            status, q, err, aerr, verdict = task.attempt_newton(q_init, q_ref)
             solver = "newton"
         else:
             status, q, err, aerr, verdict = task.attempt(q_init, q_ref, solver)
@@ -388,7 +407,7 @@ def solve(
                 t0,
                 verdict,
                 reach_excess_m=float(excess),
-                warm=name in ("warm", "newton"),
+                warm=name.startswith("warm"),
             )
     return _not_found(task, excess, t0)
 
@@ -500,8 +519,8 @@ def solve_candidates(
     for name, q_init, q_ref in task.seed_sequence():
         if task.attempts >= budget or len(found) >= n:
             break
-        if name == "newton":
-            status, q, err, aerr, verdict = task.attempt_newton()
+        if name.endswith("newton"):
+            status, q, err, aerr, verdict = task.attempt_newton(q_init, q_ref)
         else:
             status, q, err, aerr, verdict = task.attempt(q_init, q_ref, cfg.solver)
         if status is not Status.OK:
@@ -514,12 +533,12 @@ def solve_candidates(
                 q,
                 err,
                 aerr,
-                cfg.solver,
+                "newton" if name.endswith("newton") else cfg.solver,
                 "",
                 t0,
                 verdict,
                 reach_excess_m=float(excess),
-                warm=name == "warm",
+                warm=name.startswith("warm"),
             )
         )
     d = [float(np.linalg.norm(r.q_vector[free] - task.q_given[free])) for r in found]
