@@ -120,8 +120,11 @@ def main():
 
     warm, P2 = [], []
     for q, r in zip(Q, cold, strict=True):
-        dq = rng.uniform(-args.step_rad, args.step_rad, q.shape) * free
-        p2 = robot.p_WTcp(chain.project(q + dq))
+        while True:  # a neighbour target as the targets: tcp z > 5 cm
+            dq = rng.uniform(-args.step_rad, args.step_rad, q.shape) * free
+            p2 = robot.p_WTcp(chain.project(q + dq))
+            if p2[2] > 0.05:
+                break
         P2.append(p2)
         seed = r.q_vector if r.success else None
         warm.append(solve(robot, p2, q_seed=seed, config=cfg) if seed is not None else None)

@@ -103,7 +103,12 @@ def run(*, config: IkRun) -> IkRunResult:
 )
 @click.option("--move-base", is_flag=True, default=False, help="Also move the crawler.")
 @click.option(
-    "--base", nargs=2, type=float, default=None, help="Crawler position X Y, metres (fixed)."
+    "--base",
+    nargs=2,
+    type=float,
+    default=None,
+    show_default="0 0",
+    help="Crawler position X Y, metres (fixed unless --move-base).",
 )
 @click.option("--base-yaw-deg", type=float, default=0.0, help="Crawler yaw, degrees.")
 @click.option(
@@ -129,7 +134,14 @@ def run(*, config: IkRun) -> IkRunResult:
     "be free in it.",
 )
 @click.option("--unit", default="m", help="Length unit of the --env files (m, mm, cm, ft, in).")
-@click.option("--spec", "spec_path", type=click.Path(dir_okay=False), default=None)
+@click.option(
+    "--spec",
+    "spec_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    show_default="models/flexarm.yaml",
+    help="Robot spec YAML.",
+)
 @click.option(
     "--config",
     "config_path",

@@ -21,6 +21,21 @@ _SOLVER_CACHE: dict[str, object] = {}
 QUICK_ITERATIONS = 60
 
 
+class _QuietDrake:
+    """Drake's log below errors during a solve (IPOPT warns when it hits its iteration limit,
+    which is a result here, not news for the user)."""
+
+    def __enter__(self):
+        import logging
+
+        self.logger = logging.getLogger("drake")
+        self.level = self.logger.level
+        self.logger.setLevel(logging.ERROR)
+
+    def __exit__(self, *exc):
+        self.logger.setLevel(self.level)
+
+
 def get_solver(name: str, quick: bool = False):
     """A Drake solver by name ("snopt" or "ipopt") and its options. ``quick``: a looser
     optimality tolerance and fewer iterations (feasibility as tight), for the programs with
@@ -160,7 +175,8 @@ def solve_program(chain, cfg, problem: Problem, solver_name: str):
         x0 = np.zeros(prog.num_vars())
         x0[prog.FindDecisionVariableIndices(q)] = q0
         q0 = x0
-    result = solver.Solve(prog, q0, options)
+    with _QuietDrake():
+        result = solver.Solve(prog, q0, options)
     extra_ok = not extra or bool(prog.CheckSatisfied(extra, result.get_x_val(), 1e-5))
     return np.asarray(result.GetSolution(q), dtype=float), bool(result.is_success()), extra_ok
 
@@ -226,7 +242,8 @@ class TargetProgram:
             self._approach_key = akey
         solver, options = get_solver(solver_name)
         q0 = np.clip(problem.q_init, lo, hi)
-        result = solver.Solve(self.prog, q0, options)
+        with _QuietDrake():
+            result = solver.Solve(self.prog, q0, options)
         return np.asarray(result.GetSolution(self.q), dtype=float), bool(result.is_success())
 
 
