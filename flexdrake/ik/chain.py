@@ -50,7 +50,12 @@ class ArmChain:
     """
 
     def __init__(self, robot):
-        self.robot = robot
+        # A weak proxy: the chain is cached per robot (a WeakKeyDictionary) and must not keep
+        # its robot alive.
+        try:
+            self.robot = weakref.proxy(robot)
+        except TypeError:
+            self.robot = robot
         plant = robot.plant
         self.plant = plant
         # A private context; inside a copy of the robot's diagram context when there is one,

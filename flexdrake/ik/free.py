@@ -13,7 +13,6 @@ floor plane:
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -82,7 +81,12 @@ class SelfFloorCheck:
     def check(self, q, margin_m: float, floor_z_m: float | None, check_self: bool) -> FreeVerdict:
         chain = self.chain
         if chain.sg_context is None:
-            return FreeVerdict(True, "", float("inf"))
+            from flexdrake.errors import SpecError
+
+            raise SpecError(
+                "IkConfig.check_self / floor_z_m: the robot has no SceneGraph to check its "
+                "shapes; build it with one, or set check_self: false and floor_z_m: null"
+            )
         chain.set_q(q)
         qo = self.scene_graph.get_query_output_port().Eval(chain.sg_context)
         contacts, clearance, pairs = [], float("inf"), []
@@ -151,7 +155,12 @@ class SelfFloorCheck:
         return body.body_frame(), np.array([X_BG.multiply(p) for p in P]), float(r)
 
 
-_CHECKS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+def _self_floor(chain) -> SelfFloorCheck:
+    """The chain's (cached) :class:`SelfFloorCheck`."""
+    sc = chain.__dict__.get("_self_floor")
+    if sc is None:
+        sc = chain.__dict__["_self_floor"] = SelfFloorCheck(chain)
+    return sc
 
 
 def free_check(chain, q, cfg, world=None) -> FreeVerdict:
@@ -170,11 +179,7 @@ def free_check(chain, q, cfg, world=None) -> FreeVerdict:
         )
     if not cfg.check_self and cfg.floor_z_m is None:
         return FreeVerdict(True, "", float("inf"))
-    try:
-        sc = _CHECKS[chain]
-    except KeyError:
-        sc = _CHECKS[chain] = SelfFloorCheck(chain)
-    return sc.check(q, cfg.self_margin_m, cfg.floor_z_m, cfg.check_self)
+    return _self_floor(chain).check(q, cfg.self_margin_m, cfg.floor_z_m, cfg.check_self)
 
 
 def add_avoidance(chain, ik, cfg, self_pairs, floor_gids) -> None:
@@ -184,10 +189,7 @@ def add_avoidance(chain, ik, cfg, self_pairs, floor_gids) -> None:
     for pair in self_pairs:
         ik.AddDistanceConstraint(pair, cfg.self_margin_m + 0.002, np.inf)
     if floor_gids and cfg.floor_z_m is not None:
-        try:
-            sc = _CHECKS[chain]
-        except KeyError:
-            sc = _CHECKS[chain] = SelfFloorCheck(chain)
+        sc = _self_floor(chain)
         big = 1e6
         for gid in floor_gids:
             frame, P, r = sc.floor_points(gid)

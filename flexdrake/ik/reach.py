@@ -121,7 +121,12 @@ class _Path:
             body = j.parent_body()
 
 
-_PATHS: dict[int, _Path] = {}
+def tcp_path(chain) -> _Path:
+    """The chain's (cached) :class:`_Path`."""
+    path = chain.__dict__.get("_tcp_path")
+    if path is None:
+        path = chain.__dict__["_tcp_path"] = _Path(chain)
+    return path
 
 
 def reach_bound(chain, free: np.ndarray, q: np.ndarray) -> ReachBound:
@@ -139,10 +144,7 @@ def reach_bound(chain, free: np.ndarray, q: np.ndarray) -> ReachBound:
 
 
 def _reach_bound(chain, free: np.ndarray, q: np.ndarray) -> ReachBound:
-    path = _PATHS.get(id(chain))
-    if path is None or path.chain is not chain:
-        path = _Path(chain)
-        _PATHS[id(chain)] = path
+    path = tcp_path(chain)
     if path.joints is None:
         return ReachBound("none", np.zeros(3), np.inf)
     chain.set_q(q)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.ik.reach import _PATHS, _Path
+from flexdrake.ik.reach import tcp_path
 
 
 def _any_perpendicular(t):
@@ -15,16 +15,9 @@ def _any_perpendicular(t):
     return v / np.linalg.norm(v)
 
 
-def _path(chain) -> _Path:
-    path = _PATHS.get(id(chain))
-    if path is None or path.chain is not chain:
-        path = _PATHS[id(chain)] = _Path(chain)
-    return path
-
-
 def root_revolute(chain, free):
     """The root-most free revolute joint on the tcp's path (turn1 by default), or None."""
-    path = _path(chain)
+    path = tcp_path(chain)
     for e in reversed(path.joints or []):
         if e["type"] == "revolute" and free[e["positions"]].all():
             return e
