@@ -15,12 +15,26 @@ from __future__ import annotations
 import numpy as np
 
 
-def newton_project(chain, q, free, target, W, max_iter: int = 12, tol_m: float = 1e-7):
+def newton_project(
+    chain,
+    q,
+    free,
+    target,
+    W,
+    g=None,
+    max_iter: int = 12,
+    tol_m: float = 1e-7,
+    step_tol: float = 1e-5,
+):
     """Project ``q`` (nq,) onto the tcp target (3,) moving the ``free`` (nq,) positions.
 
     W : (nq, nq) positive definite metric (only the free rows and columns are used)
+    g : (nq,) optional; with it, once on target, the steps become SQP steps of the cost
+        0.5 q'Wq + g'q under the linearised target (Gauss-Newton: the constraint's curvature
+        left out) until the step is below ``step_tol``; the cheapest on-target iterate is
+        returned
 
-    Returns (q (nq,) within the box, converged bool).
+    Returns (q (nq,) within the box, on target bool).
     """
     from pydrake.multibody.tree import JacobianWrtVariable
 
@@ -28,33 +42,48 @@ def newton_project(chain, q, free, target, W, max_iter: int = 12, tol_m: float =
     x = chain.project(q)
     active = free.copy()
     zero = np.zeros(3)
+    best = None  # (cost, x) of the cheapest on-target iterate
+    descend = False
     for _ in range(max_iter):
         chain.set_q(x)
         c = chain.tcp_frame.CalcPoseInWorld(ctx).translation() - target
         if np.linalg.norm(c) < tol_m:
-            return x, True
+            if g is None:
+                return x, True
+            cost = float(0.5 * x @ W @ x + g @ x)
+            if best is None or cost < best[0]:
+                best = (cost, x)
+            descend = True
         if not active.any():
-            return x, False
+            break
         J = plant.CalcJacobianTranslationalVelocity(
             ctx, JacobianWrtVariable.kQDot, chain.tcp_frame, zero, chain.world, chain.world
         )[:, active]
         Wa = W[np.ix_(active, active)]
         WinvJt = np.linalg.solve(Wa, J.T)
         A = J @ WinvJt
+        if descend:
+            Winv_grad = np.linalg.solve(Wa, (W @ x + g)[active])
+        else:
+            Winv_grad = np.zeros(int(active.sum()))
         try:
-            lam = np.linalg.solve(A, c)
+            lam = np.linalg.solve(A, c - J @ Winv_grad)
         except np.linalg.LinAlgError:
-            return x, False
-        dx = -WinvJt @ lam
+            break
+        dx = -Winv_grad - WinvJt @ lam
         big = np.max(np.abs(dx))
         if big > 0.3:  # keep the linearisation honest far from the target
             dx *= 0.3 / big
+        if descend and big < step_tol:
+            break
         xn = x.copy()
         xn[active] += dx
         clipped = (xn < chain.lower) | (xn > chain.upper)
         xn = chain.project(xn)
         active &= ~clipped
         x = xn
+    if best is not None:
+        return best[1], True
     chain.set_q(x)
     c = chain.tcp_frame.CalcPoseInWorld(ctx).translation() - target
     return x, bool(np.linalg.norm(c) < tol_m)

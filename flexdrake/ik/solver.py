@@ -144,8 +144,17 @@ class _Task:
         from flexdrake.ik.program import _posture_hessian
 
         prob = Problem(q_init=q_init, free=self.free, q_ref=q_ref)
-        W = _posture_hessian(self.chain, self.cfg, prob)[0] + 1e-6 * np.eye(self.chain.nq)
-        q, _ = newton_project(self.chain, q_init, self.free, self.target, W)
+        H, g = _posture_hessian(self.chain, self.cfg, prob)
+        W = H + 1e-6 * np.eye(self.chain.nq)
+        q, _ = newton_project(
+            self.chain,
+            q_init,
+            self.free,
+            self.target,
+            W,
+            g if self.cfg.newton_optimise else None,
+            max_iter=self.cfg.newton_iterations,
+        )
         self.attempts += 1
         return self.check(q, True, "newton")
 
@@ -247,7 +256,7 @@ class _Task:
         """(name, q_init, q_ref) of every attempt: warm, geometric, random (deterministic)."""
         cfg, chain = self.cfg, self.chain
         newton = self.extra is None and cfg.newton_first
-        if self.warm:
+        if self.warm and np.linalg.norm(chain.p_WTcp(self.q_given) - self.target) <= cfg.warm_max_m:
             if newton:
                 yield "warm-newton", self.q_given, self.q_given
             yield "warm", seeds.unstraighten(chain, chain.project(self.q_given), 0.05), self.q_given
