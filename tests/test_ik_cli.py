@@ -125,3 +125,48 @@ def test_env_makes_the_postures_free_in_the_room(tmp_path, capsys, robot):
         assert rc == 0 and not world.check(np.array(res["q_vector"])).colliding
     else:
         assert rc == 1
+
+
+def test_targets_reader_never_raises_anything_but_a_flexdrake_error(tmp_path):
+    """Random bytes, truncations, NaN/inf, huge values, stray columns: a result or a
+    FlexdrakeError (the CLI's one-line error), never another exception."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from flexdrake.errors import FlexdrakeError
+    from flexdrake.ik.batch import read_targets_csv
+
+    path = tmp_path / "t.csv"
+    good = b"x,y,z,ax,ay,az\n1,2,3,0,0,-1\n1.5,0,2,,,\n"
+    cells = st.sampled_from(["1", "-2.5", "nan", "inf", "-inf", "1e308", "1e-320", "", "x", " 3 "])
+
+    def check(data: bytes):
+        path.write_bytes(data)
+        try:
+            targets, approaches = read_targets_csv(path, with_approach=True, warn=lambda t: None)
+        except FlexdrakeError:
+            return
+        assert targets.ndim == 2 and targets.shape[1] == 3
+        assert np.isfinite(targets).all()
+        assert len(approaches) == len(targets)
+        for a in approaches:
+            assert a is None or (len(a) == 3 and np.isfinite(a).all())
+
+    @settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(st.binary(max_size=200), st.integers(0, len(good)))
+    def random_bytes(data, cut):
+        check(data)
+        check(good[:cut])
+        check(good[:cut] + data)
+
+    @settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(
+        st.lists(st.sampled_from(["x", "y", "z", "ax", "ay", "az", "w", "X"]), max_size=7),
+        st.lists(st.lists(cells, max_size=8), max_size=4),
+    )
+    def random_tables(header, rows):
+        text = ",".join(header) + "\n" + "".join(",".join(r) + "\n" for r in rows)
+        check(text.encode())
+
+    random_bytes()
+    random_tables()
