@@ -358,7 +358,8 @@ def test_help_shows_every_default():
             if not hasattr(param, "get_help_record") or param.name == "help":
                 continue
             default = param.default
-            if getattr(param, "is_flag", False) or default is None or param.required:
+            unset = type(default).__name__ == "Sentinel"  # click >= 8.3: no default given
+            if getattr(param, "is_flag", False) or default is None or unset or param.required:
                 continue
             if callable(default) or default == () or default == []:
                 continue

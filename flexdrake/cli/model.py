@@ -114,7 +114,7 @@ def show(spec_path, port, duration):
     spec = load_spec(spec_path)
     robot = build(spec)
     meshcat = start_meshcat(port)
-    view = robot_view(spec, meshcat)
+    view = robot_view(robot, meshcat)
     q0 = robot.q_default()
     view.show(q0)
     camera, target = default_camera(view)
@@ -136,7 +136,7 @@ def robot_bounds(view) -> tuple[np.ndarray, np.ndarray]:
     configuration, in world (pad it by the bodies' size)."""
     from pydrake.multibody.tree import BodyIndex
 
-    plant, ctx = view.plant, view.plant_context
+    plant, ctx = view.robot.plant, view.robot.plant_context
     world = plant.world_body().index()
     points = [
         plant.EvalBodyPoseInWorld(ctx, plant.get_body(BodyIndex(i))).translation()
