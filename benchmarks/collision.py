@@ -73,18 +73,27 @@ def random_configs(robot, bounds, n, rng):
     return Q
 
 
-def drake_plain(robot_spec, mesh, margin):
-    """A RobotDiagram with the room as ONE proximity Mesh (Drake uses its convex hull)."""
+def _in_memory_mesh(mesh, name: str):
+    import trimesh
+    from pydrake.common import MemoryFile
+    from pydrake.geometry import InMemoryMesh, Mesh
+
+    text = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False)
+    return Mesh(InMemoryMesh(mesh_file=MemoryFile(text, ".obj", f"{name}.obj")), 1.0)
+
+
+def drake_plain(robot, mesh, margin):
+    """The peer: a RobotDiagram of its own with the room as ONE proximity Mesh (Drake uses
+    its convex hull)."""
     from pydrake.geometry import ProximityProperties
     from pydrake.math import RigidTransform
     from pydrake.planning import RobotDiagramBuilder
 
     from flexdrake.robot import add_robot
-    from flexdrake.world.drake_model import _in_memory_mesh
 
     b = RobotDiagramBuilder(0.0)
     plant = b.plant()
-    add_robot(plant, robot_spec)
+    add_robot(plant, robot.spec, description=robot.description)
     plant.RegisterCollisionGeometry(
         plant.world_body(),
         RigidTransform(),
@@ -157,7 +166,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
             fc += 1
     # Drake's plain Mesh queries (convex hull) on the same configurations
     t0 = time.perf_counter()
-    plain = drake_plain(robot.spec, mesh, world.margin_m)
+    plain = drake_plain(robot, mesh, world.margin_m)
     t_plain_build = time.perf_counter() - t0
     t0 = time.perf_counter()
     plain_col = np.array([plain(q) for q in Q[:n_verify]])

@@ -9,6 +9,10 @@
 5. write a self-contained Meshcat replay (``results/demo.html``) and a JSON summary
    (``results/demo.json``).
 
+The robot is built once (``flexdrake.robot.build``) and passed along: the IK and the world
+use its plant. Exit code: 0 when the IK solves, the reach posture is free and the straight
+motion to it is free; 1 when any of them is not (e.g. the motion collides); 2 bad input.
+
     .venv/bin/python examples/demo.py [--config examples/demo.yaml] [--out-dir results]
 """
 
@@ -117,6 +121,7 @@ def run(*, config: DemoConfig) -> dict:
     add_marker(meshcat, "/target", config.target_m, 0.03, (0.1, 0.8, 0.2, 1.0))
     meshcat.SetCameraPose(np.array([1.5, 3.5, 5.5]), np.array([-0.3, -0.8, 0.3]))
     contacts = exact.contacts + fast.contacts + (path.report.contacts if path.report else [])
+    # one plant of record: the world uses robot.plant; the viewer (flexdrake.viz) draws it
     for k, contact in enumerate(contacts):
         add_marker(meshcat, f"/contacts/{k}", contact.point_W, 0.06, (1.0, 0.0, 0.0, 1.0))
     times = np.linspace(0.0, config.motion_s, 81)
@@ -136,11 +141,12 @@ def run(*, config: DemoConfig) -> dict:
         "ik": result.to_dict(),
         "tcp_at_reach_m": robot.p_WTcp(q_reach).tolist(),
         "collision": {
-            "check": fast.to_json(),
-            "verify": exact.to_json(),
+            "check": fast.to_dict(),
+            "verify": exact.to_dict(),
             "deviation_bound_m": world.info().get("deviation_bound_m"),
-            "path": {"status": path.status, "reason": path.reason, "n_checked": path.n_checked},
+            "path": path.to_dict(),
         },
+        "ok": bool(str(result.status) in ("ok", "solved") and fast.ok and path.ok),
         "timings_s": {k: round(v, 3) for k, v in timings.items()},
         "html": str(html),
     }
@@ -173,15 +179,22 @@ def main(argv=None) -> int:
     col = summary["collision"]
     for name in ("check", "verify"):
         c = col[name]
+        own = ">= " if c["self_clearance_is_bound"] else ""
         print(
-            f"collision ({name}): colliding={c['colliding']} min clearance "
-            f"{c['min_clearance_m']:.3f} m, {len(c['contacts'])} contacts"
+            f"reach posture ({name}): {c['status']}, room clearance "
+            f"{c['env_clearance_m']:.3f} m, self clearance {own}{c['self_clearance_m']:.3f} m "
+            f"(margin {c['margin_m']} m), {len(c['contacts'])} contacts"
         )
+    p = col["path"]
     print(
-        f"straight motion to the reach posture: {col['path']['status']} ({col['path']['reason']})"
+        f"straight motion to the reach posture: {p['status']}, {p['n_checked']} steps, "
+        f"least room clearance {p['min_env_clearance_m']:.3f} m"
+        + (f" ({p['reason']})" if p["reason"] else "")
     )
+    for w in col["check"].get("warnings", []):
+        print(f"demo: warning: {w}", file=sys.stderr)
     print(f"wrote {summary['html']} and {Path(summary['html']).with_name('demo.json')}")
-    return 0
+    return 0 if summary["ok"] else 1
 
 
 if __name__ == "__main__":

@@ -71,7 +71,7 @@ def _random_q(robot, rng, n, base_range=1.0):
 
 
 def test_fk_matches_drake(robot):
-    kin = Kinematics(robot.spec, robot.position_names)
+    kin = Kinematics(robot)
     rng = np.random.default_rng(3)
     Q = _random_q(robot, rng, 10, 3.0)
     R, p = kin.poses(Q)
@@ -84,8 +84,8 @@ def test_fk_matches_drake(robot):
 
 
 def test_sphere_trees_contain_the_shapes(robot):
-    kin = Kinematics(robot.spec, robot.position_names)
-    shapes = robot_shapes(robot.spec, kin.link_names)
+    kin = Kinematics(robot)
+    shapes = robot_shapes(robot, kin.link_names)
     tree = build_sphere_tree(shapes)
     assert tree.leaf_overshoot_max <= 0.0105
     rng = np.random.default_rng(0)
@@ -251,7 +251,7 @@ def test_check_path_steps_bound_the_motion(robot, field_world):
     assert np.abs(np.diff(Q, axis=0)).max() <= math.radians(0.5) + 1e-12
     assert w.max_displacement(Q[:-1], Q[1:]).max() <= 0.005 + 1e-9
     path = w.check_path(np.array([qa, qb]))
-    assert path.status == "free" and path.n_checked == len(Q)
+    assert path.status == "ok" and path.n_checked == len(Q)
 
 
 def test_invariance_under_a_rigid_motion_of_room_and_base(robot):
@@ -321,8 +321,8 @@ def test_clearance_gradient_matches_finite_differences(robot, field_world):
     d = cg.self_gradient / np.linalg.norm(cg.self_gradient)
 
     def pair(qq):
-        dists = [s.distance_m for s in w.drake.self_pairs(qq, 0.3)]
-        names = [(s.link_a, s.link_b) for s in w.drake.self_pairs(qq, 0.3)]
+        dists = [s.distance_m for s in w.self_pairs(qq, 0.3)]
+        names = [(s.link_a, s.link_b) for s in w.self_pairs(qq, 0.3)]
         return dists[names.index(cg.self_links)]
 
     fd = (pair(q + 1e-5 * d) - pair(q - 1e-5 * d)) / 2e-5

@@ -1,10 +1,60 @@
-"""``flexdrake collide``: collision and clearance of configurations from a CSV."""
+"""``flexdrake collide``: collision and clearance of configurations from a CSV.
+
+Exit codes: 0 every configuration free; 1 the command ran but a configuration is colliding
+or beyond the joint limits (invalid); 2 bad input or usage.
+"""
 
 from __future__ import annotations
 
 import json
+import math
+import sys
+from dataclasses import dataclass, field
 
 import click
+
+from flexdrake.scans.units import UNITS
+
+try:  # the shared CLI habits (stdout only for the result); older mains lack them
+    from flexdrake.cli import emit
+except ImportError:  # pragma: no cover
+
+    def emit(text: str = "", nl: bool = True) -> None:
+        click.echo(text, nl=nl)
+
+
+@dataclass
+class CollideOptions:
+    """The command's options (see ``flexdrake collide --help``); None keeps the library's."""
+
+    configs: str
+    env_files: list[str] = field(default_factory=list)
+    unit: str = "m"
+    margin_m: float | None = None
+    world_config: str | None = None
+    exact: bool = False
+    progress: bool = False
+
+
+def run(*, config: CollideOptions):
+    """The library call behind the command: :func:`flexdrake.world.configs.collide`."""
+    from flexdrake.world.configs import collide
+
+    return collide(
+        list(config.env_files),
+        config.configs,
+        margin_m=config.margin_m,
+        exact=config.exact,
+        config=config.world_config,
+        unit=config.unit,
+        progress=config.progress,
+    )
+
+
+def _clearance(value, bound: bool = False) -> str:
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    return f"{'>=' if bound else ''}{value:.3f}"
 
 
 @click.command()
@@ -14,29 +64,71 @@ import click
     multiple=True,
     required=True,
     type=click.Path(),
-    help="Environment file (mesh OBJ/PLY/STL/GLB, or a scan to mesh); repeatable.",
+    help="Environment file (mesh OBJ/PLY/STL/GLB, or a scan E57/PLY/PCD/LAS to mesh); repeatable.",
 )
 @click.option(
     "--configs",
     required=True,
     type=click.Path(),
-    help="CSV, one column per position name; missing columns take the default pose.",
+    help="CSV, one column per position name (angles in rad, or '<name>_deg' in degrees; "
+    "lengths in m; optional 'name'); missing columns take the default pose.",
 )
-@click.option("--margin", default=0.02, show_default=True, help="Safety margin, m.")
+@click.option(
+    "--unit",
+    type=click.Choice(list(UNITS)),
+    default="m",
+    show_default=True,
+    help="Length unit of the environment files.",
+)
+@click.option(
+    "--margin",
+    type=float,
+    default=None,
+    show_default="the config's, 0.02",
+    help="Safety margin, m (overrides --config).",
+)
+@click.option(
+    "--config",
+    "world_config",
+    type=click.Path(),
+    default=None,
+    help="WorldConfig YAML (margin_m, grid_m, horizon_m, ...).",
+)
 @click.option("--exact", is_flag=True, help="Use the exact verifier instead of the fast path.")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON list in row order.")
-def cli(env_files, configs, margin, exact, as_json):
-    """Is each configuration colliding, and what is its clearance?"""
-    from flexdrake.world.configs import collide
-
-    results = collide(list(env_files), configs, margin_m=margin, exact=exact)
-    if as_json:
-        click.echo(json.dumps(results, indent=1))
-        return
-    click.echo(f"{'row':>4} {'verdict':<10} {'clearance_m':>12}  contacts")
-    for r in results:
-        c = r["min_clearance_m"]
-        contacts = ", ".join(f"{k['link']}-{k['other']}" for k in r["contacts"][:4])
-        click.echo(
-            f"{r['row']:>4} {r['status']:<10} {'n/a' if c is None else f'{c:12.4f}'}  {contacts}"
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+def cli(env_files, configs, unit, margin, world_config, exact, as_json):
+    """Is each configuration free, colliding or beyond the joint limits (invalid), and what
+    are its room and self clearances?"""
+    result = run(
+        config=CollideOptions(
+            configs=configs,
+            env_files=list(env_files),
+            unit=unit,
+            margin_m=margin,
+            world_config=world_config,
+            exact=exact,
+            progress=not as_json and sys.stderr.isatty(),
         )
+    )
+    for w in result.warnings:
+        click.echo(f"flexdrake: warning: {w}", err=True)
+    if as_json:
+        emit(json.dumps(result.to_dict(), indent=1))
+    else:
+        emit(f"{'row':>4} {'status':<10} {'room_m':>8} {'self_m':>8}  contacts / problems")
+        for r in result.rows:
+            room = _clearance(r["env_clearance_m"])
+            own = _clearance(r["self_clearance_m"], r["self_clearance_is_bound"])
+            if r["status"] == "invalid":
+                what = r["reason"].removeprefix("beyond the joint limits: ")
+            else:
+                what = ", ".join(f"{k['link']}-{k['other']}" for k in r["contacts"][:4])
+            label = f" {r['name']}" if r["name"] else ""
+            emit(f"{r['row']:>4} {r['status']:<10} {room:>8} {own:>8}{label}  {what}")
+        emit(
+            f"{result.n_configs} configuration(s): {result.n_free} free, {result.n_colliding} "
+            f"colliding, {result.n_invalid} invalid (margin {result.margin_m} m; room_m and "
+            "self_m are lower bounds, '>=' where the self query stops at its horizon; angles "
+            "in degrees)"
+        )
+    return result.exit_code

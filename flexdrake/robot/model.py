@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.errors import InputError
-from flexdrake.robot.description import describe
+from flexdrake.robot.description import Description, describe
 from flexdrake.robot.operations import Part, part_of_position, parts_table
 from flexdrake.robot.sdformat import generate_sdf
 from flexdrake.robot.spec import RobotSpec, load_spec
@@ -49,19 +49,27 @@ class JointInfo:
         }
 
 
-def add_robot(plant, spec: RobotSpec | None = None, *, model_name: str | None = None):
+def add_robot(
+    plant,
+    spec: RobotSpec | None = None,
+    *,
+    model_name: str | None = None,
+    description: Description | None = None,
+):
     """Parse the robot into ``plant`` (not yet finalized) and set every joint's position,
     velocity and acceleration limits from ``spec`` (Drake ignores SDFormat limits on universal
-    and planar joints). Returns the ModelInstanceIndex."""
+    and planar joints). ``description``: ``describe(spec)`` when already made (it is
+    computed once otherwise). Returns the ModelInstanceIndex."""
     from pydrake.multibody.parsing import Parser
 
     spec = spec or load_spec()
-    text = generate_sdf(spec)
+    desc = description if description is not None else describe(spec)
+    text = generate_sdf(spec, description=desc)
     if model_name is not None:
         text = text.replace(f"<model name='{spec.name}'>", f"<model name='{model_name}'>", 1)
     parser = Parser(plant)
     (instance,) = parser.AddModelsFromString(text, "sdf")
-    for j in describe(spec).joints:
+    for j in desc.joints:
         joint = plant.GetJointByName(j.name, instance)
         joint.set_position_limits(np.array(j.lower), np.array(j.upper))
         joint.set_velocity_limits(-np.array(j.rate), np.array(j.rate))
@@ -70,13 +78,20 @@ def add_robot(plant, spec: RobotSpec | None = None, *, model_name: str | None = 
 
 
 class Robot:
-    """The robot in a finalized MultibodyPlant with its SceneGraph.
+    """The robot in a finalized MultibodyPlant with its SceneGraph, built once by
+    :func:`build` and passed along (IK, world, planner, viz): nothing downstream rebuilds
+    a plant or re-derives the robot from its spec.
 
     Attributes
     ----------
     spec : RobotSpec
-    plant, scene_graph, diagram : the Drake systems; ``context`` is the diagram's context and
-        ``plant_context`` the plant's subcontext (used by the helpers below).
+    description : :class:`flexdrake.robot.description.Description`, ``describe(spec)``
+        computed once: links (poses at q = 0, visual and collision shapes), joints, frames
+    plant, scene_graph, diagram : the Drake systems, THE plant of record (its SceneGraph
+        holds the robot's collision primitives, so robot self-collision is Drake's own
+        query); ``context`` is the diagram's context and ``plant_context`` the plant's
+        subcontext (used by the helpers below; not for other threads: see
+        :meth:`new_context`).
     instance : ModelInstanceIndex of the robot
     position_names : list[str], ``plant.GetPositionNames(add_model_instance_prefix=False,
         always_add_suffix=False)`` for the robot's model instance
@@ -90,8 +105,18 @@ class Robot:
         arm root, and last the arm's straight length (to swing3)
     """
 
-    def __init__(self, spec: RobotSpec, plant, scene_graph, diagram, instance):
+    def __init__(
+        self,
+        spec: RobotSpec,
+        plant,
+        scene_graph,
+        diagram,
+        instance,
+        description: Description | None = None,
+    ):
         self.spec = spec
+        self.description = description if description is not None else describe(spec)
+        self._cache: dict = {}
         self.plant, self.scene_graph, self.diagram = plant, scene_graph, diagram
         self.instance = instance
         self.context = diagram.CreateDefaultContext() if diagram is not None else None
@@ -110,8 +135,7 @@ class Robot:
             raise InputError("Robot: the plant holds other models' positions; use World instead")
         self.parts: dict[str, Part] = parts_table(spec.arm.n_joints)
         self.joints: list[JointInfo] = []
-        desc = describe(spec)
-        for j in desc.joints:
+        for j in self.description.joints:
             joint = plant.GetJointByName(j.name, instance)
             start = joint.position_start()
             pos = self.position_names[start : start + joint.num_positions()]
@@ -138,6 +162,26 @@ class Robot:
         self.arm_root_frame = self.arm_joints[0].frame_on_child()
         self.arm_tip_frame = plant.GetJointByName("swing3", instance).frame_on_child()
         self.arm_arc_lengths = np.concatenate([[0.0], np.cumsum(spec.arm.segment_lengths())])
+
+    # -- derived data, made once per robot --------------------------------------------------
+    def cached(self, key, make):
+        """``make()`` the first time ``key`` (hashable) is asked for, then the same object:
+        later stages keep what they derive from this robot here (the world its vectorised
+        kinematics, collision shapes and sphere trees), so that several worlds, planners
+        and views of one robot share them."""
+        try:
+            return self._cache[key]
+        except KeyError:
+            value = self._cache[key] = make()
+            return value
+
+    def new_context(self):
+        """(context, plant_context): a fresh context of :attr:`diagram` for a caller of
+        its own (one per thread: Drake systems are safe to share, contexts are not)."""
+        if self.diagram is None:
+            raise InputError("Robot: built without a diagram; no SceneGraph context to make")
+        context = self.diagram.CreateDefaultContext()
+        return context, self.plant.GetMyMutableContextFromRoot(context)
 
     # -- positions -------------------------------------------------------------------------
     def q_default(self) -> np.ndarray:
@@ -286,9 +330,10 @@ def build(spec: RobotSpec | None = None, options: BuildOptions | None = None) ->
 
     spec = spec or load_spec()
     options = options or BuildOptions()
+    description = describe(spec)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, options.time_step)
-    instance = add_robot(plant, spec)
+    instance = add_robot(plant, spec, description=description)
     plant.Finalize()
     diagram = builder.Build()
-    return Robot(spec, plant, scene_graph, diagram, instance)
+    return Robot(spec, plant, scene_graph, diagram, instance, description)

@@ -51,9 +51,12 @@ def _geometry(shape: Shape, urdf: bool = False) -> str:
     raise ValueError(f"unknown shape kind {shape.kind!r}")
 
 
-def generate_sdf(spec: RobotSpec, source: str = "models/flexarm.yaml") -> str:
-    """The SDFormat 1.9 text of the robot (a model welded to the world through ``anchor``)."""
-    desc = describe(spec)
+def generate_sdf(
+    spec: RobotSpec, source: str = "models/flexarm.yaml", description: Description | None = None
+) -> str:
+    """The SDFormat 1.9 text of the robot (a model welded to the world through ``anchor``);
+    ``description``: ``describe(spec)`` when already made."""
+    desc = description if description is not None else describe(spec)
     out = [
         "<?xml version='1.0'?>",
         HEADER.format(source=escape(source)),

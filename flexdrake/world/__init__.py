@@ -6,19 +6,23 @@ scanned room loses most of its volume, and SceneGraph's memory grows with the sq
 number of geometries. So the room is a *distance field* with provable bounds
 (:mod:`.field`), and the robot is a set of *sphere trees that contain its primitives*
 (:mod:`.spheres`), placed by vectorised forward kinematics (:mod:`.kinematics`). A pose is
-called free only when a lower bound on its clearance is at least the margin: the fast path may
-call a free pose colliding, never the reverse. SceneGraph stays the model of record (robot,
-self-collision, visualisation); :meth:`World.verify` is an independent exact check against the
+called free (status ``ok``) only when it lies within the joint limits and a lower bound on
+its clearance is at least the margin: the fast path may call a free pose colliding, never the
+reverse. The robot's own plant and SceneGraph (``robot.plant``, built once by
+:func:`flexdrake.robot.build`) stay the model of record (robot, self-collision); the world
+builds no plant of its own. :meth:`World.verify` is an independent exact check against the
 true triangles (open3d).
 
 >>> from flexdrake.world import build_world          # doctest: +SKIP
 >>> world = build_world(robot, environment)          # doctest: +SKIP
->>> world.check(q).colliding                         # doctest: +SKIP
+>>> world.check(q).status                            # doctest: +SKIP
+<Status.OK: 'ok'>
 """
 
+from flexdrake.world.config import WorldConfig
 from flexdrake.world.parts import Primitive, WorldPart, environment_parts
 from flexdrake.world.reports import CollisionReport, Contact, ManyReport, PathReport
-from flexdrake.world.world import World, WorldConfig, build_world
+from flexdrake.world.world import World, build_world
 
 __all__ = [
     "CollisionReport",

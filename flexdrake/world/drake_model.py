@@ -1,9 +1,14 @@
-"""The model of record: the robot and the environment in a Drake RobotDiagram.
+"""Drake queries on the robot's own diagram (``robot.plant``, ``robot.scene_graph``).
 
-The robot's collision primitives are SceneGraph proximity geometry, so robot self-collision
-(Drake filters parent-child pairs) is Drake's own exact signed distance. The environment's
-meshes are registered for *illustration only* (Meshcat): Drake's proximity queries would
-treat a non-convex Mesh as its convex hull, so room clearance goes through the distance field.
+The robot's collision primitives are SceneGraph proximity geometry in the plant that
+:func:`flexdrake.robot.build` made, so robot self-collision (Drake filters parent-child
+pairs) is Drake's own exact signed distance. The world builds no plant of its own: the room
+is not SceneGraph geometry (Drake's proximity queries would treat a non-convex Mesh as its
+convex hull), its clearance goes through the distance field, and it is drawn by the viewers
+straight from ``world.environment_meshes()``.
+
+A :class:`RobotQuery` holds one context of that diagram; the world keeps a pool of them so
+that each thread uses its own (Drake systems may be shared between threads, contexts not).
 """
 
 from __future__ import annotations
@@ -26,53 +31,40 @@ class SelfPair:
     nhat_BA_W: np.ndarray | None = None
 
 
-def _in_memory_mesh(mesh, name: str):
-    import trimesh
-    from pydrake.common import MemoryFile
-    from pydrake.geometry import InMemoryMesh, Mesh
+def body_of_geometry(robot) -> dict:
+    """GeometryId -> body name for every geometry of the robot's SceneGraph (cached on the
+    robot)."""
 
-    text = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False)
-    return Mesh(InMemoryMesh(mesh_file=MemoryFile(text, ".obj", f"{name}.obj")), 1.0)
-
-
-class DrakeModel:
-    """RobotDiagram (plant + SceneGraph) with the robot and the environment's meshes."""
-
-    def __init__(self, spec, parts, colors=None):
-        from pydrake.math import RigidTransform
-        from pydrake.planning import RobotDiagramBuilder
-
-        from flexdrake.robot.model import add_robot
-
-        builder = RobotDiagramBuilder(0.0)
-        plant = builder.plant()
-        self.instance = add_robot(plant, spec)
-        self.env_geometry = {}
-        for p in parts:
-            rgba = np.array((colors or {}).get(p.name, (0.7, 0.7, 0.7, 1.0)), float)
-            gid = plant.RegisterVisualGeometry(
-                plant.world_body(), RigidTransform(), _in_memory_mesh(p.mesh, p.name), p.name, rgba
-            )
-            self.env_geometry[p.name] = gid
-        plant.Finalize()
-        self.diagram = builder.Build()
-        self.plant = plant
-        self.scene_graph = self.diagram.scene_graph()
-        self.context = self.diagram.CreateDefaultContext()
-        self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
-        self.sg_context = self.scene_graph.GetMyContextFromRoot(self.context)
-        self.position_names = list(
-            plant.GetPositionNames(
-                self.instance, add_model_instance_prefix=False, always_add_suffix=False
-            )
-        )
-        self._bodies = {}
-        inspector = self.scene_graph.model_inspector()
-        self._body_of = {}
+    def make():
+        inspector = robot.scene_graph.model_inspector()
+        out = {}
         for gid in inspector.GetAllGeometryIds():
-            body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
+            body = robot.plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
             if body is not None:
-                self._body_of[gid] = body.name()
+                out[gid] = body.name()
+        return out
+
+    return robot.cached("world.body_of_geometry", make)
+
+
+class RobotQuery:
+    """One context of ``robot.diagram`` with the queries the world needs. Not thread-safe
+    itself: one thread at a time (see :meth:`flexdrake.world.World.query`)."""
+
+    def __init__(self, robot):
+        if robot.scene_graph is None or robot.diagram is None:
+            from flexdrake.errors import InputError
+
+            raise InputError("world: the robot has no SceneGraph; build it with robot.build()")
+        self.robot = robot
+        self.plant = robot.plant
+        self.scene_graph = robot.scene_graph
+        self.instance = robot.instance
+        self.context, self.plant_context = robot.new_context()
+        self.sg_context = self.scene_graph.GetMyContextFromRoot(self.context)
+        self.position_names = list(robot.position_names)
+        self._body_of = body_of_geometry(robot)
+        self._bodies: dict = {}
 
     def link_poses(self, q: np.ndarray, link_names: list[str]):
         """(R (1, n, 3, 3), p (1, n, 3)) world poses of the named links at q (Drake's FK,

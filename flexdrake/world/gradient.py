@@ -13,14 +13,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexdrake.results import Result, Status
+
 
 @dataclass
-class ClearanceGradient:
+class ClearanceGradient(Result):
     """env_clearance_m / self_clearance_m : lower bounds (m) with their gradients (nq,);
     clearance_m, gradient : the smaller of the two; env_link, self_links : the critical
-    link(s). A part with nothing within its horizon has a zero gradient."""
+    link(s). A part with nothing within its horizon has a zero gradient (the self part is
+    then the horizon, ``self_clearance_is_bound``). Status ok (a value was computed; the
+    clearance's sign is the caller's verdict, see :meth:`World.check`)."""
 
-    status: str
+    status: Status
+    reason: str
     clearance_m: float
     gradient: np.ndarray
     env_clearance_m: float
@@ -29,6 +34,7 @@ class ClearanceGradient:
     self_gradient: np.ndarray
     env_link: str = ""
     self_links: tuple[str, str] = field(default_factory=lambda: ("", ""))
+    self_clearance_is_bound: bool = False
 
 
 def _distance_gradient(world, fld, node: int, c: np.ndarray) -> np.ndarray:
@@ -50,7 +56,11 @@ def _distance_gradient(world, fld, node: int, c: np.ndarray) -> np.ndarray:
 def clearance_gradient(world, q) -> ClearanceGradient:
     """See the module docstring. q : (nq,) float."""
     q = world.check_q(q)
-    dm = world.drake
+    with world.query() as dm:
+        return _clearance_gradient(world, dm, q)
+
+
+def _clearance_gradient(world, dm, q) -> ClearanceGradient:
     R, p = dm.link_poses(q, world.kin.link_names)
     witness = []
     lo, _, _ = world._env(R, p, witness=witness)
@@ -83,7 +93,8 @@ def clearance_gradient(world, q) -> ClearanceGradient:
         links = (best.link_a, best.link_b)
     use_env = env <= self_d
     return ClearanceGradient(
-        "ok",
+        Status.OK,
+        "",
         min(env, self_d),
         g_env if use_env else g_self,
         env,
@@ -92,4 +103,5 @@ def clearance_gradient(world, q) -> ClearanceGradient:
         g_self,
         env_link,
         links,
+        best is None,
     )

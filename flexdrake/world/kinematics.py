@@ -1,6 +1,7 @@
 """Vectorised forward kinematics of the robot for many configurations at once (numpy).
 
-The chain comes from :func:`flexdrake.robot.description.describe`: every link's pose at q = 0
+The chain comes from the robot's description (``robot.description``, made once by
+:func:`flexdrake.robot.build`): every link's pose at q = 0
 in the model frame (welded to the world at the identity), and every joint's type and axes in
 its child's frame. For a joint from parent P to child C,
 
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexdrake.robot.description import describe, rpy_matrix
+from flexdrake.robot.description import rpy_matrix
 
 
 def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -40,14 +41,16 @@ class _Step:
 
 
 class Kinematics:
-    """Link poses for batches of configurations.
+    """Link poses for batches of configurations of ``robot`` (a :class:`flexdrake.robot.Robot`:
+    its ``description`` and ``position_names``).
 
     link_names : list[str], every link of the robot (``anchor`` first)
     position_names : list[str], Drake's position names in q order
     """
 
-    def __init__(self, spec, position_names: list[str]):
-        desc = describe(spec)
+    def __init__(self, robot):
+        desc = robot.description
+        position_names = list(robot.position_names)
         self.link_names = [link.name for link in desc.links]
         index = {n: i for i, n in enumerate(self.link_names)}
         X0 = {}

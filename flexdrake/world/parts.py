@@ -80,7 +80,18 @@ def _check_mesh(name: str, mesh, source: str):
         raise InputError(f"environment part {name!r} ({source}): NaN/inf vertices")
 
 
-def _load_file(path: Path) -> list[WorldPart]:
+def _scaled(parts: list[WorldPart], scale: float) -> list[WorldPart]:
+    if scale != 1.0:
+        for p in parts:
+            p.mesh = p.mesh.copy()
+            p.mesh.apply_scale(scale)
+    return parts
+
+
+def _load_file(path: Path, unit: str = "m") -> list[WorldPart]:
+    from flexdrake.scans.units import unit_scale
+
+    scale = unit_scale(unit)
     if not path.is_file():
         raise InputError(f"{path}: environment file not found")
     if path.stat().st_size == 0:
@@ -90,10 +101,10 @@ def _load_file(path: Path) -> list[WorldPart]:
     except ImportError:  # the environment package is optional here
         Environment = None
     if Environment is not None and path.suffix.lower() == ".glb":
-        return _from_parts(Environment.load(path).parts)
+        return _scaled(_from_parts(Environment.load(path).parts), scale)
     if Environment is not None:
         env = Environment()
-        env.add_file(path)
+        env.add_file(path, unit=unit)
         return _from_parts(env.parts)
     import trimesh
 
@@ -103,7 +114,7 @@ def _load_file(path: Path) -> list[WorldPart]:
         raise ScanError(f"{path}: not a readable mesh ({type(exc).__name__}: {exc})") from exc
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ScanError(f"{path}: holds no triangles")
-    return [WorldPart(path.stem, loaded, "cad", str(path))]
+    return _scaled([WorldPart(path.stem, loaded, "cad", str(path))], scale)
 
 
 def _from_parts(parts) -> list[WorldPart]:
@@ -113,9 +124,12 @@ def _from_parts(parts) -> list[WorldPart]:
     ]
 
 
-def environment_parts(environment) -> list[WorldPart]:
+def environment_parts(environment, unit: str = "m") -> list[WorldPart]:
     """Normalise ``environment`` (see the module docstring) to a list of :class:`WorldPart`
-    with unique names and a sign rule each. ``None`` or ``[]``: no parts."""
+    with unique names and a sign rule each. ``None`` or ``[]``: no parts.
+
+    unit : length unit of the *files* among them (m, mm, cm, ft, in; see
+        :mod:`flexdrake.scans.units`); meshes and primitives given as objects are in metres."""
     import trimesh
 
     items = environment if isinstance(environment, list | tuple) else [environment]
@@ -124,7 +138,7 @@ def environment_parts(environment) -> list[WorldPart]:
         if item is None:
             continue
         if isinstance(item, str | os.PathLike):
-            out += _load_file(Path(item))
+            out += _load_file(Path(item), unit)
         elif isinstance(item, Primitive):
             out.append(WorldPart(item.name, item.mesh(), "primitive", item.kind))
         elif isinstance(item, WorldPart):

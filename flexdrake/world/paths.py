@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from flexdrake.errors import InputError
+from flexdrake.results import Status
 from flexdrake.world.reports import PathReport
 
 
@@ -79,29 +80,47 @@ def check_path(
     (see :meth:`interpolate`). Between two checked steps no point of the robot moves more
     than ``max_step_m``, so the clearance between steps is >= the checked clearance minus
     ``max_step_m``: with the margin larger than the step no contact slips through.
-    Returns the first colliding step (segment index, t, s) or status ``free``."""
+
+    Status: ``ok`` when every step is free; ``invalid`` when a step lies beyond the joint
+    limits (the box of limits is convex, so that happens only on a segment with a waypoint
+    outside it); else ``colliding``. The first step that is not free is located (segment
+    index, t, s) and checked with :meth:`World.check` (``report``)."""
     if not (max_step_rad > 0 and max_step_m > 0):
         raise InputError(f"check_path: steps must be positive, got {max_step_rad}, {max_step_m}")
     Q, seg, tt = world.interpolate(qs, max_step_rad, max_step_m)
     many = world.check_many(Q)
     n_seg = max(1, len(np.atleast_2d(qs)) - 1)
-    hit = np.flatnonzero(many.colliding)
+    common = dict(
+        n_checked=len(Q),
+        max_displacement_m=float(max_step_m),
+        min_clearance_m=float(many.min_clearance_m.min()),
+        min_env_clearance_m=float(many.env_clearance_m.min()),
+        warnings=many.warnings,
+        clearances_m=many.min_clearance_m,
+    )
+    invalid = np.flatnonzero(many.invalid)
+    hit = invalid if len(invalid) else np.flatnonzero(many.colliding)
     if len(hit) == 0:
-        return PathReport(
-            "free",
-            f"{len(Q)} steps, all clear by >= {many.min_clearance_m.min():.4f} m",
-            n_checked=len(Q),
-            clearances_m=many.min_clearance_m,
-        )
+        return PathReport(Status.OK, "", **common)
     k = int(hit[0])
+    where = f"step {k} of {len(Q)} (segment {int(seg[k])}, t = {tt[k]:.4f})"
+    report = world.check(Q[k])
+    if len(invalid):
+        status = Status.INVALID
+        reason = f"beyond the joint limits from {where}: " + "; ".join(report.limit_problems)
+        n_col = int((many.statuses == Status.COLLIDING.value).sum())
+        if n_col:
+            reason += f"; {n_col} other step(s) colliding"
+    else:
+        status = Status.COLLIDING
+        reason = f"first contact at {where}: {report.reason}"
     return PathReport(
-        "colliding",
-        f"first contact at step {k} of {len(Q)} (segment {int(seg[k])}, t = {tt[k]:.4f})",
+        status,
+        reason,
         index=int(seg[k]),
         t=float(tt[k]),
         s=float((seg[k] + tt[k]) / n_seg),
         q=Q[k],
-        report=world.check(Q[k]),
-        n_checked=len(Q),
-        clearances_m=many.min_clearance_m,
+        report=report,
+        **common,
     )

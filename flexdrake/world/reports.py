@@ -1,4 +1,16 @@
-"""Result objects of the collision world (``status`` and ``reason``, never a bare None)."""
+"""Result objects of the collision world, in the one result shape (:mod:`flexdrake.results`).
+
+Statuses: ``ok`` (free: clear of the room and of itself by at least the margin),
+``colliding`` (a clearance below the margin) and ``invalid`` (a position beyond the joint
+limits: such a configuration is never free, whatever its clearance). ``to_dict()`` gives
+``status``, ``reason``, then the figures with units in their names.
+
+Clearances are reported apart and uncapped: ``env_clearance_m`` (robot-room, a lower bound
+within ``deviation_m`` of the truth below the world's horizon; ``null`` in JSON without an
+environment) and ``self_clearance_m`` (robot-robot). Drake's robot-robot query stops at the
+world's ``self_horizon_m``: when nothing is closer, ``self_clearance_m`` is that horizon and
+``self_clearance_is_bound`` is true: read it as ">= self_clearance_m".
+"""
 
 from __future__ import annotations
 
@@ -7,9 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def _num(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
+from flexdrake.results import Result, Status, jsonable
 
 
 @dataclass
@@ -28,69 +38,146 @@ class Contact:
     distance_m: float
     point_W: np.ndarray
 
-    def to_json(self) -> dict:
+    def to_dict(self) -> dict:
         return {
             "link": self.link,
             "other": self.other,
             "kind": self.kind,
-            "distance_m": _num(self.distance_m),
+            "distance_m": jsonable(float(self.distance_m)),
             "point_W": [float(v) for v in self.point_W],
         }
 
 
 @dataclass
-class CollisionReport:
-    """colliding : min_clearance_m < margin_m
-    min_clearance_m : a lower bound on the true clearance (robot-environment and robot-robot);
-        within ``deviation_m`` of the truth when below the world's clearance horizon
+class CollisionReport(Result):
+    """One configuration.
+
+    status : ok | colliding | invalid (beyond the joint limits, named in ``reason`` and
+        ``limit_problems``)
+    min_clearance_m : min(env_clearance_m, self_clearance_m), a lower bound (m)
+    env_clearance_m : robot-room clearance lower bound (m; inf without an environment)
+    self_clearance_m : robot-robot clearance (m); ``self_clearance_is_bound``: nothing is
+        closer than this (the query horizon), read ">="
+    margin_m : the world's margin; deviation_m : how far the bound may sit below the truth
+    limit_violation : largest excess over a joint limit (rad or m; 0 within the limits)
+    limit_problems : one line per position beyond its limits (angles in degrees)
+    exact : from :meth:`World.verify` (sampled against the true triangles)
     contacts : one per (link, other) within the margin
+    warnings : e.g. the robot lies outside the environment's bounds
     """
 
-    colliding: bool
+    status: Status
+    reason: str
     min_clearance_m: float
-    contacts: list[Contact]
+    env_clearance_m: float
+    self_clearance_m: float
+    self_clearance_is_bound: bool
     margin_m: float
     deviation_m: float
-    status: str = "ok"
-    reason: str = ""
+    limit_violation: float = 0.0
+    limit_problems: list[str] = field(default_factory=list)
     exact: bool = False
-    env_clearance_m: float = math.inf
-    self_clearance_m: float = math.inf
+    contacts: list[Contact] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
-    def to_json(self) -> dict:
+    @property
+    def free(self) -> bool:
+        """True only for status ok: within the limits and clear by the margin."""
+        return Status(self.status) is Status.OK
+
+    @property
+    def colliding(self) -> bool:
+        """Not free (kept for callers that read it so): in contact within the margin, or
+        beyond the joint limits (status invalid). See :attr:`in_contact` for geometry only."""
+        return not self.free
+
+    @property
+    def in_contact(self) -> bool:
+        """The clearance is below the margin (geometry only, whatever the limits)."""
+        return bool(self.min_clearance_m < self.margin_m)
+
+    def clearance_text(self) -> str:
+        """``room 0.421 m, self >= 0.100 m`` for people."""
+        env = "n/a" if not math.isfinite(self.env_clearance_m) else f"{self.env_clearance_m:.3f}"
+        ge = ">= " if self.self_clearance_is_bound else ""
+        return f"room {env} m, self {ge}{self.self_clearance_m:.3f} m"
+
+
+@dataclass
+class ManyReport(Result):
+    """Many configurations: arrays (m,), one entry per row of Q.
+
+    status : the least ok over the rows (ok only when every row is free)
+    statuses : (m,) str, ok | colliding | invalid per row
+    min_clearance_m, env_clearance_m, self_clearance_m : (m,) float lower bounds (m);
+        by default refined only as far as the verdict needs (see :meth:`World.check_many`)
+    self_clearance_is_bound : (m,) bool, the self value is the query horizon or the coarse
+        one-sphere-per-link bound of a colliding row (read ">=")
+    limit_violation : (m,) float, rad or m (0 within the limits)
+    warnings : build-time warnings and rows whose reach lies outside the environment
+    """
+
+    status: Status
+    reason: str
+    statuses: np.ndarray
+    min_clearance_m: np.ndarray
+    env_clearance_m: np.ndarray
+    self_clearance_m: np.ndarray
+    self_clearance_is_bound: np.ndarray
+    limit_violation: np.ndarray
+    margin_m: float
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def free(self) -> np.ndarray:
+        """(m,) bool: status ok."""
+        return self.statuses == Status.OK.value
+
+    @property
+    def colliding(self) -> np.ndarray:
+        """(m,) bool: not free (in contact, or beyond the limits)."""
+        return ~self.free
+
+    @property
+    def in_contact(self) -> np.ndarray:
+        """(m,) bool: the clearance is below the margin (geometry only)."""
+        return self.min_clearance_m < self.margin_m
+
+    @property
+    def invalid(self) -> np.ndarray:
+        """(m,) bool: beyond the joint limits."""
+        return self.statuses == Status.INVALID.value
+
+    def __len__(self) -> int:
+        return len(self.statuses)
+
+    def extra_dict(self) -> dict:
+        n = len(self.statuses)
         return {
-            "status": self.status,
-            "reason": self.reason,
-            "colliding": bool(self.colliding),
-            "min_clearance_m": _num(self.min_clearance_m),
-            "env_clearance_m": _num(self.env_clearance_m),
-            "self_clearance_m": _num(self.self_clearance_m),
-            "margin_m": self.margin_m,
-            "deviation_m": self.deviation_m,
-            "exact": self.exact,
-            "contacts": [c.to_json() for c in self.contacts],
+            "n_configs": n,
+            "n_free": int(self.free.sum()),
+            "n_colliding": int((self.statuses == Status.COLLIDING.value).sum()),
+            "n_invalid": int(self.invalid.sum()),
         }
 
 
 @dataclass
-class ManyReport:
-    """colliding (m,) bool, min_clearance_m (m,) float (lower bounds), per configuration."""
+class PathReport(Result):
+    """A piecewise-linear path, checked at every interpolated step.
 
-    colliding: np.ndarray
-    min_clearance_m: np.ndarray
-    env_clearance_m: np.ndarray
-    self_clearance_m: np.ndarray
-    status: str = "ok"
-    reason: str = ""
+    status : ok (every step free) | colliding | invalid (a step beyond the joint limits;
+        reported before a contact, whichever comes first along the path)
+    index : the segment (qs[index] -> qs[index + 1]) of the first step that is not free,
+        t in [0, 1] along it, s in [0, 1] along the whole path; q that configuration and
+        report its :class:`CollisionReport`
+    n_checked : configurations checked; max_displacement_m : no point of the robot moves
+        more than this between checked steps
+    min_clearance_m, min_env_clearance_m : smallest lower bounds over the steps (m)
+    warnings : as in :class:`ManyReport`
+    clearances_m : (n_checked,) lower bounds per step (not in ``to_dict``)
+    """
 
-
-@dataclass
-class PathReport:
-    """status: ``free`` or ``colliding``; index: the segment (qs[index] -> qs[index + 1]) of
-    the first contact, t in [0, 1] along it, s in [0, 1] along the whole path; q the first
-    colliding configuration and report its CollisionReport; n_checked configurations."""
-
-    status: str
+    status: Status
     reason: str
     index: int = -1
     t: float = math.nan
@@ -99,8 +186,16 @@ class PathReport:
     report: CollisionReport | None = None
     n_checked: int = 0
     max_displacement_m: float = 0.0
-    clearances_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    min_clearance_m: float = math.inf
+    min_env_clearance_m: float = math.inf
+    warnings: list[str] = field(default_factory=list)
+    clearances_m: np.ndarray = field(default_factory=lambda: np.zeros(0), metadata={"json": False})
+
+    @property
+    def free(self) -> bool:
+        return Status(self.status) is Status.OK
 
     @property
     def colliding(self) -> bool:
-        return self.status == "colliding"
+        """Not free (a contact or a step beyond the limits)."""
+        return not self.free

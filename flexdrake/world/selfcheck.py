@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.world.spheres import SphereTree
+from flexdrake.world.spheres import SphereTree, group_min
 
 
 def candidate_link_pairs(drake_model, link_names: list[str]) -> list[tuple[int, int]]:
@@ -71,8 +71,6 @@ class SelfScreen:
 
     def screen(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Link poses R (m, nl, 3, 3), p (m, nl, 3) -> (lower (m,), undecided (m,) bool)."""
-        from flexdrake.world.world import _group_min
-
         m = len(R)
         t = self.tree
         lower = np.full(m, np.inf)
@@ -94,7 +92,7 @@ class SelfScreen:
             undecided[cfg[stuck]] = True
             refine = close & ~both_leaf & ~undecided[cfg]
             final = ~refine
-            _group_min(low[final], cfg[final], lower)
+            group_min(low[final], cfg[final], lower)
             # split the larger non-leaf sphere of each pair
             split_a = refine & ~t.leaf[a] & ((t.radius[a] >= t.radius[b]) | t.leaf[b])
             split_b = refine & ~split_a

@@ -1,4 +1,4 @@
-"""The robot's collision primitives (from :func:`flexdrake.robot.description.describe`) in their
+"""The robot's collision primitives (from its description, ``robot.description``) in their
 own frames: signed distance, inside tests and dense surface samples.
 
 Frames follow Drake: a ``box`` (sx, sy, sz) is centred on its frame; a ``cylinder`` and a
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexdrake.robot.description import describe, rpy_matrix
+from flexdrake.robot.description import rpy_matrix
 
 
 @dataclass
@@ -46,10 +46,11 @@ class RobotShape:
         return d[0]
 
 
-def robot_shapes(spec, link_names: list[str]) -> list[RobotShape]:
-    """Every collision shape of the robot, with its link's index into ``link_names``."""
+def robot_shapes(robot, link_names: list[str]) -> list[RobotShape]:
+    """Every collision shape of ``robot`` (a :class:`flexdrake.robot.Robot`, from its
+    ``description``), with its link's index into ``link_names``."""
     out = []
-    for link in describe(spec).links:
+    for link in robot.description.links:
         for s in link.collisions:
             out.append(
                 RobotShape(

@@ -22,9 +22,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexdrake.world.shapes import RobotShape, signed_distance
+from flexdrake.world.shapes import RobotShape
 
 MAX_CHILDREN = 8
+
+
+def group_min(values: np.ndarray, group: np.ndarray, out: np.ndarray) -> None:
+    """out[g] = min(out[g], min of values in group g); ``group`` sorted ascending."""
+    if len(values) == 0:
+        return
+    if group[0] == group[-1]:  # one group (a single configuration)
+        g = group[0]
+        out[g] = np.minimum(out[g], values.min())
+        return
+    first = np.empty(len(group), bool)
+    first[0] = True
+    np.not_equal(group[1:], group[:-1], out=first[1:])
+    starts = np.flatnonzero(first)
+    mins = np.minimum.reduceat(values, starts)
+    g = group[starts]
+    out[g] = np.minimum(out[g], mins)
 
 
 @dataclass
@@ -61,6 +78,26 @@ class SphereTree:
         }
 
 
+def _sd_point(kind: str, dims, p) -> float:
+    """:func:`signed_distance` of one point p (3,) in plain floats (the tree builder calls
+    it ~10^5 times; numpy's per-call overhead dominated the build)."""
+    x, y, z = float(p[0]), float(p[1]), float(p[2])
+    if kind == "box":
+        qx, qy, qz = abs(x) - 0.5 * dims[0], abs(y) - 0.5 * dims[1], abs(z) - 0.5 * dims[2]
+        out = math.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2 + max(qz, 0.0) ** 2)
+        return out + min(max(qx, qy, qz), 0.0)
+    if kind == "cylinder":
+        qr, qz = math.hypot(x, y) - dims[0], abs(z) - 0.5 * dims[1]
+        return math.hypot(max(qr, 0.0), max(qz, 0.0)) + min(max(qr, qz), 0.0)
+    if kind == "capsule":
+        half = 0.5 * dims[1]
+        zc = min(max(z, -half), half)
+        return math.sqrt(x * x + y * y + (z - zc) ** 2) - dims[0]
+    if kind == "sphere":
+        return math.sqrt(x * x + y * y + z * z) - dims[0]
+    raise NotImplementedError(f"shape kind {kind!r}")
+
+
 class _Builder:
     def __init__(self):
         self.c, self.r, self.o, self.link, self.shape, self.kids, self.leaf = ([] for _ in range(7))
@@ -82,7 +119,7 @@ def _box_cells(lo, hi, leaf_a: float, tau: float, keep, node_of, b: _Builder, de
     four times smaller than that (curved boundaries)."""
     ext = hi - lo
     c = 0.5 * (lo + hi)
-    nid = node_of(c, 0.5 * float(np.linalg.norm(ext)), False)
+    nid = node_of(c, 0.5 * math.sqrt(float(ext @ ext)), False)
     small = ext.max() <= leaf_a
     if (small and b.o[nid] <= 1.05 * tau) or ext.max() <= 0.25 * leaf_a or depth > 14:
         b.leaf[nid] = True
@@ -148,7 +185,7 @@ def _build(shapes: list[RobotShape], leaf_overshoot_m: float, root_size_m: float
     for si, s in enumerate(shapes):
 
         def node_of(c_S, r, is_leaf, s=s, si=si):
-            sd = float(signed_distance(s.kind, s.dims, c_S[None])[0])
+            sd = _sd_point(s.kind, s.dims, c_S)
             c_L = s.R_LS @ c_S + s.p_LS
             return b.add(c_L, r, r + sd, s.link, si, is_leaf)
 

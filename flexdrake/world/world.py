@@ -3,7 +3,13 @@
 Fast path (conservative): sphere trees that contain the robot's primitives, placed by
 vectorised forward kinematics, against a distance field of the room with provable lower
 bounds (:mod:`.field`); a sphere is refined only where its bound cannot decide. Robot
-self-collision: Drake's exact SceneGraph signed distance (parent-child pairs filtered).
+self-collision: Drake's exact SceneGraph signed distance on the robot's own plant
+(parent-child pairs filtered). The world builds no Drake plant: it uses ``robot.plant`` and
+``robot.scene_graph`` (contexts from a pool, one per thread) and keeps what it derives from
+the robot (kinematics, shapes, sphere trees) on the robot (:meth:`Robot.cached`).
+
+A configuration beyond the joint limits (``robot.limit_violation(q) > limit_tol``) is never
+free: its status is ``invalid``, naming each position, its value and its limit.
 
 Floor rule (the crawler): the crawler's primitives start ``floor_clearance_m`` (10 mm) above
 the floor at z = 0, and a scanned floor is noisy, so the crawler's links (the children of the
@@ -15,16 +21,22 @@ full margin. Every other link sees the whole environment (the floor included).
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 
 import numpy as np
 
 from flexdrake.errors import InputError
+from flexdrake.results import Status, worst
 from flexdrake.world import paths
-from flexdrake.world.drake_model import DrakeModel
+from flexdrake.world.bounds import Reach, environment_box, far_part_warnings
+from flexdrake.world.config import WorldConfig
+from flexdrake.world.drake_model import RobotQuery, SelfPair
+from flexdrake.world.fastpath import FastPath
 from flexdrake.world.field import DistanceField, FieldPart, build_field, clip_above
 from flexdrake.world.kinematics import Kinematics
 from flexdrake.world.parts import WorldPart, environment_parts
@@ -34,49 +46,7 @@ from flexdrake.world.shapes import robot_shapes
 from flexdrake.world.spheres import SphereTree, build_sphere_tree
 from flexdrake.world.verify import ExactVerifier
 
-
-@dataclass
-class WorldConfig:
-    """Settings of :func:`build_world` (SI).
-
-    margin_m : safety margin; a configuration whose clearance is below it is colliding
-    grid_m : distance-field spacing h
-    leaf_overshoot_m : how far the finest robot spheres may stick out of the primitives
-    root_size_m : size of the coarsest sphere cells
-    band_m : exact node values within this distance of the surface (0: margin + the
-        largest leaf radius + 2 h, so that clearances up to the margin + 2 h stay within
-        ``deviation_bound_m``)
-    floor_band_m : the crawler ignores the environment below this height (< 0: the spec's
-        ``crawler.floor_clearance_m``)
-    horizon_m : clearances below this are refined to the leaves (above it the reported
-        clearance is still a valid lower bound, just looser)
-    self_horizon_m : robot-robot distances are computed up to this (a larger self clearance
-        is reported as this value, still a lower bound)
-    verify_spacing_m : sample spacing of the exact verifier on the robot's surfaces
-    threads : worker threads of check_many (0: all cores)
-    max_nodes : largest distance-field grid
-    """
-
-    margin_m: float = 0.02
-    grid_m: float = 0.025
-    leaf_overshoot_m: float = 0.01
-    root_size_m: float = 0.4
-    band_m: float = 0.0
-    floor_band_m: float = -1.0
-    horizon_m: float = 0.3
-    self_horizon_m: float = 0.1
-    verify_spacing_m: float = 0.005
-    threads: int = 0
-    max_nodes: int = 60_000_000
-    chunk: int = 1024
-
-    def validate(self) -> None:
-        for name in ("grid_m", "leaf_overshoot_m", "root_size_m", "horizon_m", "verify_spacing_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise InputError(f"WorldConfig.{name} = {v!r}: expected a positive length (m)")
-        if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
-            raise InputError(f"WorldConfig.margin_m = {self.margin_m!r}: expected >= 0 m")
+__all__ = ["World", "WorldConfig", "build_world"]
 
 
 def _field_part(p: WorldPart) -> FieldPart:
@@ -100,37 +70,46 @@ def _floor_cut(fparts: list[FieldPart], z_cut: float) -> list[FieldPart]:
     return out
 
 
-def _group_min(values: np.ndarray, group: np.ndarray, out: np.ndarray) -> None:
-    """out[g] = min(out[g], min of values in group g); ``group`` sorted ascending."""
-    if len(values) == 0:
-        return
-    if group[0] == group[-1]:  # one group (a single configuration)
-        g = group[0]
-        out[g] = np.minimum(out[g], values.min())
-        return
-    first = np.empty(len(group), bool)
-    first[0] = True
-    np.not_equal(group[1:], group[:-1], out=first[1:])
-    starts = np.flatnonzero(first)
-    mins = np.minimum.reduceat(values, starts)
-    g = group[starts]
-    out[g] = np.minimum(out[g], mins)
+def _contact_text(contacts: list[Contact], k: int = 3) -> str:
+    names = [f"{c.link}-{c.other} {c.distance_m:.3f} m" for c in contacts[:k]]
+    more = f" and {len(contacts) - k} more" if len(contacts) > k else ""
+    return ", ".join(names) + more
 
 
-class World:
-    """The robot and its environment; see :func:`build_world`."""
+class World(FastPath):
+    """The robot and its environment; see :func:`build_world`.
+
+    Attributes for other stages (viewers, planners)
+    -----------------------------------------------
+    robot : the :class:`flexdrake.robot.Robot` it was built from (not copied)
+    plant, scene_graph, diagram : ``robot.plant`` etc., the one plant of record (the room is
+        not in it: draw it from :meth:`environment_meshes`)
+    parts : list[WorldPart], the environment (name, trimesh mesh in world, m; kind; sign)
+    config : WorldConfig; margin_m : its margin
+    env_box : (lo (3,), hi (3,)) bounding box of the environment (m), or None
+    warnings : build-time warnings (e.g. a part far from the origin), also in every report
+    kin, shapes, tree : vectorised kinematics, collision primitives, sphere trees (shared
+        by every world of the same robot)
+
+    Thread safety: :meth:`check`, :meth:`check_many`, :meth:`clearance`, :meth:`verify`,
+    :meth:`check_path` and :meth:`clearance_gradient` may be called from several threads at
+    once: each call takes a Drake context of its own from a pool (:meth:`query`).
+    """
 
     def __init__(self, robot, parts: list[WorldPart], config: WorldConfig):
         self.config = config
         self.robot = robot
         self.spec = robot.spec
         self.parts = parts
+        self.plant, self.scene_graph, self.diagram = robot.plant, robot.scene_graph, robot.diagram
         self.position_names = list(robot.position_names)
         self.nq = len(self.position_names)
-        self.kin = Kinematics(self.spec, self.position_names)
-        self.shapes = robot_shapes(self.spec, self.kin.link_names)
-        self.tree: SphereTree = build_sphere_tree(
-            self.shapes, config.leaf_overshoot_m, config.root_size_m
+        self.kin: Kinematics = robot.cached("world.kinematics", lambda: Kinematics(robot))
+        self.shapes = robot.cached("world.shapes", lambda: robot_shapes(robot, self.kin.link_names))
+        key = ("world.sphere_tree", float(config.leaf_overshoot_m), float(config.root_size_m))
+        self.tree: SphereTree = robot.cached(
+            key,
+            lambda: build_sphere_tree(self.shapes, config.leaf_overshoot_m, config.root_size_m),
         )
         h = config.grid_m
         leaf_r = float(self.tree.radius[self.tree.leaf].max())
@@ -156,15 +135,11 @@ class World:
             self.floor_field = build_field(
                 floor_parts, h, band, pad, z_range=(-pad, top + pad), max_nodes=config.max_nodes
             )
-        self.drake = DrakeModel(self.spec, parts)
-        if self.drake.position_names != self.position_names:
-            raise InputError("world: the robot's position names differ from the diagram's")
-        import threading
-
         self._lock = threading.Lock()
-        self._spare = [self.drake]
+        first = RobotQuery(robot)
+        self._pool: list[RobotQuery] = [first]
         self.self_screen = SelfScreen(
-            self.tree, candidate_link_pairs(self.drake, self.kin.link_names), config.margin_m
+            self.tree, candidate_link_pairs(first, self.kin.link_names), config.margin_m
         )
         self.verifier = ExactVerifier(
             self.shapes, fparts, floor_parts, self.floor_links, config.verify_spacing_m
@@ -176,6 +151,11 @@ class World:
         self.deviation_bound_m = self.tree.leaf_overshoot_max + math.sqrt(3.0) * h + 4e-5
         self.deviation_bound_far_m = self.deviation_bound_m + (1.0 + math.sqrt(3.0)) * h
         self._angle_idx, self._linear_idx = paths.joint_kinds(self)
+        self.env_box = environment_box(parts)
+        self.reach = Reach(robot, self.kin, self.tree)
+        self.warnings: list[str] = far_part_warnings(parts)
+        if not parts:
+            self.warnings.append("no environment parts: only robot self-collision is checked")
 
     # -- inputs ---------------------------------------------------------------------------
     @property
@@ -208,154 +188,119 @@ class World:
     def q_from_dict(self, values: dict[str, float]) -> np.ndarray:
         return self.robot.q_from_dict(values)
 
-    # -- the fast path --------------------------------------------------------------------
-    def _field_bounds(self, c: np.ndarray, floor: np.ndarray):
-        # one field for every sphere: no split (same values as the split below)
-        n_floor = int(np.count_nonzero(floor))
-        if n_floor == 0 and self.field is not None:
-            return self.field.bounds(c)
-        if n_floor == len(c) and self.floor_field is not None:
-            return self.floor_field.bounds(c)
-        lo = np.full(len(c), np.inf)
-        hi = np.full(len(c), np.inf)
-        for fld, sel in ((self.field, ~floor), (self.floor_field, floor)):
-            if fld is None or not sel.any():
-                continue
-            a, b = fld.bounds(c[sel])
-            lo[sel], hi[sel] = a, b
-        return lo, hi
+    # -- Drake contexts (one per thread) ---------------------------------------------------
+    @contextlib.contextmanager
+    def query(self):
+        """A :class:`RobotQuery` (a context of the robot's diagram) for this thread alone,
+        returned to the pool afterwards: ``with world.query() as dm: dm.self_pairs(q, 0.1)``."""
+        with self._lock:
+            dm = self._pool.pop() if self._pool else None
+        if dm is None:
+            dm = RobotQuery(self.robot)
+        try:
+            yield dm
+        finally:
+            with self._lock:
+                self._pool.append(dm)
 
-    def _env(self, R, p, keep_contacts=False, decide=False, horizon=None, witness=None):
-        """Robot-environment clearance bounds for link poses R (m, nl, 3, 3), p (m, nl, 3).
+    def self_pairs(self, q, max_distance: float) -> list[SelfPair]:
+        """Robot-robot pairs closer than ``max_distance`` (m) at q (nq,), exact (SceneGraph)."""
+        q = self.check_q(q)
+        with self.query() as dm:
+            return dm.self_pairs(q, max_distance)
 
-        A sphere is refined while its lower bound is below max(margin, U) (U: the config's
-        best upper bound, capped at the horizon), unless its upper bound is already below the
-        margin (a certain contact). With ``decide``, a configuration stops as soon as its
-        verdict is fixed (a final sphere below the margin); its lower bound then is the
-        minimum over its current spheres (still a valid lower bound). ``horizon`` overrides
-        the config's (0: refine only to decide the verdict).
+    # -- limits and whereabouts -----------------------------------------------------------
+    def _limits(self, q: np.ndarray) -> tuple[float, list[str]]:
+        v = float(self.robot.limit_violation(q))
+        if v <= self.config.limit_tol:
+            return v, []
+        return v, self.robot.limit_problems(q, tol=self.config.limit_tol)
 
-        Returns (lower (m,), upper (m,), contacts) where contacts is a list of arrays
-        (config (k,), node (k,), centre_W (k, 3), lower (k,)) of final spheres below the
-        margin, one entry per level."""
-        m = len(R)
-        t = self.tree
-        margin = self.config.margin_m
-        horizon = self.config.horizon_m if horizon is None else horizon
-        lower = np.full(m, np.inf)
-        upper = np.full(m, np.inf)
-        contacts = []
-        if self.field is None and self.floor_field is None:
-            return lower, upper, contacts
-        cfg = np.repeat(np.arange(m), len(t.roots))
-        node = np.tile(t.roots, m)
-        parent_lb = np.full(len(node), -np.inf)
-        link_hit = np.zeros((m, len(self.kin.link_names)), bool) if keep_contacts else None
-        while len(node):
-            lk = t.link[node]
-            c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
-            flo, fhi = self._field_bounds(c, self._node_floor[node])
-            # a child holds part of its parent's piece of the shape, so the parent's bound
-            # holds for it too: bounds only rise with refinement (verdicts are monotone)
-            slb = np.maximum(flo - t.radius[node], parent_lb)
-            # the shape's clearance is at most d(c) + sd_S(c) when c is outside the shape;
-            # inside (depth delta), at most d(c) - min(delta, d(c)) (walk towards the room)
-            sd = t.overshoot[node] - t.radius[node]
-            sub = np.where(sd >= 0, fhi + sd, fhi - np.clip(flo, 0.0, -sd))
-            _group_min(sub, cfg, upper)
-            thr = np.maximum(margin, np.minimum(upper, horizon))[cfg]
-            refine = (slb < thr) & ~t.leaf[node] & (sub >= margin)
-            final = ~refine
-            _group_min(slb[final], cfg[final], lower)
-            if witness is not None:
-                witness.append((cfg[final], node[final], c[final], slb[final]))
-            if keep_contacts:
-                hit = final & (slb < margin)
-                if hit.any():
-                    contacts.append((cfg[hit], node[hit], c[hit], slb[hit]))
-                    link_hit[cfg[hit], lk[hit]] = True
-                # a link already in contact needs no finer spheres below the margin
-                drop = refine & (slb < margin) & link_hit[cfg, lk]
-                if drop.any():
-                    _group_min(slb[drop], cfg[drop], lower)
-                    refine &= ~drop
-            if decide:
-                done = (lower < margin)[cfg]
-                _group_min(slb[refine & done], cfg[refine & done], lower)
-                refine &= ~done
-            ch = t.children[node[refine]]
-            valid = ch >= 0
-            k = valid.sum(axis=1)
-            cfg = np.repeat(cfg[refine], k)
-            parent_lb = np.repeat(slb[refine], k)
-            node = ch[valid]
-        return lower, upper, contacts
+    def _whereabouts(self, p_base: np.ndarray) -> list[str]:
+        """Build-time warnings plus one if the reach ball about p_base (3,) misses the room."""
+        out = list(self.warnings)
+        if self.env_box is not None and self.reach.base_link >= 0:
+            gap = float(self.reach.gap_m(p_base, self.env_box)[0])
+            if gap > 0:
+                out.append(self.reach.outside_warning(p_base, self.env_box, gap))
+        return out
 
-    def _env_contacts(self, raw) -> list[Contact]:
-        """Group raw sphere contacts (one configuration) by (link, part); the part and the
-        point come from the true mesh (closest point to the sphere centre)."""
-        import open3d as o3d
+    def _report(self, q, p_base, env_lo, env_up, self_d, self_h, contacts, exact=False):
+        """The CollisionReport of one configuration from its bounds (see :meth:`check`)."""
+        margin = self.margin_m
+        lower = min(env_lo, self_d)
+        violation, problems = self._limits(q)
+        # how far ``lower`` may sit below the true minimum: the truth is at most the room's
+        # upper bound and the exact self distance (unknown above the self horizon)
+        upper = min(env_up, self_d if self_d < self_h else math.inf)
+        deviation = max(upper - lower, 0.0) if upper > lower else 0.0
+        if problems:
+            status = Status.INVALID
+            reason = "beyond the joint limits: " + "; ".join(problems)
+            if lower < margin:
+                reason += f"; and {len(contacts)} contact(s): {_contact_text(contacts)}"
+        elif lower < margin:
+            status = Status.COLLIDING
+            reason = (
+                f"{len(contacts)} contact(s) within the {margin} m margin: "
+                f"{_contact_text(contacts)}"
+            )
+        else:
+            status, reason = Status.OK, ""
+        return CollisionReport(
+            status=status,
+            reason=reason,
+            min_clearance_m=float(lower),
+            env_clearance_m=float(env_lo),
+            self_clearance_m=float(self_d),
+            self_clearance_is_bound=bool(self_d >= self_h),
+            margin_m=margin,
+            deviation_m=float(deviation),
+            limit_violation=violation,
+            limit_problems=problems,
+            exact=exact,
+            contacts=contacts,
+            warnings=self._whereabouts(p_base),
+        )
 
-        if not raw:
-            return []
-        node = np.concatenate([r[1] for r in raw])
-        centre = np.concatenate([r[2] for r in raw])
-        lb = np.concatenate([r[3] for r in raw])
-        out = []
-        for floor in (False, True):
-            sc = self.verifier.floor if floor else self.verifier.full
-            sel = np.flatnonzero(self._node_floor[node] == floor)
-            if not len(sel) or sc is None:
-                continue
-            res = sc.scene.compute_closest_points(o3d.core.Tensor(centre[sel].astype(np.float32)))
-            cp = res["points"].numpy().astype(float)
-            gid = res["geometry_ids"].numpy().astype(np.int64)
-            link = self.tree.link[node[sel]]
-            key = link * (len(sc.names) + 1) + gid
-            order = np.lexsort((lb[sel], key))
-            first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
-            for i in first:
-                out.append(
-                    Contact(
-                        self.kin.link_names[link[i]],
-                        sc.names[int(gid[i])],
-                        "environment",
-                        float(lb[sel][i]),
-                        cp[i],
-                    )
-                )
-        return sorted(out, key=lambda c: c.distance_m)
+    def _base(self, p) -> np.ndarray:
+        """(m, 3) crawler origins from link positions p (m, n_links, 3)."""
+        k = self.reach.base_link
+        return p[:, k] if k >= 0 else np.zeros((len(p), 3))
 
     def check(self, q) -> CollisionReport:
-        """Conservative check of one configuration ``q`` (nq,): never free when touching."""
+        """Conservative check of one configuration ``q`` (nq,): never ok when touching (the
+        clearance lower bound is below the margin) or beyond the joint limits.
+
+        Returns a :class:`CollisionReport`: status ok | colliding | invalid, the room and the
+        self clearance apart (lower bounds, m), contacts, limit problems and warnings."""
         q = self.check_q(q)
         self_h = max(self.config.self_horizon_m, self.margin_m)
-        R, p, self_d, pairs = self.drake.poses_and_self(
-            q, self.kin.link_names, self_h, self.margin_m
-        )
+        with self.query() as dm:
+            R, p, self_d, pairs = dm.poses_and_self(q, self.kin.link_names, self_h, self.margin_m)
         lo, up, raw = self._env(R, p, keep_contacts=True)
         contacts = self._env_contacts(raw)
         for s in pairs:
             contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
-        env_lo, env_up = float(lo[0]), float(up[0])
-        lower = min(env_lo, self_d)
-        upper = min(env_up, self_d)
-        colliding = lower < self.margin_m
-        return CollisionReport(
-            colliding=bool(colliding),
-            min_clearance_m=lower,
-            contacts=contacts,
-            margin_m=self.margin_m,
-            deviation_m=float(max(upper - lower, 0.0)) if math.isfinite(upper) else math.inf,
-            status="colliding" if colliding else "free",
-            reason=(
-                f"{len(contacts)} contact(s) within the {self.margin_m} m margin"
-                if colliding
-                else f"clearance >= {lower:.4f} m"
-            ),
-            env_clearance_m=env_lo,
-            self_clearance_m=self_d,
+        return self._report(
+            q, self._base(p)[0], float(lo[0]), float(up[0]), self_d, self_h, contacts
         )
+
+    def clearance(self, q, horizon_m: float | None = None) -> float:
+        """A lower bound (m) on the clearance of q (nq,): min of the room and the self
+        clearance, as :meth:`check` computes it but without contacts or report (geometry
+        only: the joint limits are ``robot.limit_violation``'s business).
+
+        horizon_m : room clearances below it are refined to the leaves (None: the config's
+            ``horizon_m``, tight within ``deviation_bound_m``); 0 refines only as far as the
+            margin needs (fastest: any value >= the margin is then a loose bound). The self
+            part is capped at the config's ``self_horizon_m``."""
+        q = self.check_q(q)
+        self_h = max(self.config.self_horizon_m, self.margin_m)
+        with self.query() as dm:
+            R, p, self_d, _ = dm.poses_and_self(q, self.kin.link_names, self_h, -math.inf)
+        lo, _, _ = self._env(R, p, horizon=horizon_m)
+        return float(min(lo[0], self_d))
 
     def _many_chunk(self, Q: np.ndarray, accurate: bool = False):
         """Environment bounds for a chunk; self clearance exactly (Drake) where the
@@ -368,52 +313,78 @@ class World:
         if col.any():
             self_d[col] = self.self_screen.link_bound(R[col], p[col])
         horizon = max(self.config.self_horizon_m, self.margin_m)
-        model = self._acquire_drake()
-        try:
-            for i in np.flatnonzero(~col):
-                self_d[i] = model.min_self_distance(Q[i], horizon)
-        finally:
-            self._release_drake(model)
-        return env, self_d
-
-    def _acquire_drake(self) -> DrakeModel:
-        with self._lock:
-            if self._spare:
-                return self._spare.pop()
-        return DrakeModel(self.spec, [])  # robot only: self-collision needs nothing else
-
-    def _release_drake(self, model: DrakeModel) -> None:
-        with self._lock:
-            self._spare.append(model)
+        if (~col).any():
+            with self.query() as dm:
+                for i in np.flatnonzero(~col):
+                    self_d[i] = dm.min_self_distance(Q[i], horizon)
+        bound = col | (self_d >= horizon)
+        return env, self_d, bound, self._base(p)
 
     def check_many(self, Q, accurate: bool = False) -> ManyReport:
-        """Check every row of Q (m, nq): arrays ``colliding`` (m,) and ``min_clearance_m``
-        (m,), in threads over chunks (one Drake context per thread).
+        """Check every row of Q (m, nq), in threads over chunks (one Drake context each).
 
-        The verdicts are those of :meth:`check`. ``min_clearance_m`` is always a lower bound;
-        by default spheres are refined only as far as the verdict needs (fast), with
-        ``accurate`` as far as :meth:`check` refines (within its deviation bound below the
-        horizon). For colliding configurations the self-collision part of the bound is
-        coarse (one sphere per link)."""
+        Returns a :class:`ManyReport` of (m,) arrays: ``statuses`` (ok | colliding |
+        invalid), ``colliding`` (not free), ``min_clearance_m``, ``env_clearance_m``,
+        ``self_clearance_m`` (lower bounds, m), ``self_clearance_is_bound``,
+        ``limit_violation``. The verdicts are those of :meth:`check`. By default spheres are
+        refined only as far as the verdict needs (fast; a clearance above the margin is then
+        a loose bound), with ``accurate`` as far as :meth:`check` refines (within its
+        deviation bound below the horizon). For colliding rows the self part of the bound is
+        coarse (one sphere per link; ``self_clearance_is_bound`` is true)."""
         Q = self.check_Q(Q)
         m = len(Q)
         n_threads = self.config.threads or os.cpu_count() or 1
         chunk = self.config.chunk
         pieces = [Q[s : s + chunk] for s in range(0, m, chunk)]
         if n_threads > 1 and len(pieces) > 1:
-            with ThreadPoolExecutor(n_threads) as pool:
+            with ThreadPoolExecutor(min(n_threads, len(pieces))) as pool:
                 out = list(pool.map(lambda x: self._many_chunk(x, accurate), pieces))
         else:
             out = [self._many_chunk(x, accurate) for x in pieces]
-        if not out:
-            z = np.zeros(0)
-            return ManyReport(z.astype(bool), z, z, z)
-        env = np.concatenate([o[0] for o in out])
-        self_d = np.concatenate([o[1] for o in out])
+        if out:
+            env, self_d, bound, base = (np.concatenate([o[k] for o in out]) for k in range(4))
+        else:
+            env, self_d, bound, base = np.zeros(0), np.zeros(0), np.zeros(0, bool), np.zeros((0, 3))
         lower = np.minimum(env, self_d)
-        return ManyReport(lower < self.margin_m, lower, env, self_d)
+        violation = self.robot.limit_violation(Q) if m else np.zeros(0)
+        invalid = violation > self.config.limit_tol
+        contact = lower < self.margin_m
+        statuses = np.where(
+            invalid, Status.INVALID.value, np.where(contact, Status.COLLIDING.value, "ok")
+        ).astype("<U9")
+        n_inv, n_col = int(invalid.sum()), int((contact & ~invalid).sum())
+        status = worst(([Status.INVALID] if n_inv else []) + ([Status.COLLIDING] if n_col else []))
+        reason = (
+            ""
+            if status.ok
+            else (
+                f"of {m} configurations {m - n_inv - n_col} free, {n_col} colliding, "
+                f"{n_inv} beyond the joint limits"
+            )
+        )
+        warnings = list(self.warnings)
+        if self.env_box is not None and self.reach.base_link >= 0 and m:
+            gap = self.reach.gap_m(base, self.env_box)
+            far = np.flatnonzero(gap > 0)
+            if len(far):
+                k = int(far[0])
+                rows = ", ".join(str(int(i)) for i in far[:10]) + (" ..." if len(far) > 10 else "")
+                warnings.append(
+                    f"rows {rows}: " + self.reach.outside_warning(base[k], self.env_box, gap[k])
+                )
+        return ManyReport(
+            status=status,
+            reason=reason,
+            statuses=statuses,
+            min_clearance_m=lower,
+            env_clearance_m=env,
+            self_clearance_m=self_d,
+            self_clearance_is_bound=bound,
+            limit_violation=np.asarray(violation, float),
+            margin_m=self.margin_m,
+            warnings=warnings,
+        )
 
-    # -- paths ----------------------------------------------------------------------------
     # -- paths (see :mod:`.paths`) ---------------------------------------------------------
     def max_displacement(self, Qa: np.ndarray, Qb: np.ndarray) -> np.ndarray:
         """(k,) bound (m) on how far any point of the robot moves between rows of Qa, Qb."""
@@ -426,22 +397,24 @@ class World:
     def check_path(
         self, qs, max_step_rad: float = math.radians(0.5), max_step_m: float = 0.005
     ) -> PathReport:
-        """First contact along the piecewise-linear path through qs (k, nq), checked at
-        every interpolated step (see :func:`flexdrake.world.paths.check_path`)."""
+        """First step that is not free along the piecewise-linear path through qs (k, nq),
+        checked at every interpolated step (see :func:`flexdrake.world.paths.check_path`).
+        Status ok | colliding | invalid."""
         return paths.check_path(self, qs, max_step_rad, max_step_m)
 
     # -- exact ----------------------------------------------------------------------------
     def verify(self, q) -> CollisionReport:
         """The exact answer, independent of the field and the sphere trees: dense samples of
         every primitive against the true triangles (open3d), robot-robot by SceneGraph.
-        ``min_clearance_m`` is the sampled clearance (>= the truth by at most
-        ``deviation_m`` = the sample cover); ``colliding`` uses the lower end."""
+        ``env_clearance_m`` is the sampled room clearance (>= the truth by at most
+        ``deviation_m`` = the sample cover); the status uses the lower end."""
         q = self.check_q(q)
-        R, p = self.drake.link_poses(q, self.kin.link_names)
         horizon = max(self.config.horizon_m, self.margin_m)
+        with self.query() as dm:
+            R, p = dm.link_poses(q, self.kin.link_names)
+            pairs = dm.self_pairs(q, horizon)
         res, skipped = self.verifier.shape_results(R[0], p[0], horizon)
         cover = self.verifier.cover_m
-        pairs = self.drake.self_pairs(q, horizon)
         env_d = min([r.distance_m for r in res], default=skipped)
         self_d = min([s.distance_m for s in pairs], default=horizon)
         contacts = []
@@ -455,21 +428,13 @@ class World:
         for s in pairs:
             if s.distance_m < self.margin_m:
                 contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
-        sampled = min(env_d, self_d)
-        lower = min(env_d - cover, self_d)
-        colliding = lower < self.margin_m
-        return CollisionReport(
-            colliding=bool(colliding),
-            min_clearance_m=float(sampled),
-            contacts=contacts,
-            margin_m=self.margin_m,
-            deviation_m=cover,
-            status="colliding" if colliding else "free",
-            reason="exact: sampled primitives vs the true triangles; robot-robot by SceneGraph",
-            exact=True,
-            env_clearance_m=float(env_d),
-            self_clearance_m=float(self_d),
-        )
+        env_lo = env_d - cover if math.isfinite(env_d) else env_d
+        rep = self._report(q, self._base(p)[0], env_lo, env_d, self_d, horizon, contacts, True)
+        # the exact verdict uses the lower end; the sampled values are the figures
+        rep.env_clearance_m = float(env_d)
+        rep.min_clearance_m = float(min(env_d, self_d))
+        rep.deviation_m = cover
+        return rep
 
     # -- drawing --------------------------------------------------------------------------
     def clearance_gradient(self, q):
@@ -486,7 +451,8 @@ class World:
         return np.array([c.point_W for c in report.contacts], float)
 
     def environment_meshes(self):
-        """Yield (name, trimesh.Trimesh) of every environment part, for drawing."""
+        """Yield (name, trimesh.Trimesh) of every environment part (world frame, m), for
+        drawing (the room is not in the plant)."""
         for p in self.parts:
             yield p.name, p.mesh
 
@@ -504,25 +470,45 @@ class World:
             "deviation_bound_far_m": self.deviation_bound_far_m,
             "near_band_m": self.near_band_m,
             "verify_cover_m": self.verifier.cover_m,
+            "reach_m": self.reach.radius_m,
+            "env_box_m": None if self.env_box is None else [b.tolist() for b in self.env_box],
+            "warnings": list(self.warnings),
         }
 
 
-def build_world(robot=None, environment=None, margin_m: float = 0.02, config=None) -> World:
-    """Build the collision world of ``robot`` (a :class:`flexdrake.robot.Robot`, a
-    RobotSpec, or None for the default spec) in ``environment`` (see
-    :func:`flexdrake.world.parts.environment_parts`: an Environment, a dict of meshes, files,
-    primitives, or a list of them).
+def build_world(
+    robot=None, environment=None, margin_m: float | None = None, config=None, *, unit="m"
+) -> World:
+    """Build the collision world of ``robot`` in ``environment``.
 
-    margin_m : safety margin (m), overrides ``config.margin_m``
-    config : :class:`WorldConfig`
+    robot : a :class:`flexdrake.robot.Robot` (used as is: its plant, description and
+        cached derived data; nothing is rebuilt), a RobotSpec, or None for the default spec
+    environment : see :func:`flexdrake.world.parts.environment_parts` (an Environment, a
+        dict of meshes, files, primitives, or a list of them)
+    margin_m : safety margin (m); None (default) keeps the config's
+    config : :class:`WorldConfig`, or a YAML file of one; None: the defaults
+    unit : length unit of environment *files* (m, mm, cm, ft, in)
+
+    Precedence: WorldConfig defaults < ``config`` (file or object) < explicit arguments; an
+    argument left unset changes nothing. Raises SpecError for a bad config value.
     """
-    import dataclasses
+    from flexdrake.robot import Robot, RobotSpec, build, load_spec
 
-    from flexdrake.robot import RobotSpec, build, load_spec
-
-    config = dataclasses.replace(config or WorldConfig(), margin_m=float(margin_m))
+    if isinstance(config, str | os.PathLike):
+        config = WorldConfig.load(config)
+    elif config is not None and not isinstance(config, WorldConfig):
+        raise InputError(
+            f"build_world: config is a {type(config).__name__}; expected a "
+            "WorldConfig or a YAML file"
+        )
+    config = dataclasses.replace(config) if config is not None else WorldConfig()
+    if margin_m is not None:
+        config.margin_m = margin_m
     config.validate()
+    config.margin_m = float(config.margin_m)
     if robot is None or isinstance(robot, RobotSpec):
         robot = build(robot or load_spec())
-    parts = environment_parts(environment)
+    elif not isinstance(robot, Robot):
+        raise InputError(f"build_world: robot is a {type(robot).__name__}; expected a Robot")
+    parts = environment_parts(environment, unit=unit)
     return World(robot, parts, config)

@@ -1,0 +1,135 @@
+"""The fast path of :class:`flexdrake.world.World`: sphere trees against the distance field.
+
+A sphere's lower bound is the field's lower bound at its centre minus its radius; it is
+refined (its children placed) only while that bound cannot decide. Mixed into ``World``,
+which provides ``tree``, ``field``, ``floor_field``, ``_node_floor``, ``kin``, ``config``
+and ``verifier``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexdrake.world.reports import Contact
+from flexdrake.world.spheres import group_min
+
+
+class FastPath:
+    """Robot-environment bounds for link poses (see the module docstring)."""
+
+    def _field_bounds(self, c: np.ndarray, floor: np.ndarray):
+        # one field for every sphere: no split (same values as the split below)
+        n_floor = int(np.count_nonzero(floor))
+        if n_floor == 0 and self.field is not None:
+            return self.field.bounds(c)
+        if n_floor == len(c) and self.floor_field is not None:
+            return self.floor_field.bounds(c)
+        lo = np.full(len(c), np.inf)
+        hi = np.full(len(c), np.inf)
+        for fld, sel in ((self.field, ~floor), (self.floor_field, floor)):
+            if fld is None or not sel.any():
+                continue
+            a, b = fld.bounds(c[sel])
+            lo[sel], hi[sel] = a, b
+        return lo, hi
+
+    def _env(self, R, p, keep_contacts=False, decide=False, horizon=None, witness=None):
+        """Robot-environment clearance bounds for link poses R (m, nl, 3, 3), p (m, nl, 3).
+
+        A sphere is refined while its lower bound is below max(margin, U) (U: the config's
+        best upper bound, capped at the horizon), unless its upper bound is already below the
+        margin (a certain contact). With ``decide``, a configuration stops as soon as its
+        verdict is fixed (a final sphere below the margin); its lower bound then is the
+        minimum over its current spheres (still a valid lower bound). ``horizon`` overrides
+        the config's (0: refine only to decide the verdict).
+
+        Returns (lower (m,), upper (m,), contacts) where contacts is a list of arrays
+        (config (k,), node (k,), centre_W (k, 3), lower (k,)) of final spheres below the
+        margin, one entry per level."""
+        m = len(R)
+        t = self.tree
+        margin = self.config.margin_m
+        horizon = self.config.horizon_m if horizon is None else horizon
+        lower = np.full(m, np.inf)
+        upper = np.full(m, np.inf)
+        contacts = []
+        if self.field is None and self.floor_field is None:
+            return lower, upper, contacts
+        cfg = np.repeat(np.arange(m), len(t.roots))
+        node = np.tile(t.roots, m)
+        parent_lb = np.full(len(node), -np.inf)
+        link_hit = np.zeros((m, len(self.kin.link_names)), bool) if keep_contacts else None
+        while len(node):
+            lk = t.link[node]
+            c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
+            flo, fhi = self._field_bounds(c, self._node_floor[node])
+            # a child holds part of its parent's piece of the shape, so the parent's bound
+            # holds for it too: bounds only rise with refinement (verdicts are monotone)
+            slb = np.maximum(flo - t.radius[node], parent_lb)
+            # the shape's clearance is at most d(c) + sd_S(c) when c is outside the shape;
+            # inside (depth delta), at most d(c) - min(delta, d(c)) (walk towards the room)
+            sd = t.overshoot[node] - t.radius[node]
+            sub = np.where(sd >= 0, fhi + sd, fhi - np.clip(flo, 0.0, -sd))
+            group_min(sub, cfg, upper)
+            thr = np.maximum(margin, np.minimum(upper, horizon))[cfg]
+            refine = (slb < thr) & ~t.leaf[node] & (sub >= margin)
+            final = ~refine
+            group_min(slb[final], cfg[final], lower)
+            if witness is not None:
+                witness.append((cfg[final], node[final], c[final], slb[final]))
+            if keep_contacts:
+                hit = final & (slb < margin)
+                if hit.any():
+                    contacts.append((cfg[hit], node[hit], c[hit], slb[hit]))
+                    link_hit[cfg[hit], lk[hit]] = True
+                # a link already in contact needs no finer spheres below the margin
+                drop = refine & (slb < margin) & link_hit[cfg, lk]
+                if drop.any():
+                    group_min(slb[drop], cfg[drop], lower)
+                    refine &= ~drop
+            if decide:
+                done = (lower < margin)[cfg]
+                group_min(slb[refine & done], cfg[refine & done], lower)
+                refine &= ~done
+            ch = t.children[node[refine]]
+            valid = ch >= 0
+            k = valid.sum(axis=1)
+            cfg = np.repeat(cfg[refine], k)
+            parent_lb = np.repeat(slb[refine], k)
+            node = ch[valid]
+        return lower, upper, contacts
+
+    def _env_contacts(self, raw) -> list[Contact]:
+        """Group raw sphere contacts (one configuration) by (link, part); the part and the
+        point come from the true mesh (closest point to the sphere centre)."""
+        import open3d as o3d
+
+        if not raw:
+            return []
+        node = np.concatenate([r[1] for r in raw])
+        centre = np.concatenate([r[2] for r in raw])
+        lb = np.concatenate([r[3] for r in raw])
+        out = []
+        for floor in (False, True):
+            sc = self.verifier.floor if floor else self.verifier.full
+            sel = np.flatnonzero(self._node_floor[node] == floor)
+            if not len(sel) or sc is None:
+                continue
+            res = sc.scene.compute_closest_points(o3d.core.Tensor(centre[sel].astype(np.float32)))
+            cp = res["points"].numpy().astype(float)
+            gid = res["geometry_ids"].numpy().astype(np.int64)
+            link = self.tree.link[node[sel]]
+            key = link * (len(sc.names) + 1) + gid
+            order = np.lexsort((lb[sel], key))
+            first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
+            for i in first:
+                out.append(
+                    Contact(
+                        self.kin.link_names[link[i]],
+                        sc.names[int(gid[i])],
+                        "environment",
+                        float(lb[sel][i]),
+                        cp[i],
+                    )
+                )
+        return sorted(out, key=lambda c: c.distance_m)
