@@ -55,9 +55,16 @@ class WorldConfig:
     def load(cls, filename: str | os.PathLike | None = None, overrides: str | None = None):
         """Defaults, then the YAML file ``filename``, then ``overrides`` (YAML text);
         validated. Unknown keys and bad values raise :class:`SpecError` naming them."""
+        import yaml
+
         from flexdrake.config import load_typed
 
-        config = load_typed(cls, filename=filename, overrides=overrides)
+        try:
+            config = load_typed(cls, filename=filename, overrides=overrides)
+        except yaml.YAMLError as exc:
+            where = filename if filename is not None else "<overrides>"
+            line = str(exc).replace("\n", " ")
+            raise SpecError(f"{where}: not valid YAML for WorldConfig ({line})") from None
         config.validate()
         return config
 

@@ -97,6 +97,17 @@ def _patches(points: np.ndarray) -> _Samples:
     return _Samples(points, order, starts, centre, radius + 1e-9)
 
 
+def shape_samples(shapes: list[RobotShape], spacing_m: float) -> tuple[list[_Samples], float]:
+    """Every primitive's surface samples in patches, and the cover (m): every surface point
+    lies within it of a sample. Robot-only (the world keeps them on the robot)."""
+    out, cover_m = [], 0.0
+    for s in shapes:
+        pts, cover = surface_samples(s.kind, s.dims, spacing_m)
+        out.append(_patches(pts))
+        cover_m = max(cover_m, cover)
+    return out, cover_m
+
+
 class ExactVerifier:
     """Exact clearance of the robot's primitives to the true environment triangles.
 
@@ -111,18 +122,14 @@ class ExactVerifier:
         floor_parts: list[FieldPart],
         floor_links: set[str],
         spacing_m: float = 0.005,
+        samples: tuple[list[_Samples], float] | None = None,
     ):
         self.shapes = shapes
         self.floor_links = floor_links
         self.full = _make_scene(parts)
         self.floor = _make_scene(floor_parts)
-        self.samples: list[_Samples] = []
         self.spacing_m = spacing_m
-        self.cover_m = 0.0
-        for s in shapes:
-            pts, cover = surface_samples(s.kind, s.dims, spacing_m)
-            self.samples.append(_patches(pts))
-            self.cover_m = max(self.cover_m, cover)
+        self.samples, self.cover_m = samples or shape_samples(shapes, spacing_m)
 
     def shape_results(self, R_WL: np.ndarray, p_WL: np.ndarray, horizon_m: float):
         """One :class:`ShapeResult` per primitive whose clearance may be below ``horizon_m``

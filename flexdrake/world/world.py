@@ -44,7 +44,7 @@ from flexdrake.world.reports import CollisionReport, Contact, ManyReport, PathRe
 from flexdrake.world.selfcheck import SelfScreen, candidate_link_pairs
 from flexdrake.world.shapes import robot_shapes
 from flexdrake.world.spheres import SphereTree, build_sphere_tree
-from flexdrake.world.verify import ExactVerifier
+from flexdrake.world.verify import ExactVerifier, shape_samples
 
 __all__ = ["World", "WorldConfig", "build_world"]
 
@@ -141,8 +141,12 @@ class World(FastPath):
         self.self_screen = SelfScreen(
             self.tree, candidate_link_pairs(first, self.kin.link_names), config.margin_m
         )
+        spacing = float(config.verify_spacing_m)
+        samples = robot.cached(
+            ("world.verify_samples", spacing), lambda: shape_samples(self.shapes, spacing)
+        )
         self.verifier = ExactVerifier(
-            self.shapes, fparts, floor_parts, self.floor_links, config.verify_spacing_m
+            self.shapes, fparts, floor_parts, self.floor_links, spacing, samples
         )
         # worst cases of (true clearance - reported lower bound): within the band of exact
         # node values (clearances up to near_band_m), and beyond it (EDT node bounds)
