@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexdrake.planning.recheck import check_path as _fast_check_path
 from flexdrake.planning.timing import along_line, concatenate, trapezoid_time
 
 
@@ -89,7 +90,7 @@ def plan_drive(world, q0, goal_xy, goal_yaw: float, seed: int = 0, tries: int = 
     robot = world.robot
     goal_xy = np.asarray(goal_xy, float)
     W = legs(robot, q0, goal_xy[None], goal_yaw)
-    rep = world.check_path(W)
+    rep = _fast_check_path(world, W)
     if not rep.colliding:
         return DrivePlan("ok", waypoints=W, timed=time_legs(robot, W))
     first = contact_lines(rep.report) if rep.report is not None else []
@@ -101,7 +102,7 @@ def plan_drive(world, q0, goal_xy, goal_yaw: float, seed: int = 0, tries: int = 
     for _ in range(tries):
         via = 0.5 * (p0 + goal_xy) + rng.normal(0.0, 0.6 * span, 2)
         Wv = legs(robot, q0, np.array([via, goal_xy]), goal_yaw)
-        if not world.check_path(Wv).colliding:
+        if not _fast_check_path(world, Wv).colliding:
             timed = time_legs(robot, Wv)
             if best is None or timed.duration < best[1].duration:
                 best = (Wv, timed)

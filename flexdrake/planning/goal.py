@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexdrake.planning.recheck import check_path as _fast_check_path
+
 ARM_FREE = ["turn1", "swing1", "swing2", "arm*", "swing3", "suspension", "turn2"]
 
 
@@ -33,7 +35,7 @@ def time_distance(robot, q0, q1) -> float:
     return float(np.max(np.abs(np.asarray(q1) - np.asarray(q0)) / robot.v_max))
 
 
-def _ik(robot, target, approach, tol_deg, q_seed, seed):
+def _ik(robot, target, approach, tol_deg, q_seed, seed, posture_weight=None):
     from flexdrake import ik
 
     cfg = ik.IkConfig(
@@ -42,6 +44,8 @@ def _ik(robot, target, approach, tol_deg, q_seed, seed):
         random_seed=int(seed),
         max_attempts=4,
     )
+    if posture_weight is not None:
+        cfg.posture_weight = float(posture_weight)
     return ik.solve(robot, target, approach=approach, q_seed=q_seed, config=cfg)
 
 
@@ -62,7 +66,8 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
             seed_q = q0.copy()
             span = np.where(np.isfinite(hi - lo), hi - lo, 2.0)[idx]
             seed_q[idx] = np.clip(q0[idx] + rng.normal(0, 0.25, len(idx)) * span, lo[idx], hi[idx])
-        res = _ik(robot, target, approach, tol_deg, seed_q, k)
+        # first near the current posture (strong posture pull), then the IK's own shape
+        res = _ik(robot, target, approach, tol_deg, seed_q, k, 1.0 if k % 2 == 0 else None)
         tries += 1
         if res.status == "unreachable":
             unreachable = res
@@ -78,10 +83,15 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
             continue
         rep = world.check(q)
         (colliding if rep.colliding else free).append((q, rep))
-        if len(free) >= 2 or (free and k >= n - 1):
+        if len(free) >= n or (free and k >= n - 1):
             break
     if free:
-        q = min(free, key=lambda c: time_distance(robot, q0, c[0]))[0]
+        # nearest first; the first whose straight motion is free wins
+        free.sort(key=lambda c: time_distance(robot, q0, c[0]))
+        for q, _ in free[:3]:
+            if not _fast_check_path(world, np.array([q0, q])).colliding:
+                return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=tries)
+        q = free[0][0]
         return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=tries)
     if colliding:
         q, rep = min(colliding, key=lambda c: -c[1].min_clearance_m)
@@ -112,7 +122,7 @@ def line_goal(world, q0, delta, step_m: float = 0.02, tol_deg: float = 3.0):
     qs = [np.asarray(q0, float)]
     for k in range(1, n + 1):
         target = p0 + delta * (k / n)
-        res = _ik(robot, target, axis, tol_deg, qs[-1], k)
+        res = _ik(robot, target, axis, tol_deg, qs[-1], k, posture_weight=1.0)
         if res.status != "solved":
             return Goal(
                 "unreachable" if res.status == "unreachable" else "failed",

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexdrake.planning.recheck import check_path as _fast_check_path
+
 
 @dataclass
 class PathResult:
@@ -26,6 +28,20 @@ class PathResult:
     reason: str = ""
     contacts: list[str] = field(default_factory=list)
     straight_free: bool = False
+
+
+_SEEDED: list[int] = []
+
+
+def _seed_ompl(seed: int) -> None:
+    """OMPL's generator can be seeded once per process, before its first use: every later
+    RNG draws its seed from that sequence, so a fresh process (the CLI) plans the same path
+    for the same seed."""
+    from ompl import util as ou
+
+    if not _SEEDED:
+        ou.RNG.setSeed(int(seed) + 1)
+        _SEEDED.append(int(seed))
 
 
 def _quiet_ompl():
@@ -53,19 +69,20 @@ def moving_indices(robot, q0, q1) -> np.ndarray:
     )
 
 
-def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0):
-    """OMPL RRTConnect + simplification from q0 to q1 (nq,), moving positions ``idx``.
+def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float = 0.6):
+    """OMPL RRTConnect + simplification from q0 to q1 (nq,), moving positions ``idx`` within
+    the joint limits and ``widen`` (rad or m) beyond the box of q0 and q1.
     Returns (k, nq) waypoints or None."""
     from ompl import base as ob
     from ompl import geometric as og
-    from ompl import util as ou
 
     _quiet_ompl()
-    ou.RNG.setSeed(int(seed) + 1)
+    _seed_ompl(seed)
     robot = world.robot
     n = len(idx)
-    lo = np.maximum(robot.q_lower[idx], np.minimum(q0[idx], q1[idx]) - math.pi)
-    hi = np.minimum(robot.q_upper[idx], np.maximum(q0[idx], q1[idx]) + math.pi)
+    wid = np.where(robot.angular_mask()[idx], widen, 0.2 * widen)
+    lo = np.maximum(robot.q_lower[idx], np.minimum(q0[idx], q1[idx]) - wid)
+    hi = np.minimum(robot.q_upper[idx], np.maximum(q0[idx], q1[idx]) + wid)
     space = ob.RealVectorStateSpace(n)
     b = ob.RealVectorBounds(n)
     for k in range(n):
@@ -81,13 +98,13 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0):
         return q
 
     def valid(state) -> bool:
-        return not world.check(full(state)).colliding
+        return not bool(world.check_many(full(state)[None]).colliding[0])
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
     extent = float(space.getMaximumExtent())
-    # about 1 deg between edge checks; the simplified path is re-checked at 0.5 deg / 5 mm
-    si.setStateValidityCheckingResolution(min(0.05, math.radians(1.0) / max(extent, 1e-9)))
+    # about 2 deg between edge checks; the simplified path is re-checked at 0.5 deg / 5 mm
+    si.setStateValidityCheckingResolution(min(0.05, math.radians(2.0) / max(extent, 1e-9)))
     start, goal = space.allocState(), space.allocState()
     for k in range(n):
         start[k] = float(q0[idx[k]])
@@ -97,29 +114,77 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0):
     solved = ss.solve(float(time_s))
     if not solved or not ss.haveExactSolutionPath():
         return None
-    ss.simplifySolution(min(1.0, 0.5 * time_s))
+    ss.simplifySolution(min(0.5, 0.3 * time_s))
     p = ss.getSolutionPath()
     W = np.array([full(p.getState(i)) for i in range(p.getStateCount())])
     W[0], W[-1] = q0, q1
     return W
 
 
-def plan_path(world, q0, q1, seed: int = 0, time_s: float = 3.0, attempts: int = 3) -> PathResult:
+GROUPS = (
+    ("swing3", "suspension", "turn2"),
+    ("turn1",),
+    ("arm",),
+    ("swing1", "swing2"),
+)
+
+
+def via_paths(world, q0, q1):
+    """Two-leg paths through simple via postures: one group of positions (the wrist, the
+    turntable, the flexible arm, the swings) moves first or last, or the arm is raised on the
+    way. Returns the free path (3, nq) with the smallest time bound, or None."""
+    from flexdrake.planning.timing import trapezoid_time
+
+    robot = world.robot
+    names = robot.position_names
+    vias = []
+    for g in GROUPS:
+        sel = np.array([any(n.startswith(p) for p in g) for n in names])
+        if not np.any(np.abs(q1 - q0)[sel] > 1e-6) or np.all(np.abs(q1 - q0)[~sel] < 1e-6):
+            continue
+        vias.append(np.where(sel, q1, q0))
+        vias.append(np.where(sel, q0, q1))
+    lift = 0.5 * (q0 + q1)
+    i2 = robot.index("swing2")
+    lift[i2] = max(robot.q_lower[i2], min(q0[i2], q1[i2]) - 0.35)
+    vias.append(lift)
+
+    def bound(v):
+        return float(
+            trapezoid_time(v - q0, robot.v_max, robot.a_max).max()
+            + trapezoid_time(q1 - v, robot.v_max, robot.a_max).max()
+        )
+
+    vias = [v for v in vias if robot.limit_violation(v) <= 1e-9]
+    if not vias:
+        return None
+    ok = ~world.check_many(np.array(vias)).colliding
+    for v in sorted([v for v, k in zip(vias, ok, strict=True) if k], key=bound)[:5]:
+        W = np.array([q0, v, q1])
+        if not _fast_check_path(world, W).colliding:
+            return W
+    return None
+
+
+def plan_path(world, q0, q1, seed: int = 0, time_s: float = 1.5, attempts: int = 2) -> PathResult:
     """The path from q0 to q1 (nq,): straight when free, else RRTConnect (see module)."""
     from flexdrake.planning.recheck import contact_lines
 
     q0 = np.asarray(q0, float)
     q1 = np.asarray(q1, float)
-    straight = world.check_path(np.array([q0, q1]))
+    straight = _fast_check_path(world, np.array([q0, q1]))
     if not straight.colliding:
         return PathResult("ok", "straight", np.array([q0, q1]), straight_free=True)
     lines = contact_lines(straight.report) if straight.report is not None else []
+    W = via_paths(world, q0, q1)
+    if W is not None:
+        return PathResult("ok", "via", W, contacts=lines)
     idx = moving_indices(world.robot, q0, q1)
     for a in range(attempts):
-        W = rrt_connect(world, q0, q1, idx, seed + 7919 * a, time_s)
+        W = rrt_connect(world, q0, q1, idx, seed + 7919 * a, time_s, 0.6 if a == 0 else math.pi)
         if W is None:
             continue
-        rep = world.check_path(W)
+        rep = _fast_check_path(world, W)
         if not rep.colliding:
             return PathResult("ok", "rrtconnect", W, contacts=lines)
     return PathResult(

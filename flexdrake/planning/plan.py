@@ -26,6 +26,7 @@ import numpy as np
 
 from flexdrake.errors import SpecError
 from flexdrake.planning.activity import Activity, posture_values
+from flexdrake.planning.recheck import check_path as _fast_check_path
 from flexdrake.planning.result import Plan, PlanStep, Trajectory
 from flexdrake.planning.timing import (
     TimedPath,
@@ -188,7 +189,7 @@ class Planner:
         q1 = g.q
         if step.kind == "move_tcp":
             W = g.waypoints
-            rep = world.check_path(W)
+            rep = _fast_check_path(world, W)
             if rep.colliding:
                 from flexdrake.planning.recheck import contact_lines
 
@@ -211,11 +212,13 @@ class Planner:
         base = self.time_segments(pr.waypoints)
         timed, refined = base, False
         if self.config.refine:
+            from flexdrake.planning.recheck import recheck
             from flexdrake.planning.refine import refine_path
 
             ref = refine_path(self, world, pr.waypoints, base.duration)
             if ref is not None and ref.duration < base.duration:
-                timed, refined = ref, True
+                if recheck(world, ref, dt=self.config.dt).free:
+                    timed, refined = ref, True
         return "ok", "", timed, pr.planner, refined, q1
 
     def grip(self, step, st: _State, world):

@@ -69,6 +69,38 @@ def contact_lines(report) -> list[str]:
     ]
 
 
+def densify(world, Q: np.ndarray, t: np.ndarray, step_rad=STEP_RAD, step_m=STEP_M):
+    """Samples (Qd (n, nq), td (n,)) of the polyline through Q (m, nq) at times t (m,) such
+    that between neighbours no angle moves more than ``step_rad``, no length more than
+    ``step_m`` and no robot point more than ``step_m`` (``world.max_displacement``, vectorised
+    over all segments; segments are split until the bound holds)."""
+    ang, lin = world._angle_idx, world._linear_idx
+    Qa, Qb, ta, tb = Q[:-1], Q[1:], t[:-1], t[1:]
+    dq = np.abs(Qb - Qa)
+    k = np.ones(len(Qa), int)
+    if len(ang):
+        k = np.maximum(k, np.ceil(dq[:, ang].max(axis=1) / step_rad).astype(int))
+    if len(lin):
+        k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / step_m).astype(int))
+    for _ in range(6):
+        seg = np.repeat(np.arange(len(Qa)), k)
+        j = np.concatenate([np.arange(kk) for kk in k]) if len(k) else np.zeros(0, int)
+        u0 = j / k[seg]
+        u1 = (j + 1) / k[seg]
+        A = Qa[seg] + u0[:, None] * (Qb - Qa)[seg]
+        B = Qa[seg] + u1[:, None] * (Qb - Qa)[seg]
+        disp = world.max_displacement(A, B)
+        worst = np.zeros(len(Qa))
+        np.maximum.at(worst, seg, disp)
+        bad = worst > step_m
+        if not bad.any():
+            break
+        k = np.where(bad, np.ceil(k * worst / step_m * 1.05).astype(int), k)
+    Qd = np.vstack([A, Q[-1:]])
+    td = np.concatenate([ta[seg] + u0 * (tb - ta)[seg], t[-1:]])
+    return Qd, td
+
+
 def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
     """Re-check a :class:`~flexdrake.planning.timing.TimedPath` against ``world`` (a World
     or a held-object view of one)."""
@@ -76,9 +108,7 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
     if len(Q) == 1:
         Q = np.vstack([Q, Q])
         ts = np.array([0.0, 0.0])
-    Qd, seg, tt = world.interpolate(Q, STEP_RAD, STEP_M)
-    seg = np.minimum(seg, len(ts) - 2)
-    t_dense = ts[seg] + tt * (ts[seg + 1] - ts[seg])
+    Qd, t_dense = densify(world, Q, ts)
     many = world.check_many(Qd)
     hit = np.flatnonzero(many.colliding)
     if len(hit):
@@ -123,4 +153,34 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
         _parts_of_min(world, Qd[i], rep),
         [],
         len(Qd),
+    )
+
+
+def check_path(world, W):
+    """``World.check_path`` of the polyline through W (k, nq) at 0.5 deg / 5 mm, with the
+    vectorised :func:`densify`: a PathReport (status free | colliding, the first contact)."""
+    from flexdrake.world.reports import PathReport
+
+    W = np.atleast_2d(np.asarray(W, float))
+    if len(W) == 1:
+        W = np.vstack([W, W])
+    Qd, td = densify(world, W, np.arange(len(W), dtype=float))
+    many = world.check_many(Qd)
+    hit = np.flatnonzero(many.colliding)
+    if not len(hit):
+        return PathReport(
+            "free", f"{len(Qd)} steps clear", n_checked=len(Qd), clearances_m=many.min_clearance_m
+        )
+    k = int(hit[0])
+    seg = min(int(td[k]), len(W) - 2)
+    return PathReport(
+        "colliding",
+        f"first contact at step {k} of {len(Qd)} (segment {seg}, t = {td[k] - seg:.4f})",
+        index=seg,
+        t=float(td[k] - seg),
+        s=float(td[k] / (len(W) - 1)),
+        q=Qd[k],
+        report=world.check(Qd[k]),
+        n_checked=len(Qd),
+        clearances_m=many.min_clearance_m,
     )

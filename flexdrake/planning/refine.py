@@ -1,5 +1,147 @@
-"""Stage 3 (placeholder until the KTO refinement lands): keep the shortcut path."""
+"""Stage 3, time-optimal refinement of a non-straight path with Drake's
+``KinematicTrajectoryOptimization`` (KTO).
+
+The shortcut path (rest at every corner when timed as it is) is the initial guess: a clamped
+cubic B-spline through samples of it. The program minimises the duration under
+``AddVelocityBounds``, ``AddAccelerationBounds`` and ``AddPositionBounds`` (joint limits), rest
+at both ends, and keeps the clearance through one
+``pydrake.solvers.MinimumValueLowerBoundConstraint`` over the environment clearance at
+``n_samples`` values of s (evaluated in Python: ``World.check_many`` for the values,
+``World.clearance_gradient`` for the gradients of those within the influence distance).
+
+The optimised curve is then timed again by toppra under the rates, the accelerations and the
+pump flow, and checked with ``World.check_path``; it is used only when it is free and faster
+than the shortcut path; otherwise the planner keeps the shortcut path (the fall-back).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flexdrake.planning.recheck import check_path as _fast_check_path
 
 
-def refine_path(planner, world, waypoints, base_duration):
-    return None
+def _polyline(W: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points (m, nq) at normalised arc-length parameters s (m,) of the polyline W (k, nq)."""
+    d = np.linalg.norm(np.diff(W, axis=0), axis=1)
+    u = np.concatenate([[0.0], np.cumsum(d)])
+    u = u / max(u[-1], 1e-12)
+    return np.column_stack([np.interp(s, u, W[:, j]) for j in range(W.shape[1])])
+
+
+def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_samples: int = 32):
+    """A faster free TimedPath than the shortcut ``W`` (k, nq) timed in ``base_duration`` s,
+    or None (KTO failed, the result collides, or it is not faster)."""
+    from pydrake.math import BsplineBasis, KnotVectorType
+    from pydrake.planning import KinematicTrajectoryOptimization
+    from pydrake.solvers import MinimumValueLowerBoundConstraint, SnoptSolver, SolverOptions
+    from pydrake.trajectories import BsplineTrajectory
+
+    robot = planner.robot
+    W = np.asarray(W, float)
+    q0, q1 = W[0], W[-1]
+    idx = np.flatnonzero(np.ptp(W, axis=0) > 1e-9)
+    if len(idx) == 0 or len(W) < 3:
+        return None
+    n = len(idx)
+    T0 = max(float(base_duration), 1e-3)
+    basis = BsplineBasis(4, n_control, KnotVectorType.kClampedUniform, 0.0, T0)
+    knots = np.asarray(basis.knots())
+    greville = np.array([knots[i + 1 : i + 4].mean() for i in range(n_control)]) / T0
+    C0 = _polyline(W[:, idx], greville)  # (K, n)
+    guess = BsplineTrajectory(basis, [C0[j].reshape(n, 1) for j in range(n_control)])
+    kto = KinematicTrajectoryOptimization(guess)
+    prog = kto.get_mutable_prog()
+    v = robot.v_max[idx] * 0.98
+    a = robot.a_max[idx] * 0.98
+    kto.AddDurationCost(1.0)
+    kto.AddPositionBounds(robot.q_lower[idx], robot.q_upper[idx])
+    kto.AddVelocityBounds(-v, v)
+    kto.AddAccelerationBounds(-a, a)
+    kto.AddDurationConstraint(0.05, 2.0 * T0)
+    kto.AddPathPositionConstraint(q0[idx], q0[idx], 0.0)
+    kto.AddPathPositionConstraint(q1[idx], q1[idx], 1.0)
+    z = np.zeros(n)
+    kto.AddPathVelocityConstraint(z, z, 0.0)
+    kto.AddPathVelocityConstraint(z, z, 1.0)
+    # q(s_k) = sum_j M[k, j] C_j (the basis on the normalised parameter)
+    s = np.linspace(0.0, 1.0, n_samples)[1:-1]
+    nb = BsplineBasis(4, n_control, KnotVectorType.kClampedUniform, 0.0, 1.0)
+    M = np.array([[nb.EvaluateBasisFunctionI(j, float(sk)) for j in range(n_control)] for sk in s])
+    cps = kto.control_points()  # (n, K) variables
+    xvars = np.asarray(cps).reshape(-1)  # index i * K + j
+    margin = world.margin_m
+    lower = margin + 0.005
+    influence = 0.05
+
+    def configs(x):
+        C = np.asarray(x, float).reshape(n, n_control)
+        Q = np.tile(q0, (len(s), 1))
+        Q[:, idx] = M @ C.T
+        return Q
+
+    def values(x):
+        Q = configs(x)
+        return np.asarray(world.check_many(Q).env_clearance_m, float), Q
+
+    def value_double(x, v_influence):
+        vals, _ = values(x)
+        return np.minimum(vals, v_influence + 1.0)
+
+    def value_autodiff(x, v_influence):
+        from pydrake.autodiffutils import AutoDiffXd, ExtractValue
+
+        xv = ExtractValue(x).reshape(-1)
+        vals, Q = values(xv)
+        out = []
+        for k, val in enumerate(vals):
+            grad = np.zeros(n * n_control)
+            if val < v_influence:
+                g = world.clearance_gradient(Q[k]).env_gradient[idx]  # (n,)
+                grad = np.outer(g, M[k]).reshape(-1)
+            # chain through x's own derivatives
+            dx = np.array([xi.derivatives() for xi in np.asarray(x).reshape(-1)])
+            d = grad @ dx if dx.size else grad
+            out.append(AutoDiffXd(float(min(val, v_influence + 1.0)), d))
+        return np.array(out, dtype=object)
+
+    con = MinimumValueLowerBoundConstraint(
+        len(xvars), lower, influence, len(s), value_autodiff, value_double
+    )
+    prog.AddConstraint(con, xvars)
+    opts = SolverOptions()
+    snopt = SnoptSolver()
+    opts.SetOption(snopt.solver_id(), "Major iterations limit", 150)
+    opts.SetOption(snopt.solver_id(), "Time limit", 3.0)
+    try:
+        result = snopt.Solve(prog, None, opts)
+    except RuntimeError:
+        return None
+    if not result.is_success():
+        return None
+    traj = kto.ReconstructTrajectory(result)
+    ts = np.linspace(traj.start_time(), traj.end_time(), 80)
+    Qs = np.tile(q0, (len(ts), 1))
+    Qs[:, idx] = np.array([traj.value(t).reshape(-1) for t in ts])
+    Qs[0], Qs[-1] = q0, q1
+    if robot.limit_violation(Qs).max() > 1e-9 or _fast_check_path(world, Qs).colliding:
+        return None
+    import toppra as ta
+
+    path = ta.SplineInterpolator(np.linspace(0.0, 1.0, len(Qs)), Qs, bc_type="clamped")
+    timed = planner.time(Qs) if path is None else _time(planner, path)
+    if timed.status != "ok" or not math.isfinite(timed.duration):
+        return None
+    return timed
+
+
+def _time(planner, path):
+    from flexdrake.planning.timing import time_path
+
+    c = planner.config
+    r = planner.robot
+    return time_path(
+        None, r.v_max, r.a_max, planner.flow, planner.pump, c.n_grid, c.shave, path=path
+    )

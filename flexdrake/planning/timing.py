@@ -213,10 +213,11 @@ def time_path(
     import toppra.constraint as tc
 
     ta.setup_logging("WARNING")
-    W = np.asarray(waypoints, float)
-    if path is None and np.max(np.abs(W[-1] - W[0])) < 1e-12 and len(W) <= 2:
-        return constant_path(W[0])
-    path = path or _geometric_path(W)
+    if path is None:
+        W = np.asarray(waypoints, float)
+        if np.max(np.abs(W[-1] - W[0])) < 1e-12 and len(W) <= 2:
+            return constant_path(W[0])
+        path = _geometric_path(W)
     v = np.asarray(v_max, float) * shave
     a = np.asarray(a_max, float) * shave
     cons = [

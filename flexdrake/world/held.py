@@ -1,0 +1,303 @@
+"""A held object: an extra robot part on a link (the hand), checked against the room.
+
+:func:`with_held` returns a :class:`HeldWorld`, a view of a :class:`~flexdrake.world.World`
+that shares its distance field, robot and verifier and adds the object:
+
+* fast path (conservative, like the robot's): sphere trees that contain the object
+  (:func:`flexdrake.world.spheres.build_sphere_tree` on a cylinder or box primitive), placed
+  by the hand's pose, against the environment field's lower bounds (refined only where they
+  cannot decide);
+* exact (``verify``): 5 mm surface samples of the object against the true triangles (open3d)
+  and room vertices inside the object;
+* ``max_displacement`` and so ``interpolate`` / ``check_path`` include the object's points;
+* ``clearance_gradient``: the object's critical sphere, field gradient times the point
+  Jacobian on the hand.
+
+The pick-up place is exempt: where the object rested when it was grasped (its volume then,
+dilated by ``exempt_m``), the scanned remains of the object and its support are not obstacles
+for the object itself; once it leaves that zone it is checked everywhere. Robot-object
+contacts are not checked (the object hangs from the gripper, away from the arm).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexdrake.world import paths
+from flexdrake.world.reports import Contact
+from flexdrake.world.shapes import RobotShape, signed_distance, surface_samples
+from flexdrake.world.spheres import build_sphere_tree
+
+HELD = "held_object"
+STEP_RAD = math.radians(0.5)
+
+
+@dataclass
+class HeldObject:
+    """kind : cylinder (dims = radius, height; axis along the object's z) or box (dims =
+    full size xyz); link : the robot link that holds it; X_LO (4, 4) : its pose in the link
+    frame; X_WO_pick (4, 4) or None : its pose when grasped (the exempt zone); exempt_m :
+    that zone's dilation, m."""
+
+    kind: str
+    dims: tuple[float, ...]
+    link: str = "hand"
+    X_LO: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+    X_WO_pick: np.ndarray | None = None
+    exempt_m: float = 0.05
+
+    @classmethod
+    def cylinder(cls, robot, q, radius_m, height_m, offset_m=None, margin_m=0.02):
+        """A cylinder along the gripper axis, its centre ``offset_m`` (default height / 2)
+        beyond the tcp, grasped at configuration q (the pick-up zone)."""
+        off = 0.5 * height_m if offset_m is None else float(offset_m)
+        X = np.eye(4)
+        X[2, 3] = robot.spec.tcp_offset_m + off  # tcp is (0, 0, tcp_offset) on the hand
+        return cls._grasped(robot, q, "cylinder", (float(radius_m), float(height_m)), X, margin_m)
+
+    @classmethod
+    def from_mesh_file(cls, robot, q, path, unit="m", margin_m=0.02):
+        """A mesh (in the tcp frame) held as its axis-aligned bounding box (conservative)."""
+        from flexdrake import scans
+
+        mesh = scans.read_mesh(path, unit=unit)
+        lo, hi = np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1])
+        X = np.eye(4)
+        X[:3, 3] = 0.5 * (lo + hi) + np.array([0.0, 0.0, robot.spec.tcp_offset_m])
+        return cls._grasped(robot, q, "box", tuple(float(v) for v in hi - lo), X, margin_m)
+
+    @classmethod
+    def _grasped(cls, robot, q, kind, dims, X_LO, margin_m):
+        link = robot.plant.GetBodyByName("hand", robot.instance)
+        robot.set_q(q)
+        X_WL = link.EvalPoseInWorld(robot.plant_context).GetAsMatrix4()
+        return cls(kind, dims, "hand", X_LO, X_WL @ X_LO, max(0.05, 2.5 * margin_m))
+
+    def bounding_radius(self) -> float:
+        d = self.dims
+        if self.kind == "cylinder":
+            return math.hypot(d[0], 0.5 * d[1])
+        return 0.5 * math.sqrt(sum(v * v for v in d))
+
+
+class HeldWorld:
+    """A :class:`World` with a held object; every other attribute is the world's."""
+
+    def __init__(self, world, held: HeldObject):
+        self._world = world
+        self.held = held
+        self._link = world.kin.link_index(held.link)
+        shape = RobotShape(
+            HELD,
+            self._link,
+            held.link,
+            held.kind,
+            tuple(held.dims),
+            held.X_LO[:3, :3].copy(),
+            held.X_LO[:3, 3].copy(),
+        )
+        self.shape = shape
+        self.tree = build_sphere_tree([shape], world.config.leaf_overshoot_m, 0.15)
+        pts, cover = surface_samples(held.kind, held.dims, world.config.verify_spacing_m)
+        self._samples_O = pts
+        self._cover = cover
+
+    def __getattr__(self, name):
+        return getattr(self._world, name)
+
+    # -- geometry ----------------------------------------------------------------------------
+    def _poses(self, Q):
+        R, p = self._world.kin.poses(np.atleast_2d(Q))
+        return R[:, self._link], p[:, self._link]
+
+    def _exempt(self, c_W: np.ndarray, r: np.ndarray) -> np.ndarray:
+        X = self.held.X_WO_pick
+        if X is None:
+            return np.zeros(len(c_W), bool)
+        local = (c_W - X[:3, 3]) @ X[:3, :3]
+        sd = signed_distance(self.held.kind, self.held.dims, local)
+        return sd + r <= self.held.exempt_m
+
+    def held_lower(self, Q, want_node: bool = False):
+        """(m,) lower bounds (m) on the object's clearance for rows of Q (m, nq); with
+        ``want_node`` also the critical (config, centre_W) of each."""
+        Q = np.atleast_2d(np.asarray(Q, float))
+        m = len(Q)
+        fld = self._world.field
+        lower = np.full(m, np.inf)
+        best_c = np.zeros((m, 3))
+        if fld is None:
+            return (lower, best_c) if want_node else lower
+        R, p = self._poses(Q)
+        t = self.tree
+        margin = self._world.margin_m
+        cfg = np.repeat(np.arange(m), len(t.roots))
+        node = np.tile(t.roots, m)
+        horizon = margin + 0.05
+        while len(node):
+            c = np.einsum("nij,nj->ni", R[cfg], t.centre_L[node]) + p[cfg]
+            lo, _ = fld.bounds(c)
+            slb = lo - t.radius[node]
+            ex = self._exempt(c, t.radius[node])
+            slb = np.where(ex, np.inf, slb)
+            refine = (slb < horizon) & ~t.leaf[node] & ~ex
+            final = ~refine
+            if final.any():
+                fc, fs = cfg[final], slb[final]
+                if want_node:
+                    for g in np.unique(fc):
+                        sel = np.flatnonzero(fc == g)
+                        k = sel[np.argmin(fs[sel])]
+                        if fs[k] < lower[g]:
+                            best_c[g] = c[final][k]
+                np.minimum.at(lower, fc, fs)
+            ch = t.children[node[refine]]
+            valid = ch >= 0
+            cfg = np.repeat(cfg[refine], valid.sum(axis=1))
+            node = ch[valid]
+        return (lower, best_c) if want_node else lower
+
+    def _part_at(self, c_W) -> tuple[str, np.ndarray]:
+        import open3d as o3d
+
+        sc = self._world.verifier.full
+        if sc is None:
+            return "", c_W
+        res = sc.scene.compute_closest_points(o3d.core.Tensor(np.asarray([c_W], np.float32)))
+        gid = int(res["geometry_ids"].numpy()[0])
+        return sc.names[gid], res["points"].numpy()[0].astype(float)
+
+    # -- the World interface -----------------------------------------------------------------
+    def check(self, q):
+        rep = self._world.check(q)
+        lb, c = self.held_lower(np.asarray(q, float)[None], want_node=True)
+        lb = float(lb[0])
+        if lb >= rep.min_clearance_m:
+            return rep
+        contacts = list(rep.contacts)
+        colliding = rep.colliding or lb < self._world.margin_m
+        if lb < self._world.margin_m:
+            part, point = self._part_at(c[0])
+            contacts.append(Contact(HELD, part, "environment", lb, point))
+        return dataclasses.replace(
+            rep,
+            colliding=bool(colliding),
+            min_clearance_m=lb,
+            contacts=contacts,
+            status="colliding" if colliding else "free",
+            reason=f"{len(contacts)} contact(s)" if colliding else f"clearance >= {lb:.4f} m",
+            env_clearance_m=min(rep.env_clearance_m, lb),
+        )
+
+    def check_many(self, Q, accurate: bool = False):
+        many = self._world.check_many(Q, accurate)
+        lb = self.held_lower(Q)
+        low = np.minimum(many.min_clearance_m, lb)
+        return dataclasses.replace(
+            many,
+            colliding=low < self._world.margin_m,
+            min_clearance_m=low,
+            env_clearance_m=np.minimum(many.env_clearance_m, lb),
+        )
+
+    def max_displacement(self, Qa, Qb):
+        base = self._world.max_displacement(Qa, Qb)
+        Ra, pa = self._poses(Qa)
+        Rb, pb = self._poses(Qb)
+        cL = self.held.X_LO[:3, 3]
+        ca = np.einsum("kij,j->ki", Ra, cL) + pa
+        cb = np.einsum("kij,j->ki", Rb, cL) + pb
+        dR = np.einsum("kji,kjl->kil", Ra, Rb)
+        ang = np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+        own = np.linalg.norm(cb - ca, axis=1) + ang * self.held.bounding_radius()
+        return np.maximum(base, own)
+
+    def interpolate(self, qs, max_step_rad, max_step_m):
+        return paths.interpolate(self, qs, max_step_rad, max_step_m)
+
+    def check_path(self, qs, max_step_rad=STEP_RAD, max_step_m=0.005):
+        return paths.check_path(self, qs, max_step_rad, max_step_m)
+
+    def verify(self, q):
+        """The world's exact report, with the object's exact clearance (surface samples vs
+        the true triangles, outside the pick-up zone) folded in."""
+        import open3d as o3d
+
+        rep = self._world.verify(q)
+        sc = self._world.verifier.full
+        if sc is None:
+            return rep
+        R, p = self._poses(np.asarray(q, float)[None])
+        X = self.held.X_LO
+        P = (self._samples_O @ X[:3, :3].T + X[:3, 3]) @ R[0].T + p[0]
+        keep = ~self._exempt(P, np.zeros(len(P)))
+        P = P[keep]
+        d_min, part, point = math.inf, "", None
+        if len(P):
+            res = sc.scene.compute_closest_points(o3d.core.Tensor(P.astype(np.float32)))
+            cp = res["points"].numpy().astype(float)
+            d = np.linalg.norm(P - cp, axis=1)
+            k = int(np.argmin(d))
+            d_min, point = float(d[k]), cp[k]
+            part = sc.names[int(res["geometry_ids"].numpy()[k])]
+        # room vertices inside the object (a part wholly inside it)
+        centre = (R[0] @ X[:3, 3]) + p[0]
+        near = sc.tree.query_ball_point(centre, self.held.bounding_radius())
+        if near:
+            near = np.asarray(near)
+            Vw = sc.vertices[near]
+            Vw = Vw[~self._exempt(Vw, np.zeros(len(Vw)))]
+            if len(Vw):
+                R_WO = R[0] @ X[:3, :3]
+                sd = signed_distance(self.held.kind, self.held.dims, (Vw - centre) @ R_WO)
+                j = int(np.argmin(sd))
+                if sd[j] < d_min:
+                    d_min, point, part = float(sd[j]), Vw[j], part or "environment"
+        if d_min >= rep.min_clearance_m:
+            return rep
+        lower = d_min - self._cover
+        colliding = rep.colliding or lower < self._world.margin_m
+        contacts = list(rep.contacts)
+        if lower < self._world.margin_m:
+            contacts.append(Contact(HELD, part, "environment", d_min, point))
+        out = dataclasses.replace(
+            rep,
+            colliding=bool(colliding),
+            min_clearance_m=d_min,
+            contacts=contacts,
+            status="colliding" if colliding else "free",
+            env_clearance_m=min(rep.env_clearance_m, d_min),
+        )
+        out.held_parts = [HELD, part]
+        return out
+
+    def clearance_gradient(self, q):
+        g = self._world.clearance_gradient(q)
+        lb, c = self.held_lower(np.asarray(q, float)[None], want_node=True)
+        lb = float(lb[0])
+        if not lb < g.env_clearance_m:
+            return g
+        w = self._world
+        grad_p = w.field.gradient(c)[0]
+        dm = w.drake
+        dm.plant.SetPositions(dm.plant_context, np.asarray(q, float))
+        genv = grad_p @ dm.point_jacobian(self.held.link, c[0])
+        use_env = lb <= g.self_clearance_m
+        return dataclasses.replace(
+            g,
+            clearance_m=min(lb, g.self_clearance_m),
+            gradient=genv if use_env else g.gradient,
+            env_clearance_m=lb,
+            env_gradient=genv,
+            env_link=HELD,
+        )
+
+
+def with_held(world, held: HeldObject) -> HeldWorld:
+    """A view of ``world`` with ``held`` attached (see the module docstring)."""
+    base = world._world if isinstance(world, HeldWorld) else world
+    return HeldWorld(base, held)
