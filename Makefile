@@ -9,7 +9,7 @@ venv:
 	@bash scripts/bootstrap.sh
 
 demo: venv
-	$(PY) examples/demo.py
+	$(PY) examples/rubble_removal.py
 
 test: venv lint
 	$(PY) -m pytest -q -m "not slow" -n $(JOBS)
