@@ -21,6 +21,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "mesh": ("flexdrake.cli.mesh", "Mesh a point cloud into an environment mesh."),
     "collide": ("flexdrake.cli.collide", "Collision and clearance of robot configurations."),
     "plan": ("flexdrake.cli.plan", "Plan an activity and compare optimal vs manual durations."),
+    "manual": ("flexdrake.cli.manual", "Simulate an operation file on the console model."),
+    "compare": ("flexdrake.cli.compare", "Optimal against manual for an activity, per step."),
 }
 
 

@@ -1,0 +1,90 @@
+"""``flexdrake compare ACTIVITY.yaml``: plan the activity, derive and simulate the manual
+sequence, and set optimal against manual per step."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+
+import click
+
+
+@dataclass
+class CompareArgs:
+    activity: str
+    out_dir: str = "results"
+    ops: str | None = None
+    seed: int | None = None
+    switch_s: float | None = None
+    max_parts_at_once: int | None = None
+    figures: bool = True
+    write: bool = True
+
+
+def run(*, config: CompareArgs):
+    """Returns (Comparison, {file: path})."""
+    from flexdrake.compare import compare, write_compare_files
+    from flexdrake.manual import ConsoleConfig, load_operations
+    from flexdrake.manual.simulate import replace_config
+    from flexdrake.planning import Activity, PlannerConfig, load_world
+
+    activity = Activity.load(config.activity)
+    robot, environment, world = load_world(activity)
+    operations = load_operations(config.ops, robot) if config.ops else None
+    console = replace_config(
+        ConsoleConfig(), switch_s=config.switch_s, max_parts_at_once=config.max_parts_at_once
+    )
+    planner = PlannerConfig()
+    if config.seed is not None:
+        planner.seed = config.seed
+    result = compare(
+        activity, world=world, operations=operations, console=console, planner_config=planner
+    )
+    paths = {}
+    if config.write:
+        paths = write_compare_files(
+            result, config.out_dir, robot=robot, environment=environment, figures=config.figures
+        )
+    return result, paths
+
+
+@click.command("compare")
+@click.argument("activity", type=click.Path(dir_okay=False))
+@click.option("-o", "--out-dir", default="results", show_default=True, help="Output folder.")
+@click.option("--ops", type=click.Path(dir_okay=False), default=None,
+              help="Use this (edited) operation file instead of deriving one.")  # fmt: skip
+@click.option("--seed", type=int, default=None, help="Planner seed (default: the activity's).")
+@click.option("--switch-s", type=float, default=None,
+              help="Time between two operations, s (default 1.0).")  # fmt: skip
+@click.option("--max-parts", "max_parts", type=int, default=None,
+              help="Parts the operator moves at once (default 1).")  # fmt: skip
+@click.option("--no-figures", is_flag=True, help="Skip the PNG figures.")
+@click.option("--json", "as_json", is_flag=True, help="Print compare.json on stdout.")
+def cli(activity, out_dir, ops, seed, switch_s, max_parts, no_figures, as_json):
+    """Optimal against manual for ACTIVITY: writes compare.json, compare.csv,
+    manual_ops.csv, manual_trajectory.csv and the figures."""
+    result, paths = run(
+        config=CompareArgs(activity, out_dir, ops, seed, switch_s, max_parts, not no_figures)
+    )
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+    else:
+        click.echo(result.table())
+        if result.ratio is not None:
+            click.echo(
+                f"optimal {result.optimal_s:.1f} s / manual {result.manual_s:.1f} s = "
+                f"{result.ratio:.2f} ({result.manual_operations} manual operations)"
+            )
+        if result.reason:
+            click.echo(f"{result.status.value}: {result.reason}")
+        for w in result.warnings:
+            click.echo(f"warning: {w}", err=True)
+    for path in paths.values():
+        click.echo(f"wrote {path}", err=True)
+    if not result.ok:
+        raise click.exceptions.Exit(1)
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

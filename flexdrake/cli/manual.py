@@ -1,0 +1,92 @@
+"""``flexdrake manual OPS.csv --activity ACTIVITY.yaml``: simulate an operation file on the
+console model in the activity's room, from its start posture."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+
+import click
+
+
+@dataclass
+class ManualArgs:
+    ops: str
+    activity: str
+    out_dir: str = "results"
+    max_parts_at_once: int | None = None
+    switch_s: float | None = None
+    on_contact: str | None = None
+    write: bool = True
+
+
+def run(*, config: ManualArgs):
+    """Load the activity's world and start posture, read the operations, simulate and write
+    manual.json and manual_trajectory.csv. Returns (ManualRun, {file: path})."""
+    from flexdrake.compare import write_manual_files
+    from flexdrake.manual import ConsoleConfig, load_operations, simulate
+    from flexdrake.manual.simulate import replace_config
+    from flexdrake.planning import Activity, load_world
+    from flexdrake.planning.plan import start_posture
+
+    activity = Activity.load(config.activity)
+    robot, environment, world = load_world(activity)
+    ops = load_operations(config.ops, robot)
+    console = replace_config(
+        ConsoleConfig(),
+        max_parts_at_once=config.max_parts_at_once,
+        switch_s=config.switch_s,
+        on_contact=config.on_contact,
+    )
+    result = simulate(ops, world, start_posture(activity, robot), console)
+    paths = {}
+    if config.write:
+        paths = write_manual_files(result, config.out_dir, robot=robot, environment=environment)
+    return result, paths
+
+
+@click.command("manual")
+@click.argument("ops", type=click.Path(dir_okay=False))
+@click.option("--activity", required=True, type=click.Path(dir_okay=False),
+              help="Activity YAML: the room, the robot and the start posture.")  # fmt: skip
+@click.option("-o", "--out-dir", default="results", show_default=True, help="Output folder.")
+@click.option("--max-parts", "max_parts", type=int, default=None,
+              help="Parts the operator moves at once (default 1).")  # fmt: skip
+@click.option("--switch-s", type=float, default=None,
+              help="Time between two operations, s (default 1.0).")  # fmt: skip
+@click.option("--on-contact", type=click.Choice(["continue", "stop"]), default=None,
+              help="Record the contact and go on (default), or stop at it.")  # fmt: skip
+@click.option("--json", "as_json", is_flag=True, help="Print manual.json on stdout.")
+def cli(ops, activity, out_dir, max_parts, switch_s, on_contact, as_json):
+    """Simulate the operation file OPS (CSV or YAML) one console part at a time, checking the
+    robot at every 0.01 s sample; writes manual.json and manual_trajectory.csv."""
+    result, paths = run(config=ManualArgs(ops, activity, out_dir, max_parts, switch_s, on_contact))
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+    else:
+        d = result.to_dict()
+        click.echo(
+            f"{d['status']}: {d['duration_s']:.1f} s, {d['n_operations']} operations"
+            + (f"; {d['reason']}" if d["reason"] else "")
+        )
+        if d["first_contact_s"] is not None:
+            click.echo(f"first contact (exact clearance < 0) at {d['first_contact_s']:.2f} s")
+        for c in d["contacts"]:
+            click.echo(
+                f"  contact {c['t_start_s']:.2f}-{c['t_end_s']:.2f} s: {', '.join(c['parts'])}"
+                f" (min {c['min_clearance_m'] * 1000:.0f} mm)"
+            )
+        mc = d["min_clearance_m"]
+        if mc is not None:
+            click.echo(f"min clearance {mc * 1000:.0f} mm at {d['t_s']:.2f} s")
+        for w in d["warnings"]:
+            click.echo(f"warning: {w}", err=True)
+    for path in paths.values():
+        click.echo(f"wrote {path}", err=True)
+    if not result.ok:
+        raise click.exceptions.Exit(1)
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

@@ -1,0 +1,285 @@
+"""Optimal against manual for one activity: :func:`compare` -> :class:`Comparison`.
+
+The activity is planned (``flexdrake.planning.plan``), the operator's sequence is derived from
+the plan's goal postures (:func:`flexdrake.manual.derive.derive`), or read from an edited
+operation file, and simulated on the console model in the same world
+(:func:`flexdrake.manual.simulate`). Each operation belongs to the step named in its note
+(``step NAME``, as :func:`derive` writes it); a step's manual time runs from the end of the
+previous step's last operation to the end of its own (switching times included).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexdrake.results import Result, Status, worst
+
+STEP_NOTE = re.compile(r"^\s*step\s+(\S+)")
+
+
+@dataclass
+class Comparison(Result):
+    """optimal_s, manual_s : the activity's planned and manual durations (s);
+    ratio : optimal / manual; manual_operations : operations of the manual sequence;
+    steps : per step {name, kind, optimal_s, lower_bound_s, manual_s, ratio, operations,
+    first_contact_s, tcp_error_m}; contacts, min_clearance_m, t_s, first_contact_s : of the
+    manual run; flow : peak pump flows (l/min) of both and the pump's."""
+
+    status: Status
+    reason: str
+    optimal_s: float = 0.0
+    manual_s: float = 0.0
+    ratio: float | None = None
+    manual_operations: int = 0
+    steps: list = field(default_factory=list)
+    first_contact_s: float | None = None
+    contacts: list = field(default_factory=list)
+    min_clearance_m: float | None = None
+    t_s: float | None = None
+    optimal_min_clearance_m: float | None = None
+    flow: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    plan_status: str = ""
+    manual_status: str = ""
+    derive_status: str = ""
+    wall_time_s: dict = field(default_factory=dict)
+    plan: object = field(default=None, metadata={"json": False})
+    run: object = field(default=None, metadata={"json": False})
+    derivation: object = field(default=None, metadata={"json": False})
+    operations: list = field(default_factory=list, metadata={"json": False})
+    flow_series: dict = field(default_factory=dict, metadata={"json": False})
+
+    def table(self) -> str:
+        """A text table: optimal against manual, per step and in total."""
+        rows = [("step", "kind", "optimal s", "manual s", "ratio", "ops", "contact s")]
+        for s in self.steps:
+            r = s["ratio"]
+            c = s["first_contact_s"]
+            rows.append(
+                (
+                    s["name"],
+                    s["kind"],
+                    f"{s['optimal_s']:.1f}",
+                    f"{s['manual_s']:.1f}",
+                    "-" if r is None else f"{r:.2f}",
+                    str(s["operations"]),
+                    "-" if c is None else f"{c:.1f}",
+                )
+            )
+        rows.append(
+            (
+                "total",
+                "",
+                f"{self.optimal_s:.1f}",
+                f"{self.manual_s:.1f}",
+                "-" if self.ratio is None else f"{self.ratio:.2f}",
+                str(self.manual_operations),
+                "-" if self.first_contact_s is None else f"{self.first_contact_s:.1f}",
+            )
+        )
+        w = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+        lines = ["  ".join(c.rjust(w[i]) if i > 1 else c.ljust(w[i]) for i, c in enumerate(r))
+                 for r in rows]  # fmt: skip
+        lines.insert(1, "  ".join("-" * x for x in w))
+        lines.insert(len(lines) - 1, "  ".join("-" * x for x in w))
+        return "\n".join(lines)
+
+    def csv(self) -> str:
+        """compare.csv: one row per step and a total row."""
+        out = ["step,kind,optimal_s,manual_s,ratio,operations,first_contact_s"]
+
+        def f(v):
+            return "" if v is None else f"{v:.6g}"
+
+        for s in self.steps:
+            out.append(
+                f"{s['name']},{s['kind']},{f(s['optimal_s'])},{f(s['manual_s'])},"
+                f"{f(s['ratio'])},{s['operations']},{f(s['first_contact_s'])}"
+            )
+        out.append(
+            f"total,,{f(self.optimal_s)},{f(self.manual_s)},{f(self.ratio)},"
+            f"{self.manual_operations},{f(self.first_contact_s)}"
+        )
+        return "\n".join(out) + "\n"
+
+
+def step_of_operations(operations, step_names: list[str]) -> list[str | None]:
+    """The step each operation belongs to: the name in its note (``step NAME ...``), else
+    the step of the operation before it (the first: the first step)."""
+    out, current = [], step_names[0] if step_names else None
+    known = set(step_names)
+    for op in operations:
+        m = STEP_NOTE.match(op.note or "")
+        if m and m.group(1) in known:
+            current = m.group(1)
+        out.append(current)
+    return out
+
+
+def step_times(run, operations, step_names: list[str]) -> dict[str, tuple[float, float, int]]:
+    """{step: (t_start_s, t_end_s, n_operations)} of a manual run: a step ends with its last
+    operation and starts where the previous step ended."""
+    owner = step_of_operations(operations, step_names)
+    ends: dict[str, float] = {}
+    counts: dict[str, int] = {}
+    for m in run.motions:
+        s = owner[m.index]
+        if s is None:
+            continue
+        ends[s] = max(ends.get(s, 0.0), min(m.t_end_s, run.duration_s))
+        counts[s] = counts.get(s, 0) + 1
+    out, t = {}, 0.0
+    for name in step_names:
+        end = ends.get(name, t)
+        out[name] = (t, max(end, t), counts.get(name, 0))
+        t = max(end, t)
+    return out
+
+
+def flow_series(flow_model, t: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Pump flow (l/min) along a sampled trajectory (velocities by central differences)."""
+    if len(t) < 2:
+        return np.zeros(len(t))
+    V = np.gradient(Q, t, axis=0)
+    return np.asarray(flow_model.flow_l_min(Q, V), float)
+
+
+def _hydraulics(activity, robot):
+    import dataclasses
+
+    hyd = robot.spec.hydraulics
+    o = getattr(activity, "hydraulics", None)
+    if o is not None:
+        given = {
+            k: getattr(o, k)
+            for k in ("pump_flow_l_min", "volumetric_efficiency")
+            if getattr(o, k, None) is not None
+        }
+        hyd = dataclasses.replace(hyd, **given)
+    return hyd
+
+
+def compare(
+    activity,
+    *,
+    world=None,
+    plan=None,
+    operations=None,
+    console=None,
+    derive_config=None,
+    planner_config=None,
+) -> Comparison:
+    """Plan ``activity`` (a :class:`flexdrake.planning.Activity`; or use ``plan``), derive
+    the manual sequence (or use ``operations``, e.g. an edited ``manual_ops.csv``), simulate
+    it on the console model (``console``: :class:`flexdrake.manual.ConsoleConfig`) and set
+    the two side by side."""
+    import time
+
+    from flexdrake import planning
+    from flexdrake.manual import simulate
+    from flexdrake.manual.derive import derive, goals_from_plan
+
+    wall = {}
+    if world is None:
+        _, _, world = planning.load_world(activity)
+    robot = world.robot
+    t0 = time.perf_counter()
+    if plan is None:
+        plan = planning.plan(activity, world, planner_config)
+    wall["plan_s"] = time.perf_counter() - t0
+    start_q = np.asarray(plan.trajectory.q[0], float)
+    goals = goals_from_plan(plan)
+    t0 = time.perf_counter()
+    derivation = None
+    if operations is None:
+        derivation = derive(world, start_q, goals, derive_config)
+        operations = derivation.operations
+    wall["derive_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run = simulate(operations, world, start_q, console)
+    wall["simulate_s"] = time.perf_counter() - t0
+    names = [g.name for g in goals]
+    times = step_times(run, operations, names)
+    by_name = {s.name: s for s in plan.steps}
+    dsteps = {s["name"]: s for s in derivation.steps} if derivation else {}
+    steps = []
+    for g in goals:
+        ps = by_name[g.name]
+        a, b, n = times[g.name]
+        touch = [
+            c["first_touch_s"]
+            for c in run.contacts
+            if c["first_touch_s"] is not None and a - 1e-9 <= c["first_touch_s"] <= b + 1e-9
+        ]
+        steps.append(
+            {
+                "name": g.name,
+                "kind": g.kind,
+                "optimal_s": float(ps.duration_s),
+                "lower_bound_s": float(ps.lower_bound_s),
+                "manual_s": b - a,
+                "ratio": float(ps.duration_s) / (b - a) if b - a > 1e-9 else None,
+                "operations": n,
+                "first_contact_s": min(touch) if touch else None,
+                "tcp_error_m": dsteps.get(g.name, {}).get("tcp_error_m"),
+                "order": dsteps.get(g.name, {}).get("order"),
+            }
+        )
+    from flexdrake.robot.hydraulics import FlowModel
+
+    hyd = _hydraulics(activity, robot)
+    fm = FlowModel(robot, hyd)
+    f_opt = flow_series(fm, plan.trajectory.t, plan.trajectory.q)
+    f_man = flow_series(fm, run.t, run.Q)
+    pump = float(hyd.pump_flow_l_min)
+    warnings = list(run.warnings) + (list(derivation.warnings) if derivation else [])
+    if len(f_man) and f_man.max() > pump * 1.001:
+        warnings.append(
+            f"the manual run's flow peaks at {f_man.max():.1f} l/min, above the pump's "
+            f"{pump:.1f} l/min (the console model moves each part at its rate)"
+        )
+    statuses = [plan.status, run.status] + ([derivation.status] if derivation else [])
+    status = worst(statuses)
+    reasons = []
+    if not Status(plan.status).ok:
+        reasons.append(f"plan: {plan.reason}")
+    if derivation is not None and not derivation.ok:
+        reasons.append(f"derive: {derivation.reason}")
+    if not run.ok:
+        reasons.append(f"manual: {run.reason}")
+    optimal_s = float(plan.duration_s)
+    manual_s = float(run.duration_s)
+    opt_clear = plan.min_clearance_m if math.isfinite(plan.min_clearance_m) else None
+    return Comparison(
+        status=status,
+        reason="; ".join(reasons),
+        optimal_s=optimal_s,
+        manual_s=manual_s,
+        ratio=optimal_s / manual_s if manual_s > 0 else None,
+        manual_operations=len(operations),
+        steps=steps,
+        first_contact_s=run.first_contact_s,
+        contacts=run.contacts,
+        min_clearance_m=run.min_clearance_m,
+        t_s=run.t_s,
+        optimal_min_clearance_m=opt_clear,
+        flow={
+            "pump_flow_l_min": pump,
+            "optimal_peak_l_min": float(f_opt.max()) if len(f_opt) else 0.0,
+            "manual_peak_l_min": float(f_man.max()) if len(f_man) else 0.0,
+        },
+        warnings=warnings,
+        plan_status=Status(plan.status).value,
+        manual_status=Status(run.status).value,
+        derive_status=Status(derivation.status).value if derivation else "given",
+        wall_time_s=wall,
+        plan=plan,
+        run=run,
+        derivation=derivation,
+        operations=list(operations),
+        flow_series={"optimal": (plan.trajectory.t, f_opt), "manual": (run.t, f_man)},
+    )

@@ -1,0 +1,138 @@
+"""Figures of a comparison (PNG, matplotlib's Agg backend):
+
+* ``compare_angles.png`` : each console part's angle (or stroke) against time, manual and
+  optimal, one panel per part that moves (like the reference's Fig. 15);
+* ``compare_steps.png`` : a bar chart of the step durations, optimal and manual;
+* ``compare_flow.png`` : the pump flow against time for both, with the pump's flow.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+# what a panel shows: (title, unit, positions averaged); bends are the mean of the four joints
+_PANELS = [
+    ("crawler_turn", "deg", ["crawler_qz"]),
+    ("crawler x", "m", ["crawler_x"]),
+    ("crawler y", "m", ["crawler_y"]),
+    ("turn1", "deg", ["turn1"]),
+    ("swing1", "deg", ["swing1"]),
+    ("swing2", "deg", ["swing2"]),
+    ("bend (+down)", "deg", "qy"),
+    ("bend (+right)", "deg", "qx"),
+    ("swing3", "deg", ["swing3"]),
+    ("suspension", "m", ["suspension"]),
+    ("turn2", "deg", ["turn2"]),
+    ("grip opening", "m", ["grip"]),
+]
+
+
+def _series(names: list[str], Q: np.ndarray, which) -> np.ndarray:
+    if isinstance(which, str):
+        idx = [i for i, n in enumerate(names) if n.startswith("arm") and n.endswith(which)]
+    else:
+        idx = [names.index(n) for n in which]
+    return Q[:, idx].mean(axis=1)
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()
+
+
+def angles_png(names, t_opt, Q_opt, t_man, Q_man) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = []
+    for title, unit, which in _PANELS:
+        a, b = _series(names, Q_opt, which), _series(names, Q_man, which)
+        scale = math.degrees(1.0) if unit == "deg" else 1.0
+        if np.ptp(a) * scale < 1e-3 and np.ptp(b) * scale < 1e-3:
+            continue
+        panels.append((title, unit, a * scale, b * scale))
+    n = max(len(panels), 1)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 1.6 * n + 0.8), sharex=True, squeeze=False)
+    for ax, (title, unit, a, b) in zip(axes[:, 0], panels, strict=False):
+        ax.plot(t_man, b, color="tab:red", lw=1.4, label="manual (one part at a time)")
+        ax.plot(t_opt, a, color="tab:blue", lw=1.4, label="optimal (coordinated)")
+        ax.set_ylabel(f"{title}\n[{unit}]", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle("Operation parts against time: manual and optimal")
+    fig.tight_layout()
+    data = _png(fig)
+    plt.close(fig)
+    return data
+
+
+def steps_png(steps: list[dict]) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [s["name"] for s in steps]
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(names) + 2), 4))
+    opt = [s["optimal_s"] for s in steps]
+    man = [s["manual_s"] for s in steps]
+    ax.bar(x - 0.2, opt, 0.4, label="optimal", color="tab:blue")
+    ax.bar(x + 0.2, man, 0.4, label="manual", color="tab:red")
+    for i, s in enumerate(steps):
+        ax.text(x[i] + 0.2, man[i], str(s["operations"]), ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(x, names, rotation=30, ha="right")
+    ax.set_ylabel("duration [s]")
+    ax.set_title("Step durations (numbers: manual operations)")
+    ax.legend()
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    data = _png(fig)
+    plt.close(fig)
+    return data
+
+
+def flow_png(series: dict, pump_l_min: float) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    for key, color in (("manual", "tab:red"), ("optimal", "tab:blue")):
+        if key in series:
+            t, f = series[key]
+            ax.plot(t, f, color=color, lw=1.2, label=key)
+    ax.axhline(pump_l_min, color="k", ls="--", lw=1, label=f"pump {pump_l_min:.0f} l/min")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("pump flow [l/min]")
+    ax.set_title("Pump flow: manual and optimal")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    data = _png(fig)
+    plt.close(fig)
+    return data
+
+
+def write_figures(comparison, out_dir) -> dict[str, str]:
+    """Write the three PNGs of ``comparison`` to ``out_dir`` (atomically). {name: path}."""
+    from flexdrake.config import write_atomic
+
+    out = Path(out_dir)
+    plan, run = comparison.plan, comparison.run
+    names = list(run.position_names)
+    files = {
+        "compare_angles.png": angles_png(names, plan.trajectory.t, plan.trajectory.q, run.t, run.Q),
+        "compare_steps.png": steps_png(comparison.steps),
+        "compare_flow.png": flow_png(comparison.flow_series, comparison.flow["pump_flow_l_min"]),
+    }
+    return {k: str(write_atomic(out / k, v)) for k, v in files.items()}

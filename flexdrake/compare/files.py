@@ -1,0 +1,77 @@
+"""The files of ``flexdrake compare`` and ``flexdrake manual`` (each written atomically)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def _replay(path: Path, *, robot, environment, t, Q, result) -> str | None:
+    """A Meshcat HTML replay through the viz helper's writer, when it is installed."""
+    try:
+        from flexdrake.viz.replay import write_replay_html
+    except ImportError:
+        return None
+    write_replay_html(path, robot=robot, environment=environment, t=t, Q=Q, result=result)
+    return str(path)
+
+
+def write_manual_files(run, out_dir, *, robot=None, environment=None) -> dict[str, str]:
+    """manual.json and manual_trajectory.csv (and manual.html when the replay writer is
+    there and ``robot`` is given). Returns {name: path}."""
+    from flexdrake.config import write_atomic
+
+    out = Path(out_dir)
+    paths = {
+        "manual.json": write_atomic(out / "manual.json", json.dumps(run.to_dict(), indent=2)),
+        "manual_trajectory.csv": write_atomic(out / "manual_trajectory.csv", run.trajectory_csv()),
+    }
+    if robot is not None:
+        html = _replay(
+            out / "manual.html", robot=robot, environment=environment, t=run.t, Q=run.Q,
+            result=run,
+        )  # fmt: skip
+        if html:
+            paths["manual.html"] = html
+    return {k: str(v) for k, v in paths.items()}
+
+
+def write_compare_files(
+    comparison, out_dir, *, robot=None, environment=None, figures: bool = True
+) -> dict[str, str]:
+    """compare.json, compare.csv, manual_ops.csv, manual_trajectory.csv, the PNG figures
+    (and compare.html when the replay writer is there). Returns {name: path}."""
+    from flexdrake.config import write_atomic
+    from flexdrake.manual.ops import to_csv_text
+
+    out = Path(out_dir)
+    run = comparison.run
+    if robot is not None:
+        parts = robot.parts
+    else:
+        from flexdrake.robot.operations import parts_table
+
+        parts = parts_table(sum(1 for n in run.position_names if n.endswith("_qx")))
+    paths = {
+        "compare.json": write_atomic(
+            out / "compare.json", json.dumps(comparison.to_dict(), indent=2)
+        ),
+        "compare.csv": write_atomic(out / "compare.csv", comparison.csv()),
+        "manual_ops.csv": write_atomic(
+            out / "manual_ops.csv", to_csv_text(comparison.operations, parts)
+        ),
+        "manual_trajectory.csv": write_atomic(out / "manual_trajectory.csv", run.trajectory_csv()),
+    }
+    paths = {k: str(v) for k, v in paths.items()}
+    if figures:
+        from flexdrake.compare.figures import write_figures
+
+        paths |= write_figures(comparison, out)
+    if robot is not None:
+        html = _replay(
+            out / "compare.html", robot=robot, environment=environment, t=run.t, Q=run.Q,
+            result=run,
+        )  # fmt: skip
+        if html:
+            paths["compare.html"] = html
+    return paths
