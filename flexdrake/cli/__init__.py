@@ -22,6 +22,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "collide": ("flexdrake.cli.collide", "Collision and clearance of robot configurations."),
     "plan": ("flexdrake.cli.plan", "Plan an activity and compare optimal vs manual durations."),
     "view": ("flexdrake.cli.view", "Meshcat replay (HTML) of a plan, manual run or comparison."),
+    "mirror": ("flexdrake.cli.mirror", "Live Meshcat mirror of the real robot (JSON over UDP)."),
+    "teleop": ("flexdrake.cli.teleop", "Drive the robot part by part in Meshcat, live checked."),
 }
 
 
