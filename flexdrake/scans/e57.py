@@ -9,6 +9,7 @@ import numpy as np
 
 from flexdrake.errors import ScanError
 from flexdrake.scans.cloud import PointCloud
+from flexdrake.scans.native import captured, first_line
 
 
 def _quaternion_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
@@ -49,20 +50,37 @@ def _limit(node, group: str, key: str, default: float) -> float:
 
 
 def read_e57(path: Path) -> list[PointCloud]:
-    """Every scan of an E57 file, each in world (its pose applied), in file units."""
+    """Every scan of an E57 file, each in world (its pose applied), in file units.
+    libE57's own output is kept off the terminal; its errors become one line."""
     import pye57
 
-    try:
-        e57 = pye57.E57(str(path))
-    except Exception as exc:
-        raise ScanError(f"{path}: not a readable E57 file ({exc})") from exc
-    clouds = []
-    try:
-        for i in range(e57.scan_count):
-            clouds.append(_read_scan(e57, i, path))
-    finally:
-        e57.close()
+    with captured():
+        try:
+            e57 = pye57.E57(str(path))
+        except Exception as exc:
+            raise ScanError(f"{path}: not a readable E57 file ({first_line(exc)})") from None
+        clouds = []
+        try:
+            try:
+                count = int(e57.scan_count)
+            except Exception as exc:
+                raise ScanError(f"{path}: not a readable E57 file ({first_line(exc)})") from None
+            for i in range(count):
+                clouds.append(_read_scan(e57, i, path))
+        finally:
+            _close(e57)
     return clouds
+
+
+def _close(e57) -> None:
+    """Close a pye57 file; a broken one may fail to close (the error raised before says
+    why): then make sure its ``__del__`` does not try again and print a traceback."""
+    try:
+        e57.close()
+    except Exception:
+        pass
+    finally:
+        e57.__dict__.pop("image_file", None)
 
 
 def _read_scan(e57, index: int, path: Path) -> PointCloud:
@@ -72,7 +90,7 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
         name = str(node["name"].value()) if node.isDefined("name") else f"scan {index}"
         raw = e57.read_scan_raw(index, ignore_unsupported_fields=True)
     except Exception as exc:
-        raise ScanError(f"{path}: scan {index} cannot be read ({exc})") from exc
+        raise ScanError(f"{path}: scan {index} cannot be read ({first_line(exc)})") from None
     where = f"{path.name}[{index}:{name}]"
     if all(k in raw for k in ("cartesianX", "cartesianY", "cartesianZ")):
         xyz = np.column_stack([raw["cartesianX"], raw["cartesianY"], raw["cartesianZ"]])
@@ -128,29 +146,49 @@ def write_e57(path: str | Path, clouds: list[PointCloud]) -> None:
     ``scanner_position_W`` (identity rotation); points are stored relative to it."""
     import pye57
 
-    with pye57.E57(str(path), mode="w") as e57:
-        for i, cloud in enumerate(clouds):
-            origin = np.zeros(3) if cloud.scanner_position_W is None else cloud.scanner_position_W
-            local = cloud.points - origin
-            data = {
-                "cartesianX": local[:, 0],
-                "cartesianY": local[:, 1],
-                "cartesianZ": local[:, 2],
-            }
-            if cloud.intensity is not None:
-                data["intensity"] = cloud.intensity.astype(np.float32)
-            if cloud.colors is not None:
-                c8 = np.clip(np.rint(cloud.colors * 255.0), 0, 255).astype(np.uint8)
-                data["colorRed"], data["colorGreen"], data["colorBlue"] = c8.T
-            if cloud.grid_index is not None:
-                if cloud.grid_index.max(initial=0) > 65535 or cloud.grid_index.min(initial=0) < 0:
-                    raise ScanError(f"{path}: grid index outside 0..65535 cannot be stored in E57")
-                data["rowIndex"] = cloud.grid_index[:, 0].astype(np.uint16)
-                data["columnIndex"] = cloud.grid_index[:, 1].astype(np.uint16)
-            name = Path(cloud.source).name if cloud.source else f"scan {i}"
-            e57.write_scan_raw(
-                data,
-                name=name or f"scan {i}",
-                rotation=np.array([1.0, 0.0, 0.0, 0.0]),
-                translation=np.asarray(origin, dtype=float),
-            )
+    with captured():
+        try:
+            _write_e57(pye57, path, clouds)
+        except ScanError:
+            raise
+        except Exception as exc:
+            raise ScanError(f"{path}: cannot write E57 ({first_line(exc)})") from None
+
+
+def _write_e57(pye57, path, clouds) -> None:
+    e57 = pye57.E57(str(path), mode="w")
+    try:
+        _write_scans(e57, path, clouds)
+        e57.close()  # finishes the file: its errors count
+    except BaseException:
+        _close(e57)
+        raise
+    e57.__dict__.pop("image_file", None)
+
+
+def _write_scans(e57, path, clouds) -> None:
+    for i, cloud in enumerate(clouds):
+        origin = np.zeros(3) if cloud.scanner_position_W is None else cloud.scanner_position_W
+        local = cloud.points - origin
+        data = {
+            "cartesianX": local[:, 0],
+            "cartesianY": local[:, 1],
+            "cartesianZ": local[:, 2],
+        }
+        if cloud.intensity is not None:
+            data["intensity"] = cloud.intensity.astype(np.float32)
+        if cloud.colors is not None:
+            c8 = np.clip(np.rint(cloud.colors * 255.0), 0, 255).astype(np.uint8)
+            data["colorRed"], data["colorGreen"], data["colorBlue"] = c8.T
+        if cloud.grid_index is not None:
+            if cloud.grid_index.max(initial=0) > 65535 or cloud.grid_index.min(initial=0) < 0:
+                raise ScanError(f"{path}: grid index outside 0..65535 cannot be stored in E57")
+            data["rowIndex"] = cloud.grid_index[:, 0].astype(np.uint16)
+            data["columnIndex"] = cloud.grid_index[:, 1].astype(np.uint16)
+        name = Path(cloud.source).name if cloud.source else f"scan {i}"
+        e57.write_scan_raw(
+            data,
+            name=name or f"scan {i}",
+            rotation=np.array([1.0, 0.0, 0.0, 0.0]),
+            translation=np.asarray(origin, dtype=float),
+        )
