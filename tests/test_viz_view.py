@@ -129,3 +129,37 @@ def test_view_bad_input(robot, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bogus" in err and "crawler_x" in err
     assert not (tmp_path / "plan.html").exists()
+
+
+def test_view_reads_the_activity(robot, room, tmp_path, capsys):
+    """The JSON names the activity: the room comes from it (flexdrake.planning.load_world)
+    and the held object from its grip step with ``hold``."""
+    import shutil
+
+    shutil.copy(room, tmp_path / "floor.stl")
+    (tmp_path / "act.yaml").write_text(
+        "environment:\n  - {file: floor.stl}\n"
+        "start:\n  base: {x_m: 0.0, y_m: 0.0, yaw_deg: 0}\n  posture_deg: {swing2: -45}\n"
+        "steps:\n"
+        "  - {name: above, kind: reach, target_m: [1.0, 0.0, 0.8]}\n"
+        "  - {name: grasp, kind: grip, width_m: 0.05, hold: {radius_m: 0.139, height_m: 0.2}}\n"
+        "  - {name: home, kind: posture, posture_deg: {swing2: -45}}\n"
+    )
+    t, Q = _traj(robot, 6.0, 1.0)
+    _csv(tmp_path / "trajectory.csv", robot, t, Q)
+    plan = {
+        "status": "ok",
+        "reason": "",
+        "activity": "act.yaml",
+        "steps": [
+            {"name": "above", "kind": "reach", "t_start_s": 0, "t_end_s": 2},
+            {"name": "grasp", "kind": "grip", "t_start_s": 2, "t_end_s": 3},
+            {"name": "home", "kind": "posture", "t_start_s": 3, "t_end_s": 6},
+        ],
+    }
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    assert main(["view", str(tmp_path / "plan.json"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["room_faces"] == 12 and out["warnings"] == []
+    data = _payload((tmp_path / "plan.html").read_text())
+    assert data["held"] == [{"t_start_s": 3.0, "t_end_s": 6.0}]

@@ -19,7 +19,10 @@ def run(*, config):
 @click.argument("result", type=click.Path())
 @click.option("-o", "--output", default=None, help="HTML to write (default: RESULT.html).")
 @click.option("--open", "open_", is_flag=True, help="Open the replay in the web browser.")
-@click.option("--spec", default=None, help="Robot spec YAML when the result names no activity.")
+@click.option(
+    "--activity", default=None, type=click.Path(), help="Activity YAML (default: the result's)."
+)
+@click.option("--spec", default=None, help="Robot spec YAML when there is no activity.")
 @click.option(
     "--environment",
     "environment",
@@ -30,7 +33,7 @@ def run(*, config):
 @click.option("--max-faces", type=int, default=None, help="Display budget of the room (faces).")
 @click.option("--fps", type=int, default=None, help="Animation frames per second (30).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
-def cli(result, output, open_, spec, environment, max_faces, fps, as_json):
+def cli(result, output, open_, activity, spec, environment, max_faces, fps, as_json):
     """Replay RESULT (plan.json, manual.json or compare.json) in Meshcat, as one HTML file."""
     from flexdrake.viz.view import ViewConfig, replace
 
@@ -38,6 +41,7 @@ def cli(result, output, open_, spec, environment, max_faces, fps, as_json):
         ViewConfig(),
         result=result,
         output=output,
+        activity=activity,
         spec=spec,
         environment=list(environment) or None,
         max_faces=max_faces,

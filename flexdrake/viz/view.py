@@ -18,7 +18,9 @@ class ViewConfig:
 
     result : plan.json, manual.json or compare.json
     output : the HTML to write; empty: beside the result, ``<stem>.html``
-    spec : robot spec YAML when the result names no activity (empty: the default spec)
+    activity : the activity YAML (robot, room, held objects); empty: the result's
+        ``activity`` key
+    spec : robot spec YAML when there is no activity (empty: the default spec)
     environment : mesh / scan / GLB files shown instead of the activity's environment
     max_faces : display budget of the room (faces)
     fps : animation frames per second
@@ -26,6 +28,7 @@ class ViewConfig:
 
     result: str = ""
     output: str = ""
+    activity: str = ""
     spec: str = ""
     environment: list[str] = field(default_factory=list)
     max_faces: int = DISPLAY_FACES
@@ -79,12 +82,11 @@ def load_scene(activity_path: Path | None, config: ViewConfig, warnings: list):
         else:
             activity = Activity.load(activity_path)
             steps = list(activity.steps)
-            if config.environment:
-                from flexdrake.planning.loading import load_spec_of
+            from flexdrake.planning.loading import load_spec_of
 
-                robot = build(load_spec_of(activity))
-            else:
-                robot, env, _ = load_world(activity)
+            robot = build(load_spec_of(activity))
+            if not config.environment:
+                env = activity_environment(activity, load_world)
     if robot is None:
         robot = build(load_spec(config.spec or None))
     if config.environment:
@@ -94,6 +96,23 @@ def load_scene(activity_path: Path | None, config: ViewConfig, warnings: list):
     if env is None:
         _warn("no environment (no activity in the result, no --environment): robot only", warnings)
     return robot, env, steps
+
+
+def activity_environment(activity, load_world):
+    """The activity's room without its collision world (a replay draws, it does not check):
+    ``flexdrake.planning.loading.load_environment`` when there is one, else the loader's
+    entries one by one, else ``load_world``."""
+    from flexdrake.environment import Environment
+    from flexdrake.planning import loading
+
+    if hasattr(loading, "load_environment"):
+        return loading.load_environment(activity)
+    if hasattr(loading, "_add_entry"):
+        env = Environment()
+        for i, entry in enumerate(activity.environment):
+            loading._add_entry(env, activity, i, entry)
+        return env
+    return load_world(activity)[1]
 
 
 def view(config: ViewConfig) -> ViewResult:
@@ -107,9 +126,13 @@ def view(config: ViewConfig) -> ViewResult:
     data = read_json(path)
     kind = kind_of(data, path)
     warnings: list[str] = []
-    activity = data.get("activity")
     activity_path = None
-    if activity:
+    if config.activity:
+        activity_path = Path(config.activity)
+        if not activity_path.is_file():
+            raise InputError(f"--activity {config.activity}: file not found")
+    elif data.get("activity"):
+        activity = str(data["activity"])
         activity_path = Path(activity) if Path(activity).is_absolute() else path.parent / activity
         if not activity_path.is_file():
             raise InputError(f"{path}: activity = {activity!r}: file not found ({activity_path})")
