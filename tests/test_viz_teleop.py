@@ -210,3 +210,33 @@ def test_release_brakes_at_once(robot, hold_ticks):
     travelled, _ = quad(lambda t: min(a * t, r), 0.0, h, points=[r / a])
     assert op.duration_s == pytest.approx(h + v / a, abs=1e-9)
     assert op.amount == pytest.approx(travelled + v * v / (2 * a), abs=1e-9)
+
+
+def test_record_replays_through_flexdrake_manual(robot):
+    """The recorded file, read and timed by flexdrake.manual (the console model that
+    ``flexdrake manual`` runs), gives the session's trajectory to 1e-6 at every sample."""
+    from flexdrake.manual import ConsoleConfig, sample, timeline
+    from flexdrake.manual.ops import read_csv_text
+
+    rng = np.random.default_rng(7)
+    session = TeleopSession(robot, _start(robot))
+    for _ in range(6):
+        part = PARTS[rng.integers(len(PARTS))]
+        direction = int(rng.choice([-1, 1]))
+        for _ in range(int(rng.integers(5, 120))):
+            session.step({part: direction}, 0.01)  # console ticks on the 0.01 s grid
+        for _ in range(int(rng.integers(0, 50))):
+            session.step({}, 0.01)
+    session.stop()  # the last lever: released, braking on the grid
+    ops = read_csv_text(session.operations_csv(), robot.parts)
+    assert len(ops) == len(session.operations)
+    motions, q_end, warnings = timeline(ops, robot, _start(robot), ConsoleConfig())
+    assert not warnings
+    t, Q = sample(motions, _start(robot), 0.01)
+    assert t[-1] == pytest.approx(session.duration_s, abs=1e-9)
+    np.testing.assert_allclose(q_end, session.q, atol=1e-9)
+    for ts, qs in session.samples:
+        # on the 0.01 s grid while a part moves; an operation's end lies between samples,
+        # and its posture holds at the next one (the switching time follows)
+        k = min(math.ceil(ts / 0.01 - 1e-9), len(t) - 1)
+        np.testing.assert_allclose(Q[k], qs, atol=1e-6, rtol=0)

@@ -268,7 +268,7 @@ class TeleopSession:
         """Release every lever and run the parts to rest; returns the finished operations."""
         out = []
         while self.levers:
-            out += self.step({}, 0.05).finished
+            out += self.step({}, self.config.dt_s).finished
         return out
 
     # -- the record ------------------------------------------------------------------------
