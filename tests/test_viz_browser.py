@@ -80,6 +80,12 @@ def test_replay_in_chromium(replay):
                 bare = _png(canvas.screenshot())
                 page.evaluate(_SET_ROBOT_VISIBLE % "true")
                 masks.append(np.abs(shots[-1] - bare).max(axis=2) > 0.05)
+            # a camera preset (the overlay's button) moves the view
+            page.get_by_role("button", name="2 top").click()
+            page.wait_for_timeout(300)
+            top = _png(canvas.screenshot())
+            if keep:
+                Path(keep, "replay_top.png").write_bytes(canvas.screenshot())
         finally:
             browser.close()
     assert not errors, errors
@@ -92,6 +98,7 @@ def test_replay_in_chromium(replay):
         colours, counts = np.unique(flat, axis=0, return_counts=True)
         assert len(colours) > 50
         assert 1.0 - counts.max() / len(flat) > 0.05
+    assert (np.abs(top - b).max(axis=2) > 0.1).mean() > 0.05
     # the robot is drawn at both times, and its pixels moved: the two robot masks overlap
     # little and their centroids are apart
     ma, mb = masks
