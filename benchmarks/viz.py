@@ -71,6 +71,7 @@ def bench_replay(robot, rooms, out_dir: Path, repeats: int):
                                      t=t, Q=Q, result=result, title=name)  # fmt: skip
             times.append(info.write_time_s)
         faces = sum(len(p.mesh.faces) for p in env.parts)
+        print(f"[{name}] written in {info.write_time_s:.1f} s", file=sys.stderr, flush=True)
         peer_s, peer_mb = drake_recording(robot.spec, env, t, Q, out_dir / f"{name}_peer.html")
         rows.append((name, t[-1] - t[0], faces, info.room_faces, statistics.median(times),
                      info.size_bytes / 1e6, info.keyframes, peer_s, peer_mb))  # fmt: skip
@@ -224,7 +225,9 @@ def main():
     args = ap.parse_args()
     out = Path(tempfile.mkdtemp(prefix="flexdrake_viz_"))
     robot = build()
-    field = test_field_scene()
+    field = Environment()
+    for name, mesh in test_field_scene().items():
+        field.add_mesh(name, mesh, kind="cad")
     t, Q = _trajectory(robot, 180.0)
     big = Environment()
     big.add_mesh("test_field_1e6", field_room(1_000_000), kind="scan")

@@ -117,16 +117,21 @@ def tcp_poses(robot, Q) -> np.ndarray:
 
 
 def display_meshes(environment, max_faces: int = DISPLAY_FACES):
-    """Yield (name, kind, vertices (n, 3), faces (f, 3)) of every environment part, decimated
+    """Yield (name, kind, vertices (n, 3), faces (f, 3)) of every part of ``environment`` (an
+    Environment, a World's parts, a dict name -> trimesh, or one trimesh), decimated
     (quadric, fast-simplification) so that all parts together hold at most ``max_faces``
     faces; each part gets a share of the budget in proportion to its faces."""
     from flexdrake.environment.mesher import simplify
 
     if environment is None:
         return
-    if hasattr(environment, "parts") and not callable(environment.parts):
+    if hasattr(environment, "faces") and hasattr(environment, "vertices"):  # one mesh
+        parts = [("room", "scan", environment)]
+    elif hasattr(environment, "parts") and not callable(environment.parts):  # Environment
         parts = [(p.name, p.kind, p.mesh) for p in environment.parts]
-    else:  # a World's environment parts
+    elif hasattr(environment, "items"):  # name -> mesh (a Scene, a dict)
+        parts = [(str(k), "cad", m) for k, m in environment.items()]
+    else:  # a World's parts
         parts = [(p.name, getattr(p, "kind", "cad"), p.mesh) for p in environment]
     # smallest parts first: they keep their faces while their share allows, the rest of the
     # budget goes to the larger parts in proportion to their faces
