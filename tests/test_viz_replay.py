@@ -127,3 +127,29 @@ def test_replay_bad_input(robot, tmp_path):
     with pytest.raises(InputError, match="NaN"):
         write_replay_html(tmp_path / "x.html", robot=robot, environment=None, t=[0, 1], Q=Q)
     assert not (tmp_path / "x.html").exists()
+
+
+@pytest.mark.slow
+def test_replay_180s_under_25mb(robot, tmp_path):
+    """The issue's budget: a 180 s activity at 30 frames/s with a room of over 10^6 faces
+    stays under 25 MB (the room is decimated to 10^5 faces, the robot is not)."""
+    import trimesh
+
+    from flexdrake.environment import Environment
+    from flexdrake.viz.replay import write_replay_html
+
+    env = Environment()
+    room = trimesh.creation.icosphere(8, 4.0)  # 1.3 million faces
+    env.add_mesh("room", room, kind="scan")
+    t = np.arange(0, 180.0 + 1e-9, 0.01)
+    q0 = robot.q_from_dict({"swing2": -math.radians(45)})
+    q1 = robot.q_from_dict({"crawler_x": 1.0, "crawler_qz": 2.0, "turn1": 2.0, "swing1": 0.4,
+                            "arm0_qy": 0.3, "arm2_qx": 0.3, "turn2": 3.0})  # fmt: skip
+    s = 0.5 - 0.5 * np.cos(2 * np.pi * t / 20.0)  # always moving
+    Q = q0 + s[:, None] * (q1 - q0)
+    ghost = {"t": t, "Q": q1 - s[:, None] * (q1 - q0), "label": "manual"}
+    info = write_replay_html(tmp_path / "r.html", robot=robot, environment=env, t=t, Q=Q,
+                             ghost=ghost)  # fmt: skip
+    assert len(room.faces) > 1_000_000 and info.room_faces <= 100_000
+    assert info.frames == 5401
+    assert info.size_bytes < 25e6, info.size_bytes
