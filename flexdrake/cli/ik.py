@@ -52,11 +52,7 @@ def run(*, config: IkRun) -> IkRunResult:
     if config.env_files:
         from flexdrake.world import build_world
 
-        kw = {} if config.unit == "m" else {"unit": config.unit}
-        try:
-            world = build_world(robot, [str(f) for f in config.env_files], **kw)
-        except TypeError:
-            raise InputError(f"--unit {config.unit}: this world does not take a unit") from None
+        world = build_world(robot, [str(f) for f in config.env_files], unit=config.unit)
     q_seed = None
     if config.base_xy_m is not None or config.base_yaw_deg:
         xy = config.base_xy_m if config.base_xy_m is not None else (0.0, 0.0)

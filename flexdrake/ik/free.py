@@ -171,12 +171,12 @@ def free_check(chain, q, cfg, world=None) -> FreeVerdict:
         names = [f"{c.link}-{c.other} ({c.distance_m * 1e3:.1f} mm)" for c in rep.contacts]
         if not rep.colliding:
             return FreeVerdict(True, "", float(rep.min_clearance_m))
-        return FreeVerdict(
-            False,
-            f"colliding in the world within its {rep.margin_m} m margin: " + ", ".join(names),
-            float(rep.min_clearance_m),
-            names,
+        what = (
+            f"colliding in the world within its {rep.margin_m} m margin: " + ", ".join(names)
+            if names
+            else f"not free in the world: {rep.reason}"
         )
+        return FreeVerdict(False, what, float(rep.min_clearance_m), names)
     if not cfg.check_self and cfg.floor_z_m is None:
         return FreeVerdict(True, "", float("inf"))
     return _self_floor(chain).check(q, cfg.self_margin_m, cfg.floor_z_m, cfg.check_self)
