@@ -97,10 +97,13 @@ def test_controllers_range_and_defaults_in_help(capsys):
         IkConfig(n_controllers=hi + 1).validate()
 
 
-def test_single_target_text_output_names_units(capsys):
+def test_single_target_text_output_names_units_and_exit_codes(capsys):
     assert main(["--target", "2", "0", "1"]) == 0
     out = capsys.readouterr().out
     assert ": ok," in out and " deg" in out and " m\n" in out
+    assert main(["--target", "9", "0", "1", "--json"]) == 1  # unreachable: ran, not ok
+    assert json.loads(capsys.readouterr().out)["status"] == "unreachable"
+    assert main(["--target", "2", "0"]) == 2  # usage
 
 
 @pytest.mark.slow
