@@ -140,10 +140,13 @@ def solve_targets(
     warm_start: bool = True,
     world=None,
     progress: bool = False,
+    warm_max_m: float = 0.5,
 ) -> list[IkResult]:
-    """Solve each target in order. With ``warm_start`` each ok posture seeds the next solve
-    (its fixed joints stay those of ``q_seed``); a warm solve that fails solves cold, so the
-    verdicts are those of single solves (a warm start may be faster, never worse).
+    """Solve each target in order. With ``warm_start`` the last ok posture seeds the next
+    solve when its tcp lies within ``warm_max_m`` (m) of the next target (a far seed gives
+    no speed, and a long projection a less smooth bend), else ``q_seed`` does; a warm solve
+    that fails solves cold, so the verdicts are those of single solves (a warm start may be
+    faster, never worse). The fixed joints stay those of ``q_seed``.
 
     targets : (n, 3) float, metres
     approach : None, one (3,) direction for all, or a list of n (3,) directions or None
@@ -159,12 +162,15 @@ def solve_targets(
     if len(approach) != len(targets):
         raise InputError(f"approach: expected {len(targets)} directions, got {len(approach)}")
     out = []
-    seed = q_seed
+    last = None  # (tcp position, posture) of the last ok solve
     for p, a in _bar(zip(targets, approach, strict=True), len(targets), progress):
+        seed = q_seed
+        if warm_start and last is not None and np.linalg.norm(last[0] - p) <= warm_max_m:
+            seed = last[1]
         r = solve(robot, p, approach=a, q_seed=seed, config=config, world=world)
         out.append(r)
-        if warm_start and r.success:
-            seed = r.q_vector
+        if r.success:
+            last = (p, r.q_vector)
     return out
 
 

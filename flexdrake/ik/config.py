@@ -56,9 +56,8 @@ class IkConfig:
         (Gauss-Newton SQP on the program's cost). Measured: curve fit median 1.4 -> 1.1 mm,
         cold median 1.8 -> 14 ms under the same load; off
     newton_iterations : int, most Newton steps per projection
-    warm_max_m : float, metres, a ``q_seed`` is tried as a warm start only when its tcp lies
-        within this distance of the target (a far seed gives no speed, and a long projection
-        a less smooth bend); otherwise the solve is cold (the seed's fixed joints still hold)
+    polish_rms_m : float, metres, a Newton answer whose joint origins lie farther (RMS) from
+        its fitted curve is polished by the program started from it
     """
 
     free_joints: list[str] = field(default_factory=_default_free_joints)
@@ -82,9 +81,9 @@ class IkConfig:
     floor_z_m: float | None = 0.0
     world_cut_iterations: int = 4
     newton_first: bool = True
-    warm_max_m: float = 0.5
     newton_optimise: bool = False
     newton_iterations: int = 20
+    polish_rms_m: float = 0.005
 
     def validate(self) -> None:
         """SpecError naming ``IkConfig.field = value: expected ...``."""
@@ -116,7 +115,7 @@ class IkConfig:
             "curve_weight",
             "seed_bend_rad",
             "self_margin_m",
-            "warm_max_m",
+            "polish_rms_m",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):

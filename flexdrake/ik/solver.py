@@ -256,7 +256,7 @@ class _Task:
         """(name, q_init, q_ref) of every attempt: warm, geometric, random (deterministic)."""
         cfg, chain = self.cfg, self.chain
         newton = self.extra is None and cfg.newton_first
-        if self.warm and np.linalg.norm(chain.p_WTcp(self.q_given) - self.target) <= cfg.warm_max_m:
+        if self.warm:
             if newton:
                 yield "warm-newton", self.q_given, self.q_given
             yield "warm", seeds.unstraighten(chain, chain.project(self.q_given), 0.05), self.q_given
@@ -275,8 +275,26 @@ class _Task:
             )
             k += 1
 
-    def result(self, status, q, err, aerr, solver, reason, t0, verdict=None, **kw):
-        curve, rms = fit_result_curve(self.chain, q, self.cfg)
+    def polish(self, q, q_ref, verdict):
+        """A Newton answer whose arm strays from its fitted curve by more than
+        ``cfg.polish_rms_m`` is polished: the program from it (a feasible start, so few
+        iterations), kept when still ok and closer to its curve.
+
+        Returns (q, err, aerr, verdict, solver, (curve, rms))."""
+        fit = fit_result_curve(self.chain, q, self.cfg)
+        err, aerr = self.score(q)
+        out = (q, err, aerr, verdict, "newton", fit)
+        if fit[1] <= self.cfg.polish_rms_m:
+            return out
+        status, q2, err2, aerr2, verdict2 = self.attempt(q, q_ref, self.cfg.solver)
+        if status is Status.OK:
+            fit2 = fit_result_curve(self.chain, q2, self.cfg)
+            if fit2[1] < fit[1]:
+                return q2, err2, aerr2, verdict2, self.cfg.solver, fit2
+        return out
+
+    def result(self, status, q, err, aerr, solver, reason, t0, verdict=None, fit=None, **kw):
+        curve, rms = fit if fit is not None else fit_result_curve(self.chain, q, self.cfg)
         return IkResult(
             status=status,
             reason=reason,
@@ -404,8 +422,12 @@ def solve(
         else:
             status, q, err, aerr, verdict = task.attempt(q_init, q_ref, solver)
         if status is Status.OK:
+            fit = None
+            if solver == "newton":
+                q, err, aerr, verdict, solver, fit = task.polish(q, q_ref, verdict)
             if cfg.refine_on_curve:
                 q, err, aerr = _refine(task, q, err, aerr, solver)
+                fit = None
             return task.result(
                 Status.OK,
                 q,
@@ -415,6 +437,7 @@ def solve(
                 "",
                 t0,
                 verdict,
+                fit=fit,
                 reach_excess_m=float(excess),
                 warm=name.startswith("warm"),
             )
