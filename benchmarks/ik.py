@@ -62,22 +62,24 @@ class PlainIK:
         self.solver, self.options = get_solver(solver_name)
 
     def solve(self, target):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         self.pos.evaluator().set_bounds(target, target)
         result = self.solver.Solve(self.prog, self.q_init, self.options)
         qs = np.asarray(result.GetSolution(self.q))
-        return qs, time.perf_counter() - t0
+        return qs, time.perf_counter() - t0, time.process_time() - c0
 
 
-def row(name, ok, times, err=None, rms=None):
+def row(name, ok, times, err=None, rms=None, cpu=None):
     ok = np.asarray(ok, bool)
     t = np.asarray(times) * 1e3
+    c = np.asarray(cpu) * 1e3 if cpu is not None else None
     cells = [
         f"{name:44s}",
         f"{len(ok):5d}",
         f"{100 * ok.mean():6.1f}%",
         f"{np.median(t):7.2f}",
         f"{np.percentile(t, 95):7.1f}",
+        f"{np.median(c):7.2f}" if c is not None else f"{'-':>7s}",
     ]
     if err is not None and ok.any():
         e = np.asarray(err)[ok] * 1e3
@@ -116,7 +118,15 @@ def main():
     gen_free = np.array([free_check(chain, q, cfg).free for q in Q])
     solve(robot, P[0], config=cfg)  # build the program and load the solver once
 
-    cold = [solve(robot, p, config=cfg) for p in P]
+    cpu = {}  # id(result) -> process CPU seconds of its solve (robust to other load)
+
+    def timed(*a, **k):
+        c0 = time.process_time()
+        r = solve(*a, **k)
+        cpu[id(r)] = time.process_time() - c0
+        return r
+
+    cold = [timed(robot, p, config=cfg) for p in P]
 
     warm, P2 = [], []
     for q, r in zip(Q, cold, strict=True):
@@ -127,7 +137,7 @@ def main():
                 break
         P2.append(p2)
         seed = r.q_vector if r.success else None
-        warm.append(solve(robot, p2, q_seed=seed, config=cfg) if seed is not None else None)
+        warm.append(timed(robot, p2, q_seed=seed, config=cfg) if seed is not None else None)
 
     # The verdicts must be honest: check every ok answer independently.
     def ok_of(res, targets):
@@ -147,7 +157,7 @@ def main():
     warm_res = [warm[i] for i in warm_idx]
     warm_ok = ok_of(warm_res, [P2[i] for i in warm_idx])
     # the same neighbour targets solved cold: a warm start may be faster, never worse
-    cold2 = [solve(robot, P2[i], config=cfg) for i in warm_idx]
+    cold2 = [timed(robot, P2[i], config=cfg) for i in warm_idx]
     cold2_ok = ok_of(cold2, [P2[i] for i in warm_idx])
 
     q_straight = robot.q_default()
@@ -159,11 +169,11 @@ def main():
         solver.solve(P[0])
         res = []
         for p in P:
-            qs, dt = solver.solve(p)
+            qs, dt, dc = solver.solve(p)
             qs = chain.project(qs)
             err = float(np.linalg.norm(robot.p_WTcp(qs) - p))
             reached = err <= cfg.tcp_tol_m and robot.limit_violation(qs) <= 1e-9
-            res.append((reached, reached and free_check(chain, qs, cfg).free, dt, err))
+            res.append((reached, reached and free_check(chain, qs, cfg).free, dt, dc, err))
         plain[label] = res
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -177,15 +187,17 @@ def main():
         "free of self-collision and above the floor (for Drake IK: 'reached' ignores "
         "collisions, 'reached+free' applies the same check)"
     )
-    head = ["method", "    n", "success", " med ms", " p95 ms", "tcp med mm", "fit mm"]
+    head = ["method", "    n", "success", " med ms", " p95 ms", "cpu med", "tcp med mm", "fit mm"]
     print(" | ".join([f"{head[0]:44s}", *head[1:]]))
-    print("-" * 104)
+    print("-" * 114)
+    print("(med/p95 ms: wall clock; cpu med: this process's CPU ms per solve, robust to load)")
     times = np.array([r.solve_time_s for r in cold])
     errs = np.array([r.tcp_error_m for r in cold])
     rms = np.array([r.curve_fit_rms_m for r in cold])
-    row("flexdrake.ik.solve, cold, all targets", cold_ok, times, errs, rms)
+    ccpu = np.array([cpu[id(r)] for r in cold])
+    row("flexdrake.ik.solve, cold, all targets", cold_ok, times, errs, rms, ccpu)
     row("flexdrake.ik.solve, cold, free targets", cold_ok[gen_free], times[gen_free],
-        errs[gen_free], rms[gen_free])  # fmt: skip
+        errs[gen_free], rms[gen_free], ccpu[gen_free])  # fmt: skip
     wt = np.array([r.solve_time_s for r in warm_res])
     row(
         f"flexdrake.ik.solve, warm ({args.step_rad} rad step)",
@@ -193,6 +205,7 @@ def main():
         wt,
         [r.tcp_error_m for r in warm_res],
         [r.curve_fit_rms_m for r in warm_res],
+        [cpu[id(r)] for r in warm_res],
     )
     row(
         "  the same neighbour targets, cold",
@@ -200,11 +213,12 @@ def main():
         [r.solve_time_s for r in cold2],
         [r.tcp_error_m for r in cold2],
         [r.curve_fit_rms_m for r in cold2],
+        [cpu[id(r)] for r in cold2],
     )
     for label, res in plain.items():
-        reached, free_ok, dt, err = map(np.array, zip(*res, strict=True))
-        row(f"Drake IK from {label}, reached", reached, dt, err)
-        row(f"Drake IK from {label}, reached+free", free_ok, dt, err)
+        reached, free_ok, dt, dc, err = map(np.array, zip(*res, strict=True))
+        row(f"Drake IK from {label}, reached", reached, dt, err, cpu=dc)
+        row(f"Drake IK from {label}, reached+free", free_ok, dt, err, cpu=dc)
     statuses = [str(r.status) for r in cold]
     ws = [str(r.status) for r in warm_res]
     print(
