@@ -304,3 +304,24 @@ def test_joints_per_set_is_a_parameter():
     robot = build(spec)
     assert len(robot.arm_joints) == 6 and "arm5_qy" in robot.position_names
     assert robot.arm_arc_lengths[-1] == pytest.approx(spec.arm.length)
+
+
+def test_robot_holds_its_description_and_fresh_contexts(robot, spec):
+    """The robot carries describe(spec), made once; new_context gives independent contexts
+    of the same diagram (one per thread); cached makes a value once."""
+    desc = robot.description
+    assert [link.name for link in desc.links] == [link.name for link in describe(spec).links]
+    for link in desc.links:
+        assert robot.plant.HasBodyNamed(link.name, robot.instance)
+    ctx_a, pc_a = robot.new_context()
+    ctx_b, pc_b = robot.new_context()
+    assert ctx_a is not ctx_b and ctx_a is not robot.context
+    q = robot.q_default()
+    q[robot.index("turn1")] = 0.7
+    robot.plant.SetPositions(pc_a, q)
+    np.testing.assert_array_equal(robot.plant.GetPositions(pc_a), q)
+    np.testing.assert_array_equal(robot.plant.GetPositions(pc_b), robot.q_default())
+    made = []
+    first = robot.cached("test.key", lambda: made.append(1) or object())
+    assert robot.cached("test.key", lambda: made.append(1) or object()) is first
+    assert made == [1]

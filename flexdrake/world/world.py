@@ -70,6 +70,24 @@ def _floor_cut(fparts: list[FieldPart], z_cut: float) -> list[FieldPart]:
     return out
 
 
+class _NoBar:
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+def _stages(total: int, desc: str):
+    """A progress bar over the build's stages on stderr (:mod:`flexdrake.progress`: shown
+    only after ~2 s, on a terminal, not under --json); a silent stand-in without it."""
+    try:
+        from flexdrake.progress import bar
+    except ImportError:
+        return _NoBar()
+    return bar(total=total, desc=desc, unit="stage")
+
+
 def _contact_text(contacts: list[Contact], k: int = 3) -> str:
     names = [f"{c.link}-{c.other} {c.distance_m:.3f} m" for c in contacts[:k]]
     more = f" and {len(contacts) - k} more" if len(contacts) > k else ""
@@ -104,6 +122,7 @@ class World(FastPath):
         self.plant, self.scene_graph, self.diagram = robot.plant, robot.scene_graph, robot.diagram
         self.position_names = list(robot.position_names)
         self.nq = len(self.position_names)
+        stages = _stages(4, "world")
         self.kin: Kinematics = robot.cached("world.kinematics", lambda: Kinematics(robot))
         self.shapes = robot.cached("world.shapes", lambda: robot_shapes(robot, self.kin.link_names))
         key = ("world.sphere_tree", float(config.leaf_overshoot_m), float(config.root_size_m))
@@ -111,6 +130,7 @@ class World(FastPath):
             key,
             lambda: build_sphere_tree(self.shapes, config.leaf_overshoot_m, config.root_size_m),
         )
+        stages.update(1)
         h = config.grid_m
         leaf_r = float(self.tree.radius[self.tree.leaf].max())
         band = config.band_m or (config.margin_m + leaf_r + 2.0 * h)
@@ -128,6 +148,7 @@ class World(FastPath):
         self.floor_field: DistanceField | None = None
         if fparts:
             self.field = build_field(fparts, h, band, pad, max_nodes=config.max_nodes)
+        stages.update(1)
         is_floor = np.array([self.kin.link_names[k] in self.floor_links for k in self.tree.link])
         self._node_floor = is_floor
         if floor_parts:
@@ -135,6 +156,7 @@ class World(FastPath):
             self.floor_field = build_field(
                 floor_parts, h, band, pad, z_range=(-pad, top + pad), max_nodes=config.max_nodes
             )
+        stages.update(1)
         self._lock = threading.Lock()
         first = RobotQuery(robot)
         self._pool: list[RobotQuery] = [first]
@@ -148,6 +170,8 @@ class World(FastPath):
         self.verifier = ExactVerifier(
             self.shapes, fparts, floor_parts, self.floor_links, spacing, samples
         )
+        stages.update(1)
+        stages.close()
         # worst cases of (true clearance - reported lower bound): within the band of exact
         # node values (clearances up to near_band_m), and beyond it (EDT node bounds)
         self.band_m = band
