@@ -181,6 +181,13 @@ class World(FastPath):
         self._angle_idx, self._linear_idx = paths.joint_kinds(self)
         self.env_box = environment_box(parts)
         self.reach = Reach(robot, self.kin, self.tree)
+        self._box = (
+            (self.env_box[0].tolist(), self.env_box[1].tolist())
+            if self.env_box is not None and self.reach.base_link >= 0
+            else None
+        )
+        self._q_lo_tol = np.asarray(robot.q_lower, float) - config.limit_tol
+        self._q_hi_tol = np.asarray(robot.q_upper, float) + config.limit_tol
         self.warnings: list[str] = far_part_warnings(parts)
         if not parts:
             self.warnings.append("no environment parts: only robot self-collision is checked")
@@ -239,6 +246,8 @@ class World(FastPath):
 
     # -- limits and whereabouts -----------------------------------------------------------
     def _limits(self, q: np.ndarray) -> tuple[float, list[str]]:
+        if (q >= self._q_lo_tol).all() and (q <= self._q_hi_tol).all():  # fast path
+            return 0.0, []
         v = float(self.robot.limit_violation(q))
         if v <= self.config.limit_tol:
             return v, []
@@ -247,10 +256,14 @@ class World(FastPath):
     def _whereabouts(self, p_base: np.ndarray) -> list[str]:
         """Build-time warnings plus one if the reach ball about p_base (3,) misses the room."""
         out = list(self.warnings)
-        if self.env_box is not None and self.reach.base_link >= 0:
-            gap = float(self.reach.gap_m(p_base, self.env_box)[0])
-            if gap > 0:
-                out.append(self.reach.outside_warning(p_base, self.env_box, gap))
+        if self._box is not None:
+            # the distance from p_base to the box, in plain floats (this runs on every check)
+            d2 = 0.0
+            for x, a, b in zip(p_base.tolist(), *self._box, strict=True):
+                g = a - x if x < a else (x - b if x > b else 0.0)
+                d2 += g * g
+            if d2 > self.reach.radius_m**2:
+                out.append(self.reach.outside_warning(p_base, self.env_box))
         return out
 
     def _report(self, q, p_base, env_lo, env_up, self_d, self_h, contacts, exact=False):
