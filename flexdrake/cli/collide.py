@@ -92,13 +92,18 @@ def _clearance(value, bound: bool = False) -> str:
     "world_config",
     type=click.Path(),
     default=None,
+    show_default="none: the library's defaults",
     help="WorldConfig YAML (margin_m, grid_m, horizon_m, ...).",
 )
 @click.option("--exact", is_flag=True, help="Use the exact verifier instead of the fast path.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 def cli(env_files, configs, unit, margin, world_config, exact, as_json):
     """Is each configuration free, colliding or beyond the joint limits (invalid), and what
-    are its room and self clearances?"""
+    are its room and self clearances?
+
+    Exit codes: 0 every configuration free; 1 a configuration colliding or invalid; 2 bad
+    input. Example: flexdrake collide --env scans/test_field_small.e57 --configs
+    examples/configs.csv"""
     result = run(
         config=CollideOptions(
             configs=configs,
