@@ -199,3 +199,52 @@ def test_the_readme_example_runs(capsys):
         "bend_beyond_limit": "invalid",
         "degrees_in_radian_column": "invalid",
     }
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from flexdrake.robot import build
+
+    return build()
+
+
+def test_config_csv_reader_never_crashes(robot, tmp_path_factory):
+    """Random bytes, truncations, NaN/inf and huge values: a table or a FlexdrakeError."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from flexdrake.errors import FlexdrakeError
+    from flexdrake.world.configs import read_config_table
+
+    folder = tmp_path_factory.mktemp("fuzz")
+    good = "name,swing1_deg,crawler_x,grip\nrow,10,0.5,0.1\n"
+    cells = st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True).map(repr),
+        st.sampled_from(["", "nan", "-inf", "1e308", "1e-320", "abc", "10,", '"', "\x00"]),
+    )
+    header = st.lists(
+        st.sampled_from(["swing1", "swing1_deg", "crawler_x", "crawler_x_deg", "name", "x"]),
+        min_size=1,
+        max_size=4,
+    )
+
+    @settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(
+        data=st.one_of(
+            st.binary(max_size=200),
+            st.integers(0, len(good)).map(lambda n: good[:n].encode()),
+            st.tuples(header, st.lists(cells, max_size=4)).map(
+                lambda hc: (",".join(hc[0]) + "\n" + ",".join(hc[1]) + "\n").encode("utf-8")
+            ),
+        )
+    )
+    def check(data):
+        path = folder / "q.csv"
+        path.write_bytes(data)
+        try:
+            table = read_config_table(path, robot)
+        except FlexdrakeError:
+            return
+        assert table.Q.shape[1] == robot.nq and np.isfinite(table.Q).all()
+
+    check()
