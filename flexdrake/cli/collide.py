@@ -13,14 +13,8 @@ from dataclasses import dataclass, field
 
 import click
 
+from flexdrake.cli import emit
 from flexdrake.scans.units import UNITS
-
-try:  # the shared CLI habits (stdout only for the result); older mains lack them
-    from flexdrake.cli import emit
-except ImportError:  # pragma: no cover
-
-    def emit(text: str = "", nl: bool = True) -> None:
-        click.echo(text, nl=nl)
 
 
 @dataclass
