@@ -110,7 +110,7 @@ def run(*, config: DemoConfig) -> dict:
     timings["check_path_s"] = time.perf_counter() - t
 
     meshcat = start_meshcat()
-    view = robot_view(spec, meshcat)
+    view = robot_view(robot, meshcat)  # the one robot: no plant of its own
     add_mesh(
         meshcat,
         "/environment/test_field",

@@ -299,3 +299,52 @@ def test_each_thread_holds_its_own_context(world):
         t.join()
     assert len(held) == 2 and held[0] is not held[1]
     assert held[0].context is not held[1].context
+
+
+@pytest.mark.slow
+def test_the_demo_builds_one_plant(monkeypatch, tmp_path):
+    """Issue 8: the demo built three plants (robot, world, viewer). Now one: the IK, the
+    world and the viewer all use the robot's."""
+    import sys
+    from pathlib import Path
+
+    from pydrake import planning
+    from pydrake.multibody import plant as mbp
+
+    import flexdrake.robot.description as description
+    from flexdrake.config import load_typed
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    monkeypatch.syspath_prepend(str(examples))
+    calls = {"describe": 0, "plants": 0}
+    real_describe = description.describe
+
+    def counting_describe(spec):
+        calls["describe"] += 1
+        return real_describe(spec)
+
+    for name in (
+        "flexdrake.robot.description",
+        "flexdrake.robot.model",
+        "flexdrake.robot.sdformat",
+    ):
+        monkeypatch.setattr(importlib.import_module(name), "describe", counting_describe)
+
+    def counting(real):
+        def make(*args, **kwargs):
+            calls["plants"] += 1
+            return real(*args, **kwargs)
+
+        return make
+
+    monkeypatch.setattr(
+        mbp, "AddMultibodyPlantSceneGraph", counting(mbp.AddMultibodyPlantSceneGraph)
+    )
+    monkeypatch.setattr(planning, "RobotDiagramBuilder", counting(planning.RobotDiagramBuilder))
+    sys.modules.pop("demo", None)
+    demo = importlib.import_module("demo")
+    cfg = load_typed(demo.DemoConfig, filename=str(examples / "demo.yaml"))
+    cfg.out_dir = str(tmp_path)
+    summary = demo.run(config=cfg)
+    assert calls == {"describe": 1, "plants": 1}
+    assert summary["collision"]["check"]["status"] in ("ok", "colliding", "invalid")
