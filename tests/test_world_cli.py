@@ -248,3 +248,26 @@ def test_config_csv_reader_never_crashes(robot, tmp_path_factory):
         assert table.Q.shape[1] == robot.nq and np.isfinite(table.Q).all()
 
     check()
+
+
+def test_transform_and_crop_place_the_room(coarse, tmp_path, capsys):
+    """Issue 11 §3: --transform puts a room given in another frame into the robot's frame
+    (same verdicts as the room in place), --crop keeps only a box (the wall cut away)."""
+    placed, moved = tmp_path / "placed.obj", tmp_path / "moved.obj"
+    _room(placed)
+    room = trimesh.load(placed, force="mesh")
+    room.apply_translation([5.0, 0.0, 0.0])
+    room.export(moved)
+    csv = tmp_path / "q.csv"
+    csv.write_text("swing2,crawler_x\n-0.6,-0.5\n0.0,0.0\n")
+    base = ["--configs", str(csv), "--config", coarse]
+    _, a = _collide(["--env", str(placed), *base], capsys)
+    _, b = _collide(["--env", str(moved), *base, "--transform", "-5", "0", "0", "0"], capsys)
+    assert [r["status"] for r in a["rows"]] == ["ok", "colliding"]
+    assert [r["status"] for r in b["rows"]] == ["ok", "colliding"]
+    assert b["rows"][1]["env_clearance_m"] == pytest.approx(
+        a["rows"][1]["env_clearance_m"], abs=1e-6
+    )
+    crop = ["--crop", "-3", "-3", "-1", "1.9", "3", "3"]
+    _, c = _collide(["--env", str(placed), *base, *crop], capsys)
+    assert [r["status"] for r in c["rows"]] == ["ok", "ok"]

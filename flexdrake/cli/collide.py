@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import click
 
 from flexdrake.cli import emit
-from flexdrake.scans.units import UNITS
+from flexdrake.cli.scan import placement_from_options, placement_options
 
 
 @dataclass
@@ -24,6 +24,7 @@ class CollideOptions:
     configs: str
     env_files: list[str] = field(default_factory=list)
     unit: str = "m"
+    placement: object = None  # flexdrake.scans.placement.Placement
     margin_m: float | None = None
     world_config: str | None = None
     exact: bool = False
@@ -42,6 +43,7 @@ def run(*, config: CollideOptions):
         config=config.world_config,
         unit=config.unit,
         progress=config.progress,
+        placement=config.placement,
     )
 
 
@@ -67,13 +69,7 @@ def _clearance(value, bound: bool = False) -> str:
     help="CSV, one column per position name (angles in rad, or '<name>_deg' in degrees; "
     "lengths in m; optional 'name'); missing columns take the default pose.",
 )
-@click.option(
-    "--unit",
-    type=click.Choice(list(UNITS)),
-    default="m",
-    show_default=True,
-    help="Length unit of the environment files.",
-)
+@placement_options
 @click.option(
     "--margin",
     type=float,
@@ -91,18 +87,32 @@ def _clearance(value, bound: bool = False) -> str:
 )
 @click.option("--exact", is_flag=True, help="Use the exact verifier instead of the fast path.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
-def cli(env_files, configs, unit, margin, world_config, exact, as_json):
+def cli(
+    env_files,
+    configs,
+    unit,
+    level_floor,
+    transform,
+    transform_file,
+    crop,
+    margin,
+    world_config,
+    exact,
+    as_json,
+):
     """Is each configuration free, colliding or beyond the joint limits (invalid), and what
     are its room and self clearances?
 
     Exit codes: 0 every configuration free; 1 a configuration colliding or invalid; 2 bad
     input. Example: flexdrake collide --env scans/test_field_small.e57 --configs
     examples/configs.csv"""
+    placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
     result = run(
         config=CollideOptions(
             configs=configs,
             env_files=list(env_files),
             unit=unit,
+            placement=None if placement.is_identity else placement,
             margin_m=margin,
             world_config=world_config,
             exact=exact,

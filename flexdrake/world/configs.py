@@ -152,11 +152,14 @@ def collide(
     unit: str = "m",
     robot=None,
     progress: bool = False,
+    placement=None,
 ) -> CollideResult:
     """Check every configuration of the CSV ``configs`` against the environment files.
 
     margin_m : None keeps the config's (default 0.02 m); config : WorldConfig or its YAML
     unit : length unit of the environment files (m, mm, cm, ft, in)
+    placement : a :class:`flexdrake.scans.placement.Placement` for the environment files
+        (level floor, transform, crop; its unit replaces ``unit`` when not m)
     exact : use :meth:`World.verify` (sampled against the true triangles) per row
     robot : a built Robot (default: the default spec, built once)
     """
@@ -168,8 +171,15 @@ def collide(
     robot = robot if robot is not None else build(load_spec())
     table = read_config_table(configs, robot)
     world = build_world(
-        robot, [str(f) for f in env_files], margin_m=margin_m, config=config, unit=unit
+        robot,
+        [str(f) for f in env_files],
+        margin_m=margin_m,
+        config=config,
+        unit=unit,
+        placement=placement,
     )
+    if placement is not None and str(placement.unit).lower() != "m":
+        unit = placement.unit
     rows, warnings = [], list(world.warnings)
     row_warnings: dict[str, tuple[str, list[int]]] = {}  # kind -> (first text, rows)
     counts = {s: 0 for s in Status}

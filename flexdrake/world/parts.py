@@ -21,13 +21,17 @@ from flexdrake.errors import InputError, ScanError
 @dataclass
 class WorldPart:
     """name : unique; mesh : trimesh.Trimesh (world, m); kind : scan/cad/primitive;
-    sign : solid (closed, outward), hollow (closed, inward: a room shell) or surface (open)."""
+    sign : solid (closed, outward), hollow (closed, inward: a room shell) or surface (open);
+    X_applied : (4, 4) the placement applied to the file's mesh (None: none), placement its
+    info (floor found, ...)."""
 
     name: str
     mesh: object
     kind: str = "cad"
     source: str = ""
     sign: str = "surface"
+    X_applied: np.ndarray | None = None
+    placement: dict | None = None
 
 
 @dataclass
@@ -88,7 +92,33 @@ def _scaled(parts: list[WorldPart], scale: float) -> list[WorldPart]:
     return parts
 
 
-def _load_file(path: Path, unit: str = "m") -> list[WorldPart]:
+def _placed(parts: list[WorldPart], placement) -> list[WorldPart]:
+    """Each part's mesh put into the world frame by ``placement`` (level floor, transform,
+    crop; already in metres); the applied X (4, 4) is kept in ``part.X_applied``."""
+    import dataclasses
+
+    from flexdrake.scans.placement import apply_placement_mesh
+
+    rest = dataclasses.replace(placement, unit="m")
+    out = []
+    for p in parts:
+        mesh, X, info = apply_placement_mesh(p.mesh, rest)
+        if len(mesh.faces) == 0:
+            continue  # cropped away
+        out.append(WorldPart(p.name, mesh, p.kind, p.source, p.sign, X, info))
+    if not out:
+        raise ScanError(f"environment: nothing is left after the placement {placement}")
+    return out
+
+
+def _load_file(path: Path, unit: str = "m", placement=None) -> list[WorldPart]:
+    parts = _read_file(path, unit)
+    if placement is not None and not placement.is_identity:
+        parts = _placed(parts, placement)
+    return parts
+
+
+def _read_file(path: Path, unit: str = "m") -> list[WorldPart]:
     from flexdrake.scans.units import unit_scale
 
     scale = unit_scale(unit)
@@ -124,12 +154,18 @@ def _from_parts(parts) -> list[WorldPart]:
     ]
 
 
-def environment_parts(environment, unit: str = "m") -> list[WorldPart]:
+def environment_parts(environment, unit: str = "m", placement=None) -> list[WorldPart]:
     """Normalise ``environment`` (see the module docstring) to a list of :class:`WorldPart`
     with unique names and a sign rule each. ``None`` or ``[]``: no parts.
 
     unit : length unit of the *files* among them (m, mm, cm, ft, in; see
-        :mod:`flexdrake.scans.units`); meshes and primitives given as objects are in metres."""
+        :mod:`flexdrake.scans.units`); meshes and primitives given as objects are in metres.
+    placement : a :class:`flexdrake.scans.placement.Placement` for the files (its unit, when
+        not m, replaces ``unit``): level floor, transform, crop, applied to each file's parts."""
+    if placement is not None:
+        placement.validate()
+        if str(placement.unit).lower() != "m":
+            unit = placement.unit
     import trimesh
 
     items = environment if isinstance(environment, list | tuple) else [environment]
@@ -138,7 +174,7 @@ def environment_parts(environment, unit: str = "m") -> list[WorldPart]:
         if item is None:
             continue
         if isinstance(item, str | os.PathLike):
-            out += _load_file(Path(item), unit)
+            out += _load_file(Path(item), unit, placement)
         elif isinstance(item, Primitive):
             out.append(WorldPart(item.name, item.mesh(), "primitive", item.kind))
         elif isinstance(item, WorldPart):

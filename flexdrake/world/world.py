@@ -500,7 +500,15 @@ class World(FastPath):
     def info(self) -> dict:
         """What the world is made of, and how conservative it is."""
         return {
-            "parts": [{"name": p.name, "kind": p.kind, "sign": p.sign} for p in self.parts],
+            "parts": [
+                {
+                    "name": p.name,
+                    "kind": p.kind,
+                    "sign": p.sign,
+                    "X_applied": None if p.X_applied is None else p.X_applied.tolist(),
+                }
+                for p in self.parts
+            ],
             "margin_m": self.margin_m,
             "floor_band_m": self.floor_z,
             "floor_links": sorted(self.floor_links),
@@ -518,7 +526,13 @@ class World(FastPath):
 
 
 def build_world(
-    robot=None, environment=None, margin_m: float | None = None, config=None, *, unit="m"
+    robot=None,
+    environment=None,
+    margin_m: float | None = None,
+    config=None,
+    *,
+    unit="m",
+    placement=None,
 ) -> World:
     """Build the collision world of ``robot`` in ``environment``.
 
@@ -529,6 +543,8 @@ def build_world(
     margin_m : safety margin (m); None (default) keeps the config's
     config : :class:`WorldConfig`, or a YAML file of one; None: the defaults
     unit : length unit of environment *files* (m, mm, cm, ft, in)
+    placement : a :class:`flexdrake.scans.placement.Placement` (level floor, transform,
+        crop) for environment files; the applied transform is in ``world.info()``
 
     Precedence: WorldConfig defaults < ``config`` (file or object) < explicit arguments; an
     argument left unset changes nothing. Raises SpecError for a bad config value.
@@ -551,5 +567,5 @@ def build_world(
         robot = build(robot or load_spec())
     elif not isinstance(robot, Robot):
         raise InputError(f"build_world: robot is a {type(robot).__name__}; expected a Robot")
-    parts = environment_parts(environment, unit=unit)
+    parts = environment_parts(environment, unit=unit, placement=placement)
     return World(robot, parts, config)
