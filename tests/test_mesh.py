@@ -67,7 +67,11 @@ def test_angle_bounds_hold_for_every_triangle_before_merge():
     pts = sphere_points(30_000, 1.0, 0.0005, seed=2)
     t_min, t_max = 17.0, 105.0
     cfg = MeshConfig(
-        theta_t_min_deg=t_min, theta_t_max_deg=t_max, merge=False, target_points=10_000
+        theta_t_min_deg=t_min,
+        theta_t_max_deg=t_max,
+        merge=False,
+        fill_gap=0.0,
+        target_points=10_000,
     )
     res = mesh_cloud(pts, config=cfg)
     ang = triangle_angles_deg(res.mesh)
@@ -89,8 +93,9 @@ def test_mending_closes_sliver_holes_within_the_angle_bounds():
     # Random samples of a closed sphere: the only holes are where the local Delaunay
     # triangles break the angle bounds.
     pts = sphere_points(15_000, 1.0, 0.0, seed=11)
-    plain = mesh_cloud(pts, config=MeshConfig(merge=False, outlier_std=0.0))
-    mended = mesh_cloud(pts, config=MeshConfig(merge=False, outlier_std=0.0, mend_rounds=2))
+    cfg = dict(merge=False, outlier_ratio=0.0, fill_gap=0.0)
+    plain = mesh_cloud(pts, config=MeshConfig(**cfg))
+    mended = mesh_cloud(pts, config=MeshConfig(**cfg, mend_rounds=2))
     assert boundary_edges(mended.mesh) < 0.2 * boundary_edges(plain.mesh)
     assert mended.mesh.area > plain.mesh.area
     ang = triangle_angles_deg(mended.mesh)
@@ -130,7 +135,7 @@ def test_cylinder_vertices_within_noise():
 def test_invariance_under_random_rigid_transform():
     pts = sphere_points(8000, 1.0, 0.0, seed=5)
     # Voxels are not rotation invariant: no regularising voxels for the exact comparison.
-    cfg = MeshConfig(merge=False, outlier_std=0.0, regularise=0.0)
+    cfg = MeshConfig(merge=False, outlier_ratio=0.0, regularise=0.0)
     a = mesh_cloud(pts, config=cfg).mesh
     X = random_rigid(6)
     b = mesh_cloud(pts @ X[:3, :3].T + X[:3, 3], config=cfg).mesh
@@ -164,7 +169,7 @@ def test_ks_validation(ks):
 def test_clean_drops_nan_and_duplicates():
     pts = sphere_points(3000, seed=12)
     dirty = np.concatenate([pts, pts[:100], [[np.nan, 0.0, 0.0], [0.0, np.inf, 1.0]]])
-    res = mesh_cloud(dirty, config=MeshConfig(outlier_std=0.0, regularise=0.0))
+    res = mesh_cloud(dirty, config=MeshConfig(outlier_ratio=0.0, regularise=0.0))
     assert res.stats["nonfinite"] == 2 and res.stats["duplicates"] == 100
     assert res.stats["n_points_used"] == 3000
 
@@ -242,10 +247,13 @@ def test_virtual_test_field_mesh_lies_on_the_cad_scene():
     # Range noise is 2 mm (1 sigma); vertices are measured points.
     assert np.median(d) < 0.003
     assert np.quantile(d, 0.99) < 0.012
-    # Faces lie on the truth too: their centroids.
+    # Faces lie on the truth too: their centroids, weighted by area (at 40k points the
+    # spacing is ~5 cm: chords of the pipes and faces across creases cut corners).
     c = np.asarray(res.mesh.triangles_center, dtype=np.float32)
     dc = scene.compute_distance(o3d.core.Tensor(c)).numpy()
-    assert np.quantile(dc, 0.99) < 0.025
+    area = res.mesh.area_faces
+    assert area[dc < 0.02].sum() > 0.98 * area.sum()
+    assert np.quantile(dc, 0.99) < 0.03
 
 
 def test_grid_neighbours_agree_with_kdtree(shared_scans):
@@ -253,7 +261,7 @@ def test_grid_neighbours_agree_with_kdtree(shared_scans):
 
     cloud = scans.read(shared_scans / "pump_room.e57")
     sub = cloud.select(np.arange(0, len(cloud)) < 40_000)
-    cfg = dict(merge=False, deviation_samples=0)
+    cfg = dict(merge=False, deviation_samples=0, fill_gap=0.0)
     grid = mesh_cloud(sub, config=MeshConfig(neighbours="grid", **cfg))
     tree = mesh_cloud(sub, config=MeshConfig(neighbours="kdtree", **cfg))
     assert grid.stats["neighbours"] == "grid" and tree.stats["neighbours"] == "kdtree"

@@ -45,6 +45,16 @@ class MeshConfig:
         (default 24); the others only weigh into the normal.
     consensus : int
         A triangle is kept when at least this many of its 3 vertices propose it (1..3, default 2).
+    fill_gap : float
+        Holes of the triangulation whose diameter is at most this many times the local point
+        spacing (the one ``mu`` multiplies) are filled (default 3.0: the longest edge the
+        triangulation itself accepts; 0 disables); see :mod:`flexdrake.environment.fill`.
+        Larger openings (a doorway) stay open.
+    fill_max_m : float
+        No face the fill stage adds has an edge (or a filled hole a diameter) longer than
+        this, metres (default 0.06, about the gaps a scan leaves at 10**6 points in a room;
+        0: no cap). At low densities, where the spacing alone would allow more, it keeps
+        the fill from bridging a real gap (a pipe 15 cm from a wall).
     mend_rounds : int
         Rounds of mending agreed triangles that break the angle bounds by dropping the point
         that forces them and triangulating its neighbours again (default 0: off). One round
@@ -62,9 +72,11 @@ class MeshConfig:
         (pump room 16.7 -> 11.6 mm, hall 21 -> 3.4 cm, room_scan1 67 -> 14 cm).
     outlier_k : int
         Neighbours used by the statistical outlier test (default 8; at most ``ks``).
-    outlier_std : float
-        A point is an outlier when its mean neighbour distance exceeds the global mean by this
-        many standard deviations (default 3.0; 0 disables the test).
+    outlier_ratio : float
+        A point is an outlier when its mean distance to its ``outlier_k`` nearest neighbours
+        is more than this many times the median of the same over those neighbours (default
+        2.0; 0 disables). Local, so that sparsely scanned regions are kept (a global mean +
+        3 sigma test dropped 2 % of the test field, all real points, and left holes).
     preset : str
         ``pc`` (<= 10**6 vertices) or ``mobile`` (<= 10**5 vertices).
     face_budget : int
@@ -87,61 +99,126 @@ class MeshConfig:
     fan_candidates: int = 24
     consensus: int = 2
     mend_rounds: int = 0
+    fill_gap: float = 3.0
+    fill_max_m: float = 0.06
     target_points: int = 1_000_000
     voxel_m: float = 0.0
     regularise: float = 2.0
     outlier_k: int = 8
-    outlier_std: float = 3.0
+    outlier_ratio: float = 2.0
     preset: str = "pc"
     face_budget: int = 0
     merge: bool = True
     deviation_samples: int = 200_000
     neighbours: str = "auto"
 
-    def validated(self) -> MeshConfig:
-        """This config, checked; raises :class:`SpecError` naming the field and valid range."""
-
-        def bad(field, value, expected):
-            raise SpecError(f"MeshConfig.{field}: got {value!r}, expected {expected}")
-
+    def validate(self) -> None:
+        """Raise :class:`SpecError` naming the first invalid field:
+        ``MeshConfig.field = value: expected ...``."""
         lo, hi = KS_RANGE
-        if not isinstance(self.ks, int) or not lo <= self.ks <= hi:
-            bad("ks", self.ks, f"an integer in {lo}..{hi}")
-        t0, t1 = self.theta_t_min_deg, self.theta_t_max_deg
-        if not (math.isfinite(t0) and 0.0 <= t0 < 60.0):
-            bad("theta_t_min_deg", t0, "a number in [0, 60) degrees")
-        if not (math.isfinite(t1) and 60.0 < t1 < 180.0):
-            bad("theta_t_max_deg", t1, "a number in (60, 180) degrees")
-        if not (math.isfinite(self.theta_n_max_deg) and 0.0 <= self.theta_n_max_deg < 90.0):
-            bad("theta_n_max_deg", self.theta_n_max_deg, "a number in [0, 90) degrees")
-        if not (math.isfinite(self.theta_s_max_deg) and 0.0 < self.theta_s_max_deg <= 90.0):
-            bad("theta_s_max_deg", self.theta_s_max_deg, "a number in (0, 90] degrees")
-        if not (math.isfinite(self.mu) and self.mu >= 1.0):
-            bad("mu", self.mu, "a number >= 1")
-        if not 3 <= self.fan_candidates <= 1000:
-            bad("fan_candidates", self.fan_candidates, "an integer in 3..1000")
-        if self.consensus not in (1, 2, 3):
-            bad("consensus", self.consensus, "1, 2 or 3")
-        if not 0 <= self.mend_rounds <= 10:
-            bad("mend_rounds", self.mend_rounds, "an integer in 0..10")
-        if self.target_points < 100:
-            bad("target_points", self.target_points, "an integer >= 100")
-        if not (math.isfinite(self.voxel_m) and self.voxel_m >= 0.0):
-            bad("voxel_m", self.voxel_m, "a length >= 0 in metres (0: automatic)")
-        if not (math.isfinite(self.regularise) and 0.0 <= self.regularise <= 10.0):
-            bad("regularise", self.regularise, "a number in [0, 10] (0 disables)")
-        if not 2 <= self.outlier_k <= hi:
-            bad("outlier_k", self.outlier_k, f"an integer in 2..{hi}")
-        if not (math.isfinite(self.outlier_std) and self.outlier_std >= 0.0):
-            bad("outlier_std", self.outlier_std, "a number >= 0 (0 disables)")
-        if self.preset not in PRESETS:
-            bad("preset", self.preset, f"one of {sorted(PRESETS)}")
-        if self.face_budget < 0:
-            bad("face_budget", self.face_budget, "an integer >= 0 (0: the preset's budget)")
-        if self.deviation_samples < 0:
-            bad("deviation_samples", self.deviation_samples, "an integer >= 0")
-        if self.neighbours not in ("auto", "kdtree", "grid"):
-            bad("neighbours", self.neighbours, "auto, kdtree or grid")
+
+        def num(x) -> bool:
+            return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+        def integer(x) -> bool:
+            return isinstance(x, int) and not isinstance(x, bool)
+
+        checks = [
+            ("ks", integer(self.ks) and lo <= self.ks <= hi, f"an integer in {lo}..{hi}"),
+            (
+                "theta_t_min_deg",
+                num(self.theta_t_min_deg) and 0.0 <= self.theta_t_min_deg < 60.0,
+                "a number in [0, 60) degrees",
+            ),
+            (
+                "theta_t_max_deg",
+                num(self.theta_t_max_deg) and 60.0 < self.theta_t_max_deg < 180.0,
+                "a number in (60, 180) degrees",
+            ),
+            (
+                "theta_n_max_deg",
+                num(self.theta_n_max_deg) and 0.0 <= self.theta_n_max_deg < 90.0,
+                "a number in [0, 90) degrees",
+            ),
+            (
+                "theta_s_max_deg",
+                num(self.theta_s_max_deg) and 0.0 < self.theta_s_max_deg <= 90.0,
+                "a number in (0, 90] degrees",
+            ),
+            ("mu", num(self.mu) and self.mu >= 1.0, "a number >= 1"),
+            (
+                "fan_candidates",
+                integer(self.fan_candidates) and 3 <= self.fan_candidates <= 1000,
+                "an integer in 3..1000",
+            ),
+            ("consensus", self.consensus in (1, 2, 3) and integer(self.consensus), "1, 2 or 3"),
+            (
+                "mend_rounds",
+                integer(self.mend_rounds) and 0 <= self.mend_rounds <= 10,
+                "an integer in 0..10",
+            ),
+            (
+                "fill_gap",
+                num(self.fill_gap) and 0.0 <= self.fill_gap <= 10.0,
+                "a number in [0, 10] (0 disables)",
+            ),
+            (
+                "fill_max_m",
+                num(self.fill_max_m) and self.fill_max_m >= 0.0,
+                "a length >= 0 in metres (0: no cap)",
+            ),
+            (
+                "target_points",
+                integer(self.target_points) and self.target_points >= 100,
+                "an integer >= 100",
+            ),
+            (
+                "voxel_m",
+                num(self.voxel_m) and self.voxel_m >= 0.0,
+                "a length >= 0 in metres (0: automatic)",
+            ),
+            (
+                "regularise",
+                num(self.regularise) and 0.0 <= self.regularise <= 10.0,
+                "a number in [0, 10] (0 disables)",
+            ),
+            (
+                "outlier_k",
+                integer(self.outlier_k) and 2 <= self.outlier_k <= hi,
+                f"an integer in 2..{hi}",
+            ),
+            (
+                "outlier_ratio",
+                num(self.outlier_ratio) and (self.outlier_ratio == 0 or self.outlier_ratio > 1),
+                "a number > 1 (0 disables)",
+            ),
+            ("preset", self.preset in PRESETS, f"one of {sorted(PRESETS)}"),
+            (
+                "face_budget",
+                integer(self.face_budget) and self.face_budget >= 0,
+                "an integer >= 0 (0: the preset's budget)",
+            ),
+            ("merge", isinstance(self.merge, bool), "true or false"),
+            (
+                "deviation_samples",
+                integer(self.deviation_samples) and self.deviation_samples >= 0,
+                "an integer >= 0",
+            ),
+            (
+                "neighbours",
+                self.neighbours in ("auto", "kdtree", "grid"),
+                "auto, kdtree or grid",
+            ),
+        ]
+        for field, ok, expected in checks:
+            if not ok:
+                raise SpecError(
+                    f"MeshConfig.{field} = {getattr(self, field)!r}: expected {expected}"
+                )
+
+    def validated(self) -> MeshConfig:
+        """This config after :meth:`validate` (for chaining)."""
+        self.validate()
         return self
 
     @property

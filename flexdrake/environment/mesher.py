@@ -31,6 +31,7 @@ import numpy as np
 
 from flexdrake.environment import prepare
 from flexdrake.environment.config import MeshConfig
+from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
 from flexdrake.environment.triangulate import triangulate
@@ -74,11 +75,28 @@ class Prepared:
 
 def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
     t = time.perf_counter()
-    faces, tri_stats = triangulate(
-        prep.points, prep.normals, prep.hood.idx, prep.hood.dist, prep.valid, cfg
+    faces, tri_stats, spare, spare_priority = triangulate(
+        prep.points, prep.normals, prep.hood.idx, prep.hood.dist, prep.valid, cfg, True
     )
     stats.update({f"triangles_{k}": v for k, v in tri_stats.items()})
     timings["mesh"] = time.perf_counter() - t
+    t = time.perf_counter()
+    if cfg.fill_gap > 0:
+        m = min(cfg.fan_candidates, prep.hood.idx.shape[1])
+        spacing = prep.hood.dist[:, min(5, prep.hood.dist.shape[1] - 1)]
+        added, fill_stats = close_gaps(
+            prep.points,
+            prep.normals,
+            faces,
+            prep.hood.idx[:, :m],
+            spacing,
+            cfg,
+            spare,
+            spare_priority,
+        )
+        faces = np.concatenate([faces, added])
+        stats.update(fill_stats)
+    timings["fill"] = time.perf_counter() - t
     t = time.perf_counter()
     stats["faces_before_merge"] = len(faces)
     if cfg.merge:
@@ -171,9 +189,8 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     else:
         hood = prepare.neighbours_kdtree(g.points, cfg.ks, keep)
     normals, fallback = prepare.orient_normals(g.points, hood.normals, g.viewpoints)
-    valid = ~prepare.outlier_mask(
-        hood.dist, min(cfg.outlier_k, hood.dist.shape[1]), cfg.outlier_std
-    )
+    k = min(cfg.outlier_k, hood.dist.shape[1])
+    valid = ~prepare.outlier_mask(hood.dist, hood.idx, k, cfg.outlier_ratio)
     stats["neighbours"] = hood.method
     stats["normals_without_scanner_pose"] = fallback
     stats["outliers"] = int((~valid).sum())

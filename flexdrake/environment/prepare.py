@@ -7,6 +7,7 @@ Everything is vectorised numpy/scipy; no Python loop runs over points (only over
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
@@ -364,17 +365,31 @@ def orient_normals(points, normals, viewpoints) -> tuple[np.ndarray, int]:
     return normals, int(unknown.sum())
 
 
-def outlier_mask(dist: np.ndarray, k: int, std_ratio: float) -> np.ndarray:
-    """(n,) bool, True for statistical outliers: mean distance to the ``k`` nearest neighbours
-    above the global mean by ``std_ratio`` standard deviations (as PCL/Open3D)."""
-    if std_ratio <= 0:
-        return np.zeros(len(dist), dtype=bool)
+def outlier_mask(dist: np.ndarray, idx: np.ndarray, k: int, ratio: float) -> np.ndarray:
+    """(n,) bool, True for outliers by a *local* distance test.
+
+    ``dist``, ``idx`` : (n, >=k) neighbour distances (metres) and indices. The mean distance
+    ``m`` of each point to its ``k`` nearest neighbours is compared with the median ``m`` of
+    those neighbours; the point is an outlier when it is more than ``ratio`` times larger
+    (0 disables the test). A global test (mean plus 3 standard deviations, as PCL/Open3D's
+    statistical filter) takes a region scanned sparsely (far away, at a grazing angle) for
+    outliers: on the virtual test field it dropped 2 % of the points, all of them real, and
+    the mesh lost 6 % of the visible surface. A point without a finite neighbour distance is
+    an outlier."""
+    n = len(dist)
+    if ratio <= 0 or n == 0:
+        return np.zeros(n, dtype=bool)
     d = dist[:, :k]
     finite_d = np.isfinite(d)
     count = finite_d.sum(axis=1)
     total = np.where(finite_d, d, 0.0).sum(axis=1)
-    # A point without any finite neighbour distance is an outlier.
     mean = np.where(count > 0, total / np.maximum(count, 1), np.inf)
-    finite = np.isfinite(mean)
-    mu, sd = mean[finite].mean(), mean[finite].std()
-    return mean > mu + std_ratio * sd
+    ref = mean[idx[:, :k]]
+    ref = np.where(np.isfinite(ref), ref, np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no reference
+        local = np.nanmedian(ref, axis=1)
+    out = ~np.isfinite(mean)
+    ok = np.isfinite(local) & (local > 0)
+    out |= ok & (mean > ratio * np.where(ok, local, 1.0))
+    return out

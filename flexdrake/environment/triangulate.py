@@ -293,14 +293,16 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
     return accepted
 
 
-def triangulate(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, dict]:
+def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = False):
     """Faces (f, 3) int64 of the local triangulation with consensus and manifold selection.
 
     Triangles out of the angle bounds that the neighbours agree on (the local Delaunay
     triangulation forces them: points too close, or one next to an edge) are mended by
     dropping their culprit vertex and triangulating again the points that had it as a
     candidate (``cfg.mend_rounds`` times). Returns the faces (oriented to agree with the point
-    normals) and counts per step."""
+    normals) and counts per step; with ``return_spare`` also the proposals left out (too few
+    votes, out of the angle bounds, or beaten to an edge; oriented) and their priorities
+    (votes x 10 + smallest angle in radians; -1 for the angle when out of bounds)."""
     n = len(points)
     valid = valid.copy()
     tri, quality, inb, culprit = propose(points, normals, idx, dist, valid, cfg)
@@ -329,21 +331,35 @@ def triangulate(points, normals, idx, dist, valid, cfg) -> tuple[np.ndarray, dic
         quality = np.concatenate([quality[keep], q2])
         inb = np.concatenate([inb[keep], i2])
         culprit = np.concatenate([culprit[keep], c2])
-    tri, quality = tri[inb], quality[inb]
-    faces, votes, quality = consensus(tri, quality, n, cfg.consensus)
+    # Every distinct proposal with its votes; the agreed, in-bound ones compete for the
+    # manifold; the others are kept as spares for the fill stage.
+    every, votes_all, q_all = consensus(tri, np.where(inb, quality, -1.0), n, 1)
+    agreed = (votes_all >= cfg.consensus) & (q_all >= 0)
+    faces, votes, quality = every[agreed], votes_all[agreed], q_all[agreed]
     keep = manifold_select(faces, votes * 10.0 + quality)
-    faces = faces[keep]
-    # Orient each face with the mean normal of its vertices.
-    fn = np.cross(
-        points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]]
+    spare = np.concatenate([faces[~keep], every[~agreed]])
+    spare_priority = np.concatenate(
+        [(votes * 10.0 + quality)[~keep], (votes_all * 10.0 + q_all)[~agreed]]
     )
-    vn = normals[faces].sum(axis=1)
-    flip = np.einsum("ij,ij->i", fn, vn) < 0
-    faces[flip] = faces[flip][:, [0, 2, 1]]
+    faces = faces[keep]
+    faces, spare = _orient(points, normals, faces), _orient(points, normals, spare)
     stats = {
         "proposed": proposed,
         "points_dropped_to_mend": dropped,
         "agreed": len(votes),
         "manifold": len(faces),
     }
+    if return_spare:
+        return faces, stats, spare, spare_priority
     return faces, stats
+
+
+def _orient(points, normals, faces):
+    """Faces turned to agree with the mean normal of their vertices."""
+    fn = np.cross(
+        points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]]
+    )
+    vn = normals[faces].sum(axis=1)
+    flip = np.einsum("ij,ij->i", fn, vn) < 0
+    faces[flip] = faces[flip][:, [0, 2, 1]]
+    return faces
