@@ -106,3 +106,26 @@ def test_bad_input_is_named(tmp_path):
         Environment().combined()
     with pytest.raises(SpecError, match=r"\.glb"):
         env.save(tmp_path / "env.obj")
+
+
+def test_placement_is_recorded_and_survives_save_and_moves(tmp_path):
+    from flexdrake.scans.placement import Placement
+
+    box = trimesh.creation.box(extents=[1, 2, 3])
+    box.export(tmp_path / "crate.stl")
+    env = Environment()
+    place = Placement(transform=[0.5, 0.0, 1.0, 90.0])
+    part = env.add_file(tmp_path / "crate.stl", placement=place)
+    X = np.array([[0, -1, 0, 0.5], [1, 0, 0, 0], [0, 0, 1, 1.0], [0, 0, 0, 1.0]])
+    assert np.allclose(part.X_applied, X, atol=1e-12)
+    moved_box = box.vertices @ X[:3, :3].T + X[:3, 3]  # the file reorders the vertices
+    assert np.allclose(np.unique(part.mesh.vertices.round(9), axis=0), np.unique(moved_box, axis=0))
+    assert part.placement["transform"] is not None
+    env.add_box("plain", [1, 1, 1])
+    assert np.array_equal(env["plain"].X_applied, np.eye(4)) and env["plain"].placement == {}
+    back = Environment.load(env.save(tmp_path / "env.glb"))
+    assert np.allclose(back["crate"].X_applied, X) and back["crate"].placement
+    assert np.array_equal(back["plain"].X_applied, np.eye(4))
+    Y = pose(7)
+    moved = back.transformed(Y)
+    assert np.allclose(moved["crate"].X_applied, Y @ X)

@@ -265,7 +265,9 @@ def test_grid_neighbours_agree_with_kdtree(shared_scans):
     grid = mesh_cloud(sub, config=MeshConfig(neighbours="grid", **cfg))
     tree = mesh_cloud(sub, config=MeshConfig(neighbours="kdtree", **cfg))
     assert grid.stats["neighbours"] == "grid" and tree.stats["neighbours"] == "kdtree"
-    assert grid.mesh.area == pytest.approx(tree.mesh.area, rel=0.05)
+    # The grid window misses neighbours across sparse scan lines (grazing, far): the
+    # sparse regions the local outlier test keeps are meshed a little less (-6 %).
+    assert grid.mesh.area == pytest.approx(tree.mesh.area, rel=0.08)
 
 
 @pytest.mark.parametrize("method", ["poisson", "bpa"])
@@ -312,3 +314,299 @@ def test_cli_writes_mesh_and_json(tmp_path, capsys, shared_scans):
     rc = main(["mesh", str(shared_scans / "milk_carton.pcd"), "--out", str(bad), "--ks", "5"])
     assert rc == 2 and not bad.exists()
     assert list(tmp_path.iterdir()) == [out]
+
+
+# --- walls without holes: the quality measures, the fill stage, the CLI -----------------------
+
+
+def small_room(door=True, slot_m=0.0):
+    """A 3 m x 3 m room (floor slab, walls 2 m high, 10 cm thick) with a 0.8 m doorway in the
+    south wall, and optionally a vertical slot ``slot_m`` wide in the east wall."""
+    from flexdrake.scans.scene import Scene
+
+    def box(lo, hi):
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        return trimesh.creation.box(extents=hi - lo, transform=_shift((lo + hi) / 2))
+
+    h, t = 1.5, 0.1
+    s = Scene()
+    s["floor"] = box([-2.0, -2.0, -0.2], [2.0, 2.0, 0.0])
+    s["wall_n"] = box([-h - t, h, 0], [h + t, h + t, 2.0])
+    s["wall_w"] = box([-h - t, -h, 0], [-h, h, 2.0])
+    if slot_m > 0:
+        s["wall_e0"] = box([h, -h, 0], [h + t, -slot_m / 2, 2.0])
+        s["wall_e1"] = box([h, slot_m / 2, 0], [h + t, h, 2.0])
+    else:
+        s["wall_e"] = box([h, -h, 0], [h + t, h, 2.0])
+    if door:
+        s["wall_s0"] = box([-h - t, -h - t, 0], [-0.4, -h, 2.0])
+        s["wall_s1"] = box([0.4, -h - t, 0], [h + t, -h, 2.0])
+    else:
+        s["wall_s"] = box([-h - t, -h - t, 0], [h + t, -h, 2.0])
+    return s
+
+
+def _shift(p):
+    X = np.eye(4)
+    X[:3, 3] = p
+    return X
+
+
+ROOM_STATIONS = np.array([[-0.6, 0.4, 1.4], [0.7, -0.3, 1.4]])
+
+
+def room_rays(scene, n=20_000, seed=0):
+    from flexdrake.environment import quality as Q
+
+    o = Q.free_points(scene, [-1.5, -1.5, 0.0], [1.5, 1.5, 2.0], n, ROOM_STATIONS, seed)
+    return o, Q.random_directions(len(o), seed + 1)
+
+
+def first_hit_part(scene, origins, dirs):
+    """Index (into list(scene)) of the part each ray hits first, -1 for none, by the slab
+    method on the parts' boxes (every part of the small room is an axis-aligned box), so
+    independent of the Open3D ray casting the measures use."""
+    best = np.full(len(origins), np.inf)
+    part = np.full(len(origins), -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / dirs
+        for i, mesh in enumerate(scene.values()):
+            lo, hi = mesh.bounds
+            t0, t1 = (lo - origins) * inv, (hi - origins) * inv
+            near = np.minimum(t0, t1).max(axis=1)
+            far = np.maximum(t0, t1).min(axis=1)
+            hit = (near <= far) & (far > 0) & (near > 0)
+            closer = hit & (near < best)
+            best[closer] = near[closer]
+            part[closer] = i
+    return part
+
+
+def test_quality_measures_on_known_geometry():
+    from flexdrake.environment import quality as Q
+
+    scene = small_room()
+    truth = scene.combined()
+    samples = Q.visible_surface(scene, ROOM_STATIONS, 40_000, seed=1)
+    # The outer faces of the walls and the slab beyond them are hidden from the stations.
+    assert 0.2 * 40_000 < len(samples) < 0.8 * 40_000
+    assert Q.coverage(truth, samples) == 1.0
+    # Moved 5 mm: still within 10 mm everywhere; moved 20 mm along x: the x-facing walls
+    # leave the tolerance, floor and y-facing walls (moved along themselves) stay.
+    near, far = truth.copy(), truth.copy()
+    near.apply_translation([0.005, 0.0, 0.0])
+    far.apply_translation([0.02, 0.0, 0.0])
+    assert Q.coverage(near, samples) == 1.0
+    rcs = Q.raycaster(truth)
+    import open3d as o3d
+
+    n = rcs.compute_closest_points(o3d.core.Tensor(samples.astype(np.float32)))
+    x_facing = np.abs(n["primitive_normals"].numpy()[:, 0]) > 0.9
+    assert Q.coverage(far, samples) == pytest.approx(1.0 - x_facing.mean(), abs=0.01)
+
+    origins, dirs = room_rays(scene)
+    full = Q.ray_stops(truth, scene, origins, dirs, ROOM_STATIONS)
+    assert full["stopped"] == 1.0 and full["phantom"] == 0.0 and full["rays"] > 5000
+    # Without the north wall, exactly the rays that hit it first pass (trimesh's count).
+    part = first_hit_part(scene, origins, dirs)
+    north = list(scene).index("wall_n")
+    holed = trimesh.util.concatenate([m for k, m in scene.items() if k != "wall_n"])
+    res = Q.ray_stops(holed, scene, origins, dirs)
+    hit = part >= 0
+    assert res["rays"] == pytest.approx(hit.sum(), abs=3)
+    assert 1.0 - res["stopped"] == pytest.approx((part == north).sum() / hit.sum(), abs=2e-3)
+    # A box where there is nothing: phantom hits.
+    ghost = trimesh.util.concatenate([truth, trimesh.creation.box(extents=[0.5, 0.5, 0.5])])
+    assert Q.ray_stops(ghost, scene, origins, dirs)["phantom"] > 0.01
+    # The doorway: open in the truth, closed by a plate.
+    k = len(origins)
+    rng = np.random.default_rng(3)
+    door = np.c_[rng.uniform(-0.35, 0.35, k), np.full(k, -1.55), rng.uniform(0.05, 1.95, k)]
+    assert Q.opening_passes(truth, scene, origins, door)["passed"] == 1.0
+    plate = trimesh.creation.box(extents=[0.8, 0.02, 2.0], transform=_shift([0, -1.55, 1.0]))
+    closed = trimesh.util.concatenate([truth, plate])
+    assert Q.opening_passes(closed, scene, origins, door)["passed"] == 0.0
+
+
+def grid_patch(n=30, spacing=0.01):
+    """A flat n x n grid of points (z = 0) and its triangles (up normals)."""
+    x, y = np.meshgrid(np.arange(n) * spacing, np.arange(n) * spacing)
+    pts = np.c_[x.ravel(), y.ravel(), np.zeros(n * n)]
+    i = np.arange(n - 1)
+    a = (i[:, None] * n + i[None, :]).ravel()
+    faces = np.concatenate([np.c_[a, a + 1, a + n + 1], np.c_[a, a + n + 1, a + n]])
+    return pts, faces
+
+
+def test_fill_closes_small_holes_and_leaves_large_ones():
+    from flexdrake.environment.fill import boundary_edges, fill_holes
+
+    pts, faces = grid_patch()
+    n = 30
+    centroids = pts[faces].mean(axis=1)
+    small = np.linalg.norm(centroids[:, :2] - [0.075, 0.075], axis=1) < 0.012
+    large = np.linalg.norm(centroids[:, :2] - [0.2, 0.2], axis=1) < 0.05
+    holed = faces[~small & ~large]
+    spacing = np.full(len(pts), 0.01)
+    # gap 3 x 1 cm: the small hole (about 3 cm across) closes, the 10 cm one stays.
+    new, stats = fill_holes(pts, holed, spacing, gap=3.5)
+    out = np.concatenate([holed, new])
+    assert stats["holes_filled"] == 1
+    assert stats["fill_diameter_max_m"] <= 3.5 * 0.01
+    mesh = trimesh.Trimesh(pts, out, process=False)
+    assert mesh.area == pytest.approx((n - 1) ** 2 * 1e-4 - large.sum() * 0.5e-4)
+    # The added faces face up like the others, and the mesh stays edge-manifold.
+    assert (mesh.face_normals[len(holed) :, 2] > 0.99).all()
+    _, counts = np.unique(np.sort(mesh.edges, axis=1), axis=0, return_counts=True)
+    assert counts.max() <= 2
+    # Every boundary edge left belongs to the outer border or the large hole.
+    b = boundary_edges(out)
+    mid = pts[b].mean(axis=1)[:, :2]
+    border = (mid.min(axis=1) < 1e-9) | (mid.max(axis=1) > (n - 1) * 0.01 - 1e-9)
+    in_large = np.linalg.norm(mid - [0.2, 0.2], axis=1) < 0.07
+    assert (border | in_large).all()
+    # A cap in metres wins over the spacing.
+    _, capped = fill_holes(pts, holed, spacing, gap=3.5, max_m=0.02)
+    assert capped["holes_filled"] == 0
+
+
+def scan_room(scene, n_points, seed=0):
+    from flexdrake.scans import virtual
+
+    cfg = virtual.VirtualScanConfig(target_points=n_points)
+    return virtual.scan(scene, ROOM_STATIONS, cfg, seed=seed)
+
+
+def test_room_mesh_covers_the_walls_and_keeps_the_doorway_open():
+    from flexdrake.environment import quality as Q
+
+    scene = small_room()
+    clouds = scan_room(scene, 100_000)
+    res = mesh_cloud(clouds)
+    assert res.ok and res.stats["fill_faces"] + res.stats["relaxed_faces"] > 0
+    samples = Q.visible_surface(scene, ROOM_STATIONS, 60_000, seed=2)
+    cov = Q.coverage(res.mesh, samples)
+    origins, dirs = room_rays(scene)
+    stops = Q.ray_stops(res.mesh, scene, origins, dirs, ROOM_STATIONS)
+    k = len(origins)
+    rng = np.random.default_rng(4)
+    door = np.c_[rng.uniform(-0.35, 0.35, k), np.full(k, -1.55), rng.uniform(0.05, 1.95, k)]
+    door_pass = Q.opening_passes(res.mesh, scene, origins, door)
+    assert cov >= 0.99, cov
+    assert stops["stopped_seen"] >= 0.99, stops
+    assert stops["phantom"] < 0.008, stops  # Poisson: 1 % on the test field
+    assert door_pass["passed"] >= 0.999, door_pass
+    # Without the fill stage there are more holes: the fill is what closes them.
+    bare = mesh_cloud(clouds, config=MeshConfig(fill_gap=0.0))
+    bare_stops = Q.ray_stops(bare.mesh, scene, origins, dirs, ROOM_STATIONS)
+    assert bare_stops["stopped_seen"] < stops["stopped_seen"]
+
+
+def test_no_fill_across_a_slot_wider_than_the_bound():
+    from flexdrake.environment import quality as Q
+
+    # A 10 cm slot in the east wall (wider than fill_max_m = 6 cm) stays open.
+    scene = small_room(slot_m=0.10)
+    res = mesh_cloud(scan_room(scene, 100_000, seed=1))
+    origins, _ = room_rays(scene, 5000)
+    k = len(origins)
+    rng = np.random.default_rng(5)
+    slot = np.c_[np.full(k, 1.55), rng.uniform(-0.03, 0.03, k), rng.uniform(0.05, 1.95, k)]
+    passed = Q.opening_passes(res.mesh, scene, origins, slot)
+    assert passed["rays"] > 100
+    assert passed["passed"] >= 0.99, passed
+    assert res.stats["fill_diameter_max_m"] <= 0.06
+
+
+def test_mesh_result_shape_and_config_errors():
+    from flexdrake.results import Status
+
+    res = mesh_cloud(sphere_points(3000, seed=13))
+    d = res.to_dict()
+    assert list(d)[:2] == ["status", "reason"] and d["status"] == "ok"
+    assert res.status is Status.OK and d["faces"] == len(res.mesh.faces)
+    json.dumps(d)
+    line = np.c_[np.linspace(0, 1, 100), np.zeros(100), np.zeros(100)]
+    assert mesh_cloud(line).to_dict()["status"] == "failed"
+    with pytest.raises(SpecError, match=r"^MeshConfig\.fill_gap = -1\.0: expected"):
+        MeshConfig(fill_gap=-1.0).validate()
+    with pytest.raises(SpecError, match=r"^MeshConfig\.outlier_ratio = 0\.5: expected"):
+        MeshConfig(outlier_ratio=0.5).validate()
+    with pytest.raises(SpecError, match=r"^MeshConfig\.merge = 'yes': expected"):
+        MeshConfig(merge="yes").validate()
+
+
+def _room_ply(path, scale=1.0, n=30_000):
+    """The small room scanned and written as one PLY, coordinates times ``scale``."""
+    import dataclasses
+
+    from flexdrake.scans import concatenate, write
+
+    cloud = concatenate(scan_room(small_room(), n, seed=2), source="room")
+    cloud = dataclasses.replace(cloud, points=cloud.points * scale, scanner_position_W=None)
+    write(path, cloud)
+    return path
+
+
+def test_cli_short_out_unit_and_force(tmp_path, capsys):
+    from flexdrake.cli import main
+
+    metres = _room_ply(tmp_path / "room_m.ply")
+    out = tmp_path / "a.ply"
+    assert main(["mesh", str(metres), "-o", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert list(report)[:2] == ["status", "reason"] and report["status"] == "ok"
+    assert report["out"] == str(out) and report["placement"] is None
+    assert len(trimesh.load(out, force="mesh").faces) == report["faces"] > 1000
+
+    # The same room in millimetres: without --unit it stops with one line naming --unit.
+    mm = _room_ply(tmp_path / "room_mm.ply", scale=1000.0)
+    bad = tmp_path / "b.ply"
+    assert main(["mesh", str(mm), "-o", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--unit" in err[0] and "'mm'" in err[0] and "--force" in err[0]
+    assert not bad.exists()
+    good = tmp_path / "c.ply"
+    assert main(["mesh", str(mm), "-o", str(good), "--unit", "mm", "--json"]) == 0
+    back = json.loads(capsys.readouterr().out)
+    assert back["faces"] > 1000
+    extent = np.ptp(trimesh.load(good, force="mesh").vertices, axis=0)
+    assert np.all(extent < 5.0) and np.all(extent[:2] > 2.5)  # metres again
+    # --force meshes the implausible cloud as it is, with the warning on stderr.
+    forced = tmp_path / "d.ply"
+    assert main(["mesh", str(mm), "-o", str(forced), "--force", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "warning" in captured.err and json.loads(captured.out)["status"] == "ok"
+    assert forced.exists()
+    # Usage errors exit 2 without output.
+    assert main(["mesh", str(metres), "-o", str(tmp_path / "e.ply"), "--unit", "yd"]) == 2
+    assert main(["mesh", str(metres), "-o", str(tmp_path / "e.ply"), "--fill-gap", "-1"]) == 2
+    assert not (tmp_path / "e.ply").exists()
+
+
+def test_cli_placement_is_applied_and_recorded(tmp_path, capsys):
+    from flexdrake.cli import main
+    from flexdrake.environment import Environment
+
+    src = _room_ply(tmp_path / "room.ply")
+    out = tmp_path / "room.glb"
+    args = ["mesh", str(src), "-o", str(out), "--transform", "1.0", "2.0", "0.5", "90", "--json"]
+    assert main(args) == 0
+    report = json.loads(capsys.readouterr().out)
+    X = np.asarray(report["placement"]["X_applied"])
+    expected = np.array([[0, -1, 0, 1.0], [1, 0, 0, 2.0], [0, 0, 1, 0.5], [0, 0, 0, 1]])
+    assert np.allclose(X, expected, atol=1e-12)
+    env = Environment.load(out)
+    part = env["room"]
+    assert np.allclose(part.X_applied, expected, atol=1e-12)
+    # The room (x, y in [-1.6, 1.6] around the origin) now sits around (1, 2), floor at 0.5.
+    lo, hi = env.bounds
+    assert np.allclose((lo[:2] + hi[:2]) / 2, [1.0, 2.0], atol=0.3)
+    assert np.median(part.mesh.vertices[:, 2]) > 0.5 - 0.01
+    # Crop to the west half (after the transform: x < 1): no vertex beyond it.
+    half = tmp_path / "half.ply"
+    assert main(["mesh", str(src), "-o", str(half), "--transform", "1", "2", "0.5", "90",
+                 "--crop", "-5", "-5", "-1", "5", "2.0", "5", "--json"]) == 0  # fmt: skip
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["placement"]["cropped_out"] > 0
+    assert trimesh.load(half, force="mesh").vertices[:, 1].max() <= 2.0 + 1e-9

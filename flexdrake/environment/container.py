@@ -24,12 +24,19 @@ class EnvPart:
     mesh : trimesh.Trimesh, vertices in metres, world frame
     kind : ``scan`` (meshed from a scan), ``cad`` (a mesh file or object) or ``primitive``
     source : where it came from (file, ``box``, ...)
+    X_applied : (4, 4) float, the rigid transform applied to the source's coordinates (after
+        the unit scale) to bring them into the world frame: ``p_W = X_applied @ p_source``
+        (identity unless placed or moved)
+    placement : what :mod:`flexdrake.scans.placement` did (``unit``, ``level_floor``,
+        ``floor_height_m``, ``transform``, ``crop``, ...); empty when not placed
     """
 
     name: str
     mesh: object
     kind: str
     source: str = ""
+    X_applied: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+    placement: dict = dataclasses.field(default_factory=dict)
 
 
 def _pose(X_WP) -> np.ndarray:
@@ -93,12 +100,16 @@ class Environment:
         method: str = "paper",
         config=None,
         kind: str | None = None,
+        placement=None,
     ) -> EnvPart:
         """Add a file: a mesh file (OBJ/STL/GLB/glTF/OFF, PLY with faces) is loaded with
         trimesh (kind ``cad`` unless ``kind`` says otherwise, e.g. ``scan`` for the output of
         ``flexdrake mesh``); a point cloud file (E57, LAS/LAZ, PCD, XYZ/PTS, PLY without
         faces) is meshed with :func:`flexdrake.environment.mesh_cloud` (kind ``scan``).
-        ``name`` defaults to the file's stem."""
+        ``name`` defaults to the file's stem. ``placement`` (a
+        :class:`flexdrake.scans.placement.Placement`; its ``unit`` replaces ``unit``) puts
+        the file into the world frame first (level floor, transform, crop); the part records
+        ``X_applied`` and the placement info."""
         from flexdrake import scans
 
         path = Path(path)
@@ -114,15 +125,30 @@ class Environment:
 
             header = ply_header(path)
             is_mesh = any(el[0] == "face" and el[1] > 0 for el in header["elements"])
+        X, info = np.eye(4), {}
+        if placement is not None:
+            import dataclasses as dc
+
+            from flexdrake.scans.placement import apply_placement_mesh, read_placed
+
+            placement.validate()
+            unit = placement.unit
+            here = dc.replace(placement, unit="m")
         if is_mesh:
             mesh = scans.read_mesh(path, unit=unit)
-            return self._add(EnvPart(name, mesh, kind or "cad", str(path)))
+            if placement is not None:
+                mesh, X, info = apply_placement_mesh(mesh, here)
+            return self._add(EnvPart(name, mesh, kind or "cad", str(path), X, info))
         from flexdrake.environment.mesher import mesh_cloud
 
-        result = mesh_cloud(scans.read(path, unit=unit), method=method, config=config)
-        if result.status != "ok":
+        if placement is not None:
+            cloud, X, info = read_placed(path, placement)
+        else:
+            cloud = scans.read(path, unit=unit)
+        result = mesh_cloud(cloud, method=method, config=config)
+        if not result.ok:
             raise InputError(f"{path}: meshing failed: {result.reason}")
-        return self._add(EnvPart(name, result.mesh, kind or "scan", str(path)))
+        return self._add(EnvPart(name, result.mesh, kind or "scan", str(path), X, info))
 
     def add_box(self, name: str, size, X_WP=None) -> EnvPart:
         """A box of ``size`` (3,) metres (full extents), centred at the pose X_WP (4, 4)."""
@@ -205,7 +231,7 @@ class Environment:
         for p in self._parts:
             m = p.mesh.copy()
             m.apply_transform(X)
-            out._add(EnvPart(p.name, m, p.kind, p.source))
+            out._add(EnvPart(p.name, m, p.kind, p.source, X @ p.X_applied, dict(p.placement)))
         return out
 
     # -- files --------------------------------------------------------------------------------
@@ -225,8 +251,17 @@ class Environment:
         scene = trimesh.Scene()
         for p in self._parts:
             scene.add_geometry(p.mesh, geom_name=p.name, node_name=p.name)
+        from flexdrake.results import jsonable
+
         scene.metadata["flexdrake_parts"] = [
-            {"name": p.name, "kind": p.kind, "source": p.source} for p in self._parts
+            {
+                "name": p.name,
+                "kind": p.kind,
+                "source": p.source,
+                "X_applied": np.asarray(p.X_applied, dtype=float).tolist(),
+                "placement": jsonable(p.placement),
+            }
+            for p in self._parts
         ]
         return write_atomic(path, scene.export(file_type="glb"))
 
@@ -255,7 +290,18 @@ class Environment:
             mesh = scene.geometry[geom].copy()
             mesh.apply_transform(X)
             d = info.get(name, {})
-            env._add(EnvPart(name, mesh, d.get("kind", "cad"), d.get("source", str(path))))
+            X = np.asarray(d.get("X_applied", np.eye(4)), dtype=float)
+            if X.shape != (4, 4):
+                raise InputError(f"{path}: part {name!r}: X_applied is not a 4x4 matrix")
+            part = EnvPart(
+                name,
+                mesh,
+                d.get("kind", "cad"),
+                d.get("source", str(path)),
+                X,
+                dict(d.get("placement") or {}),
+            )
+            env._add(part)
         if not env._parts:
             raise InputError(f"{path}: holds no mesh parts")
         return env

@@ -29,6 +29,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from flexdrake import progress
 from flexdrake.environment import prepare
 from flexdrake.environment.config import MeshConfig
 from flexdrake.environment.fill import close_gaps
@@ -36,26 +37,34 @@ from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
 from flexdrake.environment.triangulate import triangulate
 from flexdrake.errors import InputError, SpecError
+from flexdrake.results import Result, Status
 
 
 @dataclasses.dataclass
-class MeshResult:
+class MeshResult(Result):
     """The outcome of :func:`mesh_cloud`.
 
     Attributes
     ----------
-    mesh : trimesh.Trimesh (metres), empty when status is not ``ok``
-    status : ``ok`` or ``failed``
+    status : Status.OK, or Status.FAILED when no face could be made
     reason : why it failed (empty when ok)
     stats : dict: ``method``, ``n_points_in``, ``n_points_used``, ``voxel_m``, ``outliers``,
-        ``faces_before_merge``, ``faces``, ``vertices``, ``deviation_mean_m``,
-        ``deviation_p99_m``, ``deviation_max_m``, ``timings_s`` (per stage) and ``total_s``.
+        ``faces_before_merge``, ``faces``, ``vertices``, ``area_m2``, ``deviation_mean_m``,
+        ``deviation_p99_m``, ``deviation_max_m``, the fill stage's counts
+        (``relaxed_faces``, ``stitch_faces``, ``holes``, ``holes_filled``, ``fill_faces``,
+        ``fill_diameter_max_m``), ``timings_s`` (per stage) and ``total_s``
+    mesh : trimesh.Trimesh (metres), empty when status is not ok (not in :meth:`to_dict`)
+
+    ``to_dict()`` gives ``status``, ``reason``, then the figures of ``stats``.
     """
 
-    mesh: object
-    status: str
+    status: Status
     reason: str
-    stats: dict
+    stats: dict = dataclasses.field(default_factory=dict, metadata={"json": False})
+    mesh: object = dataclasses.field(default=None, metadata={"json": False})
+
+    def extra_dict(self) -> dict:
+        return dict(self.stats)
 
 
 @dataclasses.dataclass
@@ -266,25 +275,36 @@ def mesh_cloud(cloud, method: str = "paper", config: MeshConfig | None = None) -
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     stats: dict = {"method": method, "ks": cfg.ks, "preset": cfg.preset}
-    cleaned, prep = prepare_cloud(cloud, cfg, stats, timings)
-    vertices, faces = MESHERS[method](prep, cfg, stats, timings)
-    stats.setdefault("faces_before_merge", len(faces))
-    stats["faces_after_merge"] = len(faces)
+    # A progress bar on stderr (after 2 s, on a terminal, not under --json): one step per
+    # stage group.
+    with progress.bar(total=4, desc=f"mesh ({method})", unit="stage") as steps:
+        steps.set_postfix_str("clean, subsample, neighbours")
+        cleaned, prep = prepare_cloud(cloud, cfg, stats, timings)
+        steps.update(1)
+        steps.set_postfix_str("mesh, fill, merge" if method == "paper" else "mesh")
+        vertices, faces = MESHERS[method](prep, cfg, stats, timings)
+        stats.setdefault("faces_before_merge", len(faces))
+        stats["faces_after_merge"] = len(faces)
+        steps.update(1)
 
-    t = time.perf_counter()
-    vertices, faces = simplify(vertices, faces, cfg.faces_max, cfg.vertex_budget)
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    mesh.remove_unreferenced_vertices()
-    timings["simplify"] = time.perf_counter() - t
+        steps.set_postfix_str("simplify")
+        t = time.perf_counter()
+        vertices, faces = simplify(vertices, faces, cfg.faces_max, cfg.vertex_budget)
+        mesh = trimesh.Trimesh(vertices, faces, process=False)
+        mesh.remove_unreferenced_vertices()
+        timings["simplify"] = time.perf_counter() - t
+        steps.update(1)
 
-    t = time.perf_counter()
-    stats.update(deviation(mesh, cleaned, cfg.deviation_samples))
-    timings["deviation"] = time.perf_counter() - t
+        steps.set_postfix_str("deviation")
+        t = time.perf_counter()
+        stats.update(deviation(mesh, cleaned, cfg.deviation_samples))
+        timings["deviation"] = time.perf_counter() - t
+        steps.update(1)
     stats["faces"] = len(mesh.faces)
     stats["vertices"] = len(mesh.vertices)
     stats["area_m2"] = float(mesh.area)
     stats["timings_s"] = timings
     stats["total_s"] = time.perf_counter() - t0
     if len(mesh.faces) == 0:
-        return MeshResult(mesh, "failed", f"{method}: no face could be made", stats)
-    return MeshResult(mesh, "ok", "", stats)
+        return MeshResult(Status.FAILED, f"{method}: no face could be made", stats, mesh)
+    return MeshResult(Status.OK, "", stats, mesh)
