@@ -11,8 +11,17 @@ grow about linearly).
 Clouds: the virtual test field (flexdrake.scans.virtual.generate_test_field) at 1e5 and 1e6
 points, and the real pump_room.e57 at its native size (../shared/scans).
 
+Walls without holes (issue 8 section 5): on the test field, whose true surfaces are known,
+a second table gives the measures of :mod:`flexdrake.environment.quality` for each mesher:
+the visible surface within 10 mm of the mesh (coverage), the rays from inside the room
+stopped by the mesh (all rays that hit the truth, and those whose true hit a station sees),
+phantom hits (mesh > 10 mm before any true surface) and the rays through the doorway that
+pass; and each mesher's time as a fraction of Poisson's (medians). Targets at 1e6 points:
+coverage >= 99 %, stopped >= 99.5 %, time <= 0.5 x Poisson, faces within the preset.
+
     .venv/bin/python benchmarks/mesh.py            # full (several minutes on 2 cores)
     .venv/bin/python benchmarks/mesh.py --quick    # 1e5 field and the pump room only
+    .venv/bin/python benchmarks/mesh.py --field-only --runs 3   # the 1e6 walls table only
 """
 
 from __future__ import annotations
@@ -37,6 +46,7 @@ def run(cloud, method, runs, **cfg):
         cpu.append(time.process_time() - c0)
     best = results[-1]
     row = dict(best.stats)
+    row["mesh"] = best.mesh
     row["timings_s"] = {
         k: statistics.median(r.stats["timings_s"].get(k, 0.0) for r in results) for k in STAGES
     }
@@ -63,10 +73,17 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1e5 field and pump room only")
     ap.add_argument("--runs", type=int, default=3, help="runs per small cloud (median)")
+    ap.add_argument(
+        "--field-only", action="store_true", help="only the walls table on the 1e6 field"
+    )
     args = ap.parse_args(argv)
 
     from flexdrake import scans
     from flexdrake.scans import virtual
+
+    if args.field_only:
+        walls(virtual.generate_test_field(1_000_000, seed=0), "field 1e6", args.runs)
+        return
 
     runs = 1 if args.quick else args.runs
     clouds = [("field 1e5", virtual.generate_test_field(100_000, seed=0))]
@@ -108,6 +125,47 @@ def main(argv=None):
             f"{time.perf_counter() - t0:.2f} | {row['faces']:,} |",
             flush=True,
         )
+
+    print("\nWalls without holes (test field, measures of flexdrake.environment.quality):\n")
+    for name, cloud in clouds:
+        if name.startswith("field"):
+            n = sum(len(c) for c in cloud)
+            walls(cloud, name, runs if n <= 200_000 else max(1, min(runs, 3)))
+
+
+def walls(cloud, name, runs):
+    """The quality table on a test-field cloud: paper (default), paper without the fill
+    stage, Poisson depth 9; times are medians of ``runs``."""
+    from flexdrake.environment import PRESETS
+    from flexdrake.environment.quality import test_field_report
+
+    rows = [
+        ("paper", run(cloud, "paper", runs)),
+        ("paper, no fill", run(cloud, "paper", 1, fill_gap=0.0)),
+        ("poisson d9", run(cloud, "poisson", runs, merge=False)),
+    ]
+    poisson_s = rows[-1][1]["total_s"]
+    print(f"cloud: {name}; time: median of {runs} run(s) (paper, poisson), 1 (no fill)")
+    print(
+        "| mesher | total s | cpu s | x Poisson time | faces | within budget | coverage % |"
+        " stopped % | stopped (seen) % | phantom % | doorway passes % |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    budget = PRESETS["pc"][1]
+    for label, row in rows:
+        q = test_field_report(row["mesh"])
+        print(
+            f"| {label} | {row['total_s']:.2f} | {row['cpu_s']:.1f} | "
+            f"{row['total_s'] / poisson_s:.2f} | {row['faces']:,} | "
+            f"{'yes' if row['faces'] <= budget else 'NO'} | {100 * q['coverage']:.2f} | "
+            f"{100 * q['stopped']:.2f} | {100 * q['stopped_seen']:.2f} | "
+            f"{100 * q['phantom']:.2f} | {100 * q['door_passed']:.2f} |",
+            flush=True,
+        )
+    print(
+        f"(visible samples {q['visible_samples']:,}; rays from inside hitting the truth "
+        f"{q['rays']:,}, of them seen {q['rays_seen']:,}; doorway rays {q['door_rays']:,})"
+    )
 
 
 if __name__ == "__main__":

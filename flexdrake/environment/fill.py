@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexdrake.environment.keys import unique
-from flexdrake.environment.triangulate import _edge_keys, _triple_keys
+from flexdrake.environment.triangulate import _edge_keys, _triple_keys, orient
 
 #: Holes with more boundary edges are never filled.
 MAX_LOOP_EDGES = 40
@@ -371,11 +371,12 @@ def close_gaps(
     if spare is not None and len(spare):
         # Only spares between boundary vertices can close a boundary edge; none longer
         # than the cap.
-        near = on_b[spare].sum(axis=1) >= 2
-        p = points[spare]
+        near = np.flatnonzero(on_b[spare].sum(axis=1) >= 2)
+        p = points[spare[near]]
         longest = np.max(np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2), axis=1, initial=0.0)
-        near &= longest <= cap
-        relaxed = relax_vote(band, spare[near], spare_priority[near], on_b)
+        near = near[longest <= cap]
+        cand = orient(points, normals, spare[near])
+        relaxed = relax_vote(band, cand, spare_priority[near], on_b)
         parts.append(relaxed)
         band = np.concatenate([band, relaxed])
         stats["relaxed_faces"] = len(relaxed)

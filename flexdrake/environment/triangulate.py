@@ -301,7 +301,8 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
     dropping their culprit vertex and triangulating again the points that had it as a
     candidate (``cfg.mend_rounds`` times). Returns the faces (oriented to agree with the point
     normals) and counts per step; with ``return_spare`` also the proposals left out (too few
-    votes, out of the angle bounds, or beaten to an edge; oriented) and their priorities
+    votes, out of the angle bounds, or beaten to an edge; not oriented: :func:`orient`) and
+    their priorities
     (votes x 10 + smallest angle in radians; -1 for the angle when out of bounds)."""
     n = len(points)
     valid = valid.copy()
@@ -342,7 +343,7 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
         [(votes * 10.0 + quality)[~keep], (votes_all * 10.0 + q_all)[~agreed]]
     )
     faces = faces[keep]
-    faces, spare = _orient(points, normals, faces), _orient(points, normals, spare)
+    faces = orient(points, normals, faces)
     stats = {
         "proposed": proposed,
         "points_dropped_to_mend": dropped,
@@ -354,7 +355,7 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
     return faces, stats
 
 
-def _orient(points, normals, faces):
+def orient(points, normals, faces):
     """Faces turned to agree with the mean normal of their vertices."""
     fn = np.cross(
         points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]]
