@@ -126,8 +126,15 @@ def check_yaml(text: str, schema: type, *, where: str = "<data>", child_name: st
             f"{where}{line}: YAML syntax error: {problem}{_hint(where)}"
             + (" (is the file truncated?)" if "end" in problem and "stream" in problem else "")
         ) from None
+    except yaml.reader.ReaderError as exc:
+        char = exc.character if isinstance(exc.character, str) else chr(exc.character)
+        raise SpecError(
+            f"{where}: not a text YAML file: character {char!r} at position {exc.position} "
+            f"({exc.reason}){_hint(where)}"
+        ) from None
     except yaml.YAMLError as exc:
-        raise SpecError(f"{where}: YAML error: {exc}{_hint(where)}") from None
+        first = next((s.strip() for s in str(exc).splitlines() if s.strip()), "error")
+        raise SpecError(f"{where}: YAML error: {first}{_hint(where)}") from None
     if root is None:
         return None
     node = root
@@ -218,7 +225,7 @@ def _check_node(node, tp, where: str, field: str) -> None:
     import yaml
 
     line = f"{where}:{node.start_mark.line + 1}"
-    name = f"field '{field}'" if field else "the top level"
+    name = f"field {field!r}" if field else "the top level"
     if not node.tag.startswith(_YAML_TAG):
         return  # a Drake variant tag (!Name): leave it to Drake
     if tp is Any or tp is object:
@@ -246,7 +253,7 @@ def _check_node(node, tp, where: str, field: str) -> None:
             sub = f"{field}.{key}" if field else str(key)
             if not isinstance(key, str) or key not in names:
                 raise SpecError(
-                    f"{where}:{k.start_mark.line + 1}: unknown field '{sub}' in "
+                    f"{where}:{k.start_mark.line + 1}: unknown field {sub!r} in "
                     f"{tp.__name__} (expected one of: {', '.join(names)})"
                 )
             if key in hints:

@@ -36,8 +36,10 @@ def likely_unit(extent_m: float, unit: str) -> str | None:
     best, best_err = None, math.inf
     for name, scale in UNITS.items():
         e = raw * scale
+        if not lo <= e <= hi:  # (also skips an extent that underflows to 0)
+            continue
         err = abs(math.log(e / TYPICAL_EXTENT_M))
-        if lo <= e <= hi and err < best_err:
+        if err < best_err:
             best, best_err = name, err
     return best
 
