@@ -113,6 +113,7 @@ def test_truncated_files(name, cut):
 
 
 @SETTINGS
+@example(name=".pcd", flips=[(0.03515625, 128)])  # found by fuzzing: a non-UTF-8 field name
 @given(
     name=st.sampled_from(sorted(SAMPLES)),
     flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(0, 255)), min_size=1, max_size=8),

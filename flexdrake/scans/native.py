@@ -22,6 +22,17 @@ class Captured:
         return next((line.strip() for line in self.text.splitlines() if line.strip()), "")
 
 
+def _flush_c_stdio() -> None:
+    """Flush C's stdio buffers (Open3D prints through them; on a file they are only flushed
+    when full, which would be after the file descriptors are restored)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
 @contextlib.contextmanager
 def captured() -> Iterator[Captured]:
     """Redirect fds 1 and 2 to a temporary file for the block; ``.text`` holds what was
@@ -31,6 +42,7 @@ def captured() -> Iterator[Captured]:
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):
             stream.flush()
+    _flush_c_stdio()
     try:
         saved = (os.dup(1), os.dup(2))
     except OSError:
@@ -45,6 +57,7 @@ def captured() -> Iterator[Captured]:
             for stream in (sys.stdout, sys.stderr):
                 with contextlib.suppress(Exception):
                     stream.flush()
+            _flush_c_stdio()
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             os.close(saved[0])

@@ -246,17 +246,20 @@ def _read_open3d(path: Path) -> list[PointCloud]:
     ]
     if failure:
         raise ScanError(f"{path}: unreadable or corrupt ({_plain_text(failure[0])})")
-    attrs = dict(pcd.point.items())
+    try:
+        attrs = {name: value.numpy() for name, value in pcd.point.items()}
+    except (UnicodeDecodeError, RuntimeError, ValueError) as exc:
+        raise ScanError(f"{path}: corrupt field names or data ({type(exc).__name__})") from None
     if "positions" not in attrs:
         if expected == 0:
             raise ScanError(f"{path}: the file holds no points")
         raise ScanError(f"{path}: unreadable or truncated (open3d read no points of {expected})")
-    pts = attrs["positions"].numpy().astype(np.float64)
+    pts = attrs["positions"].astype(np.float64)
     if expected is not None and len(pts) != expected:
         raise ScanError(f"{path}: truncated: read {len(pts)} points, header promises {expected}")
-    colors = _normalise_colors(attrs["colors"].numpy()) if "colors" in attrs else None
-    normals = attrs["normals"].numpy() if "normals" in attrs else None
-    intensity = attrs["intensity"].numpy().reshape(-1) if "intensity" in attrs else None
+    colors = _normalise_colors(attrs["colors"]) if "colors" in attrs else None
+    normals = attrs["normals"] if "normals" in attrs else None
+    intensity = attrs["intensity"].reshape(-1) if "intensity" in attrs else None
     grid_index = None
     if grid_shape is not None and grid_shape[0] * grid_shape[1] == len(pts):
         rows, cols = np.divmod(np.arange(len(pts)), grid_shape[1])
