@@ -39,6 +39,12 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "mesh": ("flexdrake.cli.mesh", "Mesh a point cloud into an environment mesh."),
     "collide": ("flexdrake.cli.collide", "Collision and clearance of robot configurations."),
     "plan": ("flexdrake.cli.plan", "Plan an activity and compare optimal vs manual durations."),
+    "view": ("flexdrake.cli.view", "Meshcat replay (HTML) of a plan, manual run or comparison."),
+    "manual": ("flexdrake.cli.manual", "Simulate console operations (one part at a time)."),
+    "compare": ("flexdrake.cli.compare", "Plan an activity and set the manual way beside it."),
+    "teleop": ("flexdrake.cli.teleop", "Drive the robot part by part in Meshcat."),
+    "mirror": ("flexdrake.cli.mirror", "Mirror the real robot's joint states in Meshcat."),
+    "schedule": ("flexdrake.cli.schedule", "Schedules: critical path, updates, recovery, Gantt."),
 }
 
 #: Where :func:`emit` writes while :func:`main` runs a command (the real stdout), else None.

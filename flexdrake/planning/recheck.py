@@ -1,0 +1,186 @@
+"""The re-check of every timed trajectory: a plan is called feasible only after it.
+
+The trajectory is sampled every ``dt`` (0.01 s) and the polyline through the samples is
+interpolated so that no angle moves more than 0.5 deg and no point of the robot (held object
+included) more than 5 mm between checks (``World.interpolate``); every sample goes through the
+conservative check (``World.check_many``: never free when touching). Between samples the
+trajectory leaves the polyline by less than ``a dt^2 / 8`` (4e-6 rad at 0.35 rad/s^2). The
+clearance reported is exact: ``World.verify`` at the worst samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STEP_RAD = math.radians(0.5)
+STEP_M = 0.005
+
+
+@dataclass
+class Recheck:
+    """status : free | colliding; min_clearance_m : exact (verify) at the worst samples;
+    t_s : time (s, from the trajectory's start) of that minimum, or of the first contact;
+    parts : [robot link, other part] at the minimum or at the first contact;
+    contacts : one line per contact at the first colliding sample; n_checked samples."""
+
+    status: str
+    min_clearance_m: float = math.inf
+    t_s: float = 0.0
+    parts: list[str] = field(default_factory=list)
+    contacts: list[str] = field(default_factory=list)
+    n_checked: int = 0
+
+    @property
+    def free(self) -> bool:
+        return self.status == "free"
+
+
+def _parts_of_min(world, q, report) -> list[str]:
+    """[link, other] of the smallest clearance at q (from the exact report when it has
+    contacts, else from the verifier's per-shape results or the self pairs)."""
+    if report.contacts:
+        c = min(report.contacts, key=lambda c: c.distance_m)
+        return [c.link, c.other]
+    extra = getattr(report, "held_parts", None)
+    if extra:
+        return list(extra)
+    try:
+        R, p = world.drake.link_poses(q, world.kin.link_names)
+        res, _ = world.verifier.shape_results(R[0], p[0], max(world.config.horizon_m, 0.05))
+        env = min(res, key=lambda r: r.distance_m, default=None)
+        pairs = world.drake.self_pairs(q, max(world.config.self_horizon_m, world.margin_m))
+        slf = min(pairs, key=lambda s: s.distance_m, default=None)
+        if slf is not None and (env is None or slf.distance_m <= env.distance_m):
+            return [slf.link_a, slf.link_b]
+        if env is not None:
+            return [env.link, env.part]
+    except (AttributeError, IndexError, TypeError):
+        pass
+    return []
+
+
+def contact_lines(report) -> list[str]:
+    return [
+        f"{c.link} - {c.other} ({c.kind}) at {c.distance_m * 1000:.1f} mm"
+        for c in report.contacts[:6]
+    ]
+
+
+def densify(world, Q: np.ndarray, t: np.ndarray, step_rad=STEP_RAD, step_m=STEP_M):
+    """Samples (Qd (n, nq), td (n,)) of the polyline through Q (m, nq) at times t (m,) such
+    that between neighbours no angle moves more than ``step_rad``, no length more than
+    ``step_m`` and no robot point more than ``step_m`` (``world.max_displacement``, vectorised
+    over all segments; segments are split until the bound holds)."""
+    ang, lin = world._angle_idx, world._linear_idx
+    Qa, Qb, ta, tb = Q[:-1], Q[1:], t[:-1], t[1:]
+    dq = np.abs(Qb - Qa)
+    k = np.ones(len(Qa), int)
+    if len(ang):
+        k = np.maximum(k, np.ceil(dq[:, ang].max(axis=1) / step_rad).astype(int))
+    if len(lin):
+        k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / step_m).astype(int))
+    for _ in range(6):
+        seg = np.repeat(np.arange(len(Qa)), k)
+        j = np.concatenate([np.arange(kk) for kk in k]) if len(k) else np.zeros(0, int)
+        u0 = j / k[seg]
+        u1 = (j + 1) / k[seg]
+        A = Qa[seg] + u0[:, None] * (Qb - Qa)[seg]
+        B = Qa[seg] + u1[:, None] * (Qb - Qa)[seg]
+        disp = world.max_displacement(A, B)
+        worst = np.zeros(len(Qa))
+        np.maximum.at(worst, seg, disp)
+        bad = worst > step_m
+        if not bad.any():
+            break
+        k = np.where(bad, np.ceil(k * worst / step_m * 1.05).astype(int), k)
+    Qd = np.vstack([A, Q[-1:]])
+    td = np.concatenate([ta[seg] + u0 * (tb - ta)[seg], t[-1:]])
+    return Qd, td
+
+
+def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
+    """Re-check a :class:`~flexdrake.planning.timing.TimedPath` against ``world`` (a World
+    or a held-object view of one)."""
+    ts, Q = timed.sample(dt)
+    if len(Q) == 1:
+        Q = np.vstack([Q, Q])
+        ts = np.array([0.0, 0.0])
+    Qd, t_dense = densify(world, Q, ts)
+    many = world.check_many(Qd)
+    hit = np.flatnonzero(many.colliding)
+    if len(hit):
+        k = int(hit[0])
+        rep = world.check(Qd[k])
+        parts = [rep.contacts[0].link, rep.contacts[0].other] if rep.contacts else []
+        return Recheck(
+            "colliding",
+            float(rep.min_clearance_m),
+            float(t_dense[k]),
+            parts,
+            contact_lines(rep),
+            len(Qd),
+        )
+    # exact clearance at the worst samples (distinct local minima)
+    order = np.argsort(many.min_clearance_m)
+    picked: list[int] = []
+    for i in order:
+        if all(abs(int(i) - j) > 20 for j in picked):
+            picked.append(int(i))
+        if len(picked) >= n_verify:
+            break
+    best = None
+    for i in picked:
+        rep = world.verify(Qd[i])
+        if best is None or rep.min_clearance_m < best[1].min_clearance_m:
+            best = (i, rep)
+    i, rep = best
+    if rep.colliding:
+        return Recheck(
+            "colliding",
+            float(rep.min_clearance_m),
+            float(t_dense[i]),
+            _parts_of_min(world, Qd[i], rep),
+            contact_lines(rep),
+            len(Qd),
+        )
+    return Recheck(
+        "free",
+        float(rep.min_clearance_m),
+        float(t_dense[i]),
+        _parts_of_min(world, Qd[i], rep),
+        [],
+        len(Qd),
+    )
+
+
+def check_path(world, W):
+    """``World.check_path`` of the polyline through W (k, nq) at 0.5 deg / 5 mm, with the
+    vectorised :func:`densify`: a PathReport (status free | colliding, the first contact)."""
+    from flexdrake.world.reports import PathReport
+
+    W = np.atleast_2d(np.asarray(W, float))
+    if len(W) == 1:
+        W = np.vstack([W, W])
+    Qd, td = densify(world, W, np.arange(len(W), dtype=float))
+    many = world.check_many(Qd)
+    hit = np.flatnonzero(many.colliding)
+    if not len(hit):
+        return PathReport(
+            "free", f"{len(Qd)} steps clear", n_checked=len(Qd), clearances_m=many.min_clearance_m
+        )
+    k = int(hit[0])
+    seg = min(int(td[k]), len(W) - 2)
+    return PathReport(
+        "colliding",
+        f"first contact at step {k} of {len(Qd)} (segment {seg}, t = {td[k] - seg:.4f})",
+        index=seg,
+        t=float(td[k] - seg),
+        s=float(td[k] / (len(W) - 1)),
+        q=Qd[k],
+        report=world.check(Qd[k]),
+        n_checked=len(Qd),
+        clearances_m=many.min_clearance_m,
+    )
