@@ -33,6 +33,11 @@ KNOWN: dict[str, list[str]] = {
     "scan virtual": ["--points", "2000", "-o", "{tmp}/v.e57", "--json"],
     "mesh": ["{e57}", "--out", "{tmp}/m.obj", "--json"],
     "collide": ["--env", "{box}", "--configs", "{csv}", "--json"],
+    "plan": ["{activity}", "-o", "{tmp}/plan", "--no-html", "--json"],
+    "teleop": ["--duration", "0.5", "--json"],
+    "mirror": ["--listen", "127.0.0.1:0", "--duration", "0.5", "--json"],
+    "schedule cpm": ["{sched}", "--json"],
+    "schedule recover": ["{sched}", "--delay", "B=+2", "--json"],
 }
 
 
@@ -55,10 +60,10 @@ def json_commands() -> list[str]:
 
 COMMANDS = json_commands()
 #: Over ~10 s on a loaded 2-core machine (world build, meshing): in the slow suite.
-SLOW = {"collide", "mesh"}
+SLOW = {"collide", "mesh", "plan"}
 
 
-def _run(args: list[str], cwd: Path):
+def _run(args: list[str], cwd: Path, timeout: float = 600):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.run(
         [sys.executable, "-m", "flexdrake", *args],
@@ -66,7 +71,7 @@ def _run(args: list[str], cwd: Path):
         text=True,
         cwd=cwd,
         env=env,
-        timeout=600,
+        timeout=timeout,
     )
 
 
@@ -79,7 +84,14 @@ def inputs(tmp_path_factory):
     box.apply_translation([20.0, 0.0, 0.5])  # far from the robot: a free configuration
     box.export(d / "box.obj")
     (d / "q.csv").write_text("crawler_x\n0\n")
-    return {"e57": str(SMALL_E57), "box": str(d / "box.obj"), "csv": str(d / "q.csv")}
+    (d / "s.csv").write_text("id,name,duration_h,predecessors\nA,setup,2,\nB,work,3,A\n")
+    return {
+        "e57": str(SMALL_E57),
+        "box": str(d / "box.obj"),
+        "csv": str(d / "q.csv"),
+        "sched": str(d / "s.csv"),
+        "activity": str(REPO / "examples" / "rubble_removal.yaml"),
+    }
 
 
 def test_known_invocations_are_registered_commands():
@@ -101,7 +113,10 @@ def test_json_stdout_parses(command, inputs, tmp_path):
         assert "Traceback" not in p.stderr
         return
     # not listed yet: bare `CMD --json` is JSON, or a one-line usage/input error
-    p = _run([*command.split(), "--json"], cwd=tmp_path)
+    try:
+        p = _run([*command.split(), "--json"], cwd=tmp_path, timeout=180)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"`flexdrake {command} --json` runs on: add an invocation to KNOWN")
     assert "Traceback" not in p.stderr, p.stderr[-2000:]
     if p.returncode == 2:
         assert p.stdout.strip() == ""

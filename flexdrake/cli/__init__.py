@@ -13,6 +13,8 @@ Habits every command shares (set up here, in :func:`main`):
   its code (``return 1``) or raises a :class:`~flexdrake.errors.FlexdrakeError` (code 2,
   printed as one line).
 * an OSError (an unwritable folder, a full disk) is one line naming the file, code 2.
+* any other exception is a bug: its traceback, one line saying so, and code 3 (so that a
+  crash is never mistaken for 1, "a result is not ok").
 * progress bars (:mod:`flexdrake.progress`) are quiet under ``--json``.
 """
 
@@ -46,6 +48,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "mirror": ("flexdrake.cli.mirror", "Mirror the real robot's joint states in Meshcat."),
     "schedule": ("flexdrake.cli.schedule", "Schedules: critical path, updates, recovery, Gantt."),
 }
+
+#: Exit code of an unexpected exception (a bug), apart from 0 ok, 1 not ok, 2 bad input.
+INTERNAL_ERROR = 3
 
 #: Where :func:`emit` writes while :func:`main` runs a command (the real stdout), else None.
 _STDOUT: TextIO | None = None
@@ -180,6 +185,16 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         click.echo(_os_error_line(exc), err=True)
         return 2
+    except Exception as exc:  # a bug: keep the traceback for the report, and say so
+        import traceback
+
+        traceback.print_exc()
+        click.echo(
+            f"flexdrake: internal error (a bug, please report it with the traceback above): "
+            f"{type(exc).__name__}: {exc}",
+            err=True,
+        )
+        return INTERNAL_ERROR
     if isinstance(rv, bool):
         return int(not rv)
     return rv if isinstance(rv, int) else 0
