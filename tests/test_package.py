@@ -32,3 +32,34 @@ def test_every_error_derives_from_the_root():
             and obj.__module__ == errors.__name__
         ):
             assert issubclass(obj, errors.FlexdrakeError)
+
+
+def test_no_module_over_600_lines():
+    """The developers' guide: no file over ~600 lines (split it by what it does)."""
+    from pathlib import Path
+
+    import flexdrake
+
+    root = Path(flexdrake.__file__).parent
+    long = {
+        str(p.relative_to(root)): n
+        for p in root.rglob("*.py")
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > 650
+    }
+    assert not long, long
+
+
+def test_every_subcommand_module_defines_cli():
+    import importlib
+    import importlib.util
+
+    import click
+
+    from flexdrake.cli import SUBCOMMANDS
+
+    for name, (module, help_text) in SUBCOMMANDS.items():
+        if importlib.util.find_spec(module) is None:
+            continue  # registered before it landed: `flexdrake --help` leaves it out
+        cmd = importlib.import_module(module).cli
+        assert isinstance(cmd, click.Command), name
+        assert help_text.strip(), name
