@@ -59,8 +59,9 @@ def json_commands() -> list[str]:
 
 
 COMMANDS = json_commands()
-#: Over ~10 s on a loaded 2-core machine (world build, meshing): in the slow suite.
-SLOW = {"collide", "mesh", "plan"}
+#: Over ~10 s on a loaded 2-core machine (world build, meshing, planning, a Meshcat server):
+#: in the slow suite.
+SLOW = {"collide", "mesh", "plan", "teleop", "mirror"}
 
 
 def _run(args: list[str], cwd: Path, timeout: float = 600):

@@ -381,7 +381,7 @@ def test_my_commands_document_every_unset_default():
                 continue
             if getattr(param, "is_flag", False) or param.default is not None:
                 continue
-            if not param.help:
+            if "default" not in (param.help or "").lower():
                 missing.append(f"{path} {param.opts[-1]}")
     assert not missing, missing
 

@@ -63,6 +63,7 @@ def test_icp_recovers_known_perturbation(room_pair, refined):
     np.testing.assert_allclose(r.transforms[1] @ D, np.eye(4), atol=0.02)
 
 
+@pytest.mark.slow  # ~20 s on a loaded 2-core machine (FPFH + RANSAC)
 def test_global_registration_without_a_guess(room_pair, refined):
     """FPFH + RANSAC then ICP finds the same pose as ICP from the PCL guess."""
     X_best = refined.transforms[1] @ GUESS

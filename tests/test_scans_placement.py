@@ -17,6 +17,7 @@ from flexdrake.scans.placement import (
     apply_placement_mesh,
     find_floor,
     find_floor_plane,
+    floor_gap_warning,
     level_transform,
     read_placed,
     read_transform_file,
@@ -249,3 +250,11 @@ def test_pump_room_floor_levelled_to_zero(shared_scans):
     assert near.mean() > 0.2  # the floor is a large part of the scan
     assert abs(np.median(z[near])) < 3e-3
     assert np.percentile(z, 1) > -0.03  # almost nothing below the floor
+
+
+def test_floor_gap_warning():
+    plane = np.array([0.0, 0.0, 1.0, 1.9])  # the floor at z = -1.9 m
+    assert floor_gap_warning([3.0, 1.0, -1.9], plane) is None
+    assert floor_gap_warning([3.0, 1.0, -1.87], plane) is None  # within 5 cm
+    assert "floats 0.100 m above" in floor_gap_warning([0, 0, -1.8], plane)
+    assert "0.200 m below" in floor_gap_warning([0, 0, -2.1], plane)

@@ -40,7 +40,8 @@ def cli():
 
 
 @cli.command()
-@click.option("--spec", "spec_path", type=click.Path(), default=None, help="Robot spec YAML.")
+@click.option("--spec", "spec_path", type=click.Path(), default=None,
+              help="Robot spec YAML (default: models/flexarm.yaml).")  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 def info(spec_path, as_json):
     """Every joint: type, limits, rates and the console part that drives it."""

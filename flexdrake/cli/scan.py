@@ -39,13 +39,15 @@ def placement_options(f):
                 type=float,
                 default=None,
                 metavar="X Y Z YAW_DEG",
-                help="Then move the scan: a yaw about +z (degrees), then a shift (metres).",
+                help="Then move the scan: a yaw about +z (degrees), then a shift (metres) "
+                "[default: none].",
             ),
             click.option(
                 "--transform-file",
                 type=click.Path(path_type=Path),
                 default=None,
-                help="Like --transform, a 4x4 rigid matrix (text, 4 rows of 4 numbers).",
+                help="Like --transform, a 4x4 rigid matrix (text, 4 rows of 4 numbers) "
+                "[default: none].",
             ),
             click.option(
                 "--crop",
@@ -53,7 +55,7 @@ def placement_options(f):
                 type=float,
                 default=None,
                 metavar="X0 Y0 Z0 X1 Y1 Z1",
-                help="Then keep only this box (metres, in the placed frame).",
+                help="Then keep only this box (metres, in the placed frame) [default: all].",
             ),
         ]
     ):
@@ -358,7 +360,7 @@ def merge(inputs, out, icp, coarse, voxel_m, min_fitness, unit, level_floor, tra
     "--scene-out",
     type=click.Path(path_type=Path),
     default=None,
-    help="Also write the CAD scene (.glb, or a folder with one .ply per part).",
+    help="Also write the CAD scene (.glb, or a folder with one .ply per part) [default: none].",
 )
 @_JSON
 def virtual(n_points, seed, config, out, scene_out, as_json):

@@ -320,6 +320,24 @@ def find_floor(points: np.ndarray, **kwargs) -> tuple[np.ndarray, float, float]:
     return floor.plane, floor.height_m, floor.inlier_fraction
 
 
+#: A start pose more than this above the floor found "floats" (issue 11 §3), metres.
+FLOAT_TOLERANCE_M = 0.05
+
+
+def floor_gap_warning(p_W: np.ndarray, plane: np.ndarray, what: str = "the start pose"):
+    """A warning text when the point ``p_W`` ((3,) metres, e.g. the crawler's track bottom)
+    floats more than 5 cm above the floor ``plane`` ([a, b, c, d], normal up) or sits below
+    it; None when it stands on it."""
+    n = np.asarray(plane[:3], float)
+    norm = float(np.linalg.norm(n))
+    gap = (float(n @ np.asarray(p_W, float)) + float(plane[3])) / norm
+    if gap > FLOAT_TOLERANCE_M:
+        return f"{what} floats {gap:.3f} m above the floor that was found (> {FLOAT_TOLERANCE_M} m)"
+    if gap < -1e-3:
+        return f"{what} sits {-gap:.3f} m below the floor that was found"
+    return None
+
+
 def level_transform(plane: np.ndarray) -> np.ndarray:
     """X (4, 4): the smallest rotation taking the plane's normal to +z, then the shift that
     puts the plane at z = 0. ``plane`` is [a, b, c, d] with (a, b, c) a unit normal."""
