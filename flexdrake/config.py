@@ -120,7 +120,8 @@ def check_yaml(text: str, schema: type, *, where: str = "<data>", child_name: st
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
-        line = f":{mark.line + 1}" if mark is not None else ""
+        n_lines = max(1, len(text.splitlines()))  # the end of the stream: its last line
+        line = f":{min(mark.line + 1, n_lines)}" if mark is not None else ""
         problem = exc.problem or exc.context or "syntax error"
         raise SpecError(
             f"{where}{line}: YAML syntax error: {problem}{_hint(where)}"

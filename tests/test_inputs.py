@@ -186,7 +186,7 @@ def test_poor_merge_exits_one(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("text", "expect"),
     [
-        ("name: x\narm:\n  joints_per_set: [1\n", r"s\.yaml:4: YAML syntax error"),
+        ("name: x\narm:\n  joints_per_set: [1\n", r"s\.yaml:3: YAML syntax error"),
         ("name: flexarm\ncrawler:\n  length_", r"s\.yaml:3: field 'crawler'"),
         ("arm:\n  joints_per_set: two\n", r"s\.yaml:2: field 'arm\.joints_per_set' = 'two': "
          "expected an integer"),
@@ -403,3 +403,11 @@ def test_read_spec_warning_free():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         load_spec()
+
+
+def test_short_out_option_on_convert_merge_virtual(tmp_path, capsys):
+    out = tmp_path / "c.xyz"
+    assert main(["scan", "convert", str(SMALL_E57), "-o", str(out)]) == 0
+    assert len(scans.read(out)) == sum(len(c) for c in scans.read_scans(SMALL_E57))
+    assert main(["scan", "convert", str(SMALL_E57)]) == 2  # no output at all
+    assert "give the output once" in capsys.readouterr().err

@@ -216,14 +216,22 @@ def _read_placed_scans(path, placement):
 
 @cli.command()
 @click.argument("src", type=click.Path(path_type=Path))
-@click.argument("dst", type=click.Path(path_type=Path))
+@click.argument("dst", type=click.Path(path_type=Path), required=False)
+@click.option("-o", "--out", "out", type=click.Path(path_type=Path), default=None,
+              help="The output, instead of DST [default: DST].")  # fmt: skip
 @placement_options
 @_JSON
-def convert(src, dst, unit, level_floor, transform, transform_file, crop, as_json):
-    """Convert SRC to DST (format by extension; E57 keeps one scan per input scan), placed
-    by the placement options. DST is replaced if it exists (unless read-only)."""
+def convert(src, dst, out, unit, level_floor, transform, transform_file, crop, as_json):
+    """Convert SRC to DST (or -o OUT; format by extension; E57 keeps one scan per input
+    scan), placed by the placement options. The output is replaced if it exists (unless
+    read-only)."""
     from flexdrake import scans
+    from flexdrake.errors import InputError
     from flexdrake.results import jsonable
+
+    if (dst is None) == (out is None):
+        raise InputError("scan convert: give the output once, as DST or as -o/--out")
+    dst = dst if dst is not None else out
 
     placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
     clouds, applied = _read_placed_scans(src, placement)
