@@ -405,7 +405,7 @@ def test_read_spec_warning_free():
         load_spec()
 
 
-def test_short_out_option_on_convert_merge_virtual(tmp_path, capsys):
+def test_short_out_option_on_convert(tmp_path, capsys):
     out = tmp_path / "c.xyz"
     assert main(["scan", "convert", str(SMALL_E57), "-o", str(out)]) == 0
     assert len(scans.read(out)) == sum(len(c) for c in scans.read_scans(SMALL_E57))

@@ -129,19 +129,26 @@ class _Caster:
                 f"stations[{k}] = {stations[k].tolist()}: inside a solid part of the scene"
             )
 
-    def cast(self, origin: np.ndarray, dirs: np.ndarray):
-        """(t (n,), normal (n, 3), part (n,) int, -1 where missed) of rays from origin."""
+    def cast(self, origin: np.ndarray, dirs: np.ndarray, progress=None, chunk: int = 400_000):
+        """(t (n,), normal (n, 3), part (n,) int, -1 where missed) of rays from origin, cast
+        in chunks of ``chunk`` rays (``progress.update(n)`` after each, when given)."""
         rays = np.empty((len(dirs), 6), np.float32)
         rays[:, :3] = origin
         rays[:, 3:] = dirs
-        out = self.rcs.cast_rays(self.o3d.core.Tensor(rays))
-        t = out["t_hit"].numpy().astype(np.float64)
-        gid = out["geometry_ids"].numpy().astype(np.int64)
+        t_parts, gid_parts, n_parts = [], [], []
+        for start in range(0, max(len(rays), 1), chunk):
+            out = self.rcs.cast_rays(self.o3d.core.Tensor(rays[start : start + chunk]))
+            t_parts.append(out["t_hit"].numpy().astype(np.float64))
+            gid_parts.append(out["geometry_ids"].numpy().astype(np.int64))
+            n_parts.append(out["primitive_normals"].numpy().astype(np.float64))
+            if progress is not None:
+                progress.update(len(t_parts[-1]))
+        t, gid, normals = (np.concatenate(a) for a in (t_parts, gid_parts, n_parts))
         lut = np.full(max(self.part_of_geometry) + 2, -1, np.int64)
         for g, p in self.part_of_geometry.items():
             lut[g] = p
         part = np.where(np.isfinite(t), lut[np.clip(gid, 0, len(lut) - 2)], -1)
-        return t, out["primitive_normals"].numpy().astype(np.float64), part
+        return t, normals, part
 
 
 def _directions(el: np.ndarray, az: np.ndarray) -> np.ndarray:
@@ -174,26 +181,33 @@ def scan_labelled(
     config = VirtualScanConfig() if config is None else config
     config.validate()
     st = _stations(stations)
-    caster = _Caster(scene)
-    caster.check_stations(st)
-    target = config.target_points
-    if target > 0:
-        config = _steps_for_target(caster, st, config, seed)
-    for _attempt in range(4):
-        clouds, labels = [], []
-        for k, origin in enumerate(bar(st, desc="virtual scan", unit="station")):
-            rng = np.random.default_rng([seed, k])
-            cloud, part = _scan_station(caster, scene, origin, config, rng, k)
-            clouds.append(cloud)
-            labels.append(part)
-        total = sum(len(c) for c in clouds)
-        if target <= 0 or total >= target:
-            break
-        # too few: refine both steps by the shortfall (points ~ 1 / step^2) and rescan
-        shrink = 0.98 * np.sqrt(total / target) if total else 0.5
-        config = dataclasses.replace(
-            config, h_step_deg=config.h_step_deg * shrink, v_step_deg=config.v_step_deg * shrink
-        )
+    # one step for the set-up (ray-casting scene, point budget), one per station scanned
+    with bar(total=len(st) + 1, desc="virtual scan", unit="step") as progress:
+        caster = _Caster(scene)
+        caster.check_stations(st)
+        target = config.target_points
+        if target > 0:
+            config = _steps_for_target(caster, st, config, seed)
+        progress.update(1)
+        for _attempt in range(4):
+            clouds, labels = [], []
+            for k, origin in enumerate(st):
+                rng = np.random.default_rng([seed, k])
+                cloud, part = _scan_station(caster, scene, origin, config, rng, k)
+                clouds.append(cloud)
+                labels.append(part)
+                if _attempt == 0:
+                    progress.update(1)
+            total = sum(len(c) for c in clouds)
+            if target <= 0 or total >= target:
+                break
+            # too few: refine both steps by the shortfall (points ~ 1 / step^2) and rescan
+            shrink = 0.98 * np.sqrt(total / target) if total else 0.5
+            config = dataclasses.replace(
+                config,
+                h_step_deg=config.h_step_deg * shrink,
+                v_step_deg=config.v_step_deg * shrink,
+            )
     if target > 0:
         clouds, labels = _trim(clouds, labels, target, seed)
     return clouds, labels
