@@ -1,5 +1,6 @@
 """Timing (toppra) under the joint rates, accelerations and the pump flow, and the flow model."""
 
+import itertools
 import math
 
 import numpy as np
@@ -81,7 +82,7 @@ def test_a_smaller_pump_never_makes_a_motion_faster(robot, flow):
         time_path([q0, q1], robot.v_max, robot.a_max, flow, p / 60000).duration
         for p in (5, 10, 20, 40, 80)
     ]
-    assert all(a >= b - 1e-6 for a, b in zip(durations, durations[1:], strict=False))
+    assert all(a >= b - 1e-6 for a, b in itertools.pairwise(durations))
     assert durations[0] > durations[-1]  # and the pump does bind here
 
 
@@ -112,9 +113,7 @@ def test_flow_of_a_swing_cylinder_extending_and_retracting(robot, flow):
     a_annulus = a_piston - math.pi * cyl.rod_m**2 / 4
     eta = hyd.volumetric_efficiency
     assert flow.flow(q[None], v[None])[0] == pytest.approx(a_piston * cyl.lever_m_rad * 0.1 / eta)
-    assert flow.flow(q[None], -v[None])[0] == pytest.approx(
-        a_annulus * cyl.lever_m_rad * 0.1 / eta
-    )
+    assert flow.flow(q[None], -v[None])[0] == pytest.approx(a_annulus * cyl.lever_m_rad * 0.1 / eta)
 
 
 def test_flow_of_the_arm_pistons_by_finite_differences(robot, flow):

@@ -1,0 +1,251 @@
+"""Activity plans in a small room (a floor and a pillar): the whole planner, the files, the
+re-check, infeasible steps, the held object, the CLI and bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from flexdrake.errors import SpecError
+from flexdrake.planning import Activity, load_world, plan, write_plan_files
+
+STEP_KEYS = {
+    "name",
+    "kind",
+    "status",
+    "reason",
+    "t_start_s",
+    "t_end_s",
+    "duration_s",
+    "lower_bound_s",
+    "min_clearance_m",
+    "planner",
+    "refined",
+}
+PLAN_KEYS = {
+    "status",
+    "reason",
+    "duration_s",
+    "planning_time_s",
+    "min_clearance_m",
+    "t_s",
+    "parts",
+    "hydraulics",
+    "steps",
+}
+
+STEPS = """
+steps:
+  - {name: above, kind: reach, target_m: [2.3, 0.0, 0.5], approach: [0, 0, -1]}
+  - {name: down, kind: move_tcp, delta_m: [0, 0, -0.1]}
+  - {name: grasp, kind: grip, width_m: 0.05, hold: {radius_m: 0.1, height_m: 0.15}}
+  - {name: lift, kind: move_tcp, delta_m: [0, 0, 0.3]}
+  - {name: carry, kind: reach, target_m: [2.0, -1.0, 0.8]}
+  - {name: drop, kind: grip, width_m: 0.1}
+  - {name: home, kind: posture, posture_deg: {swing2: -45}}
+  - {name: go, kind: drive, to: {x_m: 0.3, y_m: -0.3, yaw_deg: 20}}
+  - {name: cut, kind: wait, seconds: 2}
+"""
+
+
+def _activity(folder, steps=STEPS, start="{x_m: 0.0, y_m: 0.0, yaw_deg: 0}", extra=""):
+    text = (
+        "environment:\n  - {file: room.stl}\nmargin_m: 0.02\n"
+        f"start:\n  base: {start}\n  posture_deg: {{swing2: -45}}\n{extra}{steps}"
+    )
+    path = folder / "activity.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    import trimesh
+
+    folder = tmp_path_factory.mktemp("room")
+    pillar = trimesh.creation.box(extents=[0.4, 0.4, 1.5])
+    pillar.apply_translation([2.2, 1.4, 0.75])
+    floor = trimesh.creation.box(extents=[5.0, 5.0, 0.1])
+    floor.apply_translation([0.8, 0.0, -0.05])
+    trimesh.util.concatenate([pillar, floor]).export(folder / "room.stl")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def planned(room):
+    act = Activity.load(_activity(room))
+    robot, env, world = load_world(act)
+    return act, robot, env, world, plan(act, world)
+
+
+def test_the_activity_is_planned_and_every_step_is_timed(planned):
+    act, _robot, _, world, p = planned
+    assert p.status == "ok", p.reason
+    assert [s.name for s in p.steps] == [s.name for s in act.steps]
+    t = 0.0
+    for s in p.steps:
+        assert s.t_start_s == pytest.approx(t) and s.t_end_s == pytest.approx(t + s.duration_s)
+        assert s.duration_s >= s.lower_bound_s - 1e-6, s.name
+        assert s.min_clearance_m >= world.margin_m
+        t = s.t_end_s
+    assert p.duration_s == pytest.approx(t)
+    assert p.step("cut").duration_s == pytest.approx(2.0)
+    # a straight reach is timed within 10 % of the bound no motion can beat
+    above = p.step("above")
+    if above.planner == "straight":
+        assert above.duration_s <= 1.10 * above.lower_bound_s
+
+
+def test_plan_json_has_the_keys_of_the_issue(planned, tmp_path):
+    *_, p = planned
+    d = json.loads(p.to_json())
+    assert set(d) == PLAN_KEYS
+    assert set(d["hydraulics"]) == {"pump_flow_l_min", "peak_flow_l_min", "time_at_limit_s"}
+    assert all(set(s) == STEP_KEYS for s in d["steps"])
+    assert d["hydraulics"]["peak_flow_l_min"] <= d["hydraulics"]["pump_flow_l_min"] * 1.002
+
+
+def test_trajectory_csv_every_10_ms_with_drake_names(planned, tmp_path):
+    _, robot, _env, _world, p = planned
+    files = write_plan_files(p, tmp_path)  # without the robot: no html
+    lines = (tmp_path / "trajectory.csv").read_text().splitlines()
+    assert lines[0].split(",") == ["t", *robot.position_names]
+    data = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1)
+    dt = np.diff(data[:, 0])
+    assert np.allclose(dt[:-1], 0.01, atol=1e-6) and dt[-1] <= 0.01 + 1e-6
+    assert data[-1, 0] == pytest.approx(p.duration_s, abs=1e-6)
+    grip = data[:, 1 + robot.index("grip")]
+    assert grip.max() >= 0.099 and grip.min() <= 0.051  # the grip is in it
+    assert "plan.html" not in files
+
+
+def test_an_independent_recheck_finds_no_contact_and_keeps_the_limits(planned):
+    _, robot, _, world, p = planned
+    from flexdrake.planning.recheck import densify
+
+    Q = p.trajectory.q
+    # the robot alone (the held object is checked by its own view in the planner)
+    Qd, _ = densify(world, Q, p.trajectory.t)
+    assert not world.check_many(Qd).colliding.any()
+    V = np.diff(Q, axis=0) / np.diff(p.trajectory.t)[:, None]
+    assert (np.abs(V) <= robot.v_max * 1.01 + 1e-9).all()
+    assert robot.limit_violation(Q).max() <= 1e-9
+
+
+def test_an_unreachable_target_ends_the_plan_and_names_the_step(room):
+    steps = STEPS.replace("[2.0, -1.0, 0.8]", "[7.0, -1.0, 0.8]")
+    act = Activity.load(_activity(room, steps))
+    _, _, world = load_world(act)
+    p = plan(act, world)
+    assert p.status == "infeasible"
+    assert "carry" in p.reason and "unreachable" in p.reason
+    assert [s.name for s in p.steps][-1] == "carry"
+    assert all(s.status == "ok" for s in p.steps[:-1]) and len(p.steps) == 5
+    assert p.planning_time_s < 10 * 3  # named quickly (10 s goal, 3x for a loaded machine)
+
+
+def test_a_target_inside_the_pillar_is_infeasible_with_contacts(room):
+    steps = "steps:\n  - {name: into, kind: reach, target_m: [2.2, 1.4, 0.8]}\n"
+    act = Activity.load(_activity(room, steps))
+    _, _, world = load_world(act)
+    p = plan(act, world)
+    assert p.status == "infeasible"
+    assert "into" in p.reason
+    assert p.trajectory.q.shape[1] == world.nq
+
+
+def test_the_held_object_is_checked_against_the_room(planned):
+    _, robot, _, world, p = planned
+    from flexdrake.world.held import HeldObject, with_held
+
+    # the gripper pointing down above the floor; a long object would hang through it
+    k = np.searchsorted(p.trajectory.t, p.step("above").t_end_s) - 1
+    q = p.trajectory.q[k]
+    assert not world.check(q).colliding
+    z_tcp = robot.p_WTcp(q)[2]
+    hold = HeldObject.cylinder(robot, robot.q_default(), 0.05, 2 * z_tcp + 0.2)
+    held = with_held(world, hold)
+    rep = held.check(q)
+    assert rep.colliding and any(c.link == "held_object" for c in rep.contacts)
+    assert held.check_many(q[None]).colliding[0]
+    assert held.verify(q).colliding
+    short = with_held(world, HeldObject.cylinder(robot, robot.q_default(), 0.05, 0.05))
+    assert not short.check(q).colliding
+    # the pick-up place is exempt: an object grasped here may start inside its support
+    exempt = with_held(world, HeldObject.cylinder(robot, q, 0.05, 2 * z_tcp + 0.2))
+    assert not exempt.check(q).colliding
+
+
+def test_reproducible_for_a_seed(planned):
+    act, _, _, world, p = planned
+    again = plan(act, world)
+    assert again.duration_s == pytest.approx(p.duration_s, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "steps, words",
+    [
+        ("steps:\n  - {name: x, kind: jump}\n", ["steps[0] (x).kind", "reach", "drive"]),
+        ("steps:\n  - {name: x, kind: reach}\n", ["steps[0] (x).target_m"]),
+        ("steps:\n  - {name: x, kind: drive}\n", ["steps[0] (x).to"]),
+        ("steps:\n  - {name: x, kind: grip}\n", ["width_m"]),
+    ],
+)
+def test_bad_steps_name_the_field_and_the_file(room, steps, words):
+    path = _activity(room, steps)
+    with pytest.raises(SpecError) as err:
+        Activity.load(path)
+    msg = str(err.value)
+    assert str(path) in msg
+    for w in words:
+        assert w in msg
+
+
+def test_a_missing_environment_file_is_named(tmp_path):
+    (tmp_path / "a.yaml").write_text(
+        "environment:\n  - {file: nowhere.stl}\nsteps:\n  - {name: w, kind: wait, seconds: 1}\n"
+    )
+    with pytest.raises(SpecError, match=r"nowhere\.stl"):
+        Activity.load(tmp_path / "a.yaml")
+
+
+def test_a_start_posture_in_collision_names_the_contacts(room):
+    act = Activity.load(
+        _activity(
+            room,
+            "steps:\n  - {name: w, kind: wait, seconds: 1}\n",
+            start="{x_m: 2.2, y_m: 1.4, yaw_deg: 0}",
+        )
+    )
+    _, _, world = load_world(act)
+    with pytest.raises(SpecError, match=r"start posture in collision.*crawler_body"):
+        plan(act, world)
+
+
+def test_cli_writes_the_three_files_and_prints_json(planned, room, tmp_path):
+    from flexdrake.cli import main
+
+    steps = "steps:\n  - {name: up, kind: posture, posture_deg: {swing2: -30}}\n"
+    path = _activity(room, steps)
+    import contextlib
+    import io
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["plan", str(path), "-o", str(tmp_path), "--json", "--seed", "3"])
+    assert code == 0
+    d = json.loads(out.getvalue())
+    assert d["status"] == "ok" and d["steps"][0]["planner"] == "straight"
+    for f in ("plan.json", "trajectory.csv", "plan.html"):
+        assert (tmp_path / f).stat().st_size > 0
+    assert "<html" in (tmp_path / "plan.html").read_text()[:3000].lower()
+
+
+def test_cli_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys):
+    from flexdrake.cli import main
+
+    (tmp_path / "a.yaml").write_text("environment: []\nsteps: []\n")
+    assert main(["plan", str(tmp_path / "a.yaml"), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "environment" in err[0]
+    assert not (tmp_path / "out").exists()
