@@ -8,10 +8,10 @@ environment:
   - {file: ../scans/test_field_small.e57}
 margin_m: 0.02
 start:
-  base: {x_m: 0.5, y_m: 0.3, yaw_deg: -127}
+  base: {x_m: 0.8, y_m: 0.5, yaw_deg: -150}
   posture_deg: {swing2: -45}          # arm raised: the transport posture
 steps:
-  - {name: to_rubble, kind: drive, to: {x_m: 0.2, y_m: -0.1, yaw_deg: -127}}
+  - {name: to_rubble, kind: drive, to: {x_m: 0.3, y_m: 0.1, yaw_deg: -127}}
   - {name: above, kind: reach, target_m: [-1.0, -1.6, 0.45], approach: [0, 0, -1], approach_tol_deg: 10}
   - {name: down, kind: move_tcp, delta_m: [0, 0, -0.17]}
   - {name: grasp, kind: grip, width_m: 0.05, hold: {radius_m: 0.139, height_m: 0.2}}
@@ -19,4 +19,4 @@ steps:
   - {name: carry, kind: reach, target_m: [1.2, -1.2, 0.8], approach: [0, 0, -1], approach_tol_deg: 20}
   - {name: drop, kind: grip, width_m: 0.2}
   - {name: home, kind: posture, posture_deg: {swing2: -45}}
-  - {name: back, kind: drive, to: {x_m: 0.5, y_m: 0.3, yaw_deg: -127}}
+  - {name: back, kind: drive, to: {x_m: 0.8, y_m: 0.5, yaw_deg: -150}}
