@@ -74,7 +74,7 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
             if k >= 1 and not free and not colliding:
                 break
             continue
-        if res.status != "solved":
+        if res.status != "ok":
             failed = res
             continue
         q = np.asarray(res.q_vector, float)
@@ -123,7 +123,7 @@ def line_goal(world, q0, delta, step_m: float = 0.02, tol_deg: float = 3.0):
     for k in range(1, n + 1):
         target = p0 + delta * (k / n)
         res = _ik(robot, target, axis, tol_deg, qs[-1], k, posture_weight=1.0)
-        if res.status != "solved":
+        if res.status != "ok":
             return Goal(
                 "unreachable" if res.status == "unreachable" else "failed",
                 f"the tcp cannot follow the line past {np.round(target, 3).tolist()} m "
