@@ -80,8 +80,8 @@ class Start:
 class Hold:
     """The object a ``grip`` takes: a cylinder (radius_m, height_m) along the gripper axis, or
     a mesh ``file`` (in the tcp frame, ``unit``). ``offset_m``: distance along the gripper
-    axis (tcp +z) from the tcp to the object's centre (default: height / 2, the object hangs
-    from the tcp along the gripper axis)."""
+    axis (tcp +z) from the tcp to the object's centre (default 0: centred at the tcp, between
+    the jaws)."""
 
     radius_m: float = 0.0
     height_m: float = 0.0

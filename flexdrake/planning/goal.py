@@ -38,6 +38,13 @@ def time_distance(robot, q0, q1) -> float:
 def _ik(robot, target, approach, tol_deg, q_seed, seed, posture_weight=None):
     from flexdrake import ik
 
+    cfg = _config(tol_deg, seed, posture_weight)
+    return ik.solve(robot, target, approach=approach, q_seed=q_seed, config=cfg)
+
+
+def _config(tol_deg, seed, posture_weight=None):
+    from flexdrake import ik
+
     cfg = ik.IkConfig(
         free_joints=list(ARM_FREE),
         approach_tol_deg=float(tol_deg),
@@ -46,66 +53,53 @@ def _ik(robot, target, approach, tol_deg, q_seed, seed, posture_weight=None):
     )
     if posture_weight is not None:
         cfg.posture_weight = float(posture_weight)
-    return ik.solve(robot, target, approach=approach, q_seed=q_seed, config=cfg)
+    return cfg
 
 
 def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int = 4, rng=None):
-    """A free IK goal for the tcp ``target`` (3,) m from the current posture q0 (nq,)."""
+    """A free IK goal for the tcp ``target`` (3,) m from the current posture q0 (nq,):
+    ``ik.solve_candidates`` in the world (each candidate free), the nearest in time whose
+    straight motion is free, else the nearest; the IK's own verdict when there is none."""
+    from flexdrake import ik
     from flexdrake.planning.recheck import contact_lines
 
     robot = world.robot
-    rng = rng or np.random.default_rng(0)
-    lo, hi = robot.q_lower, robot.q_upper
-    idx = [robot.index(n) for n in robot.position_names if not n.startswith(("crawler", "grip"))]
-    free, colliding, unreachable, failed = [], [], None, None
-    tries = 0
-    for k in range(n + 4):
-        if k == 0:
-            seed_q = q0
-        else:
-            seed_q = q0.copy()
-            span = np.where(np.isfinite(hi - lo), hi - lo, 2.0)[idx]
-            seed_q[idx] = np.clip(q0[idx] + rng.normal(0, 0.25, len(idx)) * span, lo[idx], hi[idx])
-        # first near the current posture (strong posture pull), then the IK's own shape
-        res = _ik(robot, target, approach, tol_deg, seed_q, k, 1.0 if k % 2 == 0 else None)
-        tries += 1
-        if res.status == "unreachable":
-            unreachable = res
-            if k >= 1 and not free and not colliding:
-                break
-            continue
-        if res.status != "ok":
-            failed = res
-            continue
-        q = np.asarray(res.q_vector, float)
-        if robot.limit_violation(q) > 1e-9:
-            failed = res
-            continue
-        rep = world.check(q)
-        (colliding if rep.colliding else free).append((q, rep))
-        if len(free) >= n or (free and k >= n - 1):
-            break
-    if free:
-        # nearest first; the first whose straight motion is free wins
-        free.sort(key=lambda c: time_distance(robot, q0, c[0]))
-        for q, _ in free[:3]:
+    seed = int(rng.integers(1 << 30)) if rng is not None else 0
+    cfg = _config(tol_deg, seed, posture_weight=1.0)
+    cands = ik.solve_candidates(
+        robot,
+        target,
+        approach=approach,
+        q_seed=q0,
+        world=world,
+        n=n,
+        config=cfg,
+        max_attempts=2 * n + 2,
+    )
+    qs = [np.asarray(c.q_vector, float) for c in cands]
+    qs = [q for q in qs if robot.limit_violation(q) <= 1e-9]
+    if qs:
+        qs.sort(key=lambda q: time_distance(robot, q0, q))
+        for q in qs[:3]:
             if not _fast_check_path(world, np.array([q0, q])).colliding:
-                return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=tries)
-        q = free[0][0]
-        return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=tries)
-    if colliding:
-        q, rep = min(colliding, key=lambda c: -c[1].min_clearance_m)
+                return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=len(cands))
+        return Goal("ok", q=qs[0], waypoints=np.array([q0, qs[0]]), n_candidates=len(cands))
+    res = ik.solve(robot, target, approach=approach, q_seed=q0, config=cfg, world=world)
+    status = str(getattr(res.status, "value", res.status))
+    if status == "ok":
+        q = np.asarray(res.q_vector, float)
+        return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=1)
+    if status == "unreachable":
+        return Goal("unreachable", f"target unreachable: {res.reason}")
+    if status == "colliding":
+        q = np.asarray(res.q_vector, float)
         return Goal(
             "colliding",
-            f"every IK solution for the target touches something ({len(colliding)} tried)",
+            f"every IK solution for the target touches something ({res.reason})",
             q=q,
-            contacts=contact_lines(rep),
-            n_candidates=tries,
+            contacts=contact_lines(world.check(q)),
         )
-    if unreachable is not None:
-        return Goal("unreachable", f"target unreachable: {unreachable.reason}", n_candidates=tries)
-    why = failed.reason if failed is not None else "no IK solution"
-    return Goal("failed", f"IK failed: {why}", n_candidates=tries)
+    return Goal("failed", f"IK failed: {res.reason}")
 
 
 def line_goal(world, q0, delta, step_m: float = 0.02, tol_deg: float = 3.0):
@@ -123,9 +117,9 @@ def line_goal(world, q0, delta, step_m: float = 0.02, tol_deg: float = 3.0):
     for k in range(1, n + 1):
         target = p0 + delta * (k / n)
         res = _ik(robot, target, axis, tol_deg, qs[-1], k, posture_weight=1.0)
-        if res.status != "ok":
+        if str(getattr(res.status, "value", res.status)) != "ok":
             return Goal(
-                "unreachable" if res.status == "unreachable" else "failed",
+                "unreachable" if str(res.status) == "unreachable" else "failed",
                 f"the tcp cannot follow the line past {np.round(target, 3).tolist()} m "
                 f"({res.reason})",
             )

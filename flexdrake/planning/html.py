@@ -39,9 +39,17 @@ def write_plan_html(path, plan, *, robot, world=None, environment=None) -> Path:
     except ImportError:
         write_replay_html = None
     if write_replay_html is not None and environment is not None:
-        return Path(
-            write_replay_html(path, robot=robot, environment=environment, t=t, Q=Q, result=plan)
+        write_replay_html(
+            path,
+            robot=robot,
+            environment=environment,
+            t=t,
+            Q=Q,
+            result=plan,
+            held=plan.info.get("held") or None,
+            title="flexdrake plan",
         )
+        return Path(path)
     from flexdrake.viz.meshcat_scene import add_mesh, robot_view, start_meshcat, write_html
 
     meshcat = start_meshcat()

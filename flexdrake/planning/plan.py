@@ -132,8 +132,17 @@ class Planner:
     # -- timing ----------------------------------------------------------------------------
     def time(self, W) -> TimedPath:
         c = self.config
+        r = self.robot
         return time_path(
-            W, self.robot.v_max, self.robot.a_max, self.flow, self.pump, c.n_grid, c.shave
+            W,
+            r.v_max,
+            r.a_max,
+            self.flow,
+            self.pump,
+            c.n_grid,
+            c.shave,
+            lower=r.q_lower,
+            upper=r.q_upper,
         )
 
     def time_segments(self, W) -> TimedPath:
@@ -288,6 +297,7 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
     worst = (math.inf, 0.0, [])
     bar = _progress(config, len(activity.steps))
     walls: list[float] = []
+    held_log: list[dict] = []
     for step in activity.steps:
         t_step = time.perf_counter()
         world_now = pl.world_for(st.held)
@@ -363,11 +373,24 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
         t += d
         st.q = np.asarray(timed.q(np.array([d]))[0], float)
         if step.kind == "grip":
+            if held_log and held_log[-1]["t_end_s"] is None:
+                held_log[-1]["t_end_s"] = t
             st.held = pl.held_object(step, st.q) if step.hold is not None else None
+            if step.hold is not None and not step.hold.file:
+                held_log.append(
+                    {
+                        "t_start_s": t,
+                        "t_end_s": None,
+                        "radius_m": step.hold.radius_m,
+                        "height_m": step.hold.height_m,
+                    }
+                )
         if bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
+    for h in held_log:
+        h["t_end_s"] = t if h["t_end_s"] is None else h["t_end_s"]
     whole = concatenate(pieces) if pieces else constant_path(q)
     tt = np.arange(0.0, whole.duration + 1e-9, config.dt)
     if len(tt) == 0 or tt[-1] < whole.duration - 1e-9:
@@ -392,5 +415,5 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
         },
         steps=steps,
         trajectory=Trajectory(tt, Q, list(robot.position_names)),
-        info={"step_wall_s": walls, "seed": pl.seed},
+        info={"step_wall_s": walls, "seed": pl.seed, "held": held_log},
     )

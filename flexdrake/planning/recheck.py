@@ -48,10 +48,11 @@ def _parts_of_min(world, q, report) -> list[str]:
     if extra:
         return list(extra)
     try:
-        R, p = world.drake.link_poses(q, world.kin.link_names)
+        with world.query() as dm:
+            R, p = dm.link_poses(q, world.kin.link_names)
+            pairs = dm.self_pairs(q, max(world.config.self_horizon_m, world.margin_m))
         res, _ = world.verifier.shape_results(R[0], p[0], max(world.config.horizon_m, 0.05))
         env = min(res, key=lambda r: r.distance_m, default=None)
-        pairs = world.drake.self_pairs(q, max(world.config.self_horizon_m, world.margin_m))
         slf = min(pairs, key=lambda s: s.distance_m, default=None)
         if slf is not None and (env is None or slf.distance_m <= env.distance_m):
             return [slf.link_a, slf.link_b]
@@ -63,10 +64,15 @@ def _parts_of_min(world, q, report) -> list[str]:
 
 
 def contact_lines(report) -> list[str]:
-    return [
+    """One line per contact of a CollisionReport (and its limit problems)."""
+    lines = [
         f"{c.link} - {c.other} ({c.kind}) at {c.distance_m * 1000:.1f} mm"
         for c in report.contacts[:6]
     ]
+    lines += list(getattr(report, "limit_problems", []) or [])[:3]
+    if not lines and getattr(report, "reason", ""):
+        lines.append(report.reason)
+    return lines
 
 
 def densify(world, Q: np.ndarray, t: np.ndarray, step_rad=STEP_RAD, step_m=STEP_M):
@@ -159,6 +165,7 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
 def check_path(world, W):
     """``World.check_path`` of the polyline through W (k, nq) at 0.5 deg / 5 mm, with the
     vectorised :func:`densify`: a PathReport (status free | colliding, the first contact)."""
+    from flexdrake.results import Status
     from flexdrake.world.reports import PathReport
 
     W = np.atleast_2d(np.asarray(W, float))
@@ -169,12 +176,16 @@ def check_path(world, W):
     hit = np.flatnonzero(many.colliding)
     if not len(hit):
         return PathReport(
-            "free", f"{len(Qd)} steps clear", n_checked=len(Qd), clearances_m=many.min_clearance_m
+            Status.OK,
+            f"{len(Qd)} steps clear",
+            n_checked=len(Qd),
+            min_clearance_m=float(many.min_clearance_m.min()),
+            clearances_m=many.min_clearance_m,
         )
     k = int(hit[0])
     seg = min(int(td[k]), len(W) - 2)
     return PathReport(
-        "colliding",
+        Status(many.statuses[k]),
         f"first contact at step {k} of {len(Qd)} (segment {seg}, t = {td[k] - seg:.4f})",
         index=seg,
         t=float(td[k] - seg),

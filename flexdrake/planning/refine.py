@@ -128,20 +128,7 @@ def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_
     Qs[0], Qs[-1] = q0, q1
     if robot.limit_violation(Qs).max() > 1e-9 or _fast_check_path(world, Qs).colliding:
         return None
-    import toppra as ta
-
-    path = ta.SplineInterpolator(np.linspace(0.0, 1.0, len(Qs)), Qs, bc_type="clamped")
-    timed = planner.time(Qs) if path is None else _time(planner, path)
+    timed = planner.time(Qs)
     if timed.status != "ok" or not math.isfinite(timed.duration):
         return None
     return timed
-
-
-def _time(planner, path):
-    from flexdrake.planning.timing import time_path
-
-    c = planner.config
-    r = planner.robot
-    return time_path(
-        None, r.v_max, r.a_max, planner.flow, planner.pump, c.n_grid, c.shave, path=path
-    )

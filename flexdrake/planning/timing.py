@@ -182,9 +182,47 @@ def concatenate(parts: list[TimedPath]) -> TimedPath:
     )
 
 
-def _geometric_path(waypoints: np.ndarray):
+class _PchipPath:
+    """A toppra geometric path through waypoints by scipy's PCHIP (shape preserving: between
+    two waypoints every position stays within their range, so never beyond the limits)."""
+
+    def __init__(self, s, W):
+        from scipy.interpolate import PchipInterpolator
+
+        self._f = PchipInterpolator(s, W, axis=0)
+        self._d = [self._f, self._f.derivative(1), self._f.derivative(2)]
+        self._s = (float(s[0]), float(s[-1]))
+        self._dof = W.shape[1]
+
+    def __call__(self, ss, order: int = 0):
+        return self._d[order](ss)
+
+    @property
+    def dof(self) -> int:
+        return self._dof
+
+    @property
+    def path_interval(self):
+        return np.array(self._s)
+
+    @property
+    def waypoints(self):
+        return None
+
+    def eval(self, ss):
+        return self(ss, 0)
+
+    def evald(self, ss):
+        return self(ss, 1)
+
+    def evaldd(self, ss):
+        return self(ss, 2)
+
+
+def _geometric_path(waypoints: np.ndarray, lower=None, upper=None):
     """toppra path through ``waypoints`` (k, nq): a line for two points, else a cubic spline
-    (chord-length parameter, clamped: rest at both ends)."""
+    (chord-length parameter, clamped: rest at both ends); PCHIP instead when the spline would
+    leave the limits (lower, upper (nq,)) or swing far past the waypoints."""
     import toppra as ta
 
     W = np.asarray(waypoints, float)
@@ -192,7 +230,14 @@ def _geometric_path(waypoints: np.ndarray):
         return ta.SplineInterpolator([0.0, 1.0], W)
     d = np.linalg.norm(np.diff(W, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(np.maximum(d, 1e-9))])
-    return ta.SplineInterpolator(s / s[-1], W, bc_type="clamped")
+    s = s / s[-1]
+    spline = ta.SplineInterpolator(s, W, bc_type="clamped")
+    X = spline(np.linspace(0.0, 1.0, 40 * len(W)))
+    lo = W.min(axis=0) if lower is None else np.minimum(W.min(axis=0), lower)
+    hi = W.max(axis=0) if upper is None else np.maximum(W.max(axis=0), upper)
+    if (X < lo - 1e-12).any() or (X > hi + 1e-12).any():
+        return _PchipPath(s, W)
+    return spline
 
 
 def time_path(
@@ -204,10 +249,13 @@ def time_path(
     n_grid: int = N_GRID,
     shave: float = SHAVE,
     path=None,
+    lower=None,
+    upper=None,
 ) -> TimedPath:
     """Time-optimal, rest-to-rest timing of the path through ``waypoints`` (k, nq) (or a
     given toppra ``path``) under |v| <= v_max, |a| <= a_max (nq,) and, with a flow model, the
-    pump flow <= pump_m3_s. Returns a :class:`TimedPath` (status failed when toppra fails)."""
+    pump flow <= pump_m3_s; lower, upper (nq,): the position limits the path through the
+    waypoints must keep. Returns a :class:`TimedPath` (status failed when toppra fails)."""
     import toppra as ta
     import toppra.algorithm as algo
     import toppra.constraint as tc
@@ -217,7 +265,7 @@ def time_path(
         W = np.asarray(waypoints, float)
         if np.max(np.abs(W[-1] - W[0])) < 1e-12 and len(W) <= 2:
             return constant_path(W[0])
-        path = _geometric_path(W)
+        path = _geometric_path(W, lower, upper)
     v = np.asarray(v_max, float) * shave
     a = np.asarray(a_max, float) * shave
     cons = [

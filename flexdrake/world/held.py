@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexdrake.results import Status
 from flexdrake.world import paths
 from flexdrake.world.reports import Contact
 from flexdrake.world.shapes import RobotShape, signed_distance, surface_samples
@@ -52,9 +53,9 @@ class HeldObject:
 
     @classmethod
     def cylinder(cls, robot, q, radius_m, height_m, offset_m=None, margin_m=0.02):
-        """A cylinder along the gripper axis, its centre ``offset_m`` (default height / 2)
-        beyond the tcp, grasped at configuration q (the pick-up zone)."""
-        off = 0.5 * height_m if offset_m is None else float(offset_m)
+        """A cylinder along the gripper axis, its centre ``offset_m`` (default 0: at the tcp,
+        between the jaws) beyond the tcp, grasped at configuration q (the pick-up zone)."""
+        off = 0.0 if offset_m is None else float(offset_m)
         X = np.eye(4)
         X[2, 3] = robot.spec.tcp_offset_m + off  # tcp is (0, 0, tcp_offset) on the hand
         return cls._grasped(robot, q, "cylinder", (float(radius_m), float(height_m)), X, margin_m)
@@ -179,17 +180,20 @@ class HeldWorld:
         if lb >= rep.min_clearance_m:
             return rep
         contacts = list(rep.contacts)
-        colliding = rep.colliding or lb < self._world.margin_m
+        status = Status(rep.status)
         if lb < self._world.margin_m:
             part, point = self._part_at(c[0])
             contacts.append(Contact(HELD, part, "environment", lb, point))
+            if status is Status.OK:
+                status = Status.COLLIDING
         return dataclasses.replace(
             rep,
-            colliding=bool(colliding),
+            status=status,
             min_clearance_m=lb,
             contacts=contacts,
-            status="colliding" if colliding else "free",
-            reason=f"{len(contacts)} contact(s)" if colliding else f"clearance >= {lb:.4f} m",
+            reason=rep.reason
+            if Status(rep.status) is status
+            else f"{len(contacts)} contact(s) within the {self._world.margin_m} m margin",
             env_clearance_m=min(rep.env_clearance_m, lb),
         )
 
@@ -197,9 +201,18 @@ class HeldWorld:
         many = self._world.check_many(Q, accurate)
         lb = self.held_lower(Q)
         low = np.minimum(many.min_clearance_m, lb)
+        statuses = np.where(
+            (many.statuses == Status.OK.value) & (lb < self._world.margin_m),
+            Status.COLLIDING.value,
+            many.statuses,
+        ).astype(many.statuses.dtype)
+        status = Status.OK if (statuses == Status.OK.value).all() else Status(many.status)
+        if status.ok and not (statuses == Status.OK.value).all():
+            status = Status.COLLIDING
         return dataclasses.replace(
             many,
-            colliding=low < self._world.margin_m,
+            status=status,
+            statuses=statuses,
             min_clearance_m=low,
             env_clearance_m=np.minimum(many.env_clearance_m, lb),
         )
@@ -260,16 +273,18 @@ class HeldWorld:
         if d_min >= rep.min_clearance_m:
             return rep
         lower = d_min - self._cover
-        colliding = rep.colliding or lower < self._world.margin_m
+        status = Status(rep.status)
         contacts = list(rep.contacts)
         if lower < self._world.margin_m:
             contacts.append(Contact(HELD, part, "environment", d_min, point))
+            if status.ok:
+                status = Status.COLLIDING
         out = dataclasses.replace(
             rep,
-            colliding=bool(colliding),
+            status=status,
+            reason=rep.reason or ("" if status.ok else "the held object touches the room"),
             min_clearance_m=d_min,
             contacts=contacts,
-            status="colliding" if colliding else "free",
             env_clearance_m=min(rep.env_clearance_m, d_min),
         )
         out.held_parts = [HELD, part]
@@ -283,9 +298,9 @@ class HeldWorld:
             return g
         w = self._world
         grad_p = w.field.gradient(c)[0]
-        dm = w.drake
-        dm.plant.SetPositions(dm.plant_context, np.asarray(q, float))
-        genv = grad_p @ dm.point_jacobian(self.held.link, c[0])
+        with w.query() as dm:
+            dm.plant.SetPositions(dm.plant_context, np.asarray(q, float))
+            genv = grad_p @ dm.point_jacobian(self.held.link, c[0])
         use_env = lb <= g.self_clearance_m
         return dataclasses.replace(
             g,
