@@ -1,6 +1,7 @@
 """Activity plans in a small room (a floor and a pillar): the whole planner, the files, the
 re-check, infeasible steps, the held object, the CLI and bad input."""
 
+import itertools
 import json
 
 import numpy as np
@@ -249,3 +250,43 @@ def test_cli_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "environment" in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_a_smaller_pump_never_makes_the_plan_faster(room):
+    steps = (
+        "steps:\n  - {name: a, kind: posture, "
+        "posture_deg: {swing1: 10, swing2: -20, swing3: 30, turn1: 50, arm1_qy: 10}}\n"
+    )
+    durations = []
+    for pump in (6, 15, 200):
+        act = Activity.load(
+            _activity(room, steps, extra=f"hydraulics: {{pump_flow_l_min: {pump}}}\n")
+        )
+        _, _, world = load_world(act)
+        p = plan(act, world)
+        assert p.status == "ok", p.reason
+        assert p.hydraulics["pump_flow_l_min"] == pump
+        assert p.hydraulics["peak_flow_l_min"] <= pump * 1.002
+        for s in p.steps:
+            assert s.duration_s >= s.lower_bound_s - 1e-6
+        durations.append(p.duration_s)
+    assert all(a >= b - 1e-6 for a, b in itertools.pairwise(durations))
+    assert durations[0] > 1.2 * durations[-1]
+
+
+@pytest.mark.slow
+def test_the_example_activity_is_planned_in_the_test_field(tmp_path):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "rubble_removal.yaml"
+    act = Activity.load(path)
+    assert len(act.steps) >= 8
+    robot, env, world = load_world(act)
+    p = plan(act, world)
+    assert p.status == "ok", p.reason
+    kinds = [s.kind for s in p.steps]
+    for k in ("drive", "reach", "move_tcp", "grip", "posture"):
+        assert k in kinds
+    assert p.step("grasp").min_clearance_m >= world.margin_m
+    files = write_plan_files(p, tmp_path, robot=robot, world=world, environment=env)
+    assert set(files) == {"plan.json", "trajectory.csv", "plan.html"}
