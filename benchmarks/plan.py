@@ -59,7 +59,8 @@ def _activity(entry: dict, base, q_start, robot, steps, margin=0.02):
         steps=[Step(**s) for s in steps],
     )
     act.source = str(REPO / "benchmarks" / "<tasks>")
-    act.validate()
+    if steps:
+        act.validate()
     return act, posture_deg, posture_m
 
 

@@ -111,6 +111,10 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
     """Re-check a :class:`~flexdrake.planning.timing.TimedPath` against ``world`` (a World
     or a held-object view of one)."""
     ts, Q = timed.sample(dt)
+    # samples where nothing moves add nothing (a wait): keep the first of each run
+    moved = np.r_[True, np.any(np.abs(np.diff(Q, axis=0)) > 1e-12, axis=1)]
+    moved[-1] = True
+    ts, Q = ts[moved], Q[moved]
     if len(Q) == 1:
         Q = np.vstack([Q, Q])
         ts = np.array([0.0, 0.0])
