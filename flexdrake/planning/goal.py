@@ -1,9 +1,10 @@
 """Stage 1, the goal: a collision-free IK posture for ``reach`` and ``move_tcp`` steps.
 
-``reach``: several IK solutions (from the current posture and from perturbed seeds), keep the
-free one nearest the current posture (in time: the largest |dq_i| / v_i). ``move_tcp``: the tcp
-follows the straight line, as IK solutions every ``step_m`` along it, each seeded by the last,
-with the gripper axis kept within a small angle of its start direction.
+``reach``: a warm IK solve from the current posture, kept when its straight motion is free;
+else several world-aware IK solutions (``ik.solve_candidates``), the free one nearest the
+current posture (in time: the largest |dq_i| / v_i) whose straight motion is free first.
+``move_tcp``: the tcp follows the straight line, as IK solutions every ``step_m`` (5 cm) along
+it, each seeded by the last, with the gripper axis kept within a small angle of its start.
 """
 
 from __future__ import annotations
@@ -66,6 +67,17 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
     robot = world.robot
     seed = int(rng.integers(1 << 30)) if rng is not None else 0
     cfg = _config(tol_deg, seed, posture_weight=1.0)
+    # one warm solve first: near the current posture; kept when its straight motion is free
+    first = ik.solve(robot, target, approach=approach, q_seed=q0, config=cfg, world=world)
+    if str(getattr(first.status, "value", first.status)) == "ok":
+        q = np.asarray(first.q_vector, float)
+        if (
+            robot.limit_violation(q) <= 1e-9
+            and not _fast_check_path(world, np.array([q0, q])).colliding
+        ):
+            return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=1)
+    elif str(getattr(first.status, "value", first.status)) == "unreachable":
+        return Goal("unreachable", f"target unreachable: {first.reason}")
     cands = ik.solve_candidates(
         robot,
         target,
@@ -84,7 +96,7 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
             if not _fast_check_path(world, np.array([q0, q])).colliding:
                 return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=len(cands))
         return Goal("ok", q=qs[0], waypoints=np.array([q0, qs[0]]), n_candidates=len(cands))
-    res = ik.solve(robot, target, approach=approach, q_seed=q0, config=cfg, world=world)
+    res = first
     status = str(getattr(res.status, "value", res.status))
     if status == "ok":
         q = np.asarray(res.q_vector, float)
@@ -102,7 +114,7 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
     return Goal("failed", f"IK failed: {res.reason}")
 
 
-def line_goal(world, q0, delta, step_m: float = 0.02, tol_deg: float = 3.0):
+def line_goal(world, q0, delta, step_m: float = 0.05, tol_deg: float = 3.0):
     """IK postures along the straight tcp line from p_tcp(q0) to p_tcp(q0) + delta (3,) m,
     every ``step_m``, the gripper axis within ``tol_deg`` of its start direction."""
     from flexdrake.planning.recheck import contact_lines
