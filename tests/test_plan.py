@@ -290,3 +290,44 @@ def test_the_example_activity_is_planned_in_the_test_field(tmp_path):
     assert p.step("grasp").min_clearance_m >= world.margin_m
     files = write_plan_files(p, tmp_path, robot=robot, world=world, environment=env)
     assert set(files) == {"plan.json", "trajectory.csv", "plan.html"}
+
+
+def test_drives_turn_in_place_and_never_move_sideways(planned):
+    _, robot, _, _world, p = planned
+    go = p.step("go")
+    t = p.trajectory.t
+    sel = (t >= go.t_start_s) & (t <= go.t_end_s)
+    Q = p.trajectory.q[sel]
+    ix, iy, iz = (robot.index(n) for n in ("crawler_x", "crawler_y", "crawler_qz"))
+    d = np.diff(Q, axis=0)
+    yaw = 0.5 * (Q[1:, iz] + Q[:-1, iz])
+    sideways = np.abs(-np.sin(yaw) * d[:, ix] + np.cos(yaw) * d[:, iy])
+    assert sideways.max() < 1e-6
+    moving = np.hypot(d[:, ix], d[:, iy]) > 1e-9
+    turning = np.abs(d[:, iz]) > 1e-9
+    # one leg at a time (a 10 ms sample may straddle the end of a turn and a drive's start)
+    assert moving.any() and turning.any() and (moving & turning).sum() <= 2
+    # the last 10 ms sample of the step is within a_max dt^2 / 2 of the goal
+    assert np.allclose(Q[-1, [ix, iy]], [0.3, -0.3], atol=1e-4)
+    assert Q[-1, iz] == pytest.approx(np.radians(20), abs=1e-4)
+
+
+def test_kto_refinement_beats_the_shortcut_path_and_stays_free(planned):
+    act, robot, _, world, _ = planned
+    from flexdrake.planning.plan import Planner, PlannerConfig
+    from flexdrake.planning.recheck import recheck
+    from flexdrake.planning.refine import refine_path
+
+    pl = Planner(act, world, PlannerConfig())
+    q0 = robot.q_from_dict({"swing2": -0.6})
+    q1 = robot.q_from_dict({"swing2": -0.2, "turn1": 0.8, "swing3": 0.5})
+    via = robot.q_from_dict({"swing2": -0.7, "turn1": 0.4, "swing3": 0.2})
+    W = np.array([q0, via, q1])
+    base = pl.time_segments(W)  # rest at the corner
+    ref = refine_path(pl, world, W, base.duration)
+    assert ref is not None
+    assert ref.duration < 0.95 * base.duration
+    assert recheck(world, ref).free
+    t = np.linspace(0, ref.duration, 500)
+    assert np.allclose(ref.q(t[:1])[0], q0) and np.allclose(ref.q(t[-1:])[0], q1)
+    assert (np.abs(ref.qd(t)) <= robot.v_max * 1.002).all()

@@ -122,13 +122,22 @@ def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_
     if not result.is_success():
         return None
     traj = kto.ReconstructTrajectory(result)
-    ts = np.linspace(traj.start_time(), traj.end_time(), 80)
+    ts = np.linspace(traj.start_time(), traj.end_time(), 200)
     Qs = np.tile(q0, (len(ts), 1))
     Qs[:, idx] = np.array([traj.value(t).reshape(-1) for t in ts])
     Qs[0], Qs[-1] = q0, q1
     if robot.limit_violation(Qs).max() > 1e-9 or _fast_check_path(world, Qs).colliding:
         return None
-    timed = planner.time(Qs)
+    import toppra as ta
+
+    from flexdrake.planning.timing import time_path
+
+    # toppra path: the KTO curve itself, by its own (normalised) time parameter
+    path = ta.SplineInterpolator((ts - ts[0]) / (ts[-1] - ts[0]), Qs, bc_type="clamped")
+    c = planner.config
+    timed = time_path(
+        None, robot.v_max, robot.a_max, planner.flow, planner.pump, c.n_grid, c.shave, path=path
+    )
     if timed.status != "ok" or not math.isfinite(timed.duration):
         return None
     return timed
