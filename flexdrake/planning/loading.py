@@ -51,24 +51,27 @@ def _add_entry(env, activity, i: int, entry) -> None:
         return
     placement = _placement_module()
     if placement is not None:
+        suffix = path.suffix.lower()
+        is_mesh = suffix in MESH_SUFFIXES
+        if suffix == ".ply":
+            from flexdrake.scans.readers import ply_header
+
+            header = ply_header(path)
+            is_mesh = any(el[0] == "face" and el[1] > 0 for el in header["elements"])
         pl = placement.Placement(
-            unit="m",
+            unit=entry.unit,
             level_floor=bool(entry.level_floor),
             transform=list(entry.transform),
             crop=list(entry.crop),
         )
-        suffix = path.suffix.lower()
-        is_mesh = suffix in MESH_SUFFIXES and suffix != ".ply"
         if is_mesh:
-            mesh = scans.read_mesh(path, unit=entry.unit)
-            out = placement.apply_placement_mesh(mesh, pl)
-            mesh = out[0] if isinstance(out, tuple) else out
+            mesh = scans.read_mesh(path, unit="m")
+            mesh = placement.apply_placement_mesh(mesh, pl)[0]
             env.add_mesh(name, mesh, kind="cad", source=str(path))
             return
         from flexdrake.environment import mesh_cloud
 
-        cloud = scans.read(path, unit=entry.unit)
-        cloud = placement.apply_placement(cloud, pl)[0]
+        cloud = placement.read_placed(path, pl)[0]
         res = mesh_cloud(cloud)
         if res.status != "ok":
             raise SpecError(f"{where}: {path}: meshing failed: {res.reason}")
