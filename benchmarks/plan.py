@@ -28,6 +28,7 @@ import math
 import statistics
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -245,6 +246,18 @@ def main(argv=None) -> int:
                 f"{'':<11} KTO saves {100 * _med(saved):.1f} % of the duration (median over "
                 f"{len(both)} tasks; max {100 * max(saved):.1f} %)"
             )
+            bent = [
+                1 - a["duration"] / b["duration"]
+                for a, b in zip(rows["kto"], rows["baseline"], strict=True)
+                if a["ok"] and b["ok"] and any(p != "straight" for p in b["planners"])
+            ]
+            if bent:
+                print(
+                    f"{'':<11} on the {len(bent)} tasks with a non-straight path: "
+                    f"{100 * _med(bent):.1f} % saved (median)"
+                )
+        planners = Counter(p for r in rows["kto"] for p in r["planners"])
+        print(f"{'':<11} planners (kto): {dict(planners)}")
         fails = [r["reason"] for r in rows["kto"] if not r["ok"]]
         for f in fails[:3]:
             print(f"{'':<11} not planned: {f[:150]}")
