@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import click
 
+from flexdrake.cli import emit, note, warn
+
 
 @dataclass
 class CompareArgs:
@@ -19,6 +21,7 @@ class CompareArgs:
     switch_s: float | None = None
     max_parts_at_once: int | None = None
     figures: bool = True
+    html: bool = True
     write: bool = True
 
 
@@ -44,7 +47,13 @@ def run(*, config: CompareArgs):
     paths = {}
     if config.write:
         paths = write_compare_files(
-            result, config.out_dir, robot=robot, environment=environment, figures=config.figures
+            result,
+            config.out_dir,
+            robot=robot,
+            environment=environment,
+            activity=activity,
+            figures=config.figures,
+            html=config.html,
         )
     return result, paths
 
@@ -60,28 +69,31 @@ def run(*, config: CompareArgs):
 @click.option("--max-parts", "max_parts", type=int, default=None,
               help="Parts the operator moves at once (default 1).")  # fmt: skip
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures.")
+@click.option("--no-html", is_flag=True, help="Skip the HTML replay.")
 @click.option("--json", "as_json", is_flag=True, help="Print compare.json on stdout.")
-def cli(activity, out_dir, ops, seed, switch_s, max_parts, no_figures, as_json):
+def cli(activity, out_dir, ops, seed, switch_s, max_parts, no_figures, no_html, as_json):
     """Optimal against manual for ACTIVITY: writes compare.json, compare.csv,
     manual_ops.csv, manual_trajectory.csv and the figures."""
     result, paths = run(
-        config=CompareArgs(activity, out_dir, ops, seed, switch_s, max_parts, not no_figures)
+        config=CompareArgs(
+            activity, out_dir, ops, seed, switch_s, max_parts, not no_figures, not no_html
+        )
     )
     if as_json:
-        click.echo(json.dumps(result.to_dict(), indent=2))
+        emit(json.dumps(result.to_dict(), indent=2))
     else:
-        click.echo(result.table())
+        emit(result.table())
         if result.ratio is not None:
-            click.echo(
+            emit(
                 f"optimal {result.optimal_s:.1f} s / manual {result.manual_s:.1f} s = "
                 f"{result.ratio:.2f} ({result.manual_operations} manual operations)"
             )
         if result.reason:
-            click.echo(f"{result.status.value}: {result.reason}")
+            emit(f"{result.status.value}: {result.reason}")
         for w in result.warnings:
-            click.echo(f"warning: {w}", err=True)
+            warn(w)
     for path in paths.values():
-        click.echo(f"wrote {path}", err=True)
+        note(f"wrote {path}")
     if not result.ok:
         raise click.exceptions.Exit(1)
 

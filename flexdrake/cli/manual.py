@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import click
 
+from flexdrake.cli import emit, note, warn
+
 
 @dataclass
 class ManualArgs:
@@ -18,6 +20,7 @@ class ManualArgs:
     max_parts_at_once: int | None = None
     switch_s: float | None = None
     on_contact: str | None = None
+    html: bool = True
     write: bool = True
 
 
@@ -42,7 +45,14 @@ def run(*, config: ManualArgs):
     result = simulate(ops, world, start_posture(activity, robot), console)
     paths = {}
     if config.write:
-        paths = write_manual_files(result, config.out_dir, robot=robot, environment=environment)
+        paths = write_manual_files(
+            result,
+            config.out_dir,
+            robot=robot,
+            environment=environment,
+            activity=activity,
+            html=config.html,
+        )
     return result, paths
 
 
@@ -57,33 +67,36 @@ def run(*, config: ManualArgs):
               help="Time between two operations, s (default 1.0).")  # fmt: skip
 @click.option("--on-contact", type=click.Choice(["continue", "stop"]), default=None,
               help="Record the contact and go on (default), or stop at it.")  # fmt: skip
+@click.option("--no-html", is_flag=True, help="Skip the HTML replay.")
 @click.option("--json", "as_json", is_flag=True, help="Print manual.json on stdout.")
-def cli(ops, activity, out_dir, max_parts, switch_s, on_contact, as_json):
+def cli(ops, activity, out_dir, max_parts, switch_s, on_contact, no_html, as_json):
     """Simulate the operation file OPS (CSV or YAML) one console part at a time, checking the
     robot at every 0.01 s sample; writes manual.json and manual_trajectory.csv."""
-    result, paths = run(config=ManualArgs(ops, activity, out_dir, max_parts, switch_s, on_contact))
+    result, paths = run(
+        config=ManualArgs(ops, activity, out_dir, max_parts, switch_s, on_contact, not no_html)
+    )
     if as_json:
-        click.echo(json.dumps(result.to_dict(), indent=2))
+        emit(json.dumps(result.to_dict(), indent=2))
     else:
         d = result.to_dict()
-        click.echo(
+        emit(
             f"{d['status']}: {d['duration_s']:.1f} s, {d['n_operations']} operations"
             + (f"; {d['reason']}" if d["reason"] else "")
         )
         if d["first_contact_s"] is not None:
-            click.echo(f"first contact (exact clearance < 0) at {d['first_contact_s']:.2f} s")
+            emit(f"first contact (exact clearance < 0) at {d['first_contact_s']:.2f} s")
         for c in d["contacts"]:
-            click.echo(
+            emit(
                 f"  contact {c['t_start_s']:.2f}-{c['t_end_s']:.2f} s: {', '.join(c['parts'])}"
                 f" (min {c['min_clearance_m'] * 1000:.0f} mm)"
             )
         mc = d["min_clearance_m"]
         if mc is not None:
-            click.echo(f"min clearance {mc * 1000:.0f} mm at {d['t_s']:.2f} s")
+            emit(f"min clearance {mc * 1000:.0f} mm at {d['t_s']:.2f} s")
         for w in d["warnings"]:
-            click.echo(f"warning: {w}", err=True)
+            warn(w)
     for path in paths.values():
-        click.echo(f"wrote {path}", err=True)
+        note(f"wrote {path}")
     if not result.ok:
         raise click.exceptions.Exit(1)
 

@@ -6,38 +6,56 @@ import json
 from pathlib import Path
 
 
-def _replay(path: Path, *, robot, environment, t, Q, result) -> str | None:
+def _replay(path: Path, *, robot, environment, t, Q, result, **kw) -> str | None:
     """A Meshcat HTML replay through the viz helper's writer, when it is installed."""
     try:
         from flexdrake.viz.replay import write_replay_html
     except ImportError:
         return None
-    write_replay_html(path, robot=robot, environment=environment, t=t, Q=Q, result=result)
+    write_replay_html(path, robot=robot, environment=environment, t=t, Q=Q, result=result, **kw)
     return str(path)
 
 
-def write_manual_files(run, out_dir, *, robot=None, environment=None) -> dict[str, str]:
+def _links(data: dict, activity) -> dict:
+    """The keys ``flexdrake view`` reads: the activity and the trajectory files."""
+    if activity is not None and getattr(activity, "source", ""):
+        data["activity"] = str(Path(activity.source).resolve())
+    return data
+
+
+def write_manual_files(
+    run, out_dir, *, robot=None, environment=None, activity=None, html: bool = True
+) -> dict[str, str]:
     """manual.json and manual_trajectory.csv (and manual.html when the replay writer is
     there and ``robot`` is given). Returns {name: path}."""
     from flexdrake.config import write_atomic
 
     out = Path(out_dir)
+    data = _links(run.to_dict(), activity)
+    data["trajectory_csv"] = "manual_trajectory.csv"
     paths = {
-        "manual.json": write_atomic(out / "manual.json", json.dumps(run.to_dict(), indent=2)),
+        "manual.json": write_atomic(out / "manual.json", json.dumps(data, indent=2)),
         "manual_trajectory.csv": write_atomic(out / "manual_trajectory.csv", run.trajectory_csv()),
     }
-    if robot is not None:
-        html = _replay(
+    if robot is not None and html:
+        written = _replay(
             out / "manual.html", robot=robot, environment=environment, t=run.t, Q=run.Q,
-            result=run,
+            result=data, title="manual run",
         )  # fmt: skip
-        if html:
-            paths["manual.html"] = html
+        if written:
+            paths["manual.html"] = written
     return {k: str(v) for k, v in paths.items()}
 
 
 def write_compare_files(
-    comparison, out_dir, *, robot=None, environment=None, figures: bool = True
+    comparison,
+    out_dir,
+    *,
+    robot=None,
+    environment=None,
+    activity=None,
+    figures: bool = True,
+    html: bool = True,
 ) -> dict[str, str]:
     """compare.json, compare.csv, manual_ops.csv, manual_trajectory.csv, the PNG figures
     (and compare.html when the replay writer is there). Returns {name: path}."""
@@ -52,10 +70,14 @@ def write_compare_files(
         from flexdrake.robot.operations import parts_table
 
         parts = parts_table(sum(1 for n in run.position_names if n.endswith("_qx")))
+    data = _links(comparison.to_dict(), activity)
+    data["trajectory_csv"] = "trajectory.csv"
+    data["manual_trajectory_csv"] = "manual_trajectory.csv"
+    plan = comparison.plan
     paths = {
-        "compare.json": write_atomic(
-            out / "compare.json", json.dumps(comparison.to_dict(), indent=2)
-        ),
+        "compare.json": write_atomic(out / "compare.json", json.dumps(data, indent=2)),
+        "plan.json": write_atomic(out / "plan.json", json.dumps(plan.to_dict(), indent=2)),
+        "trajectory.csv": write_atomic(out / "trajectory.csv", plan.trajectory.to_csv()),
         "compare.csv": write_atomic(out / "compare.csv", comparison.csv()),
         "manual_ops.csv": write_atomic(
             out / "manual_ops.csv", to_csv_text(comparison.operations, parts)
@@ -67,11 +89,15 @@ def write_compare_files(
         from flexdrake.compare.figures import write_figures
 
         paths |= write_figures(comparison, out)
-    if robot is not None:
-        html = _replay(
-            out / "compare.html", robot=robot, environment=environment, t=run.t, Q=run.Q,
-            result=run,
+    if robot is not None and html:
+        written = _replay(
+            out / "compare.html", robot=robot, environment=environment,
+            t=plan.trajectory.t, Q=plan.trajectory.q, result=plan.to_dict(),
+            contacts=comparison.contacts,
+            ghost={"t": run.t, "Q": run.Q, "label": "manual"},
+            title=f"optimal (solid) against manual (translucent): ratio {comparison.ratio:.2f}"
+            if comparison.ratio else "optimal against manual",
         )  # fmt: skip
-        if html:
-            paths["compare.html"] = html
+        if written:
+            paths["compare.html"] = written
     return paths
