@@ -12,8 +12,9 @@
    sample in it on one side of the boundary; otherwise its middle is probed (bisection). Each
    run of flagged samples is resolved this way to sample resolution: the contact intervals'
    ends are exact, and so is the first touch (walked from the start of each interval).
-4. The minimum clearance: the exact clearance of each interval's deepest probe, then of the
-   samples with the lowest bounds (at most ``max_verify`` extra exact checks);
+4. The minimum clearance: the exact clearance of each interval's deepest probes, then of the
+   valleys of the bound: up to ``max_candidates`` of them are bracketed by ``world.check``
+   and the lowest settled exactly (at most ``max_verify`` extra exact checks);
    ``min_clearance_lower_m`` is the proven lower bound over all samples.
 """
 
@@ -65,7 +66,7 @@ class _Prober:
         if rep is None:
             rep = self.checks[u] = self.world.check(self.Qu[u])
         lo, hi = rep.min_clearance_m, rep.min_clearance_m + rep.deviation_m
-        if boundary is None or (lo < boundary <= hi):
+        if boundary is None or (lo < boundary <= hi and math.isfinite(boundary)):
             e = self.verify(u).min_clearance_m
             return e, e
         return lo, hi
@@ -79,7 +80,9 @@ class _Prober:
         return self.exact.get(u) or self.checks.get(u)
 
 
-def check_samples(world, Q: np.ndarray, max_verify: int = 12) -> SampleCheck:
+def check_samples(
+    world, Q: np.ndarray, max_verify: int = 2, max_candidates: int = 40
+) -> SampleCheck:
     """Check every row of Q (n, nq). See the module docstring."""
     n = len(Q)
     margin = world.margin_m
@@ -178,16 +181,32 @@ def check_samples(world, Q: np.ndarray, max_verify: int = 12) -> SampleCheck:
     for u, rep in pr.exact.items():
         if rep.min_clearance_m < best:
             best_u, best = u, rep.min_clearance_m
-    spent = 0
-    for u in np.argsort(lower_u, kind="stable"):
-        if lower_u[u] >= best or spent >= max_verify:
+    # the minimum clearance: candidates are the valleys of the bound; the fast check brackets
+    # them, the exact check settles the lowest (at most max_verify of them)
+    lo_all = lower_u
+    valley = np.ones(len(lo_all), bool)
+    valley[1:] &= lo_all[1:] <= lo_all[:-1]
+    valley[:-1] &= lo_all[:-1] <= lo_all[1:]
+    cand = np.flatnonzero(valley)
+    cand = cand[np.argsort(lo_all[cand], kind="stable")][:max_candidates]
+    brackets = []
+    for u in cand:
+        if lo_all[u] >= best:
             break
-        if int(u) in pr.exact:
-            continue
-        rep = pr.verify(int(u))
-        spent += 1
-        if rep.min_clearance_m < best:
-            best_u, best = int(u), rep.min_clearance_m
+        lo, hi = pr.bracket(int(u), math.inf)  # the fast check only
+        brackets.append((lo, hi, int(u)))
+    if brackets:
+        cap = min(hi for _, hi, _ in brackets)
+        spent = 0
+        for lo, _, u in sorted(brackets):
+            if lo >= best or lo > cap or spent >= max_verify:
+                break
+            if u in pr.exact:
+                continue
+            rep = pr.verify(u)
+            spent += 1
+            if rep.min_clearance_m < best:
+                best_u, best = u, rep.min_clearance_m
     to_sample = {int(uidx[u]): r for u, r in pr.checks.items()}
     to_sample.update({int(uidx[u]): r for u, r in pr.exact.items()})
     # intervals in sample indices (a still robot repeats its unique sample)

@@ -36,14 +36,14 @@ class ConsoleConfig:
     on_contact : ``continue`` (record the contact and go on) or ``stop`` (stop at the first
         moment within the margin, as a careful operator would)
     max_verify : most exact checks (world.verify) spent on one run's minimum clearance
-        search (contacts are always resolved)
+        search beyond the contacts' (contacts are always resolved exactly)
     """
 
     max_parts_at_once: int = 1
     switch_s: float = 1.0
     dt_s: float = 0.01
     on_contact: str = "continue"
-    max_verify: int = 12
+    max_verify: int = 2
 
     def validate(self) -> None:
         if not (isinstance(self.max_parts_at_once, int) and self.max_parts_at_once >= 1):
