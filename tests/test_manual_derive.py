@@ -145,3 +145,28 @@ def test_drive_wait_and_grip_steps(robot, beam_world):
     assert [o.part for o in again] == parts
     run = simulate(again, beam_world, q0)
     assert np.allclose(run.Q[-1], q_grip, atol=1e-5)
+
+
+def test_reach_fits_the_tcp_with_equal_bends(robot, beam_world):
+    """The planned posture bends its joints unequally (a spline); the console bends them
+    equally, and the other parts make up for it so that the tcp lands where planned."""
+    q0 = robot.q_from_dict({"swing2": math.radians(-20)})
+    bends = {"arm0_qy": 0.05, "arm1_qy": 0.15, "arm2_qy": 0.25, "arm3_qy": 0.1}
+    goal = robot.q_from_dict(bends | {"swing2": math.radians(-5), "turn1": math.radians(-30)})
+    path = q0 + np.linspace(0, 1, 11)[:, None] * (goal - q0)
+    d = derive(beam_world, q0, [StepGoal("reach", "reach", goal, path)])
+    assert d.status == Status.OK
+    qy = [d.q_end[robot.index(f"arm{i}_qy")] for i in range(4)]
+    assert np.ptp(qy) < 1e-12  # the console's rule: one bend for all four joints
+    X_goal, X_end = robot.X_WTcp(goal), robot.X_WTcp(d.q_end)
+    assert np.linalg.norm(X_end.translation() - X_goal.translation()) < 0.002
+    z_goal, z_end = X_goal.rotation().matrix()[:, 2], X_end.rotation().matrix()[:, 2]
+    assert math.degrees(math.acos(min(1.0, float(z_goal @ z_end)))) < 1.0
+    # without the fit only the total bend is kept, and the tcp misses by centimetres
+    from flexdrake.manual.derive import DeriveConfig
+
+    plain = derive(beam_world, q0, [StepGoal("reach", "reach", goal, path)],
+                   DeriveConfig(fit_tcp=False))  # fmt: skip
+    assert plain.steps[0]["tcp_error_m"] > 0.01
+    # only the parts the plan moves are used (turn2, suspension, swing1 stay)
+    assert not {"turn2", "suspension", "grip"} & {o.part for o in d.operations}

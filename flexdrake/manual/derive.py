@@ -46,12 +46,15 @@ class StepGoal:
 class DeriveConfig:
     """min_deg, min_m : smaller moves are left out (an operator would not make them);
     max_checks : single-move checks per step before falling back to the planned path;
-    max_split : how many times a step may be halved at planned postures."""
+    max_split : how many times a step may be halved at planned postures;
+    fit_tcp : for reach and move_tcp steps, fit the console's moves (bends equal) so that the
+        tcp reaches the planned tcp pose, instead of only keeping the total bend."""
 
     min_deg: float = 0.05
     min_m: float = 0.001
     max_checks: int = 120
     max_split: int = 3
+    fit_tcp: bool = True
 
 
 @dataclass
@@ -100,10 +103,13 @@ class _Deriver:
         lim = math.radians(self.config.min_deg) if unit == "rad" else self.config.min_m
         return abs(amount) < lim
 
-    def arm_moves(self, q_from, q_to) -> list[tuple[str, float, np.ndarray]]:
-        """Single-part moves (part, amount, dq (nq,)) from q_from towards q_to (no crawler)."""
+    def arm_moves(self, q_from, q_to, allowed=None) -> list[tuple[str, float, np.ndarray]]:
+        """Single-part moves (part, amount, dq (nq,)) from q_from towards q_to (no crawler);
+        only of the groups with a position in ``allowed`` ((nq,) bool; None: all)."""
         out = []
         for idx, members in self.groups:
+            if allowed is not None and not allowed[idx].any():
+                continue
             d = q_to[idx] - q_from[idx]
             name, signs = members[0]
             amount = float(np.mean(d * signs))  # a bend keeps the total bend
@@ -176,18 +182,100 @@ class _Deriver:
         return out
 
     # -- steps ---------------------------------------------------------------------------
-    def motion(self, q0, q_goal, path, depth: int):
-        """(ops as (part, amount), q_end, free, splits)."""
+    def fit(self, q, q_goal, moves, allowed=None):
+        """Moves whose amounts put the tcp where the planned posture puts it (position, and
+        the gripper's axes), within the console's rule (the bends equal), by least squares
+        from the projected moves; moves below ``min_deg`` / ``min_m`` are then left out and
+        the rest fitted again. Kept only when it brings the tcp closer."""
+        from scipy.optimize import least_squares
+
+        r = self.robot
+        X_goal = r.X_WTcp(q_goal)
+        p_goal, R_goal = X_goal.translation().copy(), X_goal.rotation().matrix().copy()
+        groups = [
+            (idx, members)
+            for idx, members in self.groups
+            if members[0][0] != "grip" and (allowed is None or allowed[idx].any())
+        ]
+
+        def err(qq):
+            X = r.X_WTcp(qq)
+            R = X.rotation().matrix()
+            return np.concatenate(
+                [X.translation() - p_goal, 0.5 * (R[:, 2] - R_goal[:, 2]),
+                 0.2 * (R[:, 0] - R_goal[:, 0])]
+            )  # fmt: skip
+
+        def solve(active, x0):
+            lo, hi = [], []
+            for k in active:
+                idx, members = groups[k]
+                signs = members[0][1]
+                a_lo = np.where(signs > 0, r.q_lower[idx] - q[idx], q[idx] - r.q_upper[idx])
+                a_hi = np.where(signs > 0, r.q_upper[idx] - q[idx], q[idx] - r.q_lower[idx])
+                lo.append(float(np.max(a_lo)))
+                hi.append(float(np.min(a_hi)))
+            lo, hi = np.array(lo), np.array(hi)
+            x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+            if not len(active):
+                return x0
+            res = least_squares(
+                lambda x: err(self._q_fit(q, groups, active, x)), x0, bounds=(lo, hi),
+                xtol=1e-10, ftol=1e-10, max_nfev=200,
+            )  # fmt: skip
+            return res.x
+
+        start = {m[0]: m[1] for m in moves}
+        x0, active = [], list(range(len(groups)))
+        for _idx, members in groups:
+            a = 0.0
+            for name, signs in members:
+                if name in start:
+                    a = start[name] * (1.0 if signs[0] == members[0][1][0] else -1.0)
+            x0.append(a)
+        x = solve(active, np.array(x0))
+        keep = [k for k in active if not self.small(groups[k][1][0][0], x[k])]
+        x = solve(keep, x[keep]) if keep else np.zeros(0)
+        q_fit = self._q_fit(q, groups, keep, x)
+        base = self._end(q, moves)
+        if np.linalg.norm(err(q_fit)[:3]) >= np.linalg.norm(err(base)[:3]):
+            return moves
+        out = [m for m in moves if m[0] == "grip"]
+        for k, a in zip(keep, x, strict=True):
+            idx, members = groups[k]
+            name, signs = members[0]
+            if len(members) > 1 and a < 0:
+                name, signs, a = members[1][0], members[1][1], -a
+            if self.small(name, a):
+                continue
+            dq = np.zeros(r.nq)
+            dq[idx] = a * signs
+            out.append((name, float(a), dq))
+        return out
+
+    @staticmethod
+    def _q_fit(q, groups, active, x):
+        out = np.array(q, float)
+        for k, a in zip(active, np.atleast_1d(x), strict=True):
+            idx, members = groups[k]
+            out[idx] += a * members[0][1]
+        return out
+
+    def motion(self, q0, q_goal, path, depth: int, fit: bool = False, allowed=None):
+        """(ops as (part, amount), q_end, free, splits); only the groups with a position in
+        ``allowed`` move (those the plan moves in this step)."""
         q0 = np.asarray(q0, float)
         pre, q, free = self.crawler_block(q0, q_goal, None)
-        moves = self.arm_moves(q, q_goal)
+        moves = self.arm_moves(q, q_goal, allowed)
+        if fit:
+            moves = self.fit(q, q_goal, moves, allowed)
         order = self.order(q, moves)
         if order is not None:
             return pre + [(moves[k][0], moves[k][1]) for k in order], self._end(q, moves), free, 0
         if path is not None and len(path) > 2 and depth < self.config.max_split:
             mid = path[len(path) // 2]
-            a = self.motion(q0, mid, path[: len(path) // 2 + 1], depth + 1)
-            b = self.motion(a[1], q_goal, path[len(path) // 2 :], depth + 1)
+            a = self.motion(q0, mid, path[: len(path) // 2 + 1], depth + 1, False, allowed)
+            b = self.motion(a[1], q_goal, path[len(path) // 2 :], depth + 1, fit, allowed)
             return a[0] + b[0], b[1], a[2] and b[2], 1 + a[3] + b[3]
         order = self.preferred(q, moves)
         return pre + [(moves[k][0], moves[k][1]) for k in order], self._end(q, moves), False, 0
@@ -288,7 +376,12 @@ def derive(world, start_q, goals: list[StepGoal], config: DeriveConfig | None = 
         elif g.kind == "drive":
             pairs, q_end, free = d.crawler_block(q, g.q_goal, g.path)
         else:
-            pairs, q_end, free, splits = d.motion(q, g.q_goal, g.path, 0)
+            fit = config.fit_tcp and g.kind in ("reach", "move_tcp")
+            allowed = None
+            if g.path is not None and len(g.path):
+                span = np.abs(np.asarray(g.path, float) - g.path[0]).max(axis=0)
+                allowed = span > np.where(d.angular, math.radians(config.min_deg), config.min_m)
+            pairs, q_end, free, splits = d.motion(q, g.q_goal, g.path, 0, fit, allowed)
         for part, amount in pairs:
             if part == WAIT:
                 ops.append(Operation(WAIT, None, float(g.seconds), 1.0, f"step {g.name}"))
