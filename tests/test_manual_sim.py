@@ -111,3 +111,29 @@ def test_start_outside_limits_is_an_error(world):
     q[robot.index("swing1")] = math.radians(80)
     with pytest.raises(InputError, match="swing1"):
         simulate(ops.read_csv_text(OPS_SWEEP, robot), world, q)
+
+
+def test_other_worlds_for_time_spans(world):
+    """A span checked in another world (as a held object's world is): a room without the
+    post there, so the sweep's contact disappears inside the span and stays outside it."""
+    from pydrake.math import RigidTransform
+
+    from flexdrake.environment import Environment
+    from flexdrake.world import build_world
+
+    robot = world.robot
+    env = Environment()
+    env.add_box("floor", [6, 6, 0.1], RigidTransform([1.0, 0.5, -0.05]))
+    bare = build_world(robot, env, margin_m=0.02)
+    o = ops.read_csv_text(OPS_SWEEP, robot)
+    cfg = ConsoleConfig(dt_s=0.05)
+    full = simulate(o, world, robot.q_default(), cfg)
+    # the first operation (the sweep out) in the bare room: only the way back touches
+    split = full.motions[0].t_end_s + 0.5  # within the switching pause
+    assert any(k["t_start_s"] < split for k in full.contacts)
+    after = [k for k in full.contacts if k["t_start_s"] > split]
+    assert after and all(k["t_end_s"] < split or k["t_start_s"] > split for k in full.contacts)
+    part = simulate(o, world, robot.q_default(), cfg, worlds=lambda m: [(0.0, split, bare)])
+    got = [x for k in part.contacts for x in (k["t_start_s"], k["t_end_s"])]
+    assert got == pytest.approx([x for k in after for x in (k["t_start_s"], k["t_end_s"])])
+    assert part.first_within_margin_s == pytest.approx(after[0]["t_start_s"])

@@ -163,6 +163,42 @@ def _hydraulics(activity, robot):
     return hyd
 
 
+def _held_worlds(activity, world, operations, names, planner_config, start_q):
+    """For the manual run: from the end of each ``grip`` step with ``hold`` to the end of the
+    next ``grip`` without it, the world with the held object (grasped at the manual posture
+    at that moment), as the planner does for the plan. None when nothing is held."""
+    steps = {s.name: s for s in getattr(activity, "steps", [])}
+    grips = [n for n in names if steps.get(n) is not None and steps[n].kind == "grip"]
+    if not any(steps[n].hold is not None for n in grips):
+        return None
+
+    def spans(motions):
+        from types import SimpleNamespace
+
+        from flexdrake.manual.console import sample
+        from flexdrake.planning.plan import Planner, PlannerConfig
+
+        planner = Planner(activity, world, planner_config or PlannerConfig())
+        total = max((m.t_end_s for m in motions), default=0.0)
+        times = step_times(SimpleNamespace(motions=motions, duration_s=total), operations, names)
+        t, Q = sample(motions, start_q, 0.01)
+        out, current = [], None
+        for n in grips:
+            end = times[n][1]
+            if current is not None:
+                out.append((current[0], end, current[1]))
+                current = None
+            if steps[n].hold is not None:
+                k = min(int(np.searchsorted(t, end - 1e-9)), len(t) - 1)
+                held = planner.held_object(steps[n], Q[k])
+                current = (end + 1e-6, planner.world_for(held))
+        if current is not None:
+            out.append((current[0], total, current[1]))
+        return out
+
+    return spans
+
+
 def compare(
     activity,
     *,
@@ -200,9 +236,10 @@ def compare(
         operations = derivation.operations
     wall["derive_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    run = simulate(operations, world, start_q, console)
-    wall["simulate_s"] = time.perf_counter() - t0
     names = [g.name for g in goals]
+    held = _held_worlds(activity, world, operations, names, planner_config, start_q)
+    run = simulate(operations, world, start_q, console, worlds=held)
+    wall["simulate_s"] = time.perf_counter() - t0
     times = step_times(run, operations, names)
     by_name = {s.name: s for s in plan.steps}
     dsteps = {s["name"]: s for s in derivation.steps} if derivation else {}

@@ -226,6 +226,39 @@ def check_samples(
     )
 
 
+def check_spans(world, t: np.ndarray, Q: np.ndarray, spans, max_verify: int = 2) -> SampleCheck:
+    """:func:`check_samples` with other worlds for time spans [(t_start_s, t_end_s, world)]
+    (samples with t_start_s <= t <= t_end_s; e.g. a world with a held object) and ``world``
+    elsewhere; the pieces are joined (an interval across a joint is one interval)."""
+    n = len(Q)
+    owner = np.full(n, -1)
+    for k, (a, b, _) in enumerate(spans):
+        owner[(t >= a - 1e-9) & (t <= b + 1e-9)] = k
+    if (owner < 0).all():
+        return check_samples(world, Q, max_verify)
+    cuts = np.flatnonzero(np.diff(owner)) + 1
+    bounds = list(zip(np.r_[0, cuts], np.r_[cuts, n], strict=True))
+    cat, low = np.zeros(n, int), np.zeros(n)
+    out = SampleCheck(category=cat, lower_m=low)
+    for a, b in bounds:
+        w = world if owner[a] < 0 else spans[owner[a]][2]
+        part = check_samples(w, Q[a:b], max_verify)
+        cat[a:b], low[a:b] = part.category, part.lower_m
+        for s, e, k in part.intervals:
+            s, e, k = s + a, e + a, (k + a if k >= 0 else -1)
+            if out.intervals and out.intervals[-1][1] == s - 1:
+                s0, _, k0 = out.intervals.pop()
+                s, k = s0, (k0 if k0 >= 0 else k)
+            out.intervals.append((s, e, k))
+        out.reports.update({u + a: r for u, r in part.reports.items()})
+        out.n_unique += part.n_unique
+        out.n_check += part.n_check
+        out.n_verify += part.n_verify
+        if part.min_clearance_m < out.min_clearance_m:
+            out.min_clearance_m, out.min_index = part.min_clearance_m, part.min_index + a
+    return out
+
+
 def contact_intervals(t: np.ndarray, chk: SampleCheck) -> list[dict]:
     """Every run of samples within the margin: {t_start_s, t_end_s, touching,
     first_touch_s, min_clearance_m, t_min_s, parts, pairs, p_W}; the parts, pairs and point

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.errors import InputError
-from flexdrake.manual.check import check_samples, contact_intervals
+from flexdrake.manual.check import check_spans, contact_intervals
 from flexdrake.manual.console import ConsoleConfig, sample, timeline
 from flexdrake.manual.ops import Operation
 from flexdrake.results import Result, Status
@@ -77,12 +77,19 @@ def trajectory_csv(t: np.ndarray, Q: np.ndarray, names: list[str]) -> str:
 
 
 def simulate(
-    ops: list[Operation], world, start_q, config: ConsoleConfig | None = None
+    ops: list[Operation],
+    world,
+    start_q,
+    config: ConsoleConfig | None = None,
+    worlds=None,
 ) -> ManualRun:
     """Run ``ops`` on the console model from ``start_q`` (nq,) in ``world`` and check the
     robot at every sample (every ``config.dt_s``).
 
     world : :class:`flexdrake.world.World` (its robot gives the rates, limits and parts)
+    worlds : optional callable ``worlds(motions) -> [(t_start_s, t_end_s, world), ...]``:
+        other worlds for time spans of the run (a world with a held object, from
+        ``flexdrake.world.held.with_held``), given the timed operations
     Returns a :class:`ManualRun`: ok when nothing came within the margin, colliding otherwise.
     """
     t0 = time.perf_counter()
@@ -90,14 +97,13 @@ def simulate(
     config.validate()
     robot = world.robot
     start_q = world.check_q(start_q, "start_q")
-    if not ops:
-        raise InputError("simulate: no operations")
     problems = robot.limit_problems(start_q)
     if problems:
         raise InputError(f"start posture outside the joint limits: {'; '.join(problems)}")
     motions, _, warnings = timeline(ops, robot, start_q, config)
     t, Q = sample(motions, start_q, config.dt_s)
-    chk = check_samples(world, Q, config.max_verify)
+    spans = worlds(motions) if worlds is not None else []
+    chk = check_spans(world, t, Q, spans, config.max_verify)
     contacts = contact_intervals(t, chk)
     near = [s for s, _, _ in chk.intervals]
     touch = [k for _, _, k in chk.intervals if k >= 0]
