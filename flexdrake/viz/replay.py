@@ -218,8 +218,10 @@ def write_replay_html(
     t : (m,) float, s, non-decreasing; Q : (m, nq) float, SI, in ``robot.position_names`` order
     result : plan.json / manual.json dict (or a Result): ``steps`` (name, kind, t_start_s,
         t_end_s, min_clearance_m) for the overlay, ``contacts`` when ``contacts`` is None
-    held : list of {t_start_s, t_end_s, radius_m, height_m} (a cylinder along the tcp's z,
-        centred at the tcp) or {.., mesh: file, X_TH: 4x4}; shown moving with the gripper
+    held : list of {t_start_s, t_end_s, radius_m, height_m, offset_m} (a cylinder along the
+        tcp's z, its centre offset_m from the tcp, default height / 2) or {.., mesh: file,
+        X_TH: 4x4}; shown moving with the gripper. None: from the result's grip steps that
+        carry ``hold`` (held from the end of that step to the end of the next grip)
     contacts : list of {t_start_s, t_end_s, parts: [body or "body:other" names], p_W: (3,) or
         (k, 3)}: those bodies turn red in the interval, with a red marker at p_W
     ghost : {t, Q, label} (or (t, Q)): a second, translucent robot in the same scene
@@ -315,7 +317,11 @@ def write_replay_html(
                 }
             )
 
-    # held objects, attached to the tcp while held
+    # held objects, attached to the tcp while held (default: grip steps with ``hold``)
+    if held is None and res.get("steps"):
+        from flexdrake.viz.sources import held_intervals
+
+        held = held_intervals(list(res["steps"]), t_end)
     held_spans = []
     for k, h in enumerate(held or []):
         h = dict(h)
