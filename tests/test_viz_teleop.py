@@ -240,3 +240,25 @@ def test_record_replays_through_flexdrake_manual(robot):
         # and its posture holds at the next one (the switching time follows)
         k = min(math.ceil(ts / 0.01 - 1e-9), len(t) - 1)
         np.testing.assert_allclose(Q[k], qs, atol=1e-6, rtol=0)
+
+
+@pytest.mark.slow
+def test_teleop_cli_runs_and_records(tmp_path, capsys):
+    import json
+
+    import trimesh
+
+    from flexdrake.cli import main
+
+    box = trimesh.creation.box([2.5, 2.5, 0.02])
+    box.apply_translation([0, 0, -0.01])
+    box.export(tmp_path / "floor.stl")
+    rec = tmp_path / "ops.csv"
+    args = ["teleop", "--environment", str(tmp_path / "floor.stl"), "--duration", "0.4",
+            "--record", str(rec), "--json"]  # fmt: skip
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["operations"] == 0 and out["updates"] >= 3
+    assert rec.read_text().splitlines() == ["part,amount,unit,duration_s,note"]
+    assert main([*args[:-3], "--all-parts", "--record", str(rec)]) == 2
+    assert "one-part-at-a-time" in capsys.readouterr().err
