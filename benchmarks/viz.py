@@ -45,6 +45,23 @@ def _trajectory(robot, seconds: float):
     return t, q0 + s[:, None] * (q1 - q0)
 
 
+def big_room():
+    """The test field subdivided to about 10^6 faces (benchmarks/collision.py's
+    ``field_room``), cached in the temporary folder (it takes minutes to make)."""
+    import tempfile
+
+    import trimesh
+    from collision import field_room
+
+    cache = Path(tempfile.gettempdir()) / "flexdrake_field_1e6.npz"
+    if cache.is_file():
+        d = np.load(cache)
+        return trimesh.Trimesh(d["V"], d["F"], process=False)
+    mesh = field_room(1_000_000)
+    np.savez(cache, V=mesh.vertices, F=mesh.faces)
+    return mesh
+
+
 def example_plan():
     """(robot, environment, t, Q, result dict) of the example activity, or None."""
     path = REPO / "examples" / "rubble_removal.yaml"
@@ -213,7 +230,6 @@ def main():
     import tempfile
 
     import trimesh
-    from collision import field_room
 
     from flexdrake.environment import Environment
     from flexdrake.robot import build
@@ -230,7 +246,7 @@ def main():
         field.add_mesh(name, mesh, kind="cad")
     t, Q = _trajectory(robot, 180.0)
     big = Environment()
-    big.add_mesh("test_field_1e6", field_room(1_000_000), kind="scan")
+    big.add_mesh("test_field_1e6", big_room(), kind="scan")
     rooms = []
     ex = example_plan()
     if ex is not None:

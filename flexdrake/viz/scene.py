@@ -7,6 +7,7 @@ pose X_WB (from ``robot.plant``), live or as keyframes of a MeshcatAnimation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -116,13 +117,40 @@ def tcp_poses(robot, Q) -> np.ndarray:
     return out
 
 
+def decimate(V: np.ndarray, F: np.ndarray, max_faces: int):
+    """(vertices, faces) with at most ``max_faces`` faces, for display only: vertex
+    clustering (open3d) on a grid sized from the surface area, refined until within the
+    budget. Fast (about 1 s for 10^6 faces) and it always gets there, where quadric
+    decimation can stall on subdivided or scanned meshes (fast-simplification stopped at 4.2e5
+    of 8.6e5 faces after 150 s on the test field at 10^6 faces); the collision checks always
+    use the full room."""
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.asarray(V, float)),
+        o3d.utility.Vector3iVector(np.asarray(F, np.int32)),
+    )
+    area = max(mesh.get_surface_area(), 1e-12)
+    voxel = math.sqrt(area / (0.5 * max_faces))  # about two faces per grid cell of the surface
+    out_V, out_F = np.asarray(V, float), np.asarray(F, np.int64)
+    for _ in range(12):
+        r = mesh.simplify_vertex_clustering(voxel)
+        r.remove_degenerate_triangles()
+        n = len(r.triangles)
+        if n <= max_faces:
+            out_V, out_F = np.asarray(r.vertices), np.asarray(r.triangles, np.int64)
+            break
+        voxel *= max(1.05, math.sqrt(n / max_faces))
+    else:  # a pathological mesh: keep every k-th face (holes, but within the budget)
+        out_F = out_F[:: math.ceil(len(out_F) / max_faces)]
+    return out_V, out_F
+
+
 def display_meshes(environment, max_faces: int = DISPLAY_FACES):
     """Yield (name, kind, vertices (n, 3), faces (f, 3)) of every part of ``environment`` (an
     Environment, a World's parts, a dict name -> trimesh, or one trimesh), decimated
-    (quadric, fast-simplification) so that all parts together hold at most ``max_faces``
+    (:func:`decimate`) so that all parts together hold at most ``max_faces``
     faces; each part gets a share of the budget in proportion to its faces."""
-    from flexdrake.environment.mesher import simplify
-
     if environment is None:
         return
     if hasattr(environment, "faces") and hasattr(environment, "vertices"):  # one mesh
@@ -144,7 +172,7 @@ def display_meshes(environment, max_faces: int = DISPLAY_FACES):
         F = np.asarray(mesh.faces, np.int64)
         share = max(budget * len(F) // max(left, 1), 4)
         if len(F) > share:
-            V, F = simplify(V, F, share, share)
+            V, F = decimate(V, F, share)
         budget -= len(F)
         left -= len(mesh.faces)
         out[i] = (name, kind, V, F)
