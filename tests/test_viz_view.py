@@ -163,3 +163,20 @@ def test_view_reads_the_activity(robot, room, tmp_path, capsys):
     assert out["room_faces"] == 12 and out["warnings"] == []
     data = _payload((tmp_path / "plan.html").read_text())
     assert data["held"] == [{"t_start_s": 3.0, "t_end_s": 6.0}]
+
+
+def test_view_compare_without_the_optimal_csv(robot, room, tmp_path, capsys):
+    tm, Qm = _traj(robot, 5.0, -1.0)
+    _csv(tmp_path / "manual_trajectory.csv", robot, tm, Qm)
+    compare = dict(optimal_s=2.0, manual_s=5.0, ratio=0.4, manual_operations=1)
+    compare["steps"] = [{"name": "a", "kind": "reach", "optimal_s": 2.0, "manual_s": 5.0}]
+    compare["contacts"] = [{"t_start_s": 1.0, "t_end_s": 2.0, "parts": ["jaw"], "p_W": [0, 0, 0]}]
+    (tmp_path / "compare.json").write_text(json.dumps(compare))
+    code = main(["view", str(tmp_path / "compare.json"), "--environment", str(room), "--json"])
+    assert code == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["duration_s"] == pytest.approx(5.0) and "manual run alone" in cap.err
+    data = _payload((tmp_path / "compare.html").read_text())
+    assert data["ghost_label"] == "" and data["contacts"][0]["parts"] == ["jaw"]
+    assert data["steps"][0]["t_end_s"] == pytest.approx(5.0)

@@ -54,6 +54,7 @@ class ViewSource:
     ghost: Track | None = None
     activity_path: Path | None = None
     held: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
 
 
 def read_json(path) -> dict:
@@ -229,11 +230,19 @@ def read_source(path, robot, activity_steps=None) -> ViewSource:
     plan = data.get("plan") if isinstance(data.get("plan"), dict) else {}
     manual = data.get("manual") if isinstance(data.get("manual"), dict) else {}
     steps = plan.get("steps") or _cumulative_steps(data.get("steps"), "optimal_s")
-    main = track("trajectory_csv", "trajectory.csv", steps, plan.get("contacts") or [], "optimal")
     msteps = _operation_steps(manual.get("operations")) or _cumulative_steps(
         data.get("steps"), "manual_s"
     )
     mcontacts = manual.get("contacts") or contacts
+    if not _csv_path(data, path, "trajectory_csv", "trajectory.csv").is_file():
+        # no optimal trajectory beside the comparison: show the manual run alone
+        main = track("manual_trajectory_csv", "manual_trajectory.csv", msteps, mcontacts, "manual")
+        note = (
+            f"{path}: no optimal trajectory ({data.get('trajectory_csv') or 'trajectory.csv'}) "
+            "beside it: the manual run alone"
+        )
+        return ViewSource(kind, path, data, main, None, activity_path, [], [note])
+    main = track("trajectory_csv", "trajectory.csv", steps, plan.get("contacts") or [], "optimal")
     ghost = track("manual_trajectory_csv", "manual_trajectory.csv", msteps, mcontacts, "manual")
     held = data.get("held") or held_intervals(steps, float(main.t[-1]), activity_steps)
     return ViewSource(kind, path, data, main, ghost, activity_path, held)

@@ -138,6 +138,8 @@ def view(config: ViewConfig) -> ViewResult:
             raise InputError(f"{path}: activity = {activity!r}: file not found ({activity_path})")
     robot, env, steps = load_scene(activity_path, config, warnings)
     src = read_source(path, robot, steps)
+    for w in src.warnings:
+        _warn(w, warnings)
     out = Path(config.output) if config.output else path.with_suffix(".html")
     ghost = None
     if src.ghost is not None:
@@ -145,7 +147,7 @@ def view(config: ViewConfig) -> ViewResult:
         ghost = {"t": g.t, "Q": g.Q, "label": g.label, "steps": g.steps, "contacts": g.contacts}
     m = src.main
     title = f"{kind}: {path.name}"
-    if kind == "compare":
+    if kind == "compare" and ghost is not None:
         title += f" (solid: optimal, translucent: manual; ratio {data.get('ratio', '?')})"
     info = write_replay_html(
         out,
