@@ -262,3 +262,46 @@ def test_teleop_cli_runs_and_records(tmp_path, capsys):
     assert rec.read_text().splitlines() == ["part,amount,unit,duration_s,note"]
     assert main([*args[:-3], "--all-parts", "--record", str(rec)]) == 2
     assert "one-part-at-a-time" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_record_through_the_manual_cli_and_view(robot, tmp_path, capsys):
+    """End to end: a teleop session recorded, ``flexdrake manual`` replays the file in the
+    activity (manual_trajectory.csv equals the session to 1e-6), ``flexdrake view`` shows it."""
+    import json
+
+    import trimesh
+
+    from flexdrake.cli import main
+    from flexdrake.planning import Activity
+    from flexdrake.planning.plan import start_posture
+
+    box = trimesh.creation.box([2.5, 2.5, 0.02])
+    box.apply_translation([0, 0, -0.01])
+    box.export(tmp_path / "floor.stl")
+    (tmp_path / "act.yaml").write_text(
+        "environment:\n  - {file: floor.stl}\n"
+        "start:\n  base: {x_m: 0.1, y_m: 0.0, yaw_deg: 30}\n  posture_deg: {swing2: -45}\n"
+        "steps:\n  - {name: home, kind: posture, posture_deg: {swing2: -45}}\n"
+    )
+    q0 = start_posture(Activity.load(tmp_path / "act.yaml"), robot)
+    session = TeleopSession(robot, q0)
+    for part, d, n in [("turn1", 1, 150), ("crawler_forward", -1, 60), ("swing2", 1, 90)]:
+        for _ in range(n):
+            session.step({part: d}, 0.01)
+        session.stop()
+    (tmp_path / "ops.csv").write_text(session.operations_csv())
+    out = tmp_path / "out"
+    args = ["manual", str(tmp_path / "ops.csv"), "--activity", str(tmp_path / "act.yaml")]
+    assert main([*args, "-o", str(out), "--json"]) in (0, 1)
+    capsys.readouterr()
+    data = np.loadtxt(out / "manual_trajectory.csv", delimiter=",", skiprows=1)
+    t, Q = data[:, 0], data[:, 1:]
+    assert t[-1] == pytest.approx(session.duration_s, abs=1e-6)
+    for ts, qs in session.samples:
+        k = min(math.ceil(ts / 0.01 - 1e-9), len(t) - 1)
+        np.testing.assert_allclose(Q[k], qs, atol=1e-6, rtol=0)
+    view = ["view", str(out / "manual.json"), "--activity", str(tmp_path / "act.yaml"), "--json"]
+    assert main(view) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["kind"] == "manual" and res["duration_s"] == pytest.approx(session.duration_s)

@@ -124,8 +124,14 @@ def _contacts(contacts, result: dict) -> list[dict]:
 
 
 def _steps(result: dict) -> list[dict]:
+    """The overlay's steps: a plan's ``steps``, else a manual run's ``operations``."""
+    steps = result.get("steps") or []
+    if not steps and isinstance(result.get("operations"), list):
+        from flexdrake.viz.sources import operation_steps
+
+        steps = operation_steps(result["operations"])
     out = []
-    for k, s in enumerate(result.get("steps") or []):
+    for k, s in enumerate(steps):
         if s.get("t_start_s") is None or s.get("t_end_s") is None:
             continue
         out.append(

@@ -133,7 +133,7 @@ def _csv_path(data: dict, json_path: Path, key: str, default: str) -> Path:
     return _resolve(json_path, name)
 
 
-def _operation_steps(ops) -> list[dict]:
+def operation_steps(ops) -> list[dict]:
     out = []
     if not isinstance(ops, list):
         return out
@@ -224,13 +224,13 @@ def read_source(path, robot, activity_steps=None) -> ViewSource:
             held = held_intervals(main.steps, float(main.t[-1]), activity_steps)
         return ViewSource(kind, path, data, main, None, activity_path, held)
     if kind == "manual":
-        steps = _operation_steps(data.get("operations"))
+        steps = operation_steps(data.get("operations"))
         main = track("trajectory_csv", "manual_trajectory.csv", steps, contacts, "manual")
         return ViewSource(kind, path, data, main, None, activity_path, data.get("held") or [])
     plan = data.get("plan") if isinstance(data.get("plan"), dict) else {}
     manual = data.get("manual") if isinstance(data.get("manual"), dict) else {}
     steps = plan.get("steps") or _cumulative_steps(data.get("steps"), "optimal_s")
-    msteps = _operation_steps(manual.get("operations")) or _cumulative_steps(
+    msteps = operation_steps(manual.get("operations")) or _cumulative_steps(
         data.get("steps"), "manual_s"
     )
     mcontacts = manual.get("contacts") or contacts
