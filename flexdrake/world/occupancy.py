@@ -1,0 +1,363 @@
+"""What the scanners saw: known free, occupied and unknown space.
+
+A laser scan records surfaces. The ray from a station to each point it measured crossed free
+space (up to the point, less one voxel) and ended on something occupied; everything no ray
+crossed is *unknown*. :class:`OccupancyMap` builds this probabilistic occupancy map with
+OctoMap (``pyoctomap``: ``insertPointCloud(points, origin)`` does the ray insertion, with
+OctoMap's log-odds updates, so several scans merge and a re-scan updates the map).
+
+:class:`VoxelGrid` is the map as a dense grid of states (``UNKNOWN``, ``FREE``,
+``OCCUPIED``) over a box; outside the box everything is unknown. :func:`unknown_field` turns
+the unknown voxels into a :class:`~flexdrake.world.field.DistanceField` with *exact* node
+values: the grid nodes are the voxels' corners, and the distance from a lattice point to a
+union of lattice-aligned cubes is attained at a lattice point of a cube's closure, so a
+Euclidean distance transform of the corners that touch an unknown voxel is exact there. The
+field's Lipschitz and Jensen bounds then hold between the nodes, as for the room itself, and
+the collision world treats unknown space as an obstacle of its own with its own provable
+lower bound.
+
+>>> m = OccupancyMap()                                     # doctest: +SKIP
+>>> m.insert(points_W, p_WStation)                         # doctest: +SKIP
+>>> grid = m.grid()                                        # doctest: +SKIP
+>>> grid.fractions(lo, hi)                                 # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexdrake.errors import InputError, SpecError
+
+UNKNOWN, FREE, OCCUPIED = 0, 1, 2
+STATE_NAMES = {UNKNOWN: "unknown", FREE: "free", OCCUPIED: "occupied"}
+
+
+@dataclass
+class OccupancyConfig:
+    """Settings of the occupancy map (SI).
+
+    resolution_m : voxel edge (OctoMap's resolution), 5 cm by default
+    max_range_m : rays longer than this are cut (their end is then not occupied); 0 = none
+    padding_m : the dense grid covers the stations and points padded by this
+    prob_hit, prob_miss : OctoMap's sensor model (probability of occupied for a hit / a miss)
+    max_voxels : largest dense grid (a guard against a 10 km cloud)
+    """
+
+    resolution_m: float = 0.05
+    max_range_m: float = 0.0
+    padding_m: float = 0.5
+    prob_hit: float = 0.7
+    prob_miss: float = 0.4
+    max_voxels: int = 40_000_000
+
+    def validate(self) -> None:
+        if not (math.isfinite(self.resolution_m) and 0.005 <= self.resolution_m <= 1.0):
+            raise SpecError(
+                f"OccupancyConfig.resolution_m = {self.resolution_m!r}: expected 0.005 to 1 m"
+            )
+        if not (math.isfinite(self.max_range_m) and self.max_range_m >= 0):
+            raise SpecError(
+                f"OccupancyConfig.max_range_m = {self.max_range_m!r}: expected >= 0 m (0: none)"
+            )
+        if not (math.isfinite(self.padding_m) and self.padding_m >= 0):
+            raise SpecError(f"OccupancyConfig.padding_m = {self.padding_m!r}: expected >= 0 m")
+        for name in ("prob_hit", "prob_miss"):
+            v = getattr(self, name)
+            if not (0.0 < v < 1.0):
+                raise SpecError(f"OccupancyConfig.{name} = {v!r}: expected a probability in (0, 1)")
+        if not self.prob_miss < 0.5 < self.prob_hit:
+            raise SpecError(
+                "OccupancyConfig: expected prob_miss < 0.5 < prob_hit, got "
+                f"{self.prob_miss!r}, {self.prob_hit!r}"
+            )
+
+
+@dataclass
+class VoxelGrid:
+    """Dense voxel states over a box.
+
+    origin : (3,) float, m, the low corner of voxel (0, 0, 0)
+    resolution_m : voxel edge, m
+    state : (nx, ny, nz) uint8, UNKNOWN / FREE / OCCUPIED
+    stations : (k, 3) float, m, the scanner positions that made it
+    """
+
+    origin: np.ndarray
+    resolution_m: float
+    state: np.ndarray
+    stations: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        return tuple(int(v) for v in self.state.shape)
+
+    @property
+    def lo(self) -> np.ndarray:
+        return np.asarray(self.origin, float)
+
+    @property
+    def hi(self) -> np.ndarray:
+        return self.lo + self.resolution_m * np.array(self.dims)
+
+    def index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ijk (n, 3) int64, inside (n,) bool) of the voxels holding ``points`` (n, 3), m."""
+        p = np.asarray(points, float).reshape(-1, 3)
+        ijk = np.floor((p - self.lo) / self.resolution_m).astype(np.int64)
+        inside = np.all((ijk >= 0) & (ijk < np.array(self.dims)), axis=1)
+        return ijk, inside
+
+    def classify(self, points: np.ndarray) -> np.ndarray:
+        """(n,) uint8 states at ``points`` (n, 3), m; outside the grid: UNKNOWN."""
+        ijk, inside = self.index(points)
+        out = np.full(len(ijk), UNKNOWN, np.uint8)
+        k = ijk[inside]
+        out[inside] = self.state[k[:, 0], k[:, 1], k[:, 2]]
+        return out
+
+    def centres(self, mask: np.ndarray) -> np.ndarray:
+        """(k, 3) float, m: centres of the voxels where ``mask`` (dims) is True."""
+        return (np.argwhere(mask) + 0.5) * self.resolution_m + self.lo
+
+    def region_states(self, lo, hi) -> np.ndarray:
+        """States of the voxels whose centres lie in the box [lo, hi] (m); voxels of the box
+        outside the grid count as UNKNOWN."""
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
+            raise InputError(f"region: expected X0 Y0 Z0 X1 Y1 Z1 with X1 > X0 ..., got {lo}, {hi}")
+        r = self.resolution_m
+        axes = [np.arange(lo[a] + r / 2, hi[a], r) for a in range(3)]
+        n = [len(a) for a in axes]
+        if min(n) == 0:
+            raise InputError(f"region {lo}..{hi}: smaller than one voxel ({r} m)")
+        if int(np.prod(n)) > 50_000_000:
+            raise InputError(f"region {lo}..{hi}: {np.prod(n):,} voxels, too large")
+        P = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        return self.classify(P).reshape(n)
+
+    def fractions(self, lo, hi) -> dict[str, float]:
+        """Fractions (0..1) of the box [lo, hi] that are known free, occupied and unknown."""
+        s = self.region_states(lo, hi)
+        n = s.size
+        return {
+            "free": float(np.count_nonzero(s == FREE)) / n,
+            "occupied": float(np.count_nonzero(s == OCCUPIED)) / n,
+            "unknown": float(np.count_nonzero(s == UNKNOWN)) / n,
+        }
+
+    def mark_free(self, centres: np.ndarray, radii: np.ndarray) -> int:
+        """Mark every unknown voxel that meets one of the spheres (centres (k, 3), radii
+        (k,), m) as known free (the robot stood there). Returns the number of voxels changed.
+        Occupied voxels stay occupied (the room's mesh decides there)."""
+        c = np.asarray(centres, float).reshape(-1, 3)
+        rad = np.broadcast_to(np.asarray(radii, float), (len(c),))
+        r = self.resolution_m
+        changed = 0
+        for ci, ri in zip(c, rad, strict=True):
+            a = np.floor((ci - ri - self.lo) / r).astype(int)
+            b = np.floor((ci + ri - self.lo) / r).astype(int) + 1
+            a = np.clip(a, 0, self.dims)
+            b = np.clip(b, 0, self.dims)
+            if np.any(b <= a):
+                continue
+            ix = [np.arange(a[k], b[k]) for k in range(3)]
+            lo_c = [self.lo[k] + ix[k] * r for k in range(3)]
+            # squared distance from the centre to each voxel box, per axis
+            d2 = [
+                np.maximum(np.maximum(lo_c[k] - ci[k], ci[k] - (lo_c[k] + r)), 0.0) ** 2
+                for k in range(3)
+            ]
+            meet = (d2[0][:, None, None] + d2[1][None, :, None] + d2[2][None, None, :]) <= ri**2
+            block = self.state[a[0] : b[0], a[1] : b[1], a[2] : b[2]]
+            sel = meet & (block == UNKNOWN)
+            changed += int(sel.sum())
+            block[sel] = FREE
+        return changed
+
+    def unknown_mask(self, z_min: float | None = None) -> np.ndarray:
+        """(dims) bool: unknown voxels; with ``z_min``, voxels entirely below z_min are
+        left out (the crawler's floor rule)."""
+        m = self.state == UNKNOWN
+        if z_min is not None:
+            top = self.lo[2] + self.resolution_m * (np.arange(self.dims[2]) + 1)
+            m = m & (top > z_min)[None, None, :]
+        return m
+
+
+class OccupancyMap:
+    """A probabilistic occupancy map (OctoMap) filled by ray insertion.
+
+    >>> m = OccupancyMap(OccupancyConfig(resolution_m=0.05))        # doctest: +SKIP
+    >>> for cloud in clouds: m.insert_cloud(cloud)                  # doctest: +SKIP
+    """
+
+    def __init__(self, config: OccupancyConfig | None = None):
+        import pyoctomap
+
+        self.config = OccupancyConfig() if config is None else config
+        self.config.validate()
+        self.tree = pyoctomap.OcTree(float(self.config.resolution_m))
+        self.tree.setProbHit(float(self.config.prob_hit))
+        self.tree.setProbMiss(float(self.config.prob_miss))
+        self.stations: list[np.ndarray] = []
+        self._lo = np.full(3, np.inf)
+        self._hi = np.full(3, -np.inf)
+        self.n_points = 0
+        self.insert_time_s = 0.0
+
+    def insert(self, points_W: np.ndarray, p_WS: np.ndarray) -> int:
+        """Insert the rays from the station ``p_WS`` (3,) m to ``points_W`` (n, 3) m.
+        Non-finite points are dropped. Returns the number of rays inserted."""
+        P = np.asarray(points_W, np.float64).reshape(-1, 3)
+        P = np.ascontiguousarray(P[np.isfinite(P).all(axis=1)])
+        s = np.asarray(p_WS, np.float64).reshape(-1)
+        if s.shape != (3,) or not np.isfinite(s).all():
+            raise InputError(f"scanner station {p_WS!r}: expected 3 finite coordinates (m)")
+        if len(P) == 0:
+            return 0
+        t = time.perf_counter()
+        self.tree.insertPointCloud(P, s, max_range=float(self.config.max_range_m or -1.0))
+        self.insert_time_s += time.perf_counter() - t
+        self.stations.append(s)
+        self._lo = np.minimum(self._lo, np.minimum(P.min(axis=0), s))
+        self._hi = np.maximum(self._hi, np.maximum(P.max(axis=0), s))
+        self.n_points += len(P)
+        return len(P)
+
+    def insert_cloud(self, cloud, station=None) -> int:
+        """Insert a :class:`~flexdrake.scans.PointCloud` from its ``scanner_position_W``
+        (or ``station`` (3,), m, for formats without one)."""
+        s = cloud.scanner_position_W if station is None else station
+        if s is None:
+            raise InputError(
+                f"{cloud.source or 'cloud'}: no scanner station (the format keeps none); "
+                "pass --station X Y Z"
+            )
+        return self.insert(cloud.points, s)
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo (3,), hi (3,)) of every inserted point and station, m."""
+        if not self.stations:
+            raise InputError("occupancy map: nothing inserted yet")
+        return self._lo.copy(), self._hi.copy()
+
+    def grid(self, lo=None, hi=None) -> VoxelGrid:
+        """The map as a :class:`VoxelGrid` over [lo, hi] (default: the inserted bounds
+        padded by ``padding_m``), aligned to OctoMap's voxels."""
+        r = float(self.config.resolution_m)
+        if lo is None or hi is None:
+            blo, bhi = self.bounds
+            pad = self.config.padding_m
+            lo = blo - pad if lo is None else np.asarray(lo, float)
+            hi = bhi + pad if hi is None else np.asarray(hi, float)
+        lo = np.floor(np.asarray(lo, float) / r) * r
+        hi = np.ceil(np.asarray(hi, float) / r) * r
+        dims = np.maximum(np.rint((hi - lo) / r).astype(np.int64), 1)
+        if int(np.prod(dims)) > self.config.max_voxels:
+            raise InputError(
+                f"occupancy grid {tuple(dims)} = {int(np.prod(dims)):,} voxels at {r} m exceeds "
+                f"{self.config.max_voxels:,}: the cloud spans {hi - lo} m (wrong unit? crop it)"
+            )
+        state = np.zeros(tuple(dims), np.uint8)
+        centres, sizes, occupied = [], [], []
+        for it in self.tree.begin_leafs():
+            centres.append(it.getCoordinate())
+            sizes.append(it.getSize())
+            occupied.append(self.tree.isNodeOccupied(it))
+        if centres:
+            C = np.asarray(centres, float)
+            S = np.asarray(sizes, float)
+            O = np.asarray(occupied, bool)
+            # leaves are cubes of 2^k voxels: fill each with its state
+            for size in np.unique(S):
+                sel = S == size
+                k = round(size / r)
+                a = np.rint((C[sel] - size / 2 - lo) / r).astype(np.int64)
+                val = np.where(O[sel], OCCUPIED, FREE).astype(np.uint8)
+                offs = np.stack(np.meshgrid(*[np.arange(k)] * 3, indexing="ij"), -1).reshape(-1, 3)
+                ijk = (a[:, None, :] + offs[None, :, :]).reshape(-1, 3)
+                v = np.repeat(val, len(offs))
+                ok = np.all((ijk >= 0) & (ijk < dims), axis=1)
+                ijk, v = ijk[ok], v[ok]
+                state[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = v
+        return VoxelGrid(lo, r, state, np.array(self.stations).reshape(-1, 3))
+
+
+def from_clouds(clouds, config: OccupancyConfig | None = None, stations=None) -> OccupancyMap:
+    """An :class:`OccupancyMap` of every cloud, each from its own station (or from
+    ``stations`` (k, 3), m, one per cloud, for formats without one)."""
+    m = OccupancyMap(config)
+    for i, c in enumerate(clouds):
+        m.insert_cloud(c, None if stations is None else stations[i])
+    return m
+
+
+def unknown_field(grid: VoxelGrid, z_min: float | None = None):
+    """A signed :class:`~flexdrake.world.field.DistanceField` of the unknown space of
+    ``grid``: node values are exact (see the module docstring), negative inside unknown
+    space, and everything outside the grid is unknown (its lower bound is -inf there).
+    With ``z_min``, unknown voxels entirely below it are left out (the floor rule)."""
+    from scipy import ndimage
+
+    from flexdrake.world.field import F32_EPS_M, DistanceField
+
+    t0 = time.perf_counter()
+    r = grid.resolution_m
+    unk = grid.unknown_mask(z_min)
+    # voxels around the grid are unknown too (outside is not known to be free)
+    P = np.pad(unk, 1, constant_values=True)
+    nx, ny, nz = (np.array(unk.shape) + 1).tolist()
+    touch_unknown = np.zeros((nx, ny, nz), bool)
+    touch_known = np.zeros((nx, ny, nz), bool)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                v = P[dx : dx + nx, dy : dy + ny, dz : dz + nz]
+                touch_unknown |= v
+                touch_known |= ~v
+    d_out = ndimage.distance_transform_edt(~touch_unknown, sampling=r)
+    if touch_known.any():
+        d_in = ndimage.distance_transform_edt(~touch_known, sampling=r)
+    else:
+        d_in = np.full(touch_known.shape, np.inf)
+    inside = ~touch_known  # every voxel around the corner is unknown
+    d = np.where(inside, -d_in, d_out).astype(np.float32)
+    d[touch_unknown & touch_known] = 0.0
+    lo = d - np.float32(F32_EPS_M)
+    hi = d + np.float32(F32_EPS_M)
+    info = {
+        "resolution_m": r,
+        "dims": list(unk.shape),
+        "unknown_voxels": int(unk.sum()),
+        "time_s": time.perf_counter() - t0,
+    }
+    return DistanceField(
+        origin=grid.lo.copy(),
+        h=float(r),
+        dims=(nx, ny, nz),
+        lo=lo,
+        hi=hi,
+        env_lo=grid.lo.copy(),
+        env_hi=grid.hi.copy(),
+        has_hollow=True,  # outside the grid: unknown, lower bound -inf
+        info=info,
+    )
+
+
+def nearest_unknown_centre(grid: VoxelGrid, points: np.ndarray, z_min=None) -> np.ndarray:
+    """(n, 3) float, m: centre of the unknown voxel nearest each point (n, 3) (a point
+    outside the grid gets its own position clipped to the grid's boundary)."""
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points, float).reshape(-1, 3)
+    C = grid.centres(grid.unknown_mask(z_min))
+    out = np.clip(P, grid.lo, grid.hi)
+    if len(C):
+        _, idx = cKDTree(C).query(P)
+        inside = np.all((P >= grid.lo) & (P <= grid.hi), axis=1)
+        out[inside] = C[idx[inside]]
+    return out
