@@ -59,8 +59,28 @@ class Environment:
 
     def __init__(self, parts: list[EnvPart] | None = None):
         self._parts: list[EnvPart] = []
+        #: what the scanners saw (:class:`flexdrake.world.occupancy.OccupancyMap`), filled by
+        #: :meth:`add_rays` from scans with stations; None: no scan rays (CAD only)
+        self.occupancy = None
         for p in parts or []:
             self._add(p)
+
+    def add_rays(self, clouds, stations=None, config=None) -> int:
+        """Insert the rays of ``clouds`` (PointClouds, world frame, m) into the environment's
+        occupancy map (known free / occupied / unknown), each from its own
+        ``scanner_position_W`` or from ``stations`` (k, 3) m, one per cloud. Clouds without
+        a station are skipped. Returns the number of rays inserted."""
+        from flexdrake.world.occupancy import OccupancyMap
+
+        n = 0
+        for i, c in enumerate(clouds):
+            s = c.scanner_position_W if stations is None else np.asarray(stations[i], float)
+            if s is None:
+                continue
+            if self.occupancy is None:
+                self.occupancy = OccupancyMap(config)
+            n += self.occupancy.insert(c.points, s)
+        return n
 
     # -- building -----------------------------------------------------------------------------
     def _add(self, part: EnvPart) -> EnvPart:
@@ -93,12 +113,14 @@ class Environment:
         method: str = "paper",
         config=None,
         kind: str | None = None,
+        rays: bool = True,
     ) -> EnvPart:
         """Add a file: a mesh file (OBJ/STL/GLB/glTF/OFF, PLY with faces) is loaded with
         trimesh (kind ``cad`` unless ``kind`` says otherwise, e.g. ``scan`` for the output of
         ``flexdrake mesh``); a point cloud file (E57, LAS/LAZ, PCD, XYZ/PTS, PLY without
         faces) is meshed with :func:`flexdrake.environment.mesh_cloud` (kind ``scan``).
-        ``name`` defaults to the file's stem."""
+        ``name`` defaults to the file's stem. With ``rays``, the scans' rays (from their
+        stations, where the format keeps them) also go into :attr:`occupancy`."""
         from flexdrake import scans
 
         path = Path(path)
@@ -119,7 +141,13 @@ class Environment:
             return self._add(EnvPart(name, mesh, kind or "cad", str(path)))
         from flexdrake.environment.mesher import mesh_cloud
 
-        result = mesh_cloud(scans.read(path, unit=unit), method=method, config=config)
+        clouds = scans.read_scans(path, unit=unit)
+        if rays:
+            self.add_rays(clouds)
+        from flexdrake.scans.cloud import concatenate
+
+        cloud = clouds[0] if len(clouds) == 1 else concatenate(clouds, source=path.name)
+        result = mesh_cloud(cloud, method=method, config=config)
         if result.status != "ok":
             raise InputError(f"{path}: meshing failed: {result.reason}")
         return self._add(EnvPart(name, result.mesh, kind or "scan", str(path)))

@@ -35,6 +35,10 @@ class WorldConfig:
     threads : worker threads of check_many (0: all cores)
     max_nodes : largest distance-field grid
     chunk : configurations per work item of check_many
+    unknown : ``unsafe`` (space no scanner saw is not free), ``free`` (surfaces only) or ""
+        (unsafe when the environment holds scans with stations)
+    known_free_clearance_m : around a known-free configuration (the start pose), this much
+        more is marked known free
     """
 
     margin_m: float = 0.02
@@ -50,6 +54,8 @@ class WorldConfig:
     threads: int = 0
     max_nodes: int = 60_000_000
     chunk: int = 1024
+    unknown: str = ""
+    known_free_clearance_m: float = 0.2
 
     @classmethod
     def load(cls, filename: str | os.PathLike | None = None, overrides: str | None = None):
@@ -95,6 +101,10 @@ class WorldConfig:
             if number(name) < 0:
                 bad(name, ">= 0")
         number("floor_band_m")
+        if number("known_free_clearance_m") < 0:
+            bad("known_free_clearance_m", ">= 0 m")
+        if self.unknown not in ("", "unsafe", "free"):
+            bad("unknown", "'unsafe', 'free' or '' (unsafe for scans with stations)")
         for name, low in (("threads", 0), ("max_nodes", 1), ("chunk", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:

@@ -110,9 +110,15 @@ class FastPath:
         centre = np.concatenate([r[2] for r in raw])
         lb = np.concatenate([r[3] for r in raw])
         out = []
+        from flexdrake.world.unknown import unknown_contacts
+
+        floor_nodes = self._node_floor[node]
+        is_unknown, found = unknown_contacts(self, self.tree.link[node], centre, lb, floor_nodes)
+        for li, d, voxel in found:
+            out.append(Contact(self.kin.link_names[li], "unknown", "unknown", d, voxel))
         for floor in (False, True):
             sc = self.verifier.floor if floor else self.verifier.full
-            sel = np.flatnonzero(self._node_floor[node] == floor)
+            sel = np.flatnonzero((floor_nodes == floor) & ~is_unknown)
             if not len(sel) or sc is None:
                 continue
             res = sc.scene.compute_closest_points(o3d.core.Tensor(centre[sel].astype(np.float32)))

@@ -302,10 +302,12 @@ def build_field(
     pad_m: float,
     z_range: tuple[float, float] | None = None,
     max_nodes: int = 60_000_000,
+    cover: tuple[np.ndarray, np.ndarray] | None = None,
+    align_m: float | None = None,
 ) -> DistanceField:
     """Build the field of ``parts`` (world, metres) with spacing ``h``; exact node values within
-    ``band_m`` of the surface; the grid covers the parts' bounds padded by ``pad_m`` (and is
-    clipped to ``z_range`` when given)."""
+    ``band_m`` of the surface; the grid covers the parts' bounds padded by ``pad_m`` and the
+    box ``cover`` (lo, hi) when given (and is clipped to ``z_range`` when given)."""
     import time
 
     import open3d as o3d
@@ -320,6 +322,11 @@ def build_field(
     env_lo, env_hi = V.min(axis=0), V.max(axis=0)
     lo = env_lo - pad_m
     hi = env_hi + pad_m
+    if cover is not None:  # the grid also covers this box (e.g. the scans' occupancy grid)
+        lo = np.minimum(lo, np.asarray(cover[0], float))
+        hi = np.maximum(hi, np.asarray(cover[1], float))
+    if align_m:  # the grid's origin on a multiple of align_m (e.g. the occupancy voxels)
+        lo = np.floor(lo / align_m) * align_m
     if z_range is not None:
         lo[2], hi[2] = max(lo[2], z_range[0]), min(hi[2], z_range[1])
         if hi[2] <= lo[2]:

@@ -296,39 +296,73 @@ def from_clouds(clouds, config: OccupancyConfig | None = None, stations=None) ->
     return m
 
 
-def unknown_field(grid: VoxelGrid, z_min: float | None = None):
-    """A signed :class:`~flexdrake.world.field.DistanceField` of the unknown space of
-    ``grid``: node values are exact (see the module docstring), negative inside unknown
-    space, and everything outside the grid is unknown (its lower bound is -inf there).
-    With ``z_min``, unknown voxels entirely below it are left out (the floor rule)."""
+def _corner_distances(cells: np.ndarray, h: float, inside_depth=None) -> np.ndarray:
+    """Exact signed distance (float32, m) at every corner of a lattice of cubic cells (edge
+    ``h``) to the union of the cells where ``cells`` (a, b, c) is True; the cells around
+    the lattice count as True. Shape (a + 1, b + 1, c + 1); negative inside the union.
+
+    inside_depth : optional function (corner indices (k, 3)) -> (k,) upper bounds on the
+        depth of those corners inside the union (then their value is minus it, a valid
+        lower bound, and the second distance transform is saved)."""
     from scipy import ndimage
 
+    P = np.pad(cells, 1, constant_values=True)
+    nx, ny, nz = (np.array(cells.shape) + 1).tolist()
+    touch_in = np.zeros((nx, ny, nz), bool)
+    touch_out = np.zeros((nx, ny, nz), bool)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                v = P[dx : dx + nx, dy : dy + ny, dz : dz + nz]
+                touch_in |= v
+                touch_out |= ~v
+    # the nearest point of a lattice-aligned cube to a lattice point is a lattice point of
+    # its closure, so the EDT of the corners touching the union is exact at the corners
+    d = ndimage.distance_transform_edt(~touch_in, sampling=h).astype(np.float32)
+    inside = ~touch_out
+    if inside.any() and inside_depth is not None:
+        d[inside] = -inside_depth(np.argwhere(inside))
+    elif inside.any():
+        d_in = ndimage.distance_transform_edt(~touch_out, sampling=h) if touch_out.any() else None
+        d[inside] = -d_in[inside] if d_in is not None else -np.inf
+    d[touch_in & touch_out] = 0.0
+    return d
+
+
+def unknown_cells(grid: VoxelGrid, origin, h: float, dims, z_min: float | None = None):
+    """(dims - 1) bool: the cells of the lattice ``origin + h * index`` (dims nodes per axis)
+    whose centre lies in an unknown voxel of ``grid`` (or outside it). Exact (each cell inside
+    one voxel) when the lattice is aligned with the voxels: (grid.lo - origin) / h and
+    resolution / h integers."""
+    unk = grid.unknown_mask(z_min)
+    P = np.pad(unk, 1, constant_values=True)
+    idx = []
+    for a in range(3):
+        c = origin[a] + h * (np.arange(dims[a] - 1) + 0.5)
+        i = np.floor((c - grid.lo[a]) / grid.resolution_m).astype(np.int64)
+        idx.append(np.clip(i, -1, grid.dims[a]) + 1)
+    return P[np.ix_(*idx)]
+
+
+def aligned(grid: VoxelGrid, origin, h: float) -> bool:
+    """Whether the lattice ``origin + h * index`` has every voxel face of ``grid`` on it."""
+    k = grid.resolution_m / h
+    off = (grid.lo - np.asarray(origin, float)) / h
+    return abs(k - round(k)) < 1e-6 and bool(np.all(np.abs(off - np.round(off)) < 1e-6))
+
+
+def unknown_field(grid: VoxelGrid, z_min: float | None = None):
+    """A signed :class:`~flexdrake.world.field.DistanceField` of the unknown space of
+    ``grid`` on its voxel corners: node values are exact (see the module docstring),
+    negative inside unknown space, and everything outside the grid is unknown (its lower
+    bound is -inf there). With ``z_min``, unknown voxels entirely below it are left out
+    (the floor rule)."""
     from flexdrake.world.field import F32_EPS_M, DistanceField
 
     t0 = time.perf_counter()
     r = grid.resolution_m
     unk = grid.unknown_mask(z_min)
-    # voxels around the grid are unknown too (outside is not known to be free)
-    P = np.pad(unk, 1, constant_values=True)
-    nx, ny, nz = (np.array(unk.shape) + 1).tolist()
-    touch_unknown = np.zeros((nx, ny, nz), bool)
-    touch_known = np.zeros((nx, ny, nz), bool)
-    for dx in (0, 1):
-        for dy in (0, 1):
-            for dz in (0, 1):
-                v = P[dx : dx + nx, dy : dy + ny, dz : dz + nz]
-                touch_unknown |= v
-                touch_known |= ~v
-    d_out = ndimage.distance_transform_edt(~touch_unknown, sampling=r)
-    if touch_known.any():
-        d_in = ndimage.distance_transform_edt(~touch_known, sampling=r)
-    else:
-        d_in = np.full(touch_known.shape, np.inf)
-    inside = ~touch_known  # every voxel around the corner is unknown
-    d = np.where(inside, -d_in, d_out).astype(np.float32)
-    d[touch_unknown & touch_known] = 0.0
-    lo = d - np.float32(F32_EPS_M)
-    hi = d + np.float32(F32_EPS_M)
+    d = _corner_distances(unk, r)
     info = {
         "resolution_m": r,
         "dims": list(unk.shape),
@@ -338,9 +372,9 @@ def unknown_field(grid: VoxelGrid, z_min: float | None = None):
     return DistanceField(
         origin=grid.lo.copy(),
         h=float(r),
-        dims=(nx, ny, nz),
-        lo=lo,
-        hi=hi,
+        dims=tuple(int(v) for v in d.shape),
+        lo=d - np.float32(F32_EPS_M),
+        hi=d + np.float32(F32_EPS_M),
         env_lo=grid.lo.copy(),
         env_hi=grid.hi.copy(),
         has_hollow=True,  # outside the grid: unknown, lower bound -inf
@@ -349,15 +383,33 @@ def unknown_field(grid: VoxelGrid, z_min: float | None = None):
 
 
 def nearest_unknown_centre(grid: VoxelGrid, points: np.ndarray, z_min=None) -> np.ndarray:
-    """(n, 3) float, m: centre of the unknown voxel nearest each point (n, 3) (a point
-    outside the grid gets its own position clipped to the grid's boundary)."""
-    from scipy.spatial import cKDTree
-
+    """(n, 3) float, m: centre of the unknown voxel nearest each point (n, 3); a point outside
+    the grid (where everything is unknown) gets itself back. Searches growing boxes of voxels
+    around each point (no global search tree)."""
     P = np.asarray(points, float).reshape(-1, 3)
-    C = grid.centres(grid.unknown_mask(z_min))
-    out = np.clip(P, grid.lo, grid.hi)
-    if len(C):
-        _, idx = cKDTree(C).query(P)
-        inside = np.all((P >= grid.lo) & (P <= grid.hi), axis=1)
-        out[inside] = C[idx[inside]]
+    out = P.copy()
+    unk = grid.unknown_mask(z_min)
+    r = grid.resolution_m
+    dims = np.array(grid.dims)
+    for n, p in enumerate(P):
+        c = np.floor((p - grid.lo) / r).astype(np.int64)
+        if np.any(c < 0) or np.any(c >= dims):
+            continue
+        half = 2
+        while True:
+            a = np.maximum(c - half, 0)
+            b = np.minimum(c + half + 1, dims)
+            sub = np.argwhere(unk[a[0] : b[0], a[1] : b[1], a[2] : b[2]])
+            if len(sub):
+                centres = (sub + a + 0.5) * r + grid.lo
+                d = np.linalg.norm(centres - p, axis=1)
+                # a nearer voxel could lie just outside this box only if d > the box's reach
+                if d.min() <= half * r or (np.all(a == 0) and np.all(b == dims)):
+                    out[n] = centres[np.argmin(d)]
+                    break
+            if np.all(a == 0) and np.all(b == dims):
+                # no unknown voxel in the grid: the nearest unknown is beyond its boundary
+                out[n] = np.clip(p, grid.lo, grid.hi)
+                break
+            half *= 2
     return out

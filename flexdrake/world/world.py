@@ -96,7 +96,12 @@ class World(FastPath):
     once: each call takes a Drake context of its own from a pool (:meth:`query`).
     """
 
-    def __init__(self, robot, parts: list[WorldPart], config: WorldConfig):
+    def __init__(
+        self, robot, parts: list[WorldPart], config: WorldConfig, occupancy=None, known_free=()
+    ):
+        # occupancy: what the scans saw (OccupancyMap); its voxel grid (grown to hold the
+        # known-free poses, which are carved into it) is then covered by the fields, their
+        # nodes on its voxel corners, and its unknown space merges in exactly (see .unknown)
         self.config = config
         self.robot = robot
         self.spec = robot.spec
@@ -122,18 +127,33 @@ class World(FastPath):
             if config.floor_band_m >= 0
             else float(self.spec.crawler.floor_clearance_m)
         )
+        is_floor = np.array([self.kin.link_names[k] in self.floor_links for k in self.tree.link])
+        self._node_floor = is_floor
+        unknown_grid = cover = align = None
+        if occupancy is not None:
+            from flexdrake.world.unknown import known_free_grid
+
+            unknown_grid = known_free_grid(self, occupancy, known_free)
+            cover, align = (unknown_grid.lo, unknown_grid.hi), unknown_grid.resolution_m
         fparts = [_field_part(p) for p in parts]
         floor_parts = _floor_cut(fparts, self.floor_z)
         self.field: DistanceField | None = None
         self.floor_field: DistanceField | None = None
         if fparts:
-            self.field = build_field(fparts, h, band, pad, max_nodes=config.max_nodes)
-        is_floor = np.array([self.kin.link_names[k] in self.floor_links for k in self.tree.link])
-        self._node_floor = is_floor
+            self.field = build_field(
+                fparts, h, band, pad, max_nodes=config.max_nodes, cover=cover, align_m=align
+            )
         if floor_parts:
             top = float((self.tree.centre_L[is_floor, 2] + self.tree.radius[is_floor]).max())
             self.floor_field = build_field(
-                floor_parts, h, band, pad, z_range=(-pad, top + pad), max_nodes=config.max_nodes
+                floor_parts,
+                h,
+                band,
+                pad,
+                z_range=(-pad, top + pad),
+                max_nodes=config.max_nodes,
+                cover=cover,
+                align_m=align,
             )
         self._lock = threading.Lock()
         first = RobotQuery(robot)
@@ -158,6 +178,16 @@ class World(FastPath):
         self.env_box = environment_box(parts)
         self.reach = Reach(robot, self.kin, self.tree)
         self.warnings: list[str] = far_part_warnings(parts)
+        # unknown space (see :mod:`.unknown`): set by build_world from the scans' rays
+        self.unknown_mode: str = "none"
+        self.unknown_grid = None
+        self.unknown_field = self.floor_unknown_field = None
+        self._room_field = self._room_floor_field = None
+        if unknown_grid is not None:
+            from flexdrake.world.unknown import attach
+
+            attach(self, unknown_grid)
+            self.unknown_mode = "unsafe"
         if not parts:
             self.warnings.append("no environment parts: only robot self-collision is checked")
 
@@ -433,12 +463,32 @@ class World(FastPath):
             if s.distance_m < self.margin_m:
                 contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
         env_lo = env_d - cover if math.isfinite(env_d) else env_d
+        from flexdrake.world.unknown import leaf_unknown_clearance
+
+        unk_d, unk_at = leaf_unknown_clearance(self, q)
+        if unk_at is not None and unk_d < self.margin_m:
+            contacts.append(
+                Contact(self.kin.link_names[unk_at[0]], "unknown", "unknown", unk_d, unk_at[1])
+            )
+        if unk_d < env_d:  # unknown space is not exact: its lower bound is the figure
+            env_d = env_lo = unk_d
         rep = self._report(q, self._base(p)[0], env_lo, env_d, self_d, horizon, contacts, True)
         # the exact verdict uses the lower end; the sampled values are the figures
         rep.env_clearance_m = float(env_d)
         rep.min_clearance_m = float(min(env_d, self_d))
         rep.deviation_m = cover
         return rep
+
+    # -- unknown space ----------------------------------------------------------------------
+    def mark_known_free(self, q, clearance_m: float | None = None) -> int:
+        """Mark the space the robot takes at ``q`` (nq,), padded by ``clearance_m`` (m;
+        default the config's ``known_free_clearance_m``), as known free: the robot stood there,
+        where the scanner could not see (under and around the crawler). Returns the number of
+        voxels that changed (0 without unknown space)."""
+        from flexdrake.world.unknown import mark_known_free
+
+        c = self.config.known_free_clearance_m if clearance_m is None else clearance_m
+        return mark_known_free(self, q, c)
 
     # -- drawing --------------------------------------------------------------------------
     def clearance_gradient(self, q):
@@ -477,11 +527,20 @@ class World(FastPath):
             "reach_m": self.reach.radius_m,
             "env_box_m": None if self.env_box is None else [b.tolist() for b in self.env_box],
             "warnings": list(self.warnings),
+            "unknown": self.unknown_mode,
+            "unknown_field": None if self.unknown_field is None else self.unknown_field.info,
         }
 
 
 def build_world(
-    robot=None, environment=None, margin_m: float | None = None, config=None, *, unit="m"
+    robot=None,
+    environment=None,
+    margin_m: float | None = None,
+    config=None,
+    *,
+    unit="m",
+    unknown: str | None = None,
+    known_free=None,
 ) -> World:
     """Build the collision world of ``robot`` in ``environment``.
 
@@ -492,6 +551,12 @@ def build_world(
     margin_m : safety margin (m); None (default) keeps the config's
     config : :class:`WorldConfig`, or a YAML file of one; None: the defaults
     unit : length unit of environment *files* (m, mm, cm, ft, in)
+    unknown : ``"unsafe"`` (a robot part in space no scanner saw is not free) or ``"free"``
+        (today's surfaces-only behaviour, with a warning); None: the config's ``unknown``,
+        whose default is unsafe when the environment holds scans with stations
+        (``environment.occupancy``) and nothing otherwise (CAD: outside is free)
+    known_free : configurations (k, nq) or one (nq,) whose space (padded by the config's
+        ``known_free_clearance_m``) is known free, e.g. the start pose
 
     Precedence: WorldConfig defaults < ``config`` (file or object) < explicit arguments; an
     argument left unset changes nothing. Raises SpecError for a bad config value.
@@ -514,5 +579,23 @@ def build_world(
         robot = build(robot or load_spec())
     elif not isinstance(robot, Robot):
         raise InputError(f"build_world: robot is a {type(robot).__name__}; expected a Robot")
+    from flexdrake.world import unknown as unk
+
     parts = environment_parts(environment, unit=unit)
-    return World(robot, parts, config)
+    mode = unk.check_mode(unknown if unknown is not None else (config.unknown or None))
+    occupancy = getattr(environment, "occupancy", None)
+    use = occupancy if mode != "free" else None
+    free_qs = () if known_free is None else list(np.atleast_2d(np.asarray(known_free, float)))
+    world = World(robot, parts, config, occupancy=use, known_free=free_qs)
+    if use is None and occupancy is not None:
+        world.unknown_mode = "free"
+        world.warnings.append(
+            "unknown='free': space no scanner saw is treated as empty (surfaces only)"
+        )
+        unk.warn_free_mode()
+    elif occupancy is None and mode == "unsafe":
+        world.warnings.append(
+            "unknown='unsafe' but the environment has no scans with stations: nothing is known "
+            "of unseen space (CAD: outside the parts is free)"
+        )
+    return world
