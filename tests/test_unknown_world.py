@@ -132,5 +132,5 @@ def test_bad_unknown_mode(scanned):
     robot, env = scanned
     with pytest.raises(InputError, match="unknown"):
         build_world(robot, env, unknown="maybe")
-    with pytest.raises(SpecError, match="WorldConfig.unknown"):
+    with pytest.raises(SpecError, match=r"WorldConfig\.unknown"):
         WorldConfig(unknown="sometimes").validate()
