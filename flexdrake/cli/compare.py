@@ -80,7 +80,12 @@ def cli(activity, out_dir, ops, seed, switch_s, max_parts, no_figures, no_html, 
         )
     )
     if as_json:
-        emit(json.dumps(result.to_dict(), indent=2))
+        if "compare.json" in paths:  # the file's content (with the links for flexdrake view)
+            from pathlib import Path
+
+            emit(Path(paths["compare.json"]).read_text())
+        else:
+            emit(json.dumps(result.to_dict(), indent=2))
     else:
         emit(result.table())
         if result.ratio is not None:

@@ -76,7 +76,12 @@ def cli(ops, activity, out_dir, max_parts, switch_s, on_contact, no_html, as_jso
         config=ManualArgs(ops, activity, out_dir, max_parts, switch_s, on_contact, not no_html)
     )
     if as_json:
-        emit(json.dumps(result.to_dict(), indent=2))
+        if "manual.json" in paths:  # the file's content (with the links for flexdrake view)
+            from pathlib import Path
+
+            emit(Path(paths["manual.json"]).read_text())
+        else:
+            emit(json.dumps(result.to_dict(), indent=2))
     else:
         d = result.to_dict()
         emit(
