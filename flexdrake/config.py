@@ -276,7 +276,10 @@ def _check_node(node, tp, where: str, field: str) -> None:
         return
     if tp in _EXPECTED:
         if not isinstance(node, yaml.ScalarNode) or not _scalar_ok(node, tp):
-            raise SpecError(f"{line}: {name} = {_describe(node)}: expected {_EXPECTED[tp]}")
+            expected = _EXPECTED[tp]
+            if tp is str and isinstance(node, yaml.ScalarNode) and node.value:
+                expected += f" (YAML reads {node.value!r} as {node.tag.split(':')[-1]}: quote it)"
+            raise SpecError(f"{line}: {name} = {_describe(node)}: expected {expected}")
 
 
 def to_dict(obj: Any) -> Any:

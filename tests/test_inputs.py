@@ -194,6 +194,8 @@ def test_poor_merge_exits_one(tmp_path, capsys):
          "lenght_m'"),
         ("crawler:\n  length_m:\n", r"field 'crawler\.length_m' = nothing"),
         ("- 1\n- 2\n", r"s\.yaml:1: expected a mapping of RobotSpec fields"),
+        ("name: no\n", r"s\.yaml:1: field 'name' = 'no': expected a string \(YAML reads 'no' as "
+         r"bool: quote it\)"),
         ("column:\n  swing1: {lower_deg: 30, upper_deg: -30}\n",
          r"'column\.swing1\.lower_deg' = 30\.0: expected <= column\.swing1\.upper_deg "
          r"\(-30\.0 deg\)"),
