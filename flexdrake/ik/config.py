@@ -50,6 +50,14 @@ class IkConfig:
         stays at or above this plane; None: no floor check
     world_cut_iterations : int, with a world, re-solves of a colliding attempt, each with the
         world's clearance linearised at the last posture as a constraint
+    newton_first : bool, project each seed (the warm one, the geometric one) onto the target
+        by Newton steps before solving a program from it (fast; the program when it fails)
+    newton_optimise : bool, once on target the Newton steps also descend the posture cost
+        (Gauss-Newton SQP on the program's cost). Measured: curve fit median 1.4 -> 1.1 mm,
+        cold median 1.8 -> 14 ms under the same load; off
+    newton_iterations : int, most Newton steps per projection
+    polish_rms_m : float, metres, a Newton answer whose joint origins lie farther (RMS) from
+        its fitted curve is polished by the program started from it
     """
 
     free_joints: list[str] = field(default_factory=_default_free_joints)
@@ -72,6 +80,10 @@ class IkConfig:
     self_margin_m: float = 0.02
     floor_z_m: float | None = 0.0
     world_cut_iterations: int = 4
+    newton_first: bool = True
+    newton_optimise: bool = False
+    newton_iterations: int = 20
+    polish_rms_m: float = 0.005
 
     def validate(self) -> None:
         """SpecError naming ``IkConfig.field = value: expected ...``."""
@@ -103,6 +115,7 @@ class IkConfig:
             "curve_weight",
             "seed_bend_rad",
             "self_margin_m",
+            "polish_rms_m",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):

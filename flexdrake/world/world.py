@@ -70,6 +70,24 @@ def _floor_cut(fparts: list[FieldPart], z_cut: float) -> list[FieldPart]:
     return out
 
 
+class _NoBar:
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+def _stages(total: int, desc: str):
+    """A progress bar over the build's stages on stderr (:mod:`flexdrake.progress`: shown
+    only after ~2 s, on a terminal, not under --json); a silent stand-in without it."""
+    try:
+        from flexdrake.progress import bar
+    except ImportError:
+        return _NoBar()
+    return bar(total=total, desc=desc, unit="stage")
+
+
 def _contact_text(contacts: list[Contact], k: int = 3) -> str:
     names = [f"{c.link}-{c.other} {c.distance_m:.3f} m" for c in contacts[:k]]
     more = f" and {len(contacts) - k} more" if len(contacts) > k else ""
@@ -104,6 +122,7 @@ class World(FastPath):
         self.plant, self.scene_graph, self.diagram = robot.plant, robot.scene_graph, robot.diagram
         self.position_names = list(robot.position_names)
         self.nq = len(self.position_names)
+        stages = _stages(4, "world")
         self.kin: Kinematics = robot.cached("world.kinematics", lambda: Kinematics(robot))
         self.shapes = robot.cached("world.shapes", lambda: robot_shapes(robot, self.kin.link_names))
         key = ("world.sphere_tree", float(config.leaf_overshoot_m), float(config.root_size_m))
@@ -111,6 +130,7 @@ class World(FastPath):
             key,
             lambda: build_sphere_tree(self.shapes, config.leaf_overshoot_m, config.root_size_m),
         )
+        stages.update(1)
         h = config.grid_m
         leaf_r = float(self.tree.radius[self.tree.leaf].max())
         band = config.band_m or (config.margin_m + leaf_r + 2.0 * h)
@@ -128,6 +148,7 @@ class World(FastPath):
         self.floor_field: DistanceField | None = None
         if fparts:
             self.field = build_field(fparts, h, band, pad, max_nodes=config.max_nodes)
+        stages.update(1)
         is_floor = np.array([self.kin.link_names[k] in self.floor_links for k in self.tree.link])
         self._node_floor = is_floor
         if floor_parts:
@@ -135,6 +156,7 @@ class World(FastPath):
             self.floor_field = build_field(
                 floor_parts, h, band, pad, z_range=(-pad, top + pad), max_nodes=config.max_nodes
             )
+        stages.update(1)
         self._lock = threading.Lock()
         first = RobotQuery(robot)
         self._pool: list[RobotQuery] = [first]
@@ -148,6 +170,8 @@ class World(FastPath):
         self.verifier = ExactVerifier(
             self.shapes, fparts, floor_parts, self.floor_links, spacing, samples
         )
+        stages.update(1)
+        stages.close()
         # worst cases of (true clearance - reported lower bound): within the band of exact
         # node values (clearances up to near_band_m), and beyond it (EDT node bounds)
         self.band_m = band
@@ -157,6 +181,13 @@ class World(FastPath):
         self._angle_idx, self._linear_idx = paths.joint_kinds(self)
         self.env_box = environment_box(parts)
         self.reach = Reach(robot, self.kin, self.tree)
+        self._box = (
+            (self.env_box[0].tolist(), self.env_box[1].tolist())
+            if self.env_box is not None and self.reach.base_link >= 0
+            else None
+        )
+        self._q_lo_tol = np.asarray(robot.q_lower, float) - config.limit_tol
+        self._q_hi_tol = np.asarray(robot.q_upper, float) + config.limit_tol
         self.warnings: list[str] = far_part_warnings(parts)
         if not parts:
             self.warnings.append("no environment parts: only robot self-collision is checked")
@@ -215,6 +246,8 @@ class World(FastPath):
 
     # -- limits and whereabouts -----------------------------------------------------------
     def _limits(self, q: np.ndarray) -> tuple[float, list[str]]:
+        if (q >= self._q_lo_tol).all() and (q <= self._q_hi_tol).all():  # fast path
+            return 0.0, []
         v = float(self.robot.limit_violation(q))
         if v <= self.config.limit_tol:
             return v, []
@@ -223,10 +256,14 @@ class World(FastPath):
     def _whereabouts(self, p_base: np.ndarray) -> list[str]:
         """Build-time warnings plus one if the reach ball about p_base (3,) misses the room."""
         out = list(self.warnings)
-        if self.env_box is not None and self.reach.base_link >= 0:
-            gap = float(self.reach.gap_m(p_base, self.env_box)[0])
-            if gap > 0:
-                out.append(self.reach.outside_warning(p_base, self.env_box, gap))
+        if self._box is not None:
+            # the distance from p_base to the box, in plain floats (this runs on every check)
+            d2 = 0.0
+            for x, a, b in zip(p_base.tolist(), *self._box, strict=True):
+                g = a - x if x < a else (x - b if x > b else 0.0)
+                d2 += g * g
+            if d2 > self.reach.radius_m**2:
+                out.append(self.reach.outside_warning(p_base, self.env_box))
         return out
 
     def _report(self, q, p_base, env_lo, env_up, self_d, self_h, contacts, exact=False):
@@ -463,7 +500,15 @@ class World(FastPath):
     def info(self) -> dict:
         """What the world is made of, and how conservative it is."""
         return {
-            "parts": [{"name": p.name, "kind": p.kind, "sign": p.sign} for p in self.parts],
+            "parts": [
+                {
+                    "name": p.name,
+                    "kind": p.kind,
+                    "sign": p.sign,
+                    "X_applied": None if p.X_applied is None else p.X_applied.tolist(),
+                }
+                for p in self.parts
+            ],
             "margin_m": self.margin_m,
             "floor_band_m": self.floor_z,
             "floor_links": sorted(self.floor_links),
@@ -481,7 +526,13 @@ class World(FastPath):
 
 
 def build_world(
-    robot=None, environment=None, margin_m: float | None = None, config=None, *, unit="m"
+    robot=None,
+    environment=None,
+    margin_m: float | None = None,
+    config=None,
+    *,
+    unit="m",
+    placement=None,
 ) -> World:
     """Build the collision world of ``robot`` in ``environment``.
 
@@ -492,6 +543,8 @@ def build_world(
     margin_m : safety margin (m); None (default) keeps the config's
     config : :class:`WorldConfig`, or a YAML file of one; None: the defaults
     unit : length unit of environment *files* (m, mm, cm, ft, in)
+    placement : a :class:`flexdrake.scans.placement.Placement` (level floor, transform,
+        crop) for environment files; the applied transform is in ``world.info()``
 
     Precedence: WorldConfig defaults < ``config`` (file or object) < explicit arguments; an
     argument left unset changes nothing. Raises SpecError for a bad config value.
@@ -514,5 +567,5 @@ def build_world(
         robot = build(robot or load_spec())
     elif not isinstance(robot, Robot):
         raise InputError(f"build_world: robot is a {type(robot).__name__}; expected a Robot")
-    parts = environment_parts(environment, unit=unit)
+    parts = environment_parts(environment, unit=unit, placement=placement)
     return World(robot, parts, config)
