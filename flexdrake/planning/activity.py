@@ -133,6 +133,9 @@ class Activity:
     robot: str = ""
     environment: list[EnvironmentEntry] = field(default_factory=list)
     margin_m: float = 0.02
+    # "unsafe" (space no scanner saw is not free; the default for scans with stations),
+    # "free" (surfaces only, with a warning) or "" (the world's default)
+    unknown: str = ""
     hydraulics: typing.Optional[HydraulicsOverride] = None  # noqa: UP045
     start: Start = field(default_factory=Start)
     steps: list[Step] = field(default_factory=list)
@@ -192,6 +195,8 @@ class Activity:
 
         if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
             bad("margin_m", self.margin_m, "a margin >= 0 m")
+        if self.unknown not in ("", "unsafe", "free"):
+            bad("unknown", self.unknown, "'unsafe' (unseen space is not free) or 'free'")
         if not self.environment:
             bad("environment", [], "at least one {file: ...} entry")
         for i, e in enumerate(self.environment):

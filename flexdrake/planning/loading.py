@@ -2,89 +2,28 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-
-import numpy as np
-
-from flexdrake.errors import SpecError
 
 _CACHE: dict = {}
 
 
-def _transform_matrix(values, where: str) -> np.ndarray:
-    v = [float(x) for x in values]
-    if len(v) == 4:
-        x, y, z, yaw = v
-        c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-        X = np.eye(4)
-        X[:2, :2] = [[c, -s], [s, c]]
-        X[:3, 3] = [x, y, z]
-        return X
-    if len(v) == 16:
-        return np.asarray(v, float).reshape(4, 4)
-    raise SpecError(f"{where}.transform = {values!r}: expected X Y Z YAW_DEG or 16 numbers")
-
-
-def _placement_module():
-    try:
-        from flexdrake.scans import placement
-    except ImportError:
-        return None
-    return placement
-
-
 def _add_entry(env, activity, i: int, entry) -> None:
-    """Add environment entry i to ``env``: a file, meshed when it is a point cloud, placed by
-    its level_floor / transform / crop."""
-    from flexdrake import scans
-    from flexdrake.environment.container import MESH_SUFFIXES
+    """Add environment entry i to ``env``: a file (a mesh used as it is, a point cloud meshed,
+    its scans' rays kept for the unknown space), placed by its unit, level_floor, transform
+    and crop (:mod:`flexdrake.scans.placement`)."""
+    from flexdrake.scans.placement import Placement
 
-    where = f"{activity.where}: environment[{i}]"
     path = activity.resolve(entry.file, f"environment[{i}].file")
     name = entry.name or path.stem
     if name in env.names:
         name = f"{name}_{i}"
-    placed = entry.level_floor or entry.crop or entry.transform
-    if not placed:
-        env.add_file(path, name=name, unit=entry.unit)
-        return
-    placement = _placement_module()
-    if placement is not None:
-        suffix = path.suffix.lower()
-        is_mesh = suffix in MESH_SUFFIXES
-        if suffix == ".ply":
-            from flexdrake.scans.readers import ply_header
-
-            header = ply_header(path)
-            is_mesh = any(el[0] == "face" and el[1] > 0 for el in header["elements"])
-        pl = placement.Placement(
-            unit=entry.unit,
-            level_floor=bool(entry.level_floor),
-            transform=list(entry.transform),
-            crop=list(entry.crop),
-        )
-        if is_mesh:
-            mesh = scans.read_mesh(path, unit="m")
-            mesh = placement.apply_placement_mesh(mesh, pl)[0]
-            env.add_mesh(name, mesh, kind="cad", source=str(path))
-            return
-        from flexdrake.environment import mesh_cloud
-
-        cloud = placement.read_placed(path, pl)[0]
-        res = mesh_cloud(cloud)
-        if res.status != "ok":
-            raise SpecError(f"{where}: {path}: meshing failed: {res.reason}")
-        env.add_mesh(name, res.mesh, kind="scan", source=str(path))
-        return
-    if entry.level_floor or entry.crop:
-        raise SpecError(
-            f"{where}: level_floor / crop need flexdrake.scans.placement (not installed yet); "
-            "use transform: [X, Y, Z, YAW_DEG]"
-        )
-    env.add_file(path, name=name, unit=entry.unit)
-    part = env[name]
-    part.mesh.apply_transform(_transform_matrix(entry.transform, where))
+    placement = Placement(
+        unit=entry.unit,
+        level_floor=bool(entry.level_floor),
+        transform=list(entry.transform),
+        crop=list(entry.crop),
+    )
+    env.add_file(path, name=name, placement=placement)
 
 
 def _key(activity) -> tuple:
@@ -103,7 +42,9 @@ def _key(activity) -> tuple:
             )
         )
     robot = str(activity.resolve(activity.robot, "robot").resolve()) if activity.robot else ""
-    return (tuple(files), robot, float(activity.margin_m))
+    st = activity.start
+    start = (st.base, sorted(st.posture_deg.items()), sorted(st.posture_m.items()))
+    return (tuple(files), robot, float(activity.margin_m), activity.unknown, repr(start))
 
 
 def load_spec_of(activity):
@@ -133,7 +74,17 @@ def load_world(activity, world_config=None, cache: bool = True):
     env = Environment()
     for i, entry in enumerate(activity.environment):
         _add_entry(env, activity, i, entry)
-    world = build_world(robot, env, margin_m=activity.margin_m, config=world_config)
+    from flexdrake.planning.plan import start_posture
+
+    # the robot stands at its start pose, where the scanner could not see: known free
+    world = build_world(
+        robot,
+        env,
+        margin_m=activity.margin_m,
+        config=world_config,
+        unknown=activity.unknown or None,
+        known_free=start_posture(activity, robot),
+    )
     out = (robot, env, world)
     if key is not None:
         if len(_CACHE) >= 4:
