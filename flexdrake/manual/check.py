@@ -12,8 +12,9 @@
    sample in it on one side of the boundary; otherwise its middle is probed (bisection). Each
    run of flagged samples is resolved this way to sample resolution: the contact intervals'
    ends are exact, and so is the first touch (walked from the start of each interval).
-4. The minimum clearance: the exact clearance of each interval's deepest probe, then of the
-   samples with the lowest bounds (at most ``max_verify`` extra exact checks);
+4. The minimum clearance: the exact clearance of each interval's deepest probes, then of the
+   valleys of the bound: up to ``max_candidates`` of them are bracketed by ``world.check``
+   and the lowest settled exactly (at most ``max_verify`` extra exact checks);
    ``min_clearance_lower_m`` is the proven lower bound over all samples.
 """
 
@@ -65,7 +66,7 @@ class _Prober:
         if rep is None:
             rep = self.checks[u] = self.world.check(self.Qu[u])
         lo, hi = rep.min_clearance_m, rep.min_clearance_m + rep.deviation_m
-        if boundary is None or (lo < boundary <= hi):
+        if boundary is None or (lo < boundary <= hi and math.isfinite(boundary)):
             e = self.verify(u).min_clearance_m
             return e, e
         return lo, hi
@@ -79,7 +80,9 @@ class _Prober:
         return self.exact.get(u) or self.checks.get(u)
 
 
-def check_samples(world, Q: np.ndarray, max_verify: int = 12) -> SampleCheck:
+def check_samples(
+    world, Q: np.ndarray, max_verify: int = 2, max_candidates: int = 40
+) -> SampleCheck:
     """Check every row of Q (n, nq). See the module docstring."""
     n = len(Q)
     margin = world.margin_m
@@ -178,16 +181,32 @@ def check_samples(world, Q: np.ndarray, max_verify: int = 12) -> SampleCheck:
     for u, rep in pr.exact.items():
         if rep.min_clearance_m < best:
             best_u, best = u, rep.min_clearance_m
-    spent = 0
-    for u in np.argsort(lower_u, kind="stable"):
-        if lower_u[u] >= best or spent >= max_verify:
+    # the minimum clearance: candidates are the valleys of the bound; the fast check brackets
+    # them, the exact check settles the lowest (at most max_verify of them)
+    lo_all = lower_u
+    valley = np.ones(len(lo_all), bool)
+    valley[1:] &= lo_all[1:] <= lo_all[:-1]
+    valley[:-1] &= lo_all[:-1] <= lo_all[1:]
+    cand = np.flatnonzero(valley)
+    cand = cand[np.argsort(lo_all[cand], kind="stable")][:max_candidates]
+    brackets = []
+    for u in cand:
+        if lo_all[u] >= best:
             break
-        if int(u) in pr.exact:
-            continue
-        rep = pr.verify(int(u))
-        spent += 1
-        if rep.min_clearance_m < best:
-            best_u, best = int(u), rep.min_clearance_m
+        lo, hi = pr.bracket(int(u), math.inf)  # the fast check only
+        brackets.append((lo, hi, int(u)))
+    if brackets:
+        cap = min(hi for _, hi, _ in brackets)
+        spent = 0
+        for lo, _, u in sorted(brackets):
+            if lo >= best or lo > cap or spent >= max_verify:
+                break
+            if u in pr.exact:
+                continue
+            rep = pr.verify(u)
+            spent += 1
+            if rep.min_clearance_m < best:
+                best_u, best = u, rep.min_clearance_m
     to_sample = {int(uidx[u]): r for u, r in pr.checks.items()}
     to_sample.update({int(uidx[u]): r for u, r in pr.exact.items()})
     # intervals in sample indices (a still robot repeats its unique sample)
@@ -205,6 +224,39 @@ def check_samples(world, Q: np.ndarray, max_verify: int = 12) -> SampleCheck:
         min_index=int(uidx[best_u]) if best_u >= 0 else -1,
         min_clearance_m=best,
     )
+
+
+def check_spans(world, t: np.ndarray, Q: np.ndarray, spans, max_verify: int = 2) -> SampleCheck:
+    """:func:`check_samples` with other worlds for time spans [(t_start_s, t_end_s, world)]
+    (samples with t_start_s <= t <= t_end_s; e.g. a world with a held object) and ``world``
+    elsewhere; the pieces are joined (an interval across a joint is one interval)."""
+    n = len(Q)
+    owner = np.full(n, -1)
+    for k, (a, b, _) in enumerate(spans):
+        owner[(t >= a - 1e-9) & (t <= b + 1e-9)] = k
+    if (owner < 0).all():
+        return check_samples(world, Q, max_verify)
+    cuts = np.flatnonzero(np.diff(owner)) + 1
+    bounds = list(zip(np.r_[0, cuts], np.r_[cuts, n], strict=True))
+    cat, low = np.zeros(n, int), np.zeros(n)
+    out = SampleCheck(category=cat, lower_m=low)
+    for a, b in bounds:
+        w = world if owner[a] < 0 else spans[owner[a]][2]
+        part = check_samples(w, Q[a:b], max_verify)
+        cat[a:b], low[a:b] = part.category, part.lower_m
+        for s, e, k in part.intervals:
+            s, e, k = s + a, e + a, (k + a if k >= 0 else -1)
+            if out.intervals and out.intervals[-1][1] == s - 1:
+                s0, _, k0 = out.intervals.pop()
+                s, k = s0, (k0 if k0 >= 0 else k)
+            out.intervals.append((s, e, k))
+        out.reports.update({u + a: r for u, r in part.reports.items()})
+        out.n_unique += part.n_unique
+        out.n_check += part.n_check
+        out.n_verify += part.n_verify
+        if part.min_clearance_m < out.min_clearance_m:
+            out.min_clearance_m, out.min_index = part.min_clearance_m, part.min_index + a
+    return out
 
 
 def contact_intervals(t: np.ndarray, chk: SampleCheck) -> list[dict]:

@@ -122,7 +122,7 @@ def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_
     if not result.is_success():
         return None
     traj = kto.ReconstructTrajectory(result)
-    ts = np.linspace(traj.start_time(), traj.end_time(), 80)
+    ts = np.linspace(traj.start_time(), traj.end_time(), 200)
     Qs = np.tile(q0, (len(ts), 1))
     Qs[:, idx] = np.array([traj.value(t).reshape(-1) for t in ts])
     Qs[0], Qs[-1] = q0, q1
@@ -130,18 +130,14 @@ def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_
         return None
     import toppra as ta
 
-    path = ta.SplineInterpolator(np.linspace(0.0, 1.0, len(Qs)), Qs, bc_type="clamped")
-    timed = planner.time(Qs) if path is None else _time(planner, path)
+    from flexdrake.planning.timing import time_path
+
+    # toppra path: the KTO curve itself, by its own (normalised) time parameter
+    path = ta.SplineInterpolator((ts - ts[0]) / (ts[-1] - ts[0]), Qs, bc_type="clamped")
+    c = planner.config
+    timed = time_path(
+        None, robot.v_max, robot.a_max, planner.flow, planner.pump, c.n_grid, c.shave, path=path
+    )
     if timed.status != "ok" or not math.isfinite(timed.duration):
         return None
     return timed
-
-
-def _time(planner, path):
-    from flexdrake.planning.timing import time_path
-
-    c = planner.config
-    r = planner.robot
-    return time_path(
-        None, r.v_max, r.a_max, planner.flow, planner.pump, c.n_grid, c.shave, path=path
-    )
