@@ -29,6 +29,7 @@ class CollideOptions:
     world_config: str | None = None
     exact: bool = False
     progress: bool = False
+    unknown: str | None = None
 
 
 def run(*, config: CollideOptions):
@@ -44,6 +45,7 @@ def run(*, config: CollideOptions):
         unit=config.unit,
         progress=config.progress,
         placement=config.placement,
+        unknown=config.unknown,
     )
 
 
@@ -86,6 +88,13 @@ def _clearance(value, bound: bool = False) -> str:
     help="WorldConfig YAML (margin_m, grid_m, horizon_m, ...).",
 )
 @click.option("--exact", is_flag=True, help="Use the exact verifier instead of the fast path.")
+@click.option(
+    "--unknown",
+    type=click.Choice(["unsafe", "free"]),
+    default=None,
+    show_default="unsafe for scans with stations",
+    help="Space no scanner saw: 'unsafe' (not free) or 'free' (surfaces only, warned).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 def cli(
     env_files,
@@ -98,6 +107,7 @@ def cli(
     margin,
     world_config,
     exact,
+    unknown,
     as_json,
 ):
     """Is each configuration free, colliding or beyond the joint limits (invalid), and what
@@ -117,6 +127,7 @@ def cli(
             world_config=world_config,
             exact=exact,
             progress=not as_json and sys.stderr.isatty(),
+            unknown=unknown,
         )
     )
     for w in result.warnings:

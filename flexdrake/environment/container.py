@@ -16,6 +16,19 @@ KINDS = ("scan", "cad", "primitive")
 MESH_SUFFIXES = (".obj", ".stl", ".glb", ".gltf", ".off", ".ply")
 
 
+def is_mesh_file(path) -> bool:
+    """Whether ``path`` holds a triangle mesh (OBJ/STL/GLB/glTF/OFF, or a PLY with faces)
+    rather than a point cloud."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix != ".ply":
+        return suffix in MESH_SUFFIXES
+    from flexdrake.scans.readers import ply_header
+
+    header = ply_header(path)
+    return any(el[0] == "face" and el[1] > 0 for el in header["elements"])
+
+
 @dataclasses.dataclass
 class EnvPart:
     """One named part.
@@ -141,13 +154,7 @@ class Environment:
         if path.stat().st_size == 0:
             raise InputError(f"{path}: file is empty")
         name = name or path.stem
-        suffix = path.suffix.lower()
-        is_mesh = suffix in MESH_SUFFIXES
-        if suffix == ".ply":
-            from flexdrake.scans.readers import ply_header
-
-            header = ply_header(path)
-            is_mesh = any(el[0] == "face" and el[1] > 0 for el in header["elements"])
+        is_mesh = is_mesh_file(path)
         X, info = np.eye(4), {}
         if placement is not None:
             import dataclasses as dc

@@ -153,6 +153,7 @@ def collide(
     robot=None,
     progress: bool = False,
     placement=None,
+    unknown: str | None = None,
 ) -> CollideResult:
     """Check every configuration of the CSV ``configs`` against the environment files.
 
@@ -162,6 +163,8 @@ def collide(
         (level floor, transform, crop; its unit replaces ``unit`` when not m)
     exact : use :meth:`World.verify` (sampled against the true triangles) per row
     robot : a built Robot (default: the default spec, built once)
+    unknown : "unsafe" / "free" / None (unsafe for scans with stations): see
+        :func:`flexdrake.world.build_world`
     """
     from flexdrake.robot import build, load_spec
     from flexdrake.world.world import build_world
@@ -177,6 +180,7 @@ def collide(
         config=config,
         unit=unit,
         placement=placement,
+        unknown=unknown,
     )
     if placement is not None and str(placement.unit).lower() != "m":
         unit = placement.unit

@@ -29,6 +29,37 @@ MODES = ("unsafe", "free")
 EXTEND_M = 0.5
 
 
+def rays_of_files(environment, unit: str = "m", placement=None):
+    """An :class:`~flexdrake.world.occupancy.OccupancyMap` of the scan files among
+    ``environment`` (a path, or a list holding paths; meshes and objects are skipped), each scan
+    from its station, placed like the parts (unit, ``placement``); None when none has a
+    station."""
+    import os
+    from pathlib import Path
+
+    from flexdrake.environment.container import Environment, is_mesh_file
+
+    items = environment if isinstance(environment, list | tuple) else [environment]
+    files = [Path(f) for f in items if isinstance(f, str | os.PathLike)]
+    env = Environment()
+    for f in files:
+        if not f.is_file() or is_mesh_file(f):
+            continue
+        from flexdrake import scans
+
+        if placement is not None and not placement.is_identity:
+            import dataclasses as dc
+
+            from flexdrake.scans.placement import apply_placement_many
+
+            clouds = scans.read_scans(f, unit=placement.unit)
+            clouds = apply_placement_many(clouds, dc.replace(placement, unit="m"))[0]
+        else:
+            clouds = scans.read_scans(f, unit=unit)
+        env.add_rays(clouds)
+    return env.occupancy
+
+
 def check_mode(mode: str | None) -> str | None:
     if mode is not None and mode not in MODES:
         raise InputError(f"unknown = {mode!r}: expected one of {MODES}")

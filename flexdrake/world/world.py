@@ -632,6 +632,8 @@ def build_world(
     parts = environment_parts(environment, unit=unit, placement=placement)
     mode = unk.check_mode(unknown if unknown is not None else (config.unknown or None))
     occupancy = getattr(environment, "occupancy", None)
+    if occupancy is None and mode != "free":
+        occupancy = unk.rays_of_files(environment, unit, placement)  # scan files given by name
     use = occupancy if mode != "free" else None
     free_qs = () if known_free is None else list(np.atleast_2d(np.asarray(known_free, float)))
     world = World(robot, parts, config, occupancy=use, known_free=free_qs)
