@@ -37,7 +37,7 @@ def _emit(result, as_json, table):
     else:
         table(result)
     if result.exit_code:
-        sys.exit(result.exit_code)
+        sys.exit(result.exit_code)  # main() drops click's return value in non-standalone mode
 
 
 def cpm_table(r) -> None:

@@ -147,7 +147,7 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
                 if single:
                     t = ref + lag - dj
                 else:
-                    t = cj.at_start(cj.work(_shift(ci, ref, lag, False)) - dj)
+                    t = cj.at_start(cj.work(_shift(ci, ref, lag, True)) - dj)
             if t > best:
                 best = t
         es[j] = best
@@ -172,6 +172,8 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
                     late = min(late, t)
                 else:
                     early = min(early, t)
+        if not single and not di:
+            late = ci.next_start(late)  # a milestone's dates are in start form, as P6's
         lf[i] = late
         ls[i] = late - di if single else (ci.at_start(ci.work(late) - di) if di else late)
         free[i] = (early - ef[i]) if single else ci.work(early) - ci.work(ef[i])
@@ -222,11 +224,15 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
     )
 
 
-def _shift(cal: Calendar, t: float, lag: float, start: bool) -> float:
+def _shift(cal: Calendar, t: float, lag: float, start: bool = False) -> float:
+    """``t`` moved by ``lag`` working hours of ``cal``, walking: forward it stops at the
+    first instant the hours are done (the end of a working period), backward at the last
+    (the start of one), as MPXJ's P6 scheduler does. ``start`` is unused (kept for the
+    callers' symmetry)."""
     if lag == 0:
         return t
     w = cal.work(t) + lag
-    return cal.at_start(w) if start else cal.at_finish(w)
+    return cal.at_finish(w) if lag > 0 else cal.at_start(w)
 
 
 def _r(x: float) -> float:

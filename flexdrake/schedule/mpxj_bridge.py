@@ -203,9 +203,12 @@ def project_from_schedule(s: Schedule, calendar: Calendar | None = None):
     jstart = LocalDateTime.of(start.year, start.month, start.day, start.hour, start.minute)
     props.setStartDate(jstart)
     props.setPlannedStart(jstart)
-    if s.data_date is not None:
-        d = s.data_date
-        props.setStatusDate(LocalDateTime.of(d.year, d.month, d.day, d.hour, d.minute))
+    props.setExportFlag(True)  # P6 marks the exported project; xerparser reads only those
+    code = (os.path.splitext(os.path.basename(s.path or "schedule"))[0] or "FD")[:40]
+    props.setProjectID(code)
+    props.setCreationDate(jstart)
+    d = s.data_date or start  # P6 always stores a data date (last_recalc_date)
+    props.setStatusDate(LocalDateTime.of(d.year, d.month, d.day, d.hour, d.minute))
     made = {}
 
     def jcal(c: Calendar):
@@ -234,9 +237,25 @@ def project_from_schedule(s: Schedule, calendar: Calendar | None = None):
     props.setDefaultCalendar(dflt)
     tasks = {}
     from flexdrake.schedule.calendars import parse_calendar
+    from flexdrake.schedule.critical import cpm
 
+    dated = s.copy()
+    dated.start = start
+    dates = cpm(dated, calendar).by_id()  # P6 exports carry the scheduled dates
+
+    def jdt(iso: str):
+        d = dt.datetime.fromisoformat(iso)
+        return LocalDateTime.of(d.year, d.month, d.day, d.hour, d.minute)
+
+    finish = max((r.ef_date for r in dates.values()), default=None)
+    if finish:
+        props.setScheduledFinish(jdt(finish))
+        props.setFinishDate(jdt(finish))
+    wbs = pf.addTask()  # one WBS node: P6 (and xerparser) expect a PROJWBS table
+    wbs.setName(code)
+    wbs.setWBS(code)  # P6's project node carries the project's short name
     for a in s.activities.values():
-        t = pf.addTask()
+        t = wbs.addTask()
         t.setName(a.name or a.id)
         t.setActivityID(a.id)
         h = Duration.getInstance(float(a.duration_h), TimeUnit.HOURS)
@@ -257,6 +276,26 @@ def project_from_schedule(s: Schedule, calendar: Calendar | None = None):
             t.setConstraintDate(
                 LocalDateTime.of(when.year, when.month, when.day, when.hour, when.minute)
             )
+        r = dates[a.id]
+        t.setPlannedStart(jdt(r.es_date))
+        t.setPlannedFinish(jdt(r.ef_date))
+        for setter, iso in (
+            ("Start", r.es_date),
+            ("Finish", r.ef_date),
+            ("EarlyStart", r.es_date),
+            ("EarlyFinish", r.ef_date),
+            ("LateStart", r.ls_date),
+            ("LateFinish", r.lf_date),
+            ("RemainingEarlyStart", r.es_date),
+            ("RemainingEarlyFinish", r.ef_date),
+            ("RemainingLateStart", r.ls_date),
+            ("RemainingLateFinish", r.lf_date),
+        ):
+            getattr(t, f"set{setter}")(jdt(iso))
+        t.setPhysicalPercentComplete(0.0 if not a.done else 100.0)
+        t.setPercentageComplete(0.0 if not a.done else 100.0)
+        t.setTotalSlack(Duration.getInstance(float(r.total_float_h), TimeUnit.HOURS))
+        t.setFreeSlack(Duration.getInstance(float(r.free_float_h), TimeUnit.HOURS))
         tasks[a.id] = t
     rtype = {
         "FS": RelationType.FINISH_START,
