@@ -108,8 +108,7 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
     """
     from flexdrake.schedule.graph import topological_order
 
-    if check:
-        check_schedule(schedule)
+    order_ids = check_schedule(schedule) if check else topological_order(schedule)
     acts = list(schedule.activities.values())
     index = {a.id: i for i, a in enumerate(acts)}
     cals, pcal = resolve_calendars(schedule, calendar)
@@ -117,7 +116,7 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
     ident = continuous(pcal.start)
     ecal = [ident] * len(acts) if single else cals  # the calendars the passes run on
     axis = cals[0] if single else ident  # converts pass times to hours / dates
-    order = [index[k] for k in topological_order(schedule)]
+    order = [index[k] for k in order_ids]
     dd = 0.0
     if schedule.data_date is not None and schedule.start is not None:
         dd = (schedule.data_date - schedule.start).total_seconds() / 3600.0

@@ -1,29 +1,23 @@
-"""The activity network as a networkx DiGraph: topological order, cycles named."""
+"""The activity network as a networkx DiGraph: topological order, cycles found and named."""
 
 from __future__ import annotations
 
 
 def network(schedule):
-    """``networkx.DiGraph`` with an edge pred -> succ per relationship (the edge keeps the
-    relation list in ``rels``)."""
+    """``networkx.DiGraph`` with an edge pred -> succ per pair of related activities."""
     import networkx as nx
 
     g = nx.DiGraph()
     g.add_nodes_from(schedule.activities)
-    for a in schedule.activities.values():
-        for r in a.preds:
-            if g.has_edge(r.pred, a.id):
-                g[r.pred][a.id]["rels"].append(r)
-            else:
-                g.add_edge(r.pred, a.id, rels=[r])
+    g.add_edges_from((r.pred, a.id) for a in schedule.activities.values() for r in a.preds)
     return g
 
 
-def find_cycle(schedule) -> list[str]:
+def find_cycle(schedule, g=None) -> list[str]:
     """The activities of one cycle in order (empty when the network is acyclic)."""
     import networkx as nx
 
-    g = network(schedule)
+    g = network(schedule) if g is None else g
     try:
         edges = nx.find_cycle(g)
     except nx.NetworkXNoCycle:
@@ -32,8 +26,17 @@ def find_cycle(schedule) -> list[str]:
 
 
 def topological_order(schedule) -> list[str]:
-    """Activity ids in a topological order (ties in file order). Assumes no cycle."""
+    """Activity ids in a topological order; a cycle raises ScheduleError naming it."""
     import networkx as nx
 
-    pos = {k: i for i, k in enumerate(schedule.activities)}
-    return list(nx.lexicographical_topological_sort(network(schedule), key=pos.__getitem__))
+    from flexdrake.schedule.model import ScheduleError
+
+    g = network(schedule)
+    try:
+        return list(nx.topological_sort(g))
+    except nx.NetworkXUnfeasible:
+        cycle = find_cycle(schedule, g)
+        raise ScheduleError(
+            f"{schedule.path or '<schedule>'}: the relationships form a cycle: "
+            + " -> ".join([*cycle, cycle[0]])
+        ) from None

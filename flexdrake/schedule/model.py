@@ -121,10 +121,10 @@ def parse_relations(text: str, *, where: str) -> list[Relation]:
     return [parse_relation(p, where=where) for p in (text or "").split(";") if p.strip()]
 
 
-def check_schedule(s: Schedule) -> None:
-    """Every predecessor defined, no activity its own predecessor, durations >= 0, no cycle
-    (named in order). Raises :class:`ScheduleError`."""
-    from flexdrake.schedule.graph import find_cycle
+def check_schedule(s: Schedule) -> list[str]:
+    """Every predecessor defined, relation types known, durations >= 0, no cycle (named in
+    order). Raises :class:`ScheduleError`; returns the ids in a topological order."""
+    from flexdrake.schedule.graph import topological_order
 
     for a in s.activities.values():
         where = _where(s, a)
@@ -136,12 +136,7 @@ def check_schedule(s: Schedule) -> None:
                 raise ScheduleError(f"{where}: unknown predecessor {r.pred!r}")
             if r.type not in RELATION_TYPES:
                 raise ScheduleError(f"{where}: relation type {r.type!r}: expected FS, SS, FF, SF")
-    cycle = find_cycle(s)
-    if cycle:
-        raise ScheduleError(
-            f"{s.path or '<schedule>'}: the relationships form a cycle: "
-            + " -> ".join([*cycle, cycle[0]])
-        )
+    return topological_order(s)
 
 
 def _where(s: Schedule, a: Activity) -> str:
