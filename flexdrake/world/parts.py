@@ -21,13 +21,17 @@ from flexdrake.errors import InputError, ScanError
 @dataclass
 class WorldPart:
     """name : unique; mesh : trimesh.Trimesh (world, m); kind : scan/cad/primitive;
-    sign : solid (closed, outward), hollow (closed, inward: a room shell) or surface (open)."""
+    sign : solid (closed, outward), hollow (closed, inward: a room shell) or surface (open);
+    X_applied : (4, 4) the placement applied to the file's mesh (None: none), placement its
+    info (floor found, ...)."""
 
     name: str
     mesh: object
     kind: str = "cad"
     source: str = ""
     sign: str = "surface"
+    X_applied: np.ndarray | None = None
+    placement: dict | None = None
 
 
 @dataclass
@@ -80,7 +84,44 @@ def _check_mesh(name: str, mesh, source: str):
         raise InputError(f"environment part {name!r} ({source}): NaN/inf vertices")
 
 
-def _load_file(path: Path) -> list[WorldPart]:
+def _scaled(parts: list[WorldPart], scale: float) -> list[WorldPart]:
+    if scale != 1.0:
+        for p in parts:
+            p.mesh = p.mesh.copy()
+            p.mesh.apply_scale(scale)
+    return parts
+
+
+def _placed(parts: list[WorldPart], placement) -> list[WorldPart]:
+    """Each part's mesh put into the world frame by ``placement`` (level floor, transform,
+    crop; already in metres); the applied X (4, 4) is kept in ``part.X_applied``."""
+    import dataclasses
+
+    from flexdrake.scans.placement import apply_placement_mesh
+
+    rest = dataclasses.replace(placement, unit="m")
+    out = []
+    for p in parts:
+        mesh, X, info = apply_placement_mesh(p.mesh, rest)
+        if len(mesh.faces) == 0:
+            continue  # cropped away
+        out.append(WorldPart(p.name, mesh, p.kind, p.source, p.sign, X, info))
+    if not out:
+        raise ScanError(f"environment: nothing is left after the placement {placement}")
+    return out
+
+
+def _load_file(path: Path, unit: str = "m", placement=None) -> list[WorldPart]:
+    parts = _read_file(path, unit)
+    if placement is not None and not placement.is_identity:
+        parts = _placed(parts, placement)
+    return parts
+
+
+def _read_file(path: Path, unit: str = "m") -> list[WorldPart]:
+    from flexdrake.scans.units import unit_scale
+
+    scale = unit_scale(unit)
     if not path.is_file():
         raise InputError(f"{path}: environment file not found")
     if path.stat().st_size == 0:
@@ -90,10 +131,10 @@ def _load_file(path: Path) -> list[WorldPart]:
     except ImportError:  # the environment package is optional here
         Environment = None
     if Environment is not None and path.suffix.lower() == ".glb":
-        return _from_parts(Environment.load(path).parts)
+        return _scaled(_from_parts(Environment.load(path).parts), scale)
     if Environment is not None:
         env = Environment()
-        env.add_file(path)
+        env.add_file(path, unit=unit)
         return _from_parts(env.parts)
     import trimesh
 
@@ -103,7 +144,7 @@ def _load_file(path: Path) -> list[WorldPart]:
         raise ScanError(f"{path}: not a readable mesh ({type(exc).__name__}: {exc})") from exc
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ScanError(f"{path}: holds no triangles")
-    return [WorldPart(path.stem, loaded, "cad", str(path))]
+    return _scaled([WorldPart(path.stem, loaded, "cad", str(path))], scale)
 
 
 def _from_parts(parts) -> list[WorldPart]:
@@ -113,9 +154,18 @@ def _from_parts(parts) -> list[WorldPart]:
     ]
 
 
-def environment_parts(environment) -> list[WorldPart]:
+def environment_parts(environment, unit: str = "m", placement=None) -> list[WorldPart]:
     """Normalise ``environment`` (see the module docstring) to a list of :class:`WorldPart`
-    with unique names and a sign rule each. ``None`` or ``[]``: no parts."""
+    with unique names and a sign rule each. ``None`` or ``[]``: no parts.
+
+    unit : length unit of the *files* among them (m, mm, cm, ft, in; see
+        :mod:`flexdrake.scans.units`); meshes and primitives given as objects are in metres.
+    placement : a :class:`flexdrake.scans.placement.Placement` for the files (its unit, when
+        not m, replaces ``unit``): level floor, transform, crop, applied to each file's parts."""
+    if placement is not None:
+        placement.validate()
+        if str(placement.unit).lower() != "m":
+            unit = placement.unit
     import trimesh
 
     items = environment if isinstance(environment, list | tuple) else [environment]
@@ -124,7 +174,7 @@ def environment_parts(environment) -> list[WorldPart]:
         if item is None:
             continue
         if isinstance(item, str | os.PathLike):
-            out += _load_file(Path(item))
+            out += _load_file(Path(item), unit, placement)
         elif isinstance(item, Primitive):
             out.append(WorldPart(item.name, item.mesh(), "primitive", item.kind))
         elif isinstance(item, WorldPart):
