@@ -145,15 +145,17 @@ def test_cycle_error_from_the_command_line(tmp_path):
 
 
 def test_example_schedule_and_activity_yamls():
-    import yaml
+    """The example's robot activities load as flexdrake.planning.Activity (the planner's
+    own loader, which checks the fields and resolves the files)."""
+    from pathlib import Path
 
+    from flexdrake.planning import Activity
     from flexdrake.schedule import load_schedule
 
     s = load_schedule("examples/schedule.csv")
     robots = [a for a in s.activities.values() if a.robot]
-    assert len(s) >= 15 and len(robots) >= 3
-    kinds = {"drive", "reach", "move_tcp", "posture", "grip", "wait"}
+    assert len(s) >= 15 and len(robots) >= 4
     for a in robots:
-        doc = yaml.safe_load(open(f"examples/{a.activity}"))
-        assert {"environment", "start", "steps"} <= set(doc)
-        assert {st["kind"] for st in doc["steps"]} <= kinds and len(doc["steps"]) >= 6
+        act = Activity.load(Path("examples") / a.activity)
+        assert len(act.steps) >= 6
+        assert {st.kind for st in act.steps} >= {"drive", "reach"}

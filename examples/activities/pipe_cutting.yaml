@@ -1,9 +1,9 @@
 # Small-bore pipe cutting in the virtual test field (flexdrake/scans/scene.py): the 50 mm
 # vertical pipe at (2.2, -1.5), cut at 1.0 m above the floor (the cut itself is a wait).
-# Activity format of issue 9 (flexdrake.planning.Activity); paths from the repository root.
-robot: models/flexarm.yaml
+# Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
+robot: ../../models/flexarm.yaml
 environment:
-  - {file: scans/test_field_small.e57}
+  - {file: ../../scans/test_field_small.e57}
 margin_m: 0.02
 start:
   base: {x_m: 0.3, y_m: 0.1, yaw_deg: -127}

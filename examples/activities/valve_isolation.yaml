@@ -1,10 +1,10 @@
 # Valve isolation in the virtual test field (flexdrake/scans/scene.py): the hand wheel
 # (radius 0.12 m, at z = 0.75 m) on top of the low west pipe, stem at (-2.25, -0.5).
 # The gripper takes the rim and holds while the wheel is turned (a wait).
-# Activity format of issue 9 (flexdrake.planning.Activity); paths from the repository root.
-robot: models/flexarm.yaml
+# Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
+robot: ../../models/flexarm.yaml
 environment:
-  - {file: scans/test_field_small.e57}
+  - {file: ../../scans/test_field_small.e57}
 margin_m: 0.02
 start:
   base: {x_m: 0.3, y_m: 0.1, yaw_deg: -127}
