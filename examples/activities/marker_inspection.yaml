@@ -7,7 +7,7 @@ environment:
   - {file: ../../scans/test_field_small.e57}
 margin_m: 0.02
 start:
-  base: {x_m: 0.3, y_m: 0.1, yaw_deg: -127}
+  base: {x_m: 0.8, y_m: 0.5, yaw_deg: -150}   # as the example rubble_removal.yaml
   posture_deg: {swing2: -45}
 steps:
   - {name: to_marker, kind: drive, to: {x_m: 0.4, y_m: -0.4, yaw_deg: -45}}

@@ -125,8 +125,8 @@ def _plan_hours(base, yaml_path) -> float:
             f"--plan needs flexdrake.compare and flexdrake.planning ({exc})"
         ) from None
     p = Path(yaml_path)
-    if not p.is_absolute() and not p.exists():
-        p = base / p
+    if not p.is_absolute() and (base / p).exists():
+        p = base / p  # relative to the schedule first, then the current folder
     result = compare(Activity.load(p))
     d = result.to_dict() if hasattr(result, "to_dict") else dict(result)
     if d.get("status", "ok") != "ok" or d.get("optimal_s") is None:
