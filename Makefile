@@ -9,7 +9,7 @@ venv:
 	@bash scripts/bootstrap.sh
 
 demo: venv
-	$(PY) examples/rubble_removal.py
+	$(PY) examples/main_job.py
 
 test: venv lint
 	$(PY) -m pytest -q -m "not slow" -n $(JOBS)

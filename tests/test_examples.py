@@ -1,4 +1,6 @@
-"""Every shipped example YAML gets a smoke test: examples/<name>.yaml runs examples/<name>.py."""
+"""Every shipped example YAML gets a smoke test: examples/<name>.yaml with a script runs
+examples/<name>.py; activity YAMLs load as activities; the schedule options drive a recovery;
+and the README's main job (examples/main_job.py) runs end to end."""
 
 import json
 import subprocess
@@ -8,26 +10,27 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-EXAMPLES = sorted((REPO / "examples").glob("*.yaml"))
+ALL_YAML = sorted((REPO / "examples").rglob("*.yaml"))
+EXAMPLES = [p for p in ALL_YAML if p.with_suffix(".py").is_file()]
+# the standalone plan of the example activity is also the main job's first stage
+SLOW = {"rubble_removal"}
 
 
 def test_there_are_examples():
     assert any(p.stem == "demo" for p in EXAMPLES)
 
 
-@pytest.mark.parametrize("yaml_path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
-def test_example_runs(yaml_path, tmp_path):
-    script = yaml_path.with_suffix(".py")
-    assert script.is_file(), f"{yaml_path.name} has no {script.name}"
-    r = subprocess.run(
-        [sys.executable, str(script), "--config", str(yaml_path), "--out-dir", str(tmp_path)],
+def _run(args, tmp_path):
+    return subprocess.run(
+        [sys.executable, *map(str, args)],
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=900,
         cwd=REPO,
     )
-    # exit code 1: the example ran but a result is not ok (e.g. the demo's motion collides)
-    assert r.returncode in (0, 1), r.stdout[-2000:] + r.stderr[-4000:]
+
+
+def _check_outputs(tmp_path):
     outputs = list(tmp_path.iterdir())
     assert outputs, "the example wrote nothing"
     for p in outputs:
@@ -35,8 +38,64 @@ def test_example_runs(yaml_path, tmp_path):
             json.loads(p.read_text())
         if p.suffix == ".html":
             assert "<html" in p.read_text()[:2000].lower()
+
+
+@pytest.mark.parametrize(
+    "yaml_path",
+    [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW else p for p in EXAMPLES],
+    ids=[p.stem for p in EXAMPLES],
+)
+def test_example_runs(yaml_path, tmp_path):
+    script = yaml_path.with_suffix(".py")
+    r = _run([script, "--config", yaml_path, "--out-dir", tmp_path], tmp_path)
+    # exit code 1: the example ran but a result is not ok (e.g. the demo's motion collides)
+    assert r.returncode in (0, 1), r.stdout[-2000:] + r.stderr[-4000:]
+    _check_outputs(tmp_path)
     if yaml_path.stem == "demo":
         check_demo(tmp_path, r.returncode)
+
+
+def test_every_yaml_has_a_smoke_test():
+    """A YAML without a script is an activity (it loads) or the schedule options (it drives a
+    recovery of the example schedule): nothing shipped goes untested."""
+    from flexdrake.planning import Activity
+    from flexdrake.schedule import load_schedule
+    from flexdrake.schedule.recovery import recover
+
+    for p in ALL_YAML:
+        if p in EXAMPLES:
+            continue
+        if p.name == "schedule_options.yaml":
+            from flexdrake.schedule.recovery import load_options, parse_delay
+
+            s = load_schedule(REPO / "examples" / "schedule.csv")
+            options = load_options(p)
+            first = next(iter(options))
+            res = recover(s, [parse_delay(f"{first}=+4")], options)
+            d = res.to_dict()
+            assert d["finish_h"] <= d["delayed_finish_h"] + 1e-9
+            continue
+        a = Activity.load(p)
+        assert a.steps, f"{p}: an activity without steps"
+
+
+def test_main_job_runs_end_to_end(tmp_path):
+    """make demo: plan -> comparison -> schedule update; every output parses, and the exit
+    code follows the verdicts."""
+    r = _run([REPO / "examples" / "main_job.py", "--out-dir", tmp_path], tmp_path)
+    assert r.returncode in (0, 1), r.stdout[-3000:] + r.stderr[-4000:]
+    _check_outputs(tmp_path)
+    plan = json.loads((tmp_path / "plan.json").read_text())
+    assert len(plan["steps"]) >= 8
+    assert (tmp_path / "trajectory.csv").read_text().startswith("t,")
+    if plan["status"] != "ok":
+        assert r.returncode == 1 and not (tmp_path / "compare.json").exists()
+        return
+    cmp = json.loads((tmp_path / "compare.json").read_text())
+    assert cmp["optimal_s"] == pytest.approx(plan["duration_s"], rel=1e-6)
+    assert cmp["manual_s"] > cmp["optimal_s"]
+    assert "critical path after" in r.stdout
+    assert (tmp_path / "schedule.csv").is_file() and (tmp_path / "gantt.html").is_file()
 
 
 def check_demo(out, returncode):
