@@ -144,22 +144,25 @@ def walls(cloud, name, runs):
         ("paper, no fill", run(cloud, "paper", 1, fill_gap=0.0)),
         ("poisson d9", run(cloud, "poisson", runs, merge=False)),
     ]
-    poisson_s = rows[-1][1]["total_s"]
+    poisson_s, poisson_cpu = rows[-1][1]["total_s"], rows[-1][1]["cpu_s"]
     print(f"cloud: {name}; time: median of {runs} run(s) (paper, poisson), 1 (no fill)")
     print(
-        "| mesher | total s | cpu s | x Poisson time | faces | within budget | coverage % |"
-        " stopped % | stopped (seen) % | phantom % | doorway passes % |"
+        "| mesher | total s | cpu s | x Poisson time | x Poisson cpu | faces | within budget |"
+        " coverage % | stopped % | stopped (seen) % | along ray % | along ray (seen) % |"
+        " phantom % | doorway passes % |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     budget = PRESETS["pc"][1]
     for label, row in rows:
         q = test_field_report(row["mesh"])
         print(
             f"| {label} | {row['total_s']:.2f} | {row['cpu_s']:.1f} | "
-            f"{row['total_s'] / poisson_s:.2f} | {row['faces']:,} | "
-            f"{'yes' if row['faces'] <= budget else 'NO'} | {100 * q['coverage']:.2f} | "
-            f"{100 * q['stopped']:.2f} | {100 * q['stopped_seen']:.2f} | "
-            f"{100 * q['phantom']:.2f} | {100 * q['door_passed']:.2f} |",
+            f"{row['total_s'] / poisson_s:.2f} | {row['cpu_s'] / poisson_cpu:.2f} | "
+            f"{row['faces']:,} | {'yes' if row['faces'] <= budget else 'NO'} | "
+            f"{100 * q['coverage']:.2f} | {100 * q['stopped']:.2f} | "
+            f"{100 * q['stopped_seen']:.2f} | {100 * q['stopped_along_ray']:.2f} | "
+            f"{100 * q['stopped_along_ray_seen']:.2f} | {100 * q['phantom']:.2f} | "
+            f"{100 * q['door_passed']:.2f} |",
             flush=True,
         )
     print(

@@ -415,6 +415,13 @@ def test_quality_measures_on_known_geometry():
     hit = part >= 0
     assert res["rays"] == pytest.approx(hit.sum(), abs=3)
     assert 1.0 - res["stopped"] == pytest.approx((part == north).sum() / hit.sum(), abs=2e-3)
+    # A mesh 3 mm behind the true walls stops every ray within 10 mm of depth, though rays
+    # that graze a wall go more than 10 mm along the ray before meeting it.
+    behind = truth.copy()
+    behind.vertices[:, :2] *= (1.5 + 0.003) / 1.5  # inner wall faces 3 mm out
+    res_b = Q.ray_stops(behind, scene, origins, dirs)
+    assert res_b["stopped"] >= 0.998  # (edges moved by the scaling open slits of 3 mm)
+    assert res_b["stopped_along_ray"] < res_b["stopped"] - 0.005
     # A box where there is nothing: phantom hits.
     ghost = trimesh.util.concatenate([truth, trimesh.creation.box(extents=[0.5, 0.5, 0.5])])
     assert Q.ray_stops(ghost, scene, origins, dirs)["phantom"] > 0.01

@@ -11,10 +11,12 @@ Definitions (all lengths in metres):
   mesh (Open3D ``RaycastingScene.compute_distance``).
 - **rays from inside**: rays from random free-space points of the room volume (outside every
   true part and seen by a station, so the scan says something about them) in random
-  directions that hit the true scene; a ray is *stopped* when it hits the mesh before, or
-  within ``tol_m`` after, its true hit. ``stopped_seen`` counts only the rays whose true hit
-  is on the visible surface (a wall hidden behind a pipe from every station cannot be
-  meshed from the scan).
+  directions that hit the true scene; a ray is *stopped* when it hits the mesh before it
+  is ``tol_m`` (10 mm) deep behind its true hit, depth along the surface normal
+  (``stopped``), or, stricter, before it is 10 mm past the hit along the ray
+  (``stopped_along_ray``; a ray grazing a wall at 83 degrees then passes a mesh only
+  1.3 mm behind it). ``*_seen``: only the rays whose true hit is on the visible surface (a
+  wall hidden behind a pipe from every station cannot be meshed from the scan).
 - **phantom hits**: rays that hit the mesh more than ``tol_m`` before any true surface (or
   where there is none): surface added where there was none.
 - **openings**: rays from inside through points of a real opening (a doorway): they pass
@@ -153,32 +155,44 @@ def random_directions(n: int, seed: int = 0) -> np.ndarray:
 def ray_stops(mesh, scene, origins, dirs, stations=None, tol_m: float = TOL_M, view=None):
     """Rays from inside against the mesh and the truth (see the module docstring).
 
-    Returns a dict: ``rays`` (that hit the true scene), ``stopped`` (fraction of them),
-    ``rays_seen`` / ``stopped_seen`` (those whose true hit a station sees; with
-    ``stations``), ``phantom`` (fraction of all rays hitting the mesh > ``tol_m`` before the
-    truth or where the truth has none)."""
+    Returns a dict: ``rays`` (that hit the true scene); ``stopped``: the fraction of them
+    that hit the mesh before going deeper than ``tol_m`` into the true surface (depth along
+    its normal: ``t_mesh <= t_true + tol_m / cos(incidence)``, the factor capped at 10, so
+    that a mesh 2 mm behind a wall still stops a ray that grazes it); ``stopped_along_ray``:
+    the stricter ``t_mesh <= t_true + tol_m`` (a grazing ray then counts as passing a mesh
+    1.3 mm off at 83 degrees); ``rays_seen`` / ``stopped_seen`` /
+    ``stopped_along_ray_seen``: the same for the rays whose true hit a station sees (with
+    ``stations``); ``phantom``: the fraction of all rays that hit the mesh more than
+    ``tol_m`` before the truth, or where the truth has none."""
+    import open3d as o3d
+
     truth = scene.combined() if hasattr(scene, "combined") else scene
     t_rcs = raycaster(truth)
     t_true = cast(t_rcs, origins, dirs)
     t_mesh = cast(raycaster(mesh), origins, dirs) if len(mesh.faces) else np.full(len(dirs), np.inf)
     hit = np.isfinite(t_true)
-    stopped = t_mesh <= t_true + tol_m
+    idx = np.flatnonzero(hit)
+    p = origins[idx] + t_true[idx, None] * dirs[idx]
+    q = t_rcs.compute_closest_points(o3d.core.Tensor(p.astype(np.float32)))
+    normals = q["primitive_normals"].numpy().astype(np.float64)
+    cos_inc = np.abs(np.einsum("ij,ij->i", normals, dirs[idx]))
+    along = t_mesh[idx] <= t_true[idx] + tol_m
+    deep = t_mesh[idx] <= t_true[idx] + tol_m / np.maximum(cos_inc, 0.1)
+
+    def frac(x):
+        return float(x.mean()) if len(x) else float("nan")
+
     out = {
-        "rays": int(hit.sum()),
-        "stopped": float(stopped[hit].mean()) if hit.any() else float("nan"),
+        "rays": len(idx),
+        "stopped": frac(deep),
+        "stopped_along_ray": frac(along),
         "phantom": float((t_mesh < t_true - tol_m).mean()) if len(dirs) else float("nan"),
     }
     if stations is not None:
-        idx = np.flatnonzero(hit)
-        p = origins[idx] + t_true[idx, None] * dirs[idx]
-        # The true surface normal at the hit: the normal of the nearest face.
-        import open3d as o3d
-
-        q = t_rcs.compute_closest_points(o3d.core.Tensor(p.astype(np.float32)))
-        normals = q["primitive_normals"].numpy().astype(np.float64)
         seen = seen_from(t_rcs, p, stations, normals, view)
         out["rays_seen"] = int(seen.sum())
-        out["stopped_seen"] = float(stopped[idx[seen]].mean()) if seen.any() else float("nan")
+        out["stopped_seen"] = frac(deep[seen])
+        out["stopped_along_ray_seen"] = frac(along[seen])
     return out
 
 
@@ -199,7 +213,7 @@ def opening_passes(mesh, scene, origins, targets, tol_m: float = TOL_M) -> dict:
 
 def test_field_report(mesh, n_samples: int = 200_000, n_rays: int = 100_000, seed: int = 0):
     """Every measure on the virtual test field (:func:`flexdrake.scans.scene.test_field_scene`,
-    default stations): ``coverage``, ``rays``, ``stopped``, ``stopped_seen``, ``phantom``,
+    default stations): ``coverage``, ``visible_samples``, the keys of :func:`ray_stops`,
     ``door_rays``, ``door_passed``."""
     from flexdrake.scans import scene as sc
 
