@@ -617,3 +617,16 @@ def test_cli_placement_is_applied_and_recorded(tmp_path, capsys):
     rep = json.loads(capsys.readouterr().out)
     assert rep["placement"]["cropped_out"] > 0
     assert trimesh.load(half, force="mesh").vertices[:, 1].max() <= 2.0 + 1e-9
+
+
+def test_cli_no_face_exits_1_and_writes_nothing(tmp_path, capsys):
+    from flexdrake.cli import main
+
+    line = tmp_path / "line.xyz"
+    t = np.linspace(0.0, 2.0, 400)
+    np.savetxt(line, np.c_[t, 0.5 * t, np.full_like(t, 1.0)])
+    out = tmp_path / "line.ply"
+    assert main(["mesh", str(line), "-o", str(out), "--json"]) == 1
+    report = json.loads(capsys.readouterr().out)
+    assert report["status"] == "failed" and "no face" in report["reason"]
+    assert report["out"] is None and not out.exists()
