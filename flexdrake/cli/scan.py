@@ -39,13 +39,15 @@ def placement_options(f):
                 type=float,
                 default=None,
                 metavar="X Y Z YAW_DEG",
-                help="Then move the scan: a yaw about +z (degrees), then a shift (metres).",
+                help="Then move the scan: a yaw about +z (degrees), then a shift (metres) "
+                "[default: none].",
             ),
             click.option(
                 "--transform-file",
                 type=click.Path(path_type=Path),
                 default=None,
-                help="Like --transform, a 4x4 rigid matrix (text, 4 rows of 4 numbers).",
+                help="Like --transform, a 4x4 rigid matrix (text, 4 rows of 4 numbers) "
+                "[default: none].",
             ),
             click.option(
                 "--crop",
@@ -53,7 +55,7 @@ def placement_options(f):
                 type=float,
                 default=None,
                 metavar="X0 Y0 Z0 X1 Y1 Z1",
-                help="Then keep only this box (metres, in the placed frame).",
+                help="Then keep only this box (metres, in the placed frame) [default: all].",
             ),
         ]
     ):
@@ -214,14 +216,22 @@ def _read_placed_scans(path, placement):
 
 @cli.command()
 @click.argument("src", type=click.Path(path_type=Path))
-@click.argument("dst", type=click.Path(path_type=Path))
+@click.argument("dst", type=click.Path(path_type=Path), required=False)
+@click.option("-o", "--out", "out", type=click.Path(path_type=Path), default=None,
+              help="The output, instead of DST [default: DST].")  # fmt: skip
 @placement_options
 @_JSON
-def convert(src, dst, unit, level_floor, transform, transform_file, crop, as_json):
-    """Convert SRC to DST (format by extension; E57 keeps one scan per input scan), placed
-    by the placement options. DST is replaced if it exists (unless read-only)."""
+def convert(src, dst, out, unit, level_floor, transform, transform_file, crop, as_json):
+    """Convert SRC to DST (or -o OUT; format by extension; E57 keeps one scan per input
+    scan), placed by the placement options. The output is replaced if it exists (unless
+    read-only)."""
     from flexdrake import scans
+    from flexdrake.errors import InputError
     from flexdrake.results import jsonable
+
+    if (dst is None) == (out is None):
+        raise InputError("scan convert: give the output once, as DST or as -o/--out")
+    dst = dst if dst is not None else out
 
     placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
     clouds, applied = _read_placed_scans(src, placement)
@@ -358,7 +368,7 @@ def merge(inputs, out, icp, coarse, voxel_m, min_fitness, unit, level_floor, tra
     "--scene-out",
     type=click.Path(path_type=Path),
     default=None,
-    help="Also write the CAD scene (.glb, or a folder with one .ply per part).",
+    help="Also write the CAD scene (.glb, or a folder with one .ply per part) [default: none].",
 )
 @_JSON
 def virtual(n_points, seed, config, out, scene_out, as_json):

@@ -66,8 +66,28 @@ class Environment:
 
     def __init__(self, parts: list[EnvPart] | None = None):
         self._parts: list[EnvPart] = []
+        #: what the scanners saw (:class:`flexdrake.world.occupancy.OccupancyMap`), filled by
+        #: :meth:`add_rays` from scans with stations; None: no scan rays (CAD only)
+        self.occupancy = None
         for p in parts or []:
             self._add(p)
+
+    def add_rays(self, clouds, stations=None, config=None) -> int:
+        """Insert the rays of ``clouds`` (PointClouds, world frame, m) into the environment's
+        occupancy map (known free / occupied / unknown), each from its own
+        ``scanner_position_W`` or from ``stations`` (k, 3) m, one per cloud. Clouds without
+        a station are skipped. Returns the number of rays inserted."""
+        from flexdrake.world.occupancy import OccupancyMap
+
+        n = 0
+        for i, c in enumerate(clouds):
+            s = c.scanner_position_W if stations is None else np.asarray(stations[i], float)
+            if s is None:
+                continue
+            if self.occupancy is None:
+                self.occupancy = OccupancyMap(config)
+            n += self.occupancy.insert(c.points, s)
+        return n
 
     # -- building -----------------------------------------------------------------------------
     def _add(self, part: EnvPart) -> EnvPart:
@@ -101,6 +121,7 @@ class Environment:
         config=None,
         kind: str | None = None,
         placement=None,
+        rays: bool = True,
     ) -> EnvPart:
         """Add a file: a mesh file (OBJ/STL/GLB/glTF/OFF, PLY with faces) is loaded with
         trimesh (kind ``cad`` unless ``kind`` says otherwise, e.g. ``scan`` for the output of
@@ -109,7 +130,9 @@ class Environment:
         ``name`` defaults to the file's stem. ``placement`` (a
         :class:`flexdrake.scans.placement.Placement`; its ``unit`` replaces ``unit``) puts
         the file into the world frame first (level floor, transform, crop); the part records
-        ``X_applied`` and the placement info."""
+        ``X_applied`` and the placement info. With ``rays``, the scans' rays (from their
+        stations, where the format keeps them, placed the same way) also go into
+        :attr:`occupancy`."""
         from flexdrake import scans
 
         path = Path(path)
@@ -129,7 +152,7 @@ class Environment:
         if placement is not None:
             import dataclasses as dc
 
-            from flexdrake.scans.placement import apply_placement_mesh, read_placed
+            from flexdrake.scans.placement import apply_placement_mesh
 
             placement.validate()
             unit = placement.unit
@@ -141,10 +164,16 @@ class Environment:
             return self._add(EnvPart(name, mesh, kind or "cad", str(path), X, info))
         from flexdrake.environment.mesher import mesh_cloud
 
+        clouds = scans.read_scans(path, unit=unit)
         if placement is not None:
-            cloud, X, info = read_placed(path, placement)
-        else:
-            cloud = scans.read(path, unit=unit)
+            from flexdrake.scans.placement import apply_placement_many
+
+            clouds, X, info = apply_placement_many(clouds, here)
+        if rays:
+            self.add_rays(clouds)
+        from flexdrake.scans.cloud import concatenate
+
+        cloud = clouds[0] if len(clouds) == 1 else concatenate(clouds, source=path.name)
         result = mesh_cloud(cloud, method=method, config=config)
         if not result.ok:
             raise InputError(f"{path}: meshing failed: {result.reason}")

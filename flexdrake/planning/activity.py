@@ -80,8 +80,8 @@ class Start:
 class Hold:
     """The object a ``grip`` takes: a cylinder (radius_m, height_m) along the gripper axis, or
     a mesh ``file`` (in the tcp frame, ``unit``). ``offset_m``: distance along the gripper
-    axis (tcp +z) from the tcp to the object's centre (default: height / 2, the object hangs
-    from the tcp along the gripper axis)."""
+    axis (tcp +z) from the tcp to the object's centre (default 0: centred at the tcp, between
+    the jaws)."""
 
     radius_m: float = 0.0
     height_m: float = 0.0
@@ -133,6 +133,9 @@ class Activity:
     robot: str = ""
     environment: list[EnvironmentEntry] = field(default_factory=list)
     margin_m: float = 0.02
+    # "unsafe" (space no scanner saw is not free; the default for scans with stations),
+    # "free" (surfaces only, with a warning) or "" (the world's default)
+    unknown: str = ""
     hydraulics: typing.Optional[HydraulicsOverride] = None  # noqa: UP045
     start: Start = field(default_factory=Start)
     steps: list[Step] = field(default_factory=list)
@@ -192,6 +195,8 @@ class Activity:
 
         if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
             bad("margin_m", self.margin_m, "a margin >= 0 m")
+        if self.unknown not in ("", "unsafe", "free"):
+            bad("unknown", self.unknown, "'unsafe' (unseen space is not free) or 'free'")
         if not self.environment:
             bad("environment", [], "at least one {file: ...} entry")
         for i, e in enumerate(self.environment):
