@@ -32,8 +32,14 @@ def run(*, config):
 )
 @click.option("--max-faces", type=int, default=None, help="Display budget of the room (faces).")
 @click.option("--fps", type=int, default=None, help="Animation frames per second (30).")
+@click.option(
+    "--unknown",
+    "show_unknown",
+    is_flag=True,
+    help="Also draw the unknown space (no scanner saw it) next to known free space.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
-def cli(result, output, open_, activity, spec, environment, max_faces, fps, as_json):
+def cli(result, output, open_, activity, spec, environment, max_faces, fps, show_unknown, as_json):
     """Replay RESULT (plan.json, manual.json or compare.json) in Meshcat, as one HTML file."""
     from flexdrake.viz.view import ViewConfig, replace
 
@@ -46,6 +52,7 @@ def cli(result, output, open_, activity, spec, environment, max_faces, fps, as_j
         environment=list(environment) or None,
         max_faces=max_faces,
         fps=fps,
+        unknown=show_unknown or None,
     )
     res = run(config=config)
     if as_json:

@@ -216,6 +216,7 @@ def write_replay_html(
     clearance=None,
     fps: int = FPS,
     max_faces: int = scene.DISPLAY_FACES,
+    unknown=None,
 ) -> ReplayInfo:
     """Write a self-contained Meshcat replay of the trajectory (t, Q) to ``path`` (atomic).
 
@@ -234,6 +235,8 @@ def write_replay_html(
     clearance : (m,) float, m, the clearance at each sample (shown in the overlay)
     fps : animation frames per second (real time)
     max_faces : display budget of the room (faces; the mobile preset's 10^5 by default)
+    unknown : a :class:`flexdrake.world.occupancy.VoxelGrid`: its unknown space next to known
+        free space drawn as translucent violet boxes (:mod:`flexdrake.viz.unknown`)
     """
     from pydrake.geometry import Meshcat, Rgba
 
@@ -264,6 +267,10 @@ def write_replay_html(
     meshcat.Delete()
     meshcat.SetProperty("/Grid", "visible", False)
     room_faces = scene.set_room(meshcat, environment, "/room", max_faces)
+    if unknown is not None:
+        from flexdrake.viz.unknown import set_unknown
+
+        set_unknown(meshcat, unknown)
 
     bodies = scene.robot_bodies(robot)
     scene.set_robot(meshcat, bodies, "/robot")

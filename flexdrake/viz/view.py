@@ -24,6 +24,7 @@ class ViewConfig:
     environment : mesh / scan / GLB files shown instead of the activity's environment
     max_faces : display budget of the room (faces)
     fps : animation frames per second
+    unknown : also draw the unknown space (no scanner saw it) next to known free space
     """
 
     result: str = ""
@@ -33,6 +34,7 @@ class ViewConfig:
     environment: list[str] = field(default_factory=list)
     max_faces: int = DISPLAY_FACES
     fps: int = 30
+    unknown: bool = False
 
     def validate(self) -> None:
         if not self.result:
@@ -115,6 +117,16 @@ def activity_environment(activity, load_world):
     return load_world(activity)[1]
 
 
+def _unknown_grid(env, config: ViewConfig, warnings: list):
+    if not config.unknown:
+        return None
+    occupancy = getattr(env, "occupancy", None)
+    if occupancy is None:
+        _warn("--unknown: the environment holds no scans with stations", warnings)
+        return None
+    return occupancy.grid()
+
+
 def view(config: ViewConfig) -> ViewResult:
     """Write the replay HTML of ``config.result``; see :mod:`flexdrake.viz.sources` for the
     keys read."""
@@ -162,6 +174,7 @@ def view(config: ViewConfig) -> ViewResult:
         clearance=m.clearance,
         fps=config.fps,
         max_faces=config.max_faces,
+        unknown=_unknown_grid(env, config, warnings),
     )
     d = info.to_dict()
     d.pop("path")
