@@ -19,10 +19,11 @@ true triangles (open3d).
 <Status.OK: 'ok'>
 """
 
+from flexdrake.world.build import build_world
 from flexdrake.world.config import WorldConfig
 from flexdrake.world.parts import Primitive, WorldPart, environment_parts
 from flexdrake.world.reports import CollisionReport, Contact, ManyReport, PathReport
-from flexdrake.world.world import World, build_world
+from flexdrake.world.world import World
 
 __all__ = [
     "CollisionReport",

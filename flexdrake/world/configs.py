@@ -167,7 +167,7 @@ def collide(
         :func:`flexdrake.world.build_world`
     """
     from flexdrake.robot import build, load_spec
-    from flexdrake.world.world import build_world
+    from flexdrake.world.build import build_world
 
     if not env_files:
         raise InputError("collide: give at least one --env file")
