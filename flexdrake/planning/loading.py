@@ -56,6 +56,27 @@ def load_spec_of(activity):
     return load_spec()
 
 
+def start_floor_warning(activity, env) -> str | None:
+    """A warning when the crawler's start pose (its tracks at z = 0) floats more than 5 cm
+    above the floor found in the scanned parts (RANSAC, :func:`flexdrake.scans.placement.
+    find_floor`) or sits below it: the scan is then not in the robot's frame (level it, or
+    give a transform). None when it stands on it, or when no part is a scan."""
+    import numpy as np
+
+    from flexdrake.errors import FlexdrakeError
+    from flexdrake.scans.placement import find_floor, floor_gap_warning
+
+    scans = [p.mesh.vertices for p in env.parts if p.kind == "scan"]
+    if not scans:
+        return None
+    try:
+        plane, _, _ = find_floor(np.asarray(np.vstack(scans), float))
+    except FlexdrakeError:
+        return None  # no floor found: nothing to compare with
+    b = activity.start.base
+    return floor_gap_warning(np.array([b.x_m, b.y_m, 0.0]), plane, "the crawler's start pose")
+
+
 def load_world(activity, world_config=None, cache: bool = True):
     """(robot, environment, world) of an :class:`~flexdrake.planning.Activity`.
 
@@ -85,6 +106,12 @@ def load_world(activity, world_config=None, cache: bool = True):
         unknown=activity.unknown or None,
         known_free=start_posture(activity, robot),
     )
+    gap = start_floor_warning(activity, env)
+    if gap:
+        import warnings
+
+        world.warnings.append(gap)
+        warnings.warn(gap, stacklevel=2)
     out = (robot, env, world)
     if key is not None:
         if len(_CACHE) >= 4:

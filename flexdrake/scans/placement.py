@@ -322,6 +322,9 @@ def find_floor(points: np.ndarray, **kwargs) -> tuple[np.ndarray, float, float]:
 
 #: A start pose more than this above the floor found "floats" (issue 11 §3), metres.
 FLOAT_TOLERANCE_M = 0.05
+#: ... and more than this below it "sits below" (a scanned floor is noisy by a few mm: the
+#: world's floor band is 10 mm), metres.
+SINK_TOLERANCE_M = 0.01
 
 
 def floor_gap_warning(p_W: np.ndarray, plane: np.ndarray, what: str = "the start pose"):
@@ -333,7 +336,7 @@ def floor_gap_warning(p_W: np.ndarray, plane: np.ndarray, what: str = "the start
     gap = (float(n @ np.asarray(p_W, float)) + float(plane[3])) / norm
     if gap > FLOAT_TOLERANCE_M:
         return f"{what} floats {gap:.3f} m above the floor that was found (> {FLOAT_TOLERANCE_M} m)"
-    if gap < -1e-3:
+    if gap < -SINK_TOLERANCE_M:
         return f"{what} sits {-gap:.3f} m below the floor that was found"
     return None
 
