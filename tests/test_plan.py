@@ -177,6 +177,7 @@ def test_the_held_object_is_checked_against_the_room(planned):
     assert not exempt.check(q).colliding
 
 
+@pytest.mark.slow
 def test_reproducible_for_a_seed(planned):
     act, _, _, world, p = planned
     again = plan(act, world)
@@ -252,6 +253,7 @@ def test_cli_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_a_smaller_pump_never_makes_the_plan_faster(room):
     steps = (
         "steps:\n  - {name: a, kind: posture, "
