@@ -183,8 +183,19 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-pump-room", action="store_true")
+    ap.add_argument(
+        "--scenes", default="example,test,pump", help="comma list of example, test, pump"
+    )
     args = ap.parse_args(argv)
 
+    want = set(args.scenes.split(","))
+    if "example" in want:
+        _example_table()
+    _tasks_table(args, want)
+    return 0
+
+
+def _example_table():
     print("== example activity: examples/rubble_removal.yaml")
     print(
         f"{'mode':<10} {'status':<10} {'steps':>5} {'plan s':>7} {'max step s':>10} "
@@ -201,11 +212,15 @@ def main(argv=None) -> int:
         )
     print(f"(scan meshed and world built once in {t_first:.1f} s, not counted in 'plan s')")
 
-    scenes = [
-        ("test field", {"file": str(REPO / "scans" / "test_field_small.e57")}, (0.0, 0.0), 0.6)
-    ]
+
+def _tasks_table(args, want):
+    scenes = []
+    if "test" in want:
+        scenes.append(
+            ("test field", {"file": str(REPO / "scans" / "test_field_small.e57")}, (0.0, 0.0), 0.6)
+        )
     pump = SHARED / "pump_room.e57"
-    if not args.skip_pump_room:
+    if not args.skip_pump_room and "pump" in want:
         if pump.is_file():
             scenes.append(
                 (
@@ -262,7 +277,6 @@ def main(argv=None) -> int:
         for f in fails[:3]:
             print(f"{'':<11} not planned: {f[:150]}")
         print(f"{'':<11} infeasible task: {infeasible[1]}: {infeasible[2][:120]}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ class Goal:
     waypoints: np.ndarray | None = None
     contacts: list[str] = field(default_factory=list)
     n_candidates: int = 0
+    alternatives: list = field(default_factory=list)  # other free goals, nearest first
 
 
 def time_distance(robot, q0, q1) -> float:
@@ -95,7 +96,13 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
         for q in qs[:3]:
             if not _fast_check_path(world, np.array([q0, q])).colliding:
                 return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=len(cands))
-        return Goal("ok", q=qs[0], waypoints=np.array([q0, qs[0]]), n_candidates=len(cands))
+        return Goal(
+            "ok",
+            q=qs[0],
+            waypoints=np.array([q0, qs[0]]),
+            n_candidates=len(cands),
+            alternatives=qs[1:3],
+        )
     res = first
     status = str(getattr(res.status, "value", res.status))
     if status == "ok":

@@ -181,7 +181,9 @@ def plan_path(world, q0, q1, seed: int = 0, time_s: float = 1.5, attempts: int =
         return PathResult("ok", "via", W, contacts=lines)
     idx = moving_indices(world.robot, q0, q1)
     for a in range(attempts):
-        W = rrt_connect(world, q0, q1, idx, seed + 7919 * a, time_s, 0.6 if a == 0 else math.pi)
+        # each attempt: a wider box and twice the time
+        widen = 0.6 if a == 0 else math.pi
+        W = rrt_connect(world, q0, q1, idx, seed + 7919 * a, time_s * 2**a, widen)
         if W is None:
             continue
         rep = _fast_check_path(world, W)
@@ -192,6 +194,6 @@ def plan_path(world, q0, q1, seed: int = 0, time_s: float = 1.5, attempts: int =
         "rrtconnect",
         None,
         f"the straight motion is blocked ({straight.reason}) and RRTConnect found no free "
-        f"path in {attempts} x {time_s:.0f} s",
+        f"path in {attempts} attempts ({time_s * (2**attempts - 1):.1f} s)",
         lines,
     )

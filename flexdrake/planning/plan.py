@@ -53,7 +53,7 @@ class PlannerConfig:
 
     seed: int | None = None
     refine: bool = True
-    rrt_time_s: float = 2.0
+    rrt_time_s: float = 1.5
     ik_candidates: int = 4
     n_grid: int = 400
     shave: float = 0.995
@@ -213,6 +213,12 @@ class Planner:
                 )
             return "ok", "", self.time(W), "line", False, q1
         pr = plan_path(world, q0, q1, seed=self.seed, time_s=self.config.rrt_time_s)
+        for alt in g.alternatives if pr.status != "ok" else []:
+            # another free IK goal may be easier to get to
+            pa = plan_path(world, q0, alt, seed=self.seed + 1, time_s=self.config.rrt_time_s)
+            if pa.status == "ok":
+                pr, q1 = pa, alt
+                break
         if pr.status != "ok":
             why = pr.reason + (f": {'; '.join(pr.contacts)}" if pr.contacts else "")
             return "colliding", why, None, pr.planner, False, q1
