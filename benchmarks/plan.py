@@ -11,7 +11,8 @@ shortcut path timed by toppra without the KTO refinement (``refine=False``).
 * an infeasible task (a target out of reach, a target inside the room's structure): the time
   to name it (goal <= 10 s);
 * violations: samples of every planned trajectory (every 0.01 s, densified to 0.5 deg / 5 mm)
-  that the conservative check calls colliding, plus 30 exact ``World.verify`` samples per plan.
+  that the conservative check calls colliding, plus those of 30 exact ``World.verify`` samples
+  per plan whose sampled clearance (>= the truth) is below the margin.
 
 The pump room scan's floor is at z = -1.9 m in the scanner frame: it is placed with
 ``transform: [0, 0, 1.9, 0]`` (the floor at z = 0, the robot frame).
@@ -106,7 +107,8 @@ def _violations(world, p, n_exact=30) -> int:
     Qd, _ = densify(world, p.trajectory.q, p.trajectory.t)
     bad = int(world.check_many(Qd).colliding.sum())
     for k in np.linspace(0, len(Qd) - 1, min(n_exact, len(Qd))).astype(int):
-        bad += int(world.verify(Qd[k]).colliding)
+        # a sampled (exact) clearance below the margin: the truth is at most that
+        bad += int(world.verify(Qd[k]).min_clearance_m < world.margin_m)
     return bad
 
 

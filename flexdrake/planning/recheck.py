@@ -147,7 +147,10 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
         if best is None or rep.min_clearance_m < best[1].min_clearance_m:
             best = (i, rep)
     i, rep = best
-    if rep.colliding:
+    # every sample is proven free by the conservative check (its lower bound >= margin), so
+    # the truth is >= the margin; the exact samples give the figure. A sampled clearance
+    # below the margin would contradict that proof: report it as a contact.
+    if rep.min_clearance_m < world.margin_m:
         return Recheck(
             "colliding",
             float(rep.min_clearance_m),
