@@ -11,7 +11,8 @@ shortcut path timed by toppra without the KTO refinement (``refine=False``).
 * an infeasible task (a target out of reach, a target inside the room's structure): the time
   to name it (goal <= 10 s);
 * violations: samples of every planned trajectory (every 0.01 s, densified to 0.5 deg / 5 mm)
-  that the conservative check calls colliding, plus 30 exact ``World.verify`` samples per plan.
+  that the conservative check calls colliding, plus those of 30 exact ``World.verify`` samples
+  per plan whose sampled clearance (>= the truth) is below the margin.
 
 The pump room scan's floor is at z = -1.9 m in the scanner frame: it is placed with
 ``transform: [0, 0, 1.9, 0]`` (the floor at z = 0, the robot frame).
@@ -106,7 +107,8 @@ def _violations(world, p, n_exact=30) -> int:
     Qd, _ = densify(world, p.trajectory.q, p.trajectory.t)
     bad = int(world.check_many(Qd).colliding.sum())
     for k in np.linspace(0, len(Qd) - 1, min(n_exact, len(Qd))).astype(int):
-        bad += int(world.verify(Qd[k]).colliding)
+        # a sampled (exact) clearance below the margin: the truth is at most that
+        bad += int(world.verify(Qd[k]).min_clearance_m < world.margin_m)
     return bad
 
 
@@ -183,8 +185,19 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-pump-room", action="store_true")
+    ap.add_argument(
+        "--scenes", default="example,test,pump", help="comma list of example, test, pump"
+    )
     args = ap.parse_args(argv)
 
+    want = set(args.scenes.split(","))
+    if "example" in want:
+        _example_table()
+    _tasks_table(args, want)
+    return 0
+
+
+def _example_table():
     print("== example activity: examples/rubble_removal.yaml")
     print(
         f"{'mode':<10} {'status':<10} {'steps':>5} {'plan s':>7} {'max step s':>10} "
@@ -201,11 +214,15 @@ def main(argv=None) -> int:
         )
     print(f"(scan meshed and world built once in {t_first:.1f} s, not counted in 'plan s')")
 
-    scenes = [
-        ("test field", {"file": str(REPO / "scans" / "test_field_small.e57")}, (0.0, 0.0), 0.6)
-    ]
+
+def _tasks_table(args, want):
+    scenes = []
+    if "test" in want:
+        scenes.append(
+            ("test field", {"file": str(REPO / "scans" / "test_field_small.e57")}, (0.0, 0.0), 0.6)
+        )
     pump = SHARED / "pump_room.e57"
-    if not args.skip_pump_room:
+    if not args.skip_pump_room and "pump" in want:
         if pump.is_file():
             scenes.append(
                 (
@@ -262,7 +279,6 @@ def main(argv=None) -> int:
         for f in fails[:3]:
             print(f"{'':<11} not planned: {f[:150]}")
         print(f"{'':<11} infeasible task: {infeasible[1]}: {infeasible[2][:120]}")
-    return 0
 
 
 if __name__ == "__main__":
