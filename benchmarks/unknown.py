@@ -4,20 +4,24 @@ beside ``unknown="free"`` (surfaces only, today's behaviour), and the real pump 
 
 Rows:
 
-* map build: OctoMap ray insertion of every scan from its station, then the dense voxel grid.
+* map build: OctoMap ray insertion of every scan from its station, then the dense voxel grid;
+  beside it, the peer: the same insertion with octomap-python (the other OctoMap binding).
 * pocket: configurations whose tcp lies in the cabinet's cavity (the pocket box shrunk by a
   voxel) and that the surfaces-only world calls free. They come from the spline IK (approach
   straight down, crawler placed at x 0.5..1.2 m, y 0.9..1.3 m, yaw within 0.3 rad of +x,
   targets uniform in the cavity below the rim, the free world as the IK's world): honest,
   not chosen by the unsafe world. Of those, the share the unsafe world calls not free
   (target 100 %); also reported for the subset whose tcp voxel is unknown in the map.
-* observed free: random configurations (crawler in the field's free middle, yaw any, every
-  other position uniform in its limits) that are free with ``unknown="free"`` and whose every
-  leaf sphere of the world's sphere tree lies in known-free voxels (each voxel that meets the
-  sphere's bounding box is FREE; for the crawler's links, which obey the floor rule, voxels
-  entirely below the floor band are left out and the floor's own occupied voxels allowed).
-  The share the unsafe world calls not free (target <= 5 % more than free's 0 %); also the
-  share over every configuration free with ``unknown="free"``.
+* observed free: random configurations with the arm low (crawler in the field's free middle,
+  yaw any, swing1 and swing2 in the lower half of their ranges, every other position uniform
+  in its limits) that are free with ``unknown="free"`` and whose every leaf sphere of the
+  world's sphere tree lies in known-free voxels (each voxel that meets the sphere's bounding
+  box is FREE; for the crawler's links, which obey the floor rule, voxels entirely below the
+  floor band are left out and the floor's own occupied voxels allowed). "touching": the
+  spheres themselves; "clear by the margin": the spheres grown by the safety margin (the
+  sense in which "free" is meant for surfaces). The share the unsafe world calls not free
+  (target <= 5 % more than free's 0 %); also the share over every random configuration
+  (arm anywhere) free with ``unknown="free"``.
 * check_many: time per configuration on the same random configurations, both worlds.
 * pump room: unknown fraction of the scan's bounding box, and the map build time.
 
@@ -62,10 +66,11 @@ def _leaf_centres(world, Q):
         yield L, idx, c
 
 
-def in_known_free(world, grid, Q, chunk=16):
+def in_known_free(world, grid, Q, pad_m=0.0, chunk=16):
     """(m,) bool: every leaf sphere of the robot at each row of Q lies in known-free voxels
     (every voxel meeting the sphere's bounding box FREE; crawler links: voxels below the
-    floor band ignored and occupied floor voxels allowed up to 5 cm)."""
+    floor band ignored and occupied floor voxels allowed up to 5 cm). ``pad_m``: the spheres
+    grown by this much first (the safety margin: clear of unknown space by it)."""
     from flexdrake.world.occupancy import FREE, UNKNOWN
 
     r = grid.resolution_m
@@ -88,7 +93,9 @@ def in_known_free(world, grid, Q, chunk=16):
         Qc = Q[s : s + chunk]
         good = np.ones(len(Qc), bool)
         for L, idx, c in _leaf_centres(world, Qc):
-            rad = tr.radius[idx][None, :, None]
+            if not good.any():
+                break
+            rad = tr.radius[idx][None, :, None] + pad_m
             a = np.floor((c - rad - grid.lo) / r).astype(np.int64)
             b = np.floor((c + rad - grid.lo) / r).astype(np.int64) + 1
             outside = np.any((a < 0) | (b > dims), axis=2).any(axis=1)
@@ -192,6 +199,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--points", type=int, default=1_000_000, help="virtual scan points")
     ap.add_argument("--random", type=int, default=4000, help="random configurations")
+    ap.add_argument("--low", type=int, default=12000, help="arm-low random configurations")
     ap.add_argument("--ik", type=int, default=150, help="IK attempts into the pocket")
     ap.add_argument("--repeats", type=int, default=3, help="timing repeats (median)")
     ap.add_argument("--real", default="../shared/scans/pump_room.e57")
@@ -232,6 +240,31 @@ def main(argv=None):
         )
     )
     say(f"map: {t_map:.1f} s, grid {grid.dims}")
+    try:
+        import octomap
+
+        def peer():
+            tree = octomap.OcTree(grid.resolution_m)
+            for c in clouds:
+                P = np.ascontiguousarray(c.points, np.float64)
+                tree.insertPointCloud(P, np.asarray(c.scanner_position_W, np.float64))
+
+        def ours():
+            m = OccupancyMap()
+            for c in clouds:
+                m.insert_cloud(c)
+
+        t_peer, _ = _median_time(peer, args.repeats)
+        t_ours, _ = _median_time(ours, args.repeats)
+        rows.append(
+            (
+                "  insert only: pyoctomap (ours) vs octomap-python (peer)",
+                f"{t_ours:.1f} s vs {t_peer:.1f} s ({t_peer / t_ours:.2f}x)",
+                "",
+            )
+        )
+    except ImportError:
+        say("octomap-python not installed: no peer row")
 
     t = time.perf_counter()
     mesh = mesh_cloud(concatenate(clouds))
@@ -285,12 +318,24 @@ def main(argv=None):
     free_f = ~rep_f.colliding
     # observed free space: random configurations with the arm low, free with free and every
     # leaf sphere in known-free voxels
-    Ql = random_configs(robot, args.random, args.seed + 2, low=True)
+    Ql = random_configs(robot, args.low, args.seed + 2, low=True)
+    col_l_u = w_unsafe.check_many(Ql).colliding
     fl = ~w_free.check_many(Ql).colliding
     t = time.perf_counter()
+    touch = np.zeros(len(Ql), bool)
+    touch[fl] = in_known_free(w_free, grid, Ql[fl])
     known = np.zeros(len(Ql), bool)
-    known[fl] = in_known_free(w_free, grid, Ql[fl])
+    known[touch] = in_known_free(w_free, grid, Ql[touch], pad_m=w_free.margin_m)
     say(f"known-free test of {int(fl.sum())} configurations: {time.perf_counter() - t:.1f} s")
+    if touch.any():
+        rows.append(
+            (
+                f"observed free, touching ({int(touch.sum())} of {len(Ql)} arm-low random: free "
+                "with free, every leaf sphere in FREE voxels)",
+                f"{100 * col_l_u[touch].mean():.1f} % not free with unsafe (free: 0 %)",
+                "<= 5 %",
+            )
+        )
     Qk = Ql[known]
     extra_known = float("nan")
     if len(Qk):
@@ -300,8 +345,8 @@ def main(argv=None):
     extra_all = float(rep_u.colliding[free_f].mean()) if free_f.any() else float("nan")
     rows.append(
         (
-            f"observed free space ({len(Qk)} of {len(Ql)} arm-low random configs: free with free, "
-            "every leaf sphere in FREE voxels)",
+            f"observed free, clear by the margin ({len(Qk)}: every leaf sphere grown by "
+            f"{w_free.margin_m} m in FREE voxels)",
             f"{100 * extra_known:.1f} % not free with unsafe (free: 0 %)",
             "<= 5 %",
         )
