@@ -153,12 +153,37 @@ def cli():
 @click.argument("file", type=click.Path(path_type=Path))
 @placement_options
 @click.option("--no-floor", is_flag=True, help="Skip the floor search (faster).")
+@click.option(
+    "--unknown",
+    "show_unknown",
+    is_flag=True,
+    help="Also the fractions of the scans' box known free / occupied / unknown (their rays).",
+)
+@click.option(
+    "--unknown-html",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="With --unknown: write a Meshcat HTML of the unknown space next to known free space.",
+)
 @_JSON
-def info(file, unit, level_floor, transform, transform_file, crop, no_floor, as_json):
+def info(
+    file,
+    unit,
+    level_floor,
+    transform,
+    transform_file,
+    crop,
+    no_floor,
+    show_unknown,
+    unknown_html,
+    as_json,
+):
     """Per-scan point count, extent, scanner position and fields of FILE, and the height of
     the floor found (RANSAC; in the frame after any placement options)."""
     placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
     summary = scan_summary(file, placement=placement, floor=not no_floor)
+    if show_unknown or unknown_html:
+        summary["unknown"] = _unknown_summary(file, placement, unknown_html)
     if as_json:
         emit(json.dumps(summary, indent=2))
         return 0
@@ -186,6 +211,13 @@ def info(file, unit, level_floor, transform, transform_file, crop, no_floor, as_
             )
         if p["crop"]:
             emit(f"  cropped to {p['crop']} m: {p['cropped_out']} points removed")
+    u = summary.get("unknown")
+    if u is not None:
+        emit(
+            f"  rays: of the box {u['region_m']} m, {u['free_fraction']:.1%} known free, "
+            f"{u['occupied_fraction']:.1%} occupied, {u['unknown_fraction']:.1%} unknown "
+            f"({u['resolution_m']} m voxels)" + (f"; drawn to {u['html']}" if u["html"] else "")
+        )
     f = summary.get("floor")
     if f is not None:
         if f["found"]:
@@ -196,6 +228,49 @@ def info(file, unit, level_floor, transform, transform_file, crop, no_floor, as_
         else:
             emit(f"  floor: none found ({f['reason']})")
     return 0
+
+
+def _unknown_summary(path, placement, html) -> dict:
+    """Known free / occupied / unknown fractions of the scans' box, from their rays; with
+    ``html``, a Meshcat page of the unknown frontier (translucent boxes) and the points."""
+    import numpy as np
+
+    from flexdrake.environment import Environment
+    from flexdrake.errors import InputError
+
+    clouds, _ = _read_placed_scans(path, placement)
+    env = Environment()
+    env.add_rays(clouds)
+    if env.occupancy is None:
+        raise InputError(
+            f"{path}: --unknown: no scan keeps its station (nothing to cast rays from)"
+        )
+    grid = env.occupancy.grid()
+    pts = np.vstack([c.points for c in clouds])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    f = grid.fractions(lo, hi)
+    out = {
+        "region_m": [*np.round(lo, 3).tolist(), *np.round(hi, 3).tolist()],
+        "free_fraction": f["free"],
+        "occupied_fraction": f["occupied"],
+        "unknown_fraction": f["unknown"],
+        "resolution_m": grid.resolution_m,
+        "html": None,
+    }
+    if html is not None:
+        from pydrake.geometry import Meshcat
+
+        from flexdrake.config import write_atomic
+        from flexdrake.viz.scene import set_points
+        from flexdrake.viz.unknown import set_unknown
+
+        meshcat = Meshcat()
+        step = max(1, len(pts) // 200_000)
+        set_points(meshcat, "/scan", pts[::step], (0.6, 0.6, 0.6, 1.0), 0.01)
+        out["unknown_cells_drawn"] = set_unknown(meshcat, grid)
+        write_atomic(html, meshcat.StaticHtml())
+        out["html"] = str(html)
+    return out
 
 
 def _read_placed_scans(path, placement):
@@ -422,3 +497,12 @@ if __name__ == "__main__":
     from flexdrake.cli import main
 
     sys.exit(main(["scan", *sys.argv[1:]]))
+
+
+def _coverage_command():
+    from flexdrake.cli.coverage import cli as coverage
+
+    return coverage
+
+
+cli.add_command(_coverage_command(), name="coverage")
