@@ -56,3 +56,24 @@ def test_replay_draws_the_unknown_space(tmp_path):
     plain = tmp_path / "p.html"
     write_replay_html(plain, robot=robot, environment=None, t=[0.0, 1.0], Q=Q)
     assert len(text) > len(plain.read_text()) + 1000  # the boxes are in the scene
+
+
+def test_scan_info_unknown_reports_fractions_and_draws(tmp_path):
+    import json
+    from pathlib import Path
+
+    from click.testing import CliRunner
+
+    from flexdrake.cli.scan import cli
+
+    scan = Path(__file__).resolve().parents[1] / "scans" / "test_field_small.e57"
+    html = tmp_path / "unknown.html"
+    r = CliRunner().invoke(
+        cli, ["info", str(scan), "--no-floor", "--unknown-html", str(html), "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    u = json.loads(r.output)["unknown"]
+    total = u["free_fraction"] + u["occupied_fraction"] + u["unknown_fraction"]
+    assert abs(total - 1.0) < 1e-9
+    assert 0.3 < u["free_fraction"] < 1.0 and u["unknown_fraction"] > 0.0
+    assert u["unknown_cells_drawn"] > 0 and html.stat().st_size > 10_000
