@@ -1,8 +1,5 @@
-"""plan.html: a self-contained Meshcat replay of a plan.
-
-Uses ``flexdrake.viz.replay.write_replay_html`` when it is installed (the replay issue enriches
-it), else the plain Meshcat recording of :mod:`flexdrake.viz.meshcat_scene`.
-"""
+"""plan.html: a self-contained Meshcat replay of a plan, through the one replay writer
+(:func:`flexdrake.viz.replay.write_replay_html`, the robot drawn from its own plant)."""
 
 from __future__ import annotations
 
@@ -23,41 +20,21 @@ def _frames(plan, dt: float = HTML_DT):
     return t[keep], Q[keep]
 
 
-def _meshes(world=None, environment=None):
-    if environment is not None:
-        for p in environment.parts:
-            yield p.name, p.mesh
-    elif world is not None:
-        yield from world.environment_meshes()
-
-
 def write_plan_html(path, plan, *, robot, world=None, environment=None) -> Path:
-    """Write the replay of ``plan`` to ``path`` (atomically)."""
-    t, Q = _frames(plan)
-    try:
-        from flexdrake.viz.replay import write_replay_html
-    except ImportError:
-        write_replay_html = None
-    if write_replay_html is not None and environment is not None:
-        write_replay_html(
-            path,
-            robot=robot,
-            environment=environment,
-            t=t,
-            Q=Q,
-            result=plan,
-            held=plan.info.get("held") or None,
-            title="flexdrake plan",
-        )
-        return Path(path)
-    from flexdrake.viz.meshcat_scene import add_mesh, robot_view, start_meshcat, write_html
+    """Write the replay of ``plan`` to ``path`` (atomically); the room is ``environment``, or
+    the world's parts."""
+    from flexdrake.viz.replay import write_replay_html
 
-    meshcat = start_meshcat()
-    view = robot_view(robot.spec, meshcat)
-    for name, mesh in _meshes(world, environment):
-        add_mesh(
-            meshcat, f"/environment/{name}", mesh.vertices, mesh.faces, (0.75, 0.72, 0.65, 1.0)
-        )
-    meshcat.SetCameraPose(np.array([1.5, 3.5, 5.5]), np.array([-0.3, -0.8, 0.3]))
-    view.record(t, Q)
-    return write_html(meshcat, path)
+    t, Q = _frames(plan)
+    room = environment if environment is not None else (world.parts if world else None)
+    write_replay_html(
+        path,
+        robot=robot,
+        environment=room,
+        t=t,
+        Q=Q,
+        result=plan,
+        held=plan.info.get("held") or None,
+        title="flexdrake plan",
+    )
+    return Path(path)

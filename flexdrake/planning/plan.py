@@ -21,6 +21,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -422,4 +423,6 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
         steps=steps,
         trajectory=Trajectory(tt, Q, list(robot.position_names)),
         info={"step_wall_s": walls, "seed": pl.seed, "held": held_log},
+        activity=str(Path(activity.source).resolve()) if activity.source else "",
+        warnings=list(getattr(world, "warnings", [])),
     )

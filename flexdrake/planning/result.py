@@ -75,6 +75,9 @@ class Plan(Result):
     steps: list[PlanStep] = field(default_factory=list)
     trajectory: Trajectory | None = field(default=None, metadata={"json": False})
     info: dict = field(default_factory=dict, metadata={"json": False})
+    activity: str = ""  # the activity file (flexdrake view reads the room from it)
+    trajectory_csv: str = "trajectory.csv"  # beside plan.json
+    warnings: list[str] = field(default_factory=list)  # the world's (e.g. a floating start)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
