@@ -86,11 +86,13 @@ def test_main_job_runs_end_to_end(tmp_path):
     assert r.returncode in (0, 1), r.stdout[-3000:] + r.stderr[-4000:]
     _check_outputs(tmp_path)
     plan = json.loads((tmp_path / "plan.json").read_text())
-    assert len(plan["steps"]) >= 8
     assert (tmp_path / "trajectory.csv").read_text().startswith("t,")
     if plan["status"] != "ok":
+        # an infeasible plan names its step and stops the chain there
+        assert plan["steps"][-1]["status"] != "ok" and plan["steps"][-1]["reason"]
         assert r.returncode == 1 and not (tmp_path / "compare.json").exists()
         return
+    assert len(plan["steps"]) >= 8
     cmp = json.loads((tmp_path / "compare.json").read_text())
     assert cmp["optimal_s"] == pytest.approx(plan["duration_s"], rel=1e-6)
     assert cmp["manual_s"] > cmp["optimal_s"]

@@ -163,6 +163,7 @@ def cli():
     "--unknown-html",
     type=click.Path(path_type=Path),
     default=None,
+    show_default="none: no page",
     help="With --unknown: write a Meshcat HTML of the unknown space next to known free space.",
 )
 @_JSON
