@@ -163,8 +163,7 @@ def cli():
     "--unknown-html",
     type=click.Path(path_type=Path),
     default=None,
-    show_default="none: no page",
-    help="With --unknown: write a Meshcat HTML of the unknown space next to known free space.",
+    help="Write a Meshcat HTML of the unknown space next to known free space (default: none).",
 )
 @_JSON
 def info(
