@@ -76,7 +76,8 @@ class Environment:
         """Insert the rays of ``clouds`` (PointClouds, world frame, m) into the environment's
         occupancy map (known free / occupied / unknown), each from its own
         ``scanner_position_W`` or from ``stations`` (k, 3) m, one per cloud. Clouds without
-        a station are skipped. Returns the number of rays inserted."""
+        a station are skipped; no-return rays (``miss_directions``) clear space too. Returns the
+        number of point rays inserted."""
         from flexdrake.world.occupancy import OccupancyMap
 
         n = 0
@@ -86,7 +87,9 @@ class Environment:
                 continue
             if self.occupancy is None:
                 self.occupancy = OccupancyMap(config)
-            n += self.occupancy.insert(c.points, s)
+            # the points, then the station's no-return rays (cleared up to the first
+            # occupied voxel: see OccupancyMap.insert_misses)
+            n += self.occupancy.insert_cloud(c, s)
         return n
 
     # -- building -----------------------------------------------------------------------------

@@ -40,6 +40,16 @@ class PointCloud:
         Where the cloud came from (file name, scan name or "virtual").
     dropped : int
         Number of NaN/inf points dropped when the cloud was read.
+    miss_directions : (m, 3) float64 unit vectors, world frame, or None
+        Rays of this station that brought no return (nothing within range, or a dropout on
+        a dark or grazing surface: a scanner cannot tell which). They start at
+        ``scanner_position_W``; the occupancy map clears them up to the first occupied
+        voxel, at most ``OccupancyConfig.miss_range_m`` (see
+        :meth:`flexdrake.world.occupancy.OccupancyMap.insert_misses`).
+    miss_grid_index : (m, 2) int64 (row, col), or None
+        Grid cells of the no-return rays (structured scans).
+    max_range_m : float or None
+        The scanner's range, metres, where known (a no-return ray saw nothing up to it).
     """
 
     points: np.ndarray
@@ -51,6 +61,9 @@ class PointCloud:
     grid_index: np.ndarray | None = None
     source: str = ""
     dropped: int = 0
+    miss_directions: np.ndarray | None = None
+    miss_grid_index: np.ndarray | None = None
+    max_range_m: float | None = None
 
     def __post_init__(self):
         self.points = np.ascontiguousarray(np.asarray(self.points, dtype=np.float64))
@@ -83,6 +96,27 @@ class PointCloud:
                 )
         if self.grid_shape is not None:
             self.grid_shape = (int(self.grid_shape[0]), int(self.grid_shape[1]))
+        where = self.source or "cloud"
+        if self.miss_directions is not None:
+            d = np.ascontiguousarray(np.asarray(self.miss_directions, dtype=np.float64))
+            if d.ndim != 2 or d.shape[1] != 3:
+                raise ScanError(f"{where}: miss_directions must be (m, 3), got {d.shape}")
+            self.miss_directions = d
+        if self.miss_grid_index is not None:
+            g = np.ascontiguousarray(np.asarray(self.miss_grid_index, dtype=np.int64))
+            m = 0 if self.miss_directions is None else len(self.miss_directions)
+            if g.shape != (m, 2):
+                raise ScanError(f"{where}: miss_grid_index must be ({m}, 2), got {g.shape}")
+            self.miss_grid_index = g
+        if self.max_range_m is not None:
+            self.max_range_m = float(self.max_range_m)
+            if not self.max_range_m > 0:
+                raise ScanError(f"{where}: max_range_m = {self.max_range_m!r}: expected > 0 m")
+
+    @property
+    def n_misses(self) -> int:
+        """Number of no-return rays kept (0 if none)."""
+        return 0 if self.miss_directions is None else len(self.miss_directions)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -94,6 +128,8 @@ class PointCloud:
             out.append("grid")
         if self.scanner_position_W is not None:
             out.append("scanner_position")
+        if self.miss_directions is not None:
+            out.append("misses")
         return out
 
     def transformed(self, X_AB: Any) -> PointCloud:
@@ -109,13 +145,15 @@ class PointCloud:
             self,
             points=self.points @ R.T + p,
             normals=None if self.normals is None else self.normals @ R.T,
+            miss_directions=None if self.miss_directions is None else self.miss_directions @ R.T,
             scanner_position_W=(
                 None if self.scanner_position_W is None else R @ self.scanner_position_W + p
             ),
         )
 
     def select(self, mask: np.ndarray) -> PointCloud:
-        """The subset of points picked by ``mask`` ((n,) bool, or an index array)."""
+        """The subset of points picked by ``mask`` ((n,) bool, or an index array); the
+        no-return rays are kept (they belong to the station, not to the points)."""
         mask = np.asarray(mask)
         if mask.dtype == bool and mask.shape != (len(self),):
             raise ScanError(f"select: mask must be ({len(self)},) bool, got {mask.shape}")
@@ -152,7 +190,10 @@ class PointCloud:
 
 def concatenate(clouds: list[PointCloud], source: str = "") -> PointCloud:
     """Stack clouds into one. A field is kept only if every cloud has it; grids are dropped
-    and the scanner position is kept only if all clouds share it."""
+    and the scanner position is kept only if all clouds share it. No-return rays are kept
+    only when every cloud has them and all share one station (a direction means nothing
+    without its station); otherwise they are dropped. Feed the occupancy map per scan
+    (:meth:`flexdrake.environment.Environment.add_rays` does) rather than merged."""
     if not clouds:
         raise ScanError(f"{source or 'merge'}: no clouds to concatenate")
 
@@ -169,7 +210,11 @@ def concatenate(clouds: list[PointCloud], source: str = "") -> PointCloud:
     if len(clouds) == 1:
         c = clouds[0]
         return dataclasses.replace(c, source=source or c.source)
+    misses = stack("miss_directions") if same_station else None
+    ranges = [c.max_range_m for c in clouds]
     return PointCloud(
+        miss_directions=misses,
+        max_range_m=ranges[0] if misses is not None and len(set(ranges)) == 1 else None,
         points=np.concatenate([c.points for c in clouds], axis=0),
         normals=stack("normals"),
         colors=stack("colors"),

@@ -95,15 +95,23 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
     if all(k in raw for k in ("cartesianX", "cartesianY", "cartesianZ")):
         xyz = np.column_stack([raw["cartesianX"], raw["cartesianY"], raw["cartesianZ"]])
         invalid = raw.get("cartesianInvalidState")
+        direction = xyz  # state 1: "direction only" (the vector's length means nothing)
     elif all(k in raw for k in ("sphericalRange", "sphericalAzimuth", "sphericalElevation")):
         r, az, el = raw["sphericalRange"], raw["sphericalAzimuth"], raw["sphericalElevation"]
-        xyz = np.column_stack(
-            [r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)]
-        )
-        invalid = raw.get("sphericalInvalidState")
+        direction = np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        xyz = r[:, None] * direction
+        invalid = raw.get("sphericalInvalidState")  # state 1: range invalid, angles valid
     else:
         raise ScanError(f"{where}: no cartesian or spherical coordinates in {sorted(raw)}")
     keep = np.ones(len(xyz), bool) if invalid is None else invalid == 0
+    misses = miss_grid = None
+    if invalid is not None:
+        # no-return cells: a direction without a range (state 1); state 2 cells say nothing
+        norm = np.linalg.norm(direction, axis=1)
+        m = (invalid == 1) & np.isfinite(direction).all(axis=1) & (norm > 1e-9)
+        misses = direction[m] / norm[m, None]
+        if "rowIndex" in raw and "columnIndex" in raw:
+            miss_grid = np.column_stack([raw["rowIndex"][m], raw["columnIndex"][m]])
     colors = None
     if all(k in raw for k in ("colorRed", "colorGreen", "colorBlue")):
         maxima = [
@@ -126,6 +134,13 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
             cols = max(cols, grid_index[:, 1].max() + 1)
         grid_shape = (int(rows), int(cols))
     X_WS = _pose(node)
+    if misses is not None and not keep.all():
+        # the point fields below are per point: keep the valid records only
+        xyz = xyz[keep]
+        colors = None if colors is None else colors[keep]
+        intensity = None if intensity is None else np.asarray(intensity)[keep]
+        grid_index = None if grid_index is None else grid_index[keep]
+        keep = np.ones(len(xyz), bool)
     cloud = PointCloud(
         points=xyz,
         colors=colors,
@@ -134,6 +149,8 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
         grid_index=grid_index,
         scanner_position_W=np.zeros(3),
         source=where,
+        miss_directions=misses,
+        miss_grid_index=miss_grid,
     )
     if not keep.all():
         cloud = cloud.select(keep)
@@ -143,7 +160,11 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
 def write_e57(path: str | Path, clouds: list[PointCloud]) -> None:
     """Write ``clouds`` (world coordinates) as the scans of one E57 file (not atomic; see
     :func:`flexdrake.scans.write`). Each scan's pose is a translation to its
-    ``scanner_position_W`` (identity rotation); points are stored relative to it."""
+    ``scanner_position_W`` (identity rotation); points are stored relative to it. No-return
+    rays (``miss_directions``) follow the points as invalid cells with
+    ``cartesianInvalidState`` = 1 ("direction only": the unit direction in the scanner
+    frame), with their grid cells; E57 keeps no scanner range, so ``max_range_m`` is not
+    stored (reading gives None; the occupancy map's ``miss_range_m`` bounds them)."""
     import pye57
 
     with captured():
@@ -170,21 +191,41 @@ def _write_scans(e57, path, clouds) -> None:
     for i, cloud in enumerate(clouds):
         origin = np.zeros(3) if cloud.scanner_position_W is None else cloud.scanner_position_W
         local = cloud.points - origin
+        # no-return rays need their station, and their grid cells when the points have them
+        misses = cloud.miss_directions if cloud.scanner_position_W is not None else None
+        if misses is not None and (cloud.grid_index is None) != (cloud.miss_grid_index is None):
+            misses = None
+        m = 0 if misses is None else len(misses)
+        n = len(local)
+
+        def padded(a, m=m):
+            return a if m == 0 else np.concatenate([a, np.zeros((m, *a.shape[1:]), a.dtype)])
+
+        xyz = local if m == 0 else np.concatenate([local, misses])
         data = {
-            "cartesianX": local[:, 0],
-            "cartesianY": local[:, 1],
-            "cartesianZ": local[:, 2],
+            "cartesianX": xyz[:, 0],
+            "cartesianY": xyz[:, 1],
+            "cartesianZ": xyz[:, 2],
         }
+        if m:
+            state = np.zeros(n + m, np.int8)
+            state[n:] = 1
+            data["cartesianInvalidState"] = state
         if cloud.intensity is not None:
-            data["intensity"] = cloud.intensity.astype(np.float32)
+            data["intensity"] = padded(cloud.intensity.astype(np.float32))
         if cloud.colors is not None:
             c8 = np.clip(np.rint(cloud.colors * 255.0), 0, 255).astype(np.uint8)
-            data["colorRed"], data["colorGreen"], data["colorBlue"] = c8.T
+            data["colorRed"], data["colorGreen"], data["colorBlue"] = padded(c8).T
         if cloud.grid_index is not None:
-            if cloud.grid_index.max(initial=0) > 65535 or cloud.grid_index.min(initial=0) < 0:
+            grid = (
+                cloud.grid_index
+                if m == 0
+                else np.concatenate([cloud.grid_index, cloud.miss_grid_index])
+            )
+            if grid.max(initial=0) > 65535 or grid.min(initial=0) < 0:
                 raise ScanError(f"{path}: grid index outside 0..65535 cannot be stored in E57")
-            data["rowIndex"] = cloud.grid_index[:, 0].astype(np.uint16)
-            data["columnIndex"] = cloud.grid_index[:, 1].astype(np.uint16)
+            data["rowIndex"] = grid[:, 0].astype(np.uint16)
+            data["columnIndex"] = grid[:, 1].astype(np.uint16)
         name = Path(cloud.source).name if cloud.source else f"scan {i}"
         e57.write_scan_raw(
             data,

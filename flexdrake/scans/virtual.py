@@ -7,7 +7,9 @@ columns in azimuth from ``h_start_deg`` over ``h_fov_deg``; true occlusion by ra
 (open3d ``RaycastingScene``); returns outside ``[min_range_m, max_range_m]`` are lost;
 Gaussian range noise along the ray (``range_noise_m + range_noise_per_m * range``); random
 dropouts plus grazing-angle dropouts (probability ramps from 0 at ``grazing_soft_deg`` to 1
-at ``grazing_cutoff_deg`` incidence); intensity = part reflectance x cos(incidence) with a
+at ``grazing_cutoff_deg`` incidence); every ray without a return (out of range, missed or
+dropped) is kept as a direction in ``miss_directions``, as a scanner's invalid grid cells
+are; intensity = part reflectance x cos(incidence) with a
 mild range falloff; colour = part colour.
 """
 
@@ -250,6 +252,8 @@ def _scan_station(caster, scene, origin, config, rng, k):
     p_drop = 1.0 - (1.0 - p_drop) * (1.0 - config.dropout_fraction)
     keep = hit & (rng.random(len(t)) >= p_drop)
     idx = np.flatnonzero(keep)
+    # no return: nothing within range, or a dropout (a real scanner cannot tell which)
+    miss = np.flatnonzero(~keep)
     r_true = t[idx]
     sigma = config.range_noise_m + config.range_noise_per_m * r_true
     r = r_true + rng.normal(size=len(idx)) * sigma
@@ -280,6 +284,9 @@ def _scan_station(caster, scene, origin, config, rng, k):
         grid_shape=(len(el), len(az)),
         grid_index=np.column_stack([rows, cols]),
         source=f"virtual station {k}",
+        miss_directions=dirs[miss],
+        miss_grid_index=np.column_stack(np.divmod(miss, len(az))),
+        max_range_m=config.max_range_m,
     )
     return cloud, parts
 
@@ -315,10 +322,23 @@ def _trim(clouds, labels, target, seed):
     rng = np.random.default_rng([seed, 99])
     keep = np.zeros(total, bool)
     keep[rng.choice(total, size=target, replace=False)] = True
+    # the no-return rays are thinned in the same proportion (their own random stream, so
+    # the points are those of a scan without misses)
+    miss_rng = np.random.default_rng([seed, 98])
+    fraction = target / total
     out_c, out_l, start = [], [], 0
     for c, lab in zip(clouds, labels, strict=True):
         m = keep[start : start + len(c)]
-        out_c.append(c.select(m))
+        c2 = c.select(m)
+        if c.miss_directions is not None and len(c.miss_directions):
+            n_m = len(c.miss_directions)
+            pick = np.sort(miss_rng.choice(n_m, size=round(n_m * fraction), replace=False))
+            c2 = dataclasses.replace(
+                c2,
+                miss_directions=c.miss_directions[pick],
+                miss_grid_index=None if c.miss_grid_index is None else c.miss_grid_index[pick],
+            )
+        out_c.append(c2)
         out_l.append(lab[m])
         start += len(c)
     return out_c, out_l

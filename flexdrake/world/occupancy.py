@@ -24,6 +24,7 @@ lower bound.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -45,6 +46,9 @@ class OccupancyConfig:
     padding_m : the dense grid covers the stations and points padded by this
     prob_hit, prob_miss : OctoMap's sensor model (probability of occupied for a hit / a miss)
     max_voxels : largest dense grid (a guard against a 10 km cloud)
+    miss_range_m : how far a no-return ray clears space, m (never past the first occupied
+        voxel along it, less one voxel: a "miss" may be a dropout on a dark wall); 0: misses
+        clear nothing
     """
 
     resolution_m: float = 0.05
@@ -53,6 +57,7 @@ class OccupancyConfig:
     prob_hit: float = 0.7
     prob_miss: float = 0.4
     max_voxels: int = 40_000_000
+    miss_range_m: float = 4.0
 
     def validate(self) -> None:
         if not (math.isfinite(self.resolution_m) and 0.005 <= self.resolution_m <= 1.0):
@@ -62,6 +67,10 @@ class OccupancyConfig:
         if not (math.isfinite(self.max_range_m) and self.max_range_m >= 0):
             raise SpecError(
                 f"OccupancyConfig.max_range_m = {self.max_range_m!r}: expected >= 0 m (0: none)"
+            )
+        if not (math.isfinite(self.miss_range_m) and self.miss_range_m >= 0):
+            raise SpecError(
+                f"OccupancyConfig.miss_range_m = {self.miss_range_m!r}: expected >= 0 m (0: off)"
             )
         if not (math.isfinite(self.padding_m) and self.padding_m >= 0):
             raise SpecError(f"OccupancyConfig.padding_m = {self.padding_m!r}: expected >= 0 m")
@@ -206,7 +215,9 @@ class OccupancyMap:
         self._lo = np.full(3, np.inf)
         self._hi = np.full(3, -np.inf)
         self.n_points = 0
+        self.n_misses = 0
         self.insert_time_s = 0.0
+        self.miss_time_s = 0.0
 
     def insert(self, points_W: np.ndarray, p_WS: np.ndarray) -> int:
         """Insert the rays from the station ``p_WS`` (3,) m to ``points_W`` (n, 3) m.
@@ -227,16 +238,91 @@ class OccupancyMap:
         self.n_points += len(P)
         return len(P)
 
+    def insert_misses(self, p_WS: np.ndarray, directions: np.ndarray, max_range_m=None) -> int:
+        """Clear the no-return rays of one scan: from the station ``p_WS`` (3,) m along each
+        of ``directions`` (m, 3) (unit vectors, world frame) up to the first occupied voxel
+        less one voxel, and at most ``config.miss_range_m`` (and ``max_range_m``, the
+        scanner's range, when known). Call it *after* that scan's points are inserted
+        (:meth:`insert_cloud` does): a no-return ray may be a dropout on a dark wall, and
+        only the wall's own points stop it there. Non-finite or zero directions are
+        dropped. Returns the number of rays that cleared something.
+
+        The segments go in with OctoMap's ``insertPointCloud(points, origin, max_range)``,
+        which marks a ray free up to ``max_range`` and leaves an endpoint beyond it
+        unmarked: the rays are grouped by their length rounded down to a voxel, one call
+        per group, so no ray clears past its own limit. Of rays ending in the same voxel
+        only one is traced (the others cross the same voxels, up to a voxel's width)."""
+        s = np.asarray(p_WS, np.float64).reshape(-1)
+        if s.shape != (3,) or not np.isfinite(s).all():
+            raise InputError(f"scanner station {p_WS!r}: expected 3 finite coordinates (m)")
+        D = np.asarray(directions, np.float64).reshape(-1, 3)
+        norm = np.linalg.norm(D, axis=1)
+        ok = np.isfinite(D).all(axis=1) & (norm > 1e-9)
+        D = D[ok] / norm[ok, None]
+        limit = float(self.config.miss_range_m)
+        if max_range_m is not None and max_range_m > 0:
+            limit = min(limit, float(max_range_m))
+        if self.config.max_range_m > 0:
+            limit = min(limit, float(self.config.max_range_m))
+        r = float(self.config.resolution_m)
+        if len(D) == 0 or limit < 2 * r:
+            return 0
+        t = time.perf_counter()
+        # length of each ray: the first occupied voxel (unknown cells are passed), less one
+        # voxel (its centre lies up to half a diagonal beyond its near face)
+        reach = limit + 2 * r
+        lengths = np.full(len(D), limit)
+        end = np.zeros(3)
+        cast = self.tree.castRay
+        for i in range(len(D)):
+            if cast(s, D[i], end, True, reach):
+                lengths[i] = min(limit, math.dist(s, end) - r * (0.5 * math.sqrt(3) + 1.0))
+        # one insertion per length bin (a voxel wide): free up to the bin's lower edge
+        k = np.floor(lengths / r + 1e-9).astype(np.int64)
+        keep = k >= 1
+        D, k = D[keep], k[keep]
+        n_rays = len(D)
+        # rays that end in the same voxel cross nearly the same voxels (their spacing at any
+        # nearer range is below one voxel): trace one per end voxel and length
+        key = np.floor((s + D * (k * r)[:, None]) / r).astype(np.int64)
+        _, first = np.unique(np.column_stack([key, k]), axis=0, return_index=True)
+        D, k = D[first], k[first]
+        order = np.argsort(k, kind="stable")
+        D, k = D[order], k[order]
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+        bounds = np.r_[starts, len(k)]
+        for a, b in itertools.pairwise(bounds.tolist()):
+            edge = k[a] * r
+            ends = np.ascontiguousarray(s + D[a:b] * (edge + r))
+            # lazy: OctoMap's inner nodes are updated once, below, not per bin
+            self.tree.insertPointCloud(ends, s, max_range=float(edge), lazy_eval=True)
+        self.tree.updateInnerOccupancy()
+        if len(D):
+            seg = s + D * (k * r)[:, None]
+            self._lo = np.minimum(self._lo, np.minimum(seg.min(axis=0), s))
+            self._hi = np.maximum(self._hi, np.maximum(seg.max(axis=0), s))
+        self.miss_time_s += time.perf_counter() - t
+        self.n_misses += n_rays
+        return n_rays
+
     def insert_cloud(self, cloud, station=None) -> int:
         """Insert a :class:`~flexdrake.scans.PointCloud` from its ``scanner_position_W``
-        (or ``station`` (3,), m, for formats without one)."""
+        (or ``station`` (3,), m, for formats without one), then its no-return rays
+        (``cloud.miss_directions``, if any) with :meth:`insert_misses`. Returns the number
+        of point rays inserted."""
         s = cloud.scanner_position_W if station is None else station
         if s is None:
             raise InputError(
                 f"{cloud.source or 'cloud'}: no scanner station (the format keeps none); "
                 "pass --station X Y Z"
             )
-        return self.insert(cloud.points, s)
+        n = self.insert(cloud.points, s)
+        misses = getattr(cloud, "miss_directions", None)
+        if misses is not None and len(misses):
+            if not self.stations:
+                self.stations.append(np.asarray(s, np.float64).reshape(3))
+            self.insert_misses(s, misses, getattr(cloud, "max_range_m", None))
+        return n
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
