@@ -239,7 +239,7 @@ def test_config_errors():
 def test_committed_small_scan_matches_generator():
     spec = V.load_spec(V.default_spec_path())
     path = V.default_spec_path().parent / "test_field_small.e57"
-    assert path.stat().st_size < 2_000_000
+    assert path.stat().st_size < 2_500_000  # 50k points + ~44k no-return cells
     stored = scans.read_scans(path)
     fresh = V.generate_from_spec(spec)
     assert [len(c) for c in stored] == [len(c) for c in fresh]
@@ -248,6 +248,8 @@ def test_committed_small_scan_matches_generator():
         np.testing.assert_allclose(s.points, f.points, atol=2e-5)  # E57 single precision
         np.testing.assert_array_equal(s.grid_index, f.grid_index)
         np.testing.assert_allclose(s.scanner_position_W, f.scanner_position_W)
+        np.testing.assert_allclose(s.miss_directions, f.miss_directions, atol=1e-6)
+        np.testing.assert_array_equal(s.miss_grid_index, f.miss_grid_index)
 
 
 def test_scanned_marker_and_rubble_sizes(field):

@@ -245,13 +245,14 @@ class OccupancyMap:
         scanner's range, when known). Call it *after* that scan's points are inserted
         (:meth:`insert_cloud` does): a no-return ray may be a dropout on a dark wall, and
         only the wall's own points stop it there. Non-finite or zero directions are
-        dropped. Returns the number of rays that cleared something.
+        dropped.
 
         The segments go in with OctoMap's ``insertPointCloud(points, origin, max_range)``,
         which marks a ray free up to ``max_range`` and leaves an endpoint beyond it
         unmarked: the rays are grouped by their length rounded down to a voxel, one call
-        per group, so no ray clears past its own limit. Of rays ending in the same voxel
-        only one is traced (the others cross the same voxels, up to a voxel's width)."""
+        per group, so no ray clears past its own limit. Of rays through the same voxel at
+        the full range only one is cast and cleared (the others cross the same voxels, up to
+        a voxel's width). Returns the number of no-return rays given (valid ones)."""
         s = np.asarray(p_WS, np.float64).reshape(-1)
         if s.shape != (3,) or not np.isfinite(s).all():
             raise InputError(f"scanner station {p_WS!r}: expected 3 finite coordinates (m)")
@@ -268,6 +269,14 @@ class OccupancyMap:
         if len(D) == 0 or limit < 2 * r:
             return 0
         t = time.perf_counter()
+        n_rays = len(D)
+        # rays through the same voxel at the full range cross nearly the same voxels (their
+        # spacing at any nearer range is below one voxel): cast and clear one of each; only
+        # rays that are cast are cleared, so each cleared segment is checked on its own path
+        ijk = np.floor(D * (limit / r)).astype(np.int64) + (1 << 20)  # voxel, station-relative
+        key = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
+        _, first = np.unique(key, return_index=True)
+        D = D[np.sort(first)]
         # length of each ray: the first occupied voxel (unknown cells are passed), less one
         # voxel (its centre lies up to half a diagonal beyond its near face)
         reach = limit + 2 * r
@@ -281,22 +290,18 @@ class OccupancyMap:
         k = np.floor(lengths / r + 1e-9).astype(np.int64)
         keep = k >= 1
         D, k = D[keep], k[keep]
-        n_rays = len(D)
-        # rays that end in the same voxel cross nearly the same voxels (their spacing at any
-        # nearer range is below one voxel): trace one per end voxel and length
-        key = np.floor((s + D * (k * r)[:, None]) / r).astype(np.int64)
-        _, first = np.unique(np.column_stack([key, k]), axis=0, return_index=True)
-        D, k = D[first], k[first]
         order = np.argsort(k, kind="stable")
         D, k = D[order], k[order]
         starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
         bounds = np.r_[starts, len(k)]
-        for a, b in itertools.pairwise(bounds.tolist()):
+        pairs = list(itertools.pairwise(bounds.tolist()))
+        for i, (a, b) in enumerate(pairs):
             edge = k[a] * r
             ends = np.ascontiguousarray(s + D[a:b] * (edge + r))
-            # lazy: OctoMap's inner nodes are updated once, below, not per bin
-            self.tree.insertPointCloud(ends, s, max_range=float(edge), lazy_eval=True)
-        self.tree.updateInnerOccupancy()
+            # lazy (inner nodes updated once at the end) except the last, longest bin, which
+            # holds most rays and lets OctoMap prune the uniform free space as it goes
+            lazy = i < len(pairs) - 1
+            self.tree.insertPointCloud(ends, s, max_range=float(edge), lazy_eval=lazy)
         if len(D):
             seg = s + D * (k * r)[:, None]
             self._lo = np.minimum(self._lo, np.minimum(seg.min(axis=0), s))
