@@ -121,6 +121,39 @@ class PointCloud:
     def __len__(self) -> int:
         return len(self.points)
 
+    def filled_miss_directions(self) -> np.ndarray | None:
+        """(m', 3) unit vectors, world frame: the no-return rays plus, where the grid is known,
+        the directions halfway between grid-adjacent no-return cells (row and column
+        neighbours, and the centre of each 2 x 2 block of them). A grid scanner samples its
+        field of view at one angular step; between two neighbouring rays that both found
+        nothing, the in-between direction is taken as found-nothing too (nothing thinner
+        than the step hides there: the points' own rays make the same assumption about
+        their surfaces). None without misses; the plain misses without a grid."""
+        d = self.miss_directions
+        if d is None or self.miss_grid_index is None or len(d) == 0:
+            return d
+        g = self.miss_grid_index
+        cols = int(g[:, 1].max()) + 2
+        code = g[:, 0] * cols + g[:, 1]
+        order = np.argsort(code)
+        sc = code[order]
+
+        def find(c):
+            i = np.clip(np.searchsorted(sc, c), 0, len(sc) - 1)
+            return np.where(sc[i] == c, order[i], -1)
+
+        right, down = find(code + 1), find(code + cols)
+        diag = find(code + cols + 1)
+        out = [d]
+        for nb in (right, down):
+            ok = nb >= 0
+            out.append(d[ok] + d[nb[ok]])
+        ok = (right >= 0) & (down >= 0) & (diag >= 0)
+        out.append(d[ok] + d[right[ok]] + d[down[ok]] + d[diag[ok]])
+        D = np.concatenate(out)
+        n = np.linalg.norm(D, axis=1)
+        return D[n > 1e-9] / n[n > 1e-9, None]
+
     def fields(self) -> list[str]:
         """Names of the optional fields present (e.g. ``["intensity", "colors", "grid"]``)."""
         out = [f for f in ("normals", "colors", "intensity") if getattr(self, f) is not None]

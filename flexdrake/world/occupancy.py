@@ -49,6 +49,9 @@ class OccupancyConfig:
     miss_range_m : how far a no-return ray clears space, m (never past the first occupied
         voxel along it, less one voxel: a "miss" may be a dropout on a dark wall); 0: misses
         clear nothing
+    miss_fill : also clear the directions halfway between grid-adjacent no-return rays
+        (:meth:`~flexdrake.scans.PointCloud.filled_miss_directions`; each still stops at the
+        first occupied voxel), so that a coarse grid leaves no holes between its rays
     """
 
     resolution_m: float = 0.05
@@ -58,6 +61,7 @@ class OccupancyConfig:
     prob_miss: float = 0.4
     max_voxels: int = 40_000_000
     miss_range_m: float = 4.0
+    miss_fill: bool = True
 
     def validate(self) -> None:
         if not (math.isfinite(self.resolution_m) and 0.005 <= self.resolution_m <= 1.0):
@@ -323,6 +327,8 @@ class OccupancyMap:
             )
         n = self.insert(cloud.points, s)
         misses = getattr(cloud, "miss_directions", None)
+        if misses is not None and len(misses) and self.config.miss_fill:
+            misses = cloud.filled_miss_directions()
         if misses is not None and len(misses):
             if not self.stations:
                 self.stations.append(np.asarray(s, np.float64).reshape(3))
