@@ -254,8 +254,8 @@ class OccupancyMap:
         The segments go in with OctoMap's ``insertPointCloud(points, origin, max_range)``,
         which marks a ray free up to ``max_range`` and leaves an endpoint beyond it
         unmarked: the rays are grouped by their length rounded down to a voxel, one call
-        per group, so no ray clears past its own limit. Of rays through the same voxel at
-        the full range only one is cast and cleared (the others cross the same voxels, up to
+        per group, so no ray clears past its own limit. Of rays through the same half-voxel
+        cell at the full range only one is cast and cleared (the others cross the same voxels, up to
         a voxel's width). Returns the number of no-return rays given (valid ones)."""
         s = np.asarray(p_WS, np.float64).reshape(-1)
         if s.shape != (3,) or not np.isfinite(s).all():
@@ -274,10 +274,12 @@ class OccupancyMap:
             return 0
         t = time.perf_counter()
         n_rays = len(D)
-        # rays through the same voxel at the full range cross nearly the same voxels (their
-        # spacing at any nearer range is below one voxel): cast and clear one of each; only
+        # rays through the same half-voxel cell at the full range cross nearly the same
+        # voxels: cast and clear one of each; only
         # rays that are cast are cleared, so each cleared segment is checked on its own path
-        ijk = np.floor(D * (limit / r)).astype(np.int64) + (1 << 20)  # voxel, station-relative
+        # (cells of half a voxel at the full range: neighbouring kept rays stay within a
+        # voxel of each other at every nearer range, so the traced voxels leave no gaps)
+        ijk = np.floor(D * (2.0 * limit / r)).astype(np.int64) + (1 << 20)
         key = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
         _, first = np.unique(key, return_index=True)
         D = D[np.sort(first)]
