@@ -24,6 +24,7 @@ lower bound.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -45,6 +46,12 @@ class OccupancyConfig:
     padding_m : the dense grid covers the stations and points padded by this
     prob_hit, prob_miss : OctoMap's sensor model (probability of occupied for a hit / a miss)
     max_voxels : largest dense grid (a guard against a 10 km cloud)
+    miss_range_m : how far a no-return ray clears space, m (never past the first occupied
+        voxel along it, less one voxel: a "miss" may be a dropout on a dark wall); 0: misses
+        clear nothing
+    miss_fill : also clear the directions halfway between grid-adjacent no-return rays
+        (:meth:`~flexdrake.scans.PointCloud.filled_miss_directions`; each still stops at the
+        first occupied voxel), so that a coarse grid leaves no holes between its rays
     """
 
     resolution_m: float = 0.05
@@ -53,6 +60,8 @@ class OccupancyConfig:
     prob_hit: float = 0.7
     prob_miss: float = 0.4
     max_voxels: int = 40_000_000
+    miss_range_m: float = 4.0
+    miss_fill: bool = True
 
     def validate(self) -> None:
         if not (math.isfinite(self.resolution_m) and 0.005 <= self.resolution_m <= 1.0):
@@ -62,6 +71,10 @@ class OccupancyConfig:
         if not (math.isfinite(self.max_range_m) and self.max_range_m >= 0):
             raise SpecError(
                 f"OccupancyConfig.max_range_m = {self.max_range_m!r}: expected >= 0 m (0: none)"
+            )
+        if not (math.isfinite(self.miss_range_m) and self.miss_range_m >= 0):
+            raise SpecError(
+                f"OccupancyConfig.miss_range_m = {self.miss_range_m!r}: expected >= 0 m (0: off)"
             )
         if not (math.isfinite(self.padding_m) and self.padding_m >= 0):
             raise SpecError(f"OccupancyConfig.padding_m = {self.padding_m!r}: expected >= 0 m")
@@ -206,7 +219,9 @@ class OccupancyMap:
         self._lo = np.full(3, np.inf)
         self._hi = np.full(3, -np.inf)
         self.n_points = 0
+        self.n_misses = 0
         self.insert_time_s = 0.0
+        self.miss_time_s = 0.0
 
     def insert(self, points_W: np.ndarray, p_WS: np.ndarray) -> int:
         """Insert the rays from the station ``p_WS`` (3,) m to ``points_W`` (n, 3) m.
@@ -227,16 +242,100 @@ class OccupancyMap:
         self.n_points += len(P)
         return len(P)
 
+    def insert_misses(self, p_WS: np.ndarray, directions: np.ndarray, max_range_m=None) -> int:
+        """Clear the no-return rays of one scan: from the station ``p_WS`` (3,) m along each
+        of ``directions`` (m, 3) (unit vectors, world frame) up to the first occupied voxel
+        less one voxel, and at most ``config.miss_range_m`` (and ``max_range_m``, the
+        scanner's range, when known). Call it *after* that scan's points are inserted
+        (:meth:`insert_cloud` does): a no-return ray may be a dropout on a dark wall, and
+        only the wall's own points stop it there. Non-finite or zero directions are
+        dropped.
+
+        The segments go in with OctoMap's ``insertPointCloud(points, origin, max_range)``,
+        which marks a ray free up to ``max_range`` and leaves an endpoint beyond it
+        unmarked: the rays are grouped by their length rounded down to a voxel, one call
+        per group, so no ray clears past its own limit. Of rays through the same half-voxel
+        cell at the full range only one is cast and cleared (the others cross the same voxels, up to
+        a voxel's width). Returns the number of no-return rays given (valid ones)."""
+        s = np.asarray(p_WS, np.float64).reshape(-1)
+        if s.shape != (3,) or not np.isfinite(s).all():
+            raise InputError(f"scanner station {p_WS!r}: expected 3 finite coordinates (m)")
+        D = np.asarray(directions, np.float64).reshape(-1, 3)
+        norm = np.linalg.norm(D, axis=1)
+        ok = np.isfinite(D).all(axis=1) & (norm > 1e-9)
+        D = D[ok] / norm[ok, None]
+        limit = float(self.config.miss_range_m)
+        if max_range_m is not None and max_range_m > 0:
+            limit = min(limit, float(max_range_m))
+        if self.config.max_range_m > 0:
+            limit = min(limit, float(self.config.max_range_m))
+        r = float(self.config.resolution_m)
+        if len(D) == 0 or limit < 2 * r:
+            return 0
+        t = time.perf_counter()
+        n_rays = len(D)
+        # rays through the same half-voxel cell at the full range cross nearly the same
+        # voxels: cast and clear one of each; only
+        # rays that are cast are cleared, so each cleared segment is checked on its own path
+        # (cells of half a voxel at the full range: neighbouring kept rays stay within a
+        # voxel of each other at every nearer range, so the traced voxels leave no gaps)
+        ijk = np.floor(D * (2.0 * limit / r)).astype(np.int64) + (1 << 20)
+        key = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
+        _, first = np.unique(key, return_index=True)
+        D = D[np.sort(first)]
+        # length of each ray: the first occupied voxel (unknown cells are passed), less one
+        # voxel (its centre lies up to half a diagonal beyond its near face)
+        reach = limit + 2 * r
+        lengths = np.full(len(D), limit)
+        end = np.zeros(3)
+        cast = self.tree.castRay
+        for i in range(len(D)):
+            if cast(s, D[i], end, True, reach):
+                lengths[i] = min(limit, math.dist(s, end) - r * (0.5 * math.sqrt(3) + 1.0))
+        # one insertion per length bin (a voxel wide): free up to the bin's lower edge
+        k = np.floor(lengths / r + 1e-9).astype(np.int64)
+        keep = k >= 1
+        D, k = D[keep], k[keep]
+        order = np.argsort(k, kind="stable")
+        D, k = D[order], k[order]
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+        bounds = np.r_[starts, len(k)]
+        pairs = list(itertools.pairwise(bounds.tolist()))
+        for i, (a, b) in enumerate(pairs):
+            edge = k[a] * r
+            ends = np.ascontiguousarray(s + D[a:b] * (edge + r))
+            # lazy (inner nodes updated once at the end) except the last, longest bin, which
+            # holds most rays and lets OctoMap prune the uniform free space as it goes
+            lazy = i < len(pairs) - 1
+            self.tree.insertPointCloud(ends, s, max_range=float(edge), lazy_eval=lazy)
+        if len(D):
+            seg = s + D * (k * r)[:, None]
+            self._lo = np.minimum(self._lo, np.minimum(seg.min(axis=0), s))
+            self._hi = np.maximum(self._hi, np.maximum(seg.max(axis=0), s))
+        self.miss_time_s += time.perf_counter() - t
+        self.n_misses += n_rays
+        return n_rays
+
     def insert_cloud(self, cloud, station=None) -> int:
         """Insert a :class:`~flexdrake.scans.PointCloud` from its ``scanner_position_W``
-        (or ``station`` (3,), m, for formats without one)."""
+        (or ``station`` (3,), m, for formats without one), then its no-return rays
+        (``cloud.miss_directions``, if any) with :meth:`insert_misses`. Returns the number
+        of point rays inserted."""
         s = cloud.scanner_position_W if station is None else station
         if s is None:
             raise InputError(
                 f"{cloud.source or 'cloud'}: no scanner station (the format keeps none); "
                 "pass --station X Y Z"
             )
-        return self.insert(cloud.points, s)
+        n = self.insert(cloud.points, s)
+        misses = getattr(cloud, "miss_directions", None)
+        if misses is not None and len(misses) and self.config.miss_fill:
+            misses = cloud.filled_miss_directions()
+        if misses is not None and len(misses):
+            if not self.stations:
+                self.stations.append(np.asarray(s, np.float64).reshape(3))
+            self.insert_misses(s, misses, getattr(cloud, "max_range_m", None))
+        return n
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
