@@ -169,3 +169,34 @@ def test_bad_inputs_name_the_field():
     m.insert(np.array([[1e4, 0, 0]]), [0, 0, 0])
     with pytest.raises(InputError, match="exceeds"):
         m.grid()
+
+
+def test_hit_fill_closes_the_gaps_between_coarse_rays_but_not_across_a_depth_jump():
+    from flexdrake.scans import PointCloud
+
+    # a coarse grid scan (3 deg steps) of a wall 4 m away, and a near box in one corner
+    s = np.array([0.0, 0.0, 0.0])
+    az = np.radians(np.arange(-30, 31, 3.0))
+    el = np.radians(np.arange(-30, 31, 3.0))
+    A, E = np.meshgrid(az, el)
+    d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
+    rng_m = np.where((A > 0.3) & (E > 0.3), 1.0, 4.0).reshape(-1)  # the near box
+    t = rng_m / d[:, 0]
+    P = s + d * t[:, None]
+    rows, cols = np.meshgrid(np.arange(len(el)), np.arange(len(az)), indexing="ij")
+    cloud = PointCloud(P, scanner_position_W=s, grid_index=np.c_[rows.ravel(), cols.ravel()])
+    filled = cloud.filled_points()
+    assert len(filled) > 3 * len(P)
+    # midpoints lie on the surfaces: at x = 4 (the wall) or x = 1 (the box), never between
+    x = filled[:, 0]
+    assert np.all(np.isclose(x, 4.0, atol=0.05) | np.isclose(x, 1.0, atol=0.05))
+    # the map with the fill knows more free space between the rays at 3.5 m
+    plain = OccupancyMap(OccupancyConfig(hit_fill=False))
+    plain.insert_cloud(cloud)
+    fill = OccupancyMap()
+    fill.insert_cloud(cloud)
+    lo, hi = np.array([3.4, -1.0, -1.0]), np.array([3.6, 1.0, 1.0])
+    box = (lo, hi)
+    f_plain = plain.grid(*box).fractions(lo, hi)["free"]
+    f_fill = fill.grid(*box).fractions(lo, hi)["free"]
+    assert f_fill > f_plain + 0.1

@@ -154,6 +154,40 @@ class PointCloud:
         n = np.linalg.norm(D, axis=1)
         return D[n > 1e-9] / n[n > 1e-9, None]
 
+    def filled_points(self, max_range_ratio: float = 0.1) -> np.ndarray:
+        """(n', 3) float, m: the points plus, where the grid is known, the midpoints of
+        grid-adjacent points (row and column neighbours, and the centre of each 2 x 2 block)
+        whose ranges from the station differ by less than ``max_range_ratio``: neighbours on
+        one continuous surface, as the mesher joins them. The rays to the midpoints cross the
+        space between the two measured rays, which the surface's visibility says is free (a
+        coarse grid would otherwise leave unknown holes between its rays at a distance).
+        The plain points without a grid or a station."""
+        P, g, s = self.points, self.grid_index, self.scanner_position_W
+        if g is None or s is None or len(P) < 2:
+            return P
+        rng = np.linalg.norm(P - s, axis=1)
+        cols = int(g[:, 1].max()) + 2
+        code = g[:, 0] * cols + g[:, 1]
+        order = np.argsort(code)
+        sc = code[order]
+
+        def find(c):
+            i = np.clip(np.searchsorted(sc, c), 0, len(sc) - 1)
+            return np.where(sc[i] == c, order[i], -1)
+
+        def close(a, b):
+            return (b >= 0) & (np.abs(rng[a] - rng[np.maximum(b, 0)]) < max_range_ratio * rng[a])
+
+        idx = np.arange(len(P))
+        right, down, diag = find(code + 1), find(code + cols), find(code + cols + 1)
+        out = [P]
+        for nb in (right, down):
+            ok = close(idx, nb)
+            out.append(0.5 * (P[ok] + P[nb[ok]]))
+        ok = close(idx, right) & close(idx, down) & close(idx, diag)
+        out.append(0.25 * (P[ok] + P[right[ok]] + P[down[ok]] + P[diag[ok]]))
+        return np.concatenate(out)
+
     def fields(self) -> list[str]:
         """Names of the optional fields present (e.g. ``["intensity", "colors", "grid"]``)."""
         out = [f for f in ("normals", "colors", "intensity") if getattr(self, f) is not None]

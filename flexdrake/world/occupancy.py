@@ -52,6 +52,12 @@ class OccupancyConfig:
     miss_fill : also clear the directions halfway between grid-adjacent no-return rays
         (:meth:`~flexdrake.scans.PointCloud.filled_miss_directions`; each still stops at the
         first occupied voxel), so that a coarse grid leaves no holes between its rays
+    hit_fill : also cast rays to the midpoints of grid-adjacent points on one surface
+        (:meth:`~flexdrake.scans.PointCloud.filled_points`), so that a coarse grid leaves no
+        unknown holes between its rays at a distance
+    miss_above_m : the dense grid reaches this far above the highest point to hold what
+        no-return rays cleared (the sky of a room without a ceiling); sideways and below, it
+        covers the points and stations only
     """
 
     resolution_m: float = 0.05
@@ -62,6 +68,8 @@ class OccupancyConfig:
     max_voxels: int = 40_000_000
     miss_range_m: float = 4.0
     miss_fill: bool = True
+    miss_above_m: float = 2.0
+    hit_fill: bool = True
 
     def validate(self) -> None:
         if not (math.isfinite(self.resolution_m) and 0.005 <= self.resolution_m <= 1.0):
@@ -71,6 +79,10 @@ class OccupancyConfig:
         if not (math.isfinite(self.max_range_m) and self.max_range_m >= 0):
             raise SpecError(
                 f"OccupancyConfig.max_range_m = {self.max_range_m!r}: expected >= 0 m (0: none)"
+            )
+        if not (math.isfinite(self.miss_above_m) and self.miss_above_m >= 0):
+            raise SpecError(
+                f"OccupancyConfig.miss_above_m = {self.miss_above_m!r}: expected >= 0 m"
             )
         if not (math.isfinite(self.miss_range_m) and self.miss_range_m >= 0):
             raise SpecError(
@@ -218,6 +230,7 @@ class OccupancyMap:
         self.stations: list[np.ndarray] = []
         self._lo = np.full(3, np.inf)
         self._hi = np.full(3, -np.inf)
+        self._points_top = -np.inf
         self.n_points = 0
         self.n_misses = 0
         self.insert_time_s = 0.0
@@ -239,6 +252,7 @@ class OccupancyMap:
         self.stations.append(s)
         self._lo = np.minimum(self._lo, np.minimum(P.min(axis=0), s))
         self._hi = np.maximum(self._hi, np.maximum(P.max(axis=0), s))
+        self._points_top = max(self._points_top, float(P[:, 2].max()), float(s[2]))
         self.n_points += len(P)
         return len(P)
 
@@ -309,9 +323,12 @@ class OccupancyMap:
             lazy = i < len(pairs) - 1
             self.tree.insertPointCloud(ends, s, max_range=float(edge), lazy_eval=lazy)
         if len(D):
-            seg = s + D * (k * r)[:, None]
-            self._lo = np.minimum(self._lo, np.minimum(seg.min(axis=0), s))
-            self._hi = np.maximum(self._hi, np.maximum(seg.max(axis=0), s))
+            # the dense grid grows only upwards with what no-return rays clear (the open sky
+            # of a room without a ceiling), at most miss_above_m over the highest point:
+            # beyond the scanned footprint a few rays say little, and the robot works inside
+            seg_top = float((s[2] + D[:, 2] * (k * r)).max())
+            top = min(seg_top, self._points_top + float(self.config.miss_above_m))
+            self._hi[2] = max(self._hi[2], top)
         self.miss_time_s += time.perf_counter() - t
         self.n_misses += n_rays
         return n_rays
@@ -327,7 +344,8 @@ class OccupancyMap:
                 f"{cloud.source or 'cloud'}: no scanner station (the format keeps none); "
                 "pass --station X Y Z"
             )
-        n = self.insert(cloud.points, s)
+        pts = cloud.filled_points() if self.config.hit_fill and station is None else cloud.points
+        n = self.insert(pts, s)
         misses = getattr(cloud, "miss_directions", None)
         if misses is not None and len(misses) and self.config.miss_fill:
             misses = cloud.filled_miss_directions()
