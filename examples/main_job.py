@@ -49,6 +49,32 @@ def _schedule_stage(args, compare_json: Path) -> int:
     return 0
 
 
+def _unknown_hint(world, result, robot) -> None:
+    """Where unknown space blocks the plan: the known / unknown fractions around the tcp where
+    the plan stopped, and the station that would reveal the most of it."""
+    if world.unknown_grid is None or "unknown" not in result.reason + " ".join(
+        s.reason for s in result.steps
+    ):
+        return
+    from flexdrake.world.coverage import coverage
+
+    p = robot.p_WTcp(result.trajectory.q[-1])
+    lo, hi = p - 0.6, p + 0.6
+    lo[2] = max(lo[2], 0.0)
+    c = coverage(world.unknown_grid, lo, hi, samples=1500)
+    box = " ".join(f"{v:.2f}" for v in [*lo, *hi])
+    print(
+        f"around the tcp where the plan stopped ({box} m): {c.free_fraction:.0%} known free, "
+        f"{c.unknown_fraction:.0%} unknown (no scanner saw it)"
+    )
+    if c.suggested_station_m is not None:
+        st = ", ".join(f"{v:.2f}" for v in c.suggested_station_m)
+        print(
+            f"a scan station at ({st}) m would reveal about {c.revealed_volume_m3:.3f} m^3 of "
+            f"it (flexdrake scan coverage SCAN --region {box})"
+        )
+
+
 def main(argv=None) -> int:
     from flexdrake.compare import compare, write_compare_files
     from flexdrake.errors import FlexdrakeError
@@ -80,6 +106,7 @@ def main(argv=None) -> int:
                 "\nthe plan is not feasible: no comparison and no schedule update "
                 "(a duration that cannot be done is not a duration)"
             )
+            _unknown_hint(world, result, robot)
             return result.exit_code
         c = compare(activity, world=world, plan=result)
         cfiles = write_compare_files(

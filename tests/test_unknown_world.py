@@ -83,6 +83,7 @@ def test_default_is_unsafe_and_unknown_is_never_free(worlds, scanned):
     assert np.linalg.norm(c.point_W - np.array([0, 0, 1.5])) > 2.4  # a voxel beyond the dome
     d = rep.to_dict()
     assert any(k["kind"] == "unknown" for k in d["contacts"])
+    assert "unknown space at (" in c.describe() and "unknown space" in rep.reason
     # the exact verifier agrees that it is not free
     assert unsafe.verify(q_out).status == "colliding"
     assert unsafe.verify(q_in).ok

@@ -65,10 +65,7 @@ def _parts_of_min(world, q, report) -> list[str]:
 
 def contact_lines(report) -> list[str]:
     """One line per contact of a CollisionReport (and its limit problems)."""
-    lines = [
-        f"{c.link} - {c.other} ({c.kind}) at {c.distance_m * 1000:.1f} mm"
-        for c in report.contacts[:6]
-    ]
+    lines = [c.describe() for c in report.contacts[:6]]
     lines += list(getattr(report, "limit_problems", []) or [])[:3]
     if not lines and getattr(report, "reason", ""):
         lines.append(report.reason)

@@ -38,6 +38,15 @@ class Contact:
     distance_m: float
     point_W: np.ndarray
 
+    def describe(self) -> str:
+        """One line for a person: "hand - wall_2 (environment) at -3.0 mm", or for unknown
+        space "hand in unknown space at (-1.08, -1.43, 0.38) m (voxel centre), -6.8 mm"."""
+        mm = f"{self.distance_m * 1000:.1f} mm"
+        if self.kind == "unknown":
+            p = ", ".join(f"{v:.2f}" for v in np.asarray(self.point_W, float))
+            return f"{self.link} in unknown space at ({p}) m (voxel centre), {mm}"
+        return f"{self.link} - {self.other} ({self.kind}) at {mm}"
+
     def to_dict(self) -> dict:
         return {
             "link": self.link,

@@ -88,7 +88,10 @@ def _stages(total: int, desc: str):
 
 
 def _contact_text(contacts: list[Contact], k: int = 3) -> str:
-    names = [f"{c.link}-{c.other} {c.distance_m:.3f} m" for c in contacts[:k]]
+    names = [
+        c.describe() if c.kind == "unknown" else f"{c.link}-{c.other} {c.distance_m:.3f} m"
+        for c in contacts[:k]
+    ]
     more = f" and {len(contacts) - k} more" if len(contacts) > k else ""
     return ", ".join(names) + more
 
