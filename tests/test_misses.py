@@ -39,7 +39,8 @@ def _floor_cloud(station, floor_z=0.0, dirs=None):
 def test_open_sky_is_cleared_up_to_miss_range():
     station = np.array([0.0, 0.0, 1.5])
     cloud = _floor_cloud(station)
-    cfg = OccupancyConfig(resolution_m=0.1, miss_range_m=3.0)
+    # the grid reaches miss_above_m over the highest point (the floor here): 5 m holds it all
+    cfg = OccupancyConfig(resolution_m=0.1, miss_range_m=3.0, miss_above_m=5.0)
     m = OccupancyMap(cfg)
     m.insert_cloud(cloud)
     g = m.grid()

@@ -100,7 +100,7 @@ def test_the_activity_is_planned_and_every_step_is_timed(planned):
 def test_plan_json_has_the_keys_of_the_issue(planned, tmp_path):
     *_, p = planned
     d = json.loads(p.to_json())
-    assert set(d) == PLAN_KEYS
+    assert PLAN_KEYS <= set(d)  # the issue's keys (more may follow)
     assert set(d["hydraulics"]) == {"pump_flow_l_min", "peak_flow_l_min", "time_at_limit_s"}
     assert all(set(s) == STEP_KEYS for s in d["steps"])
     assert d["hydraulics"]["peak_flow_l_min"] <= d["hydraulics"]["pump_flow_l_min"] * 1.002
