@@ -46,15 +46,19 @@ class CoverageResult(Result):
     stations_m: list[list[float]] = field(default_factory=list)
 
 
-def _blocked(grid: VoxelGrid, s: np.ndarray, T: np.ndarray, max_range: float) -> np.ndarray:
+def _blocked(
+    grid: VoxelGrid, s: np.ndarray, T: np.ndarray, max_range: float, min_elevation_deg: float
+) -> np.ndarray:
     """(m,) bool: the ray from s (3,) to each target T (m, 3) meets an occupied voxel before
-    the target's own voxel, or is longer than max_range."""
+    the target's own voxel, is longer than max_range, or points below the scanner's field of
+    view (its blind cone under the tripod: elevation below min_elevation_deg)."""
     r = grid.resolution_m
     D = T - s
     L = np.linalg.norm(D, axis=1)
     step = 0.5 * r
     n = math.ceil(L.max() / step) + 1
-    out = L > max_range
+    elevation = np.degrees(np.arcsin(np.clip(D[:, 2] / np.maximum(L, 1e-12), -1.0, 1.0)))
+    out = (L > max_range) | (elevation < min_elevation_deg)
     dims = np.array(grid.dims)
     flat = grid.state.reshape(-1)
     stride = np.array([dims[1] * dims[2], dims[2], 1])
@@ -80,13 +84,16 @@ def coverage(
     station_height_m: float = 1.5,
     candidate_spacing_m: float = 0.5,
     max_range_m: float = 80.0,
+    min_elevation_deg: float = -60.0,
     samples: int = 4000,
     seed: int = 0,
 ) -> CoverageResult:
     """Fractions of the box [region_lo, region_hi] (m) known free / occupied / unknown, and
     the candidate station (on a ``candidate_spacing_m`` grid over the region's floor, at
     ``station_height_m`` above the region's bottom, standing in known free space) that
-    reveals the most unknown volume of the region."""
+    reveals the most unknown volume of the region. ``min_elevation_deg`` is the lower edge
+    of the scanner's field of view (-60 deg: the blind cone under the tripod), ``max_range_m``
+    its range."""
     lo, hi = np.asarray(region_lo, float), np.asarray(region_hi, float)
     states = grid.region_states(lo, hi)
     n = states.size
@@ -134,7 +141,7 @@ def coverage(
         return res
     ranked = []
     for s in cand:
-        seen = ~_blocked(grid, s, unknown, max_range_m)
+        seen = ~_blocked(grid, s, unknown, max_range_m, min_elevation_deg)
         ranked.append((float(seen.sum()) * weight, s))
     ranked.sort(key=lambda e: -e[0])
     res.candidates = [
