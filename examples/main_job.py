@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 def _schedule_stage(args, compare_json: Path) -> int:
     from flexdrake.schedule import gantt, update_from_results
 
-    out = Path(args.out_dir)
+    out = compare_json.parent
     rep = update_from_results(
         args.schedule,
         {args.activity_id: f"{compare_json}:optimal"},
@@ -75,10 +75,45 @@ def _unknown_hint(world, result, robot) -> None:
         )
 
 
-def main(argv=None) -> int:
+def _chain(args, activity, out: Path, label: str) -> tuple[int, bool]:
+    """Plan ``activity``, then (when feasible) compare it with the manual way and update the
+    schedule; files go to ``out``. Returns (exit code, blocked by unknown space)."""
     from flexdrake.compare import compare, write_compare_files
+    from flexdrake.planning import load_world, plan, steps_table, write_plan_files
+
+    t0 = time.perf_counter()
+    robot, environment, world = load_world(activity)
+    t_load = time.perf_counter() - t0
+    result = plan(activity, world, seed=args.seed)
+    files = write_plan_files(result, out, robot=robot, world=world, environment=environment)
+    print(
+        f"{label}activity: {activity.source} ({len(activity.steps)} steps, unknown space: "
+        f"{world.unknown_mode}); scan meshed and world built in {t_load:.1f} s"
+    )
+    print(steps_table(result))
+    print("wrote " + ", ".join(files.values()))
+    if not result.ok:
+        unknown = "unknown space" in result.reason + " ".join(s.reason for s in result.steps)
+        print(
+            "\nthe plan is not feasible: no comparison and no schedule update from it "
+            "(a duration that cannot be done is not a duration)"
+        )
+        _unknown_hint(world, result, robot)
+        return result.exit_code, unknown
+    c = compare(activity, world=world, plan=result)
+    cfiles = write_compare_files(c, out, robot=robot, environment=environment, activity=activity)
+    print(f"\n{label}optimal against manual, per step:")
+    print(c.table())
+    print("wrote " + ", ".join(cfiles.values()))
+    code = max(c.exit_code, _schedule_stage(args, out / "compare.json"))
+    return code, False
+
+
+def main(argv=None) -> int:
+    import dataclasses
+
     from flexdrake.errors import FlexdrakeError
-    from flexdrake.planning import Activity, load_world, plan, steps_table, write_plan_files
+    from flexdrake.planning import Activity
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(REPO / "examples" / "rubble_removal.yaml"))
@@ -89,34 +124,17 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out_dir)
     try:
-        t0 = time.perf_counter()
         activity = Activity.load(args.config)
-        robot, environment, world = load_world(activity)
-        t_load = time.perf_counter() - t0
-        result = plan(activity, world, seed=args.seed)
-        files = write_plan_files(result, out, robot=robot, world=world, environment=environment)
-        print(
-            f"activity: {args.config} ({len(activity.steps)} steps); scan meshed and world "
-            f"built in {t_load:.1f} s"
-        )
-        print(steps_table(result))
-        print("wrote " + ", ".join(files.values()))
-        if not result.ok:
+        code, unknown = _chain(args, activity, out, "")
+        if unknown and activity.unknown != "free":
+            # the verdict stands (not proven feasible: exit 1); what it would take if the
+            # unseen space were empty, labelled as such, in results/if_unknown_free/
             print(
-                "\nthe plan is not feasible: no comparison and no schedule update "
-                "(a duration that cannot be done is not a duration)"
+                "\n== conditional answer: if the space no scanner saw were empty "
+                "(unknown: free, surfaces only); not a verdict =="
             )
-            _unknown_hint(world, result, robot)
-            return result.exit_code
-        c = compare(activity, world=world, plan=result)
-        cfiles = write_compare_files(
-            c, out, robot=robot, environment=environment, activity=activity
-        )
-        print("\noptimal against manual, per step:")
-        print(c.table())
-        print("wrote " + ", ".join(cfiles.values()))
-        code = c.exit_code
-        code = max(code, _schedule_stage(args, out / "compare.json"))
+            conditional = dataclasses.replace(activity, unknown="free")
+            _chain(args, conditional, out / "if_unknown_free", "[if unknown were free] ")
     except FlexdrakeError as exc:
         print(f"main_job: error: {exc}", file=sys.stderr)
         return 2

@@ -87,17 +87,25 @@ def test_main_job_runs_end_to_end(tmp_path):
     _check_outputs(tmp_path)
     plan = json.loads((tmp_path / "plan.json").read_text())
     assert (tmp_path / "trajectory.csv").read_text().startswith("t,")
+    out = tmp_path
     if plan["status"] != "ok":
-        # an infeasible plan names its step and stops the chain there
+        # an infeasible plan names its step and stops the chain there: exit 1, no comparison
         assert plan["steps"][-1]["status"] != "ok" and plan["steps"][-1]["reason"]
         assert r.returncode == 1 and not (tmp_path / "compare.json").exists()
-        return
+        if "unknown space" not in plan["steps"][-1]["reason"]:
+            return
+        # blocked by unknown space: the conditional answer (unknown: free) follows, labelled
+        assert "conditional answer" in r.stdout
+        out = tmp_path / "if_unknown_free"
+        plan = json.loads((out / "plan.json").read_text())
+        if plan["status"] != "ok":
+            return
     assert len(plan["steps"]) >= 8
-    cmp = json.loads((tmp_path / "compare.json").read_text())
+    cmp = json.loads((out / "compare.json").read_text())
     assert cmp["optimal_s"] == pytest.approx(plan["duration_s"], rel=1e-6)
     assert cmp["manual_s"] > cmp["optimal_s"]
     assert "critical path after" in r.stdout
-    assert (tmp_path / "schedule.csv").is_file() and (tmp_path / "gantt.html").is_file()
+    assert (out / "schedule.csv").is_file() and (out / "gantt.html").is_file()
 
 
 def check_demo(out, returncode):
