@@ -199,6 +199,20 @@ class PointCloud:
             out.append("misses")
         return out
 
+    def scaled(self, scale: float) -> PointCloud:
+        """This cloud with every length (points, scanner position, range) times ``scale``
+        (a unit conversion); itself when ``scale`` is 1."""
+        if scale == 1.0:
+            return self
+        return dataclasses.replace(
+            self,
+            points=self.points * scale,
+            scanner_position_W=(
+                None if self.scanner_position_W is None else self.scanner_position_W * scale
+            ),
+            max_range_m=None if self.max_range_m is None else self.max_range_m * scale,
+        )
+
     def transformed(self, X_AB: Any) -> PointCloud:
         """This cloud (expressed in frame B) expressed in frame A.
 

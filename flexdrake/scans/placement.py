@@ -394,18 +394,6 @@ def placement_transform(points: np.ndarray, placement: Placement) -> tuple[np.nd
     return X, info
 
 
-def _scaled(cloud: PointCloud, scale: float) -> PointCloud:
-    if scale == 1.0:
-        return cloud
-    return dataclasses.replace(
-        cloud,
-        points=cloud.points * scale,
-        scanner_position_W=(
-            None if cloud.scanner_position_W is None else cloud.scanner_position_W * scale
-        ),
-    )
-
-
 def crop_mask(points: np.ndarray, crop) -> np.ndarray:
     """(n,) bool: the points inside the box ``[x0, y0, z0, x1, y1, z1]`` (all when empty)."""
     if not len(crop):
@@ -423,7 +411,7 @@ def apply_placement_many(
     Returns (clouds, X_applied (4, 4), info); ``p_out = X_applied @ (unit_scale * p_in)``.
     """
     placement.validate()
-    clouds = [_scaled(c, unit_scale(placement.unit)) for c in clouds]
+    clouds = [c.scaled(unit_scale(placement.unit)) for c in clouds]
     if not clouds:
         raise ScanError("placement: no clouds given")
     points = np.concatenate([c.points for c in clouds])

@@ -7,7 +7,6 @@ then drops NaN/inf points, converts to metres, rejects empty clouds and checks t
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import re
 import warnings
@@ -415,18 +414,6 @@ READERS: dict[str, Callable[[Path], list[PointCloud]]] = {
 }
 
 
-def _scaled(cloud: PointCloud, scale: float) -> PointCloud:
-    if scale == 1.0:
-        return cloud
-    return dataclasses.replace(
-        cloud,
-        points=cloud.points * scale,
-        scanner_position_W=(
-            None if cloud.scanner_position_W is None else cloud.scanner_position_W * scale
-        ),
-    )
-
-
 def read_scans(path: str | os.PathLike, unit: str = "m") -> list[PointCloud]:
     """Read every scan of a file, each in world coordinates (its pose applied), in metres.
 
@@ -472,7 +459,7 @@ def read_scans(path: str | os.PathLike, unit: str = "m") -> list[PointCloud]:
                 stacklevel=2,
             )
             cloud = cloud.select(finite)
-        cloud = _scaled(cloud, scale)
+        cloud = cloud.scaled(scale)
         cloud.dropped = n_bad
         out.append(cloud)
     check_extent(np.concatenate([c.points for c in out]), unit, str(path))
