@@ -65,6 +65,24 @@ def emit(text: str = "", nl: bool = True) -> None:
         _STDOUT.flush()
 
 
+def emit_json(result, path=None) -> None:
+    """A result's JSON on stdout: the content of the file written for it when ``path`` is
+    given (it may carry more, e.g. the links ``flexdrake view`` reads), else its
+    ``to_dict()``."""
+    import json
+    from pathlib import Path
+
+    emit(Path(path).read_text() if path else json.dumps(result.to_dict(), indent=2))
+
+
+def finish(result, paths: dict) -> None:
+    """Say on stderr which files were written; exit 1 when the result is not ok."""
+    for path in paths.values():
+        note(f"wrote {path}")
+    if not result.ok:
+        raise click.exceptions.Exit(1)
+
+
 def note(text: str) -> None:
     """A human-readable note on stderr (not part of the result)."""
     click.echo(text, err=True)

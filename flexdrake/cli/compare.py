@@ -3,13 +3,12 @@ sequence, and set optimal against manual per step."""
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import dataclass
 
 import click
 
-from flexdrake.cli import emit, note, warn
+from flexdrake.cli import emit, emit_json, finish, warn
 
 
 @dataclass
@@ -80,12 +79,7 @@ def cli(activity, out_dir, ops, seed, switch_s, max_parts, no_figures, no_html, 
         )
     )
     if as_json:
-        if "compare.json" in paths:  # the file's content (with the links for flexdrake view)
-            from pathlib import Path
-
-            emit(Path(paths["compare.json"]).read_text())
-        else:
-            emit(json.dumps(result.to_dict(), indent=2))
+        emit_json(result, paths.get("compare.json"))
     else:
         emit(result.table())
         if result.ratio is not None:
@@ -97,10 +91,7 @@ def cli(activity, out_dir, ops, seed, switch_s, max_parts, no_figures, no_html, 
             emit(f"{result.status.value}: {result.reason}")
         for w in result.warnings:
             warn(w)
-    for path in paths.values():
-        note(f"wrote {path}")
-    if not result.ok:
-        raise click.exceptions.Exit(1)
+    finish(result, paths)
 
 
 if __name__ == "__main__":

@@ -3,13 +3,12 @@ console model in the activity's room, from its start posture."""
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import dataclass
 
 import click
 
-from flexdrake.cli import emit, note, warn
+from flexdrake.cli import emit, emit_json, finish, warn
 
 
 @dataclass
@@ -76,12 +75,7 @@ def cli(ops, activity, out_dir, max_parts, switch_s, on_contact, no_html, as_jso
         config=ManualArgs(ops, activity, out_dir, max_parts, switch_s, on_contact, not no_html)
     )
     if as_json:
-        if "manual.json" in paths:  # the file's content (with the links for flexdrake view)
-            from pathlib import Path
-
-            emit(Path(paths["manual.json"]).read_text())
-        else:
-            emit(json.dumps(result.to_dict(), indent=2))
+        emit_json(result, paths.get("manual.json"))
     else:
         d = result.to_dict()
         emit(
@@ -100,10 +94,7 @@ def cli(ops, activity, out_dir, max_parts, switch_s, on_contact, no_html, as_jso
             emit(f"min clearance {mc * 1000:.0f} mm at {d['t_s']:.2f} s")
         for w in d["warnings"]:
             warn(w)
-    for path in paths.values():
-        note(f"wrote {path}")
-    if not result.ok:
-        raise click.exceptions.Exit(1)
+    finish(result, paths)
 
 
 if __name__ == "__main__":

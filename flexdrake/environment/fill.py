@@ -23,23 +23,28 @@ from flexdrake.environment.triangulate import _edge_keys, _triple_keys, orient
 MAX_LOOP_EDGES = 40
 
 
-def boundary_loops(directed: np.ndarray) -> list[np.ndarray]:
-    """Closed loops (vertex index arrays) of directed boundary edges (e, 2); a chain that does
-    not close (an orientation flip nearby) is skipped. At a pinch vertex (two edges leave it)
-    the loops share that vertex."""
+def boundary_loops(
+    directed: np.ndarray, max_edges: int | None = None
+) -> tuple[list[np.ndarray], bool]:
+    """(closed loops, every chain closed): the loops (vertex index arrays) of directed boundary
+    edges (e, 2). A chain that does not close (an orientation flip nearby), or runs past
+    ``max_edges``, is left out and makes the flag False. At a pinch vertex (two edges leave
+    it) the loops share that vertex."""
     out: dict[int, list[int]] = {}
     for a, b in directed.tolist():
         out.setdefault(a, []).append(b)
-    loops = []
+    loops, closed = [], True
     for v0 in list(out):
         while out.get(v0):
             loop, v = [v0], out[v0].pop()
-            while v != v0 and out.get(v) and len(loop) <= MAX_LOOP_EDGES:
+            while v != v0 and out.get(v) and (max_edges is None or len(loop) <= max_edges):
                 loop.append(v)
                 v = out[v].pop()
             if v == v0:
                 loops.append(np.asarray(loop, dtype=np.int64))
-    return loops
+            else:
+                closed = False
+    return loops, closed
 
 
 def _plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -112,7 +117,7 @@ def fill_holes(
         on_b0 = on_boundary
     boundary = boundary_edges(faces)
     boundary = boundary[on_b0[boundary].any(axis=1)]
-    loops = boundary_loops(boundary)
+    loops, _ = boundary_loops(boundary, MAX_LOOP_EDGES)
     stats["holes"] = len(loops)
     lens = np.array([len(lp) for lp in loops], dtype=np.int64)
     cand = np.flatnonzero((lens >= 3) & (lens <= MAX_LOOP_EDGES))

@@ -102,23 +102,11 @@ def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None, geometric=N
 
 def _loops(directed: np.ndarray) -> list[np.ndarray] | None:
     """Closed loops (vertex index arrays) from directed boundary edges (e, 2), or None when
-    they do not split into closed loops. A vertex where the region touches itself (a pinch)
-    starts more than one edge; the loops then share that vertex."""
-    out: dict[int, list[int]] = {}
-    for a, b in directed.tolist():
-        out.setdefault(a, []).append(b)
-    loops = []
-    for v0 in list(out):
-        while out.get(v0):
-            loop, v = [v0], out[v0].pop()
-            while v != v0:
-                nxt = out.get(v)
-                if not nxt:
-                    return None
-                loop.append(v)
-                v = nxt.pop()
-            loops.append(np.asarray(loop, dtype=np.int64))
-    return loops
+    they do not split into closed loops (a pinch vertex is shared by its loops)."""
+    from flexdrake.environment.fill import boundary_loops
+
+    loops, closed = boundary_loops(directed)
+    return loops if closed else None
 
 
 def _boundary_half_edges(faces: np.ndarray) -> np.ndarray:

@@ -144,14 +144,20 @@ def _rebuild(world) -> None:
         )
 
 
-def _spheres(world, q, clearance_m: float):
-    q = world.check_q(q, "known_free")
+def _leaves(world, q, name: str = "q"):
+    """(leaf node indices (k,), their centres in world (k, 3) m) of the robot's sphere trees
+    at ``q`` (nq,)."""
+    q = world.check_q(q, name)
     R, p = world.kin.poses(q[None])
     t = world.tree
     leaves = np.flatnonzero(t.leaf)
     lk = t.link[leaves]
-    c = np.einsum("nij,nj->ni", R[0, lk], t.centre_L[leaves]) + p[0, lk]
-    return c, t.radius[leaves] + clearance_m
+    return leaves, np.einsum("nij,nj->ni", R[0, lk], t.centre_L[leaves]) + p[0, lk]
+
+
+def _spheres(world, q, clearance_m: float):
+    leaves, c = _leaves(world, q, "known_free")
+    return c, world.tree.radius[leaves] + clearance_m
 
 
 def known_free_grid(world, occupancy, known_free):
@@ -242,11 +248,9 @@ def leaf_unknown_clearance(world, q) -> tuple[float, tuple | None]:
     voxel centre) of the nearest, or None); +inf without unknown space."""
     if getattr(world, "unknown_field", None) is None:
         return np.inf, None
-    R, p = world.kin.poses(world.check_q(q)[None])
     t = world.tree
-    leaves = np.flatnonzero(t.leaf)
+    leaves, c = _leaves(world, q)
     lk = t.link[leaves]
-    c = np.einsum("nij,nj->ni", R[0, lk], t.centre_L[leaves]) + p[0, lk]
     floor = world._node_floor[leaves]
     d = unknown_lower(world, c, floor) - t.radius[leaves]
     i = int(np.argmin(d))
