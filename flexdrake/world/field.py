@@ -91,6 +91,34 @@ def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.n
     return tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
 
 
+def edt(features: np.ndarray, h: float) -> np.ndarray:
+    """Euclidean distance (float32, m) from every node of a lattice of spacing ``h`` to the
+    nearest True node of ``features`` (a bool array); +inf everywhere without one. The same
+    values as ``scipy.ndimage.distance_transform_edt(~features, sampling=h)`` (exact on the
+    nodes; rounded to float32), at a fraction of its time and memory: the feature transform
+    gives the nearest node, and its squared index offset is summed in int32."""
+    from scipy import ndimage
+
+    if not features.any():
+        return np.full(features.shape, np.inf, np.float32)
+    ft = ndimage.distance_transform_edt(~features, return_distances=False, return_indices=True)
+    d2 = None
+    for a in range(features.ndim):
+        shape = [1] * features.ndim
+        shape[a] = -1
+        f = ft[a]
+        f -= np.arange(features.shape[a], dtype=f.dtype).reshape(shape)
+        np.multiply(f, f, out=f)
+        if d2 is None:
+            d2 = f
+        else:
+            d2 += f
+    del ft
+    out = np.sqrt(d2, dtype=np.float64)
+    out *= h
+    return out.astype(np.float32)
+
+
 def sample_triangles(V: np.ndarray, F: np.ndarray, spacing: float) -> tuple[np.ndarray, float]:
     """Points on every triangle such that each surface point lies within ``spacing`` of one.
 
@@ -346,14 +374,14 @@ def build_field(
     ij = ij[ok]
     occ[ij[:, 0], ij[:, 1], ij[:, 2]] = True
     t1 = time.perf_counter()
-    edt = ndimage.distance_transform_edt(~occ, sampling=h).astype(np.float32)
+    edt_v = edt(occ, h)
     t2 = time.perf_counter()
     half_diag = 0.5 * math.sqrt(3.0) * h
-    lo_v = edt - np.float32(cover + half_diag)
+    lo_v = edt_v - np.float32(cover + half_diag)
     np.maximum(lo_v, 0.0, out=lo_v)
-    hi_v = edt + np.float32(half_diag)
+    hi_v = edt_v + np.float32(half_diag)
     # 2. exact distances in the band
-    band = np.flatnonzero((edt.reshape(-1) - (cover + half_diag)) <= band_m)
+    band = np.flatnonzero((edt_v.reshape(-1) - (cover + half_diag)) <= band_m)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
     pts = np.column_stack(np.unravel_index(band, dims)) * h + origin

@@ -176,31 +176,44 @@ class VoxelGrid:
     def mark_free(self, centres: np.ndarray, radii: np.ndarray) -> int:
         """Mark every unknown voxel that meets one of the spheres (centres (k, 3), radii
         (k,), m) as known free (the robot stood there). Returns the number of voxels changed.
-        Occupied voxels stay occupied (the room's mesh decides there)."""
+        Occupied voxels stay occupied (the room's mesh decides there). All spheres at once:
+        per sphere the box of voxels it can reach, and the exact sphere-box distance test."""
         c = np.asarray(centres, float).reshape(-1, 3)
         rad = np.broadcast_to(np.asarray(radii, float), (len(c),))
         r = self.resolution_m
-        changed = 0
-        for ci, ri in zip(c, rad, strict=True):
-            a = np.floor((ci - ri - self.lo) / r).astype(int)
-            b = np.floor((ci + ri - self.lo) / r).astype(int) + 1
-            a = np.clip(a, 0, self.dims)
-            b = np.clip(b, 0, self.dims)
-            if np.any(b <= a):
-                continue
-            ix = [np.arange(a[k], b[k]) for k in range(3)]
-            lo_c = [self.lo[k] + ix[k] * r for k in range(3)]
-            # squared distance from the centre to each voxel box, per axis
-            d2 = [
-                np.maximum(np.maximum(lo_c[k] - ci[k], ci[k] - (lo_c[k] + r)), 0.0) ** 2
-                for k in range(3)
+        dims = np.array(self.dims)
+        a = np.clip(np.floor((c - rad[:, None] - self.lo) / r).astype(np.int64), 0, dims)
+        b = np.clip(np.floor((c + rad[:, None] - self.lo) / r).astype(np.int64) + 1, 0, dims)
+        keep = np.all(b > a, axis=1)
+        c, rad, a, n = c[keep], rad[keep], a[keep], (b - a)[keep]
+        hit = np.zeros(self.state.size, bool)
+        stride = np.array([dims[1] * dims[2], dims[2], 1])
+        order = np.argsort(n.max(axis=1), kind="stable")  # similar boxes in one batch
+        for s in range(0, len(order), 2048):
+            i = order[s : s + 2048]
+            K = n[i].max(axis=0)
+            d2, flat = [], []
+            for k in range(3):
+                off = np.arange(K[k])
+                ix = a[i, k, None] + off  # (m, K) voxel indices along the axis
+                lo_c = self.lo[k] + ix * r
+                ck = c[i, k, None]
+                g = np.maximum(np.maximum(lo_c - ck, ck - (lo_c + r)), 0.0) ** 2
+                g[off[None, :] >= n[i, k, None]] = np.inf  # beyond this sphere's box
+                d2.append(g)
+                flat.append(np.minimum(ix, dims[k] - 1) * stride[k])
+            # squared distance from the centre to each voxel box (same sums as per sphere)
+            meet = (d2[0][:, :, None, None] + d2[1][:, None, :, None]) + d2[2][
+                :, None, None, :
+            ] <= (rad[i] ** 2)[:, None, None, None]
+            idx = (flat[0][:, :, None, None] + flat[1][:, None, :, None]) + flat[2][
+                :, None, None, :
             ]
-            meet = (d2[0][:, None, None] + d2[1][None, :, None] + d2[2][None, None, :]) <= ri**2
-            block = self.state[a[0] : b[0], a[1] : b[1], a[2] : b[2]]
-            sel = meet & (block == UNKNOWN)
-            changed += int(sel.sum())
-            block[sel] = FREE
-        return changed
+            hit[idx[meet]] = True
+        state = self.state.reshape(-1)
+        sel = hit & (state == UNKNOWN)
+        state[sel] = FREE
+        return int(sel.sum())
 
     def unknown_mask(self, z_min: float | None = None) -> np.ndarray:
         """(dims) bool: unknown voxels; with ``z_min``, voxels entirely below z_min are
@@ -421,7 +434,7 @@ def _corner_distances(cells: np.ndarray, h: float, inside_depth=None) -> np.ndar
     inside_depth : optional function (corner indices (k, 3)) -> (k,) upper bounds on the
         depth of those corners inside the union (then their value is minus it, a valid
         lower bound, and the second distance transform is saved)."""
-    from scipy import ndimage
+    from flexdrake.world.field import edt
 
     P = np.pad(cells, 1, constant_values=True)
     nx, ny, nz = (np.array(cells.shape) + 1).tolist()
@@ -435,12 +448,12 @@ def _corner_distances(cells: np.ndarray, h: float, inside_depth=None) -> np.ndar
                 touch_out |= ~v
     # the nearest point of a lattice-aligned cube to a lattice point is a lattice point of
     # its closure, so the EDT of the corners touching the union is exact at the corners
-    d = ndimage.distance_transform_edt(~touch_in, sampling=h).astype(np.float32)
+    d = edt(touch_in, h)
     inside = ~touch_out
     if inside.any() and inside_depth is not None:
         d[inside] = -inside_depth(np.argwhere(inside))
     elif inside.any():
-        d_in = ndimage.distance_transform_edt(~touch_out, sampling=h) if touch_out.any() else None
+        d_in = edt(touch_out, h) if touch_out.any() else None
         d[inside] = -d_in[inside] if d_in is not None else -np.inf
     d[touch_in & touch_out] = 0.0
     return d

@@ -18,6 +18,9 @@ free (the robot was standing there).
 from __future__ import annotations
 
 import dataclasses
+import itertools
+import math
+import time
 import warnings
 
 import numpy as np
@@ -25,8 +28,10 @@ import numpy as np
 from flexdrake.errors import InputError
 
 MODES = ("unsafe", "free")
-#: the unknown distances merged into a field are exact up to this far from its grid (m)
-EXTEND_M = 0.5
+#: the unknown distances merged into a field are exact up to this far from unknown space
+#: (m; the world passes its band plus a cell diagonal); beyond, 1-Lipschitz bounds from the
+#: voxel corners (off by at most a voxel's half diagonal either way)
+EXACT_M = 0.25
 
 
 def rays_of_files(environment, unit: str = "m", placement=None):
@@ -66,37 +71,171 @@ def check_mode(mode: str | None) -> str | None:
     return mode
 
 
-def _merged(room, unk, grid, z_min=None):
-    """The room field with the unknown space merged in (node values: min). On a lattice
-    aligned with the voxels the unknown distances are computed exactly at the room's nodes
-    (one distance transform); otherwise the unknown field's bounds are sampled there."""
+def _axis_slice(axis: int, a, b) -> tuple:
+    s = [slice(None)] * 3
+    s[axis] = slice(a, b)
+    return tuple(s)
+
+
+def window_sq_edt(features: np.ndarray, w: int) -> np.ndarray:
+    """Squared Euclidean index distance from every node of a 3-d lattice to the nearest True
+    node of ``features`` whose offset is at most ``w`` along every axis, capped at w^2 + 1
+    (uint8 for w <= 11, else uint16). Exact wherever the distance is <= w nodes (the nearest
+    feature then lies in the window); a value w^2 + 1 says "more than w". Three separable
+    min-plus passes over the window (2 w shifts each): ~10x faster than a full transform."""
+    cap = w * w + 1
+    dt = np.uint8 if cap + w * w <= np.iinfo(np.uint8).max else np.uint16
+    g = np.where(features, dt(0), dt(cap))
+    tmp = np.empty_like(g)
+    for axis in range(3):
+        src, out = g, g.copy()
+        for s in range(1, min(w, g.shape[axis] - 1) + 1):
+            s2 = dt(s * s)
+            lo, hi = _axis_slice(axis, None, -s), _axis_slice(axis, s, None)
+            np.add(src[lo], s2, out=tmp[lo])
+            np.minimum(out[hi], tmp[lo], out=out[hi])
+            np.add(src[hi], s2, out=tmp[hi])
+            np.minimum(out[lo], tmp[hi], out=out[lo])
+        # values above w^2 only say "farther than w": capping them keeps the sums in range
+        np.minimum(out, dt(cap), out=out)
+        g = out
+    return g
+
+
+def _touch(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(touch_in, inside), (a + 1, b + 1, c + 1) bool: the corners of the cells (a, b, c) that
+    touch a True cell / whose cells are all True (the cells around count as True)."""
+    P = np.pad(cells, 1, constant_values=True)
+    t_in, t_all = P, P
+    for axis in range(3):
+        a, b = _axis_slice(axis, None, -1), _axis_slice(axis, 1, None)
+        t_in = t_in[a] | t_in[b]
+        t_all = t_all[a] & t_all[b]
+    return t_in, t_all
+
+
+def _coarse_bounds(unk, grid, origin, h: float, dims) -> tuple[np.ndarray, np.ndarray]:
+    """(lower (dims), upper (dims)) float32 bounds on the signed distance to unknown space at
+    the nodes ``origin + h * index`` of a lattice aligned with the voxels (k = voxel / h
+    nodes per voxel), from the unknown field's exact voxel-corner values: 1-Lipschitz, over
+    the (up to 8) voxel corners around each node, lo = max (lo_c - |p - c|), hi = min (hi_c +
+    |p - c|). Corners beyond the grid (all unknown) are extrapolated the same way."""
+    k = round(grid.resolution_m / h)
+    off = np.rint((np.asarray(origin, float) - grid.lo) / h).astype(np.int64)
+    dims = np.asarray(dims, np.int64)
+    nc = np.array(unk.lo.shape, np.int64)
+    p_lo = np.maximum(0, -np.floor_divide(off, k))
+    p_hi = np.maximum(0, np.floor_divide(dims - 1 + off, k) + 2 - nc)
+    pad = [(int(a), int(b)) for a, b in zip(p_lo, p_hi, strict=True)]
+    gap = [
+        k * h * np.maximum(np.maximum(-np.arange(-a, n + b), np.arange(-a, n + b) - (n - 1)), 0)
+        for (a, b), n in zip(pad, nc.tolist(), strict=True)
+    ]
+    far = np.sqrt(
+        gap[0][:, None, None] ** 2 + gap[1][None, :, None] ** 2 + gap[2][None, None, :] ** 2
+    ).astype(np.float32)
+    c_lo = np.pad(unk.lo, pad, mode="edge") - far
+    c_hi = np.pad(unk.hi, pad, mode="edge") + far
+    lo = np.empty(tuple(dims.tolist()), np.float32)
+    hi = np.empty_like(lo)
+    for o in itertools.product(*[range(k)] * 3):
+        start = [int((oa - f) % k) for oa, f in zip(o, off.tolist(), strict=True)]
+        n = [len(range(s, int(d), k)) for s, d in zip(start, dims.tolist(), strict=True)]
+        if min(n) == 0:
+            continue
+        v0 = [(s + f - oa) // k + pl for s, f, oa, pl in zip(start, off, o, p_lo, strict=True)]
+        fine = tuple(slice(s, None, k) for s in start)
+        best_lo = best_hi = None
+        for b in itertools.product(*[(0, 1) if oa else (0,) for oa in o]):
+            r = h * math.sqrt(
+                sum((oa if ba == 0 else k - oa) ** 2 for oa, ba in zip(o, b, strict=True))
+            )
+            sl = tuple(
+                slice(int(v + ba), int(v + ba + m)) for v, ba, m in zip(v0, b, n, strict=True)
+            )
+            a_lo, a_hi = c_lo[sl] - np.float32(r), c_hi[sl] + np.float32(r)
+            best_lo = a_lo if best_lo is None else np.maximum(best_lo, a_lo)
+            best_hi = a_hi if best_hi is None else np.minimum(best_hi, a_hi)
+        lo[fine], hi[fine] = best_lo, best_hi
+    return lo, hi
+
+
+def unknown_on_lattice(unk, grid, origin, h: float, dims, z_min=None, exact_m=EXACT_M):
+    """(lower (dims), upper (dims)) float32 bounds on the signed distance (m) to the unknown
+    space of ``grid`` at the nodes ``origin + h * index`` of a lattice aligned with its voxels
+    (:func:`~flexdrake.world.occupancy.aligned`), and the exact range (m). ``unk`` is
+    :func:`~flexdrake.world.occupancy.unknown_field` of the grid (the same ``z_min``).
+
+    Within ``exact_m`` of unknown space the values are exact (up to float32 slack): the
+    nearest point of a union of lattice-aligned cubes to a lattice point is a lattice point,
+    so a distance transform of the nodes that touch an unknown cell is exact, and a windowed
+    one (:func:`window_sq_edt`) is exact up to its window. Beyond it, and inside unknown space,
+    the 1-Lipschitz bounds from the voxel corners' exact values
+    (:func:`_coarse_bounds`: off by at most twice the distance to the nearest corner)."""
     from flexdrake.world.field import F32_EPS_M
-    from flexdrake.world.occupancy import _corner_distances, aligned, unknown_cells
+    from flexdrake.world.occupancy import unknown_cells
 
+    eps = np.float32(F32_EPS_M)
+    w = max(1, int(np.ceil(exact_m / h - 1e-9)))
+    dims = np.asarray(dims, np.int64)
+    origin = np.asarray(origin, float)
+    # the lattice is extended by w + 1 nodes where the voxel grid reaches beyond it, so that
+    # the window sees every unknown cell within w of a node (beyond the grid all is unknown:
+    # the cells around the extended lattice count as unknown, w + 1 away from its nodes)
+    top = origin + h * (dims - 1)
+    e_lo = np.clip(np.ceil((origin - grid.lo) / h - 1e-6), 0, w + 1).astype(np.int64)
+    e_hi = np.clip(np.ceil((grid.hi - top) / h - 1e-6), 0, w + 1).astype(np.int64)
+    cells = unknown_cells(grid, origin - e_lo * h, h, dims + e_lo + e_hi, z_min)
+    t_in, inside = _touch(cells)
+    del cells
+    sq = window_sq_edt(t_in, w)
+    crop = tuple(slice(int(a), int(a + n)) for a, n in zip(e_lo, dims, strict=True))
+    sq, t_in, inside = sq[crop], t_in[crop], inside[crop]
+    lb, ub = _coarse_bounds(unk, grid, origin, h, dims)
+    exact = sq <= w * w
+    table = (np.sqrt(np.arange(w * w + 2, dtype=np.float64)) * h).astype(np.float32)
+    d = table[sq]
+    del sq
+    # beyond the window: more than w h away, and the voxel corners' bounds
+    lo_u = np.where(exact, d, np.maximum(lb, np.float32(w * h)))
+    hi_u = np.where(exact, d, ub)
+    del d, exact
+    lo_u[inside] = np.minimum(lb[inside], 0.0)  # inside unknown space: depth bounds
+    del lb, ub
+    edge = t_in & ~inside
+    lo_u[edge] = 0.0
+    lo_u -= eps
+    hi_u += eps
+    hi_u[inside] = 0.0  # inside: only <= 0 is known
+    hi_u[edge] = eps
+    return lo_u, hi_u, w * h
+
+
+def far_gap_m(grid, h: float) -> float:
+    """Worst upper - lower node gap (m) of :func:`unknown_on_lattice` beyond its exact range
+    (twice the distance to the nearest voxel corner, and the float32 slack)."""
+    from flexdrake.world.field import F32_EPS_M
+
+    k = round(grid.resolution_m / h)
+    return 2.0 * math.sqrt(3.0) * (k // 2) * h + 4 * F32_EPS_M
+
+
+def _merged(room, unk, grid, z_min=None, exact_m: float = EXACT_M):
+    """The room field with the unknown space merged in (node values: min). On a lattice
+    aligned with the voxels: :func:`unknown_on_lattice` (exact within ``exact_m``);
+    otherwise the unknown field's bounds are sampled at the room's nodes."""
+    import time
+
+    from flexdrake.world.occupancy import aligned
+
+    t0 = time.perf_counter()
+    extra = {}
     if aligned(grid, room.origin, room.h):
-        # the lattice is extended by E on every side and what lies beyond the extension
-        # counts as unknown: values are exact up to E from the room's lattice and lower
-        # bounds beyond (the floor field is a thin slab of the grid)
-        e = int(np.ceil(EXTEND_M / room.h))
-        origin_x = room.origin - e * room.h
-        dims_x = tuple(int(n) + 2 * e for n in room.dims)
-        cells = unknown_cells(grid, origin_x, room.h, dims_x, z_min)
-        # depth inside unknown space: the voxel corner nearest each room node, whose exact
-        # depth plus the offset bounds the node's depth (1-Lipschitz)
-        k = round(grid.resolution_m / room.h)
-        off = np.rint((origin_x - grid.lo) / room.h).astype(np.int64)
-        vd = np.asarray(-unk.lo, np.float64)  # depth (>= 0 inside) at the voxel corners
-
-        def depth(ij):
-            g = ij + off
-            v = np.clip(np.rint(g / k).astype(np.int64), 0, np.array(vd.shape) - 1)
-            dist = room.h * np.linalg.norm(g - v * k, axis=1)
-            return (vd[v[:, 0], v[:, 1], v[:, 2]] + dist).astype(np.float32)
-
-        d = _corner_distances(cells, room.h, inside_depth=depth)
-        d = d[e : e + room.dims[0], e : e + room.dims[1], e : e + room.dims[2]]
-        lo_u, hi_u = d - np.float32(F32_EPS_M), d + np.float32(F32_EPS_M)
-        hi_u = np.where(d < 0, np.float32(0.0), hi_u)  # inside: only <= 0 is known
+        lo_u, hi_u, ex = unknown_on_lattice(
+            unk, grid, room.origin, room.h, room.dims, z_min, exact_m
+        )
+        gap = far_gap_m(grid, room.h)
+        extra = {"exact_m": ex, "far_gap_m": gap, "merge_time_s": time.perf_counter() - t0}
     else:
         nodes = np.stack(
             np.meshgrid(*[np.arange(n) for n in room.dims], indexing="ij"), axis=-1
@@ -107,8 +246,9 @@ def _merged(room, unk, grid, z_min=None):
             a, b = unk.bounds(room.origin + room.h * nodes[s : s + 2_000_000])
             lo_u[s : s + 2_000_000], hi_u[s : s + 2_000_000] = a, b
         lo_u, hi_u = lo_u.reshape(room.dims), hi_u.reshape(room.dims)
+        extra = {"far_gap_m": unk.worst_gap_m(), "merge_time_s": time.perf_counter() - t0}
     info = dict(room.info)
-    info["unknown"] = unk.info
+    info["unknown"] = {**unk.info, **extra}
     return dataclasses.replace(
         room,
         lo=np.minimum(room.lo, lo_u),
@@ -134,14 +274,21 @@ def _rebuild(world) -> None:
     from flexdrake.world.occupancy import unknown_field
 
     grid = world.unknown_grid
+    # exact within the band (and a cell's diagonal, for the nodes around a point in it)
+    exact = world.band_m + math.sqrt(3.0) * world._room_field.h
     world.unknown_field = unknown_field(grid)
-    world.field = _merged(world._room_field, world.unknown_field, grid)
+    world.field = _merged(world._room_field, world.unknown_field, grid, exact_m=exact)
     world.floor_unknown_field = None
     if world._room_floor_field is not None:
         world.floor_unknown_field = unknown_field(grid, z_min=world.floor_z)
         world.floor_field = _merged(
-            world._room_floor_field, world.floor_unknown_field, grid, world.floor_z
+            world._room_floor_field, world.floor_unknown_field, grid, world.floor_z, exact
         )
+    # beyond the exact range the unknown space's node bounds are looser than the room's
+    if getattr(world, "_deviation_far_room", None) is None:
+        world._deviation_far_room = world.deviation_bound_far_m
+    gap = world.field.info["unknown"]["far_gap_m"]
+    world.deviation_bound_far_m = max(world._deviation_far_room, world.deviation_bound_m + gap)
 
 
 def _leaves(world, q, name: str = "q"):
@@ -171,9 +318,15 @@ def known_free_grid(world, occupancy, known_free):
     for c, r in spheres:
         lo = np.minimum(lo, (c - r[:, None]).min(axis=0) - pad)
         hi = np.maximum(hi, (c + r[:, None]).max(axis=0) + pad)
+    t0 = time.perf_counter()
     grid = occupancy.grid(lo, hi)
+    t1 = time.perf_counter()
     for c, r in spheres:
         grid.mark_free(c, r)
+    times = getattr(world, "build_times_s", None)
+    if times is not None:
+        times["occupancy_grid"] = t1 - t0
+        times["known_free_carve"] = time.perf_counter() - t1
     return grid
 
 

@@ -129,6 +129,11 @@ class World(FastPath):
         self.plant, self.scene_graph, self.diagram = robot.plant, robot.scene_graph, robot.diagram
         self.position_names = list(robot.position_names)
         self.nq = len(self.position_names)
+        import time
+
+        #: wall time of each build stage, s (sphere trees: 0 when cached on the robot)
+        self.build_times_s: dict[str, float] = {}
+        t0 = time.perf_counter()
         stages = _stages(4, "world")
         self.kin: Kinematics = robot.cached("world.kinematics", lambda: Kinematics(robot))
         self.shapes = robot.cached("world.shapes", lambda: robot_shapes(robot, self.kin.link_names))
@@ -138,6 +143,7 @@ class World(FastPath):
             lambda: build_sphere_tree(self.shapes, config.leaf_overshoot_m, config.root_size_m),
         )
         stages.update(1)
+        self.build_times_s["robot_spheres"] = time.perf_counter() - t0
         h = config.grid_m
         leaf_r = float(self.tree.radius[self.tree.leaf].max())
         band = config.band_m or (config.margin_m + leaf_r + 2.0 * h)
@@ -157,6 +163,7 @@ class World(FastPath):
 
             unknown_grid = known_free_grid(self, occupancy, known_free)
             cover, align = (unknown_grid.lo, unknown_grid.hi), unknown_grid.resolution_m
+        t0 = time.perf_counter()
         fparts = [_field_part(p) for p in parts]
         floor_parts = _floor_cut(fparts, self.floor_z)
         self.field: DistanceField | None = None
@@ -166,6 +173,8 @@ class World(FastPath):
                 fparts, h, band, pad, max_nodes=config.max_nodes, cover=cover, align_m=align
             )
         stages.update(1)
+        self.build_times_s["field"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         if floor_parts:
             top = float((self.tree.centre_L[is_floor, 2] + self.tree.radius[is_floor]).max())
             self.floor_field = build_field(
@@ -179,6 +188,8 @@ class World(FastPath):
                 align_m=align,
             )
         stages.update(1)
+        self.build_times_s["floor_field"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         self._lock = threading.Lock()
         first = RobotQuery(robot)
         self._pool: list[RobotQuery] = [first]
@@ -194,6 +205,7 @@ class World(FastPath):
         )
         stages.update(1)
         stages.close()
+        self.build_times_s["self_and_verifier"] = time.perf_counter() - t0
         # worst cases of (true clearance - reported lower bound): within the band of exact
         # node values (clearances up to near_band_m), and beyond it (EDT node bounds)
         self.band_m = band
@@ -219,8 +231,10 @@ class World(FastPath):
         if unknown_grid is not None:
             from flexdrake.world.unknown import attach
 
+            t0 = time.perf_counter()
             attach(self, unknown_grid)
             self.unknown_mode = "unsafe"
+            self.build_times_s["unknown_merge"] = time.perf_counter() - t0
         if not parts:
             self.warnings.append("no environment parts: only robot self-collision is checked")
 
