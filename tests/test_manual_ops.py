@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ from hypothesis import strategies as st
 
 from flexdrake.errors import InputError
 from flexdrake.manual import ConsoleConfig, ops, sample, timeline
-from flexdrake.manual.console import trapezoid_distance, trapezoid_time
+from flexdrake.manual.console import operation_start, trapezoid_distance, trapezoid_time
 from flexdrake.robot import build, load_spec
 
 
@@ -120,6 +121,26 @@ def test_trapezoid_formulas():
     # short move: triangle, 2 sqrt(d / a)
     assert trapezoid_time(math.radians(1), v, a) == pytest.approx(2 * math.sqrt(1 / 20))
     assert trapezoid_distance(9.5, v, a) == pytest.approx(math.radians(90))
+
+
+def test_operation_start_rule(robot):
+    """The first operation at 0; the next on the first 0.01 s sample at or after the end plus
+    the switching time; float noise on a sample does not push it to the next one."""
+    assert operation_start(None, 1.0, 0.01) == 0.0
+    assert operation_start(3.5, 1.0, 0.01) == pytest.approx(4.5, abs=1e-12)
+    assert operation_start(3.5 + 1e-13, 1.0, 0.01) == pytest.approx(4.5, abs=1e-12)
+    assert operation_start(3.5 - 1e-13, 1.0, 0.01) == pytest.approx(4.5, abs=1e-12)
+    assert operation_start(3.5 + 1e-6, 1.0, 0.01) == pytest.approx(4.51, abs=1e-12)
+    assert operation_start(0.123, 0.0, 0.05) == pytest.approx(0.15, abs=1e-12)
+    # the console model's timeline starts every operation by this rule
+    o = ops.read_csv_text(
+        "part,amount,unit,duration_s,note\nswing2,-7.3,deg,,\nturn1,1.234,deg,,\nturn2,2,deg,,\n",
+        robot,
+    )
+    motions, _, _ = timeline(o, robot, robot.q_default(), ConsoleConfig(switch_s=0.37))
+    for prev, m in itertools.pairwise(motions):
+        assert m.t_start_s == operation_start(prev.t_end_s, 0.37, 0.01)
+        assert prev.t_end_s + 0.37 <= m.t_start_s + 1e-9 < prev.t_end_s + 0.37 + 0.01
 
 
 def test_timeline_durations_and_switching(robot):

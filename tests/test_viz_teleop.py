@@ -9,11 +9,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
 from flexdrake.errors import InputError
+from flexdrake.manual.console import operation_start
 from flexdrake.viz.teleop import TeleopConfig, TeleopSession
 
 
@@ -47,15 +48,15 @@ def _stroke(tau, D, r, a):
 
 
 def _replay(robot, ops_csv, start_q, times, switch_s=1.0, dt=0.01):
-    """q at ``times`` from the operation file, by the console rules."""
+    """q at ``times`` from the operation file, by the console rules: the start rule is the
+    console model's (one definition), the motion is integrated here independently."""
     rows = list(csv.DictReader(io.StringIO(ops_csv)))
-    motions, q, t = [], start_q.copy(), 0.0
-    for k, row in enumerate(rows):
+    motions, q, t = [], start_q.copy(), None
+    for row in rows:
         part = robot.parts[row["part"]]
         amount = float(row["amount"]) * (math.pi / 180 if row["unit"] == "deg" else 1.0)
         r, a = _rate(robot, part)
-        if k:
-            t = math.ceil((t + switch_s) / dt - 1e-9) * dt
+        t = operation_start(t, switch_s, dt)
         _, T = _stroke(0.0, abs(amount), r, a) if amount else (0, 0.0)
         heading = q[robot.index("crawler_qz")]
         motions.append((t, part, amount, r, a, heading, q.copy()))
@@ -88,11 +89,11 @@ PARTS = ["crawler_forward", "crawler_turn", "turn1", "swing1", "swing2", "bend_d
          "bend_left", "swing3", "suspension", "turn2", "grip"]  # fmt: skip
 
 
-# Known: a recorded operation can replay one 0.01 s sample early (when the previous one ends
-# within float noise of a sample boundary): up to ~4e-4 rad seen, not the issue's 1e-6 (in the
-# closing note). This asserts the bound that holds, 1e-3; the end-to-end slow test replays a
-# session through `flexdrake manual` at 1e-6.
-@settings(max_examples=12, deadline=None, derandomize=True)
+@settings(max_examples=120, deadline=None)
+# hypothesis's minimal counter-example to the old code (7.6e-5 off): swing1 held past its limit
+# (it stops there at 3.5 s, the lever is let go at 4.54 s) stamped the samples of that push
+# with the operator's time, so they overlapped the crawler operation the file starts at 4.5 s
+@example(script=[("swing1", -1, 83, 0), ("crawler_forward", -1, 2, 0)], dt=0.0546875)
 @given(
     st.lists(
         st.tuples(
@@ -113,8 +114,9 @@ def test_session_replays_exactly(robot, script, dt):
     session.stop()
     times = np.array([t for t, _ in session.samples])
     Q = np.array([q for _, q in session.samples])
+    assert np.all(np.diff(times) >= 0)  # the simulated time never runs back
     ref = _replay(robot, session.operations_csv(), _start(robot), times)
-    np.testing.assert_allclose(Q, ref, atol=1e-3, rtol=0)
+    np.testing.assert_allclose(Q, ref, atol=1e-6, rtol=0)
     # the console rule: one part moves between samples, at most at its rate
     for (t0, q0), (t1, q1) in zip(session.samples[:-1], session.samples[1:], strict=True):
         moved = np.flatnonzero(np.abs(q1 - q0) > 1e-12)
@@ -129,6 +131,31 @@ def test_session_replays_exactly(robot, script, dt):
             d = q1 - q0
             step = float(np.hypot(d[robot.index("crawler_x")], d[robot.index("crawler_y")]))
         assert step <= r * (t1 - t0) * (1 + 1e-9) + 1e-12
+
+
+def test_push_past_a_limit_ends_there(robot):
+    """A lever held on after its part reached a limit: the operation ends at the limit (the
+    rest of the push is idle time), the samples never run past it, and the next operation
+    starts the switching time after it, as the operation file replays."""
+    dt = 0.0546875
+    session = TeleopSession(robot, _start(robot))
+    for _ in range(83):  # 4.54 s of swing1 -; it reaches its limit at 3.5 s
+        session.step({"swing1": -1}, dt)
+    for _ in range(2):
+        session.step({"crawler_forward": -1}, dt)
+    session.stop()
+    first, second = session.operations
+    r, a = _rate(robot, robot.parts["swing1"])
+    room = -robot.q_lower[robot.index("swing1")]  # swing1 starts at 0
+    assert first.amount == pytest.approx(-room, abs=1e-12)
+    assert first.duration_s == pytest.approx(room / r + r / a, abs=1e-12)
+    assert second.t_start_s == pytest.approx(4.5, abs=1e-12)
+    times = [t for t, _ in session.samples]
+    assert times == sorted(times)
+    assert max(t for t in times if t < second.t_start_s) == pytest.approx(3.5, abs=1e-12)
+    Q = np.array([q for _, q in session.samples])
+    ref = _replay(robot, session.operations_csv(), _start(robot), np.array(times))
+    np.testing.assert_allclose(Q, ref, atol=1e-9, rtol=0)
 
 
 def test_limit_stops_exactly(robot):
@@ -233,7 +260,8 @@ def test_record_replays_through_flexdrake_manual(robot):
             session.step({}, 0.01)
     session.stop()  # the last lever: released, braking on the grid
     ops = read_csv_text(session.operations_csv(), robot.parts)
-    assert len(ops) == len(session.operations)
+    # the record is lossless: the strokes read back are the session's, to the bit
+    assert [op.amount for op in ops] == [op.amount for op in session.operations]
     motions, q_end, warnings = timeline(ops, robot, _start(robot), ConsoleConfig())
     assert not warnings
     t, Q = sample(motions, _start(robot), 0.01)

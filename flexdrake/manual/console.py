@@ -150,6 +150,17 @@ def trapezoid_stroke(tau: np.ndarray, distance: float, rate: float, accel: float
     return np.sign(distance) * np.minimum(s, D)
 
 
+def operation_start(t_end: float | None, switch_s: float, dt_s: float) -> float:
+    """When the next operation starts (s): the first one (``t_end`` None) at 0; any other on
+    the first sample of the ``dt_s`` grid at or after ``t_end + switch_s``, the end of the
+    previous one plus the switching time (within 1e-9 of a sample counts as on it, so float
+    noise does not cost a sample). THE start rule: :func:`timeline` and the teleop console
+    (:mod:`flexdrake.viz.teleop`) both call it."""
+    if t_end is None:
+        return 0.0
+    return math.ceil((t_end + switch_s) / dt_s - 1e-9) * dt_s
+
+
 def part_rate(robot, part) -> tuple[float, float]:
     """(rate, accel) of a console part: the smallest over its positions (SI)."""
     idx = [robot.index(n) for n, _ in part.positions]
@@ -199,12 +210,11 @@ def timeline(ops: list[Operation], robot, start_q, config: ConsoleConfig):
     q = robot.check_q(start_q, "start_q").copy()
     motions: list[Motion] = []
     warnings: list[str] = []
-    t = 0.0
+    t = None
     for g, members in enumerate(_groups(ops, robot.parts, config.max_parts_at_once)):
-        if g > 0:
-            # an operation starts on a sample (the console is read every dt_s), so that
-            # no sample step holds the end of one operation and the start of the next
-            t = math.ceil((t + config.switch_s) / config.dt_s - 1e-9) * config.dt_s
+        # an operation starts on a sample (the console is read every dt_s), so that no
+        # sample step holds the end of one operation and the start of the next
+        t = operation_start(t, config.switch_s, config.dt_s)
         q_next = q.copy()
         group_end = 0.0
         for k in members:

@@ -4,24 +4,35 @@ with lever commands) and :class:`TeleopApp` (Meshcat controls around it).
 The console model is the manual simulation's (``flexdrake.manual``): a lever held moves its
 part at the part's rate (the smallest rate and acceleration over the positions it drives),
 with the acceleration ramps; released, the part brakes to rest; a part pushed to a limit
-brakes so as to stop there; one part moves at a time (unless switched off); an operation
+brakes so as to stop there, and its operation ends there (holding on moves nothing and, like
+idle time, is not simulated); one part moves at a time (unless switched off); an operation
 starts on a ``dt_s`` sample, ``switch_s`` after the previous one ends. The simulated time is
 that model's time, whatever the operator's own pace (idle time is not counted).
 
-Each finished operation is recorded with its exact stroke, so that the operation file
+The timing and the profiles are the console model's own functions
+(:func:`flexdrake.manual.console.operation_start`, ``trapezoid_time``, ``trapezoid_stroke``,
+``part_rate``), one definition for both. Each finished operation is recorded with its exact
+stroke, in SI with round-trip digits, so that the operation file
 (``part,amount,unit,duration_s,note``) replays through ``flexdrake manual`` to the same
-trajectory: the stroke profile of a lever held and released is the rest-to-rest trapezoid of
-that stroke (ramp up, cruise, ramp down), the one the console model draws for an amount.
+trajectory (to the float): the stroke profile of a lever held and released is the
+rest-to-rest trapezoid of that stroke (ramp up, cruise, ramp down), the one the console model
+draws for an amount.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from flexdrake.errors import InputError, SpecError
+from flexdrake.manual.console import operation_start, part_rate, trapezoid_stroke, trapezoid_time
+from flexdrake.manual.ops import CSV_HEADER
+
+LIMIT_TOL = 1e-12  # a part this close (rad or m) to a limit is at it: a push there does nothing
 
 
 @dataclass
@@ -49,35 +60,10 @@ class TeleopConfig:
             raise SpecError(f"TeleopConfig.rate_hz = {self.rate_hz!r}: expected 1..1000 Hz")
 
 
-def part_rate(robot, part) -> tuple[float, float]:
-    """(rate, accel) of a console part: the smallest over its positions (SI)."""
-    idx = [robot.index(n) for n, _ in part.positions]
-    return float(np.min(robot.v_max[idx])), float(np.min(robot.a_max[idx]))
-
-
-def trapezoid_time(D: float, rate: float, accel: float) -> float:
-    """Rest-to-rest time (s) of a stroke |D| at ``rate`` with ``accel``."""
-    D = abs(D)
-    if D >= rate * rate / accel:
-        return D / rate + rate / accel
-    return 2.0 * math.sqrt(D / accel)
-
-
-def trapezoid_stroke(tau: float, D: float, rate: float, accel: float) -> float:
-    """Stroke (>= 0) travelled tau s into a rest-to-rest trapezoid of length D >= 0."""
-    if D <= 0.0:
-        return 0.0
-    ta = min(rate / accel, math.sqrt(D / accel))
-    vp = accel * ta
-    T = 2.0 * ta + (D - accel * ta * ta) / vp
-    tau = min(max(tau, 0.0), T)
-    if tau < ta:
-        s = 0.5 * accel * tau * tau
-    elif tau <= T - ta:
-        s = 0.5 * accel * ta * ta + vp * (tau - ta)
-    else:
-        s = D - 0.5 * accel * (T - tau) ** 2
-    return min(s, D)
+def _stroke(tau: float, D: float, rate: float, accel: float) -> float:
+    """Stroke (>= 0) travelled tau s into the console's rest-to-rest trapezoid of length D >= 0
+    (:func:`flexdrake.manual.console.trapezoid_stroke`, the function the replay draws with)."""
+    return float(trapezoid_stroke(tau, D, rate, accel))
 
 
 @dataclass
@@ -101,9 +87,9 @@ class Lever:
     def stroke(self, tau: float) -> float:
         """Stroke (>= 0) at tau s after the start."""
         if self.D is not None:
-            return trapezoid_stroke(tau, self.D, self.rate, self.accel)
+            return _stroke(tau, self.D, self.rate, self.accel)
         if math.isfinite(self.d_max):
-            return trapezoid_stroke(tau, self.d_max, self.rate, self.accel)
+            return _stroke(tau, self.d_max, self.rate, self.accel)
         r, a = self.rate, self.accel
         return 0.5 * a * tau * tau if tau < r / a else r * r / (2 * a) + r * (tau - r / a)
 
@@ -118,10 +104,21 @@ class Lever:
 
     @property
     def duration(self) -> float:
-        """The operation's length once released (inf while held)."""
+        """The operation's length once released; while held, the time at which the part
+        reaches its limit (inf: no limit ahead)."""
+        D = self.D if self.D is not None else self.d_max
+        return float(trapezoid_time(D, self.rate, self.accel)) if math.isfinite(D) else math.inf
+
+    def advance(self, dt: float) -> bool:
+        """dt s on; True when the operation is over: released and at rest, or held until its
+        part stopped at the limit (the operation ends there; the rest of the push moves
+        nothing and, like idle time, is not simulated)."""
+        self.tau = min(self.tau + dt, self.duration)
+        if self.tau < self.duration:
+            return False
         if self.D is None:
-            return math.inf
-        return trapezoid_time(self.D, self.rate, self.accel)
+            self.D = self.d_max  # at the limit while held
+        return True
 
     def q_at(self, tau: float) -> np.ndarray:
         s = self.direction * self.stroke(tau)
@@ -191,15 +188,12 @@ class TeleopSession:
     def _start(self, name: str, direction: int) -> Lever | None:
         part = self.robot.parts[name]
         d_max = self._room(part, direction, self.q)
-        if d_max <= 0.0:
+        if d_max <= LIMIT_TOL:
             return None  # at the limit: the lever does nothing
         if self.levers:  # parts moving together (rule off): start now
             t0 = self.t
-        elif self.t_end_last is None:  # the first operation starts at 0
-            t0 = 0.0
-        else:  # on a sample, the switching time after the previous one ended
-            dt = self.config.dt_s
-            t0 = math.ceil((self.t_end_last + self.config.switch_s) / dt - 1e-9) * dt
+        else:  # the console model's rule: 0 for the first, else on a sample after switch_s
+            t0 = operation_start(self.t_end_last, self.config.switch_s, self.config.dt_s)
         rate, accel = part_rate(self.robot, part)
         heading = float(self.q[self.robot.index("crawler_qz")]) if part.kind == "heading" else 0.0
         lever = Lever(
@@ -245,11 +239,11 @@ class TeleopSession:
             q = self.q.copy()
             ends = []
             for name, lv in list(self.levers.items()):
-                lv.tau = min(lv.tau + dt, lv.duration)
+                done = lv.advance(dt)
                 q_part = lv.q_at(lv.tau)
                 q[lv.idx] = q_part[lv.idx]
                 ends.append(lv.t_start + lv.tau)
-                if lv.tau >= lv.duration:
+                if done:
                     finished.append(self._finish(lv))
                     del self.levers[name]
             self.q = q
@@ -273,22 +267,24 @@ class TeleopSession:
 
     # -- the record ------------------------------------------------------------------------
     def operations_csv(self) -> str:
-        """The operation file (``part,amount,unit,duration_s,note``): exact strokes (deg for
-        angles, m for lengths, 17 significant digits)."""
+        """The operation file (``part,amount,unit,duration_s,note``), lossless: each stroke in
+        SI (rad or m) with the digits that give the float back exactly, so that the console
+        model (:func:`flexdrake.manual.console.timeline`) times and draws it to the bit; the
+        note gives the start time and, for angles, the stroke in degrees for a person."""
         if not self.config.one_part_at_a_time:
             raise InputError(
                 "teleop: a session with several parts at once cannot be recorded as a "
                 "replayable operation file (turn the one-part-at-a-time rule on)"
             )
-        lines = ["part,amount,unit,duration_s,note"]
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(CSV_HEADER)
         for op in self.operations:
-            if op.unit == "rad":
-                amount, unit = math.degrees(op.amount), "deg"
-            else:
-                amount, unit = op.amount, "m"
             note = f"teleop t={op.t_start_s:.2f}s"
-            lines.append(f"{op.part},{amount!r},{unit},,{note}")
-        return "\n".join(lines) + "\n"
+            if op.unit == "rad":
+                note += f" ({math.degrees(op.amount):+.4f} deg)"
+            w.writerow([op.part, repr(float(op.amount)), op.unit, "", note])
+        return buf.getvalue()
 
     @property
     def duration_s(self) -> float:
