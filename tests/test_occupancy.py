@@ -191,9 +191,10 @@ def test_hit_fill_closes_the_gaps_between_coarse_rays_but_not_across_a_depth_jum
     x = filled[:, 0]
     assert np.all(np.isclose(x, 4.0, atol=0.05) | np.isclose(x, 1.0, atol=0.05))
     # the map with the fill knows more free space between the rays at 3.5 m
-    plain = OccupancyMap(OccupancyConfig(hit_fill=False))
+    # (the range-image carve off on both sides: it would close these gaps too)
+    plain = OccupancyMap(OccupancyConfig(hit_fill=False, seen_free=False))
     plain.insert_cloud(cloud)
-    fill = OccupancyMap()
+    fill = OccupancyMap(OccupancyConfig(seen_free=False))
     fill.insert_cloud(cloud)
     lo, hi = np.array([3.4, -1.0, -1.0]), np.array([3.6, 1.0, 1.0])
     box = (lo, hi)

@@ -11,6 +11,7 @@ down uniformly in the rare case it does not). Drake's own Toppra is not used (dr
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -256,11 +257,12 @@ def time_path(
     given toppra ``path``) under |v| <= v_max, |a| <= a_max (nq,) and, with a flow model, the
     pump flow <= pump_m3_s; lower, upper (nq,): the position limits the path through the
     waypoints must keep. Returns a :class:`TimedPath` (status failed when toppra fails)."""
-    import toppra as ta
     import toppra.algorithm as algo
     import toppra.constraint as tc
 
-    ta.setup_logging("WARNING")
+    # toppra's own failure messages are not for the user: a failed timing comes back as a
+    # TimedPath with status failed and its reason (and the planner falls back or reports)
+    logging.getLogger("toppra").setLevel(logging.ERROR)
     if path is None:
         W = np.asarray(waypoints, float)
         if np.max(np.abs(W[-1] - W[0])) < 1e-12 and len(W) <= 2:

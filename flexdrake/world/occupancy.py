@@ -58,6 +58,10 @@ class OccupancyConfig:
     miss_above_m : the dense grid reaches this far above the highest point to hold what
         no-return rays cleared (the sky of a room without a ceiling); sideways and below, it
         covers the points and stations only
+    seen_free : also mark free the voxels that lie in front of a station's returns over
+        their whole angular footprint (:mod:`flexdrake.world.visibility`: the space between
+        neighbouring rays that OctoMap's ray traversal leaves unknown at a distance)
+    seen_tol_m : range tolerance of that test, m (a voxel must lie this much in front)
     """
 
     resolution_m: float = 0.05
@@ -70,6 +74,8 @@ class OccupancyConfig:
     miss_fill: bool = True
     miss_above_m: float = 2.0
     hit_fill: bool = True
+    seen_free: bool = True
+    seen_tol_m: float = 0.02
 
     def validate(self) -> None:
         if not (math.isfinite(self.resolution_m) and 0.005 <= self.resolution_m <= 1.0):
@@ -88,6 +94,8 @@ class OccupancyConfig:
             raise SpecError(
                 f"OccupancyConfig.miss_range_m = {self.miss_range_m!r}: expected >= 0 m (0: off)"
             )
+        if not (math.isfinite(self.seen_tol_m) and self.seen_tol_m >= 0):
+            raise SpecError(f"OccupancyConfig.seen_tol_m = {self.seen_tol_m!r}: expected >= 0 m")
         if not (math.isfinite(self.padding_m) and self.padding_m >= 0):
             raise SpecError(f"OccupancyConfig.padding_m = {self.padding_m!r}: expected >= 0 m")
         for name in ("prob_hit", "prob_miss"):
@@ -235,6 +243,9 @@ class OccupancyMap:
         self.n_misses = 0
         self.insert_time_s = 0.0
         self.miss_time_s = 0.0
+        self.images: list = []  # one RangeImage per station (visibility.seen_free)
+        self.seen_time_s = 0.0
+        self.seen_carved = 0
 
     def insert(self, points_W: np.ndarray, p_WS: np.ndarray) -> int:
         """Insert the rays from the station ``p_WS`` (3,) m to ``points_W`` (n, 3) m.
@@ -256,14 +267,19 @@ class OccupancyMap:
         self.n_points += len(P)
         return len(P)
 
-    def insert_misses(self, p_WS: np.ndarray, directions: np.ndarray, max_range_m=None) -> int:
+    def insert_misses(
+        self, p_WS: np.ndarray, directions: np.ndarray, max_range_m=None, image=None
+    ) -> int:
         """Clear the no-return rays of one scan: from the station ``p_WS`` (3,) m along each
         of ``directions`` (m, 3) (unit vectors, world frame) up to the first occupied voxel
         less one voxel, and at most ``config.miss_range_m`` (and ``max_range_m``, the
         scanner's range, when known). Call it *after* that scan's points are inserted
         (:meth:`insert_cloud` does): a no-return ray may be a dropout on a dark wall, and
-        only the wall's own points stop it there. Non-finite or zero directions are
-        dropped.
+        only the wall's own points stop it there. With ``image`` (the scan's
+        :class:`~flexdrake.world.visibility.RangeImage`), a ray also stops short of the
+        nearest return within a pixel of it (a grazing or dark patch of a surface whose own
+        points are too sparse to mark its voxels occupied). Non-finite or zero directions
+        are dropped.
 
         The segments go in with OctoMap's ``insertPointCloud(points, origin, max_range)``,
         which marks a ray free up to ``max_range`` and leaves an endpoint beyond it
@@ -306,6 +322,11 @@ class OccupancyMap:
         for i in range(len(D)):
             if cast(s, D[i], end, True, reach):
                 lengths[i] = min(limit, math.dist(s, end) - r * (0.5 * math.sqrt(3) + 1.0))
+        if image is not None:
+            from flexdrake.world.visibility import near_return_range
+
+            near = near_return_range(image, D) - r * (0.5 * math.sqrt(3) + 1.0)
+            lengths = np.minimum(lengths, near)
         # one insertion per length bin (a voxel wide): free up to the bin's lower edge
         k = np.floor(lengths / r + 1e-9).astype(np.int64)
         keep = k >= 1
@@ -347,12 +368,23 @@ class OccupancyMap:
         pts = cloud.filled_points() if self.config.hit_fill and station is None else cloud.points
         n = self.insert(pts, s)
         misses = getattr(cloud, "miss_directions", None)
+        image = None
+        if len(cloud.points) > 1 and (self.config.seen_free or misses is not None):
+            from flexdrake.world.visibility import range_image
+
+            t = time.perf_counter()
+            g = cloud.grid_index if station is None else None
+            image = range_image(cloud.points, s, g)
+            if self.config.seen_free:
+                self.images.append(image)
+            self.seen_time_s += time.perf_counter() - t
+        misses = getattr(cloud, "miss_directions", None)
         if misses is not None and len(misses) and self.config.miss_fill:
             misses = cloud.filled_miss_directions()
         if misses is not None and len(misses):
             if not self.stations:
                 self.stations.append(np.asarray(s, np.float64).reshape(3))
-            self.insert_misses(s, misses, getattr(cloud, "max_range_m", None))
+            self.insert_misses(s, misses, getattr(cloud, "max_range_m", None), image)
         return n
 
     @property
@@ -401,6 +433,14 @@ class OccupancyMap:
                 ok = np.all((ijk >= 0) & (ijk < dims), axis=1)
                 ijk, v = ijk[ok], v[ok]
                 state[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = v
+        if self.images:
+            from flexdrake.world.visibility import carve_seen
+
+            t = time.perf_counter()
+            self.seen_carved = carve_seen(
+                state, lo, r, self.images, self.config.seen_tol_m, UNKNOWN, FREE
+            )
+            self.seen_time_s += time.perf_counter() - t
         return VoxelGrid(lo, r, state, np.array(self.stations).reshape(-1, 3))
 
 
