@@ -88,18 +88,12 @@ def test_main_job_runs_end_to_end(tmp_path):
     plan = json.loads((tmp_path / "plan.json").read_text())
     assert (tmp_path / "trajectory.csv").read_text().startswith("t,")
     out = tmp_path
-    if plan["status"] != "ok":
-        # an infeasible plan names its step and stops the chain there: exit 1, no comparison
-        assert plan["steps"][-1]["status"] != "ok" and plan["steps"][-1]["reason"]
-        assert r.returncode == 1 and not (tmp_path / "compare.json").exists()
-        if "unknown space" not in plan["steps"][-1]["reason"]:
-            return
-        # blocked by unknown space: the conditional answer (unknown: free) follows, labelled
-        assert "conditional answer" in r.stdout
-        out = tmp_path / "if_unknown_free"
-        plan = json.loads((out / "plan.json").read_text())
-        if plan["status"] != "ok":
-            return
+    # the example activity is feasible in the committed scan with unknown space unsafe
+    # (the default): the whole chain runs and the demo exits 0
+    assert plan["status"] == "ok", plan["reason"]
+    assert plan["unknown_space"] == "unsafe"
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-4000:]
+    assert "WARNING" not in r.stderr  # no library noise (toppra) on the console
     assert len(plan["steps"]) >= 8
     cmp = json.loads((out / "compare.json").read_text())
     assert cmp["optimal_s"] == pytest.approx(plan["duration_s"], rel=1e-6)

@@ -365,6 +365,7 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
                     clearance,
                     planner,
                     refined,
+                    walls[-1],
                 )
             )
             status = st_enum
@@ -373,7 +374,18 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
         d = float(timed.duration)
         steps.append(
             PlanStep(
-                Status.OK, "", step.name, step.kind, t, t + d, d, lb, clearance, planner, refined
+                Status.OK,
+                "",
+                step.name,
+                step.kind,
+                t,
+                t + d,
+                d,
+                lb,
+                clearance,
+                planner,
+                refined,
+                walls[-1],
             )
         )
         pieces.append(timed)
@@ -425,4 +437,5 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
         info={"step_wall_s": walls, "seed": pl.seed, "held": held_log},
         activity=str(Path(activity.source).resolve()) if activity.source else "",
         warnings=list(getattr(world, "warnings", [])),
+        unknown_space=str(getattr(world, "unknown_mode", "none")),
     )

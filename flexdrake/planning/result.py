@@ -40,6 +40,7 @@ class PlanStep(Result):
     min_clearance_m: float = math.inf
     planner: str = ""
     refined: bool = False
+    planning_time_s: float = 0.0  # wall time to plan and re-check this step
 
 
 @dataclass
@@ -78,6 +79,9 @@ class Plan(Result):
     activity: str = ""  # the activity file (flexdrake view reads the room from it)
     trajectory_csv: str = "trajectory.csv"  # beside plan.json
     warnings: list[str] = field(default_factory=list)  # the world's (e.g. a floating start)
+    # how space no scanner saw was treated: "unsafe" (an obstacle), "free" (a conditional
+    # answer, not a verdict), "none" (no scans with stations: CAD only)
+    unknown_space: str = "none"
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
