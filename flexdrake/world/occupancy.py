@@ -244,6 +244,8 @@ class OccupancyMap:
         self.insert_time_s = 0.0
         self.miss_time_s = 0.0
         self.images: list = []  # one RangeImage per station (visibility.seen_free)
+        self._hits: list[np.ndarray] = []  # voxel keys (k, 3) of every return inserted
+        self._pending: list[tuple] = []  # no-return rays waiting for every scan's points
         self.seen_time_s = 0.0
         self.seen_carved = 0
 
@@ -261,6 +263,7 @@ class OccupancyMap:
         self.tree.insertPointCloud(P, s, max_range=float(self.config.max_range_m or -1.0))
         self.insert_time_s += time.perf_counter() - t
         self.stations.append(s)
+        self._hits.append(np.floor(P / float(self.config.resolution_m)).astype(np.int64))
         self._lo = np.minimum(self._lo, np.minimum(P.min(axis=0), s))
         self._hi = np.maximum(self._hi, np.maximum(P.max(axis=0), s))
         self._points_top = max(self._points_top, float(P[:, 2].max()), float(s[2]))
@@ -278,8 +281,9 @@ class OccupancyMap:
         only the wall's own points stop it there. With ``image`` (the scan's
         :class:`~flexdrake.world.visibility.RangeImage`), a ray also stops short of the
         nearest return within a pixel of it (a grazing or dark patch of a surface whose own
-        points are too sparse to mark its voxels occupied). Non-finite or zero directions
-        are dropped.
+        points are too sparse to mark its voxels occupied), and what each ray cleared is
+        entered into the image (:func:`~flexdrake.world.visibility.add_cleared`). Non-finite
+        or zero directions are dropped.
 
         The segments go in with OctoMap's ``insertPointCloud(points, origin, max_range)``,
         which marks a ray free up to ``max_range`` and leaves an endpoint beyond it
@@ -316,21 +320,29 @@ class OccupancyMap:
         # length of each ray: the first occupied voxel (unknown cells are passed), less one
         # voxel (its centre lies up to half a diagonal beyond its near face)
         reach = limit + 2 * r
-        lengths = np.full(len(D), limit)
-        end = np.zeros(3)
-        cast = self.tree.castRay
-        for i in range(len(D)):
-            if cast(s, D[i], end, True, reach):
-                lengths[i] = min(limit, math.dist(s, end) - r * (0.5 * math.sqrt(3) + 1.0))
+        cap = None
         if image is not None:
             from flexdrake.world.visibility import near_return_range
 
-            near = near_return_range(image, D) - r * (0.5 * math.sqrt(3) + 1.0)
-            lengths = np.minimum(lengths, near)
+            cap = near_return_range(image, D) - r * (0.5 * math.sqrt(3) + 1.0)
+        lengths = self._march(s, D, reach, limit, cap)
+        if lengths is None:  # the hits' box is too large for a dense grid: OctoMap's castRay
+            lengths = np.full(len(D), limit)
+            end = np.zeros(3)
+            cast = self.tree.castRay
+            for i in range(len(D)):
+                if cast(s, D[i], end, True, reach):
+                    lengths[i] = min(limit, math.dist(s, end) - r * (0.5 * math.sqrt(3) + 1.0))
+        if cap is not None:
+            lengths = np.minimum(lengths, cap)
         # one insertion per length bin (a voxel wide): free up to the bin's lower edge
         k = np.floor(lengths / r + 1e-9).astype(np.int64)
         keep = k >= 1
         D, k = D[keep], k[keep]
+        if image is not None:
+            from flexdrake.world.visibility import add_cleared
+
+            add_cleared(image, D, k * r)  # what each ray cleared (its bin's lower edge)
         order = np.argsort(k, kind="stable")
         D, k = D[order], k[order]
         starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
@@ -354,6 +366,64 @@ class OccupancyMap:
         self.n_misses += n_rays
         return n_rays
 
+    def _hit_grid(self):
+        """(origin (3,), dilated (a, b, c) bool): the voxels holding a return (every point
+        inserted so far), grown by one voxel; None when the box exceeds ``max_voxels``."""
+        from scipy import ndimage
+
+        if not self._hits:
+            return None
+        r = float(self.config.resolution_m)
+        K = np.unique(np.concatenate(self._hits), axis=0)
+        self._hits = [K]
+        k_lo = K.min(axis=0) - 2
+        dims = K.max(axis=0) - k_lo + 3
+        if int(np.prod(dims)) > self.config.max_voxels:
+            return None
+        g = np.zeros(tuple(int(v) for v in dims), bool)
+        g[tuple((K - k_lo).T)] = True
+        g = ndimage.binary_dilation(g, structure=np.ones((3, 3, 3), bool))
+        return k_lo * r, g
+
+    def _march(self, s, D, reach, limit, cap=None):
+        """(m,) float, m: how far each ray (station ``s`` (3,), unit ``D`` (m, 3)) may clear:
+        up to ``limit`` (and ``cap`` (m,) when given), and short of the first voxel within
+        one voxel of a return, less a voxel and a half diagonal. Rays are sampled every half
+        voxel: a ray that enters a voxel holding a return has a sample within half a voxel
+        of its entry point, which lies in that voxel or a neighbour, so it is caught no
+        later than its entry (the castRay rule, conservative by up to a voxel). None when
+        the box is too large for a dense grid."""
+        hg = self._hit_grid()
+        if hg is None:
+            return None
+        origin, g = hg
+        r = float(self.config.resolution_m)
+        back = r * (0.5 * math.sqrt(3) + 1.0)
+        out = np.full(len(D), float(limit))
+        if cap is not None:
+            out = np.minimum(out, cap)
+        # march each ray only as far as it could clear: sorted by that, in chunks
+        need = np.minimum(out + back + r, reach)
+        order = np.argsort(need)
+        flat = g.ravel()
+        nx, ny, nz = g.shape
+        half = 0.5 * r
+        for a in range(0, len(D), 8192):
+            idx = order[a : a + 8192]
+            if need[idx[-1]] <= 0:
+                continue
+            ts = np.arange(0.0, need[idx[-1]] + half, half)
+            P = (s - origin)[None, None, :] + D[idx, None, :] * ts[None, :, None]
+            ijk = np.floor(P / r).astype(np.int32)
+            i, j, k = ijk[..., 0], ijk[..., 1], ijk[..., 2]
+            inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny) & (k >= 0) & (k < nz)
+            lin = np.where(inside, (i.astype(np.int64) * ny + j) * nz + k, 0)
+            occ = inside & flat[lin]
+            hit = occ.any(axis=1)
+            t_hit = ts[np.argmax(occ, axis=1)] - back
+            out[idx] = np.where(hit, np.minimum(out[idx], t_hit), out[idx])
+        return out
+
     def insert_cloud(self, cloud, station=None) -> int:
         """Insert a :class:`~flexdrake.scans.PointCloud` from its ``scanner_position_W``
         (or ``station`` (3,), m, for formats without one), then its no-return rays
@@ -365,7 +435,11 @@ class OccupancyMap:
                 f"{cloud.source or 'cloud'}: no scanner station (the format keeps none); "
                 "pass --station X Y Z"
             )
-        pts = cloud.filled_points() if self.config.hit_fill and station is None else cloud.points
+        # the cloud's own station (given or not): its grid describes the rays from there
+        own = cloud.scanner_position_W is not None and (
+            station is None or np.allclose(station, cloud.scanner_position_W, atol=1e-9)
+        )
+        pts = cloud.filled_points() if self.config.hit_fill and own else cloud.points
         n = self.insert(pts, s)
         misses = getattr(cloud, "miss_directions", None)
         image = None
@@ -373,7 +447,7 @@ class OccupancyMap:
             from flexdrake.world.visibility import range_image
 
             t = time.perf_counter()
-            g = cloud.grid_index if station is None else None
+            g = cloud.grid_index if own else None
             image = range_image(cloud.points, s, g)
             if self.config.seen_free:
                 self.images.append(image)
@@ -384,12 +458,21 @@ class OccupancyMap:
         if misses is not None and len(misses):
             if not self.stations:
                 self.stations.append(np.asarray(s, np.float64).reshape(3))
-            self.insert_misses(s, misses, getattr(cloud, "max_range_m", None), image)
+            # cleared when the map is read (flush): by then every scan's points are in, so
+            # a no-return ray stops at a surface that another station saw, whatever the order
+            self._pending.append((s, misses, getattr(cloud, "max_range_m", None), image))
         return n
+
+    def flush(self) -> None:
+        """Clear the queued no-return rays of every inserted cloud (:meth:`insert_cloud`
+        queues them; :meth:`grid` and :attr:`bounds` flush first)."""
+        while self._pending:
+            self.insert_misses(*self._pending.pop(0))
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo (3,), hi (3,)) of every inserted point and station, m."""
+        self.flush()
         if not self.stations:
             raise InputError("occupancy map: nothing inserted yet")
         return self._lo.copy(), self._hi.copy()
@@ -397,6 +480,7 @@ class OccupancyMap:
     def grid(self, lo=None, hi=None) -> VoxelGrid:
         """The map as a :class:`VoxelGrid` over [lo, hi] (default: the inserted bounds
         padded by ``padding_m``), aligned to OctoMap's voxels."""
+        self.flush()
         r = float(self.config.resolution_m)
         if lo is None or hi is None:
             blo, bhi = self.bounds

@@ -257,3 +257,27 @@ def near_return_range(image: RangeImage, directions: np.ndarray) -> np.ndarray:
         for dj in (-1, 0, 1):
             out = np.minimum(out, r[ii, np.mod(j + dj, n_az)])
     return out
+
+
+def add_cleared(image: RangeImage, directions: np.ndarray, lengths_m: np.ndarray) -> None:
+    """Enter no-return rays into ``image``: each of ``directions`` (m, 3) cleared space up to
+    ``lengths_m`` (m,) m (as the occupancy map cleared it: never past the first occupied
+    voxel or the nearest return beside it). A pixel keeps the smallest of its returns and
+    its cleared lengths; one without either stays 0."""
+    D = np.asarray(directions, float).reshape(-1, 3)
+    L = np.asarray(lengths_m, float).reshape(-1)
+    ok = np.isfinite(L) & (L > 0)
+    D, L = D[ok], L[ok]
+    if len(D) == 0:
+        return
+    n_el, n_az = image.shape
+    _, el, az = _angles(D)
+    i = np.clip(((el + math.pi / 2) / image.pixel_el_rad).astype(np.int64), 0, n_el - 1)
+    j = np.clip(((az + math.pi) / image.pixel_az_rad).astype(np.int64), 0, n_az - 1)
+    cleared = np.full(image.shape, np.inf, np.float32)
+    np.minimum.at(cleared, (i, j), L.astype(np.float32))
+    r = image.r_min
+    has = np.isfinite(cleared)
+    image.r_min = np.where(
+        r > 0, np.where(has, np.minimum(r, cleared), r), np.where(has, cleared, 0.0)
+    ).astype(np.float32)
