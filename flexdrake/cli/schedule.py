@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 
 import click
 
@@ -36,8 +35,8 @@ def _emit(result, as_json, table):
         click.echo(json.dumps(result.to_dict(), indent=1))
     else:
         table(result)
-    if result.exit_code:
-        sys.exit(result.exit_code)  # main() drops click's return value in non-standalone mode
+    if result.exit_code:  # main() drops click's return value in non-standalone mode
+        raise click.exceptions.Exit(result.exit_code)
 
 
 def cpm_table(r) -> None:
@@ -80,58 +79,93 @@ def cpm_cmd(sched, calendar, start, as_json):
     _emit(run_cpm(path=sched, calendar=calendar, start=start), as_json, cpm_table)
 
 
-def run_update(*, path, sets=(), plans=(), overhead_h=0.0, out=None, calendar=None, start=None):
-    """Update SCHED from results (``sets``: ID=RESULT[:mode]) and plans (``plans``: ids of
-    CSV rows with an activity YAML, planned and compared now)."""
+def run_update(
+    *, path, sets=(), plans=(), overhead_h=0.0, out=None, calendar=None, start=None,
+    compare_dir=None,
+):  # fmt: skip
+    """Update SCHED from results (``sets``: ID=RESULT[:mode]) and plans (``plans``:
+    ID[:optimal|:manual], CSV rows with an activity YAML, planned and compared now as
+    ``flexdrake compare`` does; their comparison files go to ``compare_dir``/ID when given).
+
+    Returns the :class:`~flexdrake.schedule.updates.UpdateReport`; when a planned activity
+    is not ok, its status and reason (exit 1) and nothing is written."""
     from pathlib import Path
 
     from flexdrake.schedule.io import FORMATS, save_schedule
     from flexdrake.schedule.model import ScheduleError
     from flexdrake.schedule.updates import parse_set, result_hours, update
 
+    if not (overhead_h >= 0 and overhead_h != float("inf")):
+        raise ScheduleError(f"--overhead-h {overhead_h}: expected hours >= 0")
     s = _load(path, start)
+    out = out or path
+    if Path(out).suffix.lower() not in FORMATS:
+        raise ScheduleError(f"-o {out}: expected a .csv, .xer or .xml file")
     hours, src = {}, {}
     for text in sets:
         aid, res, mode = parse_set(text)
         hours[aid] = result_hours(res, mode) + overhead_h
         src[aid] = f"{res}:{mode or 'optimal'}"
-    for aid in plans:
+    todo = []
+    for text in plans:
+        aid, _, mode = text.partition(":")
         a = s.activities.get(aid)
         if a is None or not a.activity:
             raise ScheduleError(f"--plan {aid}: no such activity with an 'activity' YAML in {path}")
-        hours[aid] = _plan_hours(Path(path).parent, a.activity) + overhead_h
-        src[aid] = f"compare {a.activity}"
-    if not hours:
+        if mode and mode not in ("optimal", "manual"):
+            raise ScheduleError(f"--plan {text}: expected ID[:optimal|:manual]")
+        todo.append((aid, mode or "optimal", _activity_file(Path(path).parent, a.activity)))
+    if not hours and not todo:
         raise ScheduleError("nothing to update: give --set ID=RESULT or --plan ID")
+    for aid, mode, yaml_path in todo:
+        d = compare_dir and Path(compare_dir) / aid
+        h, bad = _plan_hours(yaml_path, mode, d)
+        if bad is not None:
+            return _not_done(s, calendar, f"--plan {aid}: {bad[1]}", bad[0])
+        hours[aid] = h + overhead_h
+        src[aid] = f"{d / 'compare.json' if d else f'compare {yaml_path}'}:{mode}"
     new, report = update(s, hours, calendar=calendar, source=src)
-    out = out or path
-    if Path(out).suffix.lower() not in FORMATS:
-        raise ScheduleError(f"-o {out}: expected a .csv, .xer or .xml file")
     save_schedule(out, new)
     report.output = str(out)
     return report
 
 
-def _plan_hours(base, yaml_path) -> float:
+def _activity_file(base, name):
     from pathlib import Path
 
-    from flexdrake.schedule.model import ScheduleError
-
-    try:
-        from flexdrake.compare import compare
-        from flexdrake.planning import Activity
-    except ImportError as exc:
-        raise ScheduleError(
-            f"--plan needs flexdrake.compare and flexdrake.planning ({exc})"
-        ) from None
-    p = Path(yaml_path)
+    p = Path(name)
     if not p.is_absolute() and (base / p).exists():
         p = base / p  # relative to the schedule first, then the current folder
-    result = compare(Activity.load(p))
-    d = result.to_dict() if hasattr(result, "to_dict") else dict(result)
-    if d.get("status", "ok") != "ok" or d.get("optimal_s") is None:
-        raise ScheduleError(f"{p}: the comparison is {d.get('status')}: {d.get('reason', '')}")
-    return float(d["optimal_s"]) / 3600.0
+    return p
+
+
+def _plan_hours(yaml_path, mode, out_dir):
+    """Plan and compare ``yaml_path`` (``flexdrake compare``'s own run, without figures);
+    write its comparison files to ``out_dir`` when given. Returns (hours of ``mode``, None),
+    or (None, (status, reason)) when that duration is not ok: the plan for ``optimal``,
+    the whole comparison for ``manual``."""
+    from flexdrake.cli.compare import CompareArgs
+    from flexdrake.cli.compare import run as run_compare
+    from flexdrake.results import Status
+
+    args = CompareArgs(str(yaml_path), str(out_dir or ""), figures=False, html=False,
+                       write=out_dir is not None)  # fmt: skip
+    c, _ = run_compare(config=args)
+    status = Status(c.plan_status or c.status) if mode == "optimal" else Status(c.status)
+    if not status.ok:
+        reason = " ".join((c.reason or status.value).split())  # one line
+        return None, (status, f"{yaml_path}: {reason}")
+    return (c.optimal_s if mode == "optimal" else c.manual_s) / 3600.0, None
+
+
+def _not_done(schedule, calendar, reason, status):
+    """The report of an update that could not be made: the schedule as it is, unchanged."""
+    from flexdrake.schedule.critical import cpm
+    from flexdrake.schedule.updates import UpdateReport
+
+    r = cpm(schedule, calendar)
+    return UpdateReport(status, reason, r.project_finish_h, r.project_finish_h,
+                        r.critical_path, r.critical_path, [], before=r, after=r)  # fmt: skip
 
 
 def update_table(r) -> None:
@@ -144,26 +178,33 @@ def update_table(r) -> None:
     click.echo(f"finish: {r.finish_before_h:g} h -> {r.finish_after_h:g} h")
     click.echo(f"critical before: {' -> '.join(r.critical_before)}")
     click.echo(f"critical after:  {' -> '.join(r.critical_after)}")
-    click.echo(f"written: {r.output}", err=True)
+    if r.output:
+        click.echo(f"written: {r.output}", err=True)
 
 
 @cli.command("update")
 @click.argument("sched", type=click.Path())
 @click.option("--set", "sets", multiple=True, help="ID=RESULT.json[:optimal|:manual]; repeatable.")
-@click.option(
-    "--plan", "plans", multiple=True, help="Plan and compare this CSV row's activity YAML."
-)
+@click.option("--plan", "plans", multiple=True,
+              help="ID[:optimal|:manual]: plan and compare this CSV row's activity YAML "
+              "(as flexdrake compare); repeatable.")  # fmt: skip
 @click.option(
     "--overhead-h", default=0.0, show_default=True, help="Hours added (setup, inspection)."
 )
 @click.option("-o", "out", default=None, type=click.Path(), help="Output (default: SCHED itself).")
 @click.option("--calendar", default=None, help=CAL_HELP)
 @click.option("--start", default=None, help=START_HELP)
+@click.option("--compare-dir", default=None, type=click.Path(file_okay=False),
+              help="Write each --plan's compare.json, compare.csv and manual files to "
+              "DIR/ID (default: not written).")  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def update_cmd(sched, sets, plans, overhead_h, out, calendar, start, as_json):
-    """Put result durations into SCHED's activities; finish and critical path before/after."""
+def update_cmd(sched, sets, plans, overhead_h, out, calendar, start, compare_dir, as_json):
+    """Put result durations into SCHED's activities; finish and critical path before/after.
+    A --plan that is not ok (infeasible, ...) changes nothing: exit 1, the reason on stderr."""
     r = run_update(path=sched, sets=sets, plans=plans, overhead_h=overhead_h, out=out,
-                   calendar=calendar, start=start)  # fmt: skip
+                   calendar=calendar, start=start, compare_dir=compare_dir)  # fmt: skip
+    if not r.ok:
+        click.echo(f"flexdrake: {r.status.value}: {r.reason}", err=True)
     _emit(r, as_json, update_table)
 
 

@@ -45,7 +45,9 @@ class UpdateReport(Result):
 def result_hours(path: str | os.PathLike, mode: str | None = None) -> float:
     """The duration (hours) in a flexdrake result: ``duration_s`` of a plan.json or
     manual.json, ``optimal_s`` or ``manual_s`` (``mode``, default optimal) of a
-    compare.json. A result that is not ok has no duration and raises ScheduleError."""
+    compare.json. A result that is not ok has no duration and raises ScheduleError; for
+    ``optimal_s`` that is the plan's status (``plan_status``: a manual run that touches the
+    room does not make the optimal plan's duration wrong), else the result's ``status``."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -60,6 +62,8 @@ def result_hours(path: str | os.PathLike, mode: str | None = None) -> float:
     if mode is not None and mode not in MODES:
         raise ScheduleError(f"{path}: mode {mode!r}: expected optimal or manual")
     status = data.get("status", "ok")
+    if mode != "manual" and "optimal_s" in data and "plan_status" in data:
+        status = data["plan_status"]  # the optimal duration stands on the plan alone
     if status != "ok":
         raise ScheduleError(
             f"{path}: status {status!r} ({data.get('reason', '')}): no duration to use"
