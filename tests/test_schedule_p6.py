@@ -22,7 +22,7 @@ from test_schedule_cpm import random_schedule  # tests/ is on sys.path (rootdir 
 from flexdrake.schedule.calendars import parse_calendar
 from flexdrake.schedule.critical import cpm
 from flexdrake.schedule.io import load_schedule, save_schedule
-from flexdrake.schedule.mpxj_bridge import _py_dt, read_project
+from flexdrake.schedule.mpxj_bridge import _py_dt, read_project, start_jvm
 
 START = dt.datetime(2027, 1, 4, 8)
 
@@ -46,6 +46,7 @@ def _network(seed: int, types: tuple[str, ...], negative: bool):
 
 
 def _compare(tmp_path, seed, types, negative):
+    start_jvm()  # before the Java imports, whichever test runs first
     from java.time import LocalDateTime  # type: ignore[import-not-found]
     from org.mpxj.cpm import PrimaveraScheduler  # type: ignore[import-not-found]
 

@@ -123,59 +123,21 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
         dd = axis.work(dd) if single else dd
     n = len(acts)
     dur = [a.work_h for a in acts]
+    snet = [
+        None if a.snet_h is None else (axis.work(a.snet_h) if single else a.snet_h) for a in acts
+    ]
     preds = [[(index[r.pred], r.type, r.lag_h) for r in a.preds] for a in acts]
     succs: list[list[tuple[int, str, float]]] = [[] for _ in range(n)]
     for j in range(n):
         for i, typ, lag in preds[j]:
             succs[i].append((j, typ, lag))
     es, ef, ls, lf = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
-    for j in order:
-        cj, dj, a = ecal[j], dur[j], acts[j]
-        lo = dd
-        if a.snet_h is not None:
-            lo = max(lo, axis.work(a.snet_h) if single else a.snet_h)
-        best = cj.next_start(lo) if not single else lo
-        for i, typ, lag in preds[j]:
-            ci = ecal[i]
-            if typ == "FS":
-                t = cj.next_start(_shift(ci, ef[i], lag, True)) if not single else ef[i] + lag
-            elif typ == "SS":
-                t = cj.next_start(_shift(ci, es[i], lag, True)) if not single else es[i] + lag
-            else:
-                ref = ef[i] if typ == "FF" else es[i]
-                if single:
-                    t = ref + lag - dj
-                else:
-                    t = cj.at_start(cj.work(_shift(ci, ref, lag, True)) - dj)
-            if t > best:
-                best = t
-        es[j] = best
-        ef[j] = best + dj if single else (cj.at_finish(cj.work(best) + dj) if dj else best)
-    finish = max(ef) if n else 0.0
     free = [0.0] * n
-    for i in reversed(order):
-        ci, di = ecal[i], dur[i]
-        late = early = finish if single else ci.prev_finish(finish)
-        for j, typ, lag in succs[i]:
-            for k, (sj, fj) in enumerate(((ls[j], lf[j]), (es[j], ef[j]))):
-                if single:
-                    t = (sj - lag) if typ == "FS" else (fj - lag) if typ == "FF" else None
-                    if t is None:
-                        t = (sj if typ == "SS" else fj) - lag + di
-                elif typ in ("FS", "FF"):
-                    t = ci.prev_finish(_shift(ci, sj if typ == "FS" else fj, -lag, False))
-                else:
-                    t0 = _shift(ci, sj if typ == "SS" else fj, -lag, True)
-                    t = ci.at_finish(ci.work(t0) + di)
-                if k == 0:
-                    late = min(late, t)
-                else:
-                    early = min(early, t)
-        if not single and not di:
-            late = ci.next_start(late)  # a milestone's dates are in start form, as P6's
-        lf[i] = late
-        ls[i] = late - di if single else (ci.at_start(ci.work(late) - di) if di else late)
-        free[i] = (early - ef[i]) if single else ci.work(early) - ci.work(ef[i])
+    if single:
+        _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free)
+    else:
+        _passes_mixed(order, dur, preds, succs, dd, snet, ecal, es, ef, ls, lf, free)
+    finish = max(ef) if n else 0.0
     rows = []
     for i, a in enumerate(acts):
         ci = ecal[i]
@@ -221,6 +183,107 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
         ),
         data_date_h=_r(dd if single else pcal.work(dd)),
     )
+
+
+def _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free) -> None:
+    """Both passes on one calendar's working hours (every time below is working hours)."""
+    for j in order:
+        best = dd if snet[j] is None else max(dd, snet[j])
+        for i, typ, lag in preds[j]:
+            ref = ef[i] if typ[0] == "F" else es[i]
+            t = ref + lag - (dur[j] if typ[1] == "F" else 0.0)
+            best = max(best, t)
+        es[j], ef[j] = best, best + dur[j]
+    finish = max(ef) if ef else 0.0
+    for i in reversed(order):
+        late = early = finish
+        for j, typ, lag in succs[i]:
+            for k, (sj, fj) in enumerate(((ls[j], lf[j]), (es[j], ef[j]))):
+                t = (sj if typ[1] == "S" else fj) - lag + (dur[i] if typ[0] == "S" else 0.0)
+                if k == 0:
+                    late = min(late, t)
+                else:
+                    early = min(early, t)
+        lf[i], ls[i] = late, late - dur[i]
+        free[i] = early - ef[i]
+
+
+def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free) -> None:
+    """Both passes with a calendar per activity, on the continuous clock (hours from the
+    project start). A relationship's date is moved by its lag on the predecessor's calendar
+    (:func:`_shift`), then bounds the successor's start (FS, SS) or finish (FF, SF). A start
+    bound moves to the next working instant of the successor's calendar; a finish bound
+    stays where it is when the successor's calendar works there (or a period ends there),
+    else it moves to the start of the successor's next working period, so that the
+    successor never finishes before the date it depends on, even where the two calendars
+    do not work at the same times. The start is then the finish less the duration, on the
+    activity's calendar. The backward pass mirrors this (a late start bound on the previous
+    working instant)."""
+    for j in order:
+        cj, dj = cal[j], dur[j]
+        start_b = cj.next_start(dd if snet[j] is None else max(dd, snet[j]))
+        finish_b = None
+        for i, typ, lag in preds[j]:
+            t = _shift(cal[i], ef[i] if typ[0] == "F" else es[i], lag)
+            if typ[1] == "S":
+                start_b = max(start_b, cj.next_start(t))
+            else:
+                finish_b = t if finish_b is None else max(finish_b, t)
+        if not dj:  # a milestone: one instant, in start form (as P6's)
+            es[j] = ef[j] = start_b if finish_b is None else max(start_b, cj.next_start(finish_b))
+            continue
+        s, f = start_b, None
+        if finish_b is not None:
+            f = _finish_on(cj, finish_b)
+            s = max(s, cj.at_start(cj.work(f) - dj))
+        es[j] = s
+        ef[j] = cj.at_finish(cj.work(s) + dj)
+        if f is not None and f > ef[j]:
+            ef[j] = f  # the same working instant, after the bound (a finish at 08:00)
+    finish = max(ef) if ef else 0.0
+    for i in reversed(order):
+        ci, di = cal[i], dur[i]
+        late_f = ci.prev_finish(finish)
+        late_s = None
+        slack = ci.work(late_f) - ci.work(ef[i])  # free float, working hours of ci
+        for j, typ, lag in succs[i]:
+            b_late = _shift(ci, ls[j] if typ[1] == "S" else lf[j], -lag)
+            b_early = _shift(ci, es[j] if typ[1] == "S" else ef[j], -lag)
+            if typ[0] == "F":
+                late_f = min(late_f, ci.prev_finish(b_late))
+                slack = min(slack, ci.work(b_early) - ci.work(ef[i]))
+            else:
+                late_s = b_late if late_s is None else min(late_s, b_late)
+                slack = min(slack, ci.work(b_early) - ci.work(es[i]))
+        free[i] = slack
+        if not di:  # a milestone: one instant, in start form (as P6's)
+            t = late_f if late_s is None else min(late_f, late_s)
+            lf[i] = ls[i] = ci.next_start(t)
+            continue
+        f, st = late_f, None
+        if late_s is not None:
+            st = _start_on(ci, late_s)
+            f = min(f, ci.at_finish(ci.work(st) + di))
+        lf[i] = f
+        ls[i] = ci.at_start(ci.work(f) - di)
+        if st is not None and st < ls[i]:
+            ls[i] = st  # the same working instant, before the bound (a start at 16:00)
+
+
+def _finish_on(cal: Calendar, t: float) -> float:
+    """The earliest instant >= ``t`` at which an activity on ``cal`` can finish: ``t``
+    when ``cal`` works at ``t`` or a working period ends there, else the start of the next
+    working period."""
+    f = cal.at_finish(cal.work(t))  # the end of the working time before t (or t itself)
+    return t if f >= t - TOL_H else cal.at_start(cal.work(t))
+
+
+def _start_on(cal: Calendar, t: float) -> float:
+    """The latest instant <= ``t`` at which an activity on ``cal`` can start: ``t`` when
+    ``cal`` works at ``t`` or a working period starts there, else the end of the previous
+    working period."""
+    s = cal.at_start(cal.work(t))  # the start of the working time after t (or t itself)
+    return t if s <= t + TOL_H else cal.at_finish(cal.work(t))
 
 
 def _shift(cal: Calendar, t: float, lag: float, start: bool = False) -> float:
