@@ -143,7 +143,7 @@ def reference(s):
             else:
                 lsb = t if lsb is None else min(lsb, t)
         if d[i] == 0:
-            lf[i] = ls[i] = c.next_start(lfb if lsb is None else min(lfb, lsb))
+            lf[i] = ls[i] = lfb if lsb is None else min(lfb, c.start_on(lsb))
             continue
         f = lfb
         if lsb is not None:
@@ -209,3 +209,33 @@ def test_mixed_calendars_keep_every_relationship_on_the_wall_clock(seed):
                 r.type[1] == "F" and c.count[ef[k]] == c.count[c.finish_on(t)]
             )
         assert tight, k
+
+
+@pytest.mark.parametrize("seed", range(20, 26))
+def test_mixed_calendars_late_dates_keep_every_relationship(seed):
+    """With lags >= 0, the late dates too: durations worked, every relationship holds on the
+    wall clock, nothing finishes after the project finish, and the total float is the late
+    finish less the early finish in working hours of the activity's calendar. (A negative
+    lag walked back in the backward pass, as P6 walks it, can land in the predecessor's
+    non-working time; that case is left to the reference test above.)"""
+    s = mixed_network(seed, 40)
+    for a in s.activities.values():
+        for r in a.preds:
+            r.lag_h = abs(r.lag_h)
+    *_, cal = reference(s)
+    r = cpm(s)
+    got = r.by_id()
+    ls = {k: _slot(a.ls_date) for k, a in got.items()}
+    lf = {k: _slot(a.lf_date) for k, a in got.items()}
+    finish = _slot(r.project_finish_date)
+    for k, a in s.activities.items():
+        c = cal[k]
+        assert c.count[lf[k]] - c.count[ls[k]] == round(a.duration_h * Q), k
+        assert lf[k] <= finish, k
+        tf = (c.count[lf[k]] - c.count[_slot(got[k].ef_date)]) / Q
+        assert got[k].total_float_h == pytest.approx(tf, abs=1e-6), k
+        for rel in a.preds:
+            t = cal[rel.pred].shift(
+                lf[rel.pred] if rel.type[0] == "F" else ls[rel.pred], round(rel.lag_h * Q)
+            )
+            assert (ls[k] if rel.type[1] == "S" else lf[k]) >= t, (k, rel)

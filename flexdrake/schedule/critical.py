@@ -12,6 +12,15 @@ Forward pass (E = early, d = duration, L = lag)::
     FS: ES_j >= EF_i + L    SS: ES_j >= ES_i + L    FF: EF_j >= EF_i + L    SF: EF_j >= ES_i + L
 
 and the backward pass mirrors it from the project finish (the latest early finish).
+
+With a calendar per activity (XER, MSPDI) the passes run on the wall clock (hours from the
+project start) and every relationship holds there (:func:`_passes_mixed`): the lag is
+walked on the predecessor's calendar; a start bound (FS, SS) moves to the successor's next
+working instant; a finish bound (FF, SF) stays where the successor's calendar works or a
+working period ends, else moves to the start of its next working period (the successor
+never finishes before what it depends on, even where its calendar is off when the
+predecessor's works), and the start is that finish less the duration on the activity's own
+calendar. The backward pass mirrors it; a milestone sits at or before its late bounds.
 """
 
 from __future__ import annotations
@@ -256,9 +265,8 @@ def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free)
                 late_s = b_late if late_s is None else min(late_s, b_late)
                 slack = min(slack, ci.work(b_early) - ci.work(es[i]))
         free[i] = slack
-        if not di:  # a milestone: one instant, in start form (as P6's)
-            t = late_f if late_s is None else min(late_f, late_s)
-            lf[i] = ls[i] = ci.next_start(t)
+        if not di:  # a milestone: one instant, at or before both bounds
+            lf[i] = ls[i] = late_f if late_s is None else min(late_f, _start_on(ci, late_s))
             continue
         f, st = late_f, None
         if late_s is not None:
