@@ -140,3 +140,20 @@ def test_plan_bad_usage_is_one_line_exit_2(folder, capsys):
         code, out, err = run(["schedule", "update", sched, *args], capsys)
         assert code == 2 and out == "" and word in err and len(err.strip().splitlines()) == 1
     assert (folder / "sched.csv").read_text() == SCHEDULE
+
+
+@pytest.mark.slow
+def test_the_example_schedule_plans_its_bench_activity(tmp_path, capsys):
+    """``examples/schedule_plan.csv --plan P20`` (the command in docs/schedule.md): the
+    bench activity (a CAD mesh, no unknown space) is feasible, and its optimal duration
+    replaces the 5 h placeholder; P20 leaves the critical path to P30 (3 h)."""
+    out, cdir = tmp_path / "s.csv", tmp_path / "cmp"
+    args = ["examples/schedule_plan.csv", "--plan", "P20", "--compare-dir", str(cdir)]
+    code, text, err = run(["schedule", "update", *args, "-o", str(out), "--json"], capsys)
+    assert code == 0, err
+    d = json.loads(text)
+    cmp = json.loads((cdir / "P20" / "compare.json").read_text())
+    assert cmp["plan_status"] == "ok" and 0 < cmp["optimal_s"] < cmp["manual_s"]
+    assert d["changed"][0]["new_duration_h"] == pytest.approx(cmp["optimal_s"] / 3600.0)
+    assert (d["finish_before_h"], d["finish_after_h"]) == (8.0, 6.0)
+    assert d["critical_after"] == ["P10", "P30", "P40"]
