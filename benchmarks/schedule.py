@@ -7,7 +7,13 @@ Rows (medians of --repeat runs; timings are noisy on a shared 2-core machine):
 - FS only: flexdrake vs networkx.dag_longest_path_length on the same network (finish only);
 - the JVM start and an XER read of the network through MPXJ (once per process).
 
-Run: PYTHONPATH=$PWD python benchmarks/schedule.py [--n 10000] [--repeat 5]
+With ``--mpxj N``: instead, the dates of N random 25-activity networks on two calendars
+(tests/test_schedule_p6.py) against MPXJ's PrimaveraScheduler, per set of relation types:
+dates that differ (as the same working instant of the activity's calendar), and how many of
+those lie at or downstream of an activity whose MPXJ early dates break a relationship on the
+wall clock or its duration (early dates; the reason the test asserts).
+
+Run: PYTHONPATH=$PWD python benchmarks/schedule.py [--n 10000] [--repeat 5] [--mpxj 30]
 """
 
 from __future__ import annotations
@@ -34,7 +40,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=10000)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--mpxj", type=int, default=0, help="networks to compare with MPXJ")
     args = ap.parse_args()
+    if args.mpxj:
+        return mpxj_agreement(args.mpxj)
 
     import networkx as nx
     from test_schedule_cpm import longest_path_reference, random_schedule
@@ -90,6 +99,47 @@ def main() -> int:
         t_read, x = median_time(lambda: load_schedule(p), 3)
     print(f"JVM start (once per process): {t_jvm:.2f} s; XER read of 1000 activities via MPXJ: "
           f"{t_read:.2f} s (median of 3); {len(x)} activities")  # fmt: skip
+    return 0
+
+
+def mpxj_agreement(networks: int) -> int:
+    import tempfile
+
+    import networkx as nx
+    from test_schedule_p6 import _broken, _network, _slot_dates
+
+    from flexdrake.schedule.io import load_schedule, save_schedule
+    from flexdrake.schedule.mpxj_bridge import read_project, start_jvm
+
+    start_jvm()
+    from java.time import LocalDateTime  # type: ignore[import-not-found]
+    from org.mpxj.cpm import PrimaveraScheduler  # type: ignore[import-not-found]
+
+    print(f"dates against MPXJ's PrimaveraScheduler, {networks} networks x 100 dates")
+    print(f"{'relations':<14} {'lags':<6} {'differ':>6} {'early':>6} {'early, MPXJ breaks':>19}")
+    for types in (("FS", "SS"), ("FS", "SS", "FF"), ("FS", "SS", "FF", "SF")):
+        for negative in (False, True):
+            differ = early = explained = 0
+            for seed in range(networks):
+                with tempfile.TemporaryDirectory() as tmp:
+                    path = Path(tmp) / "n.xer"
+                    save_schedule(path, _network(seed, types, negative))
+                    x = load_schedule(path)
+                    project = read_project(path)
+                PrimaveraScheduler().schedule(project, LocalDateTime.of(2027, 1, 4, 8, 0))
+                theirs, mine, cal, g = _slot_dates(x, project)
+                bad = _broken(x, theirs, cal, True)
+                for k in x.activities:
+                    for n in ("es", "ef", "ls", "lf"):
+                        a, b = mine[k][n], theirs[k][n]
+                        if a == b or cal[k].count[a] == cal[k].count[b]:
+                            continue
+                        differ += 1
+                        if n in ("es", "ef"):
+                            early += 1
+                            explained += any(bad[u] for u in nx.ancestors(g, k) | {k})
+            lags = "+/-" if negative else ">= 0"
+            print(f"{'/'.join(types):<14} {lags:<6} {differ:>6} {early:>6} {explained:>19}")
     return 0
 
 
