@@ -26,33 +26,13 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-STAGES = ("mesh", "occupancy", "carve", "fields", "merge", "spheres", "total", "cpu")
+STAGES = ("mesh", "occupancy", "carve", "fields", "merge", "spheres", "total")
 
-#: figures of commit 4a7e85c (before this benchmark's speed-ups: full scipy distance
-#: transforms over the 0.5 m-extended lattice, a Python loop per carved sphere), measured on
-#: the shared 2-core machine with load ~3 (medians of 3 fresh processes), s
-PREVIOUS = {
-    "unsafe": {
-        "mesh": 10.1,
-        "occupancy": 2.0,
-        "carve": 9.0,
-        "fields": 11.5,
-        "merge": 33.5,
-        "spheres": 3.3,
-        "total": 72.0,
-        "cpu": 51.6,
-    },
-    "free": {
-        "mesh": 10.5,
-        "occupancy": 0.0,
-        "carve": 0.0,
-        "fields": 5.6,
-        "merge": 0.0,
-        "spheres": 3.4,
-        "total": 21.7,
-        "cpu": 17.6,
-    },
-}
+PREVIOUS_CODE = "4a7e85c"
+#: figures of commit 4a7e85c (before the speed-ups: full scipy distance transforms over the
+#: 0.5 m-extended lattice, a Python loop per carved sphere), measured with ``--code`` on the
+#: shared 2-core machine (see the load with them), medians of 3 fresh processes, s
+PREVIOUS: dict = {}
 
 CHILD = r"""
 import json, sys, time
@@ -65,11 +45,12 @@ def timed(owner, name, key):
     f = getattr(owner, name)
 
     def wrapper(*a, **k):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             return f(*a, **k)
         finally:
             times[key] += time.perf_counter() - t
+            times[key + "_cpu"] += time.process_time() - c
 
     setattr(owner, name, wrapper)
 
@@ -84,16 +65,14 @@ timed(occupancy.VoxelGrid, "mark_free", "carve")
 timed(world_mod, "build_field", "fields")
 timed(unknown, "attach", "merge")
 timed(world_mod, "build_sphere_tree", "spheres")
+timed(loading, "load_world", "total")
 activity = Activity.load(sys.argv[1])
 if sys.argv[2] == "free":
     activity.unknown = "free"
 import warnings
 
 warnings.simplefilter("ignore")
-t, c = time.perf_counter(), time.process_time()
 robot, env, world = loading.load_world(activity, cache=False)
-times["total"] = time.perf_counter() - t
-times["cpu"] = time.process_time() - c
 times["nodes"] = world.field.info["nodes"]
 print(json.dumps(times))
 """
@@ -113,41 +92,53 @@ def run_once(code: Path, activity: str, mode: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def measure(code: Path, activity: str, runs: int, label: str) -> dict:
+    """{mode: {stage: median wall s, stage_cpu: median CPU s, nodes}}."""
+    out = {}
+    for mode in ("unsafe", "free"):
+        rs = []
+        for i in range(runs):
+            rs.append(run_once(code, activity, mode))
+            print(f"{label} {mode} run {i + 1}: {rs[-1]['total']:.1f} s", file=sys.stderr)
+        keys = [s for s in STAGES] + [s + "_cpu" for s in STAGES]
+        out[mode] = {k: statistics.median(r.get(k, 0.0) for r in rs) for k in keys}
+        out[mode]["nodes"] = rs[-1]["nodes"]
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--activity", default=str(REPO / "examples" / "rubble_removal.yaml"))
     ap.add_argument("--code", default=str(REPO), help="checkout whose flexdrake to run")
+    ap.add_argument(
+        "--before", default=None, help="measure this checkout too (else: the stored figures)"
+    )
     ap.add_argument("--json", action="store_true", help="print the medians as JSON")
     args = ap.parse_args()
     code = Path(args.code).resolve()
-    medians = {}
-    for mode in ("unsafe", "free"):
-        runs = []
-        for i in range(args.runs):
-            runs.append(run_once(code, args.activity, mode))
-            print(f"{mode} run {i + 1}: {runs[-1]['total']:.1f} s", file=sys.stderr)
-        medians[mode] = {s: statistics.median(r.get(s, 0.0) for r in runs) for s in STAGES}
-        medians[mode]["nodes"] = runs[-1]["nodes"]
+    now = measure(code, args.activity, args.runs, "now")
+    before = PREVIOUS
+    if args.before:
+        before = measure(Path(args.before).resolve(), args.activity, args.runs, "before")
     if args.json:
-        print(json.dumps({"code": str(code), "medians": medians, "previous": PREVIOUS}))
+        print(json.dumps({"code": str(code), "now": now, "before": before}))
         return 0
     load = os.getloadavg()[0]
-    print(f"world build of {Path(args.activity).name}, medians of {args.runs} fresh runs, s")
-    print(f"(code: {code}; load average {load:.1f} on {os.cpu_count()} cores)")
-    head = f"{'stage':<10}" + "".join(
-        f"{m + ' now':>12}{m + ' before':>15}" for m in ("unsafe", "free")
-    )
-    print(head)
-    for s in STAGES:
-        row = f"{s:<10}"
-        for m in ("unsafe", "free"):
-            row += f"{medians[m][s]:>12.2f}{PREVIOUS[m][s]:>15.2f}"
-        print(row)
+    print(f"world build of {Path(args.activity).name}: medians of {args.runs} fresh runs, s")
     print(
-        f"room field nodes: {medians['unsafe']['nodes']:,} (unsafe), "
-        f"{medians['free']['nodes']:,} (free)"
+        f"(code: {code}; load average {load:.1f} on {os.cpu_count()} cores; before: "
+        f"{args.before or 'stored figures of ' + PREVIOUS_CODE})"
     )
+    for mode in ("unsafe", "free"):
+        print(f"unknown: {mode}")
+        print(f"  {'stage':<10}{'wall now':>10}{'before':>10}{'cpu now':>10}{'before':>10}")
+        for s in STAGES:
+            n, b = now[mode], before[mode]
+            print(
+                f"  {s:<10}{n[s]:>10.2f}{b[s]:>10.2f}{n[s + '_cpu']:>10.2f}{b[s + '_cpu']:>10.2f}"
+            )
+        print(f"  room field nodes: {now[mode]['nodes']:,} (before {before[mode]['nodes']:,})")
     return 0
 
 

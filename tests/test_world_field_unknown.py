@@ -145,3 +145,80 @@ def test_far_gap_is_the_nearest_corner_twice():
     g = VoxelGrid(np.zeros(3), 0.05, np.zeros((2, 2, 2), np.uint8))
     assert far_gap_m(g, 0.025) == pytest.approx(2 * math.sqrt(3) * 0.025 + 4 * F32_EPS_M)
     assert far_gap_m(g, 0.05) == pytest.approx(4 * F32_EPS_M)
+
+
+def test_world_merge_with_band_nodes_merged_away_is_identical_to_exact_room_field():
+    """The world skips the room's exact distances at band nodes where unknown space is nearer:
+    its merged fields equal those merged from fully exact room fields, node for node."""
+    import trimesh
+
+    from flexdrake.environment import Environment
+    from flexdrake.robot import build
+    from flexdrake.scans import PointCloud
+    from flexdrake.world import WorldConfig, build_world
+    from flexdrake.world.field import build_field
+    from flexdrake.world.unknown import _merged, exact_range_m
+    from flexdrake.world.world import _field_part, _floor_cut
+
+    rng = np.random.default_rng(0)
+    station = np.array([0.0, 0.0, 1.2])
+    d = rng.normal(size=(60_000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    dome = station + 2.0 * d
+    dome = dome[dome[:, 2] > 0.0]
+    r = 2.0 * np.sqrt(rng.uniform(0, 1, 60_000))
+    a = rng.uniform(0, 2 * np.pi, 60_000)
+    floor = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(60_000)])
+    env = Environment()
+    # an open surface (a scan mesh is one): a floor sheet and a wall sheet
+    sheet = trimesh.Trimesh(
+        [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], [[0, 1, 2], [0, 2, 3]]
+    )
+    env.add_mesh("floor", sheet, kind="scan")
+    wall = trimesh.Trimesh(
+        [[1.5, -1, 0], [1.5, 1, 0], [1.5, 1, 1.5], [1.5, -1, 1.5]], [[0, 1, 2], [0, 2, 3]]
+    )
+    env.add_mesh("wall", wall, kind="scan")
+    env.add_rays([PointCloud(np.vstack([dome, floor]), scanner_position_W=station)])
+    robot = build()
+    config = WorldConfig(grid_m=0.05)
+    world = build_world(robot, env, config=config)
+    assert all(p.sign == "surface" for p in world.parts)
+    info = world._room_field.info
+    assert info["band_nodes_merged_away"] > 0
+    fparts = [_field_part(p) for p in world.parts]
+    room = world._room_field
+    full = build_field(
+        fparts,
+        config.grid_m,
+        world.band_m,
+        world.band_m + 2 * config.grid_m,
+        max_nodes=config.max_nodes,
+        cover=(world.unknown_grid.lo, world.unknown_grid.hi),
+        align_m=world.unknown_grid.resolution_m,
+    )
+    assert full.dims == room.dims and np.allclose(full.origin, room.origin)
+    assert full.info["band_nodes"] == info["band_nodes"] + info["band_nodes_merged_away"]
+    exact = exact_range_m(world, config.grid_m)
+    merged = _merged(full, world.unknown_field, world.unknown_grid, None, exact)
+    np.testing.assert_array_equal(merged.lo, world.field.lo)
+    np.testing.assert_array_equal(merged.hi, world.field.hi)
+    floor_parts = _floor_cut(fparts, world.floor_z)
+    t, fl = world.tree, world._node_floor
+    pad = world.band_m + 2 * config.grid_m
+    top = float((t.centre_L[fl, 2] + t.radius[fl]).max())
+    full_floor = build_field(
+        floor_parts,
+        config.grid_m,
+        world.band_m,
+        pad,
+        z_range=(-pad, top + pad),
+        max_nodes=config.max_nodes,
+        cover=(world.unknown_grid.lo, world.unknown_grid.hi),
+        align_m=world.unknown_grid.resolution_m,
+    )
+    assert world._room_floor_field.info["band_nodes_merged_away"] > 0
+    grid, z = world.unknown_grid, world.floor_z
+    merged = _merged(full_floor, world.floor_unknown_field, grid, z, exact)
+    np.testing.assert_array_equal(merged.lo, world.floor_field.lo)
+    np.testing.assert_array_equal(merged.hi, world.floor_field.hi)

@@ -332,10 +332,18 @@ def build_field(
     max_nodes: int = 60_000_000,
     cover: tuple[np.ndarray, np.ndarray] | None = None,
     align_m: float | None = None,
+    other=None,
 ) -> DistanceField:
     """Build the field of ``parts`` (world, metres) with spacing ``h``; exact node values within
     ``band_m`` of the surface; the grid covers the parts' bounds padded by ``pad_m`` and the
-    box ``cover`` (lo, hi) when given (and is clipped to ``z_range`` when given)."""
+    box ``cover`` (lo, hi) when given (and is clipped to ``z_range`` when given).
+
+    other : optional function (origin (3,), h, dims) -> (lower, upper) float32 (dims) node
+        bounds of another obstacle that will be merged into this field by ``min`` (the
+        unknown space): a band node whose lower bound from the distance transform is above
+        the other's upper bound keeps that bound instead of an exact distance, since the
+        merged node is the other's either way (unsigned parts only; signed parts need every
+        band node's sign)."""
     import time
 
     import open3d as o3d
@@ -353,12 +361,12 @@ def build_field(
     if cover is not None:  # the grid also covers this box (e.g. the scans' occupancy grid)
         lo = np.minimum(lo, np.asarray(cover[0], float))
         hi = np.maximum(hi, np.asarray(cover[1], float))
-    if align_m:  # the grid's origin on a multiple of align_m (e.g. the occupancy voxels)
-        lo = np.floor(lo / align_m) * align_m
     if z_range is not None:
         lo[2], hi[2] = max(lo[2], z_range[0]), min(hi[2], z_range[1])
         if hi[2] <= lo[2]:
             lo[2], hi[2] = z_range
+    if align_m:  # the grid's origin on a multiple of align_m (e.g. the occupancy voxels)
+        lo = np.floor(lo / align_m) * align_m
     dims = tuple(int(v) for v in np.ceil((hi - lo) / h).astype(int) + 1)
     if int(np.prod(dims)) > max_nodes:
         raise InputError(
@@ -382,6 +390,14 @@ def build_field(
     hi_v = edt_v + np.float32(half_diag)
     # 2. exact distances in the band
     band = np.flatnonzero((edt_v.reshape(-1) - (cover + half_diag)) <= band_m)
+    n_skipped, bounds_o = 0, None
+    if other is not None and all(p.sign == "surface" for p in parts):
+        bounds_o = other(origin, h, dims)
+    if bounds_o is not None:
+        hi_o = bounds_o[1].reshape(-1)
+        need = lo_v.reshape(-1)[band] < hi_o[band] + np.float32(F32_EPS_M)
+        n_skipped = int(len(band) - need.sum())
+        band = band[need]
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
     pts = np.column_stack(np.unravel_index(band, dims)) * h + origin
@@ -434,6 +450,7 @@ def build_field(
         "dims": list(dims),
         "nodes": int(np.prod(dims)),
         "band_nodes": len(band),
+        "band_nodes_merged_away": n_skipped,
         "band_m": band_m,
         "inside_nodes": n_inside,
         "triangles": len(F),

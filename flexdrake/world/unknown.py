@@ -1,14 +1,24 @@
 """Unknown space in the collision world: an obstacle of its own, merged into the room's field.
 
 With ``unknown="unsafe"`` (the default for environments whose scans came with stations), a
-robot part that overlaps space no scanner saw is not free. The unknown space's field
-(:func:`flexdrake.world.occupancy.unknown_field`, exact on its nodes) is sampled at the room
-field's nodes as lower and upper bounds and merged into them by ``min``: the distance to the
-union of the room and the unknown space is the smaller of the two distances, still
-1-Lipschitz, and the field's between-node bounds (Lipschitz, Jensen) hold for it, so
-``check`` and ``check_many`` cost the same as without unknown space. Outside the room's grid
-everything is unknown (lower bound -inf). Contacts whose nearer obstacle is the unknown space
-get ``kind: "unknown"`` with the centre of the nearest unknown voxel.
+robot part that overlaps space no scanner saw is not free. The unknown space's distances are
+bounded at the room field's nodes and merged into them by ``min``: the distance to the union
+of the room and the unknown space is the smaller of the two distances, still 1-Lipschitz, and
+the field's between-node bounds (Lipschitz, Jensen) hold for it, so ``check`` and
+``check_many`` cost the same as without unknown space. Outside the room's grid everything is
+unknown (lower bound -inf). Contacts whose nearer obstacle is the unknown space get ``kind:
+"unknown"`` with the centre of the nearest unknown voxel.
+
+How the node values are made (:func:`unknown_on_lattice`; the room's lattice is aligned with
+the voxels, e.g. h = 2.5 cm in 5 cm voxels): within the world's band (plus a cell diagonal)
+of unknown space they are exact, from a windowed distance transform of the lattice points
+that touch an unknown cell (:func:`window_sq_edt`: the nearest point of a union of
+lattice-aligned cubes to a lattice point is a lattice point); farther out, and inside unknown
+space, they are 1-Lipschitz bounds from the exact values at the voxel corners
+(:func:`~flexdrake.world.occupancy.unknown_field`), off by at most twice the distance to the
+nearest corner (:func:`far_gap_m`; ``deviation_bound_far_m`` says so). The world computes them
+before its room fields (:class:`LatticeBounds`), so that band nodes where unknown space is
+nearer than the room skip their exact room distance: the merged node is the same.
 
 The robot's own start pose sits where the scanner could not see: :func:`mark_known_free`
 marks the space the robot's spheres take at a configuration, padded by a clearance, as known
@@ -220,7 +230,47 @@ def far_gap_m(grid, h: float) -> float:
     return 2.0 * math.sqrt(3.0) * (k // 2) * h + 4 * F32_EPS_M
 
 
-def _merged(room, unk, grid, z_min=None, exact_m: float = EXACT_M):
+class LatticeBounds:
+    """The unknown space of ``grid`` (floor rule ``z_min``) on room lattices, computed once:
+    ``self(origin, h, dims)`` gives :func:`unknown_on_lattice`'s (lower, upper) (cached for the
+    last lattice), ``field`` the unknown field itself. The world passes it to
+    :func:`~flexdrake.world.field.build_field` (``other``) and then merges the same arrays."""
+
+    def __init__(self, grid, z_min=None, exact_m: float = EXACT_M):
+        self.grid, self.z_min, self.exact_m = grid, z_min, float(exact_m)
+        self._field = None
+        self._key = self._value = None
+
+    @property
+    def field(self):
+        if self._field is None:
+            from flexdrake.world.occupancy import unknown_field
+
+            self._field = unknown_field(self.grid, z_min=self.z_min)
+        return self._field
+
+    def __call__(self, origin, h: float, dims):
+        """(lower, upper) (dims) float32 on the lattice, or None if it is not aligned with
+        the voxels."""
+        from flexdrake.world.occupancy import aligned
+
+        if not aligned(self.grid, origin, h):
+            return None
+        key = (tuple(np.asarray(origin, float).tolist()), float(h), tuple(int(n) for n in dims))
+        if key != self._key:
+            self._value = unknown_on_lattice(
+                self.field, self.grid, origin, h, dims, self.z_min, self.exact_m
+            )
+            self._key = key
+        return self._value[:2]
+
+
+def lattice_bounds(grid, floor_z: float, exact_m: float) -> tuple:
+    """(room, floor) :class:`LatticeBounds` of ``grid`` (the floor's with the floor rule)."""
+    return LatticeBounds(grid, None, exact_m), LatticeBounds(grid, floor_z, exact_m)
+
+
+def _merged(room, unk, grid, z_min=None, exact_m: float = EXACT_M, pre=None):
     """The room field with the unknown space merged in (node values: min). On a lattice
     aligned with the voxels: :func:`unknown_on_lattice` (exact within ``exact_m``);
     otherwise the unknown field's bounds are sampled at the room's nodes."""
@@ -231,9 +281,11 @@ def _merged(room, unk, grid, z_min=None, exact_m: float = EXACT_M):
     t0 = time.perf_counter()
     extra = {}
     if aligned(grid, room.origin, room.h):
-        lo_u, hi_u, ex = unknown_on_lattice(
-            unk, grid, room.origin, room.h, room.dims, z_min, exact_m
-        )
+        if pre is None:
+            pre = LatticeBounds(grid, z_min, exact_m)
+            pre._field = unk
+        lo_u, hi_u = pre(room.origin, room.h, room.dims)
+        ex = pre._value[2]
         gap = far_gap_m(grid, room.h)
         extra = {"exact_m": ex, "far_gap_m": gap, "merge_time_s": time.perf_counter() - t0}
     else:
@@ -258,31 +310,37 @@ def _merged(room, unk, grid, z_min=None, exact_m: float = EXACT_M):
     )
 
 
-def attach(world, grid) -> None:
+def attach(world, grid, pre=None) -> None:
     """Make ``grid`` (a :class:`~flexdrake.world.occupancy.VoxelGrid`) the unknown space of
-    ``world``: its fields get the unknown space merged in (kept apart for the reports)."""
+    ``world``: its fields get the unknown space merged in (kept apart for the reports).
+    ``pre`` : the (room, floor) :class:`LatticeBounds` the fields were built with, if any."""
     if world.field is None:
         raise InputError("unknown space: the world has no room to merge it with")
     if getattr(world, "_room_field", None) is None:
         world._room_field = world.field
         world._room_floor_field = world.floor_field
     world.unknown_grid = grid
-    _rebuild(world)
+    _rebuild(world, pre)
 
 
-def _rebuild(world) -> None:
-    from flexdrake.world.occupancy import unknown_field
+def exact_range_m(world, h: float) -> float:
+    """How far from unknown space its merged distances are exact (m): the world's band and a
+    cell's diagonal (the nodes around any point within the band)."""
+    return world.band_m + math.sqrt(3.0) * h
 
+
+def _rebuild(world, pre=None) -> None:
     grid = world.unknown_grid
-    # exact within the band (and a cell's diagonal, for the nodes around a point in it)
-    exact = world.band_m + math.sqrt(3.0) * world._room_field.h
-    world.unknown_field = unknown_field(grid)
-    world.field = _merged(world._room_field, world.unknown_field, grid, exact_m=exact)
+    exact = exact_range_m(world, world._room_field.h)
+    if pre is None:
+        pre = lattice_bounds(grid, world.floor_z, exact)
+    world.unknown_field = pre[0].field
+    world.field = _merged(world._room_field, pre[0].field, grid, None, exact, pre[0])
     world.floor_unknown_field = None
     if world._room_floor_field is not None:
-        world.floor_unknown_field = unknown_field(grid, z_min=world.floor_z)
+        world.floor_unknown_field = pre[1].field
         world.floor_field = _merged(
-            world._room_floor_field, world.floor_unknown_field, grid, world.floor_z, exact
+            world._room_floor_field, pre[1].field, grid, world.floor_z, exact, pre[1]
         )
     # beyond the exact range the unknown space's node bounds are looser than the room's
     if getattr(world, "_deviation_far_room", None) is None:
@@ -341,8 +399,9 @@ def carve(world, grid, q, clearance_m: float) -> int:
 
 def mark_known_free(world, q, clearance_m: float) -> int:
     """:func:`carve` in the world's own grid, then rebuild the merged fields (a few seconds;
-    pass the start pose to ``build_world(known_free=...)`` to carve before building).
-    Returns the number of voxels that changed."""
+    pass the start pose to ``build_world(known_free=...)`` to carve before building: band
+    nodes of the room that were left to unknown space keep bounds, not exact distances, when
+    the carve uncovers them). Returns the number of voxels that changed."""
     if getattr(world, "unknown_grid", None) is None:
         return 0
     changed = carve(world, world.unknown_grid, q, clearance_m)

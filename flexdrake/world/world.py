@@ -69,6 +69,20 @@ def _floor_cut(fparts: list[FieldPart], z_cut: float) -> list[FieldPart]:
     return out
 
 
+class _Laps:
+    """``lap(name)`` stores the wall time since the previous lap under ``name`` (s)."""
+
+    def __init__(self, out: dict):
+        import time
+
+        self.out, self.clock = out, time.perf_counter
+        self.t = self.clock()
+
+    def __call__(self, name: str) -> None:
+        t = self.clock()
+        self.out[name], self.t = t - self.t, t
+
+
 class _NoBar:
     def update(self, n=1):
         pass
@@ -129,11 +143,9 @@ class World(FastPath):
         self.plant, self.scene_graph, self.diagram = robot.plant, robot.scene_graph, robot.diagram
         self.position_names = list(robot.position_names)
         self.nq = len(self.position_names)
-        import time
-
-        #: wall time of each build stage, s (sphere trees: 0 when cached on the robot)
+        #: wall time of each build stage, s (sphere trees: ~0 when cached on the robot)
         self.build_times_s: dict[str, float] = {}
-        t0 = time.perf_counter()
+        lap = _Laps(self.build_times_s)
         stages = _stages(4, "world")
         self.kin: Kinematics = robot.cached("world.kinematics", lambda: Kinematics(robot))
         self.shapes = robot.cached("world.shapes", lambda: robot_shapes(robot, self.kin.link_names))
@@ -143,7 +155,7 @@ class World(FastPath):
             lambda: build_sphere_tree(self.shapes, config.leaf_overshoot_m, config.root_size_m),
         )
         stages.update(1)
-        self.build_times_s["robot_spheres"] = time.perf_counter() - t0
+        lap("robot_spheres")
         h = config.grid_m
         leaf_r = float(self.tree.radius[self.tree.leaf].max())
         band = config.band_m or (config.margin_m + leaf_r + 2.0 * h)
@@ -158,38 +170,33 @@ class World(FastPath):
         is_floor = np.array([self.kin.link_names[k] in self.floor_links for k in self.tree.link])
         self._node_floor = is_floor
         unknown_grid = cover = align = None
+        pre = (None, None)
         if occupancy is not None:
-            from flexdrake.world.unknown import known_free_grid
+            from flexdrake.world.unknown import known_free_grid, lattice_bounds
 
             unknown_grid = known_free_grid(self, occupancy, known_free)
             cover, align = (unknown_grid.lo, unknown_grid.hi), unknown_grid.resolution_m
-        t0 = time.perf_counter()
+            # unknown space on the fields' lattices first: band nodes where it is nearer
+            # than the room need no exact room distance (it wins the merge)
+            pre = lattice_bounds(unknown_grid, self.floor_z, band + math.sqrt(3.0) * h)
+        lap("unknown_grid")
+        kw = {"max_nodes": config.max_nodes, "cover": cover, "align_m": align}
         fparts = [_field_part(p) for p in parts]
         floor_parts = _floor_cut(fparts, self.floor_z)
         self.field: DistanceField | None = None
         self.floor_field: DistanceField | None = None
         if fparts:
-            self.field = build_field(
-                fparts, h, band, pad, max_nodes=config.max_nodes, cover=cover, align_m=align
-            )
+            self.field = build_field(fparts, h, band, pad, other=pre[0], **kw)
         stages.update(1)
-        self.build_times_s["field"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        lap("field")
         if floor_parts:
             top = float((self.tree.centre_L[is_floor, 2] + self.tree.radius[is_floor]).max())
+            z_range = (-pad, top + pad)
             self.floor_field = build_field(
-                floor_parts,
-                h,
-                band,
-                pad,
-                z_range=(-pad, top + pad),
-                max_nodes=config.max_nodes,
-                cover=cover,
-                align_m=align,
+                floor_parts, h, band, pad, z_range=z_range, other=pre[1], **kw
             )
         stages.update(1)
-        self.build_times_s["floor_field"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        lap("floor_field")
         self._lock = threading.Lock()
         first = RobotQuery(robot)
         self._pool: list[RobotQuery] = [first]
@@ -205,7 +212,7 @@ class World(FastPath):
         )
         stages.update(1)
         stages.close()
-        self.build_times_s["self_and_verifier"] = time.perf_counter() - t0
+        lap("self_and_verifier")
         # worst cases of (true clearance - reported lower bound): within the band of exact
         # node values (clearances up to near_band_m), and beyond it (EDT node bounds)
         self.band_m = band
@@ -231,10 +238,9 @@ class World(FastPath):
         if unknown_grid is not None:
             from flexdrake.world.unknown import attach
 
-            t0 = time.perf_counter()
-            attach(self, unknown_grid)
+            attach(self, unknown_grid, pre)
             self.unknown_mode = "unsafe"
-            self.build_times_s["unknown_merge"] = time.perf_counter() - t0
+            lap("unknown_merge")
         if not parts:
             self.warnings.append("no environment parts: only robot self-collision is checked")
 
