@@ -561,15 +561,14 @@ def _corner_distances(cells: np.ndarray, h: float, inside_depth=None) -> np.ndar
     from flexdrake.world.field import edt
 
     P = np.pad(cells, 1, constant_values=True)
-    nx, ny, nz = (np.array(cells.shape) + 1).tolist()
-    touch_in = np.zeros((nx, ny, nz), bool)
-    touch_out = np.zeros((nx, ny, nz), bool)
-    for dx in (0, 1):
-        for dy in (0, 1):
-            for dz in (0, 1):
-                v = P[dx : dx + nx, dy : dy + ny, dz : dz + nz]
-                touch_in |= v
-                touch_out |= ~v
+    # a corner touches the union if one of its 8 cells is in it (separable: OR along each
+    # axis), and touches its outside unless all 8 are (AND)
+    touch_in, all_in = P, P
+    for axis in range(3):
+        a = tuple(slice(None, -1) if k == axis else slice(None) for k in range(3))
+        b = tuple(slice(1, None) if k == axis else slice(None) for k in range(3))
+        touch_in, all_in = touch_in[a] | touch_in[b], all_in[a] & all_in[b]
+    touch_out = ~all_in
     # the nearest point of a lattice-aligned cube to a lattice point is a lattice point of
     # its closure, so the EDT of the corners touching the union is exact at the corners
     d = edt(touch_in, h)
