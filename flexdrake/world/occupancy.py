@@ -193,6 +193,15 @@ class VoxelGrid:
         a = np.clip(np.floor((c - rad[:, None] - self.lo) / r).astype(np.int64), 0, dims)
         b = np.clip(np.floor((c + rad[:, None] - self.lo) / r).astype(np.int64) + 1, 0, dims)
         keep = np.all(b > a, axis=1)
+        # only boxes holding an unknown voxel can change anything (a summed-volume table)
+        S = np.zeros(tuple(dims + 1), np.int32)
+        S[1:, 1:, 1:] = (self.state == UNKNOWN).cumsum(0).cumsum(1).cumsum(2)
+        n_unk = sum(
+            (-1) ** (3 - sum(bits))
+            * S[tuple(np.where(bits[k], b[:, k], a[:, k]) for k in range(3))]
+            for bits in itertools.product((0, 1), repeat=3)
+        )
+        keep &= n_unk > 0
         c, rad, a, n = c[keep], rad[keep], a[keep], (b - a)[keep]
         hit = np.zeros(self.state.size, bool)
         stride = np.array([dims[1] * dims[2], dims[2], 1])
