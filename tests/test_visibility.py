@@ -153,3 +153,51 @@ def test_a_voxel_behind_a_return_or_holding_one_is_not_seen_free():
     assert free.tolist() == [True, True, True, False, False, False]
     # outside the scanned field of view: never free
     assert not seen_free(im, np.array([[1.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]), hd, 0.02).any()
+
+
+def test_marched_rays_stop_no_later_than_octomaps_castray():
+    import pyoctomap
+
+    from flexdrake.world.raymarch import hit_grid, march
+
+    rng = np.random.default_rng(5)
+    r = 0.05
+    # a few random walls of points (planes with holes) around a station
+    P = []
+    for _ in range(6):
+        c = rng.uniform(-2, 2, 3)
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        u = np.cross(n, [0.3, 0.1, 1.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(n, u)
+        ab = rng.uniform(-0.8, 0.8, (3000, 2))
+        P.append(c + ab[:, :1] * u + ab[:, 1:] * v)
+    P = np.vstack(P)
+    s = np.array([0.05, -0.02, 0.01])
+    tree = pyoctomap.OcTree(r)
+    tree.insertPointCloud(np.ascontiguousarray(P), s)
+    D = rng.normal(size=(3000, 3))
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    limit, reach = 4.0, 4.1
+    hg = hit_grid(np.floor(P / r).astype(np.int64), r, 10**8)
+    got = march(hg, r, s, D, reach, limit)
+    back = r * (0.5 * math.sqrt(3) + 1.0)
+    end = np.zeros(3)
+    short = []
+    for i in range(len(D)):
+        if tree.castRay(s, D[i], end, True, reach):
+            ref = min(limit, math.dist(s, end) - back)
+            # never clears further than castRay's rule ...
+            assert got[i] <= ref + 1e-9
+            short.append(ref - got[i])
+    # ... and mostly within two voxels of it (it stops also beside a return, and
+    # counts a return whose voxel OctoMap's log-odds later called free)
+    assert len(short) > 300
+    assert np.median(short) <= 2.0 * r and np.mean(np.array(short) <= 3.0 * r) > 0.75
+    # the marched length never reaches a voxel that holds a return
+    for i in rng.choice(len(D), 300, replace=False):
+        ts = np.arange(0.0, max(got[i], 0.0), 0.005)
+        keys = np.floor((s + D[i] * ts[:, None]) / r).astype(np.int64)
+        held = set(map(tuple, np.floor(P / r).astype(np.int64)))
+        assert not any(tuple(k) in held for k in keys)

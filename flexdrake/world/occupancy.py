@@ -366,63 +366,18 @@ class OccupancyMap:
         self.n_misses += n_rays
         return n_rays
 
-    def _hit_grid(self):
-        """(origin (3,), dilated (a, b, c) bool): the voxels holding a return (every point
-        inserted so far), grown by one voxel; None when the box exceeds ``max_voxels``."""
-        from scipy import ndimage
-
-        if not self._hits:
-            return None
-        r = float(self.config.resolution_m)
-        K = np.unique(np.concatenate(self._hits), axis=0)
-        self._hits = [K]
-        k_lo = K.min(axis=0) - 2
-        dims = K.max(axis=0) - k_lo + 3
-        if int(np.prod(dims)) > self.config.max_voxels:
-            return None
-        g = np.zeros(tuple(int(v) for v in dims), bool)
-        g[tuple((K - k_lo).T)] = True
-        g = ndimage.binary_dilation(g, structure=np.ones((3, 3, 3), bool))
-        return k_lo * r, g
-
     def _march(self, s, D, reach, limit, cap=None):
-        """(m,) float, m: how far each ray (station ``s`` (3,), unit ``D`` (m, 3)) may clear:
-        up to ``limit`` (and ``cap`` (m,) when given), and short of the first voxel within
-        one voxel of a return, less a voxel and a half diagonal. Rays are sampled every half
-        voxel: a ray that enters a voxel holding a return has a sample within half a voxel
-        of its entry point, which lies in that voxel or a neighbour, so it is caught no
-        later than its entry (the castRay rule, conservative by up to a voxel). None when
-        the box is too large for a dense grid."""
-        hg = self._hit_grid()
+        """How far each no-return ray may clear (:func:`~flexdrake.world.raymarch.march`
+        over the returns inserted so far); None when their box is too large."""
+        from flexdrake.world.raymarch import hit_grid, march
+
+        r = float(self.config.resolution_m)
+        if self._hits:
+            self._hits = [np.unique(np.concatenate(self._hits), axis=0)]
+        hg = hit_grid(self._hits[0] if self._hits else None, r, self.config.max_voxels)
         if hg is None:
             return None
-        origin, g = hg
-        r = float(self.config.resolution_m)
-        back = r * (0.5 * math.sqrt(3) + 1.0)
-        out = np.full(len(D), float(limit))
-        if cap is not None:
-            out = np.minimum(out, cap)
-        # march each ray only as far as it could clear: sorted by that, in chunks
-        need = np.minimum(out + back + r, reach)
-        order = np.argsort(need)
-        flat = g.ravel()
-        nx, ny, nz = g.shape
-        half = 0.5 * r
-        for a in range(0, len(D), 8192):
-            idx = order[a : a + 8192]
-            if need[idx[-1]] <= 0:
-                continue
-            ts = np.arange(0.0, need[idx[-1]] + half, half)
-            P = (s - origin)[None, None, :] + D[idx, None, :] * ts[None, :, None]
-            ijk = np.floor(P / r).astype(np.int32)
-            i, j, k = ijk[..., 0], ijk[..., 1], ijk[..., 2]
-            inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny) & (k >= 0) & (k < nz)
-            lin = np.where(inside, (i.astype(np.int64) * ny + j) * nz + k, 0)
-            occ = inside & flat[lin]
-            hit = occ.any(axis=1)
-            t_hit = ts[np.argmax(occ, axis=1)] - back
-            out[idx] = np.where(hit, np.minimum(out[idx], t_hit), out[idx])
-        return out
+        return march(hg, r, s, D, reach, limit, cap)
 
     def insert_cloud(self, cloud, station=None) -> int:
         """Insert a :class:`~flexdrake.scans.PointCloud` from its ``scanner_position_W``
