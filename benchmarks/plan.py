@@ -86,7 +86,10 @@ def _free_posture(world, robot, base_q, rng, tries=4000):
 
 
 def _free_base(world, robot, rng, centre=(0.0, 0.0), spread=1.0, tries=400):
-    """A crawler pose (x, y, yaw_deg) and posture where the folded arm is free."""
+    """A crawler pose (x, y, yaw_deg) and posture where the folded arm touches nothing the
+    scans saw. Where it touches only unknown space (the blind cone under a tripod, where the
+    crawler stands), that pose is carved known free, as an activity's start pose is (the
+    robot standing there is the evidence): the tasks then start from it."""
     for k in range(tries):
         x, y = np.asarray(centre) + rng.uniform(-spread, spread, 2)
         yaw = rng.uniform(-180, 180)
@@ -94,8 +97,13 @@ def _free_base(world, robot, rng, centre=(0.0, 0.0), spread=1.0, tries=400):
         q = robot.q_from_dict(
             {"crawler_x": x, "crawler_y": y, "crawler_qz": math.radians(yaw), "swing2": swing2}
         )
-        if not world.check(q).colliding:
+        rep = world.check(q)
+        if not rep.colliding:
             return (float(x), float(y), float(yaw)), q
+        if all(c.kind == "unknown" for c in rep.contacts):
+            world.mark_known_free(q)
+            if not world.check(q).colliding:
+                return (float(x), float(y), float(yaw)), q
     raise SystemExit("benchmark: no free crawler pose found")
 
 

@@ -102,7 +102,8 @@ def test_plan_json_has_the_keys_of_the_issue(planned, tmp_path):
     d = json.loads(p.to_json())
     assert PLAN_KEYS <= set(d)  # the issue's keys (more may follow)
     assert set(d["hydraulics"]) == {"pump_flow_l_min", "peak_flow_l_min", "time_at_limit_s"}
-    assert all(set(s) == STEP_KEYS for s in d["steps"])
+    assert all(STEP_KEYS <= set(s) for s in d["steps"])  # the issue's keys (more may follow)
+    assert all(s["planning_time_s"] >= 0 for s in d["steps"])
     assert d["hydraulics"]["peak_flow_l_min"] <= d["hydraulics"]["pump_flow_l_min"] * 1.002
 
 

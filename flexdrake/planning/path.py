@@ -166,17 +166,21 @@ def via_paths(world, q0, q1):
     return None
 
 
-def plan_path(world, q0, q1, seed: int = 0, time_s: float = 1.5, attempts: int = 2) -> PathResult:
-    """The path from q0 to q1 (nq,): straight when free, else RRTConnect (see module)."""
+def plan_path(
+    world, q0, q1, seed: int = 0, time_s: float = 1.5, attempts: int = 2, direct: bool = True
+) -> PathResult:
+    """The path from q0 to q1 (nq,): straight when free, else RRTConnect (see module).
+    ``direct=False`` skips the straight and via paths (a re-plan after the timed trajectory
+    along them failed its re-check)."""
     from flexdrake.planning.recheck import contact_lines
 
     q0 = np.asarray(q0, float)
     q1 = np.asarray(q1, float)
     straight = _fast_check_path(world, np.array([q0, q1]))
-    if not straight.colliding:
+    if not straight.colliding and direct:
         return PathResult("ok", "straight", np.array([q0, q1]), straight_free=True)
     lines = contact_lines(straight.report) if straight.report is not None else []
-    W = via_paths(world, q0, q1)
+    W = via_paths(world, q0, q1) if direct else None
     if W is not None:
         return PathResult("ok", "via", W, contacts=lines)
     idx = moving_indices(world.robot, q0, q1)

@@ -50,6 +50,7 @@ class PlannerConfig:
     n_grid, shave : toppra grid points and the limit factor
     dt : sampling of the trajectory (trajectory.csv and the re-check), s
     progress : a tqdm bar on stderr (None: when stderr is a tty)
+    replans : re-plans of a reach or posture step whose timed trajectory fails the re-check
     """
 
     seed: int | None = None
@@ -60,6 +61,7 @@ class PlannerConfig:
     shave: float = 0.995
     dt: float = 0.01
     progress: bool | None = None
+    replans: int = 2
 
 
 @dataclass
@@ -152,8 +154,10 @@ class Planner:
         return concatenate([self.time(W[i : i + 2]) for i in range(len(W) - 1)])
 
     # -- steps -----------------------------------------------------------------------------
-    def motion(self, step, st: _State, world):
-        """(status, reason, timed, planner, refined, q_goal) of a reach / move_tcp / posture."""
+    def motion(self, step, st: _State, world, retry: int = 0):
+        """(status, reason, timed, planner, refined, q_goal) of a reach / move_tcp / posture.
+        ``retry`` > 0: a re-plan after the timed trajectory failed its re-check (another
+        seed, no straight or via shortcut)."""
         from flexdrake.planning import goal as goals
         from flexdrake.planning.path import plan_path
 
@@ -213,10 +217,13 @@ class Planner:
                     q1,
                 )
             return "ok", "", self.time(W), "line", False, q1
-        pr = plan_path(world, q0, q1, seed=self.seed, time_s=self.config.rrt_time_s)
+        seed = self.seed + 104729 * retry
+        pr = plan_path(world, q0, q1, seed=seed, time_s=self.config.rrt_time_s, direct=retry == 0)
         for alt in g.alternatives if pr.status != "ok" else []:
             # another free IK goal may be easier to get to
-            pa = plan_path(world, q0, alt, seed=self.seed + 1, time_s=self.config.rrt_time_s)
+            pa = plan_path(
+                world, q0, alt, seed=seed + 1, time_s=self.config.rrt_time_s, direct=retry == 0
+            )
             if pa.status == "ok":
                 pr, q1 = pa, alt
                 break
@@ -340,6 +347,19 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
             s_status, s_reason, timed = "failed", timed.reason, None
         if timed is not None:
             chk = recheck(world_now, timed, dt=config.dt)
+            for retry in range(1, config.replans + 1) if step.kind in ("reach", "posture") else ():
+                # repair: the timed trajectory touches where the path's samples did not (the
+                # check's bounds differ between nearby samples): plan the step again
+                if chk.free:
+                    break
+                alt = pl.motion(step, st, world_now, retry=retry)
+                if alt[0] != "ok" or alt[2] is None or alt[2].status != "ok":
+                    continue
+                chk_alt = recheck(world_now, alt[2], dt=config.dt)
+                if chk_alt.free:
+                    s_status, s_reason, timed, planner, refined, q1 = alt
+                    planner += "+replan"
+                    chk = chk_alt
             if not chk.free:
                 s_status = "colliding"
                 s_reason = f"the timed trajectory touches at t = {chk.t_s:.2f} s: " + "; ".join(
