@@ -134,6 +134,7 @@ def run_tasks(label, entry, n, seed, centre, spread):
         q0 = _free_posture(world, robot, q_base, rng)
         q1 = _free_posture(world, robot, q_base, rng)
         if q0 is None or q1 is None:
+            print(f"({label}: task {k}: no free posture in 4000 tries)", file=sys.stderr)
             continue
         target = robot.p_WTcp(q1).tolist()
         _, pdeg, pm = _activity(entry, base, q0, robot, [])
@@ -236,8 +237,9 @@ def _tasks_table(args, want):
                 (
                     "pump room",
                     {"file": str(pump), "transform": [0.0, 0.0, 1.9, 0.0]},
-                    (0.0, 0.0),
-                    1.2,
+                    # the middle of the scanned room (the station stood at its edge)
+                    (-0.6, -3.0),
+                    0.8,
                 )
             )
         else:
