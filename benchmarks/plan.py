@@ -14,8 +14,8 @@ shortcut path timed by toppra without the KTO refinement (``refine=False``).
   that the conservative check calls colliding, plus those of 30 exact ``World.verify`` samples
   per plan whose sampled clearance (>= the truth) is below the margin.
 
-The pump room scan's floor is at z = -1.9 m in the scanner frame: it is placed with
-``transform: [0, 0, 1.9, 0]`` (the floor at z = 0, the robot frame).
+The pump room scan's floor is at z = -1.84 m in the scanner frame: it is placed with
+``level_floor: true`` (the floor found by RANSAC goes to z = 0, the robot frame).
 
     .venv/bin/python benchmarks/plan.py [--tasks 20] [--seed 0] [--skip-pump-room]
 
@@ -236,7 +236,7 @@ def _tasks_table(args, want):
             scenes.append(
                 (
                     "pump room",
-                    {"file": str(pump), "transform": [0.0, 0.0, 1.9, 0.0]},
+                    {"file": str(pump), "level_floor": True},  # the floor found -> z = 0
                     # the middle of the scanned room (the station stood at its edge)
                     (-0.6, -3.0),
                     0.8,
