@@ -4,8 +4,10 @@ Each activity runs on its calendar; a lag counts on the predecessor's calendar (
 default); floats are working hours on the activity's own calendar. With one calendar for
 all (the continuous default, or ``--calendar 5x8``) the passes run directly on its working
 hours, which is exact and fast. Activities start no earlier than the data date (the project
-start for a plain CSV); completed ones take no time; those in progress count their
-remaining duration.
+start for a plain CSV); completed ones take no time and sit at the data date (their
+predecessors' lags do not move them); those in progress count their remaining duration.
+Free float is the least slack to a successor's early dates or the project finish; a
+completed successor sets no limit, and total float does not cap it (as in P6).
 
 Forward pass (E = early, d = duration, L = lag)::
 
@@ -132,6 +134,7 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
         dd = axis.work(dd) if single else dd
     n = len(acts)
     dur = [a.work_h for a in acts]
+    done = [a.done for a in acts]
     snet = [
         None if a.snet_h is None else (axis.work(a.snet_h) if single else a.snet_h) for a in acts
     ]
@@ -143,9 +146,9 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
     es, ef, ls, lf = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
     free = [0.0] * n
     if single:
-        _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free)
+        _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free, done)
     else:
-        _passes_mixed(order, dur, preds, succs, dd, snet, ecal, es, ef, ls, lf, free)
+        _passes_mixed(order, dur, preds, succs, dd, snet, ecal, es, ef, ls, lf, free, done)
     finish = max(ef) if n else 0.0
     rows = []
     for i, a in enumerate(acts):
@@ -159,7 +162,7 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
             _r(h(ls[i])),
             _r(h(lf[i])),
             _r(tf),
-            _r(min(free[i], tf)),
+            _r(free[i]),
             tf <= TOL_H,
             duration_h=dur[i],
             name=a.name,
@@ -194,11 +197,11 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
     )
 
 
-def _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free) -> None:
+def _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free, done) -> None:
     """Both passes on one calendar's working hours (every time below is working hours)."""
     for j in order:
         best = dd if snet[j] is None else max(dd, snet[j])
-        for i, typ, lag in preds[j]:
+        for i, typ, lag in () if done[j] else preds[j]:
             ref = ef[i] if typ[0] == "F" else es[i]
             t = ref + lag - (dur[j] if typ[1] == "F" else 0.0)
             best = max(best, t)
@@ -211,13 +214,13 @@ def _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free) -> 
                 t = (sj if typ[1] == "S" else fj) - lag + (dur[i] if typ[0] == "S" else 0.0)
                 if k == 0:
                     late = min(late, t)
-                else:
+                elif not done[j]:  # a completed successor cannot be delayed: no limit
                     early = min(early, t)
         lf[i], ls[i] = late, late - dur[i]
         free[i] = early - ef[i]
 
 
-def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free) -> None:
+def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free, done) -> None:
     """Both passes with a calendar per activity, on the continuous clock (hours from the
     project start). A relationship's date is moved by its lag on the predecessor's calendar
     (:func:`_shift`), then bounds the successor's start (FS, SS) or finish (FF, SF). A start
@@ -232,6 +235,9 @@ def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free)
         cj, dj = cal[j], dur[j]
         start_b = cj.next_start(dd if snet[j] is None else max(dd, snet[j]))
         finish_b = None
+        if done[j]:  # completed: its dates are behind the data date, nothing moves it
+            es[j] = ef[j] = dd
+            continue
         for i, typ, lag in preds[j]:
             t = _shift(cal[i], ef[i] if typ[0] == "F" else es[i], lag)
             if typ[1] == "S":
@@ -258,12 +264,13 @@ def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free)
         for j, typ, lag in succs[i]:
             b_late = _shift(ci, ls[j] if typ[1] == "S" else lf[j], -lag)
             b_early = _shift(ci, es[j] if typ[1] == "S" else ef[j], -lag)
+            own = ef[i] if typ[0] == "F" else es[i]
+            if not done[j]:  # a completed successor cannot be delayed: no limit
+                slack = min(slack, ci.work(b_early) - ci.work(own))
             if typ[0] == "F":
                 late_f = min(late_f, ci.prev_finish(b_late))
-                slack = min(slack, ci.work(b_early) - ci.work(ef[i]))
             else:
                 late_s = b_late if late_s is None else min(late_s, b_late)
-                slack = min(slack, ci.work(b_early) - ci.work(es[i]))
         free[i] = slack
         if not di:  # a milestone: one instant, at or before both bounds
             lf[i] = ls[i] = late_f if late_s is None else min(late_f, _start_on(ci, late_s))
