@@ -219,3 +219,7 @@ def test_completed_activity_is_not_moved_by_its_predecessors(h107):
     # successor: A1030 has -42.5 h of total float and 47 h of free float in P6 and ours
     assert (r["A1030"].total_float_h, r["A1030"].free_float_h) == (-42.5, 47.0)
     assert r["A1050"].free_float_h == 0.0  # FF 0 into A1120, completed out of sequence
+    # completed activities are not on the critical path (their float is negative here)
+    done = {k for k, a in h107.activities.items() if a.done}
+    assert all(r[k].total_float_h < 0 for k in ("A1000", "A1010", "A1020"))
+    assert not done & set(cpm(h107).critical_path) and "A1030" in cpm(h107).critical_path

@@ -163,7 +163,7 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
             _r(h(lf[i])),
             _r(tf),
             _r(free[i]),
-            tf <= TOL_H,
+            tf <= TOL_H and not a.done,  # a completed activity is not critical (P6)
             duration_h=dur[i],
             name=a.name,
             robot=a.robot,
