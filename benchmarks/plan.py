@@ -67,16 +67,23 @@ def _activity(entry: dict, base, q_start, robot, steps, margin=0.02):
 
 
 def _free_posture(world, robot, base_q, rng, tries=4000):
-    """A random free posture (crawler and grip from base_q) whose tcp is above the floor."""
+    """A random free posture (crawler and grip from base_q) whose tcp is above the floor:
+    drawn over the joint box, and for the second half of the tries within a box around
+    base_q that shrinks (where a scan saw little, e.g. one station, free postures lie near
+    the carved start)."""
     names = robot.position_names
-    for _ in range(tries):
+    for k in range(tries):
         q = base_q.copy()
+        scale = 1.0 if k < tries // 2 else max(0.15, 1.0 - (k - tries // 2) / (tries // 2))
         for i, n in enumerate(names):
             if n.startswith("crawler") or n == "grip":
                 continue
             lo, hi = robot.q_lower[i], robot.q_upper[i]
             if n in ("turn1", "turn2"):
                 lo, hi = -math.radians(100), math.radians(100)
+            if scale < 1.0:
+                half = 0.5 * scale * (hi - lo)
+                lo, hi = max(lo, base_q[i] - half), min(hi, base_q[i] + half)
             q[i] = rng.uniform(lo, hi)
         if robot.p_WTcp(q)[2] < 0.2:
             continue
