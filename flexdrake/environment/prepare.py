@@ -266,15 +266,19 @@ def _pca_normals(cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np
 
 
 def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
-    """Search the ``ks`` nearest neighbours of every point once (scipy cKDTree, all cores),
-    estimate the normals from all of them and keep the nearest ``keep`` for the later stages."""
-    from scipy.spatial import cKDTree
+    """Search the ``ks`` nearest neighbours of every point once (Open3D's nearest neighbour
+    search on coordinates relative to the cloud's centre, float32; measured 1.5 times faster
+    than scipy's cKDTree at Ks = 50), estimate the normals from all of them and keep the
+    nearest ``keep`` for the later stages."""
+    import open3d as o3d
 
     n = len(points)
     k = min(ks, n - 1)
     keep = min(keep, k)
-    tree = cKDTree(points)
     coords = _columns(points)
+    rel = o3d.core.Tensor(np.ascontiguousarray(np.stack(coords, axis=1)))
+    nns = o3d.core.nns.NearestNeighborSearch(rel)
+    nns.knn_index()
     idx = np.empty((n, keep), dtype=np.int32)
     dist = np.empty((n, keep))
     normals = np.empty((n, 3))
@@ -282,12 +286,15 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
 
     def chunk(s):
         e = min(s + step, n)
-        d, i = tree.query(points[s:e], k=k + 1)
+        i, d2 = nns.knn_search(rel[s:e], k + 1)
+        i = i.numpy()
+        d = np.sqrt(d2.numpy().astype(np.float64))
         normals[s:e], planarity[s:e] = _pca_normals(coords, np.arange(s, e), i, d)
+        # The nearest is the point itself (distance 0; with exact duplicates, perhaps its twin).
         idx[s:e] = i[:, 1 : keep + 1]
         dist[s:e] = d[:, 1 : keep + 1]
 
-    # One chunk per thread: the query and the numpy work release the GIL. Chunks hold about
+    # One chunk per thread: the search and the numpy work release the GIL. Chunks hold about
     # 2.5e6 neighbour entries, whatever Ks, to bound memory.
     step = max(1000, min(CHUNK, 2_500_000 // (k + 1)))
     parallel_map(chunk, list(range(0, n, step)))

@@ -27,6 +27,8 @@ import numpy as np
 from flexdrake.environment.keys import unique
 
 CHUNK = 50_000
+#: Candidates of the first pass of :func:`propose` (rows it cannot settle get them all).
+FIRST_CANDIDATES = 12
 
 
 def parallel_map(fn, items):
@@ -106,8 +108,9 @@ def _hull_in_place(ix, iy, alive) -> None:
         active = active[hit]
 
 
-def propose(points, normals, idx, dist, valid, cfg, centres=None):
-    """The fan triangles proposed by every valid point (or by ``centres``).
+def fans(points, normals, idx, dist, valid, cfg, centres=None):
+    """The fan triangles (f, 3) int64 proposed by every valid point (or by ``centres``),
+    counter-clockwise about the centre's normal, every edge within the centre's radius.
 
     Parameters
     ----------
@@ -115,28 +118,16 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
     idx, dist : (n, m) neighbour indices and distances (metres), sorted by distance
     valid : (n,) bool, points that take part (outliers excluded)
     cfg : MeshConfig
-
-    Returns
-    -------
-    faces : (f, 3) int64, vertex indices, counter-clockwise about the centre's normal
-    quality : (f,) float, smallest angle of each triangle, radians
-    in_bounds : (f,) bool, every angle within [theta_t_min, theta_t_max]
-    culprit : (f,) int64, for a triangle out of bounds the vertex to drop to mend it: the
-        vertex of the largest angle when that is too large (a cap), else the later end of the
-        shortest edge (a needle: two points too close)
     """
     m = min(cfg.fan_candidates, idx.shape[1])
     cos_s = np.cos(np.radians(cfg.theta_s_max_deg))
-    cos_min = np.cos(np.radians(cfg.theta_t_min_deg))
-    cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
-    outs = []
     centres_all = np.flatnonzero(valid) if centres is None else np.asarray(centres)
     # Contiguous float32 columns (relative to the centre of the cloud) make the gathers fast.
     origin = points.mean(axis=0)
     pc = [np.ascontiguousarray(points[:, a] - origin[a], dtype=np.float32) for a in range(3)]
     nc = [np.ascontiguousarray(normals[:, a], dtype=np.float32) for a in range(3)]
 
-    def chunk(ci):
+    def chunk(ci, m=m, check=False):
         c = len(ci)
         nb = idx[ci, :m].astype(np.int64)
         d = dist[ci, :m]
@@ -151,10 +142,11 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
         u, v = u.astype(np.float32), v.astype(np.float32)
         x = np.zeros(nb.shape, dtype=np.float32)
         y = np.zeros(nb.shape, dtype=np.float32)
+        rel = []
         for a in range(3):
-            rel = pc[a][nb] - pc[a][ci][:, None]
-            x += rel * u[:, a : a + 1]
-            y += rel * v[:, a : a + 1]
+            rel.append(pc[a][nb] - pc[a][ci][:, None])
+            x += rel[a] * u[:, a : a + 1]
+            y += rel[a] * v[:, a : a + 1]
         r2 = x * x + y * y
         ok &= r2 > 0
         ang = np.where(ok, np.arctan2(y, x), np.inf)
@@ -174,41 +166,114 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
         ax, ay, bx, by = x, y, x[rows, nxt], y[rows, nxt]
         pair &= _cross2(ax, ay, bx, by) > 0
         r_i, k_i = np.nonzero(pair)
-        a = nb[r_i, order[r_i, k_i]]
-        b = nb[r_i, order[r_i, nxt[r_i, k_i]]]
-        ctr = ci[r_i]
-        tri = np.stack([ctr, a, b], axis=1)
-        # Angle and edge-length bounds in 3D.
-        P0, P1, P2 = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
-        e01, e12, e20 = P1 - P0, P2 - P1, P0 - P2
-        l01 = np.linalg.norm(e01, axis=1)
-        l12 = np.linalg.norm(e12, axis=1)
-        l20 = np.linalg.norm(e20, axis=1)
+        col_a = order[r_i, k_i]
+        col_b = order[r_i, nxt[r_i, k_i]]
+        # The edges to the centre are candidates (shorter than the radius); the third edge:
+        fa, fb = r_i * m + col_a, r_i * m + col_b
+        l12 = sum((q.ravel()[fb] - q.ravel()[fa]) ** 2 for q in rel)
         rad = radius[r_i]
-        good = (l01 <= rad) & (l12 <= rad) & (l20 <= rad) & (l01 > 0) & (l12 > 0) & (l20 > 0)
+        good = (l12 <= rad * rad) & (l12 > 0)
+        tri = np.stack([ci[r_i], nb[r_i, col_a], nb[r_i, col_b]], axis=1)[good]
+        if not check:
+            return tri, None
+        # Is the fan from the nearest m candidates the fan from all of them? Only when p is
+        # inside its ring (every gap < pi: a bounded Voronoi cell) and every further
+        # candidate q lies outside the circumcircles of the fan triangles, which all pass
+        # through p: |q| > 2 R_max (then q's bisector misses every vertex of p's cell).
+        n_pair = pair.sum(axis=1)
+        closed = (count >= 3) & (n_pair == count)
+        axr, ayr, bxr, byr = x[r_i, k_i], y[r_i, k_i], x[r_i, nxt[r_i, k_i]], y[r_i, nxt[r_i, k_i]]
+        la = np.sqrt(axr * axr + ayr * ayr)
+        lb = np.sqrt(bxr * bxr + byr * byr)
+        lab = np.sqrt((bxr - axr) ** 2 + (byr - ayr) ** 2)
         with np.errstate(invalid="ignore", divide="ignore"):
-            c0 = -np.einsum("ij,ij->i", e20, e01) / (l20 * l01)
-            c1 = -np.einsum("ij,ij->i", e01, e12) / (l01 * l12)
-            c2 = -np.einsum("ij,ij->i", e12, e20) / (l12 * l20)
-        cosines = np.stack([c0, c1, c2], axis=1)
-        inb = (cosines <= cos_min).all(axis=1) & (cosines >= cos_max).all(axis=1)
-        tri, cosines, inb = tri[good], cosines[good], inb[good]
-        rows3 = np.arange(len(tri))
-        cap = tri[rows3, np.argmin(cosines, axis=1)]
-        # Edge i of (e01, e12, e20) joins vertices (i, i+1); the shortest edge's later index.
-        lengths = np.stack([l01, l12, l20], axis=1)[good]
-        k = np.argmin(lengths, axis=1)
-        ends = np.stack([tri[rows3, k], tri[rows3, (k + 1) % 3]], axis=1)
-        culprit = np.where(cosines.min(axis=1) < cos_max, cap, ends.max(axis=1))
-        quality = np.arccos(np.clip(cosines.max(axis=1), -1.0, 1.0))
-        return tri, quality, inb, culprit
+            circ = la * lb * lab / (2.0 * np.abs(_cross2(axr, ayr, bxr, byr)))
+        r_max = np.zeros(c, dtype=np.float32)
+        np.maximum.at(r_max, r_i, np.where(np.isfinite(circ), circ, np.inf).astype(np.float32))
+        rest = idx[ci, m:m_full].astype(np.int64)
+        d_rest = dist[ci, m:m_full]
+        near = d_rest <= radius[:, None]
+        xr = np.zeros(rest.shape, dtype=np.float32)
+        yr = np.zeros(rest.shape, dtype=np.float32)
+        for a in range(3):
+            q = pc[a][rest] - pc[a][ci][:, None]
+            xr += q * u[:, a : a + 1]
+            yr += q * v[:, a : a + 1]
+        r_rest = np.where(near, np.sqrt(xr * xr + yr * yr), np.inf).min(axis=1, initial=np.inf)
+        # A margin of 1e-3 relative covers float32 rounding.
+        certain = closed & (r_rest > 2.0 * r_max * (1.0 + 1e-3) + 1e-7)
+        return tri[certain[r_i][good]], ci[~certain]
 
     chunks = [centres_all[s : s + CHUNK] for s in range(0, len(centres_all), CHUNK)]
-    outs = parallel_map(chunk, chunks)
+    m_full = m
+    m_first = min(m, FIRST_CANDIDATES)
+    if m_first < m:
+        # Two passes, same faces: the nearest FIRST_CANDIDATES first; the rows whose fan
+        # further candidates could change (see ``chunk``) again with all of them.
+        first = parallel_map(lambda ci: chunk(ci, m_first, True), chunks)
+        again = np.concatenate([f[1] for f in first])
+        redo = [again[s : s + CHUNK] for s in range(0, len(again), CHUNK)]
+        outs = [f[0] for f in first] + [f[0] for f in parallel_map(chunk, redo)]
+    else:
+        outs = [f[0] for f in parallel_map(chunk, chunks)]
     if not outs:
+        return np.empty((0, 3), dtype=np.int64)
+    return np.concatenate(outs)
+
+
+def shape(points, faces, cfg):
+    """The angle bounds of triangles ``faces`` (f, 3): ``quality`` (f,) the smallest angle,
+    radians; ``in_bounds`` (f,) bool, every angle within [theta_t_min, theta_t_max];
+    ``culprit`` (f,) int64, the vertex to drop to mend a triangle out of bounds: the vertex
+    of the largest angle when that is too large (a cap), else the later end of the shortest
+    edge (a needle: two points too close)."""
+    cos_min = np.cos(np.radians(cfg.theta_t_min_deg))
+    cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
+    P0, P1, P2 = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
+    e01, e12, e20 = P1 - P0, P2 - P1, P0 - P2
+    l01 = np.sqrt(np.einsum("ij,ij->i", e01, e01))
+    l12 = np.sqrt(np.einsum("ij,ij->i", e12, e12))
+    l20 = np.sqrt(np.einsum("ij,ij->i", e20, e20))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c0 = -np.einsum("ij,ij->i", e20, e01) / (l20 * l01)
+        c1 = -np.einsum("ij,ij->i", e01, e12) / (l01 * l12)
+        c2 = -np.einsum("ij,ij->i", e12, e20) / (l12 * l20)
+    cosines = np.stack([c0, c1, c2], axis=1)
+    cmax, cmin = cosines.max(axis=1), cosines.min(axis=1)
+    inb = (cmax <= cos_min) & (cmin >= cos_max)
+    rows3 = np.arange(len(faces))
+    cap = faces[rows3, np.argmin(cosines, axis=1)]
+    # Edge i of (e01, e12, e20) joins vertices (i, i+1); the shortest edge's later index.
+    k = np.argmin(np.stack([l01, l12, l20], axis=1), axis=1)
+    ends = np.maximum(faces[rows3, k], faces[rows3, (k + 1) % 3])
+    culprit = np.where(cmin < cos_max, cap, ends)
+    quality = np.arccos(np.clip(cmax, -1.0, 1.0))
+    return quality, inb, culprit
+
+
+def propose(points, normals, idx, dist, valid, cfg, centres=None):
+    """The fan triangles proposed by every valid point (or by ``centres``), with their
+    :func:`shape` (computed once per distinct triangle).
+
+    Parameters
+    ----------
+    points, normals : (n, 3) float (metres; unit)
+    idx, dist : (n, m) neighbour indices and distances (metres), sorted by distance
+    valid : (n,) bool, points that take part (outliers excluded)
+    cfg : MeshConfig
+
+    Returns
+    -------
+    faces : (f, 3) int64, vertex indices, counter-clockwise about the centre's normal
+    quality, in_bounds, culprit : (f,) each, see :func:`shape`
+    """
+    tri = fans(points, normals, idx, dist, valid, cfg, centres)
+    if len(tri) == 0:
         e = np.empty(0, dtype=np.int64)
-        return np.empty((0, 3), dtype=np.int64), np.empty(0), np.empty(0, dtype=bool), e
-    return tuple(np.concatenate(part) for part in zip(*outs, strict=True))
+        return tri, np.empty(0), np.empty(0, dtype=bool), e
+    _, first, inverse = unique(_triple_keys(tri, len(points)), True, True)
+    quality, inb, culprit = shape(points, tri[first], cfg)
+    return tri, quality[inverse], inb[inverse], culprit[inverse]
 
 
 def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
@@ -293,19 +358,11 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
     return accepted
 
 
-def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = False):
-    """Faces (f, 3) int64 of the local triangulation with consensus and manifold selection.
-
-    Triangles out of the angle bounds that the neighbours agree on (the local Delaunay
-    triangulation forces them: points too close, or one next to an edge) are mended by
-    dropping their culprit vertex and triangulating again the points that had it as a
-    candidate (``cfg.mend_rounds`` times). Returns the faces (oriented to agree with the point
-    normals) and counts per step; with ``return_spare`` also the proposals left out (too few
-    votes, out of the angle bounds, or beaten to an edge; not oriented: :func:`orient`) and
-    their priorities
-    (votes x 10 + smallest angle in radians; -1 for the angle when out of bounds)."""
+def _mended(points, normals, idx, dist, valid, cfg):
+    """The proposals after ``cfg.mend_rounds`` rounds of mending (see :func:`triangulate`):
+    distinct faces, their votes, their quality (-1 when out of bounds), the number of
+    proposals first made and the number of points dropped. ``valid`` is updated."""
     n = len(points)
-    valid = valid.copy()
     tri, quality, inb, culprit = propose(points, normals, idx, dist, valid, cfg)
     proposed = len(tri)
     dropped = 0
@@ -332,9 +389,35 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
         quality = np.concatenate([quality[keep], q2])
         inb = np.concatenate([inb[keep], i2])
         culprit = np.concatenate([culprit[keep], c2])
+    every, votes_all, q_all = consensus(tri, np.where(inb, quality, -1.0), n, 1)
+    return every, votes_all, q_all, proposed, dropped
+
+
+def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = False):
+    """Faces (f, 3) int64 of the local triangulation with consensus and manifold selection.
+
+    Triangles out of the angle bounds that the neighbours agree on (the local Delaunay
+    triangulation forces them: points too close, or one next to an edge) are mended by
+    dropping their culprit vertex and triangulating again the points that had it as a
+    candidate (``cfg.mend_rounds`` times). Returns the faces (oriented to agree with the point
+    normals) and counts per step; with ``return_spare`` also the proposals left out (too few
+    votes, out of the angle bounds, or beaten to an edge; not oriented: :func:`orient`) and
+    their priorities
+    (votes x 10 + smallest angle in radians; -1 for the angle when out of bounds)."""
+    n = len(points)
+    valid = valid.copy()
+    dropped = 0
+    if cfg.mend_rounds == 0:
+        # The shape of each distinct proposal once (each is proposed by up to 3 vertices).
+        tri = fans(points, normals, idx, dist, valid, cfg)
+        proposed = len(tri)
+        every, votes_all, _ = consensus(tri, np.zeros(len(tri)), n, 1)
+        q_all, inb_all, _ = shape(points, every, cfg)
+        q_all = np.where(inb_all, q_all, -1.0)
+    else:
+        every, votes_all, q_all, proposed, dropped = _mended(points, normals, idx, dist, valid, cfg)
     # Every distinct proposal with its votes; the agreed, in-bound ones compete for the
     # manifold; the others are kept as spares for the fill stage.
-    every, votes_all, q_all = consensus(tri, np.where(inb, quality, -1.0), n, 1)
     agreed = (votes_all >= cfg.consensus) & (q_all >= 0)
     faces, votes, quality = every[agreed], votes_all[agreed], q_all[agreed]
     keep = manifold_select(faces, votes * 10.0 + quality)
