@@ -30,29 +30,41 @@ TILE_FACES = 5000
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals (f, 3) and face areas (f,) in square metres."""
-    c = np.cross(
-        vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
-    )
-    norm = np.linalg.norm(c, axis=1)
-    return c / np.maximum(norm, 1e-300)[:, None], 0.5 * norm
+    # Per-coordinate columns: np.cross and norms over a trailing axis of 3 are slow in numpy.
+    p0, p1, p2 = (vertices[faces[:, i]] for i in range(3))
+    ux, uy, uz = (p1[:, a] - p0[:, a] for a in range(3))
+    vx, vy, vz = (p2[:, a] - p0[:, a] for a in range(3))
+    c = np.empty((len(faces), 3))
+    c[:, 0] = uy * vz - uz * vy
+    c[:, 1] = uz * vx - ux * vz
+    c[:, 2] = ux * vy - uy * vx
+    norm = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2 + c[:, 2] ** 2)
+    c /= np.maximum(norm, 1e-300)[:, None]
+    return c, 0.5 * norm
 
 
 def smooth_face_normals(faces, vertex_normals, geometric) -> np.ndarray:
     """Face normals (f, 3) as the mean of the vertices' (PCA) normals, signed like the
     ``geometric`` face normals; the PCA over Ks neighbours averages out the scanner noise that
     makes the normals of small triangles scatter by several degrees."""
-    n = vertex_normals[faces].sum(axis=1)
-    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-    flip = np.einsum("ij,ij->i", n, geometric) < 0
-    n[flip] *= -1.0
+    n = np.empty((len(faces), 3))
+    for a in range(3):
+        col = vertex_normals[:, a]
+        n[:, a] = col[faces[:, 0]] + col[faces[:, 1]] + col[faces[:, 2]]
+    size = np.sqrt(n[:, 0] ** 2 + n[:, 1] ** 2 + n[:, 2] ** 2)
+    dot = n[:, 0] * geometric[:, 0] + n[:, 1] * geometric[:, 1] + n[:, 2] * geometric[:, 2]
+    n *= (np.where(dot < 0, -1.0, 1.0) / np.maximum(size, 1e-300))[:, None]
     return n
 
 
-def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None, geometric=None):
+def planar_regions(
+    vertices, faces, theta_n_max_rad: float, fn=None, geometric=None, sorted_edges=None
+):
     """(f,) int labels of planar regions (faces joined across shared edges when their normals
     differ by less than ``theta_n_max_rad``, and each within it of the region's mean normal).
 
-    ``geometric``: (normals, areas) of the faces when already computed.
+    ``geometric``: (normals, areas) of the faces when already computed; ``sorted_edges``:
+    :func:`_sorted_edges` of the faces, likewise.
     ``fn`` (f, 3): smoothed face normals; faces are joined when either their geometric or
     their smoothed normals agree (geometric ones are exact on clean data up to sharp edges,
     smoothed ones are robust to noise)."""
@@ -62,9 +74,7 @@ def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None, geometric=N
     f = len(faces)
     geo, area = face_normals(vertices, faces) if geometric is None else geometric
     fn = geo if fn is None else fn
-    keys, face_of = _edge_keys(faces)
-    order = np.argsort(keys)
-    ks, fs = keys[order], face_of[order]
+    ks, fs = _sorted_edges(faces) if sorted_edges is None else sorted_edges
     same = np.flatnonzero(ks[1:] == ks[:-1])
     # Edges with exactly two faces: pairs (fs[i], fs[i+1]) not part of a longer run.
     lone = np.ones(len(same), dtype=bool)
@@ -98,6 +108,13 @@ def planar_regions(vertices, faces, theta_n_max_rad: float, fn=None, geometric=N
         a, b = a[keep], b[keep]
         labels = components(a, b)
     return labels
+
+
+def _sorted_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (3f,) undirected edge keys of the faces, sorted, and the face of each."""
+    keys, face_of = _edge_keys(faces)
+    order = np.argsort(keys)
+    return keys[order], face_of[order]
 
 
 def _loops(directed: np.ndarray) -> list[np.ndarray] | None:
@@ -280,8 +297,10 @@ def merge_planar(
     if len(faces) < MIN_REGION_FACES:
         stats["faces_after_merge"] = len(faces)
         return faces, stats
-    edge_keys, _ = _edge_keys(faces)
-    uniq_e, count_e = unique(edge_keys, return_counts=True)
+    ks, fs = _sorted_edges(faces)
+    head = np.r_[True, ks[1:] != ks[:-1]]
+    uniq_e = ks[head]
+    count_e = np.diff(np.r_[np.flatnonzero(head), len(ks)])
 
     def is_open(edges):
         e = np.sort(edges, axis=1)
@@ -290,7 +309,7 @@ def merge_planar(
 
     geo, area = face_normals(vertices, faces)
     fn = geo if vertex_normals is None else smooth_face_normals(faces, vertex_normals, geo)
-    labels = planar_regions(vertices, faces, np.radians(theta_n_max_deg), fn, (geo, area))
+    labels = planar_regions(vertices, faces, np.radians(theta_n_max_deg), fn, (geo, area), (ks, fs))
     sizes = np.bincount(labels)
     big = np.flatnonzero(sizes >= MIN_REGION_FACES)
     stats["regions"] = len(big)

@@ -221,33 +221,42 @@ def fans(points, normals, idx, dist, valid, cfg, centres=None):
     return np.concatenate(outs)
 
 
-def shape(points, faces, cfg):
+def shape(points, faces, cfg, culprits: bool = True):
     """The angle bounds of triangles ``faces`` (f, 3): ``quality`` (f,) the smallest angle,
     radians; ``in_bounds`` (f,) bool, every angle within [theta_t_min, theta_t_max];
     ``culprit`` (f,) int64, the vertex to drop to mend a triangle out of bounds: the vertex
     of the largest angle when that is too large (a cap), else the later end of the shortest
-    edge (a needle: two points too close)."""
+    edge (a needle: two points too close); None without ``culprits``."""
     cos_min = np.cos(np.radians(cfg.theta_t_min_deg))
     cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
-    P0, P1, P2 = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
-    e01, e12, e20 = P1 - P0, P2 - P1, P0 - P2
-    l01 = np.sqrt(np.einsum("ij,ij->i", e01, e01))
-    l12 = np.sqrt(np.einsum("ij,ij->i", e12, e12))
-    l20 = np.sqrt(np.einsum("ij,ij->i", e20, e20))
+    # Per-coordinate columns (numpy is slow over a trailing axis of 3).
+    cols = [np.ascontiguousarray(points[:, a]) for a in range(3)]
+    v = [[c[faces[:, i]] for c in cols] for i in range(3)]
+    e01 = [v[1][a] - v[0][a] for a in range(3)]
+    e12 = [v[2][a] - v[1][a] for a in range(3)]
+    e20 = [v[0][a] - v[2][a] for a in range(3)]
+
+    def dot(p, q):
+        return p[0] * q[0] + p[1] * q[1] + p[2] * q[2]
+
+    l01, l12, l20 = np.sqrt(dot(e01, e01)), np.sqrt(dot(e12, e12)), np.sqrt(dot(e20, e20))
     with np.errstate(invalid="ignore", divide="ignore"):
-        c0 = -np.einsum("ij,ij->i", e20, e01) / (l20 * l01)
-        c1 = -np.einsum("ij,ij->i", e01, e12) / (l01 * l12)
-        c2 = -np.einsum("ij,ij->i", e12, e20) / (l12 * l20)
-    cosines = np.stack([c0, c1, c2], axis=1)
-    cmax, cmin = cosines.max(axis=1), cosines.min(axis=1)
+        c0 = -dot(e20, e01) / (l20 * l01)
+        c1 = -dot(e01, e12) / (l01 * l12)
+        c2 = -dot(e12, e20) / (l12 * l20)
+    cmax = np.maximum(np.maximum(c0, c1), c2)
+    cmin = np.minimum(np.minimum(c0, c1), c2)
     inb = (cmax <= cos_min) & (cmin >= cos_max)
+    quality = np.arccos(np.clip(cmax, -1.0, 1.0))
+    if not culprits:
+        return quality, inb, None
+    cosines = np.stack([c0, c1, c2], axis=1)
     rows3 = np.arange(len(faces))
     cap = faces[rows3, np.argmin(cosines, axis=1)]
     # Edge i of (e01, e12, e20) joins vertices (i, i+1); the shortest edge's later index.
     k = np.argmin(np.stack([l01, l12, l20], axis=1), axis=1)
     ends = np.maximum(faces[rows3, k], faces[rows3, (k + 1) % 3])
     culprit = np.where(cmin < cos_max, cap, ends)
-    quality = np.arccos(np.clip(cmax, -1.0, 1.0))
     return quality, inb, culprit
 
 
@@ -412,7 +421,7 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
         tri = fans(points, normals, idx, dist, valid, cfg)
         proposed = len(tri)
         every, votes_all, _ = consensus(tri, np.zeros(len(tri)), n, 1)
-        q_all, inb_all, _ = shape(points, every, cfg)
+        q_all, inb_all, _ = shape(points, every, cfg, culprits=False)
         q_all = np.where(inb_all, q_all, -1.0)
     else:
         every, votes_all, q_all, proposed, dropped = _mended(points, normals, idx, dist, valid, cfg)
@@ -440,10 +449,11 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
 
 def orient(points, normals, faces):
     """Faces turned to agree with the mean normal of their vertices."""
-    fn = np.cross(
-        points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]]
-    )
-    vn = normals[faces].sum(axis=1)
-    flip = np.einsum("ij,ij->i", fn, vn) < 0
+    p = [[points[faces[:, i], a] for a in range(3)] for i in range(3)]
+    u = [p[1][a] - p[0][a] for a in range(3)]
+    v = [p[2][a] - p[0][a] for a in range(3)]
+    fn = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+    vn = [sum(normals[faces[:, i], a] for i in range(3)) for a in range(3)]
+    flip = fn[0] * vn[0] + fn[1] * vn[1] + fn[2] * vn[2] < 0
     faces[flip] = faces[flip][:, [0, 2, 1]]
     return faces
