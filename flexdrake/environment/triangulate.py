@@ -303,20 +303,22 @@ def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
 
 def consensus(faces, quality, n_points, min_votes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unique faces with their number of proposing vertices; keeps those with at least
-    ``min_votes`` votes. Returns faces (k, 3), votes (k,), quality (k,)."""
+    ``min_votes`` votes. Returns faces (k, 3) (each as one of its proposers gave it), votes
+    (k,), quality (k,)."""
     if len(faces) == 0:
         return faces, np.empty(0, dtype=np.int64), quality
     keys = _triple_keys(faces, n_points)
-    _, first, votes = unique(keys, return_index=True, return_counts=True)
+    _, first, votes = unique(keys, return_index=True, return_counts=True, first=False)
     keep = votes >= min_votes
     return faces[first[keep]], votes[keep], quality[first[keep]]
 
 
 def _edge_keys(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(3f,) undirected edge keys and the face of each."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e.sort(axis=1)
-    keys = (e[:, 0] << 32) | e[:, 1]
+    f = np.asarray(faces, dtype=np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    keys = (np.minimum(a, b) << 32) | np.maximum(a, b)
     return keys, np.tile(np.arange(len(faces)), 3)
 
 
