@@ -1,0 +1,140 @@
+"""The fast paths of the environment mesher give what the plain computations give.
+
+Each fast path is checked against an independent computation: the two-pass fans against
+one pass over every candidate, the closed-form eigenvectors against ``np.linalg.eigh``, the
+Open3D neighbour search against scipy's cKDTree, the per-distinct-triangle shape against
+the shape of every proposal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from flexdrake.environment import MeshConfig, prepare
+from flexdrake.environment import triangulate as T
+
+
+def wavy_cloud(n=30_000, seed=0):
+    """Noisy samples of a box and a sphere: planes, creases, corners and curvature."""
+    rng = np.random.default_rng(seed)
+    box = trimesh.creation.box(extents=(1.0, 0.8, 0.5))
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.3)
+    ball.apply_translation([1.0, 0.0, 0.0])
+    p = np.concatenate(
+        [
+            trimesh.sample.sample_surface(box, n // 2, seed=seed)[0],
+            trimesh.sample.sample_surface(ball, n - n // 2, seed=seed + 1)[0],
+        ]
+    )
+    return p + 0.001 * rng.standard_normal(p.shape)
+
+
+@pytest.fixture(scope="module")
+def prepared():
+    points = wavy_cloud()
+    cfg = MeshConfig().validated()
+    hood = prepare.neighbours_kdtree(points, cfg.ks, cfg.fan_candidates)
+    normals, _ = prepare.orient_normals(points, hood.normals, np.full_like(points, np.nan))
+    valid = ~prepare.outlier_mask(hood.dist, hood.idx, cfg.outlier_k, cfg.outlier_ratio)
+    return points, normals, hood, valid, cfg
+
+
+def sorted_rows(faces):
+    return faces[np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))]
+
+
+def test_two_pass_fans_are_the_one_pass_fans(prepared, monkeypatch):
+    points, normals, hood, valid, cfg = prepared
+    two = T.fans(points, normals, hood.idx, hood.dist, valid, cfg)
+    monkeypatch.setattr(T, "FIRST_CANDIDATES", cfg.fan_candidates)
+    one = T.fans(points, normals, hood.idx, hood.dist, valid, cfg)
+    assert len(one) > 5 * len(points)  # about six fan triangles per point
+    np.testing.assert_array_equal(sorted_rows(two), sorted_rows(one))
+    # Fewer candidates in the first pass: still the same fans (more rows go to the second).
+    monkeypatch.setattr(T, "FIRST_CANDIDATES", 8)
+    eight = T.fans(points, normals, hood.idx, hood.dist, valid, cfg)
+    np.testing.assert_array_equal(sorted_rows(eight), sorted_rows(one))
+
+
+def test_triangle_shape_once_per_distinct_face_is_the_shape_of_each(prepared):
+    points, normals, hood, valid, cfg = prepared
+    tri, quality, inb, culprit = T.propose(points, normals, hood.idx, hood.dist, valid, cfg)
+    # Each proposal on its own, by a plain angle computation.
+    v = points[tri]
+    ang = []
+    for i in range(3):
+        a, b, c = v[:, i], v[:, (i + 1) % 3], v[:, (i + 2) % 3]
+        e1, e2 = b - a, c - a
+        cos = np.einsum("ij,ij->i", e1, e2) / (
+            np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+        )
+        ang.append(np.arccos(np.clip(cos, -1, 1)))
+    ang = np.stack(ang, axis=1)
+    np.testing.assert_allclose(quality, ang.min(axis=1), atol=1e-6)
+    lo, hi = np.radians(cfg.theta_t_min_deg), np.radians(cfg.theta_t_max_deg)
+    margin = 1e-6
+    clear = ((ang > lo + margin) & (ang < hi - margin)).all(axis=1)
+    clear_out = ((ang < lo - margin) | (ang > hi + margin)).any(axis=1)
+    assert inb[clear].all() and not inb[clear_out].any()
+    assert np.isin(culprit, tri.ravel()).all()
+    assert (culprit[:, None] == tri).any(axis=1).all()  # a vertex of its own triangle
+
+
+def test_closed_form_smallest_eigenvector_matches_eigh():
+    rng = np.random.default_rng(3)
+    n = 20_000
+    R = np.linalg.qr(rng.standard_normal((n, 3, 3)))[0]
+    # Planes (one tiny eigenvalue), lines (two tiny), blobs, and exact repeats.
+    ev = rng.uniform(1e-5, 1e-3, (n, 3))
+    ev[: n // 4, 0] = rng.uniform(0, 1e-8, n // 4)
+    ev[n // 4 : n // 2, :2] = rng.uniform(0, 1e-9, (n // 4, 2))
+    A = np.einsum("nij,nj,nkj->nik", R, ev, R)
+    w, V = np.linalg.eigh(A)
+    v, planarity = prepare.smallest_eigenvector(
+        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2], A[:, 1, 1], A[:, 1, 2], A[:, 2, 2]
+    )
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-9)
+    # Where the smallest eigenvalue is distinct, the eigenvector is eigh's (up to sign) ...
+    gap = (w[:, 1] - w[:, 0]) / w[:, 2]
+    distinct = gap > 1e-3
+    assert distinct.sum() > n // 2
+    dot = np.abs(np.einsum("ij,ij->i", v[distinct], V[distinct, :, 0]))
+    assert dot.min() > 1 - 1e-9
+    # ... and everywhere it lies in the eigenspace of the smallest eigenvalue (up to the
+    # gap to the next one, where the two are nearly equal).
+    Av = np.einsum("nij,nj->ni", A, v)
+    residual = np.linalg.norm(Av - w[:, :1] * v, axis=1)
+    np.testing.assert_array_less(residual, 1e-8 * w[:, 2] + (w[:, 1] - w[:, 0]))
+    np.testing.assert_allclose(planarity, w[:, 0] / w.sum(axis=1), atol=1e-8)
+    # Isotropic: any unit vector.
+    iso, _ = prepare.smallest_eigenvector(*(np.array([x]) for x in (2.0, 0, 0, 2.0, 0, 2.0)))
+    assert np.linalg.norm(iso) == pytest.approx(1.0)
+
+
+def test_neighbour_search_matches_scipy(prepared):
+    from scipy.spatial import cKDTree
+
+    points, _, hood, _, cfg = prepared
+    d, i = cKDTree(points).query(points, k=hood.idx.shape[1] + 1)
+    np.testing.assert_allclose(hood.dist, d[:, 1:], atol=2e-6)
+    # Indices agree except between neighbours at the same distance (float32 ties).
+    same = hood.idx == i[:, 1:]
+    assert same.mean() > 0.999
+    gaps = np.abs(hood.dist[~same] - d[:, 1:][~same])
+    assert (gaps < 2e-6).all()
+    # The normals are those of a plain eigh PCA over the same weighted neighbourhood.
+    k = min(cfg.ks, len(points) - 1)
+    d, i = cKDTree(points).query(points[:500], k=k + 1)
+    ref = []
+    for row in range(500):
+        q = points[i[row]] - points[row]
+        sigma = d[row].mean()
+        w = np.exp(-0.5 * (d[row] / sigma) ** 2)
+        w /= w.sum()
+        mean = w @ q
+        cov = (q * w[:, None]).T @ q - np.outer(mean, mean)
+        ref.append(np.linalg.eigh(cov)[1][:, 0])
+    dot = np.abs(np.einsum("ij,ij->i", np.array(ref), hood.normals[:500]))
+    assert np.quantile(dot, 0.01) > 0.9999 and dot.min() > 0.999
