@@ -248,9 +248,10 @@ def _pca_normals(cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np
     """Distance-weighted PCA normals of ``centres`` from neighbour rows ``nb`` (self included).
 
     Weights are Gaussian in the distance, with sigma the mean neighbour distance of the row."""
-    sigma = np.maximum(d.mean(axis=1, keepdims=True), 1e-12)
-    w = np.exp(-0.5 * (d / sigma) ** 2)
-    w = (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
+    d = d.astype(np.float32, copy=False)
+    sigma = np.maximum(d.mean(axis=1, keepdims=True), np.float32(1e-12))
+    w = np.exp(np.float32(-0.5) * (d / sigma) ** 2)
+    w /= w.sum(axis=1, keepdims=True)
     # Per-coordinate (c, k) arrays: broadcasting over a trailing axis of 3 is slow in numpy.
     comps = [col[nb] - col[rows][:, None] for col in cols]
     wc = [w * q for q in comps]
@@ -325,7 +326,7 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
         e = min(s + step, n)
         i, d2 = nns.knn_search(rel[s:e], k + 1)
         i = i.numpy()
-        d = np.sqrt(d2.numpy().astype(np.float64))
+        d = np.sqrt(d2.numpy())  # float32: enough for the weights
         normals[s:e], planarity[s:e] = _pca_normals(coords, np.arange(s, e), i, d)
         # The nearest is the point itself (distance 0; with exact duplicates, perhaps its twin).
         idx[s:e] = i[:, 1 : keep + 1]
