@@ -17,7 +17,11 @@ the visible surface within 10 mm of the mesh (coverage), the rays from inside th
 stopped by the mesh (all rays that hit the truth, and those whose true hit a station sees),
 phantom hits (mesh > 10 mm before any true surface) and the rays through the doorway that
 pass; and each mesher's time as a fraction of Poisson's (medians). Targets at 1e6 points:
-coverage >= 99 %, stopped >= 99.5 %, time <= 0.5 x Poisson, faces within the preset.
+coverage >= 99 %, stopped >= 99.5 %, time <= 0.5 x Poisson, faces within the preset. The
+peer is Open3D's own normals (Ks = 50 nearest neighbours, turned to the scanner) + Poisson
+depth 9 on the same subsampled points; Poisson on the paper mesher's normals is printed
+too. The runs are interleaved (paper, peer, Poisson on our normals, again), so that load
+from other jobs falls on each alike; read the CPU columns when the machine is shared.
 
     .venv/bin/python benchmarks/mesh.py            # full (several minutes on 2 cores)
     .venv/bin/python benchmarks/mesh.py --quick    # 1e5 field and the pump room only
@@ -53,6 +57,62 @@ def run(cloud, method, runs, **cfg):
     row["total_s"] = statistics.median(r.stats["total_s"] for r in results)
     row["status"] = best.status
     row["cpu_s"] = statistics.median(cpu)
+    return row
+
+
+def run_o3d_poisson(cloud, runs, depth=9):
+    """The peer as the issue names it: Open3D normals + Poisson (depth 9), on the same
+    cleaned and subsampled points as the meshers above (stages 1-2 of ``mesh_cloud``).
+
+    Normals: Open3D ``estimate_normals`` over the Ks = 50 nearest neighbours, turned to
+    face each point's scanner; then screened Poisson, the lowest 2 % density trimmed (as
+    the ``poisson`` backend), the preset's budget and the same deviation measure. Returns
+    a row like :func:`run` (medians of ``runs``)."""
+    import numpy as np
+    import open3d as o3d
+    import trimesh
+
+    from flexdrake.environment import MeshConfig, mesher, prepare
+
+    cfg = MeshConfig().validated()
+    walls_s, cpus, parts = [], [], []
+    for _ in range(runs):
+        t0, c0 = time.perf_counter(), time.process_time()
+        stats, timings = {}, {}
+        cleaned, g, _ = mesher.subsampled(cloud, cfg, stats, timings)
+        t = time.perf_counter()
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(g.points))
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(cfg.ks))
+        normals, _ = prepare.orient_normals(g.points, np.asarray(pc.normals), g.viewpoints)
+        pc.normals = o3d.utility.Vector3dVector(normals)
+        timings["neighbours"] = time.perf_counter() - t
+        t = time.perf_counter()
+        m, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pc, depth=depth)
+        density = np.asarray(density)
+        m.remove_vertices_by_mask(density < np.quantile(density, 0.02))
+        timings["mesh"] = time.perf_counter() - t
+        t = time.perf_counter()
+        v, f = mesher.simplify(
+            np.asarray(m.vertices), np.asarray(m.triangles), cfg.faces_max, cfg.vertex_budget
+        )
+        mesh = trimesh.Trimesh(v, f, process=False)
+        mesh.remove_unreferenced_vertices()
+        timings["simplify"] = time.perf_counter() - t
+        t = time.perf_counter()
+        stats.update(mesher.deviation(mesh, cleaned, cfg.deviation_samples))
+        timings["deviation"] = time.perf_counter() - t
+        walls_s.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+        stats.update(faces=len(mesh.faces), vertices=len(mesh.vertices), timings_s=timings)
+        stats.update(faces_before_merge=len(m.triangles), faces_after_merge=len(m.triangles))
+        parts.append((stats, mesh))
+    row = dict(parts[-1][0])
+    row["mesh"] = parts[-1][1]
+    row["timings_s"] = {
+        k: statistics.median(p[0]["timings_s"].get(k, 0.0) for p in parts) for k in STAGES
+    }
+    row["total_s"] = statistics.median(walls_s)
+    row["cpu_s"] = statistics.median(cpus)
     return row
 
 
@@ -139,13 +199,23 @@ def walls(cloud, name, runs):
     from flexdrake.environment import PRESETS
     from flexdrake.environment.quality import test_field_report
 
+    # Interleaved, so that a change in the machine's load hits every mesher alike.
+    paper, o3d_rows, ours = [], [], []
+    for _ in range(runs):
+        paper.append(run(cloud, "paper", 1))
+        o3d_rows.append(run_o3d_poisson(cloud, 1))
+        ours.append(run(cloud, "poisson", 1, merge=False))
     rows = [
-        ("paper", run(cloud, "paper", runs)),
+        ("paper", _median_row(paper)),
         ("paper, no fill", run(cloud, "paper", 1, fill_gap=0.0)),
-        ("poisson d9", run(cloud, "poisson", runs, merge=False)),
+        ("Open3D normals + poisson d9 (peer)", _median_row(o3d_rows)),
+        ("paper's normals + poisson d9", _median_row(ours)),
     ]
-    poisson_s, poisson_cpu = rows[-1][1]["total_s"], rows[-1][1]["cpu_s"]
-    print(f"cloud: {name}; time: median of {runs} run(s) (paper, poisson), 1 (no fill)")
+    poisson_s, poisson_cpu = rows[2][1]["total_s"], rows[2][1]["cpu_s"]
+    print(
+        f"cloud: {name}; time: median of {runs} interleaved run(s) (paper, the two Poisson"
+        " rows), 1 (no fill); 'x Poisson': against the peer, Open3D normals + Poisson"
+    )
     print(
         "| mesher | total s | cpu s | x Poisson time | x Poisson cpu | faces | within budget |"
         " coverage % | stopped % | stopped (seen) % | along ray % | along ray (seen) % |"
@@ -169,6 +239,28 @@ def walls(cloud, name, runs):
         f"(visible samples {q['visible_samples']:,}; rays from inside hitting the truth "
         f"{q['rays']:,}, of them seen {q['rays_seen']:,}; doorway rays {q['door_rays']:,})"
     )
+    ours_s, ours_cpu = rows[3][1]["total_s"], rows[3][1]["cpu_s"]
+    print(
+        f"paper against Poisson on the paper's normals: {rows[0][1]['total_s'] / ours_s:.2f} x"
+        f" time, {rows[0][1]['cpu_s'] / ours_cpu:.2f} x cpu"
+    )
+    for label, row in rows:
+        if "wall_runs_s" in row:
+            print(f"runs, {label}: wall s {row['wall_runs_s']}, cpu s {row['cpu_runs_s']}")
+    print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+
+
+def _median_row(rows):
+    """One row from single runs: medians of the times, the figures of the last run."""
+    row = dict(rows[-1])
+    row["timings_s"] = {
+        k: statistics.median(r["timings_s"].get(k, 0.0) for r in rows) for k in STAGES
+    }
+    row["total_s"] = statistics.median(r["total_s"] for r in rows)
+    row["cpu_s"] = statistics.median(r["cpu_s"] for r in rows)
+    row["wall_runs_s"] = [round(r["total_s"], 2) for r in rows]
+    row["cpu_runs_s"] = [round(r["cpu_s"], 2) for r in rows]
+    return row
 
 
 if __name__ == "__main__":

@@ -158,8 +158,9 @@ def _bpa(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
 MESHERS: dict[str, Callable] = {"paper": _paper, "poisson": _poisson, "bpa": _bpa}
 
 
-def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
-    """Stages 1-3; returns (cleaned input points, Prepared)."""
+def subsampled(cloud, cfg: MeshConfig, stats: dict, timings: dict):
+    """Stages 1-2 (clean, subsample); returns (cleaned input points (n, 3), the subsampled
+    :class:`prepare.Gathered`, whether the scan grid is used)."""
     t = time.perf_counter()
     g = prepare.gather(cloud)
     stats["n_points_in"] = len(g.points)
@@ -190,7 +191,12 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     stats["voxel_m"] = voxel
     stats["n_points_used"] = len(g.points)
     timings["subsample"] = time.perf_counter() - t
+    return cleaned, g, use_grid
 
+
+def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
+    """Stages 1-3; returns (cleaned input points, Prepared)."""
+    cleaned, g, use_grid = subsampled(cloud, cfg, stats, timings)
     t = time.perf_counter()
     keep = max(cfg.fan_candidates, cfg.outlier_k, 6)
     if use_grid:
