@@ -138,3 +138,26 @@ def test_neighbour_search_matches_scipy(prepared):
         ref.append(np.linalg.eigh(cov)[1][:, 0])
     dot = np.abs(np.einsum("ij,ij->i", np.array(ref), hood.normals[:500]))
     assert np.quantile(dot, 0.01) > 0.9999 and dot.min() > 0.999
+
+
+def test_manifold_select_keeps_every_edge_to_two_faces_and_prefers_priority():
+    rng = np.random.default_rng(7)
+    # Random triangles on few vertices: many edges with 3+ faces.
+    faces = np.sort(rng.choice(40, size=(600, 3)), axis=1)
+    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])]
+    faces = np.unique(faces, axis=0)
+    prio = rng.random(len(faces))
+    keep = T.manifold_select(faces, prio)
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    face_of = np.tile(np.arange(len(faces)), 3)
+    _, inv, cnt = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    per_edge = np.bincount(inv, weights=keep[face_of])
+    assert per_edge.max() <= 2 and keep.sum() > 0
+    lone = np.bincount(face_of, weights=cnt[inv] > 2, minlength=len(faces)) == 0
+    assert keep[lone].all()  # no conflict, always kept
+    # Three faces on one edge, nothing else shared: the two of highest priority win.
+    fan = np.array([[0, 1, 2], [0, 1, 3], [0, 1, 4]])
+    np.testing.assert_array_equal(
+        T.manifold_select(fan, np.array([0.5, 0.9, 0.7])), [False, True, True]
+    )

@@ -431,7 +431,10 @@ def outlier_mask(dist: np.ndarray, idx: np.ndarray, k: int, ratio: float) -> np.
     mean = np.where(count > 0, total / np.maximum(count, 1), np.inf)
     ref = mean[idx[:, :k]]
     finite_ref = np.isfinite(ref)
-    local = np.median(np.where(finite_ref, ref, 0.0), axis=1)
+    # The median of each row by one sort of the (n, k) rows (faster than np.median here).
+    srt = np.sort(np.where(finite_ref, ref, 0.0), axis=1)
+    w = srt.shape[1]
+    local = 0.5 * (srt[:, (w - 1) // 2] + srt[:, w // 2])
     some = ~finite_ref.all(axis=1)
     if some.any():  # only those rows need the (slow) NaN-aware median
         with np.errstate(invalid="ignore"), warnings.catch_warnings():

@@ -339,33 +339,42 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
     conflicted = np.bincount(face_of, weights=counts[inverse] > 2, minlength=f) > 0
     accepted[~conflicted] = True
     pending[~conflicted] = False
-    pr = priority[face_of]
+    if not conflicted.any():
+        return accepted
+    # The rounds work on the entries (face, edge) of the conflicted faces only, with the
+    # slots their edges have left after the faces accepted at once.
+    used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
+    sub = np.flatnonzero(conflicted[face_of])
+    cf = np.flatnonzero(conflicted)
+    local = np.full(f, -1, dtype=np.int64)
+    local[cf] = np.arange(len(cf))
+    s_face, s_edge, s_pr = local[face_of[sub]], inverse[sub], priority[face_of[sub]]
+    c_pending = np.ones(len(cf), dtype=bool)
+    c_accepted = np.zeros(len(cf), dtype=bool)
     for _ in range(rounds):
-        if not pending.any():
-            break
-        used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
-        live = pending[face_of]
+        live = c_pending[s_face]
         # Rank pending faces on each edge by priority (0 = best).
         sel = np.flatnonzero(live)
-        order = sel[np.lexsort((-pr[sel], inverse[sel]))]
-        grp = inverse[order]
+        order = sel[np.lexsort((-s_pr[sel], s_edge[sel]))]
+        grp = s_edge[order]
         start = np.r_[0, np.flatnonzero(grp[1:] != grp[:-1]) + 1]
         rank = np.arange(len(order)) - np.repeat(start, np.diff(np.r_[start, len(order)]))
-        fits = np.zeros(len(keys), dtype=bool)
+        fits = np.zeros(len(sub), dtype=bool)
         fits[order] = rank < (2 - used[grp])
-        ok_face = np.bincount(face_of, weights=~(fits | ~live), minlength=f) == 0
-        new = pending & ok_face
+        ok_face = np.bincount(s_face, weights=~(fits | ~live), minlength=len(cf)) == 0
+        new = c_pending & ok_face
         if not new.any():
             break
-        accepted |= new
-        pending &= ~new
+        c_accepted |= new
+        c_pending &= ~new
+        used += np.bincount(s_edge[new[s_face]], minlength=len(uniq))
         # Faces that can never fit any more (an edge already full) leave the pending set.
-        used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
-        full = used[inverse] >= 2
-        blocked = np.bincount(face_of, weights=full & pending[face_of], minlength=f) > 0
-        pending &= ~blocked
-        if not pending.any():
+        full = used[s_edge] >= 2
+        blocked = np.bincount(s_face, weights=full & c_pending[s_face], minlength=len(cf)) > 0
+        c_pending &= ~blocked
+        if not c_pending.any():
             break
+    accepted[cf[c_accepted]] = True
     return accepted
 
 
