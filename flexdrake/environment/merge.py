@@ -31,9 +31,9 @@ TILE_FACES = 5000
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals (f, 3) and face areas (f,) in square metres."""
     # Per-coordinate columns: np.cross and norms over a trailing axis of 3 are slow in numpy.
-    p0, p1, p2 = (vertices[faces[:, i]] for i in range(3))
-    ux, uy, uz = (p1[:, a] - p0[:, a] for a in range(3))
-    vx, vy, vz = (p2[:, a] - p0[:, a] for a in range(3))
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = _corner_columns(vertices, faces)
+    ux, uy, uz = x1 - x0, y1 - y0, z1 - z0
+    vx, vy, vz = x2 - x0, y2 - y0, z2 - z0
     c = np.empty((len(faces), 3))
     c[:, 0] = uy * vz - uz * vy
     c[:, 1] = uz * vx - ux * vz
@@ -41,6 +41,21 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     norm = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2 + c[:, 2] ** 2)
     c /= np.maximum(norm, 1e-300)[:, None]
     return c, 0.5 * norm
+
+
+def _corner_columns(vertices, faces):
+    """The coordinates of each face's corners as columns: [[x0, y0, z0], [x1, ...], ...]."""
+    cols = [np.ascontiguousarray(vertices[:, a]) for a in range(3)]
+    return [[c[faces[:, i]] for c in cols] for i in range(3)]
+
+
+def centroids_of(vertices, faces) -> np.ndarray:
+    """(f, 3) face centroids."""
+    out = np.empty((len(faces), 3))
+    for a in range(3):
+        c = np.ascontiguousarray(vertices[:, a])
+        out[:, a] = (c[faces[:, 0]] + c[faces[:, 1]] + c[faces[:, 2]]) / 3.0
+    return out
 
 
 def smooth_face_normals(faces, vertex_normals, geometric) -> np.ndarray:
@@ -317,7 +332,7 @@ def merge_planar(
     starts = np.r_[0, np.cumsum(sizes)]
     keep = np.ones(len(faces), dtype=bool)
     added = []
-    centroids = vertices[faces].mean(axis=1)
+    centroids = centroids_of(vertices, faces)
     for r in big:
         members = order[starts[r] : starts[r + 1]]
         normal = (fn[members] * area[members, None]).sum(axis=0)
