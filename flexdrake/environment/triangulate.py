@@ -17,7 +17,11 @@ greedily so that no edge has more than two faces (more votes first, then better 
 
 Optionally (``mend_rounds``), triangles out of the angle bounds that the neighbours agree on are
 mended by dropping the point that forces them and triangulating its neighbours again.
-Work runs in chunks of points on a thread per core.
+Work runs in chunks of points on a thread per core, in two passes that give the same fans
+as one: the nearest ``FIRST_CANDIDATES`` (12) candidates first; a point is settled when its
+ring is closed and every further candidate lies outside the circumcircles of its fan
+triangles (they all pass through the point, so a distance over twice the largest
+circumradius suffices); the few points left (4 % on the test field) get all of them.
 """
 
 from __future__ import annotations
