@@ -58,6 +58,10 @@ class OccupancyConfig:
     miss_above_m : the dense grid reaches this far above the highest point to hold what
         no-return rays cleared (the sky of a room without a ceiling); sideways and below, it
         covers the points and stations only
+    seen_free : also mark free the voxels that lie in front of a station's returns over
+        their whole angular footprint (:mod:`flexdrake.world.visibility`: the space between
+        neighbouring rays that OctoMap's ray traversal leaves unknown at a distance)
+    seen_tol_m : range tolerance of that test, m (a voxel must lie this much in front)
     """
 
     resolution_m: float = 0.05
@@ -70,6 +74,8 @@ class OccupancyConfig:
     miss_fill: bool = True
     miss_above_m: float = 2.0
     hit_fill: bool = True
+    seen_free: bool = True
+    seen_tol_m: float = 0.02
 
     def validate(self) -> None:
         if not (math.isfinite(self.resolution_m) and 0.005 <= self.resolution_m <= 1.0):
@@ -88,6 +94,8 @@ class OccupancyConfig:
             raise SpecError(
                 f"OccupancyConfig.miss_range_m = {self.miss_range_m!r}: expected >= 0 m (0: off)"
             )
+        if not (math.isfinite(self.seen_tol_m) and self.seen_tol_m >= 0):
+            raise SpecError(f"OccupancyConfig.seen_tol_m = {self.seen_tol_m!r}: expected >= 0 m")
         if not (math.isfinite(self.padding_m) and self.padding_m >= 0):
             raise SpecError(f"OccupancyConfig.padding_m = {self.padding_m!r}: expected >= 0 m")
         for name in ("prob_hit", "prob_miss"):
@@ -235,6 +243,11 @@ class OccupancyMap:
         self.n_misses = 0
         self.insert_time_s = 0.0
         self.miss_time_s = 0.0
+        self.images: list = []  # one RangeImage per station (visibility.seen_free)
+        self._hits: list[np.ndarray] = []  # voxel keys (k, 3) of every return inserted
+        self._pending: list[tuple] = []  # no-return rays waiting for every scan's points
+        self.seen_time_s = 0.0
+        self.seen_carved = 0
 
     def insert(self, points_W: np.ndarray, p_WS: np.ndarray) -> int:
         """Insert the rays from the station ``p_WS`` (3,) m to ``points_W`` (n, 3) m.
@@ -250,20 +263,27 @@ class OccupancyMap:
         self.tree.insertPointCloud(P, s, max_range=float(self.config.max_range_m or -1.0))
         self.insert_time_s += time.perf_counter() - t
         self.stations.append(s)
+        self._hits.append(np.floor(P / float(self.config.resolution_m)).astype(np.int64))
         self._lo = np.minimum(self._lo, np.minimum(P.min(axis=0), s))
         self._hi = np.maximum(self._hi, np.maximum(P.max(axis=0), s))
         self._points_top = max(self._points_top, float(P[:, 2].max()), float(s[2]))
         self.n_points += len(P)
         return len(P)
 
-    def insert_misses(self, p_WS: np.ndarray, directions: np.ndarray, max_range_m=None) -> int:
+    def insert_misses(
+        self, p_WS: np.ndarray, directions: np.ndarray, max_range_m=None, image=None
+    ) -> int:
         """Clear the no-return rays of one scan: from the station ``p_WS`` (3,) m along each
         of ``directions`` (m, 3) (unit vectors, world frame) up to the first occupied voxel
         less one voxel, and at most ``config.miss_range_m`` (and ``max_range_m``, the
         scanner's range, when known). Call it *after* that scan's points are inserted
         (:meth:`insert_cloud` does): a no-return ray may be a dropout on a dark wall, and
-        only the wall's own points stop it there. Non-finite or zero directions are
-        dropped.
+        only the wall's own points stop it there. With ``image`` (the scan's
+        :class:`~flexdrake.world.visibility.RangeImage`), a ray also stops short of the
+        nearest return within a pixel of it (a grazing or dark patch of a surface whose own
+        points are too sparse to mark its voxels occupied), and what each ray cleared is
+        entered into the image (:func:`~flexdrake.world.visibility.add_cleared`). Non-finite
+        or zero directions are dropped.
 
         The segments go in with OctoMap's ``insertPointCloud(points, origin, max_range)``,
         which marks a ray free up to ``max_range`` and leaves an endpoint beyond it
@@ -300,16 +320,29 @@ class OccupancyMap:
         # length of each ray: the first occupied voxel (unknown cells are passed), less one
         # voxel (its centre lies up to half a diagonal beyond its near face)
         reach = limit + 2 * r
-        lengths = np.full(len(D), limit)
-        end = np.zeros(3)
-        cast = self.tree.castRay
-        for i in range(len(D)):
-            if cast(s, D[i], end, True, reach):
-                lengths[i] = min(limit, math.dist(s, end) - r * (0.5 * math.sqrt(3) + 1.0))
+        cap = None
+        if image is not None:
+            from flexdrake.world.visibility import near_return_range
+
+            cap = near_return_range(image, D) - r * (0.5 * math.sqrt(3) + 1.0)
+        lengths = self._march(s, D, reach, limit, cap)
+        if lengths is None:  # the hits' box is too large for a dense grid: OctoMap's castRay
+            lengths = np.full(len(D), limit)
+            end = np.zeros(3)
+            cast = self.tree.castRay
+            for i in range(len(D)):
+                if cast(s, D[i], end, True, reach):
+                    lengths[i] = min(limit, math.dist(s, end) - r * (0.5 * math.sqrt(3) + 1.0))
+        if cap is not None:
+            lengths = np.minimum(lengths, cap)
         # one insertion per length bin (a voxel wide): free up to the bin's lower edge
         k = np.floor(lengths / r + 1e-9).astype(np.int64)
         keep = k >= 1
         D, k = D[keep], k[keep]
+        if image is not None:
+            from flexdrake.world.visibility import add_cleared
+
+            add_cleared(image, D, k * r)  # what each ray cleared (its bin's lower edge)
         order = np.argsort(k, kind="stable")
         D, k = D[order], k[order]
         starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
@@ -333,6 +366,19 @@ class OccupancyMap:
         self.n_misses += n_rays
         return n_rays
 
+    def _march(self, s, D, reach, limit, cap=None):
+        """How far each no-return ray may clear (:func:`~flexdrake.world.raymarch.march`
+        over the returns inserted so far); None when their box is too large."""
+        from flexdrake.world.raymarch import hit_grid, march
+
+        r = float(self.config.resolution_m)
+        if self._hits:
+            self._hits = [np.unique(np.concatenate(self._hits), axis=0)]
+        hg = hit_grid(self._hits[0] if self._hits else None, r, self.config.max_voxels)
+        if hg is None:
+            return None
+        return march(hg, r, s, D, reach, limit, cap)
+
     def insert_cloud(self, cloud, station=None) -> int:
         """Insert a :class:`~flexdrake.scans.PointCloud` from its ``scanner_position_W``
         (or ``station`` (3,), m, for formats without one), then its no-return rays
@@ -344,20 +390,44 @@ class OccupancyMap:
                 f"{cloud.source or 'cloud'}: no scanner station (the format keeps none); "
                 "pass --station X Y Z"
             )
-        pts = cloud.filled_points() if self.config.hit_fill and station is None else cloud.points
+        # the cloud's own station (given or not): its grid describes the rays from there
+        own = cloud.scanner_position_W is not None and (
+            station is None or np.allclose(station, cloud.scanner_position_W, atol=1e-9)
+        )
+        pts = cloud.filled_points() if self.config.hit_fill and own else cloud.points
         n = self.insert(pts, s)
+        misses = getattr(cloud, "miss_directions", None)
+        image = None
+        if len(cloud.points) > 1 and (self.config.seen_free or misses is not None):
+            from flexdrake.world.visibility import range_image
+
+            t = time.perf_counter()
+            g = cloud.grid_index if own else None
+            image = range_image(cloud.points, s, g)
+            if self.config.seen_free:
+                self.images.append(image)
+            self.seen_time_s += time.perf_counter() - t
         misses = getattr(cloud, "miss_directions", None)
         if misses is not None and len(misses) and self.config.miss_fill:
             misses = cloud.filled_miss_directions()
         if misses is not None and len(misses):
             if not self.stations:
                 self.stations.append(np.asarray(s, np.float64).reshape(3))
-            self.insert_misses(s, misses, getattr(cloud, "max_range_m", None))
+            # cleared when the map is read (flush): by then every scan's points are in, so
+            # a no-return ray stops at a surface that another station saw, whatever the order
+            self._pending.append((s, misses, getattr(cloud, "max_range_m", None), image))
         return n
+
+    def flush(self) -> None:
+        """Clear the queued no-return rays of every inserted cloud (:meth:`insert_cloud`
+        queues them; :meth:`grid` and :attr:`bounds` flush first)."""
+        while self._pending:
+            self.insert_misses(*self._pending.pop(0))
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo (3,), hi (3,)) of every inserted point and station, m."""
+        self.flush()
         if not self.stations:
             raise InputError("occupancy map: nothing inserted yet")
         return self._lo.copy(), self._hi.copy()
@@ -365,6 +435,7 @@ class OccupancyMap:
     def grid(self, lo=None, hi=None) -> VoxelGrid:
         """The map as a :class:`VoxelGrid` over [lo, hi] (default: the inserted bounds
         padded by ``padding_m``), aligned to OctoMap's voxels."""
+        self.flush()
         r = float(self.config.resolution_m)
         if lo is None or hi is None:
             blo, bhi = self.bounds
@@ -401,6 +472,14 @@ class OccupancyMap:
                 ok = np.all((ijk >= 0) & (ijk < dims), axis=1)
                 ijk, v = ijk[ok], v[ok]
                 state[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = v
+        if self.images:
+            from flexdrake.world.visibility import carve_seen
+
+            t = time.perf_counter()
+            self.seen_carved = carve_seen(
+                state, lo, r, self.images, self.config.seen_tol_m, UNKNOWN, FREE
+            )
+            self.seen_time_s += time.perf_counter() - t
         return VoxelGrid(lo, r, state, np.array(self.stations).reshape(-1, 3))
 
 
