@@ -187,9 +187,11 @@ def fill_holes(
 def boundary_edges(faces: np.ndarray) -> np.ndarray:
     """Directed edges (e, 2) that only one face has (as that face runs them): the boundary
     of an edge-manifold mesh. One sort of the edge keys."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
-    keys = (lo << 32) | hi
+    faces = np.asarray(faces, dtype=np.int64)
+    # By columns (fancy indexing of (f, 2) pairs is 3 times slower on a million faces).
+    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    keys = (np.minimum(a, b) << 32) | np.maximum(a, b)
     order = np.argsort(keys)
     k = keys[order]
     single = np.ones(len(k), dtype=bool)
@@ -198,11 +200,12 @@ def boundary_edges(faces: np.ndarray) -> np.ndarray:
         # running it the same way (an orientation flip) leave both half-edges open, which
         # keeps every vertex balanced (as many boundary edges in as out).
         same = k[1:] == k[:-1]
-        src = e[order, 0]
+        src = a[order]
         same &= src[1:] != src[:-1]
         single[1:] &= ~same
         single[:-1] &= ~same
-    return e[order[single]]
+    sel = order[single]
+    return np.stack([a[sel], b[sel]], axis=1)
 
 
 def boundary_band(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
