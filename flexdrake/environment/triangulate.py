@@ -17,7 +17,11 @@ greedily so that no edge has more than two faces (more votes first, then better 
 
 Optionally (``mend_rounds``), triangles out of the angle bounds that the neighbours agree on are
 mended by dropping the point that forces them and triangulating its neighbours again.
-Work runs in chunks of points on a thread per core.
+Work runs in chunks of points on a thread per core, in two passes that give the same fans
+as one: the nearest ``FIRST_CANDIDATES`` (12) candidates first; a point is settled when its
+ring is closed and every further candidate lies outside the circumcircles of its fan
+triangles (they all pass through the point, so a distance over twice the largest
+circumradius suffices); the few points left (4 % on the test field) get all of them.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ import numpy as np
 from flexdrake.environment.keys import unique
 
 CHUNK = 50_000
+#: Candidates of the first pass of :func:`propose` (rows it cannot settle get them all).
+FIRST_CANDIDATES = 12
 
 
 def parallel_map(fn, items):
@@ -106,8 +112,9 @@ def _hull_in_place(ix, iy, alive) -> None:
         active = active[hit]
 
 
-def propose(points, normals, idx, dist, valid, cfg, centres=None):
-    """The fan triangles proposed by every valid point (or by ``centres``).
+def fans(points, normals, idx, dist, valid, cfg, centres=None):
+    """The fan triangles (f, 3) int64 proposed by every valid point (or by ``centres``),
+    counter-clockwise about the centre's normal, every edge within the centre's radius.
 
     Parameters
     ----------
@@ -115,28 +122,16 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
     idx, dist : (n, m) neighbour indices and distances (metres), sorted by distance
     valid : (n,) bool, points that take part (outliers excluded)
     cfg : MeshConfig
-
-    Returns
-    -------
-    faces : (f, 3) int64, vertex indices, counter-clockwise about the centre's normal
-    quality : (f,) float, smallest angle of each triangle, radians
-    in_bounds : (f,) bool, every angle within [theta_t_min, theta_t_max]
-    culprit : (f,) int64, for a triangle out of bounds the vertex to drop to mend it: the
-        vertex of the largest angle when that is too large (a cap), else the later end of the
-        shortest edge (a needle: two points too close)
     """
     m = min(cfg.fan_candidates, idx.shape[1])
     cos_s = np.cos(np.radians(cfg.theta_s_max_deg))
-    cos_min = np.cos(np.radians(cfg.theta_t_min_deg))
-    cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
-    outs = []
     centres_all = np.flatnonzero(valid) if centres is None else np.asarray(centres)
     # Contiguous float32 columns (relative to the centre of the cloud) make the gathers fast.
     origin = points.mean(axis=0)
     pc = [np.ascontiguousarray(points[:, a] - origin[a], dtype=np.float32) for a in range(3)]
     nc = [np.ascontiguousarray(normals[:, a], dtype=np.float32) for a in range(3)]
 
-    def chunk(ci):
+    def chunk(ci, m=m, check=False):
         c = len(ci)
         nb = idx[ci, :m].astype(np.int64)
         d = dist[ci, :m]
@@ -151,10 +146,11 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
         u, v = u.astype(np.float32), v.astype(np.float32)
         x = np.zeros(nb.shape, dtype=np.float32)
         y = np.zeros(nb.shape, dtype=np.float32)
+        rel = []
         for a in range(3):
-            rel = pc[a][nb] - pc[a][ci][:, None]
-            x += rel * u[:, a : a + 1]
-            y += rel * v[:, a : a + 1]
+            rel.append(pc[a][nb] - pc[a][ci][:, None])
+            x += rel[a] * u[:, a : a + 1]
+            y += rel[a] * v[:, a : a + 1]
         r2 = x * x + y * y
         ok &= r2 > 0
         ang = np.where(ok, np.arctan2(y, x), np.inf)
@@ -174,41 +170,123 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
         ax, ay, bx, by = x, y, x[rows, nxt], y[rows, nxt]
         pair &= _cross2(ax, ay, bx, by) > 0
         r_i, k_i = np.nonzero(pair)
-        a = nb[r_i, order[r_i, k_i]]
-        b = nb[r_i, order[r_i, nxt[r_i, k_i]]]
-        ctr = ci[r_i]
-        tri = np.stack([ctr, a, b], axis=1)
-        # Angle and edge-length bounds in 3D.
-        P0, P1, P2 = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
-        e01, e12, e20 = P1 - P0, P2 - P1, P0 - P2
-        l01 = np.linalg.norm(e01, axis=1)
-        l12 = np.linalg.norm(e12, axis=1)
-        l20 = np.linalg.norm(e20, axis=1)
+        col_a = order[r_i, k_i]
+        col_b = order[r_i, nxt[r_i, k_i]]
+        # The edges to the centre are candidates (shorter than the radius); the third edge:
+        fa, fb = r_i * m + col_a, r_i * m + col_b
+        l12 = sum((q.ravel()[fb] - q.ravel()[fa]) ** 2 for q in rel)
         rad = radius[r_i]
-        good = (l01 <= rad) & (l12 <= rad) & (l20 <= rad) & (l01 > 0) & (l12 > 0) & (l20 > 0)
+        good = (l12 <= rad * rad) & (l12 > 0)
+        tri = np.stack([ci[r_i], nb[r_i, col_a], nb[r_i, col_b]], axis=1)[good]
+        if not check:
+            return tri, None
+        # Is the fan from the nearest m candidates the fan from all of them? Only when p is
+        # inside its ring (every gap < pi: a bounded Voronoi cell) and every further
+        # candidate q lies outside the circumcircles of the fan triangles, which all pass
+        # through p: |q| > 2 R_max (then q's bisector misses every vertex of p's cell).
+        n_pair = pair.sum(axis=1)
+        closed = (count >= 3) & (n_pair == count)
+        axr, ayr, bxr, byr = x[r_i, k_i], y[r_i, k_i], x[r_i, nxt[r_i, k_i]], y[r_i, nxt[r_i, k_i]]
+        la = np.sqrt(axr * axr + ayr * ayr)
+        lb = np.sqrt(bxr * bxr + byr * byr)
+        lab = np.sqrt((bxr - axr) ** 2 + (byr - ayr) ** 2)
         with np.errstate(invalid="ignore", divide="ignore"):
-            c0 = -np.einsum("ij,ij->i", e20, e01) / (l20 * l01)
-            c1 = -np.einsum("ij,ij->i", e01, e12) / (l01 * l12)
-            c2 = -np.einsum("ij,ij->i", e12, e20) / (l12 * l20)
-        cosines = np.stack([c0, c1, c2], axis=1)
-        inb = (cosines <= cos_min).all(axis=1) & (cosines >= cos_max).all(axis=1)
-        tri, cosines, inb = tri[good], cosines[good], inb[good]
-        rows3 = np.arange(len(tri))
-        cap = tri[rows3, np.argmin(cosines, axis=1)]
-        # Edge i of (e01, e12, e20) joins vertices (i, i+1); the shortest edge's later index.
-        lengths = np.stack([l01, l12, l20], axis=1)[good]
-        k = np.argmin(lengths, axis=1)
-        ends = np.stack([tri[rows3, k], tri[rows3, (k + 1) % 3]], axis=1)
-        culprit = np.where(cosines.min(axis=1) < cos_max, cap, ends.max(axis=1))
-        quality = np.arccos(np.clip(cosines.max(axis=1), -1.0, 1.0))
-        return tri, quality, inb, culprit
+            circ = la * lb * lab / (2.0 * np.abs(_cross2(axr, ayr, bxr, byr)))
+        r_max = np.zeros(c, dtype=np.float32)
+        np.maximum.at(r_max, r_i, np.where(np.isfinite(circ), circ, np.inf).astype(np.float32))
+        rest = idx[ci, m:m_full].astype(np.int64)
+        d_rest = dist[ci, m:m_full]
+        near = d_rest <= radius[:, None]
+        xr = np.zeros(rest.shape, dtype=np.float32)
+        yr = np.zeros(rest.shape, dtype=np.float32)
+        for a in range(3):
+            q = pc[a][rest] - pc[a][ci][:, None]
+            xr += q * u[:, a : a + 1]
+            yr += q * v[:, a : a + 1]
+        r_rest = np.where(near, np.sqrt(xr * xr + yr * yr), np.inf).min(axis=1, initial=np.inf)
+        # A margin of 1e-3 relative covers float32 rounding.
+        certain = closed & (r_rest > 2.0 * r_max * (1.0 + 1e-3) + 1e-7)
+        return tri[certain[r_i][good]], ci[~certain]
 
     chunks = [centres_all[s : s + CHUNK] for s in range(0, len(centres_all), CHUNK)]
-    outs = parallel_map(chunk, chunks)
+    m_full = m
+    m_first = min(m, FIRST_CANDIDATES)
+    if m_first < m:
+        # Two passes, same faces: the nearest FIRST_CANDIDATES first; the rows whose fan
+        # further candidates could change (see ``chunk``) again with all of them.
+        first = parallel_map(lambda ci: chunk(ci, m_first, True), chunks)
+        again = np.concatenate([f[1] for f in first])
+        redo = [again[s : s + CHUNK] for s in range(0, len(again), CHUNK)]
+        outs = [f[0] for f in first] + [f[0] for f in parallel_map(chunk, redo)]
+    else:
+        outs = [f[0] for f in parallel_map(chunk, chunks)]
     if not outs:
+        return np.empty((0, 3), dtype=np.int64)
+    return np.concatenate(outs)
+
+
+def shape(points, faces, cfg, culprits: bool = True):
+    """The angle bounds of triangles ``faces`` (f, 3): ``quality`` (f,) the smallest angle,
+    radians; ``in_bounds`` (f,) bool, every angle within [theta_t_min, theta_t_max];
+    ``culprit`` (f,) int64, the vertex to drop to mend a triangle out of bounds: the vertex
+    of the largest angle when that is too large (a cap), else the later end of the shortest
+    edge (a needle: two points too close); None without ``culprits``."""
+    cos_min = np.cos(np.radians(cfg.theta_t_min_deg))
+    cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
+    # Per-coordinate columns (numpy is slow over a trailing axis of 3).
+    cols = [np.ascontiguousarray(points[:, a]) for a in range(3)]
+    v = [[c[faces[:, i]] for c in cols] for i in range(3)]
+    e01 = [v[1][a] - v[0][a] for a in range(3)]
+    e12 = [v[2][a] - v[1][a] for a in range(3)]
+    e20 = [v[0][a] - v[2][a] for a in range(3)]
+
+    def dot(p, q):
+        return p[0] * q[0] + p[1] * q[1] + p[2] * q[2]
+
+    l01, l12, l20 = np.sqrt(dot(e01, e01)), np.sqrt(dot(e12, e12)), np.sqrt(dot(e20, e20))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c0 = -dot(e20, e01) / (l20 * l01)
+        c1 = -dot(e01, e12) / (l01 * l12)
+        c2 = -dot(e12, e20) / (l12 * l20)
+    cmax = np.maximum(np.maximum(c0, c1), c2)
+    cmin = np.minimum(np.minimum(c0, c1), c2)
+    inb = (cmax <= cos_min) & (cmin >= cos_max)
+    quality = np.arccos(np.clip(cmax, -1.0, 1.0))
+    if not culprits:
+        return quality, inb, None
+    cosines = np.stack([c0, c1, c2], axis=1)
+    rows3 = np.arange(len(faces))
+    cap = faces[rows3, np.argmin(cosines, axis=1)]
+    # Edge i of (e01, e12, e20) joins vertices (i, i+1); the shortest edge's later index.
+    k = np.argmin(np.stack([l01, l12, l20], axis=1), axis=1)
+    ends = np.maximum(faces[rows3, k], faces[rows3, (k + 1) % 3])
+    culprit = np.where(cmin < cos_max, cap, ends)
+    return quality, inb, culprit
+
+
+def propose(points, normals, idx, dist, valid, cfg, centres=None):
+    """The fan triangles proposed by every valid point (or by ``centres``), with their
+    :func:`shape` (computed once per distinct triangle).
+
+    Parameters
+    ----------
+    points, normals : (n, 3) float (metres; unit)
+    idx, dist : (n, m) neighbour indices and distances (metres), sorted by distance
+    valid : (n,) bool, points that take part (outliers excluded)
+    cfg : MeshConfig
+
+    Returns
+    -------
+    faces : (f, 3) int64, vertex indices, counter-clockwise about the centre's normal
+    quality, in_bounds, culprit : (f,) each, see :func:`shape`
+    """
+    tri = fans(points, normals, idx, dist, valid, cfg, centres)
+    if len(tri) == 0:
         e = np.empty(0, dtype=np.int64)
-        return np.empty((0, 3), dtype=np.int64), np.empty(0), np.empty(0, dtype=bool), e
-    return tuple(np.concatenate(part) for part in zip(*outs, strict=True))
+        return tri, np.empty(0), np.empty(0, dtype=bool), e
+    _, first, inverse = unique(_triple_keys(tri, len(points)), True, True)
+    quality, inb, culprit = shape(points, tri[first], cfg)
+    return tri, quality[inverse], inb[inverse], culprit[inverse]
 
 
 def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
@@ -229,20 +307,22 @@ def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
 
 def consensus(faces, quality, n_points, min_votes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unique faces with their number of proposing vertices; keeps those with at least
-    ``min_votes`` votes. Returns faces (k, 3), votes (k,), quality (k,)."""
+    ``min_votes`` votes. Returns faces (k, 3) (each as one of its proposers gave it), votes
+    (k,), quality (k,)."""
     if len(faces) == 0:
         return faces, np.empty(0, dtype=np.int64), quality
     keys = _triple_keys(faces, n_points)
-    _, first, votes = unique(keys, return_index=True, return_counts=True)
+    _, first, votes = unique(keys, return_index=True, return_counts=True, first=False)
     keep = votes >= min_votes
     return faces[first[keep]], votes[keep], quality[first[keep]]
 
 
 def _edge_keys(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(3f,) undirected edge keys and the face of each."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e.sort(axis=1)
-    keys = (e[:, 0] << 32) | e[:, 1]
+    f = np.asarray(faces, dtype=np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    keys = (np.minimum(a, b) << 32) | np.maximum(a, b)
     return keys, np.tile(np.arange(len(faces)), 3)
 
 
@@ -263,49 +343,50 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
     conflicted = np.bincount(face_of, weights=counts[inverse] > 2, minlength=f) > 0
     accepted[~conflicted] = True
     pending[~conflicted] = False
-    pr = priority[face_of]
+    if not conflicted.any():
+        return accepted
+    # The rounds work on the entries (face, edge) of the conflicted faces only, with the
+    # slots their edges have left after the faces accepted at once.
+    used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
+    sub = np.flatnonzero(conflicted[face_of])
+    cf = np.flatnonzero(conflicted)
+    local = np.full(f, -1, dtype=np.int64)
+    local[cf] = np.arange(len(cf))
+    s_face, s_edge, s_pr = local[face_of[sub]], inverse[sub], priority[face_of[sub]]
+    c_pending = np.ones(len(cf), dtype=bool)
+    c_accepted = np.zeros(len(cf), dtype=bool)
     for _ in range(rounds):
-        if not pending.any():
-            break
-        used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
-        live = pending[face_of]
+        live = c_pending[s_face]
         # Rank pending faces on each edge by priority (0 = best).
         sel = np.flatnonzero(live)
-        order = sel[np.lexsort((-pr[sel], inverse[sel]))]
-        grp = inverse[order]
+        order = sel[np.lexsort((-s_pr[sel], s_edge[sel]))]
+        grp = s_edge[order]
         start = np.r_[0, np.flatnonzero(grp[1:] != grp[:-1]) + 1]
         rank = np.arange(len(order)) - np.repeat(start, np.diff(np.r_[start, len(order)]))
-        fits = np.zeros(len(keys), dtype=bool)
+        fits = np.zeros(len(sub), dtype=bool)
         fits[order] = rank < (2 - used[grp])
-        ok_face = np.bincount(face_of, weights=~(fits | ~live), minlength=f) == 0
-        new = pending & ok_face
+        ok_face = np.bincount(s_face, weights=~(fits | ~live), minlength=len(cf)) == 0
+        new = c_pending & ok_face
         if not new.any():
             break
-        accepted |= new
-        pending &= ~new
+        c_accepted |= new
+        c_pending &= ~new
+        used += np.bincount(s_edge[new[s_face]], minlength=len(uniq))
         # Faces that can never fit any more (an edge already full) leave the pending set.
-        used = np.bincount(inverse[accepted[face_of]], minlength=len(uniq))
-        full = used[inverse] >= 2
-        blocked = np.bincount(face_of, weights=full & pending[face_of], minlength=f) > 0
-        pending &= ~blocked
-        if not pending.any():
+        full = used[s_edge] >= 2
+        blocked = np.bincount(s_face, weights=full & c_pending[s_face], minlength=len(cf)) > 0
+        c_pending &= ~blocked
+        if not c_pending.any():
             break
+    accepted[cf[c_accepted]] = True
     return accepted
 
 
-def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = False):
-    """Faces (f, 3) int64 of the local triangulation with consensus and manifold selection.
-
-    Triangles out of the angle bounds that the neighbours agree on (the local Delaunay
-    triangulation forces them: points too close, or one next to an edge) are mended by
-    dropping their culprit vertex and triangulating again the points that had it as a
-    candidate (``cfg.mend_rounds`` times). Returns the faces (oriented to agree with the point
-    normals) and counts per step; with ``return_spare`` also the proposals left out (too few
-    votes, out of the angle bounds, or beaten to an edge; not oriented: :func:`orient`) and
-    their priorities
-    (votes x 10 + smallest angle in radians; -1 for the angle when out of bounds)."""
+def _mended(points, normals, idx, dist, valid, cfg):
+    """The proposals after ``cfg.mend_rounds`` rounds of mending (see :func:`triangulate`):
+    distinct faces, their votes, their quality (-1 when out of bounds), the number of
+    proposals first made and the number of points dropped. ``valid`` is updated."""
     n = len(points)
-    valid = valid.copy()
     tri, quality, inb, culprit = propose(points, normals, idx, dist, valid, cfg)
     proposed = len(tri)
     dropped = 0
@@ -332,9 +413,35 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
         quality = np.concatenate([quality[keep], q2])
         inb = np.concatenate([inb[keep], i2])
         culprit = np.concatenate([culprit[keep], c2])
+    every, votes_all, q_all = consensus(tri, np.where(inb, quality, -1.0), n, 1)
+    return every, votes_all, q_all, proposed, dropped
+
+
+def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = False):
+    """Faces (f, 3) int64 of the local triangulation with consensus and manifold selection.
+
+    Triangles out of the angle bounds that the neighbours agree on (the local Delaunay
+    triangulation forces them: points too close, or one next to an edge) are mended by
+    dropping their culprit vertex and triangulating again the points that had it as a
+    candidate (``cfg.mend_rounds`` times). Returns the faces (oriented to agree with the point
+    normals) and counts per step; with ``return_spare`` also the proposals left out (too few
+    votes, out of the angle bounds, or beaten to an edge; not oriented: :func:`orient`) and
+    their priorities
+    (votes x 10 + smallest angle in radians; -1 for the angle when out of bounds)."""
+    n = len(points)
+    valid = valid.copy()
+    dropped = 0
+    if cfg.mend_rounds == 0:
+        # The shape of each distinct proposal once (each is proposed by up to 3 vertices).
+        tri = fans(points, normals, idx, dist, valid, cfg)
+        proposed = len(tri)
+        every, votes_all, _ = consensus(tri, np.zeros(len(tri)), n, 1)
+        q_all, inb_all, _ = shape(points, every, cfg, culprits=False)
+        q_all = np.where(inb_all, q_all, -1.0)
+    else:
+        every, votes_all, q_all, proposed, dropped = _mended(points, normals, idx, dist, valid, cfg)
     # Every distinct proposal with its votes; the agreed, in-bound ones compete for the
     # manifold; the others are kept as spares for the fill stage.
-    every, votes_all, q_all = consensus(tri, np.where(inb, quality, -1.0), n, 1)
     agreed = (votes_all >= cfg.consensus) & (q_all >= 0)
     faces, votes, quality = every[agreed], votes_all[agreed], q_all[agreed]
     keep = manifold_select(faces, votes * 10.0 + quality)
@@ -357,10 +464,11 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
 
 def orient(points, normals, faces):
     """Faces turned to agree with the mean normal of their vertices."""
-    fn = np.cross(
-        points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]]
-    )
-    vn = normals[faces].sum(axis=1)
-    flip = np.einsum("ij,ij->i", fn, vn) < 0
+    p = [[points[faces[:, i], a] for a in range(3)] for i in range(3)]
+    u = [p[1][a] - p[0][a] for a in range(3)]
+    v = [p[2][a] - p[0][a] for a in range(3)]
+    fn = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+    vn = [sum(normals[faces[:, i], a] for i in range(3)) for a in range(3)]
+    flip = fn[0] * vn[0] + fn[1] * vn[1] + fn[2] * vn[2] < 0
     faces[flip] = faces[flip][:, [0, 2, 1]]
     return faces
