@@ -267,6 +267,7 @@ class OccupancyMap:
         self.miss_time_s = 0.0
         self.images: list = []  # one RangeImage per station (visibility.seen_free)
         self._hits: list[np.ndarray] = []  # voxel keys (k, 3) of every return inserted
+        self._hit_grid = None
         self._pending: list[tuple] = []  # no-return rays waiting for every scan's points
         self.seen_time_s = 0.0
         self.seen_carved = 0
@@ -286,6 +287,7 @@ class OccupancyMap:
         self.insert_time_s += time.perf_counter() - t
         self.stations.append(s)
         self._hits.append(np.floor(P / float(self.config.resolution_m)).astype(np.int64))
+        self._hit_grid = None  # (re)built from the hits when the no-return rays are cleared
         self._lo = np.minimum(self._lo, np.minimum(P.min(axis=0), s))
         self._hi = np.maximum(self._hi, np.maximum(P.max(axis=0), s))
         self._points_top = max(self._points_top, float(P[:, 2].max()), float(s[2]))
@@ -394,12 +396,26 @@ class OccupancyMap:
         from flexdrake.world.raymarch import hit_grid, march
 
         r = float(self.config.resolution_m)
-        if self._hits:
-            self._hits = [np.unique(np.concatenate(self._hits), axis=0)]
-        hg = hit_grid(self._hits[0] if self._hits else None, r, self.config.max_voxels)
-        if hg is None:
+        if self._hit_grid is None or len(self._hits) > 1:
+            keys = None
+            if self._hits:
+                K = np.concatenate(self._hits)
+                # one int64 per voxel (21 bits per axis) for a fast unique
+                off = K.min(axis=0)
+                span = K.max(axis=0) - off + 1
+                if np.all(span < (1 << 21)):
+                    code = np.unique(
+                        ((K[:, 0] - off[0]) << 42) | ((K[:, 1] - off[1]) << 21) | (K[:, 2] - off[2])
+                    )
+                    m21 = (1 << 21) - 1
+                    keys = np.column_stack([code >> 42, (code >> 21) & m21, code & m21]) + off
+                else:
+                    keys = np.unique(K, axis=0)
+                self._hits = [keys]
+            self._hit_grid = hit_grid(keys, r, self.config.max_voxels)
+        if self._hit_grid is None:
             return None
-        return march(hg, r, s, D, reach, limit, cap)
+        return march(self._hit_grid, r, s, D, reach, limit, cap)
 
     def insert_cloud(self, cloud, station=None) -> int:
         """Insert a :class:`~flexdrake.scans.PointCloud` from its ``scanner_position_W``
