@@ -196,7 +196,7 @@ def run_example(refine: bool):
     ratios = [
         s.duration_s / s.lower_bound_s
         for s in p.steps
-        if s.kind in ("reach", "move_tcp", "posture") and s.planner == "straight"
+        if s.kind in ("reach", "move_tcp", "posture", "drive") and s.planner == "straight"
     ]
     return p, t_load, ratios, _violations(world, p)
 

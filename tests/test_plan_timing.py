@@ -136,3 +136,32 @@ def test_flow_of_the_arm_pistons_by_finite_differences(robot, flow):
     aa = ap - math.pi * hyd.arm_piston_rod_m**2 / 4
     expected = np.sum(np.where(rate > 0, ap, aa) * np.abs(rate)) / hyd.volumetric_efficiency
     assert flow.flow(q[None], v[None])[0] == pytest.approx(expected, rel=1e-5)
+
+
+def test_drive_lower_bound_is_the_tracked_vehicles_and_the_legs_meet_it():
+    from flexdrake.planning.drive import drive_lower_bound, legs, time_legs
+    from flexdrake.planning.timing import trapezoid_time
+    from flexdrake.robot import build
+
+    robot = build()
+    rng = np.random.default_rng(3)
+    idx = [robot.index(n) for n in ("crawler_x", "crawler_y", "crawler_qz")]
+    for _ in range(40):
+        q0 = robot.q_default().copy()
+        q0[idx] = [*rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)]
+        q1 = q0.copy()
+        q1[idx] = [*rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)]
+        lb = drive_lower_bound(robot, q0, q1)
+        dq = q1[idx] - q0[idx]
+        dq[2] = (dq[2] + np.pi) % (2 * np.pi) - np.pi  # the shortest turn
+        per_axis = float(trapezoid_time(dq, robot.v_max[idx], robot.a_max[idx]).max())
+        W = legs(robot, q0, q1[idx][None, :2], q1[idx][2])
+        d = float(time_legs(robot, W).duration)
+        assert per_axis <= lb + 1e-9  # tighter than the per-position bound
+        assert lb <= d + 1e-9  # the planner's direct legs never beat it
+    # aligned: drive straight ahead along the heading, no turns -> the legs take the bound
+    q0 = robot.q_default().copy()
+    q1 = q0.copy()
+    q1[idx[0]] = 1.5
+    W = legs(robot, q0, q1[idx][None, :2], q1[idx][2])
+    assert float(time_legs(robot, W).duration) == pytest.approx(drive_lower_bound(robot, q0, q1))

@@ -77,10 +77,24 @@ def time_legs(robot, W: np.ndarray):
 
 
 def drive_lower_bound(robot, q0, q1) -> float:
-    """No tracked motion from q0 to q1 is faster than the per-position trapezoids."""
-    idx = [robot.index(n) for n in ("crawler_x", "crawler_y", "crawler_qz")]
-    dq = np.asarray(q1, float)[idx] - np.asarray(q0, float)[idx]
-    return float(trapezoid_time(dq, robot.v_max[idx], robot.a_max[idx]).max())
+    """The time no drive from q0 to q1 (nq,) can beat as the tracked vehicle moves: turn in
+    place, drive along the heading (forwards or backwards), turn, one leg at a time and each
+    from rest to rest; the least over driving forwards and backwards, s. (The per-position
+    trapezoids bound it from below too, and are never larger.)"""
+    c = robot.spec.crawler
+    ix, iy, iz = (robot.index(n) for n in ("crawler_x", "crawler_y", "crawler_qz"))
+    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    w, aw = math.radians(c.turn_rate_deg_s), math.radians(c.turn_accel_deg_s2)
+
+    def turn(angle: float) -> float:
+        return float(trapezoid_time(np.array([abs(_wrap(angle))]), [w], [aw])[0])
+
+    dist = math.hypot(q1[ix] - q0[ix], q1[iy] - q0[iy])
+    if dist < 1e-4:
+        return turn(q1[iz] - q0[iz])
+    drive = float(trapezoid_time(np.array([dist]), [c.forward_rate_m_s], [c.forward_accel_m_s2])[0])
+    head = math.atan2(q1[iy] - q0[iy], q1[ix] - q0[ix])
+    return min(turn(h - q0[iz]) + drive + turn(q1[iz] - h) for h in (head, head + math.pi))
 
 
 def plan_drive(world, q0, goal_xy, goal_yaw: float, seed: int = 0, tries: int = 40) -> DrivePlan:
