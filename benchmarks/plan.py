@@ -11,9 +11,11 @@ shortcut path timed by toppra without the KTO refinement (``refine=False``).
 * an infeasible task (a target out of reach, a target inside the room's structure): the time
   to name it (goal <= 10 s);
 * violations: samples of every planned trajectory (every 0.01 s, densified to 0.5 deg / 5 mm)
-  where the exact ``World.verify`` (sampled, >= the truth) finds less clearance than the plan
-  promises (the margin less half a re-check step); verified are every sample the
-  conservative check cannot prove free and 30 evenly spread ones per plan.
+  where the exact ``World.verify`` (the room's triangles, sampled, >= the truth; robot-robot)
+  finds less clearance than the plan promises (the margin less half a re-check step);
+  verified are every sample the conservative check cannot prove free (the worst 300) and 30
+  evenly spread ones per plan. Unknown space has no exact distance (verify gives its lower
+  bound), so it cannot show a violation.
 
 The pump room scan's floor is at z = -1.84 m in the scanner frame: it is placed with
 ``level_floor: true`` (the floor found by RANSAC goes to z = 0, the robot frame).
@@ -132,9 +134,14 @@ def _violations(world, p, n_exact=30) -> int:
     flagged = flagged[np.argsort(many.min_clearance_m[flagged])[:300]]  # the worst 300
     spread = np.linspace(0, len(Qd) - 1, min(n_exact, len(Qd))).astype(int)
     promise = world.margin_m - 0.5 * STEP_M
-    return sum(
-        int(world.verify(Qd[k]).min_clearance_m < promise) for k in np.union1d(flagged, spread)
-    )
+    bad = 0
+    for k in np.union1d(flagged, spread):
+        rep = world.verify(Qd[k])
+        # the exact parts: the room's triangles (sampled) and robot-robot; unknown space has
+        # no exact distance (verify reports its lower bound), so it cannot show a violation
+        exact = [c.distance_m for c in rep.contacts if c.kind in ("environment", "self")]
+        bad += int(min(exact, default=np.inf) < promise)
+    return bad
 
 
 def run_tasks(label, entry, n, seed, centre, spread):
