@@ -132,18 +132,7 @@ class PointCloud:
         d = self.miss_directions
         if d is None or self.miss_grid_index is None or len(d) == 0:
             return d
-        g = self.miss_grid_index
-        cols = int(g[:, 1].max()) + 2
-        code = g[:, 0] * cols + g[:, 1]
-        order = np.argsort(code)
-        sc = code[order]
-
-        def find(c):
-            i = np.clip(np.searchsorted(sc, c), 0, len(sc) - 1)
-            return np.where(sc[i] == c, order[i], -1)
-
-        right, down = find(code + 1), find(code + cols)
-        diag = find(code + cols + 1)
+        right, down, diag = grid_neighbours(self.miss_grid_index)
         out = [d]
         for nb in (right, down):
             ok = nb >= 0
@@ -166,20 +155,12 @@ class PointCloud:
         if g is None or s is None or len(P) < 2:
             return P
         rng = np.linalg.norm(P - s, axis=1)
-        cols = int(g[:, 1].max()) + 2
-        code = g[:, 0] * cols + g[:, 1]
-        order = np.argsort(code)
-        sc = code[order]
-
-        def find(c):
-            i = np.clip(np.searchsorted(sc, c), 0, len(sc) - 1)
-            return np.where(sc[i] == c, order[i], -1)
 
         def close(a, b):
             return (b >= 0) & (np.abs(rng[a] - rng[np.maximum(b, 0)]) < max_range_ratio * rng[a])
 
         idx = np.arange(len(P))
-        right, down, diag = find(code + 1), find(code + cols), find(code + cols + 1)
+        right, down, diag = grid_neighbours(g)
         out = [P]
         for nb in (right, down):
             ok = close(idx, nb)
@@ -303,3 +284,20 @@ def concatenate(clouds: list[PointCloud], source: str = "") -> PointCloud:
         scanner_position_W=positions[0] if same_station else None,
         source=source or "+".join(c.source for c in clouds),
     )
+
+
+def grid_neighbours(grid_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(right, down, diagonal) (n,) int: for each cell of ``grid_index`` (n, 2) (row, col),
+    the index of the cell at (row, col + 1), (row + 1, col) and (row + 1, col + 1); -1 where
+    there is none."""
+    g = np.asarray(grid_index, np.int64)
+    cols = int(g[:, 1].max()) + 2
+    code = g[:, 0] * cols + g[:, 1]
+    order = np.argsort(code)
+    sc = code[order]
+
+    def find(c):
+        i = np.clip(np.searchsorted(sc, c), 0, len(sc) - 1)
+        return np.where(sc[i] == c, order[i], -1)
+
+    return find(code + 1), find(code + cols), find(code + cols + 1)

@@ -85,15 +85,11 @@ def angular_steps(points: np.ndarray, p_WS: np.ndarray, grid_index=None) -> tupl
     s = np.asarray(p_WS, float).reshape(3)
     _, el, az = _angles(P - s)
     if grid_index is not None and len(grid_index) == len(P) and len(P) > 1:
-        g = np.asarray(grid_index, np.int64)
-        cols = int(g[:, 1].max()) + 2
-        code = g[:, 0] * cols + g[:, 1]
-        order = np.argsort(code)
-        sc = code[order]
+        from flexdrake.scans.cloud import grid_neighbours
+
+        right, down, _ = grid_neighbours(grid_index)
         med = []
-        for off in (1, cols):
-            i = np.clip(np.searchsorted(sc, code + off), 0, len(sc) - 1)
-            nb = np.where(sc[i] == code + off, order[i], -1)
+        for nb in (right, down):
             ok = nb >= 0
             if not ok.any():
                 med.append((0.0, 0.0))
