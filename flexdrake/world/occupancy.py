@@ -332,7 +332,6 @@ class OccupancyMap:
             if self.config.seen_free:
                 self.images.append(image)
             self.seen_time_s += time.perf_counter() - t
-        misses = getattr(cloud, "miss_directions", None)
         if misses is not None and len(misses) and self.config.miss_fill:
             misses = cloud.filled_miss_directions()
         if misses is not None and len(misses):
