@@ -35,8 +35,8 @@ def _room(rng):
     return s, boxes
 
 
-def _visible(scene, station, points):
-    """(k,) bool: whether the segment from the station to each point meets no surface."""
+def _raycaster(scene):
+    """An Open3D raycasting scene of every part (the independent geometry)."""
     import open3d as o3d
 
     rcs = o3d.t.geometry.RaycastingScene()
@@ -45,6 +45,14 @@ def _visible(scene, station, points):
             o3d.core.Tensor(np.asarray(m.vertices, np.float32)),
             o3d.core.Tensor(np.asarray(m.faces, np.uint32)),
         )
+    return rcs
+
+
+def _visible(scene, station, points):
+    """(k,) bool: whether the segment from the station to each point meets no surface."""
+    import open3d as o3d
+
+    rcs = _raycaster(scene)
     d = points - station
     dist = np.linalg.norm(d, axis=1)
     rays = np.hstack([np.broadcast_to(station, d.shape), d / dist[:, None]]).astype(np.float32)
@@ -55,13 +63,7 @@ def _visible(scene, station, points):
 def _surface_distance(scene, points):
     import open3d as o3d
 
-    rcs = o3d.t.geometry.RaycastingScene()
-    for m in scene.values():
-        rcs.add_triangles(
-            o3d.core.Tensor(np.asarray(m.vertices, np.float32)),
-            o3d.core.Tensor(np.asarray(m.faces, np.uint32)),
-        )
-    return rcs.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+    return _raycaster(scene).compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
 
 
 def _voxel_samples(centres, res):

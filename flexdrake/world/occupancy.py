@@ -73,9 +73,6 @@ class OccupancyConfig:
         their whole angular footprint (:mod:`flexdrake.world.visibility`: the space between
         neighbouring rays that OctoMap's ray traversal leaves unknown at a distance)
     seen_tol_m : range tolerance of that test, m (a voxel must lie this much in front)
-    discretize : OctoMap's discretized insertion (one ray per endpoint voxel, cast to its
-        centre): 2x faster on dense scans, but off by default: with it, space inside a
-        scanned dome (tests/test_unknown_world.py) stayed unknown, which is not understood
     """
 
     resolution_m: float = 0.05
@@ -90,7 +87,6 @@ class OccupancyConfig:
     hit_fill: bool = True
     seen_free: bool = True
     seen_tol_m: float = 0.02
-    discretize: bool = False
 
     def validate(self) -> None:
         if not (math.isfinite(self.resolution_m) and 0.005 <= self.resolution_m <= 1.0):
@@ -169,7 +165,6 @@ class OccupancyMap:
             P,
             s,
             max_range=float(self.config.max_range_m or -1.0),
-            discretize=self.config.discretize,
         )
         self.insert_time_s += time.perf_counter() - t
         self.stations.append(s)
@@ -226,7 +221,9 @@ class OccupancyMap:
         # voxel of each other at every nearer range, so the traced voxels leave no gaps)
         ijk = np.floor(D * (2.0 * limit / r)).astype(np.int64) + (1 << 20)
         key = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
-        _, first = np.unique(key, return_index=True)
+        from flexdrake.environment.keys import unique
+
+        _, first = unique(key, return_index=True)
         D = D[np.sort(first)]
         # length of each ray: the first occupied voxel (unknown cells are passed), less one
         # voxel (its centre lies up to half a diagonal beyond its near face)
@@ -244,8 +241,8 @@ class OccupancyMap:
             for i in range(len(D)):
                 if cast(s, D[i], end, True, reach):
                     lengths[i] = min(limit, math.dist(s, end) - r * (0.5 * math.sqrt(3) + 1.0))
-        if cap is not None:
-            lengths = np.minimum(lengths, cap)
+            if cap is not None:
+                lengths = np.minimum(lengths, cap)
         # one insertion per length bin (a voxel wide): free up to the bin's lower edge
         k = np.floor(lengths / r + 1e-9).astype(np.int64)
         keep = k >= 1
@@ -283,22 +280,9 @@ class OccupancyMap:
         from flexdrake.world.raymarch import hit_grid, march
 
         r = float(self.config.resolution_m)
-        if self._hit_grid is None or len(self._hits) > 1:
-            keys = None
-            if self._hits:
-                K = np.concatenate(self._hits)
-                # one int64 per voxel (21 bits per axis) for a fast unique
-                off = K.min(axis=0)
-                span = K.max(axis=0) - off + 1
-                if np.all(span < (1 << 21)):
-                    code = np.unique(
-                        ((K[:, 0] - off[0]) << 42) | ((K[:, 1] - off[1]) << 21) | (K[:, 2] - off[2])
-                    )
-                    m21 = (1 << 21) - 1
-                    keys = np.column_stack([code >> 42, (code >> 21) & m21, code & m21]) + off
-                else:
-                    keys = np.unique(K, axis=0)
-                self._hits = [keys]
+        if self._hit_grid is None:
+            # the grid takes repeated keys as they are: no unique pass needed
+            keys = np.concatenate(self._hits) if self._hits else None
             self._hit_grid = hit_grid(keys, r, self.config.max_voxels)
         if self._hit_grid is None:
             return None
@@ -400,9 +384,7 @@ class OccupancyMap:
             from flexdrake.world.visibility import carve_seen
 
             t = time.perf_counter()
-            self.seen_carved = carve_seen(
-                state, lo, r, self.images, self.config.seen_tol_m, UNKNOWN, FREE
-            )
+            self.seen_carved = carve_seen(state, lo, r, self.images, self.config.seen_tol_m)
             self.seen_time_s += time.perf_counter() - t
         return VoxelGrid(lo, r, state, np.array(self.stations).reshape(-1, 3))
 

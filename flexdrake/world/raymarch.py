@@ -15,8 +15,8 @@ import numpy as np
 
 def hit_grid(keys: np.ndarray | None, resolution_m: float, max_voxels: int):
     """(origin (3,) m, grid (a, b, c) bool): the voxels of ``keys`` ((k, 3) int, voxel
-    indices floor(p / resolution_m) of the returns) grown by one voxel (26-neighbourhood);
-    None without keys or when the box exceeds ``max_voxels``."""
+    indices floor(p / resolution_m) of the returns; repeats allowed) grown by one voxel
+    (26-neighbourhood); None without keys or when the box exceeds ``max_voxels``."""
     from scipy import ndimage
 
     if keys is None or len(keys) == 0:

@@ -75,6 +75,15 @@ def _angles(D: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return r, el, az
 
 
+def _pixels(D: np.ndarray, shape, pixel_el_rad: float, pixel_az_rad: float):
+    """(range (m,), row (m,), column (m,)) of the vectors D (m, 3) in an image of ``shape``
+    (n_el, n_az) with those pixel sizes."""
+    r, el, az = _angles(D)
+    i = np.clip(((el + math.pi / 2) / pixel_el_rad).astype(np.int64), 0, shape[0] - 1)
+    j = np.clip(((az + math.pi) / pixel_az_rad).astype(np.int64), 0, shape[1] - 1)
+    return r, i, j
+
+
 def angular_steps(points: np.ndarray, p_WS: np.ndarray, grid_index=None) -> tuple[float, float]:
     """(elevation step, azimuth step), rad, of a scan of ``points`` (n, 3) m from ``p_WS``.
 
@@ -126,9 +135,7 @@ def range_image(points: np.ndarray, p_WS: np.ndarray, grid_index=None) -> RangeI
     n_el = max(1, math.floor(math.pi / max(PIXEL_OVER_STEP * e_step, MIN_PIXEL_RAD)))
     n_az = max(1, math.floor(2 * math.pi / max(PIXEL_OVER_STEP * a_step, MIN_PIXEL_RAD)))
     p_el, p_az = math.pi / n_el, 2 * math.pi / n_az
-    r, el, az = _angles(P - s)
-    i = np.clip(((el + math.pi / 2) / p_el).astype(np.int64), 0, n_el - 1)
-    j = np.clip(((az + math.pi) / p_az).astype(np.int64), 0, n_az - 1)
+    r, i, j = _pixels(P - s, (n_el, n_az), p_el, p_az)
     img = np.full((n_el, n_az), np.inf, np.float32)
     np.minimum.at(img, (i, j), r.astype(np.float32))
     img[~np.isfinite(img)] = 0.0
@@ -206,21 +213,15 @@ def seen_free(image: RangeImage, centres: np.ndarray, half_diag_m: float, tol_m:
     return out
 
 
-def carve_seen(
-    state: np.ndarray,
-    lo: np.ndarray,
-    resolution_m: float,
-    images,
-    tol_m: float,
-    unknown: int,
-    free: int,
-) -> int:
-    """Mark the ``unknown`` voxels of ``state`` (nx, ny, nz; low corner ``lo`` (3,) m, edge
-    ``resolution_m``) that some image sees free (:func:`seen_free`) as ``free``. Returns the
+def carve_seen(state: np.ndarray, lo: np.ndarray, resolution_m: float, images, tol_m: float):
+    """Mark the unknown voxels of ``state`` (nx, ny, nz; low corner ``lo`` (3,) m, edge
+    ``resolution_m``) that some image sees free (:func:`seen_free`) as free. Returns the
     number of voxels changed."""
+    from flexdrake.world.voxels import FREE, UNKNOWN
+
     if not images:
         return 0
-    cells = np.argwhere(state == unknown)
+    cells = np.argwhere(state == UNKNOWN)
     if len(cells) == 0:
         return 0
     centres = np.asarray(lo, float) + (cells + 0.5) * resolution_m
@@ -232,7 +233,7 @@ def carve_seen(
             break
         hit[rest] = seen_free(im, centres[rest], hd, tol_m)
     c = cells[hit]
-    state[c[:, 0], c[:, 1], c[:, 2]] = free
+    state[c[:, 0], c[:, 1], c[:, 2]] = FREE
     return int(hit.sum())
 
 
@@ -243,9 +244,7 @@ def near_return_range(image: RangeImage, directions: np.ndarray) -> np.ndarray:
     grazing patch): it clears space only up to here."""
     D = np.asarray(directions, float).reshape(-1, 3)
     n_el, n_az = image.shape
-    _, el, az = _angles(D)
-    i = np.clip(((el + math.pi / 2) / image.pixel_el_rad).astype(np.int64), 0, n_el - 1)
-    j = np.clip(((az + math.pi) / image.pixel_az_rad).astype(np.int64), 0, n_az - 1)
+    _, i, j = _pixels(D, image.shape, image.pixel_el_rad, image.pixel_az_rad)
     r = np.where(image.r_min > 0, image.r_min, np.float32(np.inf))
     out = np.full(len(D), np.inf)
     for di in (-1, 0, 1):
@@ -266,10 +265,7 @@ def add_cleared(image: RangeImage, directions: np.ndarray, lengths_m: np.ndarray
     D, L = D[ok], L[ok]
     if len(D) == 0:
         return
-    n_el, n_az = image.shape
-    _, el, az = _angles(D)
-    i = np.clip(((el + math.pi / 2) / image.pixel_el_rad).astype(np.int64), 0, n_el - 1)
-    j = np.clip(((az + math.pi) / image.pixel_az_rad).astype(np.int64), 0, n_az - 1)
+    _, i, j = _pixels(D, image.shape, image.pixel_el_rad, image.pixel_az_rad)
     cleared = np.full(image.shape, np.inf, np.float32)
     np.minimum.at(cleared, (i, j), L.astype(np.float32))
     r = image.r_min
