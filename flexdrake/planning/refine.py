@@ -31,7 +31,15 @@ def _polyline(W: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(s, u, W[:, j]) for j in range(W.shape[1])])
 
 
-def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_samples: int = 32):
+def refine_path(
+    planner,
+    world,
+    W,
+    base_duration: float,
+    n_control: int = 12,
+    n_samples: int = 50,
+    iterations: int = 150,
+):
     """A faster free TimedPath than the shortcut ``W`` (k, nq) timed in ``base_duration`` s,
     or None (KTO failed, the result collides, or it is not faster)."""
     from pydrake.math import BsplineBasis, KnotVectorType
@@ -91,20 +99,21 @@ def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_
         return np.minimum(vals, v_influence + 1.0)
 
     def value_autodiff(x, v_influence):
-        from pydrake.autodiffutils import AutoDiffXd, ExtractValue
+        from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
 
         xv = ExtractValue(x).reshape(-1)
         vals, Q = values(xv)
-        out = []
-        for k, val in enumerate(vals):
-            grad = np.zeros(n * n_control)
-            if val < v_influence:
-                g = world.clearance_gradient(Q[k]).env_gradient[idx]  # (n,)
-                grad = np.outer(g, M[k]).reshape(-1)
-            # chain through x's own derivatives
-            dx = np.array([xi.derivatives() for xi in np.asarray(x).reshape(-1)])
-            d = grad @ dx if dx.size else grad
-            out.append(AutoDiffXd(float(min(val, v_influence + 1.0)), d))
+        # x's own derivatives (SNOPT passes the identity), read once for every sample
+        dx = np.atleast_2d(ExtractGradient(np.asarray(x).reshape(-1)))
+        G = np.zeros((len(vals), n * n_control))
+        for k in np.flatnonzero(vals < v_influence):
+            g = world.clearance_gradient(Q[k]).env_gradient[idx]  # (n,)
+            G[k] = np.outer(g, M[k]).reshape(-1)
+        if dx.shape == (G.shape[1], G.shape[1]) and np.array_equal(dx, np.eye(len(dx))):
+            D = G  # the usual case; a BLAS product this size can cost 10 ms on a busy machine
+        else:
+            D = np.einsum("kj,ji->ki", G, dx) if dx.size else G
+        out = [AutoDiffXd(float(min(val, v_influence + 1.0)), D[k]) for k, val in enumerate(vals)]
         return np.array(out, dtype=object)
 
     con = MinimumValueLowerBoundConstraint(
@@ -113,8 +122,8 @@ def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_
     prog.AddConstraint(con, xvars)
     opts = SolverOptions()
     snopt = SnoptSolver()
-    opts.SetOption(snopt.solver_id(), "Major iterations limit", 150)
-    opts.SetOption(snopt.solver_id(), "Time limit", 3.0)
+    opts.SetOption(snopt.solver_id(), "Major iterations limit", iterations)
+    opts.SetOption(snopt.solver_id(), "Time limit", 2.0)
     try:
         result = snopt.Solve(prog, None, opts)
     except RuntimeError:
@@ -138,6 +147,10 @@ def refine_path(planner, world, W, base_duration: float, n_control: int = 12, n_
     timed = time_path(
         None, robot.v_max, robot.a_max, planner.flow, planner.pump, c.n_grid, c.shave, path=path
     )
+    if timed.status != "ok":
+        # toppra can fail on the curve's own parameter (its speed vanishes at both ends):
+        # the same samples by arc length instead
+        timed = planner.time(Qs)
     if timed.status != "ok" or not math.isfinite(timed.duration):
         return None
     return timed
