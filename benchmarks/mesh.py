@@ -99,7 +99,7 @@ def run_o3d_poisson(cloud, runs, depth=9):
         mesh.remove_unreferenced_vertices()
         timings["simplify"] = time.perf_counter() - t
         t = time.perf_counter()
-        stats.update(mesher.deviation(mesh, cleaned, cfg.deviation_samples))
+        stats.update(mesher.deviation(mesh, cleaned.points, cfg.deviation_samples))
         timings["deviation"] = time.perf_counter() - t
         walls_s.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)

@@ -10,6 +10,8 @@ Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
 4. ``mesh``: the backend (``paper``: local projection triangulation with consensus;
    ``poisson`` / ``bpa``: Open3D's screened Poisson and ball pivoting, for comparison);
 5. ``merge``: planar regions re-triangulated (``paper`` only; counts before/after reported);
+   then ``shadow`` (``paper`` only): holes no wider than ``shadow_max_m`` that no scanner
+   ray crosses are closed (:mod:`flexdrake.environment.shadow`);
 6. ``simplify``: quadric decimation to the preset's face and vertex budget, when over it;
 7. ``deviation``: distances of (a random sample of) the cleaned input points to the output
    mesh (outliers and points merged by the voxels included; a point over a hole is measured to
@@ -35,6 +37,7 @@ from flexdrake.environment.config import MeshConfig
 from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
+from flexdrake.environment.shadow import close_shadows
 from flexdrake.environment.triangulate import triangulate
 from flexdrake.errors import InputError, SpecError
 from flexdrake.results import Result, Status
@@ -52,7 +55,9 @@ class MeshResult(Result):
         ``faces_before_merge``, ``faces``, ``vertices``, ``area_m2``, ``deviation_mean_m``,
         ``deviation_p99_m``, ``deviation_max_m``, the fill stage's counts
         (``relaxed_faces``, ``stitch_faces``, ``holes``, ``holes_filled``, ``fill_faces``,
-        ``fill_diameter_max_m``), ``timings_s`` (per stage) and ``total_s``
+        ``fill_diameter_max_m``), the shadow stage's (``shadow_loops``, ``shadow_narrow``,
+        ``shadow_closed``, ``shadow_crossed``, ``shadow_faces``, ``shadow_width_max_m``),
+        ``timings_s`` (per stage) and ``total_s``
     mesh : trimesh.Trimesh (metres), empty when status is not ok (not in :meth:`to_dict`)
 
     ``to_dict()`` gives ``status``, ``reason``, then the figures of ``stats``.
@@ -74,12 +79,29 @@ class Prepared:
     points, normals : (n, 3) float (metres; unit, oriented to the scanner)
     valid : (n,) bool, not an outlier
     hood : prepare.Neighbourhood
+    ray_origins, ray_ends : (r, 3) float, metres: a sample of the scanner's rays (station to
+        return) of the cleaned input, the points with a known scanner position only
     """
 
     points: np.ndarray
     normals: np.ndarray
     valid: np.ndarray
     hood: prepare.Neighbourhood
+    ray_origins: np.ndarray | None = None
+    ray_ends: np.ndarray | None = None
+
+
+#: Most scanner rays the shadow stage tests its fillings against.
+SHADOW_RAYS = 300_000
+
+
+def _rays(g, n: int = SHADOW_RAYS) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``n`` rays (origins, ends) (r, 3) of the gathered input ``g``, drawn at random
+    (seed 0) among the points with a known scanner position."""
+    known = np.flatnonzero(np.isfinite(g.viewpoints).all(axis=1))
+    if len(known) > n:
+        known = np.sort(np.random.default_rng(0).choice(known, n, replace=False))
+    return g.viewpoints[known], g.points[known]
 
 
 def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
@@ -113,6 +135,14 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
         stats["planar_regions"] = merge_stats["regions"]
         stats["planar_regions_merged"] = merge_stats["regions_merged"]
     timings["merge"] = time.perf_counter() - t
+    t = time.perf_counter()
+    if cfg.shadow_max_m > 0 and prep.ray_origins is not None and len(prep.ray_origins):
+        added, shadow_stats = close_shadows(
+            prep.points, faces, prep.ray_origins, prep.ray_ends, cfg.shadow_max_m
+        )
+        faces = np.concatenate([faces, added])
+        stats.update(shadow_stats)
+    timings["shadow"] = time.perf_counter() - t
     return prep.points, faces
 
 
@@ -159,8 +189,9 @@ MESHERS: dict[str, Callable] = {"paper": _paper, "poisson": _poisson, "bpa": _bp
 
 
 def subsampled(cloud, cfg: MeshConfig, stats: dict, timings: dict):
-    """Stages 1-2 (clean, subsample); returns (cleaned input points (n, 3), the subsampled
-    :class:`prepare.Gathered`, whether the scan grid is used)."""
+    """Stages 1-2 (clean, subsample); returns (the cleaned input, a :class:`prepare.Gathered`
+    (its points (n, 3)), the subsampled :class:`prepare.Gathered`, whether the scan grid is
+    used)."""
     t = time.perf_counter()
     g = prepare.gather(cloud)
     stats["n_points_in"] = len(g.points)
@@ -169,7 +200,7 @@ def subsampled(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     voxels = not use_grid and (cfg.voxel_m > 0.0 or len(g.points) > cfg.target_points)
     g, counts = prepare.clean(g, dedup=not voxels)
     stats.update(counts)
-    cleaned = g.points
+    cleaned = g
     timings["clean"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -195,7 +226,7 @@ def subsampled(cloud, cfg: MeshConfig, stats: dict, timings: dict):
 
 
 def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
-    """Stages 1-3; returns (cleaned input points, Prepared)."""
+    """Stages 1-3; returns (cleaned input points (n, 3), Prepared)."""
     cleaned, g, use_grid = subsampled(cloud, cfg, stats, timings)
     t = time.perf_counter()
     keep = max(cfg.fan_candidates, cfg.outlier_k, 6)
@@ -210,7 +241,8 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     stats["normals_without_scanner_pose"] = fallback
     stats["outliers"] = int((~valid).sum())
     timings["neighbours"] = time.perf_counter() - t
-    return cleaned, Prepared(g.points, normals, valid, hood)
+    origins, ends = _rays(cleaned)
+    return cleaned.points, Prepared(g.points, normals, valid, hood, origins, ends)
 
 
 def simplify(vertices, faces, max_faces: int, max_vertices: int):
