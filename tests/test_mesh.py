@@ -234,7 +234,9 @@ def test_virtual_test_field_mesh_lies_on_the_cad_scene():
     from flexdrake.scans.scene import test_field_scene
 
     clouds = virtual.generate_test_field(40_000, seed=3)
-    res = mesh_cloud(clouds)
+    # The shadow stage adds vertices of its own (arcs over the pipes' unseen backs): off here,
+    # so that every vertex is a measured point (tests/test_mesh_shadow.py tests that stage).
+    res = mesh_cloud(clouds, config=MeshConfig(shadow_max_m=0.0))
     assert res.stats["normals_without_scanner_pose"] == 0
     truth = test_field_scene().combined()
     scene = o3d.t.geometry.RaycastingScene()

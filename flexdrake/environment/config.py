@@ -56,14 +56,15 @@ class MeshConfig:
         0: no cap). At low densities, where the spacing alone would allow more, it keeps
         the fill from bridging a real gap (a pipe 15 cm from a wall).
     shadow_max_m : float
-        Holes of the mesh no wider than this, metres, that no scanner ray crosses (the
-        shadow of a pipe on the wall behind it, a grazing strip, the open back of a thin
-        pipe) are closed with a flat filling after the merge (default 0.06: the gaps a
-        scan leaves at 10**6 points in a room, as ``fill_max_m``; 0 disables). The width is
-        that of the widest disc in the hole, so a long, narrow strip counts as narrow; a
-        doorway, seen through, stays open. Needs the scanner positions (points without
-        them are not used as rays; with none, nothing is closed); see
-        :mod:`flexdrake.environment.shadow`.
+        Holes of the mesh no wider than this, metres, that no scanner ray crosses are closed
+        after the merge (default 0.25; 0 disables): the shadow of a pipe on the wall behind
+        it, a grazing strip along a crease, the back of a pipe up to 250 mm across that
+        faces away from every station (closed by arcs that go on with the pipe's seen
+        surface). The width is that of the widest disc in the hole, so a long, narrow strip
+        counts as narrow. Only space the scan did not see is filled: a doorway, seen
+        through, stays open; holes the scanner saw into are left to ``fill_gap``. Needs the
+        scanner positions (points without one are not used as rays; with none, nothing is
+        closed); see :mod:`flexdrake.environment.shadow`.
     mend_rounds : int
         Rounds of mending agreed triangles that break the angle bounds by dropping the point
         that forces them and triangulating its neighbours again (default 0: off). One round
@@ -110,7 +111,7 @@ class MeshConfig:
     mend_rounds: int = 0
     fill_gap: float = 3.0
     fill_max_m: float = 0.06
-    shadow_max_m: float = 0.06
+    shadow_max_m: float = 0.25
     target_points: int = 1_000_000
     voxel_m: float = 0.0
     regularise: float = 2.0

@@ -136,14 +136,19 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
         stats["planar_regions_merged"] = merge_stats["regions_merged"]
     timings["merge"] = time.perf_counter() - t
     t = time.perf_counter()
+    points = prep.points
     if cfg.shadow_max_m > 0 and prep.ray_origins is not None and len(prep.ray_origins):
-        added, shadow_stats = close_shadows(
-            prep.points, faces, prep.ray_origins, prep.ray_ends, cfg.shadow_max_m
+        # Segments of the curved fillings about the points' spacing.
+        spacing = float(np.median(prep.hood.dist[:, 0]))
+        new_v, added, shadow_stats = close_shadows(
+            prep.points, faces, prep.ray_origins, prep.ray_ends, cfg.shadow_max_m, spacing
         )
         faces = np.concatenate([faces, added])
+        if len(new_v):
+            points = np.concatenate([prep.points, new_v])
         stats.update(shadow_stats)
     timings["shadow"] = time.perf_counter() - t
-    return prep.points, faces
+    return points, faces
 
 
 def _o3d_cloud(prep: Prepared):

@@ -2,27 +2,36 @@
 went are closed, when they are no wider than ``MeshConfig.shadow_max_m``.
 
 A scan leaves holes that are not openings: the shadow a pipe casts on the wall behind it (a
-long, narrow strip), a grazing strip along a crease, the open back of a thin pipe that faces
-away from every station. Each is a boundary loop of the mesh whose filling lies in space that
-no scanner ray crossed: the scan says nothing against a surface there. A real opening (a
-doorway) is seen through: rays from a station pass it to the returns beyond.
+long, narrow strip), a grazing strip along a crease, the back of a pipe that faces away from
+every station (the triangulation then holds an open half-tube). Each is a boundary loop of
+the mesh whose filling lies in space that no scanner ray crossed: the scan says nothing
+against a surface there. A real opening (a doorway) is seen through: rays from a station
+pass it to the returns beyond, and its filling would be crossed.
 
 For each boundary loop (edges with one face; a loop that touches itself is cut into simple
 loops at the repeated vertex):
 
-1. the loop is ear-clipped (mapbox_earcut) in the plane of its Newell normal; a loop that
-   folds there is left open;
-2. its *width* is twice the largest distance from the filling (the centroids and the edge
-   midpoints of the ear-clipped faces) to the loop: about the diameter of the widest disc
-   that fits in the hole. A long, narrow strip is narrow whatever its perimeter. Loops wider
-   than ``max_width_m`` are left open;
-3. the filling is kept only when no scanner ray (station to its return, the last
-   ``margin_m`` next to the return excluded) crosses any of its faces.
+1. the loop is ear-clipped (mapbox_earcut) in the plane of its Newell normal, or, when it
+   folds there, its two sides (cut at the ends of its long axis) are zipped;
+2. its *width* is the diameter of the widest disc that fits in it: at most its extent
+   across its long axis (principal axes of its vertices); where that is over the bound,
+   twice the largest distance from the filling (face centroids, edge midpoints) to the loop.
+   A long, narrow strip is narrow whatever its perimeter. Loops wider than ``max_width_m``
+   stay open;
+3. this flat filling is kept when no scanner ray (station to its return, the last
+   ``margin_m`` next to the return excluded) crosses any of its faces;
+4. a strip (at least ``ELONGATION`` times as long as wide, and wider than
+   ``CURVED_MIN_WIDTH`` segments) also gets a curved filling that goes on with the surface
+   around it: its sides are zipped, each diagonal across becomes a circular arc whose end
+   tangents are those of the circles through the far end, the near end and a point of the
+   surface two edges inside the rim (:func:`circle_tangents`; exact on a pipe), and ladders
+   of faces join the arcs. Its faces are kept one by one where no scanner ray crosses them.
+   In front of the flat chord (inside a pipe, up to a radius behind its unseen back), the
+   arcs stop the rays at the back itself.
 
-The filling is flat (one face per ear): it adds no vertex. On the virtual test field
-(10**6 points) the stage closes the shadow strips on the walls behind the pipes; the open
-backs of the pipes are closed by a flat chord, which lies inside the true pipe but, being up
-to a radius behind its unseen back, does not stop the rays that enter there within 10 mm.
+Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
+the rays from inside stopped from 98.7 to 99.6 %, with phantom hits 0.29 -> 0.41 % and the
+doorway rays passing 99.97 %.
 """
 
 from __future__ import annotations
@@ -31,6 +40,16 @@ import numpy as np
 
 from flexdrake.environment.fill import _earclip, boundary_edges, boundary_loops
 
+#: The direction of a loop at a vertex: from the SMOOTH-th vertex before to the one after.
+SMOOTH = 3
+#: The ends of a curved diagonal must agree on its turn within this (degrees), else straight.
+ARC_AGREE_DEG = 30.0
+#: Only strips (at least this many times as long as wide) get a curved filling.
+ELONGATION = 3.0
+#: Holes narrower than this many times ``edge_m`` stay flat (their bulge would be small).
+CURVED_MIN_WIDTH = 2.0
+#: The largest bulge of an arc from its chord, in chords.
+BULGE_MAX = 1.2
 #: Loops with more edges are never closed (a room's outer rim has thousands).
 MAX_LOOP_EDGES = 4000
 
@@ -96,8 +115,11 @@ def close_shadows(
     origins: np.ndarray,
     ends: np.ndarray,
     max_width_m: float,
+    edge_m: float,
     margin_m: float = 0.02,
-) -> tuple[np.ndarray, dict]:
+    normals: np.ndarray | None = None,
+    curved: bool = True,
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """Close the boundary loops of a mesh that lie in the scan's shadow (module docstring).
 
     Parameters
@@ -106,14 +128,21 @@ def close_shadows(
     faces : (f, 3) int, consistently oriented
     origins, ends : (r, 3) float, metres: the scanner rays (station, return)
     max_width_m : widest hole closed (diameter of the widest disc in it), metres; 0: none
+    edge_m : about the length of a segment of the curved filling, metres
     margin_m : the last stretch of a ray (next to its return) that may touch a filling
+    normals : (n, 3) unit vertex normals; None: from the faces
+    curved : add the curved fillings of the strips (step 4 of the module docstring)
 
     Returns
     -------
+    new_vertices : (q, 3) float, metres, numbered after ``vertices``
     new_faces : (g, 3) int64, to be appended to ``faces``
     stats : ``shadow_loops`` (closed loops found), ``shadow_narrow`` (of them no wider than
         ``max_width_m``), ``shadow_closed``, ``shadow_crossed`` (left: a ray crosses them),
-        ``shadow_faces``, ``shadow_width_max_m`` (the widest closed)
+        ``shadow_rims`` (left: the rim of a patch that is not a tube),
+        ``shadow_curved_faces`` (faces of the curved fillings kept), ``shadow_faces``,
+        ``shadow_width_max_m`` (the widest closed; its extent across when that is within
+        the bound)
     """
     faces = np.asarray(faces, dtype=np.int64)
     stats = {
@@ -121,21 +150,36 @@ def close_shadows(
         "shadow_narrow": 0,
         "shadow_closed": 0,
         "shadow_crossed": 0,
+        "shadow_rims": 0,
+        "shadow_curved_faces": 0,
         "shadow_faces": 0,
         "shadow_width_max_m": 0.0,
     }
     empty = np.empty((0, 3), dtype=np.int64)
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
-        return empty, stats
+        return np.empty((0, 3)), empty, stats
     loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
     flat, widths, kept = [], [], []
     for lp in loops:
-        tri = _earclip(vertices, lp)
-        if tri is None:
-            continue
-        w = loop_width(vertices, lp, tri)
+        if len(lp) == 3:
+            tri = lp[None, [0, 2, 1]]  # against the loop
+            w = 0.0
+        else:
+            q = vertices[lp] - vertices[lp].mean(axis=0)
+            axes = np.linalg.svd(q, full_matrices=False)[2]
+            # The hole's extent across its long axis bounds the widest disc in it.
+            across = float(np.ptp(q @ axes[1]))
+            if across > 4.0 * max_width_m:
+                continue
+            tri = _earclip(vertices, lp)
+            if tri is None:
+                # A loop that folds in its plane (or is not planar): zip its two sides.
+                tri = zip_faces(vertices, lp)
+                if len(tri) == 0:
+                    continue
+            w = across if across <= max_width_m else loop_width(vertices, lp, tri)
         if w > max_width_m:
             continue
         flat.append(tri)
@@ -143,18 +187,65 @@ def close_shadows(
         kept.append(lp)
     stats["shadow_narrow"] = len(kept)
     if not kept:
-        return empty, stats
+        return np.empty((0, 3)), empty, stats
 
-    fill = np.concatenate(flat)
-    face_owner = np.concatenate([np.full(len(f), k) for k, f in enumerate(flat)])
+    # The flat fillings, each kept whole when no ray crosses it; then the curved ones, kept
+    # face by face where no ray crosses them (in front of the flat one, which lies inside
+    # a thin pipe, they stop the rays at its unseen back).
+    nv = len(vertices)
+    f = np.concatenate(flat)
+    owner = np.concatenate([np.full(len(x), k) for k, x in enumerate(flat)])
     ok = np.ones(len(kept), dtype=bool)
-    ok[np.unique(face_owner[crossed(vertices, fill, origins, ends, margin_m)])] = False
-    new = fill[ok[face_owner]]
+    ok[np.unique(owner[crossed(vertices, f, origins, ends, margin_m)])] = False
     stats["shadow_crossed"] = int((~ok).sum())
+    # The rim of a patch is a loop too, which runs round the faces' normal the way they do
+    # (a hole runs the other way). The open back of a pipe is such a rim, and so is the edge
+    # of a strip of wall scanned alone: the pipe's seen surface turns round across the
+    # loop (its normals on the two sides differ by more than 90 degrees), the strip's does
+    # not. Only the rims of such tubes are closed.
+    ring = faces[np.isin(faces, np.concatenate(kept)).any(axis=1)]
+    if normals is None:
+        normals = vertex_normals(vertices, ring)
+    rim = np.zeros(len(kept), dtype=bool)
+    for k, lp in enumerate(kept):
+        p = vertices[lp]
+        newell = np.cross(p, np.roll(p, -1, axis=0)).sum(axis=0)
+        if float(newell @ normals[lp].sum(axis=0)) > 0.0 and ok[k]:
+            diag, _ = zip_sides(vertices, lp)
+            turn = np.einsum("ij,ij->i", normals[diag[:, 0]], normals[diag[:, 1]])
+            rim[k] = not np.median(turn) < 0.0
+    stats["shadow_rims"] = int(rim.sum())
+    ok &= ~rim
+    parts = [f[ok[owner]]]
     stats["shadow_closed"] = int(ok.sum())
-    stats["shadow_faces"] = len(new)
     stats["shadow_width_max_m"] = float(np.array(widths)[ok].max(initial=0.0))
-    return new, stats
+    allv = vertices
+    if curved:
+        on_b = np.zeros(nv, dtype=bool)
+        on_b[boundary_edges(faces).ravel()] = True
+        ring = faces[np.isin(faces, np.concatenate(kept)).any(axis=1)]
+        ring = faces[np.isin(faces, np.unique(ring)).any(axis=1)]
+        inner = inner_points(vertices, ring, on_b)
+        new_v, bent, count = [], [], nv
+        for lp, w, closed in zip(kept, widths, ok, strict=True):
+            if not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
+                continue
+            q = vertices[lp] - vertices[lp].mean(axis=0)
+            length = np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])
+            if length < ELONGATION * w or w < CURVED_MIN_WIDTH * edge_m:
+                continue
+            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner)
+            new_v.append(v)
+            bent.append(fb)
+            count += len(v)
+        allv = np.concatenate([vertices, *new_v])
+        fb = np.concatenate(bent) if bent else empty
+        fb = fb[~crossed(allv, fb, origins, ends, margin_m)]
+        stats["shadow_curved_faces"] = len(fb)
+        parts.append(fb)
+    new = np.concatenate(parts)
+    stats["shadow_faces"] = len(new)
+    return allv[nv:], new, stats
 
 
 def simple_loops(loop: np.ndarray) -> list[np.ndarray]:
@@ -176,3 +267,220 @@ def simple_loops(loop: np.ndarray) -> list[np.ndarray]:
     if len(stack) >= 3:
         out.append(np.asarray(stack, dtype=np.int64))
     return out
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n, 3) area-weighted vertex normals of ``faces`` (unit; zero where no face)."""
+    v = vertices
+    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    n = np.zeros((len(v), 3))
+    for k in range(3):
+        np.add.at(n, faces[:, k], fn)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+
+
+def into_hole(vertices: np.ndarray, normals: np.ndarray, loop: np.ndarray) -> np.ndarray:
+    """(L, 3) unit vectors at the vertices of a boundary ``loop`` (run as its faces run its
+    edges: the faces lie to the left, about the normal) in the tangent plane there, across
+    the loop, away from the faces: where the surface would go on into the hole."""
+    p = vertices[loop]
+    w = min(SMOOTH, (len(loop) - 1) // 2)
+    e = np.roll(p, -w, axis=0) - np.roll(p, w, axis=0)
+    t = np.cross(e, normals[loop])
+    norm = np.linalg.norm(t, axis=1, keepdims=True)
+    return np.divide(t, norm, out=np.zeros_like(t), where=norm > 0)
+
+
+def _step_in(vertices, edges, src, outside):
+    """For each vertex of ``src`` (n,) bool: the mean of the positions ``vertices`` (n, 3)
+    of its neighbours along ``edges`` (e, 2, both ways) that are not ``outside``, and the
+    mask of those neighbours."""
+    e = edges[src[edges[:, 0]] & ~outside[edges[:, 1]]]
+    acc = np.zeros((len(src), 3))
+    cnt = np.zeros(len(src))
+    np.add.at(acc, e[:, 0], vertices[e[:, 1]])
+    np.add.at(cnt, e[:, 0], 1.0)
+    reached = np.zeros(len(src), dtype=bool)
+    reached[e[:, 1]] = True
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return acc / cnt[:, None], reached, e
+
+
+def inner_points(vertices: np.ndarray, ring: np.ndarray, on_boundary: np.ndarray) -> np.ndarray:
+    """(n, 3): for each boundary vertex, a point of the surface about two edges inside the
+    hole's rim: the mean over its neighbours off the boundary (along the edges of ``ring``
+    (f, 3), the faces around the rims and their neighbours) of the mean of their neighbours
+    one step further in (NaN where there is none)."""
+    e = np.concatenate([ring[:, [0, 1]], ring[:, [1, 2]], ring[:, [2, 0]]])
+    e = np.concatenate([e, e[:, ::-1]])
+    one, ring1, e1 = _step_in(vertices, e, on_boundary, on_boundary)
+    two, _, _ = _step_in(vertices, e, ring1, on_boundary | ring1)
+    # Mean of the second step over each boundary vertex's first-step neighbours.
+    ok = np.isfinite(two[e1[:, 1]]).all(axis=1)
+    acc = np.zeros((len(vertices), 3))
+    cnt = np.zeros(len(vertices))
+    np.add.at(acc, e1[ok, 0], two[e1[ok, 1]])
+    np.add.at(cnt, e1[ok, 0], 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = acc / cnt[:, None]
+    return np.where(np.isfinite(out), out, one)
+
+
+def circle_tangents(pi: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
+    """(m, 3) unit tangents at ``pa`` of the circles through ``pi``, ``pa``, ``pb`` (m, 3),
+    pointing on from ``pi`` past ``pa`` (the way to ``pb``); the direction ``pi`` -> ``pa``
+    where the three are collinear; zero where ``pi`` is unknown (NaN)."""
+    a = pi - pa
+    b = pb - pa
+    n = np.cross(a, b)
+    nn = np.einsum("ij,ij->i", n, n)
+    # Circumcentre relative to pa: (|a|^2 (b x n) + |b|^2 (n x a)) / (2 |n|^2).
+    aa = np.einsum("ij,ij->i", a, a)
+    bb = np.einsum("ij,ij->i", b, b)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        o = (aa[:, None] * np.cross(b, n) + bb[:, None] * np.cross(n, a)) / (2 * nn[:, None])
+        t = np.cross(n, -o)  # perpendicular to the radius, in the plane
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        line = -a / np.sqrt(aa)[:, None]
+    flat = ~(nn > 1e-12 * aa * bb)
+    t = np.where(flat[:, None], line, t)
+    # On from pi past pa: against the direction to pi.
+    t = np.where((np.einsum("ij,ij->i", t, -a) < 0)[:, None], -t, t)
+    bad = ~np.isfinite(t).all(axis=1)
+    t[bad] = 0.0
+    return t
+
+
+def arc_curves(pa, ta, pb, tb, k: int, max_turn: float = 1.5 * np.pi) -> np.ndarray:
+    """(m, k + 1, 3) points of circular arcs from ``pa`` to ``pb`` (m, 3) that leave ``pa``
+    along ``ta`` and reach ``pb`` against ``tb`` (unit (m, 3), each pointing into the hole).
+
+    The arc turns by the sum of the angles the two tangents make with the chord (the same
+    for a circle; at most ``max_turn``) and bulges the way their
+    components across the chord point. Straight where a tangent is unknown (zero) or the
+    two ends disagree on the turn by more than ``ARC_AGREE_DEG``, or the arc would bulge
+    more than ``BULGE_MAX`` chords from its chord."""
+    chord = pb - pa
+    c = np.linalg.norm(chord, axis=1)
+    u = chord / np.maximum(c, 1e-12)[:, None]
+    ang_a = np.arccos(np.clip(np.einsum("ij,ij->i", ta, u), -1.0, 1.0))
+    ang_b = np.arccos(np.clip(np.einsum("ij,ij->i", -tb, u), -1.0, 1.0))
+    turn = np.minimum(ang_a + ang_b, max_turn)
+    w = (ta - np.einsum("ij,ij->i", ta, u)[:, None] * u) + (
+        tb - np.einsum("ij,ij->i", tb, u)[:, None] * u
+    )
+    wn = np.linalg.norm(w, axis=1)
+    known = (np.linalg.norm(ta, axis=1) > 0.5) & (np.linalg.norm(tb, axis=1) > 0.5)
+    known &= np.abs(ang_a - ang_b) <= np.radians(ARC_AGREE_DEG)
+    known &= (wn > 1e-6) & (turn > 1e-3)
+    w = w / np.maximum(wn, 1e-12)[:, None]
+    half = np.where(known, turn / 2, 0.5)
+    r = (c / 2) / np.sin(half)
+    # No arc bulges further from its chord than BULGE_MAX chords (a pipe's back seen over
+    # 105 degrees of it bulges one chord).
+    known &= r * (1.0 - np.cos(half)) <= BULGE_MAX * c
+    mid = 0.5 * (pa + pb)
+    centre = mid - (r * np.cos(half))[:, None] * w
+    phi = np.linspace(-1.0, 1.0, k + 1)[None, :] * half[:, None]  # (m, k + 1)
+    arc = centre[:, None] + r[:, None, None] * (
+        np.sin(phi)[..., None] * u[:, None] + np.cos(phi)[..., None] * w[:, None]
+    )
+    s = np.linspace(0.0, 1.0, k + 1)[None, :, None]
+    line = pa[:, None] + s * chord[:, None]
+    return np.where(known[:, None, None], arc, line)
+
+
+def zip_sides(vertices: np.ndarray, loop: np.ndarray):
+    """A loop (L,) cut into its two sides at the ends of its principal axis and zipped: the
+    diagonals across (m, 2) (vertex ids on side one, on side two; the first and the last are
+    the ends themselves) and, for each step, 0 when it moved on side one, 1 on side two.
+    Each step makes one face with two consecutive diagonals and one edge of the loop."""
+    p = vertices[loop]
+    c = p - p.mean(axis=0)
+    axis = np.linalg.svd(c, full_matrices=False)[2][0]
+    s = c @ axis
+    i0, i1 = int(np.argmin(s)), int(np.argmax(s))
+    n = len(loop)
+    one = loop[(i0 + np.arange((i1 - i0) % n + 1)) % n]  # i0 -> i1, the loop's way
+    two = loop[(i1 + np.arange((i0 - i1) % n + 1)) % n][::-1]  # i0 -> i1, against it
+    i = j = 0
+    diag, steps = [(one[0], two[0])], []
+    while i < len(one) - 1 or j < len(two) - 1:
+        if j == len(two) - 1:
+            a = True
+        elif i == len(one) - 1:
+            a = False
+        else:
+            da = np.linalg.norm(vertices[one[i + 1]] - vertices[two[j]])
+            db = np.linalg.norm(vertices[one[i]] - vertices[two[j + 1]])
+            a = da <= db
+        if a:
+            i += 1
+        else:
+            j += 1
+        diag.append((one[i], two[j]))
+        steps.append(0 if a else 1)
+    return np.asarray(diag, dtype=np.int64), np.asarray(steps, dtype=np.int64)
+
+
+def zip_faces(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray:
+    """(g, 3) faces filling ``loop`` by :func:`zip_sides` (straight diagonals), against
+    the loop (as the faces around it)."""
+    diag, steps = zip_sides(vertices, loop)
+    a, b = diag[:-1], diag[1:]
+    one = steps == 0
+    f = np.where(one[:, None], np.c_[b[:, 0], a[:, 0], a[:, 1]], np.c_[a[:, 1], b[:, 1], a[:, 0]])
+    return f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+
+
+def curved_filling(vertices, normals, loop, edge_m: float, first_id: int, inner=None):
+    """A filling of ``loop`` (L,) that continues the surface around it: the loop's two sides
+    are zipped (:func:`zip_sides`), each diagonal across becomes an arc between its ends
+    (:func:`arc_curves` with the surface's directions into the hole, about ``edge_m`` metres
+    a segment), and a ladder of faces joins consecutive arcs. Returns (new vertices (q, 3),
+    faces (g, 3), the new vertices numbered from ``first_id``), faces oriented against the
+    loop (as the faces around it)."""
+    diag, steps = zip_sides(vertices, loop)
+    t = into_hole(vertices, normals, loop)
+    at = {int(g): r for r, g in enumerate(loop.tolist())}
+    ra = np.array([at[int(x)] for x in diag[:, 0]])
+    rb = np.array([at[int(x)] for x in diag[:, 1]])
+    pa, pb = vertices[diag[:, 0]], vertices[diag[:, 1]]
+    longest = float(np.linalg.norm(pa - pb, axis=1).max(initial=0.0))
+    k = int(np.clip(np.ceil(1.5 * longest / max(edge_m, 1e-6)), 2, 16))
+    ta, tb = t[ra], t[rb]
+    if inner is not None:
+        # The tangents of the circles through a point inside the rim, the end and the other
+        # end (unbiased on a pipe, where the rim's normals lean towards the seen side).
+        ca = circle_tangents(inner[diag[:, 0]], pa, pb)
+        cb = circle_tangents(inner[diag[:, 1]], pb, pa)
+        ta = np.where((np.abs(ca).sum(axis=1) > 0)[:, None], ca, ta)
+        tb = np.where((np.abs(cb).sum(axis=1) > 0)[:, None], cb, tb)
+    pts = arc_curves(pa, ta, pb, tb, k)
+    m = len(diag)
+    ids = np.empty((m, k + 1), dtype=np.int64)
+    ids[:, 0], ids[:, k] = diag[:, 0], diag[:, 1]
+    ids[:, 1:k] = first_id + np.arange(m * (k - 1)).reshape(m, k - 1)
+    # The ends' diagonals are single vertices: their arcs are that vertex.
+    for r in (0, m - 1):
+        if diag[r, 0] == diag[r, 1]:
+            ids[r] = diag[r, 0]
+    cm, cn = ids[:-1], ids[1:]  # consecutive arcs
+    on_one = steps == 0
+    faces = []
+    # Moved on side one: (C_{m+1}[t], C_m[t], C_m[t+1]), (C_{m+1}[t], C_m[t+1], C_{m+1}[t+1]).
+    a, b = cn[on_one], cm[on_one]
+    faces += [
+        np.stack([a[:, :-1], b[:, :-1], b[:, 1:]], -1),
+        np.stack([a[:, :-1], b[:, 1:], a[:, 1:]], -1),
+    ]
+    # Moved on side two: (C_m[t], C_m[t+1], C_{m+1}[t+1]), (C_m[t], C_{m+1}[t+1], C_{m+1}[t]).
+    a, b = cm[~on_one], cn[~on_one]
+    faces += [
+        np.stack([a[:, :-1], a[:, 1:], b[:, 1:]], -1),
+        np.stack([a[:, :-1], b[:, 1:], b[:, :-1]], -1),
+    ]
+    f = np.concatenate([x.reshape(-1, 3) for x in faces])
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+    return pts[:, 1:k].reshape(-1, 3), f
