@@ -48,6 +48,10 @@ ARC_AGREE_DEG = 30.0
 ELONGATION = 3.0
 #: Holes narrower than this many times ``edge_m`` stay flat (their bulge would be small).
 CURVED_MIN_WIDTH = 2.0
+#: A diagonal whose direction makes less than acos(OBLIQUE_COS) with the strip stays straight.
+OBLIQUE_COS = 0.5
+#: Half the window of the running median of the arcs' turns along a strip.
+ARC_SMOOTH = 3
 #: The largest bulge of an arc from its chord, in chords.
 BULGE_MAX = 1.2
 #: Loops with more edges are never closed (a room's outer rim has thousands).
@@ -352,12 +356,15 @@ def circle_tangents(pi: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarra
     return t
 
 
-def arc_curves(pa, ta, pb, tb, k: int, max_turn: float = 1.5 * np.pi) -> np.ndarray:
+def arc_curves(
+    pa, ta, pb, tb, k: int, max_turn: float = 1.5 * np.pi, smooth: int = 0
+) -> np.ndarray:
     """(m, k + 1, 3) points of circular arcs from ``pa`` to ``pb`` (m, 3) that leave ``pa``
     along ``ta`` and reach ``pb`` against ``tb`` (unit (m, 3), each pointing into the hole).
 
     The arc turns by the sum of the angles the two tangents make with the chord (the same
-    for a circle; at most ``max_turn``) and bulges the way their
+    for a circle; with ``smooth`` > 0, the running median of that over ``2 smooth + 1``
+    consecutive arcs; at most ``max_turn``) and bulges the way their
     components across the chord point. Straight where a tangent is unknown (zero) or the
     two ends disagree on the turn by more than ``ARC_AGREE_DEG``, or the arc would bulge
     more than ``BULGE_MAX`` chords from its chord."""
@@ -366,13 +373,20 @@ def arc_curves(pa, ta, pb, tb, k: int, max_turn: float = 1.5 * np.pi) -> np.ndar
     u = chord / np.maximum(c, 1e-12)[:, None]
     ang_a = np.arccos(np.clip(np.einsum("ij,ij->i", ta, u), -1.0, 1.0))
     ang_b = np.arccos(np.clip(np.einsum("ij,ij->i", -tb, u), -1.0, 1.0))
-    turn = np.minimum(ang_a + ang_b, max_turn)
+    turn = ang_a + ang_b
+    known = (np.linalg.norm(ta, axis=1) > 0.5) & (np.linalg.norm(tb, axis=1) > 0.5)
+    known &= np.abs(ang_a - ang_b) <= np.radians(ARC_AGREE_DEG)
+    if smooth > 0 and known.sum() > 2 * smooth:
+        # Consecutive arcs across a strip (a pipe) turn alike: a running median over
+        # 2 smooth + 1 of them.
+        from scipy.ndimage import median_filter
+
+        turn[known] = median_filter(turn[known], size=2 * smooth + 1, mode="nearest")
+    turn = np.minimum(turn, max_turn)
     w = (ta - np.einsum("ij,ij->i", ta, u)[:, None] * u) + (
         tb - np.einsum("ij,ij->i", tb, u)[:, None] * u
     )
     wn = np.linalg.norm(w, axis=1)
-    known = (np.linalg.norm(ta, axis=1) > 0.5) & (np.linalg.norm(tb, axis=1) > 0.5)
-    known &= np.abs(ang_a - ang_b) <= np.radians(ARC_AGREE_DEG)
     known &= (wn > 1e-6) & (turn > 1e-3)
     w = w / np.maximum(wn, 1e-12)[:, None]
     half = np.where(known, turn / 2, 0.5)
@@ -457,7 +471,14 @@ def curved_filling(vertices, normals, loop, edge_m: float, first_id: int, inner=
         cb = circle_tangents(inner[diag[:, 1]], pb, pa)
         ta = np.where((np.abs(ca).sum(axis=1) > 0)[:, None], ca, ta)
         tb = np.where((np.abs(cb).sum(axis=1) > 0)[:, None], cb, tb)
-    pts = arc_curves(pa, ta, pb, tb, k)
+    # An oblique diagonal cuts the strip slantwise (an ellipse on a pipe): straight.
+    q = vertices[loop] - vertices[loop].mean(axis=0)
+    axis = np.linalg.svd(q, full_matrices=False)[2][0]
+    u = (pb - pa) / np.maximum(np.linalg.norm(pb - pa, axis=1, keepdims=True), 1e-12)
+    oblique = np.abs(u @ axis) > OBLIQUE_COS
+    ta[oblique] = 0.0
+    tb[oblique] = 0.0
+    pts = arc_curves(pa, ta, pb, tb, k, smooth=ARC_SMOOTH)
     m = len(diag)
     ids = np.empty((m, k + 1), dtype=np.int64)
     ids[:, 0], ids[:, k] = diag[:, 0], diag[:, 1]

@@ -1,0 +1,175 @@
+"""The shadow stage of the mesher (flexdrake.environment.shadow): holes no wider than the bound
+that no scanner ray crosses are closed, openings stay open, nothing wider is filled."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexdrake.environment import MeshConfig, mesh_cloud
+from flexdrake.environment import quality as Q
+from flexdrake.environment import shadow as S
+
+
+def _grid(nx, ny, step, hole=None):
+    """A flat grid in z = 0 (vertices (n, 3), faces oriented +z); ``hole``: (x0, x1, y0, y1)
+    cells left out."""
+    xs, ys = np.meshgrid(np.arange(nx + 1) * step, np.arange(ny + 1) * step, indexing="ij")
+    v = np.c_[xs.ravel(), ys.ravel(), np.zeros(xs.size)]
+    idx = np.arange(v.shape[0]).reshape(nx + 1, ny + 1)
+    faces = []
+    for i in range(nx):
+        for j in range(ny):
+            if hole is not None:
+                x0, x1, y0, y1 = hole
+                if x0 <= i < x1 and y0 <= j < y1:
+                    continue
+            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
+            faces += [(a, b, c), (a, c, d)]
+    return v, np.asarray(faces, dtype=np.int64)
+
+
+def test_loop_width_is_the_strips_width_not_its_length():
+    # A 2 m x 4 cm rectangle, 1 cm edges along it: the widest disc is 4 cm across.
+    x = np.linspace(0.0, 2.0, 201)
+    v = np.r_[np.c_[x, np.zeros_like(x), 0 * x], np.c_[x[::-1], np.full_like(x, 0.04), 0 * x]]
+    loop = np.arange(len(v))
+    tri = S.zip_faces(v, loop)
+    assert len(tri) == len(loop) - 2
+    assert S.loop_width(v, loop, tri) == pytest.approx(0.04, abs=2e-3)
+
+
+def test_simple_loops_cut_a_figure_eight_at_its_pinch():
+    loops = S.simple_loops(np.array([0, 1, 2, 0, 3, 4]))
+    assert sorted(sorted(x.tolist()) for x in loops) == [[0, 1, 2], [0, 3, 4]]
+
+
+def test_arcs_and_circle_tangents_follow_a_circle():
+    # Points on a circle of radius 5 cm; the hole spans 210 degrees of it.
+    r, rng = 0.05, np.random.default_rng(0)
+    a0 = rng.uniform(0, 2 * np.pi, 50)
+    span = np.radians(210.0)
+
+    def on(a):
+        return np.c_[r * np.cos(a), r * np.sin(a), rng.uniform(-1, 1, len(a))[:, None] * 0]
+
+    pa, pb = on(a0), on(a0 + span)
+    pin_a, pin_b = on(a0 - 0.3), on(a0 + span + 0.3)  # inside the rim (on the seen side)
+    ta = S.circle_tangents(pin_a, pa, pb)
+    tb = S.circle_tangents(pin_b, pb, pa)
+    true_ta = np.c_[-np.sin(a0), np.cos(a0), 0 * a0]  # on past pa, away from pin_a
+    assert np.allclose(ta, true_ta, atol=1e-6)
+    arc = S.arc_curves(pa, ta, pb, tb, 12)
+    assert np.allclose(np.linalg.norm(arc[..., :2], axis=2), r, atol=1e-6)
+    # The arc runs through the hole (the middle at a0 + span / 2), not the seen side.
+    mid = arc[:, 6, :2]
+    assert np.allclose(mid, on(a0 + span / 2)[:, :2], atol=1e-6)
+
+
+def test_narrow_hole_closed_wide_hole_and_crossed_hole_left_open():
+    step = 0.01
+    # A 4 cm x 50 cm slot (narrow: closed) and, in a second grid, a 30 cm square (wide).
+    v, f = _grid(80, 80, step, hole=(20, 24, 10, 60))
+    origins = np.array([[0.4, 0.4, 1.0]] * 2)
+    ends = np.array([[0.0, 0.0, 0.0], [0.8, 0.8, 0.0]])  # rays that miss the slot
+    nv, nf, st = S.close_shadows(v, f, origins, ends, 0.06, step, curved=False)
+    assert st["shadow_closed"] == 1 and st["shadow_width_max_m"] == pytest.approx(0.04, abs=5e-3)
+    assert len(nv) == 0
+    p = v[nf]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    assert 0.5 * np.linalg.norm(n, axis=1).sum() == pytest.approx(0.04 * 0.5, rel=0.02)
+    assert (n[:, 2] > 0).all()  # the filling faces the way the grid does (+z)
+    # The curved filling of a flat slot stays flat (its arcs do not turn).
+    nv, nf, st = S.close_shadows(v, f, origins, ends, 0.06, step)
+    assert st["shadow_curved_faces"] > 0
+    assert np.abs(np.concatenate([v, nv])[nf][..., 2]).max() < 1e-6
+    # The same slot, seen through by a ray: left open.
+    through = np.array([[0.4, 0.4, 1.0]]), np.array([[0.04, 0.3, -1.0]])  # via (0.22, 0.35, 0)
+    _, nf2, st2 = S.close_shadows(v, f, *through, 0.06, step)
+    assert len(nf2) == 0 and st2["shadow_crossed"] == 1
+    # A 30 cm square hole is over the 6 cm bound: left open.
+    v3, f3 = _grid(60, 60, step, hole=(15, 45, 15, 45))
+    _, nf3, st3 = S.close_shadows(v3, f3, origins, ends, 0.06, step)
+    assert len(nf3) == 0 and st3["shadow_narrow"] == 0
+
+
+def _room_with_pipe():
+    """A 3 m x 3 m room (walls 2 m high, a 1 m doorway in the south wall) with a 10 cm pipe
+    15 cm in front of the north wall; (Scene, stations)."""
+    import trimesh
+
+    from flexdrake.scans.scene import Scene
+
+    def box(lo, hi):
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        m = trimesh.creation.box(extents=hi - lo)
+        m.apply_translation((lo + hi) / 2)
+        return m
+
+    s = Scene()
+    s["floor"] = box([-2.0, -2.0, -0.1], [2.0, 2.0, 0.0])
+    s["wall_n"] = box([-1.6, 1.5, 0.0], [1.6, 1.6, 2.0])
+    s["wall_e"] = box([1.5, -1.5, 0.0], [1.6, 1.5, 2.0])
+    s["wall_w"] = box([-1.6, -1.5, 0.0], [-1.5, 1.5, 2.0])
+    s["wall_s0"] = box([-1.6, -1.6, 0.0], [-0.5, -1.5, 2.0])
+    s["wall_s1"] = box([0.5, -1.6, 0.0], [1.6, -1.5, 2.0])
+    pipe = trimesh.creation.cylinder(radius=0.05, segment=[[-1.2, 1.3, 1.0], [1.2, 1.3, 1.0]])
+    s["pipe"] = pipe
+    return s, np.array([[-0.6, -0.5, 1.2], [0.7, -0.2, 1.2]])
+
+
+@pytest.fixture(scope="module")
+def room_meshes():
+    from flexdrake.scans import virtual
+
+    scene, stations = _room_with_pipe()
+    clouds = virtual.scan(scene, stations, virtual.VirtualScanConfig(target_points=150_000))
+    on = mesh_cloud(clouds)
+    off = mesh_cloud(clouds, config=MeshConfig(shadow_max_m=0.0))
+    tight = mesh_cloud(clouds, config=MeshConfig(shadow_max_m=0.03))
+    return scene, stations, on, off, tight
+
+
+def test_shadow_stage_closes_the_pipe_and_its_shadow_keeps_the_doorway(room_meshes):
+    scene, stations, on, off, _tight = room_meshes
+    assert on.stats["shadow_closed"] > 0
+    assert on.stats["shadow_width_max_m"] <= MeshConfig().shadow_max_m
+    # Rays from inside the room towards the pipe and the wall behind it.
+    origins = Q.free_points(scene, [-1.4, -1.4, 0.1], [1.4, 1.4, 1.9], 20_000, stations, 1)
+    target = np.c_[
+        np.random.default_rng(2).uniform(-1.1, 1.1, len(origins)),
+        np.random.default_rng(3).uniform(1.22, 1.5, len(origins)),
+        np.random.default_rng(4).uniform(0.85, 1.15, len(origins)),
+    ]
+    dirs = target - origins
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    r_on = Q.ray_stops(on.mesh, scene, origins, dirs)
+    r_off = Q.ray_stops(off.mesh, scene, origins, dirs)
+    # Measured: 72 % -> 95 % stopped (the pipe's back, the strip of wall behind it).
+    assert r_on["stopped"] > r_off["stopped"] + 0.15, (r_on, r_off)
+    assert r_on["stopped"] > 0.93
+    # The arcs over the pipe's unseen back lie within about a centimetre of it: rays aimed
+    # at the pipe alone hit them first a little more often (0.4 % -> 1.2 % phantom hits).
+    assert r_on["phantom"] <= r_off["phantom"] + 0.015
+    # Over rays in all directions, phantom hits barely move (0.15 % -> 0.22 % measured).
+    dirs = Q.random_directions(len(origins), 7)
+    a_on = Q.ray_stops(on.mesh, scene, origins, dirs)
+    a_off = Q.ray_stops(off.mesh, scene, origins, dirs)
+    assert a_on["phantom"] <= a_off["phantom"] + 0.003
+    assert a_on["stopped"] > a_off["stopped"]
+    # The doorway (x in -0.5..0.5, y = -1.55) stays open.
+    rng = np.random.default_rng(5)
+    door = np.c_[
+        rng.uniform(-0.45, 0.45, len(origins)),
+        np.full(len(origins), -1.55),
+        rng.uniform(0.05, 1.95, len(origins)),
+    ]
+    assert Q.opening_passes(on.mesh, scene, origins, door)["passed"] >= 0.999
+
+
+def test_shadow_stage_fills_nothing_wider_than_its_bound(room_meshes):
+    _, _, on, off, tight = room_meshes
+    # With a 3 cm bound, the pipe's 10 cm back and the 8 cm shadow strip stay open.
+    assert tight.stats["shadow_width_max_m"] <= 0.03
+    assert tight.mesh.area < on.mesh.area
+    assert off.stats.get("shadow_closed", 0) == 0
