@@ -333,6 +333,7 @@ def merge_planar(
     keep = np.ones(len(faces), dtype=bool)
     added = []
     centroids = centroids_of(vertices, faces)
+    jobs = []
     for r in big:
         members = order[starts[r] : starts[r + 1]]
         normal = (fn[members] * area[members, None]).sum(axis=0)
@@ -340,15 +341,20 @@ def merge_planar(
         if norm == 0:
             continue
         normal /= norm
-        merged = False
-        for part in _tiles(members, centroids, area, normal):
-            new = _retriangulate(vertices, faces[part], normal, is_open)
-            if new is None:
-                continue
-            keep[part] = False
-            added.append(new)
-            merged = True
-        stats["regions_merged"] += int(merged)
+        jobs += [(r, part, normal) for part in _tiles(members, centroids, area, normal)]
+    # The tiles are independent: re-triangulated side by side (numpy releases the GIL),
+    # the results taken in order.
+    from flexdrake.environment.triangulate import parallel_map
+
+    results = parallel_map(lambda j: _retriangulate(vertices, faces[j[1]], j[2], is_open), jobs)
+    merged = set()
+    for (r, part, _), new in zip(jobs, results, strict=True):
+        if new is None:
+            continue
+        keep[part] = False
+        added.append(new)
+        merged.add(int(r))
+    stats["regions_merged"] = len(merged)
     out = np.concatenate([faces[keep], *added]) if added else faces
     stats["faces_after_merge"] = len(out)
     return out, stats

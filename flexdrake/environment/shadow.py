@@ -273,13 +273,17 @@ def simple_loops(loop: np.ndarray) -> list[np.ndarray]:
     return out
 
 
+def _sums(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """(n, 3): the rows of ``values`` (m, 3) summed by ``index`` (m,)."""
+    return np.stack([np.bincount(index, values[:, a], minlength=n) for a in range(3)], axis=1)
+
+
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(n, 3) area-weighted vertex normals of ``faces`` (unit; zero where no face)."""
     v = vertices
     fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    n = np.zeros((len(v), 3))
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
+    idx = faces.T.ravel()
+    n = _sums(idx, np.tile(fn, (3, 1)), len(v))
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
 
@@ -301,10 +305,8 @@ def _step_in(vertices, edges, src, outside):
     of its neighbours along ``edges`` (e, 2, both ways) that are not ``outside``, and the
     mask of those neighbours."""
     e = edges[src[edges[:, 0]] & ~outside[edges[:, 1]]]
-    acc = np.zeros((len(src), 3))
-    cnt = np.zeros(len(src))
-    np.add.at(acc, e[:, 0], vertices[e[:, 1]])
-    np.add.at(cnt, e[:, 0], 1.0)
+    acc = _sums(e[:, 0], vertices[e[:, 1]], len(src))
+    cnt = np.bincount(e[:, 0], minlength=len(src)).astype(float)
     reached = np.zeros(len(src), dtype=bool)
     reached[e[:, 1]] = True
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -322,10 +324,8 @@ def inner_points(vertices: np.ndarray, ring: np.ndarray, on_boundary: np.ndarray
     two, _, _ = _step_in(vertices, e, ring1, on_boundary | ring1)
     # Mean of the second step over each boundary vertex's first-step neighbours.
     ok = np.isfinite(two[e1[:, 1]]).all(axis=1)
-    acc = np.zeros((len(vertices), 3))
-    cnt = np.zeros(len(vertices))
-    np.add.at(acc, e1[ok, 0], two[e1[ok, 1]])
-    np.add.at(cnt, e1[ok, 0], 1.0)
+    acc = _sums(e1[ok, 0], two[e1[ok, 1]], len(vertices))
+    cnt = np.bincount(e1[ok, 0], minlength=len(vertices)).astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = acc / cnt[:, None]
     return np.where(np.isfinite(out), out, one)
@@ -379,9 +379,8 @@ def arc_curves(
     if smooth > 0 and known.sum() > 2 * smooth:
         # Consecutive arcs across a strip (a pipe) turn alike: a running median over
         # 2 smooth + 1 of them.
-        from scipy.ndimage import median_filter
-
-        turn[known] = median_filter(turn[known], size=2 * smooth + 1, mode="nearest")
+        x = np.pad(turn[known], smooth, mode="edge")
+        turn[known] = np.median(np.lib.stride_tricks.sliding_window_view(x, 2 * smooth + 1), 1)
     turn = np.minimum(turn, max_turn)
     w = (ta - np.einsum("ij,ij->i", ta, u)[:, None] * u) + (
         tb - np.einsum("ij,ij->i", tb, u)[:, None] * u
