@@ -16,7 +16,9 @@ a second table gives the measures of :mod:`flexdrake.environment.quality` for ea
 the visible surface within 10 mm of the mesh (coverage), the rays from inside the room
 stopped by the mesh (all rays that hit the truth, and those whose true hit a station sees),
 phantom hits (mesh > 10 mm before any true surface) and the rays through the doorway that
-pass; and each mesher's time as a fraction of Poisson's (medians). Targets at 1e6 points:
+pass; and each mesher's time as a fraction of Poisson's (medians). Rows without the shadow
+stage (``shadow_max_m = 0``), the fill stage (``fill_gap = 0``) or either show what each
+closes, and what phantom hits each adds. Targets at 1e6 points:
 coverage >= 99 %, stopped >= 99.5 %, time <= 0.5 x Poisson, faces within the preset. The
 peer is Open3D's own normals (Ks = 50 nearest neighbours, turned to the scanner) + Poisson
 depth 9 on the same subsampled points; Poisson on the paper mesher's normals is printed
@@ -194,8 +196,9 @@ def main(argv=None):
 
 
 def walls(cloud, name, runs):
-    """The quality table on a test-field cloud: paper (default), paper without the fill
-    stage, Poisson depth 9; times are medians of ``runs``."""
+    """The quality table on a test-field cloud: paper (default), Poisson depth 9 (the peer,
+    and on the paper's normals), paper without the shadow stage, without the fill stage,
+    without either; times are medians of ``runs`` (one run for the last three)."""
     from flexdrake.environment import PRESETS
     from flexdrake.environment.quality import test_field_report
 
@@ -207,14 +210,16 @@ def walls(cloud, name, runs):
         ours.append(run(cloud, "poisson", 1, merge=False))
     rows = [
         ("paper", _median_row(paper)),
-        ("paper, no fill", run(cloud, "paper", 1, fill_gap=0.0)),
         ("Open3D normals + poisson d9 (peer)", _median_row(o3d_rows)),
         ("paper's normals + poisson d9", _median_row(ours)),
+        ("paper, no shadow stage", run(cloud, "paper", 1, shadow_max_m=0.0)),
+        ("paper, no fill stage", run(cloud, "paper", 1, fill_gap=0.0)),
+        ("paper, neither", run(cloud, "paper", 1, fill_gap=0.0, shadow_max_m=0.0)),
     ]
-    poisson_s, poisson_cpu = rows[2][1]["total_s"], rows[2][1]["cpu_s"]
+    poisson_s, poisson_cpu = rows[1][1]["total_s"], rows[1][1]["cpu_s"]
     print(
         f"cloud: {name}; time: median of {runs} interleaved run(s) (paper, the two Poisson"
-        " rows), 1 (no fill); 'x Poisson': against the peer, Open3D normals + Poisson"
+        " rows), 1 (the last three); 'x Poisson': against the peer, Open3D normals + Poisson"
     )
     print(
         "| mesher | total s | cpu s | x Poisson time | x Poisson cpu | faces | within budget |"
@@ -239,7 +244,7 @@ def walls(cloud, name, runs):
         f"(visible samples {q['visible_samples']:,}; rays from inside hitting the truth "
         f"{q['rays']:,}, of them seen {q['rays_seen']:,}; doorway rays {q['door_rays']:,})"
     )
-    ours_s, ours_cpu = rows[3][1]["total_s"], rows[3][1]["cpu_s"]
+    ours_s, ours_cpu = rows[2][1]["total_s"], rows[2][1]["cpu_s"]
     print(
         f"paper against Poisson on the paper's normals: {rows[0][1]['total_s'] / ours_s:.2f} x"
         f" time, {rows[0][1]['cpu_s'] / ours_cpu:.2f} x cpu"

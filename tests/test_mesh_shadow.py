@@ -3,6 +3,8 @@ that no scanner ray crosses are closed, openings stay open, nothing wider is fil
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -173,3 +175,23 @@ def test_shadow_stage_fills_nothing_wider_than_its_bound(room_meshes):
     assert tight.stats["shadow_width_max_m"] <= 0.03
     assert tight.mesh.area < on.mesh.area
     assert off.stats.get("shadow_closed", 0) == 0
+
+
+def test_cli_shadow_flag_reaches_the_config(tmp_path, capsys):
+    from flexdrake.cli import main
+    from flexdrake.scans import virtual, write
+
+    scene, stations = _room_with_pipe()
+    cloud = virtual.scan(scene, stations[:1], virtual.VirtualScanConfig(target_points=30_000))[0]
+    path = write(tmp_path / "room.e57", cloud)
+    out = tmp_path / "room.ply"
+    assert main(["mesh", str(path), "-o", str(out), "--json"]) == 0
+    on = json.loads(capsys.readouterr().out)
+    assert on["shadow_loops"] > 0
+    assert main(["mesh", str(path), "-o", str(out), "--json", "--shadow-max-m", "0"]) == 0
+    off = json.loads(capsys.readouterr().out)
+    assert "shadow_loops" not in off
+    bad = tmp_path / "bad.ply"
+    assert main(["mesh", str(path), "-o", str(bad), "--shadow-max-m", "-1"]) == 2
+    assert "MeshConfig.shadow_max_m = -1.0: expected" in capsys.readouterr().err
+    assert not bad.exists()

@@ -113,6 +113,14 @@ OUT_SUFFIXES = (".ply", ".obj", ".stl", ".glb", ".off")
     show_default=True,
     help="No face the fill stage adds is longer than this (metres; 0: no cap).",
 )
+@click.option(
+    "--shadow-max-m",
+    type=float,
+    default=_DEFAULTS.shadow_max_m,
+    show_default=True,
+    help="Close holes up to this wide (metres) that no scanner ray crosses: shadows behind "
+    "pipes, the unseen backs of pipes (0: no shadow stage).",
+)
 @placement_options
 @click.option(
     "--force",
@@ -136,6 +144,7 @@ def cli(
     mend_rounds,
     fill_gap,
     fill_max_m,
+    shadow_max_m,
     unit,
     level_floor,
     transform,
@@ -163,6 +172,7 @@ def cli(
         mend_rounds=mend_rounds,
         fill_gap=fill_gap,
         fill_max_m=fill_max_m,
+        shadow_max_m=shadow_max_m,
     )
     config.validate()
     placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
