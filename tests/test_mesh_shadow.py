@@ -89,6 +89,11 @@ def test_narrow_hole_closed_wide_hole_and_crossed_hole_left_open():
     through = np.array([[0.4, 0.4, 1.0]]), np.array([[0.04, 0.3, -1.0]])  # via (0.22, 0.35, 0)
     _, nf2, st2 = S.close_shadows(v, f, *through, 0.06, step)
     assert len(nf2) == 0 and st2["shadow_crossed"] == 1
+    # A ray that grazes the slot's rim (3 mm inside it, where the surface was last seen)
+    # says nothing about the hole: the slot is closed.
+    graze = np.array([[0.4, 0.4, 1.0]]), np.array([[0.006, 0.3, -1.0]])  # via (0.203, 0.35)
+    _, nf4, st4 = S.close_shadows(v, f, *graze, 0.06, step, curved=False)
+    assert st4["shadow_closed"] == 1 and len(nf4) > 0
     # A 30 cm square hole is over the 6 cm bound: left open.
     v3, f3 = _grid(60, 60, step, hole=(15, 45, 15, 45))
     _, nf3, st3 = S.close_shadows(v3, f3, origins, ends, 0.06, step)

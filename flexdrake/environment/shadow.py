@@ -19,7 +19,10 @@ loops at the repeated vertex):
    A long, narrow strip is narrow whatever its perimeter. Loops wider than ``max_width_m``
    stay open;
 3. this flat filling is kept when no scanner ray (station to its return, the last
-   ``margin_m`` next to the return excluded) crosses any of its faces;
+   ``margin_m`` next to the return excluded) crosses any of its faces, a crossing within
+   ``min(margin_m, width / 4)`` of the mesh around the hole excepted (a ray grazing the rim
+   where the surface was last seen says nothing about the hole; one through the middle
+   of a narrow slot does);
 4. a strip (at least ``ELONGATION`` times as long as wide, and wider than
    ``CURVED_MIN_WIDTH`` segments) also gets a curved filling that goes on with the surface
    around it: its sides are zipped, each diagonal across becomes a circular arc whose end
@@ -30,8 +33,8 @@ loops at the repeated vertex):
    arcs stop the rays at the back itself.
 
 Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
-the rays from inside stopped from 98.7 to 99.6 %, with phantom hits 0.29 -> 0.41 % and the
-doorway rays passing 99.97 %.
+the rays from inside stopped from 98.7 to 99.55 %, with phantom hits 0.29 -> 0.34 % and the
+doorway rays passing 99.98 %.
 """
 
 from __future__ import annotations
@@ -85,11 +88,31 @@ def loop_width(vertices: np.ndarray, loop: np.ndarray, tri: np.ndarray) -> float
     return 2.0 * float(_segment_distance(np.concatenate(probes), a, b).max(initial=0.0))
 
 
+def _scene(vertices, faces):
+    import open3d as o3d
+
+    rcs = o3d.t.geometry.RaycastingScene()
+    rcs.add_triangles(
+        o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
+        o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)),
+    )
+    return rcs
+
+
 def crossed(
-    vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray, ends: np.ndarray, margin_m: float
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    origins: np.ndarray,
+    ends: np.ndarray,
+    margin_m: float,
+    mesh=None,
+    rim_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """(f,) bool: which ``faces`` some ray ``origins`` -> ``ends`` (r, 3) crosses before its
-    last ``margin_m`` metres."""
+    last ``margin_m`` metres. With ``mesh`` (an Open3D RaycastingScene of the mesh around
+    the holes) and ``rim_m`` (f,) metres, a crossing of face i within ``rim_m[i]`` of the
+    mesh does not count: a ray grazing the rim where the surface was last seen says nothing
+    about the hole."""
     import open3d as o3d
 
     out = np.zeros(len(faces), dtype=bool)
@@ -108,7 +131,11 @@ def crossed(
     hit = rcs.cast_rays(o3d.core.Tensor(rays))
     t = hit["t_hit"].numpy()
     pid = hit["primitive_ids"].numpy().astype(np.int64)
-    sel = t < r - margin_m
+    sel = np.flatnonzero(t < r - margin_m)
+    if mesh is not None and len(sel):
+        p = origins[sel] + t[sel, None] * rays[sel, 3:]
+        q = o3d.core.Tensor(np.ascontiguousarray(p, dtype=np.float32))
+        sel = sel[mesh.compute_distance(q).numpy() > rim_m[pid[sel]]]
     out[pid[sel]] = True
     return out
 
@@ -200,14 +227,20 @@ def close_shadows(
     f = np.concatenate(flat)
     owner = np.concatenate([np.full(len(x), k) for k, x in enumerate(flat)])
     ok = np.ones(len(kept), dtype=bool)
-    ok[np.unique(owner[crossed(vertices, f, origins, ends, margin_m)])] = False
+    # The faces around the loops: their rims (where a grazing ray says nothing) and normals.
+    ring = faces[np.isin(faces, np.concatenate(kept)).any(axis=1)]
+    rim_rcs = _scene(vertices, ring)
+    # The rim's tolerance: the margin, at most a quarter of the hole's width (a ray through
+    # the middle of a narrow slot counts).
+    rim_m = np.minimum(margin_m, 0.25 * np.asarray(widths))
+    hit = crossed(vertices, f, origins, ends, margin_m, rim_rcs, rim_m[owner])
+    ok[np.unique(owner[hit])] = False
     stats["shadow_crossed"] = int((~ok).sum())
     # The rim of a patch is a loop too, which runs round the faces' normal the way they do
     # (a hole runs the other way). The open back of a pipe is such a rim, and so is the edge
     # of a strip of wall scanned alone: the pipe's seen surface turns round across the
     # loop (its normals on the two sides differ by more than 90 degrees), the strip's does
     # not. Only the rims of such tubes are closed.
-    ring = faces[np.isin(faces, np.concatenate(kept)).any(axis=1)]
     if normals is None:
         normals = vertex_normals(vertices, ring)
     rim = np.zeros(len(kept), dtype=bool)
@@ -230,21 +263,23 @@ def close_shadows(
         ring = faces[np.isin(faces, np.concatenate(kept)).any(axis=1)]
         ring = faces[np.isin(faces, np.unique(ring)).any(axis=1)]
         inner = inner_points(vertices, ring, on_b)
-        new_v, bent, count = [], [], nv
-        for lp, w, closed in zip(kept, widths, ok, strict=True):
+        new_v, bent, tol, count = [], [], [], nv
+        for lp, w, closed, rm in zip(kept, widths, ok, rim_m, strict=True):
             if not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
                 continue
             q = vertices[lp] - vertices[lp].mean(axis=0)
             length = np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])
-            if length < ELONGATION * w or w < CURVED_MIN_WIDTH * edge_m:
+            if length < ELONGATION * w:
                 continue
             v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner)
             new_v.append(v)
             bent.append(fb)
+            tol.append(np.full(len(fb), rm))
             count += len(v)
         allv = np.concatenate([vertices, *new_v])
         fb = np.concatenate(bent) if bent else empty
-        fb = fb[~crossed(allv, fb, origins, ends, margin_m)]
+        tol = np.concatenate(tol) if tol else np.empty(0)
+        fb = fb[~crossed(allv, fb, origins, ends, margin_m, rim_rcs, tol)]
         stats["shadow_curved_faces"] = len(fb)
         parts.append(fb)
     new = np.concatenate(parts)
