@@ -23,12 +23,18 @@ loops at the repeated vertex):
    ``min(margin_m, width / 4)`` of the mesh around the hole excepted (a ray grazing the rim
    where the surface was last seen says nothing about the hole; one through the middle
    of a narrow slot does);
-4. a strip (at least ``ELONGATION`` times as long as wide, and wider than
+4. a loop that runs round the faces' normal the way they do is the rim of a patch, not a
+   hole: it is closed only when the surface turns round across it (the normals on its two
+   sides differ by more than 90 degrees: the open back of a pipe), not at the edge of a
+   strip of wall scanned alone;
+5. a strip (at least ``ELONGATION`` times as long as wide, and wider than
    ``CURVED_MIN_WIDTH`` segments) also gets a curved filling that goes on with the surface
    around it: its sides are zipped, each diagonal across becomes a circular arc whose end
    tangents are those of the circles through the far end, the near end and a point of the
    surface two edges inside the rim (:func:`circle_tangents`; exact on a pipe), and ladders
-   of faces join the arcs. Its faces are kept one by one where no scanner ray crosses them.
+   of faces join the arcs. Diagonals slantwise to the strip stay straight, the arcs' turns
+   are a running median along it, and no arc bulges more than ``BULGE_MAX`` chords. Its
+   faces are kept one by one where no scanner ray crosses them (as in 3).
    In front of the flat chord (inside a pipe, up to a radius behind its unseen back), the
    arcs stop the rays at the back itself.
 
@@ -162,7 +168,7 @@ def close_shadows(
     edge_m : about the length of a segment of the curved filling, metres
     margin_m : the last stretch of a ray (next to its return) that may touch a filling
     normals : (n, 3) unit vertex normals; None: from the faces
-    curved : add the curved fillings of the strips (step 4 of the module docstring)
+    curved : add the curved fillings of the strips (step 5 of the module docstring)
 
     Returns
     -------
