@@ -249,14 +249,20 @@ def close_shadows(
     # not. Only the rims of such tubes are closed.
     if normals is None:
         normals = vertex_normals(vertices, ring)
-    rim = np.zeros(len(kept), dtype=bool)
-    for k, lp in enumerate(kept):
-        p = vertices[lp]
-        newell = np.cross(p, np.roll(p, -1, axis=0)).sum(axis=0)
-        if float(newell @ normals[lp].sum(axis=0)) > 0.0 and ok[k]:
-            diag, _ = zip_sides(vertices, lp)
-            turn = np.einsum("ij,ij->i", normals[diag[:, 0]], normals[diag[:, 1]])
-            rim[k] = not np.median(turn) < 0.0
+    # All loops at once: Newell's vector and the mean unit normal of each.
+    cat = np.concatenate(kept)
+    lens = np.array([len(lp) for lp in kept])
+    starts = np.r_[0, np.cumsum(lens)[:-1]]
+    nxt = np.arange(len(cat)) + 1
+    nxt[starts + lens - 1] = starts
+    p = vertices[cat]
+    newell = np.add.reduceat(np.cross(p, p[nxt]), starts, axis=0)
+    mean_n = np.add.reduceat(normals[cat], starts, axis=0) / lens[:, None]
+    rim = np.einsum("ij,ij->i", newell, mean_n) > 0.0
+    # A tube's sides face apart (their normals over 90 degrees apart: the mean normal is
+    # shorter than cos 45 degrees); a flat patch's do not.
+    rim &= np.linalg.norm(mean_n, axis=1) >= np.cos(np.pi / 4)
+    rim &= ok
     stats["shadow_rims"] = int(rim.sum())
     ok &= ~rim
     parts = [f[ok[owner]]]
