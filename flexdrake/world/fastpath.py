@@ -33,7 +33,9 @@ class FastPath:
             lo[sel], hi[sel] = a, b
         return lo, hi
 
-    def _env(self, R, p, keep_contacts=False, decide=False, horizon=None, witness=None):
+    def _env(
+        self, R, p, keep_contacts=False, decide=False, horizon=None, witness=None, certain=False
+    ):
         """Robot-environment clearance bounds for link poses R (m, nl, 3, 3), p (m, nl, 3).
 
         A sphere is refined while its lower bound is below max(margin, U) (U: the config's
@@ -41,7 +43,12 @@ class FastPath:
         margin (a certain contact). With ``decide``, a configuration stops as soon as its
         verdict is fixed (a final sphere below the margin); its lower bound then is the
         minimum over its current spheres (still a valid lower bound). ``horizon`` overrides
-        the config's (0: refine only to decide the verdict).
+        the config's (0: refine only to decide the verdict). With ``certain``, a
+        configuration stops refining once its upper bound is below the margin (a certain
+        contact: its lower bound stays valid).
+
+        witness : a list that gets (config (k,), node (k,), centre_W (k, 3), lower (k,)) of
+        the final spheres, one entry per level.
 
         Returns (lower (m,), upper (m,), contacts) where contacts is a list of arrays
         (config (k,), node (k,), centre_W (k, 3), lower (k,)) of final spheres below the
@@ -87,6 +94,13 @@ class FastPath:
                 if drop.any():
                     group_min(slb[drop], cfg[drop], lower)
                     refine &= ~drop
+            if certain:
+                done = (upper < margin)[cfg]
+                group_min(slb[refine & done], cfg[refine & done], lower)
+                if witness is not None and (refine & done).any():
+                    sel = refine & done
+                    witness.append((cfg[sel], node[sel], c[sel], slb[sel]))
+                refine &= ~done
             if decide:
                 done = (lower < margin)[cfg]
                 group_min(slb[refine & done], cfg[refine & done], lower)

@@ -123,9 +123,11 @@ class HeldWorld:
         sd = signed_distance(self.held.kind, self.held.dims, local)
         return sd + r <= self.held.exempt_m
 
-    def held_lower(self, Q, want_node: bool = False):
+    def held_lower(self, Q, want_node: bool = False, exact: bool = True):
         """(m,) lower bounds (m) on the object's clearance for rows of Q (m, nq); with
-        ``want_node`` also the critical (config, centre_W) of each."""
+        ``want_node`` also the critical (config, centre_W) of each. With ``exact``, the
+        leaves below the margin get the exact second opinion (:mod:`.exact`: the distances
+        from their centres to the room's triangles and the unknown voxels)."""
         Q = np.atleast_2d(np.asarray(Q, float))
         m = len(Q)
         fld = self._world.field
@@ -139,6 +141,7 @@ class HeldWorld:
         cfg = np.repeat(np.arange(m), len(t.roots))
         node = np.tile(t.roots, m)
         horizon = margin + 0.05
+        finals = []
         while len(node):
             c = np.einsum("nij,nj->ni", R[cfg], t.centre_L[node]) + p[cfg]
             lo, _ = fld.bounds(c)
@@ -148,18 +151,28 @@ class HeldWorld:
             refine = (slb < horizon) & ~t.leaf[node] & ~ex
             final = ~refine
             if final.any():
-                fc, fs = cfg[final], slb[final]
-                if want_node:
-                    for g in np.unique(fc):
-                        sel = np.flatnonzero(fc == g)
-                        k = sel[np.argmin(fs[sel])]
-                        if fs[k] < lower[g]:
-                            best_c[g] = c[final][k]
-                np.minimum.at(lower, fc, fs)
+                finals.append((cfg[final], node[final], c[final], slb[final]))
             ch = t.children[node[refine]]
             valid = ch >= 0
             cfg = np.repeat(cfg[refine], valid.sum(axis=1))
             node = ch[valid]
+        if not finals:
+            return (lower, best_c) if want_node else lower
+        fc, fn, fcen, fs = (np.concatenate([f[k] for f in finals]) for k in range(4))
+        if exact:
+            from flexdrake.world.exact import sphere_lower
+
+            ask = np.flatnonzero(fs < margin)
+            if len(ask):
+                e = sphere_lower(
+                    self._world, fcen[ask], t.radius[fn[ask]], np.zeros(len(ask), bool), margin
+                )
+                fs[ask] = np.maximum(fs[ask], e)
+        np.minimum.at(lower, fc, fs)
+        if want_node:
+            for g in np.unique(fc):
+                sel = np.flatnonzero(fc == g)
+                best_c[g] = fcen[sel[np.argmin(fs[sel])]]
         return (lower, best_c) if want_node else lower
 
     def _part_at(self, c_W) -> tuple[str, np.ndarray]:
@@ -292,7 +305,7 @@ class HeldWorld:
 
     def clearance_gradient(self, q):
         g = self._world.clearance_gradient(q)
-        lb, c = self.held_lower(np.asarray(q, float)[None], want_node=True)
+        lb, c = self.held_lower(np.asarray(q, float)[None], want_node=True, exact=False)
         lb = float(lb[0])
         if not lb < g.env_clearance_m:
             return g

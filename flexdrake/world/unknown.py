@@ -464,7 +464,17 @@ def leaf_unknown_clearance(world, q) -> tuple[float, tuple | None]:
     leaves, c = _leaves(world, q)
     lk = t.link[leaves]
     floor = world._node_floor[leaves]
-    d = unknown_lower(world, c, floor) - t.radius[leaves]
+    r = t.radius[leaves]
+    d = unknown_lower(world, c, floor) - r
+    # the exact distances to the unknown voxels' boxes where the field's bound is low
+    # (:mod:`.exact`; between nodes the field loses up to half a cell diagonal)
+    near = np.flatnonzero(d < world.margin_m + 0.05)
+    if len(near):
+        from flexdrake.world.exact import unknown_distance
+
+        reach = world.margin_m + 0.05 + r[near]
+        e = unknown_distance(world, c[near], floor[near], reach) - r[near]
+        d[near] = np.maximum(d[near], e)
     i = int(np.argmin(d))
     from flexdrake.world.occupancy import nearest_unknown_centre
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from flexdrake.errors import InputError
 from flexdrake.results import Status, worst
-from flexdrake.world import paths
+from flexdrake.world import exact, paths
 from flexdrake.world.bounds import Reach, environment_box, far_part_warnings
 from flexdrake.world.config import WorldConfig
 from flexdrake.world.drake_model import RobotQuery, SelfPair
@@ -372,6 +372,11 @@ class World(FastPath):
         with self.query() as dm:
             R, p, self_d, pairs = dm.poses_and_self(q, self.kin.link_names, self_h, self.margin_m)
         lo, up, raw = self._env(R, p, keep_contacts=True)
+        margin = self.margin_m
+        if lo[0] < margin <= up[0] and self._limits(q)[0] <= self.config.limit_tol:
+            # the exact second opinion where the field's bound cannot decide
+            lo = np.maximum(lo, exact.env_lower(self, R, p))
+            raw = (exact.contact_lower(self, raw) or raw) if lo[0] < self.margin_m else []
         contacts = self._env_contacts(raw)
         for s in pairs:
             contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
@@ -403,6 +408,13 @@ class World(FastPath):
         env, _, _ = self._env(R, p, decide=True, horizon=None if accurate else 0.0)
         self_d = np.empty(len(Q))
         col = env < self.margin_m
+        ask = np.flatnonzero(col & (self.robot.limit_violation(Q) <= self.config.limit_tol))
+        if len(ask):  # the exact second opinion where the field's bound cannot decide
+            e = exact.env_lower(self, R[ask], p[ask])
+            # only as far as the verdict needs (like the fast path's refinement), unless
+            # ``accurate``: any value >= the margin is a valid lower bound
+            env[ask] = np.maximum(env[ask], e if accurate else np.minimum(e, self.margin_m))
+            col = env < self.margin_m
         if col.any():
             self_d[col] = self.self_screen.link_bound(R[col], p[col])
         horizon = max(self.config.self_horizon_m, self.margin_m)
