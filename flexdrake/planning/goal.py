@@ -92,7 +92,8 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
     qs = [np.asarray(c.q_vector, float) for c in cands]
     qs = [q for q in qs if robot.limit_violation(q) <= 1e-9]
     if not qs:  # none free: a second round, other seeds and three times the attempts
-        cfg2 = _config(tol_deg, seed + 7919, posture_weight=1.0)
+        # without the pull towards the current posture: other branches of the arm
+        cfg2 = _config(tol_deg, seed + 7919)
         cands = ik.solve_candidates(
             robot,
             target,
