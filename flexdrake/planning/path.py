@@ -98,7 +98,10 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float
         return q
 
     def valid(state) -> bool:
-        return not bool(world.check_many(full(state)[None]).colliding[0])
+        # the field's bound alone (stricter than the path check's exact second opinion):
+        # states proven only by it lie so near contact that the edges between them at
+        # the resolution below would often dip in, and the path check throw the path away
+        return not bool(world.check_many(full(state)[None], exact=False).colliding[0])
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()

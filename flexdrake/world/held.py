@@ -210,9 +210,9 @@ class HeldWorld:
             env_clearance_m=min(rep.env_clearance_m, lb),
         )
 
-    def check_many(self, Q, accurate: bool = False):
-        many = self._world.check_many(Q, accurate)
-        lb = self.held_lower(Q)
+    def check_many(self, Q, accurate: bool = False, exact: bool = True):
+        many = self._world.check_many(Q, accurate, exact)
+        lb = self.held_lower(Q, exact=exact)
         low = np.minimum(many.min_clearance_m, lb)
         statuses = np.where(
             (many.statuses == Status.OK.value) & (lb < self._world.margin_m),

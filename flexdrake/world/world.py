@@ -400,7 +400,7 @@ class World(FastPath):
         lo, _, _ = self._env(R, p, horizon=horizon_m)
         return float(min(lo[0], self_d))
 
-    def _many_chunk(self, Q: np.ndarray, accurate: bool = False):
+    def _many_chunk(self, Q: np.ndarray, accurate: bool = False, second_opinion: bool = True):
         """Environment bounds for a chunk; self clearance exactly (Drake) where the
         environment says free, else the root-sphere-pair lower bound (the verdict is already
         colliding, and the minimum stays a valid lower bound)."""
@@ -409,7 +409,7 @@ class World(FastPath):
         self_d = np.empty(len(Q))
         col = env < self.margin_m
         ask = np.flatnonzero(col & (self.robot.limit_violation(Q) <= self.config.limit_tol))
-        if len(ask):  # the exact second opinion where the field's bound cannot decide
+        if len(ask) and second_opinion:  # the exact second opinion where the field cannot decide
             e = exact.env_lower(self, R[ask], p[ask])
             # only as far as the verdict needs (like the fast path's refinement), unless
             # ``accurate``: any value >= the margin is a valid lower bound
@@ -425,7 +425,7 @@ class World(FastPath):
         bound = col | (self_d >= horizon)
         return env, self_d, bound, self._base(p)
 
-    def check_many(self, Q, accurate: bool = False) -> ManyReport:
+    def check_many(self, Q, accurate: bool = False, exact: bool = True) -> ManyReport:
         """Check every row of Q (m, nq), in threads over chunks (one Drake context each).
 
         Returns a :class:`ManyReport` of (m,) arrays: ``statuses`` (ok | colliding |
@@ -435,7 +435,10 @@ class World(FastPath):
         refined only as far as the verdict needs (fast; a clearance above the margin is then
         a loose bound), with ``accurate`` as far as :meth:`check` refines (within its
         deviation bound below the horizon). For colliding rows the self part of the bound is
-        coarse (one sphere per link; ``self_clearance_is_bound`` is true)."""
+        coarse (one sphere per link; ``self_clearance_is_bound`` is true). ``exact=False``
+        skips the exact second opinion (:mod:`flexdrake.world.exact`): the field's bound
+        alone, stricter and faster (a sampling planner's validity test, whose paths are then
+        checked with it)."""
         Q = self.check_Q(Q)
         m = len(Q)
         n_threads = self.config.threads or os.cpu_count() or 1
@@ -443,9 +446,9 @@ class World(FastPath):
         pieces = [Q[s : s + chunk] for s in range(0, m, chunk)]
         if n_threads > 1 and len(pieces) > 1:
             with ThreadPoolExecutor(min(n_threads, len(pieces))) as pool:
-                out = list(pool.map(lambda x: self._many_chunk(x, accurate), pieces))
+                out = list(pool.map(lambda x: self._many_chunk(x, accurate, exact), pieces))
         else:
-            out = [self._many_chunk(x, accurate) for x in pieces]
+            out = [self._many_chunk(x, accurate, exact) for x in pieces]
         if out:
             env, self_d, bound, base = (np.concatenate([o[k] for o in out]) for k in range(4))
         else:
