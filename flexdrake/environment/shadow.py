@@ -48,6 +48,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexdrake.environment.fill import _earclip, boundary_edges, boundary_loops
+from flexdrake.environment.quality import _scene
 
 #: The direction of a loop at a vertex: from the SMOOTH-th vertex before to the one after.
 SMOOTH = 3
@@ -92,17 +93,6 @@ def loop_width(vertices: np.ndarray, loop: np.ndarray, tri: np.ndarray) -> float
     a = p[loop]
     b = p[np.roll(loop, -1)]
     return 2.0 * float(_segment_distance(np.concatenate(probes), a, b).max(initial=0.0))
-
-
-def _scene(vertices, faces):
-    import open3d as o3d
-
-    rcs = o3d.t.geometry.RaycastingScene()
-    rcs.add_triangles(
-        o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
-        o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)),
-    )
-    return rcs
 
 
 def crossed(

@@ -79,21 +79,8 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
             return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=1)
     elif str(getattr(first.status, "value", first.status)) == "unreachable":
         return Goal("unreachable", f"target unreachable: {first.reason}")
-    cands = ik.solve_candidates(
-        robot,
-        target,
-        approach=approach,
-        q_seed=q0,
-        world=world,
-        n=n,
-        config=cfg,
-        max_attempts=2 * n + 2,
-    )
-    qs = [np.asarray(c.q_vector, float) for c in cands]
-    qs = [q for q in qs if robot.limit_violation(q) <= 1e-9]
-    if not qs:  # none free: a second round, other seeds and three times the attempts
-        # without the pull towards the current posture: other branches of the arm
-        cfg2 = _config(tol_deg, seed + 7919)
+
+    def free_candidates(config, attempts):
         cands = ik.solve_candidates(
             robot,
             target,
@@ -101,21 +88,26 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
             q_seed=q0,
             world=world,
             n=n,
-            config=cfg2,
-            max_attempts=3 * (2 * n + 2),
+            config=config,
+            max_attempts=attempts,
         )
         qs = [np.asarray(c.q_vector, float) for c in cands]
-        qs = [q for q in qs if robot.limit_violation(q) <= 1e-9]
+        return [q for q in qs if robot.limit_violation(q) <= 1e-9], len(cands)
+
+    qs, n_cands = free_candidates(cfg, 2 * n + 2)
+    if not qs:  # none free: a second round, other seeds and three times the attempts
+        # without the pull towards the current posture: other branches of the arm
+        qs, n_cands = free_candidates(_config(tol_deg, seed + 7919), 3 * (2 * n + 2))
     if qs:
         qs.sort(key=lambda q: time_distance(robot, q0, q))
         for q in qs[:3]:
             if not _fast_check_path(world, np.array([q0, q])).colliding:
-                return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=len(cands))
+                return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=n_cands)
         return Goal(
             "ok",
             q=qs[0],
             waypoints=np.array([q0, qs[0]]),
-            n_candidates=len(cands),
+            n_candidates=n_cands,
             alternatives=qs[1:3],
         )
     res = first
