@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from trimesh.transformations import translation_matrix
 
 from flexdrake.environment import Environment
 from flexdrake.errors import InputError, SpecError
@@ -32,16 +33,10 @@ def scanned(robot_once):
     a = rng.uniform(0, 2 * np.pi, 150_000)
     floor = np.column_stack([r * np.cos(a), r * np.sin(a), rng.normal(0, 0.002, 150_000)])
     env = Environment()
-    env.add_box("crate", [0.4, 0.4, 0.4], X_WP=_translation([0.0, -2.0, 0.2]))
-    env.add_box("slab", [5.0, 5.0, 0.1], X_WP=_translation([0.0, 0.0, -0.05]))
+    env.add_box("crate", [0.4, 0.4, 0.4], X_WP=translation_matrix([0.0, -2.0, 0.2]))
+    env.add_box("slab", [5.0, 5.0, 0.1], X_WP=translation_matrix([0.0, 0.0, -0.05]))
     env.add_rays([PointCloud(np.vstack([dome, floor]), scanner_position_W=station)])
     return robot_once, env
-
-
-def _translation(p):
-    X = np.eye(4)
-    X[:3, 3] = p
-    return X
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +118,7 @@ def test_known_free_start_pose(scanned):
 
 def test_cad_only_environment_is_unchanged(robot_once):
     env = Environment()
-    env.add_box("crate", [0.4, 0.4, 0.4], X_WP=_translation([0.0, -2.0, 0.2]))
+    env.add_box("crate", [0.4, 0.4, 0.4], X_WP=translation_matrix([0.0, -2.0, 0.2]))
     w = build_world(robot_once, env, config=CONFIG)
     assert env.occupancy is None and w.unknown_mode == "none"
     assert w.check(_q_at(robot_once, 2.4, 1.2)).ok

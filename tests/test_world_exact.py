@@ -12,6 +12,7 @@ import types
 
 import numpy as np
 import pytest
+from trimesh.transformations import translation_matrix
 
 from flexdrake.environment import Environment
 from flexdrake.world import WorldConfig, build_world
@@ -29,12 +30,6 @@ BOXES = [
 ]
 
 
-def _pose(p):
-    X = np.eye(4)
-    X[:3, 3] = p
-    return X
-
-
 @pytest.fixture(scope="module")
 def room():
     from flexdrake.robot import build
@@ -43,7 +38,7 @@ def room():
     env = Environment()
     for i, (lo, hi) in enumerate(BOXES):
         lo, hi = np.array(lo), np.array(hi)
-        env.add_box(f"box_{i}", hi - lo, X_WP=_pose(0.5 * (lo + hi)))
+        env.add_box(f"box_{i}", hi - lo, X_WP=translation_matrix(0.5 * (lo + hi)))
     return robot, build_world(robot, env, config=WorldConfig(grid_m=H))
 
 

@@ -109,10 +109,8 @@ def refine_path(
         for k in np.flatnonzero(vals < v_influence):
             g = world.clearance_gradient(Q[k]).env_gradient[idx]  # (n,)
             G[k] = np.outer(g, M[k]).reshape(-1)
-        if dx.shape == (G.shape[1], G.shape[1]) and np.array_equal(dx, np.eye(len(dx))):
-            D = G  # the usual case; a BLAS product this size can cost 10 ms on a busy machine
-        else:
-            D = np.einsum("kj,ji->ki", G, dx) if dx.size else G
+        # einsum, not a BLAS product: that costs 10 ms at this size on a busy machine
+        D = np.einsum("kj,ji->ki", G, dx) if dx.size else G
         out = [AutoDiffXd(float(min(val, v_influence + 1.0)), D[k]) for k, val in enumerate(vals)]
         return np.array(out, dtype=object)
 
