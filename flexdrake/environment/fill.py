@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.environment.keys import unique
+from flexdrake.environment.keys import edge_keys, half_edge_keys, sort_with_order, unique
 from flexdrake.environment.triangulate import _edge_keys, _triple_keys, orient
 
 #: Holes with more boundary edges are never filled.
@@ -191,9 +191,7 @@ def boundary_edges(faces: np.ndarray) -> np.ndarray:
     # By columns (fancy indexing of (f, 2) pairs is 3 times slower on a million faces).
     a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
     b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    keys = (np.minimum(a, b) << 32) | np.maximum(a, b)
-    order = np.argsort(keys)
-    k = keys[order]
+    order, k = sort_with_order(edge_keys(a, b, int(faces.max()) + 1 if len(faces) else 1))
     single = np.ones(len(k), dtype=bool)
     if len(k) > 1:
         # A pair of faces matches when they run the edge in opposite directions; two faces
@@ -218,10 +216,12 @@ def boundary_band(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return faces[on_b[faces].any(axis=1)], on_b
 
 
-def _half_edge_keys(faces: np.ndarray) -> np.ndarray:
-    """(3f,) directed edge keys a -> b of the faces (a << 32 | b)."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    return (e[:, 0] << 32) | e[:, 1]
+def _half_edge_keys(faces: np.ndarray, n: int) -> np.ndarray:
+    """(3f,) directed edge keys a -> b of the faces (:func:`keys.half_edge_keys`, vertices
+    below ``n``)."""
+    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    return half_edge_keys(a, b, n)
 
 
 def stitch(
@@ -311,13 +311,14 @@ def _accept(faces, new, prio):
 
     n_old = len(faces)
     both = np.concatenate([faces, new])
+    n_vertices = int(both.max()) + 1 if len(both) else 1
     pr = np.concatenate([np.full(n_old, np.inf), prio])
     keep = manifold_select(both, pr)
     keep[:n_old] = True
     # Repeated half-edges (two faces running the same way along an edge): drop the worse.
     for _ in range(4):
         sel = np.flatnonzero(keep)
-        hk = _half_edge_keys(both[sel])
+        hk = _half_edge_keys(both[sel], n_vertices)
         face_of = np.tile(sel, 3)
         _, inverse, counts = unique(hk, return_inverse=True, return_counts=True)
         dup = counts[inverse] > 1
@@ -349,8 +350,9 @@ def relax_vote(faces, spare, priority, on_boundary, rounds: int = 2):
         b = b[on_boundary[b].any(axis=1)]
         if len(b) == 0 or len(spare) == 0:
             break
-        want = np.sort((b[:, 1] << 32) | b[:, 0])  # the opposite half-edges
-        hk = _half_edge_keys(spare).reshape(3, -1)
+        nv = max(int(cur.max()), int(spare.max())) + 1
+        want = np.sort(half_edge_keys(b[:, 1], b[:, 0], nv))  # the opposite half-edges
+        hk = _half_edge_keys(spare, nv).reshape(3, -1)
         pos = np.minimum(np.searchsorted(want, hk), len(want) - 1)
         closes = (want[pos] == hk).any(axis=0)
         if not closes.any():

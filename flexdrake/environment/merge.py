@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.environment.keys import unique
+from flexdrake.environment.keys import edge_keys, sort_with_order, unique
 from flexdrake.environment.triangulate import _edge_keys
 
 #: Regions with fewer faces than this are left alone.
@@ -125,11 +125,12 @@ def planar_regions(
     return labels
 
 
-def _sorted_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The (3f,) undirected edge keys of the faces, sorted, and the face of each."""
-    keys, face_of = _edge_keys(faces)
-    order = np.argsort(keys)
-    return keys[order], face_of[order]
+def _sorted_edges(faces: np.ndarray, n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The (3f,) undirected edge keys of the faces (vertices below ``n``, by default one
+    more than the largest index), sorted, and the face of each."""
+    keys, face_of = _edge_keys(faces, n)
+    order, keys = sort_with_order(keys)
+    return keys, face_of[order]
 
 
 def _loops(directed: np.ndarray) -> list[np.ndarray] | None:
@@ -147,7 +148,8 @@ def _boundary_half_edges(faces: np.ndarray) -> np.ndarray:
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     fwd = e[:, 0] < e[:, 1]
     lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
-    uniq, first, inverse = unique((lo << 32) | hi, return_index=True, return_inverse=True)
+    n = int(hi.max()) + 1 if len(hi) else 1
+    uniq, first, inverse = unique(edge_keys(lo, hi, n), return_index=True, return_inverse=True)
     net = np.bincount(inverse, weights=np.where(fwd, 1.0, -1.0), minlength=len(uniq))
     net = np.rint(net).astype(np.int64)
     reps = np.abs(net)
@@ -312,14 +314,14 @@ def merge_planar(
     if len(faces) < MIN_REGION_FACES:
         stats["faces_after_merge"] = len(faces)
         return faces, stats
-    ks, fs = _sorted_edges(faces)
+    n_vertices = len(vertices)
+    ks, fs = _sorted_edges(faces, n_vertices)
     head = np.r_[True, ks[1:] != ks[:-1]]
     uniq_e = ks[head]
     count_e = np.diff(np.r_[np.flatnonzero(head), len(ks)])
 
     def is_open(edges):
-        e = np.sort(edges, axis=1)
-        pos = np.searchsorted(uniq_e, (e[:, 0] << 32) | e[:, 1])
+        pos = np.searchsorted(uniq_e, edge_keys(edges[:, 0], edges[:, 1], n_vertices))
         return count_e[np.minimum(pos, len(uniq_e) - 1)] == 1
 
     geo, area = face_normals(vertices, faces)

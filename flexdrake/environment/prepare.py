@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 
-from flexdrake.environment.keys import unique
+from flexdrake.environment.keys import argsort, unique
 from flexdrake.environment.triangulate import parallel_map
 from flexdrake.errors import InputError
 
@@ -109,7 +109,9 @@ def _select(g: Gathered, mask: np.ndarray) -> Gathered:
 
 
 def _voxel_keys(points: np.ndarray, size: float, columns=None) -> np.ndarray:
-    """(n,) int64 keys of the voxels of edge ``size`` holding each point (21 bits per axis).
+    """(n,) int64 keys of the voxels of edge ``size`` holding each point, in x, y, z order
+    (mixed radix over the occupied extent, so that they are as small as they can be: see
+    :mod:`flexdrake.environment.keys`).
 
     ``columns``: the points' coordinates as three contiguous arrays, offset to start at 0
     (faster when keys are made several times)."""
@@ -117,16 +119,18 @@ def _voxel_keys(points: np.ndarray, size: float, columns=None) -> np.ndarray:
         lo = points.min(axis=0)
         columns = [np.ascontiguousarray(points[:, a] - lo[a]) for a in range(3)]
     inv = 1.0 / size
-    key = np.zeros(len(columns[0]), dtype=np.int64)
-    for a, shift in zip(range(3), (42, 21, 0), strict=True):
-        q = (columns[a] * inv).astype(np.int64)  # non-negative: truncation is floor
-        if len(q) and q.max() >= 2**21:
-            raise InputError(
-                f"voxel size {size:.3g} m is too small for a cloud "
-                f"{np.ptp(points, axis=0).max():.3g} m across (more than 2**21 voxels along an "
-                "axis); raise voxel_m or lower target_points"
-            )
-        key |= q << shift
+    qs = [(c * inv).astype(np.int64) for c in columns]  # non-negative: truncation is floor
+    dims = [int(q.max()) + 1 if len(q) else 1 for q in qs]
+    if dims[0] * dims[1] * dims[2] >= 2**62:
+        raise InputError(
+            f"voxel size {size:.3g} m is too small for a cloud "
+            f"{np.ptp(points, axis=0).max():.3g} m across (more than 2**62 voxels in its "
+            "bounding box); raise voxel_m or lower target_points"
+        )
+    key = qs[0] * dims[1]
+    key += qs[1]
+    key *= dims[2]
+    key += qs[2]
     return key
 
 
@@ -218,7 +222,7 @@ def locality_order(points: np.ndarray) -> np.ndarray:
     order); it roughly halves the time of the neighbour search on large clouds."""
     extent = float(np.ptp(points, axis=0).max()) or 1.0
     cell = max(extent / 256.0, 1e-9)
-    return np.argsort(_voxel_keys(points, cell), kind="stable")
+    return argsort(_voxel_keys(points, cell))
 
 
 @dataclasses.dataclass

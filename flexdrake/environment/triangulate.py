@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.environment.keys import unique
+from flexdrake.environment.keys import edge_keys, unique
 
 CHUNK = 50_000
 #: Candidates of the first pass of :func:`propose` (rows it cannot settle get them all).
@@ -289,13 +289,29 @@ def propose(points, normals, idx, dist, valid, cfg, centres=None):
     return tri, quality[inverse], inb[inverse], culprit[inverse]
 
 
+#: Bits per vertex index in a packed triple key (below ``2**TRIPLE_BITS`` vertices).
+TRIPLE_BITS = 21
+
+
+def _sorted_columns(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The smallest, middle and largest vertex index of each face (f,) each, int64 (by
+    minimum and maximum: a row sort of (f, 3) is 5 times slower)."""
+    a, b, c = (np.asarray(faces[:, i], dtype=np.int64) for i in range(3))
+    lo = np.minimum(np.minimum(a, b), c)
+    hi = np.maximum(np.maximum(a, b), c)
+    return lo, a + b + c - lo - hi, hi
+
+
 def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
-    """A (f,) key identifying each face as an unordered vertex triple."""
-    s = np.sort(faces, axis=1)
-    if n < 2**21:
-        return (s[:, 0] << 42) | (s[:, 1] << 21) | s[:, 2]
+    """A (f,) key identifying each face as an unordered vertex triple; below
+    ``2**TRIPLE_BITS`` vertices the sorted triple packed into bits (:func:`_key_faces`
+    unpacks it)."""
+    lo, mid, hi = _sorted_columns(faces)
+    if n < 2**TRIPLE_BITS:
+        return (lo << (2 * TRIPLE_BITS)) | (mid << TRIPLE_BITS) | hi
     # Larger meshes: rank the triples with a lexsort instead of bit packing.
-    order = np.lexsort((s[:, 2], s[:, 1], s[:, 0]))
+    s = np.stack([lo, mid, hi], axis=1)
+    order = np.lexsort((hi, mid, lo))
     ss = s[order]
     new = np.ones(len(s), dtype=bool)
     new[1:] = (ss[1:] != ss[:-1]).any(axis=1)
@@ -305,25 +321,40 @@ def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
     return keys
 
 
+def _key_faces(keys: np.ndarray) -> np.ndarray:
+    """(k, 3) int64 faces (vertex indices ascending) of packed triple keys."""
+    mask = (1 << TRIPLE_BITS) - 1
+    return np.stack([keys >> (2 * TRIPLE_BITS), (keys >> TRIPLE_BITS) & mask, keys & mask], axis=1)
+
+
 def consensus(faces, quality, n_points, min_votes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unique faces with their number of proposing vertices; keeps those with at least
-    ``min_votes`` votes. Returns faces (k, 3) (each as one of its proposers gave it), votes
-    (k,), quality (k,)."""
+    ``min_votes`` votes. Returns faces (k, 3), votes (k,), quality (k,) (None when
+    ``quality`` is None). With ``quality`` given each face is as one of its proposers gave it;
+    without, and below ``2**TRIPLE_BITS`` vertices, it is unpacked from its key (ascending
+    vertex indices: orient it), which needs one sort of the keys and no argsort."""
     if len(faces) == 0:
         return faces, np.empty(0, dtype=np.int64), quality
     keys = _triple_keys(faces, n_points)
-    _, first, votes = unique(keys, return_index=True, return_counts=True, first=False)
+    if quality is None and n_points < 2**TRIPLE_BITS:
+        uniq, votes = unique(keys, return_counts=True)
+        keep = votes >= min_votes
+        return _key_faces(uniq[keep]), votes[keep], None
+    _, first, votes = unique(keys, return_index=True, return_counts=True)
     keep = votes >= min_votes
-    return faces[first[keep]], votes[keep], quality[first[keep]]
+    q = None if quality is None else quality[first[keep]]
+    return faces[first[keep]], votes[keep], q
 
 
-def _edge_keys(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(3f,) undirected edge keys and the face of each."""
+def _edge_keys(faces: np.ndarray, n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(3f,) undirected edge keys (:func:`keys.edge_keys` with ``n`` vertices; by default
+    one more than the largest index) and the face of each."""
     f = np.asarray(faces, dtype=np.int64)
+    if n is None:
+        n = int(f.max()) + 1 if len(f) else 1
     a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
     b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    keys = (np.minimum(a, b) << 32) | np.maximum(a, b)
-    return keys, np.tile(np.arange(len(faces)), 3)
+    return edge_keys(a, b, n), np.tile(np.arange(len(faces)), 3)
 
 
 def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
@@ -435,7 +466,7 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
         # The shape of each distinct proposal once (each is proposed by up to 3 vertices).
         tri = fans(points, normals, idx, dist, valid, cfg)
         proposed = len(tri)
-        every, votes_all, _ = consensus(tri, np.zeros(len(tri)), n, 1)
+        every, votes_all, _ = consensus(tri, None, n, 1)
         q_all, inb_all, _ = shape(points, every, cfg, culprits=False)
         q_all = np.where(inb_all, q_all, -1.0)
     else:
