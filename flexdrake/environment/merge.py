@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexdrake.environment.keys import edge_keys, sort_with_order, unique
-from flexdrake.environment.triangulate import _edge_keys
+from flexdrake.environment.triangulate import _edge_keys, parallel_map, split_map
 
 #: Regions with fewer faces than this are left alone.
 MIN_REGION_FACES = 8
@@ -324,8 +324,13 @@ def merge_planar(
         pos = np.searchsorted(uniq_e, edge_keys(edges[:, 0], edges[:, 1], n_vertices))
         return count_e[np.minimum(pos, len(uniq_e) - 1)] == 1
 
-    geo, area = face_normals(vertices, faces)
-    fn = geo if vertex_normals is None else smooth_face_normals(faces, vertex_normals, geo)
+    # Element-wise per face: the faces split over the cores.
+    f = len(faces)
+    geo, area = split_map(lambda s: face_normals(vertices, faces[s]), f)
+    if vertex_normals is None:
+        fn = geo
+    else:
+        fn = split_map(lambda s: smooth_face_normals(faces[s], vertex_normals, geo[s]), f)
     labels = planar_regions(vertices, faces, np.radians(theta_n_max_deg), fn, (geo, area), (ks, fs))
     sizes = np.bincount(labels)
     big = np.flatnonzero(sizes >= MIN_REGION_FACES)
@@ -334,7 +339,7 @@ def merge_planar(
     starts = np.r_[0, np.cumsum(sizes)]
     keep = np.ones(len(faces), dtype=bool)
     added = []
-    centroids = centroids_of(vertices, faces)
+    centroids = split_map(lambda s: centroids_of(vertices, faces[s]), f)
     jobs = []
     for r in big:
         members = order[starts[r] : starts[r + 1]]
@@ -346,8 +351,6 @@ def merge_planar(
         jobs += [(r, part, normal) for part in _tiles(members, centroids, area, normal)]
     # The tiles are independent: re-triangulated side by side (numpy releases the GIL),
     # the results taken in order.
-    from flexdrake.environment.triangulate import parallel_map
-
     results = parallel_map(lambda j: _retriangulate(vertices, faces[j[1]], j[2], is_open), jobs)
     merged = set()
     for (r, part, _), new in zip(jobs, results, strict=True):

@@ -12,7 +12,7 @@ import warnings
 import numpy as np
 
 from flexdrake.environment.keys import argsort, unique
-from flexdrake.environment.triangulate import parallel_map
+from flexdrake.environment.triangulate import parallel_map, split_map
 from flexdrake.errors import InputError
 
 #: Points per chunk in the neighbour search and normal estimation (bounds memory).
@@ -87,10 +87,12 @@ def clean(g: Gathered, dedup: bool = True) -> tuple[Gathered, dict]:
             ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
             ^ bits[:, 2] * np.uint64(0x165667B19E3779F9)
         )
-        _, first = unique(h, return_index=True)
-        dup = np.ones(len(h), dtype=bool)
-        dup[first] = False
-        g = _select(g, ~dup)
+        hs = np.sort(h)
+        if len(hs) > 1 and (hs[1:] == hs[:-1]).any():  # (one value sort rules most out)
+            _, first = unique(h, return_index=True)
+            dup = np.ones(len(h), dtype=bool)
+            dup[first] = False
+            g = _select(g, ~dup)
     if len(g.points) < 3:
         raise InputError(
             f"mesh input {g.source}: {len(g.points)} usable points after cleaning (of {n0}); "
@@ -414,6 +416,21 @@ def orient_normals(points, normals, viewpoints) -> tuple[np.ndarray, int]:
     return normals, int(unknown.sum())
 
 
+def _local_median(ref: np.ndarray) -> np.ndarray:
+    """(c,) median of each row of ``ref`` (c, k), ignoring non-finite entries (NaN when none)."""
+    finite_ref = np.isfinite(ref)
+    # The median of each row by one sort of the (c, k) rows (faster than np.median here).
+    srt = np.sort(np.where(finite_ref, ref, 0.0), axis=1)
+    w = srt.shape[1]
+    local = 0.5 * (srt[:, (w - 1) // 2] + srt[:, w // 2])
+    some = ~finite_ref.all(axis=1)
+    if some.any():  # only those rows need the (slow) NaN-aware median
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no reference
+            local[some] = np.nanmedian(np.where(finite_ref[some], ref[some], np.nan), axis=1)
+    return local
+
+
 def outlier_mask(dist: np.ndarray, idx: np.ndarray, k: int, ratio: float) -> np.ndarray:
     """(n,) bool, True for outliers by a *local* distance test.
 
@@ -433,17 +450,8 @@ def outlier_mask(dist: np.ndarray, idx: np.ndarray, k: int, ratio: float) -> np.
     count = finite_d.sum(axis=1)
     total = np.where(finite_d, d, 0.0).sum(axis=1)
     mean = np.where(count > 0, total / np.maximum(count, 1), np.inf)
-    ref = mean[idx[:, :k]]
-    finite_ref = np.isfinite(ref)
-    # The median of each row by one sort of the (n, k) rows (faster than np.median here).
-    srt = np.sort(np.where(finite_ref, ref, 0.0), axis=1)
-    w = srt.shape[1]
-    local = 0.5 * (srt[:, (w - 1) // 2] + srt[:, w // 2])
-    some = ~finite_ref.all(axis=1)
-    if some.any():  # only those rows need the (slow) NaN-aware median
-        with np.errstate(invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no reference
-            local[some] = np.nanmedian(np.where(finite_ref[some], ref[some], np.nan), axis=1)
+    # The median of the neighbours' means, row by row (rows split over the cores).
+    local = split_map(lambda s: _local_median(mean[idx[s, :k]]), n)
     out = ~np.isfinite(mean)
     ok = np.isfinite(local) & (local > 0)
     out |= ok & (mean > ratio * np.where(ok, local, 1.0))

@@ -26,6 +26,8 @@ circumradius suffices); the few points left (4 % on the test field) get all of t
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from flexdrake.environment.keys import edge_keys, unique
@@ -48,6 +50,30 @@ def parallel_map(fn, items):
         return list(pool.map(fn, items))
 
 
+#: Fewest rows worth splitting over threads in :func:`split_map`.
+SPLIT_MIN = 100_000
+
+
+def split_map(fn, n: int):
+    """``fn(s)`` for contiguous slices ``s`` of ``range(n)``, one per core, computed side by
+    side (:func:`parallel_map`) and joined: for a function of each row alone (element-wise
+    numpy on faces), the same as ``fn(slice(0, n))``. ``fn`` returns an array or a tuple of
+    arrays (or None entries), each with one entry per row of its slice."""
+    import os
+
+    parts = min(os.cpu_count() or 1, max(1, n // SPLIT_MIN))
+    if parts <= 1:
+        return fn(slice(0, n))
+    cuts = np.linspace(0, n, parts + 1).astype(int)
+    outs = parallel_map(fn, [slice(a, b) for a, b in itertools.pairwise(cuts.tolist())])
+    if not isinstance(outs[0], tuple):
+        return np.concatenate(outs)
+    return tuple(
+        None if outs[0][i] is None else np.concatenate([o[i] for o in outs])
+        for i in range(len(outs[0]))
+    )
+
+
 def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (n, 3) spanning each tangent plane."""
     a = np.zeros_like(normals)
@@ -60,56 +86,80 @@ def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, v
 
 
-def _ring_neighbours(alive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For a (c, m) bool mask, the column (int16) of the previous and next alive entry of each
-    column (circular per row). Rows with no alive entry give garbage (masked by the caller)."""
-    c, m = alive.shape
-    cols = np.arange(m, dtype=np.int16)
-    big = np.where(alive, cols, np.int16(m))
-    # next alive strictly after j: reversed running min of the columns shifted by one.
-    nxt = np.minimum.accumulate(big[:, ::-1], axis=1)[:, ::-1]
-    nxt = np.concatenate([nxt[:, 1:], np.full((c, 1), m, dtype=np.int16)], axis=1)
-    first = big.min(axis=1, keepdims=True)
-    nxt = np.where(nxt >= m, first, nxt)
-    small = np.where(alive, cols, np.int16(-1))
-    prv = np.maximum.accumulate(small, axis=1)
-    prv = np.concatenate([np.full((c, 1), -1, dtype=np.int16), prv[:, :-1]], axis=1)
-    last = small.max(axis=1, keepdims=True)
-    prv = np.where(prv < 0, last, prv)
-    return np.clip(prv, 0, m - 1), np.clip(nxt, 0, m - 1)
-
-
 def _cross2(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
-def _hull_in_place(ix, iy, alive) -> None:
-    """Drop, in ``alive`` (c, m), the candidates that are not vertices of the hull of the
-    inverted, angle-sorted ring (together with the centre when the ring has a gap >= pi).
+def _compact(keep: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The entries of each (c, m) array where ``keep`` (c, m) is True, moved to the front of
+    their row in order (the rest zero), and the count per row (c,)."""
+    count = keep.sum(axis=1)
+    front = np.arange(keep.shape[1]) < count[:, None]
+    out = []
+    for a in arrays:
+        b = np.zeros_like(a)
+        b[front] = a[keep]
+        out.append(b)
+    return (*out, count)
+
+
+def _ring_next(a: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """For a compact ring (c, m) (the first ``count`` entries of each row), each entry's
+    successor (circular); entries past the count are entries of the row (not meaningful)."""
+    nxt = np.empty_like(a)
+    nxt[:, :-1] = a[:, 1:]
+    nxt[:, -1] = a[:, -1]
+    nxt[np.arange(len(a)), np.maximum(count - 1, 0)] = a[:, 0]
+    return nxt
+
+
+def _ring_prev(a: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Like :func:`_ring_next`, each entry's predecessor."""
+    prv = np.empty_like(a)
+    prv[:, 1:] = a[:, :-1]
+    prv[:, 0] = a[np.arange(len(a)), np.maximum(count - 1, 0)]
+    return prv
+
+
+def _hull_ring(ix, iy, alive) -> tuple[np.ndarray, np.ndarray]:
+    """The candidates of the inverted, angle-sorted ring (c, m) that are vertices of its hull
+    (together with the centre when the ring has a gap >= pi): (pos (c, m) int16, the
+    columns of the hull vertices in ring order, the first ``count`` of each row valid;
+    count (c,)).
 
     A vertex is reflex when it lies in the triangle (centre, previous, next); such a vertex is
-    never a hull vertex, so all reflex vertices of a round can be dropped together. Rows that
-    had no reflex vertex in a round are done and leave the working set."""
-    m = alive.shape[1]
-    active = np.arange(len(alive))
+    never a hull vertex, so all reflex vertices of a round can be dropped together. The ring
+    is kept compact (the alive candidates at the front of their row, so a neighbour is the
+    next column over), and rows that had no reflex vertex in a round are done and leave the
+    working set."""
+    c, m = alive.shape
+    cols = np.broadcast_to(np.arange(m, dtype=np.int16), (c, m))
+    k = alive.sum(axis=1)
+    if np.array_equal(alive, cols < k[:, None]):
+        x, y, p = ix, iy, cols  # already compact (the usual case: invalid ones sort last)
+    else:
+        x, y, p, k = _compact(alive, ix, iy, cols)
+    pos, count = np.zeros((c, m), dtype=np.int16), np.zeros(c, dtype=np.int64)
+    ids = np.arange(c)
     for _ in range(m):
-        if len(active) == 0:
+        if len(ids) == 0:
             break
-        al = alive[active]
-        x, y = ix[active], iy[active]
-        prv, nxt = _ring_neighbours(al)
-        ax = np.take_along_axis(x, prv, axis=1)
-        ay = np.take_along_axis(y, prv, axis=1)
-        bx = np.take_along_axis(x, nxt, axis=1)
-        by = np.take_along_axis(y, nxt, axis=1)
+        valid = np.arange(m) < k[:, None]
+        ax, ay = _ring_prev(x, k), _ring_prev(y, k)
+        bx, by = _ring_next(x, k), _ring_next(y, k)
         span = _cross2(ax, ay, bx, by)  # > 0: a -> b turns by less than pi
         ex, ey = bx - ax, by - ay
         side_v = _cross2(ex, ey, x - ax, y - ay)
         side_o = _cross2(ex, ey, -ax, -ay)
-        reflex = al & (span > 0) & (side_v * side_o >= 0) & (prv != nxt)
+        reflex = valid & (span > 0) & (side_v * side_o >= 0) & (k[:, None] >= 3)
         hit = reflex.any(axis=1)
-        alive[active] = al & ~reflex
-        active = active[hit]
+        done = ~hit
+        pos[ids[done]], count[ids[done]] = p[done], k[done]
+        ids = ids[hit]
+        keep = (valid & ~reflex)[hit]
+        x, y, p, k = _compact(keep, x[hit], y[hit], p[hit])
+    pos[ids], count[ids] = p, k
+    return pos, count
 
 
 def fans(points, normals, idx, dist, valid, cfg, centres=None):
@@ -161,17 +211,18 @@ def fans(points, normals, idx, dist, valid, cfg, centres=None):
         r2 = np.where(alive, x * x + y * y, 1.0)
         # Inverted candidates: hull vertices are the Delaunay (visible) neighbours of p.
         ix, iy = x / r2, y / r2
-        _hull_in_place(ix, iy, alive)
-        rows = np.arange(c)[:, None]
-        count = alive.sum(axis=1)
-        _, nxt = _ring_neighbours(alive)
-        cols = np.broadcast_to(np.arange(m), (c, m))
-        pair = alive & (nxt != cols) & (count[:, None] >= 2)
-        ax, ay, bx, by = x, y, x[rows, nxt], y[rows, nxt]
+        # The ring of visible neighbours: columns pos (angle-sorted), count per row.
+        pos, count = _hull_ring(ix, iy, alive)
+        pos_next = _ring_next(pos, count)
+        in_ring = np.arange(m) < count[:, None]
+        pair = in_ring & (pos_next != pos) & (count[:, None] >= 2)
+        ax, ay = np.take_along_axis(x, pos, axis=1), np.take_along_axis(y, pos, axis=1)
+        bx, by = np.take_along_axis(x, pos_next, axis=1), np.take_along_axis(y, pos_next, axis=1)
         pair &= _cross2(ax, ay, bx, by) > 0
-        r_i, k_i = np.nonzero(pair)
-        col_a = order[r_i, k_i]
-        col_b = order[r_i, nxt[r_i, k_i]]
+        r_i, j_i = np.nonzero(pair)
+        k_a, k_b = pos[r_i, j_i], pos_next[r_i, j_i]
+        col_a = order[r_i, k_a]
+        col_b = order[r_i, k_b]
         # The edges to the centre are candidates (shorter than the radius); the third edge:
         fa, fb = r_i * m + col_a, r_i * m + col_b
         l12 = sum((q.ravel()[fb] - q.ravel()[fa]) ** 2 for q in rel)
@@ -186,7 +237,7 @@ def fans(points, normals, idx, dist, valid, cfg, centres=None):
         # through p: |q| > 2 R_max (then q's bisector misses every vertex of p's cell).
         n_pair = pair.sum(axis=1)
         closed = (count >= 3) & (n_pair == count)
-        axr, ayr, bxr, byr = x[r_i, k_i], y[r_i, k_i], x[r_i, nxt[r_i, k_i]], y[r_i, nxt[r_i, k_i]]
+        axr, ayr, bxr, byr = x[r_i, k_a], y[r_i, k_a], x[r_i, k_b], y[r_i, k_b]
         la = np.sqrt(axr * axr + ayr * ayr)
         lb = np.sqrt(bxr * bxr + byr * byr)
         lab = np.sqrt((bxr - axr) ** 2 + (byr - ayr) ** 2)
@@ -467,7 +518,9 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
         tri = fans(points, normals, idx, dist, valid, cfg)
         proposed = len(tri)
         every, votes_all, _ = consensus(tri, None, n, 1)
-        q_all, inb_all, _ = shape(points, every, cfg, culprits=False)
+        q_all, inb_all, _ = split_map(
+            lambda s: shape(points, every[s], cfg, culprits=False), len(every)
+        )
         q_all = np.where(inb_all, q_all, -1.0)
     else:
         every, votes_all, q_all, proposed, dropped = _mended(points, normals, idx, dist, valid, cfg)
@@ -481,7 +534,7 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
         [(votes * 10.0 + quality)[~keep], (votes_all * 10.0 + q_all)[~agreed]]
     )
     faces = faces[keep]
-    faces = orient(points, normals, faces)
+    faces = split_map(lambda s: orient(points, normals, faces[s]), len(faces))
     stats = {
         "proposed": proposed,
         "points_dropped_to_mend": dropped,
