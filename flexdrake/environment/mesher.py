@@ -33,6 +33,7 @@ import numpy as np
 
 from flexdrake import progress
 from flexdrake.environment import prepare
+from flexdrake.environment.allocator import keep_freed_memory
 from flexdrake.environment.config import MeshConfig
 from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
@@ -317,6 +318,7 @@ def mesh_cloud(cloud, method: str = "paper", config: MeshConfig | None = None) -
     cfg = (config or MeshConfig()).validated()
     if method not in MESHERS:
         raise SpecError(f"mesh method: got {method!r}, expected one of {sorted(MESHERS)}")
+    keep_freed_memory()  # freed arrays reused, not faulted in anew (see allocator)
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     stats: dict = {"method": method, "ks": cfg.ks, "preset": cfg.preset}
