@@ -30,7 +30,8 @@ def test_freed_blocks_are_reused_without_page_faults():
     on, faults_on = _faults(True)
     off, faults_off = _faults(False)
     assert on and not off
-    # 20 blocks of 40 MB: unmapped and faulted in again without the policy (thousands of
-    # faults), taken back from the heap with it.
-    assert faults_off > 1000
-    assert faults_on < 100
+    # 20 blocks of 40 MB: unmapped and faulted in again without the policy (at least one
+    # fault per 2 MB huge page: >= 400; thousands with 4 KB pages), taken back from the heap
+    # with it (none).
+    assert faults_off >= 300
+    assert faults_on <= 20
