@@ -15,8 +15,10 @@ from flexdrake.environment.keys import argsort, unique
 from flexdrake.environment.triangulate import parallel_map, split_map
 from flexdrake.errors import InputError
 
-#: Points per chunk in the neighbour search and normal estimation (bounds memory).
-CHUNK = 50_000
+#: Points per chunk in the neighbour search and normal estimation: it bounds the memory of
+#: the temporaries (fewer fresh pages to fault in; 2e4 against 5e4: the first mesh of a
+#: process 0.3-0.6 s faster at 1e6 points, later ones alike or faster).
+CHUNK = 20_000
 
 
 @dataclasses.dataclass
@@ -338,9 +340,9 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
         idx[s:e] = i[:, 1 : keep + 1]
         dist[s:e] = d[:, 1 : keep + 1]
 
-    # One chunk per thread: the search and the numpy work release the GIL. Chunks hold about
-    # 2.5e6 neighbour entries, whatever Ks, to bound memory.
-    step = max(1000, min(CHUNK, 2_500_000 // (k + 1)))
+    # One chunk per thread: the search and the numpy work release the GIL. Chunks hold at
+    # most 1e6 neighbour entries, whatever Ks, to bound memory.
+    step = max(1000, min(CHUNK, 1_000_000 // (k + 1)))
     parallel_map(chunk, list(range(0, n, step)))
     return Neighbourhood(idx, dist, normals, planarity, "kdtree")
 

@@ -32,7 +32,8 @@ import numpy as np
 
 from flexdrake.environment.keys import edge_keys, unique
 
-CHUNK = 50_000
+#: Points per chunk of the fans (a thread each; small chunks keep the temporaries small).
+CHUNK = 20_000
 #: Candidates of the first pass of :func:`propose` (rows it cannot settle get them all).
 FIRST_CANDIDATES = 12
 
