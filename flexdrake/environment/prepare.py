@@ -234,7 +234,7 @@ class Neighbourhood:
     """The neighbour search, done once and shared by outliers, normals and triangles.
 
     idx : (n, m) int32, the nearest ``m`` neighbours of each point by distance, self excluded
-    dist : (n, m) float, metres
+    dist : (n, m) float32, metres (the search's own precision; half the memory of float64)
     normals : (n, 3) float, unit, oriented towards the viewpoint
     planarity : (n,) float, smallest eigenvalue / trace of the weighted covariance
     """
@@ -326,7 +326,7 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
     nns = o3d.core.nns.NearestNeighborSearch(rel)
     nns.knn_index()
     idx = np.empty((n, keep), dtype=np.int32)
-    dist = np.empty((n, keep))
+    dist = np.empty((n, keep), dtype=np.float32)
     normals = np.empty((n, 3))
     planarity = np.empty(n)
 
@@ -363,7 +363,7 @@ def neighbours_grid(points: np.ndarray, grid_index: np.ndarray, ks: int, keep: i
     k = min(ks, len(off))
     keep = min(keep, k)
     idx = np.empty((n, keep), dtype=np.int32)
-    dist = np.empty((n, keep))
+    dist = np.empty((n, keep), dtype=np.float32)
     normals = np.empty((n, 3))
     planarity = np.empty(n)
     coords = _columns(points)
