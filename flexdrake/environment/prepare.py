@@ -214,9 +214,9 @@ def median_spacing(points: np.ndarray, samples: int = 20_000) -> float:
         return 0.0
     rng = np.random.default_rng(0)
     pick = rng.choice(len(points), min(samples, len(points)), replace=False)
-    # An unbalanced, uncompacted tree with leaves of 64 builds 3 times as fast as the default
-    # (0.09 s against 0.14 s with leaves of 16 at 1e6 points); one query of 2e4 points needs no
-    # more.
+    # An unbalanced, uncompacted tree builds twice as fast as the default, and leaves of 64
+    # rather than 16 take a third off that (0.14 -> 0.09 s at 1e6 points); one query of 2e4
+    # points needs no more.
     tree = cKDTree(points, leafsize=64, balanced_tree=False, compact_nodes=False)
     d, _ = tree.query(points[pick], k=2, workers=-1)
     d = d[:, 1][np.isfinite(d[:, 1])]
