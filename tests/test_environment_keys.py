@@ -78,3 +78,14 @@ def test_triple_keys_unpack_to_the_sorted_triples():
     order = np.lexsort(want.T[::-1])
     np.testing.assert_array_equal(got, want[order])
     np.testing.assert_array_equal(votes, np.where(np.arange(500) < 100, 3, 2)[order])
+
+
+def test_face_edges_and_index_bound():
+    rng = np.random.default_rng(3)
+    faces = rng.integers(0, 1000, (500, 3))
+    a, b = keys.face_edges(faces)
+    want = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    np.testing.assert_array_equal(np.c_[a, b], want)
+    assert keys.index_bound(faces) == faces.max() + 1
+    assert keys.index_bound(np.empty(0, dtype=int), faces[:3]) == faces[:3].max() + 1
+    assert keys.index_bound(np.empty(0, dtype=int)) == 1

@@ -16,7 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.environment.keys import edge_keys, half_edge_keys, sort_with_order, unique
+from flexdrake.environment.keys import (
+    edge_keys,
+    face_edges,
+    half_edge_keys,
+    index_bound,
+    sort_with_order,
+    unique,
+)
 from flexdrake.environment.triangulate import _edge_keys, _triple_keys, orient
 
 #: Holes with more boundary edges are never filled.
@@ -187,11 +194,8 @@ def fill_holes(
 def boundary_edges(faces: np.ndarray) -> np.ndarray:
     """Directed edges (e, 2) that only one face has (as that face runs them): the boundary
     of an edge-manifold mesh. One sort of the edge keys."""
-    faces = np.asarray(faces, dtype=np.int64)
-    # By columns (fancy indexing of (f, 2) pairs is 3 times slower on a million faces).
-    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    order, k = sort_with_order(edge_keys(a, b, int(faces.max()) + 1 if len(faces) else 1))
+    a, b = face_edges(faces)
+    order, k = sort_with_order(edge_keys(a, b, index_bound(a)))
     single = np.ones(len(k), dtype=bool)
     if len(k) > 1:
         # A pair of faces matches when they run the edge in opposite directions; two faces
@@ -219,9 +223,7 @@ def boundary_band(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
 def _half_edge_keys(faces: np.ndarray, n: int) -> np.ndarray:
     """(3f,) directed edge keys a -> b of the faces (:func:`keys.half_edge_keys`, vertices
     below ``n``)."""
-    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    return half_edge_keys(a, b, n)
+    return half_edge_keys(*face_edges(faces), n)
 
 
 def stitch(
@@ -311,7 +313,7 @@ def _accept(faces, new, prio):
 
     n_old = len(faces)
     both = np.concatenate([faces, new])
-    n_vertices = int(both.max()) + 1 if len(both) else 1
+    n_vertices = index_bound(both)
     pr = np.concatenate([np.full(n_old, np.inf), prio])
     keep = manifold_select(both, pr)
     keep[:n_old] = True
@@ -350,7 +352,7 @@ def relax_vote(faces, spare, priority, on_boundary, rounds: int = 2):
         b = b[on_boundary[b].any(axis=1)]
         if len(b) == 0 or len(spare) == 0:
             break
-        nv = max(int(cur.max()), int(spare.max())) + 1
+        nv = index_bound(cur, spare)
         want = np.sort(half_edge_keys(b[:, 1], b[:, 0], nv))  # the opposite half-edges
         hk = _half_edge_keys(spare, nv).reshape(3, -1)
         pos = np.minimum(np.searchsorted(want, hk), len(want) - 1)

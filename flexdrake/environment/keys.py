@@ -13,6 +13,22 @@ from __future__ import annotations
 import numpy as np
 
 
+def index_bound(*arrays: np.ndarray) -> int:
+    """One more than the largest index in ``arrays`` (1 when they are all empty): the ``n``
+    of :func:`edge_keys` when the vertex count is not at hand."""
+    return max((int(a.max()) for a in arrays if len(a)), default=0) + 1
+
+
+def face_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The start and the end vertex (3f,) int64 each of the edges of faces (f, 3), edge
+    (0 -> 1) of every face first, then (1 -> 2), then (2 -> 0): edge ``i`` belongs to face
+    ``i % f``. By columns (fancy indexing of (f, 2) pairs is 3 times slower)."""
+    f = np.asarray(faces, dtype=np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    return a, b
+
+
 def edge_keys(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
     """(e,) int64 keys of the undirected edges {a[i], b[i]} between vertices below ``n``."""
     a, b = np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64)

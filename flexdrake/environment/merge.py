@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.environment.keys import edge_keys, sort_with_order, unique
+from flexdrake.environment.keys import edge_keys, face_edges, index_bound, sort_with_order, unique
 from flexdrake.environment.triangulate import _edge_keys, parallel_map, split_map
 
 #: Regions with fewer faces than this are left alone.
@@ -145,11 +145,11 @@ def _loops(directed: np.ndarray) -> list[np.ndarray] | None:
 def _boundary_half_edges(faces: np.ndarray) -> np.ndarray:
     """Directed edges (e, 2) of the faces left unmatched by an opposite half-edge. At every
     vertex they are balanced (as many in as out), so they always split into closed loops."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    fwd = e[:, 0] < e[:, 1]
-    lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
-    n = int(hi.max()) + 1 if len(hi) else 1
-    uniq, first, inverse = unique(edge_keys(lo, hi, n), return_index=True, return_inverse=True)
+    s, t = face_edges(faces)
+    fwd = s < t
+    lo, hi = np.minimum(s, t), np.maximum(s, t)
+    keys = edge_keys(lo, hi, index_bound(hi))
+    uniq, first, inverse = unique(keys, return_index=True, return_inverse=True)
     net = np.bincount(inverse, weights=np.where(fwd, 1.0, -1.0), minlength=len(uniq))
     net = np.rint(net).astype(np.int64)
     reps = np.abs(net)

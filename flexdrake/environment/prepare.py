@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 
-from flexdrake.environment.keys import argsort, unique
+from flexdrake.environment.keys import argsort, index_bound, unique
 from flexdrake.environment.triangulate import parallel_map, split_map
 from flexdrake.errors import InputError
 
@@ -124,7 +124,7 @@ def _voxel_keys(points: np.ndarray, size: float, columns=None) -> np.ndarray:
         columns = [np.ascontiguousarray(points[:, a] - lo[a]) for a in range(3)]
     inv = 1.0 / size
     qs = [(c * inv).astype(np.int64) for c in columns]  # non-negative: truncation is floor
-    dims = [int(q.max()) + 1 if len(q) else 1 for q in qs]
+    dims = [index_bound(q) for q in qs]
     if dims[0] * dims[1] * dims[2] >= 2**62:
         raise InputError(
             f"voxel size {size:.3g} m is too small for a cloud "

@@ -30,7 +30,7 @@ import itertools
 
 import numpy as np
 
-from flexdrake.environment.keys import edge_keys, unique
+from flexdrake.environment.keys import edge_keys, face_edges, index_bound, unique
 
 #: Points per chunk of the fans (a thread each; small chunks keep the temporaries small).
 CHUNK = 20_000
@@ -401,12 +401,9 @@ def consensus(faces, quality, n_points, min_votes) -> tuple[np.ndarray, np.ndarr
 def _edge_keys(faces: np.ndarray, n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(3f,) undirected edge keys (:func:`keys.edge_keys` with ``n`` vertices; by default
     one more than the largest index) and the face of each."""
-    f = np.asarray(faces, dtype=np.int64)
-    if n is None:
-        n = int(f.max()) + 1 if len(f) else 1
-    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
-    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    return edge_keys(a, b, n), np.tile(np.arange(len(faces)), 3)
+    a, b = face_edges(faces)
+    keys = edge_keys(a, b, index_bound(a) if n is None else n)
+    return keys, np.tile(np.arange(len(faces)), 3)
 
 
 def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
