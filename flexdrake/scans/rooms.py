@@ -190,7 +190,7 @@ def plant_room(seed: int, *, ceiling: bool = True, n_stations: int = 3) -> Plant
                     lo[1] = lo_in[1]
                 else:
                     lo[1] = hi_in[1] - sy
-            hi = lo + [sx, sy, sz]
+            hi = lo + np.array([sx, sy, sz])
             if free_of_keepout(lo, hi, 0.1):
                 box(name, lo, hi)
                 return True
