@@ -35,50 +35,12 @@ from flexdrake.ik.config import IkConfig, IkResult
 from flexdrake.ik.free import free_check
 from flexdrake.ik.program import Problem, solve_program, target_program
 from flexdrake.ik.reach import reach_bound
+from flexdrake.ik.spline import fit_curve
+from flexdrake.ik.targets import _angle, _vec3, q_start, unit_approach
 from flexdrake.nurbs import NurbsCurve
 from flexdrake.results import Status
 
 _REACH_TOL_M = 1e-9  # float noise on the bound; the bound itself is exact geometry
-
-
-def _vec3(x, name: str) -> np.ndarray:
-    v = np.asarray(x, dtype=float).reshape(-1)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise InputError(f"{name}: expected 3 finite numbers (metres), got {x!r}")
-    return v
-
-
-def unit_approach(approach) -> np.ndarray | None:
-    """The approach direction as a unit (3,) vector, or None; InputError when zero."""
-    if approach is None:
-        return None
-    app = _vec3(approach, "approach")
-    norm = np.linalg.norm(app)
-    if norm < 1e-9:
-        raise InputError("approach: must be a non-zero direction")
-    return app / norm
-
-
-def q_start(robot, chain, q_seed) -> np.ndarray:
-    """The seed posture (nq,) from None (the default pose), a dict or a vector."""
-    if q_seed is None:
-        return np.asarray(robot.q_default(), dtype=float)
-    if isinstance(q_seed, dict):
-        q = np.asarray(robot.q_default(), dtype=float)
-        for k, v in q_seed.items():
-            if k not in chain.names:
-                raise InputError(f"q_seed: unknown position name {k!r}")
-            q[chain.names.index(k)] = float(v)
-        return q
-    q = np.asarray(q_seed, dtype=float).reshape(-1)
-    if q.shape != (chain.nq,) or not np.all(np.isfinite(q)):
-        raise InputError(f"q_seed: expected {chain.nq} finite values, got shape {q.shape}")
-    return q.copy()
-
-
-def _angle(a, b) -> float:
-    c = np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b))
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
 def fit_result_curve(chain, q, cfg):
@@ -484,8 +446,6 @@ def _not_found(task: _Task, excess, t0) -> IkResult:
 def _refine(task: _Task, q, err, aerr, solver):
     """Re-pose the arm with its joint origins on the fitted curve (kept when still ok and the
     fit is no worse)."""
-    from flexdrake.ik.spline import fit_curve
-
     chain, cfg = task.chain, task.cfg
     curve, rms = fit_curve(chain, q, cfg.n_controllers, cfg.curve_degree)
     prob = Problem(

@@ -21,7 +21,7 @@ from flexdrake.errors import InputError
 from flexdrake.ik.chain import ArmChain, arm_chain
 from flexdrake.ik.config import IkConfig, IkResult
 from flexdrake.ik.program import Problem, solve_program
-from flexdrake.ik.solver import _angle, _vec3, q_start, unit_approach
+from flexdrake.ik.targets import _angle, _vec3, q_start, unit_approach
 from flexdrake.nurbs import NurbsCurve
 from flexdrake.results import Status
 
