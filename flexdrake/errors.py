@@ -19,3 +19,7 @@ class InputError(FlexdrakeError, ValueError):
 
 class ScanError(InputError):
     """A scan or mesh file cannot be read or holds no usable data."""
+
+
+class ScheduleError(InputError):
+    """A schedule file or value is invalid; the message names the file, line or activity."""

@@ -29,7 +29,7 @@ def topological_order(schedule) -> list[str]:
     """Activity ids in a topological order; a cycle raises ScheduleError naming it."""
     import networkx as nx
 
-    from flexdrake.schedule.model import ScheduleError
+    from flexdrake.errors import ScheduleError
 
     g = network(schedule)
     try:

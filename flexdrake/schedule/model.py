@@ -12,13 +12,10 @@ import datetime as dt
 import re
 from typing import Any
 
-from flexdrake.errors import InputError
+from flexdrake.errors import ScheduleError
+from flexdrake.schedule.graph import topological_order
 
 RELATION_TYPES = ("FS", "SS", "FF", "SF")
-
-
-class ScheduleError(InputError):
-    """A schedule file or value is invalid; the message names the file, line or activity."""
 
 
 @dataclasses.dataclass
@@ -124,7 +121,6 @@ def parse_relations(text: str, *, where: str) -> list[Relation]:
 def check_schedule(s: Schedule) -> list[str]:
     """Every predecessor defined, relation types known, durations >= 0, no cycle (named in
     order). Raises :class:`ScheduleError`; returns the ids in a topological order."""
-    from flexdrake.schedule.graph import topological_order
 
     for a in s.activities.values():
         where = _where(s, a)
