@@ -99,79 +99,156 @@ def _rod_inertia(m, r, length):
     return (ixx, ixx, 0.5 * m * r**2)
 
 
-def describe(spec: RobotSpec) -> Description:
-    """The links, joints and frames of the robot at q = 0."""
-    c, col, arm, w = spec.crawler, spec.column, spec.arm, spec.wrist
+def _rod(name: str, radius: float, length: float, color) -> Shape:
+    """A capsule along the link's z from its origin (radius, length in m)."""
+    return Shape("capsule", (radius, length), (0, 0, 0.5 * length), color=color, name=name)
+
+
+def _axis_joint(name, jtype, parent, child, axis, ax) -> Joint:
+    """A one-axis joint with the limits, rate and acceleration of the spec's ``ax``."""
+    return Joint(
+        name, jtype, parent, child, (axis,), (ax.lower,), (ax.upper,), (ax.rate,), (ax.accel,)
+    )
+
+
+def _crawler(spec: RobotSpec) -> tuple[Link, Joint]:
+    """The crawler body (two tracks and a body between them, every collision shape starting
+    ``floor_clearance_m`` above the floor) on a planar joint to the anchor."""
+    c = spec.crawler
     inf = math.inf
-    links: list[Link] = []
-    joints: list[Joint] = []
-
-    links.append(Link("anchor", (0, 0, 0), (0, 0, 0), 1e-3, (1e-6, 1e-6, 1e-6)))
-
-    # Crawler: two tracks and a body between them; every collision shape starts
-    # floor_clearance_m above the floor.
     z0 = c.floor_clearance_m
     track_y = 0.5 * (c.width_m - c.track_width_m)
     body_z0 = z0 + 0.3 * c.track_height_m
-    body = Shape(
-        "box",
-        (0.92 * c.length_m, c.width_m - 2 * c.track_width_m - 0.02, c.height_m - body_z0),
-        (0, 0, 0.5 * (c.height_m + body_z0)),
-        color=COLORS["crawler"],
-        name="body",
+    col = COLORS["crawler"]
+    # (name, size xyz, centre xyz)
+    boxes = [
+        (
+            "body",
+            (0.92 * c.length_m, c.width_m - 2 * c.track_width_m - 0.02, c.height_m - body_z0),
+            (0, 0, 0.5 * (c.height_m + body_z0)),
+        ),
+        *[
+            (
+                f"track_{side}",
+                (c.length_m, c.track_width_m, c.track_height_m),
+                (0, s * track_y, z0 + 0.5 * c.track_height_m),
+            )
+            for s, side in ((1, "left"), (-1, "right"))
+        ],
+        ("deck", (0.92 * c.length_m, c.width_m, 0.04), (0, 0, c.height_m - 0.02)),
+    ]
+    shapes = [
+        Shape("box", size, xyz, color=COLORS["track"] if n.startswith("track") else col, name=n)
+        for n, size, xyz in boxes
+    ]
+    inertia = _box_inertia(c.mass_kg, c.length_m, c.width_m, c.height_m)
+    link = Link("crawler_body", (0, 0, 0), (0, 0, 0), c.mass_kg, inertia, shapes, shapes)
+    joint = Joint(
+        "crawler",
+        "planar",
+        "anchor",
+        "crawler_body",
+        lower=(-inf, -inf, -inf),
+        upper=(inf, inf, inf),
+        rate=(c.forward_rate_m_s, c.forward_rate_m_s, math.radians(c.turn_rate_deg_s)),
+        accel=(c.forward_accel_m_s2, c.forward_accel_m_s2, math.radians(c.turn_accel_deg_s2)),
     )
-    tracks = [
+    return link, joint
+
+
+def _arm_segment(spec: RobotSpec, i: int, seg: float, parent: str, x: float, z_top: float):
+    """Flexible-arm segment ``i`` (length ``seg`` m) on its universal joint ``arm{i}``: qx about
+    link x (+ bends right), qy about link y (+ bends down). Visual: a thinner core tube with the
+    four pistons around it, all inside the collision capsule."""
+    arm = spec.arm
+    m = arm.mass_per_m_kg * seg
+    name = f"segment{i}"
+    visuals = [_rod(name, 0.6 * arm.radius_m, seg, COLORS["arm"])]
+    for p in PISTONS:
+        dx, dy = PISTON_DIRECTIONS[p]
+        visuals.append(
+            Shape(
+                "cylinder",
+                (arm.piston_radius_m, 0.8 * seg),
+                (dx * arm.piston_offset_m, dy * arm.piston_offset_m, 0.5 * seg),
+                color=COLORS["piston"],
+                name=f"piston_{p}",
+            )
+        )
+    link = Link(
+        name,
+        (x, 0, z_top),
+        ARM_RPY,
+        m,
+        _rod_inertia(m, arm.radius_m, seg),
+        visuals,
+        [_rod(name, arm.radius_m, seg, COLORS["arm"])],
+    )
+    b = arm.bend_limit
+    joint = Joint(
+        f"arm{i}",
+        "universal",
+        parent,
+        name,
+        ((1, 0, 0), (0, 1, 0)),
+        (-b, -b),
+        (b, b),
+        (math.radians(arm.bend_rate_deg_s),) * 2,
+        (math.radians(arm.bend_accel_deg_s2),) * 2,
+    )
+    return link, joint
+
+
+def _hand_shapes(spec: RobotSpec) -> tuple[list[Shape], Shape]:
+    """The palm and fixed finger (on ``hand``), and the moving jaw (on ``jaw``)."""
+    w = spec.wrist
+    g_max, t = w.grip.upper_m, w.finger_thickness_m
+    finger = (0.6 * w.palm_width_m, t, w.finger_length_m)
+    hand = [
         Shape(
             "box",
-            (c.length_m, c.track_width_m, c.track_height_m),
-            (0, s * track_y, z0 + 0.5 * c.track_height_m),
-            color=COLORS["track"],
-            name=f"track_{side}",
-        )
-        for s, side in ((1, "left"), (-1, "right"))
+            (w.palm_width_m, g_max + 2 * t, w.palm_length_m),
+            (0, 0, 0.5 * w.palm_length_m),
+            color=COLORS["hand"],
+            name="palm",
+        ),
+        Shape(
+            "box",
+            finger,
+            (0, 0.5 * g_max + 0.5 * t, w.palm_length_m + 0.5 * w.finger_length_m),
+            color=COLORS["hand"],
+            name="finger_fixed",
+        ),
     ]
-    deck = Shape(
-        "box",
-        (0.92 * c.length_m, c.width_m, 0.04),
-        (0, 0, c.height_m - 0.02),
-        color=COLORS["crawler"],
-        name="deck",
+    jaw = Shape(
+        "box", finger, (0, 0, 0.5 * w.finger_length_m), color=COLORS["hand"], name="finger_moving"
     )
-    shapes = [body, *tracks, deck]
-    links.append(
-        Link(
-            "crawler_body",
-            (0, 0, 0),
-            (0, 0, 0),
-            c.mass_kg,
-            _box_inertia(c.mass_kg, c.length_m, c.width_m, c.height_m),
-            visuals=shapes,
-            collisions=shapes,
-        )
-    )
-    joints.append(
-        Joint(
-            "crawler",
-            "planar",
-            "anchor",
-            "crawler_body",
-            lower=(-inf, -inf, -inf),
-            upper=(inf, inf, inf),
-            rate=(c.forward_rate_m_s, c.forward_rate_m_s, math.radians(c.turn_rate_deg_s)),
-            accel=(c.forward_accel_m_s2, c.forward_accel_m_s2, math.radians(c.turn_accel_deg_s2)),
-        )
-    )
+    return hand, jaw
 
-    def axis_joint(name, jtype, parent, child, axis, ax):
-        return Joint(
-            name, jtype, parent, child, (axis,), (ax.lower,), (ax.upper,), (ax.rate,), (ax.accel,)
-        )
 
-    # Column: turntable (turn1), column (swing1), boom (swing2).
+def describe(spec: RobotSpec) -> Description:
+    """The links, joints and frames of the robot at q = 0.
+
+    The crawler and the arm's segments have builders of their own; every other link is one
+    row of a table (its shape, mass, inertia, pose and the joint that moves it), laid out
+    along the chain: the turntable (turn1), column (swing1), boom (swing2), wrist (swing3,
+    + lowers the hand), slider (suspension, + extends), hand (turn2, roll) and jaw (grip).
+    """
+    c, col, arm, w = spec.crawler, spec.column, spec.arm, spec.wrist
+    links = [Link("anchor", (0, 0, 0), (0, 0, 0), 1e-3, (1e-6, 1e-6, 1e-6))]
+    crawler, crawler_joint = _crawler(spec)
+    links.append(crawler)
+    joints = [crawler_joint]
+
     mx = col.mount_x_m
     z_tt = c.height_m
     z_sw1 = z_tt + col.turntable_height_m
     z_top = z_sw1 + col.length_m
+
+    def rows_link(name, xyz, rpy, mass, inertia, shapes, joint):
+        links.append(Link(name, xyz, rpy, mass, inertia, list(shapes), list(shapes)))
+        joints.append(joint)
+
     tt = Shape(
         "cylinder",
         (col.turntable_radius_m, col.turntable_height_m),
@@ -179,123 +256,50 @@ def describe(spec: RobotSpec) -> Description:
         color=COLORS["column"],
         name="turntable",
     )
-    links.append(
-        Link(
+    m_tt, m_col = 0.3 * col.mass_kg, 0.7 * col.mass_kg
+    boom_mass = arm.mass_per_m_kg * arm.root_length_m
+    # (link, pose xyz, rpy, mass, inertia, shapes, joint): the column and the boom
+    for row in (
+        (
             "turntable",
             (mx, 0, z_tt),
             (0, 0, 0),
-            0.3 * col.mass_kg,
-            _rod_inertia(0.3 * col.mass_kg, col.turntable_radius_m, col.turntable_height_m),
+            m_tt,
+            _rod_inertia(m_tt, col.turntable_radius_m, col.turntable_height_m),
             [tt],
-            [tt],
-        )
-    )
-    joints.append(
-        axis_joint("turn1", "revolute", "crawler_body", "turntable", (0, 0, 1), col.turn1)
-    )
-    column = Shape(
-        "capsule",
-        (col.radius_m, col.length_m),
-        (0, 0, 0.5 * col.length_m),
-        color=COLORS["column"],
-        name="column",
-    )
-    links.append(
-        Link(
+            _axis_joint("turn1", "revolute", "crawler_body", "turntable", (0, 0, 1), col.turn1),
+        ),
+        (
             "column",
             (mx, 0, z_sw1),
             (0, 0, 0),
-            0.7 * col.mass_kg,
-            _rod_inertia(0.7 * col.mass_kg, col.radius_m, col.length_m),
-            [column],
-            [column],
-        )
-    )
-    joints.append(axis_joint("swing1", "revolute", "turntable", "column", (0, 1, 0), col.swing1))
-
-    def rod(name, radius, length, color):
-        return Shape("capsule", (radius, length), (0, 0, 0.5 * length), color=color, name=name)
-
-    boom_mass = arm.mass_per_m_kg * arm.root_length_m
-    boom = rod("boom", arm.radius_m, arm.root_length_m, COLORS["arm"])
-    links.append(
-        Link(
+            m_col,
+            _rod_inertia(m_col, col.radius_m, col.length_m),
+            [_rod("column", col.radius_m, col.length_m, COLORS["column"])],
+            _axis_joint("swing1", "revolute", "turntable", "column", (0, 1, 0), col.swing1),
+        ),
+        (
             "boom",
             (mx, 0, z_top),
             ARM_RPY,
             boom_mass,
             _rod_inertia(boom_mass, arm.radius_m, arm.root_length_m),
-            [boom],
-            [boom],
-        )
-    )
-    # swing2 about world y: + lowers the arm (link z = +x turns towards -z).
-    joints.append(axis_joint("swing2", "revolute", "column", "boom", (0, 1, 0), col.swing2))
+            [_rod("boom", arm.radius_m, arm.root_length_m, COLORS["arm"])],
+            # swing2 about world y: + lowers the arm (link z = +x turns towards -z)
+            _axis_joint("swing2", "revolute", "column", "boom", (0, 1, 0), col.swing2),
+        ),
+    ):
+        rows_link(*row)
 
-    # Flexible arm: universal joints arm0..arm{n-1}; qx about link x (+ bends right),
-    # qy about link y (+ bends down).
     x = mx + arm.root_length_m
     parent = "boom"
-    b = arm.bend_limit
     for i, seg in enumerate(arm.segment_lengths()):
-        m = arm.mass_per_m_kg * seg
-        # Visual: a thinner core tube with the four pistons around it, all inside the
-        # collision capsule.
-        visuals = [rod(f"segment{i}", 0.6 * arm.radius_m, seg, COLORS["arm"])]
-        for p in PISTONS:
-            dx, dy = PISTON_DIRECTIONS[p]
-            visuals.append(
-                Shape(
-                    "cylinder",
-                    (arm.piston_radius_m, 0.8 * seg),
-                    (dx * arm.piston_offset_m, dy * arm.piston_offset_m, 0.5 * seg),
-                    color=COLORS["piston"],
-                    name=f"piston_{p}",
-                )
-            )
-        name = f"segment{i}"
-        links.append(
-            Link(
-                name,
-                (x, 0, z_top),
-                ARM_RPY,
-                m,
-                _rod_inertia(m, arm.radius_m, seg),
-                visuals,
-                [rod(name, arm.radius_m, seg, COLORS["arm"])],
-            )
-        )
-        joints.append(
-            Joint(
-                f"arm{i}",
-                "universal",
-                parent,
-                name,
-                ((1, 0, 0), (0, 1, 0)),
-                (-b, -b),
-                (b, b),
-                (math.radians(arm.bend_rate_deg_s),) * 2,
-                (math.radians(arm.bend_accel_deg_s2),) * 2,
-            )
-        )
-        parent = name
+        link, joint = _arm_segment(spec, i, seg, parent, x, z_top)
+        links.append(link)
+        joints.append(joint)
+        parent = link.name
         x += seg
 
-    # Wrist: swing3 (+ lowers the hand), suspension (+ extends), turn2 (roll), grip.
-    wrist = rod("wrist", w.radius_m, w.length_m, COLORS["wrist"])
-    links.append(
-        Link(
-            "wrist",
-            (x, 0, z_top),
-            ARM_RPY,
-            0.4 * w.mass_kg,
-            _rod_inertia(0.4 * w.mass_kg, w.radius_m, w.length_m),
-            [wrist],
-            [wrist],
-        )
-    )
-    joints.append(axis_joint("swing3", "revolute", parent, "wrist", (0, 1, 0), w.swing3))
-    x += w.length_m
     slider = Shape(
         "cylinder",
         (0.8 * w.radius_m, w.slider_length_m),
@@ -303,70 +307,53 @@ def describe(spec: RobotSpec) -> Description:
         color=COLORS["wrist"],
         name="slider",
     )
-    links.append(
-        Link(
+    hand, jaw = _hand_shapes(spec)
+    g_max, t = w.grip.upper_m, w.finger_thickness_m
+    x_slider = x + w.length_m
+    x_hand = x_slider + w.slider_length_m
+    m_w, m_s, m_h, m_j = (f * w.mass_kg for f in (0.4, 0.2, 0.3, 0.1))
+    # the wrist chain; the hand frame at q = 0 is R_y(90 deg): hand y = world y, hand z =
+    # world x, hand x = -world z. The moving jaw touches the fixed one at grip = 0; + opens
+    # it (towards link -y).
+    for row in (
+        (
+            "wrist",
+            (x, 0, z_top),
+            ARM_RPY,
+            m_w,
+            _rod_inertia(m_w, w.radius_m, w.length_m),
+            [_rod("wrist", w.radius_m, w.length_m, COLORS["wrist"])],
+            _axis_joint("swing3", "revolute", parent, "wrist", (0, 1, 0), w.swing3),
+        ),
+        (
             "slider",
-            (x, 0, z_top),
+            (x_slider, 0, z_top),
             ARM_RPY,
-            0.2 * w.mass_kg,
-            _rod_inertia(0.2 * w.mass_kg, w.radius_m, w.slider_length_m),
+            m_s,
+            _rod_inertia(m_s, w.radius_m, w.slider_length_m),
             [slider],
-            [slider],
-        )
-    )
-    joints.append(axis_joint("suspension", "prismatic", "wrist", "slider", (0, 0, 1), w.suspension))
-    x += w.slider_length_m
-    g_max = w.grip.upper_m
-    t = w.finger_thickness_m
-    palm = Shape(
-        "box",
-        (w.palm_width_m, g_max + 2 * t, w.palm_length_m),
-        (0, 0, 0.5 * w.palm_length_m),
-        color=COLORS["hand"],
-        name="palm",
-    )
-    finger_z = w.palm_length_m + 0.5 * w.finger_length_m
-    fixed_finger = Shape(
-        "box",
-        (0.6 * w.palm_width_m, t, w.finger_length_m),
-        (0, 0.5 * g_max + 0.5 * t, finger_z),
-        color=COLORS["hand"],
-        name="finger_fixed",
-    )
-    links.append(
-        Link(
+            _axis_joint("suspension", "prismatic", "wrist", "slider", (0, 0, 1), w.suspension),
+        ),
+        (
             "hand",
-            (x, 0, z_top),
+            (x_hand, 0, z_top),
             ARM_RPY,
-            0.3 * w.mass_kg,
-            _box_inertia(0.3 * w.mass_kg, w.palm_width_m, g_max, w.palm_length_m),
-            [palm, fixed_finger],
-            [palm, fixed_finger],
-        )
-    )
-    joints.append(axis_joint("turn2", "revolute", "slider", "hand", (0, 0, 1), w.turn2))
-    # Moving jaw: at grip = 0 it touches the fixed jaw; + opens it (towards link -y).
-    jaw_y = 0.5 * g_max - 0.5 * t
-    jaw = Shape(
-        "box",
-        (0.6 * w.palm_width_m, t, w.finger_length_m),
-        (0, 0, 0.5 * w.finger_length_m),
-        color=COLORS["hand"],
-        name="finger_moving",
-    )
-    # Hand frame at q = 0 is R_y(90 deg): hand y = world y, hand z = world x, hand x = -world z.
-    links.append(
-        Link(
+            m_h,
+            _box_inertia(m_h, w.palm_width_m, g_max, w.palm_length_m),
+            hand,
+            _axis_joint("turn2", "revolute", "slider", "hand", (0, 0, 1), w.turn2),
+        ),
+        (
             "jaw",
-            (x + w.palm_length_m, jaw_y, z_top),
+            (x_hand + w.palm_length_m, 0.5 * g_max - 0.5 * t, z_top),
             ARM_RPY,
-            0.1 * w.mass_kg,
-            _box_inertia(0.1 * w.mass_kg, 0.6 * w.palm_width_m, t, w.finger_length_m),
+            m_j,
+            _box_inertia(m_j, 0.6 * w.palm_width_m, t, w.finger_length_m),
             [jaw],
-            [jaw],
-        )
-    )
-    joints.append(axis_joint("grip", "prismatic", "hand", "jaw", (0, -1, 0), w.grip))
+            _axis_joint("grip", "prismatic", "hand", "jaw", (0, -1, 0), w.grip),
+        ),
+    ):
+        rows_link(*row)
     frames = [Frame("tcp", "hand", (0.0, 0.0, spec.tcp_offset_m))]
     return Description(spec.name, links, joints, frames)
 
