@@ -95,19 +95,40 @@ def test_closed_form_smallest_eigenvector_matches_eigh():
     v, planarity = prepare.smallest_eigenvector(
         A[:, 0, 0], A[:, 0, 1], A[:, 0, 2], A[:, 1, 1], A[:, 1, 2], A[:, 2, 2]
     )
-    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-9)
-    # Where the smallest eigenvalue is distinct, the eigenvector is eigh's (up to sign) ...
-    gap = (w[:, 1] - w[:, 0]) / w[:, 2]
-    distinct = gap > 1e-3
-    assert distinct.sum() > n // 2
-    dot = np.abs(np.einsum("ij,ij->i", v[distinct], V[distinct, :, 0]))
-    assert dot.min() > 1 - 1e-9
-    # ... and everywhere it lies in the eigenspace of the smallest eigenvalue (up to the
-    # gap to the next one, where the two are nearly equal).
+    # The bounds follow from the rounding of the closed form, not from one LAPACK's output
+    # (the inputs themselves come from LAPACK's QR and differ between BLAS kernels).
+    # ||A|| = w2 (A is positive semidefinite); gap = w1 - w0 (0 for an exact double root).
+    # - The eigenvalue: det(B)/2 = cos(3 phi) is rounded by about k = 8 eps ||A|| / p; the
+    #   arccos amplifies that by 1/sin(3 phi) ~ p / gap, so |lam - w0| <= k eps ||A||^2 / gap,
+    #   and never more than about sqrt(k eps) ||A|| (the square-root behaviour of arccos at 1).
+    # - The residual ||(A - w0) v||: the cross of two rows of A - lam I leaves the third row's
+    #   product at most sqrt(3) |lam - w0|; the cross's own rounding (2 eps ||A||^2 per entry,
+    #   against a cross of at least gap ||A|| / (2 sqrt 3)) tilts v by 7 eps ||A|| / gap.
+    #   So residual <= ((1 + sqrt 3) k + 7) eps ||A||^2 / gap + eps ||A|| (eigh's own w0),
+    #   i.e. C = 32 with some headroom. Measured, the worst of 400,000 matrices (20 seeds)
+    #   under each of OpenBLAS's Haswell, SkylakeX and Prescott kernels reached 0.06 of it.
+    # A wrong root or a wrong cross still fails: it leaves a residual of order gap or ||A||.
+    eps = np.finfo(float).eps
+    norm, gap = w[:, 2], w[:, 1] - w[:, 0]
+    C = 32.0
+    amplify = 1.0 + norm / np.maximum(gap, norm * eps**2)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=8 * eps)
     Av = np.einsum("nij,nj->ni", A, v)
     residual = np.linalg.norm(Av - w[:, :1] * v, axis=1)
-    np.testing.assert_array_less(residual, 1e-8 * w[:, 2] + (w[:, 1] - w[:, 0]))
-    np.testing.assert_allclose(planarity, w[:, 0] / w.sum(axis=1), atol=1e-8)
+    np.testing.assert_array_less(residual, C * eps * norm * amplify)
+    # Where the smallest eigenvalue is distinct, the eigenvector is eigh's up to sign: by
+    # Davis-Kahan, sin(angle) <= (residual of v + residual of eigh's vector) / gap.
+    distinct = gap > 1e-3 * norm
+    assert distinct.sum() > n // 2
+    sign = np.sign(np.einsum("ij,ij->i", v, V[:, :, 0]))[:, None]
+    apart = np.linalg.norm(v - sign * V[:, :, 0], axis=1)
+    bound = 2 * C * eps * norm * amplify / np.maximum(gap, norm * eps**2)
+    np.testing.assert_array_less(apart[distinct], bound[distinct])
+    assert bound[distinct].max() < 1e-7  # the comparison says something
+    # The planarity is lam / trace, with lam's error bound above (and eigh's eps ||A||).
+    trace = w.sum(axis=1)
+    lam_error = C * eps * norm * np.minimum(amplify, eps**-0.5) + eps * norm
+    np.testing.assert_array_less(np.abs(planarity - w[:, 0] / trace), lam_error / trace)
     # Isotropic: any unit vector.
     iso, _ = prepare.smallest_eigenvector(*(np.array([x]) for x in (2.0, 0, 0, 2.0, 0, 2.0)))
     assert np.linalg.norm(iso) == pytest.approx(1.0)
