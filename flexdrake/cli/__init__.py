@@ -172,6 +172,17 @@ def _os_error_line(exc: OSError) -> str:
     return f"flexdrake: error: {name}: {what}"
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _usage_error_line(exc: click.UsageError) -> str:
+    """A click usage error (a bad option value, a missing option or argument, an unknown
+    subcommand) as one line: what is wrong, and where ``--help`` says more."""
+    path = exc.ctx.command_path if exc.ctx is not None else "flexdrake"
+    return f"flexdrake: error: {_one_line(exc.format_message())} (see '{path} --help')"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (0 ok, 1 a result not ok, 2 bad input/usage).
     Library errors and OS errors become one clear line on stderr."""
@@ -190,8 +201,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         click.echo("flexdrake: interrupted", err=True)
         return 130
+    except click.UsageError as exc:
+        click.echo(_usage_error_line(exc), err=True)
+        return 2
     except click.ClickException as exc:
-        exc.show()
+        click.echo(f"flexdrake: error: {_one_line(exc.format_message())}", err=True)
         return exc.exit_code
     except click.exceptions.Exit as exc:
         return exc.exit_code
