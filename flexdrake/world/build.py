@@ -74,7 +74,7 @@ def build_world(
     use = occupancy if mode != "free" else None
     free_qs = () if known_free is None else list(np.atleast_2d(np.asarray(known_free, float)))
     world = World(robot, parts, config, occupancy=use, known_free=free_qs)
-    if use is None and occupancy is not None:
+    if use is None and (occupancy is not None or (mode == "free" and _scan_files(environment))):
         world.unknown_mode = "free"
         world.warnings.append(
             "unknown='free': space no scanner saw is treated as empty (surfaces only)"
@@ -86,3 +86,15 @@ def build_world(
             "of unseen space (CAD: outside the parts is free)"
         )
     return world
+
+
+def _scan_files(environment) -> bool:
+    """Whether ``environment`` (a path or a list holding paths) names a scan file (not a
+    mesh): in ``unknown='free'`` mode its rays are not read, but the warning is still due."""
+    from pathlib import Path
+
+    from flexdrake.environment.container import is_mesh_file
+
+    items = environment if isinstance(environment, list | tuple) else [environment]
+    files = [Path(f) for f in items if isinstance(f, str | os.PathLike)]
+    return any(f.is_file() and not is_mesh_file(f) for f in files)
