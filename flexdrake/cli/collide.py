@@ -89,6 +89,11 @@ def _clearance(value, bound: bool = False) -> str:
 )
 @click.option("--exact", is_flag=True, help="Use the exact verifier instead of the fast path.")
 @click.option(
+    "--force",
+    is_flag=True,
+    help="Use a file whose extent is implausible for --unit as it is (a warning, not an error).",
+)
+@click.option(
     "--unknown",
     type=click.Choice(["unsafe", "free"]),
     default=None,
@@ -107,6 +112,7 @@ def cli(
     margin,
     world_config,
     exact,
+    force,
     unknown,
     as_json,
 ):
@@ -117,12 +123,13 @@ def cli(
     input. Example: flexdrake collide --env scans/test_field_small.e57 --configs
     examples/configs.csv"""
     placement = placement_from_options(unit, level_floor, transform, transform_file, crop)
+    placement.force = force
     result = run(
         config=CollideOptions(
             configs=configs,
             env_files=list(env_files),
             unit=unit,
-            placement=None if placement.is_identity else placement,
+            placement=None if placement.is_identity and not force else placement,
             margin_m=margin,
             world_config=world_config,
             exact=exact,

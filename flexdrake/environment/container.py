@@ -138,6 +138,7 @@ class Environment:
         kind: str | None = None,
         placement=None,
         rays: bool = True,
+        force: bool = False,
     ) -> EnvPart:
         """Add a file: a mesh file (OBJ/STL/GLB/glTF/OFF, PLY with faces) is loaded with
         trimesh (kind ``cad`` unless ``kind`` says otherwise, e.g. ``scan`` for the output of
@@ -148,8 +149,11 @@ class Environment:
         the file into the world frame first (level floor, transform, crop); the part records
         ``X_applied`` and the placement info. With ``rays``, the scans' rays (from their
         stations, where the format keeps them, placed the same way) also go into
-        :attr:`occupancy`."""
+        :attr:`occupancy`. A file whose extent is implausible for its unit (a millimetre scan
+        read as metres: :func:`flexdrake.scans.units.check_extent`) raises InputError unless
+        ``force`` (or ``placement.force``)."""
         from flexdrake import scans
+        from flexdrake.scans.units import strict_extent
 
         path = Path(path)
         if not path.is_file():
@@ -166,15 +170,18 @@ class Environment:
 
             placement.validate()
             unit = placement.unit
+            force = force or bool(placement.force)
             here = dc.replace(placement, unit="m")
         if is_mesh:
-            mesh = scans.read_mesh(path, unit=unit)
+            with strict_extent(force):
+                mesh = scans.read_mesh(path, unit=unit)
             if placement is not None:
                 mesh, X, info = apply_placement_mesh(mesh, here)
             return self._add(EnvPart(name, mesh, kind or "cad", str(path), X, info))
         from flexdrake.environment.mesher import mesh_cloud
 
-        clouds = scans.read_scans(path, unit=unit)
+        with strict_extent(force):
+            clouds = scans.read_scans(path, unit=unit)
         if placement is not None:
             from flexdrake.scans.placement import apply_placement_many
 

@@ -46,7 +46,8 @@ class EnvironmentEntry:
 
     file : path; unit : m, mm, cm, ft or in; name : part name (default: the file's stem).
     level_floor, transform, crop : placement (see :mod:`flexdrake.scans.placement`), applied
-    when that module is available.
+    when that module is available. force : use a file whose extent is implausible for its
+    unit as it is (with a warning); by default that is an error.
     """
 
     file: str = ""
@@ -55,6 +56,7 @@ class EnvironmentEntry:
     level_floor: bool = False
     transform: list[float] = field(default_factory=list)
     crop: list[float] = field(default_factory=list)
+    force: bool = False
 
 
 @dataclass

@@ -22,6 +22,7 @@ def _add_entry(env, activity, i: int, entry) -> None:
         level_floor=bool(entry.level_floor),
         transform=list(entry.transform),
         crop=list(entry.crop),
+        force=bool(entry.force),
     )
     env.add_file(path, name=name, placement=placement)
 
@@ -39,6 +40,7 @@ def _key(activity) -> tuple:
                 e.level_floor,
                 tuple(e.transform),
                 tuple(e.crop),
+                e.force,
             )
         )
     robot = str(activity.resolve(activity.robot, "robot").resolve()) if activity.robot else ""

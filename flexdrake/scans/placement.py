@@ -54,12 +54,15 @@ class Placement:
         row-major 4x4 rigid transform X_W_scan, applied after the levelling
     crop : [] (none) or [x0, y0, z0, x1, y1, z1], metres, the box kept, in world (after
         the transform)
+    force : use a file whose extent is implausible for ``unit`` (outside 5 cm - 500 m, see
+        :mod:`flexdrake.scans.units`) as it is, with a warning; by default it is an error
     """
 
     unit: str = "m"
     level_floor: bool = False
     transform: list[float] = dataclasses.field(default_factory=list)
     crop: list[float] = dataclasses.field(default_factory=list)
+    force: bool = False
 
     def validate(self) -> "Placement":
         """Raise :class:`SpecError` naming ``Placement.field = value: expected ...``."""
@@ -67,6 +70,8 @@ class Placement:
             raise SpecError(f"Placement.unit = {self.unit!r}: expected one of {', '.join(UNITS)}")
         if not isinstance(self.level_floor, bool | np.bool_):
             raise SpecError(f"Placement.level_floor = {self.level_floor!r}: expected true/false")
+        if not isinstance(self.force, bool | np.bool_):
+            raise SpecError(f"Placement.force = {self.force!r}: expected true/false")
         for name, sizes in (("transform", (0, 4, 16)), ("crop", (0, 6))):
             value = list(getattr(self, name))
             if len(value) not in sizes:

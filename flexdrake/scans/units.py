@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 
@@ -100,3 +101,27 @@ def check_extent(points: np.ndarray, unit: str, source: str) -> None:
             ExtentWarning,
             stacklevel=3,
         )
+
+
+#: What an :class:`InputError` from :func:`strict_extent` tells the user to do.
+EXTENT_HINT = (
+    "give the file's unit (--unit, or unit: in an activity's environment entry: m, mm, cm, "
+    "ft, in), or force it (--force, or force: true) to use it as it is"
+)
+
+
+@contextlib.contextmanager
+def strict_extent(force: bool = False, hint: str = EXTENT_HINT):
+    """Within the block, an :class:`ExtentWarning` (from :func:`check_extent`, while a scan
+    or mesh is read) raises :class:`InputError` at once, with ``hint`` added; with ``force``
+    it stays a warning. Every reader of world geometry (the environment's files) uses it, so
+    a scan read in the wrong unit never becomes a 5 mm room or a 5 km one."""
+    if force:
+        yield
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ExtentWarning)
+        try:
+            yield
+        except ExtentWarning as w:
+            raise InputError(f"{w}; {hint}") from None

@@ -79,16 +79,20 @@ class Calendar:
         """Working hours from the project start to ``t`` (negative before it)."""
         if self.continuous:
             return t
-        while not (self._tmin <= t <= self._tmax) and self._hi - self._lo < 200000:
+        while not (self._tmin <= t <= self._tmax) and self._hi - self._lo < _MAX_SPAN_DAYS:
             self._grow()
+        if not (self._tmin <= t <= self._tmax):
+            raise self._beyond(f"time {t:g} h")
         i = bisect.bisect_right(self._t0, t) - 1
         if i < 0:
             return self._c0[0]
         return self._c0[i] + min(t - self._t0[i], self._ln[i])
 
     def _find(self, w: float, side: str) -> float:
-        while not (self._c0[0] < w < self._c0[-1]) and self._hi - self._lo < 200000:
+        while not (self._c0[0] < w < self._c0[-1]) and self._hi - self._lo < _MAX_SPAN_DAYS:
             self._grow()
+        if not (self._c0[0] <= w <= self._c0[-1] + self._ln[-1]):
+            raise self._beyond(f"{w:g} working hours")
         f = bisect.bisect_right if side == "start" else bisect.bisect_left
         i = max(f(self._c0, w) - 1, 0)
         return self._t0[i] + (w - self._c0[i])
@@ -110,8 +114,22 @@ class Calendar:
         return self.at_finish(self.work(t))
 
     def date(self, t: float) -> dt.datetime:
-        """The local datetime of time ``t`` (hours from the project start), to the second."""
-        return self.start + dt.timedelta(seconds=round(t * 3600.0))
+        """The local datetime of time ``t`` (hours from the project start), to the second.
+        Raises InputError when it is not a date (beyond the years 1-9999, or not finite)."""
+        try:
+            return self.start + dt.timedelta(seconds=round(t * 3600.0))
+        except (OverflowError, ValueError):
+            raise InputError(
+                f"{t:g} h from the project start {self.start:%Y-%m-%d} is beyond the calendar's "
+                "years 1-9999 (are the durations and lags in hours?)"
+            ) from None
+
+    def _beyond(self, what: str) -> InputError:
+        years = (self._hi - self._lo) / 2 / 365.25
+        return InputError(
+            f"calendar {self.name!r}: {what} from the project start is beyond its reach "
+            f"(about {years:.0f} years either way; are the durations and lags in hours?)"
+        )
 
     def to_hours(self, when: dt.datetime) -> float:
         return (when - self.start).total_seconds() / 3600.0
@@ -119,6 +137,9 @@ class Calendar:
     def with_start(self, start: dt.datetime) -> Calendar:
         return dataclasses.replace(self, start=start)
 
+
+#: The widest working-time table a calendar builds, days (about 550 years).
+_MAX_SPAN_DAYS = 200000
 
 _SPEC = re.compile(r"^\s*(\d)\s*x\s*(\d+(?:\.\d+)?)\s*$")
 

@@ -64,6 +64,7 @@ def read_csv(path: str | os.PathLike, *, text: str | None = None) -> Schedule:
         raise ScheduleError(f"{path}:{lines[0]}: column(s) {', '.join(dup)} given twice")
     col = {h: k for k, h in enumerate(header)}
     acts: dict[str, Activity] = {}
+    texts: dict[str, tuple[str, str]] = {}  # id -> (its predecessors' text, where)
     records = []
     for row, line in zip(rows[1:], lines[1:], strict=True):
         if not any(c.strip() for c in row):
@@ -86,7 +87,7 @@ def read_csv(path: str | os.PathLike, *, text: str | None = None) -> Schedule:
             aid,
             get("name"),
             _hours(get("duration_h"), "duration_h", where),
-            parse_relations(get("predecessors"), where=where),
+            [],
             activity=get("activity"),
             calendar=get("calendar"),
             line=line,
@@ -97,9 +98,14 @@ def read_csv(path: str | os.PathLike, *, text: str | None = None) -> Schedule:
         if get("constraint"):
             a.snet_h = _constraint(get("constraint"), where)
         acts[aid] = a
+        texts[aid] = (get("predecessors"), where)
         records.append(aid)
     if not acts:
         raise ScheduleError(f"{path}: no activities after the header")
+    ids = set(acts)
+    for aid, (text, where) in texts.items():
+        # read once every id is known: an id that ends in FS/SS/FF/SF is itself
+        acts[aid].preds = parse_relations(text, where=where, ids=ids)
     for a in acts.values():
         for r in a.preds:
             if r.pred not in acts:

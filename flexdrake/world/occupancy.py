@@ -253,9 +253,10 @@ class OccupancyMap:
             add_cleared(image, D, k * r)  # what each ray cleared (its bin's lower edge)
         order = np.argsort(k, kind="stable")
         D, k = D[order], k[order]
-        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+        # (no bin at all when every ray stops within a voxel of the station)
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]]) if len(k) else np.zeros(0, int)
         bounds = np.r_[starts, len(k)]
-        pairs = list(itertools.pairwise(bounds.tolist()))
+        pairs = list(itertools.pairwise(bounds.tolist())) if len(k) else []
         for i, (a, b) in enumerate(pairs):
             edge = k[a] * r
             ends = np.ascontiguousarray(s + D[a:b] * (edge + r))

@@ -112,13 +112,13 @@ def _placed(parts: list[WorldPart], placement) -> list[WorldPart]:
 
 
 def _load_file(path: Path, unit: str = "m", placement=None) -> list[WorldPart]:
-    parts = _read_file(path, unit)
+    parts = _read_file(path, unit, force=bool(getattr(placement, "force", False)))
     if placement is not None and not placement.is_identity:
         parts = _placed(parts, placement)
     return parts
 
 
-def _read_file(path: Path, unit: str = "m") -> list[WorldPart]:
+def _read_file(path: Path, unit: str = "m", force: bool = False) -> list[WorldPart]:
     from flexdrake.scans.units import unit_scale
 
     scale = unit_scale(unit)
@@ -134,7 +134,7 @@ def _read_file(path: Path, unit: str = "m") -> list[WorldPart]:
         return _scaled(_from_parts(Environment.load(path).parts), scale)
     if Environment is not None:
         env = Environment()
-        env.add_file(path, unit=unit)
+        env.add_file(path, unit=unit, force=force)
         return _from_parts(env.parts)
     import trimesh
 
