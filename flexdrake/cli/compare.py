@@ -32,6 +32,10 @@ def run(*, config: CompareArgs):
     from flexdrake.planning import Activity, PlannerConfig, load_world
 
     activity = Activity.load(config.activity)
+    if config.ops:
+        from flexdrake.cli.manual import check_operations
+
+        check_operations(config.ops, activity)  # before the world is built (seconds)
     robot, environment, world = load_world(activity)
     operations = load_operations(config.ops, robot) if config.ops else None
     console = replace_config(

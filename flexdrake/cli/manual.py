@@ -23,6 +23,17 @@ class ManualArgs:
     write: bool = True
 
 
+def check_operations(path, activity) -> None:
+    """Read the operation file ``path`` against the console parts of ``activity``'s robot
+    spec (no plant, no world: milliseconds), so that a bad file is named at once; raises
+    InputError naming the file, line and field."""
+    from flexdrake.manual import load_operations
+    from flexdrake.planning.loading import load_spec_of
+    from flexdrake.robot.operations import parts_table
+
+    load_operations(path, parts_table(load_spec_of(activity).arm.n_joints))
+
+
 def run(*, config: ManualArgs):
     """Load the activity's world and start posture, read the operations, simulate and write
     manual.json and manual_trajectory.csv. Returns (ManualRun, {file: path})."""
@@ -33,6 +44,7 @@ def run(*, config: ManualArgs):
     from flexdrake.planning.plan import start_posture
 
     activity = Activity.load(config.activity)
+    check_operations(config.ops, activity)  # before the world is built (seconds)
     robot, environment, world = load_world(activity)
     ops = load_operations(config.ops, robot)
     console = replace_config(

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexdrake.errors import SpecError
+from flexdrake.errors import InputError, SpecError
 from flexdrake.manual.ops import WAIT, Operation
 
 POLICIES = ("continue", "stop")
@@ -272,10 +272,23 @@ def _apply(q: np.ndarray, m: Motion, s) -> None:
         q[..., m.idx] += np.multiply.outer(s, m.signs)
 
 
+#: The most samples a run may hold (2.8 h at 0.01 s; Q then takes ~0.2 GB): a longer run, or
+#: one whose amounts make it longer, is an error before anything is allocated.
+MAX_SAMPLES = 1_000_000
+
+
 def sample(motions: list[Motion], start_q: np.ndarray, dt_s: float):
-    """The trajectory every ``dt_s``: (t (n,), Q (n, nq)); the last sample is at the end."""
+    """The trajectory every ``dt_s``: (t (n,), Q (n, nq)); the last sample is at the end.
+    Raises InputError when the run would take more than :data:`MAX_SAMPLES` samples."""
     total = max((m.t_end_s for m in motions), default=0.0)
-    n = math.ceil(total / dt_s - 1e-9) + 1
+    n = math.ceil(total / dt_s - 1e-9) + 1 if math.isfinite(total) else math.inf
+    if n > MAX_SAMPLES:
+        longest = max(motions, key=lambda m: m.duration_s)
+        raise InputError(
+            f"the operations take {total:.6g} s, {n:.3g} samples of {dt_s:g} s: more than the "
+            f"{MAX_SAMPLES:,} a run may hold ({MAX_SAMPLES * dt_s:g} s); the longest is "
+            f"operation {longest.index + 1}, {longest.part} for {longest.duration_s:.6g} s"
+        )
     t = np.minimum(np.arange(n) * dt_s, total)
     Q = np.tile(np.asarray(start_q, float), (n, 1))
     for m in motions:

@@ -35,6 +35,9 @@ from pathlib import Path
 from flexdrake.errors import InputError
 
 CSV_HEADER = ("part", "amount", "unit", "duration_s", "note")
+#: The longest operation, s (2.8 h): the console model samples a run every 0.01 s, and a
+#: run may hold at most :data:`flexdrake.manual.console.MAX_SAMPLES` samples.
+MAX_DURATION_S = 1.0e4
 WAIT = "wait"
 _ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
@@ -143,6 +146,11 @@ def make_operation(
         d = _number(duration_s, source, line, "duration_s")
         if d < 0:
             raise InputError(f"{where}: duration_s = {duration_s!r}: expected >= 0 s")
+        if d > MAX_DURATION_S:
+            raise InputError(
+                f"{where}: duration_s = {duration_s!r}: expected at most {MAX_DURATION_S:g} s "
+                "(2.8 h) for one operation"
+            )
         if direction is None and amount is not None:
             direction = amount
         sign = _direction("" if direction is None else direction, source, line, amount_field)
@@ -263,7 +271,10 @@ def load(path: str | os.PathLike, parts) -> list[Operation]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: operation file not found")
-    text = path.read_text()
+    try:
+        text = path.read_bytes().decode("utf-8-sig")  # a BOM (spreadsheets write one) is fine
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     suffix = path.suffix.lower()
     if suffix == ".csv":
         return read_csv_text(text, parts, str(path))

@@ -72,6 +72,15 @@ def result_hours(path: str | os.PathLike, mode: str | None = None) -> float:
         key = f"{mode or 'optimal'}_s"
     elif "duration_s" in data:
         key = "duration_s"
+        # a plan.json holds the optimal duration only, a manual.json the manual one only:
+        # an explicit mode that the file does not hold is an error, never the other figure
+        kind = "manual" if "operations" in data or "n_operations" in data else "optimal"
+        if mode is not None and mode != kind:
+            what = "a manual run (manual.json)" if kind == "manual" else "a plan (plan.json)"
+            raise ScheduleError(
+                f"{path}:{mode}: the file is {what} and holds no {mode} duration; use "
+                f"{path}:{kind}, or a compare.json for both"
+            )
     else:
         raise ScheduleError(
             f"{path}: no duration_s (plan.json, manual.json) or optimal_s/manual_s (compare.json)"

@@ -17,12 +17,50 @@ def read_xer(path: str | os.PathLike) -> Schedule:
     raw = path.read_bytes()
     if not raw.startswith(b"ERMHDR"):
         raise ScheduleError(f"{path}: not an XER file (expected it to start with ERMHDR)")
+    check_structure(raw, path)
     s = schedule_from_project(read_project(path), str(path), "xer")
     s.source = {
         "raw": raw,
         "original": {k: (a.duration_h, a.remaining_h) for k, a in s.activities.items()},
     }
     return s
+
+
+def check_structure(raw: bytes, path) -> None:
+    """Raise :class:`ScheduleError` naming the line when the XER text ``raw`` is not whole:
+    no ``%E`` end marker (a truncated file: MPXJ would read the tables before the cut as the
+    whole schedule), a ``%R`` row before its table's ``%F`` line, or a row whose field count
+    is not its ``%F`` line's (a row cut short, or one with a stray tab)."""
+    text = raw.decode("latin-1")
+    lines = text.split("\r\n" if "\r\n" in text else "\n")
+    last = len(lines)
+    while last > 0 and not lines[last - 1].strip():
+        last -= 1
+    if last == 0 or lines[last - 1].strip() != "%E":
+        raise ScheduleError(
+            f"{path}:{last}: no %E end marker after the last line (the file is truncated; "
+            "expected the last line to be %E)"
+        )
+    table, fields, fline = None, None, 0
+    for k, line in enumerate(lines[: last - 1], start=1):
+        if line.startswith("%T\t"):
+            table, fields = line[3:].strip(), None
+        elif line.startswith("%F\t"):
+            fields, fline = line[3:].split("\t"), k
+        elif line.startswith("%R\t"):
+            if fields is None:
+                raise ScheduleError(
+                    f"{path}:{k}: a %R row of table {table!r} before its %F (field names) line"
+                )
+            n = len(line[3:].split("\t"))
+            if n != len(fields):
+                raise ScheduleError(
+                    f"{path}:{k}: a row of table {table!r} with {n} fields, expected "
+                    f"{len(fields)} (the %F line {fline}); the row is cut short or holds a "
+                    "stray tab"
+                )
+        elif line.startswith("%E"):
+            raise ScheduleError(f"{path}:{k}: %E (the end marker) before the end of the file")
 
 
 def xer_bytes(schedule: Schedule) -> bytes:
