@@ -315,6 +315,28 @@ def check_output(path: str | os.PathLike) -> Path:
     return path
 
 
+def check_writable(path: str | os.PathLike) -> Path:
+    """:func:`check_output` without creating anything: before the work starts, an output that
+    could not be written at the end (a read-only file, a folder in its place, a folder that
+    cannot be created or written) raises :class:`InputError` naming ``path``."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder (expected an output file name)")
+    if path.exists() and (not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222):
+        raise InputError(
+            f"{path}: the file is read-only; not replacing it (make it writable or choose "
+            "another output)"
+        )
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent  # the first folder that exists: the rest would be created
+    if not folder.is_dir():
+        raise InputError(f"{path}: cannot create the output folder ({folder} is not a folder)")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"{path}: cannot write into the folder {folder} (permission denied)")
+    return path
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
     """Context manager: yields a temporary path in ``path``'s folder (ending in ``suffix``,

@@ -30,7 +30,7 @@ from typing import TextIO
 
 import click
 
-from flexdrake.errors import FlexdrakeError
+from flexdrake.errors import FlexdrakeError, InputError
 
 # name -> (module, short help). Modules are imported lazily, so `flexdrake --help` is fast.
 # Each module defines `cli` (a click command or group).
@@ -91,6 +91,35 @@ def note(text: str) -> None:
 def warn(text: str) -> None:
     """``flexdrake: warning: ...`` on stderr."""
     click.echo(f"flexdrake: warning: {text}", err=True)
+
+
+def check_outputs(*paths) -> None:
+    """Before a command's work starts: each output path (None and "" skipped) can be written
+    (:func:`flexdrake.config.check_writable`), so a read-only file stops it at once rather
+    than after minutes of planning or a whole teleop session."""
+    from flexdrake.config import check_writable
+
+    for path in paths:
+        if path:
+            check_writable(path)
+
+
+def check_port(port, what: str = "--port") -> int:
+    """A TCP/UDP port number: an int 0-65535 (0: the first free one); InputError otherwise."""
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise InputError(f"{what} {port!r}: expected a port number 0-65535 (0: any free)")
+    return port
+
+
+def check_seconds(value, what: str = "--duration") -> float:
+    """A duration in seconds: > 0, inf allowed (until Ctrl-C); InputError for 0, a negative
+    value or NaN."""
+    import math
+
+    v = float(value)
+    if math.isnan(v) or v <= 0:
+        raise InputError(f"{what} {value!r}: expected seconds > 0 (inf: until Ctrl-C)")
+    return v
 
 
 class LazyGroup(click.Group):

@@ -31,6 +31,14 @@ def run(*, config: CompareArgs):
     from flexdrake.manual.simulate import replace_config
     from flexdrake.planning import Activity, PlannerConfig, load_world
 
+    if config.write:
+        from pathlib import Path
+
+        from flexdrake.cli import check_outputs
+
+        names = ("compare.json", "plan.json", "trajectory.csv", "compare.csv")
+        names += ("manual_ops.csv", "manual_trajectory.csv")
+        check_outputs(*(Path(config.out_dir) / n for n in names))  # before the planning
     activity = Activity.load(config.activity)
     if config.ops:
         from flexdrake.cli.manual import check_operations

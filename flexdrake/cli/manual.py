@@ -43,6 +43,13 @@ def run(*, config: ManualArgs):
     from flexdrake.planning import Activity, load_world
     from flexdrake.planning.plan import start_posture
 
+    if config.write:
+        from pathlib import Path
+
+        from flexdrake.cli import check_outputs
+
+        names = ("manual.json", "manual_trajectory.csv") + (("manual.html",) * config.html)
+        check_outputs(*(Path(config.out_dir) / n for n in names))  # before the work
     activity = Activity.load(config.activity)
     check_operations(config.ops, activity)  # before the world is built (seconds)
     robot, environment, world = load_world(activity)

@@ -31,11 +31,18 @@ class MirrorConfig:
 
 def run(*, config: MirrorConfig, meshcat=None, on_ready=None):
     """Listen, mirror and (optionally) record; returns a MirrorResult."""
+    from flexdrake.cli import check_outputs, check_port, check_seconds
     from flexdrake.config import write_atomic
+    from flexdrake.errors import InputError
     from flexdrake.viz.live import LiveScene, load_live_world
     from flexdrake.viz.mirror import Mirror, open_socket, parse_address, serve
 
     host, port = parse_address(config.listen)
+    check_port(config.port)
+    check_seconds(config.duration_s)
+    if config.max_states < 0:
+        raise InputError(f"--max-states {config.max_states}: expected >= 0 (0: no limit)")
+    check_outputs(config.record)  # before the session, whose recording would be lost
     world, env, _ = load_live_world(
         config.activity, config.environment, config.spec, config.margin_m
     )

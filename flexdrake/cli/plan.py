@@ -28,8 +28,13 @@ class PlanCommand:
 
 def run(*, config: PlanCommand):
     """Plan ``config.activity``; returns (Plan, {file: path})."""
+    from pathlib import Path
+
+    from flexdrake.cli import check_outputs
     from flexdrake.planning import Activity, load_world, plan, write_plan_files
 
+    names = ("plan.json", "trajectory.csv") + (("plan.html",) if config.html else ())
+    check_outputs(*(Path(config.out_dir) / n for n in names))  # before the planning
     activity = Activity.load(config.activity)
     progress = None if not config.quiet else False
     robot, environment, world = load_world(activity)

@@ -101,6 +101,9 @@ def run_update(
     out = out or path
     if Path(out).suffix.lower() not in FORMATS:
         raise ScheduleError(f"-o {out}: expected a .csv, .xer or .xml file")
+    from flexdrake.cli import check_outputs
+
+    check_outputs(out)  # before any --plan runs
     hours, src = {}, {}
     for text in sets:
         aid, res, mode = parse_set(text)
@@ -253,10 +256,12 @@ def recover_cmd(sched, delays, options, calendar, start, as_json):
 @click.option("--start", default=None, help=START_HELP)
 def gantt_cmd(sched, out, sets, delays, options, calendar, start):
     """Draw SCHED as a Gantt chart (critical path red, robot activities marked)."""
+    from flexdrake.cli import check_outputs
     from flexdrake.schedule.charts import gantt
     from flexdrake.schedule.critical import cpm
     from flexdrake.schedule.updates import parse_set, result_hours, update
 
+    check_outputs(out)
     s = _load(sched, start)
     before = None
     title = s.path
@@ -276,3 +281,6 @@ def gantt_cmd(sched, out, sets, delays, options, calendar, start):
         after = cpm(s, calendar)
     gantt(after, out, before=before, title=title)
     click.echo(out)
+    if delays and r.exit_code:  # drawn, but the recovery is not ok: as `recover` exits
+        click.echo(f"flexdrake: recovery {r.to_dict()['status']}: {r.reason}", err=True)
+        raise click.exceptions.Exit(r.exit_code)

@@ -62,6 +62,11 @@ def run(*, config: TeleopRunConfig, meshcat=None, should_stop=None):
         raise InputError("--record needs the one-part-at-a-time rule (a replayable file)")
     if config.record and config.ik:
         raise InputError("--record records console operations; it does not apply to --ik")
+    from flexdrake.cli import check_outputs, check_port, check_seconds
+
+    check_port(config.port)
+    check_seconds(config.duration_s)
+    check_outputs(config.record)  # before the session, whose recording would be lost
     world, env, activity = load_live_world(config.activity, config.environment, config.spec)
     tc = TeleopConfig(config.one_part_at_a_time, config.switch_s, 0.01, config.rate_hz)
     session = TeleopSession(world.robot, start_posture(world, activity), tc)

@@ -9,10 +9,56 @@ import click
 
 
 def run(*, config):
-    """Write the replay for ``config`` (:class:`flexdrake.viz.view.ViewConfig`)."""
+    """Write the replay for ``config`` (:class:`flexdrake.viz.view.ViewConfig`). The result's
+    status is the viewed result's verdict: a replay of an infeasible plan (or a colliding
+    manual run) is written, and its status says so and where (the step, the contact)."""
+    import dataclasses
+
+    from flexdrake.cli import check_outputs
+    from flexdrake.results import Status
     from flexdrake.viz.view import view
 
-    return view(config)
+    if config.output:
+        check_outputs(config.output)
+    res = view(config)
+    status, reason = verdict_of(config.result)
+    if status is not Status.OK:
+        res = dataclasses.replace(res, status=status, reason=reason)
+    return res
+
+
+def verdict_of(path):
+    """(Status, reason) of the result JSON ``path``: its ``status`` (a comparison's worst of
+    its own and its plan's), and a reason naming where it is not ok: the first step that
+    is not, or the first contact."""
+    from flexdrake.results import Status
+
+    try:
+        data = json.loads(open(path, encoding="utf-8").read())
+    except (OSError, ValueError):
+        return Status.OK, ""  # view() itself has read it: nothing more to say
+    if not isinstance(data, dict):
+        return Status.OK, ""
+    names = [data.get("status", "ok"), data.get("plan_status") or "ok"]
+    bad = [s for s in names if s != "ok"]
+    if not bad:
+        return Status.OK, ""
+    try:
+        status = Status(bad[0])
+    except ValueError:
+        status = Status.FAILED
+    where = ""
+    step = next((s for s in data.get("steps") or [] if s.get("status", "ok") != "ok"), None)
+    if step is not None:
+        where = f"step {step.get('name', '?')!r} ({step.get('kind', '')}) {step.get('status')}"
+        if step.get("reason"):
+            where += f": {step['reason']}"
+    elif data.get("contacts"):
+        c = data["contacts"][0]
+        parts = ", ".join(c.get("parts") or [])
+        where = f"first contact at t = {c.get('t_start_s', float('nan')):.2f} s ({parts})"
+    reason = " ".join(str(where or data.get("reason") or status.value).split())
+    return status, f"the viewed result is {status.value}: {reason}"
 
 
 @click.command()
@@ -55,6 +101,8 @@ def cli(result, output, open_, activity, spec, environment, max_faces, fps, show
         unknown=show_unknown or None,
     )
     res = run(config=config)
+    if not res.ok:
+        click.echo(f"flexdrake: {res.reason}", err=True)
     if as_json:
         click.echo(json.dumps(res.to_dict(), indent=1))
     else:
@@ -70,3 +118,5 @@ def cli(result, output, open_, activity, spec, environment, max_faces, fps, show
         from pathlib import Path
 
         webbrowser.open(Path(res.html).resolve().as_uri())
+    if not res.ok:
+        raise click.exceptions.Exit(res.exit_code)

@@ -65,6 +65,10 @@ def parse_delay(text: str) -> tuple[str, str, float]:
         h = float("nan")
     if not eq or not aid.strip() or not rest.startswith(("+", "-")) or not math.isfinite(h):
         raise ScheduleError(f"--delay {text!r}: expected ID=+HOURS or ID=start+HOURS")
+    from flexdrake.schedule.model import MAX_HOURS
+
+    if abs(h) > MAX_HOURS:
+        raise ScheduleError(f"--delay {text!r}: expected at most {MAX_HOURS:g} h either way")
     return aid.strip(), kind, h
 
 
@@ -126,6 +130,16 @@ def apply_delays(schedule: Schedule, delays, calendar=None) -> Schedule:
             raise ScheduleError(f"--delay {aid}: activity {aid!r} is not in the schedule")
         a = s.activities[aid]
         if kind == "duration":
+            left = a.duration_h if a.remaining_h is None or a.done else a.remaining_h
+            if h < 0 and (a.done or left + h < -1e-9):
+                raise ScheduleError(
+                    f"--delay {aid}={h:+g}: activity {aid!r} has {0 if a.done else left:g} h "
+                    f"{'left' if a.remaining_h is not None else 'of duration'}; a negative delay "
+                    f"(it runs shorter) may take at most that (expected {aid}=-{left:g} or more)"
+                    if not a.done
+                    else f"--delay {aid}={h:+g}: activity {aid!r} is complete; it cannot run "
+                    "shorter"
+                )
             a.duration_h = max(0.0, a.duration_h + h)
             if a.remaining_h is not None and not a.done:
                 a.remaining_h = max(0.0, a.remaining_h + h)
