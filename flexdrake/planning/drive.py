@@ -15,11 +15,15 @@ import numpy as np
 
 from flexdrake.planning.recheck import check_path as _fast_check_path
 from flexdrake.planning.timing import along_line, concatenate, trapezoid_time
+from flexdrake.results import Status
 
 
 @dataclass
 class DrivePlan:
-    status: str
+    """status : ok | colliding (every leg tried is blocked); waypoints (k, nq) of the legs;
+    timed : their TimedPath; planner : straight | via_points; contacts of the direct legs."""
+
+    status: Status
     reason: str = ""
     waypoints: np.ndarray | None = None  # (k, nq): every turn and straight leg
     timed: object = None
@@ -106,7 +110,7 @@ def plan_drive(world, q0, goal_xy, goal_yaw: float, seed: int = 0, tries: int = 
     W = legs(robot, q0, goal_xy[None], goal_yaw)
     rep = _fast_check_path(world, W)
     if not rep.colliding:
-        return DrivePlan("ok", waypoints=W, timed=time_legs(robot, W))
+        return DrivePlan(Status.OK, waypoints=W, timed=time_legs(robot, W))
     first = contact_lines(rep.report) if rep.report is not None else []
     rng = np.random.default_rng(seed)
     ix, iy = robot.index("crawler_x"), robot.index("crawler_y")
@@ -123,9 +127,9 @@ def plan_drive(world, q0, goal_xy, goal_yaw: float, seed: int = 0, tries: int = 
             if best is not None and _ >= 8:
                 break
     if best is not None:
-        return DrivePlan("ok", waypoints=best[0], timed=best[1], planner="via_points")
+        return DrivePlan(Status.OK, waypoints=best[0], timed=best[1], planner="via_points")
     return DrivePlan(
-        "colliding",
+        Status.COLLIDING,
         f"the drive is blocked ({rep.reason}); no free via point found in {tries} tries",
         contacts=first,
     )

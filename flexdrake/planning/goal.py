@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.planning.recheck import check_path as _fast_check_path
+from flexdrake.results import Status
 
 ARM_FREE = ["turn1", "swing1", "swing2", "arm*", "swing3", "suspension", "turn2"]
 
@@ -24,7 +25,7 @@ class Goal:
     """status : ok | unreachable | colliding | failed; q : (nq,) goal posture;
     waypoints : (k, nq) for move_tcp (the line), else [q_start, q]; reason; contacts."""
 
-    status: str
+    status: Status
     reason: str = ""
     q: np.ndarray | None = None
     waypoints: np.ndarray | None = None
@@ -76,9 +77,9 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
             robot.limit_violation(q) <= 1e-9
             and not _fast_check_path(world, np.array([q0, q])).colliding
         ):
-            return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=1)
+            return Goal(Status.OK, q=q, waypoints=np.array([q0, q]), n_candidates=1)
     elif str(getattr(first.status, "value", first.status)) == "unreachable":
-        return Goal("unreachable", f"target unreachable: {first.reason}")
+        return Goal(Status.UNREACHABLE, f"target unreachable: {first.reason}")
 
     def free_candidates(config, attempts):
         cands = ik.solve_candidates(
@@ -102,9 +103,9 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
         qs.sort(key=lambda q: time_distance(robot, q0, q))
         for q in qs[:3]:
             if not _fast_check_path(world, np.array([q0, q])).colliding:
-                return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=n_cands)
+                return Goal(Status.OK, q=q, waypoints=np.array([q0, q]), n_candidates=n_cands)
         return Goal(
-            "ok",
+            Status.OK,
             q=qs[0],
             waypoints=np.array([q0, qs[0]]),
             n_candidates=n_cands,
@@ -114,18 +115,18 @@ def reach_goal(world, q0, target, approach=None, tol_deg: float = 10.0, n: int =
     status = str(getattr(res.status, "value", res.status))
     if status == "ok":
         q = np.asarray(res.q_vector, float)
-        return Goal("ok", q=q, waypoints=np.array([q0, q]), n_candidates=1)
+        return Goal(Status.OK, q=q, waypoints=np.array([q0, q]), n_candidates=1)
     if status == "unreachable":
-        return Goal("unreachable", f"target unreachable: {res.reason}")
+        return Goal(Status.UNREACHABLE, f"target unreachable: {res.reason}")
     if status == "colliding":
         q = np.asarray(res.q_vector, float)
         return Goal(
-            "colliding",
+            Status.COLLIDING,
             f"every IK solution for the target touches something ({res.reason})",
             q=q,
             contacts=contact_lines(world.check(q)),
         )
-    return Goal("failed", f"IK failed: {res.reason}")
+    return Goal(Status.FAILED, f"IK failed: {res.reason}")
 
 
 def line_goal(world, q0, delta, step_m: float = 0.05, tol_deg: float = 3.0):
@@ -145,21 +146,47 @@ def line_goal(world, q0, delta, step_m: float = 0.05, tol_deg: float = 3.0):
         res = _ik(robot, target, axis, tol_deg, qs[-1], k, posture_weight=1.0)
         if str(getattr(res.status, "value", res.status)) != "ok":
             return Goal(
-                "unreachable" if str(res.status) == "unreachable" else "failed",
+                Status.UNREACHABLE if str(res.status) == "unreachable" else Status.FAILED,
                 f"the tcp cannot follow the line past {np.round(target, 3).tolist()} m "
                 f"({res.reason})",
             )
         q = np.asarray(res.q_vector, float)
         if time_distance(robot, qs[-1], q) > 3.0:  # the IK jumped to another branch
-            return Goal("failed", f"IK jumped to another posture at {np.round(target, 3)} m")
+            return Goal(Status.FAILED, f"IK jumped to another posture at {np.round(target, 3)} m")
         qs.append(q)
     W = np.array(qs)
     rep = world.check(W[-1])
     if rep.colliding:
         return Goal(
-            "colliding",
+            Status.COLLIDING,
             "the end of the line touches something",
             q=W[-1],
             contacts=contact_lines(rep),
         )
-    return Goal("ok", q=W[-1], waypoints=W, n_candidates=n)
+    return Goal(Status.OK, q=W[-1], waypoints=W, n_candidates=n)
+
+
+def posture_goal(robot, world, q0, posture_deg, posture_m, name: str = "") -> Goal:
+    """The posture asked for by a ``posture`` step: the arm positions named (degrees /
+    metres), the others at the spec's defaults, the crawler and the gripper as in q0 (nq,).
+    Status invalid beyond the limits, colliding when the posture itself touches something
+    (the step has no other solution), else ok."""
+    from flexdrake.planning.activity import posture_values
+    from flexdrake.planning.recheck import contact_lines
+
+    values = posture_values(robot, posture_deg, posture_m, f"step {name!r}")
+    q1 = np.asarray(q0, float).copy()
+    for i, n in enumerate(robot.position_names):
+        if not n.startswith("crawler") and n != "grip":
+            q1[i] = robot.q_default()[i]
+    for n, v in values.items():
+        q1[robot.index(n)] = v
+    problems = robot.limit_problems(q1)
+    if problems:
+        return Goal(Status.INVALID, f"posture outside the limits: {'; '.join(problems)}", q=q1)
+    rep = world.check(q1)
+    if rep.colliding:
+        return Goal(
+            Status.COLLIDING, "the posture touches something", q=q1, contacts=contact_lines(rep)
+        )
+    return Goal(Status.OK, q=q1, waypoints=np.array([q0, q1]))

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.planning.recheck import check_path as _fast_check_path
+from flexdrake.results import Status
 
 
 @dataclass
@@ -22,7 +23,7 @@ class PathResult:
     waypoints : (k, nq); reason; contacts : lines of the first contact of the straight
     segment (when blocked)."""
 
-    status: str
+    status: Status
     planner: str
     waypoints: np.ndarray | None = None
     reason: str = ""
@@ -181,11 +182,11 @@ def plan_path(
     q1 = np.asarray(q1, float)
     straight = _fast_check_path(world, np.array([q0, q1]))
     if not straight.colliding and direct:
-        return PathResult("ok", "straight", np.array([q0, q1]), straight_free=True)
+        return PathResult(Status.OK, "straight", np.array([q0, q1]), straight_free=True)
     lines = contact_lines(straight.report) if straight.report is not None else []
     W = via_paths(world, q0, q1) if direct else None
     if W is not None:
-        return PathResult("ok", "via", W, contacts=lines)
+        return PathResult(Status.OK, "via", W, contacts=lines)
     idx = moving_indices(world.robot, q0, q1)
     for a in range(attempts):
         # each attempt: a wider box and twice the time
@@ -195,9 +196,9 @@ def plan_path(
             continue
         rep = _fast_check_path(world, W)
         if not rep.colliding:
-            return PathResult("ok", "rrtconnect", W, contacts=lines)
+            return PathResult(Status.OK, "rrtconnect", W, contacts=lines)
     return PathResult(
-        "colliding",
+        Status.COLLIDING,
         "rrtconnect",
         None,
         f"the straight motion is blocked ({straight.reason}) and RRTConnect found no free "

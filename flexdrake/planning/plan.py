@@ -20,13 +20,14 @@ import dataclasses
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from flexdrake.errors import SpecError
 from flexdrake.planning.activity import Activity, posture_values
+from flexdrake.planning.recheck import Recheck, contact_lines
 from flexdrake.planning.recheck import check_path as _fast_check_path
 from flexdrake.planning.result import Plan, PlanStep, Trajectory
 from flexdrake.planning.timing import (
@@ -62,6 +63,27 @@ class PlannerConfig:
     dt: float = 0.01
     progress: bool | None = None
     replans: int = 2
+
+
+@dataclass
+class StepOutcome:
+    """What planning one step gave.
+
+    status : ok, or why the step cannot be done (colliding, unreachable, invalid, failed);
+    reason : why (empty when ok); timed : the TimedPath (None when not ok);
+    planner : straight | via | rrtconnect | line | via_points | wait (+replan);
+    refined : the KTO curve replaced the path; q_goal : (nq,) the posture at the end;
+    lower_bound_s : the time no motion between the step's postures can beat;
+    check : the re-check of ``timed`` (None until re-checked)."""
+
+    status: Status = Status.OK
+    reason: str = ""
+    timed: TimedPath | None = None
+    planner: str = ""
+    refined: bool = False
+    q_goal: np.ndarray | None = None
+    lower_bound_s: float = 0.0
+    check: Recheck | None = None
 
 
 @dataclass
@@ -133,7 +155,9 @@ class Planner:
         return with_held(self.world, held)
 
     # -- timing ----------------------------------------------------------------------------
-    def time(self, W) -> TimedPath:
+    def time(self, W=None, path=None) -> TimedPath:
+        """toppra timing (rest to rest) of the path through waypoints W (k, nq), or of a
+        toppra ``path``, under the rates, the accelerations and the pump flow."""
         c = self.config
         r = self.robot
         return time_path(
@@ -144,6 +168,7 @@ class Planner:
             self.pump,
             c.n_grid,
             c.shave,
+            path=path,
             lower=r.q_lower,
             upper=r.q_upper,
         )
@@ -153,18 +178,15 @@ class Planner:
         checked polyline)."""
         return concatenate([self.time(W[i : i + 2]) for i in range(len(W) - 1)])
 
-    # -- steps -----------------------------------------------------------------------------
-    def motion(self, step, st: _State, world, retry: int = 0):
-        """(status, reason, timed, planner, refined, q_goal) of a reach / move_tcp / posture.
-        ``retry`` > 0: a re-plan after the timed trajectory failed its re-check (another
-        seed, no straight or via shortcut)."""
+    # -- motion steps ----------------------------------------------------------------------
+    def goal(self, step, st: _State, world):
+        """Stage 1: a :class:`~flexdrake.planning.goal.Goal` for a reach / move_tcp /
+        posture step (a posture outside the limits: status invalid)."""
         from flexdrake.planning import goal as goals
-        from flexdrake.planning.path import plan_path
 
-        robot, q0 = self.robot, st.q
-        where = f"step {step.name!r}"
+        q0 = st.q
         if step.kind == "reach":
-            g = goals.reach_goal(
+            return goals.reach_goal(
                 world,
                 q0,
                 step.target_m,
@@ -173,78 +195,58 @@ class Planner:
                 self.config.ik_candidates,
                 self.rng,
             )
-        elif step.kind == "move_tcp":
-            g = goals.line_goal(world, q0, step.delta_m)
-        else:
-            values = posture_values(robot, step.posture_deg, step.posture_m, where)
-            q1 = q0.copy()
-            for i, n in enumerate(robot.position_names):
-                if not n.startswith("crawler") and n != "grip":
-                    q1[i] = robot.q_default()[i]
-            for n, v in values.items():
-                q1[robot.index(n)] = v
-            problems = robot.limit_problems(q1)
-            if problems:
-                return (
-                    "invalid",
-                    f"posture outside the limits: {'; '.join(problems)}",
-                ) + (None,) * 4
-            rep = world.check(q1)
-            g = goals.Goal("ok", q=q1, waypoints=np.array([q0, q1]))
-            if rep.colliding:
-                from flexdrake.planning.recheck import contact_lines
+        if step.kind == "move_tcp":
+            return goals.line_goal(world, q0, step.delta_m)
+        return goals.posture_goal(
+            self.robot, world, q0, step.posture_deg, step.posture_m, step.name
+        )
 
-                g = goals.Goal(
-                    "colliding", "the posture touches something", q=q1, contacts=contact_lines(rep)
-                )
-        if g.status != "ok":
+    def motion(self, step, st: _State, world, retry: int = 0) -> StepOutcome:
+        """Goal, path, refinement and timing of a reach / move_tcp / posture step (not yet
+        re-checked unless refined). ``retry`` > 0: a re-plan after the timed trajectory failed
+        its re-check (another seed, no straight or via shortcut)."""
+        from flexdrake.planning.path import plan_path
+
+        q0 = st.q
+        g = self.goal(step, st, world)
+        if not Status(g.status).ok:
             why = g.reason + (f": {'; '.join(g.contacts)}" if g.contacts else "")
-            return g.status, why, None, "", False, g.q
+            return StepOutcome(Status(g.status), why, q_goal=g.q)
         q1 = g.q
         if step.kind == "move_tcp":
-            W = g.waypoints
-            rep = _fast_check_path(world, W)
+            rep = _fast_check_path(world, g.waypoints)
             if rep.colliding:
-                from flexdrake.planning.recheck import contact_lines
-
                 lines = contact_lines(rep.report) if rep.report is not None else []
-                return (
-                    "colliding",
-                    f"the tcp line is blocked: {'; '.join(lines)}",
-                    None,
-                    "line",
-                    False,
-                    q1,
-                )
-            return "ok", "", self.time(W), "line", False, q1
+                why = f"the tcp line is blocked: {'; '.join(lines)}"
+                return StepOutcome(Status.COLLIDING, why, planner="line", q_goal=q1)
+            return StepOutcome(timed=self.time(g.waypoints), planner="line", q_goal=q1)
         seed = self.seed + 104729 * retry
-        pr = plan_path(world, q0, q1, seed=seed, time_s=self.config.rrt_time_s, direct=retry == 0)
-        for alt in g.alternatives if pr.status != "ok" else []:
+        time_s = self.config.rrt_time_s
+        pr = plan_path(world, q0, q1, seed=seed, time_s=time_s, direct=retry == 0)
+        for alt in g.alternatives if not Status(pr.status).ok else []:
             # another free IK goal may be easier to get to
-            pa = plan_path(
-                world, q0, alt, seed=seed + 1, time_s=self.config.rrt_time_s, direct=retry == 0
-            )
-            if pa.status == "ok":
+            pa = plan_path(world, q0, alt, seed=seed + 1, time_s=time_s, direct=retry == 0)
+            if Status(pa.status).ok:
                 pr, q1 = pa, alt
                 break
-        if pr.status != "ok":
+        if not Status(pr.status).ok:
             why = pr.reason + (f": {'; '.join(pr.contacts)}" if pr.contacts else "")
-            return "colliding", why, None, pr.planner, False, q1
+            return StepOutcome(Status(pr.status), why, planner=pr.planner, q_goal=q1)
         if pr.planner == "straight":
-            return "ok", "", self.time(pr.waypoints), "straight", False, q1
-        base = self.time_segments(pr.waypoints)
-        timed, refined = base, False
+            return StepOutcome(timed=self.time(pr.waypoints), planner="straight", q_goal=q1)
+        out = StepOutcome(timed=self.time_segments(pr.waypoints), planner=pr.planner, q_goal=q1)
         if self.config.refine:
             from flexdrake.planning.recheck import recheck
             from flexdrake.planning.refine import refine_path
 
-            ref = refine_path(self, world, pr.waypoints, base.duration)
-            if ref is not None and ref.duration < base.duration:
-                if recheck(world, ref, dt=self.config.dt).free:
-                    timed, refined = ref, True
-        return "ok", "", timed, pr.planner, refined, q1
+            ref = refine_path(world, pr.waypoints, out.timed.duration, self.time)
+            if ref is not None and ref.duration < out.timed.duration:
+                chk = recheck(world, ref, dt=self.config.dt)
+                if chk.free:  # re-checked here, once: the plan uses this check
+                    out.timed, out.refined, out.check = ref, True, chk
+        return out
 
-    def grip(self, step, st: _State, world):
+    def grip(self, step, st: _State, world) -> StepOutcome:
         robot = self.robot
         i = robot.index("grip")
         q1 = st.q.copy()
@@ -252,14 +254,23 @@ class Planner:
         problems = robot.limit_problems(q1)
         if problems:
             raise SpecError(f"{self.activity.where}: step {step.name!r}: width_m: {problems[0]}")
-        timed = self.time(np.array([st.q, q1]))
-        return timed, q1
+        lb = lower_bound(robot, self.flow, self.pump, st.q, q1)
+        return StepOutcome(
+            timed=self.time(np.array([st.q, q1])), planner="straight", q_goal=q1, lower_bound_s=lb
+        )
 
-    def drive(self, step, st: _State, world):
-        from flexdrake.planning.drive import plan_drive
+    def drive(self, step, st: _State, world) -> StepOutcome:
+        from flexdrake.planning.drive import drive_lower_bound, plan_drive
 
         to = step.to
-        return plan_drive(world, st.q, [to.x_m, to.y_m], math.radians(to.yaw_deg), seed=self.seed)
+        dp = plan_drive(world, st.q, [to.x_m, to.y_m], math.radians(to.yaw_deg), seed=self.seed)
+        if not Status(dp.status).ok:
+            why = dp.reason + (f": {'; '.join(dp.contacts)}" if dp.contacts else "")
+            return StepOutcome(Status.COLLIDING, why, planner=dp.planner)
+        lb = drive_lower_bound(self.robot, st.q, dp.waypoints[-1])
+        return StepOutcome(
+            timed=dp.timed, planner=dp.planner, q_goal=dp.waypoints[-1], lower_bound_s=lb
+        )
 
     def held_object(self, step, q):
         from flexdrake.world.held import HeldObject
@@ -272,6 +283,79 @@ class Planner:
             self.robot, q, hold.radius_m, hold.height_m, hold.offset_m, self.world.margin_m
         )
 
+    # -- the re-check ----------------------------------------------------------------------
+    def checked(self, world, out: StepOutcome) -> StepOutcome:
+        """``out`` with its timed trajectory re-checked (once: a check made already, e.g.
+        of a refined trajectory, is kept); a failed timing is ``failed``, a contact of the
+        timed trajectory ``colliding``."""
+        from flexdrake.planning.recheck import recheck
+
+        if not Status(out.status).ok or out.timed is None:
+            return out
+        if not Status(out.timed.status).ok:
+            return dataclasses.replace(out, status=Status.FAILED, reason=out.timed.reason)
+        chk = out.check if out.check is not None else recheck(world, out.timed, dt=self.config.dt)
+        out = dataclasses.replace(out, check=chk)
+        if not chk.free:
+            out.status = Status.COLLIDING
+            out.reason = f"the timed trajectory touches at t = {chk.t_s:.2f} s: " + "; ".join(
+                chk.contacts
+            )
+        return out
+
+
+# -- one function per step kind: (planner, step, state, world) -> StepOutcome, re-checked ---
+def plan_wait(pl: Planner, step, st: _State, world) -> StepOutcome:
+    out = StepOutcome(
+        timed=hold_path(st.q, step.seconds),
+        planner="wait",
+        q_goal=st.q,
+        lower_bound_s=float(step.seconds),
+    )
+    return pl.checked(world, out)
+
+
+def plan_grip(pl: Planner, step, st: _State, world) -> StepOutcome:
+    return pl.checked(world, pl.grip(step, st, world))
+
+
+def plan_drive_step(pl: Planner, step, st: _State, world) -> StepOutcome:
+    return pl.checked(world, pl.drive(step, st, world))
+
+
+def plan_motion(pl: Planner, step, st: _State, world) -> StepOutcome:
+    """A reach / move_tcp / posture step; a reach or posture whose timed trajectory fails the
+    re-check is planned again (``replans`` times, other seeds)."""
+
+    def attempt(retry: int) -> StepOutcome:
+        out = pl.motion(step, st, world, retry=retry)
+        if Status(out.status).ok and out.timed is not None:
+            out.lower_bound_s = lower_bound(pl.robot, pl.flow, pl.pump, st.q, out.q_goal)
+        return pl.checked(world, out)
+
+    out = attempt(0)
+    for retry in range(1, pl.config.replans + 1) if step.kind in ("reach", "posture") else ():
+        # repair: the timed trajectory touches where the path's samples did not (the
+        # check's bounds differ between nearby samples): plan the step again
+        if out.check is None or out.check.free:
+            break
+        alt = attempt(retry)
+        if Status(alt.status).ok:
+            alt.planner += "+replan"
+            out = alt
+    return out
+
+
+STEP_PLANNERS = {
+    "wait": plan_wait,
+    "grip": plan_grip,
+    "drive": plan_drive_step,
+    "reach": plan_motion,
+    "move_tcp": plan_motion,
+    "posture": plan_motion,
+}
+"""Step kind -> the function planning it (a new kind adds one entry)."""
+
 
 def _progress(config: PlannerConfig, total: int):
     enabled = config.progress if config.progress is not None else sys.stderr.isatty()
@@ -282,155 +366,75 @@ def _progress(config: PlannerConfig, total: int):
     return tqdm(total=total, desc="plan", unit="step", file=sys.stderr, leave=False)
 
 
-def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **kw) -> Plan:
-    """Plan ``activity`` (an :class:`Activity`) in ``world`` (default:
-    :func:`~flexdrake.planning.load_world`). Keyword arguments override
-    :class:`PlannerConfig` fields (``seed=3``, ``refine=False``)."""
-    from flexdrake.planning.loading import load_world
-    from flexdrake.planning.recheck import recheck
+@dataclass
+class _Run:
+    """What the steps planned so far add up to (see :func:`plan`)."""
 
-    config = dataclasses.replace(config or PlannerConfig(), **kw)
-    if world is None:
-        _, _, world = load_world(activity)
-    t_wall = time.perf_counter()
-    pl = Planner(activity, world, config)
-    robot = world.robot
-    q = start_posture(activity, robot)
-    rep = world.check(q)
-    if rep.colliding:
-        from flexdrake.planning.recheck import contact_lines
+    steps: list = field(default_factory=list)  # PlanStep
+    pieces: list = field(default_factory=list)  # TimedPath
+    t: float = 0.0
+    status: Status = Status.OK
+    reason: str = ""
+    worst: tuple = (math.inf, 0.0, ())  # (clearance, t, parts)
+    walls: list = field(default_factory=list)
+    held: list = field(default_factory=list)
 
-        raise SpecError(
-            f"{activity.where}: start posture in collision: {'; '.join(contact_lines(rep))}"
+
+def _record(pl: Planner, run: _Run, step, st: _State, out: StepOutcome) -> bool:
+    """Add the planned step to ``run`` and move ``st`` to its end; False when the step is
+    not ok (the plan ends there)."""
+    clearance = math.inf
+    if out.check is not None and out.check.free:
+        clearance = out.check.min_clearance_m
+        if clearance < run.worst[0]:
+            run.worst = (clearance, run.t + out.check.t_s, tuple(out.check.parts))
+    common = dict(
+        name=step.name,
+        kind=step.kind,
+        lower_bound_s=out.lower_bound_s,
+        min_clearance_m=clearance,
+        planner=out.planner,
+        refined=out.refined,
+        planning_time_s=run.walls[-1],
+    )
+    if not Status(out.status).ok:
+        st_enum = Status.FAILED if out.status is Status.FAILED else Status.INFEASIBLE
+        run.steps.append(
+            PlanStep(st_enum, out.reason, t_start_s=run.t, t_end_s=run.t, duration_s=0.0, **common)
         )
-    st = _State(q)
-    steps: list[PlanStep] = []
-    pieces: list[TimedPath] = []
-    t = 0.0
-    status, reason = Status.OK, ""
-    worst = (math.inf, 0.0, [])
-    bar = _progress(config, len(activity.steps))
-    walls: list[float] = []
-    held_log: list[dict] = []
-    for step in activity.steps:
-        t_step = time.perf_counter()
-        world_now = pl.world_for(st.held)
-        q0 = st.q
-        planner, refined, lb = "", False, 0.0
-        s_status, s_reason, timed = "ok", "", None
-        if step.kind == "wait":
-            timed, planner = hold_path(q0, step.seconds), "wait"
-            lb = float(step.seconds)
-        elif step.kind == "grip":
-            timed, q1 = pl.grip(step, st, world_now)
-            planner = "straight"
-            lb = lower_bound(robot, pl.flow, pl.pump, q0, q1)
-        elif step.kind == "drive":
-            dp = pl.drive(step, st, world_now)
-            planner = dp.planner
-            if dp.status != "ok":
-                s_status, s_reason = (
-                    "colliding",
-                    dp.reason + (f": {'; '.join(dp.contacts)}" if dp.contacts else ""),
-                )
-            else:
-                timed = dp.timed
-                from flexdrake.planning.drive import drive_lower_bound
+        run.status = st_enum
+        run.reason = f"step {step.name!r} ({step.kind}) {Status(out.status).value}: {out.reason}"
+        return False
+    d = float(out.timed.duration)
+    run.steps.append(
+        PlanStep(Status.OK, "", t_start_s=run.t, t_end_s=run.t + d, duration_s=d, **common)
+    )
+    run.pieces.append(out.timed)
+    run.t += d
+    st.q = np.asarray(out.timed.q(np.array([d]))[0], float)
+    if step.kind == "grip":
+        if run.held and run.held[-1]["t_end_s"] is None:
+            run.held[-1]["t_end_s"] = run.t
+        st.held = pl.held_object(step, st.q) if step.hold is not None else None
+        if step.hold is not None and not step.hold.file:
+            run.held.append(
+                {
+                    "t_start_s": run.t,
+                    "t_end_s": None,
+                    "radius_m": step.hold.radius_m,
+                    "height_m": step.hold.height_m,
+                }
+            )
+    return True
 
-                lb = drive_lower_bound(robot, q0, dp.waypoints[-1])
-        else:
-            s_status, s_reason, timed, planner, refined, q1 = pl.motion(step, st, world_now)
-            if timed is not None:
-                lb = lower_bound(robot, pl.flow, pl.pump, q0, q1)
-        clearance = math.inf
-        if timed is not None and timed.status != "ok":
-            s_status, s_reason, timed = "failed", timed.reason, None
-        if timed is not None:
-            chk = recheck(world_now, timed, dt=config.dt)
-            for retry in range(1, config.replans + 1) if step.kind in ("reach", "posture") else ():
-                # repair: the timed trajectory touches where the path's samples did not (the
-                # check's bounds differ between nearby samples): plan the step again
-                if chk.free:
-                    break
-                alt = pl.motion(step, st, world_now, retry=retry)
-                if alt[0] != "ok" or alt[2] is None or alt[2].status != "ok":
-                    continue
-                chk_alt = recheck(world_now, alt[2], dt=config.dt)
-                if chk_alt.free:
-                    s_status, s_reason, timed, planner, refined, q1 = alt
-                    planner += "+replan"
-                    chk = chk_alt
-            if not chk.free:
-                s_status = "colliding"
-                s_reason = f"the timed trajectory touches at t = {chk.t_s:.2f} s: " + "; ".join(
-                    chk.contacts
-                )
-            else:
-                clearance = chk.min_clearance_m
-                if clearance < worst[0]:
-                    worst = (clearance, t + chk.t_s, chk.parts)
-        walls.append(time.perf_counter() - t_step)
-        if s_status != "ok":
-            st_enum = Status.FAILED if s_status == "failed" else Status.INFEASIBLE
-            steps.append(
-                PlanStep(
-                    st_enum,
-                    s_reason,
-                    step.name,
-                    step.kind,
-                    t,
-                    t,
-                    0.0,
-                    lb,
-                    clearance,
-                    planner,
-                    refined,
-                    walls[-1],
-                )
-            )
-            status = st_enum
-            reason = f"step {step.name!r} ({step.kind}) {s_status}: {s_reason}"
-            break
-        d = float(timed.duration)
-        steps.append(
-            PlanStep(
-                Status.OK,
-                "",
-                step.name,
-                step.kind,
-                t,
-                t + d,
-                d,
-                lb,
-                clearance,
-                planner,
-                refined,
-                walls[-1],
-            )
-        )
-        pieces.append(timed)
-        t += d
-        st.q = np.asarray(timed.q(np.array([d]))[0], float)
-        if step.kind == "grip":
-            if held_log and held_log[-1]["t_end_s"] is None:
-                held_log[-1]["t_end_s"] = t
-            st.held = pl.held_object(step, st.q) if step.hold is not None else None
-            if step.hold is not None and not step.hold.file:
-                held_log.append(
-                    {
-                        "t_start_s": t,
-                        "t_end_s": None,
-                        "radius_m": step.hold.radius_m,
-                        "height_m": step.hold.height_m,
-                    }
-                )
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
-    for h in held_log:
-        h["t_end_s"] = t if h["t_end_s"] is None else h["t_end_s"]
-    whole = concatenate(pieces) if pieces else constant_path(q)
+
+def _assemble(pl: Planner, run: _Run, q_start, t_wall: float) -> Plan:
+    """The :class:`Plan` of the steps in ``run``: the whole trajectory every dt, the pump
+    figures, the smallest clearance."""
+    config, robot, activity, world = pl.config, pl.robot, pl.activity, pl.world
+    for h in run.held:
+        h["t_end_s"] = run.t if h["t_end_s"] is None else h["t_end_s"]
+    whole = concatenate(run.pieces) if run.pieces else constant_path(q_start)
     tt = np.arange(0.0, whole.duration + 1e-9, config.dt)
     if len(tt) == 0 or tt[-1] < whole.duration - 1e-9:
         tt = np.append(tt, whole.duration)
@@ -440,22 +444,55 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
     pump_l = pl.hydraulics.pump_flow_l_min
     at_limit = float(config.dt * np.count_nonzero(flow >= 0.98 * pump_l))
     return Plan(
-        status=status,
-        reason=reason,
+        status=run.status,
+        reason=run.reason,
         duration_s=float(whole.duration),
         planning_time_s=time.perf_counter() - t_wall,
-        min_clearance_m=worst[0],
-        t_s=float(worst[1]),
-        parts=list(worst[2]),
+        min_clearance_m=run.worst[0],
+        t_s=float(run.worst[1]),
+        parts=list(run.worst[2]),
         hydraulics={
             "pump_flow_l_min": float(pump_l),
             "peak_flow_l_min": float(flow.max()) if len(flow) else 0.0,
             "time_at_limit_s": at_limit,
         },
-        steps=steps,
+        steps=run.steps,
         trajectory=Trajectory(tt, Q, list(robot.position_names)),
-        info={"step_wall_s": walls, "seed": pl.seed, "held": held_log},
+        info={"step_wall_s": run.walls, "seed": pl.seed, "held": run.held},
         activity=str(Path(activity.source).resolve()) if activity.source else "",
         warnings=list(getattr(world, "warnings", [])),
         unknown_space=str(getattr(world, "unknown_mode", "none")),
     )
+
+
+def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **kw) -> Plan:
+    """Plan ``activity`` (an :class:`Activity`) in ``world`` (default:
+    :func:`~flexdrake.planning.load_world`). Keyword arguments override
+    :class:`PlannerConfig` fields (``seed=3``, ``refine=False``)."""
+    from flexdrake.planning.loading import load_world
+
+    config = dataclasses.replace(config or PlannerConfig(), **kw)
+    if world is None:
+        _, _, world = load_world(activity)
+    t_wall = time.perf_counter()
+    pl = Planner(activity, world, config)
+    q = start_posture(activity, world.robot)
+    rep = world.check(q)
+    if rep.colliding:
+        raise SpecError(
+            f"{activity.where}: start posture in collision: {'; '.join(contact_lines(rep))}"
+        )
+    st = _State(q)
+    run = _Run()
+    bar = _progress(config, len(activity.steps))
+    for step in activity.steps:
+        t_step = time.perf_counter()
+        out = STEP_PLANNERS[step.kind](pl, step, st, pl.world_for(st.held))
+        run.walls.append(time.perf_counter() - t_step)
+        if not _record(pl, run, step, st, out):
+            break
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return _assemble(pl, run, q, t_wall)

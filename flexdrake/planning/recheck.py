@@ -15,18 +15,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-STEP_RAD = math.radians(0.5)
-STEP_M = 0.005
+from flexdrake.results import Status
+from flexdrake.world.paths import STEP_M, STEP_RAD, densify
+
+__all__ = ["STEP_M", "STEP_RAD", "Recheck", "check_path", "contact_lines", "densify", "recheck"]
 
 
 @dataclass
 class Recheck:
-    """status : free | colliding; min_clearance_m : exact (verify) at the worst samples;
+    """status : ok (free) | colliding; min_clearance_m : exact (verify) at the worst samples;
     t_s : time (s, from the trajectory's start) of that minimum, or of the first contact;
     parts : [robot link, other part] at the minimum or at the first contact;
     contacts : one line per contact at the first colliding sample; n_checked samples."""
 
-    status: str
+    status: Status
     min_clearance_m: float = math.inf
     t_s: float = 0.0
     parts: list[str] = field(default_factory=list)
@@ -35,7 +37,7 @@ class Recheck:
 
     @property
     def free(self) -> bool:
-        return self.status == "free"
+        return self.status is Status.OK
 
 
 def _parts_of_min(world, q, report) -> list[str]:
@@ -72,38 +74,6 @@ def contact_lines(report) -> list[str]:
     return lines
 
 
-def densify(world, Q: np.ndarray, t: np.ndarray, step_rad=STEP_RAD, step_m=STEP_M):
-    """Samples (Qd (n, nq), td (n,)) of the polyline through Q (m, nq) at times t (m,) such
-    that between neighbours no angle moves more than ``step_rad``, no length more than
-    ``step_m`` and no robot point more than ``step_m`` (``world.max_displacement``, vectorised
-    over all segments; segments are split until the bound holds)."""
-    ang, lin = world._angle_idx, world._linear_idx
-    Qa, Qb, ta, tb = Q[:-1], Q[1:], t[:-1], t[1:]
-    dq = np.abs(Qb - Qa)
-    k = np.ones(len(Qa), int)
-    if len(ang):
-        k = np.maximum(k, np.ceil(dq[:, ang].max(axis=1) / step_rad).astype(int))
-    if len(lin):
-        k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / step_m).astype(int))
-    for _ in range(6):
-        seg = np.repeat(np.arange(len(Qa)), k)
-        j = np.concatenate([np.arange(kk) for kk in k]) if len(k) else np.zeros(0, int)
-        u0 = j / k[seg]
-        u1 = (j + 1) / k[seg]
-        A = Qa[seg] + u0[:, None] * (Qb - Qa)[seg]
-        B = Qa[seg] + u1[:, None] * (Qb - Qa)[seg]
-        disp = world.max_displacement(A, B)
-        worst = np.zeros(len(Qa))
-        np.maximum.at(worst, seg, disp)
-        bad = worst > step_m
-        if not bad.any():
-            break
-        k = np.where(bad, np.ceil(k * worst / step_m * 1.05).astype(int), k)
-    Qd = np.vstack([A, Q[-1:]])
-    td = np.concatenate([ta[seg] + u0 * (tb - ta)[seg], t[-1:]])
-    return Qd, td
-
-
 def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
     """Re-check a :class:`~flexdrake.planning.timing.TimedPath` against ``world`` (a World
     or a held-object view of one)."""
@@ -123,7 +93,7 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
         rep = world.check(Qd[k])
         parts = [rep.contacts[0].link, rep.contacts[0].other] if rep.contacts else []
         return Recheck(
-            "colliding",
+            Status.COLLIDING,
             float(rep.min_clearance_m),
             float(t_dense[k]),
             parts,
@@ -149,7 +119,7 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
     # below the margin would contradict that proof: report it as a contact.
     if rep.min_clearance_m < world.margin_m:
         return Recheck(
-            "colliding",
+            Status.COLLIDING,
             float(rep.min_clearance_m),
             float(t_dense[i]),
             _parts_of_min(world, Qd[i], rep),
@@ -157,7 +127,7 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
             len(Qd),
         )
     return Recheck(
-        "free",
+        Status.OK,
         float(rep.min_clearance_m),
         float(t_dense[i]),
         _parts_of_min(world, Qd[i], rep),
@@ -167,35 +137,6 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
 
 
 def check_path(world, W):
-    """``World.check_path`` of the polyline through W (k, nq) at 0.5 deg / 5 mm, with the
-    vectorised :func:`densify`: a PathReport (status free | colliding, the first contact)."""
-    from flexdrake.results import Status
-    from flexdrake.world.reports import PathReport
-
-    W = np.atleast_2d(np.asarray(W, float))
-    if len(W) == 1:
-        W = np.vstack([W, W])
-    Qd, td = densify(world, W, np.arange(len(W), dtype=float))
-    many = world.check_many(Qd)
-    hit = np.flatnonzero(many.colliding)
-    if not len(hit):
-        return PathReport(
-            Status.OK,
-            f"{len(Qd)} steps clear",
-            n_checked=len(Qd),
-            min_clearance_m=float(many.min_clearance_m.min()),
-            clearances_m=many.min_clearance_m,
-        )
-    k = int(hit[0])
-    seg = min(int(td[k]), len(W) - 2)
-    return PathReport(
-        Status(many.statuses[k]),
-        f"first contact at step {k} of {len(Qd)} (segment {seg}, t = {td[k] - seg:.4f})",
-        index=seg,
-        t=float(td[k] - seg),
-        s=float(td[k] / (len(W) - 1)),
-        q=Qd[k],
-        report=world.check(Qd[k]),
-        n_checked=len(Qd),
-        clearances_m=many.min_clearance_m,
-    )
+    """The one path checker, ``World.check_path`` (:func:`flexdrake.world.paths.check_path`)
+    of the polyline through W (k, nq) at 0.5 deg / 5 mm: a PathReport."""
+    return world.check_path(np.atleast_2d(np.asarray(W, float)), STEP_RAD, STEP_M)

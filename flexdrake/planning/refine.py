@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from flexdrake.planning.recheck import check_path as _fast_check_path
+from flexdrake.results import Status
 
 
 def _polyline(W: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -32,22 +33,25 @@ def _polyline(W: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def refine_path(
-    planner,
     world,
     W,
     base_duration: float,
+    time_fn,
     n_control: int = 12,
     n_samples: int = 50,
     iterations: int = 150,
 ):
     """A faster free TimedPath than the shortcut ``W`` (k, nq) timed in ``base_duration`` s,
-    or None (KTO failed, the result collides, or it is not faster)."""
+    or None (KTO failed, the result collides, or it is not faster).
+
+    ``time_fn(waypoints=None, path=None) -> TimedPath``: the timing (toppra under the rates,
+    the accelerations and the pump) of waypoints (k, nq) or of a toppra path."""
     from pydrake.math import BsplineBasis, KnotVectorType
     from pydrake.planning import KinematicTrajectoryOptimization
     from pydrake.solvers import MinimumValueLowerBoundConstraint, SnoptSolver, SolverOptions
     from pydrake.trajectories import BsplineTrajectory
 
-    robot = planner.robot
+    robot = world.robot
     W = np.asarray(W, float)
     q0, q1 = W[0], W[-1]
     idx = np.flatnonzero(np.ptp(W, axis=0) > 1e-9)
@@ -137,18 +141,13 @@ def refine_path(
         return None
     import toppra as ta
 
-    from flexdrake.planning.timing import time_path
-
     # toppra path: the KTO curve itself, by its own (normalised) time parameter
     path = ta.SplineInterpolator((ts - ts[0]) / (ts[-1] - ts[0]), Qs, bc_type="clamped")
-    c = planner.config
-    timed = time_path(
-        None, robot.v_max, robot.a_max, planner.flow, planner.pump, c.n_grid, c.shave, path=path
-    )
-    if timed.status != "ok":
+    timed = time_fn(path=path)
+    if not Status(timed.status).ok:
         # toppra can fail on the curve's own parameter (its speed vanishes at both ends):
         # the same samples by arc length instead
-        timed = planner.time(Qs)
-    if timed.status != "ok" or not math.isfinite(timed.duration):
+        timed = time_fn(Qs)
+    if not Status(timed.status).ok or not math.isfinite(timed.duration):
         return None
     return timed

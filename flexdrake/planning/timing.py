@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexdrake.results import Status
+
 N_GRID = 400
 SHAVE = 0.995
 
@@ -94,14 +96,15 @@ class PumpFlowConstraint:
 @dataclass
 class TimedPath:
     """A timed trajectory: ``duration`` (s), and callables ``q(t)``, ``qd(t)``, ``qdd(t)`` for
-    t (m,) in [0, duration] giving (m, nq). ``status`` ok | failed, ``reason``;
+    t (m,) in [0, duration] giving (m, nq). ``status`` (:class:`Status`) ok | failed,
+    ``reason``;
     ``slowdown``: the uniform time scaling applied after toppra (1: none)."""
 
     duration: float
     q: object
     qd: object
     qdd: object
-    status: str = "ok"
+    status: Status = Status.OK
     reason: str = ""
     slowdown: float = 1.0
 
@@ -170,7 +173,7 @@ def concatenate(parts: list[TimedPath]) -> TimedPath:
 
         return f
 
-    status = "ok" if all(p.status == "ok" for p in parts) else "failed"
+    status = Status.OK if all(Status(p.status).ok for p in parts) else Status.FAILED
     reason = "; ".join(p.reason for p in parts if p.reason)
     return TimedPath(
         float(starts[-1]),
@@ -283,7 +286,9 @@ def time_path(
     inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
     traj = inst.compute_trajectory(0.0, 0.0)
     if traj is None:
-        return TimedPath(math.nan, None, None, None, "failed", "toppra found no parameterisation")
+        return TimedPath(
+            math.nan, None, None, None, Status.FAILED, "toppra found no parameterisation"
+        )
     T = float(traj.duration)
 
     def mk(order, k=1.0):

@@ -1,4 +1,11 @@
-"""Paths: interpolation with joint and Cartesian step bounds, and the first contact."""
+"""Paths: interpolation with joint and Cartesian step bounds, and the first contact.
+
+One path checker for the whole project: :func:`check_path` (``World.check_path``), used by the
+planner (:mod:`flexdrake.planning`), the manual derivation and the CLI alike, and
+:func:`check_paths` for many candidate paths in one ``check_many`` batch (the planner's
+shortcuts and via paths). The samples come from :func:`densify`, vectorised over every
+segment of every path.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +16,9 @@ import numpy as np
 from flexdrake.errors import InputError
 from flexdrake.results import Status
 from flexdrake.world.reports import PathReport
+
+STEP_RAD = math.radians(0.5)
+STEP_M = 0.005
 
 
 def joint_kinds(world):
@@ -41,55 +51,61 @@ def max_displacement(world, Qa: np.ndarray, Qb: np.ndarray) -> np.ndarray:
     return disp.max(axis=1)
 
 
+def densify(
+    world, Q: np.ndarray, t: np.ndarray, step_rad: float = STEP_RAD, step_m: float = STEP_M
+):
+    """Samples (Qd (n, nq), td (n,)) of the polyline through Q (m, nq) at parameters t (m,)
+    such that between neighbours no angle moves more than ``step_rad``, no length more than
+    ``step_m`` and no robot point more than ``step_m`` (``world.max_displacement``,
+    vectorised over all segments; segments are split until the bound holds). The first row
+    is Q[0]; every segment's samples follow, the last row is Q[-1]."""
+    Q = np.atleast_2d(np.asarray(Q, float))
+    t = np.asarray(t, float)
+    ang, lin = world._angle_idx, world._linear_idx
+    Qa, Qb, ta, tb = Q[:-1], Q[1:], t[:-1], t[1:]
+    if len(Qa) == 0:
+        return Q[:1].copy(), t[:1].copy()
+    dq = np.abs(Qb - Qa)
+    k = np.ones(len(Qa), int)
+    if len(ang):
+        k = np.maximum(k, np.ceil(dq[:, ang].max(axis=1) / step_rad).astype(int))
+    if len(lin):
+        k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / step_m).astype(int))
+    for _ in range(8):
+        seg = np.repeat(np.arange(len(Qa)), k)
+        starts = np.repeat(np.cumsum(k) - k, k)
+        j = np.arange(len(seg)) - starts
+        u0 = j / k[seg]
+        u1 = (j + 1) / k[seg]
+        A = Qa[seg] + u0[:, None] * (Qb - Qa)[seg]
+        B = Qa[seg] + u1[:, None] * (Qb - Qa)[seg]
+        disp = world.max_displacement(A, B)
+        worst = np.zeros(len(Qa))
+        np.maximum.at(worst, seg, disp)
+        bad = worst > step_m
+        if not bad.any() or len(seg) > 2_000_000:
+            break
+        k = np.where(bad, np.ceil(k * worst / step_m * 1.05).astype(int), k)
+    Qd = np.vstack([A, Q[-1:]])
+    td = np.concatenate([ta[seg] + u0 * (tb - ta)[seg], t[-1:]])
+    return Qd, td
+
+
 def interpolate(world, qs, max_step_rad: float, max_step_m: float):
     """Samples along the piecewise-linear path through ``qs`` (k, nq) such that no angle
     moves more than ``max_step_rad``, no length more than ``max_step_m``, and no point of
-    the robot more than ``max_step_m`` between consecutive samples.
+    the robot more than ``max_step_m`` between consecutive samples (:func:`densify`).
     Returns (Q (n, nq), segment index (n,), t in [0, 1] (n,))."""
     qs = world.check_Q(qs, "qs")
-    Qs, segs, ts = [qs[:1]], [np.array([0])], [np.array([0.0])]
-    for i in range(len(qs) - 1):
-        a, b = qs[i], qs[i + 1]
-        dq = np.abs(b - a)
-        n = 1
-        if len(world._angle_idx):
-            n = max(n, math.ceil(dq[world._angle_idx].max() / max_step_rad))
-        if len(world._linear_idx):
-            n = max(n, math.ceil(dq[world._linear_idx].max() / max_step_m))
-        tt = np.linspace(0.0, 1.0, n + 1)
-        for _ in range(4):
-            Q = a + tt[:, None] * (b - a)
-            disp = world.max_displacement(Q[:-1], Q[1:])
-            if disp.max() <= max_step_m or len(tt) > 200_000:
-                break
-            k = np.maximum(1, np.ceil(disp / max_step_m).astype(int))
-            tt = np.concatenate(
-                [np.linspace(tt[j], tt[j + 1], k[j] + 1)[:-1] for j in range(len(k))] + [[1.0]]
-            )
-        Q = a + tt[:, None] * (b - a)
-        Qs.append(Q[1:])
-        segs.append(np.full(len(tt) - 1, i))
-        ts.append(tt[1:])
-    return np.concatenate(Qs), np.concatenate(segs), np.concatenate(ts)
+    if len(qs) == 1:
+        return qs.copy(), np.zeros(1, int), np.zeros(1)
+    Q, td = densify(world, qs, np.arange(len(qs), dtype=float), max_step_rad, max_step_m)
+    seg = np.minimum(np.floor(td).astype(int), len(qs) - 2)
+    tt = td - seg
+    return Q, seg, tt
 
 
-def check_path(
-    world, qs, max_step_rad: float = math.radians(0.5), max_step_m: float = 0.005
-) -> PathReport:
-    """Check the piecewise-linear path through ``qs`` (k, nq) at every interpolated step
-    (see :meth:`interpolate`). Between two checked steps no point of the robot moves more
-    than ``max_step_m``, so the clearance between steps is >= the checked clearance minus
-    ``max_step_m``: with the margin larger than the step no contact slips through.
-
-    Status: ``ok`` when every step is free; ``invalid`` when a step lies beyond the joint
-    limits (the box of limits is convex, so that happens only on a segment with a waypoint
-    outside it); else ``colliding``. The first step that is not free is located (segment
-    index, t, s) and checked with :meth:`World.check` (``report``)."""
-    if not (max_step_rad > 0 and max_step_m > 0):
-        raise InputError(f"check_path: steps must be positive, got {max_step_rad}, {max_step_m}")
-    Q, seg, tt = world.interpolate(qs, max_step_rad, max_step_m)
-    many = world.check_many(Q)
-    n_seg = max(1, len(np.atleast_2d(qs)) - 1)
+def _report(world, Q, seg, tt, n_seg, many, max_step_m) -> PathReport:
     common = dict(
         n_checked=len(Q),
         max_displacement_m=float(max_step_m),
@@ -124,3 +140,45 @@ def check_path(
         report=report,
         **common,
     )
+
+
+def check_path(world, qs, max_step_rad: float = STEP_RAD, max_step_m: float = STEP_M) -> PathReport:
+    """Check the piecewise-linear path through ``qs`` (k, nq) at every interpolated step
+    (see :meth:`interpolate`). Between two checked steps no point of the robot moves more
+    than ``max_step_m``, so the clearance between steps is >= the checked clearance minus
+    ``max_step_m``: with the margin larger than the step no contact slips through.
+
+    Status: ``ok`` when every step is free; ``invalid`` when a step lies beyond the joint
+    limits (the box of limits is convex, so that happens only on a segment with a waypoint
+    outside it); else ``colliding``. The first step that is not free is located (segment
+    index, t, s) and checked with :meth:`World.check` (``report``)."""
+    if not (max_step_rad > 0 and max_step_m > 0):
+        raise InputError(f"check_path: steps must be positive, got {max_step_rad}, {max_step_m}")
+    qs = np.atleast_2d(np.asarray(qs, float))
+    if len(qs) == 1:
+        qs = np.vstack([qs, qs])
+    Q, seg, tt = world.interpolate(qs, max_step_rad, max_step_m)
+    many = world.check_many(Q)
+    return _report(world, Q, seg, tt, max(1, len(qs) - 1), many, max_step_m)
+
+
+def check_paths(
+    world, paths, max_step_rad: float = STEP_RAD, max_step_m: float = STEP_M, exact: bool = True
+) -> np.ndarray:
+    """Many candidate paths (a list of (k_j, nq) waypoint arrays) checked as one
+    ``check_many`` batch, with the same samples as :func:`check_path`. Returns (len(paths),)
+    bool: the path is free at every step (the verdict :func:`check_path` gives it)."""
+    paths = [np.atleast_2d(np.asarray(W, float)) for W in paths]
+    if not paths:
+        return np.zeros(0, bool)
+    blocks, owner = [], []
+    for j, W in enumerate(paths):
+        Q, _ = densify(world, W, np.arange(len(W), dtype=float), max_step_rad, max_step_m)
+        blocks.append(Q)
+        owner.append(np.full(len(Q), j))
+    Q = world.check_Q(np.vstack(blocks), "paths")
+    owner = np.concatenate(owner)
+    bad = world.check_many(Q, exact=exact).colliding
+    free = np.ones(len(paths), bool)
+    free[np.unique(owner[bad])] = False
+    return free
