@@ -11,7 +11,10 @@
    gap between two probed samples is decided without more checks when that bound keeps every
    sample in it on one side of the boundary; otherwise its middle is probed (bisection). Each
    run of flagged samples is resolved this way to sample resolution: the contact intervals'
-   ends are exact, and so is the first touch (walked from the start of each interval).
+   ends are exact, and so is the first touch (walked from the start of each interval; the
+   exact check decides touching from the triangles, so a robot that cuts through a surface is
+   touching however deep it goes, and between probes the clearance bound moves by at most
+   the displacement bound).
 4. The minimum clearance: the exact clearance of each interval's deepest probes, then of the
    valleys of the bound: up to ``max_candidates`` of them are bracketed by ``world.check``
    and the lowest settled exactly (at most ``max_verify`` extra exact checks);
@@ -70,6 +73,21 @@ class _Prober:
             e = self.verify(u).min_clearance_m
             return e, e
         return lo, hi
+
+    def touch_bracket(self, u: int) -> tuple[float, float]:
+        """[lo, hi] of the true clearance at u for the first touch (boundary 0): the fast
+        check's bracket unless it straddles zero, then the exact check's, which decides
+        touching exactly (:meth:`World.verify`): touching, hi is its (negative) figure and
+        lo unknown (-inf); clear, the truth lies in [max(figure - cover, 0), figure]."""
+        if u not in self.exact:
+            lo, hi = self.bracket(u, math.inf)  # the fast check only
+            if not lo < 0.0 <= hi:
+                return lo, hi
+        rep = self.verify(u)
+        e = rep.min_clearance_m
+        if e < 0.0:
+            return -math.inf, e
+        return max(e - rep.deviation_m, 0.0), e
 
     def verify(self, u: int):
         if u not in self.exact:
@@ -150,7 +168,7 @@ def check_samples(
         for s, e in zip(edges[::2], edges[1::2] - 1, strict=True):
             k, touch = s, -1
             while k <= e:
-                lo, hi = pr.bracket(k, 0.0)
+                lo, hi = pr.touch_bracket(k)
                 lower_u[k] = max(lower_u[k], lo)
                 if hi < 0.0:
                     touch = k
@@ -175,7 +193,11 @@ def check_samples(
             pr.verify(min(inside, key=hi_of))
             intervals.append((int(s), int(e), int(touch)))
     for u, rep in pr.exact.items():
-        lower_u[u] = max(lower_u[u], rep.min_clearance_m - rep.deviation_m)
+        e = rep.min_clearance_m
+        if e >= 0.0:  # clear: the truth is within the cover below the figure, and >= 0
+            lower_u[u] = max(lower_u[u], max(e - rep.deviation_m, 0.0))
+        else:  # touching: the robot reaches at least that deep; nothing bounds it below
+            lower_u[u] = min(lower_u[u], e)
 
     best_u, best = -1, math.inf
     for u, rep in pr.exact.items():
@@ -261,8 +283,11 @@ def check_spans(world, t: np.ndarray, Q: np.ndarray, spans, max_verify: int = 2)
 
 def contact_intervals(t: np.ndarray, chk: SampleCheck) -> list[dict]:
     """Every run of samples within the margin: {t_start_s, t_end_s, touching,
-    first_touch_s, min_clearance_m, t_min_s, parts, pairs, p_W}; the parts, pairs and point
-    come from the exact check with the smallest clearance in the run."""
+    first_touch_s, min_clearance_m, clearance_kind, t_min_s, parts, pairs, p_W}; the parts,
+    pairs and point come from the exact check with the smallest clearance in the run
+    (``clearance_kind``: ``signed``, or ``unsigned_distance`` where that figure is a distance
+    to an open surface, negative where the surface cuts into the robot: see
+    :meth:`flexdrake.world.World.verify`)."""
     out = []
     for s, e, touch in chk.intervals:
         inside = [(k, r) for k, r in chk.reports.items() if s <= k <= e and r.exact]
@@ -276,6 +301,7 @@ def contact_intervals(t: np.ndarray, chk: SampleCheck) -> list[dict]:
                 "touching": touch >= 0,
                 "first_touch_s": float(t[touch]) if touch >= 0 else None,
                 "min_clearance_m": float(rep.min_clearance_m),
+                "clearance_kind": getattr(rep, "clearance_kind", "signed"),
                 "t_min_s": float(t[k]),
                 "parts": parts,
                 "pairs": [

@@ -31,6 +31,9 @@ class ManualRun(Result):
         parts, pairs, p_W (3,) m}
     min_clearance_m, t_s : the smallest exact clearance found and when;
         min_clearance_lower_m : proven lower bound over every sample
+    clearance_kind : what ``min_clearance_m`` is: ``signed`` (closed parts: negative is the
+        depth in material) or ``unsigned_distance`` (an open surface such as a scan: a
+        distance to it, negative where it cuts into the robot); each contact has its own
     warnings : limit stops and other notes
     t (n,), Q (n, nq) : the trajectory every dt_s (not in the JSON)
     """
@@ -49,6 +52,7 @@ class ManualRun(Result):
     t_s: float | None = None
     min_clearance_parts: list = field(default_factory=list)
     min_clearance_lower_m: float | None = None
+    clearance_kind: str = "signed"
     margin_m: float = 0.0
     warnings: list = field(default_factory=list)
     samples: int = 0
@@ -124,12 +128,16 @@ def simulate(
     # minimum clearance (over the samples kept)
     kept = [(k, r) for k, r in chk.reports.items() if r.exact and k < len(t)]
     min_c, t_min, min_parts = None, None, []
+    kind = getattr(world, "clearance_kind", "signed")
     if kept:
         k, rep = min(kept, key=lambda kr: kr[1].min_clearance_m)
         if math.isfinite(rep.min_clearance_m):
             min_c, t_min = float(rep.min_clearance_m), float(t[k])
             min_parts = sorted({c.link for c in rep.contacts} | {c.other for c in rep.contacts})
+            kind = getattr(rep, "clearance_kind", kind)
     lower = float(chk.lower_m[: len(t)].min()) if len(t) else None
+    if lower is not None and min_c is not None:
+        lower = min(lower, min_c)
     ops_out = [m.to_dict(_unit(robot, m.part)) for m in motions if m.t_start_s <= t[-1]]
     if contacts:
         first = contacts[0]
@@ -159,6 +167,7 @@ def simulate(
         t_s=t_min,
         min_clearance_parts=min_parts,
         min_clearance_lower_m=lower,
+        clearance_kind=kind,
         margin_m=world.margin_m,
         warnings=warnings,
         samples=len(t),

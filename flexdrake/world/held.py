@@ -299,6 +299,7 @@ class HeldWorld:
             min_clearance_m=d_min,
             contacts=contacts,
             env_clearance_m=min(rep.env_clearance_m, d_min),
+            touching=bool(rep.touching or d_min < 0),
         )
         out.held_parts = [HELD, part]
         return out

@@ -73,6 +73,12 @@ class CollisionReport(Result):
     exact : from :meth:`World.verify` (sampled against the true triangles)
     contacts : one per (link, other) within the margin
     warnings : e.g. the robot lies outside the environment's bounds
+    clearance_kind : what ``env_clearance_m`` is: ``signed`` (a signed clearance: the room's
+        parts are closed, negative is the depth in material) or ``unsigned_distance`` (the
+        figure comes from an open surface, e.g. a scan, which has no inside: a distance to
+        it; negative where the surface cuts into the robot, minus its depth there)
+    touching : the robot meets the room or itself: True proven, False proven not (exact
+        reports always decide), None where the fast path's bounds straddle zero
     """
 
     status: Status
@@ -88,6 +94,8 @@ class CollisionReport(Result):
     exact: bool = False
     contacts: list[Contact] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    clearance_kind: str = "signed"
+    touching: bool | None = None
 
     @property
     def free(self) -> bool:
@@ -124,6 +132,8 @@ class ManyReport(Result):
         one-sphere-per-link bound of a colliding row (read ">=")
     limit_violation : (m,) float, rad or m (0 within the limits)
     warnings : build-time warnings and rows whose reach lies outside the environment
+    clearance_kind : ``signed`` or ``unsigned_distance`` (the room has open parts: the room
+        figures are distances to them), as in :class:`CollisionReport`
     """
 
     status: Status
@@ -136,6 +146,7 @@ class ManyReport(Result):
     limit_violation: np.ndarray
     margin_m: float
     warnings: list[str] = field(default_factory=list)
+    clearance_kind: str = "signed"
 
     @property
     def free(self) -> np.ndarray:

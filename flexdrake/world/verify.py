@@ -7,7 +7,24 @@ distance and closest point on the TRUE triangles of every part; samples inside a
 inside it) count as penetration. The crawler's primitives are checked against the
 environment above the floor band only (see :mod:`flexdrake.world.world`).
 
-The result brackets the true clearance: ``lower_m = sampled - cover <= true <= sampled``.
+Touching is decided from the triangles, not from the samples: a sample's distance is about
+zero wherever a triangle cuts through the primitive, however deep. Wherever some sample lies
+within ``cover`` of the triangles (or a vertex lies inside), every triangle that may meet the
+primitive is tested exactly against it (:mod:`flexdrake.world.intersect`). If no sample is
+that near and no vertex inside, no triangle meets the primitive (a triangle meeting it either
+crosses its surface, within ``cover`` of a sample, or lies wholly inside, vertices and all).
+So a primitive is touching exactly when it meets a triangle, or lies inside material.
+
+The figure of a primitive (``distance_m``):
+
+* clear of the room: the sampled distance; the truth lies in [sampled - cover, sampled];
+* a closed part (``solid``/``hollow``: inside is known): the signed clearance, negative in
+  material: the deepest sample (the truth is at most that: the robot reaches at least that
+  deep), or -``PROVEN_M`` where a triangle crossing the primitive proves contact but no
+  sample resolves the depth (a part thinner than the sample spacing);
+* an open part (``surface``, a scan: no inside): a distance, not a signed clearance; where
+  the surface cuts into the primitive it is minus the surface's depth inside the primitive
+  (a lower bound on that depth, at least ``PROVEN_M``). ``signed`` is False for these.
 """
 
 from __future__ import annotations
@@ -17,8 +34,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexdrake.world.field import FieldPart, material
+from flexdrake.world.field import F32_EPS_M, FieldPart, material
+from flexdrake.world.intersect import TriangleIndex, extent, triangle_depth
 from flexdrake.world.shapes import RobotShape, signed_distance, surface_samples
+
+#: the figure (m, negative) of a contact proven by a crossing triangle whose depth the
+#: samples cannot resolve
+PROVEN_M = 1e-6
 
 
 @dataclass
@@ -29,6 +51,17 @@ class _Scene:
     vertices: np.ndarray
     vertex_part: np.ndarray
     tree: object
+    _index: TriangleIndex | None = None
+
+    @property
+    def index(self) -> TriangleIndex:
+        """Every triangle by position (built on first use)."""
+        if self._index is None:
+            self._index = TriangleIndex(self.parts)
+        return self._index
+
+    def closed(self, part: int) -> bool:
+        return self.parts[part].sign != "surface"
 
 
 def _make_scene(parts: list[FieldPart]) -> _Scene | None:
@@ -54,8 +87,10 @@ def _make_scene(parts: list[FieldPart]) -> _Scene | None:
 
 @dataclass
 class ShapeResult:
-    """Per primitive: sampled clearance (m; negative: penetration), the part, the robot
-    sample point and the closest environment point (world)."""
+    """Per primitive: its clearance figure (m; negative: touching, see the module
+    docstring), the part, the robot point and the environment point (world); ``signed``:
+    the figure is a signed clearance (a closed part), not a distance to an open surface;
+    ``touching``: the primitive meets the room (proven)."""
 
     shape: str
     link: str
@@ -63,6 +98,8 @@ class ShapeResult:
     distance_m: float
     point_robot_W: np.ndarray
     point_env_W: np.ndarray
+    signed: bool = True
+    touching: bool = False
 
 
 @dataclass
@@ -150,12 +187,17 @@ class ExactVerifier:
             dc = sc.scene.compute_distance(o3d.core.Tensor(C.astype(np.float32))).numpy()
             lb_patch = dc.astype(np.float64) - smp.radius
             far = lb_patch > horizon_m
-            best = None
+            cands: list[ShapeResult] = []
+            near_surface = False
             if far.any():
                 deep = material(signed, C[far]) if signed else np.zeros(far.sum(), bool)
                 if deep.any():  # a whole patch inside material
                     k = np.flatnonzero(far)[np.argmax(np.where(deep, lb_patch[far], -np.inf))]
-                    best = ShapeResult(s.name, s.link_name, "?", -float(lb_patch[k]), C[k], C[k])
+                    cands.append(
+                        ShapeResult(
+                            s.name, s.link_name, "?", -float(lb_patch[k]), C[k], C[k], True, True
+                        )
+                    )
                 else:
                     skipped = min(skipped, float(lb_patch[far].min()))
             near = np.flatnonzero(~far)
@@ -166,13 +208,17 @@ class ExactVerifier:
                 cp = res["points"].numpy().astype(np.float64)
                 gid = res["geometry_ids"].numpy().astype(np.int64)
                 d = np.linalg.norm(P - cp, axis=1)
+                near_surface = bool(d.min() <= self.cover_m + 2.0 * F32_EPS_M)
                 if signed:
                     d = self._sign(signed, smp, near, P, d)
                 k = int(np.argmin(d))
-                if best is None or d[k] < best.distance_m:
-                    best = ShapeResult(
-                        s.name, s.link_name, sc.names[gid[k]], float(d[k]), P[k], cp[k]
+                g = int(gid[k])
+                closed = sc.closed(g)
+                cands.append(
+                    ShapeResult(
+                        s.name, s.link_name, sc.names[g], float(d[k]), P[k], cp[k], closed, d[k] < 0
                     )
+                )
             # environment vertices inside the primitive (a triangle wholly inside it)
             inside = sc.tree.query_ball_point(p, s.bounding_radius)
             if inside:
@@ -180,13 +226,48 @@ class ExactVerifier:
                 V_S = (sc.vertices[inside] - p) @ R
                 sd = signed_distance(s.kind, s.dims, V_S)
                 j = int(np.argmin(sd))
-                if sd[j] < 0 and (best is None or sd[j] < best.distance_m):
+                if sd[j] < 0:
                     v = sc.vertices[inside[j]]
-                    part = sc.names[sc.vertex_part[inside[j]]]
-                    best = ShapeResult(s.name, s.link_name, part, float(sd[j]), v, v)
-            if best is not None:
-                out.append(best)
+                    g = int(sc.vertex_part[inside[j]])
+                    cands.append(
+                        ShapeResult(
+                            s.name, s.link_name, sc.names[g], float(sd[j]), v, v, sc.closed(g), True
+                        )
+                    )
+                    near_surface = True
+            if near_surface:  # a triangle may cross the primitive: test them exactly
+                hit = self._crossing(s, sc, R, p)
+                if hit is not None:
+                    cands.append(hit)
+            if cands:
+                out.append(_best(cands))
         return out, skipped
+
+    def _crossing(self, s: RobotShape, sc: _Scene, R, p) -> ShapeResult | None:
+        """The deepest triangle crossing the primitive ``s`` at pose (R (3, 3), p (3,)) as a
+        ShapeResult (see the module docstring for its figure), or None if none does."""
+        ix = sc.index
+        idx = ix.near(p, s.bounding_radius)
+        if not len(idx):
+            return None
+        T = (ix.V[ix.F[idx]] - p) @ R  # (k, 3, 3) in the primitive's frame
+        h = extent(s.kind, s.dims)
+        box = np.all((T.min(axis=1) <= h) & (T.max(axis=1) >= -h), axis=1)
+        idx, T = idx[box], T[box]
+        hit, depth = triangle_depth(s.kind, s.dims, T)
+        if not hit.any():
+            return None
+        part = ix.part[idx]
+        closed = np.array([sc.closed(int(g)) for g in part])
+        # open parts: minus the surface's depth in the primitive; closed ones: proof only
+        fig = np.where(closed, -PROVEN_M, -np.maximum(depth, PROVEN_M))
+        fig = np.where(hit, fig, np.inf)
+        k = int(np.argmin(fig))
+        point = (T[k].mean(axis=0) @ R.T) + p
+        g = int(part[k])
+        return ShapeResult(
+            s.name, s.link_name, sc.names[g], float(fig[k]), point, point, bool(closed[k]), True
+        )
 
     def _sign(self, signed, smp: _Samples, near, P, d):
         """Negate the samples inside material. A patch whose samples all stay farther than
@@ -213,3 +294,13 @@ class ExactVerifier:
             inside = material(signed, P[rows])
             d[rows[inside]] = -d[rows[inside]]
         return d
+
+
+def _best(cands: list[ShapeResult]) -> ShapeResult:
+    """The smallest figure; touching wins over not touching, and a signed figure over an
+    unsigned one of the same value."""
+    best = min(cands, key=lambda r: (r.distance_m, not r.signed))
+    best.touching = any(r.touching for r in cands) or best.distance_m < 0
+    if best.touching and best.distance_m >= 0:  # pragma: no cover (a touching one is lower)
+        best.distance_m = -PROVEN_M
+    return best

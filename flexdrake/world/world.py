@@ -47,6 +47,8 @@ from flexdrake.world.verify import ExactVerifier, shape_samples
 
 __all__ = ["World", "WorldConfig"]
 
+_KIND = {True: "signed", False: "unsigned_distance"}
+
 
 def _field_part(p: WorldPart) -> FieldPart:
     return FieldPart(
@@ -249,6 +251,13 @@ class World(FastPath):
     def margin_m(self) -> float:
         return self.config.margin_m
 
+    @property
+    def clearance_kind(self) -> str:
+        """``signed`` when every part of the room is closed (its inside is known), else
+        ``unsigned_distance``: the room figures near an open part are distances to it."""
+        closed = all(p.sign != "surface" for p in self.parts)
+        return "signed" if closed else "unsigned_distance"
+
     def check_q(self, q, name: str = "q") -> np.ndarray:
         """``q`` as (nq,) float; InputError naming the problem (length, NaN)."""
         q = np.asarray(q, dtype=float)
@@ -340,6 +349,7 @@ class World(FastPath):
             )
         else:
             status, reason = Status.OK, ""
+        touching = True if upper < 0 else (False if lower >= 0 else None)
         return CollisionReport(
             status=status,
             reason=reason,
@@ -354,6 +364,8 @@ class World(FastPath):
             exact=exact,
             contacts=contacts,
             warnings=self._whereabouts(p_base),
+            clearance_kind=self.clearance_kind,
+            touching=touching,
         )
 
     def _base(self, p) -> np.ndarray:
@@ -491,6 +503,7 @@ class World(FastPath):
             limit_violation=np.asarray(violation, float),
             margin_m=self.margin_m,
             warnings=warnings,
+            clearance_kind=self.clearance_kind,
         )
 
     # -- paths (see :mod:`.paths`) ---------------------------------------------------------
@@ -513,9 +526,14 @@ class World(FastPath):
     # -- exact ----------------------------------------------------------------------------
     def verify(self, q) -> CollisionReport:
         """The exact answer, independent of the field and the sphere trees: dense samples of
-        every primitive against the true triangles (open3d), robot-robot by SceneGraph.
-        ``env_clearance_m`` is the sampled room clearance (>= the truth by at most
-        ``deviation_m`` = the sample cover); the status uses the lower end."""
+        every primitive against the true triangles (open3d), every triangle that may cross a
+        primitive tested exactly against it, robot-robot by SceneGraph (see
+        :mod:`flexdrake.world.verify`). ``touching`` is decided exactly; ``env_clearance_m``
+        is negative exactly when touching: clear, the sampled room clearance (>= the truth by
+        at most ``deviation_m`` = the sample cover); touching a closed part, the deepest
+        sample (the robot reaches at least that deep); touching an open surface
+        (``clearance_kind`` ``unsigned_distance``), minus the surface's depth in the robot.
+        The status uses the lower end."""
         q = self.check_q(q)
         horizon = max(self.config.horizon_m, self.margin_m)
         with self.query() as dm:
@@ -524,6 +542,9 @@ class World(FastPath):
         res, skipped = self.verifier.shape_results(R[0], p[0], horizon)
         cover = self.verifier.cover_m
         env_d = min([r.distance_m for r in res], default=skipped)
+        first = min(res, key=lambda r: (r.distance_m, not r.signed), default=None)
+        kind = self.clearance_kind if first is None else _KIND[first.signed]
+        touching = any(r.touching for r in res)
         self_d = min([s.distance_m for s in pairs], default=horizon)
         contacts = []
         seen = {}
@@ -536,6 +557,7 @@ class World(FastPath):
         for s in pairs:
             if s.distance_m < self.margin_m:
                 contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
+        # clear: the truth lies within the cover below the samples; touching: at most them
         env_lo = env_d - cover if math.isfinite(env_d) else env_d
         from flexdrake.world.unknown import leaf_unknown_clearance
 
@@ -551,6 +573,8 @@ class World(FastPath):
         rep.env_clearance_m = float(env_d)
         rep.min_clearance_m = float(min(env_d, self_d))
         rep.deviation_m = cover
+        rep.clearance_kind = kind
+        rep.touching = bool(touching or self_d < 0)
         return rep
 
     # -- unknown space ----------------------------------------------------------------------
