@@ -168,15 +168,28 @@ def test_vectorized_speed():
     curve, *_ = random_curve(rng, 3)
     a, b = curve.domain
     u = rng.uniform(a, b, 100_000)
+    # Against a peer in the same process, not a wall-clock figure (a loaded 2-core machine
+    # is several times slower): scipy's compiled de Boor on the homogeneous control points,
+    # runs interleaved so that both see the same load, the best of 15 each. Measured, ours
+    # takes about as long as scipy's (0.9-1.1 x); a loop over the points in Python would
+    # take about 1,700 times as long. 10 x leaves room for the load changing between runs.
+    from scipy.interpolate import BSpline
+
+    _, P, w, U = random_curve(np.random.default_rng(3), 3)
+    peer = BSpline(U, np.column_stack([P * w[:, None], w]), 3)
     curve.evaluate(u[:5])
-    times = []
+    times, peer_times = [], []
     for _ in range(15):
         t0 = time.perf_counter()
         p = curve.evaluate(u)
         times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        h = peer(u)
+        q = h[:, :3] / h[:, 3:]
+        peer_times.append(time.perf_counter() - t0)
     assert p.shape == (100_000, 3)
-    # Typically ~4 ms here. The best of 15 runs is robust to a loaded machine (CI has 2 cores).
-    assert min(times) < 0.02
+    np.testing.assert_allclose(p, q, atol=1e-9)  # the same curve
+    assert min(times) < 10 * min(peer_times)
 
 
 def test_defaults_are_clamped_uniform_and_unit_weights():

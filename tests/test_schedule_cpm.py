@@ -83,7 +83,10 @@ def longest_path_reference(s: Schedule):
     ls = {a: finish - back[S(k[a])] for a in ids}
     lf = {a: finish - back[F(k[a])] for a in ids}
     tf = {a: lf[a] - ef[a] for a in ids}
-    ff = {a: finish - ef[a] for a in ids}
+    # free float as P6's: the least slack to a successor; to the project finish only without
+    # one (a negative or start lag can let an activity run past the finish)
+    has_succ = {r.pred for a in s.activities.values() for r in a.preds}
+    ff = {a: np.inf if a in has_succ else finish - ef[a] for a in ids}
     for a in s.activities.values():
         for r in a.preds:
             own = ef[r.pred] if r.type[0] == "F" else es[r.pred]

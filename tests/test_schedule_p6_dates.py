@@ -11,14 +11,11 @@ results back from P6's database (p6-values.json there, which records this file's
 tests/data/p6/h1s-fp-p6-values.csv holds them for the 46 unfinished activities (early and late
 start and finish to the minute, total and free float in hours).
 
-Of the 276 values, 266 agree exactly. The 10 others are three things, each asserted below:
+Of the 276 values, 272 agree exactly: every date, with P6's form of a date where one working
+instant has two (a finish milestone, P6's ``TT_FinMile``, at 16:00 where its finish bound
+ends a working period, not the next 08:00; its predecessors' free float measured to that
+date). The 4 others are one thing, asserted below (it is not a date's form but a lag rule):
 
-- Finish milestones (F2B, F3B, P6's ``TT_FinMile``): P6 puts a finish milestone at the end of
-  the working period (16:00), we put every milestone's early dates at the next working
-  instant (08:00 the next working day): the same working instant on its calendar (4 dates).
-- The free float of their predecessors on other calendars (F2A, F3A): P6 measures it to the
-  16:00 date, we to the 08:00 one; the difference is exactly the working time of the
-  predecessor's calendar between the two (2 h on Mon-Fri 07-17, 16 h on the 24-hour one).
 - F15A, in progress (started 2026-03-09 08:00, 16 of 24 h left), SS +24 h to F15B: P6 (its
   "start-to-start lag from Early Start" option, ``sched_lag_early_start_flag`` Y) counts the
   lag from the actual start, so only the 8 h not yet elapsed at the data date remain; we
@@ -101,33 +98,12 @@ def test_cpm_against_dates_p6_computed(schedule):
     assert len(p6) == 46 and set(p6) <= set(ours)
     bad = _differences(ours, p6)
     n = 6 * len(p6)
-    assert n - len(bad) == 266, sorted(bad)
-    expected = {(k, f) for k in FINISH_MILESTONES for f in ("es", "ef")}
-    expected |= {("F2A", "ff"), ("F3A", "ff")}
-    expected |= {("F15A", f) for f in ("ls", "lf", "tf", "ff")}
-    assert set(bad) == expected, sorted(set(bad) ^ expected)
-
-    cals = {k: schedule.calendars[a.calendar] for k, a in schedule.activities.items()}
-
-    def work(k, when):  # cumulative working hours of k's calendar at a wall-clock time
-        return cals[k].work(cals[k].to_hours(when))
-
-    # 1. finish milestones: P6 at the end of a working period, ours at the start of the next
-    # one, the same working instant on the milestone's calendar
+    assert n - len(bad) == 272, sorted(bad)
+    assert set(bad) == {("F15A", f) for f in ("ls", "lf", "tf", "ff")}, sorted(bad)
+    # the finish milestones at the end of the working period, as P6 has them
     for k in FINISH_MILESTONES:
-        for f in ("es", "ef"):
-            o, t = bad[(k, f)]
-            assert t.time() == dt.time(16) and o == dt.datetime.combine(
-                t.date(), dt.time(8)
-            ) + dt.timedelta(days=1)
-            assert work(k, o) == pytest.approx(work(k, t))
-    # 2. free float of the milestone's predecessor on another calendar: ours to our date, P6's
-    # to its date; the difference is the predecessor's working time between them
-    for a, b in (("F2A", "F2B"), ("F3A", "F3B")):
-        o, t = bad[(a, "ff")]
-        gap = work(a, ours[b][0]) - work(a, p6[b][0])
-        assert gap > 0 and o - t == pytest.approx(gap)
-    assert bad[("F2A", "ff")] == (12.0, 10.0) and bad[("F3A", "ff")] == (136.0, 120.0)
+        assert schedule.activities[k].milestone == "finish"
+        assert ours[k][0] == ours[k][1] == dt.datetime(2026, 3, 16, 16)
 
 
 def test_ss_lag_of_started_predecessor_counts_from_its_actual_start(schedule):
@@ -165,12 +141,12 @@ def test_ss_lag_of_started_predecessor_counts_from_its_actual_start(schedule):
 # late finish, 17:30 the evening before on the Mon-Thu calendar, which the 24-hour calendar's
 # A1320 passes at 03:00 (-9.5 h), and that float runs back through the lags.
 #
-# 171 of the 174 values agree. The 3 others are the start milestone A1310 (P6's TT_Mile):
-# - its late start and finish: P6 at the start of the next working period (09-30 07:00), ours
-#   at the end of the previous one (09-29 17:30), the same working instant on its calendar;
-# - its free float: P6 36 h, the slack to its only successor (the finish milestone, SS -8 h);
-#   ours 28 h, because ours is also bounded by the project finish (the SS -8 h link lets A1310
-#   go 8 working hours past the project's finish).
+# All 174 values agree. The start milestone A1310 (P6's TT_Mile) is the telling one:
+# - its late start and finish in start form, as P6's: 09-30 07:00, the start of the next
+#   working period, not the end of the previous one (09-29 17:30, the same working instant);
+# - its free float is 36 h, the slack to its only successor (the finish milestone, SS -8 h),
+#   8 working hours past the project's finish: P6 bounds free float by the successors alone
+#   (the project finish only for an activity with no successor).
 
 
 @pytest.fixture(scope="module")
@@ -190,21 +166,19 @@ def test_h107_progressed_cpm_against_dates_p6_computed(h107):
     assert sum(a.remaining_h is not None and not a.done and a.remaining_h < a.duration_h
                for a in acts.values()) == 5  # fmt: skip
     bad = _differences(ours, p6)
-    assert 6 * len(p6) - len(bad) == 171, sorted(bad)
-    assert set(bad) == {("A1310", "ls"), ("A1310", "lf"), ("A1310", "ff")}, sorted(bad)
+    assert not bad, sorted(bad)  # all 174 values
+    assert acts["A1310"].milestone == "start" and acts["A1330"].milestone == "finish"
     cal = h107.calendars[acts["A1310"].calendar]
     work = lambda when: cal.work(cal.to_hours(when))  # noqa: E731
-    for f in ("ls", "lf"):
-        o, t = bad[("A1310", f)]
-        assert (o, t) == (dt.datetime(2026, 9, 29, 17, 30), dt.datetime(2026, 9, 30, 7))
-        assert work(o) == pytest.approx(work(t))
-    # free float: ours = the slack to the project finish, P6's = the slack to the successor
+    # A1310's late dates: the start of a period, the same working instant as the end before
+    assert ours["A1310"][2] == ours["A1310"][3] == dt.datetime(2026, 9, 30, 7)
+    assert work(dt.datetime(2026, 9, 29, 17, 30)) == pytest.approx(work(ours["A1310"][2]))
+    # its free float: the slack to the successor (SS -8 h), past the project finish's 28 h
     finish = max(v[1] for v in ours.values())  # the latest early finish, 09-30 07:00
     es = ours["A1310"][0]
-    assert bad[("A1310", "ff")] == (28.0, 36.0)
     assert work(finish) - work(es) == pytest.approx(28.0)
     succ_bound = cal.at_finish(cal.work(cal.to_hours(ours["A1330"][0])) + 8)  # SS -8 h undone
-    assert cal.work(succ_bound) - work(es) == pytest.approx(36.0)
+    assert ours["A1310"][5] == pytest.approx(cal.work(succ_bound) - work(es)) == 36.0
 
 
 def test_completed_activity_is_not_moved_by_its_predecessors(h107):
@@ -223,3 +197,64 @@ def test_completed_activity_is_not_moved_by_its_predecessors(h107):
     done = {k for k, a in h107.activities.items() if a.done}
     assert all(r[k].total_float_h < 0 for k in ("A1000", "A1010", "A1020"))
     assert not done & set(cpm(h107).critical_path) and "A1030" in cpm(h107).critical_path
+
+
+# One calendar, SF relationships and a start milestone at a data date of 00:00 -------------
+#
+# The facts of a real P6 export (197 activities not started, one calendar working 08:00-16:00
+# Sunday to Thursday and Saturday, dates in October 2013) that agreed with P6 on every total
+# float but on 192 of 197 early dates: four successors of SF relationships, whose early finish
+# P6 shows as the predecessor's start (e.g. 2013-10-24 08:00) where ours showed the end of the
+# working period before (2013-10-23 16:00), and one start milestone that P6 shows at the data
+# date (00:00) where ours showed the next working start. Each is the same working instant.
+
+
+def _sun_thu_sat(start):
+    from flexdrake.schedule.calendars import Calendar
+
+    week = [[(8.0, 16.0)] if d != 4 else [] for d in range(7)]  # Friday off
+    return Calendar("Sun-Thu+Sat 08-16", week=week, start=start, hours_per_day=8.0)
+
+
+def _sf_schedule(calendars=1):
+    from flexdrake.schedule.model import Activity, Relation, Schedule
+
+    start = dt.datetime(2013, 10, 20)  # a Sunday, 00:00: data date and project start
+    acts = [
+        Activity("M", "start milestone", 0.0, milestone="start"),
+        Activity("A", "four days", 32.0, [Relation("M")]),  # Sun-Wed 10-20..10-23
+        Activity("C", "Thursday", 8.0, [Relation("A")]),  # 10-24 08:00
+        Activity("B", "SF to C", 8.0, [Relation("C", "SF")]),  # finishes as C starts
+        Activity("D", "FF to B", 4.0, [Relation("B", "FF")]),  # finishes with B
+        Activity("E", "SF +4 h", 8.0, [Relation("C", "SF", 4.0)]),  # 10-24 12:00
+        Activity("F", "finish milestone", 0.0, [Relation("A", "FF")], milestone="finish"),
+    ]
+    cals = {f"c{k}": _sun_thu_sat(start) for k in range(calendars)}
+    for k, a in enumerate(acts):
+        a.calendar = f"c{k % calendars}"
+    return Schedule({a.id: a for a in acts}, cals, "c0", start, start, "sf.xer", "xer")
+
+
+def test_sf_successors_and_start_milestone_as_p6_shows_them():
+    r = cpm(_sf_schedule()).by_id()
+    assert r["C"].es_date == "2013-10-24T08:00:00"
+    # the SF successor finishes as its predecessor starts: P6's 10-24 08:00, not 10-23 16:00
+    assert (r["B"].es_date, r["B"].ef_date) == ("2013-10-23T08:00:00", "2013-10-24T08:00:00")
+    assert (r["D"].es_date, r["D"].ef_date) == ("2013-10-23T12:00:00", "2013-10-24T08:00:00")
+    assert r["E"].ef_date == "2013-10-24T12:00:00"  # a lag walked into the period: no choice
+    assert r["A"].ef_date == "2013-10-23T16:00:00"  # a plain finish: the end of the period
+    assert r["F"].es_date == r["F"].ef_date == "2013-10-23T16:00:00"  # a finish milestone
+    # the start milestone at the data date itself (00:00), its successor at the working start
+    assert r["M"].es_date == r["M"].ef_date == "2013-10-20T00:00:00"
+    assert r["A"].es_date == "2013-10-20T08:00:00"
+    # each is the working instant of the other form: the hours and floats do not move
+    cal = _sun_thu_sat(dt.datetime(2013, 10, 20))
+    for k in "BDM":
+        for h, d in ((r[k].es_h, r[k].es_date), (r[k].ef_h, r[k].ef_date)):
+            assert cal.work(cal.to_hours(dt.datetime.fromisoformat(d))) == pytest.approx(h)
+    # the same network with a calendar per activity (identical calendars: the wall-clock
+    # passes, written independently of the single-calendar form rule) gives the same dates
+    mixed = cpm(_sf_schedule(calendars=7)).by_id()
+    for k, a in r.items():
+        m = mixed[k]
+        assert (a.es_date, a.ef_date, a.total_float_h) == (m.es_date, m.ef_date, m.total_float_h)

@@ -6,8 +6,9 @@ all (the continuous default, or ``--calendar 5x8``) the passes run directly on i
 hours, which is exact and fast. Activities start no earlier than the data date (the project
 start for a plain CSV); completed ones take no time and sit at the data date (their
 predecessors' lags do not move them); those in progress count their remaining duration.
-Free float is the least slack to a successor's early dates or the project finish; a
-completed successor sets no limit, and total float does not cap it (as in P6).
+Free float is the least slack to a successor's early dates (to the project finish for an
+activity with no successor left to do, as in P6); a completed successor sets no limit,
+and total float does not cap it (as in P6).
 
 Forward pass (E = early, d = duration, L = lag)::
 
@@ -145,10 +146,16 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
             succs[i].append((j, typ, lag))
     es, ef, ls, lf = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
     free = [0.0] * n
+    mile = [a.milestone for a in acts]
+    # P6's form of a date where one working instant has two (16:00 = the next 08:00):
+    ef_start = [False] * n  # an early finish at a start bound (SF) shows as that start
+    at_dd = [False] * n  # a start milestone that only the data date places sits at it
     if single:
-        _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free, done)
+        _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free, done, ef_start)
     else:
-        _passes_mixed(order, dur, preds, succs, dd, snet, ecal, es, ef, ls, lf, free, done)
+        _passes_mixed(order, dur, preds, succs, dd, snet, ecal, es, ef, ls, lf, free, done, mile)
+    for j in range(n):
+        at_dd[j] = mile[j] == "start" and not done[j] and _data_date_only(j, preds, snet, dd, es)
     finish = max(ef) if n else 0.0
     rows = []
     for i, a in enumerate(acts):
@@ -171,13 +178,18 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
         if not cals[i].continuous or schedule.start is not None:
             c = cals[i]
             if single:
-                row.es_date = _iso(c, c.at_start(es[i]))
-                row.ef_date = _iso(c, c.at_finish(ef[i]) if dur[i] else c.at_start(ef[i]))
-                row.ls_date = _iso(c, c.at_start(ls[i]))
-                row.lf_date = _iso(c, c.at_finish(lf[i]) if dur[i] else c.at_start(lf[i]))
+                fin = dur[i] > 0 or mile[i] == "finish"  # finish form (a period's end)
+                e = c.at_start if ef_start[i] or not fin else c.at_finish  # the early finish
+                late = c.at_finish if fin else c.at_start
+                row.es_date = _iso(c, c.at_start(es[i]) if dur[i] else e(es[i]))
+                row.ef_date = _iso(c, e(ef[i]))
+                row.ls_date = _iso(c, c.at_start(ls[i]) if dur[i] else late(ls[i]))
+                row.lf_date = _iso(c, late(lf[i]))
             else:
                 row.es_date, row.ef_date = _iso(c, es[i]), _iso(c, ef[i])
                 row.ls_date, row.lf_date = _iso(c, ls[i]), _iso(c, lf[i])
+            if at_dd[i] and schedule.data_date is not None:  # P6: at the data date itself
+                row.es_date = row.ef_date = schedule.data_date.isoformat()
         rows.append(row)
     crit = [a.id for a in sorted((r for r in rows if r.critical), key=lambda r: (r.es_h, r.ef_h))]
     pf_h = _r(finish if single else pcal.work(finish))
@@ -197,18 +209,35 @@ def cpm(schedule: Schedule, calendar=None, *, check: bool = True) -> CpmResult:
     )
 
 
-def _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free, done) -> None:
-    """Both passes on one calendar's working hours (every time below is working hours)."""
+def _passes_single(
+    order, dur, preds, succs, dd, snet, es, ef, ls, lf, free, done, ef_start=None
+) -> None:
+    """Both passes on one calendar's working hours (every time below is working hours).
+
+    ``ef_start[j]`` is set where the early finish is a finish bound that falls on the start
+    of a working period, as on the wall clock of :func:`_passes_mixed`: a predecessor's
+    start (SF) or a start-form finish (FF) with no lag, or a negative lag (walked back to a
+    period's start). P6 shows such a finish as that start (08:00, not the 16:00 before)."""
+    ef_start = [False] * len(dur) if ef_start is None else ef_start
     for j in order:
         best = dd if snet[j] is None else max(dd, snet[j])
+        bounds = [(best + dur[j], True, False)]  # (finish, in start form, a finish bound)
         for i, typ, lag in () if done[j] else preds[j]:
             ref = ef[i] if typ[0] == "F" else es[i]
             t = ref + lag - (dur[j] if typ[1] == "F" else 0.0)
             best = max(best, t)
+            fb = typ[1] == "F"
+            form = not fb or lag < 0 or (lag == 0 and (typ[0] == "S" or ef_start[i]))
+            bounds.append((t + dur[j], form, fb))
         es[j], ef[j] = best, best + dur[j]
+        # the latest of the driving bounds on the wall clock: a task's finish is in start form
+        # only at a finish bound in start form; a milestone is at whichever bound drives it
+        tied = [(form, fb) for b, form, fb in bounds if b >= ef[j] - TOL_H]
+        ef_start[j] = any(form and (fb or not dur[j]) for form, fb in tied)
     finish = max(ef) if ef else 0.0
     for i in reversed(order):
-        late = early = finish
+        late = finish  # free float: to the project finish only when no successor is left
+        early = float("inf") if any(not done[j] for j, _, _ in succs[i]) else finish
         for j, typ, lag in succs[i]:
             for k, (sj, fj) in enumerate(((ls[j], lf[j]), (es[j], ef[j]))):
                 t = (sj if typ[1] == "S" else fj) - lag + (dur[i] if typ[0] == "S" else 0.0)
@@ -220,7 +249,9 @@ def _passes_single(order, dur, preds, succs, dd, snet, es, ef, ls, lf, free, don
         free[i] = early - ef[i]
 
 
-def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free, done) -> None:
+def _passes_mixed(
+    order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free, done, mile=None
+) -> None:
     """Both passes with a calendar per activity, on the continuous clock (hours from the
     project start). A relationship's date is moved by its lag on the predecessor's calendar
     (:func:`_shift`), then bounds the successor's start (FS, SS) or finish (FF, SF). A start
@@ -230,7 +261,13 @@ def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free,
     successor never finishes before the date it depends on, even where the two calendars
     do not work at the same times. The start is then the finish less the duration, on the
     activity's calendar. The backward pass mirrors this (a late start bound on the previous
-    working instant)."""
+    working instant).
+
+    Milestones (``mile[j]``: "start", "finish" or "" when not known) take P6's form of
+    their instant: a finish milestone driven by a finish bound sits at that bound (16:00, the
+    end of a working period, where P6 puts it), a start milestone's late date at the start
+    of the next working period (the same working instant on its calendar)."""
+    mile = mile or [""] * len(dur)
     for j in order:
         cj, dj = cal[j], dur[j]
         start_b = cj.next_start(dd if snet[j] is None else max(dd, snet[j]))
@@ -244,8 +281,13 @@ def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free,
                 start_b = max(start_b, cj.next_start(t))
             else:
                 finish_b = t if finish_b is None else max(finish_b, t)
-        if not dj:  # a milestone: one instant, in start form (as P6's)
-            es[j] = ef[j] = start_b if finish_b is None else max(start_b, cj.next_start(finish_b))
+        if not dj:  # a milestone: one instant, in start form (as P6's) ...
+            if finish_b is None:
+                es[j] = ef[j] = start_b
+            elif mile[j] == "finish":  # ... but a finish milestone at its finish bound
+                es[j] = ef[j] = max(start_b, _finish_on(cj, finish_b))
+            else:
+                es[j] = ef[j] = max(start_b, cj.next_start(finish_b))
             continue
         s, f = start_b, None
         if finish_b is not None:
@@ -260,7 +302,11 @@ def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free,
         ci, di = cal[i], dur[i]
         late_f = ci.prev_finish(finish)
         late_s = None
-        slack = ci.work(late_f) - ci.work(ef[i])  # free float, working hours of ci
+        # free float, working hours of ci: to the successors' early dates (P6: a negative lag
+        # can let an activity run past the project finish); to the project finish when no
+        # successor is left to do
+        live = any(not done[j] for j, _, _ in succs[i])
+        slack = float("inf") if live else ci.work(late_f) - ci.work(ef[i])
         for j, typ, lag in succs[i]:
             b_late = _shift(ci, ls[j] if typ[1] == "S" else lf[j], -lag)
             b_early = _shift(ci, es[j] if typ[1] == "S" else ef[j], -lag)
@@ -274,6 +320,8 @@ def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free,
         free[i] = slack
         if not di:  # a milestone: one instant, at or before both bounds
             lf[i] = ls[i] = late_f if late_s is None else min(late_f, _start_on(ci, late_s))
+            if mile[i] == "start":  # in start form: P6's date of the same working instant
+                lf[i] = ls[i] = ci.next_start(lf[i])
             continue
         f, st = late_f, None
         if late_s is not None:
@@ -283,6 +331,12 @@ def _passes_mixed(order, dur, preds, succs, dd, snet, cal, es, ef, ls, lf, free,
         ls[i] = ci.at_start(ci.work(f) - di)
         if st is not None and st < ls[i]:
             ls[i] = st  # the same working instant, before the bound (a start at 16:00)
+
+
+def _data_date_only(j, preds, snet, dd, es) -> bool:
+    """Whether activity j's early start is the data date's and no relationship or constraint
+    has placed it there (then P6 shows a start milestone at the data date itself)."""
+    return not preds[j] and (snet[j] is None or snet[j] <= dd) and es[j] >= dd - TOL_H
 
 
 def _finish_on(cal: Calendar, t: float) -> float:

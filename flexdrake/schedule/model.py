@@ -51,6 +51,7 @@ class Activity:
     snet_h: float | None = None  # start no earlier than, hours from the project start
     remaining_h: float | None = None
     done: bool = False
+    milestone: str = ""  # "start" or "finish" (P6's TT_Mile / TT_FinMile); "" = not known
     line: int = 0  # where it was read (CSV line), for messages
 
     @property

@@ -156,6 +156,8 @@ def schedule_from_project(project, path: str, fmt: str) -> Schedule:
             a.done, a.remaining_h = True, 0.0
         elif rem is not None and (t.getActualStart() is not None or fmt == "xer"):
             a.remaining_h = _hours(rem, props)
+        kind = str(t.getActivityType() or "")
+        a.milestone = {"START_MILESTONE": "start", "FINISH_MILESTONE": "finish"}.get(kind, "")
         ct, cd = t.getConstraintType(), _py_dt(t.getConstraintDate())
         if ct is not None and cd is not None and str(ct) == "START_NO_EARLIER_THAN":
             a.snet_h = (cd - start).total_seconds() / 3600.0
