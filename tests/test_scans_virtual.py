@@ -108,8 +108,14 @@ def test_noise_free_points_exactly_on_scene(field):
         o3d.core.Tensor(combined.vertices.astype(np.float32)),
         o3d.core.Tensor(combined.faces.astype(np.uint32)),
     )
-    dist = rcs.compute_distance(o3d.core.Tensor(clouds[0].points.astype(np.float32))).numpy()
-    assert dist.max() < 2e-5
+    pts = clouds[0].points
+    dist = rcs.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
+    # Only float32 rounding separates the points from the surface: Open3D casts the rays in
+    # float32 (a hit's error a few eps32 times the range), and the points and the triangles
+    # are rounded to float32 here (eps32 times the coordinates). 16 eps32 (range + |x|) is
+    # about 1.6e-5 m here; measured 1.1e-6 m. A point off the surface by a range step fails.
+    reach = np.linalg.norm(pts - clouds[0].scanner_position_W, axis=1).max() + np.abs(pts).max()
+    assert dist.max() < 16 * np.finfo(np.float32).eps * reach
 
 
 def _segment_hits_box(p0, p1, lo, hi):
