@@ -105,6 +105,8 @@ def cli(listen, record, activity, environment, spec, margin_m, duration_s, max_s
         click.echo(
             f"{d['states']} states in {d['datagrams']} datagrams, {d['drawn']} drawn, bad: "
             f"{d['bad'] or 0}, latency median {d['latency_median_ms'] or float('nan'):.2f} ms, "
-            f"{d['warnings']} clearance warning(s)"
+            f"{d['warnings']} clearance warning(s), {d['invalid']} state(s) beyond the limits"
         )
+        if d["reason"]:
+            click.echo(f"flexdrake: {d['status']}: {d['reason']}", err=True)
     click.get_current_context().exit(res.exit_code)

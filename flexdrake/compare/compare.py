@@ -45,6 +45,7 @@ class Comparison(Result):
     warnings: list = field(default_factory=list)
     plan_status: str = ""
     manual_status: str = ""
+    manual_missed: list = field(default_factory=list)
     derive_status: str = ""
     wall_time_s: dict = field(default_factory=dict)
     plan: object = field(default=None, metadata={"json": False})
@@ -280,6 +281,12 @@ def compare(
             f"{pump:.1f} l/min (the console model moves each part at its rate)"
         )
     statuses = [plan.status, run.status] + ([derivation.status] if derivation else [])
+    missed = []
+    if derivation is None:  # given operations: do they do the activity's steps?
+        from flexdrake.compare.targets import missed_steps
+
+        missed = missed_steps(activity, robot, run, times, plan)
+        statuses.append(Status.INFEASIBLE if missed else Status.OK)
     status = worst(statuses)
     reasons = []
     if not Status(plan.status).ok:
@@ -288,6 +295,10 @@ def compare(
         reasons.append(f"derive: {derivation.reason}")
     if not run.ok:
         reasons.append(f"manual: {run.reason}")
+    if missed:
+        name, kind, why = missed[0]
+        more = f" ({len(missed) - 1} more step(s) missed)" if len(missed) > 1 else ""
+        reasons.append(f"manual: step {name!r} ({kind}) not done: {why}{more}")
     optimal_s = float(plan.duration_s)
     manual_s = float(run.duration_s)
     opt_clear = plan.min_clearance_m if math.isfinite(plan.min_clearance_m) else None
@@ -296,7 +307,7 @@ def compare(
         reason="; ".join(reasons),
         optimal_s=optimal_s,
         manual_s=manual_s,
-        ratio=optimal_s / manual_s if manual_s > 0 else None,
+        ratio=optimal_s / manual_s if manual_s > 0 and not missed else None,
         manual_operations=len(operations),
         steps=steps,
         first_contact_s=run.first_contact_s,
@@ -311,7 +322,8 @@ def compare(
         },
         warnings=warnings,
         plan_status=Status(plan.status).value,
-        manual_status=Status(run.status).value,
+        manual_status=Status.INFEASIBLE.value if missed else Status(run.status).value,
+        manual_missed=[{"step": n, "kind": k, "reason": w} for n, k, w in missed],
         derive_status=Status(derivation.status).value if derivation else "given",
         wall_time_s=wall,
         plan=plan,

@@ -12,7 +12,10 @@ datagram)::
 A bad datagram (not JSON, not an object, no ``q``, an unknown name, a non-number, NaN or
 inf) is counted by reason and skipped, never a crash. Each good state is checked with the
 World (yellow within the margin, red at a clearance bound <= 0) and a warning is logged when
-the clearance falls below the margin. When states arrive faster than they are drawn, every
+the clearance falls below the margin. A state beyond the joint limits is ``invalid``: counted
+(``invalid``, the session's status), recorded with ``valid`` 0, drawn at the nearest posture
+within the limits with the whole robot red, and given no clearance (the posture the robot
+reported is not one it can take). When states arrive faster than they are drawn, every
 state is recorded and the latest one is drawn.
 """
 
@@ -28,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.errors import InputError
-from flexdrake.results import Result, Status
+from flexdrake.results import Result, Status, worst
 
 log = logging.getLogger("flexdrake.mirror")
 
@@ -95,6 +98,8 @@ class MirrorResult(Result):
     min_clearance_m: float | None = None
     t_min_clearance_s: float | None = None
     warnings: int = 0
+    invalid: int = 0
+    first_invalid: str = ""
     recorded: str = ""
     duration_s: float = 0.0
     latencies_ms: list = field(default_factory=list, metadata={"json": False})
@@ -115,6 +120,9 @@ class Mirror:
         self.latencies: list[float] = []
         self.min_c, self.t_min = math.inf, None
         self._below = False
+        self.invalid = 0  # states beyond the joint limits
+        self.first_invalid = ""
+        self._valid = True  # the latest state
         self._start = time.monotonic()
 
     def receive(self, data: bytes, t_recv: float) -> bool:
@@ -136,12 +144,31 @@ class Mirror:
             self.t = t if t is not None else time.monotonic() - self._start
             self.states += 1
             good = True
+            problems = self.robot.limit_problems(self.q)
+            self._valid = not problems
+            if problems:
+                self.invalid += 1
+                if not self.first_invalid:
+                    self.first_invalid = f"t = {self.t:.2f} s: {'; '.join(problems[:3])}"
             if self.record:
-                self.rows.append(np.r_[self.t, self.q])
+                self.rows.append(np.r_[self.t, self.q, float(self._valid)])
         return good
 
     def draw(self, t_recv: float) -> None:
-        """Check and draw the latest state; the latency is measured from ``t_recv``."""
+        """Check and draw the latest state; the latency is measured from ``t_recv``. A state
+        beyond the limits is drawn at the nearest posture within them, all red, and given
+        no clearance."""
+        if not self._valid:
+            r = self.robot
+            self.live.update(np.clip(self.q, r.q_lower, r.q_upper), self.t)
+            live = self.live
+            for b in live.names:  # the whole robot red: this posture is invalid
+                live.meshcat.SetProperty(f"/robot/{b}/yellow", "visible", False)
+                live.meshcat.SetProperty(f"/robot/{b}/red", "visible", True)
+            live._shown = dict.fromkeys(live.names, "red")  # the next update clears them
+            self.latencies.append((time.perf_counter() - t_recv) * 1e3)
+            self.drawn += 1
+            return
         st = self.live.update(self.q, self.t)
         self.latencies.append((time.perf_counter() - t_recv) * 1e3)
         self.drawn += 1
@@ -167,7 +194,7 @@ class Mirror:
         import io
 
         buf = io.StringIO()
-        buf.write(",".join(["t", *self.robot.position_names]) + "\n")
+        buf.write(",".join(["t", *self.robot.position_names, "valid"]) + "\n")
         if self.rows:
             np.savetxt(buf, np.array(self.rows), delimiter=",", fmt="%.9g")
         return buf.getvalue()
@@ -185,8 +212,13 @@ class Mirror:
         reason = f"{n_bad} bad datagram line(s)" if n_bad else ""
         if self.warnings:
             reason = "; ".join(filter(None, [reason, f"{self.warnings} clearance warning(s)"]))
+        if self.invalid:
+            what = f"{self.invalid} state(s) beyond the joint limits (first {self.first_invalid})"
+            reason = "; ".join(filter(None, [reason, what]))
+        statuses = [Status.OK]
+        statuses += [Status.COLLIDING] * bool(self.warnings) + [Status.INVALID] * bool(self.invalid)
         return MirrorResult(
-            Status.OK if self.warnings == 0 else Status.COLLIDING,
+            worst(statuses),
             reason,
             datagrams=self.datagrams,
             states=self.states,
@@ -195,6 +227,8 @@ class Mirror:
             min_clearance_m=self.min_c if math.isfinite(self.min_c) else None,
             t_min_clearance_s=self.t_min,
             warnings=self.warnings,
+            invalid=self.invalid,
+            first_invalid=self.first_invalid,
             recorded=record_path,
             duration_s=time.monotonic() - self._start,
             latencies_ms=list(self.latencies),

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexdrake.errors import InputError
 from flexdrake.results import Status
 from flexdrake.world import paths
 from flexdrake.world.reports import Contact
@@ -35,6 +36,10 @@ from flexdrake.world.spheres import build_sphere_tree
 
 HELD = "held_object"
 STEP_RAD = math.radians(0.5)
+#: The most surface samples of a held object for the exact check (``verify``): a larger
+#: object is sampled more coarsely, and its ``cover`` (the bound on what lies between
+#: samples) grows with the spacing, so the check stays conservative at a bounded cost.
+MAX_SAMPLES = 200_000
 
 
 @dataclass
@@ -89,6 +94,7 @@ class HeldWorld:
     """A :class:`World` with a held object; every other attribute is the world's."""
 
     def __init__(self, world, held: HeldObject):
+        check_fits(world, held)
         self._world = world
         self.held = held
         self._link = world.kin.link_index(held.link)
@@ -103,7 +109,11 @@ class HeldWorld:
         )
         self.shape = shape
         self.tree = build_sphere_tree([shape], world.config.leaf_overshoot_m, 0.15)
-        pts, cover = surface_samples(held.kind, held.dims, world.config.verify_spacing_m)
+        from flexdrake.world.spheres import area_volume
+
+        area = area_volume(held.kind, held.dims)[0]
+        spacing = max(world.config.verify_spacing_m, math.sqrt(area / MAX_SAMPLES))
+        pts, cover = surface_samples(held.kind, held.dims, spacing)
         self._samples_O = pts
         self._cover = cover
 
@@ -322,6 +332,30 @@ class HeldWorld:
             env_clearance_m=lb,
             env_gradient=genv,
             env_link=HELD,
+        )
+
+
+def check_fits(world, held: HeldObject) -> None:
+    """Raise InputError when ``held`` cannot fit in the room at all: its smallest extent
+    (a cylinder's diameter or height, a box's shortest side) is longer than the diagonal of
+    the bounding box of everything in the environment (a 20 m object on a 5 m bench: a unit
+    or a typing mistake). Anything smaller is checked as the robot is, pose by pose."""
+    d = [float(v) for v in held.dims]
+    if not all(math.isfinite(v) and v > 0 for v in d):
+        raise InputError(f"held object {held.kind} {tuple(d)}: expected finite sizes > 0 (m)")
+    smallest = min(2.0 * d[0], d[1]) if held.kind == "cylinder" else min(d)
+    boxes = [np.asarray(p.mesh.bounds, float) for p in getattr(world, "parts", None) or []]
+    if not boxes:
+        return
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    diag = float(np.linalg.norm(hi - lo))
+    if smallest > diag:
+        size = f"radius {d[0]:g} m, height {d[1]:g} m" if held.kind == "cylinder" else f"{d} m"
+        raise InputError(
+            f"held object ({held.kind}, {size}): its smallest extent {smallest:g} m is larger "
+            f"than the whole environment (its bounding box's diagonal is {diag:.3g} m): it "
+            "cannot fit; expected an object in metres that fits in the room"
         )
 
 

@@ -25,6 +25,45 @@ import numpy as np
 from flexdrake.world.shapes import RobotShape
 
 MAX_CHILDREN = 8
+#: The most nodes one shape's tree may take (about a second to build). A larger shape (a
+#: held object the size of the room) gets interior cells as leaves, then coarser leaves and
+#: roots, so that its tree still contains it (never "free" where it is not) at a bounded cost.
+MAX_NODES = 100_000
+
+
+def area_volume(kind: str, dims) -> tuple[float, float]:
+    """(surface area m^2, volume m^3) of a primitive."""
+    if kind == "box":
+        a, b, c = (float(v) for v in dims[:3])
+        return 2.0 * (a * b + b * c + c * a), a * b * c
+    r = float(dims[0])
+    if kind == "sphere":
+        return 4.0 * math.pi * r * r, 4.0 / 3.0 * math.pi * r**3
+    h = float(dims[1])
+    if kind == "cylinder":
+        return 2.0 * math.pi * r * (r + h), math.pi * r * r * h
+    if kind == "capsule":
+        return 2.0 * math.pi * r * h + 4.0 * math.pi * r * r, math.pi * r * r * (h + 4.0 / 3.0 * r)
+    raise NotImplementedError(f"shape kind {kind!r}")
+
+
+def tree_budget(kind: str, dims, leaf_overshoot_m: float, root_size_m: float, max_nodes=MAX_NODES):
+    """(leaf_overshoot_m, root_size_m, interior_leaves) for one shape so that its tree takes
+    about ``max_nodes`` nodes at most: unchanged for robot-sized shapes (the full tree, cells
+    refined to the leaf size everywhere, fits); else interior cells become leaves whatever
+    their size (the tree then scales with the surface), and when even the surface cells do
+    not fit, the leaf overshoot and the roots grow (a looser but still containing tree)."""
+    area, volume = area_volume(kind, dims)
+    leaf_a = leaf_overshoot_m / (math.sqrt(3) / 2 - 0.5)
+    # nodes along the surface: ~18 per leaf_a^2 of area (measured on cylinders: the cells
+    # across a curved face refine down to leaf_a / 4); the full tree adds the interior's
+    need = 18.0 * area / leaf_a**2
+    if need + volume / leaf_a**3 <= max_nodes:
+        return leaf_overshoot_m, root_size_m, False
+    if need > 0.75 * max_nodes:  # the roots take the other quarter
+        leaf_a *= math.sqrt(need / (0.75 * max_nodes))
+    root = max(root_size_m, (volume / (0.25 * max_nodes)) ** (1.0 / 3.0), leaf_a)
+    return leaf_a * (math.sqrt(3) / 2 - 0.5), root, True
 
 
 def group_min(values: np.ndarray, group: np.ndarray, out: np.ndarray) -> None:
@@ -113,15 +152,19 @@ class _Builder:
         return len(self.r) - 1
 
 
-def _box_cells(lo, hi, leaf_a: float, tau: float, keep, node_of, b: _Builder, depth: int = 0):
+def _box_cells(lo, hi, leaf_a: float, tau: float, keep, node_of, b: _Builder, depth: int = 0,
+               interior: bool = False):  # fmt: skip
     """Recursively add the cell [lo, hi] (shape frame) and its children; returns its id.
     A cell is a leaf when it is small (<= leaf_a) and overshoots by <= tau, or when it is
-    four times smaller than that (curved boundaries)."""
+    four times smaller than that (curved boundaries); with ``interior``, also when its sphere
+    lies inside the shape (overshoot <= 0: it adds nothing beyond the shape, whatever its
+    size)."""
     ext = hi - lo
     c = 0.5 * (lo + hi)
     nid = node_of(c, 0.5 * math.sqrt(float(ext @ ext)), False)
     small = ext.max() <= leaf_a
-    if (small and b.o[nid] <= 1.05 * tau) or ext.max() <= 0.25 * leaf_a or depth > 14:
+    inside = interior and b.o[nid] <= 0.0
+    if (small and b.o[nid] <= 1.05 * tau) or inside or ext.max() <= 0.25 * leaf_a or depth > 14:
         b.leaf[nid] = True
         return nid
     split = ext > 0.6 * ext.max()
@@ -135,7 +178,9 @@ def _box_cells(lo, hi, leaf_a: float, tau: float, keep, node_of, b: _Builder, de
                 clo = np.array([cuts[0][ix], cuts[1][iy], cuts[2][iz]])
                 chi = np.array([cuts[0][ix + 1], cuts[1][iy + 1], cuts[2][iz + 1]])
                 if keep(clo, chi):
-                    kids.append(_box_cells(clo, chi, leaf_a, tau, keep, node_of, b, depth + 1))
+                    kids.append(
+                        _box_cells(clo, chi, leaf_a, tau, keep, node_of, b, depth + 1, interior)
+                    )
     b.kids[nid] = kids
     return nid
 
@@ -181,8 +226,10 @@ def build_sphere_tree(
 def _build(shapes: list[RobotShape], leaf_overshoot_m: float, root_size_m: float) -> SphereTree:
     b = _Builder()
     roots: list[int] = []
-    leaf_a = leaf_overshoot_m / (math.sqrt(3) / 2 - 0.5)
     for si, s in enumerate(shapes):
+        # the shape's own budget: the given leaves and roots unless its tree would not fit
+        tau, root, interior = tree_budget(s.kind, s.dims, leaf_overshoot_m, root_size_m)
+        leaf_a = tau / (math.sqrt(3) / 2 - 0.5)
 
         def node_of(c_S, r, is_leaf, s=s, si=si):
             sd = _sd_point(s.kind, s.dims, c_S)
@@ -203,13 +250,13 @@ def _build(shapes: list[RobotShape], leaf_overshoot_m: float, root_size_m: float
                     nearest = np.clip(0.0, lo[:2], hi[:2])
                     return float(np.hypot(*nearest)) < rad
 
-            for lo, hi in _tile(-h, h, root_size_m):
+            for lo, hi in _tile(-h, h, root):
                 if keep(lo, hi):
-                    roots.append(_box_cells(lo, hi, leaf_a, leaf_overshoot_m, keep, node_of, b))
+                    roots.append(_box_cells(lo, hi, leaf_a, tau, keep, node_of, b, 0, interior))
         elif s.kind == "capsule":
             rad, half = s.dims
             rad, half = float(rad), 0.5 * float(half)
-            s_leaf = 2.0 * math.sqrt((rad + leaf_overshoot_m) ** 2 - rad**2)
+            s_leaf = 2.0 * math.sqrt((rad + tau) ** 2 - rad**2)
 
             def interval(a, z1, node_of=node_of, rad=rad, s_leaf=s_leaf):
                 length = z1 - a
@@ -221,7 +268,7 @@ def _build(shapes: list[RobotShape], leaf_overshoot_m: float, root_size_m: float
                     b.kids[nid] = [interval(a, m), interval(m, z1)]
                 return nid
 
-            n_root = max(1, math.ceil(2 * half / root_size_m))
+            n_root = max(1, math.ceil(2 * half / root))
             edges = np.linspace(-half, half, n_root + 1)
             for a, z1 in itertools.pairwise(edges):
                 roots.append(interval(float(a), float(z1)))
