@@ -61,6 +61,11 @@ def check_structure(raw: bytes, path) -> None:
                 )
         elif line.startswith("%E"):
             raise ScheduleError(f"{path}:{k}: %E (the end marker) before the end of the file")
+        elif k > 1:
+            raise ScheduleError(
+                f"{path}:{k}: {line[:20]!r}: expected a %T, %F or %R line (a row cut short, "
+                "or a line that is not XER)"
+            )
 
 
 def xer_bytes(schedule: Schedule) -> bytes:
