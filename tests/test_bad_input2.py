@@ -692,3 +692,9 @@ def test_mirror_counts_and_records_states_beyond_the_limits(tmp_path):
     assert rec[:, -1].tolist() == [1.0, 0.0, 0.0, 0.0, 1.0]
     # the clearance is of valid postures only (1e308 never got one)
     assert res.min_clearance_m is None or np.isfinite(res.min_clearance_m)
+
+
+def test_a_bare_group_shows_its_help(capsys):
+    code, out, err = run(["schedule"], capsys)
+    assert code == 2 and out == ""
+    assert "Commands:" in err and "cpm" in err and not err.startswith("flexdrake: error")

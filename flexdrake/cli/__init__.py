@@ -231,6 +231,10 @@ def main(argv: list[str] | None = None) -> int:
         click.echo("flexdrake: interrupted", err=True)
         return 130
     except click.UsageError as exc:
+        no_args = getattr(click.exceptions, "NoArgsIsHelpError", ())
+        if isinstance(exc, no_args):  # a bare group: its help, as click shows it
+            exc.show()
+            return exc.exit_code
         click.echo(_usage_error_line(exc), err=True)
         return 2
     except click.ClickException as exc:
