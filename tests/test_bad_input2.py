@@ -698,3 +698,15 @@ def test_a_bare_group_shows_its_help(capsys):
     code, out, err = run(["schedule"], capsys)
     assert code == 2 and out == ""
     assert "Commands:" in err and "cpm" in err and not err.startswith("flexdrake: error")
+
+
+def test_scan_in_the_wrong_unit_stops_plan(tmp_path, capsys):
+    act = _activity(
+        tmp_path,
+        f"environment:\n  - {{file: {SMALL_E57}, unit: mm}}\n"
+        "steps:\n  - {name: w, kind: wait, seconds: 1}\n",
+    )
+    code, out, err = run(["plan", act, "-o", tmp_path / "o", "--json"], capsys)
+    assert code == 2 and out == ""
+    line = one_error_line(err)
+    assert "test_field_small.e57" in line and "probably in m" in line
