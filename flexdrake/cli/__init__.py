@@ -47,6 +47,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "teleop": ("flexdrake.cli.teleop", "Drive the robot part by part in Meshcat."),
     "mirror": ("flexdrake.cli.mirror", "Mirror the real robot's joint states in Meshcat."),
     "schedule": ("flexdrake.cli.schedule", "Schedules: critical path, updates, recovery, Gantt."),
+    "sweep": ("flexdrake.cli.sweep", "Plan many variants of an activity on Dask (grid or samples)."),
+    "place": ("flexdrake.cli.place", "Where the crawler should stand: base poses ranked on Dask."),
 }
 
 #: Exit code of an unexpected exception (a bug), apart from 0 ok, 1 not ok, 2 bad input.

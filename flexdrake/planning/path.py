@@ -40,8 +40,17 @@ def _seed_ompl(seed: int) -> None:
     from ompl import util as ou
 
     if not _SEEDED:
+        ou.setLogLevel(ou.LOG_NONE)  # a re-seed after reset_ompl_seed() is meant: no error line
         ou.RNG.setSeed(int(seed) + 1)
+        ou.setLogLevel(ou.LOG_ERROR)
         _SEEDED.append(int(seed))
+
+
+def reset_ompl_seed() -> None:
+    """Forget this process's OMPL seed: the next plan seeds OMPL's generator again, as in a
+    fresh process (a sweep worker plans many activities, each as ``flexdrake plan`` would;
+    ``RNG.setSeed`` after use re-seeds the seed generator, checked in tests/test_sweep.py)."""
+    _SEEDED.clear()
 
 
 def _quiet_ompl():
