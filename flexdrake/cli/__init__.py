@@ -47,7 +47,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "teleop": ("flexdrake.cli.teleop", "Drive the robot part by part in Meshcat."),
     "mirror": ("flexdrake.cli.mirror", "Mirror the real robot's joint states in Meshcat."),
     "schedule": ("flexdrake.cli.schedule", "Schedules: critical path, updates, recovery, Gantt."),
-    "sweep": ("flexdrake.cli.sweep", "Plan many variants of an activity on Dask (grid or samples)."),
+    "sweep": ("flexdrake.cli.sweep", "Plan many variants of an activity on Dask."),
     "place": ("flexdrake.cli.place", "Where the crawler should stand: base poses ranked on Dask."),
 }
 
