@@ -47,8 +47,10 @@ def file_hash(path) -> str:
     return _HASHES[k]
 
 
-def world_key(activity) -> str:
-    """The content key (hex) of ``activity``'s world (see the module docstring)."""
+def world_key(activity, known_free: bool = True) -> str:
+    """The content key (hex) of ``activity``'s world (see the module docstring);
+    ``known_free=False``: the world without the start's known-free space (the start map of
+    ``flexdrake place --step start``), whose key leaves the start out."""
     envs = []
     for i, e in enumerate(activity.environment):
         p = activity.resolve(e.file, f"environment[{i}].file")
@@ -74,12 +76,14 @@ def world_key(activity) -> str:
             [st.base.x_m, st.base.y_m, st.base.yaw_deg],
             sorted(st.posture_deg.items()),
             sorted(st.posture_m.items()),
-        ],
+        ]
+        if known_free
+        else "no known-free start",
     }
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:20]
 
 
-def world_for(key: str, activity):
+def world_for(key: str, activity, known_free: bool = True):
     """(robot, environment, world, built, build_s) for ``key``: the cached world, or one
     built now from ``activity`` (whose world has that key). ``built`` says whether this call
     built it. Thread-safe: two tasks of one key never build it twice."""
@@ -95,7 +99,7 @@ def world_for(key: str, activity):
             if key in _WORLDS:
                 return (*_WORLDS[key], False, 0.0)
         t0 = time.perf_counter()
-        out = load_world(activity, cache=False)
+        out = load_world(activity, cache=False) if known_free else _world_unseeded(activity)
         dt = time.perf_counter() - t0
         with _LOCK:
             _WORLDS[key] = out
@@ -103,6 +107,22 @@ def world_for(key: str, activity):
                 _WORLDS.popitem(last=False)
             _BUILDS.append({"key": key, "pid": os.getpid(), "build_s": dt})
     return (*out, True, dt)
+
+
+def _world_unseeded(activity):
+    """(robot, environment, world) as :func:`flexdrake.planning.load_world` builds them, but
+    without declaring the start pose's space known free."""
+    from flexdrake.environment import Environment
+    from flexdrake.planning.loading import _add_entry, load_spec_of
+    from flexdrake.robot import build
+    from flexdrake.world import build_world
+
+    robot = build(load_spec_of(activity))
+    env = Environment()
+    for i, entry in enumerate(activity.environment):
+        _add_entry(env, activity, i, entry)
+    world = build_world(robot, env, margin_m=activity.margin_m, unknown=activity.unknown or None)
+    return robot, env, world
 
 
 def world_lock(key: str) -> threading.Lock:

@@ -103,7 +103,8 @@ def _plan_task(task: dict, row: dict) -> None:
 
     act = activity_of(task)
     kind = task.get("kind", "plan")
-    _robot, _env, world, built, build_s = cache.world_for(task["key"], act)
+    known_free = kind != "start"  # the start map asks where the start would be free
+    _robot, _env, world, built, build_s = cache.world_for(task["key"], act, known_free)
     row["world_built"], row["world_build_s"] = built, build_s
     with cache.world_lock(task["key"]):
         if kind == "start":
@@ -156,31 +157,95 @@ def run_tasks(
     workers: int | None = None,
     desc: str = "sweep",
     retries: int = RETRIES,
+    session: Session | None = None,
 ) -> dict:
     """Run ``tasks`` and call ``on_result(row)`` for each as it finishes. Returns
     {scheduler, workers, wall_s, cluster_s (time to start or reach the cluster)}.
 
     scheduler : ``local`` | ``none`` | a Dask scheduler address (``tcp://HOST:PORT``)
     workers : worker processes of the local cluster (default: one per core)
+    session : an open :class:`Session` to use (its cluster stays up), instead of a new one
     """
-    t0 = time.perf_counter()
-    bar = _progress(len(tasks), desc)
-    info: dict = {"scheduler": scheduler}
-    try:
-        if scheduler == "none":
-            info.update(workers=1, cluster_s=0.0)
-            for t in tasks:
-                on_result(run_task(t))
-                bar.update(1)
-        else:
-            with _client(scheduler, workers) as client:
-                info["cluster_s"] = time.perf_counter() - t0
-                info["workers"] = len(client.scheduler_info(n_workers=-1)["workers"])
-                _run_dask(client, tasks, on_result, bar, retries)
-    finally:
-        bar.close()
-    info["wall_s"] = time.perf_counter() - t0
+    if session is not None:
+        return session.run(tasks, on_result, desc=desc, retries=retries)
+    with Session(scheduler, workers) as s:
+        info = s.run(tasks, on_result, desc=desc, retries=retries)
     return info
+
+
+class Session:
+    """An open engine: a Dask client on a new LocalCluster (closed on exit), on the cluster
+    at an address, or nothing (``none``: tasks run in this process). Several runs share its
+    workers and so their cached worlds."""
+
+    def __init__(self, scheduler: str = "local", workers: int | None = None):
+        self.scheduler, self.workers = scheduler, workers
+        self.cluster = self.client = None
+        self.cluster_s = 0.0
+
+    def __enter__(self) -> Session:
+        t0 = time.perf_counter()
+        if self.scheduler != "none":
+            self.client = self._connect()
+        self.cluster_s = time.perf_counter() - t0
+        return self
+
+    def run(self, tasks, on_result, *, desc="sweep", retries=RETRIES) -> dict:
+        t0 = time.perf_counter()
+        bar = _progress(len(tasks), desc)
+        info: dict = {"scheduler": self.scheduler, "cluster_s": self.cluster_s}
+        try:
+            if self.client is None:
+                info["workers"] = 1
+                for t in tasks:
+                    on_result(run_task(t))
+                    bar.update(1)
+            else:
+                info["workers"] = len(self.client.scheduler_info(n_workers=-1)["workers"])
+                _run_dask(self.client, tasks, on_result, bar, retries)
+        finally:
+            bar.close()
+        info["wall_s"] = time.perf_counter() - t0
+        return info
+
+    def _connect(self):
+        import logging
+
+        from distributed import Client, LocalCluster
+
+        from flexdrake.errors import InputError
+
+        if self.scheduler == "local":
+            n = self.workers or os.cpu_count() or 1
+            self.cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                memory_limit=0,  # a world is large; the nanny must not kill a worker for it
+                silence_logs=logging.ERROR,
+            )
+            return Client(self.cluster)
+        if "://" not in self.scheduler:
+            raise InputError(
+                f"--scheduler {self.scheduler!r}: expected local, none or a Dask "
+                "scheduler address such as tcp://127.0.0.1:8786"
+            )
+        try:
+            client = Client(self.scheduler, timeout="20s")
+        except OSError as exc:
+            raise InputError(
+                f"--scheduler {self.scheduler}: cannot reach a Dask scheduler ({exc})"
+            ) from None
+        client.wait_for_workers(1, timeout=60)
+        return client
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
 
 
 def _run_dask(client, tasks, on_result, bar, retries: int) -> None:
@@ -209,62 +274,6 @@ def _run_dask(client, tasks, on_result, bar, retries: int) -> None:
         on_result(row)
         bar.update(1)
         fut.release()
-
-
-class _client:
-    """Context manager: a dask.distributed Client on a new LocalCluster (closed after) or
-    on the cluster at ``address``."""
-
-    def __init__(self, scheduler: str, workers: int | None):
-        self.scheduler, self.workers = scheduler, workers
-        self.cluster = self.client = None
-
-    def __enter__(self):
-        import logging
-
-        from distributed import Client, LocalCluster
-
-        from flexdrake.errors import InputError
-
-        if self.scheduler == "local":
-            n = self.workers or os.cpu_count() or 1
-            self.cluster = LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                memory_limit=0,  # a world is large; the nanny must not kill a worker for it
-                silence_logs=logging.ERROR,
-                worker_class=_worker_class(),
-            )
-            self.client = Client(self.cluster)
-        else:
-            if "://" not in self.scheduler:
-                raise InputError(
-                    f"--scheduler {self.scheduler!r}: expected local, none or a Dask "
-                    "scheduler address such as tcp://127.0.0.1:8786"
-                )
-            try:
-                self.client = Client(self.scheduler, timeout="20s")
-            except OSError as exc:
-                raise InputError(
-                    f"--scheduler {self.scheduler}: cannot reach a Dask scheduler ({exc})"
-                ) from None
-            self.client.wait_for_workers(1, timeout=60)
-        return self.client
-
-    def __exit__(self, *exc):
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
-        return False
-
-
-def _worker_class():
-    from distributed import Nanny
-
-    return Nanny
 
 
 def worker_pids(client) -> dict[str, int]:

@@ -38,7 +38,7 @@ def _centres(values: np.ndarray, nbins: int) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * (edges[:-1] + edges[1:]), idx
 
 
-def grid(rows: list[dict], xp: str, yp: str):
+def grid(rows: list[dict], xp: str, yp: str, value: str = "optimal_s"):
     """(xs, ys, feasible (ny, nx) fraction ok or NaN, duration (ny, nx) median s or NaN,
     count (ny, nx))."""
     x = np.array([float(r[xp]) for r in rows])
@@ -53,7 +53,7 @@ def grid(rows: list[dict], xp: str, yp: str):
     for r, i, j in zip(rows, iy, ix, strict=True):
         cells.setdefault((i, j), []).append(r)
     for (i, j), rs in cells.items():
-        ok = [r["optimal_s"] for r in rs if r["status"] == "ok" and r.get("optimal_s") is not None]
+        ok = [r[value] for r in rs if r["status"] == "ok" and r.get(value) is not None]
         count[i, j] = len(rs)
         feas[i, j] = len(ok) / len(rs)
         if ok:
@@ -61,18 +61,21 @@ def grid(rows: list[dict], xp: str, yp: str):
     return xs, ys, feas, dur, count
 
 
-def heatmap_png(path, rows, xp, yp, title="") -> str:
+DURATION = ("feasible (fraction of variants ok)", "optimal duration (s, median of ok)")
+
+
+def heatmap_png(path, rows, xp, yp, title="", value="optimal_s", labels=DURATION) -> str:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    xs, ys, feas, dur, _ = grid(rows, xp, yp)
+    xs, ys, feas, dur, _ = grid(rows, xp, yp, value)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), constrained_layout=True)
     ext = _extent(xs, ys)
     for ax, data, label, cmap in (
-        (axes[0], feas, "feasible (fraction of variants ok)", "RdYlGn"),
-        (axes[1], dur, "optimal duration (s, median of ok)", "viridis_r"),
+        (axes[0], feas, labels[0], "RdYlGn"),
+        (axes[1], dur, labels[1], "viridis_r" if value == "optimal_s" else "viridis"),
     ):
         im = ax.imshow(
             data,
@@ -111,15 +114,15 @@ def _extent(xs, ys):
     return (xs[0] - half(xs), xs[-1] + half(xs), ys[0] - half(ys), ys[-1] + half(ys))
 
 
-def heatmap_html(path, rows, xp, yp, title="") -> str:
+def heatmap_html(path, rows, xp, yp, title="", value="optimal_s", labels=DURATION) -> str:
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
-    xs, ys, feas, dur, count = grid(rows, xp, yp)
+    xs, ys, feas, dur, count = grid(rows, xp, yp, value)
     fig = make_subplots(
         rows=1,
         cols=2,
-        subplot_titles=("feasible (fraction ok)", "optimal duration (s, median of ok)"),
+        subplot_titles=labels,
         horizontal_spacing=0.14,
     )
     text = [[f"{count[i, j]} variants" for j in range(len(xs))] for i in range(len(ys))]
@@ -144,9 +147,9 @@ def heatmap_html(path, rows, xp, yp, title="") -> str:
             y=ys,
             z=dur,
             colorscale="Viridis",
-            reversescale=True,
+            reversescale=value == "optimal_s",
             text=text,
-            hovertemplate="x %{x:.3f} m<br>y %{y:.3f} m<br>%{z:.2f} s<br>%{text}<extra></extra>",
+            hovertemplate="x %{x:.3f} m<br>y %{y:.3f} m<br>%{z:.3f}<br>%{text}<extra></extra>",
         ),
         1,
         2,

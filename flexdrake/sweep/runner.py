@@ -65,9 +65,11 @@ def run_sweep(
     workers: int | None = None,
     resume: bool = False,
     figures: bool = True,
+    session=None,
 ) -> SweepResult:
     """Run ``sweep`` (a :class:`~flexdrake.sweep.variants.Sweep`, or a sweep file) into
-    ``out_dir``; see :mod:`flexdrake.sweep.outputs` for the files."""
+    ``out_dir``; see :mod:`flexdrake.sweep.outputs` for the files. ``session``: an open
+    :class:`~flexdrake.sweep.engine.Session` to run on (else one for ``scheduler``)."""
     from flexdrake.sweep import engine, outputs
     from flexdrake.sweep.variants import NOISE, load_sweep, variants
 
@@ -91,7 +93,9 @@ def run_sweep(
     resumed = len(rows)
     info = {"scheduler": scheduler, "workers": 0, "wall_s": 0.0, "cluster_s": 0.0}
     if todo:
-        info = engine.run_tasks(todo, on_result, scheduler=scheduler, workers=workers)
+        info = engine.run_tasks(
+            todo, on_result, scheduler=scheduler, workers=workers, session=session
+        )
     names = [a.where for a in sweep.activities]
     paths = sweep.paths
     table = outputs.table_rows(list(rows.values()), vs, paths, names)
