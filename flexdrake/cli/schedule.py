@@ -81,11 +81,13 @@ def cpm_cmd(sched, calendar, start, as_json):
 
 def run_update(
     *, path, sets=(), plans=(), overhead_h=0.0, out=None, calendar=None, start=None,
-    compare_dir=None,
+    compare_dir=None, scheduler="local", workers=None,
 ):  # fmt: skip
     """Update SCHED from results (``sets``: ID=RESULT[:mode]) and plans (``plans``:
     ID[:optimal|:manual], CSV rows with an activity YAML, planned and compared now as
     ``flexdrake compare`` does; their comparison files go to ``compare_dir``/ID when given).
+    ``all`` plans every row with an activity, each as a task on the sweep engine
+    (``scheduler``, ``workers``: :mod:`flexdrake.sweep.engine`; its rows to compare_dir/ID.json).
 
     Returns the :class:`~flexdrake.schedule.updates.UpdateReport`; when a planned activity
     is not ok, its status and reason (exit 1) and nothing is written."""
@@ -106,9 +108,19 @@ def run_update(
         aid, res, mode = parse_set(text)
         hours[aid] = result_hours(res, mode) + overhead_h
         src[aid] = f"{res}:{mode or 'optimal'}"
-    todo = []
+    todo, on_engine = [], False
     for text in plans:
         aid, _, mode = text.partition(":")
+        if aid == "all":  # every row with an activity, on the sweep engine
+            on_engine = True
+            if mode and mode not in ("optimal", "manual"):
+                raise ScheduleError(f"--plan {text}: expected all[:optimal|:manual]")
+            rows = [a for a in s.activities.values() if a.activity]
+            if not rows:
+                raise ScheduleError(f"--plan all: no row of {path} has an 'activity' YAML")
+            base = Path(path).parent
+            todo += [(a.id, mode or "optimal", _activity_file(base, a.activity)) for a in rows]
+            continue
         a = s.activities.get(aid)
         if a is None or not a.activity:
             raise ScheduleError(f"--plan {aid}: no such activity with an 'activity' YAML in {path}")
@@ -117,6 +129,12 @@ def run_update(
         todo.append((aid, mode or "optimal", _activity_file(Path(path).parent, a.activity)))
     if not hours and not todo:
         raise ScheduleError("nothing to update: give --set ID=RESULT or --plan ID")
+    if on_engine:
+        bad = _plan_on_engine(dict((t[0], t) for t in todo).values(), hours, src, overhead_h,
+                              scheduler, workers, compare_dir)  # fmt: skip
+        if bad is not None:
+            return _not_done(s, calendar, bad[1], bad[0])
+        todo = []
     for aid, mode, yaml_path in todo:
         d = compare_dir and Path(compare_dir) / aid
         h, bad = _plan_hours(yaml_path, mode, d)
@@ -128,6 +146,27 @@ def run_update(
     save_schedule(out, new)
     report.output = str(out)
     return report
+
+
+def _plan_on_engine(todo, hours, src, overhead_h, scheduler, workers, compare_dir):
+    """Plan ``todo`` on the sweep engine into ``hours``/``src``; (status, reason) of the rows
+    that are not ok, else None."""
+    from pathlib import Path
+
+    from flexdrake.config import write_atomic
+    from flexdrake.results import Status
+    from flexdrake.sweep.campaign import plan_rows
+
+    got = plan_rows(list(todo), scheduler=scheduler, workers=workers)
+    for aid, (_, _, _, row) in got.items() if compare_dir else ():
+        write_atomic(Path(compare_dir) / f"{aid}.json", json.dumps(row, indent=1))
+    bad = [(aid, g) for aid, g in got.items() if g[0] is None]
+    if bad:
+        return Status(bad[0][1][1]), "; ".join(f"--plan {aid}: {g[2]}" for aid, g in bad)
+    for aid, mode, yaml_path in todo:
+        hours[aid] = got[aid][0] + overhead_h
+        src[aid] = f"plan all {yaml_path}:{mode}"
+    return None
 
 
 def _activity_file(base, name):
@@ -187,7 +226,8 @@ def update_table(r) -> None:
 @click.option("--set", "sets", multiple=True, help="ID=RESULT.json[:optimal|:manual]; repeatable.")
 @click.option("--plan", "plans", multiple=True,
               help="ID[:optimal|:manual]: plan and compare this CSV row's activity YAML "
-              "(as flexdrake compare); repeatable.")  # fmt: skip
+              "(as flexdrake compare); repeatable. `all`: every row with an activity, each a "
+              "task on the sweep engine.")  # fmt: skip
 @click.option(
     "--overhead-h", default=0.0, show_default=True, help="Hours added (setup, inspection)."
 )
@@ -197,12 +237,18 @@ def update_table(r) -> None:
 @click.option("--compare-dir", default=None, type=click.Path(file_okay=False),
               help="Write each --plan's compare.json, compare.csv and manual files to "
               "DIR/ID (default: not written).")  # fmt: skip
+@click.option("--scheduler", default="local", show_default=True,
+              help="For --plan all: local (a LocalCluster, one worker per core), none (this "
+              "process) or a Dask scheduler address tcp://HOST:PORT.")  # fmt: skip
+@click.option("--workers", type=int, default=None, help="For --plan all: local worker processes.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def update_cmd(sched, sets, plans, overhead_h, out, calendar, start, compare_dir, as_json):
+def update_cmd(sched, sets, plans, overhead_h, out, calendar, start, compare_dir, scheduler,
+               workers, as_json):  # fmt: skip
     """Put result durations into SCHED's activities; finish and critical path before/after.
     A --plan that is not ok (infeasible, ...) changes nothing: exit 1, the reason on stderr."""
     r = run_update(path=sched, sets=sets, plans=plans, overhead_h=overhead_h, out=out,
-                   calendar=calendar, start=start, compare_dir=compare_dir)  # fmt: skip
+                   calendar=calendar, start=start, compare_dir=compare_dir,
+                   scheduler=scheduler, workers=workers)  # fmt: skip
     if not r.ok:
         click.echo(f"flexdrake: {r.status.value}: {r.reason}", err=True)
     _emit(r, as_json, update_table)

@@ -119,12 +119,14 @@ def _plan_task(task: dict, row: dict) -> None:
 
             c = compare(act, world=world, planner_config=PlannerConfig(seed=task["seed"]))
             p = getattr(c, "plan", None)
+            plan_status = str(c.plan_status or c.status)
             row.update(
                 status=str(c.status.value if hasattr(c.status, "value") else c.status),
                 reason=" ".join(str(c.reason).split()),
-                optimal_s=c.optimal_s,
-                manual_s=c.manual_s,
-                plan_status=str(c.plan_status or c.status),
+                optimal_s=float(c.optimal_s) if plan_status == "ok" else None,
+                manual_s=float(c.manual_s) if c.manual_s else None,
+                plan_status=plan_status,
+                manual_status=str(c.manual_status or ""),
             )
         else:
             from flexdrake.planning import plan
@@ -141,6 +143,7 @@ def _plan_task(task: dict, row: dict) -> None:
             row["min_clearance_m"] = mc if mc != float("inf") else None
             row["planning_time_s"] = float(p.planning_time_s)
             row["steps_s"] = {s.name: float(s.duration_s) for s in p.steps}
+            row["planners"] = {s.name: s.planner for s in p.steps}
 
 
 def _progress(total: int, desc: str):
