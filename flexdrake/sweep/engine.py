@@ -273,6 +273,7 @@ def _run_dask(client, tasks, on_result, bar, retries: int) -> None:
                 "status": "failed",
                 "reason": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
                 "seed": t.get("seed"),
+                "engine_error": True,  # not the variant's verdict: --resume runs it again
             }
         on_result(row)
         bar.update(1)

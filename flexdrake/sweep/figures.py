@@ -96,7 +96,11 @@ def heatmap_png(path, rows, xp, yp, title="", value="optimal_s", labels=DURATION
                     ax.text(
                         xv,
                         yv,
-                        f"{v:.2f}" if data is feas else f"{v:.1f}",
+                        f"{v:.2f}"
+                        if data is feas
+                        else f"{v:.1f}"
+                        if value == "optimal_s"
+                        else f"{v:.3f}",
                         ha="center",
                         va="center",
                         fontsize=7,

@@ -4,7 +4,8 @@ the summary and the figures.
 ``DIR/variants/ID.yaml``  the variant's activity (``flexdrake plan`` plans the same)
 ``DIR/done/ID.json``      its row, written the moment its result arrives; ``--resume`` keeps
                           every row whose variant is unchanged (same activity text, seed and
-                          compare) and plans only the others
+                          compare) and plans only the others (and those the engine lost:
+                          ``engine_error``, e.g. a task that killed every worker it had)
 ``DIR/results.parquet``   one row per variant (pyarrow), and ``results.csv``: variant, one
                           column per varied path (named by the path), status, reason,
                           optimal_s, manual_s (when compared), min_clearance_m,
@@ -62,7 +63,7 @@ class Store:
                 row = json.loads(p.read_text())
             except (OSError, json.JSONDecodeError):
                 continue  # never half-written (atomic); unreadable: plan it again
-            if row.get("fingerprint") == t["fingerprint"]:
+            if row.get("fingerprint") == t["fingerprint"] and not row.get("engine_error"):
                 out[t["id"]] = row
         return out
 

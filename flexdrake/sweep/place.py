@@ -57,8 +57,8 @@ def grid_poses(region, steps: int, yaws: list[float]) -> list[tuple[float, float
     """(x, y, yaw_deg) of the steps x steps grid over region [x0, y0, x1, y1] (corners
     included) times ``yaws``."""
     x0, y0, x1, y1 = region
-    xs = np.linspace(x0, x1, steps) if steps > 1 else np.array([(x0 + x1) / 2])
-    ys = np.linspace(y0, y1, steps) if steps > 1 else np.array([(y0 + y1) / 2])
+    xs = np.unique(np.linspace(x0, x1, steps)) if steps > 1 else np.array([(x0 + x1) / 2])
+    ys = np.unique(np.linspace(y0, y1, steps)) if steps > 1 else np.array([(y0 + y1) / 2])
     return [(float(x), float(y), float(w)) for x in xs for y in ys for w in yaws]
 
 
@@ -300,14 +300,15 @@ def _place_start(act, out_dir, region, yaw_steps, steps, session) -> PlaceResult
     free.sort(key=lambda c: -(c["clearance_m"] or 0.0))
     files = {}
     if cells:
-        fig_rows = [dict(c, x=c["x_m"], y=c["y_m"]) for c in cells]
+        xk, yk = "start.base.x_m", "start.base.y_m"
+        fig_rows = [dict(c, **{xk: c["x_m"], yk: c["y_m"]}) for c in cells]
         labels = ("start posture free (fraction of headings)", "clearance (m, median of the free)")
         title = "where the crawler in its start posture is free"
         files["start_map.png"] = figures.heatmap_png(
-            out_dir / "start_map.png", fig_rows, "x", "y", title, "clearance_m", labels
+            out_dir / "start_map.png", fig_rows, xk, yk, title, "clearance_m", labels
         )
         files["start_map.html"] = figures.heatmap_html(
-            out_dir / "start_map.html", fig_rows, "x", "y", title, "clearance_m", labels
+            out_dir / "start_map.html", fig_rows, xk, yk, title, "clearance_m", labels
         )
     best = dict(free[0], rank=1) if free else None
     if failed:
