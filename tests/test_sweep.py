@@ -265,3 +265,21 @@ vary:
     ]
     summary = json.loads((tmp_path / "local" / "summary.json").read_text())
     assert summary["counts"] == local.counts and summary["best"]["variant"] in ("v0000", "v0001")
+
+
+@pytest.mark.parametrize(
+    "rows, plan, needle",
+    [
+        ("A,a,1,,\n", "all", "--plan all: no row of"),
+        (f"A,a,1,,{BENCH}\n", "all:fastest", "--plan all:fastest: expected all[:optimal|:manual]"),
+    ],
+)
+def test_plan_all_bad_input_is_one_line_exit_2(tmp_path, rows, plan, needle):
+    sched = tmp_path / "s.csv"
+    sched.write_text("id,name,duration_h,predecessors,activity\n" + rows)
+    out = tmp_path / "out.csv"
+    r = cli("schedule", "update", sched, "--plan", plan, "-o", out, "--scheduler", "none")
+    assert r.returncode == 2, r.stderr
+    lines = [s for s in r.stderr.splitlines() if s.startswith("flexdrake: error")]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not out.exists()

@@ -319,3 +319,56 @@ def test_start_map_marks_the_pillar_colliding_and_open_floor_free(tmp_path):
     assert on and all(c["status"] == "colliding" and "environment" in c["blocked_by"] for c in on)
     assert far and all(c["status"] == "ok" and c["clearance_m"] >= 0.02 for c in far)
     assert (out / "start_map.png").is_file() and (out / "start_map.html").is_file()
+
+
+def test_schedule_plan_all_equals_plan_by_id_and_a_row_not_ok_changes_nothing(tmp_path):
+    sched = ROOT / "examples" / "schedule_plan.csv"
+    a = flexdrake(
+        "schedule",
+        "update",
+        sched,
+        "--plan",
+        "all",
+        "--workers",
+        2,
+        "-o",
+        tmp_path / "all.csv",
+        "--json",
+    )
+    b = flexdrake(
+        "schedule", "update", sched, "--plan", "P20", "-o", tmp_path / "one.csv", "--json"
+    )
+    (sa, ea), (sb, eb) = a.communicate(timeout=900), b.communicate(timeout=900)
+    assert a.returncode == 0 and b.returncode == 0, ea + eb
+    ra, rb = json.loads(sa), json.loads(sb)
+    ca, cb = ra["changed"], rb["changed"]
+    assert [c["id"] for c in ca] == ["P20"] == [c["id"] for c in cb]
+    assert ca[0]["new_duration_h"] == cb[0]["new_duration_h"] < 5.0
+    assert ra["finish_after_h"] == rb["finish_after_h"]
+    assert (tmp_path / "all.csv").read_text() == (tmp_path / "one.csv").read_text()
+    # a row whose activity is not ok: exit 1, named, nothing written
+    far = tmp_path / "far.yaml"
+    far.write_text(
+        BENCH.read_text()
+        .replace("target_m: [2.3, 0.0, 0.5]", "target_m: [9, 0, 0.5]")
+        .replace("bench_room.obj", str(BENCH.parent / "bench_room.obj"))
+    )
+    s2 = tmp_path / "s2.csv"
+    s2.write_text(
+        f"id,name,duration_h,predecessors,activity\nP20,a,5,,{BENCH}\nP30,b,3,P20,{far}\n"
+    )
+    c = flexdrake(
+        "schedule",
+        "update",
+        s2,
+        "--plan",
+        "all",
+        "--scheduler",
+        "none",
+        "-o",
+        tmp_path / "s2_out.csv",
+    )
+    _, ec = c.communicate(timeout=900)
+    assert c.returncode == 1, ec
+    assert "--plan P30:" in ec and "--plan P20" not in ec
+    assert not (tmp_path / "s2_out.csv").exists()
