@@ -35,8 +35,9 @@ from pathlib import Path
 import numpy as np
 
 from flexdrake.errors import SpecError
+from flexdrake.robot.tool import ToolSpec
 
-KINDS = ("drive", "reach", "move_tcp", "posture", "grip", "wait")
+KINDS = ("drive", "reach", "move_tcp", "posture", "grip", "wait", "turn", "cut")
 MOTION_KINDS = ("reach", "move_tcp", "posture")
 
 
@@ -101,6 +102,7 @@ class Step:
         defaults (the crawler and the gripper stay)
     grip : ``width_m`` (jaw opening), optional ``hold`` (attach an object; without: release)
     wait : ``seconds``
+    turn, cut : the task steps (fields below; see :mod:`flexdrake.planning.tasksteps`)
     """
 
     name: str = ""
@@ -115,6 +117,32 @@ class Step:
     width_m: typing.Optional[float] = None  # noqa: UP045
     hold: typing.Optional[Hold] = None  # noqa: UP045
     seconds: float = 0.0
+    # -- turn (a valve hand wheel or lever) and cut (the tool point along a path) ----------
+    stem_point_m: list[float] = field(default_factory=list)
+    stem_axis: list[float] = field(default_factory=list)
+    radius_m: float = 0.0
+    angle_deg: float = 0.0
+    handle_rate_deg_s: float = 10.0
+    grip_width_m: typing.Optional[float] = None  # noqa: UP045
+    workpiece: str = ""
+    approach_m: float = 0.1
+    axis_tol_deg: float = 2.0
+    mode: str = ""  # turn: coaxial | rim ("" = chosen by the planner)
+    points_m: list[list[float]] = field(default_factory=list)
+    center_m: list[float] = field(default_factory=list)
+    axis: list[float] = field(default_factory=list)
+    from_deg: float = 0.0
+    to_deg: float = 360.0
+    control_points_m: list[list[float]] = field(default_factory=list)
+    degree: int = 3
+    weights: list[float] = field(default_factory=list)
+    feed_m_s: float = 0.0
+    tool_axis: list[float] = field(default_factory=list)  # [] = normal to the path's surface
+    tol_m: float = 0.002
+    tol_deg: float = 2.0
+    lead_in_m: float = 0.05
+    lead_out_m: float = 0.05
+    allowance_m: typing.Optional[float] = None  # noqa: UP045
 
 
 @dataclass
@@ -139,6 +167,7 @@ class Activity:
     hydraulics: typing.Optional[HydraulicsOverride] = None  # noqa: UP045
     start: Start = field(default_factory=Start)
     steps: list[Step] = field(default_factory=list)
+    tool: typing.Optional[ToolSpec] = None  # noqa: UP045 (a tool in the gripper; wins over the spec's)
     seed: int = 0
     source: str = ""
 
@@ -211,6 +240,8 @@ class Activity:
                 bad(f"environment[{i}].crop", e.crop, "X0 Y0 Z0 X1 Y1 Z1")
         if self.robot:
             self.resolve(self.robot, "robot")
+        if self.tool is not None:
+            self.tool.validate(w, self.resolve)
         h = self.hydraulics
         if h is not None:
             if h.pump_flow_l_min is not None and not h.pump_flow_l_min > 0:
@@ -274,6 +305,10 @@ class Activity:
                         dataclasses.asdict(hd),
                         "radius_m > 0 and height_m > 0, or a file",
                     )
+        if s.kind in ("turn", "cut"):
+            from flexdrake.planning.tasksteps import validate_task_step
+
+            validate_task_step(f, s, bad, vec3)
         if s.kind == "wait" and not (math.isfinite(s.seconds) and s.seconds >= 0):
             bad(f"{f}.seconds", s.seconds, "a duration >= 0 s")
 

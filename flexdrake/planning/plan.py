@@ -127,6 +127,10 @@ class Planner:
     # -- worlds ----------------------------------------------------------------------------
     def world_for(self, held):
         if held is None:
+            from flexdrake.planning.task import tool_held
+
+            held = tool_held(self)  # the tool in the gripper (None without one)
+        if held is None:
             return self.world
         from flexdrake.world.held import with_held
 
@@ -318,7 +322,14 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
         q0 = st.q
         planner, refined, lb = "", False, 0.0
         s_status, s_reason, timed = "ok", "", None
-        if step.kind == "wait":
+        task_info: dict = {}
+        if step.kind in ("turn", "cut"):
+            from flexdrake.planning.task import plan_task
+
+            out = plan_task(pl, step, st, world_now)
+            s_status, s_reason, timed, planner = out.status, out.reason, out.timed, out.planner
+            lb, task_info, world_now = out.lower_bound_s, out.info, out.world or world_now
+        elif step.kind == "wait":
             timed, planner = hold_path(q0, step.seconds), "wait"
             lb = float(step.seconds)
         elif step.kind == "grip":
@@ -386,6 +397,7 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
                     planner,
                     refined,
                     walls[-1],
+                    task_info,
                 )
             )
             status = st_enum
@@ -406,6 +418,7 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
                 planner,
                 refined,
                 walls[-1],
+                task_info,
             )
         )
         pieces.append(timed)
@@ -430,6 +443,9 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
         bar.close()
     for h in held_log:
         h["t_end_s"] = t if h["t_end_s"] is None else h["t_end_s"]
+    from flexdrake.planning.task import tool_drawn
+
+    held_log += tool_drawn(pl, t)
     whole = concatenate(pieces) if pieces else constant_path(q)
     tt = np.arange(0.0, whole.duration + 1e-9, config.dt)
     if len(tt) == 0 or tt[-1] < whole.duration - 1e-9:

@@ -41,6 +41,8 @@ class PlanStep(Result):
     planner: str = ""
     refined: bool = False
     planning_time_s: float = 0.0  # wall time to plan and re-check this step
+    # turn / cut: mode, deviations (mm, deg), cut length, feed held, regrips, ... (task.py)
+    task: dict = field(default_factory=dict)
 
 
 @dataclass

@@ -14,11 +14,13 @@ Default rates (documented here and in the README):
 
 import dataclasses
 import math
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from flexdrake.config import load_typed
 from flexdrake.errors import SpecError
+from flexdrake.robot.tool import ToolSpec
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 DEFAULT_SPEC_PATH = MODELS_DIR / "flexarm.yaml"
@@ -261,6 +263,7 @@ class RobotSpec:
     arm: ArmSpec = field(default_factory=ArmSpec)
     wrist: WristSpec = field(default_factory=WristSpec)
     hydraulics: HydraulicsSpec = field(default_factory=HydraulicsSpec)
+    tool: typing.Optional[ToolSpec] = None  # noqa: UP045 (a tool in the gripper, robot/tool.py)
 
     @property
     def tcp_offset_m(self) -> float:

@@ -1,0 +1,212 @@
+"""The workpiece allowance: a view of a world in which the workpiece may be touched inside a
+zone (the kerf of a cut, the grip on a hand wheel), and everything else counts as before.
+
+The zone ``S`` is a union of balls (centres (k, 3) along the task path, radii (k,)): the
+balls' radii are first shrunk so that no other part of the environment comes within them
+(their distance to the other parts' true triangles, less half the spacing of the
+centres and float slack: a second part in the way is never inside the zone). The view's
+environment is the room without what lies inside ``S``; every check of the world stays a
+proof for that environment:
+
+* distance fields (room, unknown space, the floor's): a point at depth ``d`` inside one ball
+  is at least ``d`` from everything outside S, so its lower bound becomes max(lower, d); the
+  upper bound is dropped (+inf) near the zone (it may no longer hold);
+* the exact verifier: the workpiece's triangles wholly inside one ball are removed (what
+  remains contains the room outside S; the workpiece is then an open surface);
+* the unknown voxels wholly inside one ball are free.
+
+Everything else (the robot, its sphere trees, the held object and tool views built on top of
+it) is the world's.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+F32_SLACK_M = 1e-5
+
+
+@dataclass
+class Zone:
+    """centres (k, 3) m; radii (k,) m; spacing_m: the largest gap between neighbours."""
+
+    centres: np.ndarray
+    radii: np.ndarray
+    spacing_m: float
+
+    def __post_init__(self):
+        from scipy.spatial import cKDTree
+
+        self.centres = np.asarray(self.centres, float).reshape(-1, 3)
+        self.radii = np.asarray(self.radii, float).reshape(-1)
+        self._tree = cKDTree(self.centres) if len(self.centres) else None
+        self._rmax = float(self.radii.max()) if len(self.radii) else 0.0
+
+    def depth(self, x: np.ndarray, k: int = 4) -> np.ndarray:
+        """(n,) a lower bound on the depth of points x (n, 3) inside S (negative: at least
+        that far outside the nearest balls; -inf far away)."""
+        x = np.asarray(x, float)
+        out = np.full(len(x), -np.inf)
+        if self._tree is None or not len(x):
+            return out
+        kk = min(k, len(self.centres))
+        d, j = self._tree.query(x, k=kk, distance_upper_bound=self._rmax + 1.0)
+        d = np.atleast_2d(d.T).T if kk == 1 else d
+        j = np.atleast_2d(j.T).T if kk == 1 else j
+        d = d.reshape(len(x), kk)
+        j = j.reshape(len(x), kk)
+        ok = np.isfinite(d)
+        r = np.where(ok, self.radii[np.minimum(j, len(self.radii) - 1)], 0.0)
+        val = np.where(ok, r - d, -np.inf)
+        return val.max(axis=1)
+
+    def near(self, x: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        """(n,) bool: points that may lie within ``dist`` (n,) of S."""
+        return -self.depth(x) < dist + 1e-9
+
+
+def capsule_zone(points: np.ndarray, radius: float, spacing_m: float = 0.005) -> Zone:
+    """Balls of ``radius`` every <= spacing_m along the polyline through points (k, 3)."""
+    from flexdrake.planning.taskpath import _resample
+
+    P = np.asarray(points, float).reshape(-1, 3)
+    if len(P) == 1:
+        C = P
+    else:
+        _, C = _resample(P, spacing_m)
+    return Zone(C, np.full(len(C), float(radius)), spacing_m)
+
+
+def merge(zones: list[Zone]) -> Zone:
+    zs = [z for z in zones if len(z.centres)]
+    if not zs:
+        return Zone(np.zeros((0, 3)), np.zeros(0), 0.0)
+    return Zone(
+        np.vstack([z.centres for z in zs]),
+        np.concatenate([z.radii for z in zs]),
+        max(z.spacing_m for z in zs),
+    )
+
+
+class _ZoneField:
+    """A distance field seen through the zone (see the module docstring)."""
+
+    def __init__(self, field, zone: Zone):
+        self._f = field
+        self._zone = zone
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+    def bounds(self, x):
+        lo, hi = self._f.bounds(x)
+        d = self._zone.depth(np.asarray(x, float))
+        lo = np.maximum(lo, d)
+        hi = np.where(-d < hi + 1e-9, np.inf, hi)
+        return lo, hi
+
+
+def _shrink(world, zone: Zone, workpiece: str) -> Zone:
+    """The zone's radii shrunk to keep clear of every part other than ``workpiece``."""
+    import open3d as o3d
+
+    from flexdrake.world.verify import _make_scene
+
+    full = world.verifier.full
+    if full is None:
+        return zone
+    others = [p for p in full.parts if p.name != workpiece]
+    if not others:
+        return zone
+    sc = _make_scene(others)
+    d = sc.scene.compute_distance(o3d.core.Tensor(zone.centres.astype(np.float32))).numpy()
+    d = d.astype(float) - F32_SLACK_M
+    r = np.minimum(zone.radii, np.maximum(d, 0.0))
+    return Zone(zone.centres, r, zone.spacing_m)
+
+
+def _cut_part(part, zone: Zone):
+    """The FieldPart without its triangles wholly inside one ball (an open surface)."""
+    from flexdrake.world.field import FieldPart
+
+    V, F = part.vertices, part.faces
+    if not len(F) or zone._tree is None:
+        return part
+    cen = V[F].mean(axis=1)
+    kk = min(4, len(zone.centres))
+    _, j = zone._tree.query(cen, k=kk)
+    j = j.reshape(len(F), kk)
+    inside = np.zeros(len(F), bool)
+    for c in range(kk):
+        jc = j[:, c]
+        ok = jc < len(zone.centres)
+        jc = np.minimum(jc, len(zone.centres) - 1)
+        r = zone.radii[jc] - F32_SLACK_M
+        dv = np.linalg.norm(V[F] - zone.centres[jc][:, None, :], axis=2).max(axis=1)
+        inside |= ok & (dv <= r)
+    if not inside.any():
+        return part
+    keep = F[~inside]
+    used = np.unique(keep)
+    remap = np.full(len(V), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return FieldPart(part.name, V[used], remap[keep], "surface")
+
+
+def with_allowance(world, zone: Zone, workpiece: str):
+    """A view of ``world`` (a World, not a held view) in which the environment inside
+    ``zone`` (shrunk away from every part but ``workpiece``) does not count. Returns
+    (view, the shrunk zone)."""
+    from flexdrake.world.verify import ExactVerifier
+
+    zone = _shrink(world, zone, workpiece)
+    view = copy.copy(world)
+    for name in (
+        "field",
+        "floor_field",
+        "unknown_field",
+        "floor_unknown_field",
+        "_room_field",
+        "_room_floor_field",
+    ):
+        f = getattr(world, name, None)
+        if f is not None:
+            setattr(view, name, _ZoneField(f, zone))
+    ver = world.verifier
+    if ver.full is not None:
+        parts = [(_cut_part(p, zone) if p.name == workpiece else p) for p in ver.full.parts]
+        v2 = ExactVerifier(
+            ver.shapes, parts, [], ver.floor_links, ver.spacing_m, (ver.samples, ver.cover_m)
+        )
+        v2.floor = ver.floor
+        view.verifier = v2
+    grid = getattr(world, "unknown_grid", None)
+    if grid is not None:
+        from flexdrake.world.voxels import FREE, UNKNOWN
+
+        g2 = copy.copy(grid)
+        state = grid.state.copy()
+        unk = np.argwhere(state == UNKNOWN)
+        res = float(grid.resolution_m)
+        lo = np.asarray(grid.origin, float)
+        if len(unk) and zone._tree is not None:
+            cen = lo + (unk + 0.5) * res
+            box = np.all(
+                (cen > zone.centres.min(axis=0) - zone._rmax)
+                & (cen < zone.centres.max(axis=0) + zone._rmax),
+                axis=1,
+            )
+            sel = np.flatnonzero(box)
+            if len(sel):
+                d = zone.depth(cen[sel])
+                free = sel[d >= math.sqrt(3.0) * 0.5 * res + 1e-9]
+                state[tuple(unk[free].T)] = FREE
+        g2.state = state
+        view.unknown_grid = g2
+    view.allowance_zone = zone
+    view.allowance_workpiece = workpiece
+    return view, zone
