@@ -54,8 +54,9 @@ class Tracker:
         self.p_T = np.asarray(p_T, float)
         self.a_T = np.asarray(a_T, float) / np.linalg.norm(a_T)
         self.b_T = np.asarray(b_T, float) / np.linalg.norm(b_T)
-        self.lower = np.asarray(robot.q_lower, float)
-        self.upper = np.asarray(robot.q_upper, float)
+        # kept a hair (1e-4 rad or m) inside the limits: a path through samples stays within
+        self.lower = np.asarray(robot.q_lower, float) + 1e-4
+        self.upper = np.asarray(robot.q_upper, float) - 1e-4
         self.angular = robot.angular_mask()
         # the least-change metric: lengths weighted as angles of 1 rad per 0.2 m
         w = np.where(self.angular, 1.0, 25.0)
@@ -82,8 +83,12 @@ class Tracker:
         return J[:3], J[3:]
 
     def solve(self, q, p, a, b=None, iters: int = 12, tol_m: float = 1e-6, tol_rad: float = 1e-6):
-        """(q, pos err m, axis err rad, roll err rad, converged) of one target from q."""
+        """(q, pos err m, axis err rad, roll err rad, converged) of one target from q: tool
+        point on p (3,), tool axis along a (3,), and with b (3,) the roll reference along
+        +-b (the nearer of the two)."""
         x = np.asarray(q, float).copy()
+        if b is not None and self.pose(x)[2] @ b < 0:
+            b = -b  # the jaws are a pair: the roll is up to a half turn
         t1 = np.cross(a, [1.0, 0.0, 0.0])
         if np.linalg.norm(t1) < 0.1:
             t1 = np.cross(a, [0.0, 1.0, 0.0])
@@ -101,7 +106,7 @@ class Tracker:
                 # roll error: the angle of B about the axis from b (B projected)
                 Bp = B - (B @ a) * a
                 er = math.atan2(float(w_roll @ Bp), float(b @ Bp))
-                rows.append([w_roll @ B])
+                rows.append([er])
             else:
                 er = 0.0
             if ep < tol_m and ea < tol_rad and abs(er) < tol_rad:
@@ -109,7 +114,7 @@ class Tracker:
             Jw, Jv = self._jac()
             Jrows = [Jv, np.array([np.cross(A, t1) @ Jw, np.cross(A, t2) @ Jw])]
             if w_roll is not None:
-                Jrows.append((np.cross(B, w_roll) @ Jw)[None])
+                Jrows.append((a @ Jw)[None])  # d(roll)/dq: the rotation about the axis
             J = np.vstack(Jrows)
             e = np.concatenate([np.ravel(r) for r in rows])
             active = self.free.copy()
@@ -120,6 +125,7 @@ class Tracker:
                 A_ = JW @ Ja.T + 1e-10 * np.eye(len(e))
                 lam = np.linalg.solve(A_, e)
                 dx = -(JW.T @ lam)
+                used = active.copy()
                 xn = x.copy()
                 xn[active] += dx
                 hit = ((xn < self.lower) | (xn > self.upper)) & active
@@ -129,7 +135,7 @@ class Tracker:
             big = float(np.max(np.abs(dx))) if len(dx) else 0.0
             if big > 0.2:
                 xn = x.copy()
-                xn[active] += dx * (0.2 / big)
+                xn[used] += dx * (0.2 / big)
             x = np.clip(xn, self.lower, self.upper)
         return x, ep, ea, abs(er), False
 

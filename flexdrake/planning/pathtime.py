@@ -106,6 +106,8 @@ def time_task_path(
     n_grid: int | None = None,
     shave: float = 0.995,
     ramp_m: float = 0.0,
+    lower=None,
+    upper=None,
 ) -> TimedPath:
     """Rest-to-rest, time-optimal timing of the joint path through Q (n, nq) at the task arc
     lengths s (n,), with the path speed in [v_lo(s), v_hi(s)] (callables of s (k,) -> (k,),
@@ -118,6 +120,13 @@ def time_task_path(
     logging.getLogger("toppra").setLevel(logging.ERROR)
     Q = np.asarray(Q, float)
     path = joint_spline(s, Q)
+    if lower is not None and upper is not None:
+        # a spline through samples at a limit may swing past it: shape-preserving PCHIP then
+        X = path(np.linspace(float(s[0]), float(s[-1]), 8 * len(s)))
+        if (X < np.asarray(lower) - 1e-12).any() or (X > np.asarray(upper) + 1e-12).any():
+            from flexdrake.planning.timing import _PchipPath
+
+            path = _PchipPath(np.asarray(s, float), Q)
     L = float(s[-1] - s[0])
     if n_grid is None:
         n_grid = int(min(3000, max(400, L / 0.002)))

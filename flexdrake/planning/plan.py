@@ -328,7 +328,8 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
 
             out = plan_task(pl, step, st, world_now)
             s_status, s_reason, timed, planner = out.status, out.reason, out.timed, out.planner
-            lb, task_info, world_now = out.lower_bound_s, out.info, out.world or world_now
+            lb, task_info = out.lower_bound_s, out.info
+            world_now = out.world if out.world is not None else world_now
         elif step.kind == "wait":
             timed, planner = hold_path(q0, step.seconds), "wait"
             lb = float(step.seconds)

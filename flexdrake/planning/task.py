@@ -140,7 +140,8 @@ def measure(tracker, timed: TimedPath, path: tp.TaskPath, dt: float = MEASURE_DT
     if path.ref is not None:
         Bp = B - (B * path.axis[j]).sum(axis=1)[:, None] * path.axis[j]
         Bp /= np.maximum(np.linalg.norm(Bp, axis=1), 1e-12)[:, None]
-        roll = np.arccos(np.clip((Bp * path.ref[j]).sum(axis=1), -1.0, 1.0))
+        # the jaws are a pair: the roll counts up to a half turn
+        roll = np.arccos(np.clip(np.abs((Bp * path.ref[j]).sum(axis=1)), 0.0, 1.0))
     return {"t": t, "P": P, "dev_m": best, "ang_rad": ang, "roll_rad": roll, "s": s_near}
 
 
@@ -255,6 +256,8 @@ def _time_follow(pl, path: tp.TaskPath, Q, v_work_lo, v_work_hi):
                 pl.flow,
                 pl.pump,
                 ramp_m=ramp if work else 0.0,
+                lower=r.q_lower,
+                upper=r.q_upper,
             )
         )
     for piece in pieces:
@@ -336,6 +339,8 @@ def plan_cut(pl, step, st, world) -> TaskOutcome:
                         robot.a_max,
                         pl.flow,
                         pl.pump,
+                        lower=robot.q_lower,
+                        upper=robot.q_upper,
                     )
                 )
             if a == 0:
@@ -437,3 +442,45 @@ def tool_drawn(pl, t_end_s: float) -> list[dict]:
 
     d = tool_drawing(tool, t_end_s)
     return [d] if d is not None else []
+
+
+# -- the re-check's samples ---------------------------------------------------------------
+CHORD_TOL = 4e-6  # rad or m: the trajectory leaves the chord between re-check samples by less
+
+
+class SparseTimedPath(TimedPath):
+    """A TimedPath whose ``sample(dt)`` (what the re-check reads) keeps only the samples the
+    chord bound needs: between two kept samples t_a, t_b the trajectory leaves their chord by
+    at most max|q''| (t_b - t_a)^2 / 8 <= 4e-6 (rad or m), the bound the re-check states for
+    its 0.01 s samples at the full accelerations; the slow motions of a task step (a feed of
+    mm/s) need far fewer. The re-check then interpolates the chords at 0.5 deg / 5 mm."""
+
+    def sample(self, dt: float = 0.01):
+        t, Q = TimedPath.sample(self, dt)
+        if len(t) < 3:
+            return t, Q
+        A = np.abs(self.qdd(t))
+        keep = [0]
+        a_run = A[0].copy()
+        for i in range(1, len(t)):
+            a_run = np.maximum(a_run, A[i])
+            span = t[i] - t[keep[-1]]
+            if float(a_run.max()) * span * span / 8.0 > CHORD_TOL or span > 1.0:
+                keep.append(i - 1)
+                a_run = np.maximum(A[i - 1], A[i])
+        if keep[-1] != len(t) - 1:
+            keep.append(len(t) - 1)
+        keep = np.unique(keep)
+        return t[keep], Q[keep]
+
+
+def sparse(timed: TimedPath) -> SparseTimedPath:
+    return SparseTimedPath(
+        timed.duration,
+        timed.q,
+        timed.qd,
+        timed.qdd,
+        timed.status,
+        timed.reason,
+        timed.slowdown,
+    )

@@ -129,13 +129,35 @@ def _shrink(world, zone: Zone, workpiece: str) -> Zone:
     return Zone(zone.centres, r, zone.spacing_m)
 
 
-def _cut_part(part, zone: Zone):
-    """The FieldPart without its triangles wholly inside one ball (an open surface)."""
+def _refine_near(V, F, zone: Zone, edge_m: float):
+    """(V, F) with the triangles near the zone split until no edge is longer than edge_m
+    (the rest as they are): the cut then follows the zone's boundary to within edge_m."""
+    import trimesh
+
+    near = np.flatnonzero(
+        zone.near(
+            V[F].mean(axis=1),
+            np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1)
+            + np.linalg.norm(V[F[:, 1]] - V[F[:, 2]], axis=1)
+            + edge_m,
+        )
+    )
+    if not len(near):
+        return V, F
+    Vs, Fs = trimesh.remesh.subdivide_to_size(V, F[near], max_edge=edge_m, max_iter=16)
+    rest = np.delete(F, near, axis=0)
+    return np.vstack([V, Vs]), np.vstack([rest, np.asarray(Fs, np.int64) + len(V)])
+
+
+def _cut_part(part, zone: Zone, edge_m: float = 0.004):
+    """The FieldPart without its triangles wholly inside one ball (an open surface); the
+    triangles near the zone are split to ``edge_m`` first."""
     from flexdrake.world.field import FieldPart
 
     V, F = part.vertices, part.faces
     if not len(F) or zone._tree is None:
         return part
+    V, F = _refine_near(np.asarray(V, float), np.asarray(F, np.int64), zone, edge_m)
     cen = V[F].mean(axis=1)
     kk = min(4, len(zone.centres))
     _, j = zone._tree.query(cen, k=kk)
