@@ -273,7 +273,6 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
     arc_total = min(abs(theta), 2 * math.pi)
     s, P, radial = tp.arc(c, n, r, math.degrees(phi0), math.degrees(phi0 + d * arc_total), 0.001)
     A = np.repeat(a[None], len(s), axis=0)
-    arc_path = tp.TaskPath(s, P, A, radial, np.full(len(s), tp.WORK))
     qc = _set(Q[-1], gi, width)
     tr = tracker.track(qc, P, A, radial, tol_m=tol_m, tol_rad=tol_rad, s=s)
     k_end = len(s) if tr.ok else max(0, tr.index - BACKOFF_SAMPLES)
