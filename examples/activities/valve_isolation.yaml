@@ -1,6 +1,9 @@
 # Valve isolation in the virtual test field (flexdrake/scans/scene.py): the hand wheel
-# (radius 0.12 m, at z = 0.75 m) on top of the low west pipe, stem at (-2.25, -0.5).
-# The gripper takes the rim and holds while the wheel is turned (a wait).
+# (rim radius 0.12 m, in the plane z = 0.75 m) on top of the low west pipe, stem at
+# (-2.25, -0.5). The gripper comes down onto the rim along the stem, takes it and turns the
+# wheel a full turn clockwise seen from above (closing), planned as motion (kind: turn):
+# the tcp follows the rim circle with the jaws across the rim, in arcs as long as the arm
+# can follow, with regrips between them.
 # Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
 robot: ../../models/flexarm.yaml
 environment:
@@ -11,10 +14,16 @@ start:
   posture_deg: {swing2: -45}
 steps:
   - {name: to_valve, kind: drive, to: {x_m: -0.8, y_m: -0.4, yaw_deg: 180}}
-  - {name: above_rim, kind: reach, target_m: [-2.13, -0.5, 0.9], approach: [0, 0, -1], approach_tol_deg: 15}
-  - {name: down, kind: move_tcp, delta_m: [0, 0, -0.12]}
-  - {name: take_rim, kind: grip, width_m: 0.03}
-  - {name: turn_wheel, kind: wait, seconds: 45}
-  - {name: release, kind: grip, width_m: 0.2}
-  - {name: up, kind: move_tcp, delta_m: [0, 0, 0.2]}
+  - {name: open, kind: grip, width_m: 0.08}
+  - {name: above_rim, kind: reach, target_m: [-2.13, -0.5, 0.95], approach: [0, 0, -1], approach_tol_deg: 15}
+  - name: turn_wheel
+    kind: turn
+    stem_point_m: [-2.25, -0.5, 0.75]
+    stem_axis: [0, 0, 1]
+    radius_m: 0.12
+    angle_deg: -360
+    handle_rate_deg_s: 20
+    grip_width_m: 0.026
+    approach_m: 0.2
+    workpiece: test_field_small
   - {name: home, kind: posture, posture_deg: {swing2: -45}}

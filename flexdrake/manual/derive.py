@@ -40,6 +40,7 @@ class StepGoal:
     q_goal: np.ndarray
     path: np.ndarray | None = None
     seconds: float = 0.0
+    task: dict = field(default_factory=dict)  # turn / cut: the plan's task figures
 
 
 @dataclass
@@ -366,8 +367,9 @@ def derive(world, start_q, goals: list[StepGoal], config: DeriveConfig | None = 
     robot = world.robot
     q = world.check_q(start_q, "start_q").astype(float)
     ops: list[Operation] = []
-    steps, warnings, bad = [], [], []
+    steps, warnings, bad, infeasible = [], [], [], []
     for g in goals:
+        manual_task: dict = {}
         first = len(ops)
         free, splits = True, 0
         if g.kind == "wait":
@@ -375,6 +377,12 @@ def derive(world, start_q, goals: list[StepGoal], config: DeriveConfig | None = 
             q_end = q
         elif g.kind == "drive":
             pairs, q_end, free = d.crawler_block(q, g.q_goal, g.path)
+        elif g.kind in ("turn", "cut") and g.task and g.path is not None:
+            from flexdrake.manual.staircase import task_ops
+
+            pairs, q_end, free, manual_task = task_ops(d, q, g)
+            if manual_task["status"] != "ok":
+                infeasible.append(f"step {g.name!r}: {manual_task['reason']}")
         else:
             fit = config.fit_tcp and g.kind in ("reach", "move_tcp")
             allowed = None
@@ -405,10 +413,13 @@ def derive(world, start_q, goals: list[StepGoal], config: DeriveConfig | None = 
                 "free": free,
                 "tcp_error_m": tcp_err,
             }
+            | ({"task": manual_task} if manual_task else {})
         )
         q = q_end
     status = Status.OK if not bad else Status.COLLIDING
     reason = "" if not bad else f"no free single-part order for step(s) {', '.join(bad)}"
+    if infeasible:
+        status, reason = Status.INFEASIBLE, "; ".join(infeasible)
     return Derivation(
         status=status,
         reason=reason,
@@ -433,5 +444,7 @@ def goals_from_plan(plan, activity=None) -> list[StepGoal]:
         a = int(np.searchsorted(t, s.t_start_s - 1e-9))
         b = min(int(np.searchsorted(t, s.t_end_s - 1e-9)), len(t) - 1)
         seconds = float(s.duration_s) if s.kind == "wait" else 0.0
-        out.append(StepGoal(s.name, s.kind, Q[b].copy(), Q[a : b + 1].copy(), seconds))
+        g = StepGoal(s.name, s.kind, Q[b].copy(), Q[a : b + 1].copy(), seconds)
+        g.task = dict(getattr(s, "task", None) or {})
+        out.append(g)
     return out

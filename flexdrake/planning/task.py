@@ -378,6 +378,8 @@ def plan_cut(pl, step, st, world) -> TaskOutcome:
         "ik_time_s": t_ik,
         "max_step_rad": float(tr.max_step.max()) if len(tr.max_step) else 0.0,
         "tool": tool.name if tool is not None else "gripper",
+        "tool_point_m": [float(v) for v in p_T],
+        "tool_axis_tcp": [float(v) for v in a_T],
         "workpiece": step.workpiece,
         "allowance_m": float(radius) if zone is not None else 0.0,
         "t_task_start_s": connect.duration,
