@@ -61,11 +61,11 @@ def room(tmp_path_factory):
     return folder
 
 
-def _activity(folder, steps, posture="{swing2: 15}", extra=TOOL, name="a.yaml"):
+def _activity(folder, steps, posture="{swing2: 15}", extra=TOOL, name="a.yaml", y=-0.3):
     text = (
         "environment:\n  - {file: pipe.stl, name: pipe}\n  - {file: wheel.stl, name: wheel}\n"
         "  - {file: blocker.stl, name: blocker}\nmargin_m: 0.02\n"
-        f"start:\n  base: {{x_m: 0.0, y_m: 0.0, yaw_deg: 0}}\n  posture_deg: {posture}\n"
+        f"start:\n  base: {{x_m: 0.0, y_m: {y}, yaw_deg: 0}}\n  posture_deg: {posture}\n"
         f"{extra}steps:\n{steps}"
     )
     path = folder / name
@@ -262,7 +262,9 @@ def test_a_rim_turn_turns_the_wheel_by_its_angle_with_the_tcp_on_the_rim(room, w
         "radius_m: 0.12, angle_deg: 150, handle_rate_deg_s: 20, grip_width_m: 0.03, "
         "approach_m: 0.2, workpiece: wheel}\n"
     )
-    res = plan(_activity(room, steps, posture="{swing2: -20}", extra="", name="rim.yaml"), world)
+    res = plan(
+        _activity(room, steps, posture="{swing2: -20}", extra="", name="rim.yaml", y=0.0), world
+    )
     assert res.status == Status.OK, res.reason
     info = res.step("turn").task
     assert info["mode"] == "rim"
@@ -288,7 +290,9 @@ def test_a_coaxial_turn_regrips_beyond_turn2s_range(room, world, fk):
         "radius_m: 0, angle_deg: -420, handle_rate_deg_s: 30, grip_width_m: 0.05, "
         "approach_m: 0.2, workpiece: wheel}\n"
     )
-    res = plan(_activity(room, steps, posture="{swing2: -20}", extra="", name="hub.yaml"), world)
+    res = plan(
+        _activity(room, steps, posture="{swing2: -20}", extra="", name="hub.yaml", y=0.0), world
+    )
     assert res.status == Status.OK, res.reason
     info = res.step("turn").task
     assert info["mode"] == "coaxial" and info["regrips"] == 1

@@ -52,6 +52,7 @@ class Comparison(Result):
     derivation: object = field(default=None, metadata={"json": False})
     operations: list = field(default_factory=list, metadata={"json": False})
     flow_series: dict = field(default_factory=dict, metadata={"json": False})
+    robot: object = field(default=None, metadata={"json": False})
 
     def table(self) -> str:
         """A text table: optimal against manual, per step and in total."""
@@ -238,6 +239,9 @@ def compare(
     t0 = time.perf_counter()
     names = [g.name for g in goals]
     held = _held_worlds(activity, world, operations, names, planner_config, start_q)
+    from flexdrake.compare.taskfigs import task_worlds
+
+    held = task_worlds(held, activity, world, plan, operations, names, planner_config)
     run = simulate(operations, world, start_q, console, worlds=held)
     wall["simulate_s"] = time.perf_counter() - t0
     times = step_times(run, operations, names)
@@ -259,6 +263,8 @@ def compare(
                 "optimal_s": float(ps.duration_s),
                 "lower_bound_s": float(ps.lower_bound_s),
                 "manual_s": b - a,
+                "manual_start_s": a,
+                "manual_end_s": b,
                 "ratio": float(ps.duration_s) / (b - a) if b - a > 1e-9 else None,
                 "operations": n,
                 "first_contact_s": min(touch) if touch else None,
@@ -319,4 +325,5 @@ def compare(
         derivation=derivation,
         operations=list(operations),
         flow_series={"optimal": (plan.trajectory.t, f_opt), "manual": (run.t, f_man)},
+        robot=robot,
     )

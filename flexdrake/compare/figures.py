@@ -135,4 +135,7 @@ def write_figures(comparison, out_dir) -> dict[str, str]:
         "compare_steps.png": steps_png(comparison.steps),
         "compare_flow.png": flow_png(comparison.flow_series, comparison.flow["pump_flow_l_min"]),
     }
+    from flexdrake.compare.taskfigs import task_pngs
+
+    files |= task_pngs(comparison)  # the task steps: the task path against both tool paths
     return {k: str(write_atomic(out / k, v)) for k, v in files.items()}

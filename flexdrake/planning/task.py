@@ -384,6 +384,7 @@ def plan_cut(pl, step, st, world) -> TaskOutcome:
         "allowance_m": float(radius) if zone is not None else 0.0,
         "t_task_start_s": connect.duration,
         "path_m": _thin(path.p).tolist(),
+        "zone_m": _thin(path.p).tolist() if zone is not None else [],
     }
     bad = _deviation(info)
     if bad:

@@ -134,6 +134,7 @@ def plan_turn(pl, step, st, world) -> TaskOutcome:
         "ik_time_s": time.perf_counter() - t0,
         "tol_m": step.tol_m,
         "tol_deg": step.tol_deg,
+        "zone_m": _thin(np.asarray(zone_pts)).tolist() if zone is not None else [],
     }
     fast = rate if mode == "rim" else min(rate, float(robot.v_max[ti]))
     return TaskOutcome("ok", "", timed, f"turn:{mode}", abs(theta) / fast, wcheck, info)
