@@ -1,6 +1,12 @@
 """The main job (``make demo``): the example activity planned end to end, set beside the
 manual way, and the dismantling schedule updated with the result.
 
+The schedule's robot rows A60 (valve isolation, ``activities/valve_isolation.yaml``: the
+hand wheel turned by a ``turn`` step), A80 (rubble removal, below) and A100 (small-bore pipe
+cutting, ``activities/pipe_cutting.yaml``: a ``cut`` step with the disc cutter) are each
+planned, compared and then written into the schedule together (A80's files in ``results/``,
+the others' in ``results/A60/`` and ``results/A100/``); ``--config`` plans one activity.
+
 1. ``examples/rubble_removal.yaml`` (drive to the rubble, reach above the 278 mm cone, descend,
    grasp, lift, carry, drop, home, drive back) in the virtual test field's laser scan: the scan
    is meshed, the world built (unknown space is not free), every step planned and re-checked
@@ -11,8 +17,8 @@ manual way, and the dismantling schedule updated with the result.
 3. ``examples/schedule.csv``: activity A80 (rubble removal) takes the optimal duration; the
    critical path is recomputed -> ``results/schedule.csv``, ``results/gantt.html``.
 
-    .venv/bin/python examples/main_job.py [--config ACTIVITY.yaml] [--schedule SCHED.csv]
-        [--activity-id A80] [--out-dir results] [--seed N]
+    .venv/bin/python examples/main_job.py [--rows A60,A80,A100] [--config ACTIVITY.yaml]
+        [--schedule SCHED.csv] [--activity-id A80] [--out-dir results] [--seed N]
 
 Exit code 0 when every stage is ok, 1 when a stage ran but its result is not ok (e.g. an
 infeasible step), 2 on bad input.
@@ -26,16 +32,21 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _schedule_stage(args, compare_json: Path) -> int:
+def _schedule_stage(args, compare_json: Path, rows: dict | None = None) -> int:
+    """Update the schedule from {activity id: compare.json} (default: ``--activity-id`` from
+    ``compare_json``) with the optimal durations; write schedule.csv and gantt.html beside
+    ``compare_json``."""
     from flexdrake.schedule import gantt, update_from_results
 
     out = compare_json.parent
+    rows = rows or {args.activity_id: compare_json}
     rep = update_from_results(
         args.schedule,
-        {args.activity_id: f"{compare_json}:optimal"},
+        {aid: f"{p}:optimal" for aid, p in rows.items()},
         out=out / "schedule.csv",
     )
-    print(f"\nschedule {args.schedule}: {args.activity_id} <- {compare_json.name} (optimal)")
+    made = ", ".join(f"{aid} <- {Path(p).parent.name}/{Path(p).name}" for aid, p in rows.items())
+    print(f"\nschedule {args.schedule}: {made} (optimal)")
     for c in rep.changed:
         print(
             f"  {c.id}: {c.old_duration_h:.3f} h -> {c.new_duration_h:.3f} h "
@@ -75,9 +86,10 @@ def _unknown_hint(world, result, robot) -> None:
         )
 
 
-def _chain(args, activity, out: Path, label: str) -> tuple[int, bool]:
-    """Plan ``activity``, then (when feasible) compare it with the manual way and update the
-    schedule; files go to ``out``. Returns (exit code, blocked by unknown space)."""
+def _chain(args, activity, out: Path, label: str, schedule: bool = True) -> tuple[int, bool]:
+    """Plan ``activity``, then (when feasible) compare it with the manual way and (with
+    ``schedule``) update the schedule; files go to ``out``. Returns (exit code, blocked by
+    unknown space)."""
     from flexdrake.compare import compare, write_compare_files
     from flexdrake.planning import load_world, plan, steps_table, write_plan_files
 
@@ -105,36 +117,79 @@ def _chain(args, activity, out: Path, label: str) -> tuple[int, bool]:
     print(f"\n{label}optimal against manual, per step:")
     print(c.table())
     print("wrote " + ", ".join(cfiles.values()))
-    code = max(c.exit_code, _schedule_stage(args, out / "compare.json"))
+    code = (
+        max(c.exit_code, _schedule_stage(args, out / "compare.json")) if schedule else c.exit_code
+    )
     return code, False
 
 
-def main(argv=None) -> int:
+def _rows(schedule: Path, ids: list[str]) -> dict[str, Path]:
+    """{id: activity file} of the schedule's rows ``ids`` (their ``activity`` column,
+    relative to the schedule's folder)."""
+    import csv
+
+    from flexdrake.errors import SpecError
+
+    with open(schedule, newline="") as f:
+        table = {r["id"]: r for r in csv.DictReader(f)}
+    out = {}
+    for aid in ids:
+        if aid not in table or not table[aid].get("activity"):
+            raise SpecError(f"{schedule}: row {aid!r}: expected a row with an activity file")
+        out[aid] = schedule.parent / table[aid]["activity"]
+    return out
+
+
+def _one(args, activity, out: Path, schedule: bool) -> int:
     import dataclasses
 
+    code, unknown = _chain(args, activity, out, "", schedule)
+    if unknown and activity.unknown != "free":
+        # the verdict stands (not proven feasible: exit 1); what it would take if the
+        # unseen space were empty, labelled as such, in if_unknown_free/
+        print(
+            "\n== conditional answer: if the space no scanner saw were empty "
+            "(unknown: free, surfaces only); not a verdict =="
+        )
+        conditional = dataclasses.replace(activity, unknown="free")
+        _chain(args, conditional, out / "if_unknown_free", "[if unknown were free] ", schedule)
+    return code
+
+
+def main(argv=None) -> int:
     from flexdrake.errors import FlexdrakeError
     from flexdrake.planning import Activity
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default=str(REPO / "examples" / "rubble_removal.yaml"))
+    parser.add_argument(
+        "--config", default=None, help="one activity (default: the schedule rows of --rows)"
+    )
     parser.add_argument("--schedule", default=str(REPO / "examples" / "schedule.csv"))
-    parser.add_argument("--activity-id", default="A80")
+    parser.add_argument("--activity-id", default="A80", help="the row --config updates")
+    parser.add_argument(
+        "--rows",
+        default="A60,A80,A100",
+        help="the robot rows planned (their activity files) and updated, without --config; "
+        "A80 writes to --out-dir, the others to --out-dir/ID",
+    )
     parser.add_argument("--out-dir", default=str(REPO / "results"))
     parser.add_argument("--seed", type=int, default=None)
     args = parser.parse_args(argv)
     out = Path(args.out_dir)
     try:
-        activity = Activity.load(args.config)
-        code, unknown = _chain(args, activity, out, "")
-        if unknown and activity.unknown != "free":
-            # the verdict stands (not proven feasible: exit 1); what it would take if the
-            # unseen space were empty, labelled as such, in results/if_unknown_free/
-            print(
-                "\n== conditional answer: if the space no scanner saw were empty "
-                "(unknown: free, surfaces only); not a verdict =="
-            )
-            conditional = dataclasses.replace(activity, unknown="free")
-            _chain(args, conditional, out / "if_unknown_free", "[if unknown were free] ")
+        if args.config is not None:
+            return _one(args, Activity.load(args.config), out, True)
+        rows = _rows(Path(args.schedule), [r for r in args.rows.split(",") if r])
+        code, done = 0, {}
+        for aid, path in rows.items():
+            print(f"\n==== {aid}: {path.name} ====")
+            d = out if aid == args.activity_id else out / aid
+            c = _one(args, Activity.load(path), d, False)
+            code = max(code, c)
+            if (d / "compare.json").is_file() and c == 0:
+                done[aid] = d / "compare.json"
+        if done:
+            code = max(code, _schedule_stage(args, out / "compare.json", done))
     except FlexdrakeError as exc:
         print(f"main_job: error: {exc}", file=sys.stderr)
         return 2

@@ -1,5 +1,9 @@
 # Small-bore pipe cutting in the virtual test field (flexdrake/scans/scene.py): the 50 mm
-# vertical pipe at (2.2, -1.5), cut at 1.0 m above the floor (the cut itself is a wait).
+# vertical pipe at (2.2, -1.5), cut through at 1.0 m above the floor by a disc cutter held in
+# the gripper, planned as motion (kind: cut): the cutter's front edge comes along its axis
+# (+x, towards the pipe) to the path's start, crosses the pipe along -y at 5 mm/s, and leaves
+# back along its axis. Contact with the scanned pipe inside the kerf (kerf_m around the path)
+# is intended; every other contact counts.
 # Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
 robot: ../../models/flexarm.yaml
 environment:
@@ -8,12 +12,28 @@ margin_m: 0.02
 start:
   base: {x_m: 0.8, y_m: 0.5, yaw_deg: -150}   # as the example rubble_removal.yaml
   posture_deg: {swing2: -45}
+tool:
+  name: disc_cutter
+  kind: cutter
+  shape: cylinder              # the disc: 100 mm diameter, 6 mm thick
+  radius_m: 0.05
+  length_m: 0.006
+  centre_m: [0, 0, 0.13]       # in the tcp frame (tcp +z: the gripper axis)
+  rpy_deg: [90, 0, 0]          # the disc's plane holds the gripper axis
+  point_m: [0, 0, 0.18]        # the disc's front edge
+  axis: [0, 0, 1]
+  feed_min_m_s: 0.001
+  feed_max_m_s: 0.02
+  kerf_m: 0.08
 steps:
   - {name: to_pipe, kind: drive, to: {x_m: 0.8, y_m: -0.5, yaw_deg: -35}}
-  - {name: approach, kind: reach, target_m: [1.95, -1.5, 1.0], approach: [1, 0, 0], approach_tol_deg: 15}
-  - {name: engage, kind: move_tcp, delta_m: [0.12, 0, 0]}
-  - {name: clamp, kind: grip, width_m: 0.05}
-  - {name: cut, kind: wait, seconds: 90}
-  - {name: release, kind: grip, width_m: 0.2}
-  - {name: back_off, kind: move_tcp, delta_m: [-0.2, 0, 0]}
+  - {name: approach, kind: reach, target_m: [1.98, -1.44, 1.0], approach: [1, 0, 0], approach_tol_deg: 10}
+  - name: cut
+    kind: cut
+    points_m: [[2.23, -1.44, 1.0], [2.23, -1.56, 1.0]]
+    tool_axis: [1, 0, 0]
+    feed_m_s: 0.005
+    lead_in_m: 0.05
+    lead_out_m: 0.05
+    workpiece: test_field_small
   - {name: home, kind: posture, posture_deg: {swing2: -45}}
