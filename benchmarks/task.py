@@ -66,7 +66,7 @@ class PeerIK:
             np.eye(int(free.sum())), np.zeros(int(free.sum())), q[free]
         )
         self.prog, self.q = prog, q
-        self.solver = get_solver("snopt")
+        self.solver, self.options = get_solver("snopt")
 
     def solve(self, q_prev, p, a):
         self.pos.evaluator().UpdateLowerBound(p - 1e-5)
@@ -81,7 +81,7 @@ class PeerIK:
         self.cost.evaluator().UpdateCoefficients(
             2 * np.eye(int(self.free.sum())), -2 * q_prev[self.free]
         )
-        r = self.solver.Solve(self.prog, q_prev, None)
+        r = self.solver.Solve(self.prog, q_prev, self.options)
         return r.GetSolution(self.q), r.is_success()
 
 
@@ -108,9 +108,10 @@ def main(argv=None) -> int:
         d = np.array([np.cos(th), np.sin(th), 0.0])
         s, P = tp.polyline([p0, p0 + d], 0.001)
         A = np.repeat(a0[None], len(s), axis=0)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         tr = tracker.track(q0, P, A, None, s=s)
         wall = time.perf_counter() - t
+        cpu = time.process_time() - c
         m = min(args.peer, len(tr.q))
         t = time.perf_counter()
         qp, ok_p = q0.copy(), 0
@@ -119,18 +120,23 @@ def main(argv=None) -> int:
             ok_p += int(ok)
         peer_wall = (time.perf_counter() - t) / max(m, 1) * len(s)
         n_ok = len(tr.q)
-        rows.append((k, tr.ok, n_ok, wall, wall / max(n_ok, 1) * 1000, peer_wall, ok_p, m))
+        rows.append((k, tr.ok, n_ok, wall, cpu, wall / max(n_ok, 1) * 1000, peer_wall, ok_p, m))
     print(f"load average: {os.getloadavg()[0]:.2f}")
-    print("path  completed  samples  wall s  ms/sample  peer s (scaled)  peer ok")
-    for k, ok, n_ok, wall, ms, pw, okp, m in rows:
-        print(f"{k:4d}  {ok!s:9s}  {n_ok:7d}  {wall:6.2f}  {ms:9.3f}  {pw:15.1f}  {okp}/{m}")
+    print("path  completed  samples  wall s  cpu s  ms/sample  peer s (scaled)  peer ok")
+    for k, ok, n_ok, wall, cpu, ms, pw, okp, m in rows:
+        print(
+            f"{k:4d}  {ok!s:9s}  {n_ok:7d}  {wall:6.2f}  {cpu:5.2f}  {ms:9.3f}  {pw:15.1f}  "
+            f"{okp}/{m}"
+        )
     done = [r for r in rows if r[1]]
-    per = np.array([r[4] for r in rows])
+    per = np.array([r[5] for r in rows])
+    cpu_per = np.array([r[4] / max(r[2], 1) * 1000 for r in rows])
     print(
         f"completed {len(done)} of {len(rows)}; per sample median {np.median(per):.3f} ms, "
         f"worst {per.max():.3f} ms; a 1001-sample path: median "
         f"{np.median(per) * 1.001:.2f} s, worst {per.max() * 1.001:.2f} s; "
-        f"peer median {np.median([r[5] for r in rows]):.1f} s"
+        f"peer median {np.median([r[6] for r in rows]):.1f} s; CPU per sample median "
+        f"{np.median(cpu_per):.3f} ms, worst {cpu_per.max():.3f} ms"
     )
     return 0
 

@@ -15,7 +15,7 @@ from flexdrake.planning import Activity, load_world, plan
 from flexdrake.results import Status
 
 PIPE_X, PIPE_R = 3.35, 0.025
-WHEEL_C = np.array([2.3, 0.0, 0.85])
+WHEEL_C = np.array([2.3, 0.8, 0.85])
 WHEEL_R = 0.12
 TOOL = """tool:
   name: blade
@@ -256,14 +256,14 @@ def _held_angle(res, name, fk, width, mode):
 def test_a_rim_turn_turns_the_wheel_by_its_angle_with_the_tcp_on_the_rim(room, world, fk):
     steps = (
         "  - {name: open, kind: grip, width_m: 0.1}\n"
-        "  - {name: over, kind: reach, target_m: [2.42, 0.0, 1.05], approach: [0, 0, -1], "
+        "  - {name: over, kind: reach, target_m: [2.42, 0.8, 1.05], approach: [0, 0, -1], "
         "approach_tol_deg: 5}\n"
-        "  - {name: turn, kind: turn, stem_point_m: [2.3, 0, 0.85], stem_axis: [0, 0, 1], "
+        "  - {name: turn, kind: turn, stem_point_m: [2.3, 0.8, 0.85], stem_axis: [0, 0, 1], "
         "radius_m: 0.12, angle_deg: 150, handle_rate_deg_s: 20, grip_width_m: 0.03, "
         "approach_m: 0.2, workpiece: wheel}\n"
     )
     res = plan(
-        _activity(room, steps, posture="{swing2: -20}", extra="", name="rim.yaml", y=0.0), world
+        _activity(room, steps, posture="{swing2: -20}", extra="", name="rim.yaml", y=0.8), world
     )
     assert res.status == Status.OK, res.reason
     info = res.step("turn").task
@@ -284,14 +284,14 @@ def test_a_rim_turn_turns_the_wheel_by_its_angle_with_the_tcp_on_the_rim(room, w
 def test_a_coaxial_turn_regrips_beyond_turn2s_range(room, world, fk):
     steps = (
         "  - {name: open, kind: grip, width_m: 0.1}\n"
-        "  - {name: over, kind: reach, target_m: [2.3, 0.0, 1.12], approach: [0, 0, -1], "
+        "  - {name: over, kind: reach, target_m: [2.3, 0.8, 1.12], approach: [0, 0, -1], "
         "approach_tol_deg: 5}\n"
-        "  - {name: turn, kind: turn, stem_point_m: [2.3, 0, 0.92], stem_axis: [0, 0, 1], "
+        "  - {name: turn, kind: turn, stem_point_m: [2.3, 0.8, 0.92], stem_axis: [0, 0, 1], "
         "radius_m: 0, angle_deg: -420, handle_rate_deg_s: 30, grip_width_m: 0.05, "
         "approach_m: 0.2, workpiece: wheel}\n"
     )
     res = plan(
-        _activity(room, steps, posture="{swing2: -20}", extra="", name="hub.yaml", y=0.0), world
+        _activity(room, steps, posture="{swing2: -20}", extra="", name="hub.yaml", y=0.8), world
     )
     assert res.status == Status.OK, res.reason
     info = res.step("turn").task

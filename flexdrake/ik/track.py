@@ -158,11 +158,15 @@ class Tracker:
         Q = np.empty((n, nq))
         pe, ae, re, st = (np.zeros(n) for _ in range(4))
         x = np.asarray(q0, float)
+        x_prev = None
         step_lim = np.where(self.angular, max_step_rad, max_step_m)
         names = self.robot.position_names
         for k in range(n):
+            # the warm start: the previous solution, moved on by its last change (a first-
+            # order predictor; Newton then corrects a second-order error)
+            guess = x if x_prev is None else np.clip(2.0 * x - x_prev, self.lower, self.upper)
             xn, ep, ea, er, _conv = self.solve(
-                x,
+                guess,
                 P[k],
                 A[k],
                 None if B is None else B[k],
@@ -194,5 +198,5 @@ class Tracker:
                 return Track(Q[:k], False, k, reason, pe[:k], ae[:k], re[:k], st[:k])
             Q[k], pe[k], ae[k], re[k] = xn, ep, ea, er
             st[k] = float(d.max()) if k else 0.0
-            x = xn
+            x_prev, x = (x if k else None), xn
         return Track(Q, True, -1, "", pe, ae, re, st)

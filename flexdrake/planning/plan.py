@@ -300,7 +300,7 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
     pl = Planner(activity, world, config)
     robot = world.robot
     q = start_posture(activity, robot)
-    rep = world.check(q)
+    rep = pl.world_for(None).check(q)  # with the tool in the gripper
     if rep.colliding:
         from flexdrake.planning.recheck import contact_lines
 
