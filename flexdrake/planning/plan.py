@@ -74,7 +74,8 @@ class StepOutcome:
     planner : straight | via | rrtconnect | line | via_points | wait (+replan);
     refined : the KTO curve replaced the path; q_goal : (nq,) the posture at the end;
     lower_bound_s : the time no motion between the step's postures can beat;
-    check : the re-check of ``timed`` (None until re-checked)."""
+    check : the re-check of ``timed`` (None until re-checked);
+    info : a turn or cut step's figures (mode, deviations, cut length, feed held, regrips)."""
 
     status: Status = Status.OK
     reason: str = ""
@@ -84,6 +85,7 @@ class StepOutcome:
     q_goal: np.ndarray | None = None
     lower_bound_s: float = 0.0
     check: Recheck | None = None
+    info: dict = field(default_factory=dict)  # turn / cut: the task figures (PlanStep.task)
 
 
 @dataclass
@@ -148,6 +150,10 @@ class Planner:
 
     # -- worlds ----------------------------------------------------------------------------
     def world_for(self, held):
+        if held is None:
+            from flexdrake.planning.task import tool_held
+
+            held = tool_held(self)  # the tool in the gripper (None without one)
         if held is None:
             return self.world
         from flexdrake.world.held import with_held
@@ -346,6 +352,23 @@ def plan_motion(pl: Planner, step, st: _State, world) -> StepOutcome:
     return out
 
 
+def plan_task_step(pl: Planner, step, st: _State, world) -> StepOutcome:
+    """A ``turn`` or ``cut`` step (:mod:`.task`), re-checked in the task's world (the
+    workpiece allowance and the tool)."""
+    from flexdrake.planning.task import plan_task
+
+    t = plan_task(pl, step, st, world)
+    out = StepOutcome(
+        status=Status(t.status),
+        reason=t.reason,
+        timed=t.timed,
+        planner=t.planner,
+        lower_bound_s=t.lower_bound_s,
+        info=t.info,
+    )
+    return pl.checked(t.world if t.world is not None else world, out)
+
+
 STEP_PLANNERS = {
     "wait": plan_wait,
     "grip": plan_grip,
@@ -353,6 +376,8 @@ STEP_PLANNERS = {
     "reach": plan_motion,
     "move_tcp": plan_motion,
     "posture": plan_motion,
+    "turn": plan_task_step,
+    "cut": plan_task_step,
 }
 """Step kind -> the function planning it (a new kind adds one entry)."""
 
@@ -396,6 +421,7 @@ def _record(pl: Planner, run: _Run, step, st: _State, out: StepOutcome) -> bool:
         planner=out.planner,
         refined=out.refined,
         planning_time_s=run.walls[-1],
+        task=out.info,
     )
     if not Status(out.status).ok:
         st_enum = Status.FAILED if out.status is Status.FAILED else Status.INFEASIBLE
@@ -434,6 +460,9 @@ def _assemble(pl: Planner, run: _Run, q_start, t_wall: float) -> Plan:
     config, robot, activity, world = pl.config, pl.robot, pl.activity, pl.world
     for h in run.held:
         h["t_end_s"] = run.t if h["t_end_s"] is None else h["t_end_s"]
+    from flexdrake.planning.task import tool_drawn
+
+    run.held += tool_drawn(pl, run.t)
     whole = concatenate(run.pieces) if run.pieces else constant_path(q_start)
     tt = np.arange(0.0, whole.duration + 1e-9, config.dt)
     if len(tt) == 0 or tt[-1] < whole.duration - 1e-9:
@@ -477,7 +506,7 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
     t_wall = time.perf_counter()
     pl = Planner(activity, world, config)
     q = start_posture(activity, world.robot)
-    rep = world.check(q)
+    rep = pl.world_for(None).check(q)  # with the tool in the gripper
     if rep.colliding:
         raise SpecError(
             f"{activity.where}: start posture in collision: {'; '.join(contact_lines(rep))}"
