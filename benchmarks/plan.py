@@ -21,6 +21,9 @@ The pump room scan's floor is at z = -1.84 m in the scanner frame: it is placed 
 ``level_floor: true`` (the floor found by RANSAC goes to z = 0, the robot frame).
 
     .venv/bin/python benchmarks/plan.py [--tasks 20] [--seed 0] [--skip-pump-room]
+    .venv/bin/python benchmarks/plan.py --rooms 20 [--ref-time-s 60] [--ref-runs 3]
+
+``--rooms N``: N generated plant rooms, one activity each (benchmarks/plan_rooms.py).
 
 Timings are wall times on a shared 2-core machine (noisy under load).
 """
@@ -221,7 +224,31 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--scenes", default="example,test,pump", help="comma list of example, test, pump"
     )
+    ap.add_argument(
+        "--rooms",
+        type=int,
+        default=0,
+        help="N generated plant rooms (seeds from --room-seed), an activity each (issue 20)",
+    )
+    ap.add_argument("--room-seed", type=int, default=1000, help="first room seed (>= 1000)")
+    ap.add_argument(
+        "--ref-time-s", type=float, default=60.0, help="time of each BIT* reference run, s"
+    )
+    ap.add_argument("--ref-runs", type=int, default=3, help="BIT* reference runs per step")
+    ap.add_argument(
+        "--grid-m", type=float, default=None, help="world distance-field spacing (default: 25 mm)"
+    )
     args = ap.parse_args(argv)
+    if args.rooms:
+        from plan_rooms import print_table, run_rooms
+
+        if args.room_seed < 1000:
+            raise SystemExit("benchmark: --room-seed must be >= 1000 (tests use seeds below)")
+        rows, acts = run_rooms(
+            args.rooms, args.room_seed, args.ref_time_s, args.ref_runs, args.grid_m
+        )
+        print_table(rows, acts, args)
+        return 0
 
     want = set(args.scenes.split(","))
     if "example" in want:

@@ -327,8 +327,8 @@ def test_kto_refinement_beats_the_shortcut_path_and_stays_free(planned):
     via = robot.q_from_dict({"swing2": -0.7, "turn1": 0.4, "swing3": 0.2})
     W = np.array([q0, via, q1])
     base = pl.time_segments(W)  # rest at the corner
-    ref = refine_path(world, W, base.duration, pl.time)
-    assert ref is not None
+    ref, why = refine_path(world, W, base.duration, pl.time)
+    assert ref is not None, why
     assert ref.duration < 0.95 * base.duration
     assert recheck(world, ref).free
     t = np.linspace(0, ref.duration, 500)

@@ -3,7 +3,8 @@ else OMPL's RRTConnect with the World as its validity checker, then OMPL's PathS
 (shortcutting) and a final ``check_path`` of the simplified path at 0.5 deg / 5 mm.
 
 OMPL plans over the moving positions only (the others stay at the start's values); its random
-generator is seeded (``ompl.util.RNG.setSeed``), so a plan is reproducible for a seed.
+generator is re-seeded before every search (:func:`seed_ompl`), so the same seed gives the
+same path in one process as in a fresh one.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from flexdrake.results import Status
 
 @dataclass
 class PathResult:
-    """status : ok | colliding | failed; planner : straight | rrtconnect;
+    """status : ok | failed (no free path found; not a proof); planner : straight | via |
+    rrtconnect;
     waypoints : (k, nq); reason; contacts : lines of the first contact of the straight
     segment (when blocked)."""
 
@@ -29,20 +31,34 @@ class PathResult:
     reason: str = ""
     contacts: list[str] = field(default_factory=list)
     straight_free: bool = False
+    raw: np.ndarray | None = None  # (k0, nq): the path before the shortcuts
+    shortcut: dict = field(default_factory=dict)  # the shortcutting's counts
 
 
-_SEEDED: list[int] = []
+_OMPL_FIRST_SEED = 20_201  # OMPL's seed generator starts here in every process
+_OMPL_STREAMS = 1009
 
 
-def _seed_ompl(seed: int) -> None:
-    """OMPL's generator can be seeded once per process, before its first use: every later
-    RNG draws its seed from that sequence, so a fresh process (the CLI) plans the same path
-    for the same seed."""
+def seed_ompl(seed: int) -> None:
+    """Make OMPL's next random draws a function of ``seed`` alone, in any process and after
+    any earlier planning. OMPL has one process-wide seed generator: every RNG (a planner's
+    sampler, its nearest-neighbour structure, the simplifier) takes its seed from it when it
+    is constructed, and ``RNG.setSeed`` restarts the generator at the *first* seed ever set
+    (it can be set once). So: set it (once, to a constant), restart it, and skip
+    ``seed mod 1009`` seeds by constructing throwaway RNGs; the planners are constructed after
+    this call. Two calls with the same seed give the same draws (the same plan, when the
+    planner stops on its first solution before its time limit); seeds 1009 apart share a
+    stream. Not thread-safe: planning threads share the generator (use processes)."""
     from ompl import util as ou
 
-    if not _SEEDED:
-        ou.RNG.setSeed(int(seed) + 1)
-        _SEEDED.append(int(seed))
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)  # "random number generation already started": we know
+    try:
+        ou.RNG.setSeed(_OMPL_FIRST_SEED)
+        for _ in range(int(seed) % _OMPL_STREAMS):
+            ou.RNG()
+    finally:
+        ou.setLogLevel(level)
 
 
 def _quiet_ompl():
@@ -70,15 +86,40 @@ def moving_indices(robot, q0, q1) -> np.ndarray:
     )
 
 
+def _edge_validator_class():
+    from ompl import base as ob
+
+    class EdgeValidator(ob.MotionValidator):
+        """OMPL's motion check of an edge as one ``check_many`` batch of its samples."""
+
+        def __init__(self, si, world, full):
+            super().__init__(si)
+            self.world, self.full = world, full
+
+        def checkMotion(self, s1, s2, *rest):
+            from flexdrake.world.paths import densify
+
+            W = np.array([self.full(s1), self.full(s2)])
+            Q, _ = densify(self.world, W, np.array([0.0, 1.0]), math.radians(1.0), 0.01)
+            return not bool(self.world.check_many(Q, exact=False).colliding.any())
+
+    return EdgeValidator
+
+
+def _EdgeValidator(si, world, full):
+    return _edge_validator_class()(si, world, full)
+
+
 def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float = 0.6):
-    """OMPL RRTConnect + simplification from q0 to q1 (nq,), moving positions ``idx`` within
-    the joint limits and ``widen`` (rad or m) beyond the box of q0 and q1.
-    Returns (k, nq) waypoints or None."""
+    """OMPL RRTConnect from q0 to q1 (nq,), moving positions ``idx`` within the joint limits
+    and ``widen`` (rad or m) beyond the box of q0 and q1; edges checked in batches; OMPL's
+    generator re-seeded first (:func:`seed_ompl`). Returns the raw (k, nq) waypoints (to be
+    shortened by :func:`flexdrake.planning.shortcut.shortcut`) or None."""
     from ompl import base as ob
     from ompl import geometric as og
 
     _quiet_ompl()
-    _seed_ompl(seed)
+    seed_ompl(seed)
     robot = world.robot
     n = len(idx)
     wid = np.where(robot.angular_mask()[idx], widen, 0.2 * widen)
@@ -106,9 +147,10 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
-    extent = float(space.getMaximumExtent())
-    # about 2 deg between edge checks; the simplified path is re-checked at 0.5 deg / 5 mm
-    si.setStateValidityCheckingResolution(min(0.05, math.radians(2.0) / max(extent, 1e-9)))
+    # every edge checked as one batch (one check_many call, not one Python call per state),
+    # at the path check's samples (0.5 deg / 5 mm) with the field's bound alone (stricter
+    # than the path check's exact second opinion: its edges pass the path check)
+    si.setMotionValidator(_EdgeValidator(si, world, full))
     start, goal = space.allocState(), space.allocState()
     for k in range(n):
         start[k] = float(q0[idx[k]])
@@ -118,7 +160,6 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float
     solved = ss.solve(float(time_s))
     if not solved or not ss.haveExactSolutionPath():
         return None
-    ss.simplifySolution(min(0.5, 0.3 * time_s))
     p = ss.getSolutionPath()
     W = np.array([full(p.getState(i)) for i in range(p.getStateCount())])
     W[0], W[-1] = q0, q1
@@ -162,21 +203,34 @@ def via_paths(world, q0, q1):
     vias = [v for v in vias if robot.limit_violation(v) <= 1e-9]
     if not vias:
         return None
+    from flexdrake.world.paths import check_paths
+
     ok = ~world.check_many(np.array(vias)).colliding
-    for v in sorted([v for v, k in zip(vias, ok, strict=True) if k], key=bound)[:5]:
-        W = np.array([q0, v, q1])
-        if not _fast_check_path(world, W).colliding:
+    cands = sorted([v for v, k in zip(vias, ok, strict=True) if k], key=bound)[:6]
+    paths = [np.array([q0, v, q1]) for v in cands]
+    for W, free in zip(paths, check_paths(world, paths), strict=True):  # one batch
+        if free:
             return W
     return None
 
 
 def plan_path(
-    world, q0, q1, seed: int = 0, time_s: float = 1.5, attempts: int = 2, direct: bool = True
+    world,
+    q0,
+    q1,
+    seed: int = 0,
+    time_s: float = 1.5,
+    attempts: int = 2,
+    direct: bool = True,
+    cost=None,
 ) -> PathResult:
-    """The path from q0 to q1 (nq,): straight when free, else RRTConnect (see module).
-    ``direct=False`` skips the straight and via paths (a re-plan after the timed trajectory
-    along them failed its re-check)."""
+    """The path from q0 to q1 (nq,): straight when free, else a via path, else RRTConnect
+    (see module); a via or RRTConnect path shortened by time-aware shortcuts when ``cost``
+    (:func:`flexdrake.planning.shortcut.segment_time`) is given. ``direct=False`` skips the
+    straight and via paths (a re-plan after the timed trajectory along them failed its
+    re-check). Status ok, or failed (no free path found: nothing is proven)."""
     from flexdrake.planning.recheck import contact_lines
+    from flexdrake.planning.shortcut import shortcut
 
     q0 = np.asarray(q0, float)
     q1 = np.asarray(q1, float)
@@ -184,9 +238,15 @@ def plan_path(
     if not straight.colliding and direct:
         return PathResult(Status.OK, "straight", np.array([q0, q1]), straight_free=True)
     lines = contact_lines(straight.report) if straight.report is not None else []
+
+    def shortened(planner, W):
+        stats: dict = {}
+        Ws = shortcut(world, W, cost, seed=seed, stats=stats) if cost is not None else W
+        return PathResult(Status.OK, planner, Ws, contacts=lines, raw=W, shortcut=stats)
+
     W = via_paths(world, q0, q1) if direct else None
     if W is not None:
-        return PathResult(Status.OK, "via", W, contacts=lines)
+        return shortened("via", W)
     idx = moving_indices(world.robot, q0, q1)
     for a in range(attempts):
         # each attempt: a wider box and twice the time
@@ -196,9 +256,9 @@ def plan_path(
             continue
         rep = _fast_check_path(world, W)
         if not rep.colliding:
-            return PathResult(Status.OK, "rrtconnect", W, contacts=lines)
+            return shortened("rrtconnect", W)
     return PathResult(
-        Status.COLLIDING,
+        Status.FAILED,
         "rrtconnect",
         None,
         f"the straight motion is blocked ({straight.reason}) and RRTConnect found no free "

@@ -52,6 +52,7 @@ class PlannerConfig:
     dt : sampling of the trajectory (trajectory.csv and the re-check), s
     progress : a tqdm bar on stderr (None: when stderr is a tty)
     replans : re-plans of a reach or posture step whose timed trajectory fails the re-check
+    kto_time_s : wall-time budget of one KTO refinement (s; stopped there, with its reason)
     """
 
     seed: int | None = None
@@ -63,6 +64,7 @@ class PlannerConfig:
     dt: float = 0.01
     progress: bool | None = None
     replans: int = 2
+    kto_time_s: float = 4.0
 
 
 @dataclass
@@ -84,6 +86,8 @@ class StepOutcome:
     q_goal: np.ndarray | None = None
     lower_bound_s: float = 0.0
     check: Recheck | None = None
+    refine_reason: str = ""
+    info: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -145,6 +149,9 @@ class Planner:
         self.hydraulics = hyd
         self.flow = FlowModel(self.robot, hyd)
         self.pump = hyd.pump_flow_m3_s
+        from flexdrake.planning.shortcut import segment_time
+
+        self.segment_cost = segment_time(self.robot, self.flow, self.pump)
 
     # -- worlds ----------------------------------------------------------------------------
     def world_for(self, held):
@@ -211,7 +218,7 @@ class Planner:
         g = self.goal(step, st, world)
         if not Status(g.status).ok:
             why = g.reason + (f": {'; '.join(g.contacts)}" if g.contacts else "")
-            return StepOutcome(Status(g.status), why, q_goal=g.q)
+            return StepOutcome(Status(g.status), why, q_goal=g.q, info={"failed_at": "goal"})
         q1 = g.q
         if step.kind == "move_tcp":
             rep = _fast_check_path(world, g.waypoints)
@@ -222,28 +229,73 @@ class Planner:
             return StepOutcome(timed=self.time(g.waypoints), planner="line", q_goal=q1)
         seed = self.seed + 104729 * retry
         time_s = self.config.rrt_time_s
-        pr = plan_path(world, q0, q1, seed=seed, time_s=time_s, direct=retry == 0)
+        cost = self.segment_cost
+        pr = plan_path(world, q0, q1, seed=seed, time_s=time_s, direct=retry == 0, cost=cost)
         for alt in g.alternatives if not Status(pr.status).ok else []:
             # another free IK goal may be easier to get to
-            pa = plan_path(world, q0, alt, seed=seed + 1, time_s=time_s, direct=retry == 0)
+            pa = plan_path(
+                world, q0, alt, seed=seed + 1, time_s=time_s, direct=retry == 0, cost=cost
+            )
             if Status(pa.status).ok:
                 pr, q1 = pa, alt
                 break
         if not Status(pr.status).ok:
             why = pr.reason + (f": {'; '.join(pr.contacts)}" if pr.contacts else "")
-            return StepOutcome(Status(pr.status), why, planner=pr.planner, q_goal=q1)
+            return StepOutcome(
+                Status(pr.status), why, planner=pr.planner, q_goal=q1, info={"failed_at": "path"}
+            )
         if pr.planner == "straight":
             return StepOutcome(timed=self.time(pr.waypoints), planner="straight", q_goal=q1)
-        out = StepOutcome(timed=self.time_segments(pr.waypoints), planner=pr.planner, q_goal=q1)
-        if self.config.refine:
-            from flexdrake.planning.recheck import recheck
+        return self.detour(world, pr, q1)
+
+    def detour(self, world, pr, q1) -> StepOutcome:
+        """The fastest re-checked timing of a via / RRTConnect path (shortened already):
+        rest at every corner (exactly the checked polyline), the whole path timed at once
+        by toppra (corners blended: re-checked), and the KTO curve seeded from it
+        (re-checked); the first re-check is kept in the outcome (not repeated)."""
+        from flexdrake.planning.recheck import recheck
+
+        W = pr.waypoints
+        t_prof = {}
+        out = StepOutcome(planner=pr.planner, q_goal=q1)
+        t0 = time.perf_counter()
+        for Wb in (W, _tighten_corners(W)) if len(W) > 2 else ():
+            blend = self.time(Wb)
+            if not Status(blend.status).ok:
+                continue
+            chk = recheck(world, blend, dt=self.config.dt)
+            if chk.free:
+                out.timed, out.check, out.info["timing"] = blend, chk, "blend"
+                break
+        t_prof["blend"] = time.perf_counter() - t0
+        if out.timed is None:  # rest at every corner: exactly the checked polyline
+            t0 = time.perf_counter()
+            out.timed, out.info["timing"] = self.time_segments(W), "rest"
+            t_prof["rest"] = time.perf_counter() - t0
+        out.info["shortcut"] = pr.shortcut
+        if not self.config.refine:
+            out.refine_reason = "refinement off"
+        else:
             from flexdrake.planning.refine import refine_path
 
-            ref = refine_path(world, pr.waypoints, out.timed.duration, self.time)
-            if ref is not None and ref.duration < out.timed.duration:
+            t0 = time.perf_counter()
+            lb = lower_bound(self.robot, self.flow, self.pump, W[0], W[-1])
+            if out.timed.duration <= 1.05 * lb:
+                ref, why = None, "within 5 % of the lower bound already"
+            else:
+                ref, why = refine_path(
+                    world, W, out.timed.duration, self.time, budget_s=self.config.kto_time_s
+                )
+            if ref is not None:
                 chk = recheck(world, ref, dt=self.config.dt)
                 if chk.free:  # re-checked here, once: the plan uses this check
                     out.timed, out.refined, out.check = ref, True, chk
+                    out.info["timing"] = "kto"
+                else:
+                    why = f"the KTO trajectory failed the re-check at t = {chk.t_s:.2f} s"
+            out.refine_reason = why
+            t_prof["kto"] = time.perf_counter() - t0
+        out.info["profile_s"] = t_prof
         return out
 
     def grip(self, step, st: _State, world) -> StepOutcome:
@@ -357,6 +409,20 @@ STEP_PLANNERS = {
 """Step kind -> the function planning it (a new kind adds one entry)."""
 
 
+def _tighten_corners(W: np.ndarray, f: float = 0.15) -> np.ndarray:
+    """W (k, nq) with two more points on each segment next to every interior corner (at the
+    fraction ``f`` from it): a spline through them keeps closer to the checked polyline."""
+    out = [W[0]]
+    for i in range(1, len(W)):
+        a, b = W[i - 1], W[i]
+        if i > 1:
+            out.append(a + f * (b - a))
+        if i < len(W) - 1:
+            out.append(b - f * (b - a))
+        out.append(b)
+    return np.array(out)
+
+
 def _progress(config: PlannerConfig, total: int):
     enabled = config.progress if config.progress is not None else sys.stderr.isatty()
     if not enabled:
@@ -378,6 +444,7 @@ class _Run:
     worst: tuple = (math.inf, 0.0, ())  # (clearance, t, parts)
     walls: list = field(default_factory=list)
     held: list = field(default_factory=list)
+    details: list = field(default_factory=list)  # per step: the outcome's info
 
 
 def _record(pl: Planner, run: _Run, step, st: _State, out: StepOutcome) -> bool:
@@ -396,6 +463,11 @@ def _record(pl: Planner, run: _Run, step, st: _State, out: StepOutcome) -> bool:
         planner=out.planner,
         refined=out.refined,
         planning_time_s=run.walls[-1],
+        self_clearance_bound_m=out.check.self_clearance_bound_m if out.check else None,
+        env_clearance_m=out.check.env_clearance_m if out.check else math.inf,
+        self_clearance_m=out.check.self_clearance_m if out.check else math.inf,
+        refine_reason=out.refine_reason,
+        timing=str(out.info.get("timing", "")),
     )
     if not Status(out.status).ok:
         st_enum = Status.FAILED if out.status is Status.FAILED else Status.INFEASIBLE
@@ -458,7 +530,7 @@ def _assemble(pl: Planner, run: _Run, q_start, t_wall: float) -> Plan:
         },
         steps=run.steps,
         trajectory=Trajectory(tt, Q, list(robot.position_names)),
-        info={"step_wall_s": run.walls, "seed": pl.seed, "held": run.held},
+        info={"step_wall_s": run.walls, "seed": pl.seed, "held": run.held, "steps": run.details},
         activity=str(Path(activity.source).resolve()) if activity.source else "",
         warnings=list(getattr(world, "warnings", [])),
         unknown_space=str(getattr(world, "unknown_mode", "none")),
@@ -489,6 +561,7 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
         t_step = time.perf_counter()
         out = STEP_PLANNERS[step.kind](pl, step, st, pl.world_for(st.held))
         run.walls.append(time.perf_counter() - t_step)
+        run.details.append(out.info)
         if not _record(pl, run, step, st, out):
             break
         if bar is not None:

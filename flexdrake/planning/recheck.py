@@ -23,10 +23,17 @@ __all__ = ["STEP_M", "STEP_RAD", "Recheck", "check_path", "contact_lines", "dens
 
 @dataclass
 class Recheck:
-    """status : ok (free) | colliding; min_clearance_m : exact (verify) at the worst samples;
+    """status : ok (free) | colliding;
+    min_clearance_m : the true minimum of what was measured exactly (``World.verify`` at the
+        worst samples): the room clearance and the self clearance where Drake measured it
+        (never a query horizon); at a contact: the check's lower bound there;
+    env_clearance_m, self_clearance_m : the two apart (self: inf when never measured);
+    self_clearance_bound_m : where the self distance was not measured (nothing within the
+        query's horizon), it is at least this (the horizon, m); None when measured everywhere;
     t_s : time (s, from the trajectory's start) of that minimum, or of the first contact;
     parts : [robot link, other part] at the minimum or at the first contact;
-    contacts : one line per contact at the first colliding sample; n_checked samples."""
+    contacts : one line per contact at the first colliding sample; n_checked samples;
+    n_verified : samples verified exactly."""
 
     status: Status
     min_clearance_m: float = math.inf
@@ -34,6 +41,10 @@ class Recheck:
     parts: list[str] = field(default_factory=list)
     contacts: list[str] = field(default_factory=list)
     n_checked: int = 0
+    env_clearance_m: float = math.inf
+    self_clearance_m: float = math.inf
+    self_clearance_bound_m: float | None = None
+    n_verified: int = 0
 
     @property
     def free(self) -> bool:
@@ -100,39 +111,56 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
             contact_lines(rep),
             len(Qd),
         )
-    # exact clearance at the worst samples (distinct local minima)
+    # candidates: distinct local minima of the fast bound, tightened (``accurate``: refined
+    # to the leaves below the horizon), then the exact verifier at the worst of those
     order = np.argsort(many.min_clearance_m)
-    picked: list[int] = []
+    cands: list[int] = []
     for i in order:
-        if all(abs(int(i) - j) > 20 for j in picked):
-            picked.append(int(i))
-        if len(picked) >= n_verify:
+        if all(abs(int(i) - j) > 20 for j in cands):
+            cands.append(int(i))
+        if len(cands) >= 8 * n_verify:
             break
-    best = None
+    tight = world.check_many(Qd[cands], accurate=True).min_clearance_m
+    picked = [cands[k] for k in np.argsort(tight)[:n_verify]]
+    best, env_min, self_min, self_bound = None, math.inf, math.inf, None
     for i in picked:
         rep = world.verify(Qd[i])
-        if best is None or rep.min_clearance_m < best[1].min_clearance_m:
-            best = (i, rep)
-    i, rep = best
+        env = float(rep.env_clearance_m)
+        slf = math.inf if rep.self_clearance_is_bound else float(rep.self_clearance_m)
+        if rep.self_clearance_is_bound:
+            b = float(rep.self_clearance_m)
+            self_bound = b if self_bound is None else min(self_bound, b)
+        env_min, self_min = min(env_min, env), min(self_min, slf)
+        measured = min(env, slf)
+        if best is None or measured < best[2]:
+            best = (i, rep, measured)
+    i, rep, measured = best
+    figures = dict(
+        n_checked=len(Qd),
+        env_clearance_m=env_min,
+        self_clearance_m=self_min,
+        self_clearance_bound_m=self_bound,
+        n_verified=len(picked),
+    )
     # every sample is proven free by the conservative check (its lower bound >= margin), so
     # the truth is >= the margin; the exact samples give the figure. A sampled clearance
     # below the margin would contradict that proof: report it as a contact.
-    if rep.min_clearance_m < world.margin_m:
+    if measured < world.margin_m:
         return Recheck(
             Status.COLLIDING,
-            float(rep.min_clearance_m),
+            float(measured),
             float(t_dense[i]),
             _parts_of_min(world, Qd[i], rep),
             contact_lines(rep),
-            len(Qd),
+            **figures,
         )
     return Recheck(
         Status.OK,
-        float(rep.min_clearance_m),
+        float(measured),
         float(t_dense[i]),
         _parts_of_min(world, Qd[i], rep),
         [],
-        len(Qd),
+        **figures,
     )
 
 

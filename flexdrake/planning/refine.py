@@ -17,11 +17,16 @@ than the shortcut path; otherwise the planner keeps the shortcut path (the fall-
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
 from flexdrake.planning.recheck import check_path as _fast_check_path
 from flexdrake.results import Status
+
+
+class _OutOfTime(Exception):
+    """The refinement's wall-time budget is spent."""
 
 
 def _polyline(W: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -38,11 +43,13 @@ def refine_path(
     base_duration: float,
     time_fn,
     n_control: int = 12,
-    n_samples: int = 50,
-    iterations: int = 150,
+    n_samples: int = 30,
+    iterations: int = 100,
+    budget_s: float = 4.0,
 ):
-    """A faster free TimedPath than the shortcut ``W`` (k, nq) timed in ``base_duration`` s,
-    or None (KTO failed, the result collides, or it is not faster).
+    """(TimedPath, "") faster than the path ``W`` (k, nq) timed in ``base_duration`` s and
+    free at the path check's samples, or (None, why not): KTO did not converge, the curve
+    touches the room or leaves the limits, toppra failed on it, or it is not faster.
 
     ``time_fn(waypoints=None, path=None) -> TimedPath``: the timing (toppra under the rates,
     the accelerations and the pump) of waypoints (k, nq) or of a toppra path."""
@@ -56,7 +63,7 @@ def refine_path(
     q0, q1 = W[0], W[-1]
     idx = np.flatnonzero(np.ptp(W, axis=0) > 1e-9)
     if len(idx) == 0 or len(W) < 3:
-        return None
+        return None, "a straight path: nothing to refine"
     n = len(idx)
     T0 = max(float(base_duration), 1e-3)
     basis = BsplineBasis(4, n_control, KnotVectorType.kClampedUniform, 0.0, T0)
@@ -94,7 +101,11 @@ def refine_path(
         Q[:, idx] = M @ C.T
         return Q
 
+    t_start = time.perf_counter()
+
     def values(x):
+        if time.perf_counter() - t_start > budget_s:
+            raise _OutOfTime  # SNOPT stops (a RuntimeError from the callback)
         Q = configs(x)
         return np.asarray(world.check_many(Q).env_clearance_m, float), Q
 
@@ -125,20 +136,30 @@ def refine_path(
     opts = SolverOptions()
     snopt = SnoptSolver()
     opts.SetOption(snopt.solver_id(), "Major iterations limit", iterations)
-    opts.SetOption(snopt.solver_id(), "Time limit", 2.0)
+    opts.SetOption(snopt.solver_id(), "Time limit", float(budget_s))
     try:
         result = snopt.Solve(prog, None, opts)
-    except RuntimeError:
-        return None
+    except (RuntimeError, _OutOfTime) as err:
+        if time.perf_counter() - t_start > budget_s:
+            return None, f"KTO stopped at its time budget ({budget_s:.1f} s)"
+        return None, f"SNOPT failed: {str(err).splitlines()[0][:120]}"
     if not result.is_success():
-        return None
+        info = result.get_solver_details().info
+        return (
+            None,
+            f"KTO did not converge (SNOPT info {info}, {iterations} major iterations / "
+            f"{budget_s:.1f} s)",
+        )
     traj = kto.ReconstructTrajectory(result)
     ts = np.linspace(traj.start_time(), traj.end_time(), 200)
     Qs = np.tile(q0, (len(ts), 1))
     Qs[:, idx] = np.array([traj.value(t).reshape(-1) for t in ts])
     Qs[0], Qs[-1] = q0, q1
-    if robot.limit_violation(Qs).max() > 1e-9 or _fast_check_path(world, Qs).colliding:
-        return None
+    if robot.limit_violation(Qs).max() > 1e-9:
+        return None, "the KTO curve leaves the joint limits between its samples"
+    rep = _fast_check_path(world, Qs)
+    if rep.colliding:
+        return None, f"the KTO curve touches something between its clearance samples ({rep.reason})"
     import toppra as ta
 
     # toppra path: the KTO curve itself, by its own (normalised) time parameter
@@ -149,5 +170,10 @@ def refine_path(
         # the same samples by arc length instead
         timed = time_fn(Qs)
     if not Status(timed.status).ok or not math.isfinite(timed.duration):
-        return None
-    return timed
+        return None, "toppra found no timing of the KTO curve"
+    if timed.duration >= base_duration:
+        return (
+            None,
+            f"the KTO curve is not faster ({timed.duration:.2f} s vs {base_duration:.2f} s)",
+        )
+    return timed, ""

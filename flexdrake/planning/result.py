@@ -41,6 +41,16 @@ class PlanStep(Result):
     planner: str = ""
     refined: bool = False
     planning_time_s: float = 0.0  # wall time to plan and re-check this step
+    # min_clearance_m is the true minimum of what was measured exactly; where the self
+    # distance was not measured (nothing within the query's horizon) it is at least this
+    # bound (m; null: measured at every verified sample)
+    self_clearance_bound_m: float | None = None
+    env_clearance_m: float = math.inf  # the room part of min_clearance_m (exact, sampled)
+    self_clearance_m: float = math.inf  # the self part where measured (inf: never measured)
+    refine_reason: str = ""  # why KTO did not replace the path (empty: refined, or straight)
+    # how a detour was timed: rest (at every corner), blend (toppra over the whole path),
+    # kto (the refined curve); empty for the other steps
+    timing: str = ""
 
 
 @dataclass

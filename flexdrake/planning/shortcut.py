@@ -1,0 +1,162 @@
+"""Time-aware shortcutting of a free joint-space polyline (issue 20 §1).
+
+The cost of a straight joint segment is the time no motion along it can beat: the largest
+rest-to-rest trapezoid ``trapezoid(|dq_i|, v_i, a_i)`` over the positions and the displaced
+volume over the pump flow (:func:`segment_time`), not its Euclidean length. Each round draws
+candidate shortcuts - vertex to vertex, and between random points of two segments (partial
+shortcuts) - ranks them by the time they save, checks the best ``batch`` of them as one
+``check_many`` batch (:func:`flexdrake.world.paths.check_paths`, the samples of
+``World.check_path``) and applies the free ones that do not overlap, best first. The draws
+come from a seeded numpy generator: the same seed gives the same path.
+
+Rest-to-rest segment times are subadditive (a trapezoid's time is concave in the distance
+and zero at zero; the piston volume obeys the triangle inequality), so a shortcut never
+lengthens the path's rest-at-every-corner time; the planner keeps whichever timing of the
+original and the shortened path is faster (:meth:`Planner.shortest_timing`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def segment_time(robot, flow_model=None, pump_m3_s: float | None = None):
+    """A function ``cost(QA (m, nq), QB (m, nq)) -> (m,)`` s: the rest-to-rest lower bound of
+    the straight motion between the rows (trapezoids, and the pump when given)."""
+    from flexdrake.planning.timing import trapezoid_time
+
+    v, a = robot.v_max, robot.a_max
+
+    def cost(QA, QB):
+        QA, QB = np.atleast_2d(QA), np.atleast_2d(QB)
+        t = trapezoid_time(QB - QA, v, a).max(axis=1)
+        if flow_model is not None and pump_m3_s:
+            vol = np.array([flow_model.volume(x, y) for x, y in zip(QA, QB, strict=True)])
+            t = np.maximum(t, vol / pump_m3_s)
+        return t
+
+    return cost
+
+
+def path_time(cost, W) -> float:
+    """The rest-at-every-corner cost (s) of the polyline W (k, nq)."""
+    W = np.asarray(W, float)
+    return float(cost(W[:-1], W[1:]).sum()) if len(W) > 1 else 0.0
+
+
+def _candidates(W, seg, rng, n_vertex: int, n_partial: int):
+    """Candidate shortcuts (ia, ua, ib, ub): from segment ia at fraction ua to segment ib at
+    fraction ub (ia < ib; ua = 0 / ub = 1 at a vertex)."""
+    k = len(W) - 1  # segments
+    out = set()
+    pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
+    if len(pairs) > n_vertex:
+        pick = rng.choice(len(pairs), n_vertex, replace=False)
+        pairs = [pairs[p] for p in pick]
+    for i, j in pairs:  # vertex i -> vertex j + 1
+        out.add((i, 0.0, j, 1.0))
+    w = seg / max(seg.sum(), 1e-12)
+    for _ in range(n_partial):
+        i, j = sorted(rng.choice(k, 2, replace=True, p=w))
+        if i == j:
+            if k == 1:
+                continue
+            j = min(k - 1, i + 1) if i + 1 < k else i
+            i = j - 1
+        out.add((int(i), float(rng.uniform(0.05, 0.95)), int(j), float(rng.uniform(0.05, 0.95))))
+    return sorted(out)
+
+
+def shortcut(
+    world,
+    W,
+    cost,
+    seed: int = 0,
+    rounds: int = 5,
+    batch: int = 24,
+    n_partial: int = 48,
+    min_saving_s: float = 1e-3,
+    stats: dict | None = None,
+):
+    """A shortened free polyline (k', nq) from the free polyline W (k, nq) by time-aware
+    shortcuts (see the module); W itself when nothing saves time. ``cost`` from
+    :func:`segment_time`. ``stats`` (optional dict) receives the counts: rounds, candidates
+    checked, batches, applied."""
+    from flexdrake.world.paths import check_paths
+
+    W = np.asarray(W, float)
+    rng = np.random.default_rng(seed)
+    st = {"rounds": 0, "checked": 0, "batches": 0, "applied": 0}
+    for _ in range(rounds):
+        if len(W) < 3:
+            break
+        st["rounds"] += 1
+        seg = cost(W[:-1], W[1:])
+        cands = _candidates(W, seg, rng, 4 * batch, n_partial)
+        A = np.array([W[i] + ua * (W[i + 1] - W[i]) for i, ua, _, _ in cands])
+        B = np.array([W[j] + ub * (W[j + 1] - W[j]) for _, _, j, ub in cands])
+        # the time along the path between the two points, by the same cost
+        before = np.array(
+            [
+                cost(a[None], W[i + 1][None])[0]
+                + seg[i + 1 : j].sum()
+                + cost(W[j][None], b[None])[0]
+                for (i, _, j, _), a, b in zip(cands, A, B, strict=True)
+            ]
+        )
+        saving = before - cost(A, B)
+        order = [int(x) for x in np.argsort(-saving) if saving[x] > min_saving_s][:batch]
+        if not order:
+            break
+        segs = [np.array([A[x], B[x]]) for x in order]
+        # coarse first (4 deg / 4 cm, the field's bound alone: stricter), then the path
+        # check's own samples for the few that pass: most blocked candidates cost little
+        coarse = check_paths(world, segs, math.radians(4.0), 0.04, exact=False)
+        free = np.zeros(len(segs), bool)
+        fine = np.flatnonzero(coarse)[: max(4, batch // 3)]
+        if len(fine):
+            free[fine] = check_paths(world, [segs[x] for x in fine])
+        st["checked"] += len(order)
+        st["batches"] += 1
+        used: list[tuple[float, float]] = []
+        applied = []
+        for x, ok in zip(order, free, strict=True):
+            i, ua, j, ub = cands[x]
+            lo, hi = i + ua, j + ub
+            if ok and all(hi <= a0 or lo >= b0 for a0, b0 in used):
+                used.append((lo, hi))
+                applied.append((lo, hi, A[x], B[x]))
+        if not applied:
+            continue
+        st["applied"] += len(applied)
+        W = _apply(W, applied)
+    if stats is not None:
+        stats.update(st)
+    return W
+
+
+def _apply(W, applied):
+    """W with every (lo, hi, a, b) shortcut applied: the path parameter interval [lo, hi]
+    (segment index + fraction) replaced by the straight segment a -> b."""
+    applied = sorted(applied, key=lambda x: x[0])
+    out = [W[0]]
+    pos = 0.0  # path parameter reached
+    for lo, hi, a, b in applied:
+        # the vertices strictly between pos and lo
+        for v in range(int(np.floor(pos)) + 1, int(np.ceil(lo))):
+            if pos < v < lo:
+                out.append(W[v])
+        if not np.allclose(out[-1], a, rtol=0, atol=1e-12):
+            out.append(a)
+        out.append(b)
+        pos = hi
+    for v in range(int(np.floor(pos)) + 1, len(W)):
+        if v > pos + 1e-12:
+            out.append(W[v])
+    if not np.allclose(out[-1], W[-1], rtol=0, atol=1e-12):
+        out.append(W[-1])
+    Wn = np.array(out)
+    keep = np.r_[True, np.any(np.abs(np.diff(Wn, axis=0)) > 1e-12, axis=1)]
+    return Wn[keep]
