@@ -3,6 +3,7 @@ re-check, infeasible steps, the held object, the CLI and bad input."""
 
 import itertools
 import json
+import math
 
 import numpy as np
 import pytest
@@ -334,3 +335,127 @@ def test_kto_refinement_beats_the_shortcut_path_and_stays_free(planned):
     t = np.linspace(0, ref.duration, 500)
     assert np.allclose(ref.q(t[:1])[0], q0) and np.allclose(ref.q(t[-1:])[0], q1)
     assert (np.abs(ref.qd(t)) <= robot.v_max * 1.002).all()
+
+
+# -- issue 20: time-aware shortcuts, seeds, verdicts, truthful clearances -------------------
+def _jagged_free_path(world, robot, rng, n_mid=5):
+    """A free polyline q0 -> n_mid random free detours -> q1 (every segment checked)."""
+    q0 = robot.q_from_dict({"swing2": -0.6, "turn1": -0.4})
+    q1 = robot.q_from_dict({"swing2": -0.3, "turn1": 0.5, "swing3": 0.4})
+    W = [q0]
+    while len(W) < n_mid + 1:
+        t = len(W) / (n_mid + 1)
+        q = (1 - t) * q0 + t * q1
+        arm = robot.angular_mask() & ~np.array(
+            [n.startswith("crawler") for n in robot.position_names]
+        )
+        q = np.clip(q + arm * rng.normal(0.0, 0.25, robot.nq), robot.q_lower, robot.q_upper)
+        if world.check_path(np.array([W[-1], q])).free:
+            W.append(q)
+    if not world.check_path(np.array([W[-1], q1])).free:
+        return _jagged_free_path(world, robot, rng, n_mid)
+    return np.array([*W, q1])
+
+
+def test_time_aware_shortcuts_never_slow_the_path_and_stay_free(planned):
+    act, robot, _, world, _ = planned
+    from flexdrake.planning.plan import Planner, PlannerConfig
+    from flexdrake.planning.recheck import recheck
+    from flexdrake.planning.shortcut import path_time, shortcut
+
+    pl = Planner(act, world, PlannerConfig())
+    W = _jagged_free_path(world, robot, np.random.default_rng(5))
+    stats = {}
+    Ws = shortcut(world, W, pl.segment_cost, seed=3, stats=stats)
+    assert stats["batches"] >= 1 and stats["applied"] >= 1, stats
+    assert np.array_equal(Ws[0], W[0]) and np.array_equal(Ws[-1], W[-1])
+    assert world.check_path(Ws).free  # the one path checker, independently of the batches
+    # the estimate is subadditive: never worse; the toppra timing of the same polyline too
+    assert path_time(pl.segment_cost, Ws) <= path_time(pl.segment_cost, W) + 1e-9
+    assert pl.time_segments(Ws).duration <= pl.time_segments(W).duration + 1e-6
+    # the same seed: the same shortcuts
+    assert np.array_equal(Ws, shortcut(world, W, pl.segment_cost, seed=3))
+    # the detour's timing (blended or at rest): within the limits, and re-checked free
+    from flexdrake.planning.path import PathResult
+    from flexdrake.results import Status
+
+    out = pl.checked(world, pl.detour(world, PathResult(Status.OK, "via", Ws, raw=W), W[-1]))
+    assert out.status == "ok" and out.check is not None and out.check.free
+    tp = out.timed
+    assert tp.duration <= pl.time_segments(Ws).duration + 1e-6  # no slower than resting
+    t = np.linspace(0.0, tp.duration, 2000)
+    assert (np.abs(tp.qd(t)) <= robot.v_max * 1.002 + 1e-12).all()
+    assert (np.abs(tp.qdd(t)) <= robot.a_max * 1.002 + 1e-12).all()
+    assert pl.flow.flow(tp.q(t), tp.qd(t)).max() <= pl.pump * 1.002
+    assert np.allclose(tp.q(t[:1])[0], W[0]) and np.allclose(tp.q(t[-1:])[0], W[-1])
+    assert recheck(world, tp).free  # an independent second re-check agrees
+
+
+def test_the_same_seed_gives_the_same_rrt_path_in_one_process(planned):
+    _, robot, _, world, _ = planned
+    from flexdrake.planning.path import moving_indices, rrt_connect
+
+    q0 = robot.q_from_dict({"swing2": 0.3, "turn1": 0.2, "swing1": 0.3})
+    q1 = robot.q_from_dict({"swing2": 0.3, "turn1": 1.0, "swing1": 0.3})
+    assert world.check_path(np.array([q0, q1])).colliding  # the pillar is in the way
+    idx = moving_indices(robot, q0, q1)
+    # a generous time: the search ends on its first solution, not on the clock
+    a = rrt_connect(world, q0, q1, idx, seed=11, time_s=120.0)
+    other = rrt_connect(world, q0, q1, idx, seed=12, time_s=120.0)
+    b = rrt_connect(world, q0, q1, idx, seed=11, time_s=120.0)
+    assert a is not None and b is not None and other is not None
+    assert a.shape == b.shape and np.array_equal(a, b)
+    assert a.shape != other.shape or not np.array_equal(a, other)
+
+
+def test_failed_and_colliding_reach_verdicts(planned):
+    _, robot, _, world, _ = planned
+    from flexdrake.planning.goal import inside_proof, reach_goal
+
+    q0 = robot.q_from_dict({"swing2": -0.785})
+    # the pillar's centre: 200 mm inside, deeper than the robot's reach around its tcp
+    centre = [2.2, 1.4, 0.8]
+    assert inside_proof(world, q0, centre)
+    g = reach_goal(world, q0, centre, n=2, rng=np.random.default_rng(0), wide=False)
+    assert g.status == "colliding" and "inside material" in g.reason
+    # 10 mm inside its face: every posture touches it too, but no proof covers that
+    face = [2.01, 1.4, 0.8]
+    assert not inside_proof(world, q0, face)
+    g = reach_goal(world, q0, face, n=2, rng=np.random.default_rng(0), wide=False)
+    assert g.status == "failed", (g.status, g.reason)
+    assert "no free posture" in g.reason and "solves" in g.reason
+
+
+def test_min_clearance_is_what_the_exact_check_measures(planned):
+    _, robot, _, world, _ = planned
+    from flexdrake.planning.plan import Planner, PlannerConfig
+    from flexdrake.planning.recheck import recheck
+
+    act = planned[0]
+    pl = Planner(act, world, PlannerConfig())
+    # the hand swept low past the pillar's foot: the room clearance varies along the way
+    q0 = robot.q_from_dict({"swing2": 0.2, "turn1": 0.1})
+    q1 = robot.q_from_dict({"swing2": 0.2, "turn1": -0.6, "swing3": 0.3})
+    tp = pl.time(np.array([q0, q1]))
+    chk = recheck(world, tp)
+    assert chk.free
+    # an independent exact check at the reported time gives the reported figure
+    rep = world.verify(tp.q(np.array([chk.t_s]))[0])
+    measured = min(
+        rep.env_clearance_m, math.inf if rep.self_clearance_is_bound else rep.self_clearance_m
+    )
+    assert chk.min_clearance_m == pytest.approx(measured, abs=1e-9)
+    assert chk.min_clearance_m == pytest.approx(min(chk.env_clearance_m, chk.self_clearance_m))
+    # dense exact samples: none below the figure by more than the ranking bound's deviation
+    # plus 4 re-check steps of motion (the tight bound ranks every 4th sample)
+    dense = []
+    for t in np.linspace(0.0, tp.duration, 40):
+        r = world.verify(tp.q(np.array([t]))[0])
+        dense.append(
+            min(r.env_clearance_m, math.inf if r.self_clearance_is_bound else r.self_clearance_m)
+        )
+    slack = world.deviation_bound_m + 4 * 0.005 + world.verifier.cover_m
+    assert min(dense) >= chk.min_clearance_m - slack
+    assert min(dense) >= world.margin_m - world.verifier.cover_m
+    if chk.self_clearance_bound_m is not None:  # a bound is never passed off as a figure
+        assert chk.min_clearance_m <= chk.env_clearance_m + 1e-12

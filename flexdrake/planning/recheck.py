@@ -113,6 +113,8 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
         )
     # candidates: distinct local minima of the fast bound, tightened (``accurate``: refined
     # to the leaves below the horizon), then the exact verifier at the worst of those
+    # (the fast bound is loose above the margin: the tight one, on every 4th sample and the
+    # fast bound's local minima, ranks them; within its deviation bound of the truth)
     order = np.argsort(many.min_clearance_m)
     cands: list[int] = []
     for i in order:
@@ -120,8 +122,14 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
             cands.append(int(i))
         if len(cands) >= 8 * n_verify:
             break
+    cands = sorted(set(cands) | set(range(0, len(Qd), 4)) | {len(Qd) - 1})
     tight = world.check_many(Qd[cands], accurate=True).min_clearance_m
-    picked = [cands[k] for k in np.argsort(tight)[:n_verify]]
+    picked: list[int] = []
+    for k in np.argsort(tight):
+        if all(abs(cands[k] - j) > 20 for j in picked):
+            picked.append(cands[k])
+        if len(picked) >= n_verify:
+            break
     best, env_min, self_min, self_bound = None, math.inf, math.inf, None
     for i in picked:
         rep = world.verify(Qd[i])
