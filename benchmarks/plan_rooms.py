@@ -9,9 +9,10 @@ space: no scan, no meshing).
 Activities: from a free start posture at the origin, four motion steps - a reach (with the
 approach direction of the posture it came from), a posture, a second reach and the posture
 home - whose goal postures were drawn free by >= 5 cm of the room and of the robot itself
-(``World.verify``; the crawler-column pair, 30 mm apart by design at every posture, left
-out), with the straight joint segment from the previous goal blocked in at least half of the
-motion steps (drawn until blocked, for the first and the third step).
+(``World.verify``; the crawler-column and column-segment0 pairs, within 6 cm of each other
+by design at every posture, left out), with the straight joint segment from the previous
+goal blocked in at least half of the motion steps (drawn until blocked, for the first and
+the third step).
 
 Per motion step: the duration over the straight-line lower bound; for the steps whose
 straight segment (between the postures the plan actually starts and ends the step in) is
@@ -35,7 +36,9 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-FIXED_SELF = {frozenset(("crawler_body", "column"))}  # apart by design at every posture
+# pairs within 6 cm of each other at every posture (adjacent by design: 60 of 60 random
+# postures): the "free by 5 cm of itself" is over the other pairs
+FIXED_SELF = {frozenset(("crawler_body", "column")), frozenset(("column", "segment0"))}
 MOTION = ("reach", "move_tcp", "posture")
 
 

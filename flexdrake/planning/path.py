@@ -166,6 +166,98 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float
     return W
 
 
+def birrt(
+    world,
+    q0,
+    q1,
+    idx,
+    seed: int,
+    time_s: float = 3.0,
+    widen: float = 0.6,
+    batch: int = 16,
+    step: float = 0.3,
+    connect: float = 0.8,
+):
+    """A bidirectional RRT with batched checks (issue 20 §2): every iteration grows one tree
+    towards ``batch`` uniform samples in the box (``widen`` beyond q0 and q1, within the
+    limits; a quarter of them nodes of the other tree), checks all new edges as one
+    ``check_many`` batch (2 deg / 2 cm, the field's bound alone; the path found is checked at
+    0.5 deg / 5 mm), then tries to join each new node to its nearest
+    node of the other tree (edges up to ``connect`` rad, again one batch) and swaps the trees.
+    Distances: Euclidean over the moving positions ``idx``, lengths x 5. Seeded numpy draws:
+    the same seed gives the same path. Returns (k, nq) waypoints or None after ``time_s``."""
+    import time as _time
+
+    from flexdrake.world.paths import check_paths
+
+    robot = world.robot
+    rng = np.random.default_rng(seed)
+    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    wid = np.where(robot.angular_mask()[idx], widen, 0.2 * widen)
+    lo = np.maximum(robot.q_lower[idx], np.minimum(q0[idx], q1[idx]) - wid)
+    hi = np.minimum(robot.q_upper[idx], np.maximum(q0[idx], q1[idx]) + wid)
+    w = np.where(robot.angular_mask()[idx], 1.0, 5.0)  # metric weights
+
+    def full(X):
+        Q = np.tile(q0, (len(X), 1))
+        Q[:, idx] = X
+        return Q
+
+    trees = [
+        {"X": q0[idx][None].copy(), "parent": np.array([-1])},
+        {"X": q1[idx][None].copy(), "parent": np.array([-1])},
+    ]
+
+    def nearest(T, P):
+        d = (((T["X"][:, None, :] - P[None, :, :]) * w) ** 2).sum(axis=2)
+        k = np.argmin(d, axis=0)
+        return k, np.sqrt(d[k, np.arange(len(P))])
+
+    def trace(T, k):
+        out = []
+        while k >= 0:
+            out.append(T["X"][k])
+            k = int(T["parent"][k])
+        return out
+
+    # coarse edges (2 deg / 2 cm): the path is checked at 0.5 deg / 5 mm when found
+    edge = dict(max_step_rad=math.radians(2.0), max_step_m=0.02, exact=False)
+    t_end = _time.perf_counter() + float(time_s)
+    a = 0
+    while _time.perf_counter() < t_end:
+        A, B = trees[a], trees[1 - a]
+        S = rng.uniform(lo, hi, (batch, len(idx)))
+        m = batch // 4  # goal bias: towards the other tree
+        S[:m] = B["X"][rng.integers(len(B["X"]), size=m)]
+        k, d = nearest(A, S)
+        frac = np.minimum(1.0, step / np.maximum(d, 1e-12))[:, None]
+        new = A["X"][k] + frac * (S - A["X"][k])
+        free = check_paths(
+            world, [full(np.array([A["X"][kk], x])) for kk, x in zip(k, new, strict=True)], **edge
+        )
+        if free.any():
+            base = len(A["X"])
+            A["X"] = np.vstack([A["X"], new[free]])
+            A["parent"] = np.concatenate([A["parent"], k[free]])
+            added = np.arange(base, len(A["X"]))
+            kb, db = nearest(B, A["X"][added])
+            near = db <= connect
+            if near.any():
+                cand = [(int(i), int(j)) for i, j in zip(added[near], kb[near], strict=True)]
+                ok = check_paths(
+                    world, [full(np.array([A["X"][i], B["X"][j]])) for i, j in cand], **edge
+                )
+                for (i, j), f in zip(cand, ok, strict=True):
+                    if f:
+                        pa, pb = trace(A, i)[::-1], trace(B, j)
+                        X = np.array(pa + pb) if a == 0 else np.array(pb[::-1] + pa[::-1])
+                        W = full(X)
+                        W[0], W[-1] = q0, q1
+                        return W
+        a = 1 - a
+    return None
+
+
 GROUPS = (
     ("swing3", "suspension", "turn2"),
     ("turn1",),
@@ -248,20 +340,27 @@ def plan_path(
     if W is not None:
         return shortened("via", W)
     idx = moving_indices(world.robot, q0, q1)
-    for a in range(attempts):
-        # each attempt: a wider box and twice the time
+    spent = 0.0
+    for a in range(attempts + 1):
+        # each attempt: a wider box and twice the time; the batched bidirectional RRT, then
+        # OMPL's RRTConnect as the last attempt
         widen = 0.6 if a == 0 else math.pi
-        W = rrt_connect(world, q0, q1, idx, seed + 7919 * a, time_s * 2**a, widen)
+        t_a = time_s * 2 ** min(a, attempts - 1)
+        spent += t_a
+        if a < attempts:
+            name, W = "birrt", birrt(world, q0, q1, idx, seed + 7919 * a, t_a, widen)
+        else:
+            name, W = "rrtconnect", rrt_connect(world, q0, q1, idx, seed + 7919 * a, t_a, widen)
         if W is None:
             continue
         rep = _fast_check_path(world, W)
         if not rep.colliding:
-            return shortened("rrtconnect", W)
+            return shortened(name, W)
     return PathResult(
         Status.FAILED,
-        "rrtconnect",
+        "birrt",
         None,
-        f"the straight motion is blocked ({straight.reason}) and RRTConnect found no free "
-        f"path in {attempts} attempts ({time_s * (2**attempts - 1):.1f} s)",
+        f"the straight motion is blocked ({straight.reason}) and no free path was found: "
+        f"{attempts} batched RRT attempts and OMPL's RRTConnect ({spent:.1f} s)",
         lines,
     )

@@ -57,7 +57,7 @@ class PlannerConfig:
 
     seed: int | None = None
     refine: bool = True
-    rrt_time_s: float = 1.5
+    rrt_time_s: float = 3.0
     ik_candidates: int = 4
     n_grid: int = 400
     shave: float = 0.995
