@@ -182,8 +182,8 @@ def test_the_variant_file_loads_back_to_the_same_activity(tmp_path):
 
 
 def test_ompl_reseeds_after_use():
-    """What planning.path.reset_ompl_seed relies on: RNG.setSeed after use re-seeds OMPL's
-    seed generator, so the next generators draw as in a fresh process."""
+    """What planning.path.seed_ompl relies on: RNG.setSeed after use restarts OMPL's seed
+    generator, so the next generators draw as in a fresh process."""
     from ompl import util as ou
 
     ou.setLogLevel(ou.LOG_NONE)

@@ -98,7 +98,6 @@ def activity_of(task: dict):
 
 
 def _plan_task(task: dict, row: dict) -> None:
-    from flexdrake.planning import path as paths
     from flexdrake.sweep import cache
 
     act = activity_of(task)
@@ -112,7 +111,6 @@ def _plan_task(task: dict, row: dict) -> None:
 
             row.update(check_starts(world, act, task["poses"]))
             return
-        paths.reset_ompl_seed()  # each plan as in a fresh process (flexdrake plan)
         if task.get("compare"):
             from flexdrake.compare import compare
             from flexdrake.planning import PlannerConfig
