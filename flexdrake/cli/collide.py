@@ -151,4 +151,9 @@ def cli(
             "self_m are lower bounds, '>=' where the self query stops at its horizon; angles "
             "in degrees)"
         )
+        if any(r.get("clearance_kind") == "unsigned_distance" for r in result.rows):
+            emit(
+                "room_m near an open surface (a scan: no inside) is a distance to it, not a "
+                "signed clearance; negative: the surface cuts into the robot that deep"
+            )
     return result.exit_code

@@ -85,16 +85,24 @@ def cli(ops, activity, out_dir, max_parts, switch_s, on_contact, no_html, as_jso
         if d["first_contact_s"] is not None:
             emit(f"first contact (exact clearance < 0) at {d['first_contact_s']:.2f} s")
         for c in d["contacts"]:
+            touch = f", touching from {c['first_touch_s']:.2f} s" if c["touching"] else ""
             emit(
                 f"  contact {c['t_start_s']:.2f}-{c['t_end_s']:.2f} s: {', '.join(c['parts'])}"
-                f" (min {c['min_clearance_m'] * 1000:.0f} mm)"
+                f" (min {c['min_clearance_m'] * 1000:.0f} mm{_kind(c)}{touch})"
             )
         mc = d["min_clearance_m"]
         if mc is not None:
-            emit(f"min clearance {mc * 1000:.0f} mm at {d['t_s']:.2f} s")
+            emit(f"min clearance {mc * 1000:.0f} mm{_kind(d)} at {d['t_s']:.2f} s")
         for w in d["warnings"]:
             warn(w)
     finish(result, paths)
+
+
+def _kind(d: dict) -> str:
+    """A note where a figure is a distance to an open surface, not a signed clearance."""
+    if d.get("clearance_kind") != "unsigned_distance":
+        return ""
+    return ", a distance to an open surface: negative is its depth in the robot"
 
 
 if __name__ == "__main__":

@@ -191,12 +191,18 @@ class ExactVerifier:
             near_surface = False
             if far.any():
                 deep = material(signed, C[far]) if signed else np.zeros(far.sum(), bool)
-                if deep.any():  # a whole patch inside material
-                    k = np.flatnonzero(far)[np.argmax(np.where(deep, lb_patch[far], -np.inf))]
+                if deep.any():  # whole patches inside material (no surface crosses them)
+                    ks = np.flatnonzero(far)[deep]
+                    idx = np.concatenate([smp.order[smp.starts[k] : smp.starts[k + 1]] for k in ks])
+                    P = smp.points[idx] @ R.T + p
+                    got = sc.scene.compute_closest_points(o3d.core.Tensor(P.astype(np.float32)))
+                    cp = got["points"].numpy().astype(np.float64)
+                    dd = np.linalg.norm(P - cp, axis=1)
+                    j = int(np.argmax(dd))  # the deepest sample: its depth in material
+                    part = sc.names[int(got["geometry_ids"].numpy()[j])]
+                    fig = -(float(dd[j]) - F32_EPS_M)
                     cands.append(
-                        ShapeResult(
-                            s.name, s.link_name, "?", -float(lb_patch[k]), C[k], C[k], True, True
-                        )
+                        ShapeResult(s.name, s.link_name, part, fig, P[j], cp[j], True, True)
                     )
                 else:
                     skipped = min(skipped, float(lb_patch[far].min()))
