@@ -28,6 +28,18 @@ from other jobs falls on each alike; read the CPU columns when the machine is sh
     .venv/bin/python benchmarks/mesh.py            # full (several minutes on 2 cores)
     .venv/bin/python benchmarks/mesh.py --quick    # 1e5 field and the pump room only
     .venv/bin/python benchmarks/mesh.py --field-only --runs 3   # the 1e6 walls table only
+    .venv/bin/python benchmarks/mesh.py --rooms 5  # generated plant rooms (issue 23 section 3)
+
+Rooms (``--rooms N``): N plant rooms of :func:`flexdrake.scans.rooms.plant_room` (ceiling,
+partition with a doorway, pipes, a tank, cabinets), seeds from ``--room-seed`` (1000: no
+test uses seeds >= 1000), station layouts of 3, 4 and 2 stations in turn, scanned with
+:func:`flexdrake.scans.virtual.scan` to ``--points`` points (default 10**6). Each room is
+meshed from two inputs: the scans with the stations' poses (as from an E57) and the same
+points without them (as from a PLY); the peer, Open3D normals + Poisson depth 9, meshes
+both too. Per room and input: time, its ratio to the peer's, faces, the visible surface
+within 10 mm (coverage), the scan points within 10 mm, the rays from inside stopped (all,
+and those ending on surface a station sees), phantom hits and doorway rays passing
+(:func:`flexdrake.environment.quality.room_report`); then the median and the worst room.
 """
 
 from __future__ import annotations
@@ -138,11 +150,18 @@ def main(argv=None):
     ap.add_argument(
         "--field-only", action="store_true", help="only the walls table on the 1e6 field"
     )
+    ap.add_argument("--rooms", type=int, default=0, help="N generated plant rooms only")
+    ap.add_argument("--room-seed", type=int, default=1000, help="first room seed (>= 1000)")
+    ap.add_argument("--points", type=float, default=1e6, help="points per room scan")
+    ap.add_argument("--no-peer", action="store_true", help="rooms: skip the Poisson peer")
     args = ap.parse_args(argv)
 
     from flexdrake import scans
     from flexdrake.scans import virtual
 
+    if args.rooms > 0:
+        rooms(args.rooms, args.room_seed, int(args.points), peer=not args.no_peer)
+        return
     if args.field_only:
         walls(virtual.generate_test_field(1_000_000, seed=0), "field 1e6", args.runs)
         return
@@ -253,6 +272,111 @@ def walls(cloud, name, runs):
         if "wall_runs_s" in row:
             print(f"runs, {label}: wall s {row['wall_runs_s']}, cpu s {row['cpu_runs_s']}")
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+
+
+#: Station counts of the room layouts, in turn.
+ROOM_LAYOUTS = (3, 4, 2)
+#: The room measures: (key of room_report, column head).
+ROOM_MEASURES = (
+    ("coverage", "surface within 10 mm %"),
+    ("points_within", "scan points within 10 mm %"),
+    ("stopped", "rays stopped %"),
+    ("stopped_seen", "stopped (seen) %"),
+    ("phantom", "phantom %"),
+    ("door_passed", "doorway passes %"),
+)
+
+
+def _without_poses(clouds):
+    """The points of ``clouds`` as one cloud with no scanner pose, grid or misses (a PLY)."""
+    import numpy as np
+
+    from flexdrake.scans.cloud import PointCloud
+
+    return PointCloud(points=np.concatenate([c.points for c in clouds]), source="ply")
+
+
+def rooms(n_rooms, first_seed, n_points, peer=True):
+    """The rooms table (module docstring): per room, input and mesher, then the median and
+    the worst room of each measure (the worst: the lowest, the highest for phantom hits and
+    the time ratio)."""
+    import numpy as np
+
+    from flexdrake.environment.quality import room_report
+    from flexdrake.scans import rooms as gen
+    from flexdrake.scans import virtual
+
+    head = (
+        "| room | stations | input | mesher | total s | cpu s | x peer time | x peer cpu | faces | "
+        + " | ".join(h for _, h in ROOM_MEASURES)
+        + " |"
+    )
+    print(
+        f"rooms: {n_rooms} from seed {first_seed}; {n_points:,} points each; "
+        f"peer: Open3D normals + Poisson d9 on the same input\n"
+    )
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    table = []  # (input, mesher, ratio, report)
+    for i in range(n_rooms):
+        seed = first_seed + i
+        k = ROOM_LAYOUTS[i % len(ROOM_LAYOUTS)]
+        room = gen.plant_room(seed, n_stations=k)
+        cfg = virtual.VirtualScanConfig(target_points=n_points)
+        clouds = virtual.scan(room.scene, room.stations_W, cfg, seed=seed)
+        points = np.concatenate([c.points for c in clouds])
+        for label, cloud in (("E57 (poses)", clouds), ("PLY (no poses)", _without_poses(clouds))):
+            rows = [("paper", run(cloud, "paper", 1))]
+            if peer:
+                rows.append(("peer", run_o3d_poisson(cloud, 1)))
+            peer_s = rows[-1][1]["total_s"] if peer else float("nan")
+            peer_cpu = rows[-1][1]["cpu_s"] if peer else float("nan")
+            for mesher, row in rows:
+                q = room_report(row["mesh"], room, points)
+                ratio = row["total_s"] / peer_s
+                table.append((label, mesher, ratio, q, row["cpu_s"] / peer_cpu))
+                print(
+                    f"| {seed} | {k} | {label} | {mesher} | {row['total_s']:.2f} | "
+                    f"{row['cpu_s']:.1f} | {ratio:.2f} | {row['cpu_s'] / peer_cpu:.2f} | "
+                    f"{row['faces']:,} | "
+                    + " | ".join(
+                        f"{100 * q.get(key, float('nan')):.2f}" for key, _ in ROOM_MEASURES
+                    )
+                    + " |",
+                    flush=True,
+                )
+    print("\nMedian and worst room:\n")
+    head = (
+        "| input | mesher | | x peer time | x peer cpu | "
+        + " | ".join(h for _, h in ROOM_MEASURES)
+        + " |"
+    )
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for label in ("E57 (poses)", "PLY (no poses)"):
+        for mesher in ("paper", "peer") if peer else ("paper",):
+            sel = [t for t in table if t[0] == label and t[1] == mesher]
+            ratios = [t[2] for t in sel]
+            cpus = [t[4] for t in sel]
+            for what, pick, pick_hi in (
+                ("median", statistics.median, statistics.median),
+                ("worst", min, max),
+            ):
+                cells = []
+                for key, _ in ROOM_MEASURES:
+                    vals = [t[3][key] for t in sel if key in t[3]]
+                    f = pick_hi if key == "phantom" else pick
+                    cells.append(f"{100 * f(vals):.2f}" if vals else "-")
+                print(
+                    f"| {label} | {mesher} | {what} | {pick_hi(ratios):.2f} | "
+                    f"{pick_hi(cpus):.2f} | " + " | ".join(cells) + " |"
+                )
+    r = table[0][3]
+    print(
+        f"(per room: visible samples ~{r['visible_samples']:,}, rays from inside hitting the "
+        f"truth ~{r['rays']:,}; load average at the end: {os.getloadavg()[0]:.1f} on "
+        f"{os.cpu_count()} cores)"
+    )
 
 
 def _median_row(rows):

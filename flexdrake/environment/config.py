@@ -65,6 +65,13 @@ class MeshConfig:
         through, stays open; holes the scanner saw into are left to ``fill_gap``. Needs the
         scanner positions (points without one are not used as rays; with none, nothing is
         closed); see :mod:`flexdrake.environment.shadow`.
+    shadow_flat_max_m : float
+        Flat holes (every rim vertex within ``shadow.FLAT_TOL_M``, 10 mm, of one plane) up to
+        this wide, metres, are closed by the shadow stage under the same rule, no ray
+        crossing them (default 3.0; 0: none wider than ``shadow_max_m``): the floor under a
+        station's blind cone that no other station sees, the side of a cabinet or a tank
+        that faces away from every station, a wall strip behind a cabinet. A doorway, seen
+        through, stays open.
     mend_rounds : int
         Rounds of mending agreed triangles that break the angle bounds by dropping the point
         that forces them and triangulating its neighbours again (default 0: off). One round
@@ -112,6 +119,7 @@ class MeshConfig:
     fill_gap: float = 3.0
     fill_max_m: float = 0.06
     shadow_max_m: float = 0.25
+    shadow_flat_max_m: float = 3.0
     target_points: int = 1_000_000
     voxel_m: float = 0.0
     regularise: float = 2.0
@@ -182,6 +190,11 @@ class MeshConfig:
                 "shadow_max_m",
                 num(self.shadow_max_m) and self.shadow_max_m >= 0.0,
                 "a length >= 0 in metres (0 disables)",
+            ),
+            (
+                "shadow_flat_max_m",
+                num(self.shadow_flat_max_m) and self.shadow_flat_max_m >= 0.0,
+                "a length >= 0 in metres (0: flat holes only up to shadow_max_m)",
             ),
             (
                 "target_points",

@@ -144,7 +144,13 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
         # Segments of the curved fillings about the points' spacing.
         spacing = float(np.median(prep.hood.dist[:, 0]))
         new_v, added, shadow_stats = close_shadows(
-            prep.points, faces, prep.ray_origins, prep.ray_ends, cfg.shadow_max_m, spacing
+            prep.points,
+            faces,
+            prep.ray_origins,
+            prep.ray_ends,
+            cfg.shadow_max_m,
+            spacing,
+            flat_max_m=cfg.shadow_flat_max_m,
         )
         faces = np.concatenate([faces, added])
         if len(new_v):
@@ -241,7 +247,7 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     if use_grid:
         hood = prepare.neighbours_grid(g.points, g.grid_index, cfg.ks, keep)
     else:
-        hood = prepare.neighbours_kdtree(g.points, cfg.ks, keep)
+        hood = prepare.neighbours_kdtree(g.points, cfg.ks, keep, sides=True)
     normals, fallback = prepare.orient_normals(g.points, hood.normals, g.viewpoints)
     k = min(cfg.outlier_k, hood.dist.shape[1])
     valid = ~prepare.outlier_mask(hood.dist, hood.idx, k, cfg.outlier_ratio)

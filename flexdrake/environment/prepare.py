@@ -254,13 +254,22 @@ def _columns(points: np.ndarray) -> list[np.ndarray]:
     return [np.ascontiguousarray(points[:, a] - c[a], dtype=np.float32) for a in range(3)]
 
 
-def _pca_normals(cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np.ndarray):
+def _pca_normals(
+    cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np.ndarray, drop=None
+):
     """Distance-weighted PCA normals of ``centres`` from neighbour rows ``nb`` (self included).
 
-    Weights are Gaussian in the distance, with sigma the mean neighbour distance of the row."""
+    Weights are Gaussian in the distance, with sigma the mean neighbour distance of the row;
+    entries of ``drop`` (c, k) bool (None: none) weigh nothing and are left out of sigma."""
     d = d.astype(np.float32, copy=False)
-    sigma = np.maximum(d.mean(axis=1, keepdims=True), np.float32(1e-12))
-    w = np.exp(np.float32(-0.5) * (d / sigma) ** 2)
+    if drop is None:
+        sigma = np.maximum(d.mean(axis=1, keepdims=True), np.float32(1e-12))
+        w = np.exp(np.float32(-0.5) * (d / sigma) ** 2)
+    else:
+        keep = ~drop
+        cnt = np.maximum(keep.sum(axis=1, keepdims=True), 1).astype(np.float32)
+        sigma = np.maximum((d * keep).sum(axis=1, keepdims=True) / cnt, np.float32(1e-12))
+        w = np.exp(np.float32(-0.5) * (d / sigma) ** 2) * keep
     w /= w.sum(axis=1, keepdims=True)
     # Per-coordinate (c, k) arrays: broadcasting over a trailing axis of 3 is slow in numpy.
     comps = [col[nb] - col[rows][:, None] for col in cols]
@@ -313,11 +322,13 @@ def smallest_eigenvector(a00, a01, a02, a11, a12, a22):
     return vec, planarity
 
 
-def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
+def neighbours_kdtree(points: np.ndarray, ks: int, keep: int, sides: bool = False) -> Neighbourhood:
     """Search the ``ks`` nearest neighbours of every point once (Open3D's nearest neighbour
     search on coordinates relative to the cloud's centre, float32; measured 1.5 times faster
     than scipy's cKDTree at Ks = 50), estimate the normals from all of them and keep the
-    nearest ``keep`` for the later stages."""
+    nearest ``keep`` for the later stages. With ``sides``, the normals of points whose
+    neighbourhood mixes two sheets (a thin wall's two faces) are estimated again without
+    the other sheet (:func:`_other_side_normals`); without, they are the plain weighted PCA."""
     import open3d as o3d
 
     n = len(points)
@@ -346,7 +357,81 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int) -> Neighbourhood:
     # most 1e6 neighbour entries, whatever Ks, to bound memory.
     step = max(1000, min(CHUNK, 1_000_000 // (k + 1)))
     parallel_map(chunk, list(range(0, n, step)))
+    if sides:
+        _other_side_normals(coords, idx, nns, rel, k, normals, planarity)
     return Neighbourhood(idx, dist, normals, planarity, "kdtree")
+
+
+#: A neighbour q whose PCA plane is trusted (planarity, smallest eigenvalue over trace, at
+#: most this: a flat patch) ...
+TRUSTED_PLANARITY = 0.02
+#: ... and from whose plane a point p lies farther off than this fraction of their distance
+#: (p more than asin(0.5) = 30 degrees off q's tangent plane) lies on another surface.
+OFF_PLANE = 0.5
+#: A row this far from flat (two sheets mixed give about 0.3; the largest is 1/3) is
+#: looked at with all its Ks neighbours.
+MIXED_PLANARITY = 0.1
+#: Rounds of :func:`_other_side_normals`.
+SIDE_ROUNDS = 2
+
+
+def _off_plane(coords, normals, rows, nb):
+    """(c, k) bool: the neighbours ``nb`` (c, k) of ``rows`` (c,) from whose tangent plane
+    (``normals``, unsigned) the row's point lies more than ``OFF_PLANE`` of their distance."""
+    rel = [coords[a][rows][:, None] - coords[a][nb] for a in range(3)]
+    d2 = rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2]
+    z = sum(rel[a] * normals[nb, a].astype(np.float32) for a in range(3))
+    return z * z > np.float32(OFF_PLANE**2) * d2
+
+
+def _other_side_normals(coords, idx, nns, rel, k, normals, planarity) -> int:
+    """Normals again, in place, without the neighbours that lie on another surface.
+
+    Where a surface seen sparsely (a partition's far side, seen from one station at a
+    slant) lies within the Ks neighbours of a densely seen one (the partition's near side,
+    12 cm away), most of a sparse point's neighbours are on the other side: its weighted
+    PCA then mixes the two sheets and its normal can fall into the wall's plane. A
+    neighbour q on a flat patch (``TRUSTED_PLANARITY``) from whose plane p lies more than
+    ``OFF_PLANE`` of their distance off is on another sheet (a chord of a surface within
+    45 degrees of normal leaves its tangent plane by at most 22.5 degrees); the rows that
+    have such a neighbour among their nearest ``idx`` get their normal from the others
+    (``SIDE_ROUNDS`` rounds; the normals are unoriented here). Only rows whose own
+    neighbourhood is not flat are looked at: a mixed one never is. Returns the rows redone."""
+    redone = 0
+    for _ in range(SIDE_ROUNDS):
+        trusted = planarity <= TRUSTED_PLANARITY
+        # Only a row whose own neighbourhood is not flat can have mixed two sheets.
+        maybe = np.flatnonzero(~trusted)
+
+        def find(s, trusted=trusted, maybe=maybe):
+            rows = maybe[s]
+            nb = idx[rows].astype(np.int64)
+            return (_off_plane(coords, normals, rows, nb) & trusted[nb]).any(axis=1)
+
+        todo = maybe[split_map(find, len(maybe))] if len(maybe) else maybe
+        # A row far from flat may have the other sheet among its Ks neighbours only
+        # (beyond the nearest kept): look again at all of those.
+        # (In the first round only: the later ones look at what the first changed.)
+        if redone == 0:
+            todo = np.union1d(todo, np.flatnonzero(planarity > MIXED_PLANARITY))
+        if len(todo) == 0:
+            break
+        redone += len(todo)
+
+        def chunk(s, todo=todo, trusted=trusted):
+            rows = todo[s : s + CHUNK]
+            i, d2 = nns.knn_search(rel[rows.astype(np.int64)], k + 1)
+            i = i.numpy().astype(np.int64)
+            d = np.sqrt(d2.numpy())
+            other = _off_plane(coords, normals, rows, i) & trusted[i]
+            # The other sheet's neighbours weigh nothing; the point itself (column 0) stays.
+            other[:, 0] = False
+            return rows, *_pca_normals(coords, rows, i, d, other)
+
+        outs = parallel_map(chunk, list(range(0, len(todo), CHUNK)))
+        for rows, nrm, pl in outs:
+            normals[rows], planarity[rows] = nrm, pl
+    return redone
 
 
 def neighbours_grid(points: np.ndarray, grid_index: np.ndarray, ks: int, keep: int):

@@ -236,3 +236,48 @@ def test_field_report(mesh, n_samples: int = 200_000, n_rays: int = 100_000, see
     o = opening_passes(mesh, scene, origins, door)
     out["door_rays"], out["door_passed"] = o["rays"], o["passed"]
     return out
+
+
+def room_report(
+    mesh,
+    room,
+    points: np.ndarray | None = None,
+    n_samples: int = 200_000,
+    n_rays: int = 100_000,
+    seed: int = 0,
+) -> dict:
+    """Every measure on a generated plant room (:func:`flexdrake.scans.rooms.plant_room`):
+    ``coverage``, ``visible_samples``, the keys of :func:`ray_stops` (free points of the
+    room's inner box, random directions), ``door_rays`` / ``door_passed`` (rays from inside
+    to points of the partition's doorway, when the room has one) and, with ``points``
+    (m, 3), the scan points, ``points_within``: the fraction of them within ``TOL_M`` of
+    the mesh."""
+    scene, stations = room.scene, np.asarray(room.stations_W, float)
+    samples = visible_surface(scene, stations, n_samples, seed)
+    # The inner box: the west wall's inner face, the south wall's, the floor.
+    wall_w = next(p for p in room.primitives if p[-1] == "wall_2")
+    wall_s = next(p for p in room.primitives if p[-1] == "wall_0")
+    lo = np.array([wall_w[2][0], wall_s[2][1], 0.0])
+    hi = lo + np.asarray(room.size_m, float)
+    origins = free_points(scene, lo, hi, n_rays, stations, seed)
+    dirs = random_directions(len(origins), seed + 1)
+    out = {"coverage": coverage(mesh, samples), "visible_samples": len(samples)}
+    out.update(ray_stops(mesh, scene, origins, dirs, stations))
+    door = [p for p in room.primitives if p[-1] == "partition_2"]
+    if door:
+        d_lo, d_hi = door[0][1], door[0][2]
+        rng = np.random.default_rng(seed + 2)
+        k = len(origins)
+        targets = np.c_[
+            np.full(k, 0.5 * (d_lo[0] + d_hi[0])),
+            rng.uniform(d_lo[1] + 0.05, d_hi[1] - 0.05, k),
+            rng.uniform(0.05, d_lo[2] - 0.05, k),
+        ]
+        o = opening_passes(mesh, scene, origins, targets)
+        out["door_rays"], out["door_passed"] = o["rays"], o["passed"]
+    if points is not None and len(mesh.faces):
+        pts = np.asarray(points, float)
+        if len(pts) > n_samples:
+            pts = pts[np.random.default_rng(seed + 3).choice(len(pts), n_samples, replace=False)]
+        out["points_within"] = float((distance(raycaster(mesh), pts) <= TOL_M).mean())
+    return out

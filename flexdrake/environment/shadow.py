@@ -66,6 +66,9 @@ ARC_SMOOTH = 3
 BULGE_MAX = 1.2
 #: Loops with more edges are never closed (a room's outer rim has thousands).
 MAX_LOOP_EDGES = 4000
+#: A loop is flat when every vertex lies within this of its least-squares plane, metres
+#: (the 10 mm within which a surface counts as covered).
+FLAT_TOL_M = 0.01
 
 
 def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -146,6 +149,7 @@ def close_shadows(
     margin_m: float = 0.02,
     normals: np.ndarray | None = None,
     curved: bool = True,
+    flat_max_m: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Close the boundary loops of a mesh that lie in the scan's shadow (module docstring).
 
@@ -159,6 +163,9 @@ def close_shadows(
     margin_m : the last stretch of a ray (next to its return) that may touch a filling
     normals : (n, 3) unit vertex normals; None: from the faces
     curved : add the curved fillings of the strips (step 5 of the module docstring)
+    flat_max_m : flat loops (every vertex within ``FLAT_TOL_M`` of their plane) are closed
+        up to this extent across their long axis, metres, when wider than ``max_width_m``
+        (flat, not curved; same ray and rim tests)
 
     Returns
     -------
@@ -168,8 +175,10 @@ def close_shadows(
         ``max_width_m``), ``shadow_closed``, ``shadow_crossed`` (left: a ray crosses them),
         ``shadow_rims`` (left: the rim of a patch that is not a tube),
         ``shadow_curved_faces`` (faces of the curved fillings kept), ``shadow_faces``,
-        ``shadow_width_max_m`` (the widest closed; its extent across when that is within
-        the bound)
+        ``shadow_width_max_m`` (the widest closed within ``max_width_m``; its extent across
+        when that is within the bound), ``shadow_flat_wide`` (flat loops wider than
+        ``max_width_m`` closed) and ``shadow_flat_width_max_m`` (the widest of them, its
+        extent across)
     """
     faces = np.asarray(faces, dtype=np.int64)
     stats = {
@@ -181,6 +190,8 @@ def close_shadows(
         "shadow_curved_faces": 0,
         "shadow_faces": 0,
         "shadow_width_max_m": 0.0,
+        "shadow_flat_wide": 0,
+        "shadow_flat_width_max_m": 0.0,
     }
     empty = np.empty((0, 3), dtype=np.int64)
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
@@ -188,7 +199,7 @@ def close_shadows(
     loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
-    flat, widths, kept = [], [], []
+    flat, widths, kept, wide = [], [], [], []
     for lp in loops:
         if len(lp) == 3:
             tri = lp[None, [0, 2, 1]]  # against the loop
@@ -198,17 +209,32 @@ def close_shadows(
             axes = np.linalg.svd(q, full_matrices=False)[2]
             # The hole's extent across its long axis bounds the widest disc in it.
             across = float(np.ptp(q @ axes[1]))
-            if across > 4.0 * max_width_m:
+            # A flat loop wider than the bound (the unseen floor of a blind cone, the side
+            # of a cabinet no station faces) up to flat_max_m.
+            wide_flat = (
+                across > max_width_m
+                and across <= flat_max_m
+                and float(np.abs(q @ axes[2]).max()) <= FLAT_TOL_M
+            )
+            if across > 4.0 * max_width_m and not wide_flat:
                 continue
             tri = _earclip(vertices, lp)
             if tri is None:
-                # A loop that folds in its plane (or is not planar): zip its two sides.
+                # A loop that folds in its plane (or is not planar): zip its two sides
+                # (a flat one's zipped faces stay in its plane, within FLAT_TOL_M).
                 tri = zip_faces(vertices, lp)
                 if len(tri) == 0:
                     continue
+            if wide_flat:
+                flat.append(tri)
+                widths.append(across)
+                kept.append(lp)
+                wide.append(True)
+                continue
             w = across if across <= max_width_m else loop_width(vertices, lp, tri)
         if w > max_width_m:
             continue
+        wide.append(False)
         flat.append(tri)
         widths.append(w)
         kept.append(lp)
@@ -257,7 +283,10 @@ def close_shadows(
     ok &= ~rim
     parts = [f[ok[owner]]]
     stats["shadow_closed"] = int(ok.sum())
-    stats["shadow_width_max_m"] = float(np.array(widths)[ok].max(initial=0.0))
+    big = np.array(wide, dtype=bool)
+    stats["shadow_width_max_m"] = float(np.array(widths)[ok & ~big].max(initial=0.0))
+    stats["shadow_flat_wide"] = int((ok & big).sum())
+    stats["shadow_flat_width_max_m"] = float(np.array(widths)[ok & big].max(initial=0.0))
     allv = vertices
     if curved:
         on_b = np.zeros(nv, dtype=bool)
@@ -266,8 +295,8 @@ def close_shadows(
         ring = faces[np.isin(faces, np.unique(ring)).any(axis=1)]
         inner = inner_points(vertices, ring, on_b)
         new_v, bent, tol, count = [], [], [], nv
-        for lp, w, closed, rm in zip(kept, widths, ok, rim_m, strict=True):
-            if not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
+        for lp, w, closed, rm, big in zip(kept, widths, ok, rim_m, wide, strict=True):
+            if big or not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
                 continue
             q = vertices[lp] - vertices[lp].mean(axis=0)
             length = np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])

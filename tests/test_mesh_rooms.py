@@ -1,0 +1,154 @@
+"""The mesher on a generated plant room with a ceiling (flexdrake.scans.rooms, seed < 1000):
+the visible surface covered and the rays from inside stopped where the scan's own point
+density lets the mesher close the surface (issue 23 section 3; the benchmark, on seeds
+>= 1000 at 10**6 points, is ``benchmarks/mesh.py --rooms``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexdrake.environment import MeshConfig, mesh_cloud
+from flexdrake.environment import quality as Q
+
+#: A room with a ceiling, a partition with a doorway, pipes, a tank and cabinets.
+SEED = 7
+POINTS = 120_000
+
+
+def dense(clouds, probes: np.ndarray, reach_m: float) -> np.ndarray:
+    """(m,) bool: which ``probes`` (m, 3) on the true surface the scan sampled densely
+    enough for the mesher to be held to them: within half the local spacing ``h`` of a
+    scan point (``h``: that point's distance to its 6th nearest, the spacing the mesher's
+    edge bound multiplies), where ``h`` is at most ``reach_m``. A gap between points spaced
+    ``h`` apart spans up to about ``1.5 h`` (the triangle's long side at the fans' angle
+    bounds), so with ``reach_m = fill_max_m / 1.5`` every such gap is within the reach of the
+    fill stage; at sparser spacing (grazing strips, far walls) holes are left to the shadow
+    stage and are not asserted here."""
+    from scipy.spatial import cKDTree
+
+    pts = np.concatenate([c.points for c in clouds])
+    tree = cKDTree(pts)
+    d, i = tree.query(probes)
+    h = tree.query(pts[i], 7)[0][:, 6]
+    return (d <= h / 2) & (h <= reach_m)
+
+
+def at_least(p: float, n: int) -> float:
+    """The bound for a fraction measured on ``n`` random samples when the true fraction is
+    ``p``: three binomial standard deviations below it (a false alarm about once in 700)."""
+    return p - 3.0 * np.sqrt(p * (1.0 - p) / n)
+
+
+@pytest.fixture(scope="module")
+def room_and_scan():
+    from flexdrake.scans import rooms, virtual
+
+    room = rooms.plant_room(SEED)
+    assert "ceiling" in room.scene and "partition_2" in room.scene
+    cfg = virtual.VirtualScanConfig(target_points=POINTS)
+    return room, virtual.scan(room.scene, room.stations_W, cfg, seed=SEED)
+
+
+def _inner_box(room):
+    names = [p[-1] for p in room.primitives]
+    west = room.primitives[names.index("wall_2")]
+    south = room.primitives[names.index("wall_0")]
+    lo = np.array([west[2][0], south[2][1], 0.0])
+    return lo, lo + np.asarray(room.size_m)
+
+
+@pytest.mark.parametrize("poses", [True, False], ids=["e57_poses", "ply_no_poses"])
+def test_room_with_a_ceiling_is_whole_where_the_scan_is_dense(room_and_scan, poses):
+    from flexdrake.scans.cloud import PointCloud
+
+    room, clouds = room_and_scan
+    cloud = clouds
+    if not poses:
+        cloud = PointCloud(points=np.concatenate([c.points for c in clouds]), source="ply")
+    res = mesh_cloud(cloud)
+    assert res.ok
+    if poses:
+        assert res.stats["shadow_faces"] > 0
+    else:
+        assert res.stats["normals_without_scanner_pose"] == res.stats["n_points_used"]
+    reach = MeshConfig().fill_max_m / 1.5
+    st = room.stations_W
+    samples = Q.visible_surface(room.scene, st, 150_000, seed=2)
+    ok = dense(clouds, samples, reach)
+    assert ok.sum() > 4000, ok.sum()  # enough of the room is dense for the figure to mean much
+    near = Q.distance(Q.raycaster(res.mesh), samples[ok]) <= Q.TOL_M
+    lo, hi = _inner_box(room)
+    origins = Q.free_points(room.scene, lo, hi, 30_000, st, seed=3)
+    dirs = Q.random_directions(len(origins), 4)
+    t_true = Q.cast(Q.raycaster(room.scene.combined()), origins, dirs)
+    hit = np.isfinite(t_true)
+    o, u = origins[hit], dirs[hit]
+    end = dense(clouds, o + t_true[hit, None] * u, reach)
+    assert end.sum() > 1000, end.sum()
+    stops = Q.ray_stops(res.mesh, room.scene, o[end], u[end], st)
+    # The targets of issue 23 (surface 99 %; rays 99.5 % with poses, 98 % without), on the
+    # part of the room the density puts within the mesher's reach; no surface added in front
+    # of the truth there beyond the Poisson peer's 1 % on the test field.
+    assert near.mean() >= at_least(0.99, len(near)), near.mean()
+    assert stops["stopped"] >= at_least(0.99 if poses else 0.98, stops["rays"]), stops
+    assert stops["phantom"] < 0.01, stops
+    if "partition_2" in room.scene:  # the doorway stays open
+        door = room.primitives[[p[-1] for p in room.primitives].index("partition_2")]
+        d_lo, d_hi = door[1], door[2]
+        rng = np.random.default_rng(5)
+        k = len(origins)
+        targets = np.c_[
+            np.full(k, 0.5 * (d_lo[0] + d_hi[0])),
+            rng.uniform(d_lo[1] + 0.05, d_hi[1] - 0.05, k),
+            rng.uniform(0.05, d_lo[2] - 0.05, k),
+        ]
+        passed = Q.opening_passes(res.mesh, room.scene, origins, targets)
+        assert passed["rays"] > 500 and passed["passed"] >= 0.99, passed
+
+
+def _grid(nx, ny, step, hole):
+    """A flat grid in z = 0 (vertices, faces oriented +z) without the cells ``hole``
+    (i0, i1, j0, j1)."""
+    xs, ys = np.meshgrid(np.arange(nx + 1) * step, np.arange(ny + 1) * step, indexing="ij")
+    v = np.c_[xs.ravel(), ys.ravel(), np.zeros(xs.size)]
+    idx = np.arange(len(v)).reshape(nx + 1, ny + 1)
+    i0, i1, j0, j1 = hole
+    faces = []
+    for i in range(nx):
+        for j in range(ny):
+            if i0 <= i < i1 and j0 <= j < j1:
+                continue
+            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
+            faces += [(a, b, c), (a, c, d)]
+    return v, np.asarray(faces, dtype=np.int64)
+
+
+def test_wide_flat_hole_no_ray_crosses_is_closed_and_a_crossed_or_bent_one_is_not():
+    from flexdrake.environment import shadow as S
+
+    step = 0.05
+    # A 1 m x 1 m hole in a 3 m x 3 m floor (a blind cone no other station saw).
+    v, f = _grid(60, 60, step, (20, 40, 20, 40))
+    origins = np.array([[1.5, 1.5, 1.5]] * 2)
+    ends = np.array([[0.2, 0.2, 0.0], [2.8, 2.8, 0.0]])  # rays that end beside the hole
+    _, nf, st = S.close_shadows(v, f, origins, ends, 0.25, step, curved=False, flat_max_m=3.0)
+    assert st["shadow_flat_wide"] == 1 and st["shadow_closed"] == 1
+    p = v[nf]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    assert 0.5 * np.linalg.norm(n, axis=1).sum() == pytest.approx(1.0, rel=1e-6)
+    assert (n[:, 2] > 0).all() and np.abs(p[..., 2]).max() == 0.0
+    # Without flat_max_m (or wider than it) it stays open, as every hole over the bound.
+    _, nf0, st0 = S.close_shadows(v, f, origins, ends, 0.25, step, curved=False)
+    assert len(nf0) == 0 and st0["shadow_flat_wide"] == 0
+    _, nf1, _ = S.close_shadows(v, f, origins, ends, 0.25, step, curved=False, flat_max_m=0.9)
+    assert len(nf1) == 0
+    # A ray through it (a doorway seen through): open.
+    through = np.array([[1.5, 1.5, 1.5]]), np.array([[1.4, 1.6, -0.5]])
+    _, nf2, st2 = S.close_shadows(v, f, *through, 0.25, step, curved=False, flat_max_m=3.0)
+    assert len(nf2) == 0 and st2["shadow_crossed"] == 1
+    # Bent: the hole's rim lifted 5 cm on one side (more than FLAT_TOL_M off one plane).
+    bent = v.copy()
+    bent[:, 2] = np.where(bent[:, 0] > 1.5, 0.05 * (bent[:, 0] > 1.5), 0.0)
+    _, nf3, st3 = S.close_shadows(bent, f, origins, ends, 0.25, step, curved=False, flat_max_m=3.0)
+    assert len(nf3) == 0 and st3["shadow_flat_wide"] == 0
