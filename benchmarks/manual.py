@@ -68,7 +68,7 @@ def _median_time(fn, repeat: int):
 def speed(repeat: int) -> None:
     from flexdrake.manual import ConsoleConfig, ops, simulate
     from flexdrake.planning import Activity, load_world
-    from flexdrake.planning.plan import start_posture
+    from flexdrake.planning.activity import start_posture
 
     scan = REPO / "scans" / "test_field_small.e57"
     activity = Activity.from_yaml(FIELD % scan, base_dir=str(REPO))

@@ -306,7 +306,7 @@ def test_record_through_the_manual_cli_and_view(robot, tmp_path, capsys):
 
     from flexdrake.cli import main
     from flexdrake.planning import Activity
-    from flexdrake.planning.plan import start_posture
+    from flexdrake.planning.activity import start_posture
 
     box = trimesh.creation.box([2.5, 2.5, 0.02])
     box.apply_translation([0, 0, -0.01])

@@ -41,7 +41,7 @@ def run(*, config: ManualArgs):
     from flexdrake.manual import ConsoleConfig, load_operations, simulate
     from flexdrake.manual.simulate import replace_config
     from flexdrake.planning import Activity, load_world
-    from flexdrake.planning.plan import start_posture
+    from flexdrake.planning.activity import start_posture
 
     if config.write:
         from pathlib import Path

@@ -35,7 +35,7 @@ def start_posture(world, activity):
     if activity is None:
         return robot.q_default()
     try:
-        from flexdrake.planning.plan import start_posture as planned_start
+        from flexdrake.planning.activity import start_posture as planned_start
     except ImportError:
         planned_start = None
     if planned_start is not None:

@@ -336,3 +336,20 @@ def posture_values(robot, posture_deg: dict, posture_m: dict, where: str) -> dic
                 )
             out[name] = math.radians(float(v)) if is_ang else float(v)
     return out
+
+
+def start_posture(activity: Activity, robot) -> np.ndarray:
+    """(nq,) the activity's start: the crawler's base pose and the posture asked for, checked
+    against the robot's limits (SpecError naming the positions outside them)."""
+    b = activity.start.base
+    values = {"crawler_x": b.x_m, "crawler_y": b.y_m, "crawler_qz": math.radians(b.yaw_deg)}
+    values |= posture_values(
+        robot, activity.start.posture_deg, activity.start.posture_m, f"{activity.where}: start"
+    )
+    q = robot.q_from_dict(values)
+    problems = robot.limit_problems(q)
+    if problems:
+        raise SpecError(
+            f"{activity.where}: start posture outside the limits: {'; '.join(problems)}"
+        )
+    return q

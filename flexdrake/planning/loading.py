@@ -97,7 +97,7 @@ def load_world(activity, world_config=None, cache: bool = True):
     env = Environment()
     for i, entry in enumerate(activity.environment):
         _add_entry(env, activity, i, entry)
-    from flexdrake.planning.plan import start_posture
+    from flexdrake.planning.activity import start_posture
 
     # the robot stands at its start pose, where the scanner could not see: known free
     world = build_world(

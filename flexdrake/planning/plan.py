@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from flexdrake.errors import SpecError
-from flexdrake.planning.activity import Activity, posture_values
+from flexdrake.planning.activity import Activity, start_posture
 from flexdrake.planning.recheck import Recheck, contact_lines
 from flexdrake.planning.recheck import check_path as _fast_check_path
 from flexdrake.planning.result import Plan, PlanStep, Trajectory
@@ -105,21 +105,6 @@ def lower_bound(robot, flow_model, pump_m3_s, q0, q1) -> float:
     t_joint = float(trapezoid_time(dq, robot.v_max, robot.a_max).max()) if len(dq) else 0.0
     t_pump = flow_model.volume(q0, q1) / pump_m3_s if flow_model is not None else 0.0
     return max(t_joint, t_pump)
-
-
-def start_posture(activity: Activity, robot) -> np.ndarray:
-    b = activity.start.base
-    values = {"crawler_x": b.x_m, "crawler_y": b.y_m, "crawler_qz": math.radians(b.yaw_deg)}
-    values |= posture_values(
-        robot, activity.start.posture_deg, activity.start.posture_m, f"{activity.where}: start"
-    )
-    q = robot.q_from_dict(values)
-    problems = robot.limit_problems(q)
-    if problems:
-        raise SpecError(
-            f"{activity.where}: start posture outside the limits: {'; '.join(problems)}"
-        )
-    return q
 
 
 class Planner:

@@ -244,7 +244,7 @@ def _verify(activities, out_dir, session) -> list:
 def check_starts(world, activity, poses) -> dict:
     """{"poses": [{x_m, y_m, yaw_deg, status, blocked_by, clearance_m}]} for the start
     posture of ``activity`` at each (x, y, yaw_deg) of ``poses``, checked in ``world``."""
-    from flexdrake.planning.plan import start_posture
+    from flexdrake.planning.activity import start_posture
 
     robot = world.robot
     q0 = start_posture(activity, robot)
