@@ -92,12 +92,18 @@ def _chain(args, activity, out: Path, label: str, schedule: bool = True) -> tupl
     unknown space)."""
     from flexdrake.compare import compare, write_compare_files
     from flexdrake.planning import load_world, plan, steps_table, write_plan_files
+    from flexdrake.viz.results import write_compare_html, write_plan_html
 
     t0 = time.perf_counter()
     robot, environment, world = load_world(activity)
     t_load = time.perf_counter() - t0
     result = plan(activity, world, seed=args.seed)
-    files = write_plan_files(result, out, robot=robot, world=world, environment=environment)
+    files = write_plan_files(result, out)
+    files["plan.html"] = str(
+        write_plan_html(
+            out / "plan.html", result, robot=robot, world=world, environment=environment
+        )
+    )
     print(
         f"{label}activity: {activity.source} ({len(activity.steps)} steps, unknown space: "
         f"{world.unknown_mode}); scan meshed and world built in {t_load:.1f} s"
@@ -113,7 +119,10 @@ def _chain(args, activity, out: Path, label: str, schedule: bool = True) -> tupl
         _unknown_hint(world, result, robot)
         return result.exit_code, unknown
     c = compare(activity, world=world, plan=result)
-    cfiles = write_compare_files(c, out, robot=robot, environment=environment, activity=activity)
+    cfiles = write_compare_files(c, out, robot=robot, activity=activity)
+    cfiles["compare.html"] = str(
+        write_compare_html(out / "compare.html", c, robot=robot, environment=environment)
+    )
     print(f"\n{label}optimal against manual, per step:")
     print(c.table())
     print("wrote " + ", ".join(cfiles.values()))

@@ -21,6 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 def main(argv=None) -> int:
     from flexdrake.errors import FlexdrakeError
     from flexdrake.planning import Activity, load_world, plan, steps_table, write_plan_files
+    from flexdrake.viz.results import write_plan_html
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(REPO / "examples" / "rubble_removal.yaml"))
@@ -33,9 +34,10 @@ def main(argv=None) -> int:
         robot, environment, world = load_world(activity)
         t_load = time.perf_counter() - t0
         result = plan(activity, world, seed=args.seed)
-        files = write_plan_files(
-            result, args.out_dir, robot=robot, world=world, environment=environment
-        )
+        files = write_plan_files(result, args.out_dir)
+        html = Path(args.out_dir) / "plan.html"
+        write_plan_html(html, result, robot=robot, world=world, environment=environment)
+        files["plan.html"] = str(html)
     except FlexdrakeError as exc:
         print(f"rubble_removal: error: {exc}", file=sys.stderr)
         return 2

@@ -87,8 +87,8 @@ def test_files(comparison, activity_path, tmp_path):
     from flexdrake.manual import load_operations, simulate
     from flexdrake.planning import Activity, load_world
 
-    robot, env, world = load_world(Activity.load(activity_path))
-    paths = write_compare_files(comparison, tmp_path, robot=robot, environment=env, html=False)
+    robot, _env, world = load_world(Activity.load(activity_path))
+    paths = write_compare_files(comparison, tmp_path, robot=robot)
     for name in (
         "compare.json",
         "compare.csv",

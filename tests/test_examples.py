@@ -75,6 +75,15 @@ def test_every_yaml_has_a_smoke_test():
             d = res.to_dict()
             assert d["finish_h"] <= d["delayed_finish_h"] + 1e-9
             continue
+        if "vary" in (p.read_text(encoding="utf-8")):
+            # a sweep file: it loads, and every variant is an activity that validates (variants()
+            # validates each and raises SpecError naming the variant)
+            from flexdrake.sweep.variants import load_sweep, variants
+
+            vs = variants(load_sweep(p))
+            assert vs, f"{p}: a sweep without variants"
+            assert all(v.yaml for v in vs)
+            continue
         a = Activity.load(p)
         assert a.steps, f"{p}: an activity without steps"
 

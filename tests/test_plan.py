@@ -110,7 +110,7 @@ def test_plan_json_has_the_keys_of_the_issue(planned, tmp_path):
 
 def test_trajectory_csv_every_10_ms_with_drake_names(planned, tmp_path):
     _, robot, _env, _world, p = planned
-    files = write_plan_files(p, tmp_path)  # without the robot: no html
+    files = write_plan_files(p, tmp_path)  # the data files (the replay is viz.results)
     lines = (tmp_path / "trajectory.csv").read_text().splitlines()
     assert lines[0].split(",") == ["t", *robot.position_names]
     data = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1)
@@ -292,8 +292,12 @@ def test_the_example_activity_is_planned_in_the_test_field(tmp_path):
     for k in ("drive", "reach", "move_tcp", "grip", "posture"):
         assert k in kinds
     assert p.step("grasp").min_clearance_m >= world.margin_m
-    files = write_plan_files(p, tmp_path, robot=robot, world=world, environment=env)
-    assert set(files) == {"plan.json", "trajectory.csv", "plan.html"}
+    from flexdrake.viz.results import write_plan_html
+
+    files = write_plan_files(p, tmp_path)
+    assert set(files) == {"plan.json", "trajectory.csv"}
+    write_plan_html(tmp_path / "plan.html", p, robot=robot, world=world, environment=env)
+    assert "meshcat" in (tmp_path / "plan.html").read_text().lower()
 
 
 def test_drives_turn_in_place_and_never_move_sideways(planned):

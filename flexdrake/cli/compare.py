@@ -58,14 +58,16 @@ def run(*, config: CompareArgs):
     paths = {}
     if config.write:
         paths = write_compare_files(
-            result,
-            config.out_dir,
-            robot=robot,
-            environment=environment,
-            activity=activity,
-            figures=config.figures,
-            html=config.html,
+            result, config.out_dir, robot=robot, activity=activity, figures=config.figures
         )
+        if config.html:
+            from pathlib import Path
+
+            from flexdrake.viz.results import write_compare_html
+
+            html = Path(config.out_dir) / "compare.html"
+            write_compare_html(html, result, robot=robot, environment=environment)
+            paths["compare.html"] = str(html)
     return result, paths
 
 

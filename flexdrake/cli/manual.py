@@ -37,6 +37,8 @@ def check_operations(path, activity) -> None:
 def run(*, config: ManualArgs):
     """Load the activity's world and start posture, read the operations, simulate and write
     manual.json and manual_trajectory.csv. Returns (ManualRun, {file: path})."""
+    from pathlib import Path
+
     from flexdrake.compare import write_manual_files
     from flexdrake.manual import ConsoleConfig, load_operations, simulate
     from flexdrake.manual.simulate import replace_config
@@ -44,8 +46,6 @@ def run(*, config: ManualArgs):
     from flexdrake.planning.activity import start_posture
 
     if config.write:
-        from pathlib import Path
-
         from flexdrake.cli import check_outputs
 
         names = ("manual.json", "manual_trajectory.csv") + (("manual.html",) * config.html)
@@ -63,14 +63,13 @@ def run(*, config: ManualArgs):
     result = simulate(ops, world, start_posture(activity, robot), console)
     paths = {}
     if config.write:
-        paths = write_manual_files(
-            result,
-            config.out_dir,
-            robot=robot,
-            environment=environment,
-            activity=activity,
-            html=config.html,
-        )
+        paths = write_manual_files(result, config.out_dir, activity=activity)
+        if config.html:
+            from flexdrake.viz.results import write_manual_html
+
+            html = Path(config.out_dir) / "manual.html"
+            write_manual_html(html, result, robot=robot, environment=environment)
+            paths["manual.html"] = str(html)
     return result, paths
 
 

@@ -39,13 +39,13 @@ def run(*, config: PlanCommand):
     progress = None if not config.quiet else False
     robot, environment, world = load_world(activity)
     result = plan(activity, world, seed=config.seed, refine=config.refine, progress=progress)
-    files = write_plan_files(
-        result,
-        config.out_dir,
-        robot=robot if config.html else None,
-        world=world,
-        environment=environment,
-    )
+    files = write_plan_files(result, config.out_dir)
+    if config.html and result.trajectory is not None:
+        from flexdrake.viz.results import write_plan_html
+
+        html = Path(config.out_dir) / "plan.html"
+        write_plan_html(html, result, robot=robot, world=world, environment=environment)
+        files["plan.html"] = str(html)
     return result, files
 
 

@@ -1,19 +1,10 @@
-"""The files of ``flexdrake compare`` and ``flexdrake manual`` (each written atomically)."""
+"""The data files of ``flexdrake compare`` and ``flexdrake manual`` (each written atomically);
+their replays (compare.html, manual.html) are :mod:`flexdrake.viz.results`'."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-
-
-def _replay(path: Path, *, robot, environment, t, Q, result, **kw) -> str | None:
-    """A Meshcat HTML replay through the viz helper's writer, when it is installed."""
-    try:
-        from flexdrake.viz.replay import write_replay_html
-    except ImportError:
-        return None
-    write_replay_html(path, robot=robot, environment=environment, t=t, Q=Q, result=result, **kw)
-    return str(path)
 
 
 def _links(data: dict, activity) -> dict:
@@ -23,11 +14,8 @@ def _links(data: dict, activity) -> dict:
     return data
 
 
-def write_manual_files(
-    run, out_dir, *, robot=None, environment=None, activity=None, html: bool = True
-) -> dict[str, str]:
-    """manual.json and manual_trajectory.csv (and manual.html when the replay writer is
-    there and ``robot`` is given). Returns {name: path}."""
+def write_manual_files(run, out_dir, *, activity=None) -> dict[str, str]:
+    """manual.json and manual_trajectory.csv. Returns {name: path}."""
     from flexdrake.config import write_atomic
 
     out = Path(out_dir)
@@ -37,13 +25,6 @@ def write_manual_files(
         "manual.json": write_atomic(out / "manual.json", json.dumps(data, indent=2)),
         "manual_trajectory.csv": write_atomic(out / "manual_trajectory.csv", run.trajectory_csv()),
     }
-    if robot is not None and html:
-        written = _replay(
-            out / "manual.html", robot=robot, environment=environment, t=run.t, Q=run.Q,
-            result=data, title="manual run",
-        )  # fmt: skip
-        if written:
-            paths["manual.html"] = written
     return {k: str(v) for k, v in paths.items()}
 
 
@@ -52,13 +33,11 @@ def write_compare_files(
     out_dir,
     *,
     robot=None,
-    environment=None,
     activity=None,
     figures: bool = True,
-    html: bool = True,
 ) -> dict[str, str]:
-    """compare.json, compare.csv, manual_ops.csv, manual_trajectory.csv, the PNG figures
-    (and compare.html when the replay writer is there). Returns {name: path}."""
+    """compare.json, compare.csv, manual_ops.csv, manual_trajectory.csv and the PNG figures
+    (``robot``: its parts table names the console parts). Returns {name: path}."""
     from flexdrake.config import write_atomic
     from flexdrake.manual.ops import to_csv_text
 
@@ -89,15 +68,4 @@ def write_compare_files(
         from flexdrake.compare.figures import write_figures
 
         paths |= write_figures(comparison, out)
-    if robot is not None and html:
-        written = _replay(
-            out / "compare.html", robot=robot, environment=environment,
-            t=plan.trajectory.t, Q=plan.trajectory.q, result=plan.to_dict(),
-            contacts=comparison.contacts,
-            ghost={"t": run.t, "Q": run.Q, "label": "manual"},
-            title=f"optimal (solid) against manual (translucent): ratio {comparison.ratio:.2f}"
-            if comparison.ratio else "optimal against manual",
-        )  # fmt: skip
-        if written:
-            paths["compare.html"] = written
     return paths

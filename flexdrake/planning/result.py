@@ -105,9 +105,9 @@ class Plan(Result):
         raise KeyError(name)
 
 
-def write_plan_files(plan: Plan, out_dir, *, robot=None, world=None, environment=None) -> dict:
-    """Write plan.json, trajectory.csv and plan.html to ``out_dir`` (each atomically).
-    Returns {name: path}."""
+def write_plan_files(plan: Plan, out_dir) -> dict:
+    """Write plan.json and trajectory.csv to ``out_dir`` (each atomically); the replay
+    (plan.html) is :func:`flexdrake.viz.results.write_plan_html`. Returns {name: path}."""
     from pathlib import Path
 
     from flexdrake.config import write_atomic
@@ -117,11 +117,6 @@ def write_plan_files(plan: Plan, out_dir, *, robot=None, world=None, environment
     write_atomic(paths["plan.json"], plan.to_json())
     if plan.trajectory is not None:
         write_atomic(paths["trajectory.csv"], plan.trajectory.to_csv())
-    if robot is not None and plan.trajectory is not None:
-        from flexdrake.planning.html import write_plan_html
-
-        paths["plan.html"] = out / "plan.html"
-        write_plan_html(paths["plan.html"], plan, robot=robot, world=world, environment=environment)
     return {k: str(v) for k, v in paths.items()}
 
 
