@@ -171,7 +171,7 @@ def test_vectorized_speed():
     # Against a peer in the same process, not a wall-clock figure (a loaded 2-core machine
     # is several times slower): scipy's compiled de Boor on the homogeneous control points,
     # runs interleaved so that both see the same load, the best of 15 each. Measured, ours
-    # takes about as long as scipy's (0.9-1.1 x); a loop over the points in Python would
+    # takes 0.4-1.1 times as long as scipy's (load 14-33); a loop over the points in Python would
     # take about 1,700 times as long. 10 x leaves room for the load changing between runs.
     from scipy.interpolate import BSpline
 
