@@ -96,7 +96,9 @@ def test_view_manual_and_compare(robot, room, tmp_path, capsys):
     manual = dict(status="colliding", reason="", duration_s=9.0, n_operations=2)
     manual.update(operations=ops, first_contact_s=2.0, contacts=[contact])
     (tmp_path / "manual.json").write_text(json.dumps(manual))
-    assert main(["view", str(tmp_path / "manual.json"), "-o", str(tmp_path / "m.html")]) == 0
+    # the replay is written; the viewed run is colliding, so the view says so (exit 1)
+    assert main(["view", str(tmp_path / "manual.json"), "-o", str(tmp_path / "m.html")]) == 1
+    assert "colliding" in capsys.readouterr().err
     data = _payload((tmp_path / "m.html").read_text())
     assert [s["name"] for s in data["steps"]] == ["turn1 -57.3 deg", "swing2 +14.0 deg"]
     assert data["contacts"][0]["parts"] == ["jaw", "floor"]
