@@ -523,3 +523,20 @@ def test_scan_in_the_wrong_unit_stops_plan(tmp_path, capsys):
     assert code == 2 and out == ""
     line = one_error_line(err)
     assert "test_field_small.e57" in line and "probably in m" in line
+
+
+def test_compare_ops_with_an_infeasible_plan_names_the_plan_not_the_manual(tmp_path, capsys):
+    """A plan that is not ok has no goals past its failure: the operations are not checked
+    against steps they may not belong to (the verdict is the plan's)."""
+    body = BENCH.read_text().replace(
+        "{file: bench_room.obj}", f"{{file: {BENCH.parent / 'bench_room.obj'}}}"
+    )
+    act = _activity(tmp_path, body.replace("[2.3, 0.0, 0.5]", "[20.0, 0.0, 0.5]"))
+    ops = tmp_path / "ops.csv"
+    ops.write_text("part,amount,unit,duration_s,note\nswing2,30,deg,,step swing_out\n")
+    args = ["compare", act, "--ops", ops, "--no-figures", "--no-html", "--json"]
+    code, out, err = run([*args, "-o", tmp_path / "o"], capsys)
+    assert code == 1, err
+    d = json.loads(out)
+    assert d["plan_status"] == "infeasible" and d["status"] == "infeasible"
+    assert d["manual_missed"] == [] and "plan: step 'above'" in d["reason"]

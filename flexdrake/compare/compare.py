@@ -282,7 +282,8 @@ def compare(
         )
     statuses = [plan.status, run.status] + ([derivation.status] if derivation else [])
     missed = []
-    if derivation is None:  # given operations: do they do the activity's steps?
+    if derivation is None and Status(plan.status).ok:  # given operations: do they do the
+        # activity's steps? (a plan that is not ok has no goals past its failure to check)
         from flexdrake.compare.targets import missed_steps
 
         missed = missed_steps(activity, robot, run, times, plan)
