@@ -2,9 +2,10 @@
 verifier, and Drake's plain Mesh queries (convex hulls) side by side.
 
 Environments: the virtual test field as ONE room mesh (like a scan mesh) subdivided to about
-10^4, 10^5 and 10^6 triangles, and the real ``pump_room.e57`` meshed by the environment
-mesher (floor moved to z = 0). Random configurations: crawler in the middle of the room, all
-joints uniform within their limits.
+10^4, 10^5 and 10^6 triangles, the 10^6 one cluttered with 60 random boxes (most random
+configurations penetrate there: the share is reported), and the real ``pump_room.e57`` meshed
+by the environment mesher (floor moved to z = 0). Random configurations: crawler in the
+middle of the room, all joints uniform within their limits.
 
     .venv/bin/python benchmarks/collision.py [--quick] [--only field_1e6]
 """
@@ -45,6 +46,27 @@ def field_room(target_faces: int):
         else:
             hi = edge
     return best
+
+
+def cluttered_room(target_faces: int, seed: int = 20261221, n_boxes: int = 60):
+    """The subdivided test field with ``n_boxes`` random closed boxes in it (cabinets, pipe
+    runs, tanks: 0.1-0.8 m, up to 2.5 m high, subdivided to 5 cm edges), as one mesh: a
+    cluttered room where most random configurations penetrate."""
+    import trimesh
+
+    rng = np.random.default_rng(seed)
+    room = field_room(target_faces)
+    lo, hi = room.bounds
+    parts = [room]
+    for _ in range(n_boxes):
+        c = rng.uniform(lo + 0.3, hi - 0.3)
+        c[2] = rng.uniform(0.2, 2.5)
+        b = trimesh.creation.box(
+            extents=rng.uniform(0.1, 0.8, 3),
+            transform=trimesh.transformations.translation_matrix(c),
+        )
+        parts.append(trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(b.vertices, b.faces, 0.05)))
+    return trimesh.util.concatenate(parts)
 
 
 def pump_room():
@@ -143,7 +165,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         ts.append(time.perf_counter() - t)
     ts = np.array(ts) * 1e3
     # agreement with the exact verifier
-    t_ver, ff, amb, fc, n_free_true = [], 0, 0, 0, 0
+    t_ver, ff, amb, fc, n_free_true, n_pen = [], 0, 0, 0, 0, 0
     exact_col = np.zeros(n_verify, bool)
     env_col = np.zeros(n_verify, bool)  # the room alone (Drake's plain query sees only it)
     dev = []  # sampled exact clearance minus the fast lower bound of check()
@@ -151,6 +173,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         t = time.perf_counter()
         v = world.verify(q)
         t_ver.append(time.perf_counter() - t)
+        n_pen += bool(v.touching)  # the robot cuts into the room (or itself): exact
         if 0 < v.env_clearance_m < world.config.horizon_m:
             dev.append(v.env_clearance_m - world.check(q).env_clearance_m)
         lower = min(v.env_clearance_m - v.deviation_m, v.self_clearance_m)
@@ -190,6 +213,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
     print(
         f"check_many {t_many / n * 1e3:6.3f} ms/config  ({n / t_many:,.0f} configs/s, {n:,} "
         f"configs, {world.config.threads or 'all'} threads); colliding {many.colliding.mean():.1%}"
+        f"; penetrating (exact, of {n_verify}) {n_pen / max(n_verify, 1):.1%}"
     )
     print(
         f"verify   median {np.median(t_ver) * 1e3:6.1f} ms; on {n_verify} configs: false free "
@@ -216,6 +240,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         "check_median_ms": float(np.median(ts)),
         "check_p95_ms": float(np.percentile(ts, 95)),
         "many_ms": t_many / n * 1e3,
+        "penetrating": n_pen / max(n_verify, 1),
         "false_free": int(ff),
         "false_colliding": fc / max(n_verify - exact_col.sum(), 1),
         "plain_colliding_free": float(hull_wrong),
@@ -233,7 +258,13 @@ def main():
     robot = build(load_spec())
     rng = np.random.default_rng(0)
     n, n_single, n_verify = (2000, 200, 150) if args.quick else (10_000, 1000, 1000)
-    envs = [("field_1e4", 1e4), ("field_1e5", 1e5), ("field_1e6", 1e6), ("pump_room", None)]
+    envs = [
+        ("field_1e4", 1e4),
+        ("field_1e5", 1e5),
+        ("field_1e6", 1e6),
+        ("clutter_1e6", 1e6),
+        ("pump_room", None),
+    ]
     rows = []
     for name, target in envs:
         if args.only and name != args.only:
@@ -243,19 +274,23 @@ def main():
             if mesh is None:
                 print(f"\n== {name}: skipped ({note})")
                 continue
+        elif name.startswith("clutter"):
+            mesh, note = cluttered_room(int(target)), "test field + 60 random boxes"
         else:
             mesh, note = field_room(int(target)), "test field, one mesh, subdivided"
         rows.append(run(name, mesh, note, robot, n, n_single, n_verify, rng))
     print(
         "\n| env | triangles | build s | check median / p95 ms | check_many ms/config | "
-        "false free | false colliding | deviation p95 mm | Drake hull: free called colliding |"
+        "penetrating | false free | false colliding | deviation p95 mm | "
+        "Drake hull: free called colliding |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(
             f"| {r['name']} | {r['triangles']:,} | {r['build_s']:.1f} | "
             f"{r['check_median_ms']:.2f} / {r['check_p95_ms']:.2f} | {r['many_ms']:.3f} | "
-            f"{r['false_free']} | {r['false_colliding']:.1%} | {r['dev_p95_mm']:.1f} | "
+            f"{r['penetrating']:.0%} | {r['false_free']} | {r['false_colliding']:.1%} | "
+            f"{r['dev_p95_mm']:.1f} | "
             f"{r['plain_colliding_free']:.1%} |"
         )
 

@@ -33,8 +33,10 @@ _BLOCK = 2_000_000
 def room_distance(world, centres: np.ndarray, floor: np.ndarray) -> np.ndarray:
     """(n,) lower bound (m) on the signed distance from each point (n, 3) to the room's
     triangles (the room above the floor band for the points marked ``floor`` (n,) bool):
-    exact up to float32 slack; -inf inside a solid part (or outside a hollow one); +inf where
-    that room is empty."""
+    exact up to float32 slack; inside a solid part (or outside a hollow one) minus the
+    distance to its surface; +inf where that room is empty. Near an open part the distance
+    is unsigned: a sphere (centre, radius r) meets the surface only where d - r < 0, so
+    :func:`sphere_lower` stays a lower bound on its clearance (never clear of a crossing)."""
     import open3d as o3d
 
     out = np.full(len(centres), np.inf)
@@ -45,11 +47,13 @@ def room_distance(world, centres: np.ndarray, floor: np.ndarray) -> np.ndarray:
         if not len(sel) or sc is None:
             continue
         c = centres[sel]
-        d = sc.scene.compute_distance(o3d.core.Tensor(c.astype(np.float32))).numpy()
-        d = d.astype(np.float64) - F32_EPS_M
+        raw = sc.scene.compute_distance(o3d.core.Tensor(c.astype(np.float32))).numpy()
+        raw = raw.astype(np.float64)
+        d = raw - F32_EPS_M
         signed = [q for q in sc.parts if q.sign != "surface"]
         if signed:
-            d[material(signed, c)] = -np.inf
+            mat = material(signed, c)
+            d[mat] = -(raw[mat] + F32_EPS_M)  # at least that deep in material
         out[sel] = d
     return out
 

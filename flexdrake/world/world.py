@@ -417,10 +417,14 @@ class World(FastPath):
         environment says free, else the root-sphere-pair lower bound (the verdict is already
         colliding, and the minimum stays a valid lower bound)."""
         R, p = self.kin.poses(Q)
-        env, _, _ = self._env(R, p, decide=True, horizon=None if accurate else 0.0)
+        env, up, _ = self._env(R, p, decide=True, horizon=None if accurate else 0.0)
         self_d = np.empty(len(Q))
         col = env < self.margin_m
-        ask = np.flatnonzero(col & (self.robot.limit_violation(Q) <= self.config.limit_tol))
+        # the exact pass only where the bounds straddle the margin: an upper bound below it
+        # is a certain contact (the exact pass could not free it)
+        ask = np.flatnonzero(
+            col & (up >= self.margin_m) & (self.robot.limit_violation(Q) <= self.config.limit_tol)
+        )
         if len(ask) and second_opinion:  # the exact second opinion where the field cannot decide
             e = exact.env_lower(self, R[ask], p[ask])
             # only as far as the verdict needs (like the fast path's refinement), unless
