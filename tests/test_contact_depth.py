@@ -26,11 +26,14 @@ import trimesh
 from trimesh.transformations import rotation_matrix, translation_matrix
 
 from flexdrake.results import Status
+from flexdrake.world import WorldConfig
 from flexdrake.world.field import F32_EPS_M
 from flexdrake.world.intersect import triangle_depth
 from flexdrake.world.shapes import signed_distance, surface_samples
 from flexdrake.world.verify import PROVEN_M
 
+#: the exact verifier does not use the field: a coarse one builds fast
+COARSE = WorldConfig(grid_m=0.05)
 SLACK = 4 * F32_EPS_M  # open3d's float32 geometry (distances and closest points)
 X_W = 3.37  # the wall's face: 50 mm beyond the finger at the default posture (x = 3.32)
 
@@ -60,7 +63,7 @@ def _grid_plane(x, y0, y1, z0, z1, step):
 def _slab():
     """A closed wall 0.4 m thick from x = X_W (a solid)."""
     return trimesh.creation.box(
-        extents=[0.4, 4.0, 3.0], transform=translation_matrix([X_W + 0.2, 0, 1.5])
+        extents=[0.4, 2.0, 2.0], transform=translation_matrix([X_W + 0.2, 0, 1.95])
     )
 
 
@@ -88,8 +91,10 @@ def _support_x(world, q):
 def walls(robot):
     from flexdrake.world import build_world
 
-    closed = build_world(robot, {"slab": _slab()})
-    open_ = build_world(robot, {"wall": _grid_plane(X_W, -2.0, 2.0, 0.0, 3.0, 0.05)})
+    closed = build_world(robot, {"slab": _slab()}, config=COARSE)
+    open_ = build_world(
+        robot, {"wall": _grid_plane(X_W, -1.0, 1.0, 0.95, 2.95, 0.05)}, config=COARSE
+    )
     return closed, open_
 
 
@@ -180,7 +185,7 @@ def test_a_shape_wholly_inside_a_closed_solid_is_touching(robot):
     block = trimesh.creation.box(
         extents=[0.8, 0.8, 0.8], transform=translation_matrix([3.1, 0, 1.95])
     )
-    world = build_world(robot, {"block": block})
+    world = build_world(robot, {"block": block}, config=COARSE)
     R, p = world.kin.poses(q[None])
     res, _ = world.verifier.shape_results(R[0], p[0], 0.05)
     by = {r.shape: r for r in res}
@@ -216,9 +221,9 @@ def test_same_figures_after_a_rigid_motion_of_room_and_robot(robot, walls):
     _, open_ = walls
     yaw, shift = 0.7, np.array([1.3, -2.1, 0.0])
     X = translation_matrix(shift) @ rotation_matrix(yaw, [0, 0, 1])
-    wall = _grid_plane(X_W, -2.0, 2.0, 0.0, 3.0, 0.05)
+    wall = _grid_plane(X_W, -1.0, 1.0, 0.95, 2.95, 0.05)
     wall.apply_transform(X)
-    moved = build_world(robot, {"wall": wall})
+    moved = build_world(robot, {"wall": wall}, config=COARSE)
     for dx in (0.02, 0.08, 0.2):
         q = robot.q_default()
         q[robot.index("crawler_x")] = dx
@@ -239,13 +244,24 @@ def test_collide_exact_reports_touching_and_the_kind(robot, tmp_path, capsys):
     from flexdrake.cli.collide import cli as collide_cli
 
     wall, slab = tmp_path / "wall.obj", tmp_path / "slab.obj"
-    _grid_plane(X_W, -2.0, 2.0, 0.0, 3.0, 0.1).export(wall)
+    _grid_plane(X_W, -1.0, 1.0, 0.95, 2.95, 0.1).export(wall)
     _slab().export(slab)
     csv = tmp_path / "q.csv"
     csv.write_text("crawler_x\n0.0\n0.089\n")  # clear by 50 mm; 39 mm deep
+    cfg = tmp_path / "world.yaml"
+    cfg.write_text("grid_m: 0.05\n")
     for env, kind in ((wall, "unsigned_distance"), (slab, "signed")):
         rc = collide_cli.main(
-            args=["--env", str(env), "--configs", str(csv), "--exact", "--json"],
+            args=[
+                "--env",
+                str(env),
+                "--configs",
+                str(csv),
+                "--config",
+                str(cfg),
+                "--exact",
+                "--json",
+            ],
             standalone_mode=False,
         )
         out = json.loads(capsys.readouterr().out)
@@ -313,7 +329,7 @@ def test_manual_first_contact_when_lowering_into_a_box(robot, open_bottom):
     from flexdrake.manual import ConsoleConfig, ops, simulate
     from flexdrake.world import build_world
 
-    world = build_world(robot, {"box": _box_mesh(open_bottom)})
+    world = build_world(robot, {"box": _box_mesh(open_bottom)}, config=COARSE)
     cfg = ConsoleConfig(dt_s=0.02)
     run = simulate(ops.read_csv_text(OPS_LOWER, robot), world, robot.q_default(), cfg)
     assert run.status == Status.COLLIDING and run.first_contact_s is not None
