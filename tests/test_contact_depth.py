@@ -360,3 +360,27 @@ def test_manual_first_contact_when_lowering_into_a_box(robot, open_bottom):
     d = run.to_dict()
     assert d["first_contact_s"] == run.first_contact_s and d["clearance_kind"]
     assert d["first_within_margin_s"] <= d["first_contact_s"]
+
+
+# -- the exact pass only where the bounds straddle the margin ----------------------------------
+
+
+def test_check_many_same_verdicts_with_the_exact_pass_where_it_can_decide(robot, walls):
+    """``check_many`` skips the exact pass where the field's upper bound is below the margin
+    and stops at a configuration's first leaf that stays below it: the room verdicts equal
+    those of the full exact pass on every row (random postures pushed at the closed wall)."""
+    from flexdrake.world.exact import env_lower
+
+    closed, _ = walls
+    rng = np.random.default_rng(2312)
+    Q = np.array([robot.random_q(rng, 0.3) for _ in range(300)])
+    Q[:, robot.index("crawler_x")] = rng.uniform(-0.2, 0.6, len(Q))
+    Q = Q[robot.limit_violation(Q) <= closed.config.limit_tol]
+    many = closed.check_many(Q)
+    R, p = closed.kin.poses(Q)
+    fast = closed._env(R, p, decide=True, horizon=0.0)[0]
+    full = np.maximum(fast, env_lower(closed, R, p))
+    m = closed.margin_m
+    assert np.array_equal(many.env_clearance_m >= m, full >= m)
+    assert 0 < (full < m).sum() < len(Q)  # both verdicts occur
+    assert np.all(many.env_clearance_m <= np.maximum(full, m) + 1e-12)  # lower bounds

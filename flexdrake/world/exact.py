@@ -121,11 +121,16 @@ def sphere_lower(world, centres, radius, floor, need_m: float) -> np.ndarray:
     return np.minimum(d, u) - r
 
 
-def env_lower(world, R, p, need_m: float | None = None) -> np.ndarray:
+def env_lower(world, R, p, need_m: float | None = None, verdict_only: bool = False):
     """(m,) lower bounds (m) on the robot-environment clearance of link poses R (m, nl, 3, 3),
     p (m, nl, 3): the fast path's final spheres, those below ``need_m`` (default the margin)
     bounded again by :func:`sphere_lower`; where the upper bound is already below the margin (a
-    certain contact: nothing to prove) the fast path's lower bound."""
+    certain contact: nothing to prove) the fast path's lower bound.
+
+    verdict_only : only whether each bound reaches ``need_m`` matters: a configuration with a
+        final coarse sphere below it gets no exact pass (none could lift it), and the others
+        first ask their lowest leaf alone; where that stays below ``need_m`` the rest keep
+        their fast bounds (every value stays a valid lower bound; the same verdicts)."""
     m = len(R)
     margin = world.config.margin_m
     need = margin if need_m is None else float(need_m)
@@ -145,9 +150,24 @@ def env_lower(world, R, p, need_m: float | None = None) -> np.ndarray:
     certain = (upper < margin)[cfg]
     ask = np.flatnonzero(low & ~certain & t.leaf[node])
     bound = slb.copy()
+
+    def raise_(sel):
+        e = sphere_lower(world, c[sel], t.radius[node[sel]], world._node_floor[node[sel]], need)
+        bound[sel] = np.maximum(bound[sel], e)
+
+    if verdict_only and len(ask):
+        stuck = np.zeros(m, bool)
+        stuck[cfg[low & ~t.leaf[node]]] = True
+        ask = ask[~stuck[cfg[ask]]]
+        if len(ask):
+            o = ask[np.lexsort((slb[ask], cfg[ask]))]
+            first = o[np.r_[True, cfg[o][1:] != cfg[o][:-1]]]
+            raise_(first)
+            done = np.zeros(m, bool)
+            done[cfg[first][bound[first] < need]] = True
+            ask = np.setdiff1d(ask[~done[cfg[ask]]], first, assume_unique=True)
     if len(ask):
-        e = sphere_lower(world, c[ask], t.radius[node[ask]], world._node_floor[node[ask]], need)
-        bound[ask] = np.maximum(bound[ask], e)
+        raise_(ask)
     out = np.full(m, np.inf)
     np.minimum.at(out, cfg, bound)
     out[upper < margin] = np.minimum(out[upper < margin], lower[upper < margin])

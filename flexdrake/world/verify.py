@@ -264,7 +264,7 @@ class ExactVerifier:
         if not hit.any():
             return None
         part = ix.part[idx]
-        closed = np.array([sc.closed(int(g)) for g in part])
+        closed = np.array([sc.closed(g) for g in range(len(sc.parts))], bool)[part]
         # open parts: minus the surface's depth in the primitive; closed ones: proof only
         fig = np.where(closed, -PROVEN_M, -np.maximum(depth, PROVEN_M))
         fig = np.where(hit, fig, np.inf)

@@ -426,7 +426,7 @@ class World(FastPath):
             col & (up >= self.margin_m) & (self.robot.limit_violation(Q) <= self.config.limit_tol)
         )
         if len(ask) and second_opinion:  # the exact second opinion where the field cannot decide
-            e = exact.env_lower(self, R[ask], p[ask])
+            e = exact.env_lower(self, R[ask], p[ask], verdict_only=not accurate)
             # only as far as the verdict needs (like the fast path's refinement), unless
             # ``accurate``: any value >= the margin is a valid lower bound
             env[ask] = np.maximum(env[ask], e if accurate else np.minimum(e, self.margin_m))
