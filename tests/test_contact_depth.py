@@ -384,3 +384,35 @@ def test_check_many_same_verdicts_with_the_exact_pass_where_it_can_decide(robot,
     assert np.array_equal(many.env_clearance_m >= m, full >= m)
     assert 0 < (full < m).sum() < len(Q)  # both verdicts occur
     assert np.all(many.env_clearance_m <= np.maximum(full, m) + 1e-12)  # lower bounds
+
+
+def test_a_held_object_through_an_open_wall_is_touching(robot, walls):
+    """A cylinder held along the gripper axis, 0.15 m beyond the fingers, pushed through the
+    open wall: touching as soon as its end crosses the wall (the robot itself stays clear),
+    and its figure is the wall's depth in the cylinder, min(r, penetration) here (the wall is
+    perpendicular to the axis: the depth at the axis, exact)."""
+    from flexdrake.world.held import HeldObject, with_held
+
+    _, open_ = walls
+    r, height = 0.04, 0.3
+    X = np.eye(4)
+    X[2, 3] = robot.spec.tcp_offset_m + 0.1
+    hw = with_held(open_, HeldObject("cylinder", (r, height), "hand", X, None))
+    q = robot.q_default()
+    R, p = open_.kin.poses(q[None])
+    k = open_.kin.link_names.index("hand")
+    axis = R[0, k] @ X[:3, 2]
+    centre = R[0, k] @ X[:3, 3] + p[0, k]
+    assert abs(axis[0]) == pytest.approx(1.0)  # along +x at the default posture
+    tip = centre[0] + 0.5 * height
+    for pen in (-0.01, 0.005, 0.02, 0.05):
+        qq = q.copy()
+        qq[robot.index("crawler_x")] = X_W - tip + pen
+        assert _support_x(open_, qq) < X_W - 0.05  # the robot itself is clear
+        rep = hw.verify(qq)
+        assert rep.touching == (pen > 0)
+        if pen > 0:
+            assert rep.min_clearance_m == pytest.approx(-min(r, pen), abs=SLACK)
+            assert rep.status == Status.COLLIDING
+        else:
+            assert rep.min_clearance_m == pytest.approx(-pen, abs=hw._cover + SLACK)

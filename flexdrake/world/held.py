@@ -248,6 +248,29 @@ class HeldWorld:
     def check_path(self, qs, max_step_rad=STEP_RAD, max_step_m=0.005):
         return paths.check_path(self, qs, max_step_rad, max_step_m)
 
+    def _crossing(self, sc, centre, R_WO):
+        """(figure (m, negative), point (3,), part) of the deepest room triangle crossing the
+        object outside the pick-up zone (as :meth:`ExactVerifier.shape_results` figures it:
+        minus an open surface's depth in the object, -PROVEN_M for a closed part), or None.
+        A triangle counts where its deepest point in the object lies outside the zone."""
+        from flexdrake.world.intersect import triangle_depth
+        from flexdrake.world.verify import PROVEN_M
+
+        ix = sc.index
+        idx = ix.near(centre, self.held.bounding_radius())
+        if not len(idx):
+            return None
+        T = (ix.V[ix.F[idx]] - centre) @ R_WO
+        hit, depth, w = triangle_depth(self.held.kind, self.held.dims, T, witness=True)
+        w_W = w @ R_WO.T + centre
+        hit &= ~self._exempt(w_W, np.zeros(len(w_W)))
+        if not hit.any():
+            return None
+        closed = np.array([sc.closed(g) for g in range(len(sc.parts))], bool)[ix.part[idx]]
+        fig = np.where(hit, np.where(closed, -PROVEN_M, -np.maximum(depth, PROVEN_M)), np.inf)
+        k = int(np.argmin(fig))
+        return float(fig[k]), w_W[k], sc.names[int(ix.part[idx[k]])]
+
     def verify(self, q):
         """The world's exact report, with the object's exact clearance (surface samples vs
         the true triangles, outside the pick-up zone) folded in."""
@@ -283,6 +306,10 @@ class HeldWorld:
                 j = int(np.argmin(sd))
                 if sd[j] < d_min:
                     d_min, point, part = float(sd[j]), Vw[j], part or "environment"
+        if d_min <= self._cover + 4e-5:  # a triangle may cross the object: test them exactly
+            got = self._crossing(sc, centre, R[0] @ X[:3, :3])
+            if got is not None and got[0] < d_min:
+                d_min, point, part = got
         if d_min >= rep.min_clearance_m:
             return rep
         lower = d_min - self._cover

@@ -166,10 +166,11 @@ def _box(h, T):
             nrm[ax] = sgn
             poly, cnt = clip(poly, cnt, nrm, h[ax])
     pts, ok = _poly_candidates(poly, cnt)
-    dep = (h - np.abs(pts)).min(axis=2)
-    depth = np.where(ok, dep, -np.inf).max(axis=1)
+    dep = np.where(ok, (h - np.abs(pts)).min(axis=2), -np.inf)
+    k = np.argmax(dep, axis=1)
+    depth = dep[np.arange(len(T)), k]
     hit = cnt > 0
-    return hit, np.where(hit, np.maximum(depth, 0.0), 0.0)
+    return hit, np.where(hit, np.maximum(depth, 0.0), 0.0), pts[np.arange(len(T)), k]
 
 
 def _cylinder(r, half, T):
@@ -216,33 +217,41 @@ def _cylinder(r, half, T):
     pts = np.concatenate([pts, extra, in_pts[:, -1:]], axis=1)
     ok = np.concatenate([ok, np.repeat((cnt > 0)[:, None], 2, axis=1), in_ok[:, -1:]], axis=1)
     dep = np.minimum(r - np.hypot(pts[:, :, 0], pts[:, :, 1]), half - np.abs(pts[:, :, 2]))
-    depth = np.where(ok, dep, -np.inf).max(axis=1)
-    return hit, np.where(hit, np.maximum(depth, 0.0), 0.0)
+    dep = np.where(ok, dep, -np.inf)
+    k = np.argmax(dep, axis=1)
+    depth = dep[np.arange(n), k]
+    return hit, np.where(hit, np.maximum(depth, 0.0), 0.0), pts[np.arange(n), k]
 
 
-def triangle_depth(kind: str, dims, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def triangle_depth(kind: str, dims, T: np.ndarray, witness: bool = False):
     """(hit (n,) bool, depth (n,) m) of triangles T (n, 3, 3), given in the primitive's frame
-    (see the module docstring); ``kind`` box, cylinder, capsule or sphere with Drake's dims."""
+    (see the module docstring); ``kind`` box, cylinder, capsule or sphere with Drake's dims.
+    With ``witness`` also (n, 3): the point of each hit triangle at that depth in the
+    primitive (NaN for capsules, whose depth comes from a distance)."""
     T = np.asarray(T, float).reshape(-1, 3, 3)
     if len(T) == 0:
-        return np.zeros(0, bool), np.zeros(0)
+        out = np.zeros(0, bool), np.zeros(0)
+        return (*out, np.zeros((0, 3))) if witness else out
     if kind == "box":
-        return _box(0.5 * np.asarray(dims[:3], float), T)
-    if kind == "cylinder":
-        return _cylinder(float(dims[0]), 0.5 * float(dims[1]), T)
-    if kind in ("capsule", "sphere"):
+        hit, depth, w = _box(0.5 * np.asarray(dims[:3], float), T)
+    elif kind == "cylinder":
+        hit, depth, w = _cylinder(float(dims[0]), 0.5 * float(dims[1]), T)
+    elif kind in ("capsule", "sphere"):
         r = float(dims[0])
         half = 0.5 * float(dims[1]) if kind == "capsule" else 0.0
         n = len(T)
         A = np.tile([0.0, 0.0, -half], (n, 1))
         if kind == "sphere":
-            d2 = point_triangle(A, T)[1]
+            w, d2 = point_triangle(A, T)
         else:
             d2 = segment_triangle(A, np.tile([0.0, 0.0, half], (n, 1)), T)
+            w = np.full((n, 3), np.nan)
         d = np.sqrt(d2)
         hit = d <= r
-        return hit, np.where(hit, r - d, 0.0)
-    raise NotImplementedError(f"shape kind {kind!r}")
+        depth = np.where(hit, r - d, 0.0)
+    else:
+        raise NotImplementedError(f"shape kind {kind!r}")
+    return (hit, depth, w) if witness else (hit, depth)
 
 
 def extent(kind: str, dims) -> np.ndarray:
