@@ -26,11 +26,14 @@ import trimesh
 from trimesh.transformations import rotation_matrix, translation_matrix
 
 from flexdrake.results import Status
+from flexdrake.world import WorldConfig
 from flexdrake.world.field import F32_EPS_M
 from flexdrake.world.intersect import triangle_depth
 from flexdrake.world.shapes import signed_distance, surface_samples
 from flexdrake.world.verify import PROVEN_M
 
+#: the exact verifier does not use the field: a coarse one builds fast
+COARSE = WorldConfig(grid_m=0.05)
 SLACK = 4 * F32_EPS_M  # open3d's float32 geometry (distances and closest points)
 X_W = 3.37  # the wall's face: 50 mm beyond the finger at the default posture (x = 3.32)
 
@@ -60,7 +63,7 @@ def _grid_plane(x, y0, y1, z0, z1, step):
 def _slab():
     """A closed wall 0.4 m thick from x = X_W (a solid)."""
     return trimesh.creation.box(
-        extents=[0.4, 4.0, 3.0], transform=translation_matrix([X_W + 0.2, 0, 1.5])
+        extents=[0.4, 2.0, 2.0], transform=translation_matrix([X_W + 0.2, 0, 1.95])
     )
 
 
@@ -88,8 +91,10 @@ def _support_x(world, q):
 def walls(robot):
     from flexdrake.world import build_world
 
-    closed = build_world(robot, {"slab": _slab()})
-    open_ = build_world(robot, {"wall": _grid_plane(X_W, -2.0, 2.0, 0.0, 3.0, 0.05)})
+    closed = build_world(robot, {"slab": _slab()}, config=COARSE)
+    open_ = build_world(
+        robot, {"wall": _grid_plane(X_W, -1.0, 1.0, 0.95, 2.95, 0.05)}, config=COARSE
+    )
     return closed, open_
 
 
@@ -180,7 +185,7 @@ def test_a_shape_wholly_inside_a_closed_solid_is_touching(robot):
     block = trimesh.creation.box(
         extents=[0.8, 0.8, 0.8], transform=translation_matrix([3.1, 0, 1.95])
     )
-    world = build_world(robot, {"block": block})
+    world = build_world(robot, {"block": block}, config=COARSE)
     R, p = world.kin.poses(q[None])
     res, _ = world.verifier.shape_results(R[0], p[0], 0.05)
     by = {r.shape: r for r in res}
@@ -216,9 +221,9 @@ def test_same_figures_after_a_rigid_motion_of_room_and_robot(robot, walls):
     _, open_ = walls
     yaw, shift = 0.7, np.array([1.3, -2.1, 0.0])
     X = translation_matrix(shift) @ rotation_matrix(yaw, [0, 0, 1])
-    wall = _grid_plane(X_W, -2.0, 2.0, 0.0, 3.0, 0.05)
+    wall = _grid_plane(X_W, -1.0, 1.0, 0.95, 2.95, 0.05)
     wall.apply_transform(X)
-    moved = build_world(robot, {"wall": wall})
+    moved = build_world(robot, {"wall": wall}, config=COARSE)
     for dx in (0.02, 0.08, 0.2):
         q = robot.q_default()
         q[robot.index("crawler_x")] = dx
@@ -239,13 +244,24 @@ def test_collide_exact_reports_touching_and_the_kind(robot, tmp_path, capsys):
     from flexdrake.cli.collide import cli as collide_cli
 
     wall, slab = tmp_path / "wall.obj", tmp_path / "slab.obj"
-    _grid_plane(X_W, -2.0, 2.0, 0.0, 3.0, 0.1).export(wall)
+    _grid_plane(X_W, -1.0, 1.0, 0.95, 2.95, 0.1).export(wall)
     _slab().export(slab)
     csv = tmp_path / "q.csv"
     csv.write_text("crawler_x\n0.0\n0.089\n")  # clear by 50 mm; 39 mm deep
+    cfg = tmp_path / "world.yaml"
+    cfg.write_text("grid_m: 0.05\n")
     for env, kind in ((wall, "unsigned_distance"), (slab, "signed")):
         rc = collide_cli.main(
-            args=["--env", str(env), "--configs", str(csv), "--exact", "--json"],
+            args=[
+                "--env",
+                str(env),
+                "--configs",
+                str(csv),
+                "--config",
+                str(cfg),
+                "--exact",
+                "--json",
+            ],
             standalone_mode=False,
         )
         out = json.loads(capsys.readouterr().out)
@@ -313,7 +329,7 @@ def test_manual_first_contact_when_lowering_into_a_box(robot, open_bottom):
     from flexdrake.manual import ConsoleConfig, ops, simulate
     from flexdrake.world import build_world
 
-    world = build_world(robot, {"box": _box_mesh(open_bottom)})
+    world = build_world(robot, {"box": _box_mesh(open_bottom)}, config=COARSE)
     cfg = ConsoleConfig(dt_s=0.02)
     run = simulate(ops.read_csv_text(OPS_LOWER, robot), world, robot.q_default(), cfg)
     assert run.status == Status.COLLIDING and run.first_contact_s is not None
@@ -344,3 +360,59 @@ def test_manual_first_contact_when_lowering_into_a_box(robot, open_bottom):
     d = run.to_dict()
     assert d["first_contact_s"] == run.first_contact_s and d["clearance_kind"]
     assert d["first_within_margin_s"] <= d["first_contact_s"]
+
+
+# -- the exact pass only where the bounds straddle the margin ----------------------------------
+
+
+def test_check_many_same_verdicts_with_the_exact_pass_where_it_can_decide(robot, walls):
+    """``check_many`` skips the exact pass where the field's upper bound is below the margin
+    and stops at a configuration's first leaf that stays below it: the room verdicts equal
+    those of the full exact pass on every row (random postures pushed at the closed wall)."""
+    from flexdrake.world.exact import env_lower
+
+    closed, _ = walls
+    rng = np.random.default_rng(2312)
+    Q = np.array([robot.random_q(rng, 0.3) for _ in range(300)])
+    Q[:, robot.index("crawler_x")] = rng.uniform(-0.2, 0.6, len(Q))
+    Q = Q[robot.limit_violation(Q) <= closed.config.limit_tol]
+    many = closed.check_many(Q)
+    R, p = closed.kin.poses(Q)
+    fast = closed._env(R, p, decide=True, horizon=0.0)[0]
+    full = np.maximum(fast, env_lower(closed, R, p))
+    m = closed.margin_m
+    assert np.array_equal(many.env_clearance_m >= m, full >= m)
+    assert 0 < (full < m).sum() < len(Q)  # both verdicts occur
+    assert np.all(many.env_clearance_m <= np.maximum(full, m) + 1e-12)  # lower bounds
+
+
+def test_a_held_object_through_an_open_wall_is_touching(robot, walls):
+    """A cylinder held along the gripper axis, 0.15 m beyond the fingers, pushed through the
+    open wall: touching as soon as its end crosses the wall (the robot itself stays clear),
+    and its figure is the wall's depth in the cylinder, min(r, penetration) here (the wall is
+    perpendicular to the axis: the depth at the axis, exact)."""
+    from flexdrake.world.held import HeldObject, with_held
+
+    _, open_ = walls
+    r, height = 0.04, 0.3
+    X = np.eye(4)
+    X[2, 3] = robot.spec.tcp_offset_m + 0.1
+    hw = with_held(open_, HeldObject("cylinder", (r, height), "hand", X, None))
+    q = robot.q_default()
+    R, p = open_.kin.poses(q[None])
+    k = open_.kin.link_names.index("hand")
+    axis = R[0, k] @ X[:3, 2]
+    centre = R[0, k] @ X[:3, 3] + p[0, k]
+    assert abs(axis[0]) == pytest.approx(1.0)  # along +x at the default posture
+    tip = centre[0] + 0.5 * height
+    for pen in (-0.01, 0.005, 0.02, 0.05):
+        qq = q.copy()
+        qq[robot.index("crawler_x")] = X_W - tip + pen
+        assert _support_x(open_, qq) < X_W - 0.05  # the robot itself is clear
+        rep = hw.verify(qq)
+        assert rep.touching == (pen > 0)
+        if pen > 0:
+            assert rep.min_clearance_m == pytest.approx(-min(r, pen), abs=SLACK)
+            assert rep.status == Status.COLLIDING
+        else:
+            assert rep.min_clearance_m == pytest.approx(-pen, abs=hw._cover + SLACK)

@@ -33,8 +33,10 @@ _BLOCK = 2_000_000
 def room_distance(world, centres: np.ndarray, floor: np.ndarray) -> np.ndarray:
     """(n,) lower bound (m) on the signed distance from each point (n, 3) to the room's
     triangles (the room above the floor band for the points marked ``floor`` (n,) bool):
-    exact up to float32 slack; -inf inside a solid part (or outside a hollow one); +inf where
-    that room is empty."""
+    exact up to float32 slack; inside a solid part (or outside a hollow one) minus the
+    distance to its surface; +inf where that room is empty. Near an open part the distance
+    is unsigned: a sphere (centre, radius r) meets the surface only where d - r < 0, so
+    :func:`sphere_lower` stays a lower bound on its clearance (never clear of a crossing)."""
     import open3d as o3d
 
     out = np.full(len(centres), np.inf)
@@ -45,11 +47,13 @@ def room_distance(world, centres: np.ndarray, floor: np.ndarray) -> np.ndarray:
         if not len(sel) or sc is None:
             continue
         c = centres[sel]
-        d = sc.scene.compute_distance(o3d.core.Tensor(c.astype(np.float32))).numpy()
-        d = d.astype(np.float64) - F32_EPS_M
+        raw = sc.scene.compute_distance(o3d.core.Tensor(c.astype(np.float32))).numpy()
+        raw = raw.astype(np.float64)
+        d = raw - F32_EPS_M
         signed = [q for q in sc.parts if q.sign != "surface"]
         if signed:
-            d[material(signed, c)] = -np.inf
+            mat = material(signed, c)
+            d[mat] = -(raw[mat] + F32_EPS_M)  # at least that deep in material
         out[sel] = d
     return out
 
@@ -117,11 +121,16 @@ def sphere_lower(world, centres, radius, floor, need_m: float) -> np.ndarray:
     return np.minimum(d, u) - r
 
 
-def env_lower(world, R, p, need_m: float | None = None) -> np.ndarray:
+def env_lower(world, R, p, need_m: float | None = None, verdict_only: bool = False):
     """(m,) lower bounds (m) on the robot-environment clearance of link poses R (m, nl, 3, 3),
     p (m, nl, 3): the fast path's final spheres, those below ``need_m`` (default the margin)
     bounded again by :func:`sphere_lower`; where the upper bound is already below the margin (a
-    certain contact: nothing to prove) the fast path's lower bound."""
+    certain contact: nothing to prove) the fast path's lower bound.
+
+    verdict_only : only whether each bound reaches ``need_m`` matters: a configuration with a
+        final coarse sphere below it gets no exact pass (none could lift it), and the others
+        first ask their lowest leaf alone; where that stays below ``need_m`` the rest keep
+        their fast bounds (every value stays a valid lower bound; the same verdicts)."""
     m = len(R)
     margin = world.config.margin_m
     need = margin if need_m is None else float(need_m)
@@ -141,9 +150,24 @@ def env_lower(world, R, p, need_m: float | None = None) -> np.ndarray:
     certain = (upper < margin)[cfg]
     ask = np.flatnonzero(low & ~certain & t.leaf[node])
     bound = slb.copy()
+
+    def raise_(sel):
+        e = sphere_lower(world, c[sel], t.radius[node[sel]], world._node_floor[node[sel]], need)
+        bound[sel] = np.maximum(bound[sel], e)
+
+    if verdict_only and len(ask):
+        stuck = np.zeros(m, bool)
+        stuck[cfg[low & ~t.leaf[node]]] = True
+        ask = ask[~stuck[cfg[ask]]]
+        if len(ask):
+            o = ask[np.lexsort((slb[ask], cfg[ask]))]
+            first = o[np.r_[True, cfg[o][1:] != cfg[o][:-1]]]
+            raise_(first)
+            done = np.zeros(m, bool)
+            done[cfg[first][bound[first] < need]] = True
+            ask = np.setdiff1d(ask[~done[cfg[ask]]], first, assume_unique=True)
     if len(ask):
-        e = sphere_lower(world, c[ask], t.radius[node[ask]], world._node_floor[node[ask]], need)
-        bound[ask] = np.maximum(bound[ask], e)
+        raise_(ask)
     out = np.full(m, np.inf)
     np.minimum.at(out, cfg, bound)
     out[upper < margin] = np.minimum(out[upper < margin], lower[upper < margin])
