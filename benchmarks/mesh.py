@@ -154,13 +154,22 @@ def main(argv=None):
     ap.add_argument("--room-seed", type=int, default=1000, help="first room seed (>= 1000)")
     ap.add_argument("--points", type=float, default=1e6, help="points per room scan")
     ap.add_argument("--no-peer", action="store_true", help="rooms: skip the Poisson peer")
+    ap.add_argument(
+        "--peer-e57-only", action="store_true", help="rooms: the peer on the E57 input only"
+    )
     args = ap.parse_args(argv)
 
     from flexdrake import scans
     from flexdrake.scans import virtual
 
     if args.rooms > 0:
-        rooms(args.rooms, args.room_seed, int(args.points), peer=not args.no_peer)
+        rooms(
+            args.rooms,
+            args.room_seed,
+            int(args.points),
+            peer=not args.no_peer,
+            peer_bare=not args.peer_e57_only,
+        )
         return
     if args.field_only:
         walls(virtual.generate_test_field(1_000_000, seed=0), "field 1e6", args.runs)
@@ -296,13 +305,13 @@ def _without_poses(clouds):
     return PointCloud(points=np.concatenate([c.points for c in clouds]), source="ply")
 
 
-def rooms(n_rooms, first_seed, n_points, peer=True):
+def rooms(n_rooms, first_seed, n_points, peer=True, peer_bare=True):
     """The rooms table (module docstring): per room, input and mesher, then the median and
     the worst room of each measure (the worst: the lowest, the highest for phantom hits and
     the time ratio)."""
     import numpy as np
 
-    from flexdrake.environment.quality import room_report
+    from flexdrake.environment.quality import room_probes, room_report
     from flexdrake.scans import rooms as gen
     from flexdrake.scans import virtual
 
@@ -325,14 +334,19 @@ def rooms(n_rooms, first_seed, n_points, peer=True):
         cfg = virtual.VirtualScanConfig(target_points=n_points)
         clouds = virtual.scan(room.scene, room.stations_W, cfg, seed=seed)
         points = np.concatenate([c.points for c in clouds])
+        probes = room_probes(room)  # the same samples and rays for every mesh of the room
         for label, cloud in (("E57 (poses)", clouds), ("PLY (no poses)", _without_poses(clouds))):
             rows = [("paper", run(cloud, "paper", 1))]
-            if peer:
+            if peer and (peer_bare or label.startswith("E57")):
                 rows.append(("peer", run_o3d_poisson(cloud, 1)))
-            peer_s = rows[-1][1]["total_s"] if peer else float("nan")
-            peer_cpu = rows[-1][1]["cpu_s"] if peer else float("nan")
+            if len(rows) > 1:
+                peer_s, peer_cpu = rows[-1][1]["total_s"], rows[-1][1]["cpu_s"]
+            elif not label.startswith("E57") and peer:
+                pass  # the E57 peer's times (the same points) stand for it
+            else:
+                peer_s = peer_cpu = float("nan")
             for mesher, row in rows:
-                q = room_report(row["mesh"], room, points)
+                q = room_report(row["mesh"], room, points, probes=probes)
                 ratio = row["total_s"] / peer_s
                 table.append((label, mesher, ratio, q, row["cpu_s"] / peer_cpu))
                 print(
@@ -356,6 +370,8 @@ def rooms(n_rooms, first_seed, n_points, peer=True):
     for label in ("E57 (poses)", "PLY (no poses)"):
         for mesher in ("paper", "peer") if peer else ("paper",):
             sel = [t for t in table if t[0] == label and t[1] == mesher]
+            if not sel:
+                continue
             ratios = [t[2] for t in sel]
             cpus = [t[4] for t in sel]
             for what, pick, pick_hi in (

@@ -238,6 +238,33 @@ def test_field_report(mesh, n_samples: int = 200_000, n_rays: int = 100_000, see
     return out
 
 
+def room_probes(room, n_samples: int = 200_000, n_rays: int = 100_000, seed: int = 0) -> dict:
+    """The mesh-independent part of :func:`room_report`, drawn once per room: ``samples``
+    (m, 3) of the visible surface, ray ``origins`` and ``dirs`` (r, 3) from free points of the
+    room's inner box, and ``door`` (r, 3) targets in the partition's doorway (None without)."""
+    scene, stations = room.scene, np.asarray(room.stations_W, float)
+    samples = visible_surface(scene, stations, n_samples, seed)
+    # The inner box: the west wall's inner face, the south wall's, the floor.
+    names = [p[-1] for p in room.primitives]
+    west = room.primitives[names.index("wall_2")]
+    south = room.primitives[names.index("wall_0")]
+    lo = np.array([west[2][0], south[2][1], 0.0])
+    hi = lo + np.asarray(room.size_m, float)
+    origins = free_points(scene, lo, hi, n_rays, stations, seed)
+    dirs = random_directions(len(origins), seed + 1)
+    door = None
+    if "partition_2" in names:
+        d_lo, d_hi = room.primitives[names.index("partition_2")][1:3]
+        rng = np.random.default_rng(seed + 2)
+        k = len(origins)
+        door = np.c_[
+            np.full(k, 0.5 * (d_lo[0] + d_hi[0])),
+            rng.uniform(d_lo[1] + 0.05, d_hi[1] - 0.05, k),
+            rng.uniform(0.05, d_lo[2] - 0.05, k),
+        ]
+    return {"samples": samples, "origins": origins, "dirs": dirs, "door": door}
+
+
 def room_report(
     mesh,
     room,
@@ -245,35 +272,21 @@ def room_report(
     n_samples: int = 200_000,
     n_rays: int = 100_000,
     seed: int = 0,
+    probes: dict | None = None,
 ) -> dict:
     """Every measure on a generated plant room (:func:`flexdrake.scans.rooms.plant_room`):
     ``coverage``, ``visible_samples``, the keys of :func:`ray_stops` (free points of the
     room's inner box, random directions), ``door_rays`` / ``door_passed`` (rays from inside
     to points of the partition's doorway, when the room has one) and, with ``points``
     (m, 3), the scan points, ``points_within``: the fraction of them within ``TOL_M`` of
-    the mesh."""
+    the mesh. ``probes``: :func:`room_probes` of the room, to measure several meshes on the
+    same samples and rays (drawn here when None)."""
+    pr = probes if probes is not None else room_probes(room, n_samples, n_rays, seed)
     scene, stations = room.scene, np.asarray(room.stations_W, float)
-    samples = visible_surface(scene, stations, n_samples, seed)
-    # The inner box: the west wall's inner face, the south wall's, the floor.
-    wall_w = next(p for p in room.primitives if p[-1] == "wall_2")
-    wall_s = next(p for p in room.primitives if p[-1] == "wall_0")
-    lo = np.array([wall_w[2][0], wall_s[2][1], 0.0])
-    hi = lo + np.asarray(room.size_m, float)
-    origins = free_points(scene, lo, hi, n_rays, stations, seed)
-    dirs = random_directions(len(origins), seed + 1)
-    out = {"coverage": coverage(mesh, samples), "visible_samples": len(samples)}
-    out.update(ray_stops(mesh, scene, origins, dirs, stations))
-    door = [p for p in room.primitives if p[-1] == "partition_2"]
-    if door:
-        d_lo, d_hi = door[0][1], door[0][2]
-        rng = np.random.default_rng(seed + 2)
-        k = len(origins)
-        targets = np.c_[
-            np.full(k, 0.5 * (d_lo[0] + d_hi[0])),
-            rng.uniform(d_lo[1] + 0.05, d_hi[1] - 0.05, k),
-            rng.uniform(0.05, d_lo[2] - 0.05, k),
-        ]
-        o = opening_passes(mesh, scene, origins, targets)
+    out = {"coverage": coverage(mesh, pr["samples"]), "visible_samples": len(pr["samples"])}
+    out.update(ray_stops(mesh, scene, pr["origins"], pr["dirs"], stations))
+    if pr["door"] is not None:
+        o = opening_passes(mesh, scene, pr["origins"], pr["door"])
         out["door_rays"], out["door_passed"] = o["rays"], o["passed"]
     if points is not None and len(mesh.faces):
         pts = np.asarray(points, float)
