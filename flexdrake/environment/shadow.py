@@ -38,6 +38,12 @@ loops at the repeated vertex):
    In front of the flat chord (inside a pipe, up to a radius behind its unseen back), the
    arcs stop the rays at the back itself.
 
+6. a *flat* loop (every vertex within ``FLAT_TOL_M`` of one plane) wider than
+   ``max_width_m`` is closed, flat, up to ``flat_max_m`` across its long axis when no ray
+   crosses any face of its filling (the floor of a station's blind cone that no other
+   station sees, the side of a box that faces away from every station); a doorway seen
+   through stays open.
+
 Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
 the rays from inside stopped from 98.7 to 99.55 %, with phantom hits 0.29 -> 0.34 % and the
 doorway rays passing 99.98 %.
