@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from flexdrake.errors import InputError
 from flexdrake.manual import ConsoleConfig, ops, sample, timeline
-from flexdrake.manual.console import operation_start, trapezoid_distance, trapezoid_time
+from flexdrake.manual.console import operation_start
+from flexdrake.planning.timing import trapezoid_distance, trapezoid_time
 from flexdrake.robot import build, load_spec
 
 

@@ -150,21 +150,6 @@ def flow_series(flow_model, t: np.ndarray, Q: np.ndarray) -> np.ndarray:
     return np.asarray(flow_model.flow_l_min(Q, V), float)
 
 
-def _hydraulics(activity, robot):
-    import dataclasses
-
-    hyd = robot.spec.hydraulics
-    o = getattr(activity, "hydraulics", None)
-    if o is not None:
-        given = {
-            k: getattr(o, k)
-            for k in ("pump_flow_l_min", "volumetric_efficiency")
-            if getattr(o, k, None) is not None
-        }
-        hyd = dataclasses.replace(hyd, **given)
-    return hyd
-
-
 def _held_worlds(activity, world, operations, names, planner_config, start_q):
     """For the manual run: from the end of each ``grip`` step with ``hold`` to the end of the
     next ``grip`` without it, the world with the held object (grasped at the manual posture
@@ -275,7 +260,7 @@ def compare(
         )
     from flexdrake.robot.hydraulics import FlowModel
 
-    hyd = _hydraulics(activity, robot)
+    hyd = activity.hydraulics_of(robot)
     fm = FlowModel(robot, hyd)
     f_opt = flow_series(fm, plan.trajectory.t, plan.trajectory.q)
     f_man = flow_series(fm, run.t, run.Q)

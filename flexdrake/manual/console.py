@@ -22,6 +22,7 @@ import numpy as np
 
 from flexdrake.errors import InputError, SpecError
 from flexdrake.manual.ops import WAIT, Operation
+from flexdrake.planning.timing import trapezoid_distance, trapezoid_stroke, trapezoid_time
 
 POLICIES = ("continue", "stop")
 
@@ -112,42 +113,6 @@ class Motion:
         if self.note:
             d["note"] = self.note
         return d
-
-
-def trapezoid_time(distance, rate: float, accel: float):
-    """Rest-to-rest time (s) of a stroke |distance| at ``rate`` with ``accel`` (arrays ok)."""
-    d = np.abs(np.asarray(distance, float))
-    full = d >= rate * rate / accel
-    t = np.where(full, d / rate + rate / accel, 2.0 * np.sqrt(d / accel))
-    return t if t.ndim else float(t)
-
-
-def trapezoid_distance(duration: float, rate: float, accel: float) -> float:
-    """Stroke (>= 0) of a lever held ``duration`` s: ramp up, cruise, ramp down within it."""
-    if duration >= 2.0 * rate / accel:
-        return rate * (duration - rate / accel)
-    return accel * duration * duration / 4.0
-
-
-def trapezoid_stroke(tau: np.ndarray, distance: float, rate: float, accel: float) -> np.ndarray:
-    """Stroke travelled (signed like ``distance``) at times ``tau`` (s) after the start."""
-    D = abs(distance)
-    if D == 0.0:
-        return np.zeros_like(tau)
-    ta = min(rate / accel, math.sqrt(D / accel))
-    vp = accel * ta
-    T = 2.0 * ta + (D - accel * ta * ta) / vp
-    tau = np.clip(tau, 0.0, T)
-    s = np.where(
-        tau < ta,
-        0.5 * accel * tau * tau,
-        np.where(
-            tau <= T - ta,
-            0.5 * accel * ta * ta + vp * (tau - ta),
-            D - 0.5 * accel * (T - tau) ** 2,
-        ),
-    )
-    return np.sign(distance) * np.minimum(s, D)
 
 
 def operation_start(t_end: float | None, switch_s: float, dt_s: float) -> float:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -14,6 +13,7 @@ from flexdrake.errors import InputError
 from flexdrake.manual.check import check_spans, contact_intervals
 from flexdrake.manual.console import ConsoleConfig, sample, timeline
 from flexdrake.manual.ops import Operation
+from flexdrake.planning.result import trajectory_csv
 from flexdrake.results import Result, Status
 
 
@@ -69,15 +69,6 @@ class ManualRun(Result):
     def trajectory_csv(self) -> str:
         """Header ``t`` then the position names (Drake's order); one row per sample."""
         return trajectory_csv(self.t, self.Q, self.position_names)
-
-
-def trajectory_csv(t: np.ndarray, Q: np.ndarray, names: list[str]) -> str:
-    """CSV text: header ``t`` + ``names``, rows t (s) and Q (SI), like the plans'."""
-    buf = io.StringIO()
-    buf.write(",".join(["t", *names]) + "\n")
-    data = np.column_stack([t, Q])
-    np.savetxt(buf, data, delimiter=",", fmt="%.9g")
-    return buf.getvalue()
 
 
 def simulate(

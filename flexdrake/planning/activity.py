@@ -154,6 +154,16 @@ class HydraulicsOverride:
     pump_flow_l_min: typing.Optional[float] = None  # noqa: UP045
     volumetric_efficiency: typing.Optional[float] = None  # noqa: UP045
 
+    def applied_to(self, hydraulics):
+        """``hydraulics`` (the spec's section) with the fields set here replacing its own; an
+        unset field changes nothing. THE override, for the plan and the manual way alike."""
+        given = {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if getattr(self, f.name) is not None
+        }
+        return dataclasses.replace(hydraulics, **given)
+
 
 @dataclass
 class Activity:
@@ -172,6 +182,12 @@ class Activity:
     tool: typing.Optional[ToolSpec] = None  # noqa: UP045 (a tool in the gripper; wins over the spec's)
     seed: int = 0
     source: str = ""
+
+    def hydraulics_of(self, robot):
+        """The hydraulics this activity runs with: the robot spec's, with the activity's
+        ``hydraulics`` overrides applied."""
+        hyd = robot.spec.hydraulics
+        return hyd if self.hydraulics is None else self.hydraulics.applied_to(hyd)
 
     # -- loading ---------------------------------------------------------------------------
     @classmethod

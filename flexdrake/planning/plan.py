@@ -119,20 +119,7 @@ class Planner:
         self.config = config
         self.seed = activity.seed if config.seed is None else config.seed
         self.rng = np.random.default_rng(self.seed)
-        hyd = self.robot.spec.hydraulics
-        if activity.hydraulics is not None:
-            o = activity.hydraulics
-            hyd = dataclasses.replace(
-                hyd,
-                **{
-                    k: v
-                    for k, v in (
-                        ("pump_flow_l_min", o.pump_flow_l_min),
-                        ("volumetric_efficiency", o.volumetric_efficiency),
-                    )
-                    if v is not None
-                },
-            )
+        hyd = activity.hydraulics_of(self.robot)
         self.hydraulics = hyd
         self.flow = FlowModel(self.robot, hyd)
         self.pump = hyd.pump_flow_m3_s

@@ -64,11 +64,18 @@ class Trajectory:
     position_names: list[str]
 
     def to_csv(self) -> str:
-        buf = io.StringIO()
-        buf.write(",".join(["t", *self.position_names]) + "\n")
-        data = np.column_stack([self.t, self.q])
-        np.savetxt(buf, data, delimiter=",", fmt="%.9g")
-        return buf.getvalue()
+        return trajectory_csv(self.t, self.q, self.position_names)
+
+
+def trajectory_csv(t: np.ndarray, Q: np.ndarray, names: list[str]) -> str:
+    """THE trajectory CSV (plans, manual runs, mirror records): header ``t`` + ``names``, one
+    row per sample: t (n,) s and Q (n, len(names)) SI, 9 significant digits. n = 0: the
+    header alone."""
+    buf = io.StringIO()
+    buf.write(",".join(["t", *names]) + "\n")
+    if len(t):
+        np.savetxt(buf, np.column_stack([t, Q]), delimiter=",", fmt="%.9g")
+    return buf.getvalue()
 
 
 @dataclass

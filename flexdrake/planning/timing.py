@@ -65,6 +65,21 @@ def trapezoid_profile(t, distance: float, v_max: float, a_max: float):
     return s, sd, sdd
 
 
+def trapezoid_stroke(t, distance: float, v_max: float, a_max: float) -> np.ndarray:
+    """(m,) the signed distance travelled at times t (m,) (s after the start) of the
+    rest-to-rest trapezoid over ``distance`` (signed) at ``v_max``, ``a_max``."""
+    s = trapezoid_profile(np.atleast_1d(np.asarray(t, float)), distance, v_max, a_max)[0]
+    return np.sign(distance) * np.minimum(s, abs(float(distance)))
+
+
+def trapezoid_distance(duration: float, v_max: float, a_max: float) -> float:
+    """The distance (>= 0) of a rest-to-rest trapezoid that lasts ``duration`` s: ramp up,
+    cruise, ramp down within it (the inverse of :func:`trapezoid_time`)."""
+    if duration >= 2.0 * v_max / a_max:
+        return v_max * (duration - v_max / a_max)
+    return a_max * duration * duration / 4.0
+
+
 class PumpFlowConstraint:
     """toppra constraint ``c(s) s' <= Q`` (Q: the pump flow, m^3/s); built lazily so that toppra
     is imported only when used. ``make(flow_model, pump_m3_s)`` returns the instance."""

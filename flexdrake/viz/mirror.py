@@ -190,14 +190,13 @@ class Mirror:
         return self.live.world.margin_m
 
     def trajectory_csv(self) -> str:
-        """The received states: header ``t`` + position names, one row per state."""
-        import io
+        """The received states: header ``t`` + position names + ``valid``, one row per state
+        (the trajectory CSV of plans and manual runs, with the validity column)."""
+        from flexdrake.planning.result import trajectory_csv
 
-        buf = io.StringIO()
-        buf.write(",".join(["t", *self.robot.position_names, "valid"]) + "\n")
-        if self.rows:
-            np.savetxt(buf, np.array(self.rows), delimiter=",", fmt="%.9g")
-        return buf.getvalue()
+        names = [*self.robot.position_names, "valid"]
+        rows = np.array(self.rows, float) if self.rows else np.zeros((0, len(names) + 1))
+        return trajectory_csv(rows[:, 0], rows[:, 1:], names)
 
     def result(self, record_path: str = "") -> MirrorResult:
         lat = np.array(self.latencies)

@@ -10,8 +10,9 @@ starts on a ``dt_s`` sample, ``switch_s`` after the previous one ends. The simul
 that model's time, whatever the operator's own pace (idle time is not counted).
 
 The timing and the profiles are the console model's own functions
-(:func:`flexdrake.manual.console.operation_start`, ``trapezoid_time``, ``trapezoid_stroke``,
-``part_rate``), one definition for both. Each finished operation is recorded with its exact
+(:func:`flexdrake.manual.console.operation_start` and ``part_rate``; the trapezoid's
+``trapezoid_time`` and ``trapezoid_stroke`` of :mod:`flexdrake.planning.timing`, the planner's
+own), one definition for all. Each finished operation is recorded with its exact
 stroke, in SI with round-trip digits, so that the operation file
 (``part,amount,unit,duration_s,note``) replays through ``flexdrake manual`` to the same
 trajectory (to the float): the stroke profile of a lever held and released is the
@@ -29,8 +30,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.errors import InputError, SpecError
-from flexdrake.manual.console import operation_start, part_rate, trapezoid_stroke, trapezoid_time
+from flexdrake.manual.console import operation_start, part_rate
 from flexdrake.manual.ops import CSV_HEADER
+from flexdrake.planning.timing import trapezoid_stroke, trapezoid_time
 
 LIMIT_TOL = 1e-12  # a part this close (rad or m) to a limit is at it: a push there does nothing
 
@@ -62,8 +64,8 @@ class TeleopConfig:
 
 def _stroke(tau: float, D: float, rate: float, accel: float) -> float:
     """Stroke (>= 0) travelled tau s into the console's rest-to-rest trapezoid of length D >= 0
-    (:func:`flexdrake.manual.console.trapezoid_stroke`, the function the replay draws with)."""
-    return float(trapezoid_stroke(tau, D, rate, accel))
+    (:func:`flexdrake.planning.timing.trapezoid_stroke`, the function the replay draws with)."""
+    return float(trapezoid_stroke(tau, D, rate, accel)[0])
 
 
 @dataclass
