@@ -159,7 +159,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         exact_col[i] = not truly_free
         env_col[i] = v.env_clearance_m - v.deviation_m < world.margin_m
         n_free_true += truly_free
-        if not many.colliding[i]:
+        if many.free[i]:
             ff += truly_col
             amb += (not truly_col) and (not truly_free)
         elif truly_free:
@@ -189,7 +189,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
     )
     print(
         f"check_many {t_many / n * 1e3:6.3f} ms/config  ({n / t_many:,.0f} configs/s, {n:,} "
-        f"configs, {world.config.threads or 'all'} threads); colliding {many.colliding.mean():.1%}"
+        f"configs, {world.config.threads or 'all'} threads); colliding {(~many.free).mean():.1%}"
     )
     print(
         f"verify   median {np.median(t_ver) * 1e3:6.1f} ms; on {n_verify} configs: false free "

@@ -93,7 +93,7 @@ def _free_posture(world, robot, base_q, rng, tries=4000):
             q[i] = rng.uniform(lo, hi)
         if robot.p_WTcp(q)[2] < 0.2:
             continue
-        if not world.check(q).colliding:
+        if world.check(q).free:
             return q
     return None
 
@@ -111,11 +111,11 @@ def _free_base(world, robot, rng, centre=(0.0, 0.0), spread=1.0, tries=400):
             {"crawler_x": x, "crawler_y": y, "crawler_qz": math.radians(yaw), "swing2": swing2}
         )
         rep = world.check(q)
-        if not rep.colliding:
+        if rep.free:
             return (float(x), float(y), float(yaw)), q
         if all(c.kind == "unknown" for c in rep.contacts):
             world.mark_known_free(q)
-            if not world.check(q).colliding:
+            if world.check(q).free:
                 return (float(x), float(y), float(yaw)), q
     raise SystemExit("benchmark: no free crawler pose found")
 
@@ -133,7 +133,7 @@ def _violations(world, p, n_exact=30) -> int:
         return 0
     Qd, _ = densify(world, p.trajectory.q, p.trajectory.t)
     many = world.check_many(Qd)
-    flagged = np.flatnonzero(many.colliding)
+    flagged = np.flatnonzero(~many.free)
     flagged = flagged[np.argsort(many.min_clearance_m[flagged])[:300]]  # the worst 300
     spread = np.linspace(0, len(Qd) - 1, min(n_exact, len(Qd))).astype(int)
     promise = world.margin_m - 0.5 * STEP_M

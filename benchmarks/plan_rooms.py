@@ -83,14 +83,14 @@ def free_posture(world, robot, q_base, rng, clear_m=0.05, blocked_from=None, tri
     n_free = 0
     for _ in range(tries):
         q = _random_arm(robot, q_base, rng)
-        if robot.p_WTcp(q)[2] < 0.2 or world.check(q).colliding:
+        if robot.p_WTcp(q)[2] < 0.2 or not world.check(q).free:
             continue
         env, slf = clearances(world, q)
         if min(env, slf) < clear_m:
             continue
         if blocked_from is None:
             return q, False
-        blocked = world.check_path(np.array([blocked_from, q])).colliding
+        blocked = not world.check_path(np.array([blocked_from, q])).free
         if blocked:
             return q, True
         fallback = fallback if fallback is not None else q
@@ -104,7 +104,7 @@ def start_posture(world, robot):
     for s2 in (-0.785, -0.6, -0.4, -0.2, 0.0):
         for t1 in (0.0, 1.57, -1.57, 3.0, 0.8, -0.8):
             q = robot.q_from_dict({"swing2": s2, "turn1": t1})
-            if not world.check(q).colliding:
+            if world.check(q).free:
                 return q
     return None
 
@@ -135,7 +135,7 @@ def make_activity(world, robot, rng, stl: str):
         goals.append(q)
         blocked.append(b)
         prev = q
-    blocked.append(bool(world.check_path(np.array([prev, q_start])).colliding))
+    blocked.append(not world.check_path(np.array([prev, q_start])).free)
     a, b_, c = goals
     axis = robot.X_WTcp(a).rotation().matrix()[:, 2]
     deg_b, m_b = posture_fields(b_)
@@ -207,7 +207,7 @@ def reference_duration(world, act, q0, q1, time_s: float, runs: int, seed: int):
             return q
 
         ss.setStateValidityChecker(
-            lambda s: not bool(world.check_many(full(s)[None], exact=False).colliding[0])
+            lambda s: bool(world.check_many(full(s)[None], exact=False).free[0])
         )
         si.setMotionValidator(_EdgeValidator(si, world, full))
 
@@ -234,7 +234,7 @@ def reference_duration(world, act, q0, q1, time_s: float, runs: int, seed: int):
         p = ss.getSolutionPath()
         W = np.array([full(p.getState(i)) for i in range(p.getStateCount())])
         W[0], W[-1] = q0, q1
-        if world.check_path(W).colliding:
+        if not world.check_path(W).free:
             continue
         Ws = shortcut(world, W, cost, seed=seed + r)
         out = pl.detour(world, PathResult(Status.OK, "bitstar", Ws, raw=W), q1)
@@ -304,7 +304,7 @@ def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, g
             }
             if s.ok and s.kind in MOTION:
                 q0, q1 = _q_at(p, s.t_start_s), _q_at(p, s.t_end_s)
-                row["blocked"] = bool(world.check_path(np.array([q0, q1])).colliding)
+                row["blocked"] = not world.check_path(np.array([q0, q1])).free
                 if row["blocked"] and ref_runs > 0:
                     row["ref"] = reference_duration(
                         world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j

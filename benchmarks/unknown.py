@@ -289,9 +289,9 @@ def main(argv=None):
     Qp, Pp, attempts = pocket_configs(robot, w_free, grid, plo, phi, args.ik, args.seed)
     say(f"pocket: {len(Qp)} IK postures of {attempts} attempts, {time.perf_counter() - t:.1f} s")
     if len(Qp):
-        free_f = ~w_free.check_many(Qp).colliding
+        free_f = w_free.check_many(Qp).free
         Qp, Pp = Qp[free_f], Pp[free_f]
-        col_u = w_unsafe.check_many(Qp).colliding
+        col_u = ~w_unsafe.check_many(Qp).free
         single = np.array([w_unsafe.check(q).status != "ok" for q in Qp])
         unk_tcp = grid.classify(Pp) == UNKNOWN
         rows.append(
@@ -315,12 +315,12 @@ def main(argv=None):
     Q = random_configs(robot, args.random, args.seed + 1)
     t_f, rep_f = _median_time(lambda: w_free.check_many(Q), args.repeats)
     t_u, rep_u = _median_time(lambda: w_unsafe.check_many(Q), args.repeats)
-    free_f = ~rep_f.colliding
+    free_f = rep_f.free
     # observed free space: random configurations with the arm low, free with free and every
     # leaf sphere in known-free voxels
     Ql = random_configs(robot, args.low, args.seed + 2, low=True)
-    col_l_u = w_unsafe.check_many(Ql).colliding
-    fl = ~w_free.check_many(Ql).colliding
+    col_l_u = ~w_unsafe.check_many(Ql).free
+    fl = w_free.check_many(Ql).free
     t = time.perf_counter()
     touch = np.zeros(len(Ql), bool)
     touch[fl] = in_known_free(w_free, grid, Ql[fl])
@@ -341,8 +341,8 @@ def main(argv=None):
     if len(Qk):
         tk_f, _rk_f = _median_time(lambda: w_free.check_many(Qk), args.repeats)
         tk_u, rk_u = _median_time(lambda: w_unsafe.check_many(Qk), args.repeats)
-        extra_known = float(rk_u.colliding.mean())
-    extra_all = float(rep_u.colliding[free_f].mean()) if free_f.any() else float("nan")
+        extra_known = float((~rk_u.free).mean())
+    extra_all = float((~rep_u.free)[free_f].mean()) if free_f.any() else float("nan")
     rows.append(
         (
             f"observed free, clear by the margin ({len(Qk)}: every leaf sphere grown by "
@@ -375,7 +375,7 @@ def main(argv=None):
                 "<= 1.5x",
             )
         )
-    sound = not np.any(~rep_u.colliding & rep_f.colliding)
+    sound = not np.any(rep_u.free & ~rep_f.free)
     rows.append(("free with unsafe => free with free (every random config)", str(sound), "True"))
 
     # -- the real pump room ----------------------------------------------------------------

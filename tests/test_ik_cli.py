@@ -125,7 +125,7 @@ def test_env_makes_the_postures_free_in_the_room(tmp_path, capsys, robot):
     world = build_world(robot, [str(path)])
     assert world.check(q).colliding
     if res["status"] == "ok":
-        assert rc == 0 and not world.check(np.array(res["q_vector"])).colliding
+        assert rc == 0 and world.check(np.array(res["q_vector"])).free
     else:
         assert rc == 1
 

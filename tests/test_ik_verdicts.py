@@ -244,7 +244,7 @@ def test_a_world_of_an_empty_environment_checks_self_collision_only(robot):
     for _ in range(40):
         q = robot.random_q(rng)
         q[:3] = 0.0
-        assert free_check(chain, q, cfg).free == (not world.check(q).colliding)
+        assert free_check(chain, q, cfg).free == (world.check(q).free)
 
 
 def test_with_a_world_the_posture_is_free_or_the_status_says_not(robot, block_world):
@@ -254,7 +254,7 @@ def test_with_a_world_the_posture_is_free_or_the_status_says_not(robot, block_wo
     r = solve(robot, TARGET, world=block_world)
     assert r.status in (Status.OK, Status.COLLIDING, Status.FAILED)
     if r.status == Status.OK:
-        assert not block_world.check(r.q_vector).colliding
+        assert block_world.check(r.q_vector).free
         assert np.linalg.norm(robot.p_WTcp(r.q_vector) - TARGET) <= 1e-4
         assert robot.limit_violation(r.q_vector) <= 1e-9
     else:
@@ -267,7 +267,7 @@ def test_with_a_world_the_posture_is_free_or_the_status_says_not(robot, block_wo
         assert "block" in inside.reason and inside.contacts
     # candidates in the world are free too
     for c in solve_candidates(robot, TARGET, q_seed=robot.q_default(), world=block_world, n=2):
-        assert not block_world.check(c.q_vector).colliding
+        assert block_world.check(c.q_vector).free
 
 
 def test_solve_candidates_are_distinct_free_and_nearest_first(robot):

@@ -60,7 +60,7 @@ def test_search_finds_the_free_order(robot, beam_world):
     q_lowered = q0.copy()
     q_lowered[robot.index("swing2")] = goal[robot.index("swing2")]
     assert world.check_path(np.array([q0, q_turned])).colliding
-    assert not world.check_path(np.array([q0, q_lowered])).colliding
+    assert world.check_path(np.array([q0, q_lowered])).free
     d = derive(world, q0, [StepGoal("reach", "posture", goal)])
     assert d.status == Status.OK, d.reason
     assert d.steps[0]["order"] == ["swing2", "turn1"]
@@ -112,7 +112,7 @@ def test_split_at_planned_postures(robot):
         assert world.check_path(np.array([q0, q1, goal])).colliding, first
     s = np.linspace(0, 1, 41)[:, None]
     path = q0 + s * (goal - q0)  # the planned (coordinated) path
-    assert not world.check_path(path).colliding
+    assert world.check_path(path).free
     d = derive(world, q0, [StepGoal("reach", "posture", goal, path)])
     assert d.status == Status.OK, d.reason
     assert d.steps[0]["splits"] >= 1 and d.n_operations >= 4

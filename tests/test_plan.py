@@ -129,7 +129,7 @@ def test_an_independent_recheck_finds_no_contact_and_keeps_the_limits(planned):
     Q = p.trajectory.q
     # the robot alone (the held object is checked by its own view in the planner)
     Qd, _ = densify(world, Q, p.trajectory.t)
-    assert not world.check_many(Qd).colliding.any()
+    assert world.check_many(Qd).free.any()
     V = np.diff(Q, axis=0) / np.diff(p.trajectory.t)[:, None]
     assert (np.abs(V) <= robot.v_max * 1.01 + 1e-9).all()
     assert robot.limit_violation(Q).max() <= 1e-9
@@ -164,7 +164,7 @@ def test_the_held_object_is_checked_against_the_room(planned):
     # the gripper pointing down above the floor; a long object would hang through it
     k = np.searchsorted(p.trajectory.t, p.step("above").t_end_s) - 1
     q = p.trajectory.q[k]
-    assert not world.check(q).colliding
+    assert world.check(q).free
     z_tcp = robot.p_WTcp(q)[2]
     hold = HeldObject.cylinder(robot, robot.q_default(), 0.05, 2 * z_tcp + 0.2)
     held = with_held(world, hold)
@@ -173,10 +173,10 @@ def test_the_held_object_is_checked_against_the_room(planned):
     assert held.check_many(q[None]).colliding[0]
     assert held.verify(q).colliding
     short = with_held(world, HeldObject.cylinder(robot, robot.q_default(), 0.05, 0.05))
-    assert not short.check(q).colliding
+    assert short.check(q).free
     # the pick-up place is exempt: an object grasped here may start inside its support
     exempt = with_held(world, HeldObject.cylinder(robot, q, 0.05, 2 * z_tcp + 0.2))
-    assert not exempt.check(q).colliding
+    assert exempt.check(q).free
 
 
 @pytest.mark.slow

@@ -94,7 +94,7 @@ def test_check_many_matches_check_and_is_conservative(worlds, scanned):
     single = np.array([unsafe.check(q).status == "colliding" for q in Q[:60]])
     np.testing.assert_array_equal(many_u.colliding[:60], single)
     # unknown space only adds obstacles: every free verdict with it is free without it
-    assert not np.any(~many_u.colliding & many_f.colliding)
+    assert not np.any(many_u.free & many_f.colliding)
     assert np.all(many_u.min_clearance_m <= many_f.min_clearance_m + 1e-9)
     assert many_u.colliding.sum() > many_f.colliding.sum()
 

@@ -176,9 +176,9 @@ def test_free_in_the_middle_and_touching_a_wall(robot, field_world):
     # arm raised over the free middle of the field: clearly free
     q_free = robot.q_from_dict({"swing2": -0.6, "arm1_qy": -0.2, "swing3": 0.5})
     exact = w.verify(q_free)
-    assert not exact.colliding and exact.env_clearance_m > 0.15
+    assert exact.free and exact.env_clearance_m > 0.15
     rep = w.check(q_free)
-    assert not rep.colliding and rep.env_clearance_m <= exact.env_clearance_m + 1e-6
+    assert rep.free and rep.env_clearance_m <= exact.env_clearance_m + 1e-6
     # the crawler driven 5 mm into the east wall (x = 2.5): colliding, with the wall named
     x_touch = 2.5 - 0.5 * robot.spec.crawler.length_m + 0.005
     q_wall = robot.q_from_dict({"crawler_x": x_touch, "turn1": math.pi / 2, "swing2": -0.6})
@@ -201,13 +201,13 @@ def test_random_configurations_no_false_free(robot, field_world):
     acc = w.check_many(Q, accurate=True)
     for i, q in enumerate(Q):
         exact = w.verify(q)
-        if not acc.colliding[i]:
+        if acc.free[i]:
             assert exact.min_clearance_m >= w.margin_m, i
         # the sampled exact clearance is >= the truth >= the fast lower bound (depths of
         # penetration are measured differently, so compare where nothing penetrates)
         if exact.min_clearance_m > 0:
             assert many.min_clearance_m[i] <= exact.min_clearance_m + 1e-6
-        if not many.colliding[i]:
+        if many.free[i]:
             assert exact.min_clearance_m >= w.margin_m, i
     # clearances agree with the truth within the per-check deviation bound
     for i, q in enumerate(Q[:25]):
@@ -228,7 +228,7 @@ def test_hand_touching_the_rubble_is_a_rubble_contact(robot, field_world):
     q_down = _hand_over_rubble(robot, -0.03)  # jaws around the apex
     q_up = q_down.copy()
     q_up[robot.index("swing2")] -= 0.2  # the arm lifted: hand well above the cone
-    assert not w.check(q_up).colliding
+    assert w.check(q_up).free
     assert w.verify(q_down).colliding
     path = w.check_path(np.array([q_up, q_down]))
     assert path.status == "colliding" and path.index == 0 and 0 < path.t < 1
@@ -237,7 +237,7 @@ def test_hand_touching_the_rubble_is_a_rubble_contact(robot, field_world):
     # the moment of contact: one step earlier the fast path still says free
     Q, _, _ = w.interpolate(np.array([q_up, q_down]), math.radians(0.5), 0.005)
     k = int(np.flatnonzero(np.all(np.isclose(Q, path.q), axis=1))[0])
-    assert not w.check(Q[k - 1]).colliding
+    assert w.check(Q[k - 1]).free
     # and the exact verifier puts the hand within reach of the rubble there
     exact = w.verify(path.q)
     assert exact.env_clearance_m < w.margin_m + w.deviation_bound_m

@@ -157,7 +157,7 @@ def test_result_shape(world, robot):
     rep = world.check(robot.q_from_dict({"swing2": -0.6}))
     d = rep.to_dict()
     assert list(d)[:2] == ["status", "reason"] and d["status"] == "ok" and d["reason"] == ""
-    assert rep.status is Status.OK and rep.free and not rep.colliding
+    assert rep.status is Status.OK and rep.free and rep.free
     json.dumps(d, allow_nan=False)
     Q = _random_q(robot, np.random.default_rng(5), 20)
     many = world.check_many(Q)
@@ -184,14 +184,16 @@ def test_beyond_the_limits_is_invalid_everywhere(world, robot):
         q[robot.index(name)] = value
         Q.append(q)
         for rep in (world.check(q), world.verify(q)):
-            assert rep.status == "invalid" and rep.colliding and not rep.free
+            # beyond the limits is invalid: not free, and not called colliding (nothing touches)
+            assert rep.status == "invalid" and not rep.colliding and not rep.free
             assert rep.limit_violation > 0
             (problem,) = rep.limit_problems
             assert name in problem and f"{value:g}" in problem and limit in problem
             assert name in rep.reason
     many = world.check_many(np.array([free, *Q]))
     assert list(many.statuses) == ["ok", "invalid", "invalid", "invalid"]
-    assert many.status == "invalid" and list(many.colliding) == [False, True, True, True]
+    assert many.status == "invalid" and list(many.free) == [True, False, False, False]
+    assert list(many.invalid) == [False, True, True, True] and not many.colliding.any()
     # a path through a waypoint beyond the limits: invalid, located on its way there
     path = world.check_path(np.array([free, Q[0]]))
     assert path.status == "invalid" and path.index == 0 and 0 < path.t <= 1

@@ -169,7 +169,7 @@ def free_check(chain, q, cfg, world=None) -> FreeVerdict:
     if world is not None:
         rep = world.check(q)
         names = [f"{c.link}-{c.other} ({c.distance_m * 1e3:.1f} mm)" for c in rep.contacts]
-        if not rep.colliding:
+        if rep.free:
             return FreeVerdict(True, "", float(rep.min_clearance_m))
         what = (
             f"colliding in the world within its {rep.margin_m} m margin: " + ", ".join(names)

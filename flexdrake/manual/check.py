@@ -112,7 +112,7 @@ def check_samples(
     fast = world.check_many(Qu)
     lower_u = np.asarray(fast.min_clearance_m, float).copy()
     cat_u = np.zeros(len(uidx), int)
-    flagged = np.asarray(fast.colliding, bool)
+    flagged = np.asarray(~fast.free, bool)
     pr = _Prober(world, Qu)
     # cumulative displacement bound D (D[k] - D[a] >= how far any point moves from a to k)
     D = np.zeros(len(uidx))

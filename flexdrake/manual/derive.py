@@ -126,7 +126,7 @@ class _Deriver:
 
     def free(self, qa, qb) -> bool:
         self.checks += 1
-        return not self.world.check_path(np.array([qa, qb])).colliding
+        return self.world.check_path(np.array([qa, qb])).free
 
     def preference(self, part: str, q, dq) -> float:
         if part in TURN_PARTS:

@@ -109,7 +109,7 @@ def plan_drive(world, q0, goal_xy, goal_yaw: float, seed: int = 0, tries: int = 
     goal_xy = np.asarray(goal_xy, float)
     W = legs(robot, q0, goal_xy[None], goal_yaw)
     rep = _fast_check_path(world, W)
-    if not rep.colliding:
+    if rep.free:
         return DrivePlan(Status.OK, waypoints=W, timed=time_legs(robot, W))
     first = contact_lines(rep.report) if rep.report is not None else []
     rng = np.random.default_rng(seed)
@@ -120,7 +120,7 @@ def plan_drive(world, q0, goal_xy, goal_yaw: float, seed: int = 0, tries: int = 
     for _ in range(tries):
         via = 0.5 * (p0 + goal_xy) + rng.normal(0.0, 0.6 * span, 2)
         Wv = legs(robot, q0, np.array([via, goal_xy]), goal_yaw)
-        if not _fast_check_path(world, Wv).colliding:
+        if _fast_check_path(world, Wv).free:
             timed = time_legs(robot, Wv)
             if best is None or timed.duration < best[1].duration:
                 best = (Wv, timed)

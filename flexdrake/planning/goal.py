@@ -305,7 +305,7 @@ def line_goal(world, q0, delta, step_m: float = 0.05, tol_deg: float = 3.0):
         qs.append(q)
     W = np.array(qs)
     rep = world.check(W[-1])
-    if rep.colliding:
+    if not rep.free:
         return Goal(
             Status.COLLIDING,
             "the end of the line touches something",
@@ -334,7 +334,7 @@ def posture_goal(robot, world, q0, posture_deg, posture_m, name: str = "") -> Go
     if problems:
         return Goal(Status.INVALID, f"posture outside the limits: {'; '.join(problems)}", q=q1)
     rep = world.check(q1)
-    if rep.colliding:
+    if not rep.free:
         return Goal(
             Status.COLLIDING, "the posture touches something", q=q1, contacts=contact_lines(rep)
         )

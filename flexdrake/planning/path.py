@@ -101,7 +101,7 @@ def _edge_validator_class():
 
             W = np.array([self.full(s1), self.full(s2)])
             Q, _ = densify(self.world, W, np.array([0.0, 1.0]), math.radians(1.0), 0.01)
-            return not bool(self.world.check_many(Q, exact=False).colliding.any())
+            return bool(self.world.check_many(Q, exact=False).free.all())
 
     return EdgeValidator
 
@@ -143,7 +143,7 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float
         # the field's bound alone (stricter than the path check's exact second opinion):
         # states proven only by it lie so near contact that the edges between them at
         # the resolution below would often dip in, and the path check throw the path away
-        return not bool(world.check_many(full(state)[None], exact=False).colliding[0])
+        return bool(world.check_many(full(state)[None], exact=False).free[0])
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
@@ -297,7 +297,7 @@ def via_paths(world, q0, q1):
         return None
     from flexdrake.world.paths import check_paths
 
-    ok = ~world.check_many(np.array(vias)).colliding
+    ok = world.check_many(np.array(vias)).free
     cands = sorted([v for v, k in zip(vias, ok, strict=True) if k], key=bound)[:6]
     paths = [np.array([q0, v, q1]) for v in cands]
     for W, free in zip(paths, check_paths(world, paths), strict=True):  # one batch
@@ -327,7 +327,7 @@ def plan_path(
     q0 = np.asarray(q0, float)
     q1 = np.asarray(q1, float)
     straight = _fast_check_path(world, np.array([q0, q1]))
-    if not straight.colliding and direct:
+    if straight.free and direct:
         return PathResult(Status.OK, "straight", np.array([q0, q1]), straight_free=True)
     lines = contact_lines(straight.report) if straight.report is not None else []
 
@@ -354,7 +354,7 @@ def plan_path(
         if W is None:
             continue
         rep = _fast_check_path(world, W)
-        if not rep.colliding:
+        if rep.free:
             return shortened(name, W)
     return PathResult(
         Status.FAILED,

@@ -200,7 +200,7 @@ class Planner:
         q1 = g.q
         if step.kind == "move_tcp":
             rep = _fast_check_path(world, g.waypoints)
-            if rep.colliding:
+            if not rep.free:
                 lines = contact_lines(rep.report) if rep.report is not None else []
                 why = f"the tcp line is blocked: {'; '.join(lines)}"
                 return StepOutcome(Status.COLLIDING, why, planner="line", q_goal=q1)
@@ -551,7 +551,7 @@ def plan(activity: Activity, world=None, config: PlannerConfig | None = None, **
     pl = Planner(activity, world, config)
     q = start_posture(activity, world.robot)
     rep = pl.world_for(None).check(q)  # with the tool in the gripper
-    if rep.colliding:
+    if not rep.free:
         raise SpecError(
             f"{activity.where}: start posture in collision: {'; '.join(contact_lines(rep))}"
         )

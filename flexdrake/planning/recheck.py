@@ -98,7 +98,7 @@ def recheck(world, timed, dt: float = 0.01, n_verify: int = 3) -> Recheck:
         ts = np.array([0.0, 0.0])
     Qd, t_dense = densify(world, Q, ts)
     many = world.check_many(Qd)
-    hit = np.flatnonzero(many.colliding)
+    hit = np.flatnonzero(~many.free)
     if len(hit):
         k = int(hit[0])
         rep = world.check(Qd[k])

@@ -158,7 +158,7 @@ def refine_path(
     if robot.limit_violation(Qs).max() > 1e-9:
         return None, "the KTO curve leaves the joint limits between its samples"
     rep = _fast_check_path(world, Qs)
-    if rep.colliding:
+    if not rep.free:
         return None, f"the KTO curve touches something between its clearance samples ({rep.reason})"
     import toppra as ta
 

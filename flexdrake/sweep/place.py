@@ -263,7 +263,7 @@ def check_starts(world, activity, poses) -> dict:
                 "y_m": y,
                 "yaw_deg": w,
                 "status": Status(rep.status).value,
-                "blocked_by": "+".join(kinds) if rep.colliding else "",
+                "blocked_by": "+".join(kinds) if not rep.free else "",
                 "clearance_m": clear,
             }
         )

@@ -112,7 +112,7 @@ class LiveScene:
             shown = c * 1e3 if math.isfinite(c) else 1e5
             self.meshcat.SetSliderValue(CLEARANCE_FIELD, float(np.clip(shown, -1e4, 1e5)))
         t2 = time.perf_counter()
-        return LiveState(q, float(t), c, bool(report.colliding), yellow, red, t1 - t0, t2 - t1,
+        return LiveState(q, float(t), c, not report.free, yellow, red, t1 - t0, t2 - t1,
                          report)  # fmt: skip
 
 

@@ -115,7 +115,7 @@ def _report(world, Q, seg, tt, n_seg, many, max_step_m) -> PathReport:
         clearances_m=many.min_clearance_m,
     )
     invalid = np.flatnonzero(many.invalid)
-    hit = invalid if len(invalid) else np.flatnonzero(many.colliding)
+    hit = invalid if len(invalid) else np.flatnonzero(~many.free)
     if len(hit) == 0:
         return PathReport(Status.OK, "", **common)
     k = int(hit[0])
@@ -178,7 +178,7 @@ def check_paths(
         owner.append(np.full(len(Q), j))
     Q = world.check_Q(np.vstack(blocks), "paths")
     owner = np.concatenate(owner)
-    bad = world.check_many(Q, exact=exact).colliding
+    bad = ~world.check_many(Q, exact=exact).free
     free = np.ones(len(paths), bool)
     free[np.unique(owner[bad])] = False
     return free

@@ -104,9 +104,9 @@ class CollisionReport(Result):
 
     @property
     def colliding(self) -> bool:
-        """Not free (kept for callers that read it so): in contact within the margin, or
-        beyond the joint limits (status invalid). See :attr:`in_contact` for geometry only."""
-        return not self.free
+        """Status colliding: within the limits and in contact within the margin. A posture
+        beyond the limits is ``invalid``, not colliding (and not :attr:`free` either)."""
+        return Status(self.status) is Status.COLLIDING
 
     @property
     def in_contact(self) -> bool:
@@ -155,8 +155,9 @@ class ManyReport(Result):
 
     @property
     def colliding(self) -> np.ndarray:
-        """(m,) bool: not free (in contact, or beyond the limits)."""
-        return ~self.free
+        """(m,) bool: status colliding (in contact within the limits; a row beyond them is
+        :attr:`invalid`, and neither is :attr:`free`)."""
+        return self.statuses == Status.COLLIDING.value
 
     @property
     def in_contact(self) -> np.ndarray:
@@ -217,5 +218,6 @@ class PathReport(Result):
 
     @property
     def colliding(self) -> bool:
-        """Not free (a contact or a step beyond the limits)."""
-        return not self.free
+        """Status colliding: a contact (a step beyond the limits is ``invalid``; neither is
+        :attr:`free`)."""
+        return Status(self.status) is Status.COLLIDING
