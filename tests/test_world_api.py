@@ -157,7 +157,7 @@ def test_result_shape(world, robot):
     rep = world.check(robot.q_from_dict({"swing2": -0.6}))
     d = rep.to_dict()
     assert list(d)[:2] == ["status", "reason"] and d["status"] == "ok" and d["reason"] == ""
-    assert rep.status is Status.OK and rep.free and rep.free
+    assert rep.status is Status.OK and rep.free and not rep.colliding
     json.dumps(d, allow_nan=False)
     Q = _random_q(robot, np.random.default_rng(5), 20)
     many = world.check_many(Q)
@@ -350,3 +350,42 @@ def test_the_demo_builds_one_plant(monkeypatch, tmp_path):
     summary = demo.run(config=cfg)
     assert calls == {"describe": 1, "plants": 1}
     assert summary["collision"]["check"]["status"] in ("ok", "colliding", "invalid")
+
+
+@pytest.fixture(scope="module", params=["world", "held"])
+def any_world(request, world, robot):
+    """Every implementation of flexdrake.world.api.CollisionWorld: the world, and the world
+    with a small object held in the gripper."""
+    if request.param == "world":
+        return world
+    from flexdrake.world.held import HeldObject, with_held
+
+    q = robot.q_from_dict({"swing2": -0.6})
+    return with_held(world, HeldObject.cylinder(robot, q, 0.03, 0.05))
+
+
+def test_every_world_keeps_the_interface(any_world, robot):
+    """One interface test on every implementation (as Drake's collision_checker_test): the
+    members of the Protocol exist, check and check_many agree row by row, a path's verdict
+    covers its waypoints', and the exact verifier's sampled clearance is never below the
+    conservative check's lower bound (lower <= truth <= sampled)."""
+    from flexdrake.world.api import CollisionWorld
+
+    assert isinstance(any_world, CollisionWorld)
+    assert any_world.robot is robot and any_world.margin_m == pytest.approx(0.02, abs=0.02)
+    rng = np.random.default_rng(31)
+    Q = np.vstack([robot.q_from_dict({"swing2": -0.6}), _random_q(robot, rng, 11, 0.3)])
+    many = any_world.check_many(Q)
+    for i, q in enumerate(Q):
+        one = any_world.check(q)
+        assert one.status.value == many.statuses[i], i
+        assert bool(one.free) == bool(many.free[i])
+        assert not (one.free and one.colliding)
+        if i < 4:
+            ex = any_world.verify(q)
+            if math.isfinite(one.min_clearance_m) and math.isfinite(ex.min_clearance_m):
+                assert one.min_clearance_m <= ex.min_clearance_m + 1e-6, i
+    path = any_world.check_path(Q[:3])
+    if not all(any_world.check(q).free for q in Q[:3]):
+        assert not path.free
+    assert np.asarray(any_world.max_displacement(Q[:-1], Q[1:])).shape == (len(Q) - 1,)

@@ -88,7 +88,7 @@ def task_world(pl, world, path_points, radius: float, workpiece: str):
 
     if not workpiece:
         return world, None
-    base = world._world if isinstance(world, HeldWorld) else world
+    base = world.base if isinstance(world, HeldWorld) else world
     names = [p.name for p in getattr(base, "parts", [])]
     if workpiece not in names:
         raise SpecError(

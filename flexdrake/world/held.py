@@ -91,7 +91,12 @@ class HeldObject:
 
 
 class HeldWorld:
-    """A :class:`World` with a held object; every other attribute is the world's."""
+    """A :class:`World` with a held object: a :class:`flexdrake.world.api.CollisionWorld`.
+
+    The checks (check, check_many, check_path, verify, clearance_gradient,
+    max_displacement, interpolate) include the object; the world's data that the object does
+    not change (the robot, the config, the room, the kinematics, the verifier) are the
+    world's own (:data:`FORWARDED`); :attr:`base` is the world without the object."""
 
     def __init__(self, world, held: HeldObject):
         check_fits(world, held)
@@ -117,8 +122,10 @@ class HeldWorld:
         self._samples_O = pts
         self._cover = cover
 
-    def __getattr__(self, name):
-        return getattr(self._world, name)
+    @property
+    def base(self):
+        """The world without the held object."""
+        return self._world
 
     # -- geometry ----------------------------------------------------------------------------
     def _poses(self, Q):
@@ -364,3 +371,40 @@ def with_held(world, held: HeldObject) -> HeldWorld:
     """A view of ``world`` with ``held`` attached (see the module docstring)."""
     base = world._world if isinstance(world, HeldWorld) else world
     return HeldWorld(base, held)
+
+
+#: what a held world reads from its world unchanged: data, and the checks of inputs and of
+#: the robot alone (self distances, the known-free record, the world's description)
+FORWARDED = (
+    "robot",
+    "config",
+    "parts",
+    "warnings",
+    "unknown_mode",
+    "kin",
+    "verifier",
+    "field",
+    "position_names",
+    "nq",
+    "angle_idx",
+    "linear_idx",
+    "margin_m",
+    "clearance_kind",
+    "check_q",
+    "check_Q",
+    "q_from_dict",
+    "query",
+    "self_pairs",
+    "info",
+    "environment_meshes",
+    "contact_points",
+    "mark_known_free",
+)
+
+
+def _forward(name: str):
+    return property(lambda self: getattr(self._world, name), doc=f"The world's ``{name}``.")
+
+
+for _name in FORWARDED:
+    setattr(HeldWorld, _name, _forward(_name))

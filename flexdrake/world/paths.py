@@ -61,7 +61,7 @@ def densify(
     is Q[0]; every segment's samples follow, the last row is Q[-1]."""
     Q = np.atleast_2d(np.asarray(Q, float))
     t = np.asarray(t, float)
-    ang, lin = world._angle_idx, world._linear_idx
+    ang, lin = world.angle_idx, world.linear_idx
     Qa, Qb, ta, tb = Q[:-1], Q[1:], t[:-1], t[1:]
     if len(Qa) == 0:
         return Q[:1].copy(), t[:1].copy()

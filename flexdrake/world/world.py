@@ -221,7 +221,7 @@ class World(FastPath):
         self.near_band_m = band - leaf_r
         self.deviation_bound_m = self.tree.leaf_overshoot_max + math.sqrt(3.0) * h + 4e-5
         self.deviation_bound_far_m = self.deviation_bound_m + (1.0 + math.sqrt(3.0)) * h
-        self._angle_idx, self._linear_idx = paths.joint_kinds(self)
+        self.angle_idx, self.linear_idx = paths.joint_kinds(self)
         self.env_box = environment_box(parts)
         self.reach = Reach(robot, self.kin, self.tree)
         self._box = (
