@@ -71,7 +71,7 @@ def in_known_free(world, grid, Q, pad_m=0.0, chunk=16):
     (every voxel meeting the sphere's bounding box FREE; crawler links: voxels below the
     floor band ignored and occupied floor voxels allowed up to 5 cm). ``pad_m``: the spheres
     grown by this much first (the safety margin: clear of unknown space by it)."""
-    from flexdrake.world.occupancy import FREE, UNKNOWN
+    from flexdrake.occupancy.map import FREE, UNKNOWN
 
     r = grid.resolution_m
     dims = np.array(grid.dims)
@@ -170,7 +170,7 @@ def random_configs(robot, n, seed, low=False):
 
 def real_scan(path, resolution_m):
     from flexdrake import scans
-    from flexdrake.world.occupancy import OccupancyConfig, OccupancyMap
+    from flexdrake.occupancy.map import OccupancyConfig, OccupancyMap
 
     clouds = scans.read_scans(path)
     with_station = [c for c in clouds if c.scanner_position_W is not None]
@@ -207,13 +207,13 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     from flexdrake.environment import Environment, mesh_cloud
+    from flexdrake.occupancy.map import UNKNOWN, OccupancyMap
     from flexdrake.robot import build
     from flexdrake.scans.cloud import concatenate
     from flexdrake.scans.pocket import pocket_test_field
     from flexdrake.scans.scene import DEFAULT_STATIONS
     from flexdrake.scans.virtual import VirtualScanConfig, scan
     from flexdrake.world import build_world
-    from flexdrake.world.occupancy import UNKNOWN, OccupancyMap
 
     def say(msg):
         print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)

@@ -97,7 +97,8 @@ def timed(owner, name, key):
 
 
 from flexdrake.planning import Activity, loading
-from flexdrake.world import occupancy, unknown
+from flexdrake.occupancy import map as occupancy
+from flexdrake.world import unknown
 from flexdrake.world import world as world_mod
 
 timed(loading, "_add_entry", "mesh")

@@ -67,7 +67,7 @@ def _unknown_hint(world, result, robot) -> None:
         s.reason for s in result.steps
     ):
         return
-    from flexdrake.world.coverage import coverage
+    from flexdrake.occupancy.coverage import coverage
 
     p = robot.p_WTcp(result.trajectory.q[-1])
     lo, hi = p - 0.6, p + 0.6

@@ -175,8 +175,8 @@ def test_misses_in_a_room_smaller_than_a_voxel():
     """A scan read in the wrong unit and forced (a 5 mm room): every no-return ray stops
     within a voxel of the station, so no ray clears anything (this raised IndexError in
     ``insert_misses``); the map stays unknown around it, never free."""
+    from flexdrake.occupancy.map import FREE, OccupancyConfig, OccupancyMap
     from flexdrake.scans import PointCloud
-    from flexdrake.world.occupancy import FREE, OccupancyConfig, OccupancyMap
 
     rng = np.random.default_rng(24)
     station = np.array([0.001, 0.002, 0.0015])

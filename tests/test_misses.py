@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from flexdrake.occupancy.map import FREE, OCCUPIED, UNKNOWN, OccupancyConfig, OccupancyMap
 from flexdrake.scans.cloud import PointCloud, concatenate
-from flexdrake.world.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyConfig, OccupancyMap
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -194,7 +194,7 @@ def test_test_field_sky_over_walls_is_known_free():
     """The committed test field (no ceiling): with its no-return rays the space above the
     walls near the stations is known free; the points alone leave it unknown."""
     from flexdrake import scans
-    from flexdrake.world.occupancy import from_clouds
+    from flexdrake.occupancy.map import from_clouds
 
     clouds = scans.read_scans(ROOT / "scans" / "test_field_small.e57")
     assert all(c.n_misses > 0 for c in clouds)

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 
 from flexdrake.errors import InputError, SpecError
-from flexdrake.world.coverage import coverage, parse_region
-from flexdrake.world.occupancy import (
+from flexdrake.occupancy.coverage import coverage, parse_region
+from flexdrake.occupancy.map import (
     FREE,
     OCCUPIED,
     UNKNOWN,
     OccupancyConfig,
     OccupancyMap,
-    unknown_field,
 )
+from flexdrake.world.unknown import unknown_field
 
 
 def _sphere_points(centre, radius, n, rng):

@@ -120,7 +120,7 @@ def test_cad_only_environment_is_unchanged(robot_once):
     env = Environment()
     env.add_box("crate", [0.4, 0.4, 0.4], X_WP=translation_matrix([0.0, -2.0, 0.2]))
     w = build_world(robot_once, env, config=CONFIG)
-    assert env.occupancy is None and w.unknown_mode == "none"
+    assert not env.rays and w.unknown_mode == "none"
     assert w.check(_q_at(robot_once, 2.4, 1.2)).ok
 
 

@@ -1,4 +1,4 @@
-"""The range-image visibility carve (flexdrake.world.visibility): the voxels it calls free
+"""The range-image visibility carve (flexdrake.occupancy.visibility): the voxels it calls free
 are seen, checked by ray casting against the true scene; shadows stay unknown; the steps
 are read back from the scan."""
 
@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
+from flexdrake.occupancy.map import FREE, OCCUPIED, UNKNOWN, OccupancyConfig, OccupancyMap
+from flexdrake.occupancy.visibility import angular_steps, range_image, seen_free
 from flexdrake.scans.scene import Scene, _box
 from flexdrake.scans.virtual import VirtualScanConfig, scan
-from flexdrake.world.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyConfig, OccupancyMap
-from flexdrake.world.visibility import angular_steps, range_image, seen_free
 
 
 def _room(rng):
@@ -160,7 +160,7 @@ def test_a_voxel_behind_a_return_or_holding_one_is_not_seen_free():
 def test_marched_rays_stop_no_later_than_octomaps_castray():
     import pyoctomap
 
-    from flexdrake.world.raymarch import hit_grid, march
+    from flexdrake.occupancy.raymarch import hit_grid, march
 
     rng = np.random.default_rng(5)
     r = 0.05

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexdrake.occupancy.map import FREE, OCCUPIED, UNKNOWN, VoxelGrid
 from flexdrake.viz.unknown import coarse_cells, unknown_mesh
-from flexdrake.world.occupancy import FREE, OCCUPIED, UNKNOWN, VoxelGrid
 
 
 def _grid():

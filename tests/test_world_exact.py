@@ -15,9 +15,9 @@ import pytest
 from trimesh.transformations import translation_matrix
 
 from flexdrake.environment import Environment
+from flexdrake.occupancy.voxels import FREE, OCCUPIED, UNKNOWN, VoxelGrid
 from flexdrake.world import WorldConfig, build_world
 from flexdrake.world.exact import env_lower, sphere_lower, unknown_distance
-from flexdrake.world.voxels import FREE, OCCUPIED, UNKNOWN, VoxelGrid
 
 H = 0.05  # a coarse grid: its half cell diagonal (43 mm) exceeds the 20 mm margin
 #: the room: a floor slab and four solid walls (lo, hi) boxes, metres

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from flexdrake.occupancy.map import FREE, OCCUPIED, UNKNOWN, VoxelGrid
 from flexdrake.world.field import F32_EPS_M, edt
-from flexdrake.world.occupancy import FREE, OCCUPIED, UNKNOWN, VoxelGrid, unknown_field
-from flexdrake.world.unknown import far_gap_m, unknown_on_lattice, window_sq_edt
+from flexdrake.world.unknown import far_gap_m, unknown_field, unknown_on_lattice, window_sq_edt
 
 
 def test_edt_matches_scipy():

@@ -2,10 +2,10 @@
 station should go.
 
 Each scan's rays (from its station: the E57 pose, or ``--station X Y Z`` for formats without
-one) go into an occupancy map (:class:`flexdrake.world.occupancy.OccupancyMap`); the report
+one) go into an occupancy map (:class:`flexdrake.occupancy.map.OccupancyMap`); the report
 gives the fractions of the region that are known free, occupied and unknown, and the
 candidate station on the region's floor that would reveal the most unknown volume
-(:func:`flexdrake.world.coverage.coverage`).
+(:func:`flexdrake.occupancy.coverage.coverage`).
 
 Exit codes: 0 the report is made (also when no station can be suggested: the reason says
 why); 2 bad input or usage (one line).
@@ -21,8 +21,8 @@ import click
 
 from flexdrake.cli import emit, note
 from flexdrake.errors import FlexdrakeError, InputError
+from flexdrake.occupancy.map import OccupancyConfig
 from flexdrake.scans.units import UNITS
-from flexdrake.world.occupancy import OccupancyConfig
 
 
 @dataclass
@@ -53,15 +53,15 @@ class CoverageOptions:
 def run(*, config: CoverageOptions):
     """Read the scans, build the occupancy map and report the region's coverage.
 
-    Returns a :class:`flexdrake.world.coverage.CoverageResult`. Raises a
+    Returns a :class:`flexdrake.occupancy.coverage.CoverageResult`. Raises a
     :class:`~flexdrake.errors.FlexdrakeError` (one line) for bad input."""
     import time
 
     import numpy as np
 
     from flexdrake import scans
-    from flexdrake.world.coverage import coverage, parse_region
-    from flexdrake.world.occupancy import OccupancyMap
+    from flexdrake.occupancy.coverage import coverage, parse_region
+    from flexdrake.occupancy.map import OccupancyMap
 
     lo, hi = parse_region(config.region_m)
     if not (np.isfinite(config.candidate_spacing_m) and config.candidate_spacing_m > 0):

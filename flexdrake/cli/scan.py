@@ -237,15 +237,17 @@ def _unknown_summary(path, placement, html) -> dict:
 
     from flexdrake.environment import Environment
     from flexdrake.errors import InputError
+    from flexdrake.occupancy.map import occupancy_map
 
     clouds, _ = _read_placed_scans(path, placement)
     env = Environment()
     env.add_rays(clouds)
-    if env.occupancy is None:
+    occupancy = occupancy_map(env)
+    if occupancy is None:
         raise InputError(
             f"{path}: --unknown: no scan keeps its station (nothing to cast rays from)"
         )
-    grid = env.occupancy.grid()
+    grid = occupancy.grid()
     pts = np.vstack([c.points for c in clouds])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     f = grid.fractions(lo, hi)

@@ -79,30 +79,32 @@ class Environment:
 
     def __init__(self, parts: list[EnvPart] | None = None):
         self._parts: list[EnvPart] = []
-        #: what the scanners saw (:class:`flexdrake.world.occupancy.OccupancyMap`), filled by
-        #: :meth:`add_rays` from scans with stations; None: no scan rays (CAD only)
-        self.occupancy = None
+        #: the scans' rays: (cloud, station (3,) m) of every scan with a station, kept by
+        #: :meth:`add_rays`; the collision world makes the occupancy map of what the scanners
+        #: saw from them (:func:`flexdrake.occupancy.map.occupancy_map`). Empty: CAD only
+        self.rays: list = []
+        #: the occupancy map's settings (:class:`flexdrake.occupancy.map.OccupancyConfig`;
+        #: None: its defaults)
+        self.ray_config = None
         for p in parts or []:
             self._add(p)
 
     def add_rays(self, clouds, stations=None, config=None) -> int:
-        """Insert the rays of ``clouds`` (PointClouds, world frame, m) into the environment's
-        occupancy map (known free / occupied / unknown), each from its own
-        ``scanner_position_W`` or from ``stations`` (k, 3) m, one per cloud. Clouds without
-        a station are skipped; no-return rays (``miss_directions``) clear space too. Returns the
-        number of point rays inserted."""
-        from flexdrake.world.occupancy import OccupancyMap
-
+        """Keep the rays of ``clouds`` (PointClouds, world frame, m), each from its own
+        ``scanner_position_W`` or from ``stations`` (k, 3) m, one per cloud, for the
+        occupancy map of what the scanners saw (known free / occupied / unknown: no-return
+        rays, ``miss_directions``, clear space too), which the collision world makes.
+        Clouds without a station are skipped; ``config``: the map's settings. Returns the
+        number of points whose rays were kept."""
         n = 0
         for i, c in enumerate(clouds):
             s = c.scanner_position_W if stations is None else np.asarray(stations[i], float)
             if s is None:
                 continue
-            if self.occupancy is None:
-                self.occupancy = OccupancyMap(config)
-            # the points, then the station's no-return rays (cleared up to the first
-            # occupied voxel: see OccupancyMap.insert_misses)
-            n += self.occupancy.insert_cloud(c, s)
+            self.rays.append((c, np.asarray(s, float).reshape(3)))
+            n += len(c.points)
+        if config is not None:
+            self.ray_config = config
         return n
 
     # -- building -----------------------------------------------------------------------------

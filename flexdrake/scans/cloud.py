@@ -45,7 +45,7 @@ class PointCloud:
         a dark or grazing surface: a scanner cannot tell which). They start at
         ``scanner_position_W``; the occupancy map clears them up to the first occupied
         voxel, at most ``OccupancyConfig.miss_range_m`` (see
-        :meth:`flexdrake.world.occupancy.OccupancyMap.insert_misses`).
+        :meth:`flexdrake.occupancy.map.OccupancyMap.insert_misses`).
     miss_grid_index : (m, 2) int64 (row, col), or None
         Grid cells of the no-return rays (structured scans).
     max_range_m : float or None

@@ -235,7 +235,7 @@ def write_replay_html(
     clearance : (m,) float, m, the clearance at each sample (shown in the overlay)
     fps : animation frames per second (real time)
     max_faces : display budget of the room (faces; the mobile preset's 10^5 by default)
-    unknown : a :class:`flexdrake.world.occupancy.VoxelGrid`: its unknown space next to known
+    unknown : a :class:`flexdrake.occupancy.map.VoxelGrid`: its unknown space next to known
         free space drawn as translucent violet boxes (:mod:`flexdrake.viz.unknown`)
     """
     from pydrake.geometry import Meshcat, Rgba

@@ -24,9 +24,9 @@ _CUBE_F = np.array(
 
 def coarse_cells(grid, cell_m: float = 0.2, frontier: bool = True):
     """(lo corners (k, 3) m, edge m) of the coarse unknown cells of ``grid`` (a
-    :class:`flexdrake.world.occupancy.VoxelGrid`): mostly-unknown cells, only those next to a
+    :class:`flexdrake.occupancy.map.VoxelGrid`): mostly-unknown cells, only those next to a
     mostly-free cell when ``frontier``."""
-    from flexdrake.world.occupancy import FREE, UNKNOWN
+    from flexdrake.occupancy.map import FREE, UNKNOWN
 
     k = max(1, round(cell_m / grid.resolution_m))
     n = [int(np.ceil(d / k)) for d in grid.dims]

@@ -208,7 +208,7 @@ def with_allowance(world, zone: Zone, workpiece: str):
         view.verifier = v2
     grid = getattr(world, "unknown_grid", None)
     if grid is not None:
-        from flexdrake.world.voxels import FREE, UNKNOWN
+        from flexdrake.occupancy.voxels import FREE, UNKNOWN
 
         g2 = copy.copy(grid)
         state = grid.state.copy()

@@ -39,7 +39,7 @@ def build_world(
     unknown : ``"unsafe"`` (a robot part in space no scanner saw is not free) or ``"free"``
         (today's surfaces-only behaviour, with a warning); None: the config's ``unknown``,
         whose default is unsafe when the environment holds scans with stations
-        (``environment.occupancy``) and nothing otherwise (CAD: outside is free)
+        (``environment.rays``) and nothing otherwise (CAD: outside is free)
     known_free : configurations (k, nq) or one (nq,) whose space (padded by the config's
         ``known_free_clearance_m``) is known free, e.g. the start pose
 
@@ -68,13 +68,17 @@ def build_world(
 
     parts = environment_parts(environment, unit=unit, placement=placement)
     mode = unk.check_mode(unknown if unknown is not None else (config.unknown or None))
-    occupancy = getattr(environment, "occupancy", None)
-    if occupancy is None and mode != "free":
-        occupancy = unk.rays_of_files(environment, unit, placement)  # scan files given by name
-    use = occupancy if mode != "free" else None
+    from flexdrake.occupancy.map import occupancy_map
+
+    # the map of what the scanners saw, from the environment's rays or the scan files it
+    # names (none in free mode: unseen space is then treated as empty, with a warning)
+    has_rays = bool(getattr(environment, "rays", None))
+    occupancy = None
+    if mode != "free":
+        occupancy = occupancy_map(environment) or unk.rays_of_files(environment, unit, placement)
     free_qs = () if known_free is None else list(np.atleast_2d(np.asarray(known_free, float)))
-    world = World(robot, parts, config, occupancy=use, known_free=free_qs)
-    if use is None and (occupancy is not None or (mode == "free" and _scan_files(environment))):
+    world = World(robot, parts, config, occupancy=occupancy, known_free=free_qs)
+    if mode == "free" and (has_rays or _scan_files(environment)):
         world.unknown_mode = "free"
         world.warnings.append(
             "unknown='free': space no scanner saw is treated as empty (surfaces only)"

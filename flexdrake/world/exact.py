@@ -63,7 +63,7 @@ def unknown_distance(world, centres: np.ndarray, floor: np.ndarray, reach: np.nd
     grid = getattr(world, "unknown_grid", None)
     if grid is None or getattr(world, "unknown_field", None) is None or n == 0:
         return np.full(n, np.inf)
-    from flexdrake.world.voxels import UNKNOWN
+    from flexdrake.occupancy.voxels import UNKNOWN
 
     res = float(grid.resolution_m)
     lo, hi = grid.lo, grid.hi

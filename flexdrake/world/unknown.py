@@ -15,7 +15,7 @@ of unknown space they are exact, from a windowed distance transform of the latti
 that touch an unknown cell (:func:`window_sq_edt`: the nearest point of a union of
 lattice-aligned cubes to a lattice point is a lattice point); farther out, and inside unknown
 space, they are 1-Lipschitz bounds from the exact values at the voxel corners
-(:func:`~flexdrake.world.occupancy.unknown_field`), off by at most twice the distance to the
+(:func:`~flexdrake.world.unknown.unknown_field`), off by at most twice the distance to the
 nearest corner (:func:`far_gap_m`; ``deviation_bound_far_m`` says so). The world computes them
 before its room fields (:class:`LatticeBounds`), so that band nodes where unknown space is
 nearer than the room skip their exact room distance: the merged node is the same.
@@ -36,6 +36,7 @@ import warnings
 import numpy as np
 
 from flexdrake.errors import InputError
+from flexdrake.occupancy.voxels import VoxelGrid
 
 MODES = ("unsafe", "free")
 #: the unknown distances merged into a field are exact up to this far from unknown space
@@ -45,7 +46,7 @@ EXACT_M = 0.25
 
 
 def rays_of_files(environment, unit: str = "m", placement=None):
-    """An :class:`~flexdrake.world.occupancy.OccupancyMap` of the scan files among
+    """An :class:`~flexdrake.occupancy.map.OccupancyMap` of the scan files among
     ``environment`` (a path, or a list holding paths; meshes and objects are skipped), each scan
     from its station, placed like the parts (unit, ``placement``); None when none has a
     station."""
@@ -72,7 +73,9 @@ def rays_of_files(environment, unit: str = "m", placement=None):
         else:
             clouds = scans.read_scans(f, unit=unit)
         env.add_rays(clouds)
-    return env.occupancy
+    from flexdrake.occupancy.map import occupancy_map
+
+    return occupancy_map(env)
 
 
 def check_mode(mode: str | None) -> str | None:
@@ -173,8 +176,8 @@ def _coarse_bounds(unk, grid, origin, h: float, dims) -> tuple[np.ndarray, np.nd
 def unknown_on_lattice(unk, grid, origin, h: float, dims, z_min=None, exact_m=EXACT_M):
     """(lower (dims), upper (dims)) float32 bounds on the signed distance (m) to the unknown
     space of ``grid`` at the nodes ``origin + h * index`` of a lattice aligned with its voxels
-    (:func:`~flexdrake.world.occupancy.aligned`), and the exact range (m). ``unk`` is
-    :func:`~flexdrake.world.occupancy.unknown_field` of the grid (the same ``z_min``).
+    (:func:`~flexdrake.world.unknown.aligned`), and the exact range (m). ``unk`` is
+    :func:`~flexdrake.world.unknown.unknown_field` of the grid (the same ``z_min``).
 
     Within ``exact_m`` of unknown space the values are exact (up to float32 slack): the
     nearest point of a union of lattice-aligned cubes to a lattice point is a lattice point,
@@ -183,7 +186,6 @@ def unknown_on_lattice(unk, grid, origin, h: float, dims, z_min=None, exact_m=EX
     the 1-Lipschitz bounds from the voxel corners' exact values
     (:func:`_coarse_bounds`: off by at most twice the distance to the nearest corner)."""
     from flexdrake.world.field import F32_EPS_M
-    from flexdrake.world.occupancy import unknown_cells
 
     eps = np.float32(F32_EPS_M)
     w = max(1, int(np.ceil(exact_m / h - 1e-9)))
@@ -244,15 +246,12 @@ class LatticeBounds:
     @property
     def field(self):
         if self._field is None:
-            from flexdrake.world.occupancy import unknown_field
-
             self._field = unknown_field(self.grid, z_min=self.z_min)
         return self._field
 
     def __call__(self, origin, h: float, dims):
         """(lower, upper) (dims) float32 on the lattice, or None if it is not aligned with
         the voxels."""
-        from flexdrake.world.occupancy import aligned
 
         if not aligned(self.grid, origin, h):
             return None
@@ -275,8 +274,6 @@ def _merged(room, unk, grid, z_min=None, exact_m: float = EXACT_M, pre=None):
     aligned with the voxels: :func:`unknown_on_lattice` (exact within ``exact_m``);
     otherwise the unknown field's bounds are sampled at the room's nodes."""
     import time
-
-    from flexdrake.world.occupancy import aligned
 
     t0 = time.perf_counter()
     extra = {}
@@ -311,7 +308,7 @@ def _merged(room, unk, grid, z_min=None, exact_m: float = EXACT_M, pre=None):
 
 
 def attach(world, grid, pre=None) -> None:
-    """Make ``grid`` (a :class:`~flexdrake.world.occupancy.VoxelGrid`) the unknown space of
+    """Make ``grid`` (a :class:`~flexdrake.occupancy.map.VoxelGrid`) the unknown space of
     ``world``: its fields get the unknown space merged in (kept apart for the reports).
     ``pre`` : the (room, floor) :class:`LatticeBounds` the fields were built with, if any."""
     if world.field is None:
@@ -437,7 +434,7 @@ def unknown_contacts(world, link, centre, lb, floor):
     """Split raw contact spheres (link (k,), centre (k, 3), lower bound (k,), floor (k,))
     into those whose nearer obstacle is unknown space: returns (mask (k,), list of
     (link index, lower bound, voxel centre (3,)) one per link)."""
-    from flexdrake.world.occupancy import nearest_unknown_centre
+    from flexdrake.occupancy.map import nearest_unknown_centre
 
     k = len(centre)
     if getattr(world, "unknown_field", None) is None or k == 0:
@@ -476,7 +473,7 @@ def leaf_unknown_clearance(world, q) -> tuple[float, tuple | None]:
         e = unknown_distance(world, c[near], floor[near], reach) - r[near]
         d[near] = np.maximum(d[near], e)
     i = int(np.argmin(d))
-    from flexdrake.world.occupancy import nearest_unknown_centre
+    from flexdrake.occupancy.map import nearest_unknown_centre
 
     z_min = world.floor_z if floor[i] else None
     v = nearest_unknown_centre(world.unknown_grid, c[i][None], z_min)[0]
@@ -488,4 +485,90 @@ def warn_free_mode() -> None:
         "unknown='free': space no scanner saw is treated as empty (the robot may be called "
         "free where nothing is known)",
         stacklevel=3,
+    )
+
+
+# -- unknown voxels as a distance field (exact at the voxels' corners) --------------------
+def _corner_distances(cells: np.ndarray, h: float, inside_depth=None) -> np.ndarray:
+    """Exact signed distance (float32, m) at every corner of a lattice of cubic cells (edge
+    ``h``) to the union of the cells where ``cells`` (a, b, c) is True; the cells around
+    the lattice count as True. Shape (a + 1, b + 1, c + 1); negative inside the union.
+
+    inside_depth : optional function (corner indices (k, 3)) -> (k,) upper bounds on the
+        depth of those corners inside the union (then their value is minus it, a valid
+        lower bound, and the second distance transform is saved)."""
+    from flexdrake.world.field import edt
+
+    P = np.pad(cells, 1, constant_values=True)
+    # a corner touches the union if one of its 8 cells is in it (separable: OR along each
+    # axis), and touches its outside unless all 8 are (AND)
+    touch_in, all_in = P, P
+    for axis in range(3):
+        a = tuple(slice(None, -1) if k == axis else slice(None) for k in range(3))
+        b = tuple(slice(1, None) if k == axis else slice(None) for k in range(3))
+        touch_in, all_in = touch_in[a] | touch_in[b], all_in[a] & all_in[b]
+    touch_out = ~all_in
+    # the nearest point of a lattice-aligned cube to a lattice point is a lattice point of
+    # its closure, so the EDT of the corners touching the union is exact at the corners
+    d = edt(touch_in, h)
+    inside = ~touch_out
+    if inside.any() and inside_depth is not None:
+        d[inside] = -inside_depth(np.argwhere(inside))
+    elif inside.any():
+        d_in = edt(touch_out, h) if touch_out.any() else None
+        d[inside] = -d_in[inside] if d_in is not None else -np.inf
+    d[touch_in & touch_out] = 0.0
+    return d
+
+
+def unknown_cells(grid: VoxelGrid, origin, h: float, dims, z_min: float | None = None):
+    """(dims - 1) bool: the cells of the lattice ``origin + h * index`` (dims nodes per axis)
+    whose centre lies in an unknown voxel of ``grid`` (or outside it). Exact (each cell inside
+    one voxel) when the lattice is aligned with the voxels: (grid.lo - origin) / h and
+    resolution / h integers."""
+    unk = grid.unknown_mask(z_min)
+    P = np.pad(unk, 1, constant_values=True)
+    idx = []
+    for a in range(3):
+        c = origin[a] + h * (np.arange(dims[a] - 1) + 0.5)
+        i = np.floor((c - grid.lo[a]) / grid.resolution_m).astype(np.int64)
+        idx.append(np.clip(i, -1, grid.dims[a]) + 1)
+    return P[np.ix_(*idx)]
+
+
+def aligned(grid: VoxelGrid, origin, h: float) -> bool:
+    """Whether the lattice ``origin + h * index`` has every voxel face of ``grid`` on it."""
+    k = grid.resolution_m / h
+    off = (grid.lo - np.asarray(origin, float)) / h
+    return abs(k - round(k)) < 1e-6 and bool(np.all(np.abs(off - np.round(off)) < 1e-6))
+
+
+def unknown_field(grid: VoxelGrid, z_min: float | None = None):
+    """A signed :class:`~flexdrake.world.field.DistanceField` of the unknown space of
+    ``grid`` on its voxel corners: node values are exact (see the module docstring),
+    negative inside unknown space, and everything outside the grid is unknown (its lower
+    bound is -inf there). With ``z_min``, unknown voxels entirely below it are left out
+    (the floor rule)."""
+    from flexdrake.world.field import F32_EPS_M, DistanceField
+
+    t0 = time.perf_counter()
+    r = grid.resolution_m
+    unk = grid.unknown_mask(z_min)
+    d = _corner_distances(unk, r)
+    info = {
+        "resolution_m": r,
+        "dims": list(unk.shape),
+        "unknown_voxels": int(unk.sum()),
+        "time_s": time.perf_counter() - t0,
+    }
+    return DistanceField(
+        origin=grid.lo.copy(),
+        h=float(r),
+        dims=tuple(int(v) for v in d.shape),
+        lo=d - np.float32(F32_EPS_M),
+        hi=d + np.float32(F32_EPS_M),
+        env_lo=grid.lo.copy(),
+        env_hi=grid.hi.copy(),
+        has_hollow=True,  # outside the grid: unknown, lower bound -inf
+        info=info,
     )

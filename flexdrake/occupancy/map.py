@@ -7,14 +7,9 @@ OctoMap (``pyoctomap``: ``insertPointCloud(points, origin)`` does the ray insert
 OctoMap's log-odds updates, so several scans merge and a re-scan updates the map).
 
 :class:`VoxelGrid` is the map as a dense grid of states (``UNKNOWN``, ``FREE``,
-``OCCUPIED``) over a box; outside the box everything is unknown. :func:`unknown_field` turns
-the unknown voxels into a :class:`~flexdrake.world.field.DistanceField` with *exact* node
-values: the grid nodes are the voxels' corners, and the distance from a lattice point to a
-union of lattice-aligned cubes is attained at a lattice point of a cube's closure, so a
-Euclidean distance transform of the corners that touch an unknown voxel is exact there. The
-field's Lipschitz and Jensen bounds then hold between the nodes, as for the room itself, and
-the collision world treats unknown space as an obstacle of its own with its own provable
-lower bound.
+``OCCUPIED``) over a box; outside the box everything is unknown. The collision world turns
+the unknown voxels into a distance field of their own (:func:`flexdrake.world.unknown.
+unknown_field`).
 
 >>> m = OccupancyMap()                                     # doctest: +SKIP
 >>> m.insert(points_W, p_WStation)                         # doctest: +SKIP
@@ -32,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdrake.errors import InputError, SpecError
-from flexdrake.world.voxels import FREE, OCCUPIED, STATE_NAMES, UNKNOWN, VoxelGrid
+from flexdrake.occupancy.voxels import FREE, OCCUPIED, STATE_NAMES, UNKNOWN, VoxelGrid
 
 __all__ = [
     "FREE",
@@ -44,7 +39,6 @@ __all__ = [
     "VoxelGrid",
     "from_clouds",
     "nearest_unknown_centre",
-    "unknown_field",
 ]
 
 
@@ -70,7 +64,7 @@ class OccupancyConfig:
         no-return rays cleared (the sky of a room without a ceiling); sideways and below, it
         covers the points and stations only
     seen_free : also mark free the voxels that lie in front of a station's returns over
-        their whole angular footprint (:mod:`flexdrake.world.visibility`: the space between
+        their whole angular footprint (:mod:`flexdrake.occupancy.visibility`: the space between
         neighbouring rays that OctoMap's ray traversal leaves unknown at a distance)
     seen_tol_m : range tolerance of that test, m (a voxel must lie this much in front)
     """
@@ -185,10 +179,10 @@ class OccupancyMap:
         scanner's range, when known). Call it *after* that scan's points are inserted
         (:meth:`insert_cloud` does): a no-return ray may be a dropout on a dark wall, and
         only the wall's own points stop it there. With ``image`` (the scan's
-        :class:`~flexdrake.world.visibility.RangeImage`), a ray also stops short of the
+        :class:`~flexdrake.occupancy.visibility.RangeImage`), a ray also stops short of the
         nearest return within a pixel of it (a grazing or dark patch of a surface whose own
         points are too sparse to mark its voxels occupied), and what each ray cleared is
-        entered into the image (:func:`~flexdrake.world.visibility.add_cleared`). Non-finite
+        entered into the image (:func:`~flexdrake.occupancy.visibility.add_cleared`). Non-finite
         or zero directions are dropped.
 
         The segments go in with OctoMap's ``insertPointCloud(points, origin, max_range)``,
@@ -230,7 +224,7 @@ class OccupancyMap:
         reach = limit + 2 * r
         cap = None
         if image is not None:
-            from flexdrake.world.visibility import near_return_range
+            from flexdrake.occupancy.visibility import near_return_range
 
             cap = near_return_range(image, D) - r * (0.5 * math.sqrt(3) + 1.0)
         lengths = self._march(s, D, reach, limit, cap)
@@ -248,7 +242,7 @@ class OccupancyMap:
         keep = k >= 1
         D, k = D[keep], k[keep]
         if image is not None:
-            from flexdrake.world.visibility import add_cleared
+            from flexdrake.occupancy.visibility import add_cleared
 
             add_cleared(image, D, k * r)  # what each ray cleared (its bin's lower edge)
         order = np.argsort(k, kind="stable")
@@ -276,9 +270,9 @@ class OccupancyMap:
         return n_rays
 
     def _march(self, s, D, reach, limit, cap=None):
-        """How far each no-return ray may clear (:func:`~flexdrake.world.raymarch.march`
+        """How far each no-return ray may clear (:func:`~flexdrake.occupancy.raymarch.march`
         over the returns inserted so far); None when their box is too large."""
-        from flexdrake.world.raymarch import hit_grid, march
+        from flexdrake.occupancy.raymarch import hit_grid, march
 
         r = float(self.config.resolution_m)
         if self._hit_grid is None:
@@ -309,7 +303,7 @@ class OccupancyMap:
         misses = getattr(cloud, "miss_directions", None)
         image = None
         if len(cloud.points) > 1 and (self.config.seen_free or misses is not None):
-            from flexdrake.world.visibility import range_image
+            from flexdrake.occupancy.visibility import range_image
 
             t = time.perf_counter()
             g = cloud.grid_index if own else None
@@ -382,12 +376,25 @@ class OccupancyMap:
                 ijk, v = ijk[ok], v[ok]
                 state[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = v
         if self.images:
-            from flexdrake.world.visibility import carve_seen
+            from flexdrake.occupancy.visibility import carve_seen
 
             t = time.perf_counter()
             self.seen_carved = carve_seen(state, lo, r, self.images, self.config.seen_tol_m)
             self.seen_time_s += time.perf_counter() - t
         return VoxelGrid(lo, r, state, np.array(self.stations).reshape(-1, 3))
+
+
+def occupancy_map(environment) -> OccupancyMap | None:
+    """The occupancy map of the rays an :class:`~flexdrake.environment.Environment` keeps
+    (``environment.rays``: each scan's points, then its no-return rays, from its station),
+    with its ``ray_config``; None without rays (CAD only, or scans without stations)."""
+    rays = getattr(environment, "rays", None)
+    if not rays:
+        return None
+    m = OccupancyMap(getattr(environment, "ray_config", None))
+    for cloud, station in rays:
+        m.insert_cloud(cloud, station)
+    return m
 
 
 def from_clouds(clouds, config: OccupancyConfig | None = None, stations=None) -> OccupancyMap:
@@ -397,91 +404,6 @@ def from_clouds(clouds, config: OccupancyConfig | None = None, stations=None) ->
     for i, c in enumerate(clouds):
         m.insert_cloud(c, None if stations is None else stations[i])
     return m
-
-
-def _corner_distances(cells: np.ndarray, h: float, inside_depth=None) -> np.ndarray:
-    """Exact signed distance (float32, m) at every corner of a lattice of cubic cells (edge
-    ``h``) to the union of the cells where ``cells`` (a, b, c) is True; the cells around
-    the lattice count as True. Shape (a + 1, b + 1, c + 1); negative inside the union.
-
-    inside_depth : optional function (corner indices (k, 3)) -> (k,) upper bounds on the
-        depth of those corners inside the union (then their value is minus it, a valid
-        lower bound, and the second distance transform is saved)."""
-    from flexdrake.world.field import edt
-
-    P = np.pad(cells, 1, constant_values=True)
-    # a corner touches the union if one of its 8 cells is in it (separable: OR along each
-    # axis), and touches its outside unless all 8 are (AND)
-    touch_in, all_in = P, P
-    for axis in range(3):
-        a = tuple(slice(None, -1) if k == axis else slice(None) for k in range(3))
-        b = tuple(slice(1, None) if k == axis else slice(None) for k in range(3))
-        touch_in, all_in = touch_in[a] | touch_in[b], all_in[a] & all_in[b]
-    touch_out = ~all_in
-    # the nearest point of a lattice-aligned cube to a lattice point is a lattice point of
-    # its closure, so the EDT of the corners touching the union is exact at the corners
-    d = edt(touch_in, h)
-    inside = ~touch_out
-    if inside.any() and inside_depth is not None:
-        d[inside] = -inside_depth(np.argwhere(inside))
-    elif inside.any():
-        d_in = edt(touch_out, h) if touch_out.any() else None
-        d[inside] = -d_in[inside] if d_in is not None else -np.inf
-    d[touch_in & touch_out] = 0.0
-    return d
-
-
-def unknown_cells(grid: VoxelGrid, origin, h: float, dims, z_min: float | None = None):
-    """(dims - 1) bool: the cells of the lattice ``origin + h * index`` (dims nodes per axis)
-    whose centre lies in an unknown voxel of ``grid`` (or outside it). Exact (each cell inside
-    one voxel) when the lattice is aligned with the voxels: (grid.lo - origin) / h and
-    resolution / h integers."""
-    unk = grid.unknown_mask(z_min)
-    P = np.pad(unk, 1, constant_values=True)
-    idx = []
-    for a in range(3):
-        c = origin[a] + h * (np.arange(dims[a] - 1) + 0.5)
-        i = np.floor((c - grid.lo[a]) / grid.resolution_m).astype(np.int64)
-        idx.append(np.clip(i, -1, grid.dims[a]) + 1)
-    return P[np.ix_(*idx)]
-
-
-def aligned(grid: VoxelGrid, origin, h: float) -> bool:
-    """Whether the lattice ``origin + h * index`` has every voxel face of ``grid`` on it."""
-    k = grid.resolution_m / h
-    off = (grid.lo - np.asarray(origin, float)) / h
-    return abs(k - round(k)) < 1e-6 and bool(np.all(np.abs(off - np.round(off)) < 1e-6))
-
-
-def unknown_field(grid: VoxelGrid, z_min: float | None = None):
-    """A signed :class:`~flexdrake.world.field.DistanceField` of the unknown space of
-    ``grid`` on its voxel corners: node values are exact (see the module docstring),
-    negative inside unknown space, and everything outside the grid is unknown (its lower
-    bound is -inf there). With ``z_min``, unknown voxels entirely below it are left out
-    (the floor rule)."""
-    from flexdrake.world.field import F32_EPS_M, DistanceField
-
-    t0 = time.perf_counter()
-    r = grid.resolution_m
-    unk = grid.unknown_mask(z_min)
-    d = _corner_distances(unk, r)
-    info = {
-        "resolution_m": r,
-        "dims": list(unk.shape),
-        "unknown_voxels": int(unk.sum()),
-        "time_s": time.perf_counter() - t0,
-    }
-    return DistanceField(
-        origin=grid.lo.copy(),
-        h=float(r),
-        dims=tuple(int(v) for v in d.shape),
-        lo=d - np.float32(F32_EPS_M),
-        hi=d + np.float32(F32_EPS_M),
-        env_lo=grid.lo.copy(),
-        env_hi=grid.hi.copy(),
-        has_hollow=True,  # outside the grid: unknown, lower bound -inf
-        info=info,
-    )
 
 
 def nearest_unknown_centre(grid: VoxelGrid, points: np.ndarray, z_min=None) -> np.ndarray:

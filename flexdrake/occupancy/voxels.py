@@ -1,5 +1,5 @@
 """Dense voxel states over a box: what the scanners saw (``UNKNOWN``, ``FREE``,
-``OCCUPIED``), as :class:`~flexdrake.world.occupancy.OccupancyMap` hands them out."""
+``OCCUPIED``), as :class:`~flexdrake.occupancy.map.OccupancyMap` hands them out."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 A terrestrial scanner samples its field of view on a grid of directions at one angular step.
 The ray of each sample crossed free space up to its return; OctoMap's ray insertion
-(:class:`~flexdrake.world.occupancy.OccupancyMap`) marks the voxels those rays cross. At a
+(:class:`~flexdrake.occupancy.map.OccupancyMap`) marks the voxels those rays cross. At a
 distance the rays are further apart than a voxel, so voxels *between* neighbouring rays stay
 unknown although the scanner saw the surface behind them: a speckle of unknown voxels in the
 middle of seen space (with the committed test field, a few percent of the voxels around the
@@ -217,7 +217,7 @@ def carve_seen(state: np.ndarray, lo: np.ndarray, resolution_m: float, images, t
     """Mark the unknown voxels of ``state`` (nx, ny, nz; low corner ``lo`` (3,) m, edge
     ``resolution_m``) that some image sees free (:func:`seen_free`) as free. Returns the
     number of voxels changed."""
-    from flexdrake.world.voxels import FREE, UNKNOWN
+    from flexdrake.occupancy.voxels import FREE, UNKNOWN
 
     if not images:
         return 0

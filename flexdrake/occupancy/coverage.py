@@ -1,7 +1,7 @@
 """Scan coverage: how much of a region the scans know, and where the next station should go.
 
 :func:`coverage` reports the fractions of a box that are known free, occupied and unknown
-(from an :class:`~flexdrake.world.occupancy.OccupancyMap`'s voxel grid) and ranks candidate
+(from an :class:`~flexdrake.occupancy.map.OccupancyMap`'s voxel grid) and ranks candidate
 stations on a grid over the floor by the unknown volume of the region each would reveal: a ray
 from the candidate to an unknown voxel reveals it when no *occupied* voxel lies before it
 (unknown voxels on the way are taken as empty, the optimistic reading a surveyor uses when
@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.errors import InputError
+from flexdrake.occupancy.map import FREE, OCCUPIED, UNKNOWN, VoxelGrid
 from flexdrake.results import Result, Status
-from flexdrake.world.occupancy import FREE, OCCUPIED, UNKNOWN, VoxelGrid
 
 
 @dataclass
