@@ -71,7 +71,7 @@ def in_known_free(world, grid, Q, pad_m=0.0, chunk=16):
     (every voxel meeting the sphere's bounding box FREE; crawler links: voxels below the
     floor band ignored and occupied floor voxels allowed up to 5 cm). ``pad_m``: the spheres
     grown by this much first (the safety margin: clear of unknown space by it)."""
-    from flexdrake.world.occupancy import FREE, UNKNOWN
+    from flexdrake.occupancy.map import FREE, UNKNOWN
 
     r = grid.resolution_m
     dims = np.array(grid.dims)
@@ -170,7 +170,7 @@ def random_configs(robot, n, seed, low=False):
 
 def real_scan(path, resolution_m):
     from flexdrake import scans
-    from flexdrake.world.occupancy import OccupancyConfig, OccupancyMap
+    from flexdrake.occupancy.map import OccupancyConfig, OccupancyMap
 
     clouds = scans.read_scans(path)
     with_station = [c for c in clouds if c.scanner_position_W is not None]
@@ -207,13 +207,13 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     from flexdrake.environment import Environment, mesh_cloud
+    from flexdrake.occupancy.map import UNKNOWN, OccupancyMap
     from flexdrake.robot import build
     from flexdrake.scans.cloud import concatenate
     from flexdrake.scans.pocket import pocket_test_field
     from flexdrake.scans.scene import DEFAULT_STATIONS
     from flexdrake.scans.virtual import VirtualScanConfig, scan
     from flexdrake.world import build_world
-    from flexdrake.world.occupancy import UNKNOWN, OccupancyMap
 
     def say(msg):
         print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
@@ -289,9 +289,9 @@ def main(argv=None):
     Qp, Pp, attempts = pocket_configs(robot, w_free, grid, plo, phi, args.ik, args.seed)
     say(f"pocket: {len(Qp)} IK postures of {attempts} attempts, {time.perf_counter() - t:.1f} s")
     if len(Qp):
-        free_f = ~w_free.check_many(Qp).colliding
+        free_f = w_free.check_many(Qp).free
         Qp, Pp = Qp[free_f], Pp[free_f]
-        col_u = w_unsafe.check_many(Qp).colliding
+        col_u = ~w_unsafe.check_many(Qp).free
         single = np.array([w_unsafe.check(q).status != "ok" for q in Qp])
         unk_tcp = grid.classify(Pp) == UNKNOWN
         rows.append(
@@ -315,12 +315,12 @@ def main(argv=None):
     Q = random_configs(robot, args.random, args.seed + 1)
     t_f, rep_f = _median_time(lambda: w_free.check_many(Q), args.repeats)
     t_u, rep_u = _median_time(lambda: w_unsafe.check_many(Q), args.repeats)
-    free_f = ~rep_f.colliding
+    free_f = rep_f.free
     # observed free space: random configurations with the arm low, free with free and every
     # leaf sphere in known-free voxels
     Ql = random_configs(robot, args.low, args.seed + 2, low=True)
-    col_l_u = w_unsafe.check_many(Ql).colliding
-    fl = ~w_free.check_many(Ql).colliding
+    col_l_u = ~w_unsafe.check_many(Ql).free
+    fl = w_free.check_many(Ql).free
     t = time.perf_counter()
     touch = np.zeros(len(Ql), bool)
     touch[fl] = in_known_free(w_free, grid, Ql[fl])
@@ -341,8 +341,8 @@ def main(argv=None):
     if len(Qk):
         tk_f, _rk_f = _median_time(lambda: w_free.check_many(Qk), args.repeats)
         tk_u, rk_u = _median_time(lambda: w_unsafe.check_many(Qk), args.repeats)
-        extra_known = float(rk_u.colliding.mean())
-    extra_all = float(rep_u.colliding[free_f].mean()) if free_f.any() else float("nan")
+        extra_known = float((~rk_u.free).mean())
+    extra_all = float((~rep_u.free)[free_f].mean()) if free_f.any() else float("nan")
     rows.append(
         (
             f"observed free, clear by the margin ({len(Qk)}: every leaf sphere grown by "
@@ -375,7 +375,7 @@ def main(argv=None):
                 "<= 1.5x",
             )
         )
-    sound = not np.any(~rep_u.colliding & rep_f.colliding)
+    sound = not np.any(rep_u.free & ~rep_f.free)
     rows.append(("free with unsafe => free with free (every random config)", str(sound), "True"))
 
     # -- the real pump room ----------------------------------------------------------------

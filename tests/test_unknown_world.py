@@ -94,7 +94,7 @@ def test_check_many_matches_check_and_is_conservative(worlds, scanned):
     single = np.array([unsafe.check(q).status == "colliding" for q in Q[:60]])
     np.testing.assert_array_equal(many_u.colliding[:60], single)
     # unknown space only adds obstacles: every free verdict with it is free without it
-    assert not np.any(~many_u.colliding & many_f.colliding)
+    assert not np.any(many_u.free & many_f.colliding)
     assert np.all(many_u.min_clearance_m <= many_f.min_clearance_m + 1e-9)
     assert many_u.colliding.sum() > many_f.colliding.sum()
 
@@ -120,7 +120,7 @@ def test_cad_only_environment_is_unchanged(robot_once):
     env = Environment()
     env.add_box("crate", [0.4, 0.4, 0.4], X_WP=translation_matrix([0.0, -2.0, 0.2]))
     w = build_world(robot_once, env, config=CONFIG)
-    assert env.occupancy is None and w.unknown_mode == "none"
+    assert not env.rays and w.unknown_mode == "none"
     assert w.check(_q_at(robot_once, 2.4, 1.2)).ok
 
 
