@@ -283,3 +283,27 @@ def test_plan_all_bad_input_is_one_line_exit_2(tmp_path, rows, plan, needle):
     lines = [s for s in r.stderr.splitlines() if s.startswith("flexdrake: error")]
     assert len(lines) == 1 and needle in lines[0], r.stderr
     assert not out.exists()
+
+
+def test_several_activities_each_get_every_combination(tmp_path):
+    from flexdrake.sweep.outputs import columns
+    from flexdrake.sweep.variants import load_sweep, variants
+
+    p = write(tmp_path, f"activities: [{BENCH}, {DRIVE}]\nvary:\n  margin_m: [0.01, 0.02, 0.03]\n")
+    sw = load_sweep(p)
+    vs = variants(sw)
+    assert [(v.activity_index, v.values["margin_m"]) for v in vs] == [
+        (a, m) for a in (0, 1) for m in (0.01, 0.02, 0.03)
+    ]
+    # one room file and one start in both: a world per margin, shared by the two activities
+    assert len({v.key for v in vs}) == 3
+    assert columns(sw.paths, False, True)[:3] == ["variant", "activity", "margin_m"]
+    r = cli(
+        "sweep",
+        write(tmp_path, f"activity: {BENCH}\nactivities: [{DRIVE}]\n", "b.yaml"),
+        "-o",
+        tmp_path / "o",
+        "--scheduler",
+        "none",
+    )
+    assert r.returncode == 2 and "expected one activity file or a list" in r.stderr
