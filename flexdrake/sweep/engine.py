@@ -107,7 +107,7 @@ def _plan_task(task: dict, row: dict) -> None:
     row["world_built"], row["world_build_s"] = built, build_s
     with cache.world_lock(task["key"]):
         if kind == "start":
-            from flexdrake.sweep.place import check_starts
+            from flexdrake.sweep.starts import check_starts
 
             row.update(check_starts(world, act, task["poses"]))
             return
