@@ -38,8 +38,17 @@ def run(*, config):
     is_flag=True,
     help="Also draw the unknown space (no scanner saw it) next to known free space.",
 )
+@click.option(
+    "--whole-room",
+    is_flag=True,
+    help="Open with the whole room shown; by default the cut-away view hides the ceiling and"
+    " the room between the camera and the robot (the replay's button or key C switches it).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
-def cli(result, output, open_, activity, spec, environment, max_faces, fps, show_unknown, as_json):
+def cli(
+    result, output, open_, activity, spec, environment, max_faces, fps, show_unknown, whole_room,
+    as_json,
+):  # fmt: skip
     """Replay RESULT (plan.json, manual.json or compare.json) in Meshcat, as one HTML file."""
     from flexdrake.viz.view import ViewConfig, replace
 
@@ -53,6 +62,7 @@ def cli(result, output, open_, activity, spec, environment, max_faces, fps, show
         max_faces=max_faces,
         fps=fps,
         unknown=show_unknown or None,
+        whole_room=whole_room or None,
     )
     res = run(config=config)
     if as_json:

@@ -2,15 +2,24 @@
 
 Drake's ``Meshcat.StaticHtml()`` gives one HTML page holding Meshcat's viewer (``viewer``, a
 global of the page) and the scene. We add, before ``</body>``, a small fixed ``<div>`` and a
-script that reads the animation's clock (``viewer.animator``) on every browser frame and
-shows the time, the current step, its clearance and any contact; four buttons (and keys
-1-4) put the camera at the named presets. The page stays self-contained and offline.
+script that reads the animation's clock (``viewer.animator.time``, the time slider's value)
+on every browser frame and shows the time, the current step, its clearance and any contact;
+four buttons (and keys 1-4) put the camera at the named presets, and a button (key C)
+switches the cut-away view (:mod:`flexdrake.viz.cutaway`). The page stays self-contained
+and offline.
+
+The clock is the slider's value in every state: playing (Meshcat sets it from its clips each
+frame), paused and dragged (the slider sets it), and seeked from code: Meshcat's own
+``animator.seek`` moves the posture but not the clock, so the script wraps it to move the
+clock too. The frame loop re-arms itself before it draws, so an error cannot freeze the text.
 """
 
 from __future__ import annotations
 
 import html
 import json
+
+from flexdrake.viz.cutaway import JS as _CUT_JS
 
 _CSS = """
 #flexdrake-overlay { position: fixed; left: 10px; top: 10px; z-index: 10;
@@ -25,9 +34,21 @@ _JS = r"""
 (function () {
   const D = JSON.parse(document.getElementById('flexdrake-data').textContent);
   const el = (id) => document.getElementById(id);
+  function clockOnSeek(a) {
+    // Meshcat's seek poses the clips at tau but leaves the clock (the slider) where it was
+    if (!a || a.flexdrakeSeek) return;
+    const seek = a.seek.bind(a);
+    a.seek = function (tau) {
+      seek(tau);
+      const c = Math.max(0, Math.min(a.duration || 0, tau));
+      if (a.time !== c) a.display_progress(c);
+    };
+    a.flexdrakeSeek = true;
+  }
   function animTime() {
     const a = viewer.animator;  // its clock: the latest of the clips' times (or the slider's)
-    return (a && typeof a.time === 'number') ? a.time : 0.0;
+    clockOnSeek(a);
+    return (a && typeof a.time === 'number' && isFinite(a.time)) ? a.time : 0.0;
   }
   function fmt(v, unit) {
     return (v === null || v === undefined) ? '-' : (v * 1000).toFixed(1) + ' mm';
@@ -38,7 +59,18 @@ _JS = r"""
     const k = Math.max(0, Math.min(c.values.length - 1, Math.round((t - c.t0) / c.dt)));
     return c.values[k];
   }
+  let failed = false;
   function update() {
+    requestAnimationFrame(update);  // first: an error below must not stop the loop
+    try {
+      show();
+      cutUpdate();
+    } catch (e) {
+      if (!failed) console.error('flexdrake overlay:', e);
+      failed = true;
+    }
+  }
+  function show() {
     const tau = animTime();
     const t = D.t0 + tau;
     let step = null;
@@ -62,7 +94,7 @@ _JS = r"""
     const holding = (D.held || []).some((h) => t >= h.t_start_s && t <= h.t_end_s);
     el('fd-held').textContent = holding ? 'holding the object' : '';
     window.flexdrakeTime = t;
-    requestAnimationFrame(update);
+    el('fd-time').dataset.t = String(t);
   }
   function camera(name) {
     const p = D.cameras[name];
@@ -76,8 +108,10 @@ _JS = r"""
   window.flexdrakeCamera = camera;
   window.flexdrakeSeek = function (t) {
     const a = viewer.animator;
-    a.pause(); a.seek(t - D.t0); a.display_progress(Math.max(0, Math.min(a.duration, t - D.t0)));
+    clockOnSeek(a);
+    a.pause(); a.seek(t - D.t0);
   };
+__CUT__
   const bar = el('fd-cams');
   Object.keys(D.cameras).forEach((name, i) => {
     const b = document.createElement('button');
@@ -85,10 +119,19 @@ _JS = r"""
     b.onclick = () => camera(name);
     bar.appendChild(b);
   });
+  if (D.cutaway) {
+    const b = document.createElement('button');
+    b.id = 'fd-cut';
+    b.title = 'hide the ceiling and the room between the camera and the robot (key C)';
+    b.onclick = () => window.flexdrakeCutaway();
+    bar.appendChild(b);
+  }
   document.addEventListener('keydown', (e) => {
+    if (e.target && (e.target.tagName === 'INPUT' || e.target.tagName === 'TEXTAREA')) return;
     const names = Object.keys(D.cameras);
     const k = parseInt(e.key, 10);
     if (k >= 1 && k <= names.length) camera(names[k - 1]);
+    if ((e.key === 'c' || e.key === 'C') && D.cutaway) window.flexdrakeCutaway();
   });
   requestAnimationFrame(update);
 })();
@@ -103,6 +146,8 @@ def overlay_html(data: dict) -> str:
     contacts : list of {t_start_s, t_end_s, parts}
     clearance : {t0, dt, values} or None (metres)
     cameras : {name: {position: [x, y, z], target: [x, y, z]}} (world frame, metres)
+    cutaway : None, or {on, floor_z, ceiling_z, near_margin_m, room: [node names], robot:
+        [node names]} (:func:`flexdrake.viz.cutaway.settings`)
     """
     payload = json.dumps(data, allow_nan=False).replace("<", "\\u003c").replace(">", "\\u003e")
     legend = "".join(f"<div>{html.escape(line)}</div>" for line in data.get("legend", []))
@@ -115,7 +160,7 @@ def overlay_html(data: dict) -> str:
         '<div id="fd-clear"></div><div id="fd-held"></div>'
         f'<div id="fd-contact" class="fd-contact"></div>{legend}<div id="fd-cams"></div></div>\n'
         f'<script type="application/json" id="flexdrake-data">{payload}</script>\n'
-        f"<script>{_JS}</script>\n"
+        f"<script>{_JS.replace('__CUT__', _CUT_JS)}</script>\n"
     )
 
 

@@ -6,7 +6,8 @@ SceneGraph) animated at real time with Meshcat's animation controls, the crawler
 blue points on the floor, the tcp's locus as a line, the contact intervals (the bodies
 involved turn red, a red marker at the contact point), the held object moving with the
 gripper, an optional translucent ghost (a second trajectory, e.g. the manual run beside the
-optimal plan), named camera presets and a text overlay (time, step, clearance).
+optimal plan), named camera presets, a text overlay (time, step, clearance) and the cut-away
+view that shows the robot inside a closed room (:mod:`flexdrake.viz.cutaway`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from flexdrake.errors import InputError
-from flexdrake.viz import scene
+from flexdrake.viz import cutaway, scene
 from flexdrake.viz.keyframes import change_frames, keep_frames, quaternions
 from flexdrake.viz.overlay import inject, overlay_html
 
@@ -217,6 +218,7 @@ def write_replay_html(
     fps: int = FPS,
     max_faces: int = scene.DISPLAY_FACES,
     unknown=None,
+    cut_away: bool = True,
 ) -> ReplayInfo:
     """Write a self-contained Meshcat replay of the trajectory (t, Q) to ``path`` (atomic).
 
@@ -237,6 +239,9 @@ def write_replay_html(
     max_faces : display budget of the room (faces; the mobile preset's 10^5 by default)
     unknown : a :class:`flexdrake.world.occupancy.VoxelGrid`: its unknown space next to known
         free space drawn as translucent violet boxes (:mod:`flexdrake.viz.unknown`)
+    cut_away : open with the cut-away view on (:mod:`flexdrake.viz.cutaway`: the ceiling and
+        the room between the camera and the robot hidden, so that the robot is seen inside a
+        closed room); the overlay's button (key C) switches it in the browser either way
     """
     from pydrake.geometry import Meshcat, Rgba
 
@@ -288,10 +293,12 @@ def write_replay_html(
     scene.set_line(meshcat, "/locus/tcp", X_tcp[:, :3, 3], scene.TCP_RGBA, 2.0)
 
     legend = ["blue points: crawler locus", "green line: tcp locus", "red: contact"]
+    X_all = [X]
     if g_t is not None:
         Qg = _resample(g_t, g_Q, times)
         scene.set_robot(meshcat, bodies, "/ghost", alpha=GHOST_ALPHA)
         Xg = scene.body_poses(robot, bodies, Qg)
+        X_all.append(Xg)
         for j, b in enumerate(bodies):
             anim.poses(f"/ghost/{b.name}", Xg[:, j])
         scene.set_line(meshcat, "/locus/ghost_tcp", scene.tcp_poses(robot, Qg)[:, :3, 3],
@@ -336,6 +343,7 @@ def write_replay_html(
 
         held = held_intervals(list(res["steps"]), t_end)
     held_spans = []
+    held_top = -np.inf
     for k, h in enumerate(held or []):
         h = dict(h)
         held_spans.append({"t_start_s": float(h["t_start_s"]), "t_end_s": float(h["t_end_s"])})
@@ -348,6 +356,7 @@ def write_replay_html(
         if on.any():
             idx = np.flatnonzero(on)
             anim.poses(hp, X_tcp[idx], frames[idx])
+            held_top = max(held_top, _top(_held_shape(h), X_tcp[idx] @ _X_TH(h)))
 
     # cameras: around the loci (the room may be much larger than the work)
     pts = np.concatenate([X_tcp[:, :3, 3], crawler])
@@ -378,6 +387,11 @@ def write_replay_html(
         "clearance": clear,
         "cameras": cams,
         "legend": legend,
+        "cutaway": (
+            cutaway.settings(bodies, np.concatenate(X_all), held_top, on=cut_away)
+            if room_faces or unknown is not None
+            else None
+        ),
     }
     html = inject(meshcat.StaticHtml(), overlay_html(data), data["title"])
     out = write_atomic(path, html)
@@ -400,6 +414,15 @@ def _finite(v):
     except (TypeError, ValueError):
         return None
     return f if math.isfinite(f) else None
+
+
+def _top(shape, X_WH: np.ndarray) -> float:
+    """The highest z (m) of ``shape``'s bounding box at the poses X_WH (k, 4, 4)."""
+    c = cutaway.shape_corners(shape)
+    if c is None or not len(X_WH):
+        return -np.inf
+    z = X_WH[:, 2, :3] @ c.T + X_WH[:, 2, 3][:, None]
+    return float(z.max())
 
 
 def _X_TH(h: dict) -> np.ndarray:

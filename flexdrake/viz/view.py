@@ -25,6 +25,8 @@ class ViewConfig:
     max_faces : display budget of the room (faces)
     fps : animation frames per second
     unknown : also draw the unknown space (no scanner saw it) next to known free space
+    whole_room : open with the whole room shown (the cut-away view off); the replay's
+        ``cut-away`` button (key C) switches it either way
     """
 
     result: str = ""
@@ -35,6 +37,7 @@ class ViewConfig:
     max_faces: int = DISPLAY_FACES
     fps: int = 30
     unknown: bool = False
+    whole_room: bool = False
 
     def validate(self) -> None:
         if not self.result:
@@ -175,6 +178,7 @@ def view(config: ViewConfig) -> ViewResult:
         fps=config.fps,
         max_faces=config.max_faces,
         unknown=_unknown_grid(env, config, warnings),
+        cut_away=not config.whole_room,
     )
     d = info.to_dict()
     d.pop("path")
