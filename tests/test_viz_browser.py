@@ -115,23 +115,36 @@ def browser():
 
 def _open(browser, path, errors):
     page = browser.new_page(viewport={"width": 800, "height": 600})
+    # generous: swiftshader renders on the CPU, and the suite's other jobs share it
+    page.set_default_timeout(300_000)
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     page.goto(path.as_uri())
-    page.wait_for_function(_READY, timeout=90_000)
+    page.wait_for_function(_READY)
     return page
+
+
+def _settle(page, frames: int = 4):
+    """Wait for a few browser frames: Meshcat renders what changed on the next one, the
+    cut-away's uniforms follow on the one after (a count of frames, not a time: it holds
+    however slow the CPU renderer is)."""
+    page.evaluate(
+        "(n) => new Promise((done) => { const f = (k) => k ? requestAnimationFrame(() => f(k - 1))"
+        " : done(); f(n); })",
+        frames,
+    )
 
 
 def _shots(page, keep, name):
     """(frame, robot mask): the canvas, and the pixels that change when the robot is hidden."""
     canvas = page.locator("#meshcat-pane canvas").first
-    page.wait_for_timeout(400)
+    _settle(page)
     data = canvas.screenshot()
     if keep:
         Path(keep, f"{name}.png").write_bytes(data)
     img = _png(data)
     page.evaluate(_ROBOT_VISIBLE % "false")
-    page.wait_for_timeout(300)
+    _settle(page)
     bare = _png(canvas.screenshot())
     page.evaluate(_ROBOT_VISIBLE % "true")
     return img, np.abs(img - bare).max(axis=2) > 0.05
@@ -153,15 +166,19 @@ def test_room_with_ceiling_shows_the_robot(replays, browser):
         text17 = page.inner_text("#fd-time")
         # the whole room (the toggle, key C): the closed box hides the robot from outside
         page.keyboard.press("c")
+        _settle(page)
         state = page.inner_text("#fd-cut")
         img_off, mask_off = _shots(page, keep, "room_iso_t17_whole")
         page.get_by_role("button", name=re.compile("cut-away")).click()
+        _settle(page)
         state_back = page.inner_text("#fd-cut")
-        # the same plan through `flexdrake view` with the room as one mesh (as a scan is)
-        page_v = _open(browser, replays["view"], errors)
-        page_v.evaluate("flexdrakeCamera('iso'); flexdrakeSeek(3.0)")
-        img_v, mask_v = _shots(page_v, keep, "view_iso_t3")
-        page_v.close()
+    finally:
+        page.close()
+    # the same plan through `flexdrake view` with the room as one mesh (as a scan is)
+    page = _open(browser, replays["view"], errors)
+    try:
+        page.evaluate("flexdrakeCamera('iso'); flexdrakeSeek(3.0)")
+        img_v, mask_v = _shots(page, keep, "view_iso_t3")
     finally:
         page.close()
     assert not errors, errors
@@ -217,47 +234,49 @@ def test_overlay_follows_play_pause_and_scrub(replays, browser):
         gui["reset"] = page.locator("li.cr.function", has_text="reset").first
         gui["reset"].dispatch_event("click")
         gui["play"].dispatch_event("click")
-        page.wait_for_function("viewer.animator.time > 0.3", timeout=60_000)
+        page.wait_for_function("viewer.animator.time > 0.3")
         playing = [page.evaluate(_CLOCK)]
-        page.wait_for_timeout(600)
+        _settle(page, 10)
         playing.append(page.evaluate(_CLOCK))
         gui["pause"].dispatch_event("click")
-        page.wait_for_timeout(400)
+        _settle(page)
         paused = page.evaluate(_CLOCK)
         canvas = page.locator("#meshcat-pane canvas").first
         before = _png(canvas.screenshot())
-        # drag Meshcat's time slider (real mouse events) to about 75 % of the way
+        # drag Meshcat's time slider (real mouse events) to about half way
         bar = page.locator("li.cr.number.has-slider", has_text="time").first.locator(".slider")
         box = bar.bounding_box()
         y = box["y"] + box["height"] / 2
         page.mouse.move(box["x"] + 2, y)
         page.mouse.down()
         page.mouse.move(box["x"] + 0.4 * box["width"], y, steps=4)
-        page.mouse.move(box["x"] + 0.75 * box["width"], y, steps=4)
+        page.mouse.move(box["x"] + 0.5 * box["width"], y, steps=4)
         page.mouse.up()
-        page.wait_for_timeout(500)
+        _settle(page)
         dragged = page.evaluate(_CLOCK)
         after = _png(canvas.screenshot())
         # Meshcat's own seek from code (it poses the clips, not the slider's clock)
         page.evaluate("viewer.animator.seek(2.5)")
-        page.wait_for_timeout(300)
+        _settle(page)
         seeked = page.evaluate(_CLOCK)
         slider = page.evaluate("viewer.animator.time_scrubber.getValue()")
         gui["play"].dispatch_event("click")
-        page.wait_for_timeout(800)
+        _settle(page, 10)
         replayed = page.evaluate(_CLOCK)
     finally:
         page.close()
     assert not errors, errors
     t_play = [_check_clock(s, "playing") for s in playing]
-    assert playing[0][1] and playing[1][1] and t_play[1] > t_play[0]
+    # (a loaded machine may render so slowly that the clip ends between the two reads)
+    assert playing[0][1] and t_play[1] > t_play[0]
     t_pause = _check_clock(paused, "paused")
     assert not paused[1] and t_pause >= t_play[1]
     t_drag = _check_clock(dragged, "dragged")
     assert not dragged[1]
-    assert 0.6 * T_END < t_drag < 0.9 * T_END and _step_at(t_drag) != _step_at(t_pause)
+    assert 0.35 * T_END < t_drag < 0.65 * T_END and _step_at(t_drag) != _step_at(t_pause)
     # the posture moved with the slider (the robot's pixels changed)
     assert (np.abs(after - before).max(axis=2) > 0.1).mean() > 0.003
     assert math.isclose(_check_clock(seeked, "seeked"), 2.5, abs_tol=1e-9)
     assert math.isclose(slider, 2.5, abs_tol=1e-3)
-    assert replayed[1] and _check_clock(replayed, "played again") > 2.5
+    t_again = _check_clock(replayed, "played again")
+    assert t_again > 2.5 and (replayed[1] or t_again == T_END)

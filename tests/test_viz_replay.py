@@ -153,3 +153,78 @@ def test_replay_180s_under_25mb(robot, tmp_path):
     assert len(room.faces) > 1_000_000 and info.room_faces <= 100_000
     assert info.frames == 5401
     assert info.size_bytes < 25e6, info.size_bytes
+
+
+def _trimesh_of(shape):
+    """An independent mesh of a Drake shape (trimesh's primitives), in the shape's frame."""
+    import trimesh
+    from pydrake.geometry import Box, Capsule, Cylinder
+
+    if isinstance(shape, Box):
+        return trimesh.creation.box([shape.width(), shape.depth(), shape.height()])
+    if isinstance(shape, Cylinder):
+        return trimesh.creation.cylinder(shape.radius(), shape.length(), sections=256)
+    if isinstance(shape, Capsule):
+        m = trimesh.creation.capsule(shape.length(), shape.radius(), count=[64, 64])
+        return m.apply_translation(-0.5 * (m.bounds[0] + m.bounds[1]))  # centred, along z
+    raise AssertionError(type(shape).__name__)
+
+
+def test_cutaway_heights_bound_the_robot(robot):
+    """The cut-away's heights (bounding-box corners of every geometry) against trimesh's own
+    meshes of the same shapes, at random postures: never below the drawn robot's highest
+    point (the ceiling cut cannot cut the robot), and above it by less than what a box
+    around a round shape can add (support of the box minus that of the shape: at most
+    (sqrt(2) - 1) r for a cylinder, (sqrt(3) - 1) r for a capsule)."""
+    from flexdrake.viz.cutaway import heights
+    from flexdrake.viz.scene import body_poses, robot_bodies
+
+    bodies = robot_bodies(robot)
+    rng = np.random.default_rng(3)
+    lo_q, hi_q = np.asarray(robot.q_lower, float), np.asarray(robot.q_upper, float)
+    lo_q, hi_q = np.maximum(lo_q, -3.0), np.minimum(hi_q, 3.0)
+    Q = lo_q + rng.random((12, robot.nq)) * (hi_q - lo_q)
+    X = body_poses(robot, bodies, Q)
+    lo, hi = heights(bodies, X)
+    meshes = [[_trimesh_of(s) for s in b.shapes] for b in bodies]
+    for k in range(len(Q)):
+        for j, b in enumerate(bodies):
+            zs, slack = [], 0.0
+            for m, X_BG, shape in zip(meshes[j], b.X_BG, b.shapes, strict=True):
+                T = X[k, j] @ np.asarray(X_BG)
+                zs.append(m.vertices @ T[2, :3] + T[2, 3])
+                if hasattr(shape, "radius"):
+                    slack = max(slack, (math.sqrt(3) - 1) * shape.radius())
+            z = np.concatenate(zs)
+            assert hi[k, j] >= z.max() - 1e-9 and lo[k, j] <= z.min() + 1e-9
+            assert hi[k, j] - z.max() <= slack + 1e-6 and z.min() - lo[k, j] <= slack + 1e-6
+
+
+def test_replay_cutaway_in_a_room_with_a_ceiling(robot, tmp_path):
+    """The cut-away's settings for a plant room with a ceiling: on by default, the ceiling
+    cut above everything the robot reaches (its tcp, independently from the plant) and below
+    the room's ceiling, the floor cut just above the crawler's tracks; off with
+    ``cut_away=False``; none without a room."""
+    from flexdrake.scans.rooms import plant_room
+    from flexdrake.viz.cutaway import CEILING_CLEARANCE_M, FLOOR_CLEARANCE_M
+    from flexdrake.viz.replay import write_replay_html
+    from flexdrake.viz.scene import tcp_poses
+
+    room = plant_room(6)
+    t = np.arange(0, 4.0 + 1e-9, 0.02)
+    q0 = robot.q_from_dict({"turn1": -2.0, "swing2": 0.15})
+    q1 = robot.q_from_dict({"turn1": 0.0, "swing2": 0.25})
+    Q = q0 + (t / 4.0)[:, None] * (q1 - q0)
+    write_replay_html(tmp_path / "a.html", robot=robot, environment=room.scene, t=t, Q=Q)
+    cut = _payload((tmp_path / "a.html").read_text())["cutaway"]
+    assert cut["on"] is True and cut["room"] == ["room", "unknown"]
+    tcp_top = tcp_poses(robot, Q)[:, 2, 3].max()
+    assert tcp_top + CEILING_CLEARANCE_M <= cut["ceiling_z"] < room.size_m[2]
+    # the crawler stands on the floor (z = 0): its tracks' lowest point
+    assert cut["floor_z"] == pytest.approx(FLOOR_CLEARANCE_M, abs=1e-9)
+    write_replay_html(tmp_path / "b.html", robot=robot, environment=room.scene, t=t, Q=Q,
+                      cut_away=False)  # fmt: skip
+    html = (tmp_path / "b.html").read_text()
+    assert _payload(html)["cutaway"]["on"] is False and "flexdrakeCutaway" in html
+    write_replay_html(tmp_path / "c.html", robot=robot, environment=None, t=t, Q=Q)
+    assert _payload((tmp_path / "c.html").read_text())["cutaway"] is None

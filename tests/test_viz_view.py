@@ -81,6 +81,13 @@ def test_view_plan(robot, room, tmp_path, capsys):
     # the held object: from the end of the grasp to the end of the trajectory
     assert data["held"] == [{"t_start_s": 4.0, "t_end_s": 6.0}]
     assert out["room_faces"] == 12
+    # the cut-away view: on by default, off with --whole-room (the replay's toggle remains)
+    assert data["cutaway"]["on"] is True
+    whole = tmp_path / "whole.html"
+    args = ["view", str(tmp_path / "plan.json"), "--environment", str(room), "-o", str(whole)]
+    assert main([*args, "--whole-room"]) == 0
+    html = whole.read_text()
+    assert _payload(html)["cutaway"]["on"] is False and "b.id = 'fd-cut'" in html
 
 
 def test_view_manual_and_compare(robot, room, tmp_path, capsys):
