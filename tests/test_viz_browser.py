@@ -56,7 +56,7 @@ def _trajectory(robot):
 
 @pytest.fixture(scope="module")
 def replays(tmp_path_factory):
-    """plan.html as the planner writes it (write_plan_files, the room's parts one by one) and
+    """plan.html as the planner writes it (write_plan_html, the room's parts one by one) and
     view.html from ``flexdrake view plan.json --environment room.glb`` (the room as one mesh,
     like a meshed scan)."""
     from flexdrake.cli import main
@@ -92,7 +92,12 @@ def replays(tmp_path_factory):
     for name, mesh in room.scene.items():
         env.add_mesh(name, mesh)
     d = tmp_path_factory.mktemp("room_replay")
-    paths = write_plan_files(plan, d, robot=robot, environment=env)
+    paths = write_plan_files(plan, d)
+    try:  # plan.html: the replay the planner's command writes beside plan.json
+        from flexdrake.viz.results import write_plan_html
+    except ImportError:  # before plan.html moved to viz (issue 23 section 7)
+        from flexdrake.planning.html import write_plan_html
+    paths["plan.html"] = str(write_plan_html(d / "plan.html", plan, robot=robot, environment=env))
     env.save(d / "room.glb")
     view = d / "view.html"
     assert main(["view", paths["plan.json"], "--environment", str(d / "room.glb"),
