@@ -206,10 +206,15 @@ def reference_duration(world, act, q0, q1, time_s: float, runs: int, seed: int):
             q[idx] = [state[k] for k in range(n)]
             return q
 
-        ss.setStateValidityChecker(
-            lambda s: not bool(world.check_many(full(s)[None], exact=False).colliding[0])
-        )
-        si.setMotionValidator(_EdgeValidator(si, world, full))
+        ends = (np.asarray(q0, float), np.asarray(q1, float))
+
+        def valid(s, ends=ends):
+            q = full(s)
+            exact = any(np.allclose(q, e, rtol=0.0, atol=1e-12) for e in ends)
+            return not bool(world.check_many(q[None], exact=exact).colliding[0])
+
+        ss.setStateValidityChecker(valid)
+        si.setMotionValidator(_EdgeValidator(si, world, full, ends))
 
         class TimeObjective(ob.OptimizationObjective):
             def stateCost(self, s):

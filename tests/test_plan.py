@@ -406,6 +406,14 @@ def test_the_same_seed_gives_the_same_rrt_path_in_one_process(planned):
     assert a is not None and b is not None and other is not None
     assert a.shape == b.shape and np.array_equal(a, b)
     assert a.shape != other.shape or not np.array_equal(a, other)
+    # the batched RRT: its own seeded draws
+    from flexdrake.planning.path import birrt
+
+    c = birrt(world, q0, q1, idx, seed=5, time_s=120.0)
+    d = birrt(world, q0, q1, idx, seed=5, time_s=120.0)
+    assert c is not None and d is not None and np.array_equal(c, d)
+    assert np.array_equal(c[0], q0) and np.array_equal(c[-1], q1)
+    assert robot.limit_violation(c).max() <= 1e-9
 
 
 def test_failed_and_colliding_reach_verdicts(planned):

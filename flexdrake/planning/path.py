@@ -92,22 +92,28 @@ def _edge_validator_class():
     class EdgeValidator(ob.MotionValidator):
         """OMPL's motion check of an edge as one ``check_many`` batch of its samples."""
 
-        def __init__(self, si, world, full):
+        def __init__(self, si, world, full, ends=()):
             super().__init__(si)
-            self.world, self.full = world, full
+            self.world, self.full, self.ends = world, full, ends
 
         def checkMotion(self, s1, s2, *rest):
             from flexdrake.world.paths import densify
 
             W = np.array([self.full(s1), self.full(s2)])
             Q, _ = densify(self.world, W, np.array([0.0, 1.0]), math.radians(1.0), 0.01)
-            return not bool(self.world.check_many(Q, exact=False).colliding.any())
+            if not self.world.check_many(Q, exact=False).colliding.any():
+                return True
+            # an edge from the start or the goal (free by the exact check, possibly within
+            # the field's bound of the room): the exact second opinion decides
+            if any(np.allclose(w, e, rtol=0.0, atol=1e-12) for w in W for e in self.ends):
+                return not bool(self.world.check_many(Q, exact=True).colliding.any())
+            return False
 
     return EdgeValidator
 
 
-def _EdgeValidator(si, world, full):
-    return _edge_validator_class()(si, world, full)
+def _EdgeValidator(si, world, full, ends=()):
+    return _edge_validator_class()(si, world, full, ends)
 
 
 def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float = 0.6):
@@ -139,18 +145,23 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float
         q[idx] = [state[k] for k in range(n)]
         return q
 
+    ends = (np.asarray(q0, float), np.asarray(q1, float))
+
     def valid(state) -> bool:
         # the field's bound alone (stricter than the path check's exact second opinion):
         # states proven only by it lie so near contact that the edges between them at
-        # the resolution below would often dip in, and the path check throw the path away
-        return not bool(world.check_many(full(state)[None], exact=False).colliding[0])
+        # the resolution below would often dip in, and the path check throw the path away;
+        # the start and the goal (free by the exact check) by the exact second opinion
+        q = full(state)
+        exact = any(np.allclose(q, e, rtol=0.0, atol=1e-12) for e in ends)
+        return not bool(world.check_many(q[None], exact=exact).colliding[0])
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
     # every edge checked as one batch (one check_many call, not one Python call per state),
     # at the path check's samples (0.5 deg / 5 mm) with the field's bound alone (stricter
     # than the path check's exact second opinion: its edges pass the path check)
-    si.setMotionValidator(_EdgeValidator(si, world, full))
+    si.setMotionValidator(_EdgeValidator(si, world, full, ends))
     start, goal = space.allocState(), space.allocState()
     for k in range(n):
         start[k] = float(q0[idx[k]])
@@ -232,9 +243,13 @@ def birrt(
         k, d = nearest(A, S)
         frac = np.minimum(1.0, step / np.maximum(d, 1e-12))[:, None]
         new = A["X"][k] + frac * (S - A["X"][k])
-        free = check_paths(
-            world, [full(np.array([A["X"][kk], x])) for kk, x in zip(k, new, strict=True)], **edge
-        )
+        segs = [full(np.array([A["X"][kk], x])) for kk, x in zip(k, new, strict=True)]
+        free = check_paths(world, segs, **edge)
+        root = np.flatnonzero((k == 0) & ~free)
+        if len(root):  # from the start or the goal, which may lie within the field's
+            # bound of the room (free by the exact second opinion): decided by it too
+            edge_exact = dict(edge, exact=True)
+            free[root] = check_paths(world, [segs[i] for i in root], **edge_exact)
         if free.any():
             base = len(A["X"])
             A["X"] = np.vstack([A["X"], new[free]])
