@@ -391,6 +391,21 @@ def test_time_aware_shortcuts_never_slow_the_path_and_stay_free(planned):
     assert recheck(world, tp).free  # an independent second re-check agrees
 
 
+def test_ompl_draws_follow_the_seed_in_one_process():
+    from ompl import util as ou
+
+    from flexdrake.planning.path import seed_ompl
+
+    def draws(seed):
+        seed_ompl(seed)
+        rng = ou.RNG()  # constructed after the seeding, as the planners are
+        return [rng.uniform01() for _ in range(5)]
+
+    a, b, c = draws(7), draws(8), draws(7)
+    assert a == c and a != b
+
+
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_rrt_path_in_one_process(planned):
     _, robot, _, world, _ = planned
     from flexdrake.planning.path import moving_indices, rrt_connect
