@@ -238,14 +238,23 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--grid-m", type=float, default=None, help="world distance-field spacing (default: 25 mm)"
     )
+    ap.add_argument("--out", default=None, help="--rooms: append one JSON line per room here")
+    ap.add_argument(
+        "--table-from", nargs="*", default=None, help="print the rooms table from --out files"
+    )
     args = ap.parse_args(argv)
+    if args.table_from:
+        from plan_rooms import load_rows, print_table
+
+        print_table(*load_rows(args.table_from), args)
+        return 0
     if args.rooms:
         from plan_rooms import print_table, run_rooms
 
         if args.room_seed < 1000:
             raise SystemExit("benchmark: --room-seed must be >= 1000 (tests use seeds below)")
         rows, acts = run_rooms(
-            args.rooms, args.room_seed, args.ref_time_s, args.ref_runs, args.grid_m
+            args.rooms, args.room_seed, args.ref_time_s, args.ref_runs, args.grid_m, args.out
         )
         print_table(rows, acts, args)
         return 0

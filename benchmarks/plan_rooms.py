@@ -255,7 +255,7 @@ def _q_at(p, t):
     return p.trajectory.q[k]
 
 
-def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, grid_m):
+def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, grid_m, out=None):
     from flexdrake.planning import plan
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -315,6 +315,12 @@ def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, g
                         world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j
                     )
             rows.append(row)
+        if out is not None:  # one JSON line per room, as it finishes
+            import json
+
+            with open(out, "a") as fh:
+                room_rows = [r for r in rows if r["seed"] == seed]
+                fh.write(json.dumps({"activity": acts[-1], "rows": room_rows}) + "\n")
         print(
             f"room {seed}: {_status_text(p)} in {p.planning_time_s:.1f} s (world {t_build:.0f} s); "
             + ", ".join(
@@ -326,6 +332,19 @@ def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, g
             file=sys.stderr,
             flush=True,
         )
+    return rows, acts
+
+
+def load_rows(files):
+    """(rows, activities) from the JSON lines of one or more ``--out`` files."""
+    import json
+
+    rows, acts = [], []
+    for f in files:
+        for line in Path(f).read_text().splitlines():
+            d = json.loads(line)
+            acts.append(d["activity"])
+            rows += [{k: (math.nan if v is None else v) for k, v in r.items()} for r in d["rows"]]
     return rows, acts
 
 
@@ -344,9 +363,10 @@ def print_table(rows, acts, args) -> None:
     motion = [r for r in rows if r["kind"] in MOTION]
     ok_motion = [r for r in motion if r["ok"]]
     blocked = [r for r in ok_motion if r["blocked"]]
+    seeds = sorted(a["seed"] for a in acts)
     print(
-        f"== {len(acts)} generated plant rooms (seeds {args.room_seed}..."
-        f"{args.room_seed + args.rooms - 1}), one activity of 4 motion steps each; reference: "
+        f"== {len(acts)} generated plant rooms (seeds {seeds[0] if seeds else '-'}..."
+        f"{seeds[-1] if seeds else '-'}), one activity of 4 motion steps each; reference: "
         f"best of {args.ref_runs} BIT* run(s) x {args.ref_time_s:g} s + time-aware shortcuts"
     )
     print(f"{'figure':<48} {'median':>8} {'p95':>8} {'n':>4}")

@@ -188,6 +188,7 @@ def birrt(
     batch: int = 16,
     step: float = 0.3,
     connect: float = 0.8,
+    iterations: int | None = None,
 ):
     """A bidirectional RRT with batched checks (issue 20 §2): every iteration grows one tree
     towards ``batch`` uniform samples in the box (``widen`` beyond q0 and q1, within the
@@ -196,7 +197,9 @@ def birrt(
     0.5 deg / 5 mm), then tries to join each new node to its nearest
     node of the other tree (edges up to ``connect`` rad, again one batch) and swaps the trees.
     Distances: Euclidean over the moving positions ``idx``, lengths x 5. Seeded numpy draws:
-    the same seed gives the same path. Returns (k, nq) waypoints or None after ``time_s``."""
+    the same seed gives the same path. ``iterations``: the budget in iterations (then the
+    result does not depend on the machine's speed; ``time_s`` is a wall-time cap), else
+    ``time_s`` alone. Returns (k, nq) waypoints or None."""
     import time as _time
 
     from flexdrake.world.paths import check_paths
@@ -235,7 +238,9 @@ def birrt(
     edge = dict(max_step_rad=math.radians(2.0), max_step_m=0.02, exact=False)
     t_end = _time.perf_counter() + float(time_s)
     a = 0
-    while _time.perf_counter() < t_end:
+    it = 0
+    while _time.perf_counter() < t_end and (iterations is None or it < iterations):
+        it += 1
         A, B = trees[a], trees[1 - a]
         S = rng.uniform(lo, hi, (batch, len(idx)))
         m = batch // 4  # goal bias: towards the other tree
@@ -363,7 +368,11 @@ def plan_path(
         t_a = time_s * 2 ** min(a, attempts - 1)
         spent += t_a
         if a < attempts:
-            name, W = "birrt", birrt(world, q0, q1, idx, seed + 7919 * a, t_a, widen)
+            # budgets in iterations (the same path on a busy machine as on an idle one),
+            # 20 x the time as a wall-time cap
+            its = 40 * 2**a
+            W = birrt(world, q0, q1, idx, seed + 7919 * a, 20 * t_a, widen, iterations=its)
+            name = "birrt"
         else:
             name, W = "rrtconnect", rrt_connect(world, q0, q1, idx, seed + 7919 * a, t_a, widen)
         if W is None:
