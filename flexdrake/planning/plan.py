@@ -232,9 +232,17 @@ class Planner:
         cost = self.segment_cost
         pr = plan_path(world, q0, q1, seed=seed, time_s=time_s, direct=retry == 0, cost=cost)
         for alt in g.alternatives if not Status(pr.status).ok else []:
-            # another free IK goal may be easier to get to
+            # another free IK goal may be easier to get to (one attempt each: the search
+            # for the nearest goal had the full budget)
             pa = plan_path(
-                world, q0, alt, seed=seed + 1, time_s=time_s, direct=retry == 0, cost=cost
+                world,
+                q0,
+                alt,
+                seed=seed + 1,
+                time_s=time_s,
+                attempts=1,
+                direct=retry == 0,
+                cost=cost,
             )
             if Status(pa.status).ok:
                 pr, q1 = pa, alt
