@@ -367,7 +367,9 @@ def test_time_aware_shortcuts_never_slow_the_path_and_stay_free(planned):
     W = _jagged_free_path(world, robot, np.random.default_rng(5))
     stats = {}
     Ws = shortcut(world, W, pl.segment_cost, seed=3, stats=stats)
-    assert stats["batches"] >= 1 and stats["applied"] >= 1, stats
+    assert stats["batches"] + stats["prune_batches"] >= 1, stats
+    assert stats["applied"] + stats["pruned"] >= 1, stats
+    assert len(Ws) < len(W)
     assert np.array_equal(Ws[0], W[0]) and np.array_equal(Ws[-1], W[-1])
     assert world.check_path(Ws).free  # the one path checker, independently of the batches
     # the estimate is subadditive: never worse; the toppra timing of the same polyline too

@@ -2,7 +2,9 @@
 
 The cost of a straight joint segment is the time no motion along it can beat: the largest
 rest-to-rest trapezoid ``trapezoid(|dq_i|, v_i, a_i)`` over the positions and the displaced
-volume over the pump flow (:func:`segment_time`), not its Euclidean length. Each round draws
+volume over the pump flow (:func:`segment_time`), not its Euclidean length. First the
+vertex-to-vertex jumps (:func:`prune`: from each kept vertex the farthest later one reached
+free, one batch per vertex kept); then each round draws
 candidate shortcuts - vertex to vertex, and between random points of two segments (partial
 shortcuts) - ranks them by the time they save, checks the best ``batch`` of them as one
 ``check_many`` batch (:func:`flexdrake.world.paths.check_paths`, the samples of
@@ -69,12 +71,45 @@ def _candidates(W, seg, rng, n_vertex: int, n_partial: int):
     return sorted(out)
 
 
+def prune(world, W, cost, stats: dict | None = None):
+    """Greedy vertex pruning: from each kept vertex, the farthest later vertex that the
+    straight segment reaches free (all later vertices checked as one batch, coarse then at
+    the path check's samples), then on from there. W (k, nq) -> (k', nq), the same ends."""
+    from flexdrake.world.paths import check_paths
+
+    W = np.asarray(W, float)
+    if len(W) < 3:
+        return W
+    out = [0]
+    n_batches = 0
+    while out[-1] < len(W) - 1:
+        i = out[-1]
+        js = np.arange(len(W) - 1, i + 1, -1)  # farthest first
+        segs = [np.array([W[i], W[j]]) for j in js]
+        coarse = check_paths(world, segs, math.radians(4.0), 0.04, exact=False)
+        nxt = i + 1
+        cand = np.flatnonzero(coarse)[:6]  # the farthest few that pass the coarse check
+        if len(cand):
+            fine = check_paths(world, [segs[c] for c in cand])
+            n_batches += 2
+            ok = cand[fine]
+            if len(ok):
+                nxt = int(js[ok[0]])
+        else:
+            n_batches += 1
+        out.append(nxt)
+    if stats is not None:
+        stats["prune_batches"] = n_batches
+        stats["pruned"] = len(W) - len(out)
+    return W[out]
+
+
 def shortcut(
     world,
     W,
     cost,
     seed: int = 0,
-    rounds: int = 5,
+    rounds: int = 6,
     batch: int = 24,
     n_partial: int = 48,
     min_saving_s: float = 1e-3,
@@ -89,6 +124,11 @@ def shortcut(
     W = np.asarray(W, float)
     rng = np.random.default_rng(seed)
     st = {"rounds": 0, "checked": 0, "batches": 0, "applied": 0}
+    if len(W) > 3:
+        # the vertex-to-vertex jumps first (an RRT path has many), one batch per vertex kept
+        Wp = prune(world, W, cost, st)
+        if path_time(cost, Wp) <= path_time(cost, W):
+            W = Wp
     for _ in range(rounds):
         if len(W) < 3:
             break
@@ -115,7 +155,7 @@ def shortcut(
         # check's own samples for the few that pass: most blocked candidates cost little
         coarse = check_paths(world, segs, math.radians(4.0), 0.04, exact=False)
         free = np.zeros(len(segs), bool)
-        fine = np.flatnonzero(coarse)[: max(4, batch // 3)]
+        fine = np.flatnonzero(coarse)[: max(6, batch // 2)]
         if len(fine):
             free[fine] = check_paths(world, [segs[x] for x in fine])
         st["checked"] += len(order)
