@@ -371,7 +371,9 @@ def test_time_aware_shortcuts_never_slow_the_path_and_stay_free(planned):
     W = _jagged_free_path(world, robot, np.random.default_rng(5))
     stats = {}
     Ws = shortcut(world, W, pl.segment_cost, seed=3, stats=stats)
-    assert stats["batches"] >= 1 and stats["applied"] >= 1, stats
+    assert stats["batches"] + stats["prune_batches"] >= 1, stats
+    assert stats["applied"] + stats["pruned"] >= 1, stats
+    assert len(Ws) < len(W)
     assert np.array_equal(Ws[0], W[0]) and np.array_equal(Ws[-1], W[-1])
     assert world.check_path(Ws).free  # the one path checker, independently of the batches
     # the estimate is subadditive: never worse; the toppra timing of the same polyline too
@@ -395,6 +397,21 @@ def test_time_aware_shortcuts_never_slow_the_path_and_stay_free(planned):
     assert recheck(world, tp).free  # an independent second re-check agrees
 
 
+def test_ompl_draws_follow_the_seed_in_one_process():
+    from ompl import util as ou
+
+    from flexdrake.planning.path import seed_ompl
+
+    def draws(seed):
+        seed_ompl(seed)
+        rng = ou.RNG()  # constructed after the seeding, as the planners are
+        return [rng.uniform01() for _ in range(5)]
+
+    a, b, c = draws(7), draws(8), draws(7)
+    assert a == c and a != b
+
+
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_rrt_path_in_one_process(planned):
     _, robot, _, world, _ = planned
     from flexdrake.planning.path import moving_indices, rrt_connect
@@ -410,6 +427,14 @@ def test_the_same_seed_gives_the_same_rrt_path_in_one_process(planned):
     assert a is not None and b is not None and other is not None
     assert a.shape == b.shape and np.array_equal(a, b)
     assert a.shape != other.shape or not np.array_equal(a, other)
+    # the batched RRT: its own seeded draws
+    from flexdrake.planning.path import birrt
+
+    c = birrt(world, q0, q1, idx, seed=5, time_s=120.0)
+    d = birrt(world, q0, q1, idx, seed=5, time_s=120.0)
+    assert c is not None and d is not None and np.array_equal(c, d)
+    assert np.array_equal(c[0], q0) and np.array_equal(c[-1], q1)
+    assert robot.limit_violation(c).max() <= 1e-9
 
 
 def test_failed_and_colliding_reach_verdicts(planned):

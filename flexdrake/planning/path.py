@@ -92,22 +92,28 @@ def _edge_validator_class():
     class EdgeValidator(ob.MotionValidator):
         """OMPL's motion check of an edge as one ``check_many`` batch of its samples."""
 
-        def __init__(self, si, world, full):
+        def __init__(self, si, world, full, ends=()):
             super().__init__(si)
-            self.world, self.full = world, full
+            self.world, self.full, self.ends = world, full, ends
 
         def checkMotion(self, s1, s2, *rest):
             from flexdrake.world.paths import densify
 
             W = np.array([self.full(s1), self.full(s2)])
             Q, _ = densify(self.world, W, np.array([0.0, 1.0]), math.radians(1.0), 0.01)
-            return bool(self.world.check_many(Q, exact=False).free.all())
+            if self.world.check_many(Q, exact=False).free.all():
+                return True
+            # an edge from the start or the goal (free by the exact check, possibly within
+            # the field's bound of the room): the exact second opinion decides
+            if any(np.allclose(w, e, rtol=0.0, atol=1e-12) for w in W for e in self.ends):
+                return bool(self.world.check_many(Q, exact=True).free.all())
+            return False
 
     return EdgeValidator
 
 
-def _EdgeValidator(si, world, full):
-    return _edge_validator_class()(si, world, full)
+def _EdgeValidator(si, world, full, ends=()):
+    return _edge_validator_class()(si, world, full, ends)
 
 
 def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float = 0.6):
@@ -139,18 +145,23 @@ def rrt_connect(world, q0, q1, idx, seed: int, time_s: float = 3.0, widen: float
         q[idx] = [state[k] for k in range(n)]
         return q
 
+    ends = (np.asarray(q0, float), np.asarray(q1, float))
+
     def valid(state) -> bool:
         # the field's bound alone (stricter than the path check's exact second opinion):
         # states proven only by it lie so near contact that the edges between them at
-        # the resolution below would often dip in, and the path check throw the path away
-        return bool(world.check_many(full(state)[None], exact=False).free[0])
+        # the resolution below would often dip in, and the path check throw the path away;
+        # the start and the goal (free by the exact check) by the exact second opinion
+        q = full(state)
+        exact = any(np.allclose(q, e, rtol=0.0, atol=1e-12) for e in ends)
+        return bool(world.check_many(q[None], exact=exact).free[0])
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
     # every edge checked as one batch (one check_many call, not one Python call per state),
     # at the path check's samples (0.5 deg / 5 mm) with the field's bound alone (stricter
     # than the path check's exact second opinion: its edges pass the path check)
-    si.setMotionValidator(_EdgeValidator(si, world, full))
+    si.setMotionValidator(_EdgeValidator(si, world, full, ends))
     start, goal = space.allocState(), space.allocState()
     for k in range(n):
         start[k] = float(q0[idx[k]])
@@ -177,6 +188,7 @@ def birrt(
     batch: int = 16,
     step: float = 0.3,
     connect: float = 0.8,
+    iterations: int | None = None,
 ):
     """A bidirectional RRT with batched checks (issue 20 §2): every iteration grows one tree
     towards ``batch`` uniform samples in the box (``widen`` beyond q0 and q1, within the
@@ -185,7 +197,9 @@ def birrt(
     0.5 deg / 5 mm), then tries to join each new node to its nearest
     node of the other tree (edges up to ``connect`` rad, again one batch) and swaps the trees.
     Distances: Euclidean over the moving positions ``idx``, lengths x 5. Seeded numpy draws:
-    the same seed gives the same path. Returns (k, nq) waypoints or None after ``time_s``."""
+    the same seed gives the same path. ``iterations``: the budget in iterations (then the
+    result does not depend on the machine's speed; ``time_s`` is a wall-time cap), else
+    ``time_s`` alone. Returns (k, nq) waypoints or None."""
     import time as _time
 
     from flexdrake.world.paths import check_paths
@@ -224,7 +238,9 @@ def birrt(
     edge = dict(max_step_rad=math.radians(2.0), max_step_m=0.02, exact=False)
     t_end = _time.perf_counter() + float(time_s)
     a = 0
-    while _time.perf_counter() < t_end:
+    it = 0
+    while _time.perf_counter() < t_end and (iterations is None or it < iterations):
+        it += 1
         A, B = trees[a], trees[1 - a]
         S = rng.uniform(lo, hi, (batch, len(idx)))
         m = batch // 4  # goal bias: towards the other tree
@@ -232,9 +248,13 @@ def birrt(
         k, d = nearest(A, S)
         frac = np.minimum(1.0, step / np.maximum(d, 1e-12))[:, None]
         new = A["X"][k] + frac * (S - A["X"][k])
-        free = check_paths(
-            world, [full(np.array([A["X"][kk], x])) for kk, x in zip(k, new, strict=True)], **edge
-        )
+        segs = [full(np.array([A["X"][kk], x])) for kk, x in zip(k, new, strict=True)]
+        free = check_paths(world, segs, **edge)
+        root = np.flatnonzero((k == 0) & ~free)
+        if len(root):  # from the start or the goal, which may lie within the field's
+            # bound of the room (free by the exact second opinion): decided by it too
+            edge_exact = dict(edge, exact=True)
+            free[root] = check_paths(world, [segs[i] for i in root], **edge_exact)
         if free.any():
             base = len(A["X"])
             A["X"] = np.vstack([A["X"], new[free]])
@@ -348,7 +368,11 @@ def plan_path(
         t_a = time_s * 2 ** min(a, attempts - 1)
         spent += t_a
         if a < attempts:
-            name, W = "birrt", birrt(world, q0, q1, idx, seed + 7919 * a, t_a, widen)
+            # budgets in iterations (the same path on a busy machine as on an idle one),
+            # 20 x the time as a wall-time cap
+            its = 40 * 2**a
+            W = birrt(world, q0, q1, idx, seed + 7919 * a, 20 * t_a, widen, iterations=its)
+            name = "birrt"
         else:
             name, W = "rrtconnect", rrt_connect(world, q0, q1, idx, seed + 7919 * a, t_a, widen)
         if W is None:
