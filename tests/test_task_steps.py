@@ -358,3 +358,34 @@ def test_the_zone_depth_is_a_lower_bound_on_the_depth_in_the_balls():
         u = rng.normal(size=(20, 3))
         y = x + 0.999 * dd * u / np.linalg.norm(u, axis=1)[:, None]
         assert np.all(np.linalg.norm(y[:, None] - z.centres[None], axis=2).min(axis=1) <= 0.07)
+
+
+def test_the_manual_way_of_a_cut_is_a_staircase_within_tolerance(cut_plan, world, fk):
+    """compare: the manual way of the cut is a staircase of single-part moves (derived
+    within tol_m), simulated, and the figure of the task path is written."""
+    from flexdrake.compare import compare
+    from flexdrake.compare.taskfigs import task_pngs
+
+    act, res = cut_plan
+    c = compare(act, world=world, plan=res)
+    d = {s["name"]: s for s in c.derivation.steps}["cut"]
+    assert d["task"]["way"] == "staircase", d
+    assert d["task"]["status"] == "ok", d["task"]
+    assert d["operations"] >= 2
+    step = {s["name"]: s for s in c.steps}["cut"]
+    assert step["manual_s"] > 0
+    pngs = task_pngs(c)
+    assert list(pngs) == ["compare_task_cut.png"]
+    assert pngs["compare_task_cut.png"][:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_feed_the_joints_cannot_hold_is_infeasible_naming_the_limit(room, world):
+    steps = (
+        "  - {name: fast, kind: cut, points_m: [[3.0, -0.35, 1.3], [3.0, -0.15, 1.3]], "
+        "tool_axis: [1, 0, 0], feed_m_s: 2.0}\n"
+    )
+    res = plan(_activity(room, steps, extra="", name="fast.yaml"), world)
+    s = res.step("fast")
+    assert s.status == Status.INFEASIBLE
+    assert "cannot be held" in s.reason and "s = " in s.reason, s.reason
+    assert "rate limit" in s.reason or "pump" in s.reason or "accelerate" in s.reason
