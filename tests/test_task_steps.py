@@ -389,3 +389,31 @@ def test_a_feed_the_joints_cannot_hold_is_infeasible_naming_the_limit(room, worl
     assert s.status == Status.INFEASIBLE
     assert "cannot be held" in s.reason and "s = " in s.reason, s.reason
     assert "rate limit" in s.reason or "pump" in s.reason or "accelerate" in s.reason
+
+
+def test_the_tracker_follows_a_line_and_stops_where_the_arm_cannot(fk):
+    """Dense IK alone (no world): a 0.3 m line at 1 mm, every sample on it by the SDF's FK,
+    no position moving more than the bound between samples; a line out of reach stops with
+    the sample and its arc length."""
+    from flexdrake.ik.track import Tracker
+    from flexdrake.planning import taskpath as tp
+    from flexdrake.planning.task import free_mask
+    from flexdrake.robot import build
+
+    robot = build()
+    q0 = robot.q_default().copy()
+    q0[robot.index("swing2")] = math.radians(20)
+    tr = Tracker(robot, free_mask(robot))
+    p0, a0, _ = tr.pose(q0)
+    s, P = tp.polyline([p0, p0 + np.array([0.0, 0.3, -0.1])], 0.001)
+    A = np.repeat(a0[None], len(s), axis=0)
+    got = tr.track(q0, P, A, None, s=s)
+    assert got.ok and len(got.q) == len(s)
+    X = fk.poses(robot.position_names, got.q)
+    assert np.linalg.norm(X[:, :3, 3] - P, axis=1).max() <= 1e-4
+    assert np.degrees(np.arccos(np.clip(np.sum(X[:, :3, 2] * A, axis=1), -1, 1))).max() <= 0.01
+    assert got.max_step.max() <= 0.02
+    far = tp.polyline([p0, p0 + np.array([3.0, 0.0, 0.0])], 0.001)
+    got = tr.track(q0, far[1], np.repeat(a0[None], len(far[0]), axis=0), None, s=far[0])
+    assert not got.ok and 0 < got.index < len(far[0])
+    assert f"s = {far[0][got.index]:.3f} m" in got.reason
