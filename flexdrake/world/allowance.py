@@ -129,24 +129,53 @@ def _shrink(world, zone: Zone, workpiece: str) -> Zone:
     return Zone(zone.centres, r, zone.spacing_m)
 
 
-def _refine_near(V, F, zone: Zone, edge_m: float):
-    """(V, F) with the triangles near the zone split until no edge is longer than edge_m
-    (the rest as they are): the cut then follows the zone's boundary to within edge_m."""
+def _slice(V, F, n, o):
+    """(V, F) of the part of the triangles (V, F) on the side n . (x - o) >= 0."""
     import trimesh
 
+    if not len(F):
+        return V, F
+    out = trimesh.intersections.slice_faces_plane(V, F, np.asarray(n, float), np.asarray(o, float))
+    return np.asarray(out[0], float), np.asarray(out[1], np.int64)
+
+
+def _refine_near(V, F, zone: Zone, edge_m: float):
+    """(V, F) with the triangles within the zone's box (grown by edge_m) cut out at the box
+    and split until no edge is longer than edge_m; the rest as it is (the pieces outside the
+    box too). The cut then follows the zone's boundary to within edge_m."""
+    import trimesh
+
+    lo = zone.centres.min(axis=0) - zone.radii.max() - edge_m
+    hi = zone.centres.max(axis=0) + zone.radii.max() + edge_m
+    Vf = V[F]
     near = np.flatnonzero(
-        zone.near(
-            V[F].mean(axis=1),
-            np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1)
-            + np.linalg.norm(V[F[:, 1]] - V[F[:, 2]], axis=1)
-            + edge_m,
-        )
+        np.all(Vf.max(axis=1) >= lo, axis=1) & np.all(Vf.min(axis=1) <= hi, axis=1)
     )
     if not len(near):
         return V, F
-    Vs, Fs = trimesh.remesh.subdivide_to_size(V, F[near], max_edge=edge_m, max_iter=16)
-    rest = np.delete(F, near, axis=0)
-    return np.vstack([V, Vs]), np.vstack([rest, np.asarray(Fs, np.int64) + len(V)])
+    pieces = []  # (V, F) kept as they are
+    cur = (V, F[near])
+    for axis in range(3):
+        for sign, bound in ((1.0, lo), (-1.0, hi)):
+            nrm = np.zeros(3)
+            nrm[axis] = sign
+            o = np.zeros(3)
+            o[axis] = bound[axis]
+            pieces.append(_slice(*cur, -nrm, o))  # outside this face of the box
+            cur = _slice(*cur, nrm, o)
+    Vs, Fs = (
+        trimesh.remesh.subdivide_to_size(cur[0], cur[1], max_edge=edge_m, max_iter=20)
+        if len(cur[1])
+        else cur
+    )
+    pieces.append((np.asarray(Vs, float), np.asarray(Fs, np.int64)))
+    outV, outF, off = [V], [np.delete(F, near, axis=0)], len(V)
+    for pv, pf in pieces:
+        if len(pf):
+            outV.append(pv)
+            outF.append(pf + off)
+            off += len(pv)
+    return np.vstack(outV), np.vstack(outF)
 
 
 def _cut_part(part, zone: Zone, edge_m: float = 0.004):
