@@ -275,7 +275,8 @@ def _feed_check(pl, path: tp.TaskPath, Q, feed) -> str:
     if s1 <= s0:
         return ""
     grid = np.linspace(s0, s1, max(2, int((s1 - s0) / 0.002)))
-    sp = joint_spline(path.s, Q)
+    w = np.flatnonzero(path.part == tp.WORK)  # the work alone: the corners are kinks
+    sp = joint_spline(path.s[w], Q[w])
     bad = feed_limits(
         sp,
         grid,
@@ -306,6 +307,11 @@ def plan_cut(pl, step, st, world) -> TaskOutcome:
     p_now = tracker.pose(st.q)[0]
     s, p, A = cut_geometry(step, p_now)
     in_place = len(s) == 1 or (tool is not None and tool.kind == "shear")
+    if in_place and len(s) > 1:
+        raise SpecError(
+            f"{pl.activity.where}: step {step.name!r}: points_m: the tool {tool.name!r} cuts "
+            "in place (a shear): expected one point"
+        )
     feed = float(step.feed_m_s)
     if not in_place and tool is not None and not (tool.feed_min_m_s <= feed <= tool.feed_max_m_s):
         raise SpecError(
