@@ -3,17 +3,17 @@
 # (-2.25, -0.5). The gripper comes down onto the rim along the stem, takes it and turns the
 # wheel a full turn clockwise seen from above (closing), planned as motion (kind: turn):
 # the tcp follows the rim circle with the jaws across the rim, in arcs as long as the arm
-# can follow, with regrips between them.
+# can follow, with regrips between them. The crawler starts in front of the valve (the
+# space on the way there, west of x = -1 m, was not seen by the scanners: not free).
 # Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
 robot: ../../models/flexarm.yaml
 environment:
   - {file: ../../scans/test_field_small.e57}
 margin_m: 0.02
 start:
-  base: {x_m: 0.8, y_m: 0.5, yaw_deg: -150}   # as the example rubble_removal.yaml
+  base: {x_m: 0.3, y_m: 0.1, yaw_deg: -167}   # where rubble_removal.yaml drives to, facing the valve
   posture_deg: {swing2: -45}
 steps:
-  - {name: to_valve, kind: drive, to: {x_m: -0.8, y_m: -0.4, yaw_deg: 180}}
   - {name: open, kind: grip, width_m: 0.08}
   - {name: above_rim, kind: reach, target_m: [-2.13, -0.5, 0.95], approach: [0, 0, -1], approach_tol_deg: 15}
   - name: turn_wheel
@@ -26,4 +26,5 @@ steps:
     grip_width_m: 0.026
     approach_m: 0.2
     workpiece: test_field_small
+    allowance_m: 0.2             # the gripper may touch the wheel within 0.2 m of the rim
   - {name: home, kind: posture, posture_deg: {swing2: -45}}
