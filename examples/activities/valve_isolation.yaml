@@ -3,8 +3,8 @@
 # (-2.25, -0.5). The gripper comes down onto the rim along the stem, takes it and turns the
 # wheel a full turn clockwise seen from above (closing), planned as motion (kind: turn):
 # the tcp follows the rim circle with the jaws across the rim, in arcs as long as the arm
-# can follow, with regrips between them. The crawler starts in front of the valve (the
-# space on the way there, west of x = -1 m, was not seen by the scanners: not free).
+# can follow, with regrips between them. The crawler starts in front of the valve (a drive
+# further west meets floor no scanner saw, near (-1.2, -0.7) m: not free).
 # Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
 robot: ../../models/flexarm.yaml
 environment:
