@@ -134,6 +134,12 @@ def staircase(deriver, q0, path_p, path_a, s, tol_m, tol_rad, p_T=(0, 0, 0), a_T
     con = _Console(deriver, np.asarray(p_T, float), np.asarray(a_T, float))
     q = np.asarray(q0, float).copy()
     pairs, chunks = [], 0
+    # onto the path's start first (the moves before it may leave the tool beside it: a bend
+    # moves its four joints together); this entry is a move in free space, not held to tol
+    if np.linalg.norm(con.tr.pose(q)[0] - path_p[0]) > 0.1 * tol_m:
+        for name, amount, dq in con.moves(con.solve(q, path_p[0], path_a[0], iters=60)):
+            pairs.append((name, amount))
+            q = q + dq
     worst_d = worst_a = 0.0
     k = 0
     n = len(s)
