@@ -9,8 +9,9 @@ environment is the room without what lies inside ``S``; every check of the world
 proof for that environment:
 
 * distance fields (room, unknown space, the floor's): a point at depth ``d`` inside one ball
-  is at least ``d`` from everything outside S, so its lower bound becomes max(lower, d); the
-  upper bound is dropped (+inf) near the zone (it may no longer hold);
+  is at least ``d`` from everything outside S, so its lower bound becomes max(lower, d - 1 cm)
+  (1 cm shallower: the verifier's cut below keeps triangles up to a split edge inside a ball,
+  and the two must agree); the upper bound is dropped (+inf) near the zone;
 * the exact verifier: the workpiece's triangles wholly inside one ball are removed (what
   remains contains the room outside S; the workpiece is then an open surface);
 * the unknown voxels wholly inside one ball are free.
@@ -28,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 F32_SLACK_M = 1e-5
+EDGE_M = 0.004  # the workpiece's triangles near the zone are split to this edge length
+CUT_SLACK_M = EDGE_M + 0.006  # the fields' exemption is this much shallower than the cut
 
 
 @dataclass
@@ -104,7 +107,9 @@ class _ZoneField:
 
     def bounds(self, x):
         lo, hi = self._f.bounds(x)
-        d = self._zone.depth(np.asarray(x, float))
+        # the exemption reaches CUT_SLACK_M less deep than the verifier's cut (a kept
+        # triangle, split to EDGE_M, lies within that of the balls' boundary): the two agree
+        d = self._zone.depth(np.asarray(x, float)) - CUT_SLACK_M
         lo = np.maximum(lo, d)
         hi = np.where(-d < hi + 1e-9, np.inf, hi)
         return lo, hi
@@ -178,7 +183,7 @@ def _refine_near(V, F, zone: Zone, edge_m: float):
     return np.vstack(outV), np.vstack(outF)
 
 
-def _cut_part(part, zone: Zone, edge_m: float = 0.004):
+def _cut_part(part, zone: Zone, edge_m: float = EDGE_M):
     """The FieldPart without its triangles wholly inside one ball (an open surface); the
     triangles near the zone are split to ``edge_m`` first."""
     from flexdrake.world.field import FieldPart
