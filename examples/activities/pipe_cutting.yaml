@@ -3,15 +3,16 @@
 # the gripper, planned as motion (kind: cut): the cutter's front edge comes along its axis
 # (+x, towards the pipe) to the path's start, crosses the pipe along -y at 5 mm/s, and leaves
 # back along its axis. Contact with the scanned pipe inside the kerf (kerf_m around the path)
-# is intended; every other contact counts.
+# is intended; every other contact counts. The crawler starts where rubble_removal.yaml
+# drives to (a drive with the cutter in the gripper and the arm raised meets the room).
 # Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
 robot: ../../models/flexarm.yaml
 environment:
   - {file: ../../scans/test_field_small.e57}
 margin_m: 0.02
 start:
-  base: {x_m: 0.8, y_m: 0.5, yaw_deg: -150}   # as the example rubble_removal.yaml
-  posture_deg: {swing2: -45}
+  base: {x_m: 0.3, y_m: 0.1, yaw_deg: -40}    # where rubble_removal.yaml drives to, facing the pipe
+  posture_deg: {swing2: -20}
 tool:
   name: disc_cutter
   kind: cutter
@@ -26,7 +27,6 @@ tool:
   feed_max_m_s: 0.02
   kerf_m: 0.08
 steps:
-  - {name: to_pipe, kind: drive, to: {x_m: 0.8, y_m: -0.5, yaw_deg: -35}}
   - {name: approach, kind: reach, target_m: [1.98, -1.44, 1.0], approach: [1, 0, 0], approach_tol_deg: 10}
   - name: cut
     kind: cut
@@ -36,4 +36,4 @@ steps:
     lead_in_m: 0.05
     lead_out_m: 0.05
     workpiece: test_field_small
-  - {name: home, kind: posture, posture_deg: {swing2: -45}}
+  - {name: home, kind: posture, posture_deg: {swing2: -20}}
