@@ -28,7 +28,7 @@ TOOL = """tool:
   axis: [0, 0, 1]
   feed_min_m_s: 0.001
   feed_max_m_s: 0.02
-  kerf_m: 0.05
+  kerf_m: 0.08
 """
 CUT = (
     "  - {name: cut, kind: cut, points_m: [[3.35, -0.06, 1.15], [3.35, 0.06, 1.15]], "

@@ -25,7 +25,7 @@ tool:
   axis: [0, 0, 1]
   feed_min_m_s: 0.001
   feed_max_m_s: 0.02
-  kerf_m: 0.08
+  kerf_m: 0.12                 # the disc may touch the pipe within 0.12 m of the path
 steps:
   - {name: approach, kind: reach, target_m: [1.98, -1.44, 1.0], approach: [1, 0, 0], approach_tol_deg: 10}
   - name: cut
