@@ -1,8 +1,8 @@
 # Small-bore pipe cutting in the virtual test field (flexdrake/scans/scene.py): the 50 mm
 # vertical pipe at (2.2, -1.5), cut through at 1.0 m above the floor by a disc cutter held in
 # the gripper, planned as motion (kind: cut): the cutter's front edge comes along its axis
-# (+x, towards the pipe) to the path's start, crosses the pipe along -y at 5 mm/s, and leaves
-# back along its axis. Contact with the scanned pipe inside the kerf (kerf_m around the path)
+# (from the crawler towards the pipe) to the path's start, crosses the pipe at 5 mm/s, and
+# leaves back along its axis. Contact with the scanned pipe inside the kerf (kerf_m around the path)
 # is intended; every other contact counts. The crawler starts where rubble_removal.yaml
 # drives to (a drive with the cutter in the gripper and the arm raised meets the room).
 # Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
@@ -27,11 +27,11 @@ tool:
   feed_max_m_s: 0.02
   kerf_m: 0.12                 # the disc may touch the pipe within 0.12 m of the path
 steps:
-  - {name: approach, kind: reach, target_m: [1.98, -1.44, 1.0], approach: [1, 0, 0], approach_tol_deg: 10}
+  - {name: approach, kind: reach, target_m: [2.008, -1.417, 1.0], approach: [0.765, -0.644, 0], approach_tol_deg: 10}
   - name: cut
     kind: cut
-    points_m: [[2.23, -1.44, 1.0], [2.23, -1.56, 1.0]]
-    tool_axis: [1, 0, 0]
+    points_m: [[2.184, -1.565, 1.0], [2.262, -1.473, 1.0]]   # across the pipe, 30 mm beyond its axis
+    tool_axis: [0.765, -0.644, 0]                             # along the arm, towards the pipe
     feed_m_s: 0.005
     lead_in_m: 0.05
     lead_out_m: 0.05

@@ -136,6 +136,23 @@ def plan_turn(pl, step, st, world) -> TaskOutcome:
         "tol_deg": step.tol_deg,
         "zone_m": _thin(np.asarray(zone_pts)).tolist() if zone is not None else [],
     }
+    import os as _os
+
+    if _os.path.exists("/tmp/tk/debug_turn"):
+        from flexdrake.planning.recheck import recheck as _rc
+
+        with open("/tmp/tk/debug_out.txt", "w") as f:
+            chk = _rc(wcheck, timed)
+            f.write(f"{chk}\n")
+            q = timed.q(np.array([chk.t_s]))[0]
+            rep = wcheck.verify(q)
+            f.write(f"verify {rep.min_clearance_m} {rep.contacts}\n")
+            rep2 = wcheck.check(q)
+            f.write(f"check {rep2.min_clearance_m} {rep2.contacts}\n")
+            f.write(f"tcp {robot.p_WTcp(q)} grip {q[gi]}\n")
+            res, _ = wcheck.verifier.shape_results(*[x[0] for x in wcheck.kin.poses(q[None])], 0.05)
+            for r_ in sorted(res, key=lambda r: r.distance_m)[:6]:
+                f.write(f"shape {r_.shape} {r_.link} {r_.part} {r_.distance_m:.4f} robot {r_.point_robot_W} env {r_.point_env_W} depth {zone.depth(r_.point_env_W[None])}\n")
     fast = rate if mode == "rim" else min(rate, float(robot.v_max[ti]))
     return TaskOutcome("ok", "", timed, f"turn:{mode}", abs(theta) / fast, wcheck, info)
 
