@@ -114,7 +114,23 @@ def plan_turn(pl, step, st, world) -> TaskOutcome:
     if mode == "coaxial":
         out = _coaxial(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_rad)
     else:
-        out = _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_rad)
+        out = _rim(
+            pl,
+            step,
+            st,
+            tracker,
+            c,
+            n,
+            a,
+            theta,
+            rate,
+            open_w,
+            width,
+            tol_m,
+            tol_rad,
+            world,
+            radius,
+        )
     if isinstance(out, TaskOutcome):
         out.planner = f"turn:{mode}"
         return out
@@ -136,23 +152,6 @@ def plan_turn(pl, step, st, world) -> TaskOutcome:
         "tol_deg": step.tol_deg,
         "zone_m": _thin(np.asarray(zone_pts)).tolist() if zone is not None else [],
     }
-    import os as _os
-
-    if _os.path.exists("/tmp/tk/debug_turn"):
-        from flexdrake.planning.recheck import recheck as _rc
-
-        with open("/tmp/tk/debug_out.txt", "w") as f:
-            chk = _rc(wcheck, timed)
-            f.write(f"{chk}\n")
-            q = timed.q(np.array([chk.t_s]))[0]
-            rep = wcheck.verify(q)
-            f.write(f"verify {rep.min_clearance_m} {rep.contacts}\n")
-            rep2 = wcheck.check(q)
-            f.write(f"check {rep2.min_clearance_m} {rep2.contacts}\n")
-            f.write(f"tcp {robot.p_WTcp(q)} grip {q[gi]}\n")
-            res, _ = wcheck.verifier.shape_results(*[x[0] for x in wcheck.kin.poses(q[None])], 0.05)
-            for r_ in sorted(res, key=lambda r: r.distance_m)[:6]:
-                f.write(f"shape {r_.shape} {r_.link} {r_.part} {r_.distance_m:.4f} robot {r_.point_robot_W} env {r_.point_env_W} depth {zone.depth(r_.point_env_W[None])}\n")
     fast = rate if mode == "rim" else min(rate, float(robot.v_max[ti]))
     return TaskOutcome("ok", "", timed, f"turn:{mode}", abs(theta) / fast, wcheck, info)
 
@@ -273,7 +272,7 @@ def _coaxial(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, 
     return pieces, info, np.vstack([path.p, c[None]])
 
 
-def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_rad):
+def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_rad, world, radius):
     robot = pl.robot
     gi = robot.index("grip")
     u, v, _ = tp.arc_frame(n)
@@ -294,12 +293,24 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
     qc = _set(Q[-1], gi, width)
     tr = tracker.track(qc, P, A, radial, tol_m=tol_m, tol_rad=tol_rad, s=s)
     k_end = len(s) if tr.ok else max(0, tr.index - BACKOFF_SAMPLES)
+    # the world of the step (the allowance around the approach, the arc and above it) and
+    # the arc only as far as the arm stays free in it (the conservative check)
+    lifted = P[: len(tr.q)] + step.approach_m * n
+    zone_all = np.vstack([path.p, P[: len(tr.q)], lifted[::-1]])
+    wcheck, _ = task_world(pl, world, zone_all, radius, step.workpiece)
+    blocked = ""
+    if k_end > 1:
+        many = wcheck.check_many(tr.q[:k_end])
+        hit = np.flatnonzero(many.colliding)
+        if len(hit):
+            blocked = f"the arm is not free beyond {math.degrees(s[hit[0]] / r):.1f} deg"
+            k_end = max(0, int(hit[0]) - BACKOFF_SAMPLES)
     arc_max = s[k_end - 1] / r if k_end > 1 else 0.0
     if arc_max < min(MIN_ARC_RAD, abs(theta)) - 1e-9:
         return TaskOutcome(
             "infeasible",
             f"the rim cannot be followed {math.degrees(MIN_ARC_RAD):.0f} deg from the grip "
-            f"point ({g0[0]:.3f}, {g0[1]:.3f}, {g0[2]:.3f}) m: {tr.reason}",
+            f"point ({g0[0]:.3f}, {g0[1]:.3f}, {g0[2]:.3f}) m: {blocked or tr.reason}",
         )
     arc_Q = tr.q[:k_end]
     app = _line_timed(pl, path, Q)
@@ -357,12 +368,12 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
         "angle_done_deg": float(sum(arcs)),
         "held_s": grips,
         "arc_max_deg": math.degrees(arc_max),
-        "arc_limit": tr.reason if not tr.ok else "",
+        "arc_limit": blocked or (tr.reason if not tr.ok else ""),
         "max_path_deviation_mm": float(max([*dev, m_app["dev_m"].max()]) * 1000),
         "max_orientation_deviation_deg": float(np.degrees(max([*ang, m_app["ang_rad"].max()]))),
         "path_m": _thin(P[: len(arc_Q)]).tolist(),
     }
-    return pieces, info, np.vstack(zone_pts)
+    return pieces, info, zone_all
 
 
 def _arc_upto(s, Q, P, R, c, n, r, s_end):
