@@ -11,8 +11,8 @@ environment:
   - {file: ../../scans/test_field_small.e57}
 margin_m: 0.02
 start:
-  base: {x_m: 0.3, y_m: 0.1, yaw_deg: -40}    # where rubble_removal.yaml drives to, facing the pipe
-  posture_deg: {swing2: 10}
+  base: {x_m: 0.3, y_m: 0.1, yaw_deg: -167}   # as valve_isolation.yaml (the arm turns to the pipe)
+  posture_deg: {swing2: -45}
 tool:
   name: disc_cutter
   kind: cutter
@@ -36,4 +36,4 @@ steps:
     lead_in_m: 0.05
     lead_out_m: 0.05
     workpiece: test_field_small
-  - {name: home, kind: posture, posture_deg: {swing2: 10}}
+  - {name: home, kind: posture, posture_deg: {swing2: -45}}

@@ -27,4 +27,4 @@ steps:
     approach_m: 0.2
     workpiece: test_field_small
     allowance_m: 0.2             # the gripper may touch the wheel within 0.2 m of the rim
-  - {name: home, kind: posture, posture_deg: {swing2: -20}}
+  - {name: home, kind: posture, posture_deg: {swing2: -45}}
