@@ -17,6 +17,7 @@ from flexdrake.results import Status
 PIPE_X, PIPE_R = 3.35, 0.025
 WHEEL_C = np.array([2.3, 0.8, 0.85])
 WHEEL_R = 0.12
+HUB_C = np.array([2.3, 1.6, 0.85])
 TOOL = """tool:
   name: blade
   kind: cutter
@@ -46,15 +47,20 @@ def room(tmp_path_factory):
         radius=PIPE_R, segment=[[PIPE_X, 0, 0.0], [PIPE_X, 0, 2.0]], sections=48
     )
     pipe.export(folder / "pipe.stl")
-    c = WHEEL_C
-    wheel = trimesh.creation.torus(major_radius=WHEEL_R, minor_radius=0.012, major_sections=48)
-    wheel.apply_translation(c)
-    stem = trimesh.creation.cylinder(
-        radius=0.015, segment=[c - np.array([0, 0, 0.35]), c + np.array([0, 0, 0.02])]
-    )
-    nut = trimesh.creation.box(extents=[0.03, 0.03, 0.2])
-    nut.apply_translation(c + np.array([0, 0, 0.1]))
-    trimesh.util.concatenate([wheel, stem, nut]).export(folder / "wheel.stl")
+    parts = []
+    for c, nut_h in ((WHEEL_C, 0.0), (HUB_C, 0.2)):  # a hand wheel; one with a tall nut
+        wheel = trimesh.creation.torus(major_radius=WHEEL_R, minor_radius=0.012, major_sections=48)
+        wheel.apply_translation(c)
+        dz = np.array([0.0, 0.0, 1.0])
+        parts += [
+            wheel,
+            trimesh.creation.cylinder(radius=0.015, segment=[c - 0.35 * dz, c + 0.02 * dz]),
+        ]
+        if nut_h:
+            nut = trimesh.creation.box(extents=[0.03, 0.03, nut_h])
+            nut.apply_translation(c + 0.5 * nut_h * dz)
+            parts.append(nut)
+    trimesh.util.concatenate(parts).export(folder / "wheel.stl")
     blocker = trimesh.creation.box(extents=[0.05, 0.05, 0.3])
     blocker.apply_translation([3.35, 0.2, 1.15])
     blocker.export(folder / "blocker.stl")
@@ -284,14 +290,14 @@ def test_a_rim_turn_turns_the_wheel_by_its_angle_with_the_tcp_on_the_rim(room, w
 def test_a_coaxial_turn_regrips_beyond_turn2s_range(room, world, fk):
     steps = (
         "  - {name: open, kind: grip, width_m: 0.1}\n"
-        "  - {name: over, kind: reach, target_m: [2.3, 0.8, 1.12], approach: [0, 0, -1], "
+        "  - {name: over, kind: reach, target_m: [2.3, 1.6, 1.25], approach: [0, 0, -1], "
         "approach_tol_deg: 5}\n"
-        "  - {name: turn, kind: turn, stem_point_m: [2.3, 0.8, 0.92], stem_axis: [0, 0, 1], "
+        "  - {name: turn, kind: turn, stem_point_m: [2.3, 1.6, 1.0], stem_axis: [0, 0, 1], "
         "radius_m: 0, angle_deg: -420, handle_rate_deg_s: 30, grip_width_m: 0.05, "
-        "approach_m: 0.2, workpiece: wheel}\n"
+        "approach_m: 0.25, workpiece: wheel}\n"
     )
     res = plan(
-        _activity(room, steps, posture="{swing2: -20}", extra="", name="hub.yaml", y=0.8), world
+        _activity(room, steps, posture="{swing2: -20}", extra="", name="hub.yaml", y=1.6), world
     )
     assert res.status == Status.OK, res.reason
     info = res.step("turn").task
@@ -299,7 +305,7 @@ def test_a_coaxial_turn_regrips_beyond_turn2s_range(room, world, fk):
     angle, X, held = _held_angle(res, "turn", fk, 0.05, "coaxial")
     assert angle == pytest.approx(-420.0, abs=0.05)
     # the gripper axis on the stem while held
-    assert np.all(np.linalg.norm(X[held, :2, 3] - WHEEL_C[:2], axis=1) <= 0.002)
+    assert np.all(np.linalg.norm(X[held, :2, 3] - HUB_C[:2], axis=1) <= 0.002)
 
 
 @pytest.mark.parametrize(
