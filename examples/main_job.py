@@ -1,11 +1,13 @@
 """The main job (``make demo``): the example activity planned end to end, set beside the
 manual way, and the dismantling schedule updated with the result.
 
-The schedule's robot rows A60 (valve isolation, ``activities/valve_isolation.yaml``: the
-hand wheel turned by a ``turn`` step), A80 (rubble removal, below) and A100 (small-bore pipe
-cutting, ``activities/pipe_cutting.yaml``: a ``cut`` step with the disc cutter) are each
-planned, compared and then written into the schedule together (A80's files in ``results/``,
-the others' in ``results/A60/`` and ``results/A100/``); ``--config`` plans one activity.
+``--rows A60,A80,A100`` plans the schedule's robot rows A60 (valve isolation,
+``activities/valve_isolation.yaml``: the hand wheel turned by a ``turn`` step), A80 (rubble
+removal, below) and A100 (small-bore pipe cutting, ``activities/pipe_cutting.yaml``: a ``cut``
+step with the disc cutter), compares each and writes them into the schedule together (A80's
+files in ``results/``, the others' in ``results/A60/`` and ``results/A100/``); the default is
+A80 alone until A60 and A100 are proven feasible in the committed scan (see docs/tasks.md);
+``--config`` plans one activity.
 
 1. ``examples/rubble_removal.yaml`` (drive to the rubble, reach above the 278 mm cone, descend,
    grasp, lift, carry, drop, home, drive back) in the virtual test field's laser scan: the scan
@@ -168,9 +170,9 @@ def main(argv=None) -> int:
     parser.add_argument("--activity-id", default="A80", help="the row --config updates")
     parser.add_argument(
         "--rows",
-        default="A60,A80,A100",
-        help="the robot rows planned (their activity files) and updated, without --config; "
-        "A80 writes to --out-dir, the others to --out-dir/ID",
+        default="A80",
+        help="the robot rows planned (their activity files) and updated together, without "
+        "--config, e.g. A60,A80,A100; A80 writes to --out-dir, the others to --out-dir/ID",
     )
     parser.add_argument("--out-dir", default=str(REPO / "results"))
     parser.add_argument("--seed", type=int, default=None)
