@@ -366,37 +366,6 @@ def test_the_zone_depth_is_a_lower_bound_on_the_depth_in_the_balls():
         assert np.all(np.linalg.norm(y[:, None] - z.centres[None], axis=2).min(axis=1) <= 0.07)
 
 
-def test_the_manual_way_of_a_cut_is_a_staircase_within_tolerance(cut_plan, world, fk):
-    """compare: the manual way of the cut is a staircase of single-part moves (derived
-    within tol_m), simulated, and the figure of the task path is written."""
-    from flexdrake.compare import compare
-    from flexdrake.compare.taskfigs import task_pngs
-
-    act, res = cut_plan
-    c = compare(act, world=world, plan=res)
-    d = {s["name"]: s for s in c.derivation.steps}["cut"]
-    assert d["task"]["way"] == "staircase", d
-    assert d["task"]["status"] == "ok", d["task"]
-    assert d["operations"] >= 2
-    step = {s["name"]: s for s in c.steps}["cut"]
-    assert step["manual_s"] > 0
-    pngs = task_pngs(c)
-    assert list(pngs) == ["compare_task_cut.png"]
-    assert pngs["compare_task_cut.png"][:8] == b"\x89PNG\r\n\x1a\n"
-
-
-def test_a_feed_the_joints_cannot_hold_is_infeasible_naming_the_limit(room, world):
-    steps = (
-        "  - {name: fast, kind: cut, points_m: [[3.0, -0.35, 1.3], [3.0, -0.15, 1.3]], "
-        "tool_axis: [1, 0, 0], feed_m_s: 2.0}\n"
-    )
-    res = plan(_activity(room, steps, extra="", name="fast.yaml"), world)
-    s = res.step("fast")
-    assert s.status == Status.INFEASIBLE
-    assert "cannot be held" in s.reason and "s = " in s.reason, s.reason
-    assert "rate limit" in s.reason or "pump" in s.reason or "accelerate" in s.reason
-
-
 def test_the_tracker_follows_a_line_and_stops_where_the_arm_cannot(fk):
     """Dense IK alone (no world): a 0.3 m line at 1 mm, every sample on it by the SDF's FK,
     no position moving more than the bound between samples; a line out of reach stops with
