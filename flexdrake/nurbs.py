@@ -16,6 +16,7 @@ from that table, so :meth:`NurbsCurve.point_at_length` is exact to ~1e-9 of the 
 
 from __future__ import annotations
 
+import math
 from math import comb
 
 import numpy as np
@@ -473,3 +474,21 @@ class NurbsCurve:
         P1 = P0 + max(sol[0], 0.0) * tan
         rest = sol[1:].reshape(k, 3)
         return cls(np.vstack([P0, P1, rest]), degree=degree, knots=U)
+
+
+def resample_polyline(P: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """(s (m,), points (m, 3)): the polyline P (k, 3) resampled every <= ``spacing`` m along
+    its length, its vertices kept; s is the arc length (m) of each point."""
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    pts = [P[:1]]
+    ss = [np.zeros(1)]
+    s0 = 0.0
+    for i, L in enumerate(seg):
+        if L <= 0:
+            continue
+        k = max(1, math.ceil(L / spacing - 1e-9))
+        u = np.arange(1, k + 1) / k
+        pts.append(P[i] + u[:, None] * (P[i + 1] - P[i]))
+        ss.append(s0 + u * L)
+        s0 += L
+    return np.concatenate(ss), np.vstack(pts)

@@ -11,14 +11,12 @@ previous step's last operation to the end of its own (switching times included).
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexdrake.compare.steps import step_times, task_worlds
 from flexdrake.results import Result, Status, worst
-
-STEP_NOTE = re.compile(r"^\s*step\s+(\S+)")
 
 
 @dataclass
@@ -109,39 +107,6 @@ class Comparison(Result):
         return "\n".join(out) + "\n"
 
 
-def step_of_operations(operations, step_names: list[str]) -> list[str | None]:
-    """The step each operation belongs to: the name in its note (``step NAME ...``), else
-    the step of the operation before it (the first: the first step)."""
-    out, current = [], step_names[0] if step_names else None
-    known = set(step_names)
-    for op in operations:
-        m = STEP_NOTE.match(op.note or "")
-        if m and m.group(1) in known:
-            current = m.group(1)
-        out.append(current)
-    return out
-
-
-def step_times(run, operations, step_names: list[str]) -> dict[str, tuple[float, float, int]]:
-    """{step: (t_start_s, t_end_s, n_operations)} of a manual run: a step ends with its last
-    operation and starts where the previous step ended."""
-    owner = step_of_operations(operations, step_names)
-    ends: dict[str, float] = {}
-    counts: dict[str, int] = {}
-    for m in run.motions:
-        s = owner[m.index]
-        if s is None:
-            continue
-        ends[s] = max(ends.get(s, 0.0), min(m.t_end_s, run.duration_s))
-        counts[s] = counts.get(s, 0) + 1
-    out, t = {}, 0.0
-    for name in step_names:
-        end = ends.get(name, t)
-        out[name] = (t, max(end, t), counts.get(name, 0))
-        t = max(end, t)
-    return out
-
-
 def flow_series(flow_model, t: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """Pump flow (l/min) along a sampled trajectory (velocities by central differences)."""
     if len(t) < 2:
@@ -225,7 +190,6 @@ def compare(
     t0 = time.perf_counter()
     names = [g.name for g in goals]
     held = _held_worlds(activity, world, operations, names, planner_config, start_q)
-    from flexdrake.compare.taskfigs import task_worlds
 
     held = task_worlds(held, activity, world, plan, operations, names, planner_config)
     run = simulate(operations, world, start_q, console, worlds=held)

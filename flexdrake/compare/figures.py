@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from flexdrake.compare.steps import task_steps
+
 # what a panel shows: (title, unit, positions averaged); bends are the mean of the four joints
 _PANELS = [
     ("crawler_turn", "deg", ["crawler_qz"]),
@@ -135,7 +137,63 @@ def write_figures(comparison, out_dir) -> dict[str, str]:
         "compare_steps.png": steps_png(comparison.steps),
         "compare_flow.png": flow_png(comparison.flow_series, comparison.flow["pump_flow_l_min"]),
     }
-    from flexdrake.compare.taskfigs import task_pngs
-
     files |= task_pngs(comparison)  # the task steps: the task path against both tool paths
     return {k: str(write_atomic(out / k, v)) for k, v in files.items()}
+
+
+# -- the task steps: the task path against both tool-point paths ---------------------------
+def _tool_points(robot, names, Q, p_T):
+    from flexdrake.ik.track import Tracker
+
+    idx = [names.index(n) for n in robot.position_names]
+    tr = Tracker(robot, np.ones(robot.nq, bool), p_T)
+    return tr.poses(np.asarray(Q)[:, idx])[0]
+
+
+def task_pngs(comparison) -> dict[str, bytes]:
+    """{``compare_task_<step>.png``: PNG} for every task step of the comparison."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plan, run = comparison.plan, comparison.run
+    if plan is None or run is None:
+        return {}
+    robot = getattr(comparison, "robot", None)
+    tasks = task_steps(plan)
+    if not tasks or robot is None:
+        return {}
+    man = {s["name"]: s for s in comparison.steps}
+    out = {}
+    for s in tasks:
+        p_T = np.asarray(s.task.get("tool_point_m", [0.0, 0.0, 0.0]), float)
+        tr = plan.trajectory
+        sel = (tr.t >= s.t_start_s) & (tr.t <= s.t_end_s)
+        P_opt = _tool_points(robot, list(tr.position_names), tr.q[sel], p_T)
+        m = man.get(s.name, {})
+        a = m.get("manual_start_s")
+        b = m.get("manual_end_s")
+        P_man = None
+        if a is not None and b is not None:
+            selm = (run.t >= a) & (run.t <= b)
+            if selm.any():
+                P_man = _tool_points(robot, list(run.position_names), run.Q[selm], p_T)
+        path = np.asarray(s.task.get("path_m", []), float).reshape(-1, 3)
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+        for ax, (i, j, lab) in zip(
+            axes, ((0, 1, "top (x, y)"), (0, 2, "side (x, z)")), strict=True
+        ):
+            if len(path):
+                ax.plot(path[:, i], path[:, j], "k-", lw=3, alpha=0.35, label="task path")
+            ax.plot(P_opt[:, i], P_opt[:, j], "b-", lw=1, label="optimal tool point")
+            if P_man is not None:
+                ax.plot(P_man[:, i], P_man[:, j], "r--", lw=1, label="manual tool point")
+            ax.set_title(f"{s.name} ({s.kind}, {s.task.get('mode', '')}): {lab}")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_xlabel("m")
+        axes[0].legend(loc="best", fontsize=8)
+        fig.tight_layout()
+        out[f"compare_task_{s.name}.png"] = _png(fig)
+        plt.close(fig)
+    return out

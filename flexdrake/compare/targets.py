@@ -89,7 +89,7 @@ def missed_steps(activity, robot, run, times: dict, plan) -> list[tuple[str, str
     """[(step name, kind, why)] of the activity's steps whose targets the manual ``run``
     (a :class:`~flexdrake.manual.simulate.ManualRun`) does not reach at the end of the
     step's operations (``times``: {step: (t_start_s, t_end_s, n_operations)}, from
-    :func:`flexdrake.compare.compare.step_times`); ``plan`` gives the planned posture at each
+    :func:`flexdrake.compare.steps.step_times`); ``plan`` gives the planned posture at each
     step's end. A step with no operation that the run's posture already meets counts as done."""
     steps = {s.name: s for s in getattr(activity, "steps", None) or []}
     t_plan, Q_plan = np.asarray(plan.trajectory.t, float), np.asarray(plan.trajectory.q, float)

@@ -387,7 +387,10 @@ def plan_motion(pl: Planner, step, st: _State, world) -> StepOutcome:
 def plan_task_step(pl: Planner, step, st: _State, world) -> StepOutcome:
     """A ``turn`` or ``cut`` step (:mod:`.task`), re-checked in the task's world (the
     workpiece allowance and the tool)."""
-    from flexdrake.planning.task import plan_task
+    if step.kind == "cut":
+        from flexdrake.planning.task import plan_cut as plan_task
+    else:
+        from flexdrake.planning.turn import plan_turn as plan_task
 
     t = plan_task(pl, step, st, world)
     out = StepOutcome(

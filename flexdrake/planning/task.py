@@ -419,15 +419,6 @@ def _deviation(info: dict) -> str:
 
 
 # -- the planner's hooks ------------------------------------------------------------------
-def plan_task(pl, step, st, world) -> TaskOutcome:
-    """A ``turn`` or ``cut`` step (the planner's one dispatch)."""
-    if step.kind == "cut":
-        return plan_cut(pl, step, st, world)
-    from flexdrake.planning.turn import plan_turn
-
-    return plan_turn(pl, step, st, world)
-
-
 def tool_held(pl):
     """The activity's tool as a held object on the hand (cached), or None."""
     cache = pl.__dict__.setdefault("_task_cache", {})
@@ -436,9 +427,9 @@ def tool_held(pl):
         if tool is None:
             cache["tool_held"] = None
         else:
-            from flexdrake.robot.tool import tool_object
+            from flexdrake.world.held import HeldObject
 
-            cache["tool_held"] = tool_object(pl.robot, tool, pl.activity.resolve)
+            cache["tool_held"] = HeldObject.from_tool(pl.robot, tool, pl.activity.resolve)
     return cache["tool_held"]
 
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdrake.errors import InputError
+from flexdrake.nurbs import resample_polyline
 
 LEAD_IN, WORK, LEAD_OUT = 0, 1, 2
 
@@ -81,30 +82,12 @@ def perpendicular(axis) -> np.ndarray:
     raise AssertionError("unreachable")  # pragma: no cover
 
 
-def _resample(P: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """(s (m,), points (m, 3)) along the polyline P (k, 3) every <= spacing, keeping the
-    vertices."""
-    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    pts = [P[:1]]
-    ss = [np.zeros(1)]
-    s0 = 0.0
-    for i, L in enumerate(seg):
-        if L <= 0:
-            continue
-        k = max(1, math.ceil(L / spacing - 1e-9))
-        u = np.arange(1, k + 1) / k
-        pts.append(P[i] + u[:, None] * (P[i + 1] - P[i]))
-        ss.append(s0 + u * L)
-        s0 += L
-    return np.concatenate(ss), np.vstack(pts)
-
-
 def polyline(points, spacing: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
     """(s (m,), p (m, 3)) of the straight segments through points (k >= 2, 3)."""
     P = np.asarray(points, float)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) < 2 or not np.isfinite(P).all():
         raise InputError(f"points_m: expected >= 2 points [x, y, z], got {points!r}")
-    return _resample(P, spacing)
+    return resample_polyline(P, spacing)
 
 
 def arc_frame(axis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -302,7 +302,7 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
     if k_end > 1:
         # with 5 mm to spare: the timed arc runs between these samples
         many = wcheck.check_many(tr.q[:k_end], accurate=True)
-        hit = np.flatnonzero(many.colliding | (many.min_clearance_m < wcheck.margin_m + 0.005))
+        hit = np.flatnonzero(~many.free | (many.min_clearance_m < wcheck.margin_m + 0.005))
         if len(hit):
             blocked = f"the arm is not free beyond {math.degrees(s[hit[0]] / r):.1f} deg"
             k_end = max(0, int(hit[0]) - BACKOFF_SAMPLES)

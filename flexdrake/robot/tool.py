@@ -119,30 +119,6 @@ class ToolSpec:
         return X
 
 
-def tool_object(robot, tool: ToolSpec, resolve=None):
-    """The tool as a :class:`~flexdrake.world.held.HeldObject` on the hand (no pick-up zone:
-    it is checked everywhere)."""
-    from flexdrake.world.held import HeldObject
-
-    X_HT = np.eye(4)
-    X_HT[2, 3] = robot.spec.tcp_offset_m  # the tcp on the hand
-    X_TS = tool.X_TS()
-    if tool.file:
-        from flexdrake import scans
-
-        path = resolve(tool.file, "tool.file") if resolve is not None else tool.file
-        mesh = scans.read_mesh(path, unit=tool.unit)
-        lo, hi = np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1])
-        X_TS = X_TS.copy()
-        X_TS[:3, 3] = X_TS[:3, 3] + X_TS[:3, :3] @ (0.5 * (lo + hi))
-        kind, dims = "box", tuple(float(v) for v in hi - lo)
-    elif tool.shape == "cylinder":
-        kind, dims = "cylinder", (float(tool.radius_m), float(tool.length_m))
-    else:
-        kind, dims = "box", tuple(float(v) for v in tool.size_m)
-    return HeldObject(kind, dims, "hand", X_HT @ X_TS, None, 0.0)
-
-
 def tool_drawing(tool: ToolSpec, t_end_s: float) -> dict | None:
     """The replay's held-object entry for a cylinder tool (None for other shapes)."""
     if tool.file or tool.shape != "cylinder":

@@ -74,13 +74,13 @@ class Zone:
 
 def capsule_zone(points: np.ndarray, radius: float, spacing_m: float = 0.005) -> Zone:
     """Balls of ``radius`` every <= spacing_m along the polyline through points (k, 3)."""
-    from flexdrake.planning.taskpath import _resample
+    from flexdrake.nurbs import resample_polyline
 
     P = np.asarray(points, float).reshape(-1, 3)
     if len(P) == 1:
         C = P
     else:
-        _, C = _resample(P, spacing_m)
+        _, C = resample_polyline(P, spacing_m)
     return Zone(C, np.full(len(C), float(radius)), spacing_m)
 
 

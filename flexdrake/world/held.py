@@ -77,6 +77,29 @@ class HeldObject:
         return cls._grasped(robot, q, "box", tuple(float(v) for v in hi - lo), X, margin_m)
 
     @classmethod
+    def from_tool(cls, robot, tool, resolve=None):
+        """The tool in the gripper (:class:`flexdrake.robot.tool.ToolSpec`) as a held object on
+        the hand, with no pick-up zone: it is checked everywhere. ``resolve(path, field)``
+        finds a mesh file named relative to the activity."""
+        X_HT = np.eye(4)
+        X_HT[2, 3] = robot.spec.tcp_offset_m  # the tcp on the hand
+        X_TS = tool.X_TS()
+        if tool.file:
+            from flexdrake import scans
+
+            path = resolve(tool.file, "tool.file") if resolve is not None else tool.file
+            mesh = scans.read_mesh(path, unit=tool.unit)
+            lo, hi = np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1])
+            X_TS = X_TS.copy()
+            X_TS[:3, 3] = X_TS[:3, 3] + X_TS[:3, :3] @ (0.5 * (lo + hi))
+            kind, dims = "box", tuple(float(v) for v in hi - lo)
+        elif tool.shape == "cylinder":
+            kind, dims = "cylinder", (float(tool.radius_m), float(tool.length_m))
+        else:
+            kind, dims = "box", tuple(float(v) for v in tool.size_m)
+        return cls(kind, dims, "hand", X_HT @ X_TS, None, 0.0)
+
+    @classmethod
     def _grasped(cls, robot, q, kind, dims, X_LO, margin_m):
         link = robot.plant.GetBodyByName("hand", robot.instance)
         robot.set_q(q)
