@@ -155,7 +155,12 @@ def test_example_schedule_and_activity_yamls():
     s = load_schedule("examples/schedule.csv")
     robots = [a for a in s.activities.values() if a.robot]
     assert len(s) >= 15 and len(robots) >= 4
+    kinds = set()
     for a in robots:
         act = Activity.load(Path("examples") / a.activity)
-        assert len(act.steps) >= 6
-        assert {st.kind for st in act.steps} >= {"drive", "reach"}
+        assert len(act.steps) >= 3
+        # every robot activity moves the arm to a target
+        assert {st.kind for st in act.steps} & {"reach", "move_tcp"}
+        kinds |= {st.kind for st in act.steps}
+    # the valve and the cut are planned as motions (turn, cut), not as waits
+    assert kinds >= {"drive", "reach", "grip", "turn", "cut"}

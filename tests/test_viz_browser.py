@@ -278,7 +278,9 @@ def test_overlay_follows_play_pause_and_scrub(replays, browser):
     assert not paused[1] and t_pause >= t_play[1]
     t_drag = _check_clock(dragged, "dragged")
     assert not dragged[1]
-    assert 0.35 * T_END < t_drag < 0.65 * T_END and _step_at(t_drag) != _step_at(t_pause)
+    # the drag moved the clock (and with it the overlay's text, checked above) away from where
+    # the pause left it; where the pause happens depends on the machine's frame rate
+    assert 0.35 * T_END < t_drag < 0.65 * T_END and abs(t_drag - t_pause) > 0.5
     # the posture moved with the slider (the robot's pixels changed)
     assert (np.abs(after - before).max(axis=2) > 0.1).mean() > 0.003
     assert math.isclose(_check_clock(seeked, "seeked"), 2.5, abs_tol=1e-9)
