@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from flexdrake.planning.timing import PumpFlowConstraint, TimedPath
+from flexdrake.planning.timing import TimedPath, limit_constraints
 
 
 def joint_spline(s: np.ndarray, Q: np.ndarray):
@@ -115,7 +115,6 @@ def time_task_path(
     from rest). Returns a TimedPath (status failed with the reason when toppra
     finds no parameterisation)."""
     import toppra.algorithm as algo
-    import toppra.constraint as tc
 
     logging.getLogger("toppra").setLevel(logging.ERROR)
     Q = np.asarray(Q, float)
@@ -138,17 +137,8 @@ def time_task_path(
     # rest at both ends: no lower bound within ramp_m of them
     lo2[(grid < grid[0] + ramp_m) | (grid > grid[-1] - ramp_m)] = 0.0
     lo2[0] = lo2[-1] = 0.0
-    v = np.asarray(v_max, float) * shave
-    a = np.asarray(a_max, float) * shave
-    cons = [
-        tc.JointVelocityConstraint(np.column_stack([-v, v])),
-        tc.JointAccelerationConstraint(
-            np.column_stack([-a, a]), discretization_scheme=tc.DiscretizationType.Interpolation
-        ),
-        _speed_constraint(lo2, hi2, grid, Q.shape[1]),
-    ]
-    if flow_model is not None and pump_m3_s is not None:
-        cons.append(PumpFlowConstraint.make(flow_model, pump_m3_s * shave))
+    cons = limit_constraints(v_max, a_max, flow_model, pump_m3_s, shave)
+    cons.insert(2, _speed_constraint(lo2, hi2, grid, Q.shape[1]))
     inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
     traj = inst.compute_trajectory(0.0, 0.0)
     if traj is None:
@@ -163,6 +153,25 @@ def time_task_path(
         return f
 
     return TimedPath(T, mk(0), mk(1), mk(2))
+
+
+def time_free_path(pl, s: np.ndarray, Q: np.ndarray, v_hi: float = math.inf) -> TimedPath:
+    """:func:`time_task_path` of the samples s (m,) m, Q (m, nq) with the path speed free in
+    [0, ``v_hi``] m/s (a lead, a connection, a rim arc), under the planner ``pl``'s robot's
+    rates, accelerations, position limits and pump."""
+    r = pl.robot
+    return time_task_path(
+        s,
+        Q,
+        lambda g: np.zeros(len(g)),
+        lambda g: np.full(len(g), v_hi),
+        r.v_max,
+        r.a_max,
+        pl.flow,
+        pl.pump,
+        lower=r.q_lower,
+        upper=r.q_upper,
+    )
 
 
 def ramp_length(s, Q, speed: float, a_max, shave: float = 0.995) -> float:

@@ -331,24 +331,11 @@ def plan_cut(pl, step, st, world) -> TaskOutcome:
     if in_place:
         k = int(np.flatnonzero(path.part == tp.WORK)[0])
         pieces = []
-        from flexdrake.planning.pathtime import time_task_path
+        from flexdrake.planning.pathtime import time_free_path
 
         for a, b in ((0, k + 1), (k, path.n)):
             if b - a >= 2:
-                pieces.append(
-                    time_task_path(
-                        path.s[a:b],
-                        tr.q[a:b],
-                        lambda g: 0 * g,
-                        lambda g: np.inf + 0 * g,
-                        robot.v_max,
-                        robot.a_max,
-                        pl.flow,
-                        pl.pump,
-                        lower=robot.q_lower,
-                        upper=robot.q_upper,
-                    )
-                )
+                pieces.append(time_free_path(pl, path.s[a:b], tr.q[a:b]))
             if a == 0:
                 pieces.append(hold_path(tr.q[k], process))
         task = concatenate(pieces)

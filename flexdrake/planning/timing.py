@@ -80,6 +80,25 @@ def trapezoid_distance(duration: float, v_max: float, a_max: float) -> float:
     return a_max * duration * duration / 4.0
 
 
+def limit_constraints(v_max, a_max, flow_model, pump_m3_s, shave: float = SHAVE) -> list:
+    """THE toppra constraints of the robot's limits, each shaved by ``shave``: the joint rates
+    v_max (nq,) and accelerations a_max (nq,), SI, and (with a flow model) the pump's flow
+    ``pump_m3_s`` m^3/s."""
+    import toppra.constraint as tc
+
+    v = np.asarray(v_max, float) * shave
+    a = np.asarray(a_max, float) * shave
+    cons = [
+        tc.JointVelocityConstraint(np.column_stack([-v, v])),
+        tc.JointAccelerationConstraint(
+            np.column_stack([-a, a]), discretization_scheme=tc.DiscretizationType.Interpolation
+        ),
+    ]
+    if flow_model is not None and pump_m3_s is not None:
+        cons.append(PumpFlowConstraint.make(flow_model, pump_m3_s * shave))
+    return cons
+
+
 class PumpFlowConstraint:
     """toppra constraint ``c(s) s' <= Q`` (Q: the pump flow, m^3/s); built lazily so that toppra
     is imported only when used. ``make(flow_model, pump_m3_s)`` returns the instance."""
@@ -276,7 +295,6 @@ def time_path(
     pump flow <= pump_m3_s; lower, upper (nq,): the position limits the path through the
     waypoints must keep. Returns a :class:`TimedPath` (status failed when toppra fails)."""
     import toppra.algorithm as algo
-    import toppra.constraint as tc
 
     # toppra's own failure messages are not for the user: a failed timing comes back as a
     # TimedPath with status failed and its reason (and the planner falls back or reports)
@@ -286,16 +304,7 @@ def time_path(
         if np.max(np.abs(W[-1] - W[0])) < 1e-12 and len(W) <= 2:
             return constant_path(W[0])
         path = _geometric_path(W, lower, upper)
-    v = np.asarray(v_max, float) * shave
-    a = np.asarray(a_max, float) * shave
-    cons = [
-        tc.JointVelocityConstraint(np.column_stack([-v, v])),
-        tc.JointAccelerationConstraint(
-            np.column_stack([-a, a]), discretization_scheme=tc.DiscretizationType.Interpolation
-        ),
-    ]
-    if flow_model is not None and pump_m3_s is not None:
-        cons.append(PumpFlowConstraint.make(flow_model, pump_m3_s * shave))
+    cons = limit_constraints(v_max, a_max, flow_model, pump_m3_s, shave)
     lo, hi = path.path_interval
     grid = np.linspace(lo, hi, n_grid)
     inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")

@@ -53,21 +53,9 @@ def default_allowance(pl) -> float:
 
 
 def _line_timed(pl, path, Q):
-    from flexdrake.planning.pathtime import time_task_path
+    from flexdrake.planning.pathtime import time_free_path
 
-    r = pl.robot
-    return time_task_path(
-        path.s,
-        Q,
-        lambda g: np.zeros(len(g)),
-        lambda g: np.full(len(g), np.inf),
-        r.v_max,
-        r.a_max,
-        pl.flow,
-        pl.pump,
-        lower=r.q_lower,
-        upper=r.q_upper,
-    )
+    return time_free_path(pl, path.s, Q)
 
 
 def _reverse(path: tp.TaskPath, Q):
@@ -402,18 +390,6 @@ def _arc_upto(s, Q, P, R, c, n, r, s_end):
 
 
 def _arc_timed(pl, seg, Q, v_hi):
-    from flexdrake.planning.pathtime import time_task_path
+    from flexdrake.planning.pathtime import time_free_path
 
-    r = pl.robot
-    return time_task_path(
-        seg.s,
-        Q,
-        lambda g: np.zeros(len(g)),
-        lambda g: np.full(len(g), v_hi),
-        r.v_max,
-        r.a_max,
-        pl.flow,
-        pl.pump,
-        lower=r.q_lower,
-        upper=r.q_upper,
-    )
+    return time_free_path(pl, seg.s, Q, v_hi)
