@@ -290,12 +290,10 @@ def to_dict(obj: Any) -> Any:
 # --- writing outputs ----------------------------------------------------------------------
 
 
-def check_output(path: str | os.PathLike) -> Path:
-    """Check that ``path`` can be written as an output; create its folder.
-
-    Raises :class:`InputError` (naming ``path``) when it is a folder, when the user made an
-    existing file read-only (no write permission bit, or not writable by this user: it is
-    never replaced, even by root), or when the folder cannot be created or written."""
+def _replaceable(path: str | os.PathLike) -> Path:
+    """``path`` as a Path; InputError when a folder stands there or the user made the file
+    read-only (no write permission bit, or not writable by this user: it is never replaced,
+    even by root)."""
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a folder (expected an output file name)")
@@ -304,6 +302,16 @@ def check_output(path: str | os.PathLike) -> Path:
             f"{path}: the file is read-only; not replacing it (make it writable or choose "
             "another output)"
         )
+    return path
+
+
+def check_output(path: str | os.PathLike) -> Path:
+    """Check that ``path`` can be written as an output; create its folder.
+
+    Raises :class:`InputError` (naming ``path``) when it is a folder, when the user made an
+    existing file read-only (no write permission bit, or not writable by this user: it is
+    never replaced, even by root), or when the folder cannot be created or written."""
+    path = _replaceable(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -319,14 +327,7 @@ def check_writable(path: str | os.PathLike) -> Path:
     """:func:`check_output` without creating anything: before the work starts, an output that
     could not be written at the end (a read-only file, a folder in its place, a folder that
     cannot be created or written) raises :class:`InputError` naming ``path``."""
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder (expected an output file name)")
-    if path.exists() and (not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222):
-        raise InputError(
-            f"{path}: the file is read-only; not replacing it (make it writable or choose "
-            "another output)"
-        )
+    path = _replaceable(path)
     folder = path.parent
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent  # the first folder that exists: the rest would be created

@@ -77,6 +77,19 @@ def emit_json(result, path=None) -> None:
     emit(Path(path).read_text() if path else json.dumps(result.to_dict(), indent=2))
 
 
+def report(result, as_json: bool, json_path, text: str) -> None:
+    """A command's answer on stdout: its JSON (the file ``json_path`` written for it, else its
+    ``to_dict()``) under ``--json``, else ``text`` and, when there is one, the status and its
+    reason; then :func:`finish` (exit 1 when the result is not ok)."""
+    if as_json:
+        emit_json(result, json_path)
+    else:
+        emit(text)
+        if result.reason:
+            emit(f"{result.status.value}: {result.reason}")
+    finish(result, {})
+
+
 def finish(result, paths: dict) -> None:
     """Say on stderr which files were written; exit 1 when the result is not ok."""
     for path in paths.values():

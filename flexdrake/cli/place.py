@@ -102,17 +102,11 @@ def table(r) -> str:
 def cli(activity, step, region, yaw_steps, steps, out_dir, scheduler, workers, as_json):
     """Rank base poses for a step by duration (the best whole plan written as placed.yaml), or
     map where the start posture is free (--step start)."""
-    from flexdrake.cli import emit, emit_json, finish
+    from flexdrake.cli import report
 
     r = run(
         config=PlaceCommand(
             activity, out_dir, step, list(region), yaw_steps, steps, scheduler, workers
         )
     )
-    if as_json:
-        emit_json(r, r.files.get("place.json"))
-    else:
-        emit(table(r))
-        if r.reason:
-            emit(f"{r.status.value}: {r.reason}")
-    finish(r, {})
+    report(r, as_json, r.files.get("place.json"), table(r))

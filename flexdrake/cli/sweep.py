@@ -88,13 +88,7 @@ def table(r) -> str:
 def cli(sweep, out_dir, scheduler, workers, resume, no_figures, as_json):
     """Plan every variant of SWEEP.yaml (a grid, or `samples: N` drawn with `seed`) on Dask,
     and write the table, the summary and the figures to DIR."""
-    from flexdrake.cli import emit, emit_json, finish
+    from flexdrake.cli import report
 
     r = run(config=SweepCommand(sweep, out_dir, scheduler, workers, resume, not no_figures))
-    if as_json:
-        emit_json(r, r.files.get("summary.json"))
-    else:
-        emit(table(r))
-        if r.reason:
-            emit(f"{r.status.value}: {r.reason}")
-    finish(r, {})
+    report(r, as_json, r.files.get("summary.json"), table(r))
