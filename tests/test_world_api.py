@@ -389,3 +389,22 @@ def test_every_world_keeps_the_interface(any_world, robot):
     if not all(any_world.check(q).free for q in Q[:3]):
         assert not path.free
     assert np.asarray(any_world.max_displacement(Q[:-1], Q[1:])).shape == (len(Q) - 1,)
+
+
+def test_fast_bounds_are_stricter_and_lower(any_world, robot):
+    """``check_many(exact=False)``, the planner's validity test (the field's bound and the
+    sphere-pair self screen, Drake's exact self query only where the screen cannot decide):
+    every configuration it calls free is free by the default check, and its self clearance
+    never exceeds Drake's exact self distance (capped at the horizon). Random postures, many
+    with the arm folded onto itself (the self screen's hard cases)."""
+    rng = np.random.default_rng(47)
+    Q = _random_q(robot, rng, 120, 0.3)
+    fast = any_world.check_many(Q, exact=False)
+    full = any_world.check_many(Q)
+    assert not (fast.free & ~full.free).any()
+    assert fast.free.sum() >= 10  # the property is not vacuous
+    horizon = max(any_world.config.self_horizon_m, any_world.margin_m)
+    with any_world.query() as dm:
+        for i in np.flatnonzero(fast.free):
+            d = dm.min_self_distance(Q[i], horizon)
+            assert fast.self_clearance_m[i] <= d + 1e-9, i

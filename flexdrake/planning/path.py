@@ -189,6 +189,7 @@ def birrt(
     step: float = 0.3,
     connect: float = 0.8,
     iterations: int | None = None,
+    goals=None,
 ):
     """A bidirectional RRT with batched checks (issue 20 §2): every iteration grows one tree
     towards ``batch`` uniform samples in the box (``widen`` beyond q0 and q1, within the
@@ -199,7 +200,9 @@ def birrt(
     Distances: Euclidean over the moving positions ``idx``, lengths x 5. Seeded numpy draws:
     the same seed gives the same path. ``iterations``: the budget in iterations (then the
     result does not depend on the machine's speed; ``time_s`` is a wall-time cap), else
-    ``time_s`` alone. Returns (k, nq) waypoints or None."""
+    ``time_s`` alone. ``goals`` (g, nq): more free goal postures, roots of the goal tree
+    beside q1 (the path ends at whichever it reaches first). Returns (k, nq) waypoints
+    (W[-1] the goal reached) or None."""
     import time as _time
 
     from flexdrake.world.paths import check_paths
@@ -207,9 +210,15 @@ def birrt(
     robot = world.robot
     rng = np.random.default_rng(seed)
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    G = (
+        np.vstack([q1[None], np.asarray(goals, float).reshape(-1, len(q1))])
+        if goals is not None
+        else q1[None]
+    )
     wid = np.where(robot.angular_mask()[idx], widen, 0.2 * widen)
     lo = np.maximum(robot.q_lower[idx], np.minimum(q0[idx], q1[idx]) - wid)
-    hi = np.minimum(robot.q_upper[idx], np.maximum(q0[idx], q1[idx]) + wid)
+    hi = np.minimum(robot.q_upper[idx], np.maximum(q0[idx], G[:, idx].max(axis=0)) + wid)
+    lo = np.maximum(robot.q_lower[idx], np.minimum(lo, G[:, idx].min(axis=0) - wid))
     w = np.where(robot.angular_mask()[idx], 1.0, 5.0)  # metric weights
 
     def full(X):
@@ -219,8 +228,9 @@ def birrt(
 
     trees = [
         {"X": q0[idx][None].copy(), "parent": np.array([-1])},
-        {"X": q1[idx][None].copy(), "parent": np.array([-1])},
+        {"X": G[:, idx].copy(), "parent": np.full(len(G), -1)},
     ]
+    n_roots = (1, len(G))
 
     def nearest(T, P):
         d = (((T["X"][:, None, :] - P[None, :, :]) * w) ** 2).sum(axis=2)
@@ -231,8 +241,9 @@ def birrt(
         out = []
         while k >= 0:
             out.append(T["X"][k])
+            root = k
             k = int(T["parent"][k])
-        return out
+        return out, root
 
     # coarse edges (2 deg / 2 cm): the path is checked at 0.5 deg / 5 mm when found
     edge = dict(max_step_rad=math.radians(2.0), max_step_m=0.02, exact=False)
@@ -250,7 +261,7 @@ def birrt(
         new = A["X"][k] + frac * (S - A["X"][k])
         segs = [full(np.array([A["X"][kk], x])) for kk, x in zip(k, new, strict=True)]
         free = check_paths(world, segs, **edge)
-        root = np.flatnonzero((k == 0) & ~free)
+        root = np.flatnonzero((k < n_roots[a]) & ~free)
         if len(root):  # from the start or the goal, which may lie within the field's
             # bound of the room (free by the exact second opinion): decided by it too
             edge_exact = dict(edge, exact=True)
@@ -269,10 +280,11 @@ def birrt(
                 )
                 for (i, j), f in zip(cand, ok, strict=True):
                     if f:
-                        pa, pb = trace(A, i)[::-1], trace(B, j)
+                        (pa, ra), (pb, rb) = trace(A, i), trace(B, j)
+                        pa = pa[::-1]
                         X = np.array(pa + pb) if a == 0 else np.array(pb[::-1] + pa[::-1])
                         W = full(X)
-                        W[0], W[-1] = q0, q1
+                        W[0], W[-1] = q0, G[rb if a == 0 else ra]
                         return W
         a = 1 - a
     return None
@@ -335,12 +347,17 @@ def plan_path(
     attempts: int = 2,
     direct: bool = True,
     cost=None,
+    goals=None,
+    iterations: int = 120,
 ) -> PathResult:
     """The path from q0 to q1 (nq,): straight when free, else a via path, else RRTConnect
     (see module); a via or RRTConnect path shortened by time-aware shortcuts when ``cost``
     (:func:`flexdrake.planning.shortcut.segment_time`) is given. ``direct=False`` skips the
     straight and via paths (a re-plan after the timed trajectory along them failed its
-    re-check). Status ok, or failed (no free path found: nothing is proven)."""
+    re-check). ``goals`` (g, nq): other free goal postures the batched RRT may end at
+    instead of q1 (the path's last row is the goal reached); ``iterations``: the batched
+    RRT's first budget (doubled per attempt). Status ok, or failed (no free path found:
+    nothing is proven)."""
     from flexdrake.planning.recheck import contact_lines
     from flexdrake.planning.shortcut import shortcut
 
@@ -370,8 +387,10 @@ def plan_path(
         if a < attempts:
             # budgets in iterations (the same path on a busy machine as on an idle one),
             # 20 x the time as a wall-time cap
-            its = 40 * 2**a
-            W = birrt(world, q0, q1, idx, seed + 7919 * a, 20 * t_a, widen, iterations=its)
+            its = iterations * 2**a
+            W = birrt(
+                world, q0, q1, idx, seed + 7919 * a, 20 * t_a, widen, iterations=its, goals=goals
+            )
             name = "birrt"
         else:
             name, W = "rrtconnect", rrt_connect(world, q0, q1, idx, seed + 7919 * a, t_a, widen)

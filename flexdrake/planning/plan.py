@@ -53,6 +53,8 @@ class PlannerConfig:
     progress : a tqdm bar on stderr (None: when stderr is a tty)
     replans : re-plans of a reach or posture step whose timed trajectory fails the re-check
     kto_time_s : wall-time budget of one KTO refinement (s; stopped there, with its reason)
+    rrt_iterations : the batched RRT's first budget in iterations (doubled on the second
+    attempt; the same path on a busy machine as on an idle one)
     """
 
     seed: int | None = None
@@ -65,6 +67,7 @@ class PlannerConfig:
     progress: bool | None = None
     replans: int = 2
     kto_time_s: float = 4.0
+    rrt_iterations: int = 120
 
 
 @dataclass
@@ -208,23 +211,20 @@ class Planner:
         seed = self.seed + 104729 * retry
         time_s = self.config.rrt_time_s
         cost = self.segment_cost
-        pr = plan_path(world, q0, q1, seed=seed, time_s=time_s, direct=retry == 0, cost=cost)
-        for alt in g.alternatives if not Status(pr.status).ok else []:
-            # another free IK goal may be easier to get to (one attempt each: the search
-            # for the nearest goal had the full budget)
-            pa = plan_path(
-                world,
-                q0,
-                alt,
-                seed=seed + 1,
-                time_s=time_s,
-                attempts=1,
-                direct=retry == 0,
-                cost=cost,
-            )
-            if Status(pa.status).ok:
-                pr, q1 = pa, alt
-                break
+        alts = np.array(g.alternatives) if len(g.alternatives) else None
+        pr = plan_path(
+            world,
+            q0,
+            q1,
+            seed=seed,
+            time_s=time_s,
+            direct=retry == 0,
+            cost=cost,
+            goals=alts,
+            iterations=self.config.rrt_iterations,
+        )
+        if Status(pr.status).ok:
+            q1 = pr.waypoints[-1]  # the goal reached (another free IK goal, maybe)
         if not Status(pr.status).ok:
             why = pr.reason + (f": {'; '.join(pr.contacts)}" if pr.contacts else "")
             return StepOutcome(

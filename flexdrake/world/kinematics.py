@@ -21,12 +21,17 @@ import numpy as np
 from flexdrake.robot.description import rpy_matrix
 
 
-def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """(m, 3, 3) rotations about a unit ``axis`` (3,) by ``angle`` (m,) rad (Rodrigues)."""
+def _rodrigues_terms(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K, K @ K) (3, 3) of the unit ``axis`` (3,): Rot(axis, a) = I + sin a K + (1 - cos a) K K."""
     k = axis / np.linalg.norm(axis)
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return K, K @ K
+
+
+def _rotated(R0: np.ndarray, K: np.ndarray, KK: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(m, 3, 3) R0 Rot(axis, angle) from the precomputed R0 K and R0 K K (3, 3)."""
     s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + s * K + (1 - c) * (K @ K)
+    return R0 + s * K + (1 - c) * KK
 
 
 @dataclass
@@ -38,6 +43,7 @@ class _Step:
     type: str  # fixed, revolute, prismatic, universal, planar
     axes: np.ndarray  # (k, 3)
     qi: list[int]  # indices into q
+    terms: tuple = ()  # per axis (R0 K, R0 K K) (revolute, planar) or (K, K K) (universal)
 
 
 class Kinematics:
@@ -80,7 +86,16 @@ class Kinematics:
             else:
                 qi = [pos[j.name]]
             axes = np.asarray(j.axes, float).reshape(-1, 3)
-            self.steps.append(_Step(index[link.name], index[j.parent], R0, p0, j.type, axes, qi))
+            step = _Step(index[link.name], index[j.parent], R0, p0, j.type, axes, qi)
+            if j.type == "revolute":
+                K, KK = _rodrigues_terms(axes[0])
+                step.terms = ((R0 @ K, R0 @ KK),)
+            elif j.type == "planar":
+                K, KK = _rodrigues_terms(np.array([0, 0, 1.0]))
+                step.terms = ((R0 @ K, R0 @ KK),)
+            elif j.type == "universal":
+                step.terms = (_rodrigues_terms(np.eye(3)[0]), _rodrigues_terms(np.eye(3)[1]))
+            self.steps.append(step)
         order = {n: k for k, n in enumerate(self.link_names)}
         # parents come before children in describe(); keep that as the evaluation order
         for s in self.steps:
@@ -108,15 +123,15 @@ class Kinematics:
             Rpc = np.broadcast_to(s.R0, (m, 3, 3))
             ppc = np.broadcast_to(s.p0, (m, 3))
             if s.type == "revolute":
-                Rpc = s.R0 @ _axis_rotation(s.axes[0], Q[:, s.qi[0]])
+                Rpc = _rotated(s.R0, *s.terms[0], Q[:, s.qi[0]])
             elif s.type == "prismatic":
                 ppc = s.p0 + (Q[:, s.qi[0]][:, None] * (s.R0 @ s.axes[0]))
             elif s.type == "universal":
-                Rx = _axis_rotation(np.array([1.0, 0, 0]), Q[:, s.qi[0]])
-                Ry = _axis_rotation(np.array([0, 1.0, 0]), Q[:, s.qi[1]])
+                Rx = _rotated(np.eye(3), *s.terms[0], Q[:, s.qi[0]])
+                Ry = _rotated(np.eye(3), *s.terms[1], Q[:, s.qi[1]])
                 Rpc = s.R0 @ (Rx @ Ry)
             elif s.type == "planar":
-                Rpc = s.R0 @ _axis_rotation(np.array([0, 0, 1.0]), Q[:, s.qi[2]])
+                Rpc = _rotated(s.R0, *s.terms[0], Q[:, s.qi[2]])
                 t = np.zeros((m, 3))
                 t[:, 0], t[:, 1] = Q[:, s.qi[0]], Q[:, s.qi[1]]
                 ppc = s.p0 + t @ s.R0.T

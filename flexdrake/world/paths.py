@@ -42,29 +42,32 @@ def max_displacement(world, Qa: np.ndarray, Qb: np.ndarray) -> np.ndarray:
     t = world.tree
     roots = t.roots
     lk = t.link[roots]
-    ca = np.einsum("knij,nj->kni", Ra[:, lk], t.centre_L[roots]) + pa[:, lk]
-    cb = np.einsum("knij,nj->kni", Rb[:, lk], t.centre_L[roots]) + pb[:, lk]
-    dR = np.einsum("knji,knjl->knil", Ra[:, lk], Rb[:, lk])
-    cos = np.clip((np.trace(dR, axis1=2, axis2=3) - 1.0) / 2.0, -1.0, 1.0)
+    c_L = t.centre_L[roots][None, :, :, None]
+    Ra, Rb = Ra[:, lk], Rb[:, lk]
+    ca = (Ra @ c_L)[..., 0] + pa[:, lk]
+    cb = (Rb @ c_L)[..., 0] + pb[:, lk]
+    # the angle of Ra^T Rb: trace(Ra^T Rb) = sum of the elementwise product
+    cos = np.clip(((Ra * Rb).sum(axis=(2, 3)) - 1.0) / 2.0, -1.0, 1.0)
     ang = np.arccos(cos)
     disp = np.linalg.norm(cb - ca, axis=2) + ang * t.radius[roots]
     return disp.max(axis=1)
 
 
-def densify(
-    world, Q: np.ndarray, t: np.ndarray, step_rad: float = STEP_RAD, step_m: float = STEP_M
+def densify_segments(
+    world, Qa: np.ndarray, Qb: np.ndarray, step_rad: float = STEP_RAD, step_m: float = STEP_M
 ):
-    """Samples (Qd (n, nq), td (n,)) of the polyline through Q (m, nq) at parameters t (m,)
-    such that between neighbours no angle moves more than ``step_rad``, no length more than
-    ``step_m`` and no robot point more than ``step_m`` (``world.max_displacement``,
-    vectorised over all segments; segments are split until the bound holds). The first row
-    is Q[0]; every segment's samples follow, the last row is Q[-1]."""
-    Q = np.atleast_2d(np.asarray(Q, float))
-    t = np.asarray(t, float)
-    ang, lin = world.angle_idx, world.linear_idx
-    Qa, Qb, ta, tb = Q[:-1], Q[1:], t[:-1], t[1:]
+    """Samples of the straight segments from Qa to Qb (s, nq) such that between neighbours no
+    angle moves more than ``step_rad``, no length more than ``step_m`` and no robot point
+    more than ``step_m`` (``world.max_displacement``, vectorised over every segment at once;
+    a segment is split until the bound holds). Returns (A (n, nq), seg (n,), u (n,)): the
+    samples of every segment in order, from its start (u = 0) up to but not including its
+    end, with the segment of each and its parameter u in [0, 1)."""
+    Qa = np.atleast_2d(np.asarray(Qa, float))
+    Qb = np.atleast_2d(np.asarray(Qb, float))
+    nq = Qa.shape[1] if Qa.ndim == 2 else 0
     if len(Qa) == 0:
-        return Q[:1].copy(), t[:1].copy()
+        return np.zeros((0, nq)), np.zeros(0, int), np.zeros(0)
+    ang, lin = world.angle_idx, world.linear_idx
     dq = np.abs(Qb - Qa)
     k = np.ones(len(Qa), int)
     if len(ang):
@@ -86,6 +89,22 @@ def densify(
         if not bad.any() or len(seg) > 2_000_000:
             break
         k = np.where(bad, np.ceil(k * worst / step_m * 1.05).astype(int), k)
+    return A, seg, u0
+
+
+def densify(
+    world, Q: np.ndarray, t: np.ndarray, step_rad: float = STEP_RAD, step_m: float = STEP_M
+):
+    """Samples (Qd (n, nq), td (n,)) of the polyline through Q (m, nq) at parameters t (m,)
+    such that between neighbours no angle moves more than ``step_rad``, no length more than
+    ``step_m`` and no robot point more than ``step_m`` (:func:`densify_segments`). The first
+    row is Q[0]; every segment's samples follow, the last row is Q[-1]."""
+    Q = np.atleast_2d(np.asarray(Q, float))
+    t = np.asarray(t, float)
+    if len(Q) < 2:
+        return Q[:1].copy(), t[:1].copy()
+    A, seg, u0 = densify_segments(world, Q[:-1], Q[1:], step_rad, step_m)
+    ta, tb = t[:-1], t[1:]
     Qd = np.vstack([A, Q[-1:]])
     td = np.concatenate([ta[seg] + u0 * (tb - ta)[seg], t[-1:]])
     return Qd, td
@@ -171,13 +190,23 @@ def check_paths(
     paths = [np.atleast_2d(np.asarray(W, float)) for W in paths]
     if not paths:
         return np.zeros(0, bool)
-    blocks, owner = [], []
+    # every segment of every path densified in one call (one batch of kinematics, not one
+    # per path), then every sample checked in one check_many batch
+    Qa, Qb, seg_owner, ends, end_owner = [], [], [], [], []
     for j, W in enumerate(paths):
-        Q, _ = densify(world, W, np.arange(len(W), dtype=float), max_step_rad, max_step_m)
-        blocks.append(Q)
-        owner.append(np.full(len(Q), j))
-    Q = world.check_Q(np.vstack(blocks), "paths")
-    owner = np.concatenate(owner)
+        if len(W) > 1:
+            Qa.append(W[:-1])
+            Qb.append(W[1:])
+            seg_owner.append(np.full(len(W) - 1, j))
+        ends.append(W[-1])
+        end_owner.append(j)
+    if Qa:
+        A, seg, _ = densify_segments(world, np.vstack(Qa), np.vstack(Qb), max_step_rad, max_step_m)
+        owner = np.concatenate([np.concatenate(seg_owner)[seg], end_owner])
+        Q = np.vstack([A, np.array(ends)])
+    else:
+        owner, Q = np.array(end_owner), np.array(ends)
+    Q = world.check_Q(Q, "paths")
     bad = ~world.check_many(Q, exact=exact).free
     free = np.ones(len(paths), bool)
     free[np.unique(owner[bad])] = False
