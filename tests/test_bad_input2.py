@@ -297,18 +297,19 @@ def test_the_ops_file_is_checked_before_the_world(tmp_path, capsys, cmd):
     code, out, err = run([cmd, *args, "-o", tmp_path / "out"], capsys)
     assert code == 2 and out == ""
     line = one_error_line(err)
-    assert "ops.csv, line 2: duration_s" in line and "10000" in line
+    assert "ops.csv, line 2: duration_s" in line and "100000" in line
 
 
 # --- case 4: a huge wait, memory bounded --------------------------------------------------
 
 
 def test_a_run_longer_than_its_sample_bound_is_an_error_before_allocating():
-    """Two waits of 9,000 s each (each within the per-operation bound): 1.8 x 10^6 samples,
-    more than a run may hold; the error comes before the (n, nq) array is made. A crawler
-    drive of 10^9 m is the same case."""
+    """The dense sampler (``sample``, for tests and small runs): two waits of 9,000 s each
+    are 1.8 x 10^6 samples, more than a run may hold; the error comes before the (n, nq)
+    array is made. The simulation's ``knots`` keeps 4 rows of that run (it never moves,
+    tests/test_manual_still.py). A crawler drive of 10^9 m is an error in both."""
     from flexdrake.errors import InputError
-    from flexdrake.manual.console import MAX_SAMPLES, ConsoleConfig, sample, timeline
+    from flexdrake.manual.console import MAX_SAMPLES, ConsoleConfig, knots, sample, timeline
     from flexdrake.manual.ops import make_operation
     from flexdrake.robot import build, load_spec
 
@@ -321,10 +322,15 @@ def test_a_run_longer_than_its_sample_bound_is_an_error_before_allocating():
         motions, _, _ = timeline(ops, robot, q0, ConsoleConfig())
         with pytest.raises(InputError, match="a run may hold"):
             sample(motions, q0, 0.01)
+        if ops[0].part == "wait":
+            assert len(knots(motions, q0, 0.01)[0]) == 4
+        else:
+            with pytest.raises(InputError, match="a run may last"):
+                knots(motions, q0, 0.01)
     ok = [make_operation(robot.parts, part="wait", duration_s=5.0)]
     t, Q = sample(timeline(ok, robot, q0, ConsoleConfig())[0], q0, 0.01)
     assert len(t) == 501 <= MAX_SAMPLES and np.all(Q == q0)
-    with pytest.raises(InputError, match="at most 10000 s"):
+    with pytest.raises(InputError, match="at most 100000 s"):
         make_operation(robot.parts, part="wait", duration_s="1e9")
 
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from flexdrake.manual import ConsoleConfig, ops, simulate
+from flexdrake.manual import ConsoleConfig, ops, sample, simulate, timeline
 from flexdrake.results import Status
 
 OPS_SWEEP = """part,amount,unit,duration_s,note
@@ -91,15 +91,25 @@ def test_free_run_is_ok_and_serialises(world, tmp_path):
         assert key in d
     assert d["min_clearance_m"] is not None and d["min_clearance_m"] >= world.margin_m
     assert d["duration_s"] == pytest.approx(4.5 + 1.0 + 2.5)
-    # the trajectory CSV: header t + Drake's position names, a row every 0.01 s
+    # the trajectory CSV: header t + Drake's position names, a row every 0.01 s where the
+    # robot moves; the 1 s switch between the two operations (the robot still) keeps its
+    # first two and last two samples, and the rows interpolated in t are the dense samples
     lines = run.trajectory_csv().splitlines()
     assert lines[0].split(",") == ["t", *world.position_names]
     data = np.loadtxt(lines[1:], delimiter=",")
-    assert data.shape == (len(run.t), 1 + world.nq)
-    assert np.allclose(np.diff(data[:, 0]), 0.01, atol=1e-6)
+    assert data.shape == (len(run.t), 1 + world.nq) == (run.trajectory_rows, 1 + world.nq)
+    dt = np.diff(data[:, 0])
+    assert run.samples == 801 and len(data) < 801 - 90
+    assert np.all(np.isclose(dt, 0.01, atol=1e-6) | (dt > 0.9))
+    motions, _, _ = timeline(
+        ops.read_csv_text(text, robot), robot, robot.q_default(), ConsoleConfig()
+    )
+    t_d, Q_d = sample(motions, robot.q_default(), 0.01)
+    Q_i = np.stack([np.interp(t_d, data[:, 0], data[:, 1 + j]) for j in range(world.nq)], 1)
+    assert np.allclose(Q_i, Q_d, atol=1e-7)
     assert math.degrees(data[-1, 1 + robot.index("turn1")]) == pytest.approx(-40, abs=1e-5)
     # an independent exact check at the reported minimum
-    k = round(run.t_s / 0.01)
+    k = int(np.argmin(np.abs(run.t - run.t_s)))
     assert world.verify(run.Q[k]).min_clearance_m == pytest.approx(run.min_clearance_m)
 
 

@@ -127,13 +127,13 @@ def _held_worlds(activity, world, operations, names, planner_config, start_q):
     def spans(motions):
         from types import SimpleNamespace
 
-        from flexdrake.manual.console import sample
+        from flexdrake.manual.console import knots
         from flexdrake.planning.plan import Planner, PlannerConfig
 
         planner = Planner(activity, world, planner_config or PlannerConfig())
         total = max((m.t_end_s for m in motions), default=0.0)
         times = step_times(SimpleNamespace(motions=motions, duration_s=total), operations, names)
-        t, Q = sample(motions, start_q, 0.01)
+        _, t, Q = knots(motions, start_q, 0.01)  # a dropped sample equals the next row
         out, current = [], None
         for n in grips:
             end = times[n][1]

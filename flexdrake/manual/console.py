@@ -10,7 +10,8 @@
 * a part pushed past a limit stops there (its stroke is cut to the limit), with a warning.
 
 :func:`timeline` turns operations into timed :class:`Motion` pieces; :func:`sample` gives the
-trajectory every ``dt_s``.
+trajectory every ``dt_s``, :func:`knots` the same samples without the inside of each still
+stretch (a wait, a switch, a lever held at a limit): what the simulation checks and writes.
 """
 
 from __future__ import annotations
@@ -237,23 +238,39 @@ def _apply(q: np.ndarray, m: Motion, s) -> None:
         q[..., m.idx] += np.multiply.outer(s, m.signs)
 
 
-#: The most samples a run may hold (2.8 h at 0.01 s; Q then takes ~0.2 GB): a longer run, or
-#: one whose amounts make it longer, is an error before anything is allocated.
+#: The most rows a trajectory may hold: samples of :func:`sample`, or the rows of
+#: :func:`knots` (the samples where the robot moves; 2.8 h of motion at 0.01 s; Q then takes
+#: ~0.2 GB): a run that would need more is an error before anything is allocated.
 MAX_SAMPLES = 1_000_000
+#: The longest run, s (11.6 days; the trajectory CSV's 9 significant digits still give t to
+#: 1 ms, and a replay's frame clock at 30 fps stays under 0.3 GB).
+MAX_RUN_S = 1.0e6
+
+
+def _n_samples(motions: list[Motion], dt_s: float) -> tuple[float, float]:
+    """(total duration s, number of samples of the dt_s grid, the last one at the end)."""
+    total = max((m.t_end_s for m in motions), default=0.0)
+    n = math.ceil(total / dt_s - 1e-9) + 1 if math.isfinite(total) else math.inf
+    return total, n
+
+
+def _too_long(motions: list[Motion], total: float, n: float, dt_s: float, what: str):
+    longest = max(motions, key=lambda m: m.duration_s)
+    return InputError(
+        f"the operations take {total:.6g} s, {n:.3g} {what} of {dt_s:g} s: more than the "
+        f"{MAX_SAMPLES:,} a run may hold ({MAX_SAMPLES * dt_s:g} s); the longest is "
+        f"operation {longest.index + 1}, {longest.part} for {longest.duration_s:.6g} s"
+    )
 
 
 def sample(motions: list[Motion], start_q: np.ndarray, dt_s: float):
     """The trajectory every ``dt_s``: (t (n,), Q (n, nq)); the last sample is at the end.
-    Raises InputError when the run would take more than :data:`MAX_SAMPLES` samples."""
-    total = max((m.t_end_s for m in motions), default=0.0)
-    n = math.ceil(total / dt_s - 1e-9) + 1 if math.isfinite(total) else math.inf
+    Dense (memory grows with the time simulated, waits included): the simulation uses
+    :func:`knots`. Raises InputError when the run would take more than :data:`MAX_SAMPLES`
+    samples."""
+    total, n = _n_samples(motions, dt_s)
     if n > MAX_SAMPLES:
-        longest = max(motions, key=lambda m: m.duration_s)
-        raise InputError(
-            f"the operations take {total:.6g} s, {n:.3g} samples of {dt_s:g} s: more than the "
-            f"{MAX_SAMPLES:,} a run may hold ({MAX_SAMPLES * dt_s:g} s); the longest is "
-            f"operation {longest.index + 1}, {longest.part} for {longest.duration_s:.6g} s"
-        )
+        raise _too_long(motions, total, n, dt_s, "samples")
     t = np.minimum(np.arange(n) * dt_s, total)
     Q = np.tile(np.asarray(start_q, float), (n, 1))
     for m in motions:
@@ -262,6 +279,71 @@ def sample(motions: list[Motion], start_q: np.ndarray, dt_s: float):
         s = trapezoid_stroke(t - m.t_start_s, m.stroke, m.rate, m.accel)
         _apply(Q, m, s)
     return t, Q
+
+
+def moving_span(m: Motion) -> float:
+    """How long motion ``m`` actually moves (s): its trapezoid; a lever held longer than that
+    (a duration operation stopped at a limit) holds the part still for the rest."""
+    if m.part == WAIT or m.stroke == 0.0:
+        return 0.0
+    return min(float(trapezoid_time(m.stroke, m.rate, m.accel)), m.duration_s)
+
+
+def knots(motions: list[Motion], start_q: np.ndarray, dt_s: float, breaks=()):
+    """The samples of :func:`sample` without the inside of the stretches where the robot
+    stands still: (k (m,) int sample indices, t (m,) s, Q (m, nq)), rows k[i] of the dense
+    trajectory. Kept: every sample within one sample of a motion (any row where a position
+    changes, and its neighbours), the first two and the last two samples, and those within
+    two samples of each time in ``breaks`` (s; e.g. where another world starts). So each
+    still stretch keeps its first two and its last two samples, and the dense trajectory is
+    the rows linearly interpolated in t (a dropped sample equals its neighbours), central
+    differences (``np.gradient(Q, t)``) included. Memory and work scale with the time moved,
+    not the time simulated. Raises InputError when more than :data:`MAX_SAMPLES` rows would
+    be kept."""
+    total, n = _n_samples(motions, dt_s)
+    if not total <= MAX_RUN_S:
+        longest = max(motions, key=lambda m: m.duration_s)
+        raise InputError(
+            f"the operations take {total:.6g} s: more than the {MAX_RUN_S:g} s a run may last; "
+            f"the longest is operation {longest.index + 1}, {longest.part} for "
+            f"{longest.duration_s:.6g} s"
+        )
+    n = int(n)
+    spans = [(0, 1), (n - 2, n - 1)]
+    for m in motions:
+        move = moving_span(m)
+        if move > 0.0:
+            a = math.floor(m.t_start_s / dt_s) - 2
+            b = math.ceil((m.t_start_s + move) / dt_s) + 2
+            spans.append((a, b))
+    for tb in breaks:
+        if math.isfinite(tb):
+            spans.append((math.floor(tb / dt_s) - 2, math.ceil(tb / dt_s) + 2))
+    merged: list[list[int]] = []
+    for a, b in sorted((max(a, 0), min(b, n - 1)) for a, b in spans):
+        if a > b:
+            continue
+        if merged and a <= merged[-1][1] + 1:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    rows = sum(b - a + 1 for a, b in merged)
+    if rows > MAX_SAMPLES:
+        raise _too_long(motions, total, rows, dt_s, "samples of motion")
+    k = np.concatenate([np.arange(a, b + 1) for a, b in merged])
+    t = np.minimum(k * dt_s, total)
+    Q = np.tile(np.asarray(start_q, float), (len(k), 1))
+    for m in motions:
+        if moving_span(m) > 0.0:
+            _apply(Q, m, trapezoid_stroke(t - m.t_start_s, m.stroke, m.rate, m.accel))
+    return k, t, Q
+
+
+def expand(k: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """The dense rows (k[-1] + 1, nq) of :func:`knots`' rows (each dropped sample repeats the
+    kept row before it). For tests and small runs: its memory grows with the time."""
+    reps = np.diff(np.r_[k, k[-1] + 1])
+    return np.repeat(Q, reps, axis=0)
 
 
 def moving_parts(robot, Q: np.ndarray, tol: float = 1e-12) -> list[set[str]]:

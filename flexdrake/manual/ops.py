@@ -35,9 +35,12 @@ from pathlib import Path
 from flexdrake.errors import InputError
 
 CSV_HEADER = ("part", "amount", "unit", "duration_s", "note")
-#: The longest operation, s (2.8 h): the console model samples a run every 0.01 s, and a
-#: run may hold at most :data:`flexdrake.manual.console.MAX_SAMPLES` samples.
-MAX_DURATION_S = 1.0e4
+#: The longest operation, s (27.8 h: a lever held, or a wait, for more than a day is a typing
+#: error). A still stretch costs the simulation nothing however long it is
+#: (:func:`flexdrake.manual.console.knots`); a run lasts at most
+#: :data:`flexdrake.manual.console.MAX_RUN_S` and moves for at most
+#: :data:`flexdrake.manual.console.MAX_SAMPLES` samples.
+MAX_DURATION_S = 1.0e5
 WAIT = "wait"
 _ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
@@ -149,7 +152,7 @@ def make_operation(
         if d > MAX_DURATION_S:
             raise InputError(
                 f"{where}: duration_s = {duration_s!r}: expected at most {MAX_DURATION_S:g} s "
-                "(2.8 h) for one operation"
+                "(27.8 h) for one operation"
             )
         if direction is None and amount is not None:
             direction = amount

@@ -11,7 +11,7 @@ import numpy as np
 
 from flexdrake.errors import InputError
 from flexdrake.manual.check import check_spans, contact_intervals
-from flexdrake.manual.console import ConsoleConfig, sample, timeline
+from flexdrake.manual.console import ConsoleConfig, knots, timeline
 from flexdrake.manual.ops import Operation
 from flexdrake.planning.result import trajectory_csv
 from flexdrake.results import Result, Status
@@ -35,7 +35,11 @@ class ManualRun(Result):
         depth in material) or ``unsigned_distance`` (an open surface such as a scan: a
         distance to it, negative where it cuts into the robot); each contact has its own
     warnings : limit stops and other notes
-    t (n,), Q (n, nq) : the trajectory every dt_s (not in the JSON)
+    samples : samples of dt_s in the run; trajectory_rows : rows of t, Q and the CSV
+    t (m,), Q (m, nq), k (m,) : the trajectory's rows (not in the JSON): the samples of
+        dt_s, sample k[i] at t[i], without the inside of each stretch where the robot stands
+        still (its first two and last two samples are kept; see
+        :func:`flexdrake.manual.console.knots`): linear interpolation in t gives every sample
     """
 
     status: Status
@@ -56,6 +60,7 @@ class ManualRun(Result):
     margin_m: float = 0.0
     warnings: list = field(default_factory=list)
     samples: int = 0
+    trajectory_rows: int = 0
     checked_configurations: int = 0
     exact_checks: int = 0
     fine_checks: int = 0
@@ -64,10 +69,13 @@ class ManualRun(Result):
     position_names: list = field(default_factory=list, metadata={"json": False})
     t: np.ndarray = field(default_factory=lambda: np.zeros(0), metadata={"json": False})
     Q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), metadata={"json": False})
+    k: np.ndarray = field(default_factory=lambda: np.zeros(0, int), metadata={"json": False})
     motions: list = field(default_factory=list, metadata={"json": False})
 
     def trajectory_csv(self) -> str:
-        """Header ``t`` then the position names (Drake's order); one row per sample."""
+        """Header ``t`` then the position names (Drake's order); one row per row of t, Q:
+        every sample of dt_s where the robot moves, and the first two and last two samples
+        of each stretch where it stands still (linear interpolation in t gives the rest)."""
         return trajectory_csv(self.t, self.Q, self.position_names)
 
 
@@ -79,7 +87,8 @@ def simulate(
     worlds=None,
 ) -> ManualRun:
     """Run ``ops`` on the console model from ``start_q`` (nq,) in ``world`` and check the
-    robot at every sample (every ``config.dt_s``).
+    robot at every sample (every ``config.dt_s``; a stretch where it stands still is one
+    posture, checked once, whatever its length).
 
     world : :class:`flexdrake.world.World` (its robot gives the rates, limits and parts)
     worlds : optional callable ``worlds(motions) -> [(t_start_s, t_end_s, world), ...]``:
@@ -96,8 +105,9 @@ def simulate(
     if problems:
         raise InputError(f"start posture outside the joint limits: {'; '.join(problems)}")
     motions, _, warnings = timeline(ops, robot, start_q, config)
-    t, Q = sample(motions, start_q, config.dt_s)
     spans = worlds(motions) if worlds is not None else []
+    breaks = [tb for a, b, _ in spans for tb in (a, b)]
+    k_all, t, Q = knots(motions, start_q, config.dt_s, breaks)
     chk = check_spans(world, t, Q, spans, config.max_verify)
     contacts = contact_intervals(t, chk)
     near = [s for s, _, _ in chk.intervals]
@@ -108,7 +118,7 @@ def simulate(
     if config.on_contact == "stop" and len(near):
         k = int(near[0])
         continued = k == len(t) - 1
-        t, Q = t[: k + 1], Q[: k + 1]
+        t, Q, k_all = t[: k + 1], Q[: k + 1], k_all[: k + 1]
         contacts = [c for c in contacts if c["t_start_s"] <= t[-1]]
         for c in contacts:
             c["t_end_s"] = min(c["t_end_s"], float(t[-1]))
@@ -161,7 +171,8 @@ def simulate(
         clearance_kind=kind,
         margin_m=world.margin_m,
         warnings=warnings,
-        samples=len(t),
+        samples=int(k_all[-1]) + 1,
+        trajectory_rows=len(t),
         checked_configurations=chk.n_unique,
         exact_checks=chk.n_verify,
         fine_checks=chk.n_check,
@@ -170,6 +181,7 @@ def simulate(
         position_names=list(world.position_names),
         t=t,
         Q=Q,
+        k=k_all,
         motions=motions,
     )
 

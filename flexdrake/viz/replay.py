@@ -95,6 +95,30 @@ def _resample(t, Q, times):
     return np.stack([np.interp(times, t, Q[:, j]) for j in range(Q.shape[1])], axis=1)
 
 
+def _moving_frames(times: np.ndarray, tracks) -> np.ndarray:
+    """Indices (k,) of the frames at ``times`` (n,) whose poses are computed: those within a
+    frame of a step where a trajectory of ``tracks`` [(t (m,), Q (m, nq))] moves, and the
+    first and last. A frame left out lies inside a stretch where every track stands still,
+    as do its neighbours, so its pose is the one at both ends of its gap: the poses' memory
+    and work scale with the time moved, not with a long wait."""
+    n = len(times)
+    keep = [np.array([0, n - 1])]
+    for t, Q in tracks:
+        moving = np.flatnonzero(np.any(Q[1:] != Q[:-1], axis=1))
+        if not len(moving):
+            continue
+        lo = np.maximum(np.searchsorted(times, t[moving], "left") - 2, 0)
+        hi = np.minimum(np.searchsorted(times, t[moving + 1], "right") + 1, n)
+        # merge the ranges [lo, hi) of the moving steps, then list their frames
+        order = np.argsort(lo, kind="stable")
+        lo, hi = lo[order], np.maximum.accumulate(hi[order])
+        start = np.r_[True, lo[1:] > hi[:-1]]
+        ends = np.r_[np.flatnonzero(start)[1:] - 1, len(lo) - 1]
+        for a, b in zip(lo[start], hi[ends], strict=True):
+            keep.append(np.arange(a, b))
+    return np.unique(np.concatenate(keep))
+
+
 def _body_matches(body: str, parts) -> bool:
     for p in parts:
         words = re.split(r"[:/, ]+", str(p))
@@ -191,10 +215,14 @@ class _Anim:
         frames = np.arange(len(X)) if frames is None else np.asarray(frames)
         P = X[:, :3, 3]
         Qn = quaternions(X[:, :3, :3])
-        for k in keep_frames(P, Qn):
-            q = Qn[k] / np.linalg.norm(Qn[k])
-            self.a.SetTransform(int(frames[k]), path, RigidTransform(Quaternion(q), P[k]))
-            self.n += 1
+        # each run of consecutive frames on its own (a gap in ``frames`` is a still stretch:
+        # the same pose at both of its ends, which three.js then holds)
+        cuts = np.flatnonzero(np.diff(frames) > 1) + 1
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(frames)], strict=True):
+            for k in keep_frames(P[a:b], Qn[a:b]) + a:
+                q = Qn[k] / np.linalg.norm(Qn[k])
+                self.a.SetTransform(int(frames[k]), path, RigidTransform(Quaternion(q), P[k]))
+                self.n += 1
 
     def visible(self, path: str, on: np.ndarray):
         for k in change_frames(on):
@@ -265,8 +293,8 @@ def write_replay_html(
     times = t0 + np.arange(n_frames) / fps
     if times[-1] < t_end - 1e-9:
         times = np.r_[times, t_end]  # the last keyframe lands on the end (fraction of a frame)
-    frames = np.arange(len(times))
-    Qf = _resample(t, Q, times)
+    frames = _moving_frames(times, [(t, Q)] + ([(g_t, g_Q)] if g_t is not None else []))
+    Qf = _resample(t, Q, times[frames])
 
     meshcat = Meshcat()
     meshcat.Delete()
@@ -295,7 +323,7 @@ def write_replay_html(
     legend = ["blue points: crawler locus", "green line: tcp locus", "red: contact"]
     X_all = [X]
     if g_t is not None:
-        Qg = _resample(g_t, g_Q, times)
+        Qg = _resample(g_t, g_Q, times[frames])
         scene.set_robot(meshcat, bodies, "/ghost", alpha=GHOST_ALPHA)
         Xg = scene.body_poses(robot, bodies, Qg)
         X_all.append(Xg)
@@ -353,8 +381,8 @@ def write_replay_html(
         on = (times >= float(h["t_start_s"])) & (times <= float(h["t_end_s"]))
         meshcat.SetProperty(hp, "visible", False)
         anim.visible(hp, on)
-        if on.any():
-            idx = np.flatnonzero(on)
+        if on[frames].any():
+            idx = np.flatnonzero(on[frames])
             anim.poses(hp, X_tcp[idx], frames[idx])
             held_top = max(held_top, _top(_held_shape(h), X_tcp[idx] @ _X_TH(h)))
 
