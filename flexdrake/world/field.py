@@ -323,6 +323,48 @@ def material(parts: list[FieldPart], points: np.ndarray) -> np.ndarray:
     return mat
 
 
+def _material_nodes(signed, lo_f, dims, origin, h):
+    """(material (N,) bool of every node, nodes tested one by one). ``lo_f`` (N,) holds lower
+    bounds on each node's distance to the triangles. Two neighbouring nodes (h apart) that
+    are both farther than h / 2 from every surface (and from a floor cut's plane z_min,
+    where material also ends) are on the same side: the segment between them meets no
+    surface. So the nodes beyond h / 2 are labelled in 6-connected components, each decided
+    by the ray-parity test of two of its nodes (first and last; more, by majority, when those
+    two disagree), and only the thin shell within h / 2 of a surface is tested node by node."""
+    from scipy import ndimage
+
+    sep = 0.5 * h + 2.0 * F32_EPS_M
+    far = (lo_f > sep).reshape(dims)
+    zn = np.arange(dims[2]) * h + origin[2]
+    for z in {float(p.z_min) for p in signed if math.isfinite(p.z_min)}:
+        far &= (np.abs(zn - z) > sep)[None, None, :]
+    labels, n_comp = ndimage.label(far)
+    flat = labels.reshape(-1)
+    del labels
+
+    def points(idx):
+        return np.column_stack(np.unravel_index(idx, dims)) * h + origin
+
+    mat = np.zeros(flat.shape, bool)
+    shell = np.flatnonzero(flat == 0)
+    mat[shell] = material(signed, points(shell))
+    if n_comp:
+        nz = np.flatnonzero(flat)
+        comp = flat[nz]
+        ids, first = np.unique(comp, return_index=True)
+        last = len(comp) - 1 - np.unique(comp[::-1], return_index=True)[1]
+        a = material(signed, points(nz[first]))
+        b = material(signed, points(nz[last]))
+        comp_mat = np.zeros(n_comp + 1, bool)
+        comp_mat[ids] = a
+        for k in np.flatnonzero(a != b):  # a parity test went wrong: ask more members
+            members = nz[comp == ids[k]]
+            pick = members[np.linspace(0, len(members) - 1, 9).astype(np.int64)]
+            comp_mat[ids[k]] = material(signed, points(pick)).sum() >= 5
+        mat |= comp_mat[flat]
+    return mat, len(shell)
+
+
 def build_field(
     parts: list[FieldPart],
     h: float,
@@ -347,7 +389,6 @@ def build_field(
     import time
 
     import open3d as o3d
-    from scipy import ndimage
 
     t0 = time.perf_counter()
     if not parts:
@@ -410,30 +451,15 @@ def build_field(
     lo_f, hi_f = lo_v.reshape(-1), hi_v.reshape(-1)
     lo_f[band] = d - F32_EPS_M
     hi_f[band] = d + F32_EPS_M
-    # 3. signs: band nodes one by one; far nodes per connected component
+    # 3. signs (see :func:`_material_nodes`)
     signed = [p for p in parts if p.sign != "surface"]
-    n_inside = 0
+    n_inside = n_shell = 0
     if signed:
-        mat_band = material(signed, pts)
-        far = np.ones(dims, bool)
-        far.reshape(-1)[band] = False
-        labels, n_comp = ndimage.label(far)
-        flat = labels.reshape(-1)
-        mat_nodes = np.zeros(flat.shape, bool)
-        mat_nodes[band] = mat_band
-        if n_comp:
-            first = np.full(n_comp + 1, -1, np.int64)
-            nz = np.flatnonzero(flat)
-            first_idx = np.unique(flat[nz], return_index=True)
-            first[first_idx[0]] = nz[first_idx[1]]
-            reps = first[1:]
-            rep_pts = np.column_stack(np.unravel_index(reps, dims)) * h + origin
-            comp_mat = np.concatenate([[False], material(signed, rep_pts)])
-            mat_nodes |= comp_mat[flat]
+        z_min = max(p.z_min for p in signed)
+        mat_nodes, n_shell = _material_nodes(signed, lo_f, dims, origin, h)
         n_inside = int(mat_nodes.sum())
         # inside: d in [-hi_u, -lo_u]; with a floor cut the boundary also holds the cap at
         # z = z_min: inside d <= -min(lo_u, z - z_min), below the cut d >= min(lo_u, z_min - z)
-        z_min = max(p.z_min for p in signed)
         hi_in = lo_f
         lo_out = lo_f
         if math.isfinite(z_min):
@@ -453,6 +479,7 @@ def build_field(
         "band_nodes_merged_away": n_skipped,
         "band_m": band_m,
         "inside_nodes": n_inside,
+        "sign_tested_nodes": n_shell,
         "triangles": len(F),
         "samples": len(samples),
         "time_samples_s": t1 - t0,
