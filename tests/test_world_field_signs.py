@@ -1,0 +1,52 @@
+"""The distance field's signs: the nodes far from every surface take the sign of their
+connected component, the shell near the surfaces is tested node by node; every node's sign is
+that of the ray-parity test made at the node itself (independent), thin walls, a hollow room,
+overlapping solids and a floor cut included."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flexdrake.world.field import FieldPart, build_field, material
+
+
+def _parts(z_min=-math.inf):
+    import trimesh
+
+    room = trimesh.creation.box(extents=[3.0, 2.6, 2.0])
+    room.apply_translation([0.5, 0.2, 1.0])
+    room.invert()  # a hollow room: outside its walls is material
+    post = trimesh.creation.box(extents=[0.3, 0.2, 1.6])
+    post.apply_translation([0.2, -0.3, 0.8])
+    plate = trimesh.creation.box(extents=[1.0, 0.8, 0.03])  # thinner than the grid
+    plate.apply_translation([0.9, 0.5, 0.9])
+    ball = trimesh.creation.icosphere(3, 0.35)
+    ball.apply_translation([0.3, -0.2, 1.5])  # overlaps the post
+    solid = trimesh.util.concatenate([post, plate, ball])
+    for m in (room, solid):  # off the grid's nodes (a node on a face has no sign)
+        m.apply_translation([0.0123, 0.0071, 0.0047])
+    return [
+        FieldPart(name, np.asarray(m.vertices), np.asarray(m.faces), sign, z_min=z_min)
+        for name, m, sign in (("room", room, "hollow"), ("solid", solid, "solid"))
+    ]
+
+
+@pytest.mark.parametrize("z_min", [-math.inf, 0.405])
+def test_every_node_has_the_sign_of_its_own_parity_test(z_min):
+    parts = _parts(z_min)
+    h = 0.047  # no face of the parts on a node (the grid starts at their bounds less pad_m)
+    fld = build_field(parts, h, band_m=0.12, pad_m=0.2)
+    assert 0 < fld.info["sign_tested_nodes"] < fld.info["band_nodes"]
+    idx = np.indices(fld.dims).reshape(3, -1).T
+    pts = idx * h + fld.origin
+    truth = material([p for p in parts if p.sign != "surface"], pts)
+    # a node in material has an upper bound <= 0, one outside a lower bound >= 0
+    inside = fld.hi.reshape(-1) <= 0
+    outside = fld.lo.reshape(-1) >= 0
+    on = ~(inside ^ outside)  # exactly on a surface (both bounds within the slack of 0)
+    assert np.array_equal(inside[~on], truth[~on])
+    assert on.mean() < 1e-3
+    assert truth.any() and (~truth).any()
