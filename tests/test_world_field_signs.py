@@ -50,3 +50,32 @@ def test_every_node_has_the_sign_of_its_own_parity_test(z_min):
     assert np.array_equal(inside[~on], truth[~on])
     assert on.mean() < 1e-3
     assert truth.any() and (~truth).any()
+
+
+def test_components_are_trimesh_s_for_closed_meshes_and_none_otherwise():
+    import trimesh
+
+    from flexdrake.world.field import components
+
+    parts = [
+        trimesh.creation.box(extents=[1, 2, 3]),
+        trimesh.creation.icosphere(2, 0.5).apply_translation([3, 0, 0]),
+        trimesh.creation.cylinder(0.2, 1.0).apply_translation([0, 4, 0]),
+    ]
+    whole = trimesh.util.concatenate(parts)
+    got = components(np.asarray(whole.vertices), np.asarray(whole.faces))
+    want = whole.split(only_watertight=False)
+
+    def key(V, F):
+        return (*np.round(np.sort(V[F].reshape(-1, 3), axis=0).sum(axis=0), 9).tolist(), len(F))
+
+    assert sorted(key(V, F) for V, F in got) == sorted(
+        key(np.asarray(c.vertices), np.asarray(c.faces)) for c in want
+    )
+    # two boxes sharing a face (vertices merged): edges of four faces, not a 2-manifold
+    a, b = trimesh.creation.box(), trimesh.creation.box().apply_translation([1, 0, 0])
+    shared = trimesh.util.concatenate([a, b])
+    shared.merge_vertices()
+    assert components(np.asarray(shared.vertices), np.asarray(shared.faces)) is None
+    open_box = trimesh.Trimesh(a.vertices, a.faces[:-1])
+    assert components(np.asarray(open_box.vertices), np.asarray(open_box.faces)) is None

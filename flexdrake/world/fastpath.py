@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexdrake.world.field import DistanceField
 from flexdrake.world.reports import Contact
 from flexdrake.world.spheres import group_min
 
@@ -17,19 +18,28 @@ from flexdrake.world.spheres import group_min
 class FastPath:
     """Robot-environment bounds for link poses (see the module docstring)."""
 
-    def _field_bounds(self, c: np.ndarray, floor: np.ndarray):
+    def _field_bounds(self, c: np.ndarray, floor: np.ndarray, quick: bool = False):
+        """(lower, upper) field bounds at the sphere centres c (n, 3) (the floor field for
+        those marked ``floor``); ``quick``: the nearest node's looser bounds
+        (:meth:`DistanceField.node_bounds`) where the field is a plain one."""
+
+        def of(fld, x):
+            if quick and type(fld) is DistanceField:
+                return fld.node_bounds(x)
+            return fld.bounds(x)
+
         # one field for every sphere: no split (same values as the split below)
         n_floor = int(np.count_nonzero(floor))
         if n_floor == 0 and self.field is not None:
-            return self.field.bounds(c)
+            return of(self.field, c)
         if n_floor == len(c) and self.floor_field is not None:
-            return self.floor_field.bounds(c)
+            return of(self.floor_field, c)
         lo = np.full(len(c), np.inf)
         hi = np.full(len(c), np.inf)
         for fld, sel in ((self.field, ~floor), (self.floor_field, floor)):
             if fld is None or not sel.any():
                 continue
-            a, b = fld.bounds(c[sel])
+            a, b = of(fld, c[sel])
             lo[sel], hi[sel] = a, b
         return lo, hi
 
@@ -69,7 +79,19 @@ class FastPath:
         while len(node):
             lk = t.link[node]
             c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
-            flo, fhi = self._field_bounds(c, self._node_floor[node])
+            if decide and horizon <= 0.0:
+                # the nearest node's bounds first; the full ones only for the spheres they
+                # leave undecided (neither free nor a certain contact): the same verdicts
+                # and refinements, since the full bounds are never looser
+                floor = self._node_floor[node]
+                flo, fhi = self._field_bounds(c, floor, quick=True)
+                sd = t.overshoot[node] - t.radius[node]
+                sub = np.where(sd >= 0, fhi + sd, fhi - np.clip(flo, 0.0, -sd))
+                open_ = np.flatnonzero((flo - t.radius[node] < margin) & (sub >= margin))
+                if len(open_):
+                    flo[open_], fhi[open_] = self._field_bounds(c[open_], floor[open_])
+            else:
+                flo, fhi = self._field_bounds(c, self._node_floor[node])
             # a child holds part of its parent's piece of the shape, so the parent's bound
             # holds for it too: bounds only rise with refinement (verdicts are monotone)
             slb = np.maximum(flo - t.radius[node], parent_lb)

@@ -239,6 +239,38 @@ class DistanceField:
         upper[idx] = ub
         return lower, upper
 
+    def node_bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cheaper, looser (lower (n,), upper (n,)) bounds than :meth:`bounds` at points x
+        (n, 3), m, from the nearest node n alone: d is 1-Lipschitz, so
+        ``lo_n - |x - n| <= d(x) <= hi_n + |x - n|`` (at most sqrt(3)/2 h looser than the
+        corner bound of :meth:`bounds`, which they never beat: its lower bound is at least,
+        its upper at most these). Outside the grid the same bounds as :meth:`bounds`."""
+        _, _, lo_f, hi_f, _, stride, top = self._cache()
+        x = np.asarray(x, float)
+        g = (x - self.origin) / self.h
+        i0 = np.floor(g).astype(np.int64)
+        inside = ((i0 >= 0) & (i0 <= top)).all(axis=1)
+        nn = np.rint(g).astype(np.int64)  # a corner of the cell when inside
+        if inside.all():
+            k = nn @ stride
+            r = self.h * np.sqrt(((g - nn) ** 2).sum(axis=1))
+            return lo_f[k] - r, hi_f[k] + r
+        lower = np.empty(len(x))
+        upper = np.full(len(x), np.inf)
+        out = ~inside
+        if self.has_hollow:
+            lower[out] = -np.inf
+        else:
+            gap = np.maximum(np.maximum(self.env_lo - x[out], x[out] - self.env_hi), 0.0)
+            lower[out] = np.linalg.norm(gap, axis=1)
+        idx = np.flatnonzero(inside)
+        if len(idx):
+            k = nn[idx] @ stride
+            r = self.h * np.sqrt(((g[idx] - nn[idx]) ** 2).sum(axis=1))
+            lower[idx] = lo_f[k] - r
+            upper[idx] = hi_f[k] + r
+        return lower, upper
+
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """(n, 3) gradient of the trilinear interpolation of the lower node values at x (n, 3)
         (about the distance's gradient: unit length near a surface); zero outside the grid."""
@@ -269,6 +301,39 @@ class DistanceField:
         return math.sqrt(3.0) * self.h + 2 * F32_EPS_M
 
 
+def components(V: np.ndarray, F: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The connected components [(vertices (k, 3), faces (g, 3))] of the closed 2-manifold
+    triangles V (n, 3), F (f, 3) (faces sharing an edge are connected; every edge has exactly
+    two faces), as ``trimesh.Trimesh.split`` gives them, in seconds where trimesh takes tens
+    at 10^6 faces. None when some edge has one face or more than two (an open part, or parts
+    sharing a face: trimesh's split then also fills the holes it leaves)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    nf = len(F)
+    if nf == 0:
+        return []
+    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
+    key = e[:, 0] * (int(e.max()) + 1) + e[:, 1]
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    face = order // 3
+    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    count = np.diff(np.r_[start, len(ks)])
+    if not np.all(count == 2):
+        return None
+    pair = start
+    graph = coo_matrix((np.ones(len(pair)), (face[pair], face[pair + 1])), shape=(nf, nf))
+    _, label = connected_components(graph, directed=False)
+    out = []
+    by = np.argsort(label, kind="stable")
+    cuts = np.flatnonzero(np.diff(label[by])) + 1
+    for faces in np.split(by, cuts):
+        used, inv = np.unique(F[faces], return_inverse=True)
+        out.append((V[used], inv.reshape(-1, 3)))
+    return out
+
+
 def _occupancy(part: FieldPart, points: np.ndarray) -> np.ndarray:
     """(n,) bool: points inside the closed part (open3d ray parity, 5 rays, majority)."""
     import open3d as o3d
@@ -277,21 +342,26 @@ def _occupancy(part: FieldPart, points: np.ndarray) -> np.ndarray:
         return _occupancy(part.occupancy_of, points)
 
     if part.occupancy_scene is None:
-        import trimesh
-
         # one scene per connected component: parity is wrong where components overlap or
         # share faces (CAD assemblies), so each is tested alone and the results are OR-ed
-        whole = trimesh.Trimesh(part.vertices, part.faces, process=False)
-        comps = whole.split(only_watertight=False) if part.sign == "solid" else [whole]
+        V, F = np.asarray(part.vertices), np.asarray(part.faces)
+        comps = components(V, F) if part.sign == "solid" else [(V, F)]
+        if comps is None:  # not a closed 2-manifold: trimesh's split (it fills small holes)
+            import trimesh
+
+            whole = trimesh.Trimesh(V, F, process=False)
+            comps = [
+                (np.asarray(c.vertices), np.asarray(c.faces))
+                for c in whole.split(only_watertight=False)
+            ]
         part.occupancy_scene = []
-        for c in comps:
+        for cv, cf in comps:
             sc = o3d.t.geometry.RaycastingScene()
             sc.add_triangles(
-                o3d.core.Tensor(np.asarray(c.vertices, np.float32)),
-                o3d.core.Tensor(np.asarray(c.faces, np.uint32)),
+                o3d.core.Tensor(np.asarray(cv, np.float32)),
+                o3d.core.Tensor(np.asarray(cf, np.uint32)),
             )
-            lo, hi = np.asarray(c.vertices).min(axis=0), np.asarray(c.vertices).max(axis=0)
-            part.occupancy_scene.append((sc, lo, hi))
+            part.occupancy_scene.append((sc, cv.min(axis=0), cv.max(axis=0)))
     # open3d casts fixed ray directions: a point aligned with mesh edges or coincident faces
     # can get the wrong parity, so jitter the queries by far less than the node slack
     rng = np.random.default_rng(len(points))
