@@ -1,13 +1,20 @@
 """Collision world benchmark: build time, check / check_many speed, agreement with the exact
 verifier, and Drake's plain Mesh queries (convex hulls) side by side.
 
-Environments: the virtual test field as ONE room mesh (like a scan mesh) subdivided to about
-10^4, 10^5 and 10^6 triangles, the 10^6 one cluttered with 60 random boxes (most random
-configurations penetrate there: the share is reported), and the real ``pump_room.e57`` meshed
+Environments: a generated plant room (``plant_room(1000)``, closed parts, most random
+configurations penetrate) subdivided to about 2 x 10^6 triangles; the virtual test field as
+ONE room mesh (like a scan mesh) subdivided to about 10^4, 10^5 and 10^6 triangles, the
+10^6 one cluttered with 60 random boxes (most random configurations penetrate there: the
+share is reported), and the real ``pump_room.e57`` meshed
 by the environment mesher (floor moved to z = 0). Random configurations: crawler in the
 middle of the room, all joints uniform within their limits.
 
-    .venv/bin/python benchmarks/collision.py [--quick] [--only field_1e6]
+    .venv/bin/python benchmarks/collision.py [--quick] [--only plant_2e6] [--n 500]
+        [--single 200] [--verify 100]
+
+Reported: build s (and per 10^6 triangles, the robot's sphere trees excluded: built once per
+robot), check median / p95, check_many ms per configuration, the penetrating share (exact
+verify), false free (must be 0) and false colliding, Drake's plain Mesh side by side.
 """
 
 from __future__ import annotations
@@ -67,6 +74,39 @@ def cluttered_room(target_faces: int, seed: int = 20261221, n_boxes: int = 60):
         )
         parts.append(trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(b.vertices, b.faces, 0.05)))
     return trimesh.util.concatenate(parts)
+
+
+def plant_room_mesh(target_faces: int, seed: int = 1000):
+    """A generated plant room (:func:`flexdrake.scans.rooms.plant_room`: walls, a partition,
+    pipes, a tank, cabinets; closed parts) as one mesh, subdivided to about
+    ``target_faces`` (the closest of a few edge lengths; the count moves in steps of 4x per
+    triangle). Seeds from 1000 up: rooms no test saw."""
+    import trimesh
+
+    from flexdrake.scans.rooms import plant_room
+
+    room = plant_room(seed).scene.combined()
+    V, F = np.asarray(room.vertices), np.asarray(room.faces)
+    T = V[F]
+    e = np.max(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2), axis=1)
+    lo, hi = 1e-4, float(e.max())
+    for _ in range(60):  # the edge whose 4^k split estimate gives the target
+        mid = math.sqrt(lo * hi)
+        k = np.ceil(np.log2(np.maximum(e / mid, 1.0)))
+        if float(np.sum(4.0**k)) > target_faces:
+            lo = mid
+        else:
+            hi = mid
+    edge, best = hi, None
+    for _ in range(8):
+        V2, F2 = trimesh.remesh.subdivide_to_size(V, F, max_edge=edge, max_iter=20)
+        off = abs(math.log(len(F2) / target_faces))
+        if best is None or off < best[0]:
+            best = (off, V2, F2)
+        if off < 0.1:
+            break
+        edge *= (len(F2) / target_faces) ** 0.3
+    return trimesh.Trimesh(best[1], best[2], process=False)
 
 
 def pump_room():
@@ -147,11 +187,16 @@ def drake_plain(robot, mesh, margin):
 
 
 def run(name, mesh, note, robot, n, n_single, n_verify, rng):
+    import os
+
     from flexdrake.world import WorldConfig, build_world
 
+    # the robot's sphere trees are built once per robot (cached on it): not the room's cost
+    build_world(robot, {}, config=WorldConfig())
     t0 = time.perf_counter()
     world = build_world(robot, {"room": mesh}, config=WorldConfig())
     t_build = time.perf_counter() - t0
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in world.build_times_s.items())
     info = world.info()
     Q = random_configs(robot, mesh.bounds, n, rng)
     world.check_many(Q[:50])  # warm up (thread contexts)
@@ -195,10 +240,12 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
     plain_col = np.array([plain(q) for q in Q[:n_verify]])
     t_plain = (time.perf_counter() - t0) / max(n_verify, 1)
     f = info["field"]
-    print(f"\n== {name}: {len(mesh.faces):,} triangles ({note})")
+    print(f"\n== {name}: {len(mesh.faces):,} triangles ({note}); load {os.getloadavg()[0]:.1f}")
     print(
-        f"build {t_build:6.1f} s  (field {f['time_total_s']:.1f} s: {f['dims']} nodes, "
-        f"{f['band_nodes']:,} exact; floor field {info['floor_field']['time_total_s']:.1f} s)"
+        f"build {t_build:6.1f} s = {t_build / len(mesh.faces) * 1e6:.1f} s per 10^6 triangles "
+        f"({stages} s; field: {f['dims']} nodes, {f['band_nodes']:,} exact, samples "
+        f"{f['time_samples_s']:.1f} s, EDT {f['time_edt_s']:.1f} s, exact "
+        f"{f['time_exact_s']:.1f} s, signs {f['time_sign_s']:.1f} s)"
     )
     sph = info["spheres"]["leaf_overshoot_max_m"] * 1e3
     print(
@@ -237,6 +284,7 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
         "name": name,
         "triangles": len(mesh.faces),
         "build_s": t_build,
+        "build_s_per_1e6": t_build / len(mesh.faces) * 1e6,
         "check_median_ms": float(np.median(ts)),
         "check_p95_ms": float(np.percentile(ts, 95)),
         "many_ms": t_many / n * 1e3,
@@ -251,14 +299,19 @@ def run(name, mesh, note, robot, n, n_single, n_verify, rng):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer configurations")
-    ap.add_argument("--only", default="", help="run one environment (e.g. field_1e5)")
+    ap.add_argument("--only", default="", help="run one environment (e.g. plant_2e6)")
+    ap.add_argument("--n", type=int, default=0, help="configurations for check_many")
+    ap.add_argument("--single", type=int, default=0, help="configurations for check")
+    ap.add_argument("--verify", type=int, default=0, help="configurations verified exactly")
     args = ap.parse_args()
     from flexdrake.robot import build, load_spec
 
     robot = build(load_spec())
     rng = np.random.default_rng(0)
     n, n_single, n_verify = (2000, 200, 150) if args.quick else (10_000, 1000, 1000)
+    n, n_single, n_verify = args.n or n, args.single or n_single, args.verify or n_verify
     envs = [
+        ("plant_2e6", 2e6),
         ("field_1e4", 1e4),
         ("field_1e5", 1e5),
         ("field_1e6", 1e6),
@@ -274,20 +327,23 @@ def main():
             if mesh is None:
                 print(f"\n== {name}: skipped ({note})")
                 continue
+        elif name.startswith("plant"):
+            mesh, note = plant_room_mesh(int(target)), "plant_room(1000), subdivided"
         elif name.startswith("clutter"):
             mesh, note = cluttered_room(int(target)), "test field + 60 random boxes"
         else:
             mesh, note = field_room(int(target)), "test field, one mesh, subdivided"
         rows.append(run(name, mesh, note, robot, n, n_single, n_verify, rng))
     print(
-        "\n| env | triangles | build s | check median / p95 ms | check_many ms/config | "
+        "\n| env | triangles | build s (per 10^6) | check median / p95 ms | check_many ms/config | "
         "penetrating | false free | false colliding | deviation p95 mm | "
         "Drake hull: free called colliding |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(
-            f"| {r['name']} | {r['triangles']:,} | {r['build_s']:.1f} | "
+            f"| {r['name']} | {r['triangles']:,} | "
+            f"{r['build_s']:.1f} ({r['build_s_per_1e6']:.1f}) | "
             f"{r['check_median_ms']:.2f} / {r['check_p95_ms']:.2f} | {r['many_ms']:.3f} | "
             f"{r['penetrating']:.0%} | {r['false_free']} | {r['false_colliding']:.1%} | "
             f"{r['dev_p95_mm']:.1f} | "
