@@ -445,6 +445,7 @@ def build_field(
     cover: tuple[np.ndarray, np.ndarray] | None = None,
     align_m: float | None = None,
     other=None,
+    scene=None,
 ) -> DistanceField:
     """Build the field of ``parts`` (world, metres) with spacing ``h``; exact node values within
     ``band_m`` of the surface; the grid covers the parts' bounds padded by ``pad_m`` and the
@@ -455,7 +456,10 @@ def build_field(
         unknown space): a band node whose lower bound from the distance transform is above
         the other's upper bound keeps that bound instead of an exact distance, since the
         merged node is the other's either way (unsigned parts only; signed parts need every
-        band node's sign)."""
+        band node's sign).
+    scene : optional open3d ``RaycastingScene`` holding exactly these parts' triangles
+        (e.g. the verifier's), for the exact distances: its search tree is then built here
+        once and reused by its owner."""
     import time
 
     import open3d as o3d
@@ -509,9 +513,14 @@ def build_field(
         need = lo_v.reshape(-1)[band] < hi_o[band] + np.float32(F32_EPS_M)
         n_skipped = int(len(band) - need.sum())
         band = band[need]
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
+    if scene is None:
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(
+            o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
+        )
     pts = np.column_stack(np.unravel_index(band, dims)) * h + origin
+    if not len(band):  # build the search tree now all the same (open3d builds it lazily)
+        scene.compute_distance(o3d.core.Tensor(origin[None].astype(np.float32)))
     chunk = 1_000_000
     d = np.empty(len(band), np.float32)
     for s in range(0, len(band), chunk):

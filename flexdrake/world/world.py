@@ -185,20 +185,6 @@ class World(FastPath):
         kw = {"max_nodes": config.max_nodes, "cover": cover, "align_m": align}
         fparts = [_field_part(p) for p in parts]
         floor_parts = _floor_cut(fparts, self.floor_z)
-        self.field: DistanceField | None = None
-        self.floor_field: DistanceField | None = None
-        if fparts:
-            self.field = build_field(fparts, h, band, pad, other=pre[0], **kw)
-        stages.update(1)
-        lap("field")
-        if floor_parts:
-            top = float((self.tree.centre_L[is_floor, 2] + self.tree.radius[is_floor]).max())
-            z_range = (-pad, top + pad)
-            self.floor_field = build_field(
-                floor_parts, h, band, pad, z_range=z_range, other=pre[1], **kw
-            )
-        stages.update(1)
-        lap("floor_field")
         self._lock = threading.Lock()
         first = RobotQuery(robot)
         self._pool: list[RobotQuery] = [first]
@@ -209,12 +195,30 @@ class World(FastPath):
         samples = robot.cached(
             ("world.verify_samples", spacing), lambda: shape_samples(self.shapes, spacing)
         )
+        # the verifier's scenes first: each field's exact distances come from the same scene,
+        # so its search tree is built once, while the field is built (not at the first query)
         self.verifier = ExactVerifier(
             self.shapes, fparts, floor_parts, self.floor_links, spacing, samples
         )
         stages.update(1)
-        stages.close()
         lap("self_and_verifier")
+        self.field: DistanceField | None = None
+        self.floor_field: DistanceField | None = None
+        if fparts:
+            sc = self.verifier.full.scene if self.verifier.full is not None else None
+            self.field = build_field(fparts, h, band, pad, other=pre[0], scene=sc, **kw)
+        stages.update(1)
+        lap("field")
+        if floor_parts:
+            top = float((self.tree.centre_L[is_floor, 2] + self.tree.radius[is_floor]).max())
+            z_range = (-pad, top + pad)
+            sc = self.verifier.floor.scene if self.verifier.floor is not None else None
+            self.floor_field = build_field(
+                floor_parts, h, band, pad, z_range=z_range, other=pre[1], scene=sc, **kw
+            )
+        stages.update(1)
+        stages.close()
+        lap("floor_field")
         # worst cases of (true clearance - reported lower bound): within the band of exact
         # node values (clearances up to near_band_m), and beyond it (EDT node bounds)
         self.band_m = band
