@@ -239,6 +239,38 @@ class DistanceField:
         upper[idx] = ub
         return lower, upper
 
+    def node_bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cheaper, looser (lower (n,), upper (n,)) bounds than :meth:`bounds` at points x
+        (n, 3), m, from the nearest node n alone: d is 1-Lipschitz, so
+        ``lo_n - |x - n| <= d(x) <= hi_n + |x - n|`` (at most sqrt(3)/2 h looser than the
+        corner bound of :meth:`bounds`, which they never beat: its lower bound is at least,
+        its upper at most these). Outside the grid the same bounds as :meth:`bounds`."""
+        _, _, lo_f, hi_f, _, stride, top = self._cache()
+        x = np.asarray(x, float)
+        g = (x - self.origin) / self.h
+        i0 = np.floor(g).astype(np.int64)
+        inside = ((i0 >= 0) & (i0 <= top)).all(axis=1)
+        nn = np.rint(g).astype(np.int64)  # a corner of the cell when inside
+        if inside.all():
+            k = nn @ stride
+            r = self.h * np.sqrt(((g - nn) ** 2).sum(axis=1))
+            return lo_f[k] - r, hi_f[k] + r
+        lower = np.empty(len(x))
+        upper = np.full(len(x), np.inf)
+        out = ~inside
+        if self.has_hollow:
+            lower[out] = -np.inf
+        else:
+            gap = np.maximum(np.maximum(self.env_lo - x[out], x[out] - self.env_hi), 0.0)
+            lower[out] = np.linalg.norm(gap, axis=1)
+        idx = np.flatnonzero(inside)
+        if len(idx):
+            k = nn[idx] @ stride
+            r = self.h * np.sqrt(((g[idx] - nn[idx]) ** 2).sum(axis=1))
+            lower[idx] = lo_f[k] - r
+            upper[idx] = hi_f[k] + r
+        return lower, upper
+
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """(n, 3) gradient of the trilinear interpolation of the lower node values at x (n, 3)
         (about the distance's gradient: unit length near a surface); zero outside the grid."""
@@ -269,6 +301,39 @@ class DistanceField:
         return math.sqrt(3.0) * self.h + 2 * F32_EPS_M
 
 
+def components(V: np.ndarray, F: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The connected components [(vertices (k, 3), faces (g, 3))] of the closed 2-manifold
+    triangles V (n, 3), F (f, 3) (faces sharing an edge are connected; every edge has exactly
+    two faces), as ``trimesh.Trimesh.split`` gives them, in seconds where trimesh takes tens
+    at 10^6 faces. None when some edge has one face or more than two (an open part, or parts
+    sharing a face: trimesh's split then also fills the holes it leaves)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    nf = len(F)
+    if nf == 0:
+        return []
+    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
+    key = e[:, 0] * (int(e.max()) + 1) + e[:, 1]
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    face = order // 3
+    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    count = np.diff(np.r_[start, len(ks)])
+    if not np.all(count == 2):
+        return None
+    pair = start
+    graph = coo_matrix((np.ones(len(pair)), (face[pair], face[pair + 1])), shape=(nf, nf))
+    _, label = connected_components(graph, directed=False)
+    out = []
+    by = np.argsort(label, kind="stable")
+    cuts = np.flatnonzero(np.diff(label[by])) + 1
+    for faces in np.split(by, cuts):
+        used, inv = np.unique(F[faces], return_inverse=True)
+        out.append((V[used], inv.reshape(-1, 3)))
+    return out
+
+
 def _occupancy(part: FieldPart, points: np.ndarray) -> np.ndarray:
     """(n,) bool: points inside the closed part (open3d ray parity, 5 rays, majority)."""
     import open3d as o3d
@@ -277,21 +342,26 @@ def _occupancy(part: FieldPart, points: np.ndarray) -> np.ndarray:
         return _occupancy(part.occupancy_of, points)
 
     if part.occupancy_scene is None:
-        import trimesh
-
         # one scene per connected component: parity is wrong where components overlap or
         # share faces (CAD assemblies), so each is tested alone and the results are OR-ed
-        whole = trimesh.Trimesh(part.vertices, part.faces, process=False)
-        comps = whole.split(only_watertight=False) if part.sign == "solid" else [whole]
+        V, F = np.asarray(part.vertices), np.asarray(part.faces)
+        comps = components(V, F) if part.sign == "solid" else [(V, F)]
+        if comps is None:  # not a closed 2-manifold: trimesh's split (it fills small holes)
+            import trimesh
+
+            whole = trimesh.Trimesh(V, F, process=False)
+            comps = [
+                (np.asarray(c.vertices), np.asarray(c.faces))
+                for c in whole.split(only_watertight=False)
+            ]
         part.occupancy_scene = []
-        for c in comps:
+        for cv, cf in comps:
             sc = o3d.t.geometry.RaycastingScene()
             sc.add_triangles(
-                o3d.core.Tensor(np.asarray(c.vertices, np.float32)),
-                o3d.core.Tensor(np.asarray(c.faces, np.uint32)),
+                o3d.core.Tensor(np.asarray(cv, np.float32)),
+                o3d.core.Tensor(np.asarray(cf, np.uint32)),
             )
-            lo, hi = np.asarray(c.vertices).min(axis=0), np.asarray(c.vertices).max(axis=0)
-            part.occupancy_scene.append((sc, lo, hi))
+            part.occupancy_scene.append((sc, cv.min(axis=0), cv.max(axis=0)))
     # open3d casts fixed ray directions: a point aligned with mesh edges or coincident faces
     # can get the wrong parity, so jitter the queries by far less than the node slack
     rng = np.random.default_rng(len(points))
@@ -323,6 +393,48 @@ def material(parts: list[FieldPart], points: np.ndarray) -> np.ndarray:
     return mat
 
 
+def _material_nodes(signed, lo_f, dims, origin, h):
+    """(material (N,) bool of every node, nodes tested one by one). ``lo_f`` (N,) holds lower
+    bounds on each node's distance to the triangles. Two neighbouring nodes (h apart) that
+    are both farther than h / 2 from every surface (and from a floor cut's plane z_min,
+    where material also ends) are on the same side: the segment between them meets no
+    surface. So the nodes beyond h / 2 are labelled in 6-connected components, each decided
+    by the ray-parity test of two of its nodes (first and last; more, by majority, when those
+    two disagree), and only the thin shell within h / 2 of a surface is tested node by node."""
+    from scipy import ndimage
+
+    sep = 0.5 * h + 2.0 * F32_EPS_M
+    far = (lo_f > sep).reshape(dims)
+    zn = np.arange(dims[2]) * h + origin[2]
+    for z in {float(p.z_min) for p in signed if math.isfinite(p.z_min)}:
+        far &= (np.abs(zn - z) > sep)[None, None, :]
+    labels, n_comp = ndimage.label(far)
+    flat = labels.reshape(-1)
+    del labels
+
+    def points(idx):
+        return np.column_stack(np.unravel_index(idx, dims)) * h + origin
+
+    mat = np.zeros(flat.shape, bool)
+    shell = np.flatnonzero(flat == 0)
+    mat[shell] = material(signed, points(shell))
+    if n_comp:
+        nz = np.flatnonzero(flat)
+        comp = flat[nz]
+        ids, first = np.unique(comp, return_index=True)
+        last = len(comp) - 1 - np.unique(comp[::-1], return_index=True)[1]
+        a = material(signed, points(nz[first]))
+        b = material(signed, points(nz[last]))
+        comp_mat = np.zeros(n_comp + 1, bool)
+        comp_mat[ids] = a
+        for k in np.flatnonzero(a != b):  # a parity test went wrong: ask more members
+            members = nz[comp == ids[k]]
+            pick = members[np.linspace(0, len(members) - 1, 9).astype(np.int64)]
+            comp_mat[ids[k]] = material(signed, points(pick)).sum() >= 5
+        mat |= comp_mat[flat]
+    return mat, len(shell)
+
+
 def build_field(
     parts: list[FieldPart],
     h: float,
@@ -333,6 +445,7 @@ def build_field(
     cover: tuple[np.ndarray, np.ndarray] | None = None,
     align_m: float | None = None,
     other=None,
+    scene=None,
 ) -> DistanceField:
     """Build the field of ``parts`` (world, metres) with spacing ``h``; exact node values within
     ``band_m`` of the surface; the grid covers the parts' bounds padded by ``pad_m`` and the
@@ -343,11 +456,13 @@ def build_field(
         unknown space): a band node whose lower bound from the distance transform is above
         the other's upper bound keeps that bound instead of an exact distance, since the
         merged node is the other's either way (unsigned parts only; signed parts need every
-        band node's sign)."""
+        band node's sign).
+    scene : optional open3d ``RaycastingScene`` holding exactly these parts' triangles
+        (e.g. the verifier's), for the exact distances: its search tree is then built here
+        once and reused by its owner."""
     import time
 
     import open3d as o3d
-    from scipy import ndimage
 
     t0 = time.perf_counter()
     if not parts:
@@ -398,9 +513,14 @@ def build_field(
         need = lo_v.reshape(-1)[band] < hi_o[band] + np.float32(F32_EPS_M)
         n_skipped = int(len(band) - need.sum())
         band = band[need]
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
+    if scene is None:
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(
+            o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
+        )
     pts = np.column_stack(np.unravel_index(band, dims)) * h + origin
+    if not len(band):  # build the search tree now all the same (open3d builds it lazily)
+        scene.compute_distance(o3d.core.Tensor(origin[None].astype(np.float32)))
     chunk = 1_000_000
     d = np.empty(len(band), np.float32)
     for s in range(0, len(band), chunk):
@@ -410,30 +530,15 @@ def build_field(
     lo_f, hi_f = lo_v.reshape(-1), hi_v.reshape(-1)
     lo_f[band] = d - F32_EPS_M
     hi_f[band] = d + F32_EPS_M
-    # 3. signs: band nodes one by one; far nodes per connected component
+    # 3. signs (see :func:`_material_nodes`)
     signed = [p for p in parts if p.sign != "surface"]
-    n_inside = 0
+    n_inside = n_shell = 0
     if signed:
-        mat_band = material(signed, pts)
-        far = np.ones(dims, bool)
-        far.reshape(-1)[band] = False
-        labels, n_comp = ndimage.label(far)
-        flat = labels.reshape(-1)
-        mat_nodes = np.zeros(flat.shape, bool)
-        mat_nodes[band] = mat_band
-        if n_comp:
-            first = np.full(n_comp + 1, -1, np.int64)
-            nz = np.flatnonzero(flat)
-            first_idx = np.unique(flat[nz], return_index=True)
-            first[first_idx[0]] = nz[first_idx[1]]
-            reps = first[1:]
-            rep_pts = np.column_stack(np.unravel_index(reps, dims)) * h + origin
-            comp_mat = np.concatenate([[False], material(signed, rep_pts)])
-            mat_nodes |= comp_mat[flat]
+        z_min = max(p.z_min for p in signed)
+        mat_nodes, n_shell = _material_nodes(signed, lo_f, dims, origin, h)
         n_inside = int(mat_nodes.sum())
         # inside: d in [-hi_u, -lo_u]; with a floor cut the boundary also holds the cap at
         # z = z_min: inside d <= -min(lo_u, z - z_min), below the cut d >= min(lo_u, z_min - z)
-        z_min = max(p.z_min for p in signed)
         hi_in = lo_f
         lo_out = lo_f
         if math.isfinite(z_min):
@@ -453,6 +558,7 @@ def build_field(
         "band_nodes_merged_away": n_skipped,
         "band_m": band_m,
         "inside_nodes": n_inside,
+        "sign_tested_nodes": n_shell,
         "triangles": len(F),
         "samples": len(samples),
         "time_samples_s": t1 - t0,
