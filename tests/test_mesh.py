@@ -71,6 +71,7 @@ def test_angle_bounds_hold_for_every_triangle_before_merge():
         theta_t_max_deg=t_max,
         merge=False,
         fill_gap=0.0,
+        shadow_max_m=0.0,  # the triangulation's own faces (no shadow fillings)
         target_points=10_000,
     )
     res = mesh_cloud(pts, config=cfg)
@@ -93,7 +94,9 @@ def test_mending_closes_sliver_holes_within_the_angle_bounds():
     # Random samples of a closed sphere: the only holes are where the local Delaunay
     # triangles break the angle bounds.
     pts = sphere_points(15_000, 1.0, 0.0, seed=11)
-    cfg = dict(merge=False, outlier_ratio=0.0, fill_gap=0.0)
+    # The triangulation alone: no fill and no shadow stage (which closes the holes of a bare
+    # cloud too, from its normals' free space).
+    cfg = dict(merge=False, outlier_ratio=0.0, fill_gap=0.0, shadow_max_m=0.0)
     plain = mesh_cloud(pts, config=MeshConfig(**cfg))
     mended = mesh_cloud(pts, config=MeshConfig(**cfg, mend_rounds=2))
     assert boundary_edges(mended.mesh) < 0.2 * boundary_edges(plain.mesh)

@@ -367,6 +367,43 @@ def relax_vote(faces, spare, priority, on_boundary, rounds: int = 2):
     return np.concatenate(added) if added else np.empty((0, 3), dtype=np.int64)
 
 
+#: A face longer than the fill's cap is still added when it lies in the tangent planes of
+#: its three vertices within this angle (degrees): one surface sampled sparsely (a grazing
+#: strip 4 x 12 cm between points), not a bridge between two (a face between a pipe and the
+#: wall behind stands across both their tangent planes) ...
+TANGENT_DEG = 20.0
+#: ... and its centroid lies at least this many times its inradius from the faces already
+#: there (a face over a hole is at least about its inradius from the faces around it; one
+#: that overlaps them is within the noise).
+CLEAR_INRADII = 0.5
+
+
+def sparse_faces(points: np.ndarray, normals: np.ndarray, faces: np.ndarray, around):
+    """(k,) bool: which ``faces`` (k, 3) may close a gap wider than the fill's cap: their
+    normal within ``TANGENT_DEG`` of each of their vertices' ``normals`` (n, 3), all on one
+    side, and their centroid ``CLEAR_INRADII`` inradii or more from the faces ``around``
+    (m, 3) (the mesh near the boundary)."""
+    from flexdrake.environment.quality import _scene, distance
+
+    if len(faces) == 0 or len(around) == 0:
+        return np.zeros(len(faces), dtype=bool)
+    p = points[faces]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area2 = np.linalg.norm(fn, axis=1)
+    fn /= np.maximum(area2, 1e-30)[:, None]
+    c = np.einsum("kj,kij->ki", fn, normals[faces])
+    cos_t = np.cos(np.radians(TANGENT_DEG))
+    ok = (c >= cos_t).all(axis=1) | (c <= -cos_t).all(axis=1)
+    if not ok.any():
+        return ok
+    sel = np.flatnonzero(ok)
+    perimeter = sum(np.linalg.norm(p[sel, i] - p[sel, (i + 1) % 3], axis=1) for i in range(3))
+    inradius = area2[sel] / np.maximum(perimeter, 1e-30)
+    d = distance(_scene(points, around), p[sel].mean(axis=1))
+    ok[sel] = d >= CLEAR_INRADII * inradius
+    return ok
+
+
 def close_gaps(
     points, normals, faces, idx, spacing, cfg, spare=None, spare_priority=None
 ) -> tuple[np.ndarray, dict]:
@@ -386,7 +423,10 @@ def close_gaps(
         near = np.flatnonzero(on_b[spare].sum(axis=1) >= 2)
         p = points[spare[near]]
         longest = np.max(np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2), axis=1, initial=0.0)
-        near = near[longest <= cap]
+        beyond = np.flatnonzero(longest > cap)
+        short = longest <= cap
+        short[beyond] = sparse_faces(points, normals, spare[near[beyond]], band)
+        near = near[short]
         cand = orient(points, normals, spare[near])
         relaxed = relax_vote(band, cand, spare_priority[near], on_b)
         parts.append(relaxed)

@@ -32,7 +32,7 @@ from collections.abc import Callable
 import numpy as np
 
 from flexdrake import progress
-from flexdrake.environment import prepare
+from flexdrake.environment import freespace, prepare
 from flexdrake.environment.allocator import keep_freed_memory
 from flexdrake.environment.config import MeshConfig
 from flexdrake.environment.fill import close_gaps
@@ -96,6 +96,8 @@ class Prepared:
 
 #: Most scanner rays the shadow stage tests its fillings against.
 SHADOW_RAYS = 300_000
+#: Cells of the free-space grid of a cloud without poses, in median point spacings.
+FREE_CELL = 3.0
 
 
 def _rays(g, n: int = SHADOW_RAYS) -> tuple[np.ndarray, np.ndarray]:
@@ -249,13 +251,29 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     else:
         hood = prepare.neighbours_kdtree(g.points, cfg.ks, keep, sides=True)
     normals, fallback = prepare.orient_normals(g.points, hood.normals, g.viewpoints)
+    occ = None
+    if fallback:
+        # No scanner pose: the free side of each point rather than the box's centre
+        # (flexdrake.environment.freespace), and stand-ins for the scanner's rays.
+        occ = freespace.Occupancy(g.points, FREE_CELL * float(np.median(hood.dist[:, 0])))
+        unknown = np.flatnonzero(~np.isfinite(g.viewpoints).all(axis=1))
+        reach = float(np.linalg.norm(np.ptp(g.points, axis=0)))
+        stats["normals_by_free_space"] = freespace.orient_by_free_space(
+            occ, g.points, normals, unknown, min(reach, freespace.ORIENT_REACH_M)
+        )
     k = min(cfg.outlier_k, hood.dist.shape[1])
     valid = ~prepare.outlier_mask(hood.dist, hood.idx, k, cfg.outlier_ratio)
     stats["neighbours"] = hood.method
     stats["normals_without_scanner_pose"] = fallback
     stats["outliers"] = int((~valid).sum())
-    timings["neighbours"] = time.perf_counter() - t
     origins, ends = _rays(cleaned)
+    if occ is not None and len(origins) == 0:
+        rows = np.flatnonzero(valid)
+        if len(rows) > SHADOW_RAYS:
+            rows = np.sort(np.random.default_rng(0).choice(rows, SHADOW_RAYS, replace=False))
+        origins, ends = freespace.normal_rays(occ, g.points, normals, rows, reach, 4 * occ.cell)
+        stats["shadow_rays_from_normals"] = len(origins)
+    timings["neighbours"] = time.perf_counter() - t
     return cleaned.points, Prepared(g.points, normals, valid, hood, origins, ends)
 
 
