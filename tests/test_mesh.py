@@ -270,9 +270,12 @@ def test_grid_neighbours_agree_with_kdtree(shared_scans):
     grid = mesh_cloud(sub, config=MeshConfig(neighbours="grid", **cfg))
     tree = mesh_cloud(sub, config=MeshConfig(neighbours="kdtree", **cfg))
     assert grid.stats["neighbours"] == "grid" and tree.stats["neighbours"] == "kdtree"
-    # The grid window misses neighbours across sparse scan lines (grazing, far): the
-    # sparse regions the local outlier test keeps are meshed a little less (-6 %).
-    assert grid.mesh.area == pytest.approx(tree.mesh.area, rel=0.08)
+    # The grid window misses neighbours across sparse scan lines (grazing, far), and the
+    # tree's rows along a dense sheet get neighbours on their own sheet
+    # (environment/sheets.py), which a grid window cannot: the sparse regions are meshed
+    # less (-8 % here).
+    assert grid.mesh.area == pytest.approx(tree.mesh.area, rel=0.12)
+    assert grid.mesh.area < tree.mesh.area
 
 
 @pytest.mark.parametrize("method", ["poisson", "bpa"])

@@ -227,7 +227,15 @@ def _half_edge_keys(faces: np.ndarray, n: int) -> np.ndarray:
 
 
 def stitch(
-    points, normals, faces, idx, radius, cos_min, cos_max, rounds: int = 3, on_boundary=None
+    points,
+    normals,
+    faces,
+    idx,
+    radius,
+    cos_min,
+    cos_max,
+    rounds: int = 3,
+    on_boundary=None,
 ):
     """Faces bridging the gaps along creases (a wall meeting the floor, a corner), where the
     triangulation leaves a strip because it joins only points of similar normals.
@@ -383,8 +391,6 @@ def sparse_faces(points: np.ndarray, normals: np.ndarray, faces: np.ndarray, aro
     normal within ``TANGENT_DEG`` of each of their vertices' ``normals`` (n, 3), all on one
     side, and their centroid ``CLEAR_INRADII`` inradii or more from the faces ``around``
     (m, 3) (the mesh near the boundary)."""
-    from flexdrake.environment.quality import _scene, distance
-
     if len(faces) == 0 or len(around) == 0:
         return np.zeros(len(faces), dtype=bool)
     p = points[faces]
@@ -394,14 +400,23 @@ def sparse_faces(points: np.ndarray, normals: np.ndarray, faces: np.ndarray, aro
     c = np.einsum("kj,kij->ki", fn, normals[faces])
     cos_t = np.cos(np.radians(TANGENT_DEG))
     ok = (c >= cos_t).all(axis=1) | (c <= -cos_t).all(axis=1)
-    if not ok.any():
-        return ok
-    sel = np.flatnonzero(ok)
-    perimeter = sum(np.linalg.norm(p[sel, i] - p[sel, (i + 1) % 3], axis=1) for i in range(3))
-    inradius = area2[sel] / np.maximum(perimeter, 1e-30)
-    d = distance(_scene(points, around), p[sel].mean(axis=1))
-    ok[sel] = d >= CLEAR_INRADII * inradius
+    if ok.any():
+        ok[ok] = clear_of(points, faces[ok], around)
     return ok
+
+
+def clear_of(points: np.ndarray, faces: np.ndarray, around: np.ndarray) -> np.ndarray:
+    """(k,) bool: which ``faces`` (k, 3) have their centroid ``CLEAR_INRADII`` inradii or
+    more from the faces ``around`` (m, 3): over a hole, not over the surface."""
+    from flexdrake.environment.quality import _scene, distance
+
+    if len(faces) == 0 or len(around) == 0:
+        return np.ones(len(faces), dtype=bool)
+    p = points[faces]
+    area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    perimeter = sum(np.linalg.norm(p[:, i] - p[:, (i + 1) % 3], axis=1) for i in range(3))
+    inradius = area2 / np.maximum(perimeter, 1e-30)
+    return distance(_scene(points, around), p.mean(axis=1)) >= CLEAR_INRADII * inradius
 
 
 def close_gaps(

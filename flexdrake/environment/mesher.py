@@ -262,7 +262,7 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
             occ, g.points, normals, unknown, min(reach, freespace.ORIENT_REACH_M)
         )
     k = min(cfg.outlier_k, hood.dist.shape[1])
-    valid = ~prepare.outlier_mask(hood.dist, hood.idx, k, cfg.outlier_ratio)
+    valid = ~prepare.outlier_mask(hood.dist, hood.idx, k, cfg.outlier_ratio, hood.normals)
     stats["neighbours"] = hood.method
     stats["normals_without_scanner_pose"] = fallback
     stats["outliers"] = int((~valid).sum())

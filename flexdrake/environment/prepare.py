@@ -328,7 +328,10 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int, sides: bool = Fals
     than scipy's cKDTree at Ks = 50), estimate the normals from all of them and keep the
     nearest ``keep`` for the later stages. With ``sides``, the normals of points whose
     neighbourhood mixes two sheets (a thin wall's two faces) are estimated again without
-    the other sheet (:func:`_other_side_normals`); without, they are the plain weighted PCA."""
+    the other sheet (:func:`_other_side_normals`), and the rows whose kept neighbours
+    mostly lie on another sheet (a sparse strip along a dense wall) get neighbours and
+    normals from their own (:func:`flexdrake.environment.sheets.own_sheet`); without, they
+    are the plain weighted PCA."""
     import open3d as o3d
 
     n = len(points)
@@ -358,7 +361,10 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int, sides: bool = Fals
     step = max(1000, min(CHUNK, 1_000_000 // (k + 1)))
     parallel_map(chunk, list(range(0, n, step)))
     if sides:
+        from flexdrake.environment.sheets import own_sheet
+
         _other_side_normals(coords, idx, nns, rel, k, normals, planarity)
+        own_sheet(coords, idx, dist, nns, rel, k, normals, planarity)
     return Neighbourhood(idx, dist, normals, planarity, "kdtree")
 
 
@@ -520,7 +526,9 @@ def _local_median(ref: np.ndarray) -> np.ndarray:
     return local
 
 
-def outlier_mask(dist: np.ndarray, idx: np.ndarray, k: int, ratio: float) -> np.ndarray:
+def outlier_mask(
+    dist: np.ndarray, idx: np.ndarray, k: int, ratio: float, normals: np.ndarray | None = None
+) -> np.ndarray:
     """(n,) bool, True for outliers by a *local* distance test.
 
     ``dist``, ``idx`` : (n, >=k) neighbour distances (metres) and indices. The mean distance
@@ -530,7 +538,9 @@ def outlier_mask(dist: np.ndarray, idx: np.ndarray, k: int, ratio: float) -> np.
     statistical filter) takes a region scanned sparsely (far away, at a grazing angle) for
     outliers: on the virtual test field it dropped 2 % of the points, all of them real, and
     the mesh lost 6 % of the visible surface. A point without a finite neighbour distance is
-    an outlier."""
+    an outlier. With ``normals`` (n, 3), only the neighbours whose normal agrees with the
+    point's within 45 degrees (unsigned) make the median, when any does: a sparse strip
+    along a dense wall is compared with itself, not with the wall."""
     n = len(dist)
     if ratio <= 0 or n == 0:
         return np.zeros(n, dtype=bool)
@@ -540,7 +550,17 @@ def outlier_mask(dist: np.ndarray, idx: np.ndarray, k: int, ratio: float) -> np.
     total = np.where(finite_d, d, 0.0).sum(axis=1)
     mean = np.where(count > 0, total / np.maximum(count, 1), np.inf)
     # The median of the neighbours' means, row by row (rows split over the cores).
-    local = split_map(lambda s: _local_median(mean[idx[s, :k]]), n)
+
+    def ref(s):
+        r = mean[idx[s, :k]]
+        if normals is not None:
+            rows = np.arange(n)[s]
+            c = np.abs(np.einsum("cj,ckj->ck", normals[rows], normals[idx[s, :k]]))
+            agree = c >= np.cos(np.pi / 4)
+            r = np.where(agree | ~agree.any(axis=1, keepdims=True), r, np.nan)
+        return _local_median(r)
+
+    local = split_map(ref, n)
     out = ~np.isfinite(mean)
     ok = np.isfinite(local) & (local > 0)
     out |= ok & (mean > ratio * np.where(ok, local, 1.0))

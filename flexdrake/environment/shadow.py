@@ -42,7 +42,11 @@ loops at the repeated vertex):
    ``max_width_m`` is closed, flat, up to ``flat_max_m`` across its long axis when no ray
    crosses any face of its filling (the floor of a station's blind cone that no other
    station sees, the side of a box that faces away from every station); a doorway seen
-   through stays open.
+   through stays open;
+7. a loop that is not flat, wider than ``max_width_m`` but at most ``bent_max_m`` (1 m;
+   the widest disc in its zipped or ear-clipped filling), is closed by that filling under
+   the same ray and rim tests: the corner behind a pipe along a wall's top, which no ray
+   reached.
 
 Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
 the rays from inside stopped from 98.7 to 99.55 %, with phantom hits 0.29 -> 0.34 % and the
@@ -75,6 +79,9 @@ MAX_LOOP_EDGES = 4000
 #: A loop is flat when every vertex lies within this of its least-squares plane, metres
 #: (the 10 mm within which a surface counts as covered).
 FLAT_TOL_M = 0.01
+#: Loops that are not flat are closed up to this wide (the widest disc in them), metres,
+#: when no ray crosses them (and never wider than ``flat_max_m``).
+BENT_MAX_M = 1.0
 
 
 def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -156,6 +163,7 @@ def close_shadows(
     normals: np.ndarray | None = None,
     curved: bool = True,
     flat_max_m: float = 0.0,
+    bent_max_m: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Close the boundary loops of a mesh that lie in the scan's shadow (module docstring).
 
@@ -172,6 +180,10 @@ def close_shadows(
     flat_max_m : flat loops (every vertex within ``FLAT_TOL_M`` of their plane) are closed
         up to this extent across their long axis, metres, when wider than ``max_width_m``
         (flat, not curved; same ray and rim tests)
+    bent_max_m : loops that are not flat are closed up to this wide (the widest disc in
+        their zipped or ear-clipped filling), metres, when wider than ``max_width_m``,
+        never wider than ``flat_max_m`` (flat fillings; same ray and rim tests); None:
+        ``BENT_MAX_M``
 
     Returns
     -------
@@ -183,10 +195,12 @@ def close_shadows(
         ``shadow_curved_faces`` (faces of the curved fillings kept), ``shadow_faces``,
         ``shadow_width_max_m`` (the widest closed within ``max_width_m``; its extent across
         when that is within the bound), ``shadow_flat_wide`` (flat loops wider than
-        ``max_width_m`` closed) and ``shadow_flat_width_max_m`` (the widest of them, its
-        extent across)
+        ``max_width_m`` closed), ``shadow_flat_width_max_m`` (the widest of them, its
+        extent across) and ``shadow_bent_wide`` (loops not flat, wider than
+        ``max_width_m`` and at most ``bent_max_m``, closed)
     """
     faces = np.asarray(faces, dtype=np.int64)
+    bent_max_m = BENT_MAX_M if bent_max_m is None else bent_max_m
     stats = {
         "shadow_loops": 0,
         "shadow_narrow": 0,
@@ -198,6 +212,7 @@ def close_shadows(
         "shadow_width_max_m": 0.0,
         "shadow_flat_wide": 0,
         "shadow_flat_width_max_m": 0.0,
+        "shadow_bent_wide": 0,
     }
     empty = np.empty((0, 3), dtype=np.int64)
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
@@ -205,7 +220,7 @@ def close_shadows(
     loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
-    flat, widths, kept, wide = [], [], [], []
+    flat, widths, kept, wide, bent = [], [], [], [], []
     for lp in loops:
         if len(lp) == 3:
             tri = lp[None, [0, 2, 1]]  # against the loop
@@ -236,11 +251,22 @@ def close_shadows(
                 widths.append(across)
                 kept.append(lp)
                 wide.append(True)
+                bent.append(False)
                 continue
             w = across if across <= max_width_m else loop_width(vertices, lp, tri)
+            if max_width_m < w <= min(bent_max_m, flat_max_m):
+                # Wider than the bound and bent: the corner behind a pipe along a wall's
+                # top, seen by no ray; closed flat (by its zipped or ear-clipped sides).
+                flat.append(tri)
+                widths.append(w)
+                kept.append(lp)
+                wide.append(True)
+                bent.append(True)
+                continue
         if w > max_width_m:
             continue
         wide.append(False)
+        bent.append(False)
         flat.append(tri)
         widths.append(w)
         kept.append(lp)
@@ -291,8 +317,10 @@ def close_shadows(
     stats["shadow_closed"] = int(ok.sum())
     big = np.array(wide, dtype=bool)
     stats["shadow_width_max_m"] = float(np.array(widths)[ok & ~big].max(initial=0.0))
-    stats["shadow_flat_wide"] = int((ok & big).sum())
-    stats["shadow_flat_width_max_m"] = float(np.array(widths)[ok & big].max(initial=0.0))
+    is_bent = np.array(bent, dtype=bool)
+    stats["shadow_flat_wide"] = int((ok & big & ~is_bent).sum())
+    stats["shadow_flat_width_max_m"] = float(np.array(widths)[ok & big & ~is_bent].max(initial=0.0))
+    stats["shadow_bent_wide"] = int((ok & is_bent).sum())
     allv = vertices
     if curved:
         on_b = np.zeros(nv, dtype=bool)
