@@ -14,9 +14,11 @@ Two uses, both only for points without a known scanner position:
   floor's underside) and the other is in front; when both meet points, the side with more
   free space in front is the seen one (a pipe's front faces the room, its back the wall
   15 cm behind; a partition's far face faces the room beyond, 2 m away, not the near face
-  12 cm behind). The fallback of :func:`flexdrake.environment.prepare.orient_normals`,
-  facing the centre of the bounding box, is wrong for everything that faces away from
-  it (the far sides of pipes, tanks, partitions: 13 % of the points of a plant room).
+  12 cm behind; when both are free as far as they are walked, the side left sooner: a
+  thin wall's other side is reached through it). The fallback of
+  :func:`flexdrake.environment.prepare.orient_normals`, facing the centre of the bounding
+  box, is wrong for everything that faces away from it (the far sides of pipes, tanks,
+  partitions): 13 % of the points of a plant room at 10^6 points, 0.6 % by free space.
 - :func:`normal_rays`: stand-ins for the scanner's rays, from the free point in front of
   each of a sample of points, along its normal, back to the point: the shadow stage
   (:mod:`flexdrake.environment.shadow`) closes only holes that none of them crosses.
@@ -70,12 +72,14 @@ class Occupancy:
 
         t_free = np.full(len(origins), float(max_m))
         escaped = np.zeros(len(origins), dtype=bool)
+        own = np.full(len(origins), float(max_m))
 
         def chunk(s):
             sl = slice(s, min(s + MARCH_CHUNK, len(origins)))
-            t_free[sl], escaped[sl] = self._march(origins[sl], dirs[sl], start_m, max_m)
+            t_free[sl], escaped[sl], own[sl] = self._march(origins[sl], dirs[sl], start_m, max_m)
 
         parallel_map(chunk, list(range(0, len(origins), MARCH_CHUNK)))
+        self.last_own_m = own
         return t_free, escaped
 
     def _march(self, origins, dirs, start_m, max_m):
@@ -88,6 +92,7 @@ class Occupancy:
         escaped = np.zeros(r, dtype=bool)
         active = np.arange(r)
         left = np.zeros(r, dtype=bool)  # out of the cells of its own surface
+        own = np.full(r, float(max_m))  # how far it walked in them
         shape = self.shape
         flat = self.grid.ravel()
         k = float(start_m) / self.cell
@@ -100,6 +105,8 @@ class Occupancy:
             occupied = flat[(q[:, 0] * shape[1] + q[:, 1]) * shape[2] + q[:, 2]] & ~out
             # A ray still in its own surface's cells OWN_CELLS on has no free space.
             hit = occupied & (left | (k >= k_own))
+            now = ~occupied & ~left
+            own[active[now]] = (k - float(start_m) / self.cell) * self.cell
             left |= ~occupied
             done = out | hit
             if done.any():
@@ -108,7 +115,7 @@ class Occupancy:
                 keep = ~done
                 active, o, d, left = active[keep], o[keep], d[keep], left[keep]
             k += 1.0
-        return t_free, escaped
+        return t_free, escaped, own
 
 
 def orient_by_free_space(occ: Occupancy, points, normals, rows, max_m: float):
@@ -120,8 +127,14 @@ def orient_by_free_space(occ: Occupancy, points, normals, rows, max_m: float):
     p, n = points[rows], normals[rows]
     start = occ.cell
     t_pos, esc_pos = occ.march(p, n, start, max_m)
+    own_pos = occ.last_own_m
     t_neg, esc_neg = occ.march(p, -n, start, max_m)
-    flip = (esc_pos & ~esc_neg) | (~esc_pos & ~esc_neg & (t_neg > t_pos))
+    own_neg = occ.last_own_m
+    # Both free as far as they were walked: the side that left the point's cells sooner
+    # (the other side of a thin wall is reached through it).
+    tie = (t_pos >= max_m) & (t_neg >= max_m)
+    longer = np.where(tie, own_neg < own_pos, t_neg > t_pos)
+    flip = (esc_pos & ~esc_neg) | (~esc_pos & ~esc_neg & longer)
     decided = ~(esc_pos & esc_neg)
     normals[rows[flip]] = -normals[rows[flip]]
     return int(decided.sum())

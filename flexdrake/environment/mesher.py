@@ -97,7 +97,7 @@ class Prepared:
 #: Most scanner rays the shadow stage tests its fillings against.
 SHADOW_RAYS = 300_000
 #: Cells of the free-space grid of a cloud without poses, in median point spacings.
-FREE_CELL = 3.0
+FREE_CELL = 2.0
 
 
 def _rays(g, n: int = SHADOW_RAYS) -> tuple[np.ndarray, np.ndarray]:
