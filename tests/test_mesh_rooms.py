@@ -107,6 +107,73 @@ def test_room_with_a_ceiling_is_whole_where_the_scan_is_dense(room_and_scan, pos
         assert passed["rays"] > 500 and passed["passed"] >= 0.99, passed
 
 
+#: The whole room at a density where it can be meshed whole: 4 x 10**5 points.
+WHOLE_POINTS = 400_000
+
+
+@pytest.fixture(scope="module")
+def whole_room():
+    """Room SEED scanned to WHOLE_POINTS, meshed from both inputs, and the room's probes
+    (visible-surface samples, rays from inside, doorway targets)."""
+    from flexdrake.scans import rooms, virtual
+    from flexdrake.scans.cloud import PointCloud
+
+    room = rooms.plant_room(SEED)
+    cfg = virtual.VirtualScanConfig(target_points=WHOLE_POINTS)
+    clouds = virtual.scan(room.scene, room.stations_W, cfg, seed=SEED)
+    ply = PointCloud(points=np.concatenate([c.points for c in clouds]), source="ply")
+    probes = Q.room_probes(room, n_samples=60_000, n_rays=30_000, seed=1)
+    return room, {"e57": clouds, "ply": ply}, probes
+
+
+@pytest.mark.parametrize(
+    "kind, stopped, covered",
+    # Measured on this room (2026-12-24): with poses 97.4 % of the rays ending on seen
+    # surface stopped and 96.5 % of the visible surface within 10 mm; without poses 96.9 %
+    # and 96.1 % (before the free-space normals and stand-in rays: 91.1 % and 91.9 %).
+    [("e57", 0.97, 0.96), ("ply", 0.96, 0.955)],
+)
+def test_whole_room_stops_rays_and_covers_its_visible_surface(whole_room, kind, stopped, covered):
+    room, inputs, probes = whole_room
+    res = mesh_cloud(inputs[kind])
+    assert res.ok
+    if kind == "ply":  # no pose: the shadow stage ran on rays from the normals' free space
+        assert res.stats["shadow_rays_from_normals"] > 10_000
+        assert res.stats["shadow_faces"] > 0
+    q = Q.room_report(res.mesh, room, probes=probes)
+    # Every ray and sample of the room (not only the densely scanned part), less three
+    # binomial standard deviations of their counts.
+    assert q["rays_seen"] > 20_000 and q["visible_samples"] > 20_000, q
+    assert q["stopped_seen"] >= at_least(stopped, q["rays_seen"]), q
+    assert q["coverage"] >= at_least(covered, q["visible_samples"]), q
+    assert q["phantom"] < 0.02, q  # surface in front of the truth stays rare
+    assert q["door_rays"] > 5000 and q["door_passed"] >= 0.99, q  # the doorway stays open
+
+
+def test_normals_without_poses_face_the_free_side(whole_room):
+    """Without poses, normals face the side of free space (environment/freespace.py), which
+    the true surfaces' outward normals give independently; the box-centre fallback faces
+    everything towards the middle of the room, wrong for what faces away from it."""
+    import open3d as o3d
+
+    from flexdrake.environment import mesher
+
+    room, inputs, _ = whole_room
+    stats = {}
+    _, prep = mesher.prepare_cloud(inputs["ply"], MeshConfig().validated(), stats, {})
+    assert stats["normals_without_scanner_pose"] == len(prep.points)
+    truth = Q.raycaster(room.scene.combined())
+    near = truth.compute_closest_points(o3d.core.Tensor(prep.points.astype(np.float32)))
+    outward = near["primitive_normals"].numpy().astype(np.float64)
+    agree = float((np.einsum("ij,ij->i", prep.normals, outward) > 0).mean())
+    centre = 0.5 * (prep.points.min(axis=0) + prep.points.max(axis=0))
+    to_centre = np.sign(np.einsum("ij,ij->i", centre - prep.points, prep.normals))
+    fallback = float((np.einsum("ij,ij->i", prep.normals * to_centre[:, None], outward) > 0).mean())
+    # Measured: 92.8 % against the fallback's 81.0 %.
+    assert agree >= 0.90, (agree, fallback)
+    assert agree >= fallback + 0.05, (agree, fallback)
+
+
 def _grid(nx, ny, step, hole):
     """A flat grid in z = 0 (vertices, faces oriented +z) without the cells ``hole``
     (i0, i1, j0, j1)."""
