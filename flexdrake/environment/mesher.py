@@ -98,6 +98,9 @@ class Prepared:
 SHADOW_RAYS = 300_000
 #: Cells of the free-space grid of a cloud without poses, in median point spacings.
 FREE_CELL = 2.0
+#: Stand-in rays (from the normals' free space) for a cloud without poses: fewer than the
+#: scanner's, each walked through the grid (10^5: 1.1 s of CPU at 10^6 points).
+NORMAL_RAYS = 100_000
 
 
 def _rays(g, n: int = SHADOW_RAYS) -> tuple[np.ndarray, np.ndarray]:
@@ -269,8 +272,8 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
     origins, ends = _rays(cleaned)
     if occ is not None and len(origins) == 0:
         rows = np.flatnonzero(valid)
-        if len(rows) > SHADOW_RAYS:
-            rows = np.sort(np.random.default_rng(0).choice(rows, SHADOW_RAYS, replace=False))
+        if len(rows) > NORMAL_RAYS:
+            rows = np.sort(np.random.default_rng(0).choice(rows, NORMAL_RAYS, replace=False))
         origins, ends = freespace.normal_rays(occ, g.points, normals, rows, reach, 4 * occ.cell)
         stats["shadow_rays_from_normals"] = len(origins)
     timings["neighbours"] = time.perf_counter() - t
