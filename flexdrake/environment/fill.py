@@ -227,7 +227,15 @@ def _half_edge_keys(faces: np.ndarray, n: int) -> np.ndarray:
 
 
 def stitch(
-    points, normals, faces, idx, radius, cos_min, cos_max, rounds: int = 3, on_boundary=None
+    points,
+    normals,
+    faces,
+    idx,
+    radius,
+    cos_min,
+    cos_max,
+    rounds: int = 3,
+    on_boundary=None,
 ):
     """Faces bridging the gaps along creases (a wall meeting the floor, a corner), where the
     triangulation leaves a strip because it joins only points of similar normals.
@@ -367,6 +375,50 @@ def relax_vote(faces, spare, priority, on_boundary, rounds: int = 2):
     return np.concatenate(added) if added else np.empty((0, 3), dtype=np.int64)
 
 
+#: A face longer than the fill's cap is still added when it lies in the tangent planes of
+#: its three vertices within this angle (degrees): one surface sampled sparsely (a grazing
+#: strip 4 x 12 cm between points), not a bridge between two (a face between a pipe and the
+#: wall behind stands across both their tangent planes) ...
+TANGENT_DEG = 20.0
+#: ... and its centroid lies at least this many times its inradius from the faces already
+#: there (a face over a hole is at least about its inradius from the faces around it; one
+#: that overlaps them is within the noise).
+CLEAR_INRADII = 0.5
+
+
+def sparse_faces(points: np.ndarray, normals: np.ndarray, faces: np.ndarray, around):
+    """(k,) bool: which ``faces`` (k, 3) may close a gap wider than the fill's cap: their
+    normal within ``TANGENT_DEG`` of each of their vertices' ``normals`` (n, 3), all on one
+    side, and their centroid ``CLEAR_INRADII`` inradii or more from the faces ``around``
+    (m, 3) (the mesh near the boundary)."""
+    if len(faces) == 0 or len(around) == 0:
+        return np.zeros(len(faces), dtype=bool)
+    p = points[faces]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area2 = np.linalg.norm(fn, axis=1)
+    fn /= np.maximum(area2, 1e-30)[:, None]
+    c = np.einsum("kj,kij->ki", fn, normals[faces])
+    cos_t = np.cos(np.radians(TANGENT_DEG))
+    ok = (c >= cos_t).all(axis=1) | (c <= -cos_t).all(axis=1)
+    if ok.any():
+        ok[ok] = clear_of(points, faces[ok], around)
+    return ok
+
+
+def clear_of(points: np.ndarray, faces: np.ndarray, around: np.ndarray) -> np.ndarray:
+    """(k,) bool: which ``faces`` (k, 3) have their centroid ``CLEAR_INRADII`` inradii or
+    more from the faces ``around`` (m, 3): over a hole, not over the surface."""
+    from flexdrake.environment.quality import _scene, distance
+
+    if len(faces) == 0 or len(around) == 0:
+        return np.ones(len(faces), dtype=bool)
+    p = points[faces]
+    area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    perimeter = sum(np.linalg.norm(p[:, i] - p[:, (i + 1) % 3], axis=1) for i in range(3))
+    inradius = area2 / np.maximum(perimeter, 1e-30)
+    return distance(_scene(points, around), p.mean(axis=1)) >= CLEAR_INRADII * inradius
+
+
 def close_gaps(
     points, normals, faces, idx, spacing, cfg, spare=None, spare_priority=None
 ) -> tuple[np.ndarray, dict]:
@@ -386,7 +438,10 @@ def close_gaps(
         near = np.flatnonzero(on_b[spare].sum(axis=1) >= 2)
         p = points[spare[near]]
         longest = np.max(np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2), axis=1, initial=0.0)
-        near = near[longest <= cap]
+        beyond = np.flatnonzero(longest > cap)
+        short = longest <= cap
+        short[beyond] = sparse_faces(points, normals, spare[near[beyond]], band)
+        near = near[short]
         cand = orient(points, normals, spare[near])
         relaxed = relax_vote(band, cand, spare_priority[near], on_b)
         parts.append(relaxed)
