@@ -12,13 +12,14 @@ import warnings
 import numpy as np
 
 from flexdrake.environment.keys import argsort, index_bound, unique
+from flexdrake.environment.pca import (  # noqa: F401 (re-exported)
+    CHUNK,
+    TRUSTED_PLANARITY,
+    smallest_eigenvector,
+)
+from flexdrake.environment.pca import pca_normals as _pca_normals
 from flexdrake.environment.triangulate import parallel_map, split_map
 from flexdrake.errors import InputError
-
-#: Points per chunk in the neighbour search and normal estimation: it bounds the memory of
-#: the temporaries (fewer fresh pages to fault in; 2e4 against 5e4: the first mesh of a
-#: process 0.3-0.6 s faster at 1e6 points, later ones alike or faster).
-CHUNK = 20_000
 
 
 @dataclasses.dataclass
@@ -254,74 +255,6 @@ def _columns(points: np.ndarray) -> list[np.ndarray]:
     return [np.ascontiguousarray(points[:, a] - c[a], dtype=np.float32) for a in range(3)]
 
 
-def _pca_normals(
-    cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np.ndarray, drop=None
-):
-    """Distance-weighted PCA normals of ``centres`` from neighbour rows ``nb`` (self included).
-
-    Weights are Gaussian in the distance, with sigma the mean neighbour distance of the row;
-    entries of ``drop`` (c, k) bool (None: none) weigh nothing and are left out of sigma."""
-    d = d.astype(np.float32, copy=False)
-    if drop is None:
-        sigma = np.maximum(d.mean(axis=1, keepdims=True), np.float32(1e-12))
-        w = np.exp(np.float32(-0.5) * (d / sigma) ** 2)
-    else:
-        keep = ~drop
-        cnt = np.maximum(keep.sum(axis=1, keepdims=True), 1).astype(np.float32)
-        sigma = np.maximum((d * keep).sum(axis=1, keepdims=True) / cnt, np.float32(1e-12))
-        w = np.exp(np.float32(-0.5) * (d / sigma) ** 2) * keep
-    w /= w.sum(axis=1, keepdims=True)
-    # Per-coordinate (c, k) arrays: broadcasting over a trailing axis of 3 is slow in numpy.
-    comps = [col[nb] - col[rows][:, None] for col in cols]
-    wc = [w * q for q in comps]
-    mean = [x.sum(axis=1) for x in wc]
-    c = {}
-    for a in range(3):
-        for b in range(a, 3):
-            c[a, b] = np.einsum("ck,ck->c", wc[a], comps[b]).astype(np.float64) - (
-                mean[a].astype(np.float64) * mean[b]
-            )
-    return smallest_eigenvector(c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2])
-
-
-def smallest_eigenvector(a00, a01, a02, a11, a12, a22):
-    """Unit eigenvectors (c, 3) of the smallest eigenvalue of symmetric 3x3 matrices given by
-    their upper entries (c,) each, and that eigenvalue over the trace (c,).
-
-    Closed form (Smith 1961: the eigenvalues from the trigonometric solution of the
-    characteristic cubic; the eigenvector as the largest cross product of two rows of
-    A - lambda I), about 5 times faster than ``np.linalg.eigh`` on many small matrices."""
-    q = (a00 + a11 + a22) / 3.0
-    p1 = a01 * a01 + a02 * a02 + a12 * a12
-    b00, b11, b22 = a00 - q, a11 - q, a22 - q
-    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
-    safe = np.where(p > 0, p, 1.0)
-    det = (
-        b00 * (b11 * b22 - a12 * a12)
-        - a01 * (a01 * b22 - a12 * a02)
-        + a02 * (a01 * a12 - b11 * a02)
-    ) / safe**3
-    phi = np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0
-    lam = np.where(p > 0, q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0), q)
-    d0, d1, d2 = a00 - lam, a11 - lam, a22 - lam
-    # Rows r0 = (d0, a01, a02), r1 = (a01, d1, a12), r2 = (a02, a12, d2); their crosses:
-    cands = [
-        (a01 * a12 - a02 * d1, a02 * a01 - d0 * a12, d0 * d1 - a01 * a01),  # r0 x r1
-        (a01 * d2 - a02 * a12, a02 * a02 - d0 * d2, d0 * a12 - a01 * a02),  # r0 x r2
-        (d1 * d2 - a12 * a12, a12 * a02 - a01 * d2, a01 * a12 - d1 * a02),  # r1 x r2
-    ]
-    norms = [x * x + y * y + z * z for x, y, z in cands]
-    best = np.where(norms[1] > norms[0], 1, 0)
-    best = np.where(norms[2] > np.maximum(norms[0], norms[1]), 2, best)
-    vec = np.stack([np.choose(best, [cd[i] for cd in cands]) for i in range(3)], axis=1)
-    size = np.sqrt(np.choose(best, norms))
-    # Isotropic (every direction an eigenvector) or degenerate: any unit vector.
-    vec = np.where(size[:, None] > 0, vec / np.where(size > 0, size, 1.0)[:, None], [0, 0, 1.0])
-    trace = a00 + a11 + a22
-    planarity = np.maximum(lam, 0.0) / np.maximum(trace, 1e-30)
-    return vec, planarity
-
-
 def neighbours_kdtree(points: np.ndarray, ks: int, keep: int, sides: bool = False) -> Neighbourhood:
     """Search the ``ks`` nearest neighbours of every point once (Open3D's nearest neighbour
     search on coordinates relative to the cloud's centre, float32; measured 1.5 times faster
@@ -368,11 +301,9 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int, sides: bool = Fals
     return Neighbourhood(idx, dist, normals, planarity, "kdtree")
 
 
-#: A neighbour q whose PCA plane is trusted (planarity, smallest eigenvalue over trace, at
-#: most this: a flat patch) ...
-TRUSTED_PLANARITY = 0.02
-#: ... and from whose plane a point p lies farther off than this fraction of their distance
-#: (p more than asin(0.5) = 30 degrees off q's tangent plane) lies on another surface.
+#: A point p farther off the plane of a trusted neighbour q (``pca.TRUSTED_PLANARITY``) than
+#: this fraction of their distance (p more than asin(0.5) = 30 degrees off q's tangent
+#: plane) lies on another surface.
 OFF_PLANE = 0.5
 #: A row this far from flat (two sheets mixed give about 0.3; the largest is 1/3) is
 #: looked at with all its Ks neighbours.

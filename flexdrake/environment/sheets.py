@@ -11,7 +11,7 @@ cannot close (rays went to its points).
 :func:`own_sheet` finds the rows whose nearest neighbours mostly disagree with their normal
 (by more than ``DISAGREE_DEG``), searches ``WIDER`` times as many neighbours for them, and
 keeps those that agree: where they make a flat patch (planarity at most
-``prepare.TRUSTED_PLANARITY``; not a thin pipe, whose normals turn within the
+``pca.TRUSTED_PLANARITY``; not a thin pipe, whose normals turn within the
 neighbourhood), the normal again from them (weighted PCA) and the kept neighbours (``idx``,
 ``dist``: sorted by distance, the nearest agreeing first, then the nearest others to fill
 the row), in two rounds. Measured on a plant room (seed 1000, 10^6 points)
@@ -44,7 +44,8 @@ def own_sheet(coords, idx, dist, nns, rel, ks: int, normals, planarity) -> int:
     """Rows of ``idx``, ``dist`` (n, m) and ``normals`` (n, 3), ``planarity`` (n,) redone in
     place (module docstring); ``coords`` the per-axis float32 columns, ``nns``/``rel`` the
     Open3D search and its points. Returns the number of rows redone."""
-    from flexdrake.environment.prepare import CHUNK, TRUSTED_PLANARITY, _pca_normals
+    from flexdrake.environment.pca import CHUNK, TRUSTED_PLANARITY
+    from flexdrake.environment.pca import pca_normals as _pca_normals
     from flexdrake.environment.triangulate import parallel_map, split_map
 
     n, m = idx.shape
