@@ -26,5 +26,5 @@ steps:
     grip_width_m: 0.026
     approach_m: 0.2
     workpiece: test_field_small
-    allowance_m: 0.2             # the gripper may touch the wheel within 0.2 m of the rim
+    allowance_m: 0.1             # the gripper may touch the wheel within 0.1 m of the rim (the wall is 0.13 m from it)
   - {name: home, kind: posture, posture_deg: {swing2: -45}}

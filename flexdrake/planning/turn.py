@@ -39,10 +39,12 @@ from flexdrake.planning.task import (
     task_world,
 )
 from flexdrake.planning.timing import concatenate, time_path
+from flexdrake.results import Status
 
 MARGIN_RAD = math.radians(1.0)  # turn2 kept this far from its limits
 MIN_ARC_RAD = math.radians(5.0)  # a rim arc shorter than this is no progress
 BACKOFF_SAMPLES = 20  # a rim arc ends this many samples (mm) before where the IK stopped
+CHECK_CHUNK = 60  # the tracked rim is checked this many samples at a time, up to a block
 
 
 def default_allowance(pl) -> float:
@@ -122,12 +124,15 @@ def plan_turn(pl, step, st, world) -> TaskOutcome:
     if isinstance(out, TaskOutcome):
         out.planner = f"turn:{mode}"
         return out
-    pieces, info, zone_pts = out
+    pieces, info, zone_pts = out[:3]
     for p in pieces:
         if p.status != "ok":
             return TaskOutcome("failed", f"the timing failed: {p.reason}", planner=f"turn:{mode}")
     timed = sparse(concatenate(pieces))
-    wcheck, zone = task_world(pl, world, zone_pts, radius, step.workpiece)
+    if len(out) > 3:  # the rim's world, made for its arc's check (the same zone)
+        wcheck, zone = out[3], getattr(out[3], "allowance_zone", None)
+    else:
+        wcheck, zone = task_world(pl, world, zone_pts, radius, step.workpiece)
     info |= {
         "mode": mode,
         "angle_deg": float(step.angle_deg),
@@ -263,6 +268,7 @@ def _coaxial(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, 
 def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_rad, world, radius):
     robot = pl.robot
     gi = robot.index("grip")
+    tol = (tol_m, tol_rad)
     u, v, _ = tp.arc_frame(n)
     p_now = tracker.pose(st.q)[0]
     dvec = p_now - c
@@ -289,8 +295,13 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
     blocked = ""
     if k_end > 1:
         # with 5 mm to spare: the timed arc runs between these samples
-        many = wcheck.check_many(tr.q[:k_end], accurate=True)
-        hit = np.flatnonzero(~many.free | (many.min_clearance_m < wcheck.margin_m + 0.005))
+        hit = np.zeros(0, int)
+        for i in range(0, k_end, CHECK_CHUNK):  # in chunks: stop at the first block
+            many = wcheck.check_many(tr.q[i : min(k_end, i + CHECK_CHUNK)], accurate=True)
+            bad = ~many.free | (many.min_clearance_m < wcheck.margin_m + 0.005)
+            if bad.any():
+                hit = i + np.flatnonzero(bad)
+                break
         if len(hit):
             blocked = f"the arm is not free beyond {math.degrees(s[hit[0]] / r):.1f} deg"
             k_end = max(0, int(hit[0]) - BACKOFF_SAMPLES)
@@ -305,7 +316,7 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
     app = _line_timed(pl, path, Q)
     pieces = [joint_move(pl, st.q, qs), app]
     t = sum(p.duration for p in pieces)
-    grips, arcs = [], []
+    grips, arcs, returns = [], [], []
     left = abs(theta)
     zone_pts = [path.p]
     dev, ang = [], []
@@ -345,9 +356,13 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
         t += pieces[-1].duration
         zone_pts.append(up.p)
         if left > 1e-3 * r:  # regrip: back to the standoff over the first grip point
-            pieces.append(joint_move(pl, tr_up.q[-1], qs))
-            pieces.append(app)
-            t += pieces[-2].duration + app.duration
+            back = _regrip_return(pl, step, tracker, wcheck, tr_up.q[-1], qs, seg, n, tol)
+            if isinstance(back, TaskOutcome):
+                return back
+            back, how = back
+            returns.append(how)
+            pieces += [*back, app]
+            t += sum(p.duration for p in back) + app.duration
         else:
             left = 0.0
     m_app = measure(tracker, app, path)
@@ -361,8 +376,39 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
         "max_path_deviation_mm": float(max([*dev, m_app["dev_m"].max()]) * 1000),
         "max_orientation_deviation_deg": float(np.degrees(max([*ang, m_app["ang_rad"].max()]))),
         "path_m": _thin(P[: len(arc_Q)]).tolist(),
+        "regrip_returns": returns,
     }
-    return pieces, info, zone_all
+    return pieces, info, zone_all, wcheck
+
+
+def _regrip_return(pl, step, tracker, wcheck, q_up, qs, seg, n, tol):
+    """The move from above the arc's end (``q_up``) back to the standoff over the first grip
+    point (``qs``): the straight joint move when it is free in ``wcheck``; else back over the
+    rim, the tcp along the arc lifted by ``approach_m`` from its end to its start with the
+    orientation turning back (the arc's own free sweep, higher), then the straight joint move
+    between the two postures of that standoff. Returns (the timed pieces, ``direct`` or
+    ``over the rim``), or a TaskOutcome when neither way is free (the fast check)."""
+    direct = wcheck.check_path(np.array([q_up, qs]))
+    if Status(direct.status).ok:
+        return [joint_move(pl, q_up, qs)], "direct"
+    lift = step.approach_m * n
+    P = seg.p[::-1] + lift
+    R = None if seg.ref is None else seg.ref[::-1].copy()
+    A = seg.axis[::-1].copy()
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+    tr = tracker.track(q_up, P, A, R, tol_m=tol[0], tol_rad=tol[1], s=s)
+    if tr.ok:
+        over = tp.TaskPath(s, P, A, R, np.full(len(s), tp.WORK))
+        Qb = np.vstack([tr.q, qs])
+        chk = wcheck.check_path(Qb)
+        if Status(chk.status).ok:
+            return [_line_timed(pl, over, tr.q), joint_move(pl, tr.q[-1], qs)], "over the rim"
+    where = getattr(direct, "reason", "") or str(direct.status)
+    return TaskOutcome(
+        "infeasible",
+        f"the regrip cannot return over the first grip point: the straight move is not free "
+        f"({where}), nor the way back over the rim" + ("" if tr.ok else f" ({tr.reason})"),
+    )
 
 
 def _arc_upto(s, Q, P, R, c, n, r, s_end):

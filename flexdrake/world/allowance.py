@@ -49,15 +49,25 @@ class Zone:
         self._tree = cKDTree(self.centres) if len(self.centres) else None
         self._rmax = float(self.radii.max()) if len(self.radii) else 0.0
 
-    def depth(self, x: np.ndarray, k: int = 4) -> np.ndarray:
+    def depth(self, x: np.ndarray, k: int = 4, reach_m: float = 1.0) -> np.ndarray:
         """(n,) a lower bound on the depth of points x (n, 3) inside S (negative: at least
-        that far outside the nearest balls; -inf far away)."""
+        that far outside the nearest balls; -inf farther than ``reach_m`` outside them)."""
         x = np.asarray(x, float)
         out = np.full(len(x), -np.inf)
         if self._tree is None or not len(x):
             return out
+        # a point outside the centres' box grown by rmax + reach is farther than that from
+        # every centre: -inf, as the tree's bounded query below would say (it costs a query)
+        g = self._rmax + reach_m
+        lo, hi = self.centres.min(axis=0) - g, self.centres.max(axis=0) + g
+        sel = np.flatnonzero(np.all((x >= lo) & (x <= hi), axis=1))
+        if not len(sel):
+            return out
+        if len(sel) < len(x):
+            out[sel] = self.depth(x[sel], k, reach_m)
+            return out
         kk = min(k, len(self.centres))
-        d, j = self._tree.query(x, k=kk, distance_upper_bound=self._rmax + 1.0)
+        d, j = self._tree.query(x, k=kk, distance_upper_bound=g)
         d = np.atleast_2d(d.T).T if kk == 1 else d
         j = np.atleast_2d(j.T).T if kk == 1 else j
         d = d.reshape(len(x), kk)
@@ -107,9 +117,36 @@ class _ZoneField:
 
     def bounds(self, x):
         lo, hi = self._f.bounds(x)
+        x = np.asarray(x, float)
+        z = self._zone
+        # the depth matters where it raises lo (a point less than -lo outside the balls, or
+        # inside them) or where the point may lie within a finite hi of them: elsewhere it
+        # is -inf (as far away) and changes nothing
+        lo_, hi_ = np.ravel(lo), np.ravel(hi)
+        reach = np.maximum(
+            np.where(np.isfinite(lo_), -lo_, 0.0), np.where(np.isfinite(hi_), hi_, 0.0)
+        )
+        reach = np.clip(reach, 0.0, 1.0) + 1e-3
+        d = np.full(len(x), -np.inf)
+        if z._tree is not None and len(x):
+            gap = np.linalg.norm(
+                np.maximum(z.centres.min(axis=0) - x, 0.0)
+                + np.maximum(x - z.centres.max(axis=0), 0.0),
+                axis=1,
+            )
+            sel = np.flatnonzero(gap <= z._rmax + reach)
+            if len(sel):
+                # the nearest ball's depth is a lower bound of the k nearest balls' (smaller
+                # exemptions, fewer upper bounds voided: conservative); the 4 nearest where
+                # the point is in or next to the zone
+                d1 = z.depth(x[sel], k=1, reach_m=float(reach[sel].max()))
+                near = np.flatnonzero(d1 > -0.02)
+                if len(near):
+                    d1[near] = z.depth(x[sel[near]], reach_m=0.03)
+                d[sel] = d1
         # the exemption reaches CUT_SLACK_M less deep than the verifier's cut (a kept
         # triangle, split to EDGE_M, lies within that of the balls' boundary): the two agree
-        d = self._zone.depth(np.asarray(x, float)) - CUT_SLACK_M
+        d = d.reshape(np.shape(lo)) - CUT_SLACK_M
         lo = np.maximum(lo, d)
         hi = np.where(-d < hi + 1e-9, np.inf, hi)
         return lo, hi
@@ -192,18 +229,28 @@ def _cut_part(part, zone: Zone, edge_m: float = EDGE_M):
     if not len(F) or zone._tree is None:
         return part
     V, F = _refine_near(np.asarray(V, float), np.asarray(F, np.int64), zone, edge_m)
-    cen = V[F].mean(axis=1)
+    # only a triangle wholly inside the zone's box can be wholly inside one of its balls
+    lo = zone.centres.min(axis=0) - zone.radii.max()
+    hi = zone.centres.max(axis=0) + zone.radii.max()
+    vin = np.all((V >= lo) & (V <= hi), axis=1)
+    cand = np.flatnonzero(vin[F].all(axis=1))
+    inside = np.zeros(len(F), bool)
+    if not len(cand):
+        return part
+    Vc = V[F[cand]]
+    cen = Vc.mean(axis=1)
     kk = min(4, len(zone.centres))
     _, j = zone._tree.query(cen, k=kk)
-    j = j.reshape(len(F), kk)
-    inside = np.zeros(len(F), bool)
+    j = j.reshape(len(cand), kk)
+    hit = np.zeros(len(cand), bool)
     for c in range(kk):
         jc = j[:, c]
         ok = jc < len(zone.centres)
         jc = np.minimum(jc, len(zone.centres) - 1)
         r = zone.radii[jc] - F32_SLACK_M
-        dv = np.linalg.norm(V[F] - zone.centres[jc][:, None, :], axis=2).max(axis=1)
-        inside |= ok & (dv <= r)
+        dv = np.linalg.norm(Vc - zone.centres[jc][:, None, :], axis=2).max(axis=1)
+        hit |= ok & (dv <= r)
+    inside[cand] = hit
     if not inside.any():
         return part
     keep = F[~inside]
