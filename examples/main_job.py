@@ -1,12 +1,12 @@
 """The main job (``make demo``): the example activity planned end to end, set beside the
 manual way, and the dismantling schedule updated with the result.
 
-``--rows A60,A80,A100`` plans the schedule's robot rows A60 (valve isolation,
-``activities/valve_isolation.yaml``: the hand wheel turned by a ``turn`` step), A80 (rubble
-removal, below) and A100 (small-bore pipe cutting, ``activities/pipe_cutting.yaml``: a ``cut``
-step with the disc cutter), compares each and writes them into the schedule together (A80's
-files in ``results/``, the others' in ``results/A60/`` and ``results/A100/``); the default is
-A80 alone until A60 and A100 are proven feasible in the committed scan (see docs/tasks.md);
+By default (``--rows A60,A80,A100``) it plans the schedule's three robot rows: A60 (valve
+isolation, ``activities/valve_isolation.yaml``: the hand wheel turned by a ``turn`` step), A80
+(rubble removal, below) and A100 (small-bore pipe cutting, ``activities/pipe_cutting.yaml``:
+a ``cut`` step with the disc cutter), compares each with the manual way and writes their
+optimal durations into the schedule together (A80's files in ``results/``, the others' in
+``results/A60/`` and ``results/A100/``); ``--rows A80`` plans the rubble removal alone;
 ``--config`` plans one activity.
 
 1. ``examples/rubble_removal.yaml`` (drive to the rubble, reach above the 278 mm cone, descend,
@@ -16,8 +16,8 @@ A80 alone until A60 and A100 are proven feasible in the committed scan (see docs
 2. the manual way for the same activity, one console part at a time, simulated and checked at
    every 0.01 s -> ``results/compare.json``, ``compare.csv``, ``manual_ops.csv``,
    ``manual_trajectory.csv``, the PNG figures and ``compare.html``;
-3. ``examples/schedule.csv``: activity A80 (rubble removal) takes the optimal duration; the
-   critical path is recomputed -> ``results/schedule.csv``, ``results/gantt.html``.
+3. ``examples/schedule.csv``: the planned rows (A60, A80, A100) take their optimal durations;
+   the critical path is recomputed -> ``results/schedule.csv``, ``results/gantt.html``.
 
     .venv/bin/python examples/main_job.py [--rows A60,A80,A100] [--config ACTIVITY.yaml]
         [--schedule SCHED.csv] [--activity-id A80] [--out-dir results] [--seed N]
@@ -179,9 +179,10 @@ def main(argv=None) -> int:
     parser.add_argument("--activity-id", default="A80", help="the row --config updates")
     parser.add_argument(
         "--rows",
-        default="A80",
+        default="A60,A80,A100",
         help="the robot rows planned (their activity files) and updated together, without "
-        "--config, e.g. A60,A80,A100; A80 writes to --out-dir, the others to --out-dir/ID",
+        "--config (default A60,A80,A100); A80 writes to --out-dir, the others to "
+        "--out-dir/ID",
     )
     parser.add_argument("--out-dir", default=str(REPO / "results"))
     parser.add_argument("--seed", type=int, default=None)

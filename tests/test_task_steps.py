@@ -392,3 +392,105 @@ def test_the_tracker_follows_a_line_and_stops_where_the_arm_cannot(fk):
     got = tr.track(q0, far[1], np.repeat(a0[None], len(far[0]), axis=0), None, s=far[0])
     assert not got.ok and 0 < got.index < len(far[0])
     assert f"s = {far[0][got.index]:.3f} m" in got.reason
+
+
+def test_where_the_feed_cannot_be_held_the_step_is_infeasible_with_where_and_what(room, world):
+    """An arc of 0.1 m radius cut with the tool axis towards its centre: the axis turns at
+    feed / radius. At 4 mm/s (0.04 rad/s, under every joint's 10 deg/s) the feed is held; at
+    100 mm/s (1 rad/s, several times any rate) it cannot be: infeasible, naming the arc
+    length, the point and the limiting position."""
+    fast = TOOL.replace("feed_max_m_s: 0.02", "feed_max_m_s: 0.2")
+    arc = (
+        "  - {{name: to, kind: reach, target_m: [2.6899, -0.1872, 1.15], "
+        "approach: [0.9397, -0.342, 0], approach_tol_deg: 1}}\n"  # the tcp at the standoff
+        "  - {{name: ring, kind: cut, center_m: [3.0, -0.3, 1.15], axis: [0, 0, 1], "
+        "radius_m: 0.1, from_deg: 160, to_deg: 185, feed_m_s: {f}, lead_in_m: 0.02, "
+        "lead_out_m: 0.02}}\n"
+    )
+    ok = plan(_activity(room, arc.format(f=0.004), extra=fast, name="ring_ok.yaml"), world)
+    assert ok.status == Status.OK, ok.reason
+    assert ok.step("ring").task["feed_held_min_m_s"] >= 0.004 * 0.99
+    res = plan(_activity(room, arc.format(f=0.1), extra=fast, name="ring_fast.yaml"), world)
+    s = res.step("ring")
+    assert s.status == Status.INFEASIBLE, s.reason
+    assert "feed 100.0 mm/s cannot be held" in s.reason, s.reason
+    assert "s = " in s.reason and "m from the path's start" in s.reason, s.reason
+    # the point named lies on the arc (0.1 m from its centre, at its height)
+    import re
+
+    xyz = re.search(r"\(([-\d.]+), ([-\d.]+), ([-\d.]+)\) m", s.reason)
+    assert xyz, s.reason
+    p = np.array([float(v) for v in xyz.groups()])
+    assert np.hypot(p[0] - 3.0, p[1] + 0.3) == pytest.approx(0.1, abs=2e-3)
+    assert p[2] == pytest.approx(1.15, abs=1e-3)
+    from flexdrake.robot import build
+
+    names = build().position_names
+    limiting = s.reason.rsplit(":", 1)[1]
+    assert any(n in limiting for n in names) or "pump" in limiting, s.reason
+
+
+def _replay(deriver, q0, pairs):
+    """The postures after each single-part move of the console pairs [(part, amount)]: a part
+    moves its positions by its signs times the amount (a bend its four joints together)."""
+    parts = {}
+    for idx, members in deriver.groups:
+        for name, signs in members:
+            parts[name] = (idx, np.asarray(signs, float))
+    Q = [np.asarray(q0, float)]
+    for name, amount in pairs:
+        idx, signs = parts[name]
+        q = Q[-1].copy()
+        q[idx] += signs * float(amount)
+        Q.append(q)
+    return Q
+
+
+def test_the_manual_staircase_of_a_cut_stays_within_tol_or_says_why_not(cut_plan, world, fk):
+    """The console's way along the cut: with tol_m = 10 mm, single-part moves (the console's
+    parts), every one of them within tol_m of the cut's line by the SDF's FK at 8 points along
+    it, ending at the cut's end; with the step's 2 mm (the cut across the arm's reach needs
+    turn1 and a bend together) and with 1 micrometre, infeasible with the reason."""
+    from flexdrake.manual.derive import DeriveConfig, _Deriver
+    from flexdrake.manual.staircase import staircase
+
+    act, res = cut_plan
+    step = act.steps[0]
+    d = _Deriver(world, DeriveConfig())
+    # the planned tool points on the cut's work (the line between the two points)
+    _, Q, X = _step_samples(res, "cut", fk)
+    p_T = np.array([0, 0, 0.21])
+    P = X[:, :3, :3] @ p_T + X[:, :3, 3]
+    a0, a1 = np.array(step.points_m[0]), np.array(step.points_m[1])
+    u = (P - a0) @ (a1 - a0) / np.sum((a1 - a0) ** 2)
+    on = (np.linalg.norm(P - (a0 + np.clip(u, 0, 1)[:, None] * (a1 - a0)), axis=1) < 1e-4) & (
+        u > 0.001
+    )
+    k = np.flatnonzero(on)
+    k = k[: np.argmax(u[k]) + 1]  # the work, start to end
+    path_p, path_a = P[k], X[k][:, :3, 2]
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path_p, axis=0), axis=1))]
+    tol = 0.01
+    st = staircase(d, Q[k[0]], path_p, path_a, s, tol, math.radians(2.0), p_T, (0, 0, 1))
+    assert st.status == "ok", st.reason
+    assert st.s_reached_m == pytest.approx(s[-1])
+    assert st.chunks >= 2 and len(st.pairs) > st.chunks  # a staircase, not one move
+    Qs = _replay(d, Q[k[0]], st.pairs)
+    assert np.allclose(Qs[-1], st.q_end, atol=1e-9)
+    parts = {n for _, members in d.groups for n, _ in members}
+    assert {p for p, _ in st.pairs} <= parts
+    dev = []
+    for qa, qb in itertools.pairwise(Qs):
+        Y = fk.poses(world.robot.position_names, qa + np.linspace(0, 1, 9)[:, None] * (qb - qa))
+        T = Y[:, :3, :3] @ p_T + Y[:, :3, 3]
+        dev.append(_dist_to_polyline(T, np.array([a0, a1])).max())
+    assert max(dev) <= tol + 1e-4, max(dev)
+    assert st.max_deviation_m == pytest.approx(max(dev), abs=1e-3)
+    end = fk.poses(world.robot.position_names, st.q_end)[0]
+    assert np.linalg.norm(end[:3, :3] @ p_T + end[:3, 3] - path_p[-1]) <= tol
+    for tight in (step.tol_m, 1e-6):  # no single-part sequence keeps these
+        bad = staircase(d, Q[k[0]], path_p, path_a, s, tight, math.radians(2.0), p_T, (0, 0, 1))
+        assert bad.status == "infeasible"
+        assert f"no single-part sequence stays within tol_m = {tight * 1000:.1f} mm" in bad.reason
+        assert "s = " in bad.reason and bad.s_reached_m < s[-1]
+        assert bad.max_deviation_m <= tight  # what it kept, it kept within the tolerance

@@ -166,7 +166,7 @@ def staircase(deriver, q0, path_p, path_a, s, tol_m, tol_rad, p_T=(0, 0, 0), a_T
                 "infeasible",
                 f"no single-part sequence stays within tol_m = {tol_m * 1000:.1f} mm "
                 f"(tol_deg {math.degrees(tol_rad):.1f}) at s = {s[k]:.3f} m of the task path: "
-                f"the best {s[j] - s[k] * 1000:.2f} mm step leaves it by {dev * 1000:.2f} mm, "
+                f"the best {(s[j] - s[k]) * 1000:.2f} mm step leaves it by {dev * 1000:.2f} mm, "
                 f"{math.degrees(ang):.2f} deg",
                 pairs,
                 q,
