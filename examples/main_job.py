@@ -22,8 +22,10 @@ optimal durations into the schedule together (A80's files in ``results/``, the o
     .venv/bin/python examples/main_job.py [--rows A60,A80,A100] [--config ACTIVITY.yaml]
         [--schedule SCHED.csv] [--activity-id A80] [--out-dir results] [--seed N]
 
-Exit code 0 when every stage is ok, 1 when a stage ran but its result is not ok (e.g. an
-infeasible step), 2 on bad input.
+Exit code 0 when every row's plan is ok and the schedule is updated from them (the manual way's
+verdict, e.g. a staircase that cannot keep a cut's tol_m, is the comparison's answer: printed
+and in compare.json), 1 when a stage ran but its result is not ok (e.g. an infeasible step),
+2 on bad input. With ``--config`` the comparison's verdict counts too.
 """
 
 import argparse
@@ -151,6 +153,20 @@ def _rows(schedule: Path, ids: list[str]) -> dict[str, Path]:
     return out
 
 
+def _plan_ok(plan_json: Path) -> bool:
+    import json
+
+    return plan_json.is_file() and json.loads(plan_json.read_text())["status"] == "ok"
+
+
+def _manual_verdict(aid: str, compare_json: Path) -> None:
+    import json
+
+    c = json.loads(compare_json.read_text())
+    if c["status"] != "ok":
+        print(f"\n{aid}: the manual way is {c['status']}: {c['reason']}")
+
+
 def _one(args, activity, out: Path, schedule: bool) -> int:
     import dataclasses
 
@@ -197,9 +213,14 @@ def main(argv=None) -> int:
             print(f"\n==== {aid}: {path.name} ====")
             d = out if aid == args.activity_id else out / aid
             c = _one(args, Activity.load(path), d, False)
-            code = max(code, c)
-            if (d / "compare.json").is_file() and c == 0:
+            # the schedule takes the optimal duration of every row whose plan is ok; the
+            # manual way's verdict (a staircase that cannot keep tol_m, contacts at the
+            # console) is the comparison's answer, printed and in compare.json
+            planned = _plan_ok(d / "plan.json")
+            code = max(code, 0 if planned else c)
+            if planned and (d / "compare.json").is_file():
                 done[aid] = d / "compare.json"
+                _manual_verdict(aid, d / "compare.json")
         if done:
             code = max(code, _schedule_stage(args, out / "compare.json", done))
     except FlexdrakeError as exc:

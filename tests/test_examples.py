@@ -109,6 +109,23 @@ def test_main_job_runs_end_to_end(tmp_path):
     assert cmp["manual_s"] > cmp["optimal_s"]
     assert "critical path after" in r.stdout
     assert (out / "schedule.csv").is_file() and (out / "gantt.html").is_file()
+    # the valve isolation (A60, a turn) and the pipe cutting (A100, a cut) are planned too,
+    # feasible in the committed scan, and all three rows take their optimal durations
+    import csv
+
+    with open(out / "schedule.csv", newline="") as f:
+        rows = {row["id"]: row for row in csv.DictReader(f)}
+    for aid, kind in (("A60", "turn"), ("A100", "cut")):
+        p = json.loads((out / aid / "plan.json").read_text())
+        assert p["status"] == "ok", p["reason"]
+        assert p["unknown_space"] == "unsafe"
+        task = [st for st in p["steps"] if st["kind"] == kind]
+        assert task and all(st["status"] == "ok" for st in task)
+        c = json.loads((out / aid / "compare.json").read_text())
+        assert c["optimal_s"] == pytest.approx(p["duration_s"], rel=1e-6)
+    for aid, folder in (("A60", out / "A60"), ("A80", out), ("A100", out / "A100")):
+        c = json.loads((folder / "compare.json").read_text())
+        assert float(rows[aid]["duration_h"]) == pytest.approx(c["optimal_s"] / 3600, abs=1e-3)
 
 
 def check_demo(out, returncode):

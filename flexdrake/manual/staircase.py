@@ -76,6 +76,9 @@ class _Console:
             t1 = np.cross(a, [0, 1.0, 0])
         t1 /= np.linalg.norm(t1)
         t2 = np.cross(a, t1)
+        # a part that would take a position past its limit is held where it is (the console
+        # stops there): an active set over the parts, as the tracker pins its positions
+        active = np.ones(self.S.shape[1], bool)
         for _ in range(iters):
             q = np.clip(q0 + self.S @ x, self.lower, self.upper)
             P, A, _ = tr.pose(q)
@@ -87,10 +90,19 @@ class _Console:
             )
             Jw, Jv = J[:3], J[3:]
             Jq = np.vstack([Jv, [np.cross(A, t1) @ Jw, np.cross(A, t2) @ Jw]])
-            Jx = Jq @ self.S
-            dx = -Jx.T @ np.linalg.solve(Jx @ Jx.T + 1e-10 * np.eye(5), e)
-            big = np.abs(dx).max()
-            x += dx * (min(1.0, 0.2 / big) if big > 0 else 1.0)
+            for _pin in range(3):
+                Jx = Jq @ self.S[:, active]
+                dxa = -Jx.T @ np.linalg.solve(Jx @ Jx.T + 1e-10 * np.eye(5), e)
+                big = np.abs(dxa).max() if len(dxa) else 0.0
+                dx = np.zeros_like(x)
+                dx[active] = dxa * (min(1.0, 0.2 / big) if big > 0 else 1.0)
+                qn = q0 + self.S @ (x + dx)
+                out = (qn < self.lower - 1e-12) | (qn > self.upper + 1e-12)
+                past = active & (np.abs(self.S[out]) > 0).any(axis=0) & (dx != 0)
+                if not past.any() or past.sum() >= active.sum():
+                    break
+                active &= ~past
+            x += dx
         return x
 
     def moves(self, x):
@@ -155,19 +167,26 @@ def staircase(deriver, q0, path_p, path_a, s, tol_m, tol_rad, p_T=(0, 0, 0), a_T
             Qs.append(qq + u[:, None] * dq)
             qq = qq + dq
         dev, ang = (0.0, 0.0) if not Qs else _deviation(con, path_p, path_a, np.vstack(Qs))
-        if dev <= tol_m and ang <= tol_rad and deriver.robot.limit_violation(qq) <= 1e-9:
+        # within the limits (or no farther past them than the posture it starts from)
+        lim_ok = deriver.robot.limit_violation(qq) <= max(1e-9, deriver.robot.limit_violation(q))
+        if dev <= tol_m and ang <= tol_rad and lim_ok:
             pairs += [(m[0], m[1]) for m in mv]
             q, k, chunks = qq, j, chunks + 1
             worst_d, worst_a = max(worst_d, dev), max(worst_a, ang)
             chunk = min(chunk * 1.5, 0.2)
             continue
         if s[j] - s[k] <= MIN_CHUNK_M:
+            why = (
+                f"leaves it by {dev * 1000:.2f} mm, {math.degrees(ang):.2f} deg"
+                if lim_ok
+                else "takes a position past its limit: "
+                + "; ".join(deriver.robot.limit_problems(qq)[:2])
+            )
             return Staircase(
                 "infeasible",
                 f"no single-part sequence stays within tol_m = {tol_m * 1000:.1f} mm "
                 f"(tol_deg {math.degrees(tol_rad):.1f}) at s = {s[k]:.3f} m of the task path: "
-                f"the best {(s[j] - s[k]) * 1000:.2f} mm step leaves it by {dev * 1000:.2f} mm, "
-                f"{math.degrees(ang):.2f} deg",
+                f"the best {(s[j] - s[k]) * 1000:.2f} mm step {why}",
                 pairs,
                 q,
                 chunks,
