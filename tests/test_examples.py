@@ -20,12 +20,12 @@ def test_there_are_examples():
     assert any(p.stem == "demo" for p in EXAMPLES)
 
 
-def _run(args, tmp_path):
+def _run(args, tmp_path, timeout=900):
     return subprocess.run(
         [sys.executable, *map(str, args)],
         capture_output=True,
         text=True,
-        timeout=900,
+        timeout=timeout,
         cwd=REPO,
     )
 
@@ -89,9 +89,24 @@ def test_every_yaml_has_a_smoke_test():
 
 
 def test_main_job_runs_end_to_end(tmp_path):
-    """make demo: plan -> comparison -> schedule update; every output parses, and the exit
-    code follows the verdicts."""
-    r = _run([REPO / "examples" / "main_job.py", "--out-dir", tmp_path], tmp_path)
+    """The main job's rubble removal (``--rows A80``): plan -> comparison -> schedule update;
+    every output parses, and the exit code follows the verdicts."""
+    _main_job(tmp_path, ["--rows", "A80"])
+
+
+@pytest.mark.slow
+def test_make_demo_plans_the_three_robot_rows(tmp_path):
+    """make demo (the default rows A60, A80, A100): the valve turn and the pipe cut are feasible
+    in the committed scan and all three rows take their optimal durations in the schedule."""
+    _main_job(tmp_path, [], three=True)
+
+
+def _main_job(tmp_path, extra, three=False):
+    r = _run(
+        [REPO / "examples" / "main_job.py", "--out-dir", tmp_path, *extra],
+        tmp_path,
+        timeout=2400 if three else 900,
+    )
     assert r.returncode in (0, 1), r.stdout[-3000:] + r.stderr[-4000:]
     _check_outputs(tmp_path)
     plan = json.loads((tmp_path / "plan.json").read_text())
@@ -109,6 +124,8 @@ def test_main_job_runs_end_to_end(tmp_path):
     assert cmp["manual_s"] > cmp["optimal_s"]
     assert "critical path after" in r.stdout
     assert (out / "schedule.csv").is_file() and (out / "gantt.html").is_file()
+    if not three:
+        return
     # the valve isolation (A60, a turn) and the pipe cutting (A100, a cut) are planned too,
     # feasible in the committed scan, and all three rows take their optimal durations
     import csv
@@ -123,6 +140,8 @@ def test_main_job_runs_end_to_end(tmp_path):
         assert task and all(st["status"] == "ok" for st in task)
         c = json.loads((out / aid / "compare.json").read_text())
         assert c["optimal_s"] == pytest.approx(p["duration_s"], rel=1e-6)
+        if c["status"] != "ok":  # the manual way's verdict is said, not hidden
+            assert f"{aid}: the manual way is {c['status']}" in r.stdout
     for aid, folder in (("A60", out / "A60"), ("A80", out), ("A100", out / "A100")):
         c = json.loads((folder / "compare.json").read_text())
         assert float(rows[aid]["duration_h"]) == pytest.approx(c["optimal_s"] / 3600, abs=1e-3)

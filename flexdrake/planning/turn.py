@@ -320,6 +320,7 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
     left = abs(theta)
     zone_pts = [path.p]
     dev, ang = [], []
+    made = {}  # every full arc is the same arc (the same start, the same postures): once
     while left > 1e-9:
         seg_s, seg_Q, seg_P, seg_R = _arc_upto(s, arc_Q, P, radial, c, n, r, left * r)
         k = len(seg_s)
@@ -328,11 +329,25 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
         close = joint_move(pl, _set(arc_Q[0], gi, open_w), arc_Q[0])
         pieces.append(close)
         t += close.duration
-        seg = tp.TaskPath(seg_s, seg_P, A[:k], seg_R, np.full(k, tp.WORK))
-        arc_t = _arc_timed(pl, seg, seg_Q, r * rate)
-        if arc_t.status != "ok":
-            return TaskOutcome("failed", f"the timing of the rim arc failed: {arc_t.reason}")
-        m = measure(tracker, arc_t, seg)
+        key = round(float(seg_s[-1]), 9)
+        if key not in made:
+            seg = tp.TaskPath(seg_s, seg_P, A[:k], seg_R, np.full(k, tp.WORK))
+            arc_t = _arc_timed(pl, seg, seg_Q, r * rate)
+            if arc_t.status != "ok":
+                return TaskOutcome("failed", f"the timing of the rim arc failed: {arc_t.reason}")
+            m = measure(tracker, arc_t, seg)
+            q_end = _set(seg_Q[-1], gi, open_w)
+            op = joint_move(pl, seg_Q[-1], q_end)
+            # back off along the stem axis from where the arc ended
+            g1 = seg_P[-1]
+            up = tp.line(g1, g1 + step.approach_m * n, a, seg_R[-1], tp_spacing(step))
+            tr_up = tracker.track(
+                q_end, up.p, up.axis, up.ref, tol_m=tol_m, tol_rad=tol_rad, s=up.s
+            )
+            if not tr_up.ok:
+                return TaskOutcome("infeasible", f"backing off the rim: {tr_up.reason}")
+            made[key] = (seg, arc_t, m, op, up, tr_up, _line_timed(pl, up, tr_up.q), None)
+        seg, arc_t, m, op, up, tr_up, up_t, back = made[key]
         dev.append(m["dev_m"].max())
         ang.append(max(m["ang_rad"].max(), m["roll_rad"].max()))
         pieces.append(arc_t)
@@ -342,23 +357,15 @@ def _rim(pl, step, st, tracker, c, n, a, theta, rate, open_w, width, tol_m, tol_
         arcs.append(math.degrees(d * done))
         left -= done
         zone_pts.append(seg_P)
-        q_end = _set(seg_Q[-1], gi, open_w)
-        op = joint_move(pl, seg_Q[-1], q_end)
-        pieces.append(op)
-        t += op.duration
-        # back off along the stem axis from where the arc ended
-        g1 = seg_P[-1]
-        up = tp.line(g1, g1 + step.approach_m * n, a, seg_R[-1], tp_spacing(step))
-        tr_up = tracker.track(q_end, up.p, up.axis, up.ref, tol_m=tol_m, tol_rad=tol_rad, s=up.s)
-        if not tr_up.ok:
-            return TaskOutcome("infeasible", f"backing off the rim: {tr_up.reason}")
-        pieces.append(_line_timed(pl, up, tr_up.q))
-        t += pieces[-1].duration
+        pieces += [op, up_t]
+        t += op.duration + up_t.duration
         zone_pts.append(up.p)
         if left > 1e-3 * r:  # regrip: back to the standoff over the first grip point
-            back = _regrip_return(pl, step, tracker, wcheck, tr_up.q[-1], qs, seg, n, tol)
-            if isinstance(back, TaskOutcome):
-                return back
+            if back is None:
+                back = _regrip_return(pl, step, tracker, wcheck, tr_up.q[-1], qs, seg, n, tol)
+                if isinstance(back, TaskOutcome):
+                    return back
+                made[key] = (*made[key][:7], back)
             back, how = back
             returns.append(how)
             pieces += [*back, app]
