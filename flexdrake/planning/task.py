@@ -383,7 +383,9 @@ def plan_cut(pl, step, st, world) -> TaskOutcome:
     if bad:
         return _fail("failed", bad, planner="task", info=info)
     lb = path.work_length_m / feed if feed > 0 and not in_place else 0.0
-    return TaskOutcome("ok", "", concatenate([connect, task]), "task", lb + process, wcheck, info)
+    # the re-check samples the slow cut as densely as the chord bound needs (SparseTimedPath)
+    timed = sparse(concatenate([connect, task]))
+    return TaskOutcome("ok", "", timed, "task", lb + process, wcheck, info)
 
 
 def _thin(P: np.ndarray, n: int = 300) -> np.ndarray:
