@@ -140,11 +140,25 @@ def _deviation(console, path_p, path_a, Q):
     return float(best.max()), float(ang.max())
 
 
+def _fine(path_p, path_a, s, spacing: float = MIN_CHUNK_M / 4):
+    """The path resampled (linearly, axes renormalised) where its samples are farther apart
+    than ``spacing``: a chunk can always be halved down to MIN_CHUNK_M."""
+    s = np.asarray(s, float)
+    if len(s) < 2 or float(np.diff(s).max()) <= spacing:
+        return path_p, path_a, s
+    t = np.unique(np.r_[s, np.arange(s[0], s[-1], spacing)])
+    P = np.column_stack([np.interp(t, s, path_p[:, i]) for i in range(3)])
+    A = np.column_stack([np.interp(t, s, path_a[:, i]) for i in range(3)])
+    A /= np.maximum(np.linalg.norm(A, axis=1), 1e-12)[:, None]
+    return P, A, t
+
+
 def staircase(deriver, q0, path_p, path_a, s, tol_m, tol_rad, p_T=(0, 0, 0), a_T=(0, 0, 1)):
     """The staircase along the task path (points path_p (n, 3), axes path_a (n, 3), arc
     lengths s (n,)) from the posture q0 (on the path's start). Returns a :class:`Staircase`."""
     con = _Console(deriver, np.asarray(p_T, float), np.asarray(a_T, float))
     q = np.asarray(q0, float).copy()
+    path_p, path_a, s = _fine(np.asarray(path_p, float), np.asarray(path_a, float), s)
     pairs, chunks = [], 0
     # onto the path's start first (the moves before it may leave the tool beside it: a bend
     # moves its four joints together); this entry is a move in free space, not held to tol
