@@ -3,7 +3,9 @@
 # (-2.25, -0.5). The gripper comes down onto the rim along the stem, takes it and turns the
 # wheel a full turn clockwise seen from above (closing), planned as motion (kind: turn):
 # the tcp follows the rim circle with the jaws across the rim, in arcs as long as the arm
-# can follow, with regrips between them. The crawler starts in front of the valve (a drive
+# can follow (the palm meets the west wall 0.13 m beyond the rim past about -107 deg), with
+# regrips between them, each back over the rim. Not coaxial: the stem ends in the wheel's
+# plane and the fingers do not fit inside the rim. The crawler starts in front of the valve (a drive
 # further west meets floor no scanner saw, near (-1.2, -0.7) m: not free).
 # Activity format of issue 9 (flexdrake.planning.Activity); paths relative to this file.
 robot: ../../models/flexarm.yaml
