@@ -1,12 +1,12 @@
 """The main job (``make demo``): the example activity planned end to end, set beside the
 manual way, and the dismantling schedule updated with the result.
 
-``--rows A60,A80,A100`` plans the schedule's robot rows A60 (valve isolation,
-``activities/valve_isolation.yaml``: the hand wheel turned by a ``turn`` step), A80 (rubble
-removal, below) and A100 (small-bore pipe cutting, ``activities/pipe_cutting.yaml``: a ``cut``
-step with the disc cutter), compares each and writes them into the schedule together (A80's
-files in ``results/``, the others' in ``results/A60/`` and ``results/A100/``); the default is
-A80 alone until A60 and A100 are proven feasible in the committed scan (see docs/tasks.md);
+By default (``--rows A60,A80,A100``) it plans the schedule's three robot rows: A60 (valve
+isolation, ``activities/valve_isolation.yaml``: the hand wheel turned by a ``turn`` step), A80
+(rubble removal, below) and A100 (small-bore pipe cutting, ``activities/pipe_cutting.yaml``:
+a ``cut`` step with the disc cutter), compares each with the manual way and writes their
+optimal durations into the schedule together (A80's files in ``results/``, the others' in
+``results/A60/`` and ``results/A100/``); ``--rows A80`` plans the rubble removal alone;
 ``--config`` plans one activity.
 
 1. ``examples/rubble_removal.yaml`` (drive to the rubble, reach above the 278 mm cone, descend,
@@ -16,14 +16,16 @@ A80 alone until A60 and A100 are proven feasible in the committed scan (see docs
 2. the manual way for the same activity, one console part at a time, simulated and checked at
    every 0.01 s -> ``results/compare.json``, ``compare.csv``, ``manual_ops.csv``,
    ``manual_trajectory.csv``, the PNG figures and ``compare.html``;
-3. ``examples/schedule.csv``: activity A80 (rubble removal) takes the optimal duration; the
-   critical path is recomputed -> ``results/schedule.csv``, ``results/gantt.html``.
+3. ``examples/schedule.csv``: the planned rows (A60, A80, A100) take their optimal durations;
+   the critical path is recomputed -> ``results/schedule.csv``, ``results/gantt.html``.
 
     .venv/bin/python examples/main_job.py [--rows A60,A80,A100] [--config ACTIVITY.yaml]
         [--schedule SCHED.csv] [--activity-id A80] [--out-dir results] [--seed N]
 
-Exit code 0 when every stage is ok, 1 when a stage ran but its result is not ok (e.g. an
-infeasible step), 2 on bad input.
+Exit code 0 when every row's plan is ok and the schedule is updated from them (the manual way's
+verdict, e.g. a staircase that cannot keep a cut's tol_m, is the comparison's answer: printed
+and in compare.json), 1 when a stage ran but its result is not ok (e.g. an infeasible step),
+2 on bad input. With ``--config`` the comparison's verdict counts too.
 """
 
 import argparse
@@ -151,6 +153,20 @@ def _rows(schedule: Path, ids: list[str]) -> dict[str, Path]:
     return out
 
 
+def _plan_ok(plan_json: Path) -> bool:
+    import json
+
+    return plan_json.is_file() and json.loads(plan_json.read_text())["status"] == "ok"
+
+
+def _manual_verdict(aid: str, compare_json: Path) -> None:
+    import json
+
+    c = json.loads(compare_json.read_text())
+    if c["status"] != "ok":
+        print(f"\n{aid}: the manual way is {c['status']}: {c['reason']}")
+
+
 def _one(args, activity, out: Path, schedule: bool) -> int:
     import dataclasses
 
@@ -179,9 +195,10 @@ def main(argv=None) -> int:
     parser.add_argument("--activity-id", default="A80", help="the row --config updates")
     parser.add_argument(
         "--rows",
-        default="A80",
+        default="A60,A80,A100",
         help="the robot rows planned (their activity files) and updated together, without "
-        "--config, e.g. A60,A80,A100; A80 writes to --out-dir, the others to --out-dir/ID",
+        "--config (default A60,A80,A100); A80 writes to --out-dir, the others to "
+        "--out-dir/ID",
     )
     parser.add_argument("--out-dir", default=str(REPO / "results"))
     parser.add_argument("--seed", type=int, default=None)
@@ -196,9 +213,14 @@ def main(argv=None) -> int:
             print(f"\n==== {aid}: {path.name} ====")
             d = out if aid == args.activity_id else out / aid
             c = _one(args, Activity.load(path), d, False)
-            code = max(code, c)
-            if (d / "compare.json").is_file() and c == 0:
+            # the schedule takes the optimal duration of every row whose plan is ok; the
+            # manual way's verdict (a staircase that cannot keep tol_m, contacts at the
+            # console) is the comparison's answer, printed and in compare.json
+            planned = _plan_ok(d / "plan.json")
+            code = max(code, 0 if planned else c)
+            if planned and (d / "compare.json").is_file():
                 done[aid] = d / "compare.json"
+                _manual_verdict(aid, d / "compare.json")
         if done:
             code = max(code, _schedule_stage(args, out / "compare.json", done))
     except FlexdrakeError as exc:
