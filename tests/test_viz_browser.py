@@ -248,14 +248,17 @@ def test_overlay_follows_play_pause_and_scrub(replays, browser):
         paused = page.evaluate(_CLOCK)
         canvas = page.locator("#meshcat-pane canvas").first
         before = _png(canvas.screenshot())
-        # drag Meshcat's time slider (real mouse events) to about half way
+        # drag Meshcat's time slider (real mouse events) to a quarter or three quarters of
+        # the way, the one farther from where the pause left the clock (the pause's time
+        # depends on the machine's frame rate)
+        target = 0.75 if float(paused[2]) < 0.5 * T_END else 0.25
         bar = page.locator("li.cr.number.has-slider", has_text="time").first.locator(".slider")
         box = bar.bounding_box()
         y = box["y"] + box["height"] / 2
         page.mouse.move(box["x"] + 2, y)
         page.mouse.down()
-        page.mouse.move(box["x"] + 0.4 * box["width"], y, steps=4)
-        page.mouse.move(box["x"] + 0.5 * box["width"], y, steps=4)
+        page.mouse.move(box["x"] + (target - 0.1) * box["width"], y, steps=4)
+        page.mouse.move(box["x"] + target * box["width"], y, steps=4)
         page.mouse.up()
         _settle(page)
         dragged = page.evaluate(_CLOCK)
@@ -280,7 +283,7 @@ def test_overlay_follows_play_pause_and_scrub(replays, browser):
     assert not dragged[1]
     # the drag moved the clock (and with it the overlay's text, checked above) away from where
     # the pause left it; where the pause happens depends on the machine's frame rate
-    assert 0.35 * T_END < t_drag < 0.65 * T_END and abs(t_drag - t_pause) > 0.5
+    assert abs(t_drag - target * T_END) < 0.15 * T_END and abs(t_drag - t_pause) > 0.1 * T_END
     # the posture moved with the slider (the robot's pixels changed)
     assert (np.abs(after - before).max(axis=2) > 0.1).mean() > 0.003
     assert math.isclose(_check_clock(seeked, "seeked"), 2.5, abs_tol=1e-9)
