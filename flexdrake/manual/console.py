@@ -254,13 +254,25 @@ def _n_samples(motions: list[Motion], dt_s: float) -> tuple[float, float]:
     return total, n
 
 
+def _longest(motions: list[Motion]) -> str:
+    m = max(motions, key=lambda m: m.duration_s)
+    return f"the longest is operation {m.index + 1}, {m.part} for {m.duration_s:.6g} s"
+
+
 def _too_long(motions: list[Motion], total: float, n: float, dt_s: float, what: str):
-    longest = max(motions, key=lambda m: m.duration_s)
     return InputError(
         f"the operations take {total:.6g} s, {n:.3g} {what} of {dt_s:g} s: more than the "
-        f"{MAX_SAMPLES:,} a run may hold ({MAX_SAMPLES * dt_s:g} s); the longest is "
-        f"operation {longest.index + 1}, {longest.part} for {longest.duration_s:.6g} s"
+        f"{MAX_SAMPLES:,} a run may hold ({MAX_SAMPLES * dt_s:g} s); {_longest(motions)}"
     )
+
+
+def _positions(motions: list[Motion], start_q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(len(t), nq) positions at the times t (n,) s: the start plus every motion's stroke."""
+    Q = np.tile(np.asarray(start_q, float), (len(t), 1))
+    for m in motions:
+        if moving_span(m) > 0.0:
+            _apply(Q, m, trapezoid_stroke(t - m.t_start_s, m.stroke, m.rate, m.accel))
+    return Q
 
 
 def sample(motions: list[Motion], start_q: np.ndarray, dt_s: float):
@@ -272,13 +284,7 @@ def sample(motions: list[Motion], start_q: np.ndarray, dt_s: float):
     if n > MAX_SAMPLES:
         raise _too_long(motions, total, n, dt_s, "samples")
     t = np.minimum(np.arange(n) * dt_s, total)
-    Q = np.tile(np.asarray(start_q, float), (n, 1))
-    for m in motions:
-        if m.part == WAIT or m.stroke == 0.0:
-            continue
-        s = trapezoid_stroke(t - m.t_start_s, m.stroke, m.rate, m.accel)
-        _apply(Q, m, s)
-    return t, Q
+    return t, _positions(motions, start_q, t)
 
 
 def moving_span(m: Motion) -> float:
@@ -302,11 +308,9 @@ def knots(motions: list[Motion], start_q: np.ndarray, dt_s: float, breaks=()):
     be kept."""
     total, n = _n_samples(motions, dt_s)
     if not total <= MAX_RUN_S:
-        longest = max(motions, key=lambda m: m.duration_s)
         raise InputError(
             f"the operations take {total:.6g} s: more than the {MAX_RUN_S:g} s a run may last; "
-            f"the longest is operation {longest.index + 1}, {longest.part} for "
-            f"{longest.duration_s:.6g} s"
+            f"{_longest(motions)}"
         )
     n = int(n)
     spans = [(0, 1), (n - 2, n - 1)]
@@ -332,11 +336,7 @@ def knots(motions: list[Motion], start_q: np.ndarray, dt_s: float, breaks=()):
         raise _too_long(motions, total, rows, dt_s, "samples of motion")
     k = np.concatenate([np.arange(a, b + 1) for a, b in merged])
     t = np.minimum(k * dt_s, total)
-    Q = np.tile(np.asarray(start_q, float), (len(k), 1))
-    for m in motions:
-        if moving_span(m) > 0.0:
-            _apply(Q, m, trapezoid_stroke(t - m.t_start_s, m.stroke, m.rate, m.accel))
-    return k, t, Q
+    return k, t, _positions(motions, start_q, t)
 
 
 def expand(k: np.ndarray, Q: np.ndarray) -> np.ndarray:

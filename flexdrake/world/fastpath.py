@@ -43,6 +43,15 @@ class FastPath:
             lo[sel], hi[sel] = a, b
         return lo, hi
 
+    def _sphere_upper(self, node: np.ndarray, flo: np.ndarray, fhi: np.ndarray) -> np.ndarray:
+        """(n,) upper bounds on the clearance of the shape pieces of sphere ``node`` (n,) from
+        the field's bounds (flo, fhi) at their centres: at most d(c) + sd_S(c) when the
+        centre is outside the shape; inside (depth delta), at most d(c) - min(delta, d(c))
+        (walk towards the room)."""
+        t = self.tree
+        sd = t.overshoot[node] - t.radius[node]
+        return np.where(sd >= 0, fhi + sd, fhi - np.clip(flo, 0.0, -sd))
+
     def _env(
         self, R, p, keep_contacts=False, decide=False, horizon=None, witness=None, certain=False
     ):
@@ -85,8 +94,7 @@ class FastPath:
                 # and refinements, since the full bounds are never looser
                 floor = self._node_floor[node]
                 flo, fhi = self._field_bounds(c, floor, quick=True)
-                sd = t.overshoot[node] - t.radius[node]
-                sub = np.where(sd >= 0, fhi + sd, fhi - np.clip(flo, 0.0, -sd))
+                sub = self._sphere_upper(node, flo, fhi)
                 open_ = np.flatnonzero((flo - t.radius[node] < margin) & (sub >= margin))
                 if len(open_):
                     flo[open_], fhi[open_] = self._field_bounds(c[open_], floor[open_])
@@ -97,8 +105,7 @@ class FastPath:
             slb = np.maximum(flo - t.radius[node], parent_lb)
             # the shape's clearance is at most d(c) + sd_S(c) when c is outside the shape;
             # inside (depth delta), at most d(c) - min(delta, d(c)) (walk towards the room)
-            sd = t.overshoot[node] - t.radius[node]
-            sub = np.where(sd >= 0, fhi + sd, fhi - np.clip(flo, 0.0, -sd))
+            sub = self._sphere_upper(node, flo, fhi)
             group_min(sub, cfg, upper)
             thr = np.maximum(margin, np.minimum(upper, horizon))[cfg]
             refine = (slb < thr) & ~t.leaf[node] & (sub >= margin)

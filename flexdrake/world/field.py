@@ -187,11 +187,24 @@ class DistanceField:
             self.__dict__["_consts"] = c
         return c
 
+    def _outside(self, x: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lower (n,), upper (n,)) for the points x (n, 3) outside the grid (``~inside``):
+        the distance to the parts' box (-inf with a hollow part), no upper bound; the rows
+        inside are left for the caller to fill."""
+        lower = np.empty(len(x))
+        upper = np.full(len(x), np.inf)
+        out = ~inside
+        if self.has_hollow:
+            lower[out] = -np.inf
+        else:
+            gap = np.maximum(np.maximum(self.env_lo - x[out], x[out] - self.env_hi), 0.0)
+            lower[out] = np.linalg.norm(gap, axis=1)
+        return lower, upper
+
     def bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lower (n,), upper (n,)) bounds on the signed distance at points x (n, 3), m."""
         _, _, lo_f, hi_f, corner, stride, top = self._cache()
         x = np.asarray(x, float)
-        n = len(x)
         g = (x - self.origin) / self.h
         i0 = np.floor(g).astype(np.int64)
         inside = ((i0 >= 0) & (i0 <= top)).all(axis=1)
@@ -199,14 +212,7 @@ class DistanceField:
             lower = upper = None
             t = g - i0
         else:
-            lower = np.empty(n)
-            upper = np.full(n, np.inf)
-            out = ~inside
-            if self.has_hollow:
-                lower[out] = -np.inf
-            else:
-                gap = np.maximum(np.maximum(self.env_lo - x[out], x[out] - self.env_hi), 0.0)
-                lower[out] = np.linalg.norm(gap, axis=1)
+            lower, upper = self._outside(x, inside)
             idx = np.flatnonzero(inside)
             if len(idx) == 0:
                 return lower, upper
@@ -255,14 +261,7 @@ class DistanceField:
             k = nn @ stride
             r = self.h * np.sqrt(((g - nn) ** 2).sum(axis=1))
             return lo_f[k] - r, hi_f[k] + r
-        lower = np.empty(len(x))
-        upper = np.full(len(x), np.inf)
-        out = ~inside
-        if self.has_hollow:
-            lower[out] = -np.inf
-        else:
-            gap = np.maximum(np.maximum(self.env_lo - x[out], x[out] - self.env_hi), 0.0)
-            lower[out] = np.linalg.norm(gap, axis=1)
+        lower, upper = self._outside(x, inside)
         idx = np.flatnonzero(inside)
         if len(idx):
             k = nn[idx] @ stride
