@@ -115,6 +115,11 @@ class _ZoneField:
     def __getattr__(self, name):
         return getattr(self._f, name)
 
+    def node_bounds(self, x):
+        """The quick bounds of the fast path's first pass: the zone's own (full) bounds; the
+        field's nearest-node ones would not see the zone."""
+        return self.bounds(x)
+
     def bounds(self, x):
         lo, hi = self._f.bounds(x)
         x = np.asarray(x, float)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.world.field import DistanceField
 from flexdrake.world.reports import Contact
 from flexdrake.world.spheres import group_min
 
@@ -21,12 +20,11 @@ class FastPath:
     def _field_bounds(self, c: np.ndarray, floor: np.ndarray, quick: bool = False):
         """(lower, upper) field bounds at the sphere centres c (n, 3) (the floor field for
         those marked ``floor``); ``quick``: the nearest node's looser bounds
-        (:meth:`DistanceField.node_bounds`) where the field is a plain one."""
+        (:meth:`DistanceField.node_bounds`; a field seen through a view, such as the
+        workpiece allowance's, gives its own)."""
 
         def of(fld, x):
-            if quick and type(fld) is DistanceField:
-                return fld.node_bounds(x)
-            return fld.bounds(x)
+            return fld.node_bounds(x) if quick else fld.bounds(x)
 
         # one field for every sphere: no split (same values as the split below)
         n_floor = int(np.count_nonzero(floor))
