@@ -287,6 +287,8 @@ def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, g
                 "violations": bad,
                 "gen_blocked": gen_blocked,
                 "reason": p.reason,
+                "ref_time_s": ref_time_s,
+                "ref_runs": ref_runs,
             }
         )
         details = p.info.get("steps", [])
@@ -364,10 +366,17 @@ def print_table(rows, acts, args) -> None:
     ok_motion = [r for r in motion if r["ok"]]
     blocked = [r for r in ok_motion if r["blocked"]]
     seeds = sorted(a["seed"] for a in acts)
+    # the reference's runs and time as the rows were made (--table-from: from the files)
+    refs = {(a.get("ref_runs", "?"), a.get("ref_time_s", "?")) for a in acts}
+    if acts and all("ref_runs" in a for a in acts) and len(refs) == 1:
+        args.ref_runs, args.ref_time_s = next(iter(refs))
+    elif acts and any("ref_runs" not in a for a in acts):
+        args.ref_runs, args.ref_time_s = "?", math.nan
     print(
         f"== {len(acts)} generated plant rooms (seeds {seeds[0] if seeds else '-'}..."
         f"{seeds[-1] if seeds else '-'}), one activity of 4 motion steps each; reference: "
         f"best of {args.ref_runs} BIT* run(s) x {args.ref_time_s:g} s + time-aware shortcuts"
+        " (the runs and time as the rows were made; ? where a file does not say)"
     )
     print(f"{'figure':<48} {'median':>8} {'p95':>8} {'n':>4}")
 

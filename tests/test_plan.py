@@ -488,3 +488,30 @@ def test_min_clearance_is_what_the_exact_check_measures(planned):
     assert min(dense) >= world.margin_m - world.verifier.cover_m
     if chk.self_clearance_bound_m is not None:  # a bound is never passed off as a figure
         assert chk.min_clearance_m <= chk.env_clearance_m + 1e-12
+
+
+def test_a_kto_stopped_early_gives_its_last_clear_iterate_checked(planned):
+    """SNOPT stopped after 2 major iterations (deterministic, unlike a time budget): the
+    last iterate clear of the room with its ends in place is judged like a solution - within
+    the limits and the rates, free by an independent re-check, faster than resting at the
+    corner - and the reason says SNOPT stopped."""
+    act, robot, _, world, _ = planned
+    from flexdrake.planning.plan import Planner, PlannerConfig
+    from flexdrake.planning.recheck import recheck
+    from flexdrake.planning.refine import refine_path
+
+    pl = Planner(act, world, PlannerConfig())
+    q0 = robot.q_from_dict({"swing2": -0.6})
+    q1 = robot.q_from_dict({"swing2": -0.2, "turn1": 0.8, "swing3": 0.5})
+    via = robot.q_from_dict({"swing2": -0.7, "turn1": 0.4, "swing3": 0.2})
+    W = np.array([q0, via, q1])
+    base = pl.time_segments(W)
+    ref, why = refine_path(world, W, base.duration, pl.time, iterations=2, budget_s=60.0)
+    assert ref is not None, why
+    assert "did not converge" in why and "last clear iterate" in why
+    assert ref.duration < base.duration
+    assert recheck(world, ref).free
+    t = np.linspace(0, ref.duration, 500)
+    assert np.allclose(ref.q(t[:1])[0], q0) and np.allclose(ref.q(t[-1:])[0], q1)
+    assert (np.abs(ref.qd(t)) <= robot.v_max * 1.002).all()
+    assert robot.limit_violation(ref.q(t)).max() <= 1e-9

@@ -173,7 +173,7 @@ def reach_goal(
        until ``n`` free postures are found or ``wide_time_s`` has passed.
 
     The free postures are sorted by time from q0; the first whose straight motion is free
-    wins (else the nearest, with the next two as ``alternatives``). None free: ``colliding``
+    wins (else the nearest, with the others as ``alternatives``). None free: ``colliding``
     only with a proof covering every solution (:func:`inside_proof`), else ``failed`` with
     what was tried; ``unreachable`` from the IK's outer reach bound."""
     import time as _time
@@ -251,7 +251,7 @@ def reach_goal(
             q=qs[0],
             waypoints=np.array([q0, qs[0]]),
             n_candidates=len(qs),
-            alternatives=qs[1:3],
+            alternatives=qs[1:],
         )
     what = "; ".join(tried)
     if clearest is not None:
@@ -276,6 +276,62 @@ def reach_goal(
             Status.COLLIDING, f"every posture reaching the target touches the room: {proof}"
         )
     return Goal(Status.FAILED, f"IK found no free posture ({what}): {first.reason}")
+
+
+def spread_goals(
+    world,
+    q0,
+    target,
+    approach=None,
+    tol_deg: float = 10.0,
+    rng=None,
+    n: int = 8,
+    time_s: float = 15.0,
+    known=(),
+):
+    """More free IK postures for the tcp ``target`` (3,) m, across the arm's redundancy
+    (:func:`redundancy_seeds`, the world in the IK), distinct from ``known`` and each other
+    (some position 0.1 rad or more apart): for a path search whose first goals could not be
+    reached. Returns a list of (nq,) postures (at most ``n``, within ``time_s``)."""
+    import time as _time
+
+    from flexdrake import ik
+
+    robot = world.robot
+    seed = int(rng.integers(1 << 30)) if rng is not None else 0
+    wcfg = _config(tol_deg, seed + 104729, posture_weight=0.3)
+    wcfg.max_attempts = 1
+    have = [np.asarray(q, float) for q in known]
+    out: list[np.ndarray] = []
+    t0 = _time.perf_counter()
+    for _name, qs0 in redundancy_seeds(robot, q0, target):
+        res = ik.solve(robot, target, approach=approach, q_seed=qs0, config=wcfg, world=world)
+        if _ok(res) and robot.limit_violation(res.q_vector) <= 1e-9:
+            q = np.asarray(res.q_vector, float)
+            if all(np.max(np.abs(q - o)) > 0.1 for o in have + out):
+                out.append(q)
+        if len(out) >= n or _time.perf_counter() - t0 > time_s:
+            break
+    return out
+
+
+def goals_later(world, step, q0, goal, rng):
+    """A function that gives more free IK goals for the reach ``step`` from q0 (nq,) besides
+    ``goal``'s (:func:`spread_goals`): asked only when no path to those was found."""
+
+    def more():
+        known = [goal.q, *goal.alternatives]
+        return spread_goals(
+            world,
+            q0,
+            step.target_m,
+            step.approach or None,
+            step.approach_tol_deg,
+            rng,
+            known=known,
+        )
+
+    return more
 
 
 def line_goal(world, q0, delta, step_m: float = 0.05, tol_deg: float = 3.0):

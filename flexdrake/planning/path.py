@@ -1,15 +1,17 @@
 """Stage 2, the path: the straight joint-space segment when ``World.check_path`` calls it free,
-else OMPL's RRTConnect with the World as its validity checker, then OMPL's PathSimplifier
-(shortcutting) and a final ``check_path`` of the simplified path at 0.5 deg / 5 mm.
+else via paths, a batched bidirectional RRT, a lazy roadmap (:mod:`.roadmap`) and OMPL's
+RRTConnect with the World as its validity checker (:func:`plan_path`), then time-aware
+shortcuts (:mod:`.shortcut`) and a final ``check_path`` at 0.5 deg / 5 mm.
 
-OMPL plans over the moving positions only (the others stay at the start's values); its random
-generator is re-seeded before every search (:func:`seed_ompl`), so the same seed gives the
-same path in one process as in a fresh one.
+The searches plan over the moving positions only (the others stay at the start's values);
+OMPL's random generator is re-seeded before every search (:func:`seed_ompl`), so the same
+seed gives the same path in one process as in a fresh one.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -338,6 +340,25 @@ def via_paths(world, q0, q1):
     return None
 
 
+def _roadmap_path(world, q0, q1, idx, goals, seed, cache, rounds):
+    """A path over the lazy roadmap of ``world`` (built once per world and fixed positions,
+    kept in ``cache``) to q1 or any of ``goals``; None if none was found in ``rounds``
+    searches (a budget in work, not wall time: the same result on a busy machine)."""
+    from flexdrake.planning import roadmap
+
+    fixed = np.setdiff1d(np.arange(len(q0)), idx)
+    key = (id(world), tuple(np.round(q0[fixed], 9)), tuple(idx))
+    cache = {} if cache is None else cache
+    rm = cache.get(key)
+    if rm is None or rm.world is not world:
+        rm = roadmap.build_roadmap(world, q0, idx, seed)
+        rm.world = world
+        cache[key] = rm
+    G = q1[None] if goals is None else np.vstack([q1[None], np.asarray(goals, float)])
+    W, _ = roadmap.search(world, rm, q0, G, time_s=120.0, max_rounds=rounds)
+    return W
+
+
 def plan_path(
     world,
     q0,
@@ -349,15 +370,22 @@ def plan_path(
     cost=None,
     goals=None,
     iterations: int = 120,
+    roadmaps: dict | None = None,
+    roadmap_rounds: int = 800,
+    more_goals=None,
 ) -> PathResult:
-    """The path from q0 to q1 (nq,): straight when free, else a via path, else RRTConnect
-    (see module); a via or RRTConnect path shortened by time-aware shortcuts when ``cost``
+    """The path from q0 to q1 (nq,), the first free one of: the straight segment; a via
+    path; the batched RRT near the two postures (``iterations``); the lazy roadmap
+    (:mod:`flexdrake.planning.roadmap`, ``roadmap_rounds`` searches; ``roadmaps``: a cache
+    of roadmaps by world and fixed positions, kept between steps); the roadmap towards the
+    goals ``more_goals()`` gives (a reach's IK across the arm's redundancy); the batched RRT
+    within the limits (twice the iterations); OMPL's RRTConnect. Every path but the straight
+    one is shortened by time-aware shortcuts when ``cost``
     (:func:`flexdrake.planning.shortcut.segment_time`) is given. ``direct=False`` skips the
     straight and via paths (a re-plan after the timed trajectory along them failed its
-    re-check). ``goals`` (g, nq): other free goal postures the batched RRT may end at
-    instead of q1 (the path's last row is the goal reached); ``iterations``: the batched
-    RRT's first budget (doubled per attempt). Status ok, or failed (no free path found:
-    nothing is proven)."""
+    re-check). ``goals`` (g, nq): other free goal postures the path may end at instead of
+    q1 (its last row is the goal reached). Status ok, or failed (no free path found: nothing
+    is proven; the reason says what was tried)."""
     from flexdrake.planning.recheck import contact_lines
     from flexdrake.planning.shortcut import shortcut
 
@@ -377,33 +405,54 @@ def plan_path(
     if W is not None:
         return shortened("via", W)
     idx = moving_indices(world.robot, q0, q1)
-    spent = 0.0
-    for a in range(attempts + 1):
-        # each attempt: a wider box and twice the time; the batched bidirectional RRT, then
-        # OMPL's RRTConnect as the last attempt
-        widen = 0.6 if a == 0 else math.pi
-        t_a = time_s * 2 ** min(a, attempts - 1)
-        spent += t_a
-        if a < attempts:
-            # budgets in iterations (the same path on a busy machine as on an idle one),
-            # 20 x the time as a wall-time cap
-            its = iterations * 2**a
-            W = birrt(
-                world, q0, q1, idx, seed + 7919 * a, 20 * t_a, widen, iterations=its, goals=goals
-            )
-            name = "birrt"
-        else:
-            name, W = "rrtconnect", rrt_connect(world, q0, q1, idx, seed + 7919 * a, t_a, widen)
-        if W is None:
-            continue
-        rep = _fast_check_path(world, W)
-        if rep.free:
-            return shortened(name, W)
+    t_start = time.perf_counter()
+    tried: list[str] = []
+
+    def found(name, W):
+        return W is not None and _fast_check_path(world, W).free
+
+    # 1. the batched bidirectional RRT near the two postures (a budget in iterations: the
+    # same path on a busy machine as on an idle one; 20 x the time as a wall-time cap)
+    W = birrt(world, q0, q1, idx, seed, 20 * time_s, 0.6, iterations=iterations, goals=goals)
+    tried.append(f"a batched RRT ({iterations} iterations)")
+    if found("birrt", W):
+        return shortened("birrt", W)
+    # 2. the lazy roadmap (drawn in, turned, extended), towards every goal known
+    W = _roadmap_path(world, q0, q1, idx, goals, seed, roadmaps, roadmap_rounds)
+    tried.append(f"a lazy roadmap ({roadmap_rounds} searches)")
+    if found("roadmap", W):
+        return shortened("roadmap", W)
+    # 3. more goals across the arm's redundancy (a reach), the roadmap towards all of them
+    extra = more_goals() if more_goals is not None else []
+    if len(extra):
+        G = np.asarray(extra, float)
+        if goals is not None:
+            G = np.vstack([np.asarray(goals, float).reshape(-1, len(q1)), G])
+        W = _roadmap_path(world, q0, q1, idx, G, seed, roadmaps, roadmap_rounds)
+        tried.append(f"the roadmap towards {len(extra)} more IK goals")
+        if found("roadmap", W):
+            return shortened("roadmap", W)
+    # 4. the batched RRT within the joint limits, twice the budget; OMPL's RRTConnect
+    for a in range(1, attempts):
+        its = iterations * 2**a
+        t_a = time_s * 2**a
+        W = birrt(
+            world, q0, q1, idx, seed + 7919 * a, 20 * t_a, math.pi, iterations=its, goals=goals
+        )
+        tried.append(f"a batched RRT within the limits ({its} iterations)")
+        if found("birrt", W):
+            return shortened("birrt", W)
+    t_c = time_s * 2 ** max(attempts - 1, 0)
+    W = rrt_connect(world, q0, q1, idx, seed + 7919 * attempts, t_c, math.pi)
+    tried.append(f"OMPL's RRTConnect ({t_c:.0f} s)")
+    if found("rrtconnect", W):
+        return shortened("rrtconnect", W)
+    spent = time.perf_counter() - t_start
     return PathResult(
         Status.FAILED,
         "birrt",
         None,
         f"the straight motion is blocked ({straight.reason}) and no free path was found: "
-        f"{attempts} batched RRT attempts and OMPL's RRTConnect ({spent:.1f} s)",
+        f"{', '.join(tried)} ({spent:.1f} s)",
         lines,
     )

@@ -129,6 +129,7 @@ class Planner:
         from flexdrake.planning.shortcut import segment_time
 
         self.segment_cost = segment_time(self.robot, self.flow, self.pump)
+        self.roadmaps: dict = {}  # lazy roadmaps by world and fixed positions (path.py)
 
     # -- worlds ----------------------------------------------------------------------------
     def world_for(self, held):
@@ -193,6 +194,7 @@ class Planner:
         """Goal, path, refinement and timing of a reach / move_tcp / posture step (not yet
         re-checked unless refined). ``retry`` > 0: a re-plan after the timed trajectory failed
         its re-check (another seed, no straight or via shortcut)."""
+        from flexdrake.planning.goal import goals_later
         from flexdrake.planning.path import plan_path
 
         q0 = st.q
@@ -222,6 +224,8 @@ class Planner:
             cost=cost,
             goals=alts,
             iterations=self.config.rrt_iterations,
+            roadmaps=self.roadmaps,
+            more_goals=goals_later(world, step, q0, g, self.rng) if step.kind == "reach" else None,
         )
         if Status(pr.status).ok:
             q1 = pr.waypoints[-1]  # the goal reached (another free IK goal, maybe)

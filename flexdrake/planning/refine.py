@@ -49,7 +49,10 @@ def refine_path(
 ):
     """(TimedPath, "") faster than the path ``W`` (k, nq) timed in ``base_duration`` s and
     free at the path check's samples, or (None, why not): KTO did not converge, the curve
-    touches the room or leaves the limits, toppra failed on it, or it is not faster.
+    touches the room or leaves the limits, toppra failed on it, or it is not faster. Where
+    SNOPT stops (its time budget, no convergence), the last iterate clear of the room at
+    every clearance sample with its ends in place is judged the same way (TimedPath, and
+    why SNOPT stopped).
 
     ``time_fn(waypoints=None, path=None) -> TimedPath``: the timing (toppra under the rates,
     the accelerations and the pump) of waypoints (k, nq) or of a toppra path."""
@@ -103,11 +106,35 @@ def refine_path(
 
     t_start = time.perf_counter()
 
+    # the last iterate clear of the room at every sample (SNOPT's linear constraints - the
+    # ends, rest at both ends, the rates on the control points - hold once it is feasible):
+    # where SNOPT stops at the budget, that curve is timed and re-checked like a solution
+    last_clear: dict = {}
+
     def values(x):
         if time.perf_counter() - t_start > budget_s:
             raise _OutOfTime  # SNOPT stops (a RuntimeError from the callback)
         Q = configs(x)
-        return np.asarray(world.check_many(Q).env_clearance_m, float), Q
+        vals = np.asarray(world.check_many(Q).env_clearance_m, float)
+        if len(vals) and vals.min() >= lower:
+            last_clear["x"] = np.array(x, float)
+        return vals, Q
+
+    def iterate_curve():
+        """(200, nq) samples of the last clear iterate's curve, or None (none, or its ends
+        are not yet at q0 and q1)."""
+        if "x" not in last_clear:
+            return None
+        C = last_clear["x"].reshape(n, n_control)
+        if max(np.abs(C[:, 0] - q0[idx]).max(), np.abs(C[:, -1] - q1[idx]).max()) > 1e-6:
+            return None
+        us = np.linspace(0.0, 1.0, 200)
+        B = np.array(
+            [[nb.EvaluateBasisFunctionI(j, float(u)) for j in range(n_control)] for u in us]
+        )
+        Qs = np.tile(q0, (len(us), 1))
+        Qs[:, idx] = B @ C.T
+        return Qs
 
     def value_double(x, v_influence):
         vals, _ = values(x)
@@ -140,21 +167,46 @@ def refine_path(
     try:
         result = snopt.Solve(prog, None, opts)
     except (RuntimeError, _OutOfTime) as err:
-        if time.perf_counter() - t_start > budget_s:
-            return None, f"KTO stopped at its time budget ({budget_s:.1f} s)"
-        return None, f"SNOPT failed: {str(err).splitlines()[0][:120]}"
-    if not result.is_success():
-        info = result.get_solver_details().info
-        return (
+        result, why = (
             None,
-            f"KTO did not converge (SNOPT info {info}, {iterations} major iterations / "
-            f"{budget_s:.1f} s)",
+            (
+                f"KTO stopped at its time budget ({budget_s:.1f} s)"
+                if time.perf_counter() - t_start > budget_s
+                else f"SNOPT failed: {str(err).splitlines()[0][:120]}"
+            ),
         )
+    if result is not None and not result.is_success():
+        info = result.get_solver_details().info
+        result, why = (
+            None,
+            (
+                f"KTO did not converge (SNOPT info {info}, {iterations} major iterations / "
+                f"{budget_s:.1f} s)"
+            ),
+        )
+    if result is None:  # the last clear iterate, if any, timed and re-checked as a solution
+        Qs = iterate_curve()
+        if Qs is None:
+            return None, why
+        out, why_not = _finish(world, Qs, q0, q1, time_fn, base_duration)
+        if out is None:
+            return None, f"{why}; its last clear iterate: {why_not}"
+        return out, f"{why}: its last clear iterate was used (re-timed by toppra, re-checked)"
     traj = kto.ReconstructTrajectory(result)
     ts = np.linspace(traj.start_time(), traj.end_time(), 200)
     Qs = np.tile(q0, (len(ts), 1))
     Qs[:, idx] = np.array([traj.value(t).reshape(-1) for t in ts])
+    return _finish(world, Qs, q0, q1, time_fn, base_duration)
+
+
+def _finish(world, Qs, q0, q1, time_fn, base_duration):
+    """(TimedPath, "") of the curve sampled as Qs (200, nq), within the limits, free at the
+    path check's samples, timed by toppra and faster than ``base_duration``; else (None, why
+    not)."""
+    robot = world.robot
+    Qs = np.array(Qs, float)
     Qs[0], Qs[-1] = q0, q1
+    ts = np.linspace(0.0, 1.0, len(Qs))
     if robot.limit_violation(Qs).max() > 1e-9:
         return None, "the KTO curve leaves the joint limits between its samples"
     rep = _fast_check_path(world, Qs)

@@ -61,6 +61,9 @@ class CollisionWorld(Protocol):
     def max_displacement(self, Qa: np.ndarray, Qb: np.ndarray) -> np.ndarray:
         """(m,) m: an upper bound on how far any point of the robot moves from Qa to Qb."""
 
+    def max_displacement_along(self, Q: np.ndarray) -> np.ndarray:
+        """(k - 1,) m: :meth:`max_displacement` between consecutive rows of Q (k, nq)."""
+
     def interpolate(self, qs, max_step_rad: float, max_step_m: float) -> np.ndarray:
         """(n, nq) the segments through ``qs`` sampled within the steps."""
 

@@ -274,13 +274,20 @@ class HeldWorld:
         base = self._world.max_displacement(Qa, Qb)
         Ra, pa = self._poses(Qa)
         Rb, pb = self._poses(Qb)
+        return np.maximum(base, self._own_displacement(Ra, pa, Rb, pb))
+
+    def max_displacement_along(self, Q):
+        base = self._world.max_displacement_along(Q)
+        R, p = self._poses(Q)
+        return np.maximum(base, self._own_displacement(R[:-1], p[:-1], R[1:], p[1:]))
+
+    def _own_displacement(self, Ra, pa, Rb, pb):
         cL = self.held.X_LO[:3, 3]
         ca = np.einsum("kij,j->ki", Ra, cL) + pa
         cb = np.einsum("kij,j->ki", Rb, cL) + pb
         dR = np.einsum("kji,kjl->kil", Ra, Rb)
         ang = np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
-        own = np.linalg.norm(cb - ca, axis=1) + ang * self.held.bounding_radius()
-        return np.maximum(base, own)
+        return np.linalg.norm(cb - ca, axis=1) + ang * self.held.bounding_radius()
 
     def interpolate(self, qs, max_step_rad, max_step_m):
         return paths.interpolate(self, qs, max_step_rad, max_step_m)

@@ -34,23 +34,49 @@ def joint_kinds(world):
     return np.array(ang, int), np.array(lin, int)
 
 
+def _link_extents(world) -> tuple[np.ndarray, np.ndarray]:
+    """(links (l,) int, extent (l,) m): per link with primitives, the largest |c| + radius
+    of its root spheres (centre c in the link frame): no point of the link's primitives lies
+    farther from its frame's origin."""
+    t = world.tree
+    cached = getattr(t, "_link_extents", None)
+    if cached is None:
+        roots = t.roots
+        lk = t.link[roots]
+        e = np.linalg.norm(t.centre_L[roots], axis=1) + t.radius[roots]
+        links = np.unique(lk)
+        ext = np.zeros(int(lk.max()) + 1)
+        np.maximum.at(ext, lk, e)
+        cached = (links, ext[links])
+        t._link_extents = cached
+    return cached
+
+
+def pose_displacement(world, Ra, pa, Rb, pb) -> np.ndarray:
+    """(k,) upper bound (m) on how far any point of the robot's primitives moves between the
+    link poses (R (k, n_links, 3, 3), p (k, n_links, 3)) a and b: per link |dp| + angle x
+    extent (|(Rb - Ra) c| = 2 sin(angle / 2) |c| <= angle |c|; the angle of Ra^T Rb from
+    trace(Ra^T Rb) = sum of the elementwise product)."""
+    links, ext = _link_extents(world)
+    Ra, Rb = Ra[:, links], Rb[:, links]
+    cos = np.clip(((Ra * Rb).sum(axis=(2, 3)) - 1.0) / 2.0, -1.0, 1.0)
+    disp = np.linalg.norm(pb[:, links] - pa[:, links], axis=2) + np.arccos(cos) * ext
+    return disp.max(axis=1)
+
+
 def max_displacement(world, Qa: np.ndarray, Qb: np.ndarray) -> np.ndarray:
     """(k,) upper bound (m) on how far any point of the robot's primitives moves between
-    each row of Qa and Qb (k, nq) (root spheres: |dc| + radius x rotation angle)."""
+    each row of Qa and Qb (k, nq) (:func:`pose_displacement`)."""
     Ra, pa = world.kin.poses(Qa)
     Rb, pb = world.kin.poses(Qb)
-    t = world.tree
-    roots = t.roots
-    lk = t.link[roots]
-    c_L = t.centre_L[roots][None, :, :, None]
-    Ra, Rb = Ra[:, lk], Rb[:, lk]
-    ca = (Ra @ c_L)[..., 0] + pa[:, lk]
-    cb = (Rb @ c_L)[..., 0] + pb[:, lk]
-    # the angle of Ra^T Rb: trace(Ra^T Rb) = sum of the elementwise product
-    cos = np.clip(((Ra * Rb).sum(axis=(2, 3)) - 1.0) / 2.0, -1.0, 1.0)
-    ang = np.arccos(cos)
-    disp = np.linalg.norm(cb - ca, axis=2) + ang * t.radius[roots]
-    return disp.max(axis=1)
+    return pose_displacement(world, Ra, pa, Rb, pb)
+
+
+def max_displacement_along(world, Q: np.ndarray) -> np.ndarray:
+    """(k - 1,) :func:`max_displacement` between consecutive rows of Q (k, nq), with one
+    kinematics evaluation per row."""
+    R, p = world.kin.poses(Q)
+    return pose_displacement(world, R[:-1], p[:-1], R[1:], p[1:])
 
 
 def densify_segments(
@@ -58,10 +84,10 @@ def densify_segments(
 ):
     """Samples of the straight segments from Qa to Qb (s, nq) such that between neighbours no
     angle moves more than ``step_rad``, no length more than ``step_m`` and no robot point
-    more than ``step_m`` (``world.max_displacement``, vectorised over every segment at once;
-    a segment is split until the bound holds). Returns (A (n, nq), seg (n,), u (n,)): the
-    samples of every segment in order, from its start (u = 0) up to but not including its
-    end, with the segment of each and its parameter u in [0, 1)."""
+    more than ``step_m`` (``world.max_displacement_along``, vectorised over every segment at
+    once; a segment is split until the bound holds). Returns (A (n, nq), seg (n,), u (n,)):
+    the samples of every segment in order, from its start (u = 0) up to but not including
+    its end, with the segment of each and its parameter u in [0, 1)."""
     Qa = np.atleast_2d(np.asarray(Qa, float))
     Qb = np.atleast_2d(np.asarray(Qb, float))
     nq = Qa.shape[1] if Qa.ndim == 2 else 0
@@ -75,21 +101,22 @@ def densify_segments(
     if len(lin):
         k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / step_m).astype(int))
     for _ in range(8):
-        seg = np.repeat(np.arange(len(Qa)), k)
-        starts = np.repeat(np.cumsum(k) - k, k)
+        # every segment's k + 1 points (its end included), one kinematics evaluation each
+        seg = np.repeat(np.arange(len(Qa)), k + 1)
+        starts = np.repeat(np.cumsum(k + 1) - (k + 1), k + 1)
         j = np.arange(len(seg)) - starts
-        u0 = j / k[seg]
-        u1 = (j + 1) / k[seg]
-        A = Qa[seg] + u0[:, None] * (Qb - Qa)[seg]
-        B = Qa[seg] + u1[:, None] * (Qb - Qa)[seg]
-        disp = world.max_displacement(A, B)
+        u = j / k[seg]
+        P = Qa[seg] + u[:, None] * (Qb - Qa)[seg]
+        disp = world.max_displacement_along(P)
+        inner = j[:-1] < k[seg[:-1]]  # pairs within a segment (not across two)
         worst = np.zeros(len(Qa))
-        np.maximum.at(worst, seg, disp)
+        np.maximum.at(worst, seg[:-1][inner], disp[inner])
         bad = worst > step_m
         if not bad.any() or len(seg) > 2_000_000:
             break
         k = np.where(bad, np.ceil(k * worst / step_m * 1.05).astype(int), k)
-    return A, seg, u0
+    keep = j < k[seg]  # from the start up to but not including the end
+    return P[keep], seg[keep], u[keep]
 
 
 def densify(
@@ -181,25 +208,61 @@ def check_path(world, qs, max_step_rad: float = STEP_RAD, max_step_m: float = ST
     return _report(world, Q, seg, tt, max(1, len(qs) - 1), many, max_step_m)
 
 
+def _coarse_blocked(world, Qa, Qb, seg_owner, n_paths, step_rad, step_m, exact) -> np.ndarray:
+    """(n_paths,) bool: a path with a segment point that is not free among a coarse
+    pre-sampling (16 x the steps in joint space, no kinematics): such a path touches (or is
+    not proven free) at a point of its own segments, whatever the fine samples say."""
+    ang, lin = world.angle_idx, world.linear_idx
+    dq = np.abs(Qb - Qa)
+    k = np.ones(len(Qa), int)
+    if len(ang):
+        k = np.maximum(k, np.ceil(dq[:, ang].max(axis=1) / (16 * step_rad)).astype(int))
+    if len(lin):
+        k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / (16 * step_m)).astype(int))
+    seg = np.repeat(np.arange(len(Qa)), k)
+    j = np.arange(len(seg)) - np.repeat(np.cumsum(k) - k, k)
+    u = (j + 0.5) / k[seg]  # interior points (the ends are checked by the fine pass)
+    Q = world.check_Q(Qa[seg] + u[:, None] * (Qb - Qa)[seg], "paths")
+    bad = np.zeros(n_paths, bool)
+    bad[np.unique(seg_owner[seg[~world.check_many(Q, exact=exact).free]])] = True
+    return bad
+
+
 def check_paths(
     world, paths, max_step_rad: float = STEP_RAD, max_step_m: float = STEP_M, exact: bool = True
 ) -> np.ndarray:
-    """Many candidate paths (a list of (k_j, nq) waypoint arrays) checked as one
-    ``check_many`` batch, with the same samples as :func:`check_path`. Returns (len(paths),)
-    bool: the path is free at every step (the verdict :func:`check_path` gives it)."""
+    """Many candidate paths (a list of (k_j, nq) waypoint arrays) checked in a few
+    ``check_many`` batches, with the samples of :func:`check_path`. Returns (len(paths),)
+    bool: the path is free at every step (the verdict :func:`check_path` gives it), False
+    also where a coarse pre-sample of its segments is not free (a point of the path that
+    touches, or that the check cannot prove free: never a free verdict it would not give).
+
+    Coarse to fine: the blocked candidates (most of a planner's) are found at a fraction of
+    their samples, and only the others are densified and checked in full."""
     paths = [np.atleast_2d(np.asarray(W, float)) for W in paths]
     if not paths:
         return np.zeros(0, bool)
-    # every segment of every path densified in one call (one batch of kinematics, not one
-    # per path), then every sample checked in one check_many batch
+    free = np.ones(len(paths), bool)
+    multi = [j for j, W in enumerate(paths) if len(W) > 1]
+    if multi:
+        Qa = np.vstack([paths[j][:-1] for j in multi])
+        Qb = np.vstack([paths[j][1:] for j in multi])
+        own = np.concatenate([np.full(len(paths[j]) - 1, j) for j in multi])
+        free &= ~_coarse_blocked(world, Qa, Qb, own, len(paths), max_step_rad, max_step_m, exact)
+    # the survivors: every segment densified in one call (one batch of kinematics, not one
+    # per path), then checked coarse to fine
     Qa, Qb, seg_owner, ends, end_owner = [], [], [], [], []
     for j, W in enumerate(paths):
+        if not free[j]:
+            continue
         if len(W) > 1:
             Qa.append(W[:-1])
             Qb.append(W[1:])
             seg_owner.append(np.full(len(W) - 1, j))
         ends.append(W[-1])
         end_owner.append(j)
+    if not ends:
+        return free
     if Qa:
         A, seg, _ = densify_segments(world, np.vstack(Qa), np.vstack(Qb), max_step_rad, max_step_m)
         owner = np.concatenate([np.concatenate(seg_owner)[seg], end_owner])
@@ -207,7 +270,17 @@ def check_paths(
     else:
         owner, Q = np.array(end_owner), np.array(ends)
     Q = world.check_Q(Q, "paths")
-    bad = ~world.check_many(Q, exact=exact).free
-    free = np.ones(len(paths), bool)
-    free[np.unique(owner[bad])] = False
+    # every 16th sample (and every end) first, then every 4th, then the rest, each pass over
+    # the paths not yet blocked. A path is free when every sample is, so the verdicts are
+    # those of one pass over all samples
+    pos = np.arange(len(Q))
+    pos[len(Q) - len(ends) :] = 0  # the ends in the first pass
+    done = np.zeros(len(Q), bool)
+    for stride in (16, 4, 1):
+        sel = np.flatnonzero(~done & (pos % stride == 0) & free[owner])
+        if len(sel) == 0:
+            continue
+        done[sel] = True
+        bad = sel[~world.check_many(Q[sel], exact=exact).free]
+        free[np.unique(owner[bad])] = False
     return free

@@ -519,6 +519,10 @@ class World(FastPath):
         """(k,) bound (m) on how far any point of the robot moves between rows of Qa, Qb."""
         return paths.max_displacement(self, Qa, Qb)
 
+    def max_displacement_along(self, Q: np.ndarray) -> np.ndarray:
+        """(k - 1,) the bound between consecutive rows of Q (k, nq) (one FK per row)."""
+        return paths.max_displacement_along(self, Q)
+
     def interpolate(self, qs, max_step_rad: float, max_step_m: float):
         """(Q (n, nq), segment (n,), t (n,)) samples of the path through qs (k, nq)."""
         return paths.interpolate(self, qs, max_step_rad, max_step_m)
