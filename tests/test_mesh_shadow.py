@@ -200,3 +200,83 @@ def test_cli_shadow_flag_reaches_the_config(tmp_path, capsys):
     assert main(["mesh", str(path), "-o", str(bad), "--shadow-max-m", "-1"]) == 2
     assert "MeshConfig.shadow_max_m = -1.0: expected" in capsys.readouterr().err
     assert not bad.exists()
+
+
+def _half_tube(radius, seen_deg, length=2.0, step=0.02):
+    """The seen front of a pipe along x (axis y = z = 0, a point at angle t round it at
+    (y, z) = radius (cos t, sin t)): ``seen_deg`` degrees of it centred on -z, as a grid of
+    faces (edges about ``step``) oriented outwards; (vertices, faces)."""
+    na = int(np.ceil(np.radians(seen_deg) * radius / step))
+    nx = int(np.ceil(length / step))
+    a = np.radians(-90.0) + np.linspace(-0.5, 0.5, na + 1) * np.radians(seen_deg)
+    x = np.linspace(-length / 2, length / 2, nx + 1)
+    A, X = np.meshgrid(a, x, indexing="ij")
+    v = np.c_[X.ravel(), radius * np.cos(A).ravel(), radius * np.sin(A).ravel()]
+    idx = np.arange(len(v)).reshape(na + 1, nx + 1)
+    f = []
+    for i in range(na):
+        for j in range(nx):
+            p, q, r, s = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
+            f += [(p, s, r), (p, r, q)]
+    f = np.asarray(f, dtype=np.int64)
+    # Outwards: the face normals point away from the axis.
+    c = v[f].mean(axis=1)
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    if (np.einsum("ij,ij->i", n, c * [0, 1, 1]) < 0).mean() > 0.5:
+        f = f[:, ::-1]
+    return v, f
+
+
+def test_the_back_of_a_pipe_wider_than_the_bound_is_closed_round_it():
+    # A 40 cm pipe seen over 200 degrees from one station in front (-z): its open back is
+    # 39 cm across, wider than the 25 cm bound; the curved filling follows the circle.
+    r = 0.2
+    v, f = _half_tube(r, 200.0)
+    station = np.array([0.0, 0.0, -3.0])
+    front = v[v[:, 2] < -0.05]
+    origins, ends = np.broadcast_to(station, front.shape), front
+    nv, nf, st = S.close_shadows(v, f, origins, ends, 0.25, 0.02, flat_max_m=3.0)
+    assert st["shadow_curved_faces"] > 0
+    allv = np.concatenate([v, nv])
+    # The true back (the 160 degrees round +z), away from the pipe's open ends.
+    rng = np.random.default_rng(0)
+    ang = np.radians(90.0) + rng.uniform(-70.0, 70.0, 2000) * np.pi / 180
+    back = np.c_[rng.uniform(-0.7, 0.7, len(ang)), r * np.cos(ang), r * np.sin(ang)]
+    rcs = Q._scene(allv, np.concatenate([f, nf]))
+    d = Q.distance(rcs, back)
+    assert (d <= Q.TOL_M).mean() > 0.99, np.quantile(d, [0.5, 0.99])
+    # Nothing off the pipe: every vertex of the filling within 1 cm of the circle, 30 cm
+    # and more from the open ends (the faces of straight diagonals, which would join two
+    # surfaces, are left out; at the ends the arcs turn along the axis).
+    used = allv[np.unique(nf)]
+    used = used[np.abs(used[:, 0]) < 0.7]
+    assert np.abs(np.linalg.norm(used[:, 1:], axis=1) - r).max() < 0.01
+    # Without the curved filling the back stays open (its flat chord would lie 20 cm
+    # inside the pipe, not on it).
+    _, nf0, _ = S.close_shadows(v, f, origins, ends, 0.25, 0.02, flat_max_m=3.0, curved=False)
+    d0 = Q.distance(Q._scene(v, np.concatenate([f, nf0])), back)
+    assert (d0 <= Q.TOL_M).mean() < 0.2
+
+
+def test_a_ray_through_a_pipes_back_takes_out_the_faces_it_crosses_only():
+    # A 10 cm pipe seen over 200 degrees: its back is closed; one ray that passes through
+    # the back (from behind the pipe to a return beyond it) leaves the rest closed.
+    r = 0.05
+    v, f = _half_tube(r, 200.0, step=0.01)
+    station = np.array([0.0, 0.0, -3.0])
+    front = v[v[:, 2] < -0.02]
+    origins, ends = np.broadcast_to(station, front.shape), front
+    _, nf, st = S.close_shadows(v, f, origins, ends, 0.25, 0.01)
+    assert st["shadow_closed"] == 1 and st["shadow_tubes_crossed"] == 0
+    through_o = np.r_[origins, [[0.3037, 0.0037, 3.0]]]
+    through_e = np.r_[ends, [[0.3037, 0.0037, -3.0]]]  # along -z through x = 0.3 (and the front)
+    nv2, nf2, st2 = S.close_shadows(v, f, through_o, through_e, 0.25, 0.01)
+    assert st2["shadow_closed"] == 0 and st2["shadow_tubes_crossed"] == 1
+    # Most of the back is still closed; the ray's line is not.
+    assert 0 < len(nf) - len(nf2) < 0.1 * len(nf)
+    allv = np.concatenate([v, nv2])
+    down = np.array([[0.0, 0.0, -1.0]])
+    hit = Q.cast(Q._scene(allv, nf2), np.array([[0.3037, 0.0037, 3.0]]), down)
+    assert not np.isfinite(hit[0]) or hit[0] > 3.0 + r
+    hit = Q.cast(Q._scene(allv, nf2), np.array([[-0.3, 0.0, 3.0]]), down)
+    assert hit[0] == pytest.approx(3.0 - r, abs=0.01)

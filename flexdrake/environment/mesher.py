@@ -58,7 +58,7 @@ class MeshResult(Result):
         (``relaxed_faces``, ``stitch_faces``, ``holes``, ``holes_filled``, ``fill_faces``,
         ``fill_diameter_max_m``), the shadow stage's (``shadow_loops``, ``shadow_narrow``,
         ``shadow_closed``, ``shadow_crossed``, ``shadow_rims``, ``shadow_curved_faces``,
-        ``shadow_faces``, ``shadow_width_max_m``; see
+        ``shadow_faces``, ``shadow_width_max_m``, ``shadow_tubes_crossed``, ...; see
         :func:`flexdrake.environment.shadow.close_shadows`),
         ``timings_s`` (per stage) and ``total_s``
     mesh : trimesh.Trimesh (metres), empty when status is not ok (not in :meth:`to_dict`)

@@ -46,7 +46,14 @@ loops at the repeated vertex):
 7. a loop that is not flat, wider than ``max_width_m`` but at most ``bent_max_m`` (1 m;
    the widest disc in its zipped or ear-clipped filling), is closed by that filling under
    the same ray and rim tests: the corner behind a pipe along a wall's top, which no ray
-   reached.
+   reached;
+8. the open back of a tube (a rim as in 4, or a loop whose normals face away from its other
+   side: a pipe seen over more than half of it, whose loop runs as a hole's) is no opening:
+   a ray that crosses its flat filling takes out the faces it crosses, not the whole
+   filling, and its curved filling (5) is kept face by face as ever. A tube's back wider
+   than ``max_width_m`` (up to ``bent_max_m``: a pipe wider than 25 cm, or its back joined
+   with the hole where it meets a wall) gets a curved filling too, of the faces between
+   two curved arcs only (a straight diagonal would join two surfaces through free space).
 
 Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
 the rays from inside stopped from 98.7 to 99.55 %, with phantom hits 0.29 -> 0.34 % and the
@@ -82,6 +89,9 @@ FLAT_TOL_M = 0.01
 #: Loops that are not flat are closed up to this wide (the widest disc in them), metres,
 #: when no ray crosses them (and never wider than ``flat_max_m``).
 BENT_MAX_M = 1.0
+#: A loop whose rim normals face away from its other side by more than this (degrees past
+#: square; :func:`_facing_away`) is the open back of a tube.
+TUBE_AWAY_DEG = 15.0
 
 
 def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -197,7 +207,9 @@ def close_shadows(
         when that is within the bound), ``shadow_flat_wide`` (flat loops wider than
         ``max_width_m`` closed), ``shadow_flat_width_max_m`` (the widest of them, its
         extent across) and ``shadow_bent_wide`` (loops not flat, wider than
-        ``max_width_m`` and at most ``bent_max_m``, closed)
+        ``max_width_m`` and at most ``bent_max_m``, closed), ``shadow_tubes_crossed``
+        (tube backs within ``max_width_m`` crossed by a ray, closed but for the faces
+        crossed)
     """
     faces = np.asarray(faces, dtype=np.int64)
     bent_max_m = BENT_MAX_M if bent_max_m is None else bent_max_m
@@ -213,6 +225,7 @@ def close_shadows(
         "shadow_flat_wide": 0,
         "shadow_flat_width_max_m": 0.0,
         "shadow_bent_wide": 0,
+        "shadow_tubes_crossed": 0,
     }
     empty = np.empty((0, 3), dtype=np.int64)
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
@@ -306,14 +319,23 @@ def close_shadows(
     p = vertices[cat]
     newell = np.add.reduceat(np.cross(p, p[nxt]), starts, axis=0)
     mean_n = np.add.reduceat(normals[cat], starts, axis=0) / lens[:, None]
-    rim = np.einsum("ij,ij->i", newell, mean_n) > 0.0
+    rim_dir = np.einsum("ij,ij->i", newell, mean_n) > 0.0
     # A tube's sides face apart (their normals over 90 degrees apart: the mean normal is
     # shorter than cos 45 degrees); a flat patch's do not.
-    rim &= np.linalg.norm(mean_n, axis=1) >= np.cos(np.pi / 4)
-    rim &= ok
+    apart = np.linalg.norm(mean_n, axis=1) < np.cos(np.pi / 4)
+    rim = rim_dir & ~apart & ok
     stats["shadow_rims"] = int(rim.sum())
     ok &= ~rim
-    parts = [f[ok[owner]]]
+    # The open back of a tube: such a rim, or a loop whose normals on each side face away
+    # from its other side (a pipe seen over more than half of it, whose loop runs as a
+    # hole's; a convex edge), where a hole's in a wall or a patch's rim are square to it,
+    # a crease's face towards it. It is no opening: a ray that crosses its filling (past a
+    # pipe's end, along its silhouette) takes out the faces it crosses, not the whole back.
+    away = _facing_away(vertices, normals, kept) < -np.sin(np.radians(TUBE_AWAY_DEG))
+    tube = (rim_dir & apart) | (away & ~rim_dir)
+    partial = tube & ~ok & ~np.array(wide, dtype=bool)
+    stats["shadow_tubes_crossed"] = int(partial.sum())
+    parts = [f[ok[owner] | (partial[owner] & ~hit)]]
     stats["shadow_closed"] = int(ok.sum())
     big = np.array(wide, dtype=bool)
     stats["shadow_width_max_m"] = float(np.array(widths)[ok & ~big].max(initial=0.0))
@@ -329,14 +351,16 @@ def close_shadows(
         ring = faces[np.isin(faces, np.unique(ring)).any(axis=1)]
         inner = inner_points(vertices, ring, on_b)
         new_v, bent, tol, count = [], [], [], nv
-        for lp, w, closed, rm, big in zip(kept, widths, ok, rim_m, wide, strict=True):
-            if big or not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
+        wide_tube = tube & big & is_bent
+        curve = (ok & ~big) | partial | wide_tube
+        for lp, w, closed, rm, wt in zip(kept, widths, curve, rim_m, wide_tube, strict=True):
+            if not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
                 continue
             q = vertices[lp] - vertices[lp].mean(axis=0)
             length = np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])
             if length < ELONGATION * w:
                 continue
-            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner)
+            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner, wt)
             new_v.append(v)
             bent.append(fb)
             tol.append(np.full(len(fb), rm))
@@ -350,6 +374,24 @@ def close_shadows(
     new = np.concatenate(parts)
     stats["shadow_faces"] = len(new)
     return allv[nv:], new, stats
+
+
+def _facing_away(vertices, normals, loops) -> np.ndarray:
+    """(k,) for each of ``loops``: the mean over its vertices of n . u, n the vertex's unit
+    normal and u the unit direction to the loop's centroid across its long axis (the
+    component along that axis removed): -cos(half the seen arc) on the open back of a pipe,
+    about 0 round a hole in a flat wall or a flat patch, +cos 45 degrees along a concave
+    crease."""
+    out = np.zeros(len(loops))
+    for i, lp in enumerate(loops):
+        p = vertices[lp]
+        c = p.mean(axis=0)
+        q = c - p
+        axis = np.linalg.svd(q, full_matrices=False)[2][0]
+        q -= np.outer(q @ axis, axis)
+        q /= np.maximum(np.linalg.norm(q, axis=1), 1e-12)[:, None]
+        out[i] = float(np.einsum("ij,ij->i", normals[lp], q).mean())
+    return out
 
 
 def simple_loops(loop: np.ndarray) -> list[np.ndarray]:
@@ -457,7 +499,7 @@ def circle_tangents(pi: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarra
 
 
 def arc_curves(
-    pa, ta, pb, tb, k: int, max_turn: float = 1.5 * np.pi, smooth: int = 0
+    pa, ta, pb, tb, k: int, max_turn: float = 1.5 * np.pi, smooth: int = 0, curved_out=None
 ) -> np.ndarray:
     """(m, k + 1, 3) points of circular arcs from ``pa`` to ``pb`` (m, 3) that leave ``pa``
     along ``ta`` and reach ``pb`` against ``tb`` (unit (m, 3), each pointing into the hole).
@@ -467,7 +509,8 @@ def arc_curves(
     consecutive arcs; at most ``max_turn``) and bulges the way their
     components across the chord point. Straight where a tangent is unknown (zero) or the
     two ends disagree on the turn by more than ``ARC_AGREE_DEG``, or the arc would bulge
-    more than ``BULGE_MAX`` chords from its chord."""
+    more than ``BULGE_MAX`` chords from its chord. ``curved_out``: a list that receives the
+    (m,) bool of the arcs that are curved (not straight)."""
     chord = pb - pa
     c = np.linalg.norm(chord, axis=1)
     u = chord / np.maximum(c, 1e-12)[:, None]
@@ -501,6 +544,8 @@ def arc_curves(
     )
     s = np.linspace(0.0, 1.0, k + 1)[None, :, None]
     line = pa[:, None] + s * chord[:, None]
+    if curved_out is not None:
+        curved_out.append(known)
     return np.where(known[:, None, None], arc, line)
 
 
@@ -547,13 +592,16 @@ def zip_faces(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray:
     return f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
 
 
-def curved_filling(vertices, normals, loop, edge_m: float, first_id: int, inner=None):
+def curved_filling(
+    vertices, normals, loop, edge_m: float, first_id: int, inner=None, only_curved=False
+):
     """A filling of ``loop`` (L,) that continues the surface around it: the loop's two sides
     are zipped (:func:`zip_sides`), each diagonal across becomes an arc between its ends
     (:func:`arc_curves` with the surface's directions into the hole, about ``edge_m`` metres
     a segment), and a ladder of faces joins consecutive arcs. Returns (new vertices (q, 3),
     faces (g, 3), the new vertices numbered from ``first_id``), faces oriented against the
-    loop (as the faces around it)."""
+    loop (as the faces around it). With ``only_curved``, only the faces between two
+    consecutive curved arcs (a straight diagonal joins two surfaces, not one)."""
     diag, steps = zip_sides(vertices, loop)
     t = into_hole(vertices, normals, loop)
     at = {int(g): r for r, g in enumerate(loop.tolist())}
@@ -577,7 +625,8 @@ def curved_filling(vertices, normals, loop, edge_m: float, first_id: int, inner=
     oblique = np.abs(u @ axis) > OBLIQUE_COS
     ta[oblique] = 0.0
     tb[oblique] = 0.0
-    pts = arc_curves(pa, ta, pb, tb, k, smooth=ARC_SMOOTH)
+    known: list = []
+    pts = arc_curves(pa, ta, pb, tb, k, smooth=ARC_SMOOTH, curved_out=known)
     m = len(diag)
     ids = np.empty((m, k + 1), dtype=np.int64)
     ids[:, 0], ids[:, k] = diag[:, 0], diag[:, 1]
@@ -588,6 +637,9 @@ def curved_filling(vertices, normals, loop, edge_m: float, first_id: int, inner=
             ids[r] = diag[r, 0]
     cm, cn = ids[:-1], ids[1:]  # consecutive arcs
     on_one = steps == 0
+    if only_curved:
+        both = known[0][:-1] & known[0][1:]
+        cm, cn, on_one = cm[both], cn[both], on_one[both]
     faces = []
     # Moved on side one: (C_{m+1}[t], C_m[t], C_m[t+1]), (C_{m+1}[t], C_m[t+1], C_{m+1}[t+1]).
     a, b = cn[on_one], cm[on_one]
