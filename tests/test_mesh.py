@@ -266,7 +266,10 @@ def test_grid_neighbours_agree_with_kdtree(shared_scans):
 
     cloud = scans.read(shared_scans / "pump_room.e57")
     sub = cloud.select(np.arange(0, len(cloud)) < 40_000)
-    cfg = dict(merge=False, deviation_samples=0, fill_gap=0.0)
+    # Without the fill and shadow stages: the triangulation the neighbours make (the shadow
+    # stage closes the backs of the grid mesh's pipes, which the tree's own sheets close
+    # otherwise).
+    cfg = dict(merge=False, deviation_samples=0, fill_gap=0.0, shadow_max_m=0.0)
     grid = mesh_cloud(sub, config=MeshConfig(neighbours="grid", **cfg))
     tree = mesh_cloud(sub, config=MeshConfig(neighbours="kdtree", **cfg))
     assert grid.stats["neighbours"] == "grid" and tree.stats["neighbours"] == "kdtree"

@@ -49,11 +49,11 @@ loops at the repeated vertex):
    reached;
 8. the open back of a tube (a rim as in 4, or a loop whose normals face away from its other
    side: a pipe seen over more than half of it, whose loop runs as a hole's) is no opening:
-   a ray that crosses its flat filling takes out the faces it crosses, not the whole
-   filling, and its curved filling (5) is kept face by face as ever. A tube's back wider
-   than ``max_width_m`` (up to ``bent_max_m``: a pipe wider than 25 cm, or its back joined
-   with the hole where it meets a wall) gets a curved filling too, of the faces between
-   two curved arcs only (a straight diagonal would join two surfaces through free space).
+   when a ray crosses its flat filling, its curved filling (5) is still kept face by face
+   where no ray crosses it. A tube's back wider than ``max_width_m`` (up to
+   ``bent_max_m``: a pipe wider than 25 cm, or its back joined with the hole where it meets
+   a wall) gets a curved filling too. Both keep only the faces between two curved arcs (a
+   straight diagonal would join two surfaces through free space).
 
 Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
 the rays from inside stopped from 98.7 to 99.55 %, with phantom hits 0.29 -> 0.34 % and the
@@ -213,8 +213,8 @@ def close_shadows(
         ``max_width_m`` closed), ``shadow_flat_width_max_m`` (the widest of them, its
         extent across) and ``shadow_bent_wide`` (loops not flat, wider than
         ``max_width_m`` and at most ``bent_max_m``, closed), ``shadow_tubes_crossed``
-        (tube backs within ``max_width_m`` crossed by a ray, closed but for the faces
-        crossed)
+        (tube backs within ``max_width_m`` whose flat filling a ray crosses, closed by
+        their curved filling but for the faces crossed)
     """
     faces = np.asarray(faces, dtype=np.int64)
     bent_max_m = BENT_MAX_M if bent_max_m is None else bent_max_m
@@ -334,13 +334,14 @@ def close_shadows(
     # The open back of a tube: such a rim, or a loop whose normals on each side face away
     # from its other side (a pipe seen over more than half of it, whose loop runs as a
     # hole's; a convex edge), where a hole's in a wall or a patch's rim are square to it,
-    # a crease's face towards it. It is no opening: a ray that crosses its filling (past a
-    # pipe's end, along its silhouette) takes out the faces it crosses, not the whole back.
+    # a crease's face towards it. It is no opening: a ray that crosses its flat filling
+    # (past a pipe's end, along its silhouette) leaves its curved filling, face by face
+    # where no ray crosses it (of its curved arcs only), not the whole back open.
     away = _facing_away(vertices, normals, kept) < -np.sin(np.radians(TUBE_AWAY_DEG))
     tube = (rim_dir & apart) | (away & ~rim_dir)
     partial = tube & ~ok & ~np.array(wide, dtype=bool)
     stats["shadow_tubes_crossed"] = int(partial.sum())
-    parts = [f[ok[owner] | (partial[owner] & ~hit)]]
+    parts = [f[ok[owner]]]
     stats["shadow_closed"] = int(ok.sum())
     big = np.array(wide, dtype=bool)
     stats["shadow_width_max_m"] = float(np.array(widths)[ok & ~big].max(initial=0.0))
@@ -358,14 +359,16 @@ def close_shadows(
         new_v, bent, tol, count = [], [], [], nv
         wide_tube = tube & big & is_bent
         curve = (ok & ~big) | partial | wide_tube
-        for lp, w, closed, rm, wt in zip(kept, widths, curve, rim_m, wide_tube, strict=True):
+        for lp, w, closed, rm, wt, pt in zip(
+            kept, widths, curve, rim_m, wide_tube, partial, strict=True
+        ):
             if not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
                 continue
             q = vertices[lp] - vertices[lp].mean(axis=0)
             length = np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])
             if length < ELONGATION * w:
                 continue
-            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner, wt)
+            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner, wt or pt)
             new_v.append(v)
             bent.append(fb)
             tol.append(np.full(len(fb), rm))
