@@ -280,3 +280,46 @@ def test_a_ray_through_a_pipes_back_takes_out_the_faces_it_crosses_only():
     assert not np.isfinite(hit[0]) or hit[0] > 3.0 + r
     hit = Q.cast(Q._scene(allv, nf2), np.array([[-0.3, 0.0, 3.0]]), down)
     assert hit[0] == pytest.approx(3.0 - r, abs=0.01)
+
+
+def test_tube_strips_cut_a_pipes_back_out_of_a_loop_joined_with_a_wall():
+    # A boundary loop as where a 30 cm pipe (axis x, seen over 200 degrees from -z) meets a
+    # wall at x = 1: rim A along the pipe, a detour over the wall behind it (x = 1, 5-25 cm
+    # behind the pipe's axis), rim B back along the pipe, the seen front's end arc at x = -1.
+    from flexdrake.environment import tubes
+
+    r, step = 0.15, 0.02
+    xs = np.arange(-1.0, 1.0 + 1e-9, step)
+    ta, tb = np.radians(10.0), np.radians(170.0)
+
+    def rim(th, x):
+        return np.c_[x, r * np.cos(th) + 0 * x, r * np.sin(th) + 0 * x]
+
+    a = rim(ta, xs)
+    wall_y = np.linspace(r * np.cos(ta), r * np.cos(tb), 16)[1:-1]
+    wall = np.c_[np.ones_like(wall_y), wall_y, np.full_like(wall_y, 0.25)]
+    b = rim(tb, xs[::-1])
+    arc_t = np.linspace(tb, 2 * np.pi + ta, 40)[1:-1]  # the front, round -z
+    arc = np.c_[np.full_like(arc_t, -1.0), r * np.cos(arc_t), r * np.sin(arc_t)]
+    v = np.concatenate([a, wall, b, arc])
+    radial = np.c_[np.zeros(len(v)), v[:, 1:]] / r
+    normals = radial.copy()
+    normals[len(a) : len(a) + len(wall)] = [-1.0, 0.0, 0.0]  # the wall faces the pipe
+    loop = np.arange(len(v))
+    strips = tubes.tube_strips(v, normals, loop, 1.0, 2 * step)
+    assert len(strips) == 1
+    s, one, two = strips[0]
+    assert not np.isin(s, np.arange(len(a), len(a) + len(wall))).any()  # not the wall
+    assert np.isin(s, np.arange(len(a))).sum() > 0.8 * len(a)
+    # Its curved filling follows the pipe's back, away from the ends (the points two edges
+    # inside each rim, on the seen front, give the arcs' tangents).
+    inner = np.full_like(v, np.nan)
+    inner[: len(a)] = rim(ta - 2 * step / r, xs)
+    inner[len(a) + len(wall) : len(a) + len(wall) + len(b)] = rim(tb + 2 * step / r, xs[::-1])
+    nv, f = S.curved_filling(v, normals, s, step, len(v), inner, True, sides=(one, two))
+    allv = np.concatenate([v, nv])
+    used = allv[np.unique(f)]
+    used = used[np.abs(used[:, 0]) < 0.7]
+    assert len(used) > 100
+    assert np.abs(np.linalg.norm(used[:, 1:], axis=1) - r).max() < 0.01
+    assert (used[:, 2] > 0).mean() > 0.95  # the back (+z), not the seen front

@@ -166,6 +166,13 @@ def zip_sides(vertices: np.ndarray, loop: np.ndarray):
     n = len(loop)
     one = loop[(i0 + np.arange((i1 - i0) % n + 1)) % n]  # i0 -> i1, the loop's way
     two = loop[(i1 + np.arange((i0 - i1) % n + 1)) % n][::-1]  # i0 -> i1, against it
+    return zip_pair(vertices, one, two)
+
+
+def zip_pair(vertices: np.ndarray, one: np.ndarray, two: np.ndarray):
+    """Two sides zipped (as :func:`zip_sides`): ``one`` (a,) in the loop's way and ``two``
+    (b,) against it, from one end of a strip to the other; the first diagonal joins their
+    first vertices, the last their last ones."""
     i = j = 0
     diag, steps = [(one[0], two[0])], []
     while i < len(one) - 1 or j < len(two) - 1:
@@ -197,7 +204,14 @@ def zip_faces(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray:
 
 
 def curved_filling(
-    vertices, normals, loop, edge_m: float, first_id: int, inner=None, only_curved=False
+    vertices,
+    normals,
+    loop,
+    edge_m: float,
+    first_id: int,
+    inner=None,
+    only_curved=False,
+    sides=None,
 ):
     """A filling of ``loop`` (L,) that continues the surface around it: the loop's two sides
     are zipped (:func:`zip_sides`), each diagonal across becomes an arc between its ends
@@ -205,8 +219,9 @@ def curved_filling(
     a segment), and a ladder of faces joins consecutive arcs. Returns (new vertices (q, 3),
     faces (g, 3), the new vertices numbered from ``first_id``), faces oriented against the
     loop (as the faces around it). With ``only_curved``, only the faces between two
-    consecutive curved arcs (a straight diagonal joins two surfaces, not one)."""
-    diag, steps = zip_sides(vertices, loop)
+    consecutive curved arcs (a straight diagonal joins two surfaces, not one). ``sides``:
+    (one, two) to zip (:func:`zip_pair`) instead of the loop cut at its long axis' ends."""
+    diag, steps = zip_pair(vertices, *sides) if sides is not None else zip_sides(vertices, loop)
     t = into_hole(vertices, normals, loop)
     at = {int(g): r for r, g in enumerate(loop.tolist())}
     ra = np.array([at[int(x)] for x in diag[:, 0]])

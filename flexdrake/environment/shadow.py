@@ -53,7 +53,11 @@ loops at the repeated vertex):
    where no ray crosses it. A tube's back wider than ``max_width_m`` (up to
    ``bent_max_m``: a pipe wider than 25 cm, or its back joined with the hole where it meets
    a wall) gets a curved filling too. Both keep only the faces between two curved arcs (a
-   straight diagonal would join two surfaces through free space).
+   straight diagonal would join two surfaces through free space);
+9. in the loops left open (too wide, too bent, crossed), the backs of tubes are cut out as
+   strips of their own (:mod:`flexdrake.environment.tubes`: two runs of the loop whose
+   vertices face each other away across the hole) and closed by their curved filling, face
+   by face where no ray crosses it (stats ``shadow_tube_strips``, ``shadow_strip_faces``).
 
 Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
 the rays from inside stopped from 98.7 to 99.55 %, with phantom hits 0.29 -> 0.34 % and the
@@ -64,6 +68,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexdrake.environment import tubes
 from flexdrake.environment.arcs import (  # noqa: F401 (arcs' names, as before)
     ARC_AGREE_DEG,
     ARC_SMOOTH,
@@ -214,7 +219,8 @@ def close_shadows(
         extent across) and ``shadow_bent_wide`` (loops not flat, wider than
         ``max_width_m`` and at most ``bent_max_m``, closed), ``shadow_tubes_crossed``
         (tube backs within ``max_width_m`` whose flat filling a ray crosses, closed by
-        their curved filling but for the faces crossed)
+        their curved filling but for the faces crossed), ``shadow_tube_strips`` and
+        ``shadow_strip_faces`` (step 9)
     """
     faces = np.asarray(faces, dtype=np.int64)
     bent_max_m = BENT_MAX_M if bent_max_m is None else bent_max_m
@@ -231,6 +237,8 @@ def close_shadows(
         "shadow_flat_width_max_m": 0.0,
         "shadow_bent_wide": 0,
         "shadow_tubes_crossed": 0,
+        "shadow_tube_strips": 0,
+        "shadow_strip_faces": 0,
     }
     empty = np.empty((0, 3), dtype=np.int64)
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
@@ -238,8 +246,8 @@ def close_shadows(
     loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
-    flat, widths, kept, wide, bent = [], [], [], [], []
-    for lp in loops:
+    flat, widths, kept, wide, bent, pos = [], [], [], [], [], []
+    for li, lp in enumerate(loops):
         if len(lp) == 3:
             tri = lp[None, [0, 2, 1]]  # against the loop
             w = 0.0
@@ -268,6 +276,7 @@ def close_shadows(
                 flat.append(tri)
                 widths.append(across)
                 kept.append(lp)
+                pos.append(li)
                 wide.append(True)
                 bent.append(False)
                 continue
@@ -278,6 +287,7 @@ def close_shadows(
                 flat.append(tri)
                 widths.append(w)
                 kept.append(lp)
+                pos.append(li)
                 wide.append(True)
                 bent.append(True)
                 continue
@@ -288,6 +298,7 @@ def close_shadows(
         flat.append(tri)
         widths.append(w)
         kept.append(lp)
+        pos.append(li)
     stats["shadow_narrow"] = len(kept)
     if not kept:
         return np.empty((0, 3)), empty, stats
@@ -373,10 +384,40 @@ def close_shadows(
             bent.append(fb)
             tol.append(np.full(len(fb), rm))
             count += len(v)
+        # Step 9: the tubes' backs inside the loops left open (tubes.py).
+        done = np.zeros(len(loops), dtype=bool)
+        done[np.asarray(pos, dtype=np.int64)[ok | rim | curve]] = True
+        open_ = [loops[i] for i in np.flatnonzero(~done) if len(loops[i]) >= 2 * tubes.MIN_RUN]
+        strips = []
+        if open_:
+            ring2 = faces[np.isin(faces, np.concatenate(open_)).any(axis=1)]
+            normals2 = vertex_normals(vertices, ring2)
+            for lp in open_:
+                strips += tubes.tube_strips(vertices, normals2, lp, bent_max_m, 2 * edge_m)
+        stats["shadow_tube_strips"] = len(strips)
+        nb = sum(len(x) for x in bent)
+        if strips:
+            ring2 = faces[np.isin(faces, np.concatenate([x[0] for x in strips])).any(axis=1)]
+            ring2 = faces[np.isin(faces, np.unique(ring2)).any(axis=1)]
+            normals2 = vertex_normals(vertices, ring2)
+            inner2 = inner_points(vertices, ring2, on_b)
+            for lp, one, two in strips:
+                v, fb = curved_filling(
+                    vertices, normals2, lp, edge_m, count, inner2, True, sides=(one, two)
+                )
+                new_v.append(v)
+                bent.append(fb)
+                tol.append(np.full(len(fb), margin_m))
+                count += len(v)
         allv = np.concatenate([vertices, *new_v])
         fb = np.concatenate(bent) if bent else empty
         tol = np.concatenate(tol) if tol else np.empty(0)
-        fb = fb[~crossed(allv, fb, origins, ends, margin_m, rim_rcs, tol)]
+        bad = crossed(allv, fb[:nb], origins, ends, margin_m, rim_rcs, tol[:nb])
+        if strips:
+            rim2 = _scene(vertices, ring2)
+            bad = np.r_[bad, crossed(allv, fb[nb:], origins, ends, margin_m, rim2, tol[nb:])]
+        stats["shadow_strip_faces"] = int((~bad[nb:]).sum())
+        fb = fb[~bad]
         stats["shadow_curved_faces"] = len(fb)
         parts.append(fb)
     new = np.concatenate(parts)
