@@ -220,5 +220,8 @@ def test_world_merge_with_band_nodes_merged_away_is_identical_to_exact_room_fiel
     assert world._room_floor_field.info["band_nodes_merged_away"] > 0
     grid, z = world.unknown_grid, world.floor_z
     merged = _merged(full_floor, world.floor_unknown_field, grid, z, exact)
-    np.testing.assert_array_equal(merged.lo, world.floor_field.lo)
-    np.testing.assert_array_equal(merged.hi, world.floor_field.hi)
+    # the world's floor field takes the room field's distances where their closest point lies
+    # above the cut (the same triangles, another open3d scene): equal within float32 slack
+    assert world._room_floor_field.info["band_nodes_reused"] > 0
+    np.testing.assert_allclose(merged.lo, world.floor_field.lo, rtol=0, atol=F32_EPS_M)
+    np.testing.assert_allclose(merged.hi, world.floor_field.hi, rtol=0, atol=F32_EPS_M)

@@ -119,40 +119,56 @@ def edt(features: np.ndarray, h: float) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def sample_triangles(V: np.ndarray, F: np.ndarray, spacing: float) -> tuple[np.ndarray, float]:
-    """Points on every triangle such that each surface point lies within ``spacing`` of one.
+def occupied_nodes(
+    V: np.ndarray, F: np.ndarray, spacing: float, origin: np.ndarray, h: float, dims
+) -> tuple[np.ndarray, int, float]:
+    """The lattice nodes (``origin + h * index``, shape ``dims``) nearest to points on the
+    triangles (V (n, 3), F (f, 3), m) such that every surface point lies within ``spacing``
+    of one of those points: a triangle whose longest edge e exceeds ``spacing`` is split into
+    k^2 similar triangles (k = ceil(e / spacing)) and their vertices are taken (every point of
+    a triangle is within its longest edge of a vertex); the mesh's own vertices once, not per
+    triangle. Points off the lattice are dropped.
 
-    A triangle whose longest edge e exceeds ``spacing`` is split into k^2 similar triangles
-    (k = ceil(e / spacing)) and their vertices are taken; every point of a triangle is within
-    its longest edge of a vertex. Returns (points (n, 3), cover = spacing)."""
-    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    e = np.max(
-        np.stack(
-            [
-                np.linalg.norm(B - A, axis=1),
-                np.linalg.norm(C - B, axis=1),
-                np.linalg.norm(A - C, axis=1),
-            ]
-        ),
-        axis=0,
+    Returns (occupied (dims) bool, number of points, cover = spacing)."""
+    dims = tuple(int(v) for v in dims)
+    occ = np.zeros(int(np.prod(dims)), bool)
+    stride = np.array([dims[1] * dims[2], dims[2], 1], np.int64)
+    top = np.array(dims, np.int64) - 1
+
+    def mark(P):  # P (n, 3) in lattice units
+        ij = np.rint(P).astype(np.int64)
+        ok = np.all((ij >= 0) & (ij <= top), axis=1)
+        occ[ij[ok] @ stride] = True
+
+    G = (np.asarray(V, float) - origin) / h  # lattice units
+    used = np.zeros(len(G), bool)
+    used[F.reshape(-1)] = True  # vertices of no triangle are not on the surface
+    mark(G[used])
+    n_points = int(used.sum())
+    A, B, C = G[F[:, 0]], G[F[:, 1]], G[F[:, 2]]
+    e = h * np.sqrt(
+        np.maximum(
+            np.maximum(((B - A) ** 2).sum(axis=1), ((C - B) ** 2).sum(axis=1)),
+            ((A - C) ** 2).sum(axis=1),
+        )
     )
     k = np.maximum(1, np.ceil(e / spacing)).astype(np.int64)
-    out = [V]
-    for kk in np.unique(k[k > 1]):
+    for kk in np.unique(k[k > 1]).tolist():
         sel = np.flatnonzero(k == kk)
         i, j = np.meshgrid(np.arange(kk + 1), np.arange(kk + 1), indexing="ij")
-        m = (i + j) <= kk
+        # the three corners are the mesh's vertices: marked already
+        m = ((i + j) <= kk) & ~(((i == 0) | (i == kk)) & ((j == 0) | (j == kk)))
         u, v = i[m] / kk, j[m] / kk
-        a, b, c = A[sel], B[sel], C[sel]
-        for lo in range(0, len(sel), max(1, 2_000_000 // len(u))):
-            sl = slice(lo, lo + max(1, 2_000_000 // len(u)))
-            P = (
-                a[sl, None, :]
-                + u[None, :, None] * (b[sl] - a[sl])[:, None, :]
-                + v[None, :, None] * (c[sl] - a[sl])[:, None, :]
-            )
-            out.append(P.reshape(-1, 3))
-    return np.concatenate(out), float(spacing)
+        a = A[sel]
+        ab, ac = B[sel] - a, C[sel] - a
+        step = max(1, 2_000_000 // len(u))
+        for lo in range(0, len(sel), step):
+            sl = slice(lo, lo + step)
+            P = a[sl, None, :] + u[None, :, None] * ab[sl, None, :]
+            P += v[None, :, None] * ac[sl, None, :]
+            mark(P.reshape(-1, 3))
+        n_points += len(sel) * len(u)
+    return occ.reshape(dims), n_points, float(spacing)
 
 
 @dataclass
@@ -169,6 +185,10 @@ class DistanceField:
     env_hi: np.ndarray
     has_hollow: bool = False
     info: dict = field(default_factory=dict)
+    #: with ``build_field(share_above=z)``: (dims) float32 exact unsigned distances of the
+    #: band nodes whose closest surface point lies above z (NaN elsewhere), for the floor
+    #: field (:func:`build_field`'s ``reuse``); the caller drops it once used
+    shared: np.ndarray | None = field(default=None, repr=False)
 
     def _cache(self) -> tuple:
         """Per-field constants of :meth:`bounds` (flat node arrays, corner offsets)."""
@@ -445,6 +465,8 @@ def build_field(
     align_m: float | None = None,
     other=None,
     scene=None,
+    share_above: float | None = None,
+    reuse: DistanceField | None = None,
 ) -> DistanceField:
     """Build the field of ``parts`` (world, metres) with spacing ``h``; exact node values within
     ``band_m`` of the surface; the grid covers the parts' bounds padded by ``pad_m`` and the
@@ -458,7 +480,16 @@ def build_field(
         band node's sign).
     scene : optional open3d ``RaycastingScene`` holding exactly these parts' triangles
         (e.g. the verifier's), for the exact distances: its search tree is then built here
-        once and reused by its owner."""
+        once and reused by its owner.
+    share_above : keep the exact distances of the band nodes whose closest surface point lies
+        above this height in ``field.shared`` (for a field of the same room cut at that
+        height: the floor field).
+    reuse : a field built with ``share_above`` from a superset of these triangles whose
+        parts above that height are exactly these (the whole room, for the room cut at the
+        floor band): the grid is put on its lattice (unless ``align_m``), and a band node whose
+        closest point in it lies above the cut takes its distance, with no query. Its
+        distance to these triangles is the same: they hold that closest point, and they are
+        part of the whole, so they cannot be nearer."""
     import time
 
     import open3d as o3d
@@ -481,6 +512,8 @@ def build_field(
             lo[2], hi[2] = z_range
     if align_m:  # the grid's origin on a multiple of align_m (e.g. the occupancy voxels)
         lo = np.floor(lo / align_m) * align_m
+    elif reuse is not None and reuse.shared is not None and reuse.h == h:
+        lo = reuse.origin + np.floor((lo - reuse.origin) / h) * h  # on its lattice
     dims = tuple(int(v) for v in np.ceil((hi - lo) / h).astype(int) + 1)
     if int(np.prod(dims)) > max_nodes:
         raise InputError(
@@ -489,12 +522,7 @@ def build_field(
         )
     origin = lo
     # 1. surface samples -> occupied nodes -> EDT
-    samples, cover = sample_triangles(V, F, h)
-    occ = np.zeros(dims, bool)
-    ij = np.rint((samples - origin) / h).astype(np.int64)
-    ok = np.all((ij >= 0) & (ij < np.array(dims)), axis=1)
-    ij = ij[ok]
-    occ[ij[:, 0], ij[:, 1], ij[:, 2]] = True
+    occ, n_samples, cover = occupied_nodes(V, F, h, origin, h, dims)
     t1 = time.perf_counter()
     edt_v = edt(occ, h)
     t2 = time.perf_counter()
@@ -517,14 +545,40 @@ def build_field(
         scene.add_triangles(
             o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
         )
-    pts = np.column_stack(np.unravel_index(band, dims)) * h + origin
-    if not len(band):  # build the search tree now all the same (open3d builds it lazily)
+    ijk = np.column_stack(np.unravel_index(band, dims))
+    d = np.full(len(band), np.nan, np.float32)
+    n_reused = 0
+    if reuse is not None and reuse.shared is not None and reuse.h == h:
+        off = (origin - reuse.origin) / h
+        if np.all(np.abs(off - np.rint(off)) < 1e-6):  # the same lattice
+            J = ijk + np.rint(off).astype(np.int64)
+            ok = np.all((J >= 0) & (J < np.array(reuse.shared.shape)), axis=1)
+            d[ok] = reuse.shared[J[ok, 0], J[ok, 1], J[ok, 2]]
+            n_reused = int(np.count_nonzero(~np.isnan(d)))
+    ask = np.flatnonzero(np.isnan(d))
+    pts = ijk[ask] * h + origin
+    del ijk
+    if not len(ask):  # build the search tree now all the same (open3d builds it lazily)
         scene.compute_distance(o3d.core.Tensor(origin[None].astype(np.float32)))
+    shared = None
+    if share_above is not None:
+        shared = np.full(dims, np.nan, np.float32)
+        sh_f = shared.reshape(-1)
+        # above the cut by more than the float32 geometry's error
+        z_share = float(share_above) + F32_EPS_M
     chunk = 1_000_000
-    d = np.empty(len(band), np.float32)
-    for s in range(0, len(band), chunk):
+    for s in range(0, len(ask), chunk):
         q = o3d.core.Tensor(pts[s : s + chunk].astype(np.float32))
-        d[s : s + chunk] = scene.compute_distance(q).numpy()
+        sl = ask[s : s + chunk]
+        if shared is None:
+            d[sl] = scene.compute_distance(q).numpy()
+            continue
+        cp = scene.compute_closest_points(q)["points"].numpy()
+        dd = np.linalg.norm(cp - q.numpy(), axis=1)  # what compute_distance gives
+        d[sl] = dd
+        up = cp[:, 2] > z_share
+        sh_f[band[sl[up]]] = dd[up]
+    del pts
     t3 = time.perf_counter()
     lo_f, hi_f = lo_v.reshape(-1), hi_v.reshape(-1)
     lo_f[band] = d - F32_EPS_M
@@ -555,11 +609,12 @@ def build_field(
         "nodes": int(np.prod(dims)),
         "band_nodes": len(band),
         "band_nodes_merged_away": n_skipped,
+        "band_nodes_reused": n_reused,
         "band_m": band_m,
         "inside_nodes": n_inside,
         "sign_tested_nodes": n_shell,
         "triangles": len(F),
-        "samples": len(samples),
+        "samples": n_samples,
         "time_samples_s": t1 - t0,
         "time_edt_s": t2 - t1,
         "time_exact_s": t3 - t2,
@@ -576,4 +631,5 @@ def build_field(
         env_hi=env_hi,
         has_hollow=any(p.sign == "hollow" for p in parts),
         info=info,
+        shared=shared,
     )

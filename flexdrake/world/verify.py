@@ -50,8 +50,18 @@ class _Scene:
     parts: list[FieldPart]
     vertices: np.ndarray
     vertex_part: np.ndarray
-    tree: object
+    _tree: object = None
     _index: TriangleIndex | None = None
+
+    @property
+    def tree(self):
+        """A KD-tree of the vertices (scipy ``cKDTree``; built on first use: the fast path
+        never needs it)."""
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self.vertices)
+        return self._tree
 
     @property
     def index(self) -> TriangleIndex:
@@ -66,7 +76,6 @@ class _Scene:
 
 def _make_scene(parts: list[FieldPart]) -> _Scene | None:
     import open3d as o3d
-    from scipy.spatial import cKDTree
 
     if not parts:
         return None
@@ -82,7 +91,7 @@ def _make_scene(parts: list[FieldPart]) -> _Scene | None:
         names.append(p.name)
     V = np.concatenate([p.vertices for p in parts])
     vp = np.concatenate([np.full(len(p.vertices), i) for i, p in enumerate(parts)])
-    return _Scene(scene, names, parts, V, vp, cKDTree(V))
+    return _Scene(scene, names, parts, V, vp)
 
 
 @dataclass

@@ -206,7 +206,11 @@ class World(FastPath):
         self.floor_field: DistanceField | None = None
         if fparts:
             sc = self.verifier.full.scene if self.verifier.full is not None else None
-            self.field = build_field(fparts, h, band, pad, other=pre[0], scene=sc, **kw)
+            # the floor field takes the distances whose closest point is above its cut
+            share = self.floor_z if floor_parts else None
+            self.field = build_field(
+                fparts, h, band, pad, other=pre[0], scene=sc, share_above=share, **kw
+            )
         stages.update(1)
         lap("field")
         if floor_parts:
@@ -214,8 +218,18 @@ class World(FastPath):
             z_range = (-pad, top + pad)
             sc = self.verifier.floor.scene if self.verifier.floor is not None else None
             self.floor_field = build_field(
-                floor_parts, h, band, pad, z_range=z_range, other=pre[1], scene=sc, **kw
+                floor_parts,
+                h,
+                band,
+                pad,
+                z_range=z_range,
+                other=pre[1],
+                scene=sc,
+                reuse=self.field,
+                **kw,
             )
+        if self.field is not None:
+            self.field.shared = None
         stages.update(1)
         stages.close()
         lap("floor_field")
