@@ -98,9 +98,16 @@ class FastPath:
         node = np.tile(t.roots, m)
         parent_lb = np.full(len(node), -np.inf)
         link_hit = np.zeros((m, len(self.kin.link_names)), bool) if keep_contacts else None
+        first = True
         while len(node):
             lk = t.link[node]
-            c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
+            if first:  # the roots of every configuration: one gather of the links' poses
+                rl = t.link[t.roots]
+                c = np.einsum("mrij,rj->mri", R[:, rl], t.centre_L[t.roots]) + p[:, rl]
+                c = c.reshape(-1, 3)
+                first = False
+            else:
+                c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
             if decide and horizon <= 0.0:
                 # the nearest node's bounds first; the full ones only for the spheres they
                 # leave undecided (neither free nor a certain contact): the same verdicts
