@@ -110,12 +110,19 @@ class FastPath:
                 c = np.einsum("nij,nj->ni", R[cfg, lk], t.centre_L[node]) + p[cfg, lk]
             if decide and horizon <= 0.0:
                 # the nearest node's bounds first; the full ones only for the spheres they
-                # leave undecided (neither free nor a certain contact): the same verdicts
-                # and refinements, since the full bounds are never looser
+                # leave undecided (neither free nor a certain contact) in configurations
+                # they leave undecided: the same verdicts, since the full bounds are never
+                # looser
                 floor = self._node_floor[node]
                 flo, fhi = self._field_bounds(c, floor, quick=True)
                 sub = self._sphere_upper(node, flo, fhi)
-                open_ = np.flatnonzero((flo - t.radius[node] < margin) & (sub >= margin))
+                open_ = (flo - t.radius[node] < margin) & (sub >= margin)
+                # a configuration with a certain contact among these is decided: its other
+                # spheres keep the quick bounds (valid, only looser: its lower bound may be
+                # lower than with the full bounds)
+                sure = np.zeros(m, bool)
+                sure[cfg[sub < margin]] = True
+                open_ = np.flatnonzero(open_ & ~sure[cfg])
                 if len(open_):
                     flo[open_], fhi[open_] = self._field_bounds(c[open_], floor[open_])
             else:

@@ -145,6 +145,12 @@ def occupied_nodes(
     used[F.reshape(-1)] = True  # vertices of no triangle are not on the surface
     mark(G[used])
     n_points = int(used.sum())
+    # only triangles that reach the grid (a point rounds to a node only within half a cell
+    # of it: the same nodes; the floor field's grid holds a slice of the room)
+    T_lo = np.minimum(np.minimum(G[F[:, 0]], G[F[:, 1]]), G[F[:, 2]])
+    T_hi = np.maximum(np.maximum(G[F[:, 0]], G[F[:, 1]]), G[F[:, 2]])
+    F = F[np.all((T_hi >= -0.5) & (T_lo <= top + 0.5), axis=1)]
+    del T_lo, T_hi
     A, B, C = G[F[:, 0]], G[F[:, 1]], G[F[:, 2]]
     e = h * np.sqrt(
         np.maximum(
