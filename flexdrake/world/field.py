@@ -523,8 +523,14 @@ def _material_nodes(signed, lo_f, dims, origin, h):
     if n_comp:
         nz = np.flatnonzero(flat)
         comp = flat[nz]
-        ids, first = np.unique(comp, return_index=True)
-        last = len(comp) - 1 - np.unique(comp[::-1], return_index=True)[1]
+        # the first and the last member of each component, in flat order: ndimage.label
+        # numbers the components as the raster scan meets them, so a label is new where
+        # it exceeds every label before it (no sort)
+        first = np.flatnonzero(np.r_[True, comp[1:] > np.maximum.accumulate(comp)[:-1]])
+        ids = comp[first]
+        last_of = np.zeros(n_comp + 1, np.int64)
+        np.maximum.at(last_of, comp, np.arange(len(comp)))
+        last = last_of[ids]
         a = material(signed, points(nz[first]))
         b = material(signed, points(nz[last]))
         comp_mat = np.zeros(n_comp + 1, bool)
