@@ -70,22 +70,6 @@ def test_floor_field_from_the_room_field_brackets_the_true_distance():
     assert plain.dims == reused.dims and np.allclose(plain.origin, reused.origin)
     np.testing.assert_allclose(reused.lo, plain.lo, rtol=0, atol=F32_EPS_M)
     np.testing.assert_allclose(reused.hi, plain.hi, rtol=0, atol=F32_EPS_M)
-    # the pair of fields on one lattice gives each field's own bounds, to the last bit
-    pair = main.pair(reused)
-    assert pair is not None and main.pair(plain) is not None
-    rng = np.random.default_rng(11)
-    for lo_x, hi_x in (
-        (reused.origin + h, reused.origin + h * (np.array(reused.dims) - 3)),
-        (main.env_lo - 0.5, main.env_hi + 0.5),
-    ):  # inside both grids; anywhere
-        x = rng.uniform(lo_x, hi_x, (3000, 3))
-        in_b = rng.random(len(x)) < 0.4
-        for quick in (False, True):
-            got = pair.node_bounds(x, in_b) if quick else pair.bounds(x, in_b)
-            for fld, sel in ((main, ~in_b), (reused, in_b)):
-                ref = fld.node_bounds(x[sel]) if quick else fld.bounds(x[sel])
-                np.testing.assert_array_equal(got[0][sel], ref[0])
-                np.testing.assert_array_equal(got[1][sel], ref[1])
     # against an independent exact distance (float64, every triangle) to the cut triangles, on band
     # nodes outside the material
     V = np.concatenate([p.vertices for p in floor])

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexdrake.world.field import DistanceField, FieldPair, FieldPart, build_field
+from flexdrake.world.field import DistanceField, FieldPart, build_field
 
 
 def _box_sd(p, c, half):
@@ -53,10 +53,8 @@ def test_check_many_verdicts_are_those_of_the_full_bounds(world, monkeypatch):
     rng = np.random.default_rng(11)
     Q = np.array([robot.random_q(rng, 0.3) for _ in range(600)])
     quick = world.check_many(Q)
-    assert world._field_pair() is not None  # the floor field is read with the room's
     with monkeypatch.context() as m:
         m.setattr(DistanceField, "node_bounds", DistanceField.bounds)
-        m.setattr(FieldPair, "node_bounds", FieldPair.bounds)
         full = world.check_many(Q)
     assert np.array_equal(quick.statuses, full.statuses)
     # a colliding row decided by a certain contact keeps the quick bounds of its other

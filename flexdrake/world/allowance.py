@@ -115,11 +115,6 @@ class _ZoneField:
     def __getattr__(self, name):
         return getattr(self._f, name)
 
-    def pair(self, other):
-        """None: a view is read through its own bounds, never paired with another field
-        (:meth:`DistanceField.pair`, which would read the field without the zone)."""
-        return None
-
     def node_bounds(self, x):
         """The quick bounds of the fast path's first pass: the zone's own (full) bounds; the
         field's nearest-node ones would not see the zone."""

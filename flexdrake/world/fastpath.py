@@ -32,9 +32,6 @@ class FastPath:
             return of(self.field, c)
         if n_floor == len(c) and self.floor_field is not None:
             return of(self.floor_field, c)
-        pair = self._field_pair()
-        if pair is not None:  # both fields on one lattice: one pass (the same values)
-            return pair.node_bounds(c, floor) if quick else pair.bounds(c, floor)
         lo = np.full(len(c), np.inf)
         hi = np.full(len(c), np.inf)
         for fld, sel in ((self.field, ~floor), (self.floor_field, floor)):
@@ -43,18 +40,6 @@ class FastPath:
             a, b = of(fld, c[sel])
             lo[sel], hi[sel] = a, b
         return lo, hi
-
-    def _field_pair(self):
-        """The room field and the floor field as one :class:`FieldPair` when they share a
-        lattice (the floor field is built on the room field's), else None; cached while the
-        two fields stay the same objects."""
-        key = self.__dict__.get("_pair_of")
-        if key is None or key[0] is not self.field or key[1] is not self.floor_field:
-            make = getattr(self.field, "pair", None)
-            pair = make(self.floor_field) if make is not None else None
-            key = (self.field, self.floor_field, pair)
-            self.__dict__["_pair_of"] = key
-        return key[2]
 
     def _sphere_upper(self, node: np.ndarray, flo: np.ndarray, fhi: np.ndarray) -> np.ndarray:
         """(n,) upper bounds on the clearance of the shape pieces of sphere ``node`` (n,) from

@@ -177,34 +177,6 @@ def occupied_nodes(
     return occ.reshape(dims), n_points, float(spacing)
 
 
-def _trilinear(t: np.ndarray, lc: np.ndarray, hc: np.ndarray, h: float):
-    """(lower (m,), upper (m,)) bounds at points with cell coordinates t (m, 3) in [0, 1]
-    from their cells' corner bounds lc, hc (m, 8) (corner c = 4 bx + 2 by + bz; see the
-    module docstring)."""
-    m = len(t)
-    lc = lc.astype(np.float64)
-    hc = hc.astype(np.float64)
-    # offsets r_c and trilinear weights w_c as outer sums / products over the axes;
-    # f[:, 1] = t (bit 1: the far corner), f[:, 0] = 1 - t
-    f = np.empty((m, 2, 3))
-    f[:, 1] = t
-    np.subtract(1.0, t, out=f[:, 0])
-    u = f[:, 0]
-    s2 = f[:, ::-1] ** 2  # squared offsets along each axis: t^2 (bit 0), (1 - t)^2 (bit 1)
-    r2 = (s2[:, :, None, None, 0] + s2[:, None, :, None, 1]) + s2[:, None, None, :, 2]
-    r = h * np.sqrt(r2.reshape(m, 8))
-    w = (f[:, :, None, None, 0] * f[:, None, :, None, 1] * f[:, None, None, :, 2]).reshape(m, 8)
-    J2 = h**2 * np.sum(t * u, axis=1)
-    J = np.sqrt(J2)
-    wl = w * lc
-    lb = np.maximum((lc - r).max(axis=1), wl.sum(axis=1) - J)
-    sq = np.sqrt(np.maximum((wl * lc).sum(axis=1) - J2, 0.0))
-    use = (lc.min(axis=1) >= 0) & (sq > r.min(axis=1))
-    np.maximum(lb, sq, out=lb, where=use)
-    ub = np.minimum((hc + r).min(axis=1), (w * hc).sum(axis=1) + J)
-    return lb, ub
-
-
 @dataclass
 class DistanceField:
     """Node bounds ``lo <= d <= hi`` (float32, shape ``dims``) on the grid
@@ -263,13 +235,40 @@ class DistanceField:
         i0 = np.floor(g).astype(np.int64)
         inside = ((i0 >= 0) & (i0 <= top)).all(axis=1)
         if inside.all():
-            k = (i0 @ stride)[:, None] + corner  # (m, 8)
-            return _trilinear(g - i0, lo_f[k], hi_f[k], self.h)
-        lower, upper = self._outside(x, inside)
-        idx = np.flatnonzero(inside)
-        if len(idx):
-            k = (i0[idx] @ stride)[:, None] + corner
-            lower[idx], upper[idx] = _trilinear(g[idx] - i0[idx], lo_f[k], hi_f[k], self.h)
+            lower = upper = None
+            t = g - i0
+        else:
+            lower, upper = self._outside(x, inside)
+            idx = np.flatnonzero(inside)
+            if len(idx) == 0:
+                return lower, upper
+            i0, t = i0[idx], g[idx] - i0[idx]
+        m = len(t)
+        k = (i0 @ stride)[:, None] + corner  # (m, 8)
+        lc = lo_f[k].astype(np.float64)
+        hc = hi_f[k].astype(np.float64)
+        # corner c = 4 bx + 2 by + bz: offsets r_c and trilinear weights w_c as outer
+        # sums / products over the axes; f[:, 1] = t (bit 1: the far corner), f[:, 0] = 1 - t
+        f = np.empty((m, 2, 3))
+        f[:, 1] = t
+        np.subtract(1.0, t, out=f[:, 0])
+        u = f[:, 0]
+        s2 = f[:, ::-1] ** 2  # squared offsets along each axis: t^2 (bit 0), (1 - t)^2 (bit 1)
+        r2 = (s2[:, :, None, None, 0] + s2[:, None, :, None, 1]) + s2[:, None, None, :, 2]
+        r = self.h * np.sqrt(r2.reshape(m, 8))
+        w = (f[:, :, None, None, 0] * f[:, None, :, None, 1] * f[:, None, None, :, 2]).reshape(m, 8)
+        J2 = self.h**2 * np.sum(t * u, axis=1)
+        J = np.sqrt(J2)
+        wl = w * lc
+        lb = np.maximum((lc - r).max(axis=1), wl.sum(axis=1) - J)
+        sq = np.sqrt(np.maximum((wl * lc).sum(axis=1) - J2, 0.0))
+        use = (lc.min(axis=1) >= 0) & (sq > r.min(axis=1))
+        np.maximum(lb, sq, out=lb, where=use)
+        ub = np.minimum((hc + r).min(axis=1), (w * hc).sum(axis=1) + J)
+        if lower is None:
+            return lb, ub
+        lower[idx] = lb
+        upper[idx] = ub
         return lower, upper
 
     def node_bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -296,16 +295,6 @@ class DistanceField:
             lower[idx] = lo_f[k] - r
             upper[idx] = hi_f[k] + r
         return lower, upper
-
-    def pair(self, other) -> FieldPair | None:
-        """A :class:`FieldPair` of this field and ``other`` when ``other`` is a field on the
-        same lattice (same spacing, origins a whole number of cells apart), else None."""
-        if not isinstance(other, DistanceField) or other.h != self.h:
-            return None
-        off = (other.origin - self.origin) / self.h
-        if not np.all(np.abs(off - np.rint(off)) < 1e-9):
-            return None
-        return FieldPair(self, other, np.rint(off))
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """(n, 3) gradient of the trilinear interpolation of the lower node values at x (n, 3)
@@ -335,72 +324,6 @@ class DistanceField:
     def worst_gap_m(self) -> float:
         """Worst case of upper - lower inside the band (exact nodes), metres: sqrt(3) h."""
         return math.sqrt(3.0) * self.h + 2 * F32_EPS_M
-
-
-class FieldPair:
-    """Two fields on one lattice (the room and the room above the floor band): the bounds at
-    points of either in one pass, one set of cell weights and a gather from each (the same
-    values as each field's own :meth:`DistanceField.bounds` and ``node_bounds``).
-
-    b's node (i, j, k) is a's node (i, j, k) + ``off``; see :meth:`DistanceField.pair`."""
-
-    def __init__(self, a: DistanceField, b: DistanceField, off: np.ndarray):
-        self.a, self.b, self.off = a, b, np.asarray(off, np.int64)
-
-    def _split(self, x, in_b, quick):
-        lo = np.empty(len(x))
-        hi = np.empty(len(x))
-        for fld, sel in ((self.a, ~in_b), (self.b, in_b)):
-            if sel.any():
-                lo[sel], hi[sel] = fld.node_bounds(x[sel]) if quick else fld.bounds(x[sel])
-        return lo, hi
-
-    def _cells(self, x, in_b):
-        """(g (n, 3) lattice coordinates in each point's field, ia, ib, i0 (n, 3) or None
-        when a point lies outside its field's grid)."""
-        ca, cb = self.a._cache(), self.b._cache()
-        x = np.asarray(x, float)
-        ia, ib = np.flatnonzero(~in_b), np.flatnonzero(in_b)
-        g = np.empty_like(x)  # as each field computes it (the same values to the last bit)
-        g[ia] = (x[ia] - self.a.origin) / self.a.h
-        g[ib] = (x[ib] - self.b.origin) / self.b.h
-        i0 = np.floor(g).astype(np.int64)
-        top = np.where(in_b[:, None], cb[6], ca[6])
-        if not ((i0 >= 0) & (i0 <= top)).all():
-            return g, ia, ib, None
-        return g, ia, ib, i0
-
-    def bounds(self, x: np.ndarray, in_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(lower (n,), upper (n,)) at points x (n, 3): b's where ``in_b`` (n,) bool, else
-        a's (:meth:`DistanceField.bounds`)."""
-        g, ia, ib, i0 = self._cells(x, in_b)
-        if i0 is None:  # outside a grid (rare): each field alone
-            return self._split(np.asarray(x, float), in_b, False)
-        ca, cb = self.a._cache(), self.b._cache()
-        ka = (i0[ia] @ ca[5])[:, None] + ca[4]
-        kb = (i0[ib] @ cb[5])[:, None] + cb[4]
-        lc = np.empty((len(g), 8), np.float32)
-        hc = np.empty((len(g), 8), np.float32)
-        lc[ia], hc[ia] = ca[2][ka], ca[3][ka]
-        lc[ib], hc[ib] = cb[2][kb], cb[3][kb]
-        return _trilinear(g - i0, lc, hc, self.a.h)
-
-    def node_bounds(self, x: np.ndarray, in_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The nearest node's (lower (n,), upper (n,)) at points x (n, 3), b's where ``in_b``
-        (:meth:`DistanceField.node_bounds`)."""
-        g, ia, ib, i0 = self._cells(x, in_b)
-        if i0 is None:
-            return self._split(np.asarray(x, float), in_b, True)
-        ca, cb = self.a._cache(), self.b._cache()
-        nn = np.rint(g)
-        r = self.a.h * np.sqrt(((g - nn) ** 2).sum(axis=1))
-        nn = nn.astype(np.int64)
-        ka, kb = nn[ia] @ ca[5], nn[ib] @ cb[5]
-        lo = np.empty(len(g))
-        hi = np.empty(len(g))
-        lo[ia], hi[ia] = ca[2][ka], ca[3][ka]
-        lo[ib], hi[ib] = cb[2][kb], cb[3][kb]
-        return lo - r, hi + r
 
 
 def components(V: np.ndarray, F: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]] | None:
