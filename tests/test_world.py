@@ -16,8 +16,9 @@ from flexdrake.errors import FlexdrakeError, InputError
 from flexdrake.robot import build, load_spec
 from flexdrake.scans.virtual import test_field_scene as field_scene
 from flexdrake.world import WorldConfig, build_world
-from flexdrake.world.field import FieldPart, build_field, clip_above
+from flexdrake.world.field import FieldPart, build_field
 from flexdrake.world.kinematics import Kinematics
+from flexdrake.world.lattice import clip_above
 from flexdrake.world.shapes import robot_shapes, signed_distance
 from flexdrake.world.spheres import build_sphere_tree
 

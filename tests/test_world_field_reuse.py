@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from flexdrake.world.field import F32_EPS_M, FieldPart, build_field, occupied_nodes
+from flexdrake.world.field import F32_EPS_M, FieldPart, build_field
 from flexdrake.world.intersect import point_triangle
+from flexdrake.world.lattice import occupied_nodes
 from flexdrake.world.parts import sign_rule
 from flexdrake.world.world import _floor_cut
 

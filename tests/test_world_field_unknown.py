@@ -11,7 +11,8 @@ import pytest
 from scipy import ndimage
 
 from flexdrake.occupancy.map import FREE, OCCUPIED, UNKNOWN, VoxelGrid
-from flexdrake.world.field import F32_EPS_M, edt
+from flexdrake.world.field import F32_EPS_M
+from flexdrake.world.lattice import edt
 from flexdrake.world.unknown import far_gap_m, unknown_field, unknown_on_lattice, window_sq_edt
 
 

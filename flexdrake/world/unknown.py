@@ -497,7 +497,7 @@ def _corner_distances(cells: np.ndarray, h: float, inside_depth=None) -> np.ndar
     inside_depth : optional function (corner indices (k, 3)) -> (k,) upper bounds on the
         depth of those corners inside the union (then their value is minus it, a valid
         lower bound, and the second distance transform is saved)."""
-    from flexdrake.world.field import edt
+    from flexdrake.world.lattice import edt
 
     P = np.pad(cells, 1, constant_values=True)
     # a corner touches the union if one of its 8 cells is in it (separable: OR along each

@@ -37,8 +37,9 @@ from flexdrake.world.bounds import Reach, environment_box, far_part_warnings
 from flexdrake.world.config import WorldConfig
 from flexdrake.world.drake_model import RobotQuery, SelfPair
 from flexdrake.world.fastpath import FastPath
-from flexdrake.world.field import DistanceField, FieldPart, build_field, clip_above
+from flexdrake.world.field import DistanceField, FieldPart, build_field
 from flexdrake.world.kinematics import Kinematics
+from flexdrake.world.lattice import clip_above
 from flexdrake.world.parts import WorldPart
 from flexdrake.world.reports import CollisionReport, Contact, PathReport
 from flexdrake.world.selfcheck import SelfScreen, candidate_link_pairs

@@ -1,0 +1,126 @@
+"""The distance field's lattice helpers: triangles clipped to a height (the floor cut), the
+Euclidean distance transform of a node mask, and the nodes occupied by a mesh's surface
+samples (:mod:`.field` builds on them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """The part of the triangles (V (n, 3), F (f, 3)) with height >= z, exactly (triangles
+    crossing the plane are cut into one or two). Returns (vertices (k, 3), faces (g, 3))."""
+    T = V[F]  # (f, 3, 3)
+    above = T[:, :, 2] >= z
+    n_up = above.sum(axis=1)
+    out = [T[n_up == 3]]
+    for count in (1, 2):
+        sel = T[n_up == count]
+        if not len(sel):
+            continue
+        ab = above[n_up == count]
+        # rotate each triangle so that the lone vertex (above if count 1, below if 2) is first
+        lone = np.argmax(ab if count == 1 else ~ab, axis=1)
+        idx = (lone[:, None] + np.arange(3)[None, :]) % 3
+        R = np.take_along_axis(sel, idx[:, :, None], axis=1)
+        a, b, c = R[:, 0], R[:, 1], R[:, 2]
+
+        def cut(p, q):
+            t = (z - p[:, 2]) / (q[:, 2] - p[:, 2])
+            return p + t[:, None] * (q - p)
+
+        ab_, ac_ = cut(a, b), cut(a, c)
+        if count == 1:
+            out.append(np.stack([a, ab_, ac_], axis=1))
+        else:
+            out.append(np.stack([ab_, b, c], axis=1))
+            out.append(np.stack([ab_, c, ac_], axis=1))
+    tri = np.concatenate(out) if out else np.zeros((0, 3, 3))
+    return tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
+
+
+def edt(features: np.ndarray, h: float) -> np.ndarray:
+    """Euclidean distance (float32, m) from every node of a lattice of spacing ``h`` to the
+    nearest True node of ``features`` (a bool array); +inf everywhere without one. The same
+    values as ``scipy.ndimage.distance_transform_edt(~features, sampling=h)`` (exact on the
+    nodes; rounded to float32), at a fraction of its time and memory: the feature transform
+    gives the nearest node, and its squared index offset is summed in int32."""
+    from scipy import ndimage
+
+    if not features.any():
+        return np.full(features.shape, np.inf, np.float32)
+    ft = ndimage.distance_transform_edt(~features, return_distances=False, return_indices=True)
+    d2 = None
+    for a in range(features.ndim):
+        shape = [1] * features.ndim
+        shape[a] = -1
+        f = ft[a]
+        f -= np.arange(features.shape[a], dtype=f.dtype).reshape(shape)
+        np.multiply(f, f, out=f)
+        if d2 is None:
+            d2 = f
+        else:
+            d2 += f
+    del ft
+    out = np.sqrt(d2, dtype=np.float64)
+    out *= h
+    return out.astype(np.float32)
+
+
+def occupied_nodes(
+    V: np.ndarray, F: np.ndarray, spacing: float, origin: np.ndarray, h: float, dims
+) -> tuple[np.ndarray, int, float]:
+    """The lattice nodes (``origin + h * index``, shape ``dims``) nearest to points on the
+    triangles (V (n, 3), F (f, 3), m) such that every surface point lies within ``spacing``
+    of one of those points: a triangle whose longest edge e exceeds ``spacing`` is split into
+    k^2 similar triangles (k = ceil(e / spacing)) and their vertices are taken (every point of
+    a triangle is within its longest edge of a vertex); the mesh's own vertices once, not per
+    triangle. Points off the lattice are dropped.
+
+    Returns (occupied (dims) bool, number of points, cover = spacing)."""
+    dims = tuple(int(v) for v in dims)
+    occ = np.zeros(int(np.prod(dims)), bool)
+    stride = np.array([dims[1] * dims[2], dims[2], 1], np.int64)
+    top = np.array(dims, np.int64) - 1
+
+    def mark(P):  # P (n, 3) in lattice units
+        ij = np.rint(P).astype(np.int64)
+        ok = np.all((ij >= 0) & (ij <= top), axis=1)
+        occ[ij[ok] @ stride] = True
+
+    G = (np.asarray(V, float) - origin) / h  # lattice units
+    used = np.zeros(len(G), bool)
+    used[F.reshape(-1)] = True  # vertices of no triangle are not on the surface
+    mark(G[used])
+    n_points = int(used.sum())
+    # only triangles that reach the grid (a point rounds to a node only within half a cell
+    # of it: the same nodes; the floor field's grid holds a slice of the room)
+    T_lo = np.minimum(np.minimum(G[F[:, 0]], G[F[:, 1]]), G[F[:, 2]])
+    T_hi = np.maximum(np.maximum(G[F[:, 0]], G[F[:, 1]]), G[F[:, 2]])
+    F = F[np.all((T_hi >= -0.5) & (T_lo <= top + 0.5), axis=1)]
+    del T_lo, T_hi
+    A, B, C = G[F[:, 0]], G[F[:, 1]], G[F[:, 2]]
+    e = h * np.sqrt(
+        np.maximum(
+            np.maximum(((B - A) ** 2).sum(axis=1), ((C - B) ** 2).sum(axis=1)),
+            ((A - C) ** 2).sum(axis=1),
+        )
+    )
+    k = np.maximum(1, np.ceil(e / spacing)).astype(np.int64)
+    for kk in np.unique(k[k > 1]).tolist():
+        sel = np.flatnonzero(k == kk)
+        i, j = np.meshgrid(np.arange(kk + 1), np.arange(kk + 1), indexing="ij")
+        # the three corners are the mesh's vertices: marked already
+        m = ((i + j) <= kk) & ~(((i == 0) | (i == kk)) & ((j == 0) | (j == kk)))
+        u, v = i[m] / kk, j[m] / kk
+        a = A[sel]
+        ab, ac = B[sel] - a, C[sel] - a
+        step = max(1, 2_000_000 // len(u))
+        for lo in range(0, len(sel), step):
+            sl = slice(lo, lo + step)
+            P = a[sl, None, :] + u[None, :, None] * ab[sl, None, :]
+            P += v[None, :, None] * ac[sl, None, :]
+            mark(P.reshape(-1, 3))
+        n_points += len(sel) * len(u)
+    return occ.reshape(dims), n_points, float(spacing)
