@@ -57,6 +57,10 @@ def test_check_many_verdicts_are_those_of_the_full_bounds(world, monkeypatch):
         m.setattr(DistanceField, "node_bounds", DistanceField.bounds)
         full = world.check_many(Q)
     assert np.array_equal(quick.statuses, full.statuses)
+    # a colliding row decided by a certain contact keeps the quick bounds of its other
+    # spheres: its lower bound is never above the full bounds' one
+    col = ~full.free
+    assert np.all(quick.env_clearance_m[col] <= full.env_clearance_m[col] + 1e-9)
     assert 0.1 < quick.free.mean() < 0.9  # both kinds of verdict are exercised
     # the lower bounds stay below the exact clearance (checked on a sample)
     for k in np.flatnonzero(~quick.free)[:15]:

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.errors import InputError
+from flexdrake.world.lattice import edt, occupied_nodes
 
 F32_EPS_M = 2e-5
 _BITS = np.array(
@@ -59,102 +60,6 @@ class FieldPart:
         return self._bbox
 
 
-def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """The part of the triangles (V (n, 3), F (f, 3)) with height >= z, exactly (triangles
-    crossing the plane are cut into one or two). Returns (vertices (k, 3), faces (g, 3))."""
-    T = V[F]  # (f, 3, 3)
-    above = T[:, :, 2] >= z
-    n_up = above.sum(axis=1)
-    out = [T[n_up == 3]]
-    for count in (1, 2):
-        sel = T[n_up == count]
-        if not len(sel):
-            continue
-        ab = above[n_up == count]
-        # rotate each triangle so that the lone vertex (above if count 1, below if 2) is first
-        lone = np.argmax(ab if count == 1 else ~ab, axis=1)
-        idx = (lone[:, None] + np.arange(3)[None, :]) % 3
-        R = np.take_along_axis(sel, idx[:, :, None], axis=1)
-        a, b, c = R[:, 0], R[:, 1], R[:, 2]
-
-        def cut(p, q):
-            t = (z - p[:, 2]) / (q[:, 2] - p[:, 2])
-            return p + t[:, None] * (q - p)
-
-        ab_, ac_ = cut(a, b), cut(a, c)
-        if count == 1:
-            out.append(np.stack([a, ab_, ac_], axis=1))
-        else:
-            out.append(np.stack([ab_, b, c], axis=1))
-            out.append(np.stack([ab_, c, ac_], axis=1))
-    tri = np.concatenate(out) if out else np.zeros((0, 3, 3))
-    return tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
-
-
-def edt(features: np.ndarray, h: float) -> np.ndarray:
-    """Euclidean distance (float32, m) from every node of a lattice of spacing ``h`` to the
-    nearest True node of ``features`` (a bool array); +inf everywhere without one. The same
-    values as ``scipy.ndimage.distance_transform_edt(~features, sampling=h)`` (exact on the
-    nodes; rounded to float32), at a fraction of its time and memory: the feature transform
-    gives the nearest node, and its squared index offset is summed in int32."""
-    from scipy import ndimage
-
-    if not features.any():
-        return np.full(features.shape, np.inf, np.float32)
-    ft = ndimage.distance_transform_edt(~features, return_distances=False, return_indices=True)
-    d2 = None
-    for a in range(features.ndim):
-        shape = [1] * features.ndim
-        shape[a] = -1
-        f = ft[a]
-        f -= np.arange(features.shape[a], dtype=f.dtype).reshape(shape)
-        np.multiply(f, f, out=f)
-        if d2 is None:
-            d2 = f
-        else:
-            d2 += f
-    del ft
-    out = np.sqrt(d2, dtype=np.float64)
-    out *= h
-    return out.astype(np.float32)
-
-
-def sample_triangles(V: np.ndarray, F: np.ndarray, spacing: float) -> tuple[np.ndarray, float]:
-    """Points on every triangle such that each surface point lies within ``spacing`` of one.
-
-    A triangle whose longest edge e exceeds ``spacing`` is split into k^2 similar triangles
-    (k = ceil(e / spacing)) and their vertices are taken; every point of a triangle is within
-    its longest edge of a vertex. Returns (points (n, 3), cover = spacing)."""
-    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    e = np.max(
-        np.stack(
-            [
-                np.linalg.norm(B - A, axis=1),
-                np.linalg.norm(C - B, axis=1),
-                np.linalg.norm(A - C, axis=1),
-            ]
-        ),
-        axis=0,
-    )
-    k = np.maximum(1, np.ceil(e / spacing)).astype(np.int64)
-    out = [V]
-    for kk in np.unique(k[k > 1]):
-        sel = np.flatnonzero(k == kk)
-        i, j = np.meshgrid(np.arange(kk + 1), np.arange(kk + 1), indexing="ij")
-        m = (i + j) <= kk
-        u, v = i[m] / kk, j[m] / kk
-        a, b, c = A[sel], B[sel], C[sel]
-        for lo in range(0, len(sel), max(1, 2_000_000 // len(u))):
-            sl = slice(lo, lo + max(1, 2_000_000 // len(u)))
-            P = (
-                a[sl, None, :]
-                + u[None, :, None] * (b[sl] - a[sl])[:, None, :]
-                + v[None, :, None] * (c[sl] - a[sl])[:, None, :]
-            )
-            out.append(P.reshape(-1, 3))
-    return np.concatenate(out), float(spacing)
-
-
 @dataclass
 class DistanceField:
     """Node bounds ``lo <= d <= hi`` (float32, shape ``dims``) on the grid
@@ -169,6 +74,10 @@ class DistanceField:
     env_hi: np.ndarray
     has_hollow: bool = False
     info: dict = field(default_factory=dict)
+    #: with ``build_field(share_above=z)``: (dims) float32 exact unsigned distances of the
+    #: band nodes whose closest surface point lies above z (NaN elsewhere), for the floor
+    #: field (:func:`build_field`'s ``reuse``); the caller drops it once used
+    shared: np.ndarray | None = field(default=None, repr=False)
 
     def _cache(self) -> tuple:
         """Per-field constants of :meth:`bounds` (flat node arrays, corner offsets)."""
@@ -420,8 +329,14 @@ def _material_nodes(signed, lo_f, dims, origin, h):
     if n_comp:
         nz = np.flatnonzero(flat)
         comp = flat[nz]
-        ids, first = np.unique(comp, return_index=True)
-        last = len(comp) - 1 - np.unique(comp[::-1], return_index=True)[1]
+        # the first and the last member of each component, in flat order: ndimage.label
+        # numbers the components as the raster scan meets them, so a label is new where
+        # it exceeds every label before it (no sort)
+        first = np.flatnonzero(np.r_[True, comp[1:] > np.maximum.accumulate(comp)[:-1]])
+        ids = comp[first]
+        last_of = np.zeros(n_comp + 1, np.int64)
+        np.maximum.at(last_of, comp, np.arange(len(comp)))
+        last = last_of[ids]
         a = material(signed, points(nz[first]))
         b = material(signed, points(nz[last]))
         comp_mat = np.zeros(n_comp + 1, bool)
@@ -445,6 +360,8 @@ def build_field(
     align_m: float | None = None,
     other=None,
     scene=None,
+    share_above: float | None = None,
+    reuse: DistanceField | None = None,
 ) -> DistanceField:
     """Build the field of ``parts`` (world, metres) with spacing ``h``; exact node values within
     ``band_m`` of the surface; the grid covers the parts' bounds padded by ``pad_m`` and the
@@ -458,7 +375,16 @@ def build_field(
         band node's sign).
     scene : optional open3d ``RaycastingScene`` holding exactly these parts' triangles
         (e.g. the verifier's), for the exact distances: its search tree is then built here
-        once and reused by its owner."""
+        once and reused by its owner.
+    share_above : keep the exact distances of the band nodes whose closest surface point lies
+        above this height in ``field.shared`` (for a field of the same room cut at that
+        height: the floor field).
+    reuse : a field built with ``share_above`` from a superset of these triangles whose
+        parts above that height are exactly these (the whole room, for the room cut at the
+        floor band): the grid is put on its lattice (unless ``align_m``), and a band node whose
+        closest point in it lies above the cut takes its distance, with no query. Its
+        distance to these triangles is the same: they hold that closest point, and they are
+        part of the whole, so they cannot be nearer."""
     import time
 
     import open3d as o3d
@@ -481,6 +407,8 @@ def build_field(
             lo[2], hi[2] = z_range
     if align_m:  # the grid's origin on a multiple of align_m (e.g. the occupancy voxels)
         lo = np.floor(lo / align_m) * align_m
+    elif reuse is not None and reuse.shared is not None and reuse.h == h:
+        lo = reuse.origin + np.floor((lo - reuse.origin) / h) * h  # on its lattice
     dims = tuple(int(v) for v in np.ceil((hi - lo) / h).astype(int) + 1)
     if int(np.prod(dims)) > max_nodes:
         raise InputError(
@@ -489,12 +417,7 @@ def build_field(
         )
     origin = lo
     # 1. surface samples -> occupied nodes -> EDT
-    samples, cover = sample_triangles(V, F, h)
-    occ = np.zeros(dims, bool)
-    ij = np.rint((samples - origin) / h).astype(np.int64)
-    ok = np.all((ij >= 0) & (ij < np.array(dims)), axis=1)
-    ij = ij[ok]
-    occ[ij[:, 0], ij[:, 1], ij[:, 2]] = True
+    occ, n_samples, cover = occupied_nodes(V, F, h, origin, h, dims)
     t1 = time.perf_counter()
     edt_v = edt(occ, h)
     t2 = time.perf_counter()
@@ -517,14 +440,40 @@ def build_field(
         scene.add_triangles(
             o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
         )
-    pts = np.column_stack(np.unravel_index(band, dims)) * h + origin
-    if not len(band):  # build the search tree now all the same (open3d builds it lazily)
+    ijk = np.column_stack(np.unravel_index(band, dims))
+    d = np.full(len(band), np.nan, np.float32)
+    n_reused = 0
+    if reuse is not None and reuse.shared is not None and reuse.h == h:
+        off = (origin - reuse.origin) / h
+        if np.all(np.abs(off - np.rint(off)) < 1e-6):  # the same lattice
+            J = ijk + np.rint(off).astype(np.int64)
+            ok = np.all((J >= 0) & (J < np.array(reuse.shared.shape)), axis=1)
+            d[ok] = reuse.shared[J[ok, 0], J[ok, 1], J[ok, 2]]
+            n_reused = int(np.count_nonzero(~np.isnan(d)))
+    ask = np.flatnonzero(np.isnan(d))
+    pts = ijk[ask] * h + origin
+    del ijk
+    if not len(ask):  # build the search tree now all the same (open3d builds it lazily)
         scene.compute_distance(o3d.core.Tensor(origin[None].astype(np.float32)))
+    shared = None
+    if share_above is not None:
+        shared = np.full(dims, np.nan, np.float32)
+        sh_f = shared.reshape(-1)
+        # above the cut by more than the float32 geometry's error
+        z_share = float(share_above) + F32_EPS_M
     chunk = 1_000_000
-    d = np.empty(len(band), np.float32)
-    for s in range(0, len(band), chunk):
+    for s in range(0, len(ask), chunk):
         q = o3d.core.Tensor(pts[s : s + chunk].astype(np.float32))
-        d[s : s + chunk] = scene.compute_distance(q).numpy()
+        sl = ask[s : s + chunk]
+        if shared is None:
+            d[sl] = scene.compute_distance(q).numpy()
+            continue
+        cp = scene.compute_closest_points(q)["points"].numpy()
+        dd = np.linalg.norm(cp - q.numpy(), axis=1)  # what compute_distance gives
+        d[sl] = dd
+        up = cp[:, 2] > z_share
+        sh_f[band[sl[up]]] = dd[up]
+    del pts
     t3 = time.perf_counter()
     lo_f, hi_f = lo_v.reshape(-1), hi_v.reshape(-1)
     lo_f[band] = d - F32_EPS_M
@@ -555,11 +504,12 @@ def build_field(
         "nodes": int(np.prod(dims)),
         "band_nodes": len(band),
         "band_nodes_merged_away": n_skipped,
+        "band_nodes_reused": n_reused,
         "band_m": band_m,
         "inside_nodes": n_inside,
         "sign_tested_nodes": n_shell,
         "triangles": len(F),
-        "samples": len(samples),
+        "samples": n_samples,
         "time_samples_s": t1 - t0,
         "time_edt_s": t2 - t1,
         "time_exact_s": t3 - t2,
@@ -576,4 +526,5 @@ def build_field(
         env_hi=env_hi,
         has_hollow=any(p.sign == "hollow" for p in parts),
         info=info,
+        shared=shared,
     )
