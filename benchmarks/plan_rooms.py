@@ -275,7 +275,7 @@ def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, g
         if made is None:
             print(f"(room {seed}: no feasible activity drawn)", file=sys.stderr)
             continue
-        act, _goals, gen_blocked = made
+        act, gen_goals, gen_blocked = made
         p = plan(act, world, seed=seed, progress=False)
         bad = _violations(world, p)
         acts.append(
@@ -316,6 +316,19 @@ def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, g
                     row["ref"] = reference_duration(
                         world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j
                     )
+            elif not s.ok and s.kind in MOTION and ref_runs > 0 and j < 4:
+                # is the task feasible? the reference from where the plan stopped to the
+                # generator's free goal posture (a found path proves it; none proves nothing)
+                from flexdrake.planning.activity import start_posture
+
+                q_home = start_posture(act, world.robot)
+                q0 = p.trajectory.q[-1] if len(p.trajectory.t) else q_home
+                q1 = gen_goals[j] if j < 3 else q_home
+                row["ref_feasible"] = bool(
+                    np.isfinite(
+                        reference_duration(world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j)
+                    )
+                )
             rows.append(row)
         if out is not None:  # one JSON line per room, as it finishes
             import json
@@ -401,6 +414,15 @@ def print_table(rows, acts, args) -> None:
     n_act_ok = sum(a["ok"] for a in acts)
     reach = [r for r in motion if r["kind"] == "reach"]
     missed = sum(1 for r in reach if not r["ok"] and r["failed_at"] == "goal")
+    failed = [r for r in motion if not r["ok"]]
+    proven = sum(1 for r in failed if r.get("ref_feasible") is True)
+    unknown = sum(1 for r in failed if r.get("ref_feasible") is not True)
+    print(
+        f"failed motion steps: {len(failed)}; of them feasible (the reference found a path to "
+        f"the generator's goal from where the plan stopped): {proven}; feasibility unknown "
+        f"(no path found by either): {unknown}; success on the steps known feasible: "
+        f"{n_ok}/{n_ok + proven} ({100 * n_ok / max(n_ok + proven, 1):.1f} %)"
+    )
     print(
         f"success: {n_act_ok}/{len(acts)} activities, {n_ok}/{n_steps} motion steps "
         f"({100 * n_ok / max(n_steps, 1):.1f} %); exact-check violations: "
