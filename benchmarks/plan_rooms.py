@@ -416,11 +416,13 @@ def print_table(rows, acts, args) -> None:
     missed = sum(1 for r in reach if not r["ok"] and r["failed_at"] == "goal")
     failed = [r for r in motion if not r["ok"]]
     proven = sum(1 for r in failed if r.get("ref_feasible") is True)
-    unknown = sum(1 for r in failed if r.get("ref_feasible") is not True)
+    unknown = sum(1 for r in failed if r.get("ref_feasible") is False)
+    unprobed = len(failed) - proven - unknown
     print(
         f"failed motion steps: {len(failed)}; of them feasible (the reference found a path to "
         f"the generator's goal from where the plan stopped): {proven}; feasibility unknown "
-        f"(no path found by either): {unknown}; success on the steps known feasible: "
+        f"(no path found by either): {unknown}; not probed (rows without the probe): "
+        f"{unprobed}; success on the steps known feasible: "
         f"{n_ok}/{n_ok + proven} ({100 * n_ok / max(n_ok + proven, 1):.1f} %)"
     )
     print(
