@@ -37,6 +37,29 @@ def _polyline(W: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(s, u, W[:, j]) for j in range(W.shape[1])])
 
 
+def _corner_guess(W: np.ndarray, n_control: int) -> np.ndarray | None:
+    """Control points (n_control, nq) of a clamped cubic B-spline that runs along the
+    polyline W (k, nq) itself: each inner corner three times (the curve passes it, at rest),
+    each end twice (rest at both ends), the others spread along the segments by their
+    length (on them: four collinear control points keep the curve on their line). The KTO's
+    first guess is then the checked path, free. None when n_control is too small."""
+    k = len(W)
+    spare = n_control - 4 - 3 * (k - 2)
+    if k < 2 or spare < 0:
+        return None
+    d = np.linalg.norm(np.diff(W, axis=0), axis=1)
+    share = spare * d / max(d.sum(), 1e-12)
+    m = np.floor(share).astype(int)
+    for i in np.argsort(-(share - m))[: spare - int(m.sum())]:
+        m[i] += 1
+    pts = [W[0], W[0]]
+    for i in range(k - 1):
+        for j in range(1, m[i] + 1):
+            pts.append(W[i] + j / (m[i] + 1) * (W[i + 1] - W[i]))
+        pts += [W[i + 1]] * (3 if i < k - 2 else 2)
+    return np.array(pts)
+
+
 def refine_path(
     world,
     W,
@@ -69,10 +92,15 @@ def refine_path(
         return None, "a straight path: nothing to refine"
     n = len(idx)
     T0 = max(float(base_duration), 1e-3)
+    # room for the corners (three control points each) and one more per segment, at most 24
+    n_control = max(n_control, min(4 + 3 * (len(W) - 2) + (len(W) - 1), 24))
     basis = BsplineBasis(4, n_control, KnotVectorType.kClampedUniform, 0.0, T0)
     knots = np.asarray(basis.knots())
     greville = np.array([knots[i + 1 : i + 4].mean() for i in range(n_control)]) / T0
-    C0 = _polyline(W[:, idx], greville)  # (K, n)
+    # the first guess: along the path itself (free), or through it at the Greville points
+    C0 = _corner_guess(W[:, idx], n_control)
+    if C0 is None:
+        C0 = _polyline(W[:, idx], greville)  # (K, n)
     guess = BsplineTrajectory(basis, [C0[j].reshape(n, 1) for j in range(n_control)])
     kto = KinematicTrajectoryOptimization(guess)
     prog = kto.get_mutable_prog()
@@ -106,9 +134,9 @@ def refine_path(
 
     t_start = time.perf_counter()
 
-    # the last iterate clear of the room at every sample (SNOPT's linear constraints - the
-    # ends, rest at both ends, the rates on the control points - hold once it is feasible):
-    # where SNOPT stops at the budget, that curve is timed and re-checked like a solution
+    # the last iterate clear of the room (by the margin) at every sample (SNOPT's linear
+    # constraints - the ends, rest at both ends, the rates on the control points - hold once
+    # it is feasible): where SNOPT stops, that curve is timed and re-checked like a solution
     last_clear: dict = {}
 
     def values(x):
@@ -116,7 +144,7 @@ def refine_path(
             raise _OutOfTime  # SNOPT stops (a RuntimeError from the callback)
         Q = configs(x)
         vals = np.asarray(world.check_many(Q).env_clearance_m, float)
-        if len(vals) and vals.min() >= lower:
+        if len(vals) and vals.min() >= margin:  # the re-checks judge it at every step
             last_clear["x"] = np.array(x, float)
         return vals, Q
 
