@@ -120,3 +120,37 @@ def test_the_roadmap_finds_a_checked_path_past_the_pillar(robot, pillar_world):
     assert robot.limit_violation(W).max() <= 1e-9
     assert w.check_path(W).free
     assert w.check_many(rm.full(rm.X[: rm.n_fixed])).free.all()
+
+
+def test_the_kto_first_guess_runs_along_the_path():
+    """The KTO's first guess (refine._corner_guess): a clamped cubic B-spline (scipy's
+    BSpline, not Drake's) through the control points stays on the polyline to rounding,
+    passes every corner, and starts and ends at rest; random polylines in 5 dimensions."""
+    from scipy.interpolate import BSpline
+
+    from flexdrake.planning.refine import _corner_guess
+
+    rng = np.random.default_rng(17)
+    for k in (2, 3, 4, 5):
+        W = rng.uniform(-1.0, 1.0, (k, 5))
+        K = max(12, 4 + 3 * (k - 2) + (k - 1))
+        C = _corner_guess(W, K)
+        assert C.shape == (K, 5)
+        knots = np.concatenate([[0.0] * 3, np.linspace(0.0, 1.0, K - 2), [1.0] * 3])
+        curve = BSpline(knots, C, 3)
+        u = np.linspace(0.0, 1.0, 2001)
+        P = curve(u)
+
+        def dist(p):
+            best = np.inf
+            for a, b in zip(W[:-1], W[1:], strict=True):
+                t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+                best = min(best, np.linalg.norm(p - (a + t * (b - a))))
+            return best
+
+        assert max(dist(p) for p in P) <= 1e-12
+        for w in W:  # every corner (and both ends) on the curve
+            assert np.min(np.linalg.norm(P - w, axis=1)) <= 1e-3
+        d = curve.derivative()(np.array([0.0, 1.0]))
+        assert np.abs(d).max() <= 1e-12
+    assert _corner_guess(rng.uniform(size=(6, 3)), 12) is None  # no room for 4 corners
