@@ -440,12 +440,14 @@ def print_table(rows, acts, args) -> None:
     for r in blocked:
         timing[r["timing"] or "-"] = timing.get(r["timing"] or "-", 0) + 1
     print(f"blocked steps timed by: {timing}; refined (KTO): {sum(r['refined'] for r in blocked)}")
-    reasons = {}
+    reasons, kept = {}, {}
     for r in blocked:
         if r["refine_reason"]:
             key = r["refine_reason"].split("(")[0].strip()
-            reasons[key] = reasons.get(key, 0) + 1
+            into = kept if r["refined"] else reasons
+            into[key] = into.get(key, 0) + 1
     print(f"KTO gave up: {reasons}")
+    print(f"KTO refined, SNOPT stopped early (its last clear iterate kept): {kept}")
     for a in acts:
         if not a["ok"]:
             print(f"  room {a['seed']}: {a['reason'][:200]}")
