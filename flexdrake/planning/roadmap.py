@@ -6,15 +6,17 @@ sample of 14 positions rarely hits. The roadmap's nodes are such postures - a la
 compact shapes (the four arm joints bent alike to their per-axis limit, or straight; swing2
 and swing3 over their ranges) at every turn1 of a grid - and uniform samples, each checked
 once, in one ``check_many`` batch. Edges join every node to its nearest neighbours; their
-cost is the rest-to-rest time bound of the straight motion
-(:func:`flexdrake.planning.shortcut.segment_time`).
+cost is the rest-to-rest time bound of the straight motion over the joints (the largest
+trapezoid time; the pump's flow is left to the shortcuts and the timing, which see it).
 
 The search is lazy (Bohlin and Kavraki's Lazy PRM): the fastest path by Dijkstra's algorithm
 (scipy.sparse.csgraph) over the edges not yet known to be blocked, then its unchecked edges
 checked in one batch (:func:`flexdrake.world.paths.check_paths`, the field's bound alone) at
 2 deg / 2 cm, and once they all pass, at the samples of ``World.check_path``; blocked edges
-are removed and the search repeats. An edge's verdict is kept for the next step in the same
-world (the roadmap is built once per world, crawler pose and gripper opening).
+are removed and the search repeats. When no path is left, new nodes are drawn about the
+midpoints of blocked edges and uniformly (node enhancement). An edge's verdict is kept for the
+next step in the same world (the roadmap is built once per world, crawler pose and gripper
+opening); the budget is a number of searches, not a wall time.
 """
 
 from __future__ import annotations
