@@ -2,6 +2,8 @@
 (flexdrake.world.paths): the displacement bound against Drake's own kinematics, the batched
 verdicts against ``check_path``, and roadmap paths past a pillar checked independently."""
 
+import itertools
+
 import numpy as np
 import pytest
 import trimesh
@@ -141,9 +143,9 @@ def test_the_kto_first_guess_runs_along_the_path():
         u = np.linspace(0.0, 1.0, 2001)
         P = curve(u)
 
-        def dist(p):
+        def dist(p, W=W):
             best = np.inf
-            for a, b in zip(W[:-1], W[1:], strict=True):
+            for a, b in itertools.pairwise(W):
                 t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
                 best = min(best, np.linalg.norm(p - (a + t * (b - a))))
             return best
