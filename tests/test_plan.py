@@ -320,17 +320,24 @@ def test_drives_turn_in_place_and_never_move_sideways(planned):
     assert Q[-1, iz] == pytest.approx(np.radians(20), abs=1e-4)
 
 
-def test_kto_refinement_beats_the_shortcut_path_and_stays_free(planned):
+def _kto_case(planned):
+    """(robot, world, planner, W (3, nq)): a free path with one corner in the small room."""
     act, robot, _, world, _ = planned
     from flexdrake.planning.plan import Planner, PlannerConfig
-    from flexdrake.planning.recheck import recheck
-    from flexdrake.planning.refine import refine_path
 
     pl = Planner(act, world, PlannerConfig())
     q0 = robot.q_from_dict({"swing2": -0.6})
     q1 = robot.q_from_dict({"swing2": -0.2, "turn1": 0.8, "swing3": 0.5})
     via = robot.q_from_dict({"swing2": -0.7, "turn1": 0.4, "swing3": 0.2})
-    W = np.array([q0, via, q1])
+    return robot, world, pl, np.array([q0, via, q1])
+
+
+def test_kto_refinement_beats_the_shortcut_path_and_stays_free(planned):
+    robot, world, pl, W = _kto_case(planned)
+    q0, q1 = W[0], W[-1]
+    from flexdrake.planning.recheck import recheck
+    from flexdrake.planning.refine import refine_path
+
     base = pl.time_segments(W)  # rest at the corner
     ref, why = refine_path(world, W, base.duration, pl.time)
     assert ref is not None, why
@@ -495,16 +502,11 @@ def test_a_kto_stopped_early_gives_its_last_clear_iterate_checked(planned):
     last iterate clear of the room with its ends in place is judged like a solution - within
     the limits and the rates, free by an independent re-check, faster than resting at the
     corner - and the reason says SNOPT stopped."""
-    act, robot, _, world, _ = planned
-    from flexdrake.planning.plan import Planner, PlannerConfig
+    robot, world, pl, W = _kto_case(planned)
+    q0, q1 = W[0], W[-1]
     from flexdrake.planning.recheck import recheck
     from flexdrake.planning.refine import refine_path
 
-    pl = Planner(act, world, PlannerConfig())
-    q0 = robot.q_from_dict({"swing2": -0.6})
-    q1 = robot.q_from_dict({"swing2": -0.2, "turn1": 0.8, "swing3": 0.5})
-    via = robot.q_from_dict({"swing2": -0.7, "turn1": 0.4, "swing3": 0.2})
-    W = np.array([q0, via, q1])
     base = pl.time_segments(W)
     ref, why = refine_path(world, W, base.duration, pl.time, iterations=2, budget_s=60.0)
     assert ref is not None, why

@@ -408,19 +408,19 @@ def plan_path(
     t_start = time.perf_counter()
     tried: list[str] = []
 
-    def found(name, W):
+    def found(W):
         return W is not None and _fast_check_path(world, W).free
 
     # 1. the batched bidirectional RRT near the two postures (a budget in iterations: the
     # same path on a busy machine as on an idle one; 20 x the time as a wall-time cap)
     W = birrt(world, q0, q1, idx, seed, 20 * time_s, 0.6, iterations=iterations, goals=goals)
     tried.append(f"a batched RRT ({iterations} iterations)")
-    if found("birrt", W):
+    if found(W):
         return shortened("birrt", W)
     # 2. the lazy roadmap (drawn in, turned, extended), towards every goal known
     W = _roadmap_path(world, q0, q1, idx, goals, seed, roadmaps, roadmap_rounds)
     tried.append(f"a lazy roadmap ({roadmap_rounds} searches)")
-    if found("roadmap", W):
+    if found(W):
         return shortened("roadmap", W)
     # 3. more goals across the arm's redundancy (a reach), the roadmap towards all of them
     extra = more_goals() if more_goals is not None else []
@@ -430,7 +430,7 @@ def plan_path(
             G = np.vstack([np.asarray(goals, float).reshape(-1, len(q1)), G])
         W = _roadmap_path(world, q0, q1, idx, G, seed, roadmaps, roadmap_rounds)
         tried.append(f"the roadmap towards {len(extra)} more IK goals")
-        if found("roadmap", W):
+        if found(W):
             return shortened("roadmap", W)
     # 4. the batched RRT within the joint limits, twice the budget; OMPL's RRTConnect
     for a in range(1, attempts):
@@ -440,12 +440,12 @@ def plan_path(
             world, q0, q1, idx, seed + 7919 * a, 20 * t_a, math.pi, iterations=its, goals=goals
         )
         tried.append(f"a batched RRT within the limits ({its} iterations)")
-        if found("birrt", W):
+        if found(W):
             return shortened("birrt", W)
     t_c = time_s * 2 ** max(attempts - 1, 0)
     W = rrt_connect(world, q0, q1, idx, seed + 7919 * attempts, t_c, math.pi)
     tried.append(f"OMPL's RRTConnect ({t_c:.0f} s)")
-    if found("rrtconnect", W):
+    if found(W):
         return shortened("rrtconnect", W)
     spent = time.perf_counter() - t_start
     return PathResult(

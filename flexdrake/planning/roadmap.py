@@ -57,7 +57,7 @@ class Roadmap:
     state: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
     n_fixed: int = 0
     e_fixed: int = 0
-    time_bound: object = None  # cost(XA (e, m), XB (e, m)) -> (e,) s
+    time_bound: object = None  # cost(QA (e, nq), QB (e, nq)) -> (e,) s (shortcut.segment_time)
     world: object = None  # the world it was built in
     seed: int = 0
 
@@ -92,17 +92,6 @@ def _lattice(robot, idx, base, n_turn: int) -> np.ndarray:
     return np.array(out)
 
 
-def _time_bound(robot, idx):
-    from flexdrake.planning.timing import trapezoid_time
-
-    v, a = robot.v_max[idx], robot.a_max[idx]
-
-    def cost(XA, XB):
-        return trapezoid_time(XB - XA, v, a).max(axis=1)
-
-    return cost
-
-
 def build_roadmap(
     world, base, idx, seed: int, n_uniform: int = 3000, n_turn: int = 25, k: int = 10
 ):
@@ -126,7 +115,9 @@ def build_roadmap(
     rm.X = X[free]
     rm.n_lattice = int(free[: len(L)].sum())
     rm.n_fixed = len(rm.X)
-    rm.time_bound = _time_bound(robot, idx)
+    from flexdrake.planning.shortcut import segment_time
+
+    rm.time_bound = segment_time(robot)  # the joints' trapezoids (no pump: see module)
     _connect(rm, np.arange(rm.n_fixed), k)
     rm.e_fixed = len(rm.E)
     return rm
@@ -157,7 +148,9 @@ def _connect(rm: Roadmap, nodes: np.ndarray, k: int) -> None:
     if len(P) == 0:
         return
     rm.E = np.vstack([rm.E, P])
-    rm.cost = np.concatenate([rm.cost, rm.time_bound(rm.X[P[:, 0]], rm.X[P[:, 1]])])
+    rm.cost = np.concatenate(
+        [rm.cost, rm.time_bound(rm.full(rm.X[P[:, 0]]), rm.full(rm.X[P[:, 1]]))]
+    )
     rm.state = np.concatenate([rm.state, np.zeros(len(P), np.int8)])
 
 

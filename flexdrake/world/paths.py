@@ -79,6 +79,19 @@ def max_displacement_along(world, Q: np.ndarray) -> np.ndarray:
     return pose_displacement(world, R[:-1], p[:-1], R[1:], p[1:])
 
 
+def _joint_steps(world, Qa, Qb, step_rad: float, step_m: float) -> np.ndarray:
+    """(s,) int >= 1: the pieces each segment Qa -> Qb (s, nq) needs so that no angle moves
+    more than ``step_rad`` and no length more than ``step_m`` per piece."""
+    ang, lin = world.angle_idx, world.linear_idx
+    dq = np.abs(Qb - Qa)
+    k = np.ones(len(Qa), int)
+    if len(ang):
+        k = np.maximum(k, np.ceil(dq[:, ang].max(axis=1) / step_rad).astype(int))
+    if len(lin):
+        k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / step_m).astype(int))
+    return k
+
+
 def densify_segments(
     world, Qa: np.ndarray, Qb: np.ndarray, step_rad: float = STEP_RAD, step_m: float = STEP_M
 ):
@@ -93,13 +106,7 @@ def densify_segments(
     nq = Qa.shape[1] if Qa.ndim == 2 else 0
     if len(Qa) == 0:
         return np.zeros((0, nq)), np.zeros(0, int), np.zeros(0)
-    ang, lin = world.angle_idx, world.linear_idx
-    dq = np.abs(Qb - Qa)
-    k = np.ones(len(Qa), int)
-    if len(ang):
-        k = np.maximum(k, np.ceil(dq[:, ang].max(axis=1) / step_rad).astype(int))
-    if len(lin):
-        k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / step_m).astype(int))
+    k = _joint_steps(world, Qa, Qb, step_rad, step_m)
     for _ in range(8):
         # every segment's k + 1 points (its end included), one kinematics evaluation each
         seg = np.repeat(np.arange(len(Qa)), k + 1)
@@ -212,13 +219,7 @@ def _coarse_blocked(world, Qa, Qb, seg_owner, n_paths, step_rad, step_m, exact) 
     """(n_paths,) bool: a path with a segment point that is not free among a coarse
     pre-sampling (16 x the steps in joint space, no kinematics): such a path touches (or is
     not proven free) at a point of its own segments, whatever the fine samples say."""
-    ang, lin = world.angle_idx, world.linear_idx
-    dq = np.abs(Qb - Qa)
-    k = np.ones(len(Qa), int)
-    if len(ang):
-        k = np.maximum(k, np.ceil(dq[:, ang].max(axis=1) / (16 * step_rad)).astype(int))
-    if len(lin):
-        k = np.maximum(k, np.ceil(dq[:, lin].max(axis=1) / (16 * step_m)).astype(int))
+    k = _joint_steps(world, Qa, Qb, 16 * step_rad, 16 * step_m)
     seg = np.repeat(np.arange(len(Qa)), k)
     j = np.arange(len(seg)) - np.repeat(np.cumsum(k) - k, k)
     u = (j + 0.5) / k[seg]  # interior points (the ends are checked by the fine pass)
