@@ -240,6 +240,18 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--out", default=None, help="--rooms: append one JSON line per room here")
     ap.add_argument(
+        "--ref-cache",
+        default=None,
+        help="--rooms: references by step postures in this JSON-lines file, reused and appended",
+    )
+    ap.add_argument(
+        "--ref-near-bound",
+        type=float,
+        default=0.0,
+        help="--rooms: no reference run for a blocked step within this factor of its lower "
+        "bound (e.g. 1.05); its ratio is then taken to the bound, which no reference beats",
+    )
+    ap.add_argument(
         "--table-from", nargs="*", default=None, help="print the rooms table from --out files"
     )
     args = ap.parse_args(argv)
@@ -254,7 +266,14 @@ def main(argv=None) -> int:
         if args.room_seed < 1000:
             raise SystemExit("benchmark: --room-seed must be >= 1000 (tests use seeds below)")
         rows, acts = run_rooms(
-            args.rooms, args.room_seed, args.ref_time_s, args.ref_runs, args.grid_m, args.out
+            args.rooms,
+            args.room_seed,
+            args.ref_time_s,
+            args.ref_runs,
+            args.grid_m,
+            args.out,
+            args.ref_cache,
+            args.ref_near_bound,
         )
         print_table(rows, acts, args)
         return 0

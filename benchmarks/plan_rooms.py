@@ -27,6 +27,7 @@ posture. Medians and 95th percentiles.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import tempfile
@@ -249,19 +250,65 @@ def reference_duration(world, act, q0, q1, time_s: float, runs: int, seed: int):
     return best
 
 
+class RefCache:
+    """References already computed, kept in a JSON-lines file (``--ref-cache``): one line
+    per reference, keyed by the room, the step, the reference's runs and time, and the
+    step's start and goal postures (rounded to 1e-9). A later run whose plan starts and ends
+    a step in the same postures reuses the figure (a reference depends on nothing else but
+    the shortcut and timing code); any other step is computed and appended."""
+
+    def __init__(self, path):
+        import json
+
+        self.path = Path(path) if path else None
+        self.known: dict = {}
+        if self.path is not None and self.path.exists():
+            for line in self.path.read_text().splitlines():
+                if line.strip():
+                    d = json.loads(line)
+                    self.known[d["key"]] = d["ref"]
+
+    @staticmethod
+    def key(seed, j, time_s, runs, q0, q1) -> str:
+        qs = ",".join(f"{x:.9f}" for x in np.concatenate([q0, q1]))
+        return f"{seed}/{j}/{runs}x{time_s:g}/{qs}"
+
+    def get(self, key, compute):
+        if key in self.known:
+            return self.known[key]
+        ref = float(compute())
+        self.known[key] = ref
+        if self.path is not None:
+            import json
+
+            with open(self.path, "a") as fh:
+                fh.write(json.dumps({"key": key, "ref": ref}) + "\n")
+        return ref
+
+
 def _q_at(p, t):
     tt = p.trajectory.t
     k = int(np.clip(np.searchsorted(tt, t - 1e-9), 0, len(tt) - 1))
     return p.trajectory.q[k]
 
 
-def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, grid_m, out=None):
+def run_rooms(
+    n_rooms: int,
+    first_seed: int,
+    ref_time_s: float,
+    ref_runs: int,
+    grid_m,
+    out=None,
+    ref_cache=None,
+    near_bound: float = 0.0,
+):
     from flexdrake.planning import plan
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from plan import _violations  # the same exact-check violations as the other tables
 
     rows, acts = [], []
+    cache = RefCache(ref_cache)
     tmp = Path(tempfile.mkdtemp(prefix="rooms_"))
     for k in range(n_rooms):
         seed = first_seed + k
@@ -312,10 +359,14 @@ def run_rooms(n_rooms: int, first_seed: int, ref_time_s: float, ref_runs: int, g
             if s.ok and s.kind in MOTION:
                 q0, q1 = _q_at(p, s.t_start_s), _q_at(p, s.t_end_s)
                 row["blocked"] = not world.check_path(np.array([q0, q1])).free
-                if row["blocked"] and ref_runs > 0:
-                    row["ref"] = reference_duration(
-                        world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j
-                    )
+                if row["blocked"] and ref_runs > 0 and s.duration_s <= near_bound * s.lower_bound_s:
+                    # no reference can beat the lower bound: the ratio to the bound is at
+                    # least the ratio to any reference (a figure that errs against the plan)
+                    row["ref"], row["ref_is_bound"] = s.lower_bound_s, True
+                elif row["blocked"] and ref_runs > 0:
+                    key = cache.key(seed, j, ref_time_s, ref_runs, q0, q1)
+                    args = (world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j)
+                    row["ref"] = cache.get(key, functools.partial(reference_duration, *args))
             elif not s.ok and s.kind in MOTION and ref_runs > 0 and j < 4:
                 # is the task feasible? the reference from where the plan stopped to the
                 # generator's free goal posture (a found path proves it; none proves nothing)
@@ -406,6 +457,12 @@ def print_table(rows, acts, args) -> None:
         [r["duration"] / r["lb"] for r in blocked if r["lb"] > 0],
     )
     line("blocked steps: duration / reference", [r["duration"] / r["ref"] for r in blocked])
+    n_bound = sum(1 for r in blocked if r.get("ref_is_bound"))
+    if n_bound:
+        print(
+            f"  (of them {n_bound} within --ref-near-bound of the lower bound, no reference run: "
+            "their ratio is to the bound, which no reference beats)"
+        )
     line("planning s per motion step", [r["wall"] for r in motion])
     line("planning s per blocked step", [r["wall"] for r in blocked])
     line("planning s per activity", [a["plan_s"] for a in acts])

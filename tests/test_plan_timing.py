@@ -165,3 +165,19 @@ def test_drive_lower_bound_is_the_tracked_vehicles_and_the_legs_meet_it():
     q1[idx[0]] = 1.5
     W = legs(robot, q0, q1[idx][None, :2], q1[idx][2])
     assert float(time_legs(robot, W).duration) == pytest.approx(drive_lower_bound(robot, q0, q1))
+
+
+def test_displaced_volume_bounds_the_integrated_flow_row_by_row(robot, flow):
+    """volumes() of a batch equals volume() row by row, and no straight motion draws less:
+    the integral of the flow along the segment (fine midpoint rule) is at least the volume."""
+    rng = np.random.default_rng(11)
+    pairs = [_random_move(robot, rng) for _ in range(6)]
+    Q0, Q1 = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    batch = flow.volumes(Q0, Q1)
+    assert batch.shape == (6,)
+    for k in range(6):
+        assert batch[k] == flow.volume(Q0[k], Q1[k])
+        s = (np.arange(4000) + 0.5) / 4000
+        Q = Q0[k] + s[:, None] * (Q1[k] - Q0[k])
+        drawn = flow.flow(Q, np.tile(Q1[k] - Q0[k], (len(s), 1))).mean()
+        assert drawn >= batch[k] * (1 - 1e-6)

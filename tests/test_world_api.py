@@ -408,3 +408,24 @@ def test_fast_bounds_are_stricter_and_lower(any_world, robot):
         for i in np.flatnonzero(fast.free):
             d = dm.min_self_distance(Q[i], horizon)
             assert fast.self_clearance_m[i] <= d + 1e-9, i
+
+
+def test_batched_env_gradients_match_the_single_ones(any_world, robot):
+    """``env_gradients`` (one batch, the KTO constraint's gradients) gives row by row the
+    environment bound and gradient of ``clearance_gradient`` (one configuration at a time,
+    Drake's forward kinematics instead of the batched numpy one: equal to rounding; the
+    single one is checked against finite differences in test_world.py)."""
+    rng = np.random.default_rng(53)
+    Q = np.vstack([robot.q_from_dict({"swing2": -0.6}), _random_q(robot, rng, 15, 0.3)])
+    lo, G = any_world.env_gradients(Q)
+    assert lo.shape == (len(Q),) and G.shape == (len(Q), robot.nq)
+    near = 0
+    for i, q in enumerate(Q):
+        one = any_world.clearance_gradient(q)
+        if not math.isfinite(one.env_clearance_m):
+            assert not math.isfinite(lo[i]) and not G[i].any()
+            continue
+        near += 1
+        assert lo[i] == pytest.approx(one.env_clearance_m, abs=1e-9), i
+        np.testing.assert_allclose(G[i], one.env_gradient, atol=1e-7, err_msg=str(i))
+    assert near >= 5  # not vacuous: most rows have something within the horizon

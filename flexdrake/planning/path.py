@@ -192,6 +192,7 @@ def birrt(
     connect: float = 0.8,
     iterations: int | None = None,
     goals=None,
+    stats: dict | None = None,
 ):
     """A bidirectional RRT with batched checks (issue 20 §2): every iteration grows one tree
     towards ``batch`` uniform samples in the box (``widen`` beyond q0 and q1, within the
@@ -203,8 +204,9 @@ def birrt(
     the same seed gives the same path. ``iterations``: the budget in iterations (then the
     result does not depend on the machine's speed; ``time_s`` is a wall-time cap), else
     ``time_s`` alone. ``goals`` (g, nq): more free goal postures, roots of the goal tree
-    beside q1 (the path ends at whichever it reaches first). Returns (k, nq) waypoints
-    (W[-1] the goal reached) or None."""
+    beside q1 (the path ends at whichever it reaches first). ``stats``: a dict given gets
+    ``iterations`` (the iterations run). Returns (k, nq) waypoints (W[-1] the goal reached)
+    or None."""
     import time as _time
 
     from flexdrake.world.paths import check_paths
@@ -287,8 +289,12 @@ def birrt(
                         X = np.array(pa + pb) if a == 0 else np.array(pb[::-1] + pa[::-1])
                         W = full(X)
                         W[0], W[-1] = q0, G[rb if a == 0 else ra]
+                        if stats is not None:
+                            stats["iterations"] = it
                         return W
         a = 1 - a
+    if stats is not None:
+        stats["iterations"] = it
     return None
 
 
@@ -369,7 +375,7 @@ def plan_path(
     direct: bool = True,
     cost=None,
     goals=None,
-    iterations: int = 120,
+    iterations: int = 60,
     roadmaps: dict | None = None,
     roadmap_rounds: int = 800,
     more_goals=None,
@@ -379,7 +385,7 @@ def plan_path(
     (:mod:`flexdrake.planning.roadmap`, ``roadmap_rounds`` searches; ``roadmaps``: a cache
     of roadmaps by world and fixed positions, kept between steps); the roadmap towards the
     goals ``more_goals()`` gives (a reach's IK across the arm's redundancy); the batched RRT
-    within the limits (twice the iterations); OMPL's RRTConnect. Every path but the straight
+    within the limits (four times the iterations); OMPL's RRTConnect. Every path but the straight
     one is shortened by time-aware shortcuts when ``cost``
     (:func:`flexdrake.planning.shortcut.segment_time`) is given. ``direct=False`` skips the
     straight and via paths (a re-plan after the timed trajectory along them failed its
@@ -432,9 +438,9 @@ def plan_path(
         tried.append(f"the roadmap towards {len(extra)} more IK goals")
         if found(W):
             return shortened("roadmap", W)
-    # 4. the batched RRT within the joint limits, twice the budget; OMPL's RRTConnect
+    # 4. the batched RRT within the joint limits, four times the budget; OMPL's RRTConnect
     for a in range(1, attempts):
-        its = iterations * 2**a
+        its = iterations * 4**a
         t_a = time_s * 2**a
         W = birrt(
             world, q0, q1, idx, seed + 7919 * a, 20 * t_a, math.pi, iterations=its, goals=goals

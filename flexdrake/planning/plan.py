@@ -53,8 +53,8 @@ class PlannerConfig:
     progress : a tqdm bar on stderr (None: when stderr is a tty)
     replans : re-plans of a reach or posture step whose timed trajectory fails the re-check
     kto_time_s : wall-time budget of one KTO refinement (s; stopped there, with its reason)
-    rrt_iterations : the batched RRT's first budget in iterations (doubled on the second
-    attempt; the same path on a busy machine as on an idle one)
+    rrt_iterations : the batched RRT's first budget in iterations (four times that on the
+    second attempt, within the limits; the same path on a busy machine as on an idle one)
     """
 
     seed: int | None = None
@@ -67,7 +67,7 @@ class PlannerConfig:
     progress: bool | None = None
     replans: int = 2
     kto_time_s: float = 4.0
-    rrt_iterations: int = 120
+    rrt_iterations: int = 60
 
 
 @dataclass

@@ -7,7 +7,8 @@ cubic B-spline through samples of it. The program minimises the duration under
 at both ends, and keeps the clearance through one
 ``pydrake.solvers.MinimumValueLowerBoundConstraint`` over the environment clearance at
 ``n_samples`` values of s (evaluated in Python: ``World.check_many`` for the values,
-``World.clearance_gradient`` for the gradients of those within the influence distance).
+``World.env_gradients`` for the gradients of those within the influence distance, in one
+batch).
 
 The optimised curve is then timed again by toppra under the rates, the accelerations and the
 pump flow, and checked with ``World.check_path``; it is used only when it is free and faster
@@ -176,9 +177,11 @@ def refine_path(
         # x's own derivatives (SNOPT passes the identity), read once for every sample
         dx = np.atleast_2d(ExtractGradient(np.asarray(x).reshape(-1)))
         G = np.zeros((len(vals), n * n_control))
-        for k in np.flatnonzero(vals < v_influence):
-            g = world.clearance_gradient(Q[k]).env_gradient[idx]  # (n,)
-            G[k] = np.outer(g, M[k]).reshape(-1)
+        near = np.flatnonzero(vals < v_influence)
+        if len(near):  # one batch: the environment gradients of the samples that count
+            _, g_near = world.env_gradients(Q[near])
+            for j, k in enumerate(near):
+                G[k] = np.outer(g_near[j, idx], M[k]).reshape(-1)
         # einsum, not a BLAS product: that costs 10 ms at this size on a busy machine
         D = np.einsum("kj,ji->ki", G, dx) if dx.size else G
         out = [AutoDiffXd(float(min(val, v_influence + 1.0)), D[k]) for k, val in enumerate(vals)]

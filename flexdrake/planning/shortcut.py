@@ -35,8 +35,7 @@ def segment_time(robot, flow_model=None, pump_m3_s: float | None = None):
         QA, QB = np.atleast_2d(QA), np.atleast_2d(QB)
         t = trapezoid_time(QB - QA, v, a).max(axis=1)
         if flow_model is not None and pump_m3_s:
-            vol = np.array([flow_model.volume(x, y) for x, y in zip(QA, QB, strict=True)])
-            t = np.maximum(t, vol / pump_m3_s)
+            t = np.maximum(t, flow_model.volumes(QA, QB) / pump_m3_s)
         return t
 
     return cost
@@ -137,15 +136,11 @@ def shortcut(
         cands = _candidates(W, seg, rng, 4 * batch, n_partial)
         A = np.array([W[i] + ua * (W[i + 1] - W[i]) for i, ua, _, _ in cands])
         B = np.array([W[j] + ub * (W[j + 1] - W[j]) for _, _, j, ub in cands])
-        # the time along the path between the two points, by the same cost
-        before = np.array(
-            [
-                cost(a[None], W[i + 1][None])[0]
-                + seg[i + 1 : j].sum()
-                + cost(W[j][None], b[None])[0]
-                for (i, _, j, _), a, b in zip(cands, A, B, strict=True)
-            ]
-        )
+        # the time along the path between the two points, by the same cost (one batch each)
+        ci = np.array([c[0] for c in cands])
+        cj = np.array([c[2] for c in cands])
+        csum = np.concatenate([[0.0], np.cumsum(seg)])  # seg[i + 1 : j].sum() for every pair
+        before = cost(A, W[ci + 1]) + (csum[cj] - csum[np.minimum(ci + 1, cj)]) + cost(W[cj], B)
         saving = before - cost(A, B)
         order = [int(x) for x in np.argsort(-saving) if saving[x] > min_saving_s][:batch]
         if not order:

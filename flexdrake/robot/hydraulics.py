@@ -121,8 +121,12 @@ class FlowModel:
     def volume(self, q0, q1) -> float:
         """Displaced volume (m^3, drawn from the pump) no motion from q0 to q1 can beat:
         sum_i A_i |y_i(q1) - y_i(q0)| / eta (the area of the direction of travel)."""
-        dy = self.strokes(q1)[0] - self.strokes(q0)[0]
-        return float((self._areas(dy) * np.abs(dy)).sum() / self.eta)
+        return float(self.volumes(q0, q1)[0])
+
+    def volumes(self, Q0, Q1) -> np.ndarray:
+        """(m,) m^3: :meth:`volume` of each row pair of Q0, Q1 (m, nq), in one pass."""
+        dy = self.strokes(Q1) - self.strokes(Q0)
+        return (self._areas(dy) * np.abs(dy)).sum(axis=1) / self.eta
 
     def max_rate_flow(self, v_max) -> float:
         """An upper bound (m^3/s) on the flow at any q with every |v_i| <= v_max[i]: the sum of

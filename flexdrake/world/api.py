@@ -70,5 +70,8 @@ class CollisionWorld(Protocol):
     def clearance_gradient(self, q) -> Any:
         """The clearance's value and gradient at q (for the optimisers)."""
 
+    def env_gradients(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(m,) m and (m, nq): the environment clearance bound and its gradient, per row."""
+
     def check_q(self, q, name: str = "q") -> np.ndarray:
         """q as a finite (nq,) float array; InputError naming ``name`` otherwise."""

@@ -105,3 +105,63 @@ def _clearance_gradient(world, dm, q) -> ClearanceGradient:
         links,
         best is None,
     )
+
+
+def env_gradients(world, Q) -> tuple[np.ndarray, np.ndarray]:
+    """The robot-environment clearance lower bound and its gradient for many configurations
+    at once (an optimiser's constraint; the same values and gradients as
+    :func:`clearance_gradient`'s ``env_clearance_m`` / ``env_gradient``, row by row, with one
+    sphere descent and one closest-point query for the whole batch).
+
+    Q : (m, nq) float, rad / m. Returns (lower (m,) m, gradient (m, nq) m per unit of q);
+    a row with nothing within the horizon has an infinite lower bound and a zero gradient."""
+    import open3d as o3d
+
+    Q = world.check_Q(Q)
+    m = len(Q)
+    G = np.zeros((m, world.nq))
+    R, p = world.kin.poses(Q)
+    witness = []
+    lo, _, _ = world._env(R, p, witness=witness)
+    lo = np.asarray(lo, float)
+    if not witness:
+        return lo, G
+    cfg = np.concatenate([w[0] for w in witness])
+    node = np.concatenate([w[1] for w in witness])
+    centre = np.concatenate([w[2] for w in witness])
+    lb = np.concatenate([w[3] for w in witness])
+    # per configuration, its critical sphere (the smallest lower bound; ties: the first)
+    order = np.lexsort((lb, cfg))
+    first = order[np.r_[True, cfg[order][1:] != cfg[order][:-1]]]
+    rows = cfg[first]
+    keep = np.isfinite(lo[rows])
+    first, rows = first[keep], rows[keep]
+    if not len(first):
+        return lo, G
+    nd, c = node[first], centre[first]
+    floor = world._node_floor[nd]
+    g = np.zeros((len(first), 3))
+    for fld, sc, sel in (
+        (world.field, world.verifier.full, ~floor),
+        (world.floor_field, world.verifier.floor, floor),
+    ):
+        if fld is None or not sel.any():
+            continue
+        k = np.flatnonzero(sel)
+        g[k] = fld.gradient(c[k])  # the fallback, as in _distance_gradient
+        if sc is None:
+            continue
+        res = sc.scene.compute_closest_points(o3d.core.Tensor(c[k].astype(np.float32)))
+        v = c[k] - res["points"].numpy().astype(float)
+        n = np.linalg.norm(v, axis=1)
+        ok = n > 1e-6
+        if ok.any():
+            _, up = fld.bounds(c[k[ok]])
+            sign = np.where(up < 0, -1.0, 1.0)
+            g[k[ok]] = sign[:, None] * v[ok] / n[ok, None]
+    links = world.kin.link_names
+    with world.query() as dm:
+        for j, r in enumerate(rows):
+            dm.plant.SetPositions(dm.plant_context, Q[r])
+            G[r] = g[j] @ dm.point_jacobian(links[world.tree.link[nd[j]]], c[j])
+    return lo, G

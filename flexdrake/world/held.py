@@ -378,6 +378,9 @@ class HeldWorld:
         out.held_parts = [HELD, part]
         return out
 
+    def env_gradients(self, Q):
+        return _held_env_gradients(self, Q)
+
     def clearance_gradient(self, q):
         g = self._world.clearance_gradient(q)
         lb, c = self.held_lower(np.asarray(q, float)[None], want_node=True, exact=False)
@@ -398,6 +401,26 @@ class HeldWorld:
             env_gradient=genv,
             env_link=HELD,
         )
+
+
+def _held_env_gradients(hw, Q):
+    """:meth:`HeldWorld.env_gradients`: the robot's, replaced by the held object's critical
+    sphere (field gradient times the point Jacobian) where the object is nearer the room."""
+    Q = np.atleast_2d(np.asarray(Q, float))
+    w = hw._world
+    lo, G = w.env_gradients(Q)
+    lb, c = hw.held_lower(Q, want_node=True, exact=False)
+    lb = np.asarray(lb, float)
+    near = np.flatnonzero(lb < lo)
+    if len(near):
+        grad_p = w.field.gradient(c[near])
+        with w.query() as dm:
+            for j, r in enumerate(near):
+                dm.plant.SetPositions(dm.plant_context, Q[r])
+                G[r] = grad_p[j] @ dm.point_jacobian(hw.held.link, c[r])
+        lo = lo.copy()
+        lo[near] = lb[near]
+    return lo, G
 
 
 def check_fits(world, held: HeldObject) -> None:

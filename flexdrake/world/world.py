@@ -526,6 +526,13 @@ class World(FastPath, ManyChecks):
 
         return clearance_gradient(self, q)
 
+    def env_gradients(self, Q):
+        """(lower (m,), gradient (m, nq)): the environment part of :meth:`clearance_gradient`
+        for every row of Q (m, nq) in one batch (:func:`flexdrake.world.gradient.env_gradients`)."""
+        from flexdrake.world.gradient import env_gradients
+
+        return env_gradients(self, Q)
+
     def contact_points(self, report: CollisionReport) -> np.ndarray:
         """(k, 3) world points of the report's contacts, metres (for red markers)."""
         if not report.contacts:
