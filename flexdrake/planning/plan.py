@@ -66,7 +66,7 @@ class PlannerConfig:
     dt: float = 0.01
     progress: bool | None = None
     replans: int = 2
-    kto_time_s: float = 4.0
+    kto_time_s: float = 2.0
     rrt_iterations: int = 60
 
 
