@@ -404,6 +404,30 @@ def test_time_aware_shortcuts_never_slow_the_path_and_stay_free(planned):
     assert recheck(world, tp).free  # an independent second re-check agrees
 
 
+def test_a_detour_never_takes_a_blend_slower_than_resting_at_its_corners(planned):
+    """A zig-zag of long straight legs: toppra along a spline through its corners overshoots
+    and is slower than stopping at each corner; the detour's timing is then the rest
+    timing, exactly the checked polyline."""
+    act, robot, _, world, _ = planned
+    from flexdrake.planning.path import PathResult
+    from flexdrake.planning.plan import Planner, PlannerConfig
+    from flexdrake.results import Status
+
+    pl = Planner(act, world, PlannerConfig(refine=False))
+    W = np.array(
+        [
+            robot.q_from_dict({"swing2": -0.6, "turn1": t, "swing3": s})
+            for t, s in ((0.0, 0.0), (1.0, 0.6), (0.1, 0.0), (0.9, 0.6))
+        ]
+    )
+    assert world.check_path(W).free
+    rest = pl.time_segments(W).duration
+    assert pl.time(W).duration > rest  # the case is not vacuous: the blend is slower here
+    out = pl.checked(world, pl.detour(world, PathResult(Status.OK, "via", W, raw=W), W[-1]))
+    assert out.status == "ok" and out.timed.duration <= rest + 1e-9
+    assert out.info["timing"] == "rest"
+
+
 def test_ompl_draws_follow_the_seed_in_one_process():
     from ompl import util as ou
 

@@ -241,27 +241,29 @@ class Planner:
     def detour(self, world, pr, q1) -> StepOutcome:
         """The fastest re-checked timing of a via / RRTConnect path (shortened already):
         rest at every corner (exactly the checked polyline), the whole path timed at once
-        by toppra (corners blended: re-checked), and the KTO curve seeded from it
-        (re-checked); the first re-check is kept in the outcome (not repeated)."""
+        by toppra (corners blended: re-checked, kept only when faster than resting at the
+        corners, which a spline through long straight legs can be slower than), and the KTO
+        curve seeded from it (re-checked); the first re-check is kept in the outcome (not
+        repeated)."""
         from flexdrake.planning.recheck import recheck
 
         W = pr.waypoints
         t_prof = {}
         out = StepOutcome(planner=pr.planner, q_goal=q1)
         t0 = time.perf_counter()
+        out.timed, out.info["timing"] = self.time_segments(W), "rest"
+        t_prof["rest"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         for Wb in (W, _tighten_corners(W)) if len(W) > 2 else ():
             blend = self.time(Wb)
-            if not Status(blend.status).ok:
+            rest_ok = Status(out.timed.status).ok and out.info["timing"] == "rest"
+            if not Status(blend.status).ok or (rest_ok and not blend.duration < out.timed.duration):
                 continue
             chk = recheck(world, blend, dt=self.config.dt)
             if chk.free:
                 out.timed, out.check, out.info["timing"] = blend, chk, "blend"
                 break
         t_prof["blend"] = time.perf_counter() - t0
-        if out.timed is None:  # rest at every corner: exactly the checked polyline
-            t0 = time.perf_counter()
-            out.timed, out.info["timing"] = self.time_segments(W), "rest"
-            t_prof["rest"] = time.perf_counter() - t0
         out.info["shortcut"] = pr.shortcut
         if not self.config.refine:
             out.refine_reason = "refinement off"
