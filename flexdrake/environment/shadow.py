@@ -68,7 +68,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.environment import tubes
+from flexdrake.environment import planes, tubes
 from flexdrake.environment.arcs import (  # noqa: F401 (arcs' names, as before)
     ARC_AGREE_DEG,
     ARC_SMOOTH,
@@ -420,9 +420,71 @@ def close_shadows(
         fb = fb[~bad]
         stats["shadow_curved_faces"] = len(fb)
         parts.append(fb)
+    # Step 10: the planar patches of the loops left open (planes.py), where no ray
+    # crosses them.
+    done = np.zeros(len(loops), dtype=bool)
+    shut = ok | rim | (curve if curved else False)
+    done[np.asarray(pos, dtype=np.int64)[shut]] = True
+    open_ = [loops[i] for i in np.flatnonzero(~done) if len(loops[i]) >= 2 * planes.MIN_RUN]
+    pv, pf = _plane_fillings(
+        vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, len(allv), stats
+    )
+    if len(pv):
+        allv = np.concatenate([allv, pv])
+        parts.append(pf)
     new = np.concatenate(parts)
     stats["shadow_faces"] = len(new)
     return allv[nv:], new, stats
+
+
+#: The grid cell of the planar patches, in ``edge_m`` (at least ``PATCH_CELL_M``).
+PATCH_CELL = 3.0
+PATCH_CELL_M = 0.01
+#: A patch is kept when rays cross at most this fraction of its faces (those dropped).
+PATCH_CROSSED = 0.05
+
+
+def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge_m, first, stats):
+    """The planar patches of ``loops`` (step 10 of the module docstring): (new vertices
+    (q, 3) metres, faces (g, 3) numbered from ``first``), a patch kept but for its crossed
+    faces when rays cross at most ``PATCH_CROSSED`` of them (stats ``shadow_plane_patches``:
+    found, ``shadow_plane_closed``: kept, ``shadow_plane_faces``)."""
+    stats["shadow_plane_patches"] = stats["shadow_plane_closed"] = stats["shadow_plane_faces"] = 0
+    empty = np.empty((0, 3), dtype=np.int64)
+    if not loops or max_m <= 0:
+        return np.empty((0, 3)), empty
+    ring = faces[np.isin(faces, np.concatenate(loops)).any(axis=1)]
+    normals = vertex_normals(vertices, ring)
+    cell = max(PATCH_CELL * edge_m, PATCH_CELL_M)
+    vs, fs, rims, owner, count = [], [], [], [], 0
+    for lp in loops:
+        for v, tri, across in planes.plane_patches(vertices, normals, lp, cell, max_m):
+            vs.append(v)
+            fs.append(tri + count)
+            rims.append(np.full(len(tri), min(margin_m, 0.25 * across)))
+            owner.append(np.full(len(tri), len(owner)))
+            count += len(v)
+    stats["shadow_plane_patches"] = len(vs)
+    if not vs:
+        return np.empty((0, 3)), empty
+    v = np.concatenate(vs)
+    f = np.concatenate(fs)
+    owner = np.concatenate(owner)
+    allv = np.concatenate([vertices, v])
+    hit = crossed(
+        allv,
+        f + len(vertices),
+        origins,
+        ends,
+        margin_m,
+        _scene(vertices, ring),
+        np.concatenate(rims),
+    )
+    frac = np.bincount(owner, hit, len(vs)) / np.bincount(owner, minlength=len(vs))
+    keep = (frac <= PATCH_CROSSED)[owner] & ~hit
+    stats["shadow_plane_closed"] = int((frac <= PATCH_CROSSED).sum())
+    stats["shadow_plane_faces"] = int(keep.sum())
+    return v, f[keep] + first
 
 
 def _facing_away(vertices, normals, loops) -> np.ndarray:
