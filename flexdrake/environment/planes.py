@@ -19,6 +19,8 @@ cross more than a few of its faces (a doorway seen through).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 #: A loop vertex lies on a plane within this, metres (the shadow stage's ``FLAT_TOL_M``).
@@ -26,14 +28,14 @@ PLANE_TOL_M = 0.01
 #: ... and its surface lies in the plane: its normal within this of the plane's, degrees.
 NORMAL_DEG = 20.0
 #: The shortest run of a piece, vertices.
-MIN_RUN = 6
+MIN_RUN = 4
 #: The vertices' least-squares plane is used when they spread this many times more across
 #: the plane than off it (singular values); else their mean normal.
 SPREAD = 5.0
 #: Most cells of one patch's grid.
 MAX_CELLS = 400_000
 #: Planes looked for in one loop.
-MAX_PLANES = 3
+MAX_PLANES = 6
 #: Candidate planes tried per loop (at vertices spread along it).
 CANDIDATES = 48
 
@@ -89,19 +91,35 @@ def _best_plane(p: np.ndarray, n: np.ndarray, free: np.ndarray):
 
 def winding(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """(m,) int: the winding number of the closed polygon ``poly`` (k, 2) about each of
-    ``xy`` (m, 2)."""
+    ``xy`` (m, 2): the signed crossings of the polygon's edges with the ray from the point
+    towards +x (an edge going up, y from a to b, counts +1 where a.y <= y < b.y, going down
+    -1 where b.y <= y < a.y). The points' distinct y (rows of a grid) are done at once."""
+    ys, row = np.unique(xy[:, 1], return_inverse=True)
     a = poly
     b = np.roll(poly, -1, axis=0)
-    out = np.zeros(len(xy), dtype=np.int64)
-    step = max(1, 4_000_000 // max(len(a), 1))
-    for s in range(0, len(xy), step):
-        x = xy[s : s + step, None, 0]
-        y = xy[s : s + step, None, 1]
-        left = (b[:, 0] - a[:, 0]) * (y - a[:, 1]) - (x - a[:, 0]) * (b[:, 1] - a[:, 1])
-        up = (a[:, 1] <= y) & (b[:, 1] > y) & (left > 0)
-        down = (a[:, 1] > y) & (b[:, 1] <= y) & (left < 0)
-        out[s : s + step] = up.sum(axis=1) - down.sum(axis=1)
-    return out
+    lo = np.minimum(a[:, 1], b[:, 1])
+    hi = np.maximum(a[:, 1], b[:, 1])
+    j0 = np.searchsorted(ys, lo, "left")
+    j1 = np.searchsorted(ys, hi, "left")  # rows j0 <= j < j1: lo <= y < hi
+    count = np.maximum(j1 - j0, 0)
+    e = np.repeat(np.arange(len(a)), count)
+    if len(e) == 0:
+        return np.zeros(len(xy), dtype=np.int64)
+    jr = j0[e] + np.arange(len(e)) - np.repeat(np.cumsum(count) - count, count)
+    y = ys[jr]
+    t = (y - a[e, 1]) / (b[e, 1] - a[e, 1])
+    x = a[e, 0] + t * (b[e, 0] - a[e, 0])
+    sign = np.where(b[e, 1] > a[e, 1], 1, -1)
+    # Per row, the crossings right of each point: sorted keys (row, x), suffix sums.
+    x0 = min(float(x.min()), float(xy[:, 0].min()))
+    width = max(float(x.max()), float(xy[:, 0].max())) - x0 + 1.0
+    key = jr * width + (x - x0)
+    order = np.argsort(key)
+    key = key[order]
+    suffix = np.r_[np.cumsum(sign[order][::-1])[::-1], 0]
+    at = np.searchsorted(key, row * width + (xy[:, 0] - x0), "right")
+    end = np.searchsorted(key, (row + 1) * width, "left")
+    return suffix[at] - suffix[end]
 
 
 def _axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,12 +128,51 @@ def _axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(normal, u)
 
 
-def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[tuple]:
-    """The planar patches of ``loop`` (L,) (module docstring): for each plane found, (its
-    grid vertices (q, 3) metres, its faces (g, 3) into them, facing the runs' normal, its
-    extent across, metres). ``vertices`` (n, 3) metres, ``normals`` (n, 3) unit vertex
-    normals (zero where unknown); ``cell_m`` the grid's cell, metres; patches wider than
-    ``max_m`` across are left out."""
+class Patch(NamedTuple):
+    """A planar patch: grid cells (k, 2) int of ``cell_m`` in the plane through ``origin``
+    (3,) spanned by ``u``, ``w`` (3,) (their cross product: the normal of the surface seen),
+    from ``lo`` (2,) metres in (u, w); ``across_m``: the runs' extent across, metres."""
+
+    origin: np.ndarray
+    u: np.ndarray
+    w: np.ndarray
+    lo: np.ndarray
+    cell_m: float
+    cells: np.ndarray
+    across_m: float
+
+
+def rectangles(patch: Patch, ij0: np.ndarray, ij1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (4k, 3) metres, faces (2k, 3)) of the grid rectangles from corners ``ij0``
+    to ``ij1`` (k, 2) int, two faces each (faces 2i, 2i + 1 for rectangle i), facing the
+    patch's normal."""
+    k = len(ij0)
+    c = np.stack([ij0, np.c_[ij1[:, 0], ij0[:, 1]], ij1, np.c_[ij0[:, 0], ij1[:, 1]]], axis=1)
+    xy = patch.lo + c.reshape(-1, 2) * patch.cell_m
+    v = patch.origin + xy[:, :1] * patch.u + xy[:, 1:] * patch.w
+    b = 4 * np.arange(k)[:, None]
+    # (u, w, normal) is right-handed: counter-clockwise in (u, w) faces the normal.
+    f = np.stack([b + np.array([0, 1, 2]), b + np.array([0, 2, 3])], axis=1).reshape(-1, 3)
+    return v, f
+
+
+def cell_faces(patch: Patch, keep: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of the patch's cells (``keep`` (k,) bool: those only), each row's
+    runs of consecutive cells as one rectangle."""
+    cells = patch.cells if keep is None else patch.cells[keep]
+    if len(cells) == 0:
+        return np.empty((0, 3)), np.empty((0, 3), dtype=np.int64)
+    cells = cells[np.lexsort((cells[:, 1], cells[:, 0]))]
+    new = np.r_[True, (cells[1:, 0] != cells[:-1, 0]) | (cells[1:, 1] != cells[:-1, 1] + 1)]
+    start = np.flatnonzero(new)
+    stop = np.r_[start[1:], len(cells)] - 1
+    return rectangles(patch, cells[start], cells[stop] + 1)
+
+
+def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[Patch]:
+    """The planar patches of ``loop`` (L,) (module docstring), one per plane found.
+    ``vertices`` (n, 3) metres, ``normals`` (n, 3) unit vertex normals (zero where unknown);
+    ``cell_m`` the grid's cell, metres; patches wider than ``max_m`` across are left out."""
     from scipy.spatial import ConvexHull, QhullError
 
     p = vertices[loop]
@@ -151,29 +208,30 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
             hull = ConvexHull(xy[idx])
         except QhullError:
             continue
-        lo = xy[idx].min(axis=0)
-        shape = np.ceil((xy[idx].max(axis=0) - lo) / cell_m).astype(np.int64) + 1
-        if shape.prod() > MAX_CELLS:
+        # The grid, one cell beyond the runs all round. A cell is in the patch when its
+        # centre or a corner is inside both the runs' hull and the hole (the loop winds
+        # round it as a hole's rim does: clockwise about the surface's normal; a patch's
+        # outer rim runs the other way): no gap along the rim for a ray to pass, and
+        # nothing more than a cell beyond it.
+        lo = xy[idx].min(axis=0) - cell_m
+        shape = np.ceil((xy[idx].max(axis=0) + cell_m - lo) / cell_m).astype(np.int64) + 1
+        if (shape + 1).prod() > MAX_CELLS:
             continue
-        gi, gj = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
-        cells = np.c_[gi.ravel(), gj.ravel()]
-        centre = lo + (cells + 0.5) * cell_m
-        inside = (centre @ hull.equations[:, :2].T + hull.equations[:, 2] <= 1e-9).all(axis=1)
-        cells, centre = cells[inside], centre[inside]
-        cells = cells[winding(centre, xy) != 0]
+        half = np.stack(
+            np.meshgrid(np.arange(2 * shape[0] + 1), np.arange(2 * shape[1] + 1), indexing="ij"),
+            axis=-1,
+        ).reshape(-1, 2)  # corners and centres, in half cells
+        at = lo + 0.5 * cell_m * half
+        inside = (at @ hull.equations[:, :2].T + hull.equations[:, 2] <= 1e-9).all(axis=1)
+        inside[inside] = winding(at[inside], xy) < 0
+        inside = inside.reshape(2 * shape[0] + 1, 2 * shape[1] + 1)
+        # A cell (i, j): centre (2i+1, 2j+1), corners (2i or 2i+2, 2j or 2j+2).
+        cell_in = inside[1::2, 1::2].copy()
+        for di in (0, 2):
+            for dj in (0, 2):
+                cell_in |= inside[di : di + 2 * shape[0] : 2, dj : dj + 2 * shape[1] : 2]
+        cells = np.argwhere(cell_in)
         if len(cells) == 0:
             continue
-        # Grid nodes of the cells, numbered once.
-        corners = (cells[:, None, :] + np.array([[0, 0], [1, 0], [1, 1], [0, 1]])[None]).reshape(
-            -1, 2
-        )
-        key = corners[:, 0] * (shape[1] + 2) + corners[:, 1]
-        uniq, inv = np.unique(key, return_inverse=True)
-        ij = np.c_[uniq // (shape[1] + 2), uniq % (shape[1] + 2)]
-        node_xy = lo + ij * cell_m
-        verts = c + node_xy[:, :1] * u + node_xy[:, 1:] * w
-        quad = inv.reshape(-1, 4)
-        # (u, w, normal) is right-handed: counter-clockwise in (u, w) faces the normal.
-        tri = np.concatenate([quad[:, [0, 1, 2]], quad[:, [0, 2, 3]]])
-        out.append((verts, tri, across))
+        out.append(Patch(c, u, w, lo, cell_m, cells, across))
     return out

@@ -239,10 +239,14 @@ def close_shadows(
         "shadow_tubes_crossed": 0,
         "shadow_tube_strips": 0,
         "shadow_strip_faces": 0,
+        "shadow_plane_patches": 0,
+        "shadow_plane_closed": 0,
+        "shadow_plane_faces": 0,
     }
     empty = np.empty((0, 3), dtype=np.int64)
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
         return np.empty((0, 3)), empty, stats
+    nv = len(vertices)
     loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
@@ -300,13 +304,17 @@ def close_shadows(
         kept.append(lp)
         pos.append(li)
     stats["shadow_narrow"] = len(kept)
-    if not kept:
-        return np.empty((0, 3)), empty, stats
+    if not kept:  # step 10 only
+        open_ = [lp for lp in loops if len(lp) >= 2 * planes.MIN_RUN]
+        pv, pf = _plane_fillings(
+            vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, nv, stats
+        )
+        stats["shadow_faces"] = len(pf)
+        return pv, pf, stats
 
     # The flat fillings, each kept whole when no ray crosses it; then the curved ones, kept
     # face by face where no ray crosses them (in front of the flat one, which lies inside
     # a thin pipe, they stop the rays at its unseen back).
-    nv = len(vertices)
     f = np.concatenate(flat)
     owner = np.concatenate([np.full(len(x), k) for k, x in enumerate(flat)])
     ok = np.ones(len(kept), dtype=bool)
@@ -438,7 +446,7 @@ def close_shadows(
 
 
 #: The grid cell of the planar patches, in ``edge_m`` (at least ``PATCH_CELL_M``).
-PATCH_CELL = 3.0
+PATCH_CELL = 1.0
 PATCH_CELL_M = 0.01
 #: A patch is kept when rays cross at most this fraction of its faces (those dropped).
 PATCH_CROSSED = 0.05
@@ -449,42 +457,56 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
     (q, 3) metres, faces (g, 3) numbered from ``first``), a patch kept but for its crossed
     faces when rays cross at most ``PATCH_CROSSED`` of them (stats ``shadow_plane_patches``:
     found, ``shadow_plane_closed``: kept, ``shadow_plane_faces``)."""
-    stats["shadow_plane_patches"] = stats["shadow_plane_closed"] = stats["shadow_plane_faces"] = 0
     empty = np.empty((0, 3), dtype=np.int64)
     if not loops or max_m <= 0:
         return np.empty((0, 3)), empty
     ring = faces[np.isin(faces, np.concatenate(loops)).any(axis=1)]
     normals = vertex_normals(vertices, ring)
     cell = max(PATCH_CELL * edge_m, PATCH_CELL_M)
-    vs, fs, rims, owner, count = [], [], [], [], 0
-    for lp in loops:
-        for v, tri, across in planes.plane_patches(vertices, normals, lp, cell, max_m):
-            vs.append(v)
-            fs.append(tri + count)
-            rims.append(np.full(len(tri), min(margin_m, 0.25 * across)))
-            owner.append(np.full(len(tri), len(owner)))
-            count += len(v)
-    stats["shadow_plane_patches"] = len(vs)
-    if not vs:
+    found = [pt for lp in loops for pt in planes.plane_patches(vertices, normals, lp, cell, max_m)]
+    stats["shadow_plane_patches"] = len(found)
+    if not found:
         return np.empty((0, 3)), empty
-    v = np.concatenate(vs)
-    f = np.concatenate(fs)
-    owner = np.concatenate(owner)
-    allv = np.concatenate([vertices, v])
+    # Each cell tested on its own (two faces), then the cells kept merged by rows.
+    vs, fs, rims, count = [], [], [], len(vertices)
+    for pt in found:
+        v, f = rectangles_of_cells(pt)
+        vs.append(v)
+        fs.append(f + count)
+        rims.append(np.full(len(f), min(margin_m, 0.25 * pt.across_m)))
+        count += len(v)
+    allv = np.concatenate([vertices, *vs])
     hit = crossed(
         allv,
-        f + len(vertices),
+        np.concatenate(fs),
         origins,
         ends,
         margin_m,
         _scene(vertices, ring),
         np.concatenate(rims),
     )
-    frac = np.bincount(owner, hit, len(vs)) / np.bincount(owner, minlength=len(vs))
-    keep = (frac <= PATCH_CROSSED)[owner] & ~hit
-    stats["shadow_plane_closed"] = int((frac <= PATCH_CROSSED).sum())
-    stats["shadow_plane_faces"] = int(keep.sum())
-    return v, f[keep] + first
+    out_v, out_f, count = [], [], first
+    at = 0
+    for pt in found:
+        k = len(pt.cells)
+        cell_hit = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
+        at += 2 * k
+        if cell_hit.mean() > PATCH_CROSSED:
+            continue
+        v, f = planes.cell_faces(pt, ~cell_hit)
+        out_v.append(v)
+        out_f.append(f + count)
+        count += len(v)
+        stats["shadow_plane_closed"] += 1
+        stats["shadow_plane_faces"] += len(f)
+    if not out_v:
+        return np.empty((0, 3)), empty
+    return np.concatenate(out_v), np.concatenate(out_f)
+
+
+def rectangles_of_cells(pt) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of each cell of the patch ``pt`` on its own (faces 2i, 2i + 1)."""
+    return planes.rectangles(pt, pt.cells, pt.cells + 1)
 
 
 def _facing_away(vertices, normals, loops) -> np.ndarray:

@@ -1,0 +1,150 @@
+"""The planar patches of the shadow stage (flexdrake.environment.planes, step 10 of
+flexdrake.environment.shadow): a hole that joins a floor and a wall is closed on the floor's
+plane and the wall's, never across the free space between them, and where rays crossed the
+floor's part, that part stays open."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexdrake.environment import planes as P
+from flexdrake.environment import quality as Q
+from flexdrake.environment import shadow as S
+
+STEP = 0.05  # metres, the grid of the test mesh
+HOLE_FLOOR = (0.5, 2.0, 0.3, 1.7)  # x0, x1, y0, y1 of the floor's part of the hole
+HOLE_WALL_Z = 1.2  # the wall's part: the same y, z from 0 to this
+
+
+def _corner():
+    """A floor (z = 0, x and y in 0..2 m, normal +z) and a wall (x = 2, y in 0..2, z in
+    0..1.5, normal -x) sharing the crease, with one hole across the crease; (vertices,
+    faces)."""
+    key, verts, faces = {}, [], []
+
+    def vid(p):
+        k = tuple(np.round(np.asarray(p) / STEP).astype(int))
+        if k not in key:
+            key[k] = len(verts)
+            verts.append(np.asarray(p, float))
+        return key[k]
+
+    x0, x1, y0, y1 = HOLE_FLOOR
+    n = round(2.0 / STEP)
+    for i in range(n):
+        for j in range(n):
+            cx, cy = (i + 0.5) * STEP, (j + 0.5) * STEP
+            if x0 < cx < x1 and y0 < cy < y1:
+                continue
+            a, b = vid((i * STEP, j * STEP, 0)), vid(((i + 1) * STEP, j * STEP, 0))
+            c, d = vid(((i + 1) * STEP, (j + 1) * STEP, 0)), vid((i * STEP, (j + 1) * STEP, 0))
+            faces += [(a, b, c), (a, c, d)]
+    for j in range(n):
+        for k in range(round(1.5 / STEP)):
+            cy, cz = (j + 0.5) * STEP, (k + 0.5) * STEP
+            if y0 < cy < y1 and cz < HOLE_WALL_Z:
+                continue
+            a, b = vid((2.0, j * STEP, k * STEP)), vid((2.0, j * STEP, (k + 1) * STEP))
+            c = vid((2.0, (j + 1) * STEP, (k + 1) * STEP))
+            d = vid((2.0, (j + 1) * STEP, k * STEP))
+            faces += [(a, b, c), (a, c, d)]  # counter-clockwise in (z, y): normal -x
+    return np.asarray(verts), np.asarray(faces, dtype=np.int64)
+
+
+def _rays_to_the_rest(v, station):
+    """Rays from ``station`` to every vertex of the mesh outside the hole (none crosses it)."""
+    return np.repeat(station[None], len(v), axis=0), v
+
+
+def _run(v, f, origins, ends):
+    nv, nf, stats = S.close_shadows(v, f, origins, ends, 0.25, STEP, flat_max_m=3.0)
+    return np.concatenate([v, nv]), nf, stats
+
+
+def _samples(rng, n):
+    """Points of the true surface in the hole: floor part and wall part, (n, 3) each."""
+    x0, x1, y0, y1 = HOLE_FLOOR
+    floor = np.c_[rng.uniform(x0, x1, n), rng.uniform(y0, y1, n), np.zeros(n)]
+    wall = np.c_[np.full(n, 2.0), rng.uniform(y0, y1, n), rng.uniform(0.0, HOLE_WALL_Z, n)]
+    return floor, wall
+
+
+def test_a_hole_across_a_crease_is_closed_on_its_two_planes_only():
+    v, f = _corner()
+    station = np.array([0.4, 1.0, 1.0])
+    allv, nf, stats = _run(v, f, *_rays_to_the_rest(v, station))
+    assert stats["shadow_plane_closed"] >= 2
+    patch = nf[np.isin(nf, np.arange(len(v)), invert=True).all(axis=1)]
+    pv = allv[np.unique(patch)]
+    # Every vertex of the patches on the floor's plane or the wall's (within float error):
+    # no face through the free space between them.
+    off = np.minimum(np.abs(pv[:, 2]), np.abs(pv[:, 0] - 2.0))
+    assert off.max() < 1e-6
+    # ... and none beyond the hole by more than the band of one grid cell along the rim.
+    cell = max(S.PATCH_CELL * STEP, S.PATCH_CELL_M)
+    x0, x1, y0, y1 = HOLE_FLOOR
+    pad = cell * np.sqrt(2) + 1e-9
+    assert (pv[:, 1] >= y0 - pad).all() and (pv[:, 1] <= y1 + pad).all()
+    on_floor = np.abs(pv[:, 2]) < 1e-6
+    assert (pv[on_floor, 0] >= x0 - pad).all() and (pv[on_floor, 0] <= x1 + 1e-9).all()
+    assert (pv[~on_floor, 2] <= HOLE_WALL_Z + pad).all()
+    # The true surface of the hole, away from the crease (whose vertices face neither
+    # plane), within 10 mm of the mesh.
+    import trimesh
+
+    mesh = trimesh.Trimesh(allv, np.concatenate([f, nf]), process=False)
+    floor, wall = _samples(np.random.default_rng(3), 4000)
+    floor = floor[floor[:, 0] < 2.0 - 2 * STEP]
+    wall = wall[wall[:, 2] > 2 * STEP]
+    for pts in (floor, wall):
+        d = Q.distance(Q.raycaster(mesh), pts)
+        assert (d <= Q.TOL_M).mean() >= 0.99
+
+
+def test_rays_through_the_floors_part_leave_it_open():
+    v, f = _corner()
+    station = np.array([0.4, 1.0, 1.0])
+    origins, ends = _rays_to_the_rest(v, station)
+    # The floor's part is an opening (a pit): rays from the station pass it (all over it,
+    # 5 cm from its rim and more) to returns 1 m below.
+    x0, x1, y0, y1 = HOLE_FLOOR
+    gx, gy = np.meshgrid(
+        np.linspace(x0 + 0.05, x1 - 0.1, 12), np.linspace(y0 + 0.05, y1 - 0.05, 12)
+    )
+    through = np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
+    below = 2.0 * through - station  # the station is 1 m above the floor
+    origins = np.r_[origins, np.repeat(station[None], len(below), axis=0)]
+    ends = np.r_[ends, below]
+    allv, nf, stats = _run(v, f, origins, ends)
+    assert stats["shadow_plane_patches"] == 2 and stats["shadow_plane_closed"] == 1
+    patch = nf[np.isin(nf, np.arange(len(v)), invert=True).all(axis=1)]
+    pv = allv[np.unique(patch)]
+    # No patch on the floor's part; the wall's part closed.
+    inside = (pv[:, 0] > x0 + 0.1) & (pv[:, 0] < x1 - 0.1) & (np.abs(pv[:, 2]) < 1e-6)
+    assert not inside.any()
+    assert (np.abs(pv[:, 0] - 2.0) < 1e-6).sum() > 0
+    # Each ray into the pit still passes the mesh.
+    import trimesh
+
+    mesh = trimesh.Trimesh(allv, np.concatenate([f, nf]), process=False)
+    d = below - station
+    t = Q.cast(
+        Q.raycaster(mesh),
+        np.repeat(station[None], len(d), axis=0),
+        d / np.linalg.norm(d, axis=1)[:, None],
+    )
+    assert (t > np.linalg.norm(d, axis=1) - 0.02).all()
+
+
+def test_winding_counts_the_turns_of_a_polygon_about_grid_points():
+    # A square traced twice (winding 2 inside), and an L-shaped hexagon (1 inside, 0 in its
+    # notch): against the even/odd count of crossings per edge.
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    xs, ys = np.meshgrid(np.linspace(-0.45, 1.45, 20), np.linspace(-0.45, 1.45, 20))
+    g = np.c_[xs.ravel(), ys.ravel()]
+    inside = (g > 0).all(axis=1) & (g < 1).all(axis=1)
+    assert (P.winding(g, np.r_[sq, sq]) == 2 * inside).all()
+    assert (P.winding(g, sq[::-1]) == -inside.astype(int)).all()
+    ell = np.array([[0, 0], [1, 0], [1, 0.5], [0.5, 0.5], [0.5, 1], [0, 1]], float)
+    in_ell = inside & ~((g[:, 0] > 0.5) & (g[:, 1] > 0.5))
+    assert (P.winding(g, ell) == in_ell).all()
