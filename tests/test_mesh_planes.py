@@ -86,16 +86,14 @@ def test_a_hole_across_a_crease_is_closed_on_its_two_planes_only():
     pad = cell * np.sqrt(2) + 1e-9
     assert (pv[:, 1] >= y0 - pad).all() and (pv[:, 1] <= y1 + pad).all()
     on_floor = np.abs(pv[:, 2]) < 1e-6
-    assert (pv[on_floor, 0] >= x0 - pad).all() and (pv[on_floor, 0] <= x1 + 1e-9).all()
+    assert (pv[on_floor, 0] >= x0 - pad).all() and (pv[on_floor, 0] <= x1 + pad).all()
     assert (pv[~on_floor, 2] <= HOLE_WALL_Z + pad).all()
-    # The true surface of the hole, away from the crease (whose vertices face neither
-    # plane), within 10 mm of the mesh.
+    # The true surface of the hole within 10 mm of the mesh, up to the crease (whose
+    # vertices face neither plane: each patch goes on to where its plane meets the other).
     import trimesh
 
     mesh = trimesh.Trimesh(allv, np.concatenate([f, nf]), process=False)
     floor, wall = _samples(np.random.default_rng(3), 4000)
-    floor = floor[floor[:, 0] < 2.0 - 2 * STEP]
-    wall = wall[wall[:, 2] > 2 * STEP]
     for pts in (floor, wall):
         d = Q.distance(Q.raycaster(mesh), pts)
         assert (d <= Q.TOL_M).mean() >= 0.99
@@ -148,3 +146,75 @@ def test_winding_counts_the_turns_of_a_polygon_about_grid_points():
     ell = np.array([[0, 0], [1, 0], [1, 0.5], [0.5, 0.5], [0.5, 1], [0, 1]], float)
     in_ell = inside & ~((g[:, 0] > 0.5) & (g[:, 1] > 0.5))
     assert (P.winding(g, ell) == in_ell).all()
+
+
+def _corner_loop(k=41):
+    """A hole along a ceiling-wall corner (ceiling z = 2.94 m, normal -z; wall y = 3.08 m,
+    normal -y), 2 m long: the ceiling seen up to y = 2.6, the wall down to z = 2.52, joined
+    at the ends through the corner by vertices whose normals face neither plane (a rounded
+    crease); (vertices, normals, loop)."""
+    x = np.linspace(0.0, 2.0, k)
+    ceil = np.c_[x, np.full(k, 2.6), np.full(k, 2.94)]
+    wall = np.c_[x[::-1], np.full(k, 3.08), np.full(k, 2.52)]
+    corner = np.array([0.0, 3.08, 2.94])
+
+    def end(a, b):  # from a through the corner to b, ends excluded
+        s = np.linspace(0.0, 1.0, 5)[1:, None]
+        return np.r_[a + s * (corner - a), corner + s[:-1] * (b - corner)]
+
+    end1 = end(ceil[-1], wall[0])
+    end1[:, 0] = 2.0
+    end2 = end(wall[-1], ceil[0])
+    end2[:, 0] = 0.0
+    v = np.r_[ceil, end1, wall, end2]
+    diag = np.array([0.0, -1.0, -1.0]) / np.sqrt(2)
+    n = np.r_[
+        np.tile([0.0, 0.0, -1.0], (k, 1)),
+        np.tile(diag, (len(end1), 1)),
+        np.tile([0.0, -1.0, 0.0], (k, 1)),
+        np.tile(diag, (len(end2), 1)),
+    ]
+    return v, n, np.arange(len(v))
+
+
+def test_a_corner_strip_is_closed_on_both_planes_to_where_they_meet():
+    import trimesh
+
+    v, n, loop = _corner_loop()
+    cell = 0.01
+    patches = P.plane_patches(v, n, loop, cell, 3.0)
+    assert len(patches) == 2 and all(pt.corner for pt in patches)
+    meshes = []
+    for pt in patches:
+        pv, pf = P.cell_faces(pt)
+        on_ceiling = np.abs(pv[:, 2] - 2.94).max() < 1e-9
+        on_wall = np.abs(pv[:, 1] - 3.08).max() < 1e-9
+        assert on_ceiling != on_wall  # each patch on one of the planes, whole
+        # Facing the room (the runs' normals).
+        fn = np.cross(pv[pf[:, 1]] - pv[pf[:, 0]], pv[pf[:, 2]] - pv[pf[:, 0]])
+        assert (fn @ (np.array([0, 0, -1.0]) if on_ceiling else np.array([0, -1.0, 0])) > 0).all()
+        meshes.append(trimesh.Trimesh(pv, pf, process=False))
+    mesh = trimesh.util.concatenate(meshes)
+    rng = np.random.default_rng(5)
+    m = 3000
+    ceiling = np.c_[rng.uniform(0, 2, m), rng.uniform(2.6, 3.08, m), np.full(m, 2.94)]
+    wall = np.c_[rng.uniform(0, 2, m), np.full(m, 3.08), rng.uniform(2.52, 2.94, m)]
+    for pts in (ceiling, wall):
+        assert (Q.distance(Q.raycaster(mesh), pts) <= Q.TOL_M).mean() >= 0.99
+    # Nothing past the corner or the runs by more than a cell's diagonal.
+    allv = mesh.vertices
+    pad = cell * np.sqrt(2) + 1e-9
+    assert allv[:, 1].max() <= 3.08 + pad and allv[:, 1].min() >= 2.6 - pad
+    assert allv[:, 2].max() <= 2.94 + pad and allv[:, 2].min() >= 2.52 - pad
+
+
+def test_corner_feet_only_in_a_concave_corner():
+    # A ceiling's points and a wall's (as above) meet in a concave corner; a box's top
+    # (normal +z) and its side (normal +y, the box behind it) in a convex edge.
+    top = np.c_[np.linspace(0, 1, 5), np.full(5, 0.5), np.full(5, 1.0)]
+    side = np.c_[np.linspace(0, 1, 5), np.full(5, 1.0), np.full(5, 0.6)]
+    up, north = np.array([0, 0, 1.0]), np.array([0, 1.0, 0])
+    feet = P.corner_feet(top, top[0], -up, side, side[0], -north)  # ceiling-wall: concave
+    assert np.allclose(feet, np.c_[top[:, 0], np.full(5, 1.0), np.full(5, 1.0)])
+    assert len(P.corner_feet(top, top[0], up, side, side[0], north)) == 0  # convex edge
+    assert len(P.corner_feet(top, top[0], -up, top + 0.3, top[0] + 0.3, -up)) == 0  # parallel

@@ -36,6 +36,10 @@ SPREAD = 5.0
 MAX_CELLS = 400_000
 #: Planes looked for in one loop.
 MAX_PLANES = 6
+#: Two planes of a loop meet in a corner when their normals are more than this apart, degrees.
+CORNER_DEG = 45.0
+#: ... and a plane's patch goes on to the corner at most this far from its runs, metres.
+CORNER_MAX_M = 1.0
 #: Candidate planes tried per loop (at vertices spread along it).
 CANDIDATES = 48
 
@@ -122,6 +126,65 @@ def winding(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return suffix[at] - suffix[end]
 
 
+def corner_feet(pa, ca, na, pb, cb, nb) -> np.ndarray:
+    """(k, 3) metres: where the points ``pa`` (k, 3) of plane A (through ``ca``, unit normal
+    ``na``) reach plane B (``cb``, ``nb``) going straight across A's line with B, in A; none
+    (0, 3) unless the two meet at more than ``CORNER_DEG`` in a concave corner (each one's
+    points ``pa``, ``pb`` (m, 3) in front of the other, towards its normal: a ceiling and a
+    wall, a floor and a box's side; a box's edge is convex) or where the way is longer than
+    ``CORNER_MAX_M``."""
+    line = np.cross(na, nb)
+    if np.linalg.norm(line) < np.sin(np.radians(CORNER_DEG)):
+        return np.empty((0, 3))
+    if np.median((pa - cb) @ nb) <= PLANE_TOL_M or np.median((pb - ca) @ na) <= PLANE_TOL_M:
+        return np.empty((0, 3))
+    d = np.cross(na, line)  # in A, square to the line
+    t = -((pa - cb) @ nb) / (d @ nb)
+    feet = pa + t[:, None] * d
+    return feet[np.abs(t) <= CORNER_MAX_M]
+
+
+def _cells(xy, pts, cell_m: float, max_m: float):
+    """(lo (2,), cells (k, 2), extent across) of the grid cells (``cell_m``) of a patch whose
+    hull is that of ``pts`` (m, 2) and whose hole is the loop ``xy`` (L, 2), in plane
+    coordinates; None when it is wider than ``max_m`` across, thinner than two cells, or
+    empty. A cell is in the patch when its centre or a corner is inside both the hull and
+    the hole (the loop winds round it as a hole's rim does: clockwise about the surface's
+    normal; a patch's outer rim runs the other way): no gap along the rim for a ray to
+    pass, and nothing more than a cell beyond it."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    q = pts - pts.mean(axis=0)
+    across = float(np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][1]))
+    if across > max_m or across < 2 * cell_m:
+        return None
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:
+        return None
+    lo = pts.min(axis=0) - cell_m
+    shape = np.ceil((pts.max(axis=0) + cell_m - lo) / cell_m).astype(np.int64) + 1
+    if (shape + 1).prod() > MAX_CELLS:
+        return None
+    half = np.stack(
+        np.meshgrid(np.arange(2 * shape[0] + 1), np.arange(2 * shape[1] + 1), indexing="ij"),
+        axis=-1,
+    ).reshape(-1, 2)  # corners and centres, in half cells
+    at = lo + 0.5 * cell_m * half
+    inside = (at @ hull.equations[:, :2].T + hull.equations[:, 2] <= 1e-9).all(axis=1)
+    inside[inside] = winding(at[inside], xy) < 0
+    inside = inside.reshape(2 * shape[0] + 1, 2 * shape[1] + 1)
+    # A cell (i, j): centre (2i+1, 2j+1), corners (2i or 2i+2, 2j or 2j+2).
+    cell_in = inside[1::2, 1::2].copy()
+    for di in (0, 2):
+        for dj in (0, 2):
+            cell_in |= inside[di : di + 2 * shape[0] : 2, dj : dj + 2 * shape[1] : 2]
+    cells = np.argwhere(cell_in)
+    if len(cells) == 0:
+        return None
+    return lo, cell_m, cells, across
+
+
 def _axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
@@ -131,7 +194,9 @@ def _axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class Patch(NamedTuple):
     """A planar patch: grid cells (k, 2) int of ``cell_m`` in the plane through ``origin``
     (3,) spanned by ``u``, ``w`` (3,) (their cross product: the normal of the surface seen),
-    from ``lo`` (2,) metres in (u, w); ``across_m``: the runs' extent across, metres."""
+    from ``lo`` (2,) metres in (u, w); ``across_m``: its extent across, metres; ``corner``:
+    it goes on from its runs to a corner with another plane; ``fallback``: then the runs'
+    own patch (None when they have none)."""
 
     origin: np.ndarray
     u: np.ndarray
@@ -140,6 +205,8 @@ class Patch(NamedTuple):
     cell_m: float
     cells: np.ndarray
     across_m: float
+    corner: bool = False
+    fallback: Patch | None = None
 
 
 def rectangles(patch: Patch, ij0: np.ndarray, ij1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -173,13 +240,11 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
     """The planar patches of ``loop`` (L,) (module docstring), one per plane found.
     ``vertices`` (n, 3) metres, ``normals`` (n, 3) unit vertex normals (zero where unknown);
     ``cell_m`` the grid's cell, metres; patches wider than ``max_m`` across are left out."""
-    from scipy.spatial import ConvexHull, QhullError
-
     p = vertices[loop]
     n = normals[loop]
     free = np.ones(len(loop), dtype=bool)
     cos = np.cos(np.radians(NORMAL_DEG))
-    out = []
+    out, found = [], []
     for _ in range(MAX_PLANES):
         if free.sum() < MIN_RUN:
             break
@@ -195,43 +260,32 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
         free[idx] = False
         if len(runs) == 1 and len(runs[0]) == len(loop):
             break  # flat: the stage's step 6
-        if len(idx) < 2 * MIN_RUN:
-            continue
+        if len(idx) >= 2 * MIN_RUN:
+            found.append((c, normal, idx))
+    for a, (c, normal, idx) in enumerate(found):
         u, w = _axes(normal)
         xy = np.c_[(p - c) @ u, (p - c) @ w]
-        q = xy[idx] - xy[idx].mean(axis=0)
-        sv = np.linalg.svd(q, full_matrices=False)
-        across = float(np.ptp(q @ sv[2][1]))
-        if across > max_m or across < 2 * cell_m:
-            continue
-        try:
-            hull = ConvexHull(xy[idx])
-        except QhullError:
-            continue
-        # The grid, one cell beyond the runs all round. A cell is in the patch when its
-        # centre or a corner is inside both the runs' hull and the hole (the loop winds
-        # round it as a hole's rim does: clockwise about the surface's normal; a patch's
-        # outer rim runs the other way): no gap along the rim for a ray to pass, and
-        # nothing more than a cell beyond it.
-        lo = xy[idx].min(axis=0) - cell_m
-        shape = np.ceil((xy[idx].max(axis=0) + cell_m - lo) / cell_m).astype(np.int64) + 1
-        if (shape + 1).prod() > MAX_CELLS:
-            continue
-        half = np.stack(
-            np.meshgrid(np.arange(2 * shape[0] + 1), np.arange(2 * shape[1] + 1), indexing="ij"),
-            axis=-1,
-        ).reshape(-1, 2)  # corners and centres, in half cells
-        at = lo + 0.5 * cell_m * half
-        inside = (at @ hull.equations[:, :2].T + hull.equations[:, 2] <= 1e-9).all(axis=1)
-        inside[inside] = winding(at[inside], xy) < 0
-        inside = inside.reshape(2 * shape[0] + 1, 2 * shape[1] + 1)
-        # A cell (i, j): centre (2i+1, 2j+1), corners (2i or 2i+2, 2j or 2j+2).
-        cell_in = inside[1::2, 1::2].copy()
-        for di in (0, 2):
-            for dj in (0, 2):
-                cell_in |= inside[di : di + 2 * shape[0] : 2, dj : dj + 2 * shape[1] : 2]
-        cells = np.argwhere(cell_in)
-        if len(cells) == 0:
-            continue
-        out.append(Patch(c, u, w, lo, cell_m, cells, across))
+        # The runs, and where they meet another plane of the loop in a concave corner.
+        # (where the loop comes to the corner's line: the two surfaces are seen to meet).
+        pts = [xy[idx]]
+        for b, (cb, nb, ib) in enumerate(found):
+            if b == a:
+                continue
+            near = np.maximum(np.abs((p - c) @ normal), np.abs((p - cb) @ nb)) <= 2 * PLANE_TOL_M
+            if near.sum() < 2:
+                continue
+            q = corner_feet(p[idx], c, normal, p[ib], cb, nb)
+            if len(q):
+                pts.append(np.c_[(q - c) @ u, (q - c) @ w])
+        plain = _cells(xy, xy[idx], cell_m, max_m)
+        if plain is not None:
+            plain = Patch(c, u, w, *plain)
+        if len(pts) > 1:
+            # Going on to the corner: kept only where no ray crosses it, else the runs' own.
+            full = _cells(xy, np.concatenate(pts), cell_m, max_m)
+            if full is not None:
+                out.append(Patch(c, u, w, *full, corner=True, fallback=plain))
+                continue
+        if plain is not None:
+            out.append(plain)
     return out

@@ -57,7 +57,14 @@ loops at the repeated vertex):
 9. in the loops left open (too wide, too bent, crossed), the backs of tubes are cut out as
    strips of their own (:mod:`flexdrake.environment.tubes`: two runs of the loop whose
    vertices face each other away across the hole) and closed by their curved filling, face
-   by face where no ray crosses it (stats ``shadow_tube_strips``, ``shadow_strip_faces``).
+   by face where no ray crosses it (stats ``shadow_tube_strips``, ``shadow_strip_faces``);
+10. in the loops still open (joining several surfaces across free space), the runs that lie
+   on one plane, with their surface in it (a wall, the ceiling, the floor, a box's side),
+   get a patch on that plane only (:mod:`flexdrake.environment.planes`): the grid cells
+   inside the runs' hull and inside the hole, never across the free space between
+   surfaces. A patch whose cells rays cross (more than ``PATCH_CROSSED`` of them) is
+   dropped whole: a doorway seen through stays open (stats ``shadow_plane_patches``,
+   ``shadow_plane_closed``, ``shadow_plane_faces``).
 
 Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
 the rays from inside stopped from 98.7 to 99.55 %, with phantom hits 0.29 -> 0.34 % and the
@@ -242,6 +249,7 @@ def close_shadows(
         "shadow_plane_patches": 0,
         "shadow_plane_closed": 0,
         "shadow_plane_faces": 0,
+        "shadow_plane_corners": 0,
     }
     empty = np.empty((0, 3), dtype=np.int64)
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
@@ -448,7 +456,8 @@ def close_shadows(
 #: The grid cell of the planar patches, in ``edge_m`` (at least ``PATCH_CELL_M``).
 PATCH_CELL = 1.0
 PATCH_CELL_M = 0.01
-#: A patch is kept when rays cross at most this fraction of its faces (those dropped).
+#: A patch is kept when rays cross at most this fraction of its cells (those dropped); one
+#: that goes on to a corner its runs do not reach, only when no ray crosses it.
 PATCH_CROSSED = 0.05
 
 
@@ -467,33 +476,44 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
     stats["shadow_plane_patches"] = len(found)
     if not found:
         return np.empty((0, 3)), empty
-    # Each cell tested on its own (two faces), then the cells kept merged by rows.
-    vs, fs, rims, count = [], [], [], len(vertices)
-    for pt in found:
-        v, f = rectangles_of_cells(pt)
-        vs.append(v)
-        fs.append(f + count)
-        rims.append(np.full(len(f), min(margin_m, 0.25 * pt.across_m)))
-        count += len(v)
-    allv = np.concatenate([vertices, *vs])
-    hit = crossed(
-        allv,
-        np.concatenate(fs),
-        origins,
-        ends,
-        margin_m,
-        _scene(vertices, ring),
-        np.concatenate(rims),
-    )
-    out_v, out_f, count = [], [], first
-    at = 0
-    for pt in found:
-        k = len(pt.cells)
-        cell_hit = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
-        at += 2 * k
-        if cell_hit.mean() > PATCH_CROSSED:
+    # Each cell tested on its own (two faces), then the cells kept merged by rows. A patch
+    # that goes on to a corner is kept when no ray crosses it, else its fallback (the runs'
+    # own) by the rule of the others; the fallbacks are tested apart (a ray reports only
+    # the first face it meets).
+    rim_rcs = _scene(vertices, ring)
+    cell_hit = {}
+    for tested in (found, [pt.fallback for pt in found if pt.fallback is not None]):
+        if not tested:
             continue
-        v, f = planes.cell_faces(pt, ~cell_hit)
+        vs, fs, rims, count = [], [], [], len(vertices)
+        for pt in tested:
+            v, f = rectangles_of_cells(pt)
+            vs.append(v)
+            fs.append(f + count)
+            rims.append(np.full(len(f), min(margin_m, 0.25 * pt.across_m)))
+            count += len(v)
+        allv = np.concatenate([vertices, *vs])
+        f = np.concatenate(fs)
+        hit = crossed(allv, f, origins, ends, margin_m, rim_rcs, np.concatenate(rims))
+        at = 0
+        for pt in tested:
+            k = len(pt.cells)
+            cell_hit[id(pt)] = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
+            at += 2 * k
+    out_v, out_f, count = [], [], first
+    for pt in found:
+        h = cell_hit[id(pt)]
+        if pt.corner:
+            if not h.any():
+                stats["shadow_plane_corners"] += 1
+            elif pt.fallback is None:
+                continue
+            else:
+                pt = pt.fallback
+                h = cell_hit[id(pt)]
+        if h.mean() > PATCH_CROSSED:
+            continue
+        v, f = planes.cell_faces(pt, ~h)
         out_v.append(v)
         out_f.append(f + count)
         count += len(v)
