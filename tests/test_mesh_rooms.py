@@ -217,5 +217,17 @@ def test_wide_flat_hole_no_ray_crosses_is_closed_and_a_crossed_or_bent_one_is_no
     # Bent: the hole's rim lifted 5 cm on one side (more than FLAT_TOL_M off one plane).
     bent = v.copy()
     bent[:, 2] = np.where(bent[:, 0] > 1.5, 0.05 * (bent[:, 0] > 1.5), 0.0)
-    _, nf3, st3 = S.close_shadows(bent, f, origins, ends, 0.25, step, curved=False, flat_max_m=3.0)
-    assert len(nf3) == 0 and st3["shadow_flat_wide"] == 0
+    nv3, nf3, st3 = S.close_shadows(
+        bent, f, origins, ends, 0.25, step, curved=False, flat_max_m=3.0
+    )
+    assert st3["shadow_flat_wide"] == 0 and st3["shadow_closed"] == 0
+    # ... but its two halves lie on two planes (z = 0 and z = 5 cm), each patched on its own
+    # plane (step 10, flexdrake.environment.planes): no face between the two levels, none
+    # beyond the hole (x, y in 1..2 m) by more than a cell's diagonal.
+    p3 = np.concatenate([bent, nv3])[nf3]
+    assert st3["shadow_plane_closed"] == 2
+    level = p3[..., 2]
+    assert ((np.abs(level) < 1e-9) | (np.abs(level - 0.05) < 1e-9)).all()
+    assert (np.ptp(level, axis=1) == 0.0).all()
+    pad = step * np.sqrt(2) + 1e-9
+    assert (p3[..., :2] >= 1.0 - pad).all() and (p3[..., :2] <= 2.0 + pad).all()
