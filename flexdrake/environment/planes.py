@@ -166,14 +166,28 @@ def _cells(xy, pts, cell_m: float, max_m: float):
     shape = np.ceil((pts.max(axis=0) + cell_m - lo) / cell_m).astype(np.int64) + 1
     if (shape + 1).prod() > MAX_CELLS:
         return None
-    half = np.stack(
-        np.meshgrid(np.arange(2 * shape[0] + 1), np.arange(2 * shape[1] + 1), indexing="ij"),
-        axis=-1,
-    ).reshape(-1, 2)  # corners and centres, in half cells
-    at = lo + 0.5 * cell_m * half
-    inside = (at @ hull.equations[:, :2].T + hull.equations[:, 2] <= 1e-9).all(axis=1)
-    inside[inside] = winding(at[inside], xy) < 0
-    inside = inside.reshape(2 * shape[0] + 1, 2 * shape[1] + 1)
+    # Corners and centres (in half cells), inside the hull: per row of them, the span
+    # the hull's half-planes a x + b y + c <= 0 leave.
+    nx, ny = 2 * shape[0] + 1, 2 * shape[1] + 1
+    y = lo[1] + 0.5 * cell_m * np.arange(ny)
+    a, b, c = hull.equations.T
+    bound = -(c[None] + b[None] * y[:, None])  # (rows, eqs): a x <= bound
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lim = bound / a[None]
+    big = np.inf
+    x_hi = np.where(a[None] > 1e-12, lim, big).min(axis=1)
+    x_lo = np.where(a[None] < -1e-12, lim, -big).max(axis=1)
+    flat_ok = np.where(np.abs(a[None]) <= 1e-12, bound >= -1e-9, True).all(axis=1)
+    i_lo = np.clip(np.ceil((x_lo - lo[0]) / (0.5 * cell_m) - 1e-9), 0, nx).astype(np.int64)
+    i_hi = np.clip(np.floor((x_hi - lo[0]) / (0.5 * cell_m) + 1e-9), -1, nx - 1).astype(np.int64)
+    count = np.where(flat_ok, np.maximum(i_hi - i_lo + 1, 0), 0)
+    jj = np.repeat(np.arange(ny), count)
+    ii = i_lo[jj] + np.arange(len(jj)) - np.repeat(np.cumsum(count) - count, count)
+    if len(jj) == 0:
+        return None
+    at = lo + 0.5 * cell_m * np.c_[ii, jj]
+    inside = np.zeros((nx, ny), dtype=bool)
+    inside[ii, jj] = winding(at, xy) < 0
     # A cell (i, j): centre (2i+1, 2j+1), corners (2i or 2i+2, 2j or 2j+2).
     cell_in = inside[1::2, 1::2].copy()
     for di in (0, 2):

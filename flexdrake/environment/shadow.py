@@ -481,10 +481,9 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
     # own) by the rule of the others; the fallbacks are tested apart (a ray reports only
     # the first face it meets).
     rim_rcs = _scene(vertices, ring)
-    cell_hit = {}
-    for tested in (found, [pt.fallback for pt in found if pt.fallback is not None]):
-        if not tested:
-            continue
+    cell_hit: dict = {}
+
+    def test(tested):
         vs, fs, rims, count = [], [], [], len(vertices)
         for pt in tested:
             v, f = rectangles_of_cells(pt)
@@ -500,6 +499,15 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
             k = len(pt.cells)
             cell_hit[id(pt)] = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
             at += 2 * k
+
+    test(found)
+    back = [
+        pt.fallback
+        for pt in found
+        if pt.corner and pt.fallback is not None and cell_hit[id(pt)].any()
+    ]
+    if back:
+        test(back)
     out_v, out_f, count = [], [], first
     for pt in found:
         h = cell_hit[id(pt)]
