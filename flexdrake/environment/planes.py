@@ -19,6 +19,7 @@ cross more than a few of its faces (a doorway seen through).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -209,8 +210,8 @@ class Patch(NamedTuple):
     """A planar patch: grid cells (k, 2) int of ``cell_m`` in the plane through ``origin``
     (3,) spanned by ``u``, ``w`` (3,) (their cross product: the normal of the surface seen),
     from ``lo`` (2,) metres in (u, w); ``across_m``: its extent across, metres; ``corner``:
-    it goes on from its runs to a corner with another plane; ``fallback``: then the runs'
-    own patch (None when they have none)."""
+    it goes on from its runs to a corner with another plane; ``fallback``: then a function
+    that makes the runs' own patch (or None when they have none)."""
 
     origin: np.ndarray
     u: np.ndarray
@@ -220,7 +221,7 @@ class Patch(NamedTuple):
     cells: np.ndarray
     across_m: float
     corner: bool = False
-    fallback: Patch | None = None
+    fallback: Callable[[], Patch | None] | None = None
 
 
 def rectangles(patch: Patch, ij0: np.ndarray, ij1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -291,15 +292,19 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
             q = corner_feet(p[idx], c, normal, p[ib], cb, nb)
             if len(q):
                 pts.append(np.c_[(q - c) @ u, (q - c) @ w])
-        plain = _cells(xy, xy[idx], cell_m, max_m)
-        if plain is not None:
-            plain = Patch(c, u, w, *plain)
+
+        def own(c=c, u=u, w=w, xy=xy, runs=xy[idx]):
+            got = _cells(xy, runs, cell_m, max_m)
+            return None if got is None else Patch(c, u, w, *got)
+
         if len(pts) > 1:
-            # Going on to the corner: kept only where no ray crosses it, else the runs' own.
+            # Going on to the corner: kept only where no ray crosses it, else the runs' own
+            # (made when needed).
             full = _cells(xy, np.concatenate(pts), cell_m, max_m)
             if full is not None:
-                out.append(Patch(c, u, w, *full, corner=True, fallback=plain))
+                out.append(Patch(c, u, w, *full, corner=True, fallback=own))
                 continue
+        plain = own()
         if plain is not None:
             out.append(plain)
     return out

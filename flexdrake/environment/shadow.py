@@ -501,23 +501,24 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
             at += 2 * k
 
     test(found)
-    back = [
-        pt.fallback
+    # The runs' own patches of the corner patches rays cross.
+    back = {
+        id(pt): pt.fallback()
         for pt in found
         if pt.corner and pt.fallback is not None and cell_hit[id(pt)].any()
-    ]
-    if back:
-        test(back)
+    }
+    if any(b is not None for b in back.values()):
+        test([b for b in back.values() if b is not None])
     out_v, out_f, count = [], [], first
     for pt in found:
         h = cell_hit[id(pt)]
         if pt.corner:
             if not h.any():
                 stats["shadow_plane_corners"] += 1
-            elif pt.fallback is None:
+            elif back.get(id(pt)) is None:
                 continue
             else:
-                pt = pt.fallback
+                pt = back[id(pt)]
                 h = cell_hit[id(pt)]
         if h.mean() > PATCH_CROSSED:
             continue
