@@ -57,7 +57,14 @@ loops at the repeated vertex):
 9. in the loops left open (too wide, too bent, crossed), the backs of tubes are cut out as
    strips of their own (:mod:`flexdrake.environment.tubes`: two runs of the loop whose
    vertices face each other away across the hole) and closed by their curved filling, face
-   by face where no ray crosses it (stats ``shadow_tube_strips``, ``shadow_strip_faces``).
+   by face where no ray crosses it (stats ``shadow_tube_strips``, ``shadow_strip_faces``);
+10. in the loops still open (joining several surfaces across free space), the runs that lie
+   on one plane, with their surface in it (a wall, the ceiling, the floor, a box's side),
+   get a patch on that plane only (:mod:`flexdrake.environment.planes`): the grid cells
+   inside the runs' hull and inside the hole, never across the free space between
+   surfaces. A patch whose cells rays cross (more than ``PATCH_CROSSED`` of them) is
+   dropped whole: a doorway seen through stays open (stats ``shadow_plane_patches``,
+   ``shadow_plane_closed``, ``shadow_plane_faces``).
 
 Measured on the virtual test field (10**6 points, ``benchmarks/mesh.py``), the stage lifts
 the rays from inside stopped from 98.7 to 99.55 %, with phantom hits 0.29 -> 0.34 % and the
@@ -68,7 +75,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.environment import tubes
+from flexdrake.environment import planes, tubes
 from flexdrake.environment.arcs import (  # noqa: F401 (arcs' names, as before)
     ARC_AGREE_DEG,
     ARC_SMOOTH,
@@ -239,10 +246,15 @@ def close_shadows(
         "shadow_tubes_crossed": 0,
         "shadow_tube_strips": 0,
         "shadow_strip_faces": 0,
+        "shadow_plane_patches": 0,
+        "shadow_plane_closed": 0,
+        "shadow_plane_faces": 0,
+        "shadow_plane_corners": 0,
     }
     empty = np.empty((0, 3), dtype=np.int64)
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
         return np.empty((0, 3)), empty, stats
+    nv = len(vertices)
     loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
@@ -300,13 +312,17 @@ def close_shadows(
         kept.append(lp)
         pos.append(li)
     stats["shadow_narrow"] = len(kept)
-    if not kept:
-        return np.empty((0, 3)), empty, stats
+    if not kept:  # step 10 only
+        open_ = [lp for lp in loops if len(lp) >= 2 * planes.MIN_RUN]
+        pv, pf = _plane_fillings(
+            vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, nv, stats
+        )
+        stats["shadow_faces"] = len(pf)
+        return pv, pf, stats
 
     # The flat fillings, each kept whole when no ray crosses it; then the curved ones, kept
     # face by face where no ray crosses them (in front of the flat one, which lies inside
     # a thin pipe, they stop the rays at its unseen back).
-    nv = len(vertices)
     f = np.concatenate(flat)
     owner = np.concatenate([np.full(len(x), k) for k, x in enumerate(flat)])
     ok = np.ones(len(kept), dtype=bool)
@@ -420,9 +436,106 @@ def close_shadows(
         fb = fb[~bad]
         stats["shadow_curved_faces"] = len(fb)
         parts.append(fb)
+    # Step 10: the planar patches of the loops left open (planes.py), where no ray
+    # crosses them.
+    done = np.zeros(len(loops), dtype=bool)
+    shut = ok | rim | (curve if curved else False)
+    done[np.asarray(pos, dtype=np.int64)[shut]] = True
+    open_ = [loops[i] for i in np.flatnonzero(~done) if len(loops[i]) >= 2 * planes.MIN_RUN]
+    pv, pf = _plane_fillings(
+        vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, len(allv), stats
+    )
+    if len(pv):
+        allv = np.concatenate([allv, pv])
+        parts.append(pf)
     new = np.concatenate(parts)
     stats["shadow_faces"] = len(new)
     return allv[nv:], new, stats
+
+
+#: The grid cell of the planar patches, in ``edge_m`` (at least ``PATCH_CELL_M``).
+PATCH_CELL = 1.0
+PATCH_CELL_M = 0.01
+#: A patch is kept when rays cross at most this fraction of its cells (those dropped); one
+#: that goes on to a corner its runs do not reach, only when no ray crosses it.
+PATCH_CROSSED = 0.05
+
+
+def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge_m, first, stats):
+    """The planar patches of ``loops`` (step 10 of the module docstring): (new vertices
+    (q, 3) metres, faces (g, 3) numbered from ``first``), a patch kept but for its crossed
+    faces when rays cross at most ``PATCH_CROSSED`` of them (stats ``shadow_plane_patches``:
+    found, ``shadow_plane_closed``: kept, ``shadow_plane_faces``)."""
+    empty = np.empty((0, 3), dtype=np.int64)
+    if not loops or max_m <= 0:
+        return np.empty((0, 3)), empty
+    ring = faces[np.isin(faces, np.concatenate(loops)).any(axis=1)]
+    normals = vertex_normals(vertices, ring)
+    cell = max(PATCH_CELL * edge_m, PATCH_CELL_M)
+    found = [pt for lp in loops for pt in planes.plane_patches(vertices, normals, lp, cell, max_m)]
+    stats["shadow_plane_patches"] = len(found)
+    if not found:
+        return np.empty((0, 3)), empty
+    # Each cell tested on its own (two faces), then the cells kept merged by rows. A patch
+    # that goes on to a corner is kept when no ray crosses it, else its fallback (the runs'
+    # own) by the rule of the others; the fallbacks are tested apart (a ray reports only
+    # the first face it meets).
+    rim_rcs = _scene(vertices, ring)
+    cell_hit: dict = {}
+
+    def test(tested):
+        vs, fs, rims, count = [], [], [], len(vertices)
+        for pt in tested:
+            v, f = rectangles_of_cells(pt)
+            vs.append(v)
+            fs.append(f + count)
+            rims.append(np.full(len(f), min(margin_m, 0.25 * pt.across_m)))
+            count += len(v)
+        allv = np.concatenate([vertices, *vs])
+        f = np.concatenate(fs)
+        hit = crossed(allv, f, origins, ends, margin_m, rim_rcs, np.concatenate(rims))
+        at = 0
+        for pt in tested:
+            k = len(pt.cells)
+            cell_hit[id(pt)] = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
+            at += 2 * k
+
+    test(found)
+    # The runs' own patches of the corner patches rays cross.
+    back = {
+        id(pt): pt.fallback()
+        for pt in found
+        if pt.corner and pt.fallback is not None and cell_hit[id(pt)].any()
+    }
+    if any(b is not None for b in back.values()):
+        test([b for b in back.values() if b is not None])
+    out_v, out_f, count = [], [], first
+    for pt in found:
+        h = cell_hit[id(pt)]
+        if pt.corner:
+            if not h.any():
+                stats["shadow_plane_corners"] += 1
+            elif back.get(id(pt)) is None:
+                continue
+            else:
+                pt = back[id(pt)]
+                h = cell_hit[id(pt)]
+        if h.mean() > PATCH_CROSSED:
+            continue
+        v, f = planes.cell_faces(pt, ~h)
+        out_v.append(v)
+        out_f.append(f + count)
+        count += len(v)
+        stats["shadow_plane_closed"] += 1
+        stats["shadow_plane_faces"] += len(f)
+    if not out_v:
+        return np.empty((0, 3)), empty
+    return np.concatenate(out_v), np.concatenate(out_f)
+
+
+def rectangles_of_cells(pt) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of each cell of the patch ``pt`` on its own (faces 2i, 2i + 1)."""
+    return planes.rectangles(pt, pt.cells, pt.cells + 1)
 
 
 def _facing_away(vertices, normals, loops) -> np.ndarray:
