@@ -406,8 +406,8 @@ def test_time_aware_shortcuts_never_slow_the_path_and_stay_free(planned):
 
 def test_a_detour_never_takes_a_blend_slower_than_resting_at_its_corners(planned):
     """A zig-zag of long straight legs: toppra along a spline through its corners overshoots
-    and is slower than stopping at each corner; the detour's timing is then the rest
-    timing, exactly the checked polyline."""
+    and is slower than stopping at each corner; the detour's timing is then never that
+    spline's, but the rest timing or a faster blend that passed its re-check."""
     act, robot, _, world, _ = planned
     from flexdrake.planning.path import PathResult
     from flexdrake.planning.plan import Planner, PlannerConfig
@@ -425,7 +425,7 @@ def test_a_detour_never_takes_a_blend_slower_than_resting_at_its_corners(planned
     assert pl.time(W).duration > rest  # the case is not vacuous: the blend is slower here
     out = pl.checked(world, pl.detour(world, PathResult(Status.OK, "via", W, raw=W), W[-1]))
     assert out.status == "ok" and out.timed.duration <= rest + 1e-9
-    assert out.info["timing"] == "rest"
+    assert out.info["timing"] == "rest" or (out.check is not None and out.check.free)
 
 
 def test_ompl_draws_follow_the_seed_in_one_process():

@@ -239,12 +239,13 @@ class Planner:
         return self.detour(world, pr, q1)
 
     def detour(self, world, pr, q1) -> StepOutcome:
-        """The fastest re-checked timing of a via / RRTConnect path (shortened already):
-        rest at every corner (exactly the checked polyline), the whole path timed at once
-        by toppra (corners blended: re-checked, kept only when faster than resting at the
-        corners, which a spline through long straight legs can be slower than), and the KTO
-        curve seeded from it (re-checked); the first re-check is kept in the outcome (not
-        repeated)."""
+        """The fastest re-checked timing of a via / RRT / roadmap path (shortened already):
+        rest at every corner (exactly the checked polyline), or the whole path timed at once
+        by toppra - corners rounded by short blends (:mod:`flexdrake.planning.blend`), or a
+        spline through the corners - whichever is fastest and passes its re-check; then the
+        KTO curve seeded from it (re-checked). The re-check of the timing kept is kept in
+        the outcome (not repeated)."""
+        from flexdrake.planning.blend import BlendedPolyline, tighten_corners
         from flexdrake.planning.recheck import recheck
 
         W = pr.waypoints
@@ -254,15 +255,20 @@ class Planner:
         out.timed, out.info["timing"] = self.time_segments(W), "rest"
         t_prof["rest"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        for Wb in (W, _tighten_corners(W)) if len(W) > 2 else ():
-            blend = self.time(Wb)
-            rest_ok = Status(out.timed.status).ok and out.info["timing"] == "rest"
-            if not Status(blend.status).ok or (rest_ok and not blend.duration < out.timed.duration):
-                continue
-            chk = recheck(world, blend, dt=self.config.dt)
-            if chk.free:
-                out.timed, out.check, out.info["timing"] = blend, chk, "blend"
-                break
+        if len(W) > 2:
+            rest_ok = Status(out.timed.status).ok
+            cands = [self.time(path=BlendedPolyline(W, f)) for f in (0.5, 0.25)]
+            cands += [self.time(W), self.time(tighten_corners(W))]
+            cands = [
+                c
+                for c in cands
+                if Status(c.status).ok and (not rest_ok or c.duration < out.timed.duration)
+            ]
+            for blend in sorted(cands, key=lambda c: c.duration):  # the fastest free one
+                chk = recheck(world, blend, dt=self.config.dt)
+                if chk.free:
+                    out.timed, out.check, out.info["timing"] = blend, chk, "blend"
+                    break
         t_prof["blend"] = time.perf_counter() - t0
         out.info["shortcut"] = pr.shortcut
         if not self.config.refine:
@@ -421,20 +427,6 @@ STEP_PLANNERS = {
     "cut": plan_task_step,
 }
 """Step kind -> the function planning it (a new kind adds one entry)."""
-
-
-def _tighten_corners(W: np.ndarray, f: float = 0.15) -> np.ndarray:
-    """W (k, nq) with two more points on each segment next to every interior corner (at the
-    fraction ``f`` from it): a spline through them keeps closer to the checked polyline."""
-    out = [W[0]]
-    for i in range(1, len(W)):
-        a, b = W[i - 1], W[i]
-        if i > 1:
-            out.append(a + f * (b - a))
-        if i < len(W) - 1:
-            out.append(b - f * (b - a))
-        out.append(b)
-    return np.array(out)
 
 
 def _progress(config: PlannerConfig, total: int):

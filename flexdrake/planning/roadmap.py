@@ -67,13 +67,18 @@ class Roadmap:
         return Q
 
 
-def _lattice(robot, idx, base, n_turn: int) -> np.ndarray:
+def _lattice(robot, idx, base, n_turn: int, turns=None) -> np.ndarray:
+    """The compact shapes (module) over the positions ``idx``, the others as in ``base``;
+    at ``n_turn`` values of turn1 over its range, or at the values ``turns`` (rad)."""
     names = robot.position_names
     ix = {n: i for i, n in enumerate(names)}
     lo, hi = robot.q_lower, robot.q_upper
     arm = [n for n in names if n.startswith("arm") and n[-3:-1] == "_q"]
     out = []
-    t1 = np.linspace(lo[ix["turn1"]], hi[ix["turn1"]], n_turn) if "turn1" in ix else np.zeros(1)
+    if turns is not None:
+        t1 = np.asarray(turns, float)
+    else:
+        t1 = np.linspace(lo[ix["turn1"]], hi[ix["turn1"]], n_turn) if "turn1" in ix else np.zeros(1)
     for t in t1:
         for f2 in SWING2_FRACTIONS if "swing2" in ix else (None,):
             for f3 in SWING3_FRACTIONS if "swing3" in ix else (None,):
@@ -170,10 +175,12 @@ def search(
     max_rounds: int = 100_000,
     n_near: int = 0,
     sigma_near: float = 0.2,
+    n_end_lattice: int = 4,
 ):
     """The fastest free path (by the time bound) from q0 (nq,) to any of ``goals`` (g, nq)
-    over the roadmap, lazily checked (see module). Returns ((p, nq) waypoints or None,
-    figures)."""
+    over the roadmap, lazily checked (see module), with the compact shapes at the start's
+    and the first ``n_end_lattice`` goals' own turn1 added for this query. Returns
+    ((p, nq) waypoints or None, figures)."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
@@ -185,6 +192,12 @@ def search(
     _drop_query(rm)
     ends = np.arange(len(rm.X), len(rm.X) + 1 + len(G))
     rm.X = np.vstack([rm.X, q0[rm.idx][None], G[:, rm.idx]])
+    # the compact shapes at the start's and the goals' own turn1 and other positions: the
+    # arm drawn in and extended where it stands, not at the lattice's nearest turn1
+    X_end = _end_shapes(world, rm, np.vstack([q0[None], G[:n_end_lattice]]))
+    if len(X_end):
+        rm.X = np.vstack([rm.X, X_end])
+        _connect(rm, np.arange(ends[-1] + 1, len(rm.X)), k)
     _connect(rm, ends, k)
     s, goal_nodes = int(ends[0]), ends[1:]
     Q_ends = np.vstack([q0[None], G])
@@ -245,6 +258,17 @@ def search(
         return W, figures
     figures["rounds"] = rounds
     return None, figures
+
+
+def _end_shapes(world, rm: Roadmap, Q_ends: np.ndarray) -> np.ndarray:
+    """(n, m) the free compact shapes (the field's bound alone) with turn1 and the positions
+    the lattice leaves alone as in each row of ``Q_ends`` (e, nq)."""
+    robot = world.robot
+    if "turn1" not in robot.position_names:
+        return np.zeros((0, len(rm.idx)))
+    it = robot.index("turn1")
+    X = np.vstack([_lattice(robot, rm.idx, q, 0, turns=[q[it]]) for q in Q_ends])
+    return X[world.check_many(rm.full(X), exact=False).free]
 
 
 def _enhance(world, rm: Roadmap, rng, k: int, n_add: int = 600, sigma: float = 0.25) -> int:
