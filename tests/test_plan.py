@@ -428,6 +428,36 @@ def test_a_detour_never_takes_a_blend_slower_than_resting_at_its_corners(planned
     assert out.info["timing"] == "rest" or (out.check is not None and out.check.free)
 
 
+def test_partial_shortcuts_drop_a_wrist_swing_and_never_slow_the_path(planned):
+    """The arm turns while the wrist swings out and back (free, in the small room): moving
+    the wrist group alone straight between two points of the path removes most of the swing,
+    the path stays free by the one path checker, keeps its ends, is never slower by the
+    rest-to-rest estimate, and the same seed gives the same path."""
+    act, robot, _, world, _ = planned
+    from flexdrake.planning.path import joint_groups
+    from flexdrake.planning.plan import Planner, PlannerConfig
+    from flexdrake.planning.shortcut import partial_shortcut, path_time
+
+    pl = Planner(act, world, PlannerConfig())
+    W = np.array(
+        [
+            robot.q_from_dict({"swing2": -0.6, "turn1": t, "swing3": s})
+            for t, s in ((0.0, 0.0), (0.3, 0.9), (0.6, 0.9), (0.9, 0.0))
+        ]
+    )
+    assert world.check_path(W).free
+    stats = {}
+    Wp = partial_shortcut(world, W, pl.segment_cost, joint_groups(robot), seed=2, stats=stats)
+    assert stats["partial_applied"] >= 1, stats
+    assert np.array_equal(Wp[0], W[0]) and np.array_equal(Wp[-1], W[-1])
+    assert world.check_path(Wp).free
+    assert path_time(pl.segment_cost, Wp) < path_time(pl.segment_cost, W) - 0.1
+    i3 = robot.index("swing3")
+    assert np.abs(Wp[:, i3]).max() < 0.9 - 0.1  # the swing is (partly) gone
+    again = partial_shortcut(world, W, pl.segment_cost, joint_groups(robot), seed=2)
+    assert np.array_equal(Wp, again)
+
+
 def test_ompl_draws_follow_the_seed_in_one_process():
     from ompl import util as ou
 

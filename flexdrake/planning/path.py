@@ -306,6 +306,16 @@ GROUPS = (
 )
 
 
+def joint_groups(robot) -> list[np.ndarray]:
+    """(nq,) bool masks of the joint groups a partial shortcut moves on their own: the
+    groups of :data:`GROUPS` and the single swings and the wrist's turn."""
+    names = robot.position_names
+    out = [np.array([any(n.startswith(p) for p in g) for n in names]) for g in GROUPS]
+    for single in ("swing1", "swing2", "swing3", "turn2"):
+        out.append(np.array([n == single for n in names]))
+    return [m for m in out if m.any()]
+
+
 def via_paths(world, q0, q1):
     """Two-leg paths through simple via postures: one group of positions (the wrist, the
     turntable, the flexible arm, the swings) moves first or last, or the arm is raised on the
@@ -393,7 +403,7 @@ def plan_path(
     q1 (its last row is the goal reached). Status ok, or failed (no free path found: nothing
     is proven; the reason says what was tried)."""
     from flexdrake.planning.recheck import contact_lines
-    from flexdrake.planning.shortcut import shortcut
+    from flexdrake.planning.shortcut import partial_shortcut, shortcut
 
     q0 = np.asarray(q0, float)
     q1 = np.asarray(q1, float)
@@ -404,7 +414,14 @@ def plan_path(
 
     def shortened(planner, W):
         stats: dict = {}
-        Ws = shortcut(world, W, cost, seed=seed, stats=stats) if cost is not None else W
+        Ws = W
+        if cost is not None:
+            Ws = shortcut(world, W, cost, seed=seed, stats=stats)
+            # then one joint group at a time (the wrist's swing out and back while the arm
+            # turns), and full shortcuts again over what that straightened
+            Ws = partial_shortcut(world, Ws, cost, joint_groups(world.robot), seed, stats=stats)
+            if stats.get("partial_applied"):
+                Ws = shortcut(world, Ws, cost, seed=seed + 1, rounds=3)
         return PathResult(Status.OK, planner, Ws, contacts=lines, raw=W, shortcut=stats)
 
     W = via_paths(world, q0, q1) if direct else None

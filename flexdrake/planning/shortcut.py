@@ -162,7 +162,7 @@ def shortcut(
             lo, hi = i + ua, j + ub
             if ok and all(hi <= a0 or lo >= b0 for a0, b0 in used):
                 used.append((lo, hi))
-                applied.append((lo, hi, A[x], B[x]))
+                applied.append((lo, hi, np.array([A[x], B[x]])))
         if not applied:
             continue
         st["applied"] += len(applied)
@@ -173,19 +173,20 @@ def shortcut(
 
 
 def _apply(W, applied):
-    """W with every (lo, hi, a, b) shortcut applied: the path parameter interval [lo, hi]
-    (segment index + fraction) replaced by the straight segment a -> b."""
+    """W with every (lo, hi, V) replacement applied: the path parameter interval [lo, hi]
+    (segment index + fraction) replaced by the polyline V (m, nq), which starts and ends at
+    the path's points at lo and hi (a full shortcut: V = [a, b])."""
     applied = sorted(applied, key=lambda x: x[0])
     out = [W[0]]
     pos = 0.0  # path parameter reached
-    for lo, hi, a, b in applied:
+    for lo, hi, V in applied:
         # the vertices strictly between pos and lo
         for v in range(int(np.floor(pos)) + 1, int(np.ceil(lo))):
             if pos < v < lo:
                 out.append(W[v])
-        if not np.allclose(out[-1], a, rtol=0, atol=1e-12):
-            out.append(a)
-        out.append(b)
+        if not np.allclose(out[-1], V[0], rtol=0, atol=1e-12):
+            out.append(V[0])
+        out.extend(V[1:])
         pos = hi
     for v in range(int(np.floor(pos)) + 1, len(W)):
         if v > pos + 1e-12:
@@ -195,3 +196,99 @@ def _apply(W, applied):
     Wn = np.array(out)
     keep = np.r_[True, np.any(np.abs(np.diff(Wn, axis=0)) > 1e-12, axis=1)]
     return Wn[keep]
+
+
+def _partial(W, i, ua, j, ub, sel):
+    """The polyline (m, nq) from the point at segment i, fraction ua, to the point at
+    segment j, fraction ub, along W, with the positions ``sel`` (nq,) bool moved linearly
+    between their values at the two points (by the path's own parameter) while the others
+    follow the path (Geraerts and Overmars' partial shortcut)."""
+    a = W[i] + ua * (W[i + 1] - W[i])
+    b = W[j] + ub * (W[j + 1] - W[j])
+    V = np.vstack([a[None], W[i + 1 : j + 1], b[None]])
+    d = np.linalg.norm(np.diff(V[:, ~sel], axis=0), axis=1) if (~sel).any() else None
+    if d is None or d.sum() <= 1e-12:
+        d = np.ones(len(V) - 1)
+    t = np.concatenate([[0.0], np.cumsum(d)]) / max(d.sum(), 1e-300)
+    V = V.copy()
+    V[:, sel] = a[sel] + t[:, None] * (b[sel] - a[sel])
+    return V
+
+
+def partial_shortcut(
+    world,
+    W,
+    cost,
+    groups,
+    seed: int = 0,
+    rounds: int = 4,
+    batch: int = 24,
+    n_draw: int = 96,
+    min_saving_s: float = 1e-3,
+    stats: dict | None = None,
+):
+    """Partial shortcuts: each round draws ``n_draw`` candidates (two random points of the
+    path, weighted by segment time, and one of ``groups``, (nq,) bool masks), in which that
+    group moves straight between the two points while the others follow the path; ranks them
+    by the time they save, checks the best ``batch`` as one batch (coarse, then the path
+    check's samples) and applies the free ones that do not overlap. A detour that swings the
+    wrist out and back while the arm turns loses the swing. W (k, nq) free -> (k', nq)."""
+    from flexdrake.world.paths import check_paths
+
+    W = np.asarray(W, float)
+    rng = np.random.default_rng(seed + 1)
+    st = {"partial_rounds": 0, "partial_checked": 0, "partial_applied": 0}
+    groups = [np.asarray(g, bool) for g in groups if np.asarray(g, bool).any()]
+    for _ in range(rounds):
+        if len(W) < 3 or not groups:
+            break
+        st["partial_rounds"] += 1
+        seg = cost(W[:-1], W[1:])
+        w = seg / max(seg.sum(), 1e-12)
+        k = len(W) - 1
+        cands, Vs = [], []
+        for _ in range(n_draw):
+            i, j = sorted(rng.choice(k, 2, replace=True, p=w))
+            ua, ub = rng.uniform(0.0, 1.0, 2)
+            if i == j and ub <= ua:
+                continue
+            if i == j:  # inside one segment: a straight piece already
+                continue
+            g = groups[int(rng.integers(len(groups)))]
+            cands.append((int(i), float(ua), int(j), float(ub)))
+            Vs.append(_partial(W, i, ua, j, ub, g))
+        if not cands:
+            break
+        csum = np.concatenate([[0.0], np.cumsum(seg)])
+        saving = np.empty(len(cands))
+        for x, ((i, _ua, j, _ub), V) in enumerate(zip(cands, Vs, strict=True)):
+            before = (
+                cost(V[0][None], W[i + 1][None])[0]
+                + (csum[j] - csum[i + 1])
+                + cost(W[j][None], V[-1][None])[0]
+            )
+            saving[x] = before - cost(V[:-1], V[1:]).sum()
+        order = [int(x) for x in np.argsort(-saving) if saving[x] > min_saving_s][:batch]
+        if not order:
+            break
+        paths = [Vs[x] for x in order]
+        coarse = check_paths(world, paths, math.radians(4.0), 0.04, exact=False)
+        free = np.zeros(len(paths), bool)
+        fine = np.flatnonzero(coarse)[: max(6, batch // 2)]
+        if len(fine):
+            free[fine] = check_paths(world, [paths[x] for x in fine])
+        st["partial_checked"] += len(order)
+        used: list[tuple[float, float]] = []
+        applied = []
+        for x, ok in zip(order, free, strict=True):
+            i, ua, j, ub = cands[x]
+            lo, hi = i + ua, j + ub
+            if ok and all(hi <= a0 or lo >= b0 for a0, b0 in used):
+                used.append((lo, hi))
+                applied.append((lo, hi, Vs[x]))
+        if applied:
+            st["partial_applied"] += len(applied)
+            W = _apply(W, applied)
+    if stats is not None:
+        stats.update(st)
+    return W
