@@ -28,7 +28,7 @@ class ManyChecks:
         environment says free, else the root-sphere-pair lower bound (the verdict is already
         colliding, and the minimum stays a valid lower bound)."""
         R, p = self.kin.poses(Q)
-        env, up, _ = self._env(R, p, decide=True, horizon=None if accurate else 0.0)
+        env, up = self._env_many(R, p, None if accurate else 0.0)
         self_d = np.empty(len(Q))
         col = env < self.margin_m
         # the exact pass only where the bounds straddle the margin: an upper bound below it
@@ -45,11 +45,25 @@ class ManyChecks:
         if col.any():
             self_d[col] = self.self_screen.link_bound(R[col], p[col])
         horizon = max(self.config.self_horizon_m, self.margin_m)
-        if (~col).any():
+        bound = col.copy()
+        free = np.flatnonzero(~col)
+        if len(free):
+            # the sphere-pair bounds of every free row; Drake's exact distance only for the
+            # link pairs they leave (below the margin; with ``accurate``, those that may hold
+            # the smallest distance below the horizon, as in check)
+            lo, thr = self._kernels.self_many(R[free], p[free], self.margin_m, horizon)
+            ask = lo <= thr[:, None] if accurate else lo < self.margin_m
             with self.query() as dm:
-                for i in np.flatnonzero(~col):
-                    self_d[i] = dm.min_self_distance(Q[i], horizon)
-        bound = col | (self_d >= horizon)
+                for k, i in enumerate(free.tolist()):
+                    rows = np.flatnonzero(ask[k])
+                    if len(rows):
+                        dm.set_positions(Q[i])
+                    geoms = [g for j in rows.tolist() for g in self._self_geoms[j]]
+                    d, _ = dm.pair_distances(geoms, horizon, -np.inf)
+                    others = lo[k][~ask[k]]
+                    b = float(others.min()) if len(others) else np.inf
+                    self_d[i] = min(b, d)
+                    bound[i] = b < d or d >= horizon
         return env, self_d, bound, self._base(p)
 
     def check_many(self, Q, accurate: bool = False, exact: bool = True) -> ManyReport:

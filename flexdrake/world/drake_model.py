@@ -72,6 +72,10 @@ class RobotQuery:
         self.plant.SetPositions(self.plant_context, q)
         return self._poses(link_names)
 
+    def set_positions(self, q: np.ndarray) -> None:
+        """Set q (nq,) in the context (for :meth:`pair_distances`)."""
+        self.plant.SetPositions(self.plant_context, q)
+
     def _poses(self, link_names: list[str]):
         """Link poses at the configuration already set in the context (see link_poses)."""
         index = self._bodies.get(tuple(link_names))
@@ -101,6 +105,55 @@ class RobotQuery:
             if d < detail_below:
                 out.append(self._pair(qo, r))
         return R, p, best, out
+
+    def pair_distances(self, geometry_pairs, max_distance: float, detail_below: float, poses=None):
+        """The exact signed distances of the given SceneGraph geometry pairs (id_A, id_B) at
+        the configuration already set in the context (:meth:`link_poses`): (d, pairs) as
+        :meth:`poses_and_self` over those pairs alone (d: ``max_distance`` if none closer).
+
+        poses : (R (n, 3, 3), p (n, 3), frames) the link poses at that configuration and
+            :meth:`geometry_frames` of their names: the witness points from them (numpy)
+            instead of Drake's pose objects (the same points, cheaper)."""
+        best = float(max_distance)
+        out = []
+        if not geometry_pairs:
+            return best, out
+        qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
+        for ga, gb in geometry_pairs:
+            r = qo.ComputeSignedDistancePairClosestPoints(ga, gb)
+            d = float(r.distance)
+            best = min(best, d)
+            if d < detail_below:
+                out.append(self._pair(qo, r) if poses is None else self._pair_at(r, *poses))
+        return best, out
+
+    def geometry_frames(self, link_names: list[str]) -> dict:
+        """GeometryId -> (index into link_names, R_BG (3, 3), p_BG (3,)): each robot
+        geometry's fixed pose in its body's frame (cached on the robot)."""
+
+        def make():
+            inspector = self.scene_graph.model_inspector()
+            index = {n: i for i, n in enumerate(link_names)}
+            out = {}
+            for gid, body in self._body_of.items():
+                if body in index:
+                    X = inspector.GetPoseInFrame(gid).GetAsMatrix4()
+                    out[gid] = (index[body], X[:3, :3].copy(), X[:3, 3].copy())
+            return out
+
+        return self.robot.cached(("world.geometry_frames", tuple(link_names)), make)
+
+    def _pair_at(self, r, R, p, frames) -> SelfPair:
+        ka, Ra, pa = frames[r.id_A]
+        kb, Rb, pb = frames[r.id_B]
+        return SelfPair(
+            self._body_of.get(r.id_A, "?"),
+            self._body_of.get(r.id_B, "?"),
+            float(r.distance),
+            R[ka] @ (Ra @ r.p_ACa + pa) + p[ka],
+            R[kb] @ (Rb @ r.p_BCb + pb) + p[kb],
+            np.asarray(r.nhat_BA_W, float).reshape(3),
+        )
 
     def point_jacobian(self, body_name: str, p_W: np.ndarray) -> np.ndarray:
         """(3, nq) d p_W / d q of a point fixed to a body at the last set configuration."""

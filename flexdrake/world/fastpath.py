@@ -41,6 +41,33 @@ class FastPath:
             lo[sel], hi[sel] = a, b
         return lo, hi
 
+    def _kernel_fields(self):
+        """The fields as the compiled kernels take them, or None (a view's field: numpy)."""
+        k = getattr(self, "_kernels", None)
+        return None if k is None else k.fields(self.field, self.floor_field)
+
+    def _env_one(self, R, p, horizon=None, keep_contacts=True):
+        """:meth:`_env` of one configuration (R (1, nl, 3, 3), p (1, nl, 3)) with
+        ``keep_contacts``, compiled (:mod:`.compiled`) where the fields allow it."""
+        F = self._kernel_fields()
+        if F is None:
+            return self._env(R, p, keep_contacts=keep_contacts, horizon=horizon)
+        h = self.config.horizon_m if horizon is None else horizon
+        lo, up, raw = self._kernels.descend_one(
+            R[0], p[0], F, float(self.config.margin_m), float(h), bool(keep_contacts)
+        )
+        return np.array([lo]), np.array([up]), raw
+
+    def _env_many(self, R, p, horizon=None):
+        """(lower (m,), upper (m,)) of :meth:`_env` with ``decide``, compiled where the fields
+        allow it (the full corner bounds throughout: the same verdicts)."""
+        F = self._kernel_fields()
+        if F is None:
+            lo, up, _ = self._env(R, p, decide=True, horizon=horizon)
+            return lo, up
+        h = self.config.horizon_m if horizon is None else horizon
+        return self._kernels.descend_many(R, p, F, float(self.config.margin_m), float(h))
+
     def _sphere_upper(self, node: np.ndarray, flo: np.ndarray, fhi: np.ndarray) -> np.ndarray:
         """(n,) upper bounds on the clearance of the shape pieces of sphere ``node`` (n,) from
         the field's bounds (flo, fhi) at their centres: at most d(c) + sd_S(c) when the
@@ -161,36 +188,57 @@ class FastPath:
 
         if not raw:
             return []
-        node = np.concatenate([r[1] for r in raw])
-        centre = np.concatenate([r[2] for r in raw])
-        lb = np.concatenate([r[3] for r in raw])
+        if len(raw) == 1:
+            _, node, centre, lb = raw[0]
+        else:
+            node = np.concatenate([r[1] for r in raw])
+            centre = np.concatenate([r[2] for r in raw])
+            lb = np.concatenate([r[3] for r in raw])
         out = []
-        from flexdrake.world.unknown import unknown_contacts
-
         floor_nodes = self._node_floor[node]
-        is_unknown, found = unknown_contacts(self, self.tree.link[node], centre, lb, floor_nodes)
-        for li, d, voxel in found:
-            out.append(Contact(self.kin.link_names[li], "unknown", "unknown", d, voxel))
+        link_all = self.tree.link[node]
+        if getattr(self, "unknown_field", None) is not None:
+            from flexdrake.world.unknown import unknown_contacts
+
+            is_unknown, found = unknown_contacts(self, link_all, centre, lb, floor_nodes)
+            for li, d, voxel in found:
+                out.append(Contact(self.kin.link_names[li], "unknown", "unknown", d, voxel))
+        else:
+            is_unknown = None
         for floor in (False, True):
             sc = self.verifier.floor if floor else self.verifier.full
-            sel = np.flatnonzero((floor_nodes == floor) & ~is_unknown)
-            if not len(sel) or sc is None:
+            if sc is None:
                 continue
+            want = floor_nodes == floor
+            if is_unknown is not None:
+                want &= ~is_unknown
+            sel = np.flatnonzero(want)
+            if not len(sel):
+                continue
+            if len(sc.names) == 1:  # one part: each link's lowest sphere alone is kept
+                sel = sel[_first_of_groups(link_all[sel], lb[sel])]
             res = sc.scene.compute_closest_points(o3d.core.Tensor(centre[sel].astype(np.float32)))
             cp = res["points"].numpy().astype(float)
             gid = res["geometry_ids"].numpy().astype(np.int64)
-            link = self.tree.link[node[sel]]
-            key = link * (len(sc.names) + 1) + gid
-            order = np.lexsort((lb[sel], key))
-            first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
-            for i in first:
+            link = link_all[sel]
+            lb_s = lb[sel]
+            first = _first_of_groups(link * (len(sc.names) + 1) + gid, lb_s)
+            names = self.kin.link_names
+            for i in first.tolist():
                 out.append(
-                    Contact(
-                        self.kin.link_names[link[i]],
-                        sc.names[int(gid[i])],
-                        "environment",
-                        float(lb[sel][i]),
-                        cp[i],
-                    )
+                    Contact(names[link[i]], sc.names[gid[i]], "environment", float(lb_s[i]), cp[i])
                 )
-        return sorted(out, key=lambda c: c.distance_m)
+        out.sort(key=lambda c: c.distance_m)
+        return out
+
+
+def _first_of_groups(key: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """Indices of the smallest ``value`` of each distinct ``key`` (both (n,)), by key."""
+    if len(key) == 1:
+        return np.zeros(1, np.int64)
+    order = np.lexsort((value, key))
+    k = key[order]
+    keep = np.empty(len(k), bool)
+    keep[0] = True
+    np.not_equal(k[1:], k[:-1], out=keep[1:])
+    return order[keep]

@@ -115,3 +115,23 @@ class SelfScreen:
             a = np.concatenate(new_a)[order]
             b = np.concatenate(new_b)[order]
         return lower, undecided
+
+
+def candidate_geometry_pairs(drake_model, link_pairs: list[tuple[int, int]], link_names):
+    """For each link pair of ``link_pairs`` (from :func:`candidate_link_pairs`), the
+    SceneGraph geometry pairs (id_A, id_B) between them that it checks, each ordered by id
+    (as Drake orders a pairwise query's results)."""
+    inspector = drake_model.scene_graph.model_inspector()
+    index = {n: i for i, n in enumerate(link_names)}
+    pos = {pair: k for k, pair in enumerate(link_pairs)}
+    out: list[list] = [[] for _ in link_pairs]
+    for ga, gb in inspector.GetCollisionCandidates():
+        a = drake_model._body_of.get(ga)
+        b = drake_model._body_of.get(gb)
+        if a in index and b in index and a != b:
+            k = pos.get(tuple(sorted((index[a], index[b]))))
+            if k is not None:
+                out[k].append((ga, gb) if ga.get_value() < gb.get_value() else (gb, ga))
+    for g in out:
+        g.sort(key=lambda ab: (ab[0].get_value(), ab[1].get_value()))
+    return out

@@ -42,7 +42,7 @@ from flexdrake.world.kinematics import Kinematics
 from flexdrake.world.lattice import clip_above
 from flexdrake.world.parts import WorldPart
 from flexdrake.world.reports import CollisionReport, Contact, PathReport
-from flexdrake.world.selfcheck import SelfScreen, candidate_link_pairs
+from flexdrake.world.selfcheck import SelfScreen, candidate_geometry_pairs, candidate_link_pairs
 from flexdrake.world.shapes import robot_shapes
 from flexdrake.world.spheres import SphereTree, build_sphere_tree
 from flexdrake.world.verify import ExactVerifier, shape_samples
@@ -190,9 +190,14 @@ class World(FastPath, ManyChecks):
         self._lock = threading.Lock()
         first = RobotQuery(robot)
         self._pool: list[RobotQuery] = [first]
-        self.self_screen = SelfScreen(
-            self.tree, candidate_link_pairs(first, self.kin.link_names), config.margin_m
-        )
+        link_pairs = candidate_link_pairs(first, self.kin.link_names)
+        self.self_screen = SelfScreen(self.tree, link_pairs, config.margin_m)
+        # the compiled fast path (:mod:`.compiled`), and Drake's geometry pairs of each
+        # candidate link pair: the exact self distance only for the pairs the spheres leave
+        self._self_geoms = candidate_geometry_pairs(first, link_pairs, self.kin.link_names)
+        from flexdrake.world.compiled import Kernels
+
+        self._kernels = Kernels(self.tree, is_floor, link_pairs)
         spacing = float(config.verify_spacing_m)
         samples = robot.cached(
             ("world.verify_samples", spacing), lambda: shape_samples(self.shapes, spacing)
@@ -265,6 +270,18 @@ class World(FastPath, ManyChecks):
             lap("unknown_merge")
         if not parts:
             self.warnings.append("no environment parts: only robot self-collision is checked")
+        self._warm_up()
+        lap("compiled")
+
+    def _warm_up(self) -> None:
+        """Run the compiled kernels once (numba compiles them on first use, or loads them
+        from its cache): at build, not inside the first check."""
+        q = np.clip(np.zeros(self.nq), self.robot.q_lower, self.robot.q_upper)
+        R, p = self.kin.poses(q[None])
+        self._env_one(R, p)
+        self._env_many(R, p, 0.0)
+        self._kernels.self_one(R[0], p[0], self.margin_m, self.margin_m)
+        self._kernels.self_many(R, p, self.margin_m, self.margin_m)
 
     # -- inputs ---------------------------------------------------------------------------
     @property
@@ -319,6 +336,28 @@ class World(FastPath, ManyChecks):
             with self._lock:
                 self._pool.append(dm)
 
+    def _self_distance(self, dm, R, p, horizon: float, detail_below: float, exact=True):
+        """The robot-robot clearance at the configuration set in ``dm`` (link poses R (nl, 3,
+        3), p (nl, 3)): (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact, capped at
+        ``horizon``; pairs closer than ``detail_below``), with Drake's exact distance asked
+        only for the link pairs whose sphere bound (:func:`.compiled._self_core`) does not
+        rule them out: a pair whose bound is above the threshold thr = max(margin, min(U,
+        horizon)) (U: a sphere pair's upper bound) holds neither the smallest distance below
+        the horizon nor one below the margin.
+
+        exact=False: the verdict only (Drake for the pairs whose bound is below the margin);
+        returns (d, pairs, is_bound), d then a lower bound where is_bound."""
+        lo, thr = self._kernels.self_one(R, p, self.margin_m, horizon)
+        ask = np.flatnonzero(lo <= thr if exact else lo < self.margin_m)
+        geoms = [g for k in ask.tolist() for g in self._self_geoms[k]]
+        frames = dm.geometry_frames(self.kin.link_names)
+        d, pairs = dm.pair_distances(geoms, horizon, detail_below, (R, p, frames))
+        if exact:
+            return d, pairs
+        lo[ask] = np.inf
+        b = float(lo.min()) if len(lo) else math.inf
+        return (b, pairs, True) if b < d else (d, pairs, d >= horizon)
+
     def self_pairs(self, q, max_distance: float) -> list[SelfPair]:
         """Robot-robot pairs closer than ``max_distance`` (m) at q (nq,), exact (SceneGraph)."""
         q = self.check_q(q)
@@ -347,14 +386,20 @@ class World(FastPath, ManyChecks):
                 out.append(self.reach.outside_warning(p_base, self.env_box))
         return out
 
-    def _report(self, q, p_base, env_lo, env_up, self_d, self_h, contacts, exact=False):
-        """The CollisionReport of one configuration from its bounds (see :meth:`check`)."""
+    def _report(
+        self, q, p_base, env_lo, env_up, self_d, self_h, contacts, exact=False, self_bound=None
+    ):
+        """The CollisionReport of one configuration from its bounds (see :meth:`check`);
+        ``self_bound``: self_d is a lower bound, not the exact distance (None: exact below
+        the horizon self_h)."""
         margin = self.margin_m
         lower = min(env_lo, self_d)
         violation, problems = self._limits(q)
+        if self_bound is None:
+            self_bound = self_d >= self_h
         # how far ``lower`` may sit below the true minimum: the truth is at most the room's
         # upper bound and the exact self distance (unknown above the self horizon)
-        upper = min(env_up, self_d if self_d < self_h else math.inf)
+        upper = min(env_up, math.inf if self_bound else self_d)
         deviation = max(upper - lower, 0.0) if upper > lower else 0.0
         if problems:
             status = Status.INVALID
@@ -376,7 +421,7 @@ class World(FastPath, ManyChecks):
             min_clearance_m=float(lower),
             env_clearance_m=float(env_lo),
             self_clearance_m=float(self_d),
-            self_clearance_is_bound=bool(self_d >= self_h),
+            self_clearance_is_bound=bool(self_bound),
             margin_m=margin,
             deviation_m=float(deviation),
             limit_violation=violation,
@@ -402,8 +447,11 @@ class World(FastPath, ManyChecks):
         q = self.check_q(q)
         self_h = max(self.config.self_horizon_m, self.margin_m)
         with self.query() as dm:
-            R, p, self_d, pairs = dm.poses_and_self(q, self.kin.link_names, self_h, self.margin_m)
-        lo, up, raw = self._env(R, p, keep_contacts=True)
+            R, p = dm.link_poses(q, self.kin.link_names)
+            self_d, pairs, self_b = self._self_distance(
+                dm, R[0], p[0], self_h, self.margin_m, exact=False
+            )
+        lo, up, raw = self._env_one(R, p)
         margin = self.margin_m
         if lo[0] < margin <= up[0] and self._limits(q)[0] <= self.config.limit_tol:
             # the exact second opinion where the field's bound cannot decide
@@ -413,8 +461,9 @@ class World(FastPath, ManyChecks):
         for s in pairs:
             contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
         return self._report(
-            q, self._base(p)[0], float(lo[0]), float(up[0]), self_d, self_h, contacts
-        )
+            q, self._base(p)[0], float(lo[0]), float(up[0]), self_d, self_h, contacts,
+            self_bound=self_b,
+        )  # fmt: skip
 
     def clearance(self, q, horizon_m: float | None = None) -> float:
         """A lower bound (m) on the clearance of q (nq,): min of the room and the self
@@ -428,8 +477,9 @@ class World(FastPath, ManyChecks):
         q = self.check_q(q)
         self_h = max(self.config.self_horizon_m, self.margin_m)
         with self.query() as dm:
-            R, p, self_d, _ = dm.poses_and_self(q, self.kin.link_names, self_h, -math.inf)
-        lo, _, _ = self._env(R, p, horizon=horizon_m)
+            R, p = dm.link_poses(q, self.kin.link_names)
+            self_d, _, _ = self._self_distance(dm, R[0], p[0], self_h, -math.inf, exact=False)
+        lo, _, _ = self._env_one(R, p, horizon=horizon_m, keep_contacts=False)
         return float(min(lo[0], self_d))
 
     # -- paths (see :mod:`.paths`) ---------------------------------------------------------
