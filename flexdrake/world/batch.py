@@ -5,7 +5,8 @@
 The verdicts are those of :meth:`World.check`; spheres are refined only as far as each
 verdict needs, the exact second opinion (:mod:`.exact`) runs only where the field's two
 bounds straddle the margin (an upper bound below it is a certain contact), and Drake's exact
-self distance only where the room says free.
+self distance only where the room says free, and there only for the link pairs whose sphere
+bound (:mod:`.compiled`) is below the margin.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ class ManyChecks:
             # the sphere-pair bounds of every free row; Drake's exact distance only for the
             # link pairs they leave (below the margin; with ``accurate``, those that may hold
             # the smallest distance below the horizon, as in check)
-            lo, thr = self._kernels.self_many(R[free], p[free], self.margin_m, horizon)
+            lo, thr, _ = self._kernels.self_many(R[free], p[free], self.margin_m, horizon)
             ask = lo <= thr[:, None] if accurate else lo < self.margin_m
             with self.query() as dm:
                 for k, i in enumerate(free.tolist()):
@@ -76,7 +77,10 @@ class ManyChecks:
         refined only as far as the verdict needs (fast; a clearance above the margin is then
         a loose bound), with ``accurate`` as far as :meth:`check` refines (within its
         deviation bound below the horizon). For colliding rows the self part of the bound is
-        coarse (one sphere per link; ``self_clearance_is_bound`` is true). ``exact=False``
+        coarse (one sphere per link; ``self_clearance_is_bound`` is true); for free rows it is
+        Drake's exact distance where a link pair's sphere bound is below the margin (with
+        ``accurate``: where it may hold the smallest distance below the horizon), else that
+        bound (``self_clearance_is_bound``). ``exact=False``
         skips the exact second opinion (:mod:`flexdrake.world.exact`): the field's bound
         alone, stricter and faster (a sampling planner's validity test, whose paths are then
         checked with it)."""

@@ -8,8 +8,8 @@ microseconds where the numpy versions pay about 100 numpy calls per tree level. 
 versions stay: they serve views whose field is not a plain :class:`DistanceField` (the
 workpiece allowance) and the callers that want the final spheres (``witness``).
 
-numba compiles on first use (``cache=True``: once per machine, a few seconds, then loaded
-from ``__pycache__``); :func:`warm_up` runs every kernel once on tiny inputs, at world build.
+numba compiles on first use (``cache=True``: once per machine, about 15 s, then loaded from
+``__pycache__`` in about 0.3 s); :func:`warm_up` runs every kernel once, at world build.
 """
 
 from __future__ import annotations
@@ -224,9 +224,12 @@ def _self_core(
     """Sphere-pair bounds of the self clearance per candidate link pair, at link poses R (nl,
     3, 3), p (nl, 3), from the root pairs (a0, b0) of link pair k0 (each (n,)).
 
-    A sphere pair's lower bound is ``|c_a - c_b| - r_a - r_b``; its upper bound ``|c_a - c_b|
-    + max(sd_a, 0) + max(sd_b, 0)`` (sd = overshoot - radius: the centre's distance to its
-    shape when outside it, and a point of the shape when inside). A pair is refined (its
+    A sphere pair's lower bound is ``|c_a - c_b| - r_a - r_b``; its upper bound
+    ``max(|c_a - c_b| + sd_a + sd_b, 0)`` with sd = overshoot - radius, the centre's signed
+    distance to its shape: outside, a point of the shape lies sd from the centre; inside,
+    the ball of radius -sd about it lies in the shape, so the points of the two shapes
+    nearest along c_a -> c_b are at most that far apart (and a negative value means the
+    shapes meet: the signed distance is <= 0). A pair is refined (its
     larger non-leaf sphere split) while its lower bound is below thr = max(margin, min(U,
     horizon)), U the best upper bound so far; a link pair with a pair of leaves below the
     margin is not refined further (the caller asks Drake for its exact distance); one that
@@ -235,9 +238,9 @@ def _self_core(
     more than :data:`SELF_GIVE_UP` stops with the bound -inf (Drake's one pair query is cheaper
     than more refinement of two overlapping links).
 
-    Returns (lower (n_pairs,), thr): the smallest final lower bound of each link pair (+inf
-    for none) and the final threshold. A link pair whose bound is >= thr cannot hold the
-    smallest self distance below the horizon, nor one below the margin."""
+    Returns (lower (n_pairs,), thr, upper): the smallest final lower bound of each link
+    pair (+inf for none), the final threshold and U. A link pair whose bound is >= thr cannot
+    hold the smallest self distance below the horizon, nor one below the margin."""
     n = a0.shape[0]
     lower = np.full(n_pairs, _INF)
     hit = np.zeros(n_pairs, np.bool_)
@@ -267,7 +270,7 @@ def _self_core(
             count[k] += 1
             if (lo < margin and leaf[a] and leaf[b]) or count[k] > SELF_GIVE_UP:
                 hit[k] = True
-            upper = min(upper, d + max(over[a] - rad[a], 0.0) + max(over[b] - rad[b], 0.0))
+            upper = min(upper, max(d + (over[a] - rad[a]) + (over[b] - rad[b]), 0.0))
         thr = max(margin, min(upper, horizon))
         m2 = 0
         for i in range(n):
@@ -310,14 +313,14 @@ def _self_core(
     for k in range(n_pairs):
         if hit[k] and count[k] > SELF_GIVE_UP:  # undecided after that many: Drake decides
             lower[k] = -_INF
-    return lower, thr
+    return lower, thr, upper
 
 
 @njit(cache=True, nogil=True)
 def _self_many(R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, margin, horizon,
-               budget, lower, thr):  # fmt: skip
+               budget, lower, thr, upper):  # fmt: skip
     for k in range(R.shape[0]):
-        lo, th = _self_core(
+        lo, th, up = _self_core(
             R[k],
             p[k],
             cL,
@@ -336,6 +339,7 @@ def _self_many(R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, m
         )
         lower[k, :] = lo
         thr[k] = th
+        upper[k] = up
 
 
 def field_args(fld) -> tuple | None:
@@ -479,30 +483,45 @@ class Kernels:
         )
         return lower, upper
 
-    def self_one(self, R, p, margin, horizon) -> tuple[np.ndarray, float]:
-        """(lower (n_pairs,), thr) of :func:`_self_core` at R (nl, 3, 3), p (nl, 3); the link
-        pairs without spheres get -inf."""
+    def self_one(self, R, p, margin, horizon, budget=None) -> tuple[np.ndarray, float, float]:
+        """(lower (n_pairs,), thr, upper) of :func:`_self_core` at R (nl, 3, 3), p (nl, 3);
+        the link pairs without spheres get -inf. budget: None for :data:`SELF_BUDGET`."""
         t = self.T
-        lo, thr = _self_core(
+        b = self.budget if budget is None else int(budget)
+        lo, thr, up = _self_core(
             np.ascontiguousarray(R, float),
             np.ascontiguousarray(p, float),
             t[0], t[1], t[2], t[3], t[4], t[5],
-            *self.pairs, self.n_pairs, float(margin), float(horizon), self.budget,
+            *self.pairs, self.n_pairs, float(margin), float(horizon), b,
         )  # fmt: skip
         lo[self.unscreened] = -np.inf
-        return lo, float(thr)
+        return lo, float(thr), float(up)
 
-    def self_many(self, R, p, margin, horizon) -> tuple[np.ndarray, np.ndarray]:
-        """(lower (m, n_pairs), thr (m,)) of :func:`_self_core` for each configuration."""
+    def self_many(self, R, p, margin, horizon, budget=None):
+        """(lower (m, n_pairs), thr (m,), upper (m,)) of :func:`_self_core` for each
+        configuration."""
         m = len(R)
         lower = np.empty((m, self.n_pairs))
         thr = np.empty(m)
+        upper = np.empty(m)
         t = self.T
+        b = self.budget if budget is None else int(budget)
         _self_many(
             np.ascontiguousarray(R, float),
             np.ascontiguousarray(p, float),
             t[0], t[1], t[2], t[3], t[4], t[5],
-            *self.pairs, self.n_pairs, float(margin), float(horizon), self.budget, lower, thr,
+            *self.pairs, self.n_pairs, float(margin), float(horizon), b, lower, thr, upper,
         )  # fmt: skip
         lower[:, self.unscreened] = -np.inf
-        return lower, thr
+        return lower, thr, upper
+
+
+def warm_up(world) -> None:
+    """Run every kernel once on ``world`` (a :class:`World`) at a posture within the joint
+    limits: numba compiles them on first use (or loads them from its cache)."""
+    q = np.clip(np.zeros(world.nq), world.robot.q_lower, world.robot.q_upper)
+    R, p = world.kin.poses(q[None])
+    world._env_one(R, p)
+    world._env_many(R, p, 0.0)
+    world._kernels.self_one(R[0], p[0], world.margin_m, world.margin_m)
+    world._kernels.self_many(R, p, world.margin_m, world.margin_m)

@@ -9,7 +9,8 @@ Clearances are reported apart and uncapped: ``env_clearance_m`` (robot-room, a l
 within ``deviation_m`` of the truth below the world's horizon; ``null`` in JSON without an
 environment) and ``self_clearance_m`` (robot-robot). Drake's robot-robot query stops at the
 world's ``self_horizon_m``: when nothing is closer, ``self_clearance_m`` is that horizon and
-``self_clearance_is_bound`` is true: read it as ">= self_clearance_m".
+``self_clearance_is_bound`` is true: read it as ">= self_clearance_m" (also where the robot's
+sphere trees prove the pairs clear of the margin and Drake is not asked).
 """
 
 from __future__ import annotations
@@ -65,8 +66,11 @@ class CollisionReport(Result):
         ``limit_problems``)
     min_clearance_m : min(env_clearance_m, self_clearance_m), a lower bound (m)
     env_clearance_m : robot-room clearance lower bound (m; inf without an environment)
-    self_clearance_m : robot-robot clearance (m); ``self_clearance_is_bound``: nothing is
-        closer than this (the query horizon), read ">="
+    self_clearance_m : robot-robot clearance (m); ``self_clearance_is_bound``: read ">=":
+        the query horizon (nothing closer), or the sphere-pair bound where the robot's sphere
+        trees prove every pair clear of the margin (Drake's exact distance is asked only for
+        the pairs they cannot clear; the bound lies within twice the leaves' overshoot of
+        the truth)
     margin_m : the world's margin; deviation_m : how far the bound may sit below the truth
     limit_violation : largest excess over a joint limit (rad or m; 0 within the limits)
     limit_problems : one line per position beyond its limits (angles in degrees)
@@ -128,8 +132,9 @@ class ManyReport(Result):
     statuses : (m,) str, ok | colliding | invalid per row
     min_clearance_m, env_clearance_m, self_clearance_m : (m,) float lower bounds (m);
         by default refined only as far as the verdict needs (see :meth:`World.check_many`)
-    self_clearance_is_bound : (m,) bool, the self value is the query horizon or the coarse
-        one-sphere-per-link bound of a colliding row (read ">=")
+    self_clearance_is_bound : (m,) bool, the self value is the query horizon, the coarse
+        one-sphere-per-link bound of a colliding row or the sphere-pair bound of a free row
+        (read ">=")
     limit_violation : (m,) float, rad or m (0 within the limits)
     warnings : build-time warnings and rows whose reach lies outside the environment
     clearance_kind : ``signed`` or ``unsigned_distance`` (the room has open parts: the room

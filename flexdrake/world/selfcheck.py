@@ -13,6 +13,10 @@ import numpy as np
 
 from flexdrake.world.spheres import SphereTree, group_min
 
+#: the self screen's budget in :meth:`World.check` (tight: refined to the leaves, the
+#: reported bound within the leaves' overshoot of the truth)
+TIGHT_BUDGET = 1 << 30
+
 
 def candidate_link_pairs(drake_model, link_names: list[str]) -> list[tuple[int, int]]:
     """Link index pairs (a < b) that SceneGraph checks for collision (not filtered)."""
@@ -135,3 +139,35 @@ def candidate_geometry_pairs(drake_model, link_pairs: list[tuple[int, int]], lin
     for g in out:
         g.sort(key=lambda ab: (ab[0].get_value(), ab[1].get_value()))
     return out
+
+
+def self_distance(world, dm, R, p, horizon: float, detail_below: float, exact: bool = True):
+    """The robot-robot clearance at the configuration set in ``dm`` (a RobotQuery; link poses
+    R (nl, 3, 3), p (nl, 3)), Drake's exact distance asked only for the link pairs whose
+    sphere bound (:func:`flexdrake.world.compiled._self_core`) does not settle them.
+
+    exact=True: (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact, capped at
+    ``horizon``; pairs closer than ``detail_below``): a link pair whose bound is above thr =
+    max(margin, min(U, horizon)) (U: a sphere pair's upper bound) holds neither the smallest
+    distance below the horizon nor one below the margin.
+
+    exact=False: Drake only for the link pairs whose bound is below the margin (the verdict
+    needs their exact distance, and the contacts come from them); returns (d, pairs,
+    is_bound, upper): d the smaller of their exact distance and the other pairs' sphere
+    bounds (refined to the leaves), is_bound when d is such a bound (or the horizon), upper
+    an upper bound on the self distance (inf: none below the horizon)."""
+    lo, thr, up = world._kernels.self_one(
+        R, p, world.margin_m, horizon, None if exact else TIGHT_BUDGET
+    )
+    ask = np.flatnonzero(lo <= thr if exact else lo < world.margin_m)
+    geoms = [g for k in ask.tolist() for g in world._self_geoms[k]]
+    frames = dm.geometry_frames(world.kin.link_names)
+    d, pairs = dm.pair_distances(geoms, horizon, detail_below, (R, p, frames))
+    if exact:
+        return d, pairs
+    lo[ask] = np.inf
+    b = float(lo.min()) if len(lo) else np.inf
+    upper = min(up, d if d < horizon else np.inf)
+    if b < d:
+        return b, pairs, True, upper
+    return d, pairs, d >= horizon, upper

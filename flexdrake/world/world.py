@@ -2,11 +2,13 @@
 
 Fast path (conservative): sphere trees that contain the robot's primitives, placed by
 vectorised forward kinematics, against a distance field of the room with provable lower
-bounds (:mod:`.field`); a sphere is refined only where its bound cannot decide. Robot
-self-collision: Drake's exact SceneGraph signed distance on the robot's own plant
-(parent-child pairs filtered). The world builds no Drake plant: it uses ``robot.plant`` and
-``robot.scene_graph`` (contexts from a pool, one per thread) and keeps what it derives from
-the robot (kinematics, shapes, sphere trees) on the robot (:meth:`Robot.cached`).
+bounds (:mod:`.field`); a sphere is refined only where its bound cannot decide (compiled:
+:mod:`.compiled`). Robot self-collision: the same sphere trees pair by pair, and Drake's
+exact SceneGraph signed distance on the robot's own plant (parent-child pairs filtered) for
+the link pairs they cannot clear of the margin. The world builds no Drake plant: it uses
+``robot.plant`` and ``robot.scene_graph`` (contexts from a pool, one per thread) and keeps
+what it derives from the robot (kinematics, shapes, sphere trees) on the robot
+(:meth:`Robot.cached`).
 
 A configuration beyond the joint limits (``robot.limit_violation(q) > limit_tol``) is never
 free: its status is ``invalid``, naming each position, its value and its limit.
@@ -42,7 +44,12 @@ from flexdrake.world.kinematics import Kinematics
 from flexdrake.world.lattice import clip_above
 from flexdrake.world.parts import WorldPart
 from flexdrake.world.reports import CollisionReport, Contact, PathReport
-from flexdrake.world.selfcheck import SelfScreen, candidate_geometry_pairs, candidate_link_pairs
+from flexdrake.world.selfcheck import (
+    SelfScreen,
+    candidate_geometry_pairs,
+    candidate_link_pairs,
+    self_distance,
+)
 from flexdrake.world.shapes import robot_shapes
 from flexdrake.world.spheres import SphereTree, build_sphere_tree
 from flexdrake.world.verify import ExactVerifier, shape_samples
@@ -270,18 +277,10 @@ class World(FastPath, ManyChecks):
             lap("unknown_merge")
         if not parts:
             self.warnings.append("no environment parts: only robot self-collision is checked")
-        self._warm_up()
-        lap("compiled")
+        from flexdrake.world.compiled import warm_up
 
-    def _warm_up(self) -> None:
-        """Run the compiled kernels once (numba compiles them on first use, or loads them
-        from its cache): at build, not inside the first check."""
-        q = np.clip(np.zeros(self.nq), self.robot.q_lower, self.robot.q_upper)
-        R, p = self.kin.poses(q[None])
-        self._env_one(R, p)
-        self._env_many(R, p, 0.0)
-        self._kernels.self_one(R[0], p[0], self.margin_m, self.margin_m)
-        self._kernels.self_many(R, p, self.margin_m, self.margin_m)
+        warm_up(self)  # numba compiles (or loads) the kernels here, not in the first check
+        lap("compiled")
 
     # -- inputs ---------------------------------------------------------------------------
     @property
@@ -336,28 +335,6 @@ class World(FastPath, ManyChecks):
             with self._lock:
                 self._pool.append(dm)
 
-    def _self_distance(self, dm, R, p, horizon: float, detail_below: float, exact=True):
-        """The robot-robot clearance at the configuration set in ``dm`` (link poses R (nl, 3,
-        3), p (nl, 3)): (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact, capped at
-        ``horizon``; pairs closer than ``detail_below``), with Drake's exact distance asked
-        only for the link pairs whose sphere bound (:func:`.compiled._self_core`) does not
-        rule them out: a pair whose bound is above the threshold thr = max(margin, min(U,
-        horizon)) (U: a sphere pair's upper bound) holds neither the smallest distance below
-        the horizon nor one below the margin.
-
-        exact=False: the verdict only (Drake for the pairs whose bound is below the margin);
-        returns (d, pairs, is_bound), d then a lower bound where is_bound."""
-        lo, thr = self._kernels.self_one(R, p, self.margin_m, horizon)
-        ask = np.flatnonzero(lo <= thr if exact else lo < self.margin_m)
-        geoms = [g for k in ask.tolist() for g in self._self_geoms[k]]
-        frames = dm.geometry_frames(self.kin.link_names)
-        d, pairs = dm.pair_distances(geoms, horizon, detail_below, (R, p, frames))
-        if exact:
-            return d, pairs
-        lo[ask] = np.inf
-        b = float(lo.min()) if len(lo) else math.inf
-        return (b, pairs, True) if b < d else (d, pairs, d >= horizon)
-
     def self_pairs(self, q, max_distance: float) -> list[SelfPair]:
         """Robot-robot pairs closer than ``max_distance`` (m) at q (nq,), exact (SceneGraph)."""
         q = self.check_q(q)
@@ -387,11 +364,21 @@ class World(FastPath, ManyChecks):
         return out
 
     def _report(
-        self, q, p_base, env_lo, env_up, self_d, self_h, contacts, exact=False, self_bound=None
+        self,
+        q,
+        p_base,
+        env_lo,
+        env_up,
+        self_d,
+        self_h,
+        contacts,
+        exact=False,
+        self_bound=None,
+        self_up=None,
     ):
         """The CollisionReport of one configuration from its bounds (see :meth:`check`);
         ``self_bound``: self_d is a lower bound, not the exact distance (None: exact below
-        the horizon self_h)."""
+        the horizon self_h), with the upper bound ``self_up`` on the self distance."""
         margin = self.margin_m
         lower = min(env_lo, self_d)
         violation, problems = self._limits(q)
@@ -399,7 +386,7 @@ class World(FastPath, ManyChecks):
             self_bound = self_d >= self_h
         # how far ``lower`` may sit below the true minimum: the truth is at most the room's
         # upper bound and the exact self distance (unknown above the self horizon)
-        upper = min(env_up, math.inf if self_bound else self_d)
+        upper = min(env_up, (math.inf if self_up is None else self_up) if self_bound else self_d)
         deviation = max(upper - lower, 0.0) if upper > lower else 0.0
         if problems:
             status = Status.INVALID
@@ -448,8 +435,8 @@ class World(FastPath, ManyChecks):
         self_h = max(self.config.self_horizon_m, self.margin_m)
         with self.query() as dm:
             R, p = dm.link_poses(q, self.kin.link_names)
-            self_d, pairs, self_b = self._self_distance(
-                dm, R[0], p[0], self_h, self.margin_m, exact=False
+            self_d, pairs, self_b, self_up = self_distance(
+                self, dm, R[0], p[0], self_h, self.margin_m, exact=False
             )
         lo, up, raw = self._env_one(R, p)
         margin = self.margin_m
@@ -463,6 +450,7 @@ class World(FastPath, ManyChecks):
         return self._report(
             q, self._base(p)[0], float(lo[0]), float(up[0]), self_d, self_h, contacts,
             self_bound=self_b,
+            self_up=self_up,
         )  # fmt: skip
 
     def clearance(self, q, horizon_m: float | None = None) -> float:
@@ -478,7 +466,7 @@ class World(FastPath, ManyChecks):
         self_h = max(self.config.self_horizon_m, self.margin_m)
         with self.query() as dm:
             R, p = dm.link_poses(q, self.kin.link_names)
-            self_d, _, _ = self._self_distance(dm, R[0], p[0], self_h, -math.inf, exact=False)
+            self_d = self_distance(self, dm, R[0], p[0], self_h, -math.inf, exact=False)[0]
         lo, _, _ = self._env_one(R, p, horizon=horizon_m, keep_contacts=False)
         return float(min(lo[0], self_d))
 

@@ -1,0 +1,158 @@
+"""The compiled fast path (:mod:`flexdrake.world.compiled`, issue 23 §4) against independent
+computations: the numpy descent it replaces, the field's numpy bounds and trimesh's signed
+distance to the true triangles, and Drake's exact robot-robot distance, on random
+configurations of a generated plant room no other test uses (many folded onto themselves:
+the self screen's hard cases)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from flexdrake.world import WorldConfig, build_world
+from flexdrake.world.compiled import Kernels, _bounds, field_args
+from flexdrake.world.selfcheck import self_distance
+
+
+@pytest.fixture(scope="module")
+def plant():
+    from flexdrake.robot import build, load_spec
+    from flexdrake.scans.rooms import plant_room
+
+    robot = build(load_spec())
+    room = plant_room(1011).scene.combined()
+    world = build_world(robot, {"room": room}, config=WorldConfig(grid_m=0.05, threads=1))
+    rng = np.random.default_rng(4242)
+    lo, hi = room.bounds
+    centre, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo) - 1.2, 0.2)
+    Q = np.array([robot.random_q(rng, 0.0) for _ in range(80)])
+    for name, k in (("crawler_x", 0), ("crawler_y", 1)):
+        Q[:, robot.index(name)] = rng.uniform(centre[k] - half[k], centre[k] + half[k], len(Q))
+    return robot, room, world, Q
+
+
+def test_field_bounds_kernel_is_the_numpy_bound_and_holds_the_true_distance(plant):
+    import open3d as o3d
+
+    _, room, world, _ = plant
+    fld = world.field
+    rng = np.random.default_rng(5)
+    lo, hi = fld.env_lo - 1.0, fld.env_hi + 1.0  # some points outside the grid too
+    X = rng.uniform(lo, hi, (3000, 3))
+    a, b = fld.bounds(X)
+    F = field_args(fld)
+    k = np.array([_bounds(F, *x) for x in X])
+    assert np.allclose(k[:, 0], a, rtol=0, atol=1e-9) and np.allclose(k[:, 1], b, atol=1e-9)
+    # the true distance to the triangles (a scene of its own: open3d, float32): a positive
+    # lower bound (outside) is at most it, a negative upper bound (inside) at least minus it
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(room.vertices, np.float32)),
+        o3d.core.Tensor(np.asarray(room.faces, np.uint32)),
+    )
+    truth = scene.compute_distance(o3d.core.Tensor(X.astype(np.float32))).numpy()
+    out, ins = k[:, 0] > 0, k[:, 1] < 0
+    assert out.sum() > 500 and ins.sum() > 20
+    assert np.all(k[out, 0] <= truth[out] + 1e-4) and np.all(-k[ins, 1] <= truth[ins] + 1e-4)
+    # a hollow field is unknown outside its grid: -inf, not the box distance
+    hollow = dataclasses.replace(fld, has_hollow=True)
+    out = np.flatnonzero(~np.isfinite(b))[:50]
+    assert len(out) and all(_bounds(field_args(hollow), *X[i])[0] == -np.inf for i in out)
+
+
+def test_compiled_descent_is_the_numpy_descent(plant):
+    _, _, world, Q = plant
+    R, p = world.kin.poses(Q)
+    margin = world.margin_m
+    for i in range(len(Q)):
+        a_lo, a_up, a_raw = world._env(R[i : i + 1], p[i : i + 1], keep_contacts=True)
+        b_lo, b_up, b_raw = world._env_one(R[i : i + 1], p[i : i + 1])
+        assert b_lo[0] == pytest.approx(a_lo[0], abs=1e-9) and b_up[0] == pytest.approx(
+            a_up[0], abs=1e-9
+        )
+        nodes = [
+            sorted(np.concatenate([r[1] for r in raw]).tolist()) if raw else []
+            for raw in (a_raw, b_raw)
+        ]
+        assert nodes[0] == nodes[1], i
+    # many at once, refined as far as the verdict needs: the same verdicts, and the full
+    # corner bounds throughout are never looser than numpy's nearest-node first pass
+    a_lo, _, _ = world._env(R, p, decide=True, horizon=0.0)
+    b_lo, b_up = world._env_many(R, p, 0.0)
+    assert np.array_equal(a_lo < margin, b_lo < margin)
+    assert np.all(b_lo >= a_lo - 1e-12) and np.all(b_lo <= b_up + 1e-12)
+    assert 0 < (b_lo < margin).sum() < len(Q)  # both verdicts exercised
+    # refined to the horizon (check_many(accurate=True)): the same values
+    a_lo, a_up, _ = world._env(R, p, decide=True, horizon=None)
+    b_lo, b_up = world._env_many(R, p, None)
+    assert np.allclose(a_lo, b_lo, atol=1e-9) and np.allclose(a_up, b_up, atol=1e-9)
+
+
+def test_self_screen_against_drakes_exact_distance(plant):
+    robot, _, world, _ = plant
+    rng = np.random.default_rng(99)
+    Q = np.array([robot.random_q(rng, 0.0) for _ in range(150)])
+    h, margin = max(world.config.self_horizon_m, world.margin_m), world.margin_m
+    slack = 2.0 * world.tree.leaf_overshoot_max + 1e-6
+    n_bound = n_contact = 0
+    with world.query() as dm:
+        for q in Q:
+            R, p, truth, pairs = dm.poses_and_self(q, world.kin.link_names, h, margin)
+            # exact mode: Drake's value and contact pairs, from the pairs the spheres leave
+            d, ours = self_distance(world, dm, R[0], p[0], h, margin)
+            assert d == pytest.approx(truth, abs=1e-9)
+            key = sorted((s.link_a, s.link_b, round(s.distance_m, 9)) for s in pairs)
+            assert key == sorted((s.link_a, s.link_b, round(s.distance_m, 9)) for s in ours)
+            for s, t in zip(
+                sorted(ours, key=lambda s: s.distance_m),
+                sorted(pairs, key=lambda s: s.distance_m),
+                strict=True,
+            ):
+                assert np.allclose(s.point_W, t.point_W, atol=1e-9)
+            # the verdict mode: a lower bound, the same verdict, tight to the leaves
+            d, ours, is_bound, upper = self_distance(world, dm, R[0], p[0], h, margin, False)
+            assert d <= truth + 1e-9 and (d < margin) == (truth < margin)
+            assert upper >= truth - 1e-5  # Drake's own distance is iterative (GJK)
+            if not is_bound:
+                assert d == pytest.approx(truth, abs=1e-9)
+            elif truth < h:
+                assert truth - d <= slack
+            n_bound += is_bound and truth < h
+            n_contact += truth < margin
+            assert len(ours) == len(pairs)
+    assert n_bound >= 10 and n_contact >= 10  # both paths exercised
+
+
+def test_check_reports_against_the_exact_verifier(plant):
+    """check and check_many (compiled) call nothing free that the exact verifier finds within
+    the margin, agree with each other, and check's self figure is Drake's or a flagged bound
+    below it."""
+    _, _, world, Q = plant
+    many = world.check_many(Q)
+    h = max(world.config.self_horizon_m, world.margin_m)
+    with world.query() as dm:
+        exact_self = [dm.min_self_distance(q, h) for q in Q]
+    for i, q in enumerate(Q):
+        rep = world.check(q)
+        assert rep.status == many.statuses[i], i
+        assert rep.self_clearance_m <= exact_self[i] + 1e-9
+        if not rep.self_clearance_is_bound:
+            assert rep.self_clearance_m == pytest.approx(exact_self[i], abs=1e-9)
+        if rep.free:
+            v = world.verify(q)
+            assert v.min_clearance_m >= world.margin_m, i
+    assert many.free.sum() >= 3
+
+
+def test_a_link_pair_without_spheres_is_left_to_drake(plant):
+    """A candidate link pair with no spheres on one side is never settled by the spheres."""
+    _, _, world, Q = plant
+    R, p = world.kin.poses(Q[:1])
+    has = sorted(set(world.tree.link[world.tree.roots].tolist()))
+    bare = [i for i in range(len(world.kin.link_names)) if i not in has]
+    assert bare and len(has) >= 2
+    k = Kernels(world.tree, world._node_floor, [(bare[0], has[0]), (has[0], has[-1])])
+    lo, _, _ = k.self_one(R[0], p[0], world.margin_m, 0.1)
+    assert lo[0] == -np.inf and np.isfinite(lo[1])
