@@ -77,11 +77,13 @@ def test_compiled_descent_is_the_numpy_descent(plant):
             for raw in (a_raw, b_raw)
         ]
         assert nodes[0] == nodes[1], i
-    # many at once, refined as far as the verdict needs: the same verdicts, and the full
-    # corner bounds throughout are never looser than numpy's nearest-node first pass
-    a_lo, _, _ = world._env(R, p, decide=True, horizon=0.0)
+    # many at once, refined as far as the verdict needs: the same verdicts and certain
+    # contacts (the upper bound below the margin), never looser than numpy's (which keeps
+    # the nearest-node bounds of a configuration with a certain contact throughout)
+    a_lo, a_up, _ = world._env(R, p, decide=True, horizon=0.0)
     b_lo, b_up = world._env_many(R, p, 0.0)
     assert np.array_equal(a_lo < margin, b_lo < margin)
+    assert np.array_equal(a_up < margin, b_up < margin)
     assert np.all(b_lo >= a_lo - 1e-12) and np.all(b_lo <= b_up + 1e-12)
     assert 0 < (b_lo < margin).sum() < len(Q)  # both verdicts exercised
     # refined to the horizon (check_many(accurate=True)): the same values

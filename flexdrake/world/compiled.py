@@ -91,14 +91,36 @@ def _bounds(F, x0, x1, x2):
 
 
 @njit(cache=True, nogil=True)
+def _node_bounds(F, x0, x1, x2):
+    """(lower, upper) of :meth:`DistanceField.node_bounds` at one point: the nearest node n
+    alone, ``lo_n - |x - n| <= d(x) <= hi_n + |x - n|`` (never tighter than :func:`_bounds`;
+    outside the grid the same)."""
+    lo_f, hi_f, geo = F
+    h = geo[3]
+    d0, d1, d2 = int(geo[4]), int(geo[5]), int(geo[6])
+    g0 = (x0 - geo[0]) / h
+    g1 = (x1 - geo[1]) / h
+    g2 = (x2 - geo[2]) / h
+    f0, f1, f2 = math.floor(g0), math.floor(g1), math.floor(g2)
+    if not (f0 >= 0 and f0 <= d0 - 2 and f1 >= 0 and f1 <= d1 - 2 and f2 >= 0 and f2 <= d2 - 2):
+        return _bounds(F, x0, x1, x2)
+    n0, n1, n2 = math.floor(g0 + 0.5), math.floor(g1 + 0.5), math.floor(g2 + 0.5)
+    k = int(n0) * d1 * d2 + int(n1) * d2 + int(n2)
+    r = h * math.sqrt((g0 - n0) ** 2 + (g1 - n1) ** 2 + (g2 - n2) ** 2)
+    return np.float64(lo_f[k]) - r, np.float64(hi_f[k]) + r
+
+
+@njit(cache=True, nogil=True)
 def _descend_core(
     R, p, cL, rad, over, link, children, leaf, roots, floor, F0, F1, has0, has1,
-    margin, horizon, keep, decide, certain,
+    margin, horizon, keep, decide, certain, quick,
     cur, plb, nxt, nplb, slb, sub, cen, ref, link_hit, c_node, c_cen, c_lb,
 ):  # fmt: skip
     """One configuration's descent; the arguments are :func:`descend_one`'s, unpacked, plus
     work arrays (each at least the tree's size; ``cen`` (n, 3)). Returns (lower, upper,
-    number of contacts written to c_node, c_cen, c_lb)."""
+    number of contacts written to c_node, c_cen, c_lb). ``quick``: each sphere's nearest-node
+    bounds first, the corner bounds only where those decide nothing (neither free nor a
+    certain contact: the same verdicts, as in :meth:`FastPath._env`)."""
     n = roots.shape[0]
     for i in range(n):
         cur[i] = roots[i]
@@ -117,21 +139,24 @@ def _descend_core(
             x1 = R[lk, 1, 0] * a0 + R[lk, 1, 1] * a1 + R[lk, 1, 2] * a2 + p[lk, 1]
             x2 = R[lk, 2, 0] * a0 + R[lk, 2, 1] * a1 + R[lk, 2, 2] * a2 + p[lk, 2]
             cen[i, 0], cen[i, 1], cen[i, 2] = x0, x1, x2
-            if floor[nd]:
-                if has1:
+            fl = floor[nd]
+            has = has1 if fl else has0
+            sd = over[nd] - rad[nd]
+            s = u = _INF
+            if has and quick:  # the nearest node first: enough where it decides
+                if fl:
+                    flo, fhi = _node_bounds(F1, x0, x1, x2)
+                else:
+                    flo, fhi = _node_bounds(F0, x0, x1, x2)
+                s = max(flo - rad[nd], plb[i])
+                u = fhi + sd if sd >= 0.0 else fhi - min(max(flo, 0.0), -sd)
+            if has and (not quick or (s < margin and u >= margin)):
+                if fl:
                     flo, fhi = _bounds(F1, x0, x1, x2)
                 else:
-                    flo, fhi = _INF, _INF
-            elif has0:
-                flo, fhi = _bounds(F0, x0, x1, x2)
-            else:
-                flo, fhi = _INF, _INF
-            s = max(flo - rad[nd], plb[i])
-            sd = over[nd] - rad[nd]
-            if sd >= 0.0:
-                u = fhi + sd
-            else:
-                u = fhi - min(max(flo, 0.0), -sd)
+                    flo, fhi = _bounds(F0, x0, x1, x2)
+                s = max(flo - rad[nd], plb[i])
+                u = fhi + sd if sd >= 0.0 else fhi - min(max(flo, 0.0), -sd)
             slb[i] = s
             sub[i] = u
             upper = min(upper, u)
@@ -198,11 +223,12 @@ def _many_core(
     c_node = np.empty(0, np.int64)
     c_cen = np.empty((0, 3))
     c_lb = np.empty(0)
+    quick = decide and horizon <= 0.0
     for k in range(R.shape[0]):
         lower[k], upper[k], _ = _descend_core(
             R[k], p[k], cL, rad, over, link, children, leaf, roots, floor, F0, F1, has0,
-            has1, margin, horizon, False, decide, False, cur, plb, nxt, nplb, slb, sub, cen,
-            ref, link_hit, c_node, c_cen, c_lb,
+            has1, margin, horizon, False, decide, False, quick, cur, plb, nxt, nplb, slb, sub,
+            cen, ref, link_hit, c_node, c_cen, c_lb,
         )  # fmt: skip
 
 
@@ -445,6 +471,7 @@ class Kernels:
             keep,
             False,
             False,
+            False,
             np.empty(n, np.int64),
             np.empty(n),
             np.empty(n, np.int64),
@@ -465,8 +492,8 @@ class Kernels:
 
     def descend_many(self, R, p, F, margin, horizon, decide=True):
         """(lower (m,), upper (m,)) of every configuration of R (m, nl, 3, 3), p (m, nl, 3),
-        as :meth:`FastPath._env` with ``decide`` (the full bounds throughout: never looser
-        than the numpy version's nearest-node first pass, the same verdicts)."""
+        as :meth:`FastPath._env` with ``decide`` (refined only as far as the verdict needs at
+        horizon 0: each sphere's nearest-node bounds first, as there; the same verdicts)."""
         m = len(R)
         lower = np.empty(m)
         upper = np.empty(m)

@@ -60,7 +60,7 @@ class FastPath:
 
     def _env_many(self, R, p, horizon=None):
         """(lower (m,), upper (m,)) of :meth:`_env` with ``decide``, compiled where the fields
-        allow it (the full corner bounds throughout: the same verdicts)."""
+        allow it (the same verdicts and certain contacts)."""
         F = self._kernel_fields()
         if F is None:
             lo, up, _ = self._env(R, p, decide=True, horizon=horizon)
