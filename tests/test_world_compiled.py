@@ -148,13 +148,12 @@ def test_check_reports_against_the_exact_verifier(plant):
     assert many.free.sum() >= 3
 
 
-def test_a_link_pair_without_spheres_is_left_to_drake(plant):
-    """A candidate link pair with no spheres on one side is never settled by the spheres."""
+def test_a_pair_without_spheres_is_left_to_drake(plant):
+    """A candidate pair with no spheres on one side (a geometry that is none of the trees'
+    shapes) is never settled by the spheres; every robot geometry pair is screened here."""
     _, _, world, Q = plant
     R, p = world.kin.poses(Q[:1])
-    has = sorted(set(world.tree.link[world.tree.roots].tolist()))
-    bare = [i for i in range(len(world.kin.link_names)) if i not in has]
-    assert bare and len(has) >= 2
-    k = Kernels(world.tree, world._node_floor, [(bare[0], has[0]), (has[0], has[-1])])
+    k = Kernels(world.tree, world._node_floor, [(-1, 0), (0, len(world.shapes) - 1)])
     lo, _, _ = k.self_one(R[0], p[0], world.margin_m, 0.1)
     assert lo[0] == -np.inf and np.isfinite(lo[1])
+    assert len(world._kernels.unscreened) == 0 and world._kernels.n_pairs >= 50

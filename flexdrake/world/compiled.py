@@ -401,10 +401,11 @@ class Kernels:
     """The compiled fast path of one world: its sphere tree's arrays, and the fields' views
     taken afresh at each call (unknown space may replace a world's fields).
 
-    tree : :class:`SphereTree`; node_floor (n,) bool (the floor field's spheres); screen :
-    :class:`SelfScreen` (its root pairs)."""
+    tree : :class:`SphereTree`; node_floor (n,) bool (the floor field's spheres); shape_pairs
+    : the self screen's pairs of the tree's shapes ((a, b) shape indices; -1: no spheres, the
+    pair is always left to Drake)."""
 
-    def __init__(self, tree, node_floor, link_pairs):
+    def __init__(self, tree, node_floor, shape_pairs):
         self.T = (
             np.ascontiguousarray(tree.centre_L, float),
             np.ascontiguousarray(tree.radius, float),
@@ -417,21 +418,21 @@ class Kernels:
         )
         roots_of: dict[int, list[int]] = {}
         for r in tree.roots:
-            roots_of.setdefault(int(tree.link[r]), []).append(int(r))
+            roots_of.setdefault(int(tree.shape[r]), []).append(int(r))
         a, b, k = [], [], []
-        for i, (la, lb) in enumerate(link_pairs):
+        for i, (la, lb) in enumerate(shape_pairs):
             for ra in roots_of.get(la, []):
                 for rb in roots_of.get(lb, []):
                     a.append(ra)
                     b.append(rb)
                     k.append(i)
-        self.n_pairs = len(link_pairs)
+        self.n_pairs = len(shape_pairs)
         self.pairs = (np.array(a, np.int64), np.array(b, np.int64), np.array(k, np.int64))
-        #: link pairs without spheres on both sides (no shapes): always asked
+        #: pairs without spheres on both sides: always asked
         self.unscreened = np.array(
             [
                 i
-                for i, (la, lb) in enumerate(link_pairs)
+                for i, (la, lb) in enumerate(shape_pairs)
                 if la not in roots_of or lb not in roots_of
             ],
             np.int64,

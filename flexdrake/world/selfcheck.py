@@ -121,37 +121,39 @@ class SelfScreen:
         return lower, undecided
 
 
-def candidate_geometry_pairs(drake_model, link_pairs: list[tuple[int, int]], link_names):
-    """For each link pair of ``link_pairs`` (from :func:`candidate_link_pairs`), the
-    SceneGraph geometry pairs (id_A, id_B) between them that it checks, each ordered by id
-    (as Drake orders a pairwise query's results)."""
+def candidate_shape_pairs(drake_model, link_names: list[str], shapes) -> tuple[list, list]:
+    """The geometry pairs SceneGraph checks between different links, as pairs of the sphere
+    trees' shapes: (pairs, geoms) with pairs[k] = (shape index a, shape index b) (-1 where a
+    geometry is none of ``shapes``: the spheres cannot screen it) and geoms[k] = [(id_A,
+    id_B)], ordered by id (as Drake orders a pairwise query's results)."""
     inspector = drake_model.scene_graph.model_inspector()
     index = {n: i for i, n in enumerate(link_names)}
-    pos = {pair: k for k, pair in enumerate(link_pairs)}
-    out: list[list] = [[] for _ in link_pairs]
+    of_shape = {(s.link_name, s.name): k for k, s in enumerate(shapes)}
+    found = []
     for ga, gb in inspector.GetCollisionCandidates():
         a = drake_model._body_of.get(ga)
         b = drake_model._body_of.get(gb)
         if a in index and b in index and a != b:
-            k = pos.get(tuple(sorted((index[a], index[b]))))
-            if k is not None:
-                out[k].append((ga, gb) if ga.get_value() < gb.get_value() else (gb, ga))
-    for g in out:
-        g.sort(key=lambda ab: (ab[0].get_value(), ab[1].get_value()))
-    return out
+            if ga.get_value() > gb.get_value():
+                ga, gb, a, b = gb, ga, b, a
+            sa = of_shape.get((a, inspector.GetName(ga).split("::")[-1]), -1)
+            sb = of_shape.get((b, inspector.GetName(gb).split("::")[-1]), -1)
+            found.append(((ga.get_value(), gb.get_value()), (sa, sb), (ga, gb)))
+    found.sort(key=lambda f: f[0])
+    return [f[1] for f in found], [[f[2]] for f in found]
 
 
 def self_distance(world, dm, R, p, horizon: float, detail_below: float, exact: bool = True):
     """The robot-robot clearance at the configuration set in ``dm`` (a RobotQuery; link poses
-    R (nl, 3, 3), p (nl, 3)), Drake's exact distance asked only for the link pairs whose
+    R (nl, 3, 3), p (nl, 3)), Drake's exact distance asked only for the geometry pairs whose
     sphere bound (:func:`flexdrake.world.compiled._self_core`) does not settle them.
 
     exact=True: (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact, capped at
-    ``horizon``; pairs closer than ``detail_below``): a link pair whose bound is above thr =
+    ``horizon``; pairs closer than ``detail_below``): a pair whose bound is above thr =
     max(margin, min(U, horizon)) (U: a sphere pair's upper bound) holds neither the smallest
     distance below the horizon nor one below the margin.
 
-    exact=False: Drake only for the link pairs whose bound is below the margin (the verdict
+    exact=False: Drake only for the pairs whose bound is below the margin (the verdict
     needs their exact distance, and the contacts come from them); returns (d, pairs,
     is_bound, upper): d the smaller of their exact distance and the other pairs' sphere
     bounds (refined to the leaves), is_bound when d is such a bound (or the horizon), upper

@@ -46,8 +46,8 @@ from flexdrake.world.parts import WorldPart
 from flexdrake.world.reports import CollisionReport, Contact, PathReport
 from flexdrake.world.selfcheck import (
     SelfScreen,
-    candidate_geometry_pairs,
     candidate_link_pairs,
+    candidate_shape_pairs,
     self_distance,
 )
 from flexdrake.world.shapes import robot_shapes
@@ -199,12 +199,14 @@ class World(FastPath, ManyChecks):
         self._pool: list[RobotQuery] = [first]
         link_pairs = candidate_link_pairs(first, self.kin.link_names)
         self.self_screen = SelfScreen(self.tree, link_pairs, config.margin_m)
-        # the compiled fast path (:mod:`.compiled`), and Drake's geometry pairs of each
-        # candidate link pair: the exact self distance only for the pairs the spheres leave
-        self._self_geoms = candidate_geometry_pairs(first, link_pairs, self.kin.link_names)
+        # the compiled fast path (:mod:`.compiled`), and Drake's geometry pairs as pairs of
+        # the trees' shapes: the exact self distance only for the pairs the spheres leave
+        shape_pairs, self._self_geoms = candidate_shape_pairs(
+            first, self.kin.link_names, self.shapes
+        )
         from flexdrake.world.compiled import Kernels
 
-        self._kernels = Kernels(self.tree, is_floor, link_pairs)
+        self._kernels = Kernels(self.tree, is_floor, shape_pairs)
         spacing = float(config.verify_spacing_m)
         samples = robot.cached(
             ("world.verify_samples", spacing), lambda: shape_samples(self.shapes, spacing)
