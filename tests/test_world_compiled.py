@@ -97,7 +97,6 @@ def test_self_screen_against_drakes_exact_distance(plant):
     rng = np.random.default_rng(99)
     Q = np.array([robot.random_q(rng, 0.0) for _ in range(150)])
     h, margin = max(world.config.self_horizon_m, world.margin_m), world.margin_m
-    slack = 2.0 * world.tree.leaf_overshoot_max + 1e-6
     n_bound = n_contact = 0
     with world.query() as dm:
         for q in Q:
@@ -113,24 +112,24 @@ def test_self_screen_against_drakes_exact_distance(plant):
                 strict=True,
             ):
                 assert np.allclose(s.point_W, t.point_W, atol=1e-9)
-            # the verdict mode: a lower bound, the same verdict, tight to the leaves
-            d, ours, is_bound, upper = self_distance(world, dm, R[0], p[0], h, margin, False)
-            assert d <= truth + 1e-9 and (d < margin) == (truth < margin)
-            assert upper >= truth - 1e-5  # Drake's own distance is iterative (GJK)
-            if not is_bound:
-                assert d == pytest.approx(truth, abs=1e-9)
-            elif truth < h:
-                assert truth - d <= slack
-            n_bound += is_bound and truth < h
+            # each geometry pair's sphere bound: where positive (the spheres keep the two
+            # shapes apart), below its own exact distance; where they meet, not positive;
+            # and U (the best sphere pair's upper bound) above the smallest distance
+            lo, _, up = world._kernels.self_one(R[0], p[0], margin, h)
+            exact = np.array([dm.pair_distances(g, np.inf, -np.inf)[0] for g in world._self_geoms])
+            assert np.all(lo[lo > 0] <= exact[lo > 0] + 1e-9)
+            assert np.all(lo[exact < 0] <= 0)
+            assert up >= exact.min() - 1e-5  # Drake's own distance is iterative (GJK)
+            near = exact < h
+            n_bound += int((lo[near] >= margin).sum())
             n_contact += truth < margin
-            assert len(ours) == len(pairs)
-    assert n_bound >= 10 and n_contact >= 10  # both paths exercised
+    assert n_bound >= 10 and n_contact >= 10  # pairs ruled out, and contacts
 
 
 def test_check_reports_against_the_exact_verifier(plant):
     """check and check_many (compiled) call nothing free that the exact verifier finds within
-    the margin, agree with each other, and check's self figure is Drake's or a flagged bound
-    below it."""
+    the margin and agree with each other; check's self figure is Drake's full query's, and
+    check_many's never above it (a sphere bound where it is flagged)."""
     _, _, world, Q = plant
     many = world.check_many(Q)
     h = max(world.config.self_horizon_m, world.margin_m)
@@ -139,9 +138,11 @@ def test_check_reports_against_the_exact_verifier(plant):
     for i, q in enumerate(Q):
         rep = world.check(q)
         assert rep.status == many.statuses[i], i
-        assert rep.self_clearance_m <= exact_self[i] + 1e-9
-        if not rep.self_clearance_is_bound:
-            assert rep.self_clearance_m == pytest.approx(exact_self[i], abs=1e-9)
+        assert rep.self_clearance_m == pytest.approx(exact_self[i], abs=1e-9)
+        assert rep.self_clearance_is_bound == (exact_self[i] >= h)
+        assert many.self_clearance_m[i] <= exact_self[i] + 1e-9
+        if many.free[i] and not many.self_clearance_is_bound[i]:
+            assert many.self_clearance_m[i] == pytest.approx(exact_self[i], abs=1e-9)
         if rep.free:
             v = world.verify(q)
             assert v.min_clearance_m >= world.margin_m, i

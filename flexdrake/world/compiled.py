@@ -264,8 +264,10 @@ def _self_core(
     more than :data:`SELF_GIVE_UP` stops with the bound -inf (Drake's one pair query is cheaper
     than more refinement of two overlapping links).
 
-    Returns (lower (n_pairs,), thr, upper): the smallest final lower bound of each link
-    pair (+inf for none), the final threshold and U. A link pair whose bound is >= thr cannot
+    Returns (lower (n_pairs,), thr, upper): the smallest final sphere-pair bound of each
+    pair (+inf for none; where positive, a lower bound on the pair's distance: no leaves
+    overlap, so the shapes are apart by at least that; where the shapes meet it is <= 0 but
+    no bound on the depth), the final threshold and U. A pair whose bound is >= thr cannot
     hold the smallest self distance below the horizon, nor one below the margin."""
     n = a0.shape[0]
     lower = np.full(n_pairs, _INF)

@@ -9,8 +9,8 @@ Clearances are reported apart and uncapped: ``env_clearance_m`` (robot-room, a l
 within ``deviation_m`` of the truth below the world's horizon; ``null`` in JSON without an
 environment) and ``self_clearance_m`` (robot-robot). Drake's robot-robot query stops at the
 world's ``self_horizon_m``: when nothing is closer, ``self_clearance_m`` is that horizon and
-``self_clearance_is_bound`` is true: read it as ">= self_clearance_m" (also where the robot's
-sphere trees prove the pairs clear of the margin and Drake is not asked).
+``self_clearance_is_bound`` is true: read it as ">= self_clearance_m" (``check_many``: also
+where the robot's sphere trees prove a free row's pairs clear of the margin).
 """
 
 from __future__ import annotations
@@ -66,11 +66,8 @@ class CollisionReport(Result):
         ``limit_problems``)
     min_clearance_m : min(env_clearance_m, self_clearance_m), a lower bound (m)
     env_clearance_m : robot-room clearance lower bound (m; inf without an environment)
-    self_clearance_m : robot-robot clearance (m); ``self_clearance_is_bound``: read ">=":
-        the query horizon (nothing closer), or the sphere-pair bound where the robot's sphere
-        trees prove every pair clear of the margin (Drake's exact distance is asked only for
-        the pairs they cannot clear; the bound lies within twice the leaves' overshoot of
-        the truth)
+    self_clearance_m : robot-robot clearance (m); ``self_clearance_is_bound``: nothing is
+        closer than this (the query horizon), read ">="
     margin_m : the world's margin; deviation_m : how far the bound may sit below the truth
     limit_violation : largest excess over a joint limit (rad or m; 0 within the limits)
     limit_problems : one line per position beyond its limits (angles in degrees)

@@ -143,33 +143,23 @@ def candidate_shape_pairs(drake_model, link_names: list[str], shapes) -> tuple[l
     return [f[1] for f in found], [[f[2]] for f in found]
 
 
-def self_distance(world, dm, R, p, horizon: float, detail_below: float, exact: bool = True):
+def self_distance(world, dm, R, p, horizon: float, detail_below: float):
     """The robot-robot clearance at the configuration set in ``dm`` (a RobotQuery; link poses
-    R (nl, 3, 3), p (nl, 3)), Drake's exact distance asked only for the geometry pairs whose
-    sphere bound (:func:`flexdrake.world.compiled._self_core`) does not settle them.
-
-    exact=True: (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact, capped at
-    ``horizon``; pairs closer than ``detail_below``): a pair whose bound is above thr =
-    max(margin, min(U, horizon)) (U: a sphere pair's upper bound) holds neither the smallest
-    distance below the horizon nor one below the margin.
-
-    exact=False: Drake only for the pairs whose bound is below the margin (the verdict
-    needs their exact distance, and the contacts come from them); returns (d, pairs,
-    is_bound, upper): d the smaller of their exact distance and the other pairs' sphere
-    bounds (refined to the leaves), is_bound when d is such a bound (or the horizon), upper
-    an upper bound on the self distance (inf: none below the horizon)."""
-    lo, thr, up = world._kernels.self_one(
-        R, p, world.margin_m, horizon, None if exact else TIGHT_BUDGET
-    )
-    ask = np.flatnonzero(lo <= thr if exact else lo < world.margin_m)
-    geoms = [g for k in ask.tolist() for g in world._self_geoms[k]]
-    frames = dm.geometry_frames(world.kin.link_names)
-    d, pairs = dm.pair_distances(geoms, horizon, detail_below, (R, p, frames))
-    if exact:
-        return d, pairs
+    R (nl, 3, 3), p (nl, 3)): (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact,
+    capped at ``horizon``; pairs closer than ``detail_below``), Drake's exact distance asked
+    pair by pair where the sphere bound (:func:`flexdrake.world.compiled._self_core`) does
+    not rule a pair out: every pair whose bound is below the margin (the contacts come from
+    them), then the others in the order of their bounds while a bound is below the smallest
+    distance found (an unasked pair lies at least its bound away: it is not nearer)."""
+    lo = world._kernels.self_one(R, p, world.margin_m, horizon, TIGHT_BUDGET)[0]
+    ask = np.flatnonzero(lo < world.margin_m)
+    geoms = world._self_geoms
+    poses = (R, p, dm.geometry_frames(world.kin.link_names))
+    first = [g for k in ask.tolist() for g in geoms[k]]
+    d, pairs = dm.pair_distances(first, horizon, detail_below, poses)
     lo[ask] = np.inf
-    b = float(lo.min()) if len(lo) else np.inf
-    upper = min(up, d if d < horizon else np.inf)
-    if b < d:
-        return b, pairs, True, upper
-    return d, pairs, d >= horizon, upper
+    for k in np.argsort(lo, kind="stable").tolist():
+        if lo[k] >= d:
+            break
+        d = min(d, dm.pair_distances(geoms[k], horizon, -np.inf, poses)[0])
+    return d, pairs

@@ -3,9 +3,9 @@
 Fast path (conservative): sphere trees that contain the robot's primitives, placed by
 vectorised forward kinematics, against a distance field of the room with provable lower
 bounds (:mod:`.field`); a sphere is refined only where its bound cannot decide (compiled:
-:mod:`.compiled`). Robot self-collision: the same sphere trees pair by pair, and Drake's
-exact SceneGraph signed distance on the robot's own plant (parent-child pairs filtered) for
-the link pairs they cannot clear of the margin. The world builds no Drake plant: it uses
+:mod:`.compiled`). Robot self-collision: Drake's exact SceneGraph signed distance on the
+robot's own plant (parent-child pairs filtered), asked pair by pair only where the same
+sphere trees, pair by pair, do not rule a pair out. The world builds no Drake plant: it uses
 ``robot.plant`` and ``robot.scene_graph`` (contexts from a pool, one per thread) and keeps
 what it derives from the robot (kinematics, shapes, sphere trees) on the robot
 (:meth:`Robot.cached`).
@@ -365,30 +365,14 @@ class World(FastPath, ManyChecks):
                 out.append(self.reach.outside_warning(p_base, self.env_box))
         return out
 
-    def _report(
-        self,
-        q,
-        p_base,
-        env_lo,
-        env_up,
-        self_d,
-        self_h,
-        contacts,
-        exact=False,
-        self_bound=None,
-        self_up=None,
-    ):
-        """The CollisionReport of one configuration from its bounds (see :meth:`check`);
-        ``self_bound``: self_d is a lower bound, not the exact distance (None: exact below
-        the horizon self_h), with the upper bound ``self_up`` on the self distance."""
+    def _report(self, q, p_base, env_lo, env_up, self_d, self_h, contacts, exact=False):
+        """The CollisionReport of one configuration from its bounds (see :meth:`check`)."""
         margin = self.margin_m
         lower = min(env_lo, self_d)
         violation, problems = self._limits(q)
-        if self_bound is None:
-            self_bound = self_d >= self_h
         # how far ``lower`` may sit below the true minimum: the truth is at most the room's
         # upper bound and the exact self distance (unknown above the self horizon)
-        upper = min(env_up, (math.inf if self_up is None else self_up) if self_bound else self_d)
+        upper = min(env_up, self_d if self_d < self_h else math.inf)
         deviation = max(upper - lower, 0.0) if upper > lower else 0.0
         if problems:
             status = Status.INVALID
@@ -410,7 +394,7 @@ class World(FastPath, ManyChecks):
             min_clearance_m=float(lower),
             env_clearance_m=float(env_lo),
             self_clearance_m=float(self_d),
-            self_clearance_is_bound=bool(self_bound),
+            self_clearance_is_bound=bool(self_d >= self_h),
             margin_m=margin,
             deviation_m=float(deviation),
             limit_violation=violation,
@@ -437,9 +421,7 @@ class World(FastPath, ManyChecks):
         self_h = max(self.config.self_horizon_m, self.margin_m)
         with self.query() as dm:
             R, p = dm.link_poses(q, self.kin.link_names)
-            self_d, pairs, self_b, self_up = self_distance(
-                self, dm, R[0], p[0], self_h, self.margin_m, exact=False
-            )
+            self_d, pairs = self_distance(self, dm, R[0], p[0], self_h, self.margin_m)
         lo, up, raw = self._env_one(R, p)
         margin = self.margin_m
         if lo[0] < margin <= up[0] and self._limits(q)[0] <= self.config.limit_tol:
@@ -450,10 +432,8 @@ class World(FastPath, ManyChecks):
         for s in pairs:
             contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
         return self._report(
-            q, self._base(p)[0], float(lo[0]), float(up[0]), self_d, self_h, contacts,
-            self_bound=self_b,
-            self_up=self_up,
-        )  # fmt: skip
+            q, self._base(p)[0], float(lo[0]), float(up[0]), self_d, self_h, contacts
+        )
 
     def clearance(self, q, horizon_m: float | None = None) -> float:
         """A lower bound (m) on the clearance of q (nq,): min of the room and the self
@@ -468,7 +448,7 @@ class World(FastPath, ManyChecks):
         self_h = max(self.config.self_horizon_m, self.margin_m)
         with self.query() as dm:
             R, p = dm.link_poses(q, self.kin.link_names)
-            self_d = self_distance(self, dm, R[0], p[0], self_h, -math.inf, exact=False)[0]
+            self_d = self_distance(self, dm, R[0], p[0], self_h, -math.inf)[0]
         lo, _, _ = self._env_one(R, p, horizon=horizon_m, keep_contacts=False)
         return float(min(lo[0], self_d))
 
