@@ -15,6 +15,7 @@ numba compiles on first use (``cache=True``: once per machine, about 15 s, then 
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 from numba import njit
@@ -440,6 +441,7 @@ class Kernels:
             np.int64,
         )
         self.n_nodes = len(tree.radius)
+        self._local = threading.local()
         #: sphere pairs a link pair may take in the self screen before Drake is asked
         self.budget = SELF_BUDGET
 
@@ -460,10 +462,7 @@ class Kernels:
         """One configuration (R (nl, 3, 3), p (nl, 3)): (lower, upper, contacts) as
         :meth:`FastPath._env` with ``keep_contacts`` (contacts: [(cfg (k,), node (k,), centre
         (k, 3), lower (k,))], empty without any)."""
-        n = self.n_nodes
-        c_node = np.empty(n, np.int64)
-        c_cen = np.empty((n, 3))
-        c_lb = np.empty(n)
+        buf = self._buffers(R.shape[0])
         lower, upper, nc = _descend_core(
             np.ascontiguousarray(R, float),
             np.ascontiguousarray(p, float),
@@ -475,23 +474,38 @@ class Kernels:
             False,
             False,
             False,
-            np.empty(n, np.int64),
-            np.empty(n),
-            np.empty(n, np.int64),
-            np.empty(n),
-            np.empty(n),
-            np.empty(n),
-            np.empty((n, 3)),
-            np.empty(n, np.bool_),
-            np.zeros(R.shape[0], np.bool_),
-            c_node,
-            c_cen,
-            c_lb,
+            *buf,
         )
         raw = []
         if nc:
-            raw.append((np.zeros(nc, np.int64), c_node[:nc], c_cen[:nc], c_lb[:nc]))
+            c_node, c_cen, c_lb = buf[-3:]
+            raw.append(
+                (np.zeros(nc, np.int64), c_node[:nc].copy(), c_cen[:nc].copy(), c_lb[:nc].copy())
+            )
         return lower, upper, raw
+
+    def _buffers(self, n_links: int) -> tuple:
+        """This thread's work arrays for :func:`_descend_core` (a tree's size each: made once,
+        not at every check)."""
+        buf = getattr(self._local, "buf", None)
+        if buf is None or buf[8].shape[0] != n_links:
+            n = self.n_nodes
+            buf = (
+                np.empty(n, np.int64),
+                np.empty(n),
+                np.empty(n, np.int64),
+                np.empty(n),
+                np.empty(n),
+                np.empty(n),
+                np.empty((n, 3)),
+                np.empty(n, np.bool_),
+                np.zeros(n_links, np.bool_),
+                np.empty(n, np.int64),
+                np.empty((n, 3)),
+                np.empty(n),
+            )
+            self._local.buf = buf
+        return buf
 
     def descend_many(self, R, p, F, margin, horizon, decide=True):
         """(lower (m,), upper (m,)) of every configuration of R (m, nl, 3, 3), p (m, nl, 3),
