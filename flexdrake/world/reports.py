@@ -9,7 +9,8 @@ Clearances are reported apart and uncapped: ``env_clearance_m`` (robot-room, a l
 within ``deviation_m`` of the truth below the world's horizon; ``null`` in JSON without an
 environment) and ``self_clearance_m`` (robot-robot). Drake's robot-robot query stops at the
 world's ``self_horizon_m``: when nothing is closer, ``self_clearance_m`` is that horizon and
-``self_clearance_is_bound`` is true: read it as ">= self_clearance_m".
+``self_clearance_is_bound`` is true: read it as ">= self_clearance_m" (``check_many``: also
+where the robot's sphere trees prove a free row's pairs clear of the margin).
 """
 
 from __future__ import annotations
@@ -128,8 +129,9 @@ class ManyReport(Result):
     statuses : (m,) str, ok | colliding | invalid per row
     min_clearance_m, env_clearance_m, self_clearance_m : (m,) float lower bounds (m);
         by default refined only as far as the verdict needs (see :meth:`World.check_many`)
-    self_clearance_is_bound : (m,) bool, the self value is the query horizon or the coarse
-        one-sphere-per-link bound of a colliding row (read ">=")
+    self_clearance_is_bound : (m,) bool, the self value is the query horizon, the coarse
+        one-sphere-per-link bound of a colliding row or the sphere-pair bound of a free row
+        (read ">=")
     limit_violation : (m,) float, rad or m (0 within the limits)
     warnings : build-time warnings and rows whose reach lies outside the environment
     clearance_kind : ``signed`` or ``unsigned_distance`` (the room has open parts: the room

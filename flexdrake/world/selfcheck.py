@@ -13,6 +13,10 @@ import numpy as np
 
 from flexdrake.world.spheres import SphereTree, group_min
 
+#: the self screen's budget in :meth:`World.check` (tight: refined to the leaves, the
+#: reported bound within the leaves' overshoot of the truth)
+TIGHT_BUDGET = 1 << 30
+
 
 def candidate_link_pairs(drake_model, link_names: list[str]) -> list[tuple[int, int]]:
     """Link index pairs (a < b) that SceneGraph checks for collision (not filtered)."""
@@ -115,3 +119,47 @@ class SelfScreen:
             a = np.concatenate(new_a)[order]
             b = np.concatenate(new_b)[order]
         return lower, undecided
+
+
+def candidate_shape_pairs(drake_model, link_names: list[str], shapes) -> tuple[list, list]:
+    """The geometry pairs SceneGraph checks between different links, as pairs of the sphere
+    trees' shapes: (pairs, geoms) with pairs[k] = (shape index a, shape index b) (-1 where a
+    geometry is none of ``shapes``: the spheres cannot screen it) and geoms[k] = [(id_A,
+    id_B)], ordered by id (as Drake orders a pairwise query's results)."""
+    inspector = drake_model.scene_graph.model_inspector()
+    index = {n: i for i, n in enumerate(link_names)}
+    of_shape = {(s.link_name, s.name): k for k, s in enumerate(shapes)}
+    found = []
+    for ga, gb in inspector.GetCollisionCandidates():
+        a = drake_model._body_of.get(ga)
+        b = drake_model._body_of.get(gb)
+        if a in index and b in index and a != b:
+            if ga.get_value() > gb.get_value():
+                ga, gb, a, b = gb, ga, b, a
+            sa = of_shape.get((a, inspector.GetName(ga).split("::")[-1]), -1)
+            sb = of_shape.get((b, inspector.GetName(gb).split("::")[-1]), -1)
+            found.append(((ga.get_value(), gb.get_value()), (sa, sb), (ga, gb)))
+    found.sort(key=lambda f: f[0])
+    return [f[1] for f in found], [[f[2]] for f in found]
+
+
+def self_distance(world, dm, R, p, horizon: float, detail_below: float):
+    """The robot-robot clearance at the configuration set in ``dm`` (a RobotQuery; link poses
+    R (nl, 3, 3), p (nl, 3)): (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact,
+    capped at ``horizon``; pairs closer than ``detail_below``), Drake's exact distance asked
+    pair by pair where the sphere bound (:func:`flexdrake.world.compiled._self_core`) does
+    not rule a pair out: every pair whose bound is below the margin (the contacts come from
+    them), then the others in the order of their bounds while a bound is below the smallest
+    distance found (an unasked pair lies at least its bound away: it is not nearer)."""
+    lo = world._kernels.self_one(R, p, world.margin_m, horizon, TIGHT_BUDGET)[0]
+    ask = np.flatnonzero(lo < world.margin_m)
+    geoms = world._self_geoms
+    poses = (R, p, dm.geometry_frames(world.kin.link_names))
+    first = [g for k in ask.tolist() for g in geoms[k]]
+    d, pairs = dm.pair_distances(first, horizon, detail_below, poses)
+    lo[ask] = np.inf
+    for k in np.argsort(lo, kind="stable").tolist():
+        if lo[k] >= d:
+            break
+        d = min(d, dm.pair_distances(geoms[k], horizon, -np.inf, poses)[0])
+    return d, pairs

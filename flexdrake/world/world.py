@@ -2,11 +2,13 @@
 
 Fast path (conservative): sphere trees that contain the robot's primitives, placed by
 vectorised forward kinematics, against a distance field of the room with provable lower
-bounds (:mod:`.field`); a sphere is refined only where its bound cannot decide. Robot
-self-collision: Drake's exact SceneGraph signed distance on the robot's own plant
-(parent-child pairs filtered). The world builds no Drake plant: it uses ``robot.plant`` and
-``robot.scene_graph`` (contexts from a pool, one per thread) and keeps what it derives from
-the robot (kinematics, shapes, sphere trees) on the robot (:meth:`Robot.cached`).
+bounds (:mod:`.field`); a sphere is refined only where its bound cannot decide (compiled:
+:mod:`.compiled`). Robot self-collision: Drake's exact SceneGraph signed distance on the
+robot's own plant (parent-child pairs filtered), asked pair by pair only where the same
+sphere trees, pair by pair, do not rule a pair out. The world builds no Drake plant: it uses
+``robot.plant`` and ``robot.scene_graph`` (contexts from a pool, one per thread) and keeps
+what it derives from the robot (kinematics, shapes, sphere trees) on the robot
+(:meth:`Robot.cached`).
 
 A configuration beyond the joint limits (``robot.limit_violation(q) > limit_tol``) is never
 free: its status is ``invalid``, naming each position, its value and its limit.
@@ -42,7 +44,12 @@ from flexdrake.world.kinematics import Kinematics
 from flexdrake.world.lattice import clip_above
 from flexdrake.world.parts import WorldPart
 from flexdrake.world.reports import CollisionReport, Contact, PathReport
-from flexdrake.world.selfcheck import SelfScreen, candidate_link_pairs
+from flexdrake.world.selfcheck import (
+    SelfScreen,
+    candidate_link_pairs,
+    candidate_shape_pairs,
+    self_distance,
+)
 from flexdrake.world.shapes import robot_shapes
 from flexdrake.world.spheres import SphereTree, build_sphere_tree
 from flexdrake.world.verify import ExactVerifier, shape_samples
@@ -190,9 +197,16 @@ class World(FastPath, ManyChecks):
         self._lock = threading.Lock()
         first = RobotQuery(robot)
         self._pool: list[RobotQuery] = [first]
-        self.self_screen = SelfScreen(
-            self.tree, candidate_link_pairs(first, self.kin.link_names), config.margin_m
+        link_pairs = candidate_link_pairs(first, self.kin.link_names)
+        self.self_screen = SelfScreen(self.tree, link_pairs, config.margin_m)
+        # the compiled fast path (:mod:`.compiled`), and Drake's geometry pairs as pairs of
+        # the trees' shapes: the exact self distance only for the pairs the spheres leave
+        shape_pairs, self._self_geoms = candidate_shape_pairs(
+            first, self.kin.link_names, self.shapes
         )
+        from flexdrake.world.compiled import Kernels
+
+        self._kernels = Kernels(self.tree, is_floor, shape_pairs)
         spacing = float(config.verify_spacing_m)
         samples = robot.cached(
             ("world.verify_samples", spacing), lambda: shape_samples(self.shapes, spacing)
@@ -265,6 +279,10 @@ class World(FastPath, ManyChecks):
             lap("unknown_merge")
         if not parts:
             self.warnings.append("no environment parts: only robot self-collision is checked")
+        from flexdrake.world.compiled import warm_up
+
+        warm_up(self)  # numba compiles (or loads) the kernels here, not in the first check
+        lap("compiled")
 
     # -- inputs ---------------------------------------------------------------------------
     @property
@@ -402,8 +420,9 @@ class World(FastPath, ManyChecks):
         q = self.check_q(q)
         self_h = max(self.config.self_horizon_m, self.margin_m)
         with self.query() as dm:
-            R, p, self_d, pairs = dm.poses_and_self(q, self.kin.link_names, self_h, self.margin_m)
-        lo, up, raw = self._env(R, p, keep_contacts=True)
+            R, p = dm.link_poses(q, self.kin.link_names)
+            self_d, pairs = self_distance(self, dm, R[0], p[0], self_h, self.margin_m)
+        lo, up, raw = self._env_one(R, p)
         margin = self.margin_m
         if lo[0] < margin <= up[0] and self._limits(q)[0] <= self.config.limit_tol:
             # the exact second opinion where the field's bound cannot decide
@@ -428,8 +447,9 @@ class World(FastPath, ManyChecks):
         q = self.check_q(q)
         self_h = max(self.config.self_horizon_m, self.margin_m)
         with self.query() as dm:
-            R, p, self_d, _ = dm.poses_and_self(q, self.kin.link_names, self_h, -math.inf)
-        lo, _, _ = self._env(R, p, horizon=horizon_m)
+            R, p = dm.link_poses(q, self.kin.link_names)
+            self_d = self_distance(self, dm, R[0], p[0], self_h, -math.inf)[0]
+        lo, _, _ = self._env_one(R, p, horizon=horizon_m, keep_contacts=False)
         return float(min(lo[0], self_d))
 
     # -- paths (see :mod:`.paths`) ---------------------------------------------------------
