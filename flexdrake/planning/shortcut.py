@@ -259,15 +259,17 @@ def partial_shortcut(
             Vs.append(_partial(W, i, ua, j, ub, g))
         if not cands:
             break
+        # the time along the path between the two points, and along the new piece: one
+        # cost batch for all candidates each
         csum = np.concatenate([[0.0], np.cumsum(seg)])
-        saving = np.empty(len(cands))
-        for x, ((i, _ua, j, _ub), V) in enumerate(zip(cands, Vs, strict=True)):
-            before = (
-                cost(V[0][None], W[i + 1][None])[0]
-                + (csum[j] - csum[i + 1])
-                + cost(W[j][None], V[-1][None])[0]
-            )
-            saving[x] = before - cost(V[:-1], V[1:]).sum()
+        ci = np.array([c[0] for c in cands])
+        cj = np.array([c[2] for c in cands])
+        first = np.array([V[0] for V in Vs])
+        last = np.array([V[-1] for V in Vs])
+        before = cost(first, W[ci + 1]) + (csum[cj] - csum[ci + 1]) + cost(W[cj], last)
+        starts = np.cumsum([0] + [len(V) - 1 for V in Vs[:-1]])
+        seg_new = cost(np.vstack([V[:-1] for V in Vs]), np.vstack([V[1:] for V in Vs]))
+        saving = before - np.add.reduceat(seg_new, starts)
         order = [int(x) for x in np.argsort(-saving) if saving[x] > min_saving_s][:batch]
         if not order:
             break
