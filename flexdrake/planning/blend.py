@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexdrake.planning.timing import ToppraPath
 
-class BlendedPolyline:
+
+class BlendedPolyline(ToppraPath):
     """A toppra geometric path (``__call__(s, order)``, ``dof``, ``path_interval``): the
     polyline ``W`` (k, nq) with each interior corner replaced by a quadratic Bezier curve
     from ``frac`` x the shorter adjacent leg before the corner to as far after it
@@ -37,6 +39,7 @@ class BlendedPolyline:
         if len(W) < 2:  # one posture: a constant path of length 1
             self._pieces = [("line", 0.0, 1.0, W[0], np.zeros(self._dof))]
             self._ends = np.array([0.0, 1.0])
+            self._s = (0.0, 1.0)
             return
         u = np.diff(W, axis=0) / L[:, None]  # unit directions of the legs
         d = np.zeros(len(W))  # blend distance at each waypoint (0 at the ends)
@@ -59,6 +62,7 @@ class BlendedPolyline:
                 s += span
         self._pieces = pieces
         self._ends = np.array([p[1] for p in pieces] + [pieces[-1][2]])
+        self._s = (float(self._ends[0]), float(self._ends[-1]))
 
     def __call__(self, ss, order: int = 0):
         ss = np.atleast_1d(np.asarray(ss, float))
@@ -84,27 +88,6 @@ class BlendedPolyline:
                 else:
                     out[sel] = 2 * (P2 - 2 * P1 + P0) / span**2
         return out
-
-    @property
-    def dof(self) -> int:
-        return self._dof
-
-    @property
-    def path_interval(self):
-        return np.array([self._ends[0], self._ends[-1]])
-
-    @property
-    def waypoints(self):
-        return None
-
-    def eval(self, ss):
-        return self(ss, 0)
-
-    def evald(self, ss):
-        return self(ss, 1)
-
-    def evaldd(self, ss):
-        return self(ss, 2)
 
 
 def tighten_corners(W: np.ndarray, f: float = 0.15) -> np.ndarray:

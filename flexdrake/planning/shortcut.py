@@ -118,7 +118,6 @@ def shortcut(
     shortcuts (see the module); W itself when nothing saves time. ``cost`` from
     :func:`segment_time`. ``stats`` (optional dict) receives the counts: rounds, candidates
     checked, batches, applied."""
-    from flexdrake.world.paths import check_paths
 
     W = np.asarray(W, float)
     rng = np.random.default_rng(seed)
@@ -145,24 +144,10 @@ def shortcut(
         order = [int(x) for x in np.argsort(-saving) if saving[x] > min_saving_s][:batch]
         if not order:
             break
-        segs = [np.array([A[x], B[x]]) for x in order]
-        # coarse first (4 deg / 4 cm, the field's bound alone: stricter), then the path
-        # check's own samples for the few that pass: most blocked candidates cost little
-        coarse = check_paths(world, segs, math.radians(4.0), 0.04, exact=False)
-        free = np.zeros(len(segs), bool)
-        fine = np.flatnonzero(coarse)[: max(6, batch // 2)]
-        if len(fine):
-            free[fine] = check_paths(world, [segs[x] for x in fine])
+        pieces = {x: np.array([A[x], B[x]]) for x in order}
+        applied = _free_disjoint(world, cands, order, pieces, batch)
         st["checked"] += len(order)
         st["batches"] += 1
-        used: list[tuple[float, float]] = []
-        applied = []
-        for x, ok in zip(order, free, strict=True):
-            i, ua, j, ub = cands[x]
-            lo, hi = i + ua, j + ub
-            if ok and all(hi <= a0 or lo >= b0 for a0, b0 in used):
-                used.append((lo, hi))
-                applied.append((lo, hi, np.array([A[x], B[x]])))
         if not applied:
             continue
         st["applied"] += len(applied)
@@ -170,6 +155,31 @@ def shortcut(
     if stats is not None:
         stats.update(st)
     return W
+
+
+def _free_disjoint(world, cands, order, pieces, batch: int):
+    """The replacements (lo, hi, V) to apply: of the candidates ``order`` (best first; cands
+    (ia, ua, ib, ub)) whose new pieces ``pieces[x]`` (m, nq) are free - checked coarse first
+    (4 deg / 4 cm, the field's bound alone: stricter), then at the path check's own samples
+    for the few that pass, so most blocked candidates cost little - those that do not
+    overlap a better one."""
+    from flexdrake.world.paths import check_paths
+
+    paths = [pieces[x] for x in order]
+    coarse = check_paths(world, paths, math.radians(4.0), 0.04, exact=False)
+    free = np.zeros(len(paths), bool)
+    fine = np.flatnonzero(coarse)[: max(6, batch // 2)]
+    if len(fine):
+        free[fine] = check_paths(world, [paths[x] for x in fine])
+    used: list[tuple[float, float]] = []
+    applied = []
+    for x, ok in zip(order, free, strict=True):
+        i, ua, j, ub = cands[x]
+        lo, hi = i + ua, j + ub
+        if ok and all(hi <= a0 or lo >= b0 for a0, b0 in used):
+            used.append((lo, hi))
+            applied.append((lo, hi, pieces[x]))
+    return applied
 
 
 def _apply(W, applied):
@@ -233,7 +243,6 @@ def partial_shortcut(
     by the time they save, checks the best ``batch`` as one batch (coarse, then the path
     check's samples) and applies the free ones that do not overlap. A detour that swings the
     wrist out and back while the arm turns loses the swing. W (k, nq) free -> (k', nq)."""
-    from flexdrake.world.paths import check_paths
 
     W = np.asarray(W, float)
     rng = np.random.default_rng(seed + 1)
@@ -273,21 +282,8 @@ def partial_shortcut(
         order = [int(x) for x in np.argsort(-saving) if saving[x] > min_saving_s][:batch]
         if not order:
             break
-        paths = [Vs[x] for x in order]
-        coarse = check_paths(world, paths, math.radians(4.0), 0.04, exact=False)
-        free = np.zeros(len(paths), bool)
-        fine = np.flatnonzero(coarse)[: max(6, batch // 2)]
-        if len(fine):
-            free[fine] = check_paths(world, [paths[x] for x in fine])
+        applied = _free_disjoint(world, cands, order, {x: Vs[x] for x in order}, batch)
         st["partial_checked"] += len(order)
-        used: list[tuple[float, float]] = []
-        applied = []
-        for x, ok in zip(order, free, strict=True):
-            i, ua, j, ub = cands[x]
-            lo, hi = i + ua, j + ub
-            if ok and all(hi <= a0 or lo >= b0 for a0, b0 in used):
-                used.append((lo, hi))
-                applied.append((lo, hi, Vs[x]))
         if applied:
             st["partial_applied"] += len(applied)
             W = _apply(W, applied)

@@ -220,20 +220,15 @@ def concatenate(parts: list[TimedPath]) -> TimedPath:
     )
 
 
-class _PchipPath:
-    """A toppra geometric path through waypoints by scipy's PCHIP (shape preserving: between
-    two waypoints every position stays within their range, so never beyond the limits)."""
+class ToppraPath:
+    """What toppra asks of a geometric path, for paths of our own: a subclass sets
+    ``_dof`` and ``_s`` (the parameter interval) and defines ``__call__(ss, order)``."""
 
-    def __init__(self, s, W):
-        from scipy.interpolate import PchipInterpolator
-
-        self._f = PchipInterpolator(s, W, axis=0)
-        self._d = [self._f, self._f.derivative(1), self._f.derivative(2)]
-        self._s = (float(s[0]), float(s[-1]))
-        self._dof = W.shape[1]
+    _dof: int
+    _s: tuple[float, float]
 
     def __call__(self, ss, order: int = 0):
-        return self._d[order](ss)
+        raise NotImplementedError
 
     @property
     def dof(self) -> int:
@@ -255,6 +250,22 @@ class _PchipPath:
 
     def evaldd(self, ss):
         return self(ss, 2)
+
+
+class _PchipPath(ToppraPath):
+    """A toppra geometric path through waypoints by scipy's PCHIP (shape preserving: between
+    two waypoints every position stays within their range, so never beyond the limits)."""
+
+    def __init__(self, s, W):
+        from scipy.interpolate import PchipInterpolator
+
+        self._f = PchipInterpolator(s, W, axis=0)
+        self._d = [self._f, self._f.derivative(1), self._f.derivative(2)]
+        self._s = (float(s[0]), float(s[-1]))
+        self._dof = W.shape[1]
+
+    def __call__(self, ss, order: int = 0):
+        return self._d[order](ss)
 
 
 def _geometric_path(waypoints: np.ndarray, lower=None, upper=None):
