@@ -306,11 +306,16 @@ GROUPS = (
 )
 
 
+def _group_mask(names, prefixes) -> np.ndarray:
+    """(nq,) bool: the positions whose names start with one of ``prefixes``."""
+    return np.array([any(n.startswith(p) for p in prefixes) for n in names])
+
+
 def joint_groups(robot) -> list[np.ndarray]:
     """(nq,) bool masks of the joint groups a partial shortcut moves on their own: the
     groups of :data:`GROUPS` and the single swings and the wrist's turn."""
     names = robot.position_names
-    out = [np.array([any(n.startswith(p) for p in g) for n in names]) for g in GROUPS]
+    out = [_group_mask(names, g) for g in GROUPS]
     for single in ("swing1", "swing2", "swing3", "turn2"):
         out.append(np.array([n == single for n in names]))
     return [m for m in out if m.any()]
@@ -326,7 +331,7 @@ def via_paths(world, q0, q1):
     names = robot.position_names
     vias = []
     for g in GROUPS:
-        sel = np.array([any(n.startswith(p) for p in g) for n in names])
+        sel = _group_mask(names, g)
         if not np.any(np.abs(q1 - q0)[sel] > 1e-6) or np.all(np.abs(q1 - q0)[~sel] < 1e-6):
             continue
         vias.append(np.where(sel, q1, q0))

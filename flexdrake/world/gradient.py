@@ -37,20 +37,33 @@ class ClearanceGradient(Result):
     self_clearance_is_bound: bool = False
 
 
-def _distance_gradient(world, fld, node: int, c: np.ndarray) -> np.ndarray:
-    """(3,) gradient of the true distance at c: away from the nearest point of the true
-    triangles (open3d), towards it inside material; the field's gradient as fallback."""
+def _distance_gradients(world, nodes: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """(k, 3) gradients of the true distance at the centres C (k, 3) of the sphere-tree
+    nodes ``nodes`` (k,): away from the nearest point of the true triangles (open3d), towards
+    it inside material; the field's gradient as fallback (no triangles, or on them)."""
     import open3d as o3d
 
-    sc = world.verifier.floor if world._node_floor[node] else world.verifier.full
-    if sc is not None:
-        res = sc.scene.compute_closest_points(o3d.core.Tensor(c[None].astype(np.float32)))
-        v = c - res["points"].numpy()[0].astype(float)
-        n = np.linalg.norm(v)
-        if n > 1e-6:
-            _, up = fld.bounds(c[None])
-            return (-v if up[0] < 0 else v) / n
-    return fld.gradient(c[None])[0]
+    floor = world._node_floor[nodes]
+    g = np.zeros((len(C), 3))
+    for fld, sc, sel in (
+        (world.field, world.verifier.full, ~floor),
+        (world.floor_field, world.verifier.floor, floor),
+    ):
+        if fld is None or not sel.any():
+            continue
+        k = np.flatnonzero(sel)
+        g[k] = fld.gradient(C[k])
+        if sc is None:
+            continue
+        res = sc.scene.compute_closest_points(o3d.core.Tensor(C[k].astype(np.float32)))
+        v = C[k] - res["points"].numpy().astype(float)
+        n = np.linalg.norm(v, axis=1)
+        ok = n > 1e-6
+        if ok.any():
+            _, up = fld.bounds(C[k[ok]])
+            sign = np.where(up < 0, -1.0, 1.0)
+            g[k[ok]] = sign[:, None] * v[ok] / n[ok, None]
+    return g
 
 
 def clearance_gradient(world, q) -> ClearanceGradient:
@@ -75,7 +88,7 @@ def _clearance_gradient(world, dm, q) -> ClearanceGradient:
         nd = int(node[k])
         fld = world.floor_field if world._node_floor[nd] else world.field
         if fld is not None:
-            g = _distance_gradient(world, fld, nd, centre[k])
+            g = _distance_gradients(world, node[k : k + 1], centre[k : k + 1])[0]
             env_link = world.kin.link_names[world.tree.link[nd]]
             dm.plant.SetPositions(dm.plant_context, q)
             g_env = g @ dm.point_jacobian(env_link, centre[k])
@@ -115,7 +128,6 @@ def env_gradients(world, Q) -> tuple[np.ndarray, np.ndarray]:
 
     Q : (m, nq) float, rad / m. Returns (lower (m,) m, gradient (m, nq) m per unit of q);
     a row with nothing within the horizon has an infinite lower bound and a zero gradient."""
-    import open3d as o3d
 
     Q = world.check_Q(Q)
     m = len(Q)
@@ -139,26 +151,7 @@ def env_gradients(world, Q) -> tuple[np.ndarray, np.ndarray]:
     if not len(first):
         return lo, G
     nd, c = node[first], centre[first]
-    floor = world._node_floor[nd]
-    g = np.zeros((len(first), 3))
-    for fld, sc, sel in (
-        (world.field, world.verifier.full, ~floor),
-        (world.floor_field, world.verifier.floor, floor),
-    ):
-        if fld is None or not sel.any():
-            continue
-        k = np.flatnonzero(sel)
-        g[k] = fld.gradient(c[k])  # the fallback, as in _distance_gradient
-        if sc is None:
-            continue
-        res = sc.scene.compute_closest_points(o3d.core.Tensor(c[k].astype(np.float32)))
-        v = c[k] - res["points"].numpy().astype(float)
-        n = np.linalg.norm(v, axis=1)
-        ok = n > 1e-6
-        if ok.any():
-            _, up = fld.bounds(c[k[ok]])
-            sign = np.where(up < 0, -1.0, 1.0)
-            g[k[ok]] = sign[:, None] * v[ok] / n[ok, None]
+    g = _distance_gradients(world, nd, c)
     links = world.kin.link_names
     with world.query() as dm:
         for j, r in enumerate(rows):
