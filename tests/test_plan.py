@@ -404,6 +404,54 @@ def test_time_aware_shortcuts_never_slow_the_path_and_stay_free(planned):
     assert recheck(world, tp).free  # an independent second re-check agrees
 
 
+def test_lazy_shortcut_checks_take_the_eager_greedy_choice(planned):
+    """The shortcut check goes best first in small batches and skips candidates that overlap
+    one taken: on the candidates the eager version (every coarse-free candidate checked at
+    the fine samples, then the greedy pick) decides, both take the same ones, and every
+    piece taken is free by the one path checker."""
+    import math
+
+    from flexdrake.planning.plan import Planner, PlannerConfig
+    from flexdrake.planning.shortcut import _candidates, _free_disjoint
+    from flexdrake.world.paths import check_paths
+
+    act, robot, _, world, _ = planned
+    pl = Planner(act, world, PlannerConfig())
+    for seed in (11, 12):
+        rng = np.random.default_rng(seed)
+        W = _jagged_free_path(world, robot, rng, n_mid=6)
+        seg = pl.segment_cost(W[:-1], W[1:])
+        cands = _candidates(W, seg, rng, 40, 40)
+        order = [int(x) for x in rng.permutation(len(cands))[:24]]
+        pieces = {
+            x: np.array(
+                [
+                    W[cands[x][0]] + cands[x][1] * (W[cands[x][0] + 1] - W[cands[x][0]]),
+                    W[cands[x][2]] + cands[x][3] * (W[cands[x][2] + 1] - W[cands[x][2]]),
+                ]
+            )
+            for x in order
+        }
+        paths = [pieces[x] for x in order]
+        coarse = check_paths(world, paths, math.radians(4.0), 0.04, exact=False)
+        prefix = np.flatnonzero(coarse)[:12]
+        free = np.zeros(len(order), bool)
+        free[prefix] = check_paths(world, [paths[k] for k in prefix])
+        used, eager = [], []
+        for k in prefix:
+            i, ua, j, ub = cands[order[k]]
+            if free[k] and all(j + ub <= a or i + ua >= b for a, b in used):
+                used.append((i + ua, j + ub))
+                eager.append((i + ua, j + ub))
+        lazy = _free_disjoint(world, cands, order, pieces, 24)
+        spans = [(lo, hi) for lo, hi, _ in lazy]
+        assert eager and spans[: len(eager)] == eager
+        for _, _, V in lazy:
+            assert world.check_path(V).free
+        for a, b in zip(sorted(spans), sorted(spans)[1:], strict=False):
+            assert a[1] <= b[0]  # disjoint
+
+
 def test_a_detour_never_takes_a_blend_slower_than_resting_at_its_corners(planned):
     """A zig-zag of long straight legs: toppra along a spline through its corners overshoots
     and is slower than stopping at each corner; the detour's timing is then never that

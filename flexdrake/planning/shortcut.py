@@ -72,8 +72,9 @@ def _candidates(W, seg, rng, n_vertex: int, n_partial: int):
 
 def prune(world, W, cost, stats: dict | None = None):
     """Greedy vertex pruning: from each kept vertex, the farthest later vertex that the
-    straight segment reaches free (all later vertices checked as one batch, coarse then at
-    the path check's samples), then on from there. W (k, nq) -> (k', nq), the same ends."""
+    straight segment reaches free (all later vertices checked coarse as one batch, then the
+    farthest few that pass at the path check's samples, one small batch after another until
+    one is free), then on from there. W (k, nq) -> (k', nq), the same ends."""
     from flexdrake.world.paths import check_paths
 
     W = np.asarray(W, float)
@@ -86,16 +87,22 @@ def prune(world, W, cost, stats: dict | None = None):
         js = np.arange(len(W) - 1, i + 1, -1)  # farthest first
         segs = [np.array([W[i], W[j]]) for j in js]
         coarse = check_paths(world, segs, math.radians(4.0), 0.04, exact=False)
+        n_batches += 1
         nxt = i + 1
         cand = np.flatnonzero(coarse)[:6]  # the farthest few that pass the coarse check
-        if len(cand):
-            fine = check_paths(world, [segs[c] for c in cand])
-            n_batches += 2
-            ok = cand[fine]
-            if len(ok):
-                nxt = int(js[ok[0]])
-        else:
+        # at the fine samples in the order farthest first (1, then 2, then 3): the farthest
+        # coarse-free jump is mostly free, and the others need not be checked then
+        lo = 0
+        for size in (1, 2, 3):
+            part = cand[lo : lo + size]
+            lo += size
+            if not len(part):
+                break
+            fine = check_paths(world, [segs[c] for c in part])
             n_batches += 1
+            if fine.any():
+                nxt = int(js[part[np.argmax(fine)]])
+                break
         out.append(nxt)
     if stats is not None:
         stats["prune_batches"] = n_batches
@@ -157,28 +164,42 @@ def shortcut(
     return W
 
 
-def _free_disjoint(world, cands, order, pieces, batch: int):
+def _free_disjoint(world, cands, order, pieces, batch: int, group: int = 3):
     """The replacements (lo, hi, V) to apply: of the candidates ``order`` (best first; cands
     (ia, ua, ib, ub)) whose new pieces ``pieces[x]`` (m, nq) are free - checked coarse first
     (4 deg / 4 cm, the field's bound alone: stricter), then at the path check's own samples
-    for the few that pass, so most blocked candidates cost little - those that do not
-    overlap a better one."""
+    - those that do not overlap a better one. The fine check goes best first, ``group``
+    candidates per batch, and skips a candidate that overlaps one already taken (it could
+    not be applied), up to ``max(6, batch // 2)`` candidates in all: the greedy choice of
+    checking every coarse-free candidate, with most of the checks left out."""
     from flexdrake.world.paths import check_paths
 
     paths = [pieces[x] for x in order]
     coarse = check_paths(world, paths, math.radians(4.0), 0.04, exact=False)
-    free = np.zeros(len(paths), bool)
-    fine = np.flatnonzero(coarse)[: max(6, batch // 2)]
-    if len(fine):
-        free[fine] = check_paths(world, [paths[x] for x in fine])
+    todo = [int(k) for k in np.flatnonzero(coarse)]
     used: list[tuple[float, float]] = []
     applied = []
-    for x, ok in zip(order, free, strict=True):
-        i, ua, j, ub = cands[x]
-        lo, hi = i + ua, j + ub
-        if ok and all(hi <= a0 or lo >= b0 for a0, b0 in used):
-            used.append((lo, hi))
-            applied.append((lo, hi, pieces[x]))
+    budget = max(6, batch // 2)
+
+    def span(k):
+        i, ua, j, ub = cands[order[k]]
+        return i + ua, j + ub
+
+    def clear(k):
+        lo, hi = span(k)
+        return all(hi <= a0 or lo >= b0 for a0, b0 in used)
+
+    while todo and budget > 0:
+        todo = [k for k in todo if clear(k)]
+        part, todo = todo[: min(group, budget)], todo[min(group, budget) :]
+        if not part:
+            break
+        budget -= len(part)
+        free = check_paths(world, [paths[k] for k in part])
+        for k, ok in zip(part, free, strict=True):
+            if ok and clear(k):
+                used.append(span(k))
+                applied.append((*span(k), paths[k]))
     return applied
 
 
