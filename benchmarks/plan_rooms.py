@@ -27,7 +27,6 @@ posture. Medians and 95th percentiles.
 
 from __future__ import annotations
 
-import functools
 import math
 import sys
 import tempfile
@@ -165,127 +164,6 @@ def make_activity(world, robot, rng, stl: str):
     return act, goals, blocked
 
 
-def reference_duration(world, act, q0, q1, time_s: float, runs: int, seed: int):
-    """Best duration (s) of ``runs`` BIT* runs with a time objective, each shortened by the
-    time-aware shortcuts and timed as the planner times a detour (no KTO); nan if none."""
-    from ompl import base as ob
-    from ompl import geometric as og
-
-    from flexdrake.planning.path import (
-        PathResult,
-        _EdgeValidator,
-        _quiet_ompl,
-        moving_indices,
-        seed_ompl,
-    )
-    from flexdrake.planning.plan import Planner, PlannerConfig
-    from flexdrake.planning.shortcut import shortcut
-    from flexdrake.results import Status
-
-    pl = Planner(act, world, PlannerConfig(refine=False, progress=False))
-    robot = world.robot
-    idx = moving_indices(robot, q0, q1)
-    n = len(idx)
-    cost = pl.segment_cost
-    best = math.nan
-    _quiet_ompl()
-    for r in range(runs):
-        seed_ompl(seed + r)
-        space = ob.RealVectorStateSpace(n)
-        bounds = ob.RealVectorBounds(n)
-        for k in range(n):
-            bounds.setLow(k, float(robot.q_lower[idx[k]]))
-            bounds.setHigh(k, float(robot.q_upper[idx[k]]))
-        space.setBounds(bounds)
-        ss = og.SimpleSetup(space)
-        si = ss.getSpaceInformation()
-
-        base = np.asarray(q0, float)
-
-        def full(state, base=base):
-            q = base.copy()
-            q[idx] = [state[k] for k in range(n)]
-            return q
-
-        ends = (np.asarray(q0, float), np.asarray(q1, float))
-
-        def valid(s, ends=ends):
-            q = full(s)
-            exact = any(np.allclose(q, e, rtol=0.0, atol=1e-12) for e in ends)
-            return bool(world.check_many(q[None], exact=exact).free[0])
-
-        ss.setStateValidityChecker(valid)
-        si.setMotionValidator(_EdgeValidator(si, world, full, ends))
-
-        class TimeObjective(ob.OptimizationObjective):
-            def stateCost(self, s):
-                return ob.Cost(0.0)
-
-            def motionCost(self, s1, s2):
-                return ob.Cost(float(cost(full(s1)[None], full(s2)[None])[0]))
-
-            def motionCostHeuristic(self, s1, s2):
-                return self.motionCost(s1, s2)
-
-        obj = TimeObjective(si)
-        start, goal = space.allocState(), space.allocState()
-        for k in range(n):
-            start[k], goal[k] = float(q0[idx[k]]), float(q1[idx[k]])
-        ss.setStartAndGoalStates(start, goal)
-        ss.setOptimizationObjective(obj)
-        ss.setPlanner(og.BITstar(si))
-        ss.solve(float(time_s))
-        if not ss.haveExactSolutionPath():
-            continue
-        p = ss.getSolutionPath()
-        W = np.array([full(p.getState(i)) for i in range(p.getStateCount())])
-        W[0], W[-1] = q0, q1
-        if not world.check_path(W).free:
-            continue
-        Ws = shortcut(world, W, cost, seed=seed + r)
-        out = pl.detour(world, PathResult(Status.OK, "bitstar", Ws, raw=W), q1)
-        out = pl.checked(world, out)
-        if Status(out.status).ok:
-            best = min(best, out.timed.duration) if best == best else out.timed.duration
-    return best
-
-
-class RefCache:
-    """References already computed, kept in a JSON-lines file (``--ref-cache``): one line
-    per reference, keyed by the room, the step, the reference's runs and time, and the
-    step's start and goal postures (rounded to 1e-9). A later run whose plan starts and ends
-    a step in the same postures reuses the figure (a reference depends on nothing else but
-    the shortcut and timing code); any other step is computed and appended."""
-
-    def __init__(self, path):
-        import json
-
-        self.path = Path(path) if path else None
-        self.known: dict = {}
-        if self.path is not None and self.path.exists():
-            for line in self.path.read_text().splitlines():
-                if line.strip():
-                    d = json.loads(line)
-                    self.known[d["key"]] = d["ref"]
-
-    @staticmethod
-    def key(seed, j, time_s, runs, q0, q1) -> str:
-        qs = ",".join(f"{x:.9f}" for x in np.concatenate([q0, q1]))
-        return f"{seed}/{j}/{runs}x{time_s:g}/{qs}"
-
-    def get(self, key, compute):
-        if key in self.known:
-            return self.known[key]
-        ref = float(compute())
-        self.known[key] = ref
-        if self.path is not None:
-            import json
-
-            with open(self.path, "a") as fh:
-                fh.write(json.dumps({"key": key, "ref": ref}) + "\n")
-        return ref
-
-
 def _q_at(p, t):
     tt = p.trajectory.t
     k = int(np.clip(np.searchsorted(tt, t - 1e-9), 0, len(tt) - 1))
@@ -306,6 +184,7 @@ def run_rooms(
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from plan import _violations  # the same exact-check violations as the other tables
+    from plan_refs import RefCache, reference_duration, witness_path
 
     rows, acts = [], []
     cache = RefCache(ref_cache)
@@ -364,9 +243,9 @@ def run_rooms(
                     # least the ratio to any reference (a figure that errs against the plan)
                     row["ref"], row["ref_is_bound"] = s.lower_bound_s, True
                 elif row["blocked"] and ref_runs > 0:
-                    key = cache.key(seed, j, ref_time_s, ref_runs, q0, q1)
-                    args = (world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j)
-                    row["ref"] = cache.get(key, functools.partial(reference_duration, *args))
+                    row["ref"] = reference_duration(
+                        world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j, cache
+                    )
             elif not s.ok and s.kind in MOTION and ref_runs > 0 and j < 4:
                 # is the task feasible? the reference from where the plan stopped to the
                 # generator's free goal posture (a found path proves it; none proves nothing)
@@ -375,11 +254,14 @@ def run_rooms(
                 q_home = start_posture(act, world.robot)
                 q0 = p.trajectory.q[-1] if len(p.trajectory.t) else q_home
                 q1 = gen_goals[j] if j < 3 else q_home
-                row["ref_feasible"] = bool(
-                    np.isfinite(
-                        reference_duration(world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j)
-                    )
+                ref = reference_duration(
+                    world, act, q0, q1, ref_time_s, ref_runs, seed * 10 + j, cache
                 )
+                # and OMPL's RRTConnect, quicker than BIT* to a first path, for as long
+                feasible = bool(np.isfinite(ref)) or (
+                    witness_path(world, q0, q1, seed * 10 + j, ref_time_s) is not None
+                )
+                row["ref_feasible"] = feasible
             rows.append(row)
         if out is not None:  # one JSON line per room, as it finishes
             import json
@@ -476,10 +358,10 @@ def print_table(rows, acts, args) -> None:
     unknown = sum(1 for r in failed if r.get("ref_feasible") is False)
     unprobed = len(failed) - proven - unknown
     print(
-        f"failed motion steps: {len(failed)}; of them feasible (the reference found a path to "
-        f"the generator's goal from where the plan stopped): {proven}; feasibility unknown "
-        f"(no path found by either): {unknown}; not probed (rows without the probe): "
-        f"{unprobed}; success on the steps known feasible: "
+        f"failed motion steps: {len(failed)}; of them feasible (the reference or OMPL's "
+        f"RRTConnect found a path to the generator's goal from where the plan stopped): "
+        f"{proven}; feasibility unknown (no path found by any): {unknown}; not probed "
+        f"(rows without the probe): {unprobed}; success on the steps known feasible: "
         f"{n_ok}/{n_ok + proven} ({100 * n_ok / max(n_ok + proven, 1):.1f} %)"
     )
     print(
