@@ -181,3 +181,23 @@ def test_displaced_volume_bounds_the_integrated_flow_row_by_row(robot, flow):
         Q = Q0[k] + s[:, None] * (Q1[k] - Q0[k])
         drawn = flow.flow(Q, np.tile(Q1[k] - Q0[k], (len(s), 1))).mean()
         assert drawn >= batch[k] * (1 - 1e-6)
+
+
+def test_the_segment_bound_never_exceeds_the_rest_timing_of_a_polyline(robot, flow):
+    """The detour times resting at the corners only where the fastest blend is not below
+    ``path_time`` (the segments' rest-to-rest bounds, trapezoids and pump): that is sound
+    only if no toppra rest timing of the polyline beats it."""
+    from flexdrake.planning.shortcut import path_time, segment_time
+    from flexdrake.planning.timing import concatenate
+
+    pump = 0.6 * flow.max_rate_flow(robot.v_max)  # the pump binds on some segments
+    cost = segment_time(robot, flow, pump)
+    rng = np.random.default_rng(21)
+    for _ in range(6):
+        q0, q1 = _random_move(robot, rng)
+        _, q2 = _random_move(robot, rng)
+        W = np.array([q0, q1, q2])
+        rest = concatenate(
+            [time_path(W[i : i + 2], robot.v_max, robot.a_max, flow, pump) for i in range(2)]
+        )
+        assert path_time(cost, W) <= rest.duration * (1 + 1e-9)

@@ -361,6 +361,42 @@ def via_paths(world, q0, q1):
     return None
 
 
+def _retreats(history, q0, most: int = 3):
+    """The ways back along ``history`` (free polylines (k_j, nq) in order, the last ending
+    at q0 (nq,)): (m, nq) polylines from q0 back to the start of the last, the last two, ...
+    polylines (up to ``most``). Nothing when the history does not end at q0."""
+    hist = [np.atleast_2d(np.asarray(P, float)) for P in history if len(P) > 1]
+    if not hist or not np.allclose(hist[-1][-1], q0, rtol=0.0, atol=1e-6):
+        return
+    back = [np.asarray(q0, float)[None]]
+    for P in reversed(hist[-most:]):
+        if not np.allclose(P[-1], back[-1][-1], rtol=0.0, atol=1e-6):
+            return  # not one connected way back
+        back.append(P[::-1][1:])
+        yield np.vstack(back)
+
+
+def _retrace(world, q0, q1, idx, goals, seed, roadmaps, history, time_s, iterations, found):
+    """A free path (k, nq) from q0 back along the way the plan came (:func:`_retreats`) to
+    where an earlier step started, and on from there to q1 or one of ``goals``: the straight
+    segment, the batched RRT near the two postures, or a quarter of the roadmap's searches
+    (most recent step first); None if none is found. ``found(W) -> bool``: the path check."""
+    for R in _retreats(history, q0):
+        h = R[-1]
+        idx_h = np.union1d(idx, moving_indices(world.robot, h, q1))
+        W = np.array([h, q1]) if found(np.array([h, q1])) else None
+        if W is None:
+            W = birrt(
+                world, h, q1, idx_h, seed, 20 * time_s, 0.6, iterations=iterations, goals=goals
+            )
+        if W is None:
+            W = _roadmap_path(world, h, q1, idx_h, goals, seed, roadmaps, 200)
+        W = None if W is None else np.vstack([R, W[1:]])
+        if found(W):
+            return W
+    return None
+
+
 def _roadmap_path(world, q0, q1, idx, goals, seed, cache, rounds):
     """A path over the lazy roadmap of ``world`` (built once per world and fixed positions,
     kept in ``cache``) to q1 or any of ``goals``; None if none was found in ``rounds``
@@ -394,6 +430,7 @@ def plan_path(
     roadmaps: dict | None = None,
     roadmap_rounds: int = 800,
     more_goals=None,
+    history=(),
 ) -> PathResult:
     """The path from q0 to q1 (nq,), the first free one of: the straight segment; a via
     path; the batched RRT near the two postures (``iterations``); the lazy roadmap
@@ -405,20 +442,25 @@ def plan_path(
     (:func:`flexdrake.planning.shortcut.segment_time`) is given. ``direct=False`` skips the
     straight and via paths (a re-plan after the timed trajectory along them failed its
     re-check). ``goals`` (g, nq): other free goal postures the path may end at instead of
-    q1 (its last row is the goal reached). Status ok, or failed (no free path found: nothing
-    is proven; the reason says what was tried)."""
+    q1 (its last row is the goal reached). ``history``: the free polylines (k_j, nq) the plan
+    came along to q0, in order (the last ends at q0): when the roadmap finds no path, the
+    path may go back along them to where an earlier step started and on from there
+    (:func:`_retrace`). Status ok, or failed (no free path found: nothing is proven; the
+    reason says what was tried)."""
     from flexdrake.planning.recheck import contact_lines
     from flexdrake.planning.shortcut import partial_shortcut, shortcut
 
     q0 = np.asarray(q0, float)
     q1 = np.asarray(q1, float)
+    t_path = time.perf_counter()
     straight = _fast_check_path(world, np.array([q0, q1]))
     if straight.free and direct:
         return PathResult(Status.OK, "straight", np.array([q0, q1]), straight_free=True)
     lines = contact_lines(straight.report) if straight.report is not None else []
 
     def shortened(planner, W):
-        stats: dict = {}
+        stats: dict = {"search_s": time.perf_counter() - t_path}
+        t_short = time.perf_counter()
         Ws = W
         if cost is not None:
             Ws = shortcut(world, W, cost, seed=seed, stats=stats)
@@ -427,6 +469,7 @@ def plan_path(
             Ws = partial_shortcut(world, Ws, cost, joint_groups(world.robot), seed, stats=stats)
             if stats.get("partial_applied"):
                 Ws = shortcut(world, Ws, cost, seed=seed + 1, rounds=3)
+        stats["shortcut_s"] = time.perf_counter() - t_short
         return PathResult(Status.OK, planner, Ws, contacts=lines, raw=W, shortcut=stats)
 
     W = via_paths(world, q0, q1) if direct else None
@@ -445,9 +488,19 @@ def plan_path(
     tried.append(f"a batched RRT ({iterations} iterations)")
     if found(W):
         return shortened("birrt", W)
-    # 2. the lazy roadmap (drawn in, turned, extended), towards every goal known
-    W = _roadmap_path(world, q0, q1, idx, goals, seed, roadmaps, roadmap_rounds)
+    # 2. the lazy roadmap (drawn in, turned, extended), towards every goal known: half its
+    # searches, then (2b) back the way the plan came, then the other half
+    first = roadmap_rounds // 2 if len(history) else roadmap_rounds
+    W = _roadmap_path(world, q0, q1, idx, goals, seed, roadmaps, first)
     tried.append(f"a lazy roadmap ({roadmap_rounds} searches)")
+    if found(W):
+        return shortened("roadmap", W)
+    W = _retrace(world, q0, q1, idx, goals, seed, roadmaps, history, time_s, iterations, found)
+    if W is not None:
+        return shortened("retrace", W)
+    if len(history):
+        tried.append(f"back the way the plan came ({min(len(history), 3)} step(s)), on from there")
+        W = _roadmap_path(world, q0, q1, idx, goals, seed, roadmaps, roadmap_rounds - first)
     if found(W):
         return shortened("roadmap", W)
     # 3. more goals across the arm's redundancy (a reach), the roadmap towards all of them

@@ -91,6 +91,8 @@ class StepOutcome:
     lower_bound_s: float = 0.0
     check: Recheck | None = None
     refine_reason: str = ""
+    # a motion step: the free polyline (k, nq) its trajectory follows or was refined from
+    path: np.ndarray | None = None
     # turn / cut: the task figures (PlanStep.task); motion steps: how they were timed
     info: dict = field(default_factory=dict)
 
@@ -99,6 +101,9 @@ class StepOutcome:
 class _State:
     q: np.ndarray
     held: object = None  # flexdrake.world.held.HeldObject or None
+    # the free polylines (k, nq) of the motion steps since the world last changed (a grip,
+    # a drive, a task step), in order, the last ending at q: a way back the plan knows
+    history: list = field(default_factory=list)
 
 
 def lower_bound(robot, flow_model, pump_m3_s, q0, q1) -> float:
@@ -209,7 +214,9 @@ class Planner:
                 lines = contact_lines(rep.report) if rep.report is not None else []
                 why = f"the tcp line is blocked: {'; '.join(lines)}"
                 return StepOutcome(Status.COLLIDING, why, planner="line", q_goal=q1)
-            return StepOutcome(timed=self.time(g.waypoints), planner="line", q_goal=q1)
+            out = StepOutcome(timed=self.time(g.waypoints), planner="line", q_goal=q1)
+            out.path = np.asarray(g.waypoints, float)
+            return out
         seed = self.seed + 104729 * retry
         time_s = self.config.rrt_time_s
         cost = self.segment_cost
@@ -226,6 +233,7 @@ class Planner:
             iterations=self.config.rrt_iterations,
             roadmaps=self.roadmaps,
             more_goals=goals_later(world, step, q0, g, self.rng) if step.kind == "reach" else None,
+            history=st.history,
         )
         if Status(pr.status).ok:
             q1 = pr.waypoints[-1]  # the goal reached (another free IK goal, maybe)
@@ -235,40 +243,51 @@ class Planner:
                 Status(pr.status), why, planner=pr.planner, q_goal=q1, info={"failed_at": "path"}
             )
         if pr.planner == "straight":
-            return StepOutcome(timed=self.time(pr.waypoints), planner="straight", q_goal=q1)
-        return self.detour(world, pr, q1)
+            out = StepOutcome(timed=self.time(pr.waypoints), planner="straight", q_goal=q1)
+        else:
+            out = self.detour(world, pr, q1)
+        out.path = pr.waypoints
+        return out
 
     def detour(self, world, pr, q1) -> StepOutcome:
         """The fastest re-checked timing of a via / RRT / roadmap path (shortened already):
         rest at every corner (exactly the checked polyline), or the whole path timed at once
         by toppra - corners rounded by short blends (:mod:`flexdrake.planning.blend`), or a
         spline through the corners - whichever is fastest and passes its re-check; then the
-        KTO curve seeded from it (re-checked). The re-check of the timing kept is kept in
-        the outcome (not repeated)."""
+        KTO curve seeded from it (re-checked). The rest timing is made only where the
+        fastest blend is not below its lower bound (the segments' rest-to-rest bounds), so
+        the choice is the same. The re-check of the timing kept is kept in the outcome (not
+        repeated)."""
         from flexdrake.planning.blend import BlendedPolyline, tighten_corners
         from flexdrake.planning.recheck import recheck
+        from flexdrake.planning.shortcut import path_time
 
         W = pr.waypoints
         t_prof = {}
         out = StepOutcome(planner=pr.planner, q_goal=q1)
         t0 = time.perf_counter()
-        out.timed, out.info["timing"] = self.time_segments(W), "rest"
-        t_prof["rest"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        cands = []
         if len(W) > 2:
-            rest_ok = Status(out.timed.status).ok
             cands = [self.time(path=BlendedPolyline(W, f)) for f in (0.5, 0.25)]
             cands += [self.time(W), self.time(tighten_corners(W))]
-            cands = [
-                c
-                for c in cands
-                if Status(c.status).ok and (not rest_ok or c.duration < out.timed.duration)
-            ]
-            for blend in sorted(cands, key=lambda c: c.duration):  # the fastest free one
-                chk = recheck(world, blend, dt=self.config.dt)
-                if chk.free:
-                    out.timed, out.check, out.info["timing"] = blend, chk, "blend"
-                    break
+            cands = sorted((c for c in cands if Status(c.status).ok), key=lambda c: c.duration)
+        # resting at the corners is timed only when it may be faster than the fastest
+        # blend: no rest-to-rest timing of the polyline beats its segments' lower bounds
+        rest = None
+        if not cands or cands[0].duration >= path_time(self.segment_cost, W):
+            rest = self.time_segments(W)
+            if Status(rest.status).ok:
+                cands = [c for c in cands if c.duration < rest.duration]
+        t_prof["rest"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for blend in cands:  # the fastest free one
+            chk = recheck(world, blend, dt=self.config.dt)
+            if chk.free:
+                out.timed, out.check, out.info["timing"] = blend, chk, "blend"
+                break
+        if out.timed is None:
+            out.timed = rest if rest is not None else self.time_segments(W)
+            out.info["timing"] = "rest"
         t_prof["blend"] = time.perf_counter() - t0
         out.info["shortcut"] = pr.shortcut
         if not self.config.refine:
@@ -491,6 +510,10 @@ def _record(pl: Planner, run: _Run, step, st: _State, out: StepOutcome) -> bool:
     run.pieces.append(out.timed)
     run.t += d
     st.q = np.asarray(out.timed.q(np.array([d]))[0], float)
+    if out.path is not None and step.kind in ("reach", "move_tcp", "posture"):
+        st.history.append(out.path)
+    else:
+        st.history = []  # another world (a grip), another base (a drive), a task's tool
     if step.kind == "grip":
         if run.held and run.held[-1]["t_end_s"] is None:
             run.held[-1]["t_end_s"] = run.t
