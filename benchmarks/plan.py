@@ -232,7 +232,10 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--room-seed", type=int, default=1000, help="first room seed (>= 1000)")
     ap.add_argument(
-        "--ref-time-s", type=float, default=60.0, help="time of each BIT* reference run, s"
+        "--ref-time-s",
+        type=float,
+        default=60.0,
+        help="CPU time of each BIT* reference run, s (this process, all threads)",
     )
     ap.add_argument("--ref-runs", type=int, default=3, help="BIT* reference runs per step")
     ap.add_argument(

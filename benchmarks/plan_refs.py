@@ -12,6 +12,7 @@ ends) and its edge check (``World.check_path``'s samples), and accept a solution
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -91,7 +92,7 @@ def witness_path(world, q0, q1, seed: int, time_s: float = 10.0):
 
 def reference_run(world, act, q0, q1, time_s: float, seed: int) -> float:
     """The duration (s) of one BIT* run with a time objective (per edge the rest-to-rest
-    trapezoid time, max over the joints, and the pump), ``time_s`` long, shortened by the
+    trapezoid time, max over the joints, and the pump), ``time_s`` of CPU time, shortened by the
     planner's time-aware shortcuts and timed as the planner times a detour (no KTO); nan
     when it found no free path."""
     from ompl import base as ob
@@ -120,7 +121,12 @@ def reference_run(world, act, q0, q1, time_s: float, seed: int) -> float:
     obj = TimeObjective(si)
     ss.setOptimizationObjective(obj)
     ss.setPlanner(og.BITstar(si))
-    ss.solve(float(time_s))
+    # ``time_s`` of this process's CPU time (all its threads): the same work on a busy
+    # machine as on an idle one
+    t_end = time.process_time() + float(time_s)
+    ptc = ob.PlannerTerminationCondition(lambda: time.process_time() > t_end)
+    ss.solve(ptc)
+    del ptc
     W = _solution(ss, full, world, q0, q1)
     del keep
     if W is None:
