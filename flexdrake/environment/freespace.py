@@ -84,38 +84,30 @@ class Occupancy:
         return t_free, escaped
 
     def _march(self, origins, dirs, start_m, max_m):
+        from flexdrake.environment.marching import walk
+
         # In cell units, float32; the grid's two empty cells of padding below the points
         # make truncation towards zero as good as floor until a ray has left.
         o = ((origins - self.lo) / self.cell).astype(np.float32)
-        d = np.asarray(dirs, dtype=np.float32)
+        d = np.ascontiguousarray(dirs, dtype=np.float32)
         r = len(o)
         t_free = np.full(r, float(max_m))
         escaped = np.zeros(r, dtype=bool)
-        active = np.arange(r)
-        left = np.zeros(r, dtype=bool)  # out of the cells of its own surface
-        own = np.full(r, float(max_m))  # how far it walked in them
-        shape = self.shape
-        flat = self.grid.ravel()
+        own = np.full(r, float(max_m))  # how far it walked in its own surface's cells
         k = float(start_m) / self.cell
-        k_max = float(max_m) / self.cell
-        k_own = k + OWN_CELLS
-        while len(active) and k <= k_max:
-            q = (o + np.float32(k) * d).astype(np.int64)
-            out = ((q < 0) | (q >= shape)).any(axis=1)
-            np.clip(q, 0, shape - 1, out=q)
-            occupied = flat[(q[:, 0] * shape[1] + q[:, 1]) * shape[2] + q[:, 2]] & ~out
-            # A ray still in its own surface's cells OWN_CELLS on has no free space.
-            hit = occupied & (left | (k >= k_own))
-            now = ~occupied & ~left
-            own[active[now]] = (k - float(start_m) / self.cell) * self.cell
-            left |= ~occupied
-            done = out | hit
-            if done.any():
-                t_free[active[hit]] = max(k - 1.0, float(start_m) / self.cell) * self.cell
-                escaped[active[out]] = True
-                keep = ~done
-                active, o, d, left = active[keep], o[keep], d[keep], left[keep]
-            k += 1.0
+        walk(
+            o,
+            d,
+            self.grid.ravel(),
+            np.asarray(self.shape, dtype=np.int64),
+            k,
+            float(max_m) / self.cell,
+            k + OWN_CELLS,
+            self.cell,
+            t_free,
+            escaped,
+            own,
+        )
         return t_free, escaped, own
 
 
