@@ -11,7 +11,9 @@ Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
    ``poisson`` / ``bpa``: Open3D's screened Poisson and ball pivoting, for comparison);
 5. ``merge``: planar regions re-triangulated (``paper`` only; counts before/after reported);
    then ``shadow`` (``paper`` only): holes no wider than ``shadow_max_m`` that no scanner
-   ray crosses are closed (:mod:`flexdrake.environment.shadow`);
+   ray crosses are closed (:mod:`flexdrake.environment.shadow`), and flat faces sampled
+   too sparsely to triangulate (scan lines 10-30 cm apart at grazing incidence) are laid
+   on their planes where no ray crosses them (:mod:`flexdrake.environment.sparse`);
 6. ``simplify``: quadric decimation to the preset's face and vertex budget, when over it;
 7. ``deviation``: distances of (a random sample of) the cleaned input points to the output
    mesh (outliers and points merged by the voxels included; a point over a hole is measured to
@@ -38,7 +40,8 @@ from flexdrake.environment.config import MeshConfig
 from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
-from flexdrake.environment.shadow import close_shadows
+from flexdrake.environment.shadow import PATCH_CELL, PATCH_CELL_M, close_shadows
+from flexdrake.environment.sparse import sparse_patches
 from flexdrake.environment.triangulate import triangulate
 from flexdrake.errors import InputError, SpecError
 from flexdrake.results import Result, Status
@@ -161,6 +164,22 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
         if len(new_v):
             points = np.concatenate([prep.points, new_v])
         stats.update(shadow_stats)
+        # Then the faces sampled too sparsely to triangulate, on their planes (sparse.py).
+        cell = max(PATCH_CELL * spacing, PATCH_CELL_M)
+        new_v, added = sparse_patches(
+            points,
+            faces,
+            prep.normals,
+            prep.ray_origins,
+            prep.ray_ends,
+            0.02,
+            cell,
+            len(points),
+            stats,
+        )
+        if len(new_v):
+            points = np.concatenate([points, new_v])
+            faces = np.concatenate([faces, added])
     timings["shadow"] = time.perf_counter() - t
     return points, faces
 

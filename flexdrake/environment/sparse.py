@@ -1,0 +1,280 @@
+"""Patches on faces sampled too sparsely to triangulate (after the shadow stage).
+
+A flat face seen only at grazing incidence (a partition's face along a station's line of
+sight) is sampled in scan lines far apart: 2-4 cm along a line, 10-30 cm between lines
+(the columns' spacing over the cosine of the incidence). The triangulation joins points
+about their local spacing and the fill stage closes gaps up to its cap, so such a face
+stays a set of loose points with no face between them, and no loop of the mesh runs
+round it (the shadow stage closes holes by their rims). Yet the points say where the
+surface is: they lie on one plane, with normals square to it.
+
+:func:`sparse_patches` takes the points no face uses that lie farther than ``COVERED_M``
+from the mesh, links those within ``LINK_M`` of one another whose normals agree (within
+``NORMAL_DEG``) and which lie on each other's tangent planes (within ``LINK_TOL_M`` plus
+what normals ``NORMAL_DEG`` / 2 off allow over the distance), and, for each linked set that
+is flat (at least half of it, and ``MIN_POINTS``, within ``FLAT_TOL_M`` of their
+least-squares plane), spread over its plane (``MIN_WIDTH_M`` across: not one scan line)
+and whose normals agree with the plane's, lays the grid cells of its plane that hold its
+points, or the mesh's rim vertices on that plane (within ``FLAT_TOL_M``) beside them,
+closed over gaps up to ``LINK_M`` (morphological closings with a disc of that diameter
+and with segments of that length in ``DIRECTIONS`` directions, joined: the gaps between
+points this far apart are filled, the outline is kept to within a cell). A gap wider than
+``LINK_M`` (a doorway) is not filled, and nothing is laid beyond the points.
+
+The rays decide, as for the shadow stage's fillings: a cell crossed by a ray that ends
+beyond the plane (its return more than ``LINK_TOL_M`` off it, before its last
+``margin_m``) is dropped, and a patch crossed on more than ``CROSSED`` of its cells is
+dropped whole. A ray whose return lies on the plane is one of the grazing returns from
+that very face: that it meets the plane a little before its end says only how noisy the
+return is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexdrake.environment import planes
+
+#: Points farther than this from the mesh are not covered, metres.
+COVERED_M = 0.01
+#: Points of one surface within this of one another are linked, metres; the gaps the
+#: patch fills are up to this wide.
+LINK_M = 0.3
+#: Linked points lie on each other's tangent planes within this, metres.
+LINK_TOL_M = 0.02
+#: Linked points' normals, and a set's normals with its plane's, agree within this, degrees.
+NORMAL_DEG = 20.0
+#: A set is flat when at least half of it lies within this of its plane, metres.
+FLAT_TOL_M = 0.01
+#: The fewest points of a set.
+MIN_POINTS = 30
+#: A set spreads at least this across its plane's second axis, metres (not one scan line).
+MIN_WIDTH_M = 0.1
+#: Voxel of the coverage test's first pass, metres.
+COVER_VOXEL_M = 0.02
+#: Voxel of the linking step (one point per voxel links), metres.
+LINK_VOXEL_M = 0.04
+#: A patch is dropped when rays cross more than this fraction of its cells.
+CROSSED = 0.05
+#: Directions of the closing (module docstring), over half a turn.
+DIRECTIONS = 8
+#: Most cells of one patch.
+MAX_CELLS = 400_000
+
+
+def _components(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """(m,) int component of each of the points ``p`` (m, 3) with unit normals ``n``
+    (module docstring), by one representative per ``LINK_VOXEL_M`` voxel."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    key = np.floor(p / LINK_VOXEL_M).astype(np.int64)
+    _, rep, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    q, nq = p[rep], n[rep]
+    pairs = cKDTree(q).query_pairs(LINK_M, output_type="ndarray")
+    if len(pairs):
+        a, b = pairs[:, 0], pairs[:, 1]
+        d = q[b] - q[a]
+        agree = np.abs(np.einsum("ij,ij->i", nq[a], nq[b])) >= np.cos(np.radians(NORMAL_DEG))
+        # On each other's tangent planes, as far as normals NORMAL_DEG / 2 off allow.
+        tol = LINK_TOL_M + np.linalg.norm(d, axis=1) * np.sin(np.radians(0.5 * NORMAL_DEG))
+        on = (np.abs(np.einsum("ij,ij->i", d, nq[a])) <= tol) & (
+            np.abs(np.einsum("ij,ij->i", d, nq[b])) <= tol
+        )
+        a, b = a[agree & on], b[agree & on]
+    else:
+        a = b = np.empty(0, dtype=np.int64)
+    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(q), len(q)))
+    _, label = connected_components(g, directed=False)
+    return label[inv]
+
+
+def _plane(p: np.ndarray, n: np.ndarray):
+    """(centre (3,), unit normal (3,), inliers (m,) bool) of the points ``p`` (m, 3): the
+    least-squares plane of those within ``FLAT_TOL_M`` of it (twice refitted), when they
+    are at least half of ``p`` and ``MIN_POINTS``, spread over it (``MIN_WIDTH_M`` across
+    its second axis: not one scan line) and their normals ``n`` agree with it (module
+    docstring); else None. The normal points the way most of ``n`` do."""
+    inl = np.ones(len(p), dtype=bool)
+    for _ in range(3):
+        c = p[inl].mean(axis=0)
+        axes = np.linalg.svd(p[inl] - c, full_matrices=False)[2]
+        normal = axes[2]
+        inl = np.abs((p - c) @ normal) <= FLAT_TOL_M
+        if inl.sum() < max(MIN_POINTS, 0.5 * len(p)):
+            return None
+    if np.ptp((p[inl] - c) @ axes[1]) < MIN_WIDTH_M:
+        return None
+    cos = n[inl] @ normal
+    if np.median(np.abs(cos)) < np.cos(np.radians(NORMAL_DEG)):
+        return None
+    return c, (normal if cos.sum() >= 0 else -normal), inl
+
+
+def _patch(c, normal, pts, cell_m: float):
+    """The :class:`planes.Patch` on the plane (``c``, ``normal``) of the cells holding the
+    points ``pts`` (k, 3), closed over gaps up to ``LINK_M``; None when empty or too big."""
+    from scipy import ndimage
+
+    u, w = planes._axes(normal)
+    xy = np.c_[(pts - c) @ u, (pts - c) @ w]
+    r = int(np.ceil(0.5 * LINK_M / cell_m))
+    lo = xy.min(axis=0) - (r + 1) * cell_m
+    ij = np.floor((xy - lo) / cell_m).astype(np.int64)
+    shape = ij.max(axis=0) + r + 2
+    if int(np.prod(shape)) > 4 * MAX_CELLS:
+        return None
+    grid = np.zeros(tuple(shape), dtype=bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+
+    # Closed with a disc of radius LINK_M / 2 and along each of DIRECTIONS in turn (a
+    # segment of 2 r + 1 cells), the results joined: a gap up to LINK_M across is filled
+    # right up to the ends of the scan lines on either side of it (the disc alone leaves a
+    # bay at each end).
+    def disc(k):
+        a, b = np.mgrid[-k : k + 1, -k : k + 1]
+        return a * a + b * b <= k * k
+
+    # First the gaps along the lines (up to two linking voxels), then across them.
+    grid = ndimage.binary_closing(grid, disc(int(np.ceil(LINK_VOXEL_M / cell_m))))
+    closed = ndimage.binary_closing(grid, disc(r))
+    t = np.arange(-r, r + 1)
+    for ang in np.radians(np.arange(DIRECTIONS) * 180.0 / DIRECTIONS):
+        seg = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
+        seg[np.rint(r + t * np.cos(ang)).astype(int), np.rint(r + t * np.sin(ang)).astype(int)] = (
+            True
+        )
+        closed |= ndimage.binary_closing(grid, seg)
+    grid = closed | grid
+    cells = np.argwhere(grid)
+    if len(cells) == 0 or len(cells) > MAX_CELLS:
+        return None
+    q = xy - xy.mean(axis=0)
+    across = float(np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][1]))
+    return planes.Patch(c, u, w, lo, cell_m, cells, across)
+
+
+def _uncovered(mesh, p: np.ndarray) -> np.ndarray:
+    """(m,) bool: each of ``p`` (m, 3) is farther than ``COVERED_M`` from ``mesh`` (an
+    Open3D RaycastingScene). One point per ``COVER_VOXEL_M`` voxel is measured first; the
+    points of a voxel whose measured one is covered are taken as covered (they are within
+    the voxel's diagonal of a covered point: on a meshed surface, where the loose points
+    are the ones the triangulation passed over); those of the other voxels are measured."""
+    import open3d as o3d
+
+    def far(x, tol):
+        q = o3d.core.Tensor(np.ascontiguousarray(x, dtype=np.float32))
+        return mesh.compute_distance(q).numpy() > tol
+
+    key = np.floor(p / COVER_VOXEL_M).astype(np.int64)
+    key -= key.min(axis=0)
+    span = key.max(axis=0) + 1
+    flat = (key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2]
+    _, rep, inv = np.unique(flat, return_index=True, return_inverse=True)
+    maybe = far(p[rep], COVERED_M)[inv.ravel()]
+    out = np.zeros(len(p), dtype=bool)
+    out[maybe] = far(p[maybe], COVERED_M)
+    return out
+
+
+def _rim_vertices(vertices, faces, normals):
+    """Indices of the mesh's boundary vertices that have a normal (k,)."""
+    from flexdrake.environment.fill import boundary_edges
+
+    rim = np.unique(boundary_edges(faces))
+    rim = rim[rim < len(normals)]
+    return rim[np.linalg.norm(normals[rim], axis=1) > 0.5]
+
+
+def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, first, stats):
+    """The patches of the module docstring: (new vertices (q, 3) metres, faces (g, 3)
+    numbered from ``first``). ``vertices`` (n, 3) metres and ``faces`` (f, 3): the mesh and
+    every point (used by a face or not); ``normals`` (m, 3), m <= n: the points' unit
+    normals (zero where unknown); rays ``origins`` -> ``ends`` (r, 3); ``cell_m`` the
+    patches' grid cell, metres. Stats: ``sparse_sets`` (flat linked sets found),
+    ``sparse_patches`` (kept), ``sparse_faces``."""
+    import open3d as o3d
+    from scipy.spatial import cKDTree
+
+    from flexdrake.environment.quality import _scene
+
+    empty = (np.empty((0, 3)), np.empty((0, 3), dtype=np.int64))
+    stats.update(sparse_sets=0, sparse_patches=0, sparse_faces=0)
+    m = len(normals)
+    loose = np.ones(m, dtype=bool)
+    loose[faces[faces < m]] = False
+    loose &= np.linalg.norm(normals, axis=1) > 0.5
+    idx = np.flatnonzero(loose)
+    if len(idx) < MIN_POINTS or len(faces) == 0 or len(origins) == 0:
+        return empty
+    idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
+    if len(idx) < MIN_POINTS:
+        return empty
+    label = _components(vertices[idx], normals[idx])
+    counts = np.bincount(label)
+    rim = _rim_vertices(vertices, faces, normals)
+    rim_tree = cKDTree(vertices[rim]) if len(rim) else None
+    found = []
+    for k in np.flatnonzero(counts >= MIN_POINTS):
+        sel = idx[label == k]
+        plane = _plane(vertices[sel], normals[sel])
+        if plane is None:
+            continue
+        c, normal, inl = plane
+        pts = vertices[sel[inl]]
+        if rim_tree is not None:
+            near = rim_tree.query_ball_point(pts[:: max(1, len(pts) // 2000)], 0.5 * LINK_M)
+            cand = rim[np.unique(np.concatenate([np.asarray(x, dtype=np.int64) for x in near]))]
+            ok = np.abs((vertices[cand] - c) @ normal) <= FLAT_TOL_M
+            pts = np.concatenate([pts, vertices[cand[ok]]])
+        pt = _patch(c, normal, pts, cell_m)
+        if pt is not None:
+            found.append((pt, c, normal))
+    stats["sparse_sets"] = len(found)
+    if not found:
+        return empty
+    # One cast of every ray at every cell (two faces each).
+    vs, fs, owner, count = [], [], [], 0
+    for i, (pt, _, _) in enumerate(found):
+        v, f = planes.rectangles(pt, pt.cells, pt.cells + 1)
+        vs.append(v)
+        fs.append(f + count)
+        owner.append(np.full(len(f), i))
+        count += len(v)
+    allv, allf, owner = np.concatenate(vs), np.concatenate(fs), np.concatenate(owner)
+    rcs = _scene(allv, allf)
+    d = ends - origins
+    r = np.linalg.norm(d, axis=1)
+    rays = np.empty((len(d), 6), np.float32)
+    rays[:, :3] = origins
+    rays[:, 3:] = d / np.maximum(r, 1e-12)[:, None]
+    hit = rcs.cast_rays(o3d.core.Tensor(rays))
+    t = hit["t_hit"].numpy()
+    pid = hit["primitive_ids"].numpy().astype(np.int64)
+    sel = np.flatnonzero(t < r - margin_m)
+    crossed = np.zeros(len(allf), dtype=bool)
+    if len(sel):
+        who = owner[pid[sel]]
+        cs = np.array([x[1] for x in found])[who]
+        ns = np.array([x[2] for x in found])[who]
+        off = np.abs(np.einsum("ij,ij->i", ends[sel] - cs, ns))
+        crossed[pid[sel[off > LINK_TOL_M]]] = True
+    out_v, out_f, count = [], [], first
+    at = 0
+    for pt, _, _ in found:
+        k = len(pt.cells)
+        h = crossed[at : at + 2 * k].reshape(k, 2).any(axis=1)
+        at += 2 * k
+        if h.mean() > CROSSED:
+            continue
+        v, f = planes.cell_faces(pt, ~h)
+        out_v.append(v)
+        out_f.append(f + count)
+        count += len(v)
+        stats["sparse_patches"] += 1
+        stats["sparse_faces"] += len(f)
+    if not out_v:
+        return empty
+    return np.concatenate(out_v), np.concatenate(out_f)

@@ -1,0 +1,142 @@
+"""Patches on faces sampled too sparsely to triangulate (environment/sparse.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexdrake.environment import sparse
+from flexdrake.environment.quality import _scene, distance
+
+#: A wall x = 0 from y = 0 to 1.6 m, z = 0 to 2.4 m, sampled in vertical scan lines.
+LINE_GAP = 0.25
+ALONG = 0.03
+STATION = np.array([3.0, -5.0, 1.5])  # sees the wall at 70-80 degrees
+CELL = 0.01
+
+
+def _lines(ys, rng, noise=0.001):
+    z = np.arange(0.0, 2.4 + 1e-9, ALONG)
+    y, zz = np.meshgrid(ys, z, indexing="ij")
+    p = np.column_stack([noise * rng.standard_normal(y.size), y.ravel(), zz.ravel()])
+    return p
+
+
+def _cloud(ys, seed=0):
+    """(vertices, faces, normals): the wall's scan lines at ``ys`` (no face) and a small
+    meshed floor square away from it (x 2-3 m), normals +x and +z."""
+    rng = np.random.default_rng(seed)
+    wall = _lines(ys, rng)
+    floor = np.array([[2.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 1.0, 0.0], [2.0, 1.0, 0.0]])
+    v = np.concatenate([wall, floor])
+    n = np.zeros_like(v)
+    n[: len(wall), 0] = 1.0
+    n[len(wall) :, 2] = 1.0
+    k = len(wall)
+    f = np.array([[k, k + 1, k + 2], [k, k + 2, k + 3]])
+    return v, f, n, len(wall)
+
+
+def _rays(v, n_wall, behind=None):
+    """Rays from the station to each wall point (its grazing returns), and with
+    ``behind`` (m, 3) rays to those points too."""
+    ends = v[:n_wall]
+    if behind is not None:
+        ends = np.concatenate([ends, behind])
+    return np.tile(STATION, (len(ends), 1)), ends
+
+
+def _mesh(v, f, nv, nf):
+    return _scene(np.concatenate([v, nv]), np.concatenate([f, nf]))
+
+
+def _face_samples(y0, y1, seed=1, n=4000, z0=0.0, z1=2.4):
+    rng = np.random.default_rng(seed)
+    return np.column_stack([np.zeros(n), rng.uniform(y0, y1, n), rng.uniform(z0, z1, n)])
+
+
+def _covered(mesh, y0, y1):
+    """(share of the face y0..y1 within 10 mm of ``mesh``, share of it away from the lines'
+    ends: z 0.1 to 2.3 m)."""
+    whole = (distance(mesh, _face_samples(y0, y1)) <= 0.01).mean()
+    inner = (distance(mesh, _face_samples(y0, y1, z0=0.1, z1=2.3)) <= 0.01).mean()
+    return whole, inner
+
+
+#: At the lines' ends the disc's closing leaves a bay at most r - sqrt(r^2 - g^2 / 4) deep
+#: over each gap g (r = LINK_M / 2): 6.7 cm at g = 25 cm, at most 2 x 2/3 x 6.7 / 240 = 3.7 %
+#: of the face (less where the closings along the rows fill it).
+ENDS_LOSS = 0.037
+
+
+def test_scan_lines_far_apart_are_closed_on_their_plane():
+    ys = np.arange(0.0, 1.6 + 1e-9, LINE_GAP)
+    v, f, n, k = _cloud(ys)
+    o, e = _rays(v, k)
+    stats = {}
+    nv, nf = sparse.sparse_patches(v, f, n, o, e, 0.02, CELL, len(v), stats)
+    assert stats["sparse_patches"] == 1 and len(nf)
+    # On the wall's plane only, facing the side its normals face (+x).
+    assert np.abs(nv[:, 0]).max() < 0.005
+    a, b, c = (nv[nf[:, i] - len(v)] for i in range(3))
+    assert np.all(np.cross(b - a, c - a)[:, 0] > 0)
+    # The face between the first and the last line within 10 mm: 99 % of it.
+    whole, inner = _covered(_mesh(v, f, nv, nf), ys[0], ys[-1])
+    assert inner >= 0.995 and whole >= 1.0 - ENDS_LOSS
+    # Nothing beyond the points' outline by more than a cell's diagonal.
+    assert nv[:, 1].min() >= ys[0] - 1.5 * CELL and nv[:, 1].max() <= ys[-1] + 1.5 * CELL
+    assert nv[:, 2].min() >= -1.5 * CELL and nv[:, 2].max() <= 2.4 + 1.5 * CELL
+
+
+def test_a_gap_wider_than_the_link_stays_open():
+    # Two runs of lines with a 0.8 m doorway between them: two patches, the doorway open.
+    ys = np.r_[np.arange(0.0, 0.5 + 1e-9, LINE_GAP), np.arange(1.3, 1.8 + 1e-9, LINE_GAP)]
+    v, f, n, k = _cloud(ys)
+    o, e = _rays(v, k)
+    stats = {}
+    nv, nf = sparse.sparse_patches(v, f, n, o, e, 0.02, CELL, len(v), stats)
+    assert stats["sparse_patches"] == 2
+    gap = _face_samples(0.5 + sparse.LINK_M / 2 + 2 * CELL, 1.3 - sparse.LINK_M / 2 - 2 * CELL)
+    assert (distance(_mesh(v, f, nv, nf), gap) > 0.01).all()
+    whole, inner = _covered(_mesh(v, f, nv, nf), 0.0, 0.5)
+    assert inner >= 0.995 and whole >= 1.0 - ENDS_LOSS
+
+
+def test_rays_through_the_lines_to_a_wall_behind_leave_it_open():
+    # The "wall" is a row of posts: rays from the station reach a wall 1 m behind through
+    # the gaps between its lines, so it is no surface.
+    ys = np.arange(0.0, 1.6 + 1e-9, LINE_GAP)
+    v, f, n, k = _cloud(ys)
+    rng = np.random.default_rng(4)
+    behind = np.column_stack(
+        [np.full(20000, -1.0), rng.uniform(0, 4, 20000), rng.uniform(0, 2.4, 20000)]
+    )
+    o, e = _rays(v, k, behind)
+    stats = {}
+    _, nf = sparse.sparse_patches(v, f, n, o, e, 0.02, CELL, len(v), stats)
+    assert stats["sparse_sets"] == 1 and stats["sparse_patches"] == 0 and len(nf) == 0
+
+
+def test_points_on_the_mesh_and_curved_sets_make_no_patch():
+    # The same lines, but a mesh already covers the wall: nothing to add.
+    ys = np.arange(0.0, 1.6 + 1e-9, LINE_GAP)
+    v, f, n, k = _cloud(ys)
+    wall = np.array([[0.0, -0.1, -0.1], [0.0, 1.7, -0.1], [0.0, 1.7, 2.5], [0.0, -0.1, 2.5]])
+    v2 = np.concatenate([v, wall])
+    f2 = np.concatenate([f, len(v) + np.array([[0, 1, 2], [0, 2, 3]])])
+    n2 = np.concatenate([n, np.tile([1.0, 0.0, 0.0], (4, 1))])
+    o, e = _rays(v, k)
+    stats = {}
+    nv, _ = sparse.sparse_patches(v2, f2, n2, o, e, 0.02, CELL, len(v2), stats)
+    assert len(nv) == 0
+    # Lines on a cylinder of radius 0.3 m (a tank's side), normals radial: not flat.
+    ang = np.linspace(0.0, np.pi, 9)
+    z = np.arange(0.0, 2.4 + 1e-9, ALONG)
+    a, zz = np.meshgrid(ang, z, indexing="ij")
+    p = np.column_stack([0.3 * np.cos(a.ravel()), 0.3 * np.sin(a.ravel()), zz.ravel()])
+    nrm = np.column_stack([np.cos(a.ravel()), np.sin(a.ravel()), np.zeros(a.size)])
+    vv = np.concatenate([p, v[k:]])
+    nn = np.concatenate([nrm, n[k:]])
+    ff = f - k + len(p)
+    stats = {}
+    nv, _ = sparse.sparse_patches(vv, ff, nn, o[:1], e[:1], 0.02, CELL, len(vv), stats)
+    assert len(nv) == 0
