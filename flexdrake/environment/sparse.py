@@ -15,7 +15,7 @@ what normals ``NORMAL_DEG`` / 2 off allow over the distance), and, for each link
 is flat (at least half of it, and ``MIN_POINTS``, within ``FLAT_TOL_M`` of their
 least-squares plane), spread over its plane (``MIN_WIDTH_M`` across: not one scan line)
 and whose normals agree with the plane's, lays the grid cells of its plane that hold its
-points, or the mesh's rim vertices on that plane (within ``FLAT_TOL_M``) beside them,
+points, or the mesh's vertices on that plane (within ``FLAT_TOL_M``) beside them,
 closed over gaps up to ``LINK_M`` (morphological closings with a disc of that diameter
 and with segments of that length in ``DIRECTIONS`` directions, joined: the gaps between
 points this far apart are filled, the outline is kept to within a cell). A gap wider than
@@ -179,15 +179,6 @@ def _uncovered(mesh, p: np.ndarray) -> np.ndarray:
     return out
 
 
-def _rim_vertices(vertices, faces, normals):
-    """Indices of the mesh's boundary vertices that have a normal (k,)."""
-    from flexdrake.environment.fill import boundary_edges
-
-    rim = np.unique(boundary_edges(faces))
-    rim = rim[rim < len(normals)]
-    return rim[np.linalg.norm(normals[rim], axis=1) > 0.5]
-
-
 def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, first, stats):
     """The patches of the module docstring: (new vertices (q, 3) metres, faces (g, 3)
     numbered from ``first``). ``vertices`` (n, 3) metres and ``faces`` (f, 3): the mesh and
@@ -214,8 +205,6 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
         return empty
     label = _components(vertices[idx], normals[idx])
     counts = np.bincount(label)
-    rim = _rim_vertices(vertices, faces, normals)
-    rim_tree = cKDTree(vertices[rim]) if len(rim) else None
     found = []
     for k in np.flatnonzero(counts >= MIN_POINTS):
         sel = idx[label == k]
@@ -224,11 +213,14 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
             continue
         c, normal, inl = plane
         pts = vertices[sel[inl]]
-        if rim_tree is not None:
-            near = rim_tree.query_ball_point(pts[:: max(1, len(pts) // 2000)], 0.5 * LINK_M)
-            cand = rim[np.unique(np.concatenate([np.asarray(x, dtype=np.int64) for x in near]))]
-            ok = np.abs((vertices[cand] - c) @ normal) <= FLAT_TOL_M
-            pts = np.concatenate([pts, vertices[cand[ok]]])
+        # The mesh's vertices on the plane beside the set (the outer lines, meshed with
+        # the surfaces beside them): within half LINK_M of one of its points.
+        lo, hi = pts.min(axis=0) - 0.5 * LINK_M, pts.max(axis=0) + 0.5 * LINK_M
+        box = np.flatnonzero(np.all((vertices[:m] >= lo) & (vertices[:m] <= hi), axis=1))
+        box = box[np.abs((vertices[box] - c) @ normal) <= FLAT_TOL_M]
+        if len(box):
+            d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=0.5 * LINK_M)
+            pts = np.concatenate([pts, vertices[box[np.isfinite(d)]]])
         pt = _patch(c, normal, pts, cell_m)
         if pt is not None:
             found.append((pt, c, normal))
