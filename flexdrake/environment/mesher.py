@@ -62,7 +62,9 @@ class MeshResult(Result):
         ``fill_diameter_max_m``), the shadow stage's (``shadow_loops``, ``shadow_narrow``,
         ``shadow_closed``, ``shadow_crossed``, ``shadow_rims``, ``shadow_curved_faces``,
         ``shadow_faces``, ``shadow_width_max_m``, ``shadow_tubes_crossed``, ...; see
-        :func:`flexdrake.environment.shadow.close_shadows`),
+        :func:`flexdrake.environment.shadow.close_shadows`), the sparse faces'
+        (``sparse_sets``, ``sparse_patches``, ``sparse_faces``; see
+        :func:`flexdrake.environment.sparse.sparse_patches`),
         ``timings_s`` (per stage) and ``total_s``
     mesh : trimesh.Trimesh (metres), empty when status is not ok (not in :meth:`to_dict`)
 
