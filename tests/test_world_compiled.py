@@ -158,3 +158,90 @@ def test_a_pair_without_spheres_is_left_to_drake(plant):
     lo, _, _ = k.self_one(R[0], p[0], world.margin_m, 0.1)
     assert lo[0] == -np.inf and np.isfinite(lo[1])
     assert len(world._kernels.unscreened) == 0 and world._kernels.n_pairs >= 50
+
+
+def test_compiled_kinematics_is_drakes(plant):
+    """The compiled link poses (one and many) against Drake's ``CalcPoseInWorld``, also beyond
+    the joint limits and far from the origin."""
+    robot, _, world, _ = plant
+    rng = np.random.default_rng(31)
+    lo, hi = np.asarray(robot.q_lower, float), np.asarray(robot.q_upper, float)
+    fin = np.isfinite(lo) & np.isfinite(hi)
+    span = np.where(fin, np.where(fin, hi, 1.0) - np.where(fin, lo, 0.0), 20.0)
+    mid = np.where(fin, 0.5 * (np.where(fin, lo, 0.0) + np.where(fin, hi, 0.0)), 0.0)
+    Q = mid + rng.uniform(-0.75, 0.75, (40, world.nq)) * span
+    R, p = world.fk.many(Q)
+    plant, ctx = robot.plant, robot.plant.CreateDefaultContext()
+    bodies = [plant.GetBodyByName(n, robot.instance) for n in world.kin.link_names]
+    for i, q in enumerate(Q):
+        plant.SetPositions(ctx, q)
+        R1, p1 = world.fk.one(q)
+        assert np.array_equal(R1[0], R[i]) and np.array_equal(p1[0], p[i])
+        for k, b in enumerate(bodies):
+            X = b.EvalPoseInWorld(ctx).GetAsMatrix4()
+            assert np.allclose(R[i, k], X[:3, :3], atol=1e-12)
+            assert np.allclose(p[i, k], X[:3, 3], atol=1e-9 * (1 + np.abs(X[:3, 3]).max()))
+
+
+def test_self_bounds_do_not_move_with_the_crawler(plant):
+    """The self screen's bounds depend on the posture, not on where the crawler stands: a
+    rigid motion of the whole robot (the planar joint's x, y and yaw) leaves them (and the
+    pairs Drake is asked for) unchanged, to rounding."""
+    robot, _, world, Q = plant
+    rng = np.random.default_rng(8)
+    ix, iy, iz = (robot.index(n) for n in ("crawler_x", "crawler_y", "crawler_qz"))
+    h, margin = max(world.config.self_horizon_m, world.margin_m), world.margin_m
+    for q in Q[:40]:
+        q2 = q.copy()
+        q2[ix] += rng.uniform(-5, 5)
+        q2[iy] += rng.uniform(-5, 5)
+        q2[iz] += rng.uniform(-np.pi, np.pi)
+        a = world._kernels.self_one(*(x[0] for x in world.fk.one(q)), margin, h, 1 << 30)
+        b = world._kernels.self_one(*(x[0] for x in world.fk.one(q2)), margin, h, 1 << 30)
+        fin = np.isfinite(a[0])
+        assert np.array_equal(fin, np.isfinite(b[0]))
+        assert np.allclose(a[0][fin], b[0][fin], atol=1e-9)
+        far = np.abs(a[0][fin] - margin) > 1e-6  # away from the threshold: the same asks
+        assert np.array_equal((a[0][fin] < margin)[far], (b[0][fin] < margin)[far])
+
+
+def test_contact_points_when_read_are_the_eager_ones(plant):
+    """check's contacts carry their points lazily: read, they are the closest points of the
+    true triangles (open3d, a scene of its own) to the contact sphere, on the surface, and
+    Drake's full query's self witness points; a pickled report holds plain points."""
+    import pickle
+
+    import open3d as o3d
+
+    _, room, world, Q = plant
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(room.vertices, np.float32)),
+        o3d.core.Tensor(np.asarray(room.faces, np.uint32)),
+    )
+    h, margin = max(world.config.self_horizon_m, world.margin_m), world.margin_m
+    n_env = n_self = 0
+    for q in Q[:40]:
+        rep = world.check(q)
+        with world.query() as dm:
+            truth = [s for s in dm.self_pairs(q, h) if s.distance_m < margin]
+        for c in rep.contacts:
+            if c.kind == "environment":
+                d = scene.compute_distance(o3d.core.Tensor(c.point_W[None].astype(np.float32)))
+                assert float(d.numpy()[0]) < 1e-5  # on the triangles
+                n_env += 1
+            elif c.kind == "self":
+                same = [
+                    t
+                    for t in truth
+                    if (t.link_a, t.link_b) == (c.link, c.other)
+                    and abs(t.distance_m - c.distance_m) < 1e-9
+                ]
+                assert len(same) == 1 and np.allclose(c.point_W, same[0].point_W, atol=1e-9)
+                n_self += 1
+        assert sum(c.kind == "self" for c in rep.contacts) == len(truth)
+        back = pickle.loads(pickle.dumps(rep))
+        assert [type(c).__name__ for c in back.contacts] == ["Contact"] * len(rep.contacts)
+        for a, b in zip(back.contacts, rep.contacts, strict=True):
+            assert np.array_equal(a.point_W, b.point_W) and a.distance_m == b.distance_m
+    assert n_env >= 10 and n_self >= 10

@@ -28,7 +28,7 @@ class ManyChecks:
         """Environment bounds for a chunk; self clearance exactly (Drake) where the
         environment says free, else the root-sphere-pair lower bound (the verdict is already
         colliding, and the minimum stays a valid lower bound)."""
-        R, p = self.kin.poses(Q)
+        R, p = self.fk.many(Q)
         env, up = self._env_many(R, p, None if accurate else 0.0)
         self_d = np.empty(len(Q))
         col = env < self.margin_m

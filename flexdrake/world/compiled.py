@@ -20,12 +20,15 @@ import threading
 import numpy as np
 from numba import njit
 
+from flexdrake.world.compiled_self import (  # noqa: F401 (re-exported)
+    SELF_BUDGET,
+    SELF_GIVE_UP,
+    _self_core,
+    _self_many,
+    _shape_spheres,
+)
+
 _INF = math.inf
-#: sphere pairs of one link pair that the self screen looks at to tighten its bound above the
-#: margin (below it, refinement goes on to the leaves: the verdict needs it)
-SELF_BUDGET = 8
-#: sphere pairs after which a link pair still undecided is left to Drake (bound -inf)
-SELF_GIVE_UP = 256
 
 
 @njit(cache=True, nogil=True)
@@ -233,144 +236,6 @@ def _many_core(
         )  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
-def _centre(R, p, cL, link, nd):
-    lk = link[nd]
-    a0, a1, a2 = cL[nd, 0], cL[nd, 1], cL[nd, 2]
-    return (
-        R[lk, 0, 0] * a0 + R[lk, 0, 1] * a1 + R[lk, 0, 2] * a2 + p[lk, 0],
-        R[lk, 1, 0] * a0 + R[lk, 1, 1] * a1 + R[lk, 1, 2] * a2 + p[lk, 1],
-        R[lk, 2, 0] * a0 + R[lk, 2, 1] * a1 + R[lk, 2, 2] * a2 + p[lk, 2],
-    )
-
-
-@njit(cache=True, nogil=True)
-def _self_core(
-    R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, margin, horizon, budget
-):
-    """Sphere-pair bounds of the self clearance per candidate link pair, at link poses R (nl,
-    3, 3), p (nl, 3), from the root pairs (a0, b0) of link pair k0 (each (n,)).
-
-    A sphere pair's lower bound is ``|c_a - c_b| - r_a - r_b``; its upper bound
-    ``max(|c_a - c_b| + sd_a + sd_b, 0)`` with sd = overshoot - radius, the centre's signed
-    distance to its shape: outside, a point of the shape lies sd from the centre; inside,
-    the ball of radius -sd about it lies in the shape, so the points of the two shapes
-    nearest along c_a -> c_b are at most that far apart (and a negative value means the
-    shapes meet: the signed distance is <= 0). A pair is refined (its
-    larger non-leaf sphere split) while its lower bound is below thr = max(margin, min(U,
-    horizon)), U the best upper bound so far; a link pair with a pair of leaves below the
-    margin is not refined further (the caller asks Drake for its exact distance); one that
-    took more than ``budget`` sphere pairs refines only its pairs below the margin (the
-    verdict needs them; the tightness above the margin is not worth more), and one that took
-    more than :data:`SELF_GIVE_UP` stops with the bound -inf (Drake's one pair query is cheaper
-    than more refinement of two overlapping links).
-
-    Returns (lower (n_pairs,), thr, upper): the smallest final sphere-pair bound of each
-    pair (+inf for none; where positive, a lower bound on the pair's distance: no leaves
-    overlap, so the shapes are apart by at least that; where the shapes meet it is <= 0 but
-    no bound on the depth), the final threshold and U. A pair whose bound is >= thr cannot
-    hold the smallest self distance below the horizon, nor one below the margin."""
-    n = a0.shape[0]
-    lower = np.full(n_pairs, _INF)
-    hit = np.zeros(n_pairs, np.bool_)
-    count = np.zeros(n_pairs, np.int64)
-    cap = max(4 * n, 1024)
-    ca = np.empty(cap, np.int64)
-    cb = np.empty(cap, np.int64)
-    ck = np.empty(cap, np.int64)
-    na = np.empty(cap, np.int64)
-    nb = np.empty(cap, np.int64)
-    nk = np.empty(cap, np.int64)
-    low = np.empty(cap)
-    ca[:n] = a0
-    cb[:n] = b0
-    ck[:n] = k0
-    upper = _INF
-    thr = max(margin, horizon)
-    while n > 0:
-        for i in range(n):
-            a, b = ca[i], cb[i]
-            xa0, xa1, xa2 = _centre(R, p, cL, link, a)
-            xb0, xb1, xb2 = _centre(R, p, cL, link, b)
-            d = math.sqrt((xa0 - xb0) ** 2 + (xa1 - xb1) ** 2 + (xa2 - xb2) ** 2)
-            lo = d - rad[a] - rad[b]
-            low[i] = lo
-            k = ck[i]
-            count[k] += 1
-            if (lo < margin and leaf[a] and leaf[b]) or count[k] > SELF_GIVE_UP:
-                hit[k] = True
-            upper = min(upper, max(d + (over[a] - rad[a]) + (over[b] - rad[b]), 0.0))
-        thr = max(margin, min(upper, horizon))
-        m2 = 0
-        for i in range(n):
-            a, b, k = ca[i], cb[i], ck[i]
-            if (
-                low[i] >= thr
-                or (leaf[a] and leaf[b])
-                or hit[k]
-                or (low[i] >= margin and count[k] > budget)
-            ):
-                lower[k] = min(lower[k], low[i])
-                continue
-            split_a = not leaf[a] and (rad[a] >= rad[b] or leaf[b])
-            s = a if split_a else b
-            for j in range(children.shape[1]):
-                ch = children[s, j]
-                if ch < 0:
-                    continue
-                if m2 == na.shape[0]:  # grow the next level's buffers
-                    na2 = np.empty(2 * m2, np.int64)
-                    nb2 = np.empty(2 * m2, np.int64)
-                    nk2 = np.empty(2 * m2, np.int64)
-                    na2[:m2] = na[:m2]
-                    nb2[:m2] = nb[:m2]
-                    nk2[:m2] = nk[:m2]
-                    na, nb, nk = na2, nb2, nk2
-                na[m2] = ch if split_a else a
-                nb[m2] = b if split_a else ch
-                nk[m2] = k
-                m2 += 1
-        if m2 > ca.shape[0]:
-            ca = np.empty(na.shape[0], np.int64)
-            cb = np.empty(na.shape[0], np.int64)
-            ck = np.empty(na.shape[0], np.int64)
-            low = np.empty(na.shape[0])
-        n = m2
-        ca[:n] = na[:n]
-        cb[:n] = nb[:n]
-        ck[:n] = nk[:n]
-    for k in range(n_pairs):
-        if hit[k] and count[k] > SELF_GIVE_UP:  # undecided after that many: Drake decides
-            lower[k] = -_INF
-    return lower, thr, upper
-
-
-@njit(cache=True, nogil=True)
-def _self_many(R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, margin, horizon,
-               budget, lower, thr, upper):  # fmt: skip
-    for k in range(R.shape[0]):
-        lo, th, up = _self_core(
-            R[k],
-            p[k],
-            cL,
-            rad,
-            over,
-            link,
-            children,
-            leaf,
-            a0,
-            b0,
-            k0,
-            n_pairs,
-            margin,
-            horizon,
-            budget,
-        )
-        lower[k, :] = lo
-        thr[k] = th
-        upper[k] = up
-
-
 def field_args(fld) -> tuple | None:
     """The kernels' view (lo_f, hi_f, geo) of a :class:`DistanceField` (cached on it), or
     None for anything else (a view such as the workpiece allowance's: the numpy path)."""
@@ -441,13 +306,26 @@ class Kernels:
             np.int64,
         )
         self.n_nodes = len(tree.radius)
+        self.S = _shape_spheres(tree, shape_pairs, roots_of, k)
         self._local = threading.local()
         #: sphere pairs a link pair may take in the self screen before Drake is asked
         self.budget = SELF_BUDGET
 
+    def fields(self, field, floor_field):
+        """(F0, F1, has0, has1) for the kernels, or None when a field is not plain (the
+        last answer kept while the same fields hold the same node arrays)."""
+        key = tuple(
+            x for f in (field, floor_field) for x in (f, getattr(f, "lo", 0), getattr(f, "hi", 0))
+        )
+        last = self.__dict__.get("_last_fields")
+        if last is not None and all(a is b for a, b in zip(last[0], key, strict=True)):
+            return last[1]
+        out = self._fields(field, floor_field)
+        self._last_fields = (key, out)
+        return out
+
     @staticmethod
-    def fields(field, floor_field):
-        """(F0, F1, has0, has1) for the kernels, or None when a field is not plain."""
+    def _fields(field, floor_field):
         f0, f1 = field_args(field), field_args(floor_field)
         if (f0 is None and field is not None) or (f1 is None and floor_field is not None):
             return None
@@ -536,7 +414,7 @@ class Kernels:
             np.ascontiguousarray(R, float),
             np.ascontiguousarray(p, float),
             t[0], t[1], t[2], t[3], t[4], t[5],
-            *self.pairs, self.n_pairs, float(margin), float(horizon), b,
+            *self.pairs, self.n_pairs, float(margin), float(horizon), b, self.S,
         )  # fmt: skip
         lo[self.unscreened] = -np.inf
         return lo, float(thr), float(up)
@@ -554,7 +432,8 @@ class Kernels:
             np.ascontiguousarray(R, float),
             np.ascontiguousarray(p, float),
             t[0], t[1], t[2], t[3], t[4], t[5],
-            *self.pairs, self.n_pairs, float(margin), float(horizon), b, lower, thr, upper,
+            *self.pairs, self.n_pairs, float(margin), float(horizon), b, self.S, lower, thr,
+            upper,
         )  # fmt: skip
         lower[:, self.unscreened] = -np.inf
         return lower, thr, upper
@@ -564,7 +443,8 @@ def warm_up(world) -> None:
     """Run every kernel once on ``world`` (a :class:`World`) at a posture within the joint
     limits: numba compiles them on first use (or loads them from its cache)."""
     q = np.clip(np.zeros(world.nq), world.robot.q_lower, world.robot.q_upper)
-    R, p = world.kin.poses(q[None])
+    R, p = world.fk.many(q[None])
+    world.fk.one(q)
     world._env_one(R, p)
     world._env_many(R, p, 0.0)
     world._kernels.self_one(R[0], p[0], world.margin_m, world.margin_m)

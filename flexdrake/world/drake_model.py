@@ -31,6 +31,48 @@ class SelfPair:
     nhat_BA_W: np.ndarray | None = None
 
 
+class LazySelfPair(SelfPair):
+    """A :class:`SelfPair` whose witness points and normal are computed from Drake's result
+    ``r`` and the link poses (R (n, 3, 3), p (n, 3), frames: :meth:`RobotQuery.geometry_frames`)
+    when first read (the same values as computed at once). Pickles as a plain SelfPair."""
+
+    def __init__(self, link_a: str, link_b: str, r, R, p, frames):
+        self.link_a, self.link_b = link_a, link_b
+        self.distance_m = float(r.distance)
+        self._src = (r, R, p, frames)
+        self._wit = None
+
+    def _witness(self) -> tuple:
+        if self._wit is None:
+            r, R, p, frames = self._src
+            ka, Ra, pa = frames[r.id_A]
+            kb, Rb, pb = frames[r.id_B]
+            self._wit = (
+                R[ka] @ (Ra @ r.p_ACa + pa) + p[ka],
+                R[kb] @ (Rb @ r.p_BCb + pb) + p[kb],
+                np.asarray(r.nhat_BA_W, float).reshape(3),
+            )
+        return self._wit
+
+    @property
+    def point_W(self) -> np.ndarray:
+        return self._witness()[0]
+
+    @property
+    def point_b_W(self) -> np.ndarray:
+        return self._witness()[1]
+
+    @property
+    def nhat_BA_W(self) -> np.ndarray:
+        return self._witness()[2]
+
+    def __reduce__(self):
+        return (
+            SelfPair,
+            (self.link_a, self.link_b, self.distance_m, *self._witness()),
+        )
+
+
 def body_of_geometry(robot) -> dict:
     """GeometryId -> body name for every geometry of the robot's SceneGraph (cached on the
     robot)."""
@@ -144,16 +186,8 @@ class RobotQuery:
         return self.robot.cached(("world.geometry_frames", tuple(link_names)), make)
 
     def _pair_at(self, r, R, p, frames) -> SelfPair:
-        ka, Ra, pa = frames[r.id_A]
-        kb, Rb, pb = frames[r.id_B]
-        return SelfPair(
-            self._body_of.get(r.id_A, "?"),
-            self._body_of.get(r.id_B, "?"),
-            float(r.distance),
-            R[ka] @ (Ra @ r.p_ACa + pa) + p[ka],
-            R[kb] @ (Rb @ r.p_BCb + pb) + p[kb],
-            np.asarray(r.nhat_BA_W, float).reshape(3),
-        )
+        b = self._body_of
+        return LazySelfPair(b.get(r.id_A, "?"), b.get(r.id_B, "?"), r, R, p, frames)
 
     def point_jacobian(self, body_name: str, p_W: np.ndarray) -> np.ndarray:
         """(3, nq) d p_W / d q of a point fixed to a body at the last set configuration."""

@@ -8,9 +8,11 @@ and ``verifier``.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
-from flexdrake.world.reports import Contact
+from flexdrake.world.reports import Contact, DeferredPoints, LazyContact
 from flexdrake.world.spheres import group_min
 
 
@@ -183,7 +185,8 @@ class FastPath:
 
     def _env_contacts(self, raw) -> list[Contact]:
         """Group raw sphere contacts (one configuration) by (link, part); the part and the
-        point come from the true mesh (closest point to the sphere centre)."""
+        point come from the true mesh (closest point to the sphere centre; in a scene of one
+        part, found when the point is first read: :class:`.reports.LazyContact`)."""
         import open3d as o3d
 
         if not raw:
@@ -215,15 +218,23 @@ class FastPath:
             sel = np.flatnonzero(want)
             if not len(sel):
                 continue
+            names = self.kin.link_names
             if len(sc.names) == 1:  # one part: each link's lowest sphere alone is kept
                 sel = sel[_first_of_groups(link_all[sel], lb[sel])]
+                # its name is known: the points on the mesh found when first read
+                pts = DeferredPoints(sc.scene, centre[sel])
+                part = sc.names[0]
+                links, lows = link_all[sel].tolist(), lb[sel].tolist()
+                for j, (li, d) in enumerate(zip(links, lows, strict=True)):
+                    point = partial(pts.get, j)
+                    out.append(LazyContact(names[li], part, "environment", d, point))
+                continue
             res = sc.scene.compute_closest_points(o3d.core.Tensor(centre[sel].astype(np.float32)))
             cp = res["points"].numpy().astype(float)
             gid = res["geometry_ids"].numpy().astype(np.int64)
             link = link_all[sel]
             lb_s = lb[sel]
             first = _first_of_groups(link * (len(sc.names) + 1) + gid, lb_s)
-            names = self.kin.link_names
             for i in first.tolist():
                 out.append(
                     Contact(names[link[i]], sc.names[gid[i]], "environment", float(lb_s[i]), cp[i])

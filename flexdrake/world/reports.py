@@ -58,6 +58,48 @@ class Contact:
         }
 
 
+class DeferredPoints:
+    """The closest points on a scene's true triangles to k sphere centres, found by one
+    open3d query when the first of them is read (a check that nobody asks for its contacts'
+    points pays nothing for them). ``scene``: an open3d ``RaycastingScene``; ``centres``
+    (k, 3) m."""
+
+    def __init__(self, scene, centres: np.ndarray):
+        self.scene = scene
+        self.centres = np.asarray(centres, np.float32)
+        self._points: np.ndarray | None = None
+
+    def get(self, i: int) -> np.ndarray:
+        """The closest point (3,) to centre i, m."""
+        if self._points is None:
+            import open3d as o3d
+
+            res = self.scene.compute_closest_points(o3d.core.Tensor(self.centres))
+            self._points = res["points"].numpy().astype(float)
+        return self._points[i].copy()
+
+
+class LazyContact(Contact):
+    """A :class:`Contact` whose ``point_W`` is given as a function of no arguments (e.g. one
+    point of a :class:`DeferredPoints`, or a self pair's witness point), called when the
+    point is first read: the same point as an eager query's. Pickles and copies as a plain
+    :class:`Contact`."""
+
+    @property
+    def point_W(self) -> np.ndarray:
+        p = self._point
+        if callable(p):
+            p = self._point = p()
+        return p
+
+    @point_W.setter
+    def point_W(self, value) -> None:
+        self._point = value
+
+    def __reduce__(self):
+        return (Contact, (self.link, self.other, self.kind, self.distance_m, self.point_W))
+
+
 @dataclass
 class CollisionReport(Result):
     """One configuration.

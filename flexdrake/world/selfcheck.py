@@ -158,7 +158,8 @@ def self_distance(world, dm, R, p, horizon: float, detail_below: float):
     first = [g for k in ask.tolist() for g in geoms[k]]
     d, pairs = dm.pair_distances(first, horizon, detail_below, poses)
     lo[ask] = np.inf
-    for k in np.argsort(lo, kind="stable").tolist():
+    rest = np.flatnonzero(lo < d)  # usually none: a contact found is nearer than any bound
+    for k in rest[np.argsort(lo[rest], kind="stable")].tolist():
         if lo[k] >= d:
             break
         d = min(d, dm.pair_distances(geoms[k], horizon, -np.inf, poses)[0])

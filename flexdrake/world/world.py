@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import math
 import threading
+from functools import partial
 
 import numpy as np
 
@@ -43,7 +44,7 @@ from flexdrake.world.field import DistanceField, FieldPart, build_field
 from flexdrake.world.kinematics import Kinematics
 from flexdrake.world.lattice import clip_above
 from flexdrake.world.parts import WorldPart
-from flexdrake.world.reports import CollisionReport, Contact, PathReport
+from flexdrake.world.reports import CollisionReport, Contact, LazyContact, PathReport
 from flexdrake.world.selfcheck import (
     SelfScreen,
     candidate_link_pairs,
@@ -159,6 +160,10 @@ class World(FastPath, ManyChecks):
         lap = _Laps(self.build_times_s)
         stages = _stages(4, "world")
         self.kin: Kinematics = robot.cached("world.kinematics", lambda: Kinematics(robot))
+        from flexdrake.world.compiled_kin import CompiledKinematics
+
+        #: the same poses compiled (:mod:`.compiled_kin`): check, clearance, check_many
+        self.fk = robot.cached("world.compiled_kin", lambda: CompiledKinematics(self.kin))
         self.shapes = robot.cached("world.shapes", lambda: robot_shapes(robot, self.kin.link_names))
         key = ("world.sphere_tree", float(config.leaf_overshoot_m), float(config.root_size_m))
         self.tree: SphereTree = robot.cached(
@@ -419,8 +424,9 @@ class World(FastPath, ManyChecks):
         self clearance apart (lower bounds, m), contacts, limit problems and warnings."""
         q = self.check_q(q)
         self_h = max(self.config.self_horizon_m, self.margin_m)
+        R, p = self.fk.one(q)
         with self.query() as dm:
-            R, p = dm.link_poses(q, self.kin.link_names)
+            dm.set_positions(q)  # Drake's kinematics only if a self pair is asked
             self_d, pairs = self_distance(self, dm, R[0], p[0], self_h, self.margin_m)
         lo, up, raw = self._env_one(R, p)
         margin = self.margin_m
@@ -429,8 +435,9 @@ class World(FastPath, ManyChecks):
             lo = np.maximum(lo, exact.env_lower(self, R, p))
             raw = (exact.contact_lower(self, raw) or raw) if lo[0] < self.margin_m else []
         contacts = self._env_contacts(raw)
-        for s in pairs:
-            contacts.append(Contact(s.link_a, s.link_b, "self", s.distance_m, s.point_W))
+        for s in pairs:  # the witness point when first read (LazySelfPair)
+            w = partial(getattr, s, "point_W")
+            contacts.append(LazyContact(s.link_a, s.link_b, "self", s.distance_m, w))
         return self._report(
             q, self._base(p)[0], float(lo[0]), float(up[0]), self_d, self_h, contacts
         )
@@ -446,8 +453,9 @@ class World(FastPath, ManyChecks):
             part is capped at the config's ``self_horizon_m``."""
         q = self.check_q(q)
         self_h = max(self.config.self_horizon_m, self.margin_m)
+        R, p = self.fk.one(q)
         with self.query() as dm:
-            R, p = dm.link_poses(q, self.kin.link_names)
+            dm.set_positions(q)
             self_d = self_distance(self, dm, R[0], p[0], self_h, -math.inf)[0]
         lo, _, _ = self._env_one(R, p, horizon=horizon_m, keep_contacts=False)
         return float(min(lo[0], self_d))
