@@ -44,12 +44,19 @@ def edt(features: np.ndarray, h: float) -> np.ndarray:
     """Euclidean distance (float32, m) from every node of a lattice of spacing ``h`` to the
     nearest True node of ``features`` (a bool array); +inf everywhere without one. The same
     values as ``scipy.ndimage.distance_transform_edt(~features, sampling=h)`` (exact on the
-    nodes; rounded to float32), at a fraction of its time and memory: the feature transform
-    gives the nearest node, and its squared index offset is summed in int32."""
-    from scipy import ndimage
-
+    nodes; rounded to float32), at a fraction of its time and memory: in 3-D compiled (three
+    exact 1-D passes, :func:`.lattice_kernels.squared_edt`), else the feature transform gives
+    the nearest node, and its squared index offset is summed in int32."""
     if not features.any():
         return np.full(features.shape, np.inf, np.float32)
+    if features.ndim == 3:  # compiled (:mod:`.lattice_kernels`): the same values
+        from flexdrake.world.lattice_kernels import squared_edt
+
+        out = np.sqrt(squared_edt(np.ascontiguousarray(features)))
+        out *= h
+        return out.astype(np.float32)
+    from scipy import ndimage
+
     ft = ndimage.distance_transform_edt(~features, return_distances=False, return_indices=True)
     d2 = None
     for a in range(features.ndim):
@@ -79,6 +86,35 @@ def occupied_nodes(
     triangle. Points off the lattice are dropped.
 
     Returns (occupied (dims) bool, number of points, cover = spacing)."""
+    dims = tuple(int(v) for v in dims)
+    occ = np.zeros(int(np.prod(dims)), bool)
+    stride = np.array([dims[1] * dims[2], dims[2], 1], np.int64)
+    top = np.array(dims, np.int64) - 1
+
+    def mark(P):  # P (n, 3) in lattice units
+        ij = np.rint(P).astype(np.int64)
+        ok = np.all((ij >= 0) & (ij <= top), axis=1)
+        occ[ij[ok] @ stride] = True
+
+    G = (np.asarray(V, float) - origin) / h  # lattice units
+    used = np.zeros(len(G), bool)
+    used[F.reshape(-1)] = True  # vertices of no triangle are not on the surface
+    mark(G[used])
+    n_points = int(used.sum())
+    # the inner points of the split triangles (compiled: :mod:`.lattice_kernels`); only
+    # triangles that reach the grid (a point rounds to a node only within half a cell of it:
+    # the same nodes; the floor field's grid holds a slice of the room)
+    from flexdrake.world.lattice_kernels import mark_triangles
+
+    n_points += mark_triangles(
+        occ, np.ascontiguousarray(G), np.ascontiguousarray(F, np.int64), float(h),
+        float(spacing), top, stride,
+    )  # fmt: skip
+    return occ.reshape(dims), n_points, float(spacing)
+
+
+def occupied_nodes_numpy(V, F, spacing, origin, h, dims):
+    """:func:`occupied_nodes` in numpy alone (the reference of the compiled one, for tests)."""
     dims = tuple(int(v) for v in dims)
     occ = np.zeros(int(np.prod(dims)), bool)
     stride = np.array([dims[1] * dims[2], dims[2], 1], np.int64)
