@@ -66,11 +66,18 @@ class LazySelfPair(SelfPair):
     def nhat_BA_W(self) -> np.ndarray:
         return self._witness()[2]
 
+    def _plain(self) -> SelfPair:
+        return SelfPair(self.link_a, self.link_b, self.distance_m, *self._witness())
+
+    def __eq__(self, other):  # as the plain SelfPair it stands for
+        if isinstance(other, LazySelfPair):
+            other = other._plain()
+        return self._plain() == other if isinstance(other, SelfPair) else NotImplemented
+
+    __hash__ = None
+
     def __reduce__(self):
-        return (
-            SelfPair,
-            (self.link_a, self.link_b, self.distance_m, *self._witness()),
-        )
+        return (SelfPair, (self.link_a, self.link_b, self.distance_m, *self._witness()))
 
 
 def body_of_geometry(robot) -> dict:

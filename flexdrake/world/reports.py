@@ -96,6 +96,16 @@ class LazyContact(Contact):
     def point_W(self, value) -> None:
         self._point = value
 
+    def _plain(self) -> Contact:
+        return Contact(self.link, self.other, self.kind, self.distance_m, self.point_W)
+
+    def __eq__(self, other):  # as the plain Contact it stands for
+        if isinstance(other, LazyContact):
+            other = other._plain()
+        return self._plain() == other if isinstance(other, Contact) else NotImplemented
+
+    __hash__ = None
+
     def __reduce__(self):
         return (Contact, (self.link, self.other, self.kind, self.distance_m, self.point_W))
 
