@@ -189,10 +189,16 @@ def drake_plain(robot, mesh, margin):
 def run(name, mesh, note, robot, n, n_single, n_verify, rng):
     import os
 
+    import trimesh
+
     from flexdrake.world import WorldConfig, build_world
 
-    # the robot's sphere trees are built once per robot (cached on it): not the room's cost
-    build_world(robot, {}, config=WorldConfig())
+    # the robot's sphere trees are built once per robot (cached on it), and numba compiles
+    # the kernels once per machine (cached): neither is the room's cost; a small room here
+    # loads the field build's kernels too
+    build_world(
+        robot, {"warm": trimesh.creation.box(extents=(1.0, 1.0, 1.0))}, config=WorldConfig()
+    )
     t0 = time.perf_counter()
     world = build_world(robot, {"room": mesh}, config=WorldConfig())
     t_build = time.perf_counter() - t0
