@@ -160,10 +160,7 @@ class World(FastPath, ManyChecks):
         lap = _Laps(self.build_times_s)
         stages = _stages(4, "world")
         self.kin: Kinematics = robot.cached("world.kinematics", lambda: Kinematics(robot))
-        from flexdrake.world.compiled_kin import CompiledKinematics
-
-        #: the same poses compiled (:mod:`.compiled_kin`): check, clearance, check_many
-        self.fk = robot.cached("world.compiled_kin", lambda: CompiledKinematics(self.kin))
+        self.fk = self.kin.compiled()  # the same poses compiled: check, check_many
         self.shapes = robot.cached("world.shapes", lambda: robot_shapes(robot, self.kin.link_names))
         key = ("world.sphere_tree", float(config.leaf_overshoot_m), float(config.root_size_m))
         self.tree: SphereTree = robot.cached(
