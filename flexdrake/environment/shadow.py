@@ -138,6 +138,23 @@ def loop_width(vertices: np.ndarray, loop: np.ndarray, tri: np.ndarray) -> float
     return 2.0 * float(_segment_distance(np.concatenate(probes), a, b).max(initial=0.0))
 
 
+def cast_before_ends(rcs, origins: np.ndarray, ends: np.ndarray, margin_m: float):
+    """The rays ``origins`` -> ``ends`` (r, 3) cast into the Open3D RaycastingScene ``rcs``.
+    Returns (rays (r, 6) float32: origin and unit direction, t (r,) first hit distance, m,
+    pid (r,) the triangle hit, sel (k,) the rays hit before their last ``margin_m``)."""
+    import open3d as o3d
+
+    d = ends - origins
+    r = np.linalg.norm(d, axis=1)
+    rays = np.empty((len(d), 6), np.float32)
+    rays[:, :3] = origins
+    rays[:, 3:] = d / np.maximum(r, 1e-12)[:, None]
+    hit = rcs.cast_rays(o3d.core.Tensor(rays))
+    t = hit["t_hit"].numpy()
+    pid = hit["primitive_ids"].numpy().astype(np.int64)
+    return rays, t, pid, np.flatnonzero(t < r - margin_m)
+
+
 def crossed(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -162,15 +179,7 @@ def crossed(
         o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
         o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)),
     )
-    d = ends - origins
-    r = np.linalg.norm(d, axis=1)
-    rays = np.empty((len(d), 6), np.float32)
-    rays[:, :3] = origins
-    rays[:, 3:] = d / np.maximum(r, 1e-12)[:, None]
-    hit = rcs.cast_rays(o3d.core.Tensor(rays))
-    t = hit["t_hit"].numpy()
-    pid = hit["primitive_ids"].numpy().astype(np.int64)
-    sel = np.flatnonzero(t < r - margin_m)
+    rays, t, pid, sel = cast_before_ends(rcs, origins, ends, margin_m)
     if mesh is not None and len(sel):
         p = origins[sel] + t[sel, None] * rays[sel, 3:]
         q = o3d.core.Tensor(np.ascontiguousarray(p, dtype=np.float32))

@@ -186,10 +186,10 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     normals (zero where unknown); rays ``origins`` -> ``ends`` (r, 3); ``cell_m`` the
     patches' grid cell, metres. Stats: ``sparse_sets`` (flat linked sets found),
     ``sparse_patches`` (kept), ``sparse_faces``."""
-    import open3d as o3d
     from scipy.spatial import cKDTree
 
     from flexdrake.environment.quality import _scene
+    from flexdrake.environment.shadow import cast_before_ends
 
     empty = (np.empty((0, 3)), np.empty((0, 3), dtype=np.int64))
     stats.update(sparse_sets=0, sparse_patches=0, sparse_faces=0)
@@ -237,15 +237,7 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
         count += len(v)
     allv, allf, owner = np.concatenate(vs), np.concatenate(fs), np.concatenate(owner)
     rcs = _scene(allv, allf)
-    d = ends - origins
-    r = np.linalg.norm(d, axis=1)
-    rays = np.empty((len(d), 6), np.float32)
-    rays[:, :3] = origins
-    rays[:, 3:] = d / np.maximum(r, 1e-12)[:, None]
-    hit = rcs.cast_rays(o3d.core.Tensor(rays))
-    t = hit["t_hit"].numpy()
-    pid = hit["primitive_ids"].numpy().astype(np.int64)
-    sel = np.flatnonzero(t < r - margin_m)
+    _, _, pid, sel = cast_before_ends(rcs, origins, ends, margin_m)
     crossed = np.zeros(len(allf), dtype=bool)
     if len(sel):
         who = owner[pid[sel]]
