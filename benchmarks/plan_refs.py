@@ -82,12 +82,10 @@ def witness_path(world, q0, q1, seed: int, time_s: float = 10.0):
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     if world.check_path(np.array([q0, q1])).free:
         return np.array([q0, q1])
-    ss, full, keep = _setup(world, q0, q1, seed)
+    ss, full, _keep = _setup(world, q0, q1, seed)  # _keep: alive while ss is used
     ss.setPlanner(og.RRTConnect(ss.getSpaceInformation()))
     ss.solve(float(time_s))
-    W = _solution(ss, full, world, q0, q1)
-    del keep
-    return W
+    return _solution(ss, full, world, q0, q1)
 
 
 def reference_run(world, act, q0, q1, time_s: float, seed: int) -> float:
@@ -105,7 +103,7 @@ def reference_run(world, act, q0, q1, time_s: float, seed: int) -> float:
 
     pl = Planner(act, world, PlannerConfig(refine=False, progress=False))
     cost = pl.segment_cost
-    ss, full, keep = _setup(world, q0, q1, seed)
+    ss, full, _keep = _setup(world, q0, q1, seed)  # _keep: alive while ss is used
     si = ss.getSpaceInformation()
 
     class TimeObjective(ob.OptimizationObjective):
@@ -126,9 +124,7 @@ def reference_run(world, act, q0, q1, time_s: float, seed: int) -> float:
     t_end = time.process_time() + float(time_s)
     ptc = ob.PlannerTerminationCondition(lambda: time.process_time() > t_end)
     ss.solve(ptc)
-    del ptc
     W = _solution(ss, full, world, q0, q1)
-    del keep
     if W is None:
         return math.nan
     Ws = shortcut(world, W, cost, seed=seed)
@@ -148,8 +144,7 @@ def reference_duration(world, act, q0, q1, time_s: float, runs: int, seed: int, 
                 cache.run_key(seed, r, time_s, q0, q1),
                 lambda r=r: reference_run(world, act, q0, q1, time_s, seed + r),
             )
-        if d == d and not (best <= d):
-            best = d
+        best = float(np.fmin(best, d))  # nan: no path in that run
     return best
 
 

@@ -113,7 +113,7 @@ def _tcp_body_reach(world, q0) -> float:
         [q0] + [np.clip(robot.random_q(rng), robot.q_lower, robot.q_upper) for _ in range(2)]
     )
     Q[:, robot.index("grip")] = q0[robot.index("grip")]
-    R, p = world.kin.compiled().many(Q)
+    R, p = world.fk.many(Q)
     tcp = np.array([robot.p_WTcp(q) for q in Q])
     p_L = np.einsum("knji,knj->kni", R, tcp[:, None, :] - p)  # the tcp in every link frame
     rigid = np.all(np.abs(p_L - p_L[:1]).max(axis=2) < 1e-7, axis=0)

@@ -31,6 +31,9 @@ class CollisionWorld(Protocol):
     unknown_mode: str
     #: link poses of configurations (:class:`flexdrake.world.kinematics.Kinematics`)
     kin: Any
+    #: the same poses compiled (:class:`flexdrake.world.compiled_kin.CompiledKinematics`):
+    #: ``fk.many(Q) -> (R (m, nl, 3, 3), p (m, nl, 3))``, ``fk.one(q)``
+    fk: Any
     #: the exact verifier of the robot's primitives against the true triangles
     verifier: Any
     #: the room's distance field

@@ -132,7 +132,7 @@ def env_gradients(world, Q) -> tuple[np.ndarray, np.ndarray]:
     Q = world.check_Q(Q)
     m = len(Q)
     G = np.zeros((m, world.nq))
-    R, p = world.kin.compiled().many(Q)
+    R, p = world.fk.many(Q)
     witness = []
     lo, _, _ = world._env(R, p, witness=witness)
     lo = np.asarray(lo, float)

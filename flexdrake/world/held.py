@@ -152,7 +152,7 @@ class HeldWorld:
 
     # -- geometry ----------------------------------------------------------------------------
     def _poses(self, Q):
-        R, p = self._world.kin.compiled().many(np.atleast_2d(Q))
+        R, p = self._world.fk.many(np.atleast_2d(Q))
         return R[:, self._link], p[:, self._link]
 
     def _exempt(self, c_W: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -462,6 +462,7 @@ FORWARDED = (
     "warnings",
     "unknown_mode",
     "kin",
+    "fk",
     "verifier",
     "field",
     "position_names",

@@ -75,6 +75,27 @@ def edt(features: np.ndarray, h: float) -> np.ndarray:
     return out.astype(np.float32)
 
 
+def _vertex_nodes(V, F, origin, h, dims):
+    """The start of :func:`occupied_nodes` (both versions): the flat (prod(dims),) bool
+    occupancy with the nodes of the triangles' vertices set. Returns (occ, G (n, 3) the
+    vertices in lattice units, top (3,) the last index, stride (3,), mark(P (n, 3) in
+    lattice units) setting the nodes nearest to P, the number of vertices used)."""
+    occ = np.zeros(int(np.prod(dims)), bool)
+    stride = np.array([dims[1] * dims[2], dims[2], 1], np.int64)
+    top = np.array(dims, np.int64) - 1
+
+    def mark(P):
+        ij = np.rint(P).astype(np.int64)
+        ok = np.all((ij >= 0) & (ij <= top), axis=1)
+        occ[ij[ok] @ stride] = True
+
+    G = (np.asarray(V, float) - origin) / h
+    used = np.zeros(len(G), bool)
+    used[F.reshape(-1)] = True  # vertices of no triangle are not on the surface
+    mark(G[used])
+    return occ, G, top, stride, mark, int(used.sum())
+
+
 def occupied_nodes(
     V: np.ndarray, F: np.ndarray, spacing: float, origin: np.ndarray, h: float, dims
 ) -> tuple[np.ndarray, int, float]:
@@ -87,20 +108,7 @@ def occupied_nodes(
 
     Returns (occupied (dims) bool, number of points, cover = spacing)."""
     dims = tuple(int(v) for v in dims)
-    occ = np.zeros(int(np.prod(dims)), bool)
-    stride = np.array([dims[1] * dims[2], dims[2], 1], np.int64)
-    top = np.array(dims, np.int64) - 1
-
-    def mark(P):  # P (n, 3) in lattice units
-        ij = np.rint(P).astype(np.int64)
-        ok = np.all((ij >= 0) & (ij <= top), axis=1)
-        occ[ij[ok] @ stride] = True
-
-    G = (np.asarray(V, float) - origin) / h  # lattice units
-    used = np.zeros(len(G), bool)
-    used[F.reshape(-1)] = True  # vertices of no triangle are not on the surface
-    mark(G[used])
-    n_points = int(used.sum())
+    occ, G, top, stride, _mark, n_points = _vertex_nodes(V, F, origin, h, dims)
     # the inner points of the split triangles (compiled: :mod:`.lattice_kernels`); only
     # triangles that reach the grid (a point rounds to a node only within half a cell of it:
     # the same nodes; the floor field's grid holds a slice of the room)
@@ -116,20 +124,7 @@ def occupied_nodes(
 def occupied_nodes_numpy(V, F, spacing, origin, h, dims):
     """:func:`occupied_nodes` in numpy alone (the reference of the compiled one, for tests)."""
     dims = tuple(int(v) for v in dims)
-    occ = np.zeros(int(np.prod(dims)), bool)
-    stride = np.array([dims[1] * dims[2], dims[2], 1], np.int64)
-    top = np.array(dims, np.int64) - 1
-
-    def mark(P):  # P (n, 3) in lattice units
-        ij = np.rint(P).astype(np.int64)
-        ok = np.all((ij >= 0) & (ij <= top), axis=1)
-        occ[ij[ok] @ stride] = True
-
-    G = (np.asarray(V, float) - origin) / h  # lattice units
-    used = np.zeros(len(G), bool)
-    used[F.reshape(-1)] = True  # vertices of no triangle are not on the surface
-    mark(G[used])
-    n_points = int(used.sum())
+    occ, G, top, _stride, mark, n_points = _vertex_nodes(V, F, origin, h, dims)
     # only triangles that reach the grid (a point rounds to a node only within half a cell
     # of it: the same nodes; the floor field's grid holds a slice of the room)
     T_lo = np.minimum(np.minimum(G[F[:, 0]], G[F[:, 1]]), G[F[:, 2]])

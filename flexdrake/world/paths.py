@@ -67,15 +67,15 @@ def pose_displacement(world, Ra, pa, Rb, pb) -> np.ndarray:
 def max_displacement(world, Qa: np.ndarray, Qb: np.ndarray) -> np.ndarray:
     """(k,) upper bound (m) on how far any point of the robot's primitives moves between
     each row of Qa and Qb (k, nq) (:func:`pose_displacement`)."""
-    Ra, pa = world.kin.compiled().many(Qa)
-    Rb, pb = world.kin.compiled().many(Qb)
+    Ra, pa = world.fk.many(Qa)
+    Rb, pb = world.fk.many(Qb)
     return pose_displacement(world, Ra, pa, Rb, pb)
 
 
 def max_displacement_along(world, Q: np.ndarray) -> np.ndarray:
     """(k - 1,) :func:`max_displacement` between consecutive rows of Q (k, nq), with one
     kinematics evaluation per row."""
-    R, p = world.kin.compiled().many(Q)
+    R, p = world.fk.many(Q)
     return pose_displacement(world, R[:-1], p[:-1], R[1:], p[1:])
 
 

@@ -350,7 +350,7 @@ def _leaves(world, q, name: str = "q"):
     """(leaf node indices (k,), their centres in world (k, 3) m) of the robot's sphere trees
     at ``q`` (nq,)."""
     q = world.check_q(q, name)
-    R, p = world.kin.compiled().many(q[None])
+    R, p = world.fk.many(q[None])
     t = world.tree
     leaves = np.flatnonzero(t.leaf)
     lk = t.link[leaves]
