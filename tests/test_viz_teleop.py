@@ -330,9 +330,10 @@ def test_record_through_the_manual_cli_and_view(robot, tmp_path, capsys):
     data = np.loadtxt(out / "manual_trajectory.csv", delimiter=",", skiprows=1)
     t, Q = data[:, 0], data[:, 1:]
     assert t[-1] == pytest.approx(session.duration_s, abs=1e-6)
+    # the file keeps only the ends of each stretch where the robot stands still: linear in t
     for ts, qs in session.samples:
-        k = min(math.ceil(ts / 0.01 - 1e-9), len(t) - 1)
-        np.testing.assert_allclose(Q[k], qs, atol=1e-6, rtol=0)
+        q_file = np.array([np.interp(ts, t, Q[:, j]) for j in range(Q.shape[1])])
+        np.testing.assert_allclose(q_file, qs, atol=1e-6, rtol=0)
     view = ["view", str(out / "manual.json"), "--activity", str(tmp_path / "act.yaml"), "--json"]
     assert main(view) == 0
     res = json.loads(capsys.readouterr().out)

@@ -1,8 +1,9 @@
 """The compiled fast path (:mod:`flexdrake.world.compiled`, issue 23 §4) against independent
 computations: the numpy descent it replaces, the field's numpy bounds and trimesh's signed
-distance to the true triangles, and Drake's exact robot-robot distance, on random
-configurations of a generated plant room no other test uses (many folded onto themselves:
-the self screen's hard cases)."""
+distance to the true triangles, and every robot-robot pair's exact distance asked one by one
+(the closed form where it has one, tested against brute force in test_world_pairs.py; Drake
+for the rest), on random configurations of a generated plant room no other test uses (many
+folded onto themselves: the self screen's hard cases)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,23 @@ import pytest
 from flexdrake.world import WorldConfig, build_world
 from flexdrake.world.compiled import Kernels, _bounds, field_args
 from flexdrake.world.selfcheck import self_distance
+
+
+def every_pair(world, dm, q, R, p) -> list:
+    """Every candidate robot-robot pair at q, eagerly and one by one (no screen): SelfPair
+    (link_a, link_b, distance, point_W) from the closed form (its witness, computed at once)
+    or from Drake's query of that pair alone."""
+    from flexdrake.world.drake_model import SelfPair
+
+    out = []
+    dm.set_positions(q)
+    for k, geoms in enumerate(world._self_geoms):
+        if world._closed_pairs.closed[k]:
+            d, a, b, n = world._closed_pairs.witness(k, R, p)
+            out.append(SelfPair(*world._self_names[k], d, a, b, n))
+        else:
+            out += dm.pair_distances(geoms, np.inf, np.inf)[1]
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +110,7 @@ def test_compiled_descent_is_the_numpy_descent(plant):
     assert np.allclose(a_lo, b_lo, atol=1e-9) and np.allclose(a_up, b_up, atol=1e-9)
 
 
-def test_self_screen_against_drakes_exact_distance(plant):
+def test_self_screen_against_every_pair_asked(plant):
     robot, _, world, _ = plant
     rng = np.random.default_rng(99)
     Q = np.array([robot.random_q(rng, 0.0) for _ in range(150)])
@@ -100,10 +118,16 @@ def test_self_screen_against_drakes_exact_distance(plant):
     n_bound = n_contact = 0
     with world.query() as dm:
         for q in Q:
-            R, p, truth, pairs = dm.poses_and_self(q, world.kin.link_names, h, margin)
-            # exact mode: Drake's value and contact pairs, from the pairs the spheres leave
+            R, p = world.fk.one(q)
+            every = every_pair(world, dm, q, R[0], p[0])
+            truth = min([s.distance_m for s in every], default=h)
+            truth = min(truth, h)
+            pairs = [s for s in every if s.distance_m < margin]
+            # exact mode: the smallest value and contact pairs, from the pairs the spheres
+            # leave (the same numbers: each pair's value comes from one computation)
+            dm.set_positions(q)
             d, ours = self_distance(world, dm, R[0], p[0], h, margin)
-            assert d == pytest.approx(truth, abs=1e-9)
+            assert d == pytest.approx(truth, abs=1e-12)
             key = sorted((s.link_a, s.link_b, round(s.distance_m, 9)) for s in pairs)
             assert key == sorted((s.link_a, s.link_b, round(s.distance_m, 9)) for s in ours)
             for s, t in zip(
@@ -116,7 +140,7 @@ def test_self_screen_against_drakes_exact_distance(plant):
             # shapes apart), below its own exact distance; where they meet, not positive;
             # and U (the best sphere pair's upper bound) above the smallest distance
             lo, _, up = world._kernels.self_one(R[0], p[0], margin, h)
-            exact = np.array([dm.pair_distances(g, np.inf, -np.inf)[0] for g in world._self_geoms])
+            exact = np.array([s.distance_m for s in every])
             assert np.all(lo[lo > 0] <= exact[lo > 0] + 1e-9)
             assert np.all(lo[exact < 0] <= 0)
             assert up >= exact.min() - 1e-5  # Drake's own distance is iterative (GJK)
@@ -128,13 +152,17 @@ def test_self_screen_against_drakes_exact_distance(plant):
 
 def test_check_reports_against_the_exact_verifier(plant):
     """check and check_many (compiled) call nothing free that the exact verifier finds within
-    the margin and agree with each other; check's self figure is Drake's full query's, and
-    check_many's never above it (a sphere bound where it is flagged)."""
+    the margin and agree with each other; check's self figure is the smallest of every pair
+    asked one by one, and check_many's never above it (a sphere bound where it is flagged)."""
     _, _, world, Q = plant
     many = world.check_many(Q)
     h = max(world.config.self_horizon_m, world.margin_m)
     with world.query() as dm:
-        exact_self = [dm.min_self_distance(q, h) for q in Q]
+        exact_self = []
+        for q in Q:
+            R, p = world.fk.one(q)
+            every = every_pair(world, dm, q, R[0], p[0])
+            exact_self.append(min([h] + [s.distance_m for s in every]))
     for i, q in enumerate(Q):
         rep = world.check(q)
         assert rep.status == many.statuses[i], i
@@ -208,7 +236,8 @@ def test_self_bounds_do_not_move_with_the_crawler(plant):
 def test_contact_points_when_read_are_the_eager_ones(plant):
     """check's contacts carry their points lazily: read, they are the closest points of the
     true triangles (open3d, a scene of its own) to the contact sphere, on the surface, and
-    Drake's full query's self witness points; a pickled report holds plain points."""
+    the self pairs' witness points computed at once, pair by pair; a pickled report holds
+    plain points."""
     import pickle
 
     import open3d as o3d
@@ -219,12 +248,13 @@ def test_contact_points_when_read_are_the_eager_ones(plant):
         o3d.core.Tensor(np.asarray(room.vertices, np.float32)),
         o3d.core.Tensor(np.asarray(room.faces, np.uint32)),
     )
-    h, margin = max(world.config.self_horizon_m, world.margin_m), world.margin_m
+    margin = world.margin_m
     n_env = n_self = 0
     for q in Q[:40]:
         rep = world.check(q)
         with world.query() as dm:
-            truth = [s for s in dm.self_pairs(q, h) if s.distance_m < margin]
+            R, p = world.fk.one(q)
+            truth = [s for s in every_pair(world, dm, q, R[0], p[0]) if s.distance_m < margin]
         for c in rep.contacts:
             if c.kind == "environment":
                 d = scene.compute_distance(o3d.core.Tensor(c.point_W[None].astype(np.float32)))
@@ -237,7 +267,8 @@ def test_contact_points_when_read_are_the_eager_ones(plant):
                     if (t.link_a, t.link_b) == (c.link, c.other)
                     and abs(t.distance_m - c.distance_m) < 1e-9
                 ]
-                assert len(same) == 1 and np.allclose(c.point_W, same[0].point_W, atol=1e-9)
+                # (two shapes of one link may reach the same depth: one of them is it)
+                assert any(np.allclose(c.point_W, t.point_W, atol=1e-9) for t in same)
                 n_self += 1
         assert sum(c.kind == "self" for c in rep.contacts) == len(truth)
         back = pickle.loads(pickle.dumps(rep))

@@ -19,6 +19,7 @@ import numpy as np
 from flexdrake.results import Status, worst
 from flexdrake.world import exact
 from flexdrake.world.reports import ManyReport
+from flexdrake.world.selfcheck import exact_rows
 
 
 class ManyChecks:
@@ -59,8 +60,7 @@ class ManyChecks:
                     rows = np.flatnonzero(ask[k])
                     if len(rows):
                         dm.set_positions(Q[i])
-                    geoms = [g for j in rows.tolist() for g in self._self_geoms[j]]
-                    d, _ = dm.pair_distances(geoms, horizon, -np.inf)
+                    d = exact_rows(self, dm, rows, lo[k], R[i], p[i], horizon, -np.inf)[0]
                     others = lo[k][~ask[k]]
                     b = float(others.min()) if len(others) else np.inf
                     self_d[i] = min(b, d)

@@ -271,9 +271,10 @@ class Kernels:
 
     tree : :class:`SphereTree`; node_floor (n,) bool (the floor field's spheres); shape_pairs
     : the self screen's pairs of the tree's shapes ((a, b) shape indices; -1: no spheres, the
-    pair is always left to Drake)."""
+    pair is always left to Drake); closed : the pairs' :class:`.compiled_pairs.ClosedPairs`
+    (their exact values in the screen; None: spheres alone)."""
 
-    def __init__(self, tree, node_floor, shape_pairs):
+    def __init__(self, tree, node_floor, shape_pairs, closed=None):
         self.T = (
             np.ascontiguousarray(tree.centre_L, float),
             np.ascontiguousarray(tree.radius, float),
@@ -296,12 +297,17 @@ class Kernels:
                     k.append(i)
         self.n_pairs = len(shape_pairs)
         self.pairs = (np.array(a, np.int64), np.array(b, np.int64), np.array(k, np.int64))
-        #: pairs without spheres on both sides: always asked
+        if closed is None:
+            from flexdrake.world.compiled_pairs import ClosedPairs
+
+            closed = ClosedPairs([], [(-1, -1)] * len(shape_pairs))
+        self.C = closed.args
+        #: pairs without spheres on both sides and no closed form: always asked
         self.unscreened = np.array(
             [
                 i
                 for i, (la, lb) in enumerate(shape_pairs)
-                if la not in roots_of or lb not in roots_of
+                if (la not in roots_of or lb not in roots_of) and not closed.closed[i]
             ],
             np.int64,
         )
@@ -414,7 +420,7 @@ class Kernels:
             np.ascontiguousarray(R, float),
             np.ascontiguousarray(p, float),
             t[0], t[1], t[2], t[3], t[4], t[5],
-            *self.pairs, self.n_pairs, float(margin), float(horizon), b, self.S,
+            *self.pairs, self.n_pairs, float(margin), float(horizon), b, self.S, self.C,
         )  # fmt: skip
         lo[self.unscreened] = -np.inf
         return lo, float(thr), float(up)
@@ -432,8 +438,8 @@ class Kernels:
             np.ascontiguousarray(R, float),
             np.ascontiguousarray(p, float),
             t[0], t[1], t[2], t[3], t[4], t[5],
-            *self.pairs, self.n_pairs, float(margin), float(horizon), b, self.S, lower, thr,
-            upper,
+            *self.pairs, self.n_pairs, float(margin), float(horizon), b, self.S, self.C, lower,
+            thr, upper,
         )  # fmt: skip
         lower[:, self.unscreened] = -np.inf
         return lower, thr, upper

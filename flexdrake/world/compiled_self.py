@@ -10,6 +10,8 @@ import math
 import numpy as np
 from numba import njit
 
+from flexdrake.world.compiled_pairs import _pair as closed_pair
+
 _INF = math.inf
 #: sphere pairs of one link pair that the self screen looks at to tighten its bound above the
 #: margin (below it, refinement goes on to the leaves: the verdict needs it)
@@ -31,7 +33,7 @@ def _centre(R, p, cL, link, nd):
 
 @njit(cache=True, nogil=True)
 def _self_core(
-    R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, margin, horizon, budget, S
+    R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, margin, horizon, budget, S, C
 ):
     """Sphere-pair bounds of the self clearance per candidate link pair, at link poses R (nl,
     3, 3), p (nl, 3), from the root pairs (a0, b0) of link pair k0 (each (n,), sorted by
@@ -60,7 +62,12 @@ def _self_core(
     pair (+inf for none; where positive, a lower bound on the pair's distance: no leaves
     overlap, so the shapes are apart by at least that; where the shapes meet it is <= 0 but
     no bound on the depth), the final threshold and U. A pair whose bound is >= thr cannot
-    hold the smallest self distance below the horizon, nor one below the margin."""
+    hold the smallest self distance below the horizon, nor one below the margin.
+
+    C : the closed-form pairs' arrays (:attr:`.compiled_pairs.ClosedPairs.args`: kind, link,
+    R_LS, p_LS, dims): a pair with a closed form that the shapes' spheres do not settle gets
+    its exact signed distance (a bound that is also the value; also an upper bound for thr)
+    instead of refinement."""
     n = a0.shape[0]
     lower = np.full(n_pairs, _INF)
     hit = np.zeros(n_pairs, np.bool_)
@@ -86,6 +93,8 @@ def _self_core(
     for j in range(s_r.shape[0]):
         sc[j, 0], sc[j, 1], sc[j, 2] = _centre(R, p, s_c, s_link, j)
     n = 0
+    kind, c_link, c_R, c_p, c_dims = C
+    buf = np.empty(10)
     for k in range(n_pairs):
         sa, sb = pair_shapes[k, 0], pair_shapes[k, 1]
         if sa >= 0 and sb >= 0:
@@ -98,6 +107,11 @@ def _self_core(
             if lo >= thr:
                 lower[k] = lo
                 continue
+        if kind[k] != 0:  # closed form: the exact value
+            closed_pair(k, kind, c_link, c_R, c_p, c_dims, R, p, buf)
+            lower[k] = buf[0]
+            upper = min(upper, max(buf[0], 0.0))
+            continue
         for j in range(start[k], start[k + 1]):
             ca[n] = a0[j]
             cb[n] = b0[j]
@@ -174,7 +188,7 @@ def _self_core(
 
 @njit(cache=True, nogil=True)
 def _self_many(R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, margin, horizon,
-               budget, S, lower, thr, upper):  # fmt: skip
+               budget, S, C, lower, thr, upper):  # fmt: skip
     for k in range(R.shape[0]):
         lo, th, up = _self_core(
             R[k],
@@ -193,6 +207,7 @@ def _self_many(R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, m
             horizon,
             budget,
             S,
+            C,
         )
         lower[k, :] = lo
         thr[k] = th

@@ -14,6 +14,7 @@ that each thread uses its own (Drake systems may be shared between threads, cont
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -32,26 +33,20 @@ class SelfPair:
 
 
 class LazySelfPair(SelfPair):
-    """A :class:`SelfPair` whose witness points and normal are computed from Drake's result
-    ``r`` and the link poses (R (n, 3, 3), p (n, 3), frames: :meth:`RobotQuery.geometry_frames`)
-    when first read (the same values as computed at once). Pickles as a plain SelfPair."""
+    """A :class:`SelfPair` whose witness points and normal come from ``witness()`` (a
+    callable returning (p_WCa (3,), p_WCb (3,), nhat_BA_W (3,))) when first read (the same
+    values as computed at once). Pickles as a plain SelfPair."""
 
-    def __init__(self, link_a: str, link_b: str, r, R, p, frames):
+    def __init__(self, link_a: str, link_b: str, distance_m: float, witness):
         self.link_a, self.link_b = link_a, link_b
-        self.distance_m = float(r.distance)
-        self._src = (r, R, p, frames)
+        self.distance_m = float(distance_m)
+        self._src = witness
         self._wit = None
 
     def _witness(self) -> tuple:
         if self._wit is None:
-            r, R, p, frames = self._src
-            ka, Ra, pa = frames[r.id_A]
-            kb, Rb, pb = frames[r.id_B]
-            self._wit = (
-                R[ka] @ (Ra @ r.p_ACa + pa) + p[ka],
-                R[kb] @ (Rb @ r.p_BCb + pb) + p[kb],
-                np.asarray(r.nhat_BA_W, float).reshape(3),
-            )
+            self._wit = tuple(self._src())
+            self._src = None
         return self._wit
 
     @property
@@ -78,6 +73,18 @@ class LazySelfPair(SelfPair):
 
     def __reduce__(self):
         return (SelfPair, (self.link_a, self.link_b, self.distance_m, *self._witness()))
+
+
+def _drake_witness(r, R, p, frames) -> tuple:
+    """Drake's result ``r``'s witness points in world from the link poses R (n, 3, 3), p
+    (n, 3) and the geometries' frames (:meth:`RobotQuery.geometry_frames`), and its normal."""
+    ka, Ra, pa = frames[r.id_A]
+    kb, Rb, pb = frames[r.id_B]
+    return (
+        R[ka] @ (Ra @ r.p_ACa + pa) + p[ka],
+        R[kb] @ (Rb @ r.p_BCb + pb) + p[kb],
+        np.asarray(r.nhat_BA_W, float).reshape(3),
+    )
 
 
 def body_of_geometry(robot) -> dict:
@@ -114,16 +121,28 @@ class RobotQuery:
         self.position_names = list(robot.position_names)
         self._body_of = body_of_geometry(robot)
         self._bodies: dict = {}
+        self._pending = None
 
     def link_poses(self, q: np.ndarray, link_names: list[str]):
         """(R (1, n, 3, 3), p (1, n, 3)) world poses of the named links at q (Drake's FK,
         faster than the batched numpy FK for a single configuration)."""
-        self.plant.SetPositions(self.plant_context, q)
+        self._set(q)
         return self._poses(link_names)
 
     def set_positions(self, q: np.ndarray) -> None:
-        """Set q (nq,) in the context (for :meth:`pair_distances`)."""
+        """Set q (nq,) for :meth:`pair_distances`: in the context when a query first needs
+        it (a check whose pairs all have a closed form never touches Drake's context)."""
+        self._pending = q
+
+    def _set(self, q: np.ndarray) -> None:
+        self._pending = None
         self.plant.SetPositions(self.plant_context, q)
+
+    def sync(self) -> None:
+        """Apply the positions :meth:`set_positions` left pending (before a direct read of
+        the plant's context)."""
+        if self._pending is not None:
+            self._set(self._pending)
 
     def _poses(self, link_names: list[str]):
         """Link poses at the configuration already set in the context (see link_poses)."""
@@ -143,7 +162,7 @@ class RobotQuery:
         Returns (R (1, n, 3, 3), p (1, n, 3), d, pairs): d the smallest robot-robot signed
         distance (m; ``max_distance`` if none closer, exact as :meth:`self_pairs`) and pairs
         the :class:`SelfPair` closer than ``detail_below`` (m)."""
-        self.plant.SetPositions(self.plant_context, q)
+        self._set(q)
         R, p = self._poses(link_names)
         qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         best = float(max_distance)
@@ -167,6 +186,7 @@ class RobotQuery:
         out = []
         if not geometry_pairs:
             return best, out
+        self.sync()
         qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         for ga, gb in geometry_pairs:
             r = qo.ComputeSignedDistancePairClosestPoints(ga, gb)
@@ -194,7 +214,8 @@ class RobotQuery:
 
     def _pair_at(self, r, R, p, frames) -> SelfPair:
         b = self._body_of
-        return LazySelfPair(b.get(r.id_A, "?"), b.get(r.id_B, "?"), r, R, p, frames)
+        w = partial(_drake_witness, r, R, p, frames)
+        return LazySelfPair(b.get(r.id_A, "?"), b.get(r.id_B, "?"), r.distance, w)
 
     def point_jacobian(self, body_name: str, p_W: np.ndarray) -> np.ndarray:
         """(3, nq) d p_W / d q of a point fixed to a body at the last set configuration."""
@@ -214,7 +235,7 @@ class RobotQuery:
 
     def self_pairs(self, q: np.ndarray, max_distance: float) -> list[SelfPair]:
         """Robot-robot pairs closer than ``max_distance`` (m) at ``q``, exact (SceneGraph)."""
-        self.plant.SetPositions(self.plant_context, q)
+        self._set(q)
         qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         return [
             self._pair(qo, r) for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance)
@@ -234,7 +255,7 @@ class RobotQuery:
 
     def min_self_distance(self, q: np.ndarray, max_distance: float) -> float:
         """Smallest robot-robot signed distance (m) at ``q``; ``max_distance`` if none closer."""
-        self.plant.SetPositions(self.plant_context, q)
+        self._set(q)
         qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         best = max_distance
         for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexdrake.results import Result, Status
+from flexdrake.world.selfcheck import self_pairs
 
 
 @dataclass
@@ -93,7 +94,8 @@ def _clearance_gradient(world, dm, q) -> ClearanceGradient:
             dm.plant.SetPositions(dm.plant_context, q)
             g_env = g @ dm.point_jacobian(env_link, centre[k])
     self_h = max(world.config.self_horizon_m, world.margin_m)
-    pairs = dm.self_pairs(q, self_h)
+    dm.set_positions(q)
+    pairs = self_pairs(world, dm, R[0], p[0], self_h)
     best = min(pairs, key=lambda s: s.distance_m, default=None)
     self_d = best.distance_m if best is not None else self_h
     g_self = np.zeros(world.nq)

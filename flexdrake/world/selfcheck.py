@@ -9,8 +9,11 @@ configuration is free of self-collision with the pair bound as a lower bound on 
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
+from flexdrake.world.drake_model import LazySelfPair
 from flexdrake.world.spheres import SphereTree, group_min
 
 #: the self screen's budget in :meth:`World.check` (tight: refined to the leaves, the
@@ -143,24 +146,70 @@ def candidate_shape_pairs(drake_model, link_names: list[str], shapes) -> tuple[l
     return [f[1] for f in found], [[f[2]] for f in found]
 
 
+def exact_rows(world, dm, rows, lo, R, p, horizon: float, detail_below: float):
+    """The exact signed distances of the world's self rows ``rows`` (indices into its geometry
+    pairs) at link poses R (nl, 3, 3), p (nl, 3), the configuration already set in ``dm`` (a
+    RobotQuery): (d, pairs) as :meth:`RobotQuery.pair_distances` (d the smallest, capped at
+    ``horizon``; pairs the :class:`SelfPair` closer than ``detail_below``, their witness
+    points computed when read). ``lo`` (n_pairs,) is the screen's answer
+    (:meth:`.compiled.Kernels.self_one`), whose capsule-capsule and box-capsule rows below
+    the screen's threshold are their exact closed-form values (:mod:`.compiled_pairs`);
+    Drake answers the other rows."""
+    d = float(horizon)
+    pairs = []
+    if not len(rows):
+        return d, pairs
+    table = world._closed_pairs
+    drake = []
+    for k in rows.tolist() if isinstance(rows, np.ndarray) else rows:
+        if table.closed[k]:
+            dk = float(lo[k])
+            d = min(d, dk)
+            if dk < detail_below:
+                w = partial(_closed_witness, table, k, R, p)
+                pairs.append(LazySelfPair(*world._self_names[k], dk, w))
+        else:
+            drake.extend(world._self_geoms[k])
+    if drake:
+        poses = (R, p, dm.geometry_frames(world.kin.link_names))
+        dd, more = dm.pair_distances(drake, horizon, detail_below, poses)
+        d = min(d, dd)
+        pairs += more
+    return d, pairs
+
+
+def _closed_witness(table, k, R, p) -> tuple:
+    return table.witness(k, R, p)[1:]
+
+
 def self_distance(world, dm, R, p, horizon: float, detail_below: float):
     """The robot-robot clearance at the configuration set in ``dm`` (a RobotQuery; link poses
     R (nl, 3, 3), p (nl, 3)): (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact,
-    capped at ``horizon``; pairs closer than ``detail_below``), Drake's exact distance asked
+    capped at ``horizon``; pairs closer than ``detail_below``), exact (:func:`exact_rows`)
     pair by pair where the sphere bound (:func:`flexdrake.world.compiled._self_core`) does
     not rule a pair out: every pair whose bound is below the margin (the contacts come from
     them), then the others in the order of their bounds while a bound is below the smallest
     distance found (an unasked pair lies at least its bound away: it is not nearer)."""
     lo = world._kernels.self_one(R, p, world.margin_m, horizon, TIGHT_BUDGET)[0]
     ask = np.flatnonzero(lo < world.margin_m)
-    geoms = world._self_geoms
-    poses = (R, p, dm.geometry_frames(world.kin.link_names))
-    first = [g for k in ask.tolist() for g in geoms[k]]
-    d, pairs = dm.pair_distances(first, horizon, detail_below, poses)
+    d, pairs = exact_rows(world, dm, ask, lo, R, p, horizon, detail_below)
     lo[ask] = np.inf
+    closed = world._closed_pairs.closed  # the screen's value of these is their exact one
+    if closed.any():
+        d = min(d, float(lo[closed].min()))
+        lo[closed] = np.inf
     rest = np.flatnonzero(lo < d)  # usually none: a contact found is nearer than any bound
     for k in rest[np.argsort(lo[rest], kind="stable")].tolist():
         if lo[k] >= d:
             break
-        d = min(d, dm.pair_distances(geoms[k], horizon, -np.inf, poses)[0])
+        d = min(d, exact_rows(world, dm, [k], lo, R, p, horizon, -np.inf)[0])
     return d, pairs
+
+
+def self_pairs(world, dm, R, p, max_distance: float) -> list:
+    """Every robot-robot pair closer than ``max_distance`` (m) at the configuration set in
+    ``dm`` (link poses R (nl, 3, 3), p (nl, 3)), exact (:func:`exact_rows`): the rows whose
+    sphere bound (a lower bound) is below it."""
+    lo = world._kernels.self_one(R, p, world.margin_m, max_distance, TIGHT_BUDGET)[0]
+    rows = np.flatnonzero(lo < max_distance)
+    return exact_rows(world, dm, rows, lo, R, p, max_distance, max_distance)[1]

@@ -51,6 +51,7 @@ from flexdrake.world.selfcheck import (
     candidate_shape_pairs,
     self_distance,
 )
+from flexdrake.world.selfcheck import self_pairs as exact_self_pairs
 from flexdrake.world.shapes import robot_shapes
 from flexdrake.world.spheres import SphereTree, build_sphere_tree
 from flexdrake.world.verify import ExactVerifier, shape_samples
@@ -207,8 +208,13 @@ class World(FastPath, ManyChecks):
             first, self.kin.link_names, self.shapes
         )
         from flexdrake.world.compiled import Kernels
+        from flexdrake.world.compiled_pairs import ClosedPairs
 
-        self._kernels = Kernels(self.tree, is_floor, shape_pairs)
+        # capsule-capsule and box-capsule pairs in closed form (Drake's GJK stops early)
+        self._closed_pairs = ClosedPairs(self.shapes, shape_pairs)
+        self._kernels = Kernels(self.tree, is_floor, shape_pairs, self._closed_pairs)
+        body = first._body_of
+        self._self_names = [(body[g[0][0]], body[g[0][1]]) for g in self._self_geoms]
         spacing = float(config.verify_spacing_m)
         samples = robot.cached(
             ("world.verify_samples", spacing), lambda: shape_samples(self.shapes, spacing)
@@ -328,7 +334,7 @@ class World(FastPath, ManyChecks):
     @contextlib.contextmanager
     def query(self):
         """A :class:`RobotQuery` (a context of the robot's diagram) for this thread alone,
-        returned to the pool afterwards: ``with world.query() as dm: dm.self_pairs(q, 0.1)``."""
+        returned to the pool afterwards: ``with world.query() as dm: dm.set_positions(q)``."""
         with self._lock:
             dm = self._pool.pop() if self._pool else None
         if dm is None:
@@ -336,14 +342,18 @@ class World(FastPath, ManyChecks):
         try:
             yield dm
         finally:
+            dm._pending = None  # positions left unapplied stay with their user
             with self._lock:
                 self._pool.append(dm)
 
     def self_pairs(self, q, max_distance: float) -> list[SelfPair]:
-        """Robot-robot pairs closer than ``max_distance`` (m) at q (nq,), exact (SceneGraph)."""
+        """Robot-robot pairs closer than ``max_distance`` (m) at q (nq,), exact (capsules in
+        closed form, the other shapes by SceneGraph; see :func:`.selfcheck.exact_rows`)."""
         q = self.check_q(q)
+        R, p = self.fk.one(q)
         with self.query() as dm:
-            return dm.self_pairs(q, max_distance)
+            dm.set_positions(q)
+            return exact_self_pairs(self, dm, R[0], p[0], max_distance)
 
     # -- limits and whereabouts -----------------------------------------------------------
     def _limits(self, q: np.ndarray) -> tuple[float, list[str]]:
@@ -493,7 +503,7 @@ class World(FastPath, ManyChecks):
         horizon = max(self.config.horizon_m, self.margin_m)
         with self.query() as dm:
             R, p = dm.link_poses(q, self.kin.link_names)
-            pairs = dm.self_pairs(q, horizon)
+            pairs = exact_self_pairs(self, dm, R[0], p[0], horizon)
         res, skipped = self.verifier.shape_results(R[0], p[0], horizon)
         cover = self.verifier.cover_m
         env_d = min([r.distance_m for r in res], default=skipped)
