@@ -214,8 +214,8 @@ TARGET = np.array([2.2, 0.5, 0.8])
 
 
 def test_self_check_is_the_worlds_self_check(robot, block_world):
-    """Without a world the IK rejects self-collision through Drake's signed distance on the
-    robot's shapes: the same verdicts as the world's robot-robot part."""
+    """Without a world the IK rejects self-collision through the exact signed distance of the
+    robot's shapes: the same verdicts and clearance as the world's robot-robot part."""
     chain = arm_chain(robot)
     cfg = IkConfig(floor_z_m=None, self_margin_m=block_world.margin_m)
     rng = np.random.default_rng(5)
@@ -228,6 +228,10 @@ def test_self_check_is_the_worlds_self_check(robot, block_world):
         self_colliding = theirs.self_clearance_m < block_world.margin_m
         agree += mine.free == (not self_colliding)
         n_colliding += self_colliding
+        # the same figure: both exact, pair by pair (capsules in closed form, the rest Drake)
+        assert mine.clearance_m == pytest.approx(
+            min(theirs.self_clearance_m, block_world.margin_m), abs=1e-9
+        )
     assert agree == 60
     assert 0 < n_colliding < 60  # both kinds were seen
 

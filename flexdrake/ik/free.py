@@ -2,9 +2,11 @@
 (``world.check(q)``: the room and the robot itself). Without one, the robot itself and the
 floor plane:
 
-* self-collision: Drake's exact signed distance between the robot's collision shapes
-  (SceneGraph, parent-child pairs filtered), the same query the world runs for its robot-robot
-  part, with the same default margin; a test checks the verdicts agree with
+* self-collision: the exact signed distance between the robot's collision shapes (the
+  pairs SceneGraph checks, parent-child pairs filtered), as the world computes its
+  robot-robot part: capsule-capsule and box-capsule pairs in closed form
+  (:mod:`flexdrake.world.compiled_pairs`; Drake's GJK reads them up to millimetres long),
+  the others by Drake, with the same default margin; a test checks the verdicts agree with
   ``build_world(robot, Environment()).check(q)``;
 * floor: the lowest point of every collision shape (boxes, cylinders, capsules, spheres, in
   closed form from their world poses) stays at or above ``floor_z_m``; the crawler's shapes
@@ -77,6 +79,45 @@ class SelfFloorCheck:
             kind, dims = _lowest_offset(inspector.GetShape(gid))
             if kind != "none":
                 self.floor_geoms.append((gid, kind, dims, name))
+        self._closed_pairs(inspector)
+
+    def _closed_pairs(self, inspector) -> None:
+        """The candidate pairs with a closed form (each geometry its own "link", posed in
+        world by SceneGraph): ``closed`` (:class:`ClosedPairs`), ``closed_ids`` [(id_A,
+        id_B)], ``closed_geoms`` (the geometries whose poses it reads)."""
+        from types import SimpleNamespace
+
+        from flexdrake.world.compiled_pairs import ClosedPairs
+
+        def shape(gid, slot):
+            s = inspector.GetShape(gid)
+            name = type(s).__name__
+            if name == "Box":
+                kind, dims = "box", (s.width(), s.depth(), s.height())
+            elif name == "Capsule":
+                kind, dims = "capsule", (s.radius(), s.length())
+            else:
+                kind, dims = name.lower(), ()
+            return SimpleNamespace(
+                kind=kind, dims=dims, link=slot, R_LS=np.eye(3), p_LS=np.zeros(3)
+            )
+
+        geoms, shapes, pairs, ids = {}, [], [], []
+        for ga, gb in inspector.GetCollisionCandidates():
+            if ga.get_value() > gb.get_value():
+                ga, gb = gb, ga
+            for g in (ga, gb):
+                if g not in geoms:
+                    geoms[g] = len(shapes)
+                    shapes.append(shape(g, len(shapes)))
+            pairs.append((geoms[ga], geoms[gb]))
+            ids.append((ga, gb))
+        closed = ClosedPairs(shapes, pairs)
+        keep = np.flatnonzero(closed.closed)
+        self.closed = ClosedPairs(shapes, [pairs[k] for k in keep])
+        self.closed_ids = [ids[k] for k in keep]
+        self.closed_set = set(self.closed_ids)
+        self.closed_geoms = list(geoms)
 
     def check(self, q, margin_m: float, floor_z_m: float | None, check_self: bool) -> FreeVerdict:
         chain = self.chain
@@ -92,13 +133,28 @@ class SelfFloorCheck:
         contacts, clearance, pairs = [], float("inf"), []
         if check_self:
             clearance = max(margin_m, 0.0)
+            found = []
             for r in qo.ComputeSignedDistancePairwiseClosestPoints(max(margin_m, 0.0)):
-                d = float(r.distance)
+                ids = (
+                    (r.id_A, r.id_B)
+                    if r.id_A.get_value() < r.id_B.get_value()
+                    else (r.id_B, r.id_A)
+                )
+                if ids not in self.closed_set:  # those in closed form below
+                    found.append((ids, float(r.distance)))
+            if self.closed_ids:
+                X = [qo.GetPoseInWorld(g).GetAsMatrix4() for g in self.closed_geoms]
+                M = np.array(X)
+                d = self.closed.distances(
+                    np.arange(len(self.closed_ids)), M[:, :3, :3].copy(), M[:, :3, 3].copy()
+                )
+                found += list(zip(self.closed_ids, d.tolist(), strict=True))
+            for (ga, gb), d in found:
                 clearance = min(clearance, d)
                 if d < margin_m:
-                    pairs.append((r.id_A, r.id_B))
+                    pairs.append((ga, gb))
                     contacts.append(
-                        f"{self.body_of.get(r.id_A, '?')}-{self.body_of.get(r.id_B, '?')}"
+                        f"{self.body_of.get(ga, '?')}-{self.body_of.get(gb, '?')}"
                         f" ({d * 1e3:.1f} mm)"
                     )
         below, floor_hits = [], []
