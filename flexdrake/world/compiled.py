@@ -26,6 +26,7 @@ from flexdrake.world.compiled_self import (  # noqa: F401 (re-exported)
     _self_core,
     _self_many,
     _shape_spheres,
+    self_split,
 )
 
 _INF = math.inf
@@ -424,6 +425,10 @@ class Kernels:
         )  # fmt: skip
         lo[self.unscreened] = -np.inf
         return lo, float(thr), float(up)
+
+    def self_split(self, lo, closed, margin):
+        """(ask, d_closed, rest) of :func:`.compiled_self.self_split`."""
+        return self_split(lo, closed, float(margin))
 
     def self_many(self, R, p, margin, horizon, budget=None):
         """(lower (m, n_pairs), thr (m,), upper (m,)) of :func:`_self_core` for each

@@ -214,6 +214,31 @@ def _self_many(R, p, cL, rad, over, link, children, leaf, a0, b0, k0, n_pairs, m
         upper[k] = up
 
 
+@njit(cache=True, nogil=True)
+def self_split(lo, closed, margin):
+    """The screen's answer lo (n_pairs,) split for :func:`.selfcheck.self_distance`: (ask,
+    d_closed, rest) with ask the rows below the margin (index order), d_closed the smallest
+    value of the closed-form rows (their exact values; +inf for none) and rest the other rows
+    without a closed form, by increasing bound (finite ones only)."""
+    n = lo.shape[0]
+    ask = np.empty(n, np.int64)
+    other = np.empty(n, np.int64)
+    na = 0
+    no = 0
+    d_closed = _INF
+    for k in range(n):
+        if closed[k]:
+            d_closed = min(d_closed, lo[k])
+        if lo[k] < margin:
+            ask[na] = k
+            na += 1
+        elif not closed[k] and lo[k] < _INF:
+            other[no] = k
+            no += 1
+    rest = other[:no][np.argsort(lo[other[:no]], kind="mergesort")]
+    return ask[:na], d_closed, rest
+
+
 def _shape_spheres(tree, shape_pairs, roots_of: dict, pair_of_root_pair: list) -> tuple:
     """The self kernel's view of the shapes (see :func:`_self_core`'s ``S``): each shape's
     sphere holds its root spheres (centre: their centres' mean), so it holds the shape."""

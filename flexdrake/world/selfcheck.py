@@ -190,16 +190,13 @@ def self_distance(world, dm, R, p, horizon: float, detail_below: float):
     not rule a pair out: every pair whose bound is below the margin (the contacts come from
     them), then the others in the order of their bounds while a bound is below the smallest
     distance found (an unasked pair lies at least its bound away: it is not nearer)."""
-    lo = world._kernels.self_one(R, p, world.margin_m, horizon, TIGHT_BUDGET)[0]
-    ask = np.flatnonzero(lo < world.margin_m)
+    kern = world._kernels
+    lo = kern.self_one(R, p, world.margin_m, horizon, TIGHT_BUDGET)[0]
+    # the closed-form rows' values are exact: their smallest is known; the rest are bounds
+    ask, d_closed, rest = kern.self_split(lo, world._closed_pairs.closed, world.margin_m)
     d, pairs = exact_rows(world, dm, ask, lo, R, p, horizon, detail_below)
-    lo[ask] = np.inf
-    closed = world._closed_pairs.closed  # the screen's value of these is their exact one
-    if closed.any():
-        d = min(d, float(lo[closed].min()))
-        lo[closed] = np.inf
-    rest = np.flatnonzero(lo < d)  # usually none: a contact found is nearer than any bound
-    for k in rest[np.argsort(lo[rest], kind="stable")].tolist():
+    d = min(d, float(d_closed))
+    for k in rest.tolist():  # usually none below d: a contact found is nearer than any bound
         if lo[k] >= d:
             break
         d = min(d, exact_rows(world, dm, [k], lo, R, p, horizon, -np.inf)[0])
