@@ -146,6 +146,19 @@ def candidate_shape_pairs(drake_model, link_names: list[str], shapes) -> tuple[l
     return [f[1] for f in found], [[f[2]] for f in found]
 
 
+def self_rows(drake_model, link_names: list[str], shapes) -> tuple:
+    """The world's self rows: (shape_pairs, geoms) of :func:`candidate_shape_pairs`, names
+    [(link_a, link_b)] (Drake's bodies, as its results name them) and the rows' closed forms
+    (:class:`.compiled_pairs.ClosedPairs`: capsule-capsule and box-capsule pairs, which
+    Drake's GJK reads up to millimetres long)."""
+    from flexdrake.world.compiled_pairs import ClosedPairs
+
+    shape_pairs, geoms = candidate_shape_pairs(drake_model, link_names, shapes)
+    body = drake_model._body_of
+    names = [(body[g[0][0]], body[g[0][1]]) for g in geoms]
+    return shape_pairs, geoms, names, ClosedPairs(shapes, shape_pairs)
+
+
 def exact_rows(world, dm, rows, lo, R, p, horizon: float, detail_below: float):
     """The exact signed distances of the world's self rows ``rows`` (indices into its geometry
     pairs) at link poses R (nl, 3, 3), p (nl, 3), the configuration already set in ``dm`` (a

@@ -48,8 +48,8 @@ from flexdrake.world.reports import CollisionReport, Contact, LazyContact, PathR
 from flexdrake.world.selfcheck import (
     SelfScreen,
     candidate_link_pairs,
-    candidate_shape_pairs,
     self_distance,
+    self_rows,
 )
 from flexdrake.world.selfcheck import self_pairs as exact_self_pairs
 from flexdrake.world.shapes import robot_shapes
@@ -204,17 +204,11 @@ class World(FastPath, ManyChecks):
         self.self_screen = SelfScreen(self.tree, link_pairs, config.margin_m)
         # the compiled fast path (:mod:`.compiled`), and Drake's geometry pairs as pairs of
         # the trees' shapes: the exact self distance only for the pairs the spheres leave
-        shape_pairs, self._self_geoms = candidate_shape_pairs(
-            first, self.kin.link_names, self.shapes
-        )
+        rows = self_rows(first, self.kin.link_names, self.shapes)
+        shape_pairs, self._self_geoms, self._self_names, self._closed_pairs = rows
         from flexdrake.world.compiled import Kernels
-        from flexdrake.world.compiled_pairs import ClosedPairs
 
-        # capsule-capsule and box-capsule pairs in closed form (Drake's GJK stops early)
-        self._closed_pairs = ClosedPairs(self.shapes, shape_pairs)
         self._kernels = Kernels(self.tree, is_floor, shape_pairs, self._closed_pairs)
-        body = first._body_of
-        self._self_names = [(body[g[0][0]], body[g[0][1]]) for g in self._self_geoms]
         spacing = float(config.verify_spacing_m)
         samples = robot.cached(
             ("world.verify_samples", spacing), lambda: shape_samples(self.shapes, spacing)
