@@ -208,26 +208,34 @@ class FastPath:
                 out.append(Contact(self.kin.link_names[li], "unknown", "unknown", d, voxel))
         else:
             is_unknown = None
+        names = self.kin.link_names
+        lists = None
         for floor in (False, True):
             sc = self.verifier.floor if floor else self.verifier.full
             if sc is None:
+                continue
+            if len(sc.names) == 1:  # one part: each link's lowest sphere alone is kept
+                if lists is None:  # (plain lists: a check has about ten raw contacts)
+                    skip = is_unknown.tolist() if is_unknown is not None else None
+                    lists = (link_all.tolist(), lb.tolist(), floor_nodes.tolist(), skip)
+                best = _lowest_per_link(*lists, floor)
+                if not best:
+                    continue
+                sel = [best[li] for li in sorted(best)]
+                # its name is known: the points on the mesh found when first read
+                pts = DeferredPoints(sc.scene, centre[sel])
+                part = sc.names[0]
+                for j, k in enumerate(sel):
+                    point = partial(pts.get, j)
+                    out.append(
+                        LazyContact(names[lists[0][k]], part, "environment", lists[1][k], point)
+                    )
                 continue
             want = floor_nodes == floor
             if is_unknown is not None:
                 want &= ~is_unknown
             sel = np.flatnonzero(want)
             if not len(sel):
-                continue
-            names = self.kin.link_names
-            if len(sc.names) == 1:  # one part: each link's lowest sphere alone is kept
-                sel = sel[_first_of_groups(link_all[sel], lb[sel])]
-                # its name is known: the points on the mesh found when first read
-                pts = DeferredPoints(sc.scene, centre[sel])
-                part = sc.names[0]
-                links, lows = link_all[sel].tolist(), lb[sel].tolist()
-                for j, (li, d) in enumerate(zip(links, lows, strict=True)):
-                    point = partial(pts.get, j)
-                    out.append(LazyContact(names[li], part, "environment", d, point))
                 continue
             res = sc.scene.compute_closest_points(o3d.core.Tensor(centre[sel].astype(np.float32)))
             cp = res["points"].numpy().astype(float)
@@ -241,6 +249,19 @@ class FastPath:
                 )
         out.sort(key=lambda c: c.distance_m)
         return out
+
+
+def _lowest_per_link(links: list, lows: list, floors: list, skip, floor: bool) -> dict:
+    """{link: index of its lowest entry} over the entries whose floor flag is ``floor`` and
+    that ``skip`` (None, or a flag per entry) does not mark; the first of equal lows."""
+    best: dict = {}
+    for k, (li, d, f) in enumerate(zip(links, lows, floors, strict=True)):
+        if f != floor or (skip is not None and skip[k]):
+            continue
+        j = best.get(li)
+        if j is None or d < lows[j]:
+            best[li] = k
+    return best
 
 
 def _first_of_groups(key: np.ndarray, value: np.ndarray) -> np.ndarray:
