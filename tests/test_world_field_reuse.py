@@ -95,7 +95,7 @@ def test_occupied_nodes_cover_the_surface_and_lie_on_it():
     origin = np.array([-1.0, -1.0, -1.0])
     dims = (41, 41, 41)
     occ, n_points, cover = occupied_nodes(V, F, h, origin, h, dims)
-    assert cover == h and n_points > len(F)
+    assert cover == pytest.approx(h / math.sqrt(3), rel=1e-9) and n_points > len(F)
     nodes = np.argwhere(occ) * h + origin
     d_node = _distance(V[F], nodes)
     assert d_node.max() <= 0.5 * math.sqrt(3) * h + 1e-9  # each occupied node is near it

@@ -42,7 +42,8 @@ def test_sampled_nodes_are_numpys_and_cover_the_surface():
     dims = (51, 46, 41)
     occ, n_pts, cover = occupied_nodes(V, F, spacing, origin, h, dims)
     occ_np, n_np, _ = occupied_nodes_numpy(V, F, spacing, origin, h, dims)
-    assert np.array_equal(occ, occ_np) and n_pts == n_np and cover == spacing
+    assert np.array_equal(occ, occ_np) and n_pts == n_np
+    assert cover == pytest.approx(spacing / math.sqrt(3.0), rel=1e-9)
     # every point of a triangle inside the grid lies near a marked node
     nodes = np.argwhere(occ) * h + origin
     from scipy.spatial import cKDTree
@@ -56,4 +57,25 @@ def test_sampled_nodes_are_numpys_and_cover_the_surface():
     inside = np.all((P >= origin + h) & (P <= origin + (np.array(dims) - 2) * h), axis=1)
     d, _ = tree.query(P[inside])
     assert inside.sum() > 1000
-    assert d.max() <= spacing + 0.5 * math.sqrt(3.0) * h + 1e-9
+    assert d.max() <= cover + 0.5 * math.sqrt(3.0) * h + 1e-9
+
+
+def test_every_point_of_a_triangle_is_within_its_longest_edge_over_sqrt3_of_a_vertex():
+    # the cover of :func:`occupied_nodes` (spacing / sqrt(3)): random triangles, slivers,
+    # obtuse and near-equilateral ones, and the equilateral one, where it is reached
+    rng = np.random.default_rng(20261225)
+    T = rng.normal(size=(3000, 3, 3))
+    T[:1000, 2] = T[:1000, 0] + rng.random((1000, 1)) * (T[:1000, 1] - T[:1000, 0])
+    T[:1000, 2] += rng.normal(0, 1e-3, (1000, 3))  # slivers
+    T[1000:2000, 2] = 0.5 * (T[1000:2000, 0] + T[1000:2000, 1]) + rng.normal(0, 0.3, (1000, 3))
+    T[2000] = [[0, 0, 0], [1, 0, 0], [0.5, math.sqrt(3.0) / 2, 0]]
+    u, v = rng.random((2, 500))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    u, v = np.r_[u, 1 / 3], np.r_[v, 1 / 3]  # the centroid (the equilateral's circumcentre)
+    P = T[:, None, 0] + u[None, :, None] * (T[:, None, 1] - T[:, None, 0])
+    P += v[None, :, None] * (T[:, None, 2] - T[:, None, 0])
+    near = np.linalg.norm(P[:, :, None] - T[:, None], axis=3).min(axis=2).max(axis=1)
+    e = np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max(axis=1)
+    assert np.all(near <= e / math.sqrt(3.0) * (1 + 1e-12))
+    assert near[2000] == pytest.approx(1 / math.sqrt(3.0), rel=1e-9)

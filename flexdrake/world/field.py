@@ -236,9 +236,14 @@ def components(V: np.ndarray, F: np.ndarray) -> list[tuple[np.ndarray, np.ndarra
     out = []
     by = np.argsort(label, kind="stable")
     cuts = np.flatnonzero(np.diff(label[by])) + 1
+    new = np.full(len(V), -1, np.int64)
     for faces in np.split(by, cuts):
-        used, inv = np.unique(F[faces], return_inverse=True)
-        out.append((V[used], inv.reshape(-1, 3)))
+        Fc = F[faces]
+        used = np.zeros(len(V), bool)
+        used[Fc.reshape(-1)] = True
+        keep = np.flatnonzero(used)  # what np.unique gives, without its sort
+        new[keep] = np.arange(len(keep))
+        out.append((V[keep], new[Fc]))
     return out
 
 
@@ -302,51 +307,60 @@ def material(parts: list[FieldPart], points: np.ndarray) -> np.ndarray:
 
 
 def _material_nodes(signed, lo_f, dims, origin, h):
-    """(material (N,) bool of every node, nodes tested one by one). ``lo_f`` (N,) holds lower
-    bounds on each node's distance to the triangles. Two neighbouring nodes (h apart) that
-    are both farther than h / 2 from every surface (and from a floor cut's plane z_min,
-    where material also ends) are on the same side: the segment between them meets no
-    surface. So the nodes beyond h / 2 are labelled in 6-connected components, each decided
-    by the ray-parity test of two of its nodes (first and last; more, by majority, when those
-    two disagree), and only the thin shell within h / 2 of a surface is tested node by node."""
+    """Which nodes are in material, for the signs. ``lo_f`` (N,)
+    holds lower bounds on each node's distance to the triangles. Two nodes p, q whose bounds
+    exceed the distance between them (``lo_p + lo_q > |p - q|``; for a floor cut's plane
+    z_min, where material also ends, their heights' distances to it too) are on the same
+    side: every point of the segment p-q is nearer to one of them than its bound, so the
+    segment meets no surface. The nodes beyond h / 2 (where this holds for every 6-neighbour)
+    are labelled in 6-connected components (scipy); each node of the thin shell within h / 2
+    of a surface then joins the groups of its 26 neighbours for which it holds
+    (:func:`.lattice_kernels.join_shell`, union-find). Each group is decided by the ray-parity
+    test of two of its nodes (first and last; more, by majority, when those two disagree), a
+    node alone by its own test. A node within a quarter of the float32 slack of a surface
+    (``lo_f <= -0.75 F32_EPS_M``) is not tested: ``on`` marks it, and the caller gives it
+    both signs' bounds, [-hi, hi] (its parity test, jittered by as much, could go either way:
+    the same bounds are what a wrong one gave). Returns (material (N,) bool, on (N,) bool, the
+    number of nodes ray-tested)."""
     from scipy import ndimage
 
-    sep = 0.5 * h + 2.0 * F32_EPS_M
-    far = (lo_f > sep).reshape(dims)
+    from flexdrake.world.lattice_kernels import group_ends, join_shell
+
+    slack = 2.0 * F32_EPS_M
+    lo_e = np.asarray(lo_f, np.float32).reshape(dims)
     zn = np.arange(dims[2]) * h + origin[2]
     for z in {float(p.z_min) for p in signed if math.isfinite(p.z_min)}:
-        far &= (np.abs(zn - z) > sep)[None, None, :]
+        lo_e = np.minimum(lo_e, np.abs(zn - z).astype(np.float32)[None, None, :])
+    far = lo_e > 0.5 * h + slack
     labels, n_comp = ndimage.label(far)
-    flat = labels.reshape(-1)
-    del labels
+    del far
+    ids = labels.reshape(-1)
+    on = np.asarray(lo_f).reshape(-1) <= -0.75 * F32_EPS_M  # id 0: not tested
+    shell = np.flatnonzero((ids == 0) & ~on)
+    ids[shell] = np.arange(n_comp + 1, n_comp + 1 + len(shell), dtype=ids.dtype)
+    parent = np.arange(n_comp + 1 + len(shell), dtype=np.int64)
+    join_shell(ids, shell, lo_e.reshape(-1), np.array(dims, np.int64), float(h), slack, parent)
+    del lo_e, shell
+    root, first, last = group_ends(ids, parent)
+    first[0] = -1
+    groups = np.flatnonzero(first >= 0)
+    pair = groups[last[groups] != first[groups]]
 
     def points(idx):
         return np.column_stack(np.unravel_index(idx, dims)) * h + origin
 
-    mat = np.zeros(flat.shape, bool)
-    shell = np.flatnonzero(flat == 0)
-    mat[shell] = material(signed, points(shell))
-    if n_comp:
-        nz = np.flatnonzero(flat)
-        comp = flat[nz]
-        # the first and the last member of each component, in flat order: ndimage.label
-        # numbers the components as the raster scan meets them, so a label is new where
-        # it exceeds every label before it (no sort)
-        first = np.flatnonzero(np.r_[True, comp[1:] > np.maximum.accumulate(comp)[:-1]])
-        ids = comp[first]
-        last_of = np.zeros(n_comp + 1, np.int64)
-        np.maximum.at(last_of, comp, np.arange(len(comp)))
-        last = last_of[ids]
-        a = material(signed, points(nz[first]))
-        b = material(signed, points(nz[last]))
-        comp_mat = np.zeros(n_comp + 1, bool)
-        comp_mat[ids] = a
-        for k in np.flatnonzero(a != b):  # a parity test went wrong: ask more members
-            members = nz[comp == ids[k]]
-            pick = members[np.linspace(0, len(members) - 1, 9).astype(np.int64)]
-            comp_mat[ids[k]] = material(signed, points(pick)).sum() >= 5
-        mat |= comp_mat[flat]
-    return mat, len(shell)
+    got = material(signed, points(np.r_[first[groups], last[pair]]))
+    group_mat = np.zeros(len(parent), bool)
+    group_mat[groups] = got[: len(groups)]
+    b = got[len(groups) :]
+    n_tested = len(got)
+    node_root = root[ids]
+    for r in pair[group_mat[pair] != b]:  # a parity test went wrong: ask more members
+        members = np.flatnonzero(node_root == r)
+        pick = members[np.linspace(0, len(members) - 1, 9).astype(np.int64)]
+        group_mat[r] = material(signed, points(pick)).sum() >= 5
+        n_tested += 9
+    return group_mat[node_root], on, n_tested
 
 
 def build_field(
@@ -426,7 +440,10 @@ def build_field(
     np.maximum(lo_v, 0.0, out=lo_v)
     hi_v = edt_v + np.float32(half_diag)
     # 2. exact distances in the band
-    band = np.flatnonzero((edt_v.reshape(-1) - (cover + half_diag)) <= band_m)
+    # block by block (nearby queries in a row: the search tree's cache)
+    from flexdrake.world.lattice_kernels import blocked_nonzero
+
+    band = blocked_nonzero(lo_v <= band_m, 8)  # lo_v >= 0 and band_m > 0: the same nodes
     n_skipped, bounds_o = 0, None
     if other is not None and all(p.sign == "surface" for p in parts):
         bounds_o = other(origin, h, dims)
@@ -483,7 +500,7 @@ def build_field(
     n_inside = n_shell = 0
     if signed:
         z_min = max(p.z_min for p in signed)
-        mat_nodes, n_shell = _material_nodes(signed, lo_f, dims, origin, h)
+        mat_nodes, on, n_shell = _material_nodes(signed, lo_f, dims, origin, h)
         n_inside = int(mat_nodes.sum())
         # inside: d in [-hi_u, -lo_u]; with a floor cut the boundary also holds the cap at
         # z = z_min: inside d <= -min(lo_u, z - z_min), below the cut d >= min(lo_u, z_min - z)
@@ -494,8 +511,8 @@ def build_field(
             zf = np.broadcast_to(zn, dims).reshape(-1)
             hi_in = np.minimum(lo_f, np.maximum(zf - z_min, 0.0))
             lo_out = np.where(zf < z_min, np.minimum(lo_f, z_min - zf), lo_f)
-        lo_new = np.where(mat_nodes, -hi_f, lo_out)
-        hi_new = np.where(mat_nodes, -hi_in, hi_f)
+        lo_new = np.where(mat_nodes | on, -hi_f, lo_out)
+        hi_new = np.where(mat_nodes & ~on, -hi_in, hi_f)
         lo_f, hi_f = lo_new, hi_new
     t4 = time.perf_counter()
     info = {

@@ -5,6 +5,8 @@ samples (:mod:`.field` builds on them).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -102,11 +104,14 @@ def occupied_nodes(
     """The lattice nodes (``origin + h * index``, shape ``dims``) nearest to points on the
     triangles (V (n, 3), F (f, 3), m) such that every surface point lies within ``spacing``
     of one of those points: a triangle whose longest edge e exceeds ``spacing`` is split into
-    k^2 similar triangles (k = ceil(e / spacing)) and their vertices are taken (every point of
-    a triangle is within its longest edge of a vertex); the mesh's own vertices once, not per
-    triangle. Points off the lattice are dropped.
+    k^2 similar triangles (k = ceil(e / spacing)) and their vertices are taken; the mesh's own
+    vertices once, not per triangle. Points off the lattice are dropped. Every point of a
+    triangle is within e / sqrt(3) of a vertex (an acute triangle's farthest point is its
+    circumcentre, at e / (2 sin C) with C >= 60 degrees the angle opposite e; an obtuse
+    triangle's is nearer than e / 2), so every surface point is within spacing / sqrt(3) of a
+    point.
 
-    Returns (occupied (dims) bool, number of points, cover = spacing)."""
+    Returns (occupied (dims) bool, number of points, cover = spacing / sqrt(3))."""
     dims = tuple(int(v) for v in dims)
     occ, G, top, stride, _mark, n_points = _vertex_nodes(V, F, origin, h, dims)
     # the inner points of the split triangles (compiled: :mod:`.lattice_kernels`); only
@@ -118,7 +123,13 @@ def occupied_nodes(
         occ, np.ascontiguousarray(G), np.ascontiguousarray(F, np.int64), float(h),
         float(spacing), top, stride,
     )  # fmt: skip
-    return occ.reshape(dims), n_points, float(spacing)
+    return occ.reshape(dims), n_points, _cover(spacing)
+
+
+def _cover(spacing: float) -> float:
+    """The distance within which a sampled point lies of every surface point (see
+    :func:`occupied_nodes`), metres, with a relative 1e-12 for the rounding."""
+    return float(spacing) / math.sqrt(3.0) * (1.0 + 1e-12)
 
 
 def occupied_nodes_numpy(V, F, spacing, origin, h, dims):
@@ -154,4 +165,4 @@ def occupied_nodes_numpy(V, F, spacing, origin, h, dims):
             P += v[None, :, None] * ac[sl, None, :]
             mark(P.reshape(-1, 3))
         n_points += len(sel) * len(u)
-    return occ.reshape(dims), n_points, float(spacing)
+    return occ.reshape(dims), n_points, _cover(spacing)

@@ -135,3 +135,97 @@ def squared_edt(features):
             for i in range(n0):
                 D[i, j, k] = out[i]
     return D
+
+
+@njit(cache=True, nogil=True)
+def _root(parent, i):
+    """The root of ``i`` in the forest ``parent`` (paths compressed on the way)."""
+    r = i
+    while parent[r] != r:
+        r = parent[r]
+    while parent[i] != r:
+        nxt = parent[i]
+        parent[i] = r
+        i = nxt
+    return r
+
+
+@njit(cache=True, nogil=True)
+def join_shell(ids, shell, lo, dims, h, slack, parent):
+    """Join in the forest ``parent`` (over the ids) the id of every node s of ``shell`` (flat
+    indices) with the id of each of its 26 neighbours n (``ids`` (N,) of every node of the
+    lattice ``dims``, spacing h) for which ``lo[s] + lo[n] > |s - n| + slack``: ``lo`` (N,)
+    lower bounds on the distance to every surface, so every point of the segment s-n is
+    nearer to one end than that end's bound, and the segment meets no surface. Id 0 (the
+    nodes left unsigned) is never joined."""
+    n0, n1, n2 = dims[0], dims[1], dims[2]
+    sy = n1 * n2
+    for k in range(shell.shape[0]):
+        s = shell[k]
+        i, j, m = s // sy, (s // n2) % n1, s % n2
+        a = _root(parent, ids[s])
+        for di in range(-1, 2):
+            if i + di < 0 or i + di >= n0:
+                continue
+            for dj in range(-1, 2):
+                if j + dj < 0 or j + dj >= n1:
+                    continue
+                for dm in range(-1, 2):
+                    if m + dm < 0 or m + dm >= n2 or (di == 0 and dj == 0 and dm == 0):
+                        continue
+                    n = s + di * sy + dj * n2 + dm
+                    if ids[n] == 0:  # not signed
+                        continue
+                    if lo[s] + lo[n] <= h * math.sqrt(di * di + dj * dj + dm * dm) + slack:
+                        continue
+                    b = _root(parent, ids[n])
+                    if a < b:
+                        parent[b] = a
+                    elif b < a:
+                        parent[a] = b
+                        a = b
+
+
+@njit(cache=True, nogil=True)
+def group_ends(ids, parent):
+    """(root (m,) of every id, first (m,), last (m,)): the first and the last node (flat
+    index, -1 for a root with none) of each root's group, ``ids`` (N,) of every node."""
+    m = parent.shape[0]
+    root = np.empty(m, np.int64)
+    for i in range(m):
+        root[i] = _root(parent, i)
+    first = np.full(m, -1, np.int64)
+    last = np.full(m, -1, np.int64)
+    for x in range(ids.shape[0]):
+        r = root[ids[x]]
+        if first[r] < 0:
+            first[r] = x
+        last[r] = x
+    return root, first, last
+
+
+@njit(cache=True, nogil=True)
+def blocked_nonzero(mask, b):
+    """The flat (C-order) indices of the True nodes of the 3-D bool array ``mask``, block by
+    block: blocks of b^3 nodes in raster order, raster order inside each. Queries of nearby
+    points in a row share the search tree's cache (open3d's closest points: about 8 % less
+    CPU than in plain raster order, whose rows run across the whole room)."""
+    n0, n1, n2 = mask.shape
+    count = 0
+    for i in range(n0):
+        for j in range(n1):
+            for m in range(n2):
+                if mask[i, j, m]:
+                    count += 1
+    out = np.empty(count, np.int64)
+    k = 0
+    for b0 in range(0, n0, b):
+        for b1 in range(0, n1, b):
+            for b2 in range(0, n2, b):
+                for i in range(b0, min(b0 + b, n0)):
+                    for j in range(b1, min(b1 + b, n1)):
+                        for m in range(b2, min(b2 + b, n2)):
+                            if mask[i, j, m]:
+                                out[k] = (i * n1 + j) * n2 + m
+                                k += 1
+    return out
