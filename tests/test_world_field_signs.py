@@ -79,3 +79,82 @@ def test_components_are_trimesh_s_for_closed_meshes_and_none_otherwise():
     assert components(np.asarray(shared.vertices), np.asarray(shared.faces)) is None
     open_box = trimesh.Trimesh(a.vertices, a.faces[:-1])
     assert components(np.asarray(open_box.vertices), np.asarray(open_box.faces)) is None
+
+
+def _box_sd(x, T, ext):
+    """Signed distance (n,) of the points x (n, 3) to the box of extents ext at pose T (4, 4)."""
+    q = np.abs((x - T[:3, 3]) @ T[:3, :3]) - 0.5 * np.asarray(ext)
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+
+
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_node_bounds_hold_on_boxes_with_faces_through_the_nodes(seed, shared):
+    """Every node's bounds hold the true signed distance (analytic: disjoint boxes), the band's
+    are exact to the float32 slack (twice that on a face), with an axis-aligned box whose faces
+    run through the lattice's nodes (the grid starts at its corner less 4 h): nodes on a face
+    take both signs' bounds untested; and the same with the parity tests in a shared scene."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    from flexdrake.world.field import F32_EPS_M
+    from flexdrake.world.verify import _make_scene
+
+    rng = np.random.default_rng(seed)
+    h = 0.05
+    ext = [np.array([0.5, 0.35, 0.4])]
+    poses = [np.eye(4)]
+    poses[0][:3, 3] = 0.5 * ext[0]  # corner at the origin: faces on the lattice's planes
+    for c in ([1.1, 0.3, 0.3], [0.3, 1.1, 0.35], [1.1, 1.1, 1.0]):  # 0.8 apart: disjoint
+        T = np.eye(4)
+        T[:3, :3] = Rotation.random(random_state=rng.integers(1 << 30)).as_matrix()
+        T[:3, 3] = np.array(c) + rng.uniform(-0.05, 0.05, 3)
+        poses.append(T)
+        ext.append(rng.uniform(0.15, 0.45, 3))
+    meshes = [trimesh.creation.box(extents=e, transform=T) for e, T in zip(ext, poses, strict=True)]
+    solid = trimesh.util.concatenate(meshes)
+    part = FieldPart("boxes", np.asarray(solid.vertices), np.asarray(solid.faces), "solid")
+    scene = _make_scene([part]).scene if shared else None
+    band = 0.12
+    fld = build_field([part], h, band_m=band, pad_m=4 * h, scene=scene)
+    x = np.indices(fld.dims).reshape(3, -1).T * h + fld.origin
+    sd = np.min([_box_sd(x, T, e) for e, T in zip(ext, poses, strict=True)], axis=0)
+    lo, hi = fld.lo.reshape(-1).astype(float), fld.hi.reshape(-1).astype(float)
+    assert np.all(lo <= sd) and np.all(sd <= hi)
+    inner = np.abs(sd) < band - 2 * h  # surely in the band
+    on = np.abs(sd) < 1e-9
+    assert on.sum() > 100 and (sd < -h).sum() > 100
+    gap = (hi - lo)[inner]
+    assert np.all(gap <= np.where(on[inner], 4, 2) * F32_EPS_M * (1 + 1e-3))
+    if shared:
+        assert part.occupancy_scene.gid == 0
+
+
+def test_shared_parity_is_the_component_scenes():
+    """Parity in a scene shared by parts (each component's hits counted apart) equals the
+    parity of one scene per component (open3d's ``compute_occupancy``), away from surfaces,
+    with overlapping solids, a plate thinner than the grid and a hollow room."""
+    import open3d as o3d
+
+    from flexdrake.world.signs import share_occupancy
+    from flexdrake.world.verify import _make_scene
+
+    own, mine = _parts(), _parts()
+    sc = _make_scene(mine).scene
+    share_occupancy(mine, sc)
+    assert all(p.occupancy_scene is not None for p in mine)
+    rng = np.random.default_rng(11)
+    lo, hi = own[0].bbox()
+    V = np.concatenate([p.vertices for p in own])
+    pts = np.concatenate(
+        [
+            lo - 0.3 + rng.random((20000, 3)) * (hi - lo + 0.6),
+            V[rng.integers(len(V), size=20000)] + rng.normal(0, 0.01, (20000, 3)),
+        ]
+    )
+    d = sc.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
+    far = d > 1e-4
+    want = material(own, pts)
+    got = material(mine, pts)
+    assert want.any() and (~want).any() and far.mean() > 0.95
+    assert np.array_equal(got[far], want[far])
