@@ -90,10 +90,11 @@ def _box_sd(x, T, ext):
 @pytest.mark.parametrize("shared", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_node_bounds_hold_on_boxes_with_faces_through_the_nodes(seed, shared):
-    """Every node's bounds hold the true signed distance (analytic: disjoint boxes), the band's
-    are exact to the float32 slack (twice that on a face), with an axis-aligned box whose faces
-    run through the lattice's nodes (the grid starts at its corner less 4 h): nodes on a face
-    take both signs' bounds untested; and the same with the parity tests in a shared scene."""
+    """Every node's bounds hold the signed distance to the triangles (analytic: boxes with
+    disjoint insides, one flush on another: coincident faces), the band's are exact to the
+    float32 slack (twice that on a face), with an axis-aligned box whose faces run through the
+    lattice's nodes (the grid starts at its corner less 4 h): nodes on a face take both
+    signs' bounds untested; with the field's own scene and with the verifier's."""
     import trimesh
     from scipy.spatial.transform import Rotation
 
@@ -111,6 +112,10 @@ def test_node_bounds_hold_on_boxes_with_faces_through_the_nodes(seed, shared):
         T[:3, 3] = np.array(c) + rng.uniform(-0.05, 0.05, 3)
         poses.append(T)
         ext.append(rng.uniform(0.15, 0.45, 3))
+    # on box 0, flush: faces coincident with its top (one geometry, two components)
+    ext.append(np.array([0.5, 0.35, 0.2]))
+    poses.append(np.eye(4))
+    poses[-1][:3, 3] = [0.25, 0.175, 0.5]  # the same footprint
     meshes = [trimesh.creation.box(extents=e, transform=T) for e, T in zip(ext, poses, strict=True)]
     solid = trimesh.util.concatenate(meshes)
     part = FieldPart("boxes", np.asarray(solid.vertices), np.asarray(solid.faces), "solid")
@@ -126,35 +131,3 @@ def test_node_bounds_hold_on_boxes_with_faces_through_the_nodes(seed, shared):
     assert on.sum() > 100 and (sd < -h).sum() > 100
     gap = (hi - lo)[inner]
     assert np.all(gap <= np.where(on[inner], 4, 2) * F32_EPS_M * (1 + 1e-3))
-    if shared:
-        assert part.occupancy_scene.gid == 0
-
-
-def test_shared_parity_is_the_component_scenes():
-    """Parity in a scene shared by parts (each component's hits counted apart) equals the
-    parity of one scene per component (open3d's ``compute_occupancy``), away from surfaces,
-    with overlapping solids, a plate thinner than the grid and a hollow room."""
-    import open3d as o3d
-
-    from flexdrake.world.signs import share_occupancy
-    from flexdrake.world.verify import _make_scene
-
-    own, mine = _parts(), _parts()
-    sc = _make_scene(mine).scene
-    share_occupancy(mine, sc)
-    assert all(p.occupancy_scene is not None for p in mine)
-    rng = np.random.default_rng(11)
-    lo, hi = own[0].bbox()
-    V = np.concatenate([p.vertices for p in own])
-    pts = np.concatenate(
-        [
-            lo - 0.3 + rng.random((20000, 3)) * (hi - lo + 0.6),
-            V[rng.integers(len(V), size=20000)] + rng.normal(0, 0.01, (20000, 3)),
-        ]
-    )
-    d = sc.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
-    far = d > 1e-4
-    want = material(own, pts)
-    got = material(mine, pts)
-    assert want.any() and (~want).any() and far.mean() > 0.95
-    assert np.array_equal(got[far], want[far])

@@ -79,3 +79,21 @@ def test_every_point_of_a_triangle_is_within_its_longest_edge_over_sqrt3_of_a_ve
     e = np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max(axis=1)
     assert np.all(near <= e / math.sqrt(3.0) * (1 + 1e-12))
     assert near[2000] == pytest.approx(1 / math.sqrt(3.0), rel=1e-9)
+
+
+def test_node_points_and_blocked_order_are_numpys():
+    from flexdrake.world.lattice_kernels import blocked_nonzero, node_points
+
+    rng = np.random.default_rng(3)
+    for dims in [(13, 7, 29), (1, 1, 5), (17, 16, 15)]:
+        mask = rng.random(dims) < 0.3
+        for b in (1, 4, 8, 32):
+            got = blocked_nonzero(mask, b)
+            assert np.array_equal(np.sort(got), np.flatnonzero(mask))  # each once
+            blk = np.column_stack(np.unravel_index(got, dims)) // b
+            key = np.ravel_multi_index(blk.T, [-(-n // b) for n in dims])
+            assert np.all(np.diff(key) >= 0)  # block by block
+        origin, h = rng.normal(size=3), 0.0371
+        idx = np.flatnonzero(mask)
+        want = (np.column_stack(np.unravel_index(idx, dims)) * h + origin).astype(np.float32)
+        assert np.array_equal(node_points(idx, np.array(dims, np.int64), origin, h), want)

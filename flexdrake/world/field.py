@@ -33,7 +33,6 @@ from flexdrake.world.signs import (  # noqa: F401 (components, material: their o
     _material_nodes,
     components,
     material,
-    share_occupancy,
 )
 
 F32_EPS_M = 2e-5
@@ -239,10 +238,9 @@ def build_field(
         the other's upper bound keeps that bound instead of an exact distance, since the
         merged node is the other's either way (unsigned parts only; signed parts need every
         band node's sign).
-    scene : optional open3d ``RaycastingScene`` holding exactly these parts' triangles,
-        geometry i holding ``parts[i]`` (the verifier's), for the exact distances and the
-        closed parts' parity tests (:func:`.signs.share_occupancy`): its search tree is then
-        built here once and reused by its owner.
+    scene : optional open3d ``RaycastingScene`` holding exactly these parts' triangles
+        (e.g. the verifier's), for the exact distances: its search tree is then built here
+        once and reused by its owner.
     share_above : keep the exact distances of the band nodes whose closest surface point lies
         above this height in ``field.shared`` (for a field of the same room cut at that
         height: the floor field).
@@ -294,7 +292,7 @@ def build_field(
     hi_v = edt_v + np.float32(half_diag)
     # 2. exact distances in the band
     # block by block (nearby queries in a row: the search tree's cache)
-    from flexdrake.world.lattice_kernels import blocked_nonzero
+    from flexdrake.world.lattice_kernels import blocked_nonzero, node_points
 
     band = blocked_nonzero(lo_v <= band_m, 8)  # lo_v >= 0 and band_m > 0: the same nodes
     n_skipped, bounds_o = 0, None
@@ -305,26 +303,23 @@ def build_field(
         need = lo_v.reshape(-1)[band] < hi_o[band] + np.float32(F32_EPS_M)
         n_skipped = int(len(band) - need.sum())
         band = band[need]
-    if scene is not None:
-        share_occupancy(parts, scene)
-    else:
+    if scene is None:
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(
             o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
         )
-    ijk = np.column_stack(np.unravel_index(band, dims))
     d = np.full(len(band), np.nan, np.float32)
     n_reused = 0
     if reuse is not None and reuse.shared is not None and reuse.h == h:
         off = (origin - reuse.origin) / h
         if np.all(np.abs(off - np.rint(off)) < 1e-6):  # the same lattice
-            J = ijk + np.rint(off).astype(np.int64)
+            J = np.column_stack(np.unravel_index(band, dims)) + np.rint(off).astype(np.int64)
             ok = np.all((J >= 0) & (J < np.array(reuse.shared.shape)), axis=1)
             d[ok] = reuse.shared[J[ok, 0], J[ok, 1], J[ok, 2]]
             n_reused = int(np.count_nonzero(~np.isnan(d)))
-    ask = np.flatnonzero(np.isnan(d))
-    pts = ijk[ask] * h + origin
-    del ijk
+            del J
+    ask = np.flatnonzero(np.isnan(d)) if n_reused else np.arange(len(band))
+    dims_a, origin_a = np.array(dims, np.int64), np.asarray(origin, float)
     if not len(ask):  # build the search tree now all the same (open3d builds it lazily)
         scene.compute_distance(o3d.core.Tensor(origin[None].astype(np.float32)))
     shared = None
@@ -335,8 +330,8 @@ def build_field(
         z_share = float(share_above) + F32_EPS_M
     chunk = 1_000_000
     for s in range(0, len(ask), chunk):
-        q = o3d.core.Tensor(pts[s : s + chunk].astype(np.float32))
         sl = ask[s : s + chunk]
+        q = o3d.core.Tensor(node_points(band[sl], dims_a, origin_a, float(h)))
         if shared is None:
             d[sl] = scene.compute_distance(q).numpy()
             continue
@@ -345,7 +340,6 @@ def build_field(
         d[sl] = dd
         up = cp[:, 2] > z_share
         sh_f[band[sl[up]]] = dd[up]
-    del pts
     t3 = time.perf_counter()
     lo_f, hi_f = lo_v.reshape(-1), hi_v.reshape(-1)
     lo_f[band] = d - F32_EPS_M

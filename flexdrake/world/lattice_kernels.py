@@ -229,3 +229,18 @@ def blocked_nonzero(mask, b):
                                 out[k] = (i * n1 + j) * n2 + m
                                 k += 1
     return out
+
+
+@njit(cache=True, nogil=True)
+def node_points(idx, dims, origin, h):
+    """(n, 3) float32 positions ``origin + h * (i, j, k)`` (m) of the flat (C-order) node
+    indices ``idx`` (n,) of the lattice ``dims``: numpy's ``ijk * h + origin`` (float64)
+    rounded to float32, without its (n, 3) index and float64 arrays."""
+    n1, n2 = dims[1], dims[2]
+    out = np.empty((idx.shape[0], 3), np.float32)
+    for k in range(idx.shape[0]):
+        f = idx[k]
+        out[k, 0] = (f // (n1 * n2)) * h + origin[0]
+        out[k, 1] = ((f // n2) % n1) * h + origin[1]
+        out[k, 2] = (f % n2) * h + origin[2]
+    return out

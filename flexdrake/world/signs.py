@@ -7,13 +7,8 @@ between them, each group decided by the parity tests of two of its nodes).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
-
-#: parity votes per point (odd): rays near the diagonal (1, 1, 1), as open3d's
-#: ``compute_occupancy`` casts them; a point is inside a component by majority
-VOTES = 5
 
 
 def _eps() -> float:
@@ -73,78 +68,12 @@ def components(V: np.ndarray, F: np.ndarray) -> list[tuple[np.ndarray, np.ndarra
     return out
 
 
-@dataclass
-class SharedParity:
-    """A closed part's parity tests in a scene it shares with other parts (the verifier's):
-    its geometry id there, each face's component and each component's box (lo, hi (c, 3))."""
-
-    scene: object
-    gid: int
-    label: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
-
-
-def share_occupancy(parts, scene) -> None:
-    """Let the closed ``parts`` (FieldPart) test parity in ``scene``, whose geometry i holds
-    ``parts[i]`` (as :func:`flexdrake.world.verify._make_scene` adds them): no search tree of
-    their own. The rays' hits are counted per component (:func:`_parity_shared`). Parts
-    already set up, cut copies (``occupancy_of``) and parts that are not closed 2-manifolds
-    (their components come from trimesh, scenes of their own) are left alone."""
-    for gid, p in enumerate(parts):
-        if p.sign == "surface" or p.occupancy_of is not None or p.occupancy_scene is not None:
-            continue
-        F = np.asarray(p.faces)
-        got = component_labels(F) if p.sign == "solid" else (np.zeros(len(F), np.int64), 1)
-        if got is None or not len(F):
-            continue
-        label, n = got
-        T = np.asarray(p.vertices, float)[F]  # (f, 3, 3)
-        by = np.argsort(label, kind="stable")
-        starts = np.r_[0, np.flatnonzero(np.diff(label[by])) + 1]
-        lo = np.minimum.reduceat(T.min(axis=1)[by], starts, axis=0)
-        hi = np.maximum.reduceat(T.max(axis=1)[by], starts, axis=0)
-        if len(lo) != n:
-            continue
-        p.occupancy_scene = SharedParity(scene, gid, label, lo, hi)
-
-
-def _vote_dirs() -> np.ndarray:
-    """(VOTES, 3) float32 ray directions: (1, 1, 1) each component moved by up to 1e-3."""
-    rng = np.random.default_rng(42)
-    return (1.0 + rng.uniform(-1e-3, 1e-3, (VOTES, 3))).astype(np.float32)
-
-
-def _parity_shared(sh: SharedParity, pj: np.ndarray, chunk: int = 20_000) -> np.ndarray:
-    """(n,) bool: the points pj (n, 3) inside a component of the part ``sh`` stands for: per
-    ray (:data:`VOTES` per point) the hits with each component are counted, a component whose
-    box holds the point and that most of its rays cross an odd number of times holds it."""
-    import open3d as o3d
-
-    n_comp = len(sh.lo)
-    dirs = _vote_dirs()
-    inside = np.zeros(len(pj), bool)
-    for s in range(0, len(pj), chunk):
-        p = pj[s : s + chunk]
-        box = np.all((p[:, None] >= sh.lo[None]) & (p[:, None] <= sh.hi[None]), axis=2)
-        rows = np.flatnonzero(box.any(axis=1))
-        if not len(rows):
-            continue
-        o = np.repeat(p[rows].astype(np.float32), VOTES, axis=0)
-        rays = np.concatenate([o, np.tile(dirs, (len(rows), 1))], axis=1)
-        hits = sh.scene.list_intersections(o3d.core.Tensor(rays))
-        mine = hits["geometry_ids"].numpy() == sh.gid
-        ray = hits["ray_ids"].numpy()[mine].astype(np.int64)
-        comp = sh.label[hits["primitive_ids"].numpy()[mine].astype(np.int64)]
-        cnt = np.bincount(ray * n_comp + comp, minlength=len(rows) * VOTES * n_comp)
-        votes = (cnt % 2 == 1).reshape(len(rows), VOTES, n_comp).sum(axis=1)
-        inside[s + rows] = ((votes > VOTES // 2) & box[rows]).any(axis=1)
-    return inside
-
-
 def _occupancy(part, points: np.ndarray) -> np.ndarray:
-    """(n,) bool: points inside the closed part (open3d ray parity, 5 rays, majority), in
-    the scene it shares (:func:`share_occupancy`) or in scenes of its own, one per component."""
+    """(n,) bool: points inside the closed part (open3d ray parity, 5 rays, majority), one
+    scene per connected component: open3d's hit counting drops a hit of a geometry at the
+    same distance as its previous one (meant for a shared edge), so the coincident faces of
+    two components in one scene lose one of their hits (tried: 10 nodes of the plant room in
+    one scene came out outside)."""
     import open3d as o3d
 
     F32_EPS_M = _eps()
@@ -177,8 +106,6 @@ def _occupancy(part, points: np.ndarray) -> np.ndarray:
     rng = np.random.default_rng(len(points))
     jitter = rng.uniform(-0.25 * F32_EPS_M, 0.25 * F32_EPS_M, points.shape)
     pj = points + jitter
-    if isinstance(part.occupancy_scene, SharedParity):
-        return _parity_shared(part.occupancy_scene, pj)
     inside = np.zeros(len(points), bool)
     for sc, lo, hi in part.occupancy_scene:
         box = np.all((pj >= lo) & (pj <= hi), axis=1)
