@@ -131,3 +131,32 @@ def test_node_bounds_hold_on_boxes_with_faces_through_the_nodes(seed, shared):
     assert on.sum() > 100 and (sd < -h).sum() > 100
     gap = (hi - lo)[inner]
     assert np.all(gap <= np.where(on[inner], 4, 2) * F32_EPS_M * (1 + 1e-3))
+
+
+def test_component_labels_are_scipys_on_shuffled_assemblies():
+    import trimesh
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from flexdrake.world.signs import component_labels
+
+    rng = np.random.default_rng(8)
+    meshes = [trimesh.creation.icosphere(2, 0.3).apply_translation(rng.normal(size=3))]
+    meshes += [trimesh.creation.box(extents=rng.uniform(0.1, 1, 3)) for _ in range(5)]
+    meshes += [trimesh.creation.cylinder(0.2, 0.5, sections=17) for _ in range(3)]
+    whole = trimesh.util.concatenate(meshes)
+    V, F = np.asarray(whole.vertices), np.asarray(whole.faces)
+    perm = rng.permutation(len(V))  # vertices and faces in random order
+    F = np.argsort(perm)[F][rng.permutation(len(F))]
+    label, n = component_labels(F)
+    # scipy: faces sharing an edge (vertex pairs) joined
+    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, inv = np.unique(e, axis=0, return_inverse=True)
+    face = np.repeat(np.arange(len(F)), 3)
+    m = len(F) + int(inv.max()) + 1
+    g = coo_matrix((np.ones(len(face)), (face, len(F) + inv.ravel())), shape=(m, m))
+    n_want, want = connected_components(g, directed=False)
+    assert n_want == len(meshes)
+    assert n == len(meshes) and np.array_equal(label, want[: len(F)])
+    assert component_labels(F[1:]) is None  # an open edge
+    assert component_labels(np.r_[F, F[:1]]) is None  # an edge of three faces

@@ -244,3 +244,56 @@ def node_points(idx, dims, origin, h):
         out[k, 1] = ((f // n2) % n1) * h + origin[1]
         out[k, 2] = (f % n2) * h + origin[2]
     return out
+
+
+@njit(cache=True, nogil=True)
+def face_components(F, n_vertices):
+    """(ok, label (f,) int64, number of components) of the triangles F (f, 3): faces sharing
+    an edge are connected (union-find; the edges bucketed by their lower vertex, a counting
+    sort); ``ok`` False when some edge has one face or more than two. Components are
+    numbered in the order of their first face (as scipy's ``connected_components`` numbers
+    them)."""
+    nf = F.shape[0]
+    label = np.full(nf, -1, np.int64)
+    start = np.zeros(n_vertices + 1, np.int64)
+    for f in range(nf):
+        for e in range(3):
+            start[min(F[f, e], F[f, (e + 1) % 3]) + 1] += 1
+    for v in range(n_vertices):
+        start[v + 1] += start[v]
+    pos = start[:-1].copy()
+    other = np.empty(3 * nf, np.int64)
+    face = np.empty(3 * nf, np.int64)
+    for f in range(nf):
+        for e in range(3):
+            a, b = F[f, e], F[f, (e + 1) % 3]
+            if a > b:
+                a, b = b, a
+            other[pos[a]] = b
+            face[pos[a]] = f
+            pos[a] += 1
+    parent = np.arange(nf)
+    for v in range(n_vertices):
+        for i in range(start[v], start[v + 1]):
+            n_same, mate = 0, -1
+            for j in range(start[v], start[v + 1]):
+                if other[j] == other[i]:
+                    n_same += 1
+                    if j != i:
+                        mate = j
+            if n_same != 2:
+                return False, label, 0
+            if mate > i:
+                ra, rb = _root(parent, face[i]), _root(parent, face[mate])
+                if ra < rb:
+                    parent[rb] = ra
+                elif rb < ra:
+                    parent[ra] = rb
+    n = 0
+    for f in range(nf):  # a root is its component's first face (unions keep the smaller)
+        r = _root(parent, f)
+        if label[r] < 0:
+            label[r] = n
+            n += 1
+        label[f] = label[r]
+    return True, label, n

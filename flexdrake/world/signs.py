@@ -19,27 +19,16 @@ def _eps() -> float:
 
 def component_labels(F: np.ndarray) -> tuple[np.ndarray, int] | None:
     """(label (f,) int64, number of components) of the faces F (f, 3) of a closed 2-manifold
-    (faces sharing an edge are connected; every edge has exactly two faces), or None when
-    some edge has one face or more than two (an open part, or parts sharing a face)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    (faces sharing an edge are connected; every edge has exactly two faces; compiled:
+    :func:`.lattice_kernels.face_components`), or None when some edge has one face or more
+    than two (an open part, or parts sharing a face)."""
+    from flexdrake.world.lattice_kernels import face_components
 
-    nf = len(F)
-    if nf == 0:
+    F = np.ascontiguousarray(F, np.int64)
+    if len(F) == 0:
         return np.zeros(0, np.int64), 0
-    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
-    key = e[:, 0] * (int(e.max()) + 1) + e[:, 1]
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    face = order // 3
-    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    count = np.diff(np.r_[start, len(ks)])
-    if not np.all(count == 2):
-        return None
-    pair = start
-    graph = coo_matrix((np.ones(len(pair)), (face[pair], face[pair + 1])), shape=(nf, nf))
-    n, label = connected_components(graph, directed=False)
-    return label.astype(np.int64), int(n)
+    ok, label, n = face_components(F, int(F.max()) + 1)
+    return (label, int(n)) if ok else None
 
 
 def components(V: np.ndarray, F: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]] | None:
