@@ -12,13 +12,22 @@ import numpy as np
 
 def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
     """The part of the triangles (V (n, 3), F (f, 3)) with height >= z, exactly (triangles
-    crossing the plane are cut into one or two). Returns (vertices (k, 3), faces (g, 3))."""
-    T = V[F]  # (f, 3, 3)
-    above = T[:, :, 2] >= z
+    crossing the plane are cut into one or two). Returns (vertices (k, 3), faces (g, 3)): the
+    triangles wholly above first, on the vertices they use (shared), then the cut ones, each
+    with three vertices of its own."""
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    above = (V[:, 2] >= z)[F]
     n_up = above.sum(axis=1)
-    out = [T[n_up == 3]]
+    whole = F[n_up == 3]
+    used = np.zeros(len(V), bool)
+    used[whole.reshape(-1)] = True
+    keep = np.flatnonzero(used)
+    new = np.full(len(V), -1, np.int64)
+    new[keep] = np.arange(len(keep))
+    out_v, out_f, base = [V[keep]], [new[whole]], len(keep)
     for count in (1, 2):
-        sel = T[n_up == count]
+        sel = V[F[n_up == count]]  # (k, 3, 3)
         if not len(sel):
             continue
         ab = above[n_up == count]
@@ -34,12 +43,14 @@ def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.n
 
         ab_, ac_ = cut(a, b), cut(a, c)
         if count == 1:
-            out.append(np.stack([a, ab_, ac_], axis=1))
+            tris = [np.stack([a, ab_, ac_], axis=1)]
         else:
-            out.append(np.stack([ab_, b, c], axis=1))
-            out.append(np.stack([ab_, c, ac_], axis=1))
-    tri = np.concatenate(out) if out else np.zeros((0, 3, 3))
-    return tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
+            tris = [np.stack([ab_, b, c], axis=1), np.stack([ab_, c, ac_], axis=1)]
+        for tri in tris:
+            out_v.append(tri.reshape(-1, 3))
+            out_f.append(base + np.arange(3 * len(tri)).reshape(-1, 3))
+            base += 3 * len(tri)
+    return np.concatenate(out_v), np.concatenate(out_f)
 
 
 def edt(features: np.ndarray, h: float) -> np.ndarray:
