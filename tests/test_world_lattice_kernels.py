@@ -97,3 +97,51 @@ def test_node_points_and_blocked_order_are_numpys():
         idx = np.flatnonzero(mask)
         want = (np.column_stack(np.unravel_index(idx, dims)) * h + origin).astype(np.float32)
         assert np.array_equal(node_points(idx, np.array(dims, np.int64), origin, h), want)
+
+
+def test_closed_and_wound_is_the_sorted_edge_rule():
+    """The compiled closed-and-wound test against numpy's (every directed edge once, and the
+    reversed edges the same multiset) on closed meshes and broken copies of them."""
+    import trimesh
+
+    from flexdrake.world.lattice_kernels import closed_and_wound
+
+    def rule(F):
+        E = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        n = int(F.max()) + 1
+        fwd = np.sort(E[:, 0] * n + E[:, 1])
+        return bool(
+            np.all(fwd[1:] != fwd[:-1]) and np.array_equal(fwd, np.sort(E[:, 1] * n + E[:, 0]))
+        )
+
+    rng = np.random.default_rng(4)
+    two = trimesh.util.concatenate(
+        [trimesh.creation.icosphere(2), trimesh.creation.box().apply_translation([3, 0, 0])]
+    )
+    cases = []
+    for m in (trimesh.creation.icosphere(3), trimesh.creation.cylinder(0.3, 1.0), two):
+        F = np.asarray(m.faces, np.int64)
+        flip = F.copy()
+        flip[rng.integers(len(F))] = flip[rng.integers(len(F))][::-1]
+        one = F.copy()
+        one[5] = one[5][::-1]  # one face turned: inconsistent
+        cases += [F, F[rng.permutation(len(F))], F[1:], np.r_[F, F[:1]], flip, one]
+        cases.append(np.r_[F, F[:2, ::-1]])  # two faces doubled, reversed: four on some edges
+    got = [bool(closed_and_wound(np.ascontiguousarray(F), int(F.max()) + 1)) for F in cases]
+    assert got == [rule(F) for F in cases]
+    assert any(got) and not all(got)
+
+
+def test_volume6_is_numpys():
+    import trimesh
+
+    from flexdrake.world.lattice_kernels import volume6
+
+    rng = np.random.default_rng(6)
+    for m in (trimesh.creation.icosphere(2, 0.7), trimesh.creation.box(extents=[1, 2, 3])):
+        m.apply_translation(rng.normal(size=3))
+        V, F = np.asarray(m.vertices), np.asarray(m.faces, np.int64)
+        want = float(np.einsum("ij,ij->", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])))
+        assert volume6(V, F) == pytest.approx(want, rel=1e-12)
+        assert volume6(V, F) / 6.0 == pytest.approx(m.volume, rel=1e-9)
+        assert volume6(V, F[:, ::-1].copy()) == pytest.approx(-want, rel=1e-12)

@@ -297,3 +297,50 @@ def face_components(F, n_vertices):
             n += 1
         label[f] = label[r]
     return True, label, n
+
+
+@njit(cache=True, nogil=True)
+def closed_and_wound(F, n_vertices):
+    """Whether the triangles F (f, 3) (no degenerate edge) are closed and consistently
+    wound: every directed edge a->b occurs once and so does b->a (each edge in exactly two
+    faces, on opposite turns). The edges bucketed by their lower vertex (a counting sort)."""
+    nf = F.shape[0]
+    start = np.zeros(n_vertices + 1, np.int64)
+    for f in range(nf):
+        for e in range(3):
+            start[min(F[f, e], F[f, (e + 1) % 3]) + 1] += 1
+    for v in range(n_vertices):
+        start[v + 1] += start[v]
+    pos = start[:-1].copy()
+    other = np.empty(3 * nf, np.int64)
+    turn = np.empty(3 * nf, np.int8)
+    for f in range(nf):
+        for e in range(3):
+            a, b = F[f, e], F[f, (e + 1) % 3]
+            k = pos[min(a, b)]
+            other[k] = max(a, b)
+            turn[k] = 1 if a < b else -1
+            pos[min(a, b)] += 1
+    for v in range(n_vertices):
+        for i in range(start[v], start[v + 1]):
+            n_same, sum_turn = 0, 0
+            for j in range(start[v], start[v + 1]):
+                if other[j] == other[i]:
+                    n_same += 1
+                    sum_turn += turn[j]
+            if n_same != 2 or sum_turn != 0:
+                return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def volume6(V, F):
+    """Six times the signed volume of the triangles F (f, 3) of the vertices V (n, 3):
+    sum over the faces of a . (b x c)."""
+    s = 0.0
+    for f in range(F.shape[0]):
+        a, b, c = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
+        s += a[0] * (b[1] * c[2] - b[2] * c[1])
+        s += a[1] * (b[2] * c[0] - b[0] * c[2])
+        s += a[2] * (b[0] * c[1] - b[1] * c[0])
+    return s

@@ -65,8 +65,8 @@ def sign_rule(mesh) -> str:
     """``solid`` / ``hollow`` for a closed, consistently wound mesh (by the sign of its
     volume), else ``surface``. Closed and consistently wound: every directed edge occurs
     once, and so does its reverse (each edge has two faces, on opposite turns), as trimesh's
-    ``is_watertight and is_winding_consistent``, in numpy (a tenth of trimesh's time at
-    10^6 faces); trimesh decides meshes with degenerate edges."""
+    ``is_watertight and is_winding_consistent``, compiled (a tenth of trimesh's time at 10^6
+    faces in numpy, less again compiled); trimesh decides meshes with degenerate edges."""
     F = np.asarray(mesh.faces, np.int64)
     if len(F) == 0:
         return "surface"
@@ -76,17 +76,15 @@ def sign_rule(mesh) -> str:
             closed = bool(mesh.is_watertight and mesh.is_winding_consistent)
         except Exception:
             closed = False
-    else:
-        n = int(F.max()) + 1
-        fwd = np.sort(E[:, 0] * n + E[:, 1])
-        closed = bool(
-            np.all(fwd[1:] != fwd[:-1]) and np.array_equal(fwd, np.sort(E[:, 1] * n + E[:, 0]))
-        )
+    else:  # compiled (:func:`.lattice_kernels.closed_and_wound`)
+        from flexdrake.world.lattice_kernels import closed_and_wound
+
+        closed = bool(closed_and_wound(np.ascontiguousarray(F), int(F.max()) + 1))
     if not closed:
         return "surface"
-    V = np.asarray(mesh.vertices, float)
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    volume = float(np.einsum("ij,ij->", a, np.cross(b, c))) / 6.0
+    from flexdrake.world.lattice_kernels import volume6
+
+    volume = volume6(np.ascontiguousarray(mesh.vertices, float), np.ascontiguousarray(F)) / 6.0
     return "solid" if volume > 0 else "hollow"
 
 
