@@ -3,8 +3,8 @@
 Node values: exact distances to the true triangles (open3d ``RaycastingScene``) for nodes in a
 narrow band around the surface; outside the band, bounds from a Euclidean distance transform
 of the surface-sample voxels (``lo = EDT - cover - sqrt(3)/2 h``, ``hi = EDT + sqrt(3)/2 h``).
-Nodes inside a solid part are negative (signed distance; the sign of far nodes is taken per
-connected component, which cannot cross a surface).
+Nodes inside a solid part are negative (signed distance; the signs are taken per group of
+nodes whose bounds prove that no surface lies between them, :mod:`.signs`).
 
 At a point x in a cell with corners c (trilinear weights w_c, offsets r_c = |x - c|), the true
 signed distance d is 1-Lipschitz, and the squared unsigned distance satisfies
