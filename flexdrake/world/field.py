@@ -3,8 +3,8 @@
 Node values: exact distances to the true triangles (open3d ``RaycastingScene``) for nodes in a
 narrow band around the surface; outside the band, bounds from a Euclidean distance transform
 of the surface-sample voxels (``lo = EDT - cover - sqrt(3)/2 h``, ``hi = EDT + sqrt(3)/2 h``).
-Nodes inside a solid part are negative (signed distance; the sign of far nodes is taken per
-connected component, which cannot cross a surface).
+Nodes inside a solid part are negative (signed distance; the signs are taken per group of
+nodes whose bounds prove that no surface lies between them, :mod:`.signs`).
 
 At a point x in a cell with corners c (trilinear weights w_c, offsets r_c = |x - c|), the true
 signed distance d is 1-Lipschitz, and the squared unsigned distance satisfies
@@ -29,6 +29,11 @@ import numpy as np
 
 from flexdrake.errors import InputError
 from flexdrake.world.lattice import edt, occupied_nodes
+from flexdrake.world.signs import (  # noqa: F401 (components, material: their old home)
+    _material_nodes,
+    components,
+    material,
+)
 
 F32_EPS_M = 2e-5
 _BITS = np.array(
@@ -209,146 +214,6 @@ class DistanceField:
         return math.sqrt(3.0) * self.h + 2 * F32_EPS_M
 
 
-def components(V: np.ndarray, F: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]] | None:
-    """The connected components [(vertices (k, 3), faces (g, 3))] of the closed 2-manifold
-    triangles V (n, 3), F (f, 3) (faces sharing an edge are connected; every edge has exactly
-    two faces), as ``trimesh.Trimesh.split`` gives them, in seconds where trimesh takes tens
-    at 10^6 faces. None when some edge has one face or more than two (an open part, or parts
-    sharing a face: trimesh's split then also fills the holes it leaves)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    nf = len(F)
-    if nf == 0:
-        return []
-    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
-    key = e[:, 0] * (int(e.max()) + 1) + e[:, 1]
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    face = order // 3
-    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    count = np.diff(np.r_[start, len(ks)])
-    if not np.all(count == 2):
-        return None
-    pair = start
-    graph = coo_matrix((np.ones(len(pair)), (face[pair], face[pair + 1])), shape=(nf, nf))
-    _, label = connected_components(graph, directed=False)
-    out = []
-    by = np.argsort(label, kind="stable")
-    cuts = np.flatnonzero(np.diff(label[by])) + 1
-    for faces in np.split(by, cuts):
-        used, inv = np.unique(F[faces], return_inverse=True)
-        out.append((V[used], inv.reshape(-1, 3)))
-    return out
-
-
-def _occupancy(part: FieldPart, points: np.ndarray) -> np.ndarray:
-    """(n,) bool: points inside the closed part (open3d ray parity, 5 rays, majority)."""
-    import open3d as o3d
-
-    if part.occupancy_of is not None:
-        return _occupancy(part.occupancy_of, points)
-
-    if part.occupancy_scene is None:
-        # one scene per connected component: parity is wrong where components overlap or
-        # share faces (CAD assemblies), so each is tested alone and the results are OR-ed
-        V, F = np.asarray(part.vertices), np.asarray(part.faces)
-        comps = components(V, F) if part.sign == "solid" else [(V, F)]
-        if comps is None:  # not a closed 2-manifold: trimesh's split (it fills small holes)
-            import trimesh
-
-            whole = trimesh.Trimesh(V, F, process=False)
-            comps = [
-                (np.asarray(c.vertices), np.asarray(c.faces))
-                for c in whole.split(only_watertight=False)
-            ]
-        part.occupancy_scene = []
-        for cv, cf in comps:
-            sc = o3d.t.geometry.RaycastingScene()
-            sc.add_triangles(
-                o3d.core.Tensor(np.asarray(cv, np.float32)),
-                o3d.core.Tensor(np.asarray(cf, np.uint32)),
-            )
-            part.occupancy_scene.append((sc, cv.min(axis=0), cv.max(axis=0)))
-    # open3d casts fixed ray directions: a point aligned with mesh edges or coincident faces
-    # can get the wrong parity, so jitter the queries by far less than the node slack
-    rng = np.random.default_rng(len(points))
-    jitter = rng.uniform(-0.25 * F32_EPS_M, 0.25 * F32_EPS_M, points.shape)
-    pj = points + jitter
-    inside = np.zeros(len(points), bool)
-    for sc, lo, hi in part.occupancy_scene:
-        box = np.all((pj >= lo) & (pj <= hi), axis=1)
-        if box.any():
-            q = o3d.core.Tensor(pj[box].astype(np.float32))
-            inside[box] |= sc.compute_occupancy(q, nsamples=5).numpy() > 0.5
-    return inside
-
-
-def material(parts: list[FieldPart], points: np.ndarray) -> np.ndarray:
-    """(n,) bool: points inside material (a solid part, or outside a hollow one)."""
-    mat = np.zeros(len(points), bool)
-    for p in parts:
-        if p.sign == "surface":
-            continue
-        src = p.occupancy_of or p
-        lo, hi = src.bbox()
-        box = np.all((points >= lo) & (points <= hi), axis=1)
-        inside = np.zeros(len(points), bool)
-        if box.any():
-            inside[box] = _occupancy(p, points[box])
-        m = inside if p.sign == "solid" else ~inside
-        mat |= m & (points[:, 2] > p.z_min)
-    return mat
-
-
-def _material_nodes(signed, lo_f, dims, origin, h):
-    """(material (N,) bool of every node, nodes tested one by one). ``lo_f`` (N,) holds lower
-    bounds on each node's distance to the triangles. Two neighbouring nodes (h apart) that
-    are both farther than h / 2 from every surface (and from a floor cut's plane z_min,
-    where material also ends) are on the same side: the segment between them meets no
-    surface. So the nodes beyond h / 2 are labelled in 6-connected components, each decided
-    by the ray-parity test of two of its nodes (first and last; more, by majority, when those
-    two disagree), and only the thin shell within h / 2 of a surface is tested node by node."""
-    from scipy import ndimage
-
-    sep = 0.5 * h + 2.0 * F32_EPS_M
-    far = (lo_f > sep).reshape(dims)
-    zn = np.arange(dims[2]) * h + origin[2]
-    for z in {float(p.z_min) for p in signed if math.isfinite(p.z_min)}:
-        far &= (np.abs(zn - z) > sep)[None, None, :]
-    labels, n_comp = ndimage.label(far)
-    flat = labels.reshape(-1)
-    del labels
-
-    def points(idx):
-        return np.column_stack(np.unravel_index(idx, dims)) * h + origin
-
-    mat = np.zeros(flat.shape, bool)
-    shell = np.flatnonzero(flat == 0)
-    mat[shell] = material(signed, points(shell))
-    if n_comp:
-        nz = np.flatnonzero(flat)
-        comp = flat[nz]
-        # the first and the last member of each component, in flat order: ndimage.label
-        # numbers the components as the raster scan meets them, so a label is new where
-        # it exceeds every label before it (no sort)
-        first = np.flatnonzero(np.r_[True, comp[1:] > np.maximum.accumulate(comp)[:-1]])
-        ids = comp[first]
-        last_of = np.zeros(n_comp + 1, np.int64)
-        np.maximum.at(last_of, comp, np.arange(len(comp)))
-        last = last_of[ids]
-        a = material(signed, points(nz[first]))
-        b = material(signed, points(nz[last]))
-        comp_mat = np.zeros(n_comp + 1, bool)
-        comp_mat[ids] = a
-        for k in np.flatnonzero(a != b):  # a parity test went wrong: ask more members
-            members = nz[comp == ids[k]]
-            pick = members[np.linspace(0, len(members) - 1, 9).astype(np.int64)]
-            comp_mat[ids[k]] = material(signed, points(pick)).sum() >= 5
-        mat |= comp_mat[flat]
-    return mat, len(shell)
-
-
 def build_field(
     parts: list[FieldPart],
     h: float,
@@ -426,7 +291,10 @@ def build_field(
     np.maximum(lo_v, 0.0, out=lo_v)
     hi_v = edt_v + np.float32(half_diag)
     # 2. exact distances in the band
-    band = np.flatnonzero((edt_v.reshape(-1) - (cover + half_diag)) <= band_m)
+    # block by block (nearby queries in a row: the search tree's cache)
+    from flexdrake.world.lattice_kernels import blocked_nonzero, node_points
+
+    band = blocked_nonzero(lo_v <= band_m, 8)  # lo_v >= 0 and band_m > 0: the same nodes
     n_skipped, bounds_o = 0, None
     if other is not None and all(p.sign == "surface" for p in parts):
         bounds_o = other(origin, h, dims)
@@ -440,19 +308,18 @@ def build_field(
         scene.add_triangles(
             o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
         )
-    ijk = np.column_stack(np.unravel_index(band, dims))
     d = np.full(len(band), np.nan, np.float32)
     n_reused = 0
     if reuse is not None and reuse.shared is not None and reuse.h == h:
         off = (origin - reuse.origin) / h
         if np.all(np.abs(off - np.rint(off)) < 1e-6):  # the same lattice
-            J = ijk + np.rint(off).astype(np.int64)
+            J = np.column_stack(np.unravel_index(band, dims)) + np.rint(off).astype(np.int64)
             ok = np.all((J >= 0) & (J < np.array(reuse.shared.shape)), axis=1)
             d[ok] = reuse.shared[J[ok, 0], J[ok, 1], J[ok, 2]]
             n_reused = int(np.count_nonzero(~np.isnan(d)))
-    ask = np.flatnonzero(np.isnan(d))
-    pts = ijk[ask] * h + origin
-    del ijk
+            del J
+    ask = np.flatnonzero(np.isnan(d)) if n_reused else np.arange(len(band))
+    dims_a, origin_a = np.array(dims, np.int64), np.asarray(origin, float)
     if not len(ask):  # build the search tree now all the same (open3d builds it lazily)
         scene.compute_distance(o3d.core.Tensor(origin[None].astype(np.float32)))
     shared = None
@@ -463,8 +330,8 @@ def build_field(
         z_share = float(share_above) + F32_EPS_M
     chunk = 1_000_000
     for s in range(0, len(ask), chunk):
-        q = o3d.core.Tensor(pts[s : s + chunk].astype(np.float32))
         sl = ask[s : s + chunk]
+        q = o3d.core.Tensor(node_points(band[sl], dims_a, origin_a, float(h)))
         if shared is None:
             d[sl] = scene.compute_distance(q).numpy()
             continue
@@ -473,7 +340,6 @@ def build_field(
         d[sl] = dd
         up = cp[:, 2] > z_share
         sh_f[band[sl[up]]] = dd[up]
-    del pts
     t3 = time.perf_counter()
     lo_f, hi_f = lo_v.reshape(-1), hi_v.reshape(-1)
     lo_f[band] = d - F32_EPS_M
@@ -483,7 +349,7 @@ def build_field(
     n_inside = n_shell = 0
     if signed:
         z_min = max(p.z_min for p in signed)
-        mat_nodes, n_shell = _material_nodes(signed, lo_f, dims, origin, h)
+        mat_nodes, on, n_shell = _material_nodes(signed, lo_f, dims, origin, h)
         n_inside = int(mat_nodes.sum())
         # inside: d in [-hi_u, -lo_u]; with a floor cut the boundary also holds the cap at
         # z = z_min: inside d <= -min(lo_u, z - z_min), below the cut d >= min(lo_u, z_min - z)
@@ -494,8 +360,8 @@ def build_field(
             zf = np.broadcast_to(zn, dims).reshape(-1)
             hi_in = np.minimum(lo_f, np.maximum(zf - z_min, 0.0))
             lo_out = np.where(zf < z_min, np.minimum(lo_f, z_min - zf), lo_f)
-        lo_new = np.where(mat_nodes, -hi_f, lo_out)
-        hi_new = np.where(mat_nodes, -hi_in, hi_f)
+        lo_new = np.where(mat_nodes | on, -hi_f, lo_out)
+        hi_new = np.where(mat_nodes & ~on, -hi_in, hi_f)
         lo_f, hi_f = lo_new, hi_new
     t4 = time.perf_counter()
     info = {

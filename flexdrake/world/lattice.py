@@ -5,18 +5,29 @@ samples (:mod:`.field` builds on them).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
 def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
     """The part of the triangles (V (n, 3), F (f, 3)) with height >= z, exactly (triangles
-    crossing the plane are cut into one or two). Returns (vertices (k, 3), faces (g, 3))."""
-    T = V[F]  # (f, 3, 3)
-    above = T[:, :, 2] >= z
+    crossing the plane are cut into one or two). Returns (vertices (k, 3), faces (g, 3)): the
+    triangles wholly above first, on the vertices they use (shared), then the cut ones, each
+    with three vertices of its own."""
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    above = (V[:, 2] >= z)[F]
     n_up = above.sum(axis=1)
-    out = [T[n_up == 3]]
+    whole = F[n_up == 3]
+    used = np.zeros(len(V), bool)
+    used[whole.reshape(-1)] = True
+    keep = np.flatnonzero(used)
+    new = np.full(len(V), -1, np.int64)
+    new[keep] = np.arange(len(keep))
+    out_v, out_f, base = [V[keep]], [new[whole]], len(keep)
     for count in (1, 2):
-        sel = T[n_up == count]
+        sel = V[F[n_up == count]]  # (k, 3, 3)
         if not len(sel):
             continue
         ab = above[n_up == count]
@@ -32,12 +43,14 @@ def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.n
 
         ab_, ac_ = cut(a, b), cut(a, c)
         if count == 1:
-            out.append(np.stack([a, ab_, ac_], axis=1))
+            tris = [np.stack([a, ab_, ac_], axis=1)]
         else:
-            out.append(np.stack([ab_, b, c], axis=1))
-            out.append(np.stack([ab_, c, ac_], axis=1))
-    tri = np.concatenate(out) if out else np.zeros((0, 3, 3))
-    return tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
+            tris = [np.stack([ab_, b, c], axis=1), np.stack([ab_, c, ac_], axis=1)]
+        for tri in tris:
+            out_v.append(tri.reshape(-1, 3))
+            out_f.append(base + np.arange(3 * len(tri)).reshape(-1, 3))
+            base += 3 * len(tri)
+    return np.concatenate(out_v), np.concatenate(out_f)
 
 
 def edt(features: np.ndarray, h: float) -> np.ndarray:
@@ -102,11 +115,14 @@ def occupied_nodes(
     """The lattice nodes (``origin + h * index``, shape ``dims``) nearest to points on the
     triangles (V (n, 3), F (f, 3), m) such that every surface point lies within ``spacing``
     of one of those points: a triangle whose longest edge e exceeds ``spacing`` is split into
-    k^2 similar triangles (k = ceil(e / spacing)) and their vertices are taken (every point of
-    a triangle is within its longest edge of a vertex); the mesh's own vertices once, not per
-    triangle. Points off the lattice are dropped.
+    k^2 similar triangles (k = ceil(e / spacing)) and their vertices are taken; the mesh's own
+    vertices once, not per triangle. Points off the lattice are dropped. Every point of a
+    triangle is within e / sqrt(3) of a vertex (an acute triangle's farthest point is its
+    circumcentre, at e / (2 sin C) with C >= 60 degrees the angle opposite e; an obtuse
+    triangle's is nearer than e / 2), so every surface point is within spacing / sqrt(3) of a
+    point.
 
-    Returns (occupied (dims) bool, number of points, cover = spacing)."""
+    Returns (occupied (dims) bool, number of points, cover = spacing / sqrt(3))."""
     dims = tuple(int(v) for v in dims)
     occ, G, top, stride, _mark, n_points = _vertex_nodes(V, F, origin, h, dims)
     # the inner points of the split triangles (compiled: :mod:`.lattice_kernels`); only
@@ -118,7 +134,13 @@ def occupied_nodes(
         occ, np.ascontiguousarray(G), np.ascontiguousarray(F, np.int64), float(h),
         float(spacing), top, stride,
     )  # fmt: skip
-    return occ.reshape(dims), n_points, float(spacing)
+    return occ.reshape(dims), n_points, _cover(spacing)
+
+
+def _cover(spacing: float) -> float:
+    """The distance within which a sampled point lies of every surface point (see
+    :func:`occupied_nodes`), metres, with a relative 1e-12 for the rounding."""
+    return float(spacing) / math.sqrt(3.0) * (1.0 + 1e-12)
 
 
 def occupied_nodes_numpy(V, F, spacing, origin, h, dims):
@@ -154,4 +176,4 @@ def occupied_nodes_numpy(V, F, spacing, origin, h, dims):
             P += v[None, :, None] * ac[sl, None, :]
             mark(P.reshape(-1, 3))
         n_points += len(sel) * len(u)
-    return occ.reshape(dims), n_points, float(spacing)
+    return occ.reshape(dims), n_points, _cover(spacing)
