@@ -140,3 +140,54 @@ def test_points_on_the_mesh_and_curved_sets_make_no_patch():
     stats = {}
     nv, _ = sparse.sparse_patches(vv, ff, nn, o[:1], e[:1], 0.02, CELL, len(vv), stats)
     assert len(nv) == 0
+
+
+def test_lines_whose_normals_are_square_to_them_only_are_closed():
+    # A point of a scan line far from the next has its Ks nearest on its own line: its
+    # normal is any direction square to the line. Here each line's normals are turned
+    # about the line (vertical) by up to 75 degrees off the wall's +x, most over 20
+    # degrees off: they neither link nor agree with the plane. The points' own PCA over
+    # LINK_M (across the lines) gives the wall's normal back.
+    ys = np.arange(0.0, 1.6 + 1e-9, LINE_GAP)
+    v, f, n, k = _cloud(ys)
+    rng = np.random.default_rng(5)
+    turn = np.radians(rng.uniform(-75.0, 75.0, k))
+    n[:k] = np.column_stack([np.cos(turn), np.sin(turn), np.zeros(k)])
+    assert (n[:k, 0] >= np.cos(np.radians(sparse.NORMAL_DEG))).mean() < 0.5
+    got = sparse._set_normals(v[:k], n[:k])
+    # Noise 1 mm over lines 0.3 m and more long: the plane within a degree.
+    assert (got[:, 0] >= np.cos(np.radians(1.0))).mean() >= 0.99
+    o, e = _rays(v, k)
+    stats = {}
+    nv, nf = sparse.sparse_patches(v, f, n, o, e, 0.02, CELL, len(v), stats)
+    assert stats["sparse_patches"] == 1
+    assert np.abs(nv[:, 0]).max() < 0.005
+    whole, inner = _covered(_mesh(v, f, nv, nf), ys[0], ys[-1])
+    assert inner >= 0.995 and whole >= 1.0 - ENDS_LOSS
+
+
+def test_the_gap_to_a_meshed_line_is_closed():
+    # The outer line (y = 1.5 m) is meshed with the surface beside it (a strip of faces
+    # 2 cm wide); the loose lines end at y = 1.25 m: the gap of 0.25 m between them is
+    # one the closing fills (up to LINK_M), so the patch reaches the meshed line.
+    ys = np.arange(0.0, 1.25 + 1e-9, LINE_GAP)
+    v, f, n, k = _cloud(ys)
+    z = np.arange(0.0, 2.4 + 1e-9, ALONG)
+    strip = np.concatenate(
+        [np.column_stack([np.zeros_like(z), np.full_like(z, y), z]) for y in (1.5, 1.52)]
+    )
+    m = len(z)
+    a = np.arange(m - 1)
+    sf = np.concatenate([np.c_[a, a + m, a + 1], np.c_[a + 1, a + m, a + m + 1]]) + len(v)
+    v2 = np.concatenate([v, strip])
+    f2 = np.concatenate([f, sf])
+    n2 = np.concatenate([n, np.tile([1.0, 0.0, 0.0], (len(strip), 1))])
+    o, e = _rays(v2, k)
+    stats = {}
+    nv, nf = sparse.sparse_patches(v2, f2, n2, o, e, 0.02, CELL, len(v2), stats)
+    assert stats["sparse_patches"] == 1
+    assert np.abs(nv[:, 0]).max() < 0.005
+    whole, inner = _covered(_mesh(v2, f2, nv, nf), 1.25, 1.5)
+    assert inner >= 0.995 and whole >= 1.0 - 4 * ENDS_LOSS
+    # Not beyond the meshed line by more than a cell and a half.
+    assert nv[:, 1].max() <= 1.52 + 1.5 * CELL

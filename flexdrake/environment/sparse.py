@@ -9,13 +9,17 @@ round it (the shadow stage closes holes by their rims). Yet the points say where
 surface is: they lie on one plane, with normals square to it.
 
 :func:`sparse_patches` takes the points no face uses that lie farther than ``COVERED_M``
-from the mesh, links those within ``LINK_M`` of one another whose normals agree (within
+from the mesh, takes their normals from one another where they spread over a plane (a
+point of a lone scan line has neighbours on its own line only: its own normal is any
+direction square to the line; :func:`_set_normals`), links those within ``LINK_M`` of one
+another whose normals agree (within
 ``NORMAL_DEG``) and which lie on each other's tangent planes (within ``LINK_TOL_M`` plus
 what normals ``NORMAL_DEG`` / 2 off allow over the distance), and, for each linked set that
 is flat (at least half of it, and ``MIN_POINTS``, within ``FLAT_TOL_M`` of their
 least-squares plane), spread over its plane (``MIN_WIDTH_M`` across: not one scan line)
 and whose normals agree with the plane's, lays the grid cells of its plane that hold its
-points, or the mesh's vertices on that plane (within ``FLAT_TOL_M``) beside them,
+points, or the mesh's vertices on that plane (within ``FLAT_TOL_M``) within ``BESIDE_M``
+of them (an outer line meshed with the surface beside it is across a gap too),
 closed over gaps up to ``LINK_M`` (morphological closings with a disc of that diameter
 and with segments of that length in ``DIRECTIONS`` directions, joined: the gaps between
 points this far apart are filled, the outline is kept to within a cell). A gap wider than
@@ -40,6 +44,8 @@ COVERED_M = 0.01
 #: Points of one surface within this of one another are linked, metres; the gaps the
 #: patch fills are up to this wide.
 LINK_M = 0.3
+#: The mesh's vertices on a set's plane within this of one of its points join it, metres.
+BESIDE_M = LINK_M
 #: Linked points lie on each other's tangent planes within this, metres.
 LINK_TOL_M = 0.02
 #: Linked points' normals, and a set's normals with its plane's, agree within this, degrees.
@@ -58,6 +64,13 @@ LINK_VOXEL_M = 0.04
 CROSSED = 0.05
 #: Directions of the closing (module docstring), over half a turn.
 DIRECTIONS = 8
+#: The loose points' own PCA (:func:`_set_normals`) is a plane when its smallest eigenvalue
+#: is at most this of the trace (over a disc of radius ``LINK_M``, trace about LINK_M^2 / 2:
+#: a depth deviation of at most 7 mm, within ``FLAT_TOL_M``; three lines of a 0.3 m
+#: cylinder 12 cm apart give 0.02), and spread over it (not one line) when its middle one
+#: is at least ``SPREAD`` of it.
+PLANAR = 0.001
+SPREAD = 0.02
 #: Most cells of one patch.
 MAX_CELLS = 400_000
 
@@ -89,6 +102,53 @@ def _components(p: np.ndarray, n: np.ndarray) -> np.ndarray:
     g = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(q), len(q)))
     _, label = connected_components(g, directed=False)
     return label[inv]
+
+
+def _set_normals(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """(m, 3) unit normals of the loose points ``p`` (m, 3) from one another: the PCA of
+    the ``LINK_VOXEL_M`` voxels' representatives within ``LINK_M`` of each point's (those of
+    the neighbouring scan lines too), where they spread over a plane (the smallest
+    eigenvalue at most ``PLANAR`` of the trace, the middle one at least ``SPREAD`` of it:
+    not one line) and turned to the side of ``n``; elsewhere ``n`` (m, 3) unchanged.
+
+    A point of a scan line 10-30 cm from the next has neighbours (of the Ks nearest) on
+    its own line only, or on the surface behind: its own normal is any direction square
+    to the line."""
+    from scipy.spatial import cKDTree
+
+    key = np.floor(p / LINK_VOXEL_M).astype(np.int64)
+    _, rep, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    q = p[rep]
+    tree = cKDTree(q)
+    rep_n = np.full((len(q), 3), np.nan)
+    # In blocks (a dense plane holds about 180 representatives within LINK_M of each).
+    for s in range(0, len(q), 4096):
+        nbrs = tree.query_ball_point(q[s : s + 4096], LINK_M)
+        cnt = np.array([len(x) for x in nbrs])
+        row = np.repeat(np.arange(len(nbrs)), cnt)
+        dq = q[np.concatenate(nbrs).astype(np.int64)] - q[s + row]
+        mom = np.zeros((len(nbrs), 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                mom[:, i, j] = mom[:, j, i] = np.bincount(
+                    row, dq[:, i] * dq[:, j], minlength=len(nbrs)
+                )
+        mean = (
+            np.stack([np.bincount(row, dq[:, i], minlength=len(nbrs)) for i in range(3)], axis=1)
+            / np.maximum(cnt, 1)[:, None]
+        )
+        cov = mom / np.maximum(cnt, 1)[:, None, None] - mean[:, :, None] * mean[:, None, :]
+        lam, vec = np.linalg.eigh(cov)
+        tr = np.maximum(lam.sum(axis=1), 1e-30)
+        ok = (lam[:, 0] <= PLANAR * tr) & (lam[:, 1] >= SPREAD * tr)
+        ok &= cnt >= MIN_POINTS // 3
+        rep_n[s + np.flatnonzero(ok)] = vec[ok, :, 0]
+    out = n.copy()
+    m = rep_n[inv.ravel()]
+    use = np.isfinite(m[:, 0])
+    sign = np.where(np.einsum("ij,ij->i", m[use], n[use]) < 0.0, -1.0, 1.0)
+    out[use] = m[use] * sign[:, None]
+    return out
 
 
 def _plane(p: np.ndarray, n: np.ndarray):
@@ -203,23 +263,26 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
     if len(idx) < MIN_POINTS:
         return empty
-    label = _components(vertices[idx], normals[idx])
+    nrm = _set_normals(vertices[idx], normals[idx])
+    label = _components(vertices[idx], nrm)
     counts = np.bincount(label)
     found = []
     for k in np.flatnonzero(counts >= MIN_POINTS):
-        sel = idx[label == k]
-        plane = _plane(vertices[sel], normals[sel])
+        here = label == k
+        sel = idx[here]
+        plane = _plane(vertices[sel], nrm[here])
         if plane is None:
             continue
         c, normal, inl = plane
         pts = vertices[sel[inl]]
         # The mesh's vertices on the plane beside the set (the outer lines, meshed with
-        # the surfaces beside them): within half LINK_M of one of its points.
-        lo, hi = pts.min(axis=0) - 0.5 * LINK_M, pts.max(axis=0) + 0.5 * LINK_M
+        # the surfaces beside them): within BESIDE_M of one of its points, the widest gap
+        # the closing fills (a gap to a meshed line is one too).
+        lo, hi = pts.min(axis=0) - BESIDE_M, pts.max(axis=0) + BESIDE_M
         box = np.flatnonzero(np.all((vertices[:m] >= lo) & (vertices[:m] <= hi), axis=1))
         box = box[np.abs((vertices[box] - c) @ normal) <= FLAT_TOL_M]
         if len(box):
-            d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=0.5 * LINK_M)
+            d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
             pts = np.concatenate([pts, vertices[box[np.isfinite(d)]]])
         pt = _patch(c, normal, pts, cell_m)
         if pt is not None:
