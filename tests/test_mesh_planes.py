@@ -218,3 +218,21 @@ def test_corner_feet_only_in_a_concave_corner():
     assert np.allclose(feet, np.c_[top[:, 0], np.full(5, 1.0), np.full(5, 1.0)])
     assert len(P.corner_feet(top, top[0], up, side, side[0], north)) == 0  # convex edge
     assert len(P.corner_feet(top, top[0], -up, top + 0.3, top[0] + 0.3, -up)) == 0  # parallel
+
+
+def test_corner_feet_when_the_other_run_lies_along_the_corner():
+    # The wall is meshed up to the ceiling: its run of the loop is the wall's top edge, on
+    # the corner's line (5 mm under the ceiling), in front of the ceiling by less than
+    # PLANE_TOL_M. The corner is concave all the same: the ceiling's points lie in front
+    # of the wall, and the wall's are not behind the ceiling.
+    top = np.c_[np.linspace(0, 1, 5), np.full(5, 0.5), np.full(5, 1.0)]
+    edge = np.c_[np.linspace(0, 1, 5), np.full(5, 1.0), np.full(5, 0.995)]
+    up, north = np.array([0, 0, 1.0]), np.array([0, 1.0, 0])
+    feet = P.corner_feet(top, top[0], -up, edge, edge[0], -north)
+    assert np.allclose(feet, np.c_[top[:, 0], np.full(5, 1.0), np.full(5, 1.0)])
+    # A box's edge with its side's run along the edge: the top (normal +z) lies behind
+    # the side (normal -y, the box beyond y = 1), whichever is taken first: convex.
+    box_top = np.c_[np.linspace(0, 1, 5), np.full(5, 1.3), np.full(5, 1.0)]
+    side_edge = np.c_[np.linspace(0, 1, 5), np.full(5, 1.0), np.full(5, 0.995)]
+    assert len(P.corner_feet(box_top, box_top[0], up, side_edge, side_edge[0], -north)) == 0
+    assert len(P.corner_feet(side_edge, side_edge[0], -north, box_top, box_top[0], up)) == 0

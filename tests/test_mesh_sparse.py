@@ -62,10 +62,18 @@ def _covered(mesh, y0, y1):
     return whole, inner
 
 
-#: At the lines' ends the disc's closing leaves a bay at most r - sqrt(r^2 - g^2 / 4) deep
-#: over each gap g (r = LINK_M / 2): 6.7 cm at g = 25 cm, at most 2 x 2/3 x 6.7 / 240 = 3.7 %
-#: of the face (less where the closings along the rows fill it).
-ENDS_LOSS = 0.037
+def _ends_loss(gap: float) -> float:
+    """At the lines' ends the disc's closing leaves a bay at most r - sqrt(r^2 - g^2 / 4)
+    deep over each gap g (r = CLOSE_M / 2), about 2/3 of g times that in area, at both
+    ends of the 2.4 m lines: the share of the face between two lines it may leave open
+    (less where the closings along the rows fill it)."""
+    r = 0.5 * sparse.CLOSE_M
+    bay = r - np.sqrt(r * r - 0.25 * gap * gap)
+    return 2 * (2 / 3) * bay / 2.4
+
+
+#: For lines LINE_GAP apart: 4.4 cm deep, 2.4 % of the face.
+ENDS_LOSS = _ends_loss(LINE_GAP)
 
 
 def test_scan_lines_far_apart_are_closed_on_their_plane():
@@ -167,14 +175,14 @@ def test_lines_whose_normals_are_square_to_them_only_are_closed():
 
 
 def test_the_gap_to_a_meshed_line_is_closed():
-    # The outer line (y = 1.5 m) is meshed with the surface beside it (a strip of faces
-    # 2 cm wide); the loose lines end at y = 1.25 m: the gap of 0.25 m between them is
-    # one the closing fills (up to LINK_M), so the patch reaches the meshed line.
+    # The outer line (y = 1.6 m) is meshed with the surface beside it (a strip of faces
+    # 2 cm wide); the loose lines end at y = 1.25 m: the gap of 0.35 m between them is
+    # one the closing fills (up to CLOSE_M), so the patch reaches the meshed line.
     ys = np.arange(0.0, 1.25 + 1e-9, LINE_GAP)
     v, f, n, k = _cloud(ys)
     z = np.arange(0.0, 2.4 + 1e-9, ALONG)
     strip = np.concatenate(
-        [np.column_stack([np.zeros_like(z), np.full_like(z, y), z]) for y in (1.5, 1.52)]
+        [np.column_stack([np.zeros_like(z), np.full_like(z, y), z]) for y in (1.6, 1.62)]
     )
     m = len(z)
     a = np.arange(m - 1)
@@ -187,7 +195,7 @@ def test_the_gap_to_a_meshed_line_is_closed():
     nv, nf = sparse.sparse_patches(v2, f2, n2, o, e, 0.02, CELL, len(v2), stats)
     assert stats["sparse_patches"] == 1
     assert np.abs(nv[:, 0]).max() < 0.005
-    whole, inner = _covered(_mesh(v2, f2, nv, nf), 1.25, 1.5)
-    assert inner >= 0.995 and whole >= 1.0 - 4 * ENDS_LOSS
+    whole, inner = _covered(_mesh(v2, f2, nv, nf), 1.25, 1.6)
+    assert inner >= 0.995 and whole >= 1.0 - _ends_loss(0.35)
     # Not beyond the meshed line by more than a cell and a half.
-    assert nv[:, 1].max() <= 1.52 + 1.5 * CELL
+    assert nv[:, 1].max() <= 1.62 + 1.5 * CELL

@@ -130,14 +130,16 @@ def winding(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
 def corner_feet(pa, ca, na, pb, cb, nb) -> np.ndarray:
     """(k, 3) metres: where the points ``pa`` (k, 3) of plane A (through ``ca``, unit normal
     ``na``) reach plane B (``cb``, ``nb``) going straight across A's line with B, in A; none
-    (0, 3) unless the two meet at more than ``CORNER_DEG`` in a concave corner (each one's
-    points ``pa``, ``pb`` (m, 3) in front of the other, towards its normal: a ceiling and a
-    wall, a floor and a box's side; a box's edge is convex) or where the way is longer than
-    ``CORNER_MAX_M``."""
+    (0, 3) unless the two meet at more than ``CORNER_DEG`` in a concave corner (A's points
+    ``pa`` in front of B, towards its normal, and B's points ``pb`` (m, 3) not behind A: a
+    ceiling and a wall, a floor and a box's side; at a box's edge, which is convex, each
+    lies behind the other) or where the way is longer than ``CORNER_MAX_M``. B's points
+    may lie on the corner's line (within ``PLANE_TOL_M`` of A): a wall meshed up to the
+    ceiling has only its top edge on the loop."""
     line = np.cross(na, nb)
     if np.linalg.norm(line) < np.sin(np.radians(CORNER_DEG)):
         return np.empty((0, 3))
-    if np.median((pa - cb) @ nb) <= PLANE_TOL_M or np.median((pb - ca) @ na) <= PLANE_TOL_M:
+    if np.median((pa - cb) @ nb) <= PLANE_TOL_M or np.median((pb - ca) @ na) < -PLANE_TOL_M:
         return np.empty((0, 3))
     d = np.cross(na, line)  # in A, square to the line
     t = -((pa - cb) @ nb) / (d @ nb)

@@ -20,10 +20,14 @@ least-squares plane), spread over its plane (``MIN_WIDTH_M`` across: not one sca
 and whose normals agree with the plane's, lays the grid cells of its plane that hold its
 points, or the mesh's vertices on that plane (within ``FLAT_TOL_M``) within ``BESIDE_M``
 of them (an outer line meshed with the surface beside it is across a gap too),
-closed over gaps up to ``LINK_M`` (morphological closings with a disc of that diameter
+closed over gaps up to ``CLOSE_M`` (morphological closings with a disc of that diameter
 and with segments of that length in ``DIRECTIONS`` directions, joined: the gaps between
 points this far apart are filled, the outline is kept to within a cell). A gap wider than
-``LINK_M`` (a doorway) is not filled, and nothing is laid beyond the points.
+``CLOSE_M`` (a doorway) is not filled, and nothing is laid beyond the points. ``CLOSE_M``
+is wider than ``LINK_M``: the lines' spacing grows as 1 / cos(incidence) along the face
+(20 cm at 82 degrees, 35 cm at 85 degrees, 5 m from a station stepping 6 mrad), and two
+lines of one set are linked where they come nearest; linking further apart would join
+sets across surfaces (the linked set must stay flat).
 
 The rays decide, as for the shadow stage's fillings: a cell crossed by a ray that ends
 beyond the plane (its return more than ``LINK_TOL_M`` off it, before its last
@@ -41,11 +45,12 @@ from flexdrake.environment import planes
 
 #: Points farther than this from the mesh are not covered, metres.
 COVERED_M = 0.01
-#: Points of one surface within this of one another are linked, metres; the gaps the
-#: patch fills are up to this wide.
+#: Points of one surface within this of one another are linked, metres.
 LINK_M = 0.3
+#: Gaps up to this wide between a set's points (scan lines) are closed, metres.
+CLOSE_M = 0.4
 #: The mesh's vertices on a set's plane within this of one of its points join it, metres.
-BESIDE_M = LINK_M
+BESIDE_M = CLOSE_M
 #: Linked points lie on each other's tangent planes within this, metres.
 LINK_TOL_M = 0.02
 #: Linked points' normals, and a set's normals with its plane's, agree within this, degrees.
@@ -175,12 +180,12 @@ def _plane(p: np.ndarray, n: np.ndarray):
 
 def _patch(c, normal, pts, cell_m: float):
     """The :class:`planes.Patch` on the plane (``c``, ``normal``) of the cells holding the
-    points ``pts`` (k, 3), closed over gaps up to ``LINK_M``; None when empty or too big."""
+    points ``pts`` (k, 3), closed over gaps up to ``CLOSE_M``; None when empty or too big."""
     from scipy import ndimage
 
     u, w = planes._axes(normal)
     xy = np.c_[(pts - c) @ u, (pts - c) @ w]
-    r = int(np.ceil(0.5 * LINK_M / cell_m))
+    r = int(np.ceil(0.5 * CLOSE_M / cell_m))
     lo = xy.min(axis=0) - (r + 1) * cell_m
     ij = np.floor((xy - lo) / cell_m).astype(np.int64)
     shape = ij.max(axis=0) + r + 2
@@ -189,8 +194,8 @@ def _patch(c, normal, pts, cell_m: float):
     grid = np.zeros(tuple(shape), dtype=bool)
     grid[ij[:, 0], ij[:, 1]] = True
 
-    # Closed with a disc of radius LINK_M / 2 and along each of DIRECTIONS in turn (a
-    # segment of 2 r + 1 cells), the results joined: a gap up to LINK_M across is filled
+    # Closed with a disc of radius CLOSE_M / 2 and along each of DIRECTIONS in turn (a
+    # segment of 2 r + 1 cells), the results joined: a gap up to CLOSE_M across is filled
     # right up to the ends of the scan lines on either side of it (the disc alone leaves a
     # bay at each end).
     def disc(k):
