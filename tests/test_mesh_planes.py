@@ -236,3 +236,78 @@ def test_corner_feet_when_the_other_run_lies_along_the_corner():
     side_edge = np.c_[np.linspace(0, 1, 5), np.full(5, 1.0), np.full(5, 0.995)]
     assert len(P.corner_feet(box_top, box_top[0], up, side_edge, side_edge[0], -north)) == 0
     assert len(P.corner_feet(side_edge, side_edge[0], -north, box_top, box_top[0], up)) == 0
+
+
+def _quads(verts_key, verts, faces, origin, du, dv, nu, nv, skip):
+    """Grid faces of the rectangle origin + i du + j dv (i < nu, j < nv), counter-clockwise
+    in (du, dv), but for the cells whose centre ``skip(centre)`` holds."""
+
+    def vid(p):
+        k = tuple(np.round(np.asarray(p) / 1e-6).astype(np.int64))
+        if k not in verts_key:
+            verts_key[k] = len(verts)
+            verts.append(np.asarray(p, float))
+        return verts_key[k]
+
+    for i in range(nu):
+        for j in range(nv):
+            if skip(origin + (i + 0.5) * du + (j + 0.5) * dv):
+                continue
+            a, b = vid(origin + i * du + j * dv), vid(origin + (i + 1) * du + j * dv)
+            c, d = vid(origin + (i + 1) * du + (j + 1) * dv), vid(origin + i * du + (j + 1) * dv)
+            faces += [(a, b, c), (a, c, d)]
+
+
+def test_a_wall_patch_is_not_cancelled_by_a_parallel_face_on_the_loop():
+    # A blind cone's hole in the corner of a narrow room: the floor (z = 0, x 0.8-2 m),
+    # the wall (x = 2, normal -x) up to 1.2 m and a partition opposite (x = 0.8, normal
+    # +x, 1.2 m in front of the wall) up to 0.5 m, all over y 0.3-1.7 m, as one loop. Seen
+    # square to the wall, the partition's rim overlaps the wall's hole below 0.5 m.
+    key, verts, faces = {}, [], []
+    s = STEP
+    y0, y1 = 0.3, 1.7
+    ex, ey, ez = np.eye(3) * s
+    _quads(
+        key,
+        verts,
+        faces,
+        np.array([0.8, 0, 0]),
+        ex,
+        ey,
+        round(1.2 / s),
+        round(2 / s),
+        lambda c: y0 < c[1] < y1,
+    )  # floor, normal +z
+    _quads(
+        key,
+        verts,
+        faces,
+        np.array([2.0, 0, 0]),
+        ez,
+        ey,
+        round(1.5 / s),
+        round(2 / s),
+        lambda c: y0 < c[1] < y1 and c[2] < 1.2,
+    )  # wall, normal -x
+    _quads(
+        key,
+        verts,
+        faces,
+        np.array([0.8, 0, 0]),
+        ey,
+        ez,
+        round(2 / s),
+        round(1.5 / s),
+        lambda c: y0 < c[1] < y1 and c[2] < 0.5,
+    )  # partition, normal +x
+    v, f = np.asarray(verts), np.asarray(faces, dtype=np.int64)
+    station = np.array([1.4, 1.0, 1.4])
+    allv, nf, _ = _run(v, f, *_rays_to_the_rest(v, station))
+    import trimesh
+
+    mesh = trimesh.Trimesh(allv, np.concatenate([f, nf]), process=False)
+    rng = np.random.default_rng(4)
+    wall = np.c_[np.full(4000, 2.0), rng.uniform(y0, y1, 4000), rng.uniform(0.0, 1.2, 4000)]
+    low = wall[:, 2] < 0.5
+    d = Q.distance(Q.raycaster(mesh), wall)
+    assert (d[low] <= Q.TOL_M).mean() >= 0.99 and (d <= Q.TOL_M).mean() >= 0.99

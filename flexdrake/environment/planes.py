@@ -282,6 +282,12 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
     for a, (c, normal, idx) in enumerate(found):
         u, w = _axes(normal)
         xy = np.c_[(p - c) @ u, (p - c) @ w]
+        # The hole's rim as seen square to the plane, without the loop's vertices farther
+        # off it than a patch ever goes (CORNER_MAX_M): a surface that far (a partition
+        # 1.1 m in front of the wall, on the same loop) does not bound the hole on this
+        # plane, and seen square to it, its rim would overlap the hole and cancel its
+        # winding (a blind cone's floor, the wall behind and the partition opposite).
+        wind = xy[np.abs((p - c) @ normal) <= CORNER_MAX_M]
         # The runs, and where they meet another plane of the loop in a concave corner.
         # (where the loop comes to the corner's line: the two surfaces are seen to meet).
         pts = [xy[idx]]
@@ -295,14 +301,14 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
             if len(q):
                 pts.append(np.c_[(q - c) @ u, (q - c) @ w])
 
-        def own(c=c, u=u, w=w, xy=xy, runs=xy[idx]):
+        def own(c=c, u=u, w=w, xy=wind, runs=xy[idx]):
             got = _cells(xy, runs, cell_m, max_m)
             return None if got is None else Patch(c, u, w, *got)
 
         if len(pts) > 1:
             # Going on to the corner: kept only where no ray crosses it, else the runs' own
             # (made when needed).
-            full = _cells(xy, np.concatenate(pts), cell_m, max_m)
+            full = _cells(wind, np.concatenate(pts), cell_m, max_m)
             if full is not None:
                 out.append(Patch(c, u, w, *full, corner=True, fallback=own))
                 continue

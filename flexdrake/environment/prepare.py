@@ -305,6 +305,15 @@ def neighbours_kdtree(points: np.ndarray, ks: int, keep: int, sides: bool = Fals
 #: this fraction of their distance (p more than asin(0.5) = 30 degrees off q's tangent
 #: plane) lies on another surface.
 OFF_PLANE = 0.5
+#: ... or farther off it than this, metres, whatever their distance: a point of a face seen
+#: sparsely, 2-3 cm from a densely seen wall it meets in a corner (its Ks neighbours
+#: mostly on the wall, whose planes it is well within 30 degrees of), is on another
+#: surface too (the 10 mm within which a surface counts as covered; five times the
+#: scanner's range noise). On a curved surface a neighbour d away is d^2 / (2 r) off (1 cm
+#: at d = 5 cm on a pipe of r = 12.5 cm), but a row and its neighbours there are alike:
+#: only rows whose neighbourhood is not flat are looked at, and only flat neighbours are
+#: dropped.
+OFF_PLANE_M = 0.01
 #: A row this far from flat (two sheets mixed give about 0.3; the largest is 1/3) is
 #: looked at with all its Ks neighbours.
 MIXED_PLANARITY = 0.1
@@ -314,11 +323,15 @@ SIDE_ROUNDS = 2
 
 def _off_plane(coords, normals, rows, nb):
     """(c, k) bool: the neighbours ``nb`` (c, k) of ``rows`` (c,) from whose tangent plane
-    (``normals``, unsigned) the row's point lies more than ``OFF_PLANE`` of their distance."""
+    (``normals``, unsigned) the row's point lies more than ``OFF_PLANE`` of their distance,
+    or more than ``OFF_PLANE_M``."""
     rel = [coords[a][rows][:, None] - coords[a][nb] for a in range(3)]
     d2 = rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2]
     z = sum(rel[a] * normals[nb, a].astype(np.float32) for a in range(3))
-    return z * z > np.float32(OFF_PLANE**2) * d2
+    off = z * z > np.float32(OFF_PLANE**2) * d2
+    if OFF_PLANE_M > 0:
+        off |= z * z > np.float32(OFF_PLANE_M**2)
+    return off
 
 
 def _other_side_normals(coords, idx, nns, rel, k, normals, planarity) -> int:
