@@ -130,14 +130,16 @@ def winding(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
 def corner_feet(pa, ca, na, pb, cb, nb) -> np.ndarray:
     """(k, 3) metres: where the points ``pa`` (k, 3) of plane A (through ``ca``, unit normal
     ``na``) reach plane B (``cb``, ``nb``) going straight across A's line with B, in A; none
-    (0, 3) unless the two meet at more than ``CORNER_DEG`` in a concave corner (each one's
-    points ``pa``, ``pb`` (m, 3) in front of the other, towards its normal: a ceiling and a
-    wall, a floor and a box's side; a box's edge is convex) or where the way is longer than
-    ``CORNER_MAX_M``."""
+    (0, 3) unless the two meet at more than ``CORNER_DEG`` in a concave corner (A's points
+    ``pa`` in front of B, towards its normal, and B's points ``pb`` (m, 3) not behind A: a
+    ceiling and a wall, a floor and a box's side; at a box's edge, which is convex, each
+    lies behind the other) or where the way is longer than ``CORNER_MAX_M``. B's points
+    may lie on the corner's line (within ``PLANE_TOL_M`` of A): a wall meshed up to the
+    ceiling has only its top edge on the loop."""
     line = np.cross(na, nb)
     if np.linalg.norm(line) < np.sin(np.radians(CORNER_DEG)):
         return np.empty((0, 3))
-    if np.median((pa - cb) @ nb) <= PLANE_TOL_M or np.median((pb - ca) @ na) <= PLANE_TOL_M:
+    if np.median((pa - cb) @ nb) <= PLANE_TOL_M or np.median((pb - ca) @ na) < -PLANE_TOL_M:
         return np.empty((0, 3))
     d = np.cross(na, line)  # in A, square to the line
     t = -((pa - cb) @ nb) / (d @ nb)
@@ -280,6 +282,12 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
     for a, (c, normal, idx) in enumerate(found):
         u, w = _axes(normal)
         xy = np.c_[(p - c) @ u, (p - c) @ w]
+        # The hole's rim as seen square to the plane, without the loop's vertices farther
+        # off it than a patch ever goes (CORNER_MAX_M): a surface that far (a partition
+        # 1.1 m in front of the wall, on the same loop) does not bound the hole on this
+        # plane, and seen square to it, its rim would overlap the hole and cancel its
+        # winding (a blind cone's floor, the wall behind and the partition opposite).
+        wind = xy[np.abs((p - c) @ normal) <= CORNER_MAX_M]
         # The runs, and where they meet another plane of the loop in a concave corner.
         # (where the loop comes to the corner's line: the two surfaces are seen to meet).
         pts = [xy[idx]]
@@ -293,14 +301,14 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
             if len(q):
                 pts.append(np.c_[(q - c) @ u, (q - c) @ w])
 
-        def own(c=c, u=u, w=w, xy=xy, runs=xy[idx]):
+        def own(c=c, u=u, w=w, xy=wind, runs=xy[idx]):
             got = _cells(xy, runs, cell_m, max_m)
             return None if got is None else Patch(c, u, w, *got)
 
         if len(pts) > 1:
             # Going on to the corner: kept only where no ray crosses it, else the runs' own
             # (made when needed).
-            full = _cells(xy, np.concatenate(pts), cell_m, max_m)
+            full = _cells(wind, np.concatenate(pts), cell_m, max_m)
             if full is not None:
                 out.append(Patch(c, u, w, *full, corner=True, fallback=own))
                 continue
