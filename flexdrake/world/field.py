@@ -30,12 +30,12 @@ import numpy as np
 from flexdrake.errors import InputError
 from flexdrake.world.lattice import edt, occupied_nodes
 from flexdrake.world.signs import (  # noqa: F401 (components, material: their old home)
+    F32_EPS_M,
     _material_nodes,
     components,
     material,
 )
 
-F32_EPS_M = 2e-5
 _BITS = np.array(
     [[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], bool
 )  # cell corners  # slack for open3d's float32 geometry (also covers 1e-6 relative at 10 m)

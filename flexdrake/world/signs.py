@@ -10,11 +10,8 @@ import math
 
 import numpy as np
 
-
-def _eps() -> float:
-    from flexdrake.world.field import F32_EPS_M
-
-    return F32_EPS_M
+#: the slack of a float32 distance, m (open3d's queries are float32; the field's nodes too)
+F32_EPS_M = 2e-5
 
 
 def component_labels(F: np.ndarray) -> tuple[np.ndarray, int] | None:
@@ -65,7 +62,6 @@ def _occupancy(part, points: np.ndarray) -> np.ndarray:
     one scene came out outside)."""
     import open3d as o3d
 
-    F32_EPS_M = _eps()
     if part.occupancy_of is not None:
         return _occupancy(part.occupancy_of, points)
 
@@ -141,7 +137,6 @@ def _material_nodes(signed, lo_f, dims, origin, h):
 
     from flexdrake.world.lattice_kernels import group_ends, join_shell
 
-    F32_EPS_M = _eps()
     slack = 2.0 * F32_EPS_M
     lo_e = np.asarray(lo_f, np.float32).reshape(dims)
     zn = np.arange(dims[2]) * h + origin[2]
