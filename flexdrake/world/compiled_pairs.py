@@ -125,6 +125,17 @@ def _pose(R, p, link, R_LS, p_LS, k, j, Rw, pw):
 
 
 @njit(cache=True)
+def _axis_ends(Rw, pw, half):
+    """The ends (3,), (3,) of a capsule's axis: its frame's z through pw, +- half."""
+    e0 = np.empty(3)
+    e1 = np.empty(3)
+    for r in range(3):
+        e0[r] = pw[r] - half * Rw[r, 2]
+        e1[r] = pw[r] + half * Rw[r, 2]
+    return e0, e1
+
+
+@njit(cache=True)
 def _pair(k, kind, link, R_LS, p_LS, dims, R, p, out):
     """Row k's signed distance and witness points into out (10,): d, c0 (3,), c1 (3,), n10
     (3,) (world; c0 on side 0, c1 on side 1, c0 - c1 = d n10)."""
@@ -134,19 +145,11 @@ def _pair(k, kind, link, R_LS, p_LS, dims, R, p, out):
     pb = np.empty(3)
     _pose(R, p, link, R_LS, p_LS, k, 0, Ra, pa)
     _pose(R, p, link, R_LS, p_LS, k, 1, Rb, pb)
-    rb, hb = dims[k, 1, 0], 0.5 * dims[k, 1, 1]
-    b0 = np.empty(3)
-    b1 = np.empty(3)
-    for r in range(3):
-        b0[r] = pb[r] - hb * Rb[r, 2]
-        b1[r] = pb[r] + hb * Rb[r, 2]
+    rb = dims[k, 1, 0]
+    b0, b1 = _axis_ends(Rb, pb, 0.5 * dims[k, 1, 1])
     if kind[k] == KIND_CAPSULES:
-        ra, ha = dims[k, 0, 0], 0.5 * dims[k, 0, 1]
-        a0 = np.empty(3)
-        a1 = np.empty(3)
-        for r in range(3):
-            a0[r] = pa[r] - ha * Ra[r, 2]
-            a1[r] = pa[r] + ha * Ra[r, 2]
+        ra = dims[k, 0, 0]
+        a0, a1 = _axis_ends(Ra, pa, 0.5 * dims[k, 0, 1])
         _capsules(a0, a1, ra, b0, b1, rb, Ra[:, 2], Rb[:, 2], out)
         return
     # the box's frame: the segment's ends there

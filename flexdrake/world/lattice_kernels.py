@@ -247,14 +247,12 @@ def node_points(idx, dims, origin, h):
 
 
 @njit(cache=True, nogil=True)
-def face_components(F, n_vertices):
-    """(ok, label (f,) int64, number of components) of the triangles F (f, 3): faces sharing
-    an edge are connected (union-find; the edges bucketed by their lower vertex, a counting
-    sort); ``ok`` False when some edge has one face or more than two. Components are
-    numbered in the order of their first face (as scipy's ``connected_components`` numbers
-    them)."""
+def _edge_buckets(F, n_vertices):
+    """The triangles F (f, 3)'s edges bucketed by their lower vertex (a counting sort):
+    (start (n_vertices + 1,), other (3 f,), face (3 f,), turn (3 f,) int8): vertex v's edges
+    are start[v]:start[v + 1], each with its higher vertex, its face and its turn (+1 where
+    the face runs from the lower vertex to the higher)."""
     nf = F.shape[0]
-    label = np.full(nf, -1, np.int64)
     start = np.zeros(n_vertices + 1, np.int64)
     for f in range(nf):
         for e in range(3):
@@ -264,14 +262,28 @@ def face_components(F, n_vertices):
     pos = start[:-1].copy()
     other = np.empty(3 * nf, np.int64)
     face = np.empty(3 * nf, np.int64)
+    turn = np.empty(3 * nf, np.int8)
     for f in range(nf):
         for e in range(3):
             a, b = F[f, e], F[f, (e + 1) % 3]
-            if a > b:
-                a, b = b, a
-            other[pos[a]] = b
-            face[pos[a]] = f
-            pos[a] += 1
+            k = pos[min(a, b)]
+            other[k] = max(a, b)
+            face[k] = f
+            turn[k] = 1 if a < b else -1
+            pos[min(a, b)] += 1
+    return start, other, face, turn
+
+
+@njit(cache=True, nogil=True)
+def face_components(F, n_vertices):
+    """(ok, label (f,) int64, number of components) of the triangles F (f, 3): faces sharing
+    an edge are connected (union-find; the edges bucketed by their lower vertex, a counting
+    sort); ``ok`` False when some edge has one face or more than two. Components are
+    numbered in the order of their first face (as scipy's ``connected_components`` numbers
+    them)."""
+    nf = F.shape[0]
+    label = np.full(nf, -1, np.int64)
+    start, other, face, _ = _edge_buckets(F, n_vertices)
     parent = np.arange(nf)
     for v in range(n_vertices):
         for i in range(start[v], start[v + 1]):
@@ -304,23 +316,7 @@ def closed_and_wound(F, n_vertices):
     """Whether the triangles F (f, 3) (no degenerate edge) are closed and consistently
     wound: every directed edge a->b occurs once and so does b->a (each edge in exactly two
     faces, on opposite turns). The edges bucketed by their lower vertex (a counting sort)."""
-    nf = F.shape[0]
-    start = np.zeros(n_vertices + 1, np.int64)
-    for f in range(nf):
-        for e in range(3):
-            start[min(F[f, e], F[f, (e + 1) % 3]) + 1] += 1
-    for v in range(n_vertices):
-        start[v + 1] += start[v]
-    pos = start[:-1].copy()
-    other = np.empty(3 * nf, np.int64)
-    turn = np.empty(3 * nf, np.int8)
-    for f in range(nf):
-        for e in range(3):
-            a, b = F[f, e], F[f, (e + 1) % 3]
-            k = pos[min(a, b)]
-            other[k] = max(a, b)
-            turn[k] = 1 if a < b else -1
-            pos[min(a, b)] += 1
+    start, other, _, turn = _edge_buckets(F, n_vertices)
     for v in range(n_vertices):
         for i in range(start[v], start[v + 1]):
             n_same, sum_turn = 0, 0
