@@ -199,3 +199,66 @@ def test_the_gap_to_a_meshed_line_is_closed():
     assert inner >= 0.995 and whole >= 1.0 - _ends_loss(0.35)
     # Not beyond the meshed line by more than a cell and a half.
     assert nv[:, 1].max() <= 1.62 + 1.5 * CELL
+
+
+def _grid(xs, y, z1, k0):
+    """Vertices and faces of a meshed face y = ``y`` over the columns ``xs`` (metres),
+    z 0 to ``z1`` in ALONG steps, numbered from ``k0``."""
+    z = np.arange(0.0, z1 + 1e-9, ALONG)
+    x, zz = np.meshgrid(xs, z, indexing="ij")
+    v = np.column_stack([x.ravel(), np.full(x.size, y), zz.ravel()])
+    m = len(z)
+    a = (np.arange(len(xs) - 1)[:, None] * m + np.arange(m - 1)[None]).ravel()
+    f = np.concatenate([np.c_[a, a + m, a + 1], np.c_[a + 1, a + m, a + m + 1]]) + k0
+    return v, f
+
+
+def test_a_few_lines_meshed_apart_from_the_surfaces_beside_them_are_carried_to_them(
+    monkeypatch,
+):
+    # A cabinet's side x = 0 (facing +x), y 0 to 0.45 m, z 0 to 1.95 m, seen at 84 degrees:
+    # three scan lines (y = 0.09, 0.20, 0.33 m) meshed among themselves, one piece with no
+    # face to the cabinet's front (y = 0, facing -y, meshed up to x = -5 mm) or to the wall
+    # it stands against (y = 0.45 m, facing -y, meshed from x = 4 mm): gaps of 9 and 12 cm,
+    # as wide as those between loose lines, are left open on the side's plane.
+    top = 1.95
+    z = np.arange(0.0, top + 1e-9, ALONG)
+    lines = [np.column_stack([np.zeros_like(z), np.full_like(z, y), z]) for y in (0.09, 0.2, 0.33)]
+    m = len(z)
+    a = np.arange(m - 1)
+    band = np.concatenate([np.c_[a, a + m, a + 1], np.c_[a + 1, a + m, a + m + 1]])
+    side = np.concatenate(lines)
+    sf = np.concatenate([band, band + m])
+    # The front and the wall: more vertices each than a piece taken as a set has.
+    front, ff = _grid(np.linspace(-1.5, -0.005, 51), 0.0, top, len(side))
+    wall, wf = _grid(np.linspace(0.004, 1.0, 34), 0.45, top, len(side) + len(front))
+    assert min(len(front), len(wall)) > sparse.ISLAND_MAX
+    v = np.concatenate([side, front, wall])
+    f = np.concatenate([sf, ff, wf])
+    n = np.zeros_like(v)
+    n[: len(side), 0] = 1.0
+    n[len(side) :, 1] = -1.0
+    station = np.array([0.25, -2.5, 1.0])
+    o, e = np.tile(station, (len(v), 1)), v
+    before = sparse.ISLAND_MAX
+    for cap in (0, before):
+        monkeypatch.setattr(sparse, "ISLAND_MAX", cap)
+        stats = {}
+        nv, nf = sparse.sparse_patches(v, f, n, o, e, 0.02, CELL, len(v), stats)
+        samples = _face_samples(0.0, 0.45, z0=0.0, z1=top)
+        covered = (distance(_mesh(v, f, nv, nf), samples) <= 0.01).mean()
+        if cap == 0:
+            # Without the pieces, only the lines' band (24 cm of the 45) and 10 mm on
+            # either side of it, of the front and of the wall (binomial s.d. of 4000
+            # samples: 0.8 %).
+            assert stats["sparse_patches"] == 0 and covered <= (0.24 + 0.04) / 0.45 + 0.025
+    assert stats["sparse_patches"] == 1
+    # The whole side within 10 mm (the closing keeps the outline to within a cell).
+    assert covered >= 0.99
+    # On the side's plane, facing +x, nothing past the front, the wall or the top by more
+    # than a cell and a half.
+    assert np.abs(nv[:, 0]).max() < 0.005
+    p, q, r = (nv[nf[:, i] - len(v)] for i in range(3))
+    assert np.all(np.cross(q - p, r - p)[:, 0] > 0)
+    assert nv[:, 1].min() >= -1.5 * CELL and nv[:, 1].max() <= 0.45 + 1.5 * CELL
+    assert nv[:, 2].min() >= -1.5 * CELL and nv[:, 2].max() <= top + 1.5 * CELL

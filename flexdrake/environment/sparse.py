@@ -78,6 +78,12 @@ PLANAR = 0.001
 SPREAD = 0.02
 #: Most cells of one patch.
 MAX_CELLS = 400_000
+#: Most vertices of an island (a connected piece of the mesh taken as a set: a few scan
+#: lines of a grazing face meshed among themselves, 60-100 points each over 2 m, fewer
+#: after the planar merge) ...
+ISLAND_MAX = 2000
+#: ... and the fewest (two runs of a loop, ``planes.MIN_RUN`` each: not a lone face).
+ISLAND_MIN = 2 * planes.MIN_RUN
 
 
 def _components(p: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -244,6 +250,56 @@ def _uncovered(mesh, p: np.ndarray) -> np.ndarray:
     return out
 
 
+def _islands(vertices, faces, loose, m) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The small pieces of the mesh ``vertices`` (n, 3), ``faces`` (f, 3), each as a set
+    (point indices (k,) below ``m``, their unit normals (k, 3)): of each connected piece
+    of ``ISLAND_MIN`` to ``ISLAND_MAX`` vertices, its vertices and the ``loose`` (n,) bool
+    points within ``COVERED_M`` of it (the points it was made of, which the planar merge
+    left unused), with the normals of the piece's nearest faces."""
+    import open3d as o3d
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from flexdrake.environment.quality import _scene
+
+    n = len(vertices)
+    a = np.r_[faces[:, 0], faces[:, 1]]
+    b = np.r_[faces[:, 1], faces[:, 2]]
+    _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)))
+    used = np.zeros(n, dtype=bool)
+    used[faces.ravel()] = True
+    size = np.bincount(label[used], minlength=label.max() + 1)
+    small = np.flatnonzero((size >= ISLAND_MIN) & (size <= ISLAND_MAX))
+    if len(small) == 0:
+        return []
+    of = label[faces[:, 0]]
+    cand = np.flatnonzero(loose[:m])
+    out = []
+    for k in small:
+        own = faces[of == k]
+        v = np.unique(own)
+        lo = vertices[v].min(axis=0) - COVERED_M
+        hi = vertices[v].max(axis=0) + COVERED_M
+        c = cand[np.all((vertices[cand] >= lo) & (vertices[cand] <= hi), axis=1)]
+        fn = np.cross(
+            vertices[own[:, 1]] - vertices[own[:, 0]], vertices[own[:, 2]] - vertices[own[:, 0]]
+        )
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+        got = _scene(vertices, own).compute_closest_points(
+            o3d.core.Tensor(np.ascontiguousarray(vertices[c], dtype=np.float32))
+        )
+        near = np.linalg.norm(got["points"].numpy() - vertices[c], axis=1) <= COVERED_M
+        pid = got["primitive_ids"].numpy().astype(np.int64)[near]
+        # Each vertex with the normal of a face it is on.
+        at = np.zeros(n, dtype=np.int64)
+        at[own.ravel()] = np.repeat(np.arange(len(own)), 3)
+        pts, nrm = np.r_[c[near], v], np.r_[fn[pid], fn[at[v]]]
+        keep = pts < m
+        if keep.sum() >= MIN_POINTS:
+            out.append((pts[keep], nrm[keep]))
+    return out
+
+
 def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, first, stats):
     """The patches of the module docstring: (new vertices (q, 3) metres, faces (g, 3)
     numbered from ``first``). ``vertices`` (n, 3) metres and ``faces`` (f, 3): the mesh and
@@ -263,19 +319,23 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     loose[faces[faces < m]] = False
     loose &= np.linalg.norm(normals, axis=1) > 0.5
     idx = np.flatnonzero(loose)
-    if len(idx) < MIN_POINTS or len(faces) == 0 or len(origins) == 0:
+    if len(faces) == 0 or len(origins) == 0:
         return empty
-    idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
-    if len(idx) < MIN_POINTS:
-        return empty
-    nrm = _set_normals(vertices[idx], normals[idx])
-    label = _components(vertices[idx], nrm)
-    counts = np.bincount(label)
+    # The small pieces of the mesh (a few lines of a grazing face meshed among themselves,
+    # as far from the surfaces beside them as loose lines are) are sets too.
+    sets = _islands(vertices, faces, loose, m)  # (point indices (k,), unit normals (k, 3))
+    if len(idx) >= MIN_POINTS:
+        idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
+    if len(idx) >= MIN_POINTS:
+        nrm = _set_normals(vertices[idx], normals[idx])
+        label = _components(vertices[idx], nrm)
+        counts = np.bincount(label)
+        for k in np.flatnonzero(counts >= MIN_POINTS):
+            here = label == k
+            sets.append((idx[here], nrm[here]))
     found = []
-    for k in np.flatnonzero(counts >= MIN_POINTS):
-        here = label == k
-        sel = idx[here]
-        plane = _plane(vertices[sel], nrm[here])
+    for sel, nrm_s in sets:
+        plane = _plane(vertices[sel], nrm_s)
         if plane is None:
             continue
         c, normal, inl = plane
