@@ -183,7 +183,9 @@ def test_a_corner_strip_is_closed_on_both_planes_to_where_they_meet():
     v, n, loop = _corner_loop()
     cell = 0.01
     patches = P.plane_patches(v, n, loop, cell, 3.0)
-    assert len(patches) == 2 and all(pt.corner for pt in patches)
+    # The two planes' patches to the corner (and the strips from their runs to it).
+    assert len([pt for pt in patches if pt.fallback is not None]) == 2
+    assert all(pt.corner for pt in patches)
     meshes = []
     for pt in patches:
         pv, pf = P.cell_faces(pt)
@@ -311,3 +313,88 @@ def test_a_wall_patch_is_not_cancelled_by_a_parallel_face_on_the_loop():
     low = wall[:, 2] < 0.5
     d = Q.distance(Q.raycaster(mesh), wall)
     assert (d[low] <= Q.TOL_M).mean() >= 0.99 and (d <= Q.TOL_M).mean() >= 0.99
+
+
+def _chamfered_corner_loop(step=0.03):
+    """The loop of a hole in a concave vertical corner: a partition x = 0 (normal +x,
+    meshed for y >= 0.09 m) and a wall y = 0 (normal +y, meshed for x >= 0.025 m; the
+    faces the triangulation laid across the crease cut it), z 0.2 to 1.6 m; run as the
+    faces run their edges: down the partition's rim, across the foot, up the wall's rim,
+    back across the top. (vertices (L, 3), normals (L, 3), loop (L,))."""
+    z = np.arange(0.2, 1.6 + 1e-9, step)
+    k = 4
+    across = np.linspace(0.0, 1.0, k + 2)[1:-1]
+    part = np.c_[np.zeros_like(z), np.full_like(z, 0.09), z][::-1]
+    wall = np.c_[np.full_like(z, 0.025), np.zeros_like(z), z]
+    foot = np.c_[0.025 * across, 0.09 * (1 - across), np.full(k, 0.2)]
+    top = np.c_[0.025 * (1 - across), 0.09 * across, np.full(k, 1.6)]
+    v = np.concatenate([part, foot, wall, top])
+    diag = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    n = np.concatenate(
+        [
+            np.tile([1.0, 0.0, 0.0], (len(z), 1)),
+            np.tile(diag, (k, 1)),
+            np.tile([0.0, 1.0, 0.0], (len(z), 1)),
+            np.tile(diag, (k, 1)),
+        ]
+    )
+    return v, n, np.arange(len(v))
+
+
+def test_a_corner_cut_by_the_faces_across_its_crease_is_closed_to_its_line(monkeypatch):
+    # The loop passes the corner's line 2.5 cm off the partition (the wall's rim), never
+    # within 2 cm of both planes: the surfaces seen on the two planes go on to the line
+    # where they meet, the partition's 9 cm and the wall's 2.5 cm.
+    v, n, loop = _chamfered_corner_loop()
+    cell = 0.005
+    rng = np.random.default_rng(3)
+    m = 3000
+    part = np.c_[np.zeros(m), rng.uniform(0.0, 0.09, m), rng.uniform(0.2, 1.6, m)]
+    wall = np.c_[rng.uniform(0.0, 0.025, m), np.zeros(m), rng.uniform(0.2, 1.6, m)]
+    for near in (0.02, P.CORNER_NEAR_M):
+        monkeypatch.setattr(P, "CORNER_NEAR_M", near)
+        patches = P.plane_patches(v, n, loop, cell, 3.0)
+        meshes = [P.cell_faces(pt) for pt in patches]
+        if near == 0.02:  # taken as not coming to the corner: the band is left open
+            got = [Q.distance(Q._scene(*pv_pf), part) for pv_pf in meshes]
+            assert not got or (np.min(got, axis=0) <= Q.TOL_M).mean() < 0.5
+    assert meshes
+    pv = np.concatenate([x[0] for x in meshes])
+    off = np.minimum(np.abs(pv[:, 0]), np.abs(pv[:, 1]))
+    assert off.max() < 1e-9  # every vertex on the partition's plane or the wall's
+    for pts in (part, wall):
+        d = np.min([Q.distance(Q._scene(*x), pts) for x in meshes], axis=0)
+        assert (d <= Q.TOL_M).mean() >= 0.99
+    # Nothing past the corner, the rims or the top and foot by more than a cell's diagonal.
+    pad = cell * np.sqrt(2) + 1e-9
+    assert pv[:, 0].min() >= -pad and pv[:, 1].min() >= -pad
+    assert pv[:, 0].max() <= 0.025 + pad and pv[:, 1].max() <= 0.09 + pad
+    assert pv[:, 2].min() >= 0.2 - pad and pv[:, 2].max() <= 1.6 + pad
+
+
+def test_corner_strips_go_from_a_run_to_the_corner_only_into_the_hole():
+    # A partition's rim (x = 0, y = 0.3 m, z 0 to 1 m) and a wall y = 0: the strip from
+    # the rim to the corner's line covers y 0..0.3 m; the rim of faces that lie between it
+    # and the corner (into the hole pointing away, +y) gives none; nor does one farther
+    # from the corner than CORNER_MAX_M.
+    z = np.linspace(0.0, 1.0, 21)
+    run = np.c_[np.zeros_like(z), np.full_like(z, 0.3), z]
+    na, nb = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    u, w = P._axes(na)
+    c = run[0]
+    cell = 0.01
+    got = P.corner_strips(run, np.tile(-nb, (len(z), 1)), na, nb, np.zeros(3), u, w, c, cell, 3.0)
+    assert len(got) == 1
+    pt = P.Patch(c, u, w, *got[0], corner=True)
+    pv, pf = P.cell_faces(pt)
+    rng = np.random.default_rng(1)
+    band = np.c_[np.zeros(2000), rng.uniform(0, 0.3, 2000), rng.uniform(0, 1, 2000)]
+    assert (Q.distance(Q._scene(pv, pf), band) <= Q.TOL_M).mean() >= 0.99
+    pad = cell * np.sqrt(2) + 1e-9
+    assert np.abs(pv[:, 0]).max() < 1e-9
+    assert pv[:, 1].min() >= -pad and pv[:, 1].max() <= 0.3 + pad
+    away = np.tile(nb, (len(z), 1))
+    assert P.corner_strips(run, away, na, nb, np.zeros(3), u, w, c, cell, 3.0) == []
+    far = run + np.array([0.0, P.CORNER_MAX_M, 0.0])
+    into = np.tile(-nb, (len(z), 1))
+    assert P.corner_strips(far, into, na, nb, np.zeros(3), u, w, far[0], cell, 3.0) == []

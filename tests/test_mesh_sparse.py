@@ -262,3 +262,27 @@ def test_a_few_lines_meshed_apart_from_the_surfaces_beside_them_are_carried_to_t
     assert np.all(np.cross(q - p, r - p)[:, 0] > 0)
     assert nv[:, 1].min() >= -1.5 * CELL and nv[:, 1].max() <= 0.45 + 1.5 * CELL
     assert nv[:, 2].min() >= -1.5 * CELL and nv[:, 2].max() <= top + 1.5 * CELL
+
+
+def test_the_closings_agree_with_scipys():
+    # The disc's closing by distance transforms and a segment's by shifted copies give
+    # scipy's binary_closing, cell for cell (points kept a disc's radius off the border).
+    from scipy import ndimage
+
+    rng = np.random.default_rng(2)
+    for r in (4, 13, 20):
+        g = np.zeros((160, 90), dtype=bool)
+        at = rng.integers(r + 1, [160 - r - 1, 90 - r - 1], size=(60, 2))
+        g[at[:, 0], at[:, 1]] = True
+        g[40:120:11, 30:60] = True
+        a, b = np.mgrid[-r : r + 1, -r : r + 1]
+        assert np.array_equal(
+            ndimage.binary_closing(g, a * a + b * b <= r * r), sparse._close_disc(g, r)
+        )
+        t = np.arange(-r, r + 1)
+        for ang in np.radians([0.0, 22.5, 45.0, 112.5]):
+            off = np.c_[np.rint(r + t * np.cos(ang)), np.rint(r + t * np.sin(ang))].astype(int)
+            seg = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
+            seg[off[:, 0], off[:, 1]] = True
+            want = ndimage.binary_closing(g, seg)
+            assert np.array_equal(want, sparse._close_along(g, np.unique(off - r, axis=0)))

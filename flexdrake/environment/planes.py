@@ -43,6 +43,10 @@ CORNER_DEG = 45.0
 CORNER_MAX_M = 1.0
 #: Candidate planes tried per loop (at vertices spread along it).
 CANDIDATES = 48
+#: The loop comes to the corner of two planes when it passes within this of both, metres:
+#: the faces the triangulation lays across a concave crease (between the last points of
+#: the two surfaces, a few spacings apart) cut the corner by up to a few centimetres.
+CORNER_NEAR_M = 0.05
 
 
 def _runs(mask: np.ndarray) -> list[np.ndarray]:
@@ -145,6 +149,41 @@ def corner_feet(pa, ca, na, pb, cb, nb) -> np.ndarray:
     t = -((pa - cb) @ nb) / (d @ nb)
     feet = pa + t[:, None] * d
     return feet[np.abs(t) <= CORNER_MAX_M]
+
+
+def corner_strips(pa, into, na, nb, cb, u, w, c, cell_m: float, max_m: float) -> list:
+    """The strips (lo, cell_m, cells, across as :func:`_cells` gives them) between the runs
+    of plane A (through ``c``, unit normal ``na``, in-plane axes ``u``, ``w``) and its
+    concave corner with plane B (``cb``, ``nb``): ``pa`` (k, 3) metres, one run of the
+    loop in order, ``into`` (k, 3) its directions into the hole. Each stretch of the run
+    (``MIN_RUN`` vertices at least) whose surface goes on into the hole towards the corner
+    (``into`` less than 90 degrees from the way to it; a rim at an angle to the corner's
+    line is swept too, and one square to it sweeps no area), no farther than ``CORNER_MAX_M``,
+    is swept straight across to the corner's line: the surface seen on A goes on to where
+    it meets B. Call only for a concave corner (:func:`corner_feet` gives feet)."""
+    line = np.cross(na, nb)
+    d = np.cross(na, line)  # in A, square to the line
+    t = -((pa - cb) @ nb) / (d @ nb)
+    way = d[None] * np.sign(t)[:, None]
+    ok = (np.einsum("ij,ij->i", into, way) > 0.0) & (np.abs(t) <= CORNER_MAX_M)
+    ok &= np.abs(t) >= cell_m
+    out = []
+    edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if b - a < MIN_RUN:
+            continue
+        run = pa[a:b]
+        feet = run + t[a:b, None] * d
+        poly = np.concatenate([run, feet[::-1]])
+        xy = np.c_[(poly - c) @ u, (poly - c) @ w]
+        # Run as a hole's rim: clockwise about the normal (negative area).
+        area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+        if area > 0:
+            xy = xy[::-1]
+        got = _cells(xy, xy, cell_m, max_m)
+        if got is not None:
+            out.append(got)
+    return out
 
 
 def _cells(xy, pts, cell_m: float, max_m: float):
@@ -261,7 +300,7 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
     n = normals[loop]
     free = np.ones(len(loop), dtype=bool)
     cos = np.cos(np.radians(NORMAL_DEG))
-    out, found = [], []
+    out, found, runs_of = [], [], []
     for _ in range(MAX_PLANES):
         if free.sum() < MIN_RUN:
             break
@@ -279,6 +318,8 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
             break  # flat: the stage's step 6
         if len(idx) >= 2 * MIN_RUN:
             found.append((c, normal, idx))
+            runs_of.append(runs)
+    into, strips = None, []
     for a, (c, normal, idx) in enumerate(found):
         u, w = _axes(normal)
         xy = np.c_[(p - c) @ u, (p - c) @ w]
@@ -294,12 +335,22 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
         for b, (cb, nb, ib) in enumerate(found):
             if b == a:
                 continue
-            near = np.maximum(np.abs((p - c) @ normal), np.abs((p - cb) @ nb)) <= 2 * PLANE_TOL_M
+            near = np.maximum(np.abs((p - c) @ normal), np.abs((p - cb) @ nb)) <= CORNER_NEAR_M
             if near.sum() < 2:
                 continue
             q = corner_feet(p[idx], c, normal, p[ib], cb, nb)
             if len(q):
                 pts.append(np.c_[(q - c) @ u, (q - c) @ w])
+                # The strips from A's runs straight to the corner, on their own (the hole
+                # as the whole loop winds round it, seen square to A, may not hold them:
+                # a loop over several surfaces folds in projection).
+                if into is None:
+                    from flexdrake.environment.arcs import into_hole
+
+                    into = into_hole(vertices, normals, loop)
+                for r in runs_of[a]:
+                    for got in corner_strips(p[r], into[r], normal, nb, cb, u, w, c, cell_m, max_m):
+                        strips.append(Patch(c, u, w, *got, corner=True))
 
         def own(c=c, u=u, w=w, xy=wind, runs=xy[idx]):
             got = _cells(xy, runs, cell_m, max_m)
@@ -315,4 +366,4 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
         plain = own()
         if plain is not None:
             out.append(plain)
-    return out
+    return out + strips

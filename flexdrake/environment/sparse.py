@@ -84,6 +84,10 @@ MAX_CELLS = 400_000
 ISLAND_MAX = 2000
 #: ... and the fewest (two runs of a loop, ``planes.MIN_RUN`` each: not a lone face).
 ISLAND_MIN = 2 * planes.MIN_RUN
+#: Every face of a piece taken as a set lies within this of its plane, degrees (a strip
+#: of a pipe of 14 cm radius 12 cm wide turns by 50 degrees, of a tank's side of 0.48 m
+#: 28 cm wide by 34; a scan line's faces deviate by its noise over the lines' spacing).
+ISLAND_DEG = 0.5 * NORMAL_DEG
 
 
 def _components(p: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -184,11 +188,42 @@ def _plane(p: np.ndarray, n: np.ndarray):
     return c, (normal if cos.sum() >= 0 else -normal), inl
 
 
+def _close_disc(grid: np.ndarray, k: int) -> np.ndarray:
+    """The morphological closing of ``grid`` (a, b) bool with the disc of radius ``k``
+    cells (i^2 + j^2 <= k^2), by distance transforms (exact; ``grid`` empty within ``k``
+    + 1 cells of its border, as outside it)."""
+    from scipy import ndimage
+
+    grown = ndimage.distance_transform_edt(~grid) <= k
+    return ndimage.distance_transform_edt(grown) > k
+
+
+def _shifted(g: np.ndarray, a: int, b: int) -> np.ndarray:
+    """``g`` (m, n) moved by (a, b) cells, empty where it comes from outside."""
+    out = np.zeros_like(g)
+    m, n = g.shape
+    out[max(0, a) : m + min(0, a), max(0, b) : n + min(0, b)] = g[
+        max(0, -a) : m + min(0, -a), max(0, -b) : n + min(0, -b)
+    ]
+    return out
+
+
+def _close_along(grid: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """The closing of ``grid`` (m, n) bool with the symmetric structure of the cell
+    ``offsets`` (k, 2) int (a segment), outside the grid empty (as scipy's
+    ``binary_closing``), by shifted copies."""
+    grown = np.zeros_like(grid)
+    for a, b in offsets:
+        grown |= _shifted(grid, a, b)
+    out = np.ones_like(grid)
+    for a, b in offsets:
+        out &= _shifted(grown, -a, -b)
+    return out
+
+
 def _patch(c, normal, pts, cell_m: float):
     """The :class:`planes.Patch` on the plane (``c``, ``normal``) of the cells holding the
     points ``pts`` (k, 3), closed over gaps up to ``CLOSE_M``; None when empty or too big."""
-    from scipy import ndimage
-
     u, w = planes._axes(normal)
     xy = np.c_[(pts - c) @ u, (pts - c) @ w]
     r = int(np.ceil(0.5 * CLOSE_M / cell_m))
@@ -203,21 +238,14 @@ def _patch(c, normal, pts, cell_m: float):
     # Closed with a disc of radius CLOSE_M / 2 and along each of DIRECTIONS in turn (a
     # segment of 2 r + 1 cells), the results joined: a gap up to CLOSE_M across is filled
     # right up to the ends of the scan lines on either side of it (the disc alone leaves a
-    # bay at each end).
-    def disc(k):
-        a, b = np.mgrid[-k : k + 1, -k : k + 1]
-        return a * a + b * b <= k * k
-
-    # First the gaps along the lines (up to two linking voxels), then across them.
-    grid = ndimage.binary_closing(grid, disc(int(np.ceil(LINK_VOXEL_M / cell_m))))
-    closed = ndimage.binary_closing(grid, disc(r))
+    # bay at each end). First the gaps along the lines (up to two linking voxels), then
+    # across them.
+    grid = _close_disc(grid, int(np.ceil(LINK_VOXEL_M / cell_m)))
+    closed = _close_disc(grid, r)
     t = np.arange(-r, r + 1)
     for ang in np.radians(np.arange(DIRECTIONS) * 180.0 / DIRECTIONS):
-        seg = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
-        seg[np.rint(r + t * np.cos(ang)).astype(int), np.rint(r + t * np.sin(ang)).astype(int)] = (
-            True
-        )
-        closed |= ndimage.binary_closing(grid, seg)
+        seg = np.c_[np.rint(r + t * np.cos(ang)), np.rint(r + t * np.sin(ang))].astype(int) - r
+        closed |= _close_along(grid, np.unique(seg, axis=0))
     grid = closed | grid
     cells = np.argwhere(grid)
     if len(cells) == 0 or len(cells) > MAX_CELLS:
@@ -250,17 +278,15 @@ def _uncovered(mesh, p: np.ndarray) -> np.ndarray:
     return out
 
 
-def _islands(vertices, faces, loose, m) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The small pieces of the mesh ``vertices`` (n, 3), ``faces`` (f, 3), each as a set
-    (point indices (k,) below ``m``, their unit normals (k, 3)): of each connected piece
-    of ``ISLAND_MIN`` to ``ISLAND_MAX`` vertices, its vertices and the ``loose`` (n,) bool
-    points within ``COVERED_M`` of it (the points it was made of, which the planar merge
-    left unused), with the normals of the piece's nearest faces."""
-    import open3d as o3d
+def _islands(vertices, faces) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The small pieces of the mesh ``vertices`` (n, 3), ``faces`` (f, 3), each as a set of
+    points (k, 3) metres with unit normals (k, 3): of each connected piece of
+    ``ISLAND_MIN`` to ``ISLAND_MAX`` vertices and at least one ``LINK_VOXEL_M`` square of
+    area per vertex, its vertices and points spread over its faces (one per such square:
+    the planar merge leaves a few scan lines' piece with few, long faces), with their
+    faces' normals."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
-
-    from flexdrake.environment.quality import _scene
 
     n = len(vertices)
     a = np.r_[faces[:, 0], faces[:, 1]]
@@ -269,35 +295,33 @@ def _islands(vertices, faces, loose, m) -> list[tuple[np.ndarray, np.ndarray]]:
     used = np.zeros(n, dtype=bool)
     used[faces.ravel()] = True
     size = np.bincount(label[used], minlength=label.max() + 1)
-    small = np.flatnonzero((size >= ISLAND_MIN) & (size <= ISLAND_MAX))
-    if len(small) == 0:
+    small = (size >= ISLAND_MIN) & (size <= ISLAND_MAX)
+    own = faces[small[label[faces[:, 0]]]]
+    if len(own) == 0:
         return []
-    of = label[faces[:, 0]]
-    cand = np.flatnonzero(loose[:m])
-    out = []
-    for k in small:
-        own = faces[of == k]
-        v = np.unique(own)
-        lo = vertices[v].min(axis=0) - COVERED_M
-        hi = vertices[v].max(axis=0) + COVERED_M
-        c = cand[np.all((vertices[cand] >= lo) & (vertices[cand] <= hi), axis=1)]
-        fn = np.cross(
-            vertices[own[:, 1]] - vertices[own[:, 0]], vertices[own[:, 2]] - vertices[own[:, 0]]
-        )
-        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
-        got = _scene(vertices, own).compute_closest_points(
-            o3d.core.Tensor(np.ascontiguousarray(vertices[c], dtype=np.float32))
-        )
-        near = np.linalg.norm(got["points"].numpy() - vertices[c], axis=1) <= COVERED_M
-        pid = got["primitive_ids"].numpy().astype(np.int64)[near]
-        # Each vertex with the normal of a face it is on.
-        at = np.zeros(n, dtype=np.int64)
-        at[own.ravel()] = np.repeat(np.arange(len(own)), 3)
-        pts, nrm = np.r_[c[near], v], np.r_[fn[pid], fn[at[v]]]
-        keep = pts < m
-        if keep.sum() >= MIN_POINTS:
-            out.append((pts[keep], nrm[keep]))
-    return out
+    p0, p1, p2 = (vertices[own[:, i]] for i in range(3))
+    fn = np.cross(p1 - p0, p2 - p0)
+    area = 0.5 * np.linalg.norm(fn, axis=1)
+    fn /= np.maximum(2.0 * area, 1e-30)[:, None]
+    k = np.ceil(area / LINK_VOXEL_M**2).astype(np.int64)
+    at = np.repeat(np.arange(len(own)), k)
+    r = np.random.default_rng(0).random((len(at), 2))
+    flip = r.sum(axis=1) > 1.0
+    r[flip] = 1.0 - r[flip]
+    spread = p0[at] + r[:, :1] * (p1 - p0)[at] + r[:, 1:] * (p2 - p0)[at]
+    pos = np.concatenate([np.concatenate([p0, p1, p2]), spread])
+    nrm = np.concatenate([np.tile(fn, (3, 1)), fn[at]])
+    piece = label[np.r_[np.tile(own[:, 0], 3), own[at, 0]]]
+    # Sampled no more densely than one vertex per linking voxel's square (scan lines far
+    # apart, or one planar region of the merge): not a fragment of a densely seen surface.
+    sparse = np.bincount(label[own[:, 0]], area, len(size)) >= size * LINK_VOXEL_M**2
+    keep = sparse[piece]
+    pos, nrm, piece = pos[keep], nrm[keep], piece[keep]
+    if len(piece) == 0:
+        return []
+    order = np.argsort(piece, kind="stable")
+    cut = np.flatnonzero(np.diff(piece[order])) + 1
+    return [(pos[g], nrm[g]) for g in np.split(order, cut)]
 
 
 def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, first, stats):
@@ -323,7 +347,8 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
         return empty
     # The small pieces of the mesh (a few lines of a grazing face meshed among themselves,
     # as far from the surfaces beside them as loose lines are) are sets too.
-    sets = _islands(vertices, faces, loose, m)  # (point indices (k,), unit normals (k, 3))
+    # (points (k, 3), unit normals (k, 3), a piece of the mesh)
+    sets = [(pos, nrm, True) for pos, nrm in _islands(vertices, faces)]
     if len(idx) >= MIN_POINTS:
         idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
     if len(idx) >= MIN_POINTS:
@@ -332,20 +357,33 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
         counts = np.bincount(label)
         for k in np.flatnonzero(counts >= MIN_POINTS):
             here = label == k
-            sets.append((idx[here], nrm[here]))
+            sets.append((vertices[idx[here]], nrm[here], False))
     found = []
-    for sel, nrm_s in sets:
-        plane = _plane(vertices[sel], nrm_s)
+    for pos, nrm_s, piece in sets:
+        plane = _plane(pos, nrm_s)
         if plane is None:
             continue
         c, normal, inl = plane
-        pts = vertices[sel[inl]]
+        if piece and np.abs(nrm_s @ normal).min() < np.cos(np.radians(ISLAND_DEG)):
+            continue  # a piece of a curved surface (a pipe's, a tank's side), not flat
+        pts = pos[inl]
         # The mesh's vertices on the plane beside the set (the outer lines, meshed with
         # the surfaces beside them): within BESIDE_M of one of its points, the widest gap
         # the closing fills (a gap to a meshed line is one too).
         lo, hi = pts.min(axis=0) - BESIDE_M, pts.max(axis=0) + BESIDE_M
         box = np.flatnonzero(np.all((vertices[:m] >= lo) & (vertices[:m] <= hi), axis=1))
-        box = box[np.abs((vertices[box] - c) @ normal) <= FLAT_TOL_M]
+        off = np.abs((vertices[box] - c) @ normal) > FLAT_TOL_M
+        if piece and off.any():
+            # A piece of a curved surface (a sphere's, a large tank's) goes on beside it
+            # bending off its plane, its normals near the plane's; a flat face ends at the
+            # surfaces it meets (at an angle to it). Most points beside it off its plane
+            # yet facing its way: curved.
+            d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
+            near = np.isfinite(d)
+            facing = np.abs(normals[box] @ normal) >= np.cos(np.radians(NORMAL_DEG))
+            if (near & off & facing).sum() > (near & ~off).sum():
+                continue
+        box = box[~off]
         if len(box):
             d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
             pts = np.concatenate([pts, vertices[box[np.isfinite(d)]]])
