@@ -286,3 +286,54 @@ def test_the_closings_agree_with_scipys():
             seg[off[:, 0], off[:, 1]] = True
             want = ndimage.binary_closing(g, seg)
             assert np.array_equal(want, sparse._close_along(g, np.unique(off - r, axis=0)))
+
+
+def test_pieces_of_curved_surfaces_make_no_patch(monkeypatch):
+    # A strip of a pipe (radius 0.14 m, 12 cm wide: its faces turn by 50 degrees) meshed
+    # apart from the rest, and a cap of a sphere (radius 1.5 m, 0.3 m across, its faces
+    # within 6 degrees of its plane) with the sphere's points beside it bending away: no
+    # set, no patch (a flat patch there would lie up to 14 mm off the surface).
+    z = np.arange(0.0, 1.5 + 1e-9, 0.15)  # sparsely meshed, as the planar merge leaves it
+    ang = np.linspace(-0.43, 0.43, 4)
+    cols = [np.column_stack([0.14 * np.cos(a) + 0 * z, 0.14 * np.sin(a) + 0 * z, z]) for a in ang]
+    m = len(z)
+    a = np.arange(m - 1)
+    band = np.concatenate([np.c_[a, a + m, a + 1], np.c_[a + 1, a + m, a + m + 1]])
+    v = np.concatenate(cols)
+    f = np.concatenate([band + i * m for i in range(len(ang) - 1)])
+    n = v * [1.0, 1.0, 0.0] / 0.14
+    o, e = np.tile([2.0, 0.0, 0.7], (len(v), 1)), v
+    stats = {}
+    nv, _ = sparse.sparse_patches(v, f, n, o, e, 0.02, CELL, len(v), stats)
+    assert stats["sparse_sets"] == 0 and len(nv) == 0
+    # The cap: a few vertices (sparsely meshed, as the planar merge leaves it) at z up to
+    # the top of the sphere, the sphere's loose points around it out to 0.6 m.
+    rng = np.random.default_rng(6)
+    r = 1.5
+
+    def on_sphere(rho, phi):
+        return np.column_stack([rho * np.cos(phi), rho * np.sin(phi), np.sqrt(r * r - rho * rho)])
+
+    rim = on_sphere(np.full(8, 0.15), np.linspace(0, 2 * np.pi, 8, endpoint=False))
+    cap = np.concatenate([on_sphere(np.zeros(1), np.zeros(1)), rim])
+    cf = np.array([[0, 1 + i, 1 + (i + 1) % 8] for i in range(8)])
+    rho = 0.6 * np.sqrt(rng.uniform(0.0, 1.0, 4000))
+    around = on_sphere(rho, rng.uniform(0.0, 2 * np.pi, 4000))
+    v2 = np.concatenate([cap, around])
+    n2 = v2 / r
+    o2, e2 = np.zeros((len(v2), 3)), v2
+    stats = {}
+    nv, _ = sparse.sparse_patches(v2, cf, n2, o2, e2, 0.02, CELL, len(v2), stats)
+    assert len(nv) == 0
+    # The same cap on a plane (the points around it flat): a set of its own, besides the
+    # loose points'.
+    flat = np.column_stack([v2[:, 0], v2[:, 1], np.full(len(v2), r)])
+    nf = np.tile([0.0, 0.0, 1.0], (len(v2), 1))
+    above = np.tile([0.0, 0.0, 3.0], (len(v2), 1))
+    counts = []
+    for cap_max in (0, sparse.ISLAND_MAX):
+        monkeypatch.setattr(sparse, "ISLAND_MAX", cap_max)
+        stats = {}
+        sparse.sparse_patches(flat, cf, nf, above, flat, 0.02, CELL, len(v2), stats)
+        counts.append(stats["sparse_sets"])
+    assert counts[1] == counts[0] + 1

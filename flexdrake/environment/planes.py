@@ -15,6 +15,14 @@ plane (the loop's winding number about the cell is not zero). The patch never le
 plane a surface was seen on, so it never cuts through the free space between surfaces.
 The shadow stage keeps it where no scanner ray crosses it, and drops it whole when rays
 cross more than a few of its faces (a doorway seen through).
+
+Where two planes of a loop meet in a concave corner (the loop passes within
+``CORNER_NEAR_M`` of both: the faces the triangulation lays across the crease cut it by a
+few centimetres), each plane's patch goes on to the corner's line, and so does a strip
+swept straight from each stretch of its runs whose surface goes on into the hole towards
+the corner (:func:`corner_strips`), on its own: seen square to one plane, a loop that runs
+over several surfaces may fold so that its winding leaves the band by the corner out. A
+corner patch or strip is kept only where no ray crosses it.
 """
 
 from __future__ import annotations

@@ -29,6 +29,16 @@ is wider than ``LINK_M``: the lines' spacing grows as 1 / cos(incidence) along t
 lines of one set are linked where they come nearest; linking further apart would join
 sets across surfaces (the linked set must stay flat).
 
+A few lines of such a face that the triangulation did join among themselves (lines 11-13
+cm apart at 83 degrees) make a small piece of the mesh apart from the surfaces beside it,
+across gaps as wide: each connected piece of ``ISLAND_MIN`` to ``ISLAND_MAX`` vertices,
+sampled no more densely than one vertex per ``LINK_VOXEL_M`` square (a planar region the
+merge left with few, long faces, not a fragment of a densely seen surface), is a set too
+(:func:`_islands`: its vertices and points spread over its faces, with their normals),
+when flat (every face within ``ISLAND_DEG`` of its plane: not a strip of a pipe) and not
+going on beside it bending off its plane (most points within ``BESIDE_M`` off the plane
+but facing its way: a sphere's or a large tank's side).
+
 The rays decide, as for the shadow stage's fillings: a cell crossed by a ray that ends
 beyond the plane (its return more than ``LINK_TOL_M`` off it, before its last
 ``margin_m``) is dropped, and a patch crossed on more than ``CROSSED`` of its cells is
