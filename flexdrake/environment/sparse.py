@@ -29,6 +29,16 @@ is wider than ``LINK_M``: the lines' spacing grows as 1 / cos(incidence) along t
 lines of one set are linked where they come nearest; linking further apart would join
 sets across surfaces (the linked set must stay flat).
 
+A few lines of such a face that the triangulation did join among themselves (lines 11-13
+cm apart at 83 degrees) make a small piece of the mesh apart from the surfaces beside it,
+across gaps as wide: each connected piece of ``ISLAND_MIN`` to ``ISLAND_MAX`` vertices,
+sampled no more densely than one vertex per ``LINK_VOXEL_M`` square (a planar region the
+merge left with few, long faces, not a fragment of a densely seen surface), is a set too
+(:func:`_islands`: its vertices and points spread over its faces, with their normals),
+when flat (every face within ``ISLAND_DEG`` of its plane: not a strip of a pipe) and not
+going on beside it bending off its plane (most points within ``BESIDE_M`` off the plane
+but facing its way: a sphere's or a large tank's side).
+
 The rays decide, as for the shadow stage's fillings: a cell crossed by a ray that ends
 beyond the plane (its return more than ``LINK_TOL_M`` off it, before its last
 ``margin_m``) is dropped, and a patch crossed on more than ``CROSSED`` of its cells is
@@ -78,6 +88,16 @@ PLANAR = 0.001
 SPREAD = 0.02
 #: Most cells of one patch.
 MAX_CELLS = 400_000
+#: Most vertices of an island (a connected piece of the mesh taken as a set: a few scan
+#: lines of a grazing face meshed among themselves, 60-100 points each over 2 m, fewer
+#: after the planar merge) ...
+ISLAND_MAX = 2000
+#: ... and the fewest (two runs of a loop, ``planes.MIN_RUN`` each: not a lone face).
+ISLAND_MIN = 2 * planes.MIN_RUN
+#: Every face of a piece taken as a set lies within this of its plane, degrees (a strip
+#: of a pipe of 14 cm radius 12 cm wide turns by 50 degrees, of a tank's side of 0.48 m
+#: 28 cm wide by 34; a scan line's faces deviate by its noise over the lines' spacing).
+ISLAND_DEG = 0.5 * NORMAL_DEG
 
 
 def _components(p: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -178,11 +198,42 @@ def _plane(p: np.ndarray, n: np.ndarray):
     return c, (normal if cos.sum() >= 0 else -normal), inl
 
 
+def _close_disc(grid: np.ndarray, k: int) -> np.ndarray:
+    """The morphological closing of ``grid`` (a, b) bool with the disc of radius ``k``
+    cells (i^2 + j^2 <= k^2), by distance transforms (exact; ``grid`` empty within ``k``
+    + 1 cells of its border, as outside it)."""
+    from scipy import ndimage
+
+    grown = ndimage.distance_transform_edt(~grid) <= k
+    return ndimage.distance_transform_edt(grown) > k
+
+
+def _shifted(g: np.ndarray, a: int, b: int) -> np.ndarray:
+    """``g`` (m, n) moved by (a, b) cells, empty where it comes from outside."""
+    out = np.zeros_like(g)
+    m, n = g.shape
+    out[max(0, a) : m + min(0, a), max(0, b) : n + min(0, b)] = g[
+        max(0, -a) : m + min(0, -a), max(0, -b) : n + min(0, -b)
+    ]
+    return out
+
+
+def _close_along(grid: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """The closing of ``grid`` (m, n) bool with the symmetric structure of the cell
+    ``offsets`` (k, 2) int (a segment), outside the grid empty (as scipy's
+    ``binary_closing``), by shifted copies."""
+    grown = np.zeros_like(grid)
+    for a, b in offsets:
+        grown |= _shifted(grid, a, b)
+    out = np.ones_like(grid)
+    for a, b in offsets:
+        out &= _shifted(grown, -a, -b)
+    return out
+
+
 def _patch(c, normal, pts, cell_m: float):
     """The :class:`planes.Patch` on the plane (``c``, ``normal``) of the cells holding the
     points ``pts`` (k, 3), closed over gaps up to ``CLOSE_M``; None when empty or too big."""
-    from scipy import ndimage
-
     u, w = planes._axes(normal)
     xy = np.c_[(pts - c) @ u, (pts - c) @ w]
     r = int(np.ceil(0.5 * CLOSE_M / cell_m))
@@ -197,21 +248,14 @@ def _patch(c, normal, pts, cell_m: float):
     # Closed with a disc of radius CLOSE_M / 2 and along each of DIRECTIONS in turn (a
     # segment of 2 r + 1 cells), the results joined: a gap up to CLOSE_M across is filled
     # right up to the ends of the scan lines on either side of it (the disc alone leaves a
-    # bay at each end).
-    def disc(k):
-        a, b = np.mgrid[-k : k + 1, -k : k + 1]
-        return a * a + b * b <= k * k
-
-    # First the gaps along the lines (up to two linking voxels), then across them.
-    grid = ndimage.binary_closing(grid, disc(int(np.ceil(LINK_VOXEL_M / cell_m))))
-    closed = ndimage.binary_closing(grid, disc(r))
+    # bay at each end). First the gaps along the lines (up to two linking voxels), then
+    # across them.
+    grid = _close_disc(grid, int(np.ceil(LINK_VOXEL_M / cell_m)))
+    closed = _close_disc(grid, r)
     t = np.arange(-r, r + 1)
     for ang in np.radians(np.arange(DIRECTIONS) * 180.0 / DIRECTIONS):
-        seg = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
-        seg[np.rint(r + t * np.cos(ang)).astype(int), np.rint(r + t * np.sin(ang)).astype(int)] = (
-            True
-        )
-        closed |= ndimage.binary_closing(grid, seg)
+        seg = np.c_[np.rint(r + t * np.cos(ang)), np.rint(r + t * np.sin(ang))].astype(int) - r
+        closed |= _close_along(grid, np.unique(seg, axis=0))
     grid = closed | grid
     cells = np.argwhere(grid)
     if len(cells) == 0 or len(cells) > MAX_CELLS:
@@ -244,6 +288,52 @@ def _uncovered(mesh, p: np.ndarray) -> np.ndarray:
     return out
 
 
+def _islands(vertices, faces) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The small pieces of the mesh ``vertices`` (n, 3), ``faces`` (f, 3), each as a set of
+    points (k, 3) metres with unit normals (k, 3): of each connected piece of
+    ``ISLAND_MIN`` to ``ISLAND_MAX`` vertices and at least one ``LINK_VOXEL_M`` square of
+    area per vertex, its vertices and points spread over its faces (one per such square:
+    the planar merge leaves a few scan lines' piece with few, long faces), with their
+    faces' normals."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(vertices)
+    a = np.r_[faces[:, 0], faces[:, 1]]
+    b = np.r_[faces[:, 1], faces[:, 2]]
+    _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)))
+    used = np.zeros(n, dtype=bool)
+    used[faces.ravel()] = True
+    size = np.bincount(label[used], minlength=label.max() + 1)
+    small = (size >= ISLAND_MIN) & (size <= ISLAND_MAX)
+    own = faces[small[label[faces[:, 0]]]]
+    if len(own) == 0:
+        return []
+    p0, p1, p2 = (vertices[own[:, i]] for i in range(3))
+    fn = np.cross(p1 - p0, p2 - p0)
+    area = 0.5 * np.linalg.norm(fn, axis=1)
+    fn /= np.maximum(2.0 * area, 1e-30)[:, None]
+    k = np.ceil(area / LINK_VOXEL_M**2).astype(np.int64)
+    at = np.repeat(np.arange(len(own)), k)
+    r = np.random.default_rng(0).random((len(at), 2))
+    flip = r.sum(axis=1) > 1.0
+    r[flip] = 1.0 - r[flip]
+    spread = p0[at] + r[:, :1] * (p1 - p0)[at] + r[:, 1:] * (p2 - p0)[at]
+    pos = np.concatenate([np.concatenate([p0, p1, p2]), spread])
+    nrm = np.concatenate([np.tile(fn, (3, 1)), fn[at]])
+    piece = label[np.r_[np.tile(own[:, 0], 3), own[at, 0]]]
+    # Sampled no more densely than one vertex per linking voxel's square (scan lines far
+    # apart, or one planar region of the merge): not a fragment of a densely seen surface.
+    sparse = np.bincount(label[own[:, 0]], area, len(size)) >= size * LINK_VOXEL_M**2
+    keep = sparse[piece]
+    pos, nrm, piece = pos[keep], nrm[keep], piece[keep]
+    if len(piece) == 0:
+        return []
+    order = np.argsort(piece, kind="stable")
+    cut = np.flatnonzero(np.diff(piece[order])) + 1
+    return [(pos[g], nrm[g]) for g in np.split(order, cut)]
+
+
 def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, first, stats):
     """The patches of the module docstring: (new vertices (q, 3) metres, faces (g, 3)
     numbered from ``first``). ``vertices`` (n, 3) metres and ``faces`` (f, 3): the mesh and
@@ -263,29 +353,47 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     loose[faces[faces < m]] = False
     loose &= np.linalg.norm(normals, axis=1) > 0.5
     idx = np.flatnonzero(loose)
-    if len(idx) < MIN_POINTS or len(faces) == 0 or len(origins) == 0:
+    if len(faces) == 0 or len(origins) == 0:
         return empty
-    idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
-    if len(idx) < MIN_POINTS:
-        return empty
-    nrm = _set_normals(vertices[idx], normals[idx])
-    label = _components(vertices[idx], nrm)
-    counts = np.bincount(label)
+    # The small pieces of the mesh (a few lines of a grazing face meshed among themselves,
+    # as far from the surfaces beside them as loose lines are) are sets too.
+    # (points (k, 3), unit normals (k, 3), a piece of the mesh)
+    sets = [(pos, nrm, True) for pos, nrm in _islands(vertices, faces)]
+    if len(idx) >= MIN_POINTS:
+        idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
+    if len(idx) >= MIN_POINTS:
+        nrm = _set_normals(vertices[idx], normals[idx])
+        label = _components(vertices[idx], nrm)
+        counts = np.bincount(label)
+        for k in np.flatnonzero(counts >= MIN_POINTS):
+            here = label == k
+            sets.append((vertices[idx[here]], nrm[here], False))
     found = []
-    for k in np.flatnonzero(counts >= MIN_POINTS):
-        here = label == k
-        sel = idx[here]
-        plane = _plane(vertices[sel], nrm[here])
+    for pos, nrm_s, piece in sets:
+        plane = _plane(pos, nrm_s)
         if plane is None:
             continue
         c, normal, inl = plane
-        pts = vertices[sel[inl]]
+        if piece and np.abs(nrm_s @ normal).min() < np.cos(np.radians(ISLAND_DEG)):
+            continue  # a piece of a curved surface (a pipe's, a tank's side), not flat
+        pts = pos[inl]
         # The mesh's vertices on the plane beside the set (the outer lines, meshed with
         # the surfaces beside them): within BESIDE_M of one of its points, the widest gap
         # the closing fills (a gap to a meshed line is one too).
         lo, hi = pts.min(axis=0) - BESIDE_M, pts.max(axis=0) + BESIDE_M
         box = np.flatnonzero(np.all((vertices[:m] >= lo) & (vertices[:m] <= hi), axis=1))
-        box = box[np.abs((vertices[box] - c) @ normal) <= FLAT_TOL_M]
+        off = np.abs((vertices[box] - c) @ normal) > FLAT_TOL_M
+        if piece and off.any():
+            # A piece of a curved surface (a sphere's, a large tank's) goes on beside it
+            # bending off its plane, its normals near the plane's; a flat face ends at the
+            # surfaces it meets (at an angle to it). Most points beside it off its plane
+            # yet facing its way: curved.
+            d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
+            near = np.isfinite(d)
+            facing = np.abs(normals[box] @ normal) >= np.cos(np.radians(NORMAL_DEG))
+            if (near & off & facing).sum() > (near & ~off).sum():
+                continue
+        box = box[~off]
         if len(box):
             d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
             pts = np.concatenate([pts, vertices[box[np.isfinite(d)]]])
