@@ -57,8 +57,7 @@ def room_world(seed: int, grid_m: float | None):
 def clearances(world, q) -> tuple[float, float]:
     """(room, self) clearance (m) of q by the exact verifier; self without the fixed pair."""
     rep = world.verify(q)
-    with world.query() as dm:
-        pairs = dm.self_pairs(q, 0.3)
+    pairs = world.self_pairs(q, 0.3)
     slf = min(
         (s.distance_m for s in pairs if frozenset((s.link_a, s.link_b)) not in FIXED_SELF),
         default=0.3,

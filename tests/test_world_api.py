@@ -393,10 +393,10 @@ def test_every_world_keeps_the_interface(any_world, robot):
 
 def test_fast_bounds_are_stricter_and_lower(any_world, robot):
     """``check_many(exact=False)``, the planner's validity test (the field's bound and the
-    sphere-pair self screen, Drake's exact self query only where the screen cannot decide):
+    sphere-pair self screen, the exact self distance only where the screen cannot decide):
     every configuration it calls free is free by the default check, and its self clearance
-    never exceeds Drake's exact self distance (capped at the horizon). Random postures, many
-    with the arm folded onto itself (the self screen's hard cases)."""
+    never exceeds the exact self distance (``world.self_pairs``, capped at the horizon).
+    Random postures, many with the arm folded onto itself (the self screen's hard cases)."""
     rng = np.random.default_rng(47)
     Q = _random_q(robot, rng, 120, 0.3)
     fast = any_world.check_many(Q, exact=False)
@@ -404,10 +404,9 @@ def test_fast_bounds_are_stricter_and_lower(any_world, robot):
     assert not (fast.free & ~full.free).any()
     assert fast.free.sum() >= 10  # the property is not vacuous
     horizon = max(any_world.config.self_horizon_m, any_world.margin_m)
-    with any_world.query() as dm:
-        for i in np.flatnonzero(fast.free):
-            d = dm.min_self_distance(Q[i], horizon)
-            assert fast.self_clearance_m[i] <= d + 1e-9, i
+    for i in np.flatnonzero(fast.free):
+        d = min([horizon] + [s.distance_m for s in any_world.self_pairs(Q[i], horizon)])
+        assert fast.self_clearance_m[i] <= d + 1e-9, i
 
 
 def test_batched_env_gradients_match_the_single_ones(any_world, robot):

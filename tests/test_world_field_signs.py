@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from flexdrake.world.field import FieldPart, build_field, material
+from flexdrake.world.field import FieldPart, build_field
+from flexdrake.world.signs import material
 
 
 def _parts(z_min=-math.inf):
@@ -55,7 +56,7 @@ def test_every_node_has_the_sign_of_its_own_parity_test(z_min):
 def test_components_are_trimesh_s_for_closed_meshes_and_none_otherwise():
     import trimesh
 
-    from flexdrake.world.field import components
+    from flexdrake.world.signs import components
 
     parts = [
         trimesh.creation.box(extents=[1, 2, 3]),

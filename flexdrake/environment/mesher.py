@@ -40,7 +40,7 @@ from flexdrake.environment.config import MeshConfig
 from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
-from flexdrake.environment.shadow import PATCH_CELL, PATCH_CELL_M, close_shadows
+from flexdrake.environment.shadow import RAY_MARGIN_M, close_shadows, patch_cell
 from flexdrake.environment.sparse import sparse_patches
 from flexdrake.environment.triangulate import triangulate
 from flexdrake.errors import InputError, SpecError
@@ -167,15 +167,15 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
             points = np.concatenate([prep.points, new_v])
         stats.update(shadow_stats)
         # Then the faces sampled too sparsely to triangulate, on their planes (sparse.py).
-        cell = max(PATCH_CELL * spacing, PATCH_CELL_M)
+        # (the shadow stage's ray margin and patch cell)
         new_v, added = sparse_patches(
             points,
             faces,
             prep.normals,
             prep.ray_origins,
             prep.ray_ends,
-            0.02,
-            cell,
+            RAY_MARGIN_M,
+            patch_cell(spacing),
             len(points),
             stats,
         )

@@ -94,6 +94,10 @@ from flexdrake.environment.arcs import (  # noqa: F401 (arcs' names, as before)
 from flexdrake.environment.fill import _earclip, boundary_edges, boundary_loops
 from flexdrake.environment.quality import _scene
 
+#: The last stretch of a ray before its return that does not count as crossing a face
+#: (the return's noise), metres: the shadow stage's default and the sparse faces'.
+RAY_MARGIN_M = 0.02
+
 #: Only strips (at least this many times as long as wide) get a curved filling.
 ELONGATION = 3.0
 #: Holes narrower than this many times ``edge_m`` stay flat (their bulge would be small).
@@ -174,11 +178,7 @@ def crossed(
     out = np.zeros(len(faces), dtype=bool)
     if len(faces) == 0 or len(origins) == 0:
         return out
-    rcs = o3d.t.geometry.RaycastingScene()
-    rcs.add_triangles(
-        o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
-        o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)),
-    )
+    rcs = _scene(vertices, faces)
     rays, t, pid, sel = cast_before_ends(rcs, origins, ends, margin_m)
     if mesh is not None and len(sel):
         p = origins[sel] + t[sel, None] * rays[sel, 3:]
@@ -195,7 +195,7 @@ def close_shadows(
     ends: np.ndarray,
     max_width_m: float,
     edge_m: float,
-    margin_m: float = 0.02,
+    margin_m: float = RAY_MARGIN_M,
     normals: np.ndarray | None = None,
     curved: bool = True,
     flat_max_m: float = 0.0,
@@ -465,6 +465,14 @@ def close_shadows(
 #: The grid cell of the planar patches, in ``edge_m`` (at least ``PATCH_CELL_M``).
 PATCH_CELL = 1.0
 PATCH_CELL_M = 0.01
+
+
+def patch_cell(edge_m: float) -> float:
+    """The grid cell (m) of the planar patches, this stage's and the sparse faces'
+    (:mod:`.sparse`), for points ``edge_m`` apart."""
+    return max(PATCH_CELL * edge_m, PATCH_CELL_M)
+
+
 #: A patch is kept when rays cross at most this fraction of its cells (those dropped); one
 #: that goes on to a corner its runs do not reach, only when no ray crosses it.
 PATCH_CROSSED = 0.05
@@ -480,7 +488,7 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
         return np.empty((0, 3)), empty
     ring = faces[np.isin(faces, np.concatenate(loops)).any(axis=1)]
     normals = vertex_normals(vertices, ring)
-    cell = max(PATCH_CELL * edge_m, PATCH_CELL_M)
+    cell = patch_cell(edge_m)
     found = [pt for lp in loops for pt in planes.plane_patches(vertices, normals, lp, cell, max_m)]
     stats["shadow_plane_patches"] = len(found)
     if not found:

@@ -100,16 +100,29 @@ ISLAND_MIN = 2 * planes.MIN_RUN
 ISLAND_DEG = 0.5 * NORMAL_DEG
 
 
-def _components(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+def _voxel_reps(p: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """(rep, inv): the index of the first of the points ``p`` (m, 3) in each occupied voxel
+    of the grid of edge ``size`` metres through the origin (voxels in x, y, z order), and
+    each point's voxel (m,) (``keys.unique``: numpy's ``np.unique`` is slow on integers)."""
+    from flexdrake.environment.keys import unique
+
+    key = np.floor(p / size).astype(np.int64)
+    key -= key.min(axis=0)
+    span = key.max(axis=0) + 1
+    flat = (key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2]
+    _, rep, inv = unique(flat, return_index=True, return_inverse=True)
+    return rep, inv
+
+
+def _components(p: np.ndarray, n: np.ndarray, reps=None) -> np.ndarray:
     """(m,) int component of each of the points ``p`` (m, 3) with unit normals ``n``
-    (module docstring), by one representative per ``LINK_VOXEL_M`` voxel."""
+    (module docstring), by one representative per ``LINK_VOXEL_M`` voxel (``reps``: their
+    :func:`_voxel_reps`, when already made)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
-    key = np.floor(p / LINK_VOXEL_M).astype(np.int64)
-    _, rep, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inv = inv.ravel()
+    rep, inv = _voxel_reps(p, LINK_VOXEL_M) if reps is None else reps
     q, nq = p[rep], n[rep]
     pairs = cKDTree(q).query_pairs(LINK_M, output_type="ndarray")
     if len(pairs):
@@ -129,7 +142,7 @@ def _components(p: np.ndarray, n: np.ndarray) -> np.ndarray:
     return label[inv]
 
 
-def _set_normals(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+def _set_normals(p: np.ndarray, n: np.ndarray, reps=None) -> np.ndarray:
     """(m, 3) unit normals of the loose points ``p`` (m, 3) from one another: the PCA of
     the ``LINK_VOXEL_M`` voxels' representatives within ``LINK_M`` of each point's (those of
     the neighbouring scan lines too), where they spread over a plane (the smallest
@@ -141,8 +154,7 @@ def _set_normals(p: np.ndarray, n: np.ndarray) -> np.ndarray:
     to the line."""
     from scipy.spatial import cKDTree
 
-    key = np.floor(p / LINK_VOXEL_M).astype(np.int64)
-    _, rep, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    rep, inv = _voxel_reps(p, LINK_VOXEL_M) if reps is None else reps
     q = p[rep]
     tree = cKDTree(q)
     rep_n = np.full((len(q), 3), np.nan)
@@ -271,18 +283,13 @@ def _uncovered(mesh, p: np.ndarray) -> np.ndarray:
     points of a voxel whose measured one is covered are taken as covered (they are within
     the voxel's diagonal of a covered point: on a meshed surface, where the loose points
     are the ones the triangulation passed over); those of the other voxels are measured."""
-    import open3d as o3d
+    from flexdrake.environment.quality import distance
 
     def far(x, tol):
-        q = o3d.core.Tensor(np.ascontiguousarray(x, dtype=np.float32))
-        return mesh.compute_distance(q).numpy() > tol
+        return distance(mesh, x) > tol
 
-    key = np.floor(p / COVER_VOXEL_M).astype(np.int64)
-    key -= key.min(axis=0)
-    span = key.max(axis=0) + 1
-    flat = (key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2]
-    _, rep, inv = np.unique(flat, return_index=True, return_inverse=True)
-    maybe = far(p[rep], COVERED_M)[inv.ravel()]
+    rep, inv = _voxel_reps(p, COVER_VOXEL_M)
+    maybe = far(p[rep], COVERED_M)[inv]
     out = np.zeros(len(p), dtype=bool)
     out[maybe] = far(p[maybe], COVERED_M)
     return out
@@ -309,10 +316,10 @@ def _islands(vertices, faces) -> list[tuple[np.ndarray, np.ndarray]]:
     own = faces[small[label[faces[:, 0]]]]
     if len(own) == 0:
         return []
+    from flexdrake.environment.merge import face_normals
+
     p0, p1, p2 = (vertices[own[:, i]] for i in range(3))
-    fn = np.cross(p1 - p0, p2 - p0)
-    area = 0.5 * np.linalg.norm(fn, axis=1)
-    fn /= np.maximum(2.0 * area, 1e-30)[:, None]
+    fn, area = face_normals(vertices, own)
     k = np.ceil(area / LINK_VOXEL_M**2).astype(np.int64)
     at = np.repeat(np.arange(len(own)), k)
     r = np.random.default_rng(0).random((len(at), 2))
@@ -344,7 +351,7 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     from scipy.spatial import cKDTree
 
     from flexdrake.environment.quality import _scene
-    from flexdrake.environment.shadow import cast_before_ends
+    from flexdrake.environment.shadow import cast_before_ends, rectangles_of_cells
 
     empty = (np.empty((0, 3)), np.empty((0, 3), dtype=np.int64))
     stats.update(sparse_sets=0, sparse_patches=0, sparse_faces=0)
@@ -362,8 +369,9 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     if len(idx) >= MIN_POINTS:
         idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
     if len(idx) >= MIN_POINTS:
-        nrm = _set_normals(vertices[idx], normals[idx])
-        label = _components(vertices[idx], nrm)
+        reps = _voxel_reps(vertices[idx], LINK_VOXEL_M)  # the same voxels for both
+        nrm = _set_normals(vertices[idx], normals[idx], reps)
+        label = _components(vertices[idx], nrm, reps)
         counts = np.bincount(label)
         for k in np.flatnonzero(counts >= MIN_POINTS):
             here = label == k
@@ -383,30 +391,29 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
         lo, hi = pts.min(axis=0) - BESIDE_M, pts.max(axis=0) + BESIDE_M
         box = np.flatnonzero(np.all((vertices[:m] >= lo) & (vertices[:m] <= hi), axis=1))
         off = np.abs((vertices[box] - c) @ normal) > FLAT_TOL_M
+        near = np.zeros(len(box), dtype=bool)
+        if len(box):
+            d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
+            near = np.isfinite(d)
         if piece and off.any():
             # A piece of a curved surface (a sphere's, a large tank's) goes on beside it
             # bending off its plane, its normals near the plane's; a flat face ends at the
             # surfaces it meets (at an angle to it). Most points beside it off its plane
             # yet facing its way: curved.
-            d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
-            near = np.isfinite(d)
             facing = np.abs(normals[box] @ normal) >= np.cos(np.radians(NORMAL_DEG))
             if (near & off & facing).sum() > (near & ~off).sum():
                 continue
-        box = box[~off]
-        if len(box):
-            d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
-            pts = np.concatenate([pts, vertices[box[np.isfinite(d)]]])
+        pts = np.concatenate([pts, vertices[box[near & ~off]]])
         pt = _patch(c, normal, pts, cell_m)
         if pt is not None:
-            found.append((pt, c, normal))
+            found.append(pt)
     stats["sparse_sets"] = len(found)
     if not found:
         return empty
     # One cast of every ray at every cell (two faces each).
     vs, fs, owner, count = [], [], [], 0
-    for i, (pt, _, _) in enumerate(found):
-        v, f = planes.rectangles(pt, pt.cells, pt.cells + 1)
+    for i, pt in enumerate(found):
+        v, f = rectangles_of_cells(pt)
         vs.append(v)
         fs.append(f + count)
         owner.append(np.full(len(f), i))
@@ -417,13 +424,13 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     crossed = np.zeros(len(allf), dtype=bool)
     if len(sel):
         who = owner[pid[sel]]
-        cs = np.array([x[1] for x in found])[who]
-        ns = np.array([x[2] for x in found])[who]
+        cs = np.array([pt.origin for pt in found])[who]
+        ns = np.array([np.cross(pt.u, pt.w) for pt in found])[who]
         off = np.abs(np.einsum("ij,ij->i", ends[sel] - cs, ns))
         crossed[pid[sel[off > LINK_TOL_M]]] = True
     out_v, out_f, count = [], [], first
     at = 0
-    for pt, _, _ in found:
+    for pt in found:
         k = len(pt.cells)
         h = crossed[at : at + 2 * k].reshape(k, 2).any(axis=1)
         at += 2 * k

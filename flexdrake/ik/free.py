@@ -83,13 +83,14 @@ class SelfFloorCheck:
 
     def _closed_pairs(self, inspector) -> None:
         """The candidate pairs with a closed form (each geometry its own "link", posed in
-        world by SceneGraph): ``closed`` (:class:`ClosedPairs`), ``closed_ids`` [(id_A,
-        id_B)], ``closed_geoms`` (the geometries whose poses it reads)."""
+        world by SceneGraph): ``closed`` (:class:`ClosedPairs` of every candidate pair),
+        ``closed_rows`` (its rows with a closed form), ``closed_ids`` [(id_A, id_B)] of
+        those, ``closed_geoms`` (the geometries whose poses it reads)."""
         from types import SimpleNamespace
 
         from flexdrake.world.compiled_pairs import ClosedPairs
 
-        def shape(gid, slot):
+        def shape(gid, slot):  # Drake's dimensions; not _lowest_offset (an ellipsoid's box)
             s = inspector.GetShape(gid)
             name = type(s).__name__
             if name == "Box":
@@ -112,10 +113,9 @@ class SelfFloorCheck:
                     shapes.append(shape(g, len(shapes)))
             pairs.append((geoms[ga], geoms[gb]))
             ids.append((ga, gb))
-        closed = ClosedPairs(shapes, pairs)
-        keep = np.flatnonzero(closed.closed)
-        self.closed = ClosedPairs(shapes, [pairs[k] for k in keep])
-        self.closed_ids = [ids[k] for k in keep]
+        self.closed = ClosedPairs(shapes, pairs)
+        self.closed_rows = np.flatnonzero(self.closed.closed)
+        self.closed_ids = [ids[k] for k in self.closed_rows]
         self.closed_set = set(self.closed_ids)
         self.closed_geoms = list(geoms)
 
@@ -145,9 +145,8 @@ class SelfFloorCheck:
             if self.closed_ids:
                 X = [qo.GetPoseInWorld(g).GetAsMatrix4() for g in self.closed_geoms]
                 M = np.array(X)
-                d = self.closed.distances(
-                    np.arange(len(self.closed_ids)), M[:, :3, :3].copy(), M[:, :3, 3].copy()
-                )
+                R, p = M[:, :3, :3].copy(), M[:, :3, 3].copy()
+                d = self.closed.distances(self.closed_rows, R, p)
                 found += list(zip(self.closed_ids, d.tolist(), strict=True))
             for (ga, gb), d in found:
                 clearance = min(clearance, d)

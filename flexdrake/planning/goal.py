@@ -131,7 +131,7 @@ def inside_proof(world, q0, target) -> str:
     """A proof that every posture with the tcp at ``target`` (3,) touches the room, or "":
     the target lies inside material, deeper than the distance d within which the robot has
     a point at every posture (:func:`_tcp_body_reach`) plus the margin."""
-    from flexdrake.world.field import material
+    from flexdrake.world.signs import material
 
     ver = getattr(world, "verifier", None)
     sc = getattr(ver, "full", None)

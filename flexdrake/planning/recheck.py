@@ -61,8 +61,7 @@ def _parts_of_min(world, q, report) -> list[str]:
     if extra:
         return list(extra)
     try:
-        with world.query() as dm:
-            R, p = dm.link_poses(q, world.kin.link_names)
+        R, p = world.fk.one(q)
         pairs = world.self_pairs(q, max(world.config.self_horizon_m, world.margin_m))
         res, _ = world.verifier.shape_results(R[0], p[0], max(world.config.horizon_m, 0.05))
         env = min(res, key=lambda r: r.distance_m, default=None)

@@ -18,6 +18,8 @@ from functools import partial
 
 import numpy as np
 
+from flexdrake.world.reports import PlainWhenRead
+
 
 @dataclass
 class SelfPair:
@@ -32,7 +34,7 @@ class SelfPair:
     nhat_BA_W: np.ndarray | None = None
 
 
-class LazySelfPair(SelfPair):
+class LazySelfPair(PlainWhenRead, SelfPair):
     """A :class:`SelfPair` whose witness points and normal come from ``witness()`` (a
     callable returning (p_WCa (3,), p_WCb (3,), nhat_BA_W (3,))) when first read (the same
     values as computed at once). Pickles as a plain SelfPair."""
@@ -63,16 +65,6 @@ class LazySelfPair(SelfPair):
 
     def _plain(self) -> SelfPair:
         return SelfPair(self.link_a, self.link_b, self.distance_m, *self._witness())
-
-    def __eq__(self, other):  # as the plain SelfPair it stands for
-        if isinstance(other, LazySelfPair):
-            other = other._plain()
-        return self._plain() == other if isinstance(other, SelfPair) else NotImplemented
-
-    __hash__ = None
-
-    def __reduce__(self):
-        return (SelfPair, (self.link_a, self.link_b, self.distance_m, *self._witness()))
 
 
 def _drake_witness(r, R, p, frames) -> tuple:
@@ -129,9 +121,10 @@ class RobotQuery:
         self._set(q)
         return self._poses(link_names)
 
-    def set_positions(self, q: np.ndarray) -> None:
+    def set_positions(self, q: np.ndarray | None) -> None:
         """Set q (nq,) for :meth:`pair_distances`: in the context when a query first needs
-        it (a check whose pairs all have a closed form never touches Drake's context)."""
+        it (a check whose pairs all have a closed form never touches Drake's context);
+        None drops a pending one."""
         self._pending = q
 
     def _set(self, q: np.ndarray) -> None:
@@ -154,30 +147,12 @@ class RobotQuery:
         M = np.array([X[i].GetAsMatrix4() for i in index])  # (n, 4, 4)
         return M[None, :, :3, :3].copy(), M[None, :, :3, 3].copy()
 
-    def poses_and_self(
-        self, q: np.ndarray, link_names: list[str], max_distance: float, detail_below: float
-    ):
-        """:meth:`link_poses` and the robot-robot clearance at q in one kinematics update.
-
-        Returns (R (1, n, 3, 3), p (1, n, 3), d, pairs): d the smallest robot-robot signed
-        distance (m; ``max_distance`` if none closer, exact as :meth:`self_pairs`) and pairs
-        the :class:`SelfPair` closer than ``detail_below`` (m)."""
-        self._set(q)
-        R, p = self._poses(link_names)
-        qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        best = float(max_distance)
-        out = []
-        for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):
-            d = float(r.distance)
-            best = min(best, d)
-            if d < detail_below:
-                out.append(self._pair(qo, r))
-        return R, p, best, out
-
     def pair_distances(self, geometry_pairs, max_distance: float, detail_below: float, poses=None):
         """The exact signed distances of the given SceneGraph geometry pairs (id_A, id_B) at
         the configuration already set in the context (:meth:`link_poses`): (d, pairs) as
-        :meth:`poses_and_self` over those pairs alone (d: ``max_distance`` if none closer).
+        Drake's query of those pairs alone: d the smallest signed distance (m;
+        ``max_distance`` if none closer), pairs the :class:`SelfPair` closer than
+        ``detail_below`` (m).
 
         poses : (R (n, 3, 3), p (n, 3), frames) the link poses at that configuration and
             :meth:`geometry_frames` of their names: the witness points from them (numpy)
@@ -233,14 +208,6 @@ class RobotQuery:
             self.plant.world_frame(),
         )
 
-    def self_pairs(self, q: np.ndarray, max_distance: float) -> list[SelfPair]:
-        """Robot-robot pairs closer than ``max_distance`` (m) at ``q``, exact (SceneGraph)."""
-        self._set(q)
-        qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        return [
-            self._pair(qo, r) for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance)
-        ]
-
     def _pair(self, qo, r) -> SelfPair:
         X_WA = qo.GetPoseInWorld(r.id_A)
         X_WB = qo.GetPoseInWorld(r.id_B)
@@ -252,12 +219,3 @@ class RobotQuery:
             X_WB.multiply(r.p_BCb),
             np.asarray(r.nhat_BA_W, float).reshape(3),
         )
-
-    def min_self_distance(self, q: np.ndarray, max_distance: float) -> float:
-        """Smallest robot-robot signed distance (m) at ``q``; ``max_distance`` if none closer."""
-        self._set(q)
-        qo = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        best = max_distance
-        for r in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):
-            best = min(best, r.distance)
-        return float(best)

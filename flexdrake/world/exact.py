@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.world.field import F32_EPS_M, material
+from flexdrake.world.field import F32_EPS_M
+from flexdrake.world.signs import material
 
 #: points per vectorised block of the unknown-voxel search (points x window voxels)
 _BLOCK = 2_000_000

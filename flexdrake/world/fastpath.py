@@ -209,68 +209,48 @@ class FastPath:
         else:
             is_unknown = None
         names = self.kin.link_names
-        lists = None
+        # plain lists: a check has about ten raw contacts (numpy's calls cost more)
+        links, lows, floors = link_all.tolist(), lb.tolist(), floor_nodes.tolist()
+        skip = is_unknown.tolist() if is_unknown is not None else [False] * len(links)
         for floor in (False, True):
             sc = self.verifier.floor if floor else self.verifier.full
             if sc is None:
                 continue
+            keep = [f == floor and not u for f, u in zip(floors, skip, strict=True)]
+            if not any(keep):
+                continue
             if len(sc.names) == 1:  # one part: each link's lowest sphere alone is kept
-                if lists is None:  # (plain lists: a check has about ten raw contacts)
-                    skip = is_unknown.tolist() if is_unknown is not None else None
-                    lists = (link_all.tolist(), lb.tolist(), floor_nodes.tolist(), skip)
-                best = _lowest_per_link(*lists, floor)
-                if not best:
-                    continue
-                sel = [best[li] for li in sorted(best)]
+                sel = _lowest_per_key(links, lows, keep)
                 # its name is known: the points on the mesh found when first read
                 pts = DeferredPoints(sc.scene, centre[sel])
                 part = sc.names[0]
                 for j, k in enumerate(sel):
                     point = partial(pts.get, j)
-                    out.append(
-                        LazyContact(names[lists[0][k]], part, "environment", lists[1][k], point)
-                    )
+                    out.append(LazyContact(names[links[k]], part, "environment", lows[k], point))
                 continue
-            want = floor_nodes == floor
-            if is_unknown is not None:
-                want &= ~is_unknown
-            sel = np.flatnonzero(want)
-            if not len(sel):
-                continue
+            sel = [k for k, w in enumerate(keep) if w]
             res = sc.scene.compute_closest_points(o3d.core.Tensor(centre[sel].astype(np.float32)))
             cp = res["points"].numpy().astype(float)
-            gid = res["geometry_ids"].numpy().astype(np.int64)
-            link = link_all[sel]
-            lb_s = lb[sel]
-            first = _first_of_groups(link * (len(sc.names) + 1) + gid, lb_s)
-            for i in first.tolist():
+            gid = res["geometry_ids"].numpy().astype(np.int64).tolist()
+            n = len(sc.names) + 1
+            keys = [links[k] * n + g for k, g in zip(sel, gid, strict=True)]
+            for i in _lowest_per_key(keys, [lows[k] for k in sel], None):
+                k = sel[i]
                 out.append(
-                    Contact(names[link[i]], sc.names[gid[i]], "environment", float(lb_s[i]), cp[i])
+                    Contact(names[links[k]], sc.names[gid[i]], "environment", lows[k], cp[i])
                 )
         out.sort(key=lambda c: c.distance_m)
         return out
 
 
-def _lowest_per_link(links: list, lows: list, floors: list, skip, floor: bool) -> dict:
-    """{link: index of its lowest entry} over the entries whose floor flag is ``floor`` and
-    that ``skip`` (None, or a flag per entry) does not mark; the first of equal lows."""
+def _lowest_per_key(keys: list, lows: list, keep: list | None) -> list[int]:
+    """Indices of the lowest entry of each distinct key (the first of equal lows), by key,
+    over the entries ``keep`` marks (None: all)."""
     best: dict = {}
-    for k, (li, d, f) in enumerate(zip(links, lows, floors, strict=True)):
-        if f != floor or (skip is not None and skip[k]):
+    for k, (key, d) in enumerate(zip(keys, lows, strict=True)):
+        if keep is not None and not keep[k]:
             continue
-        j = best.get(li)
+        j = best.get(key)
         if j is None or d < lows[j]:
-            best[li] = k
-    return best
-
-
-def _first_of_groups(key: np.ndarray, value: np.ndarray) -> np.ndarray:
-    """Indices of the smallest ``value`` of each distinct ``key`` (both (n,)), by key."""
-    if len(key) == 1:
-        return np.zeros(1, np.int64)
-    order = np.lexsort((value, key))
-    k = key[order]
-    keep = np.empty(len(k), bool)
-    keep[0] = True
-    np.not_equal(k[1:], k[:-1], out=keep[1:])
-    return order[keep]
+            best[key] = k
+    return [best[key] for key in sorted(best)]

@@ -29,11 +29,9 @@ import numpy as np
 
 from flexdrake.errors import InputError
 from flexdrake.world.lattice import edt, occupied_nodes
-from flexdrake.world.signs import (  # noqa: F401 (components, material: their old home)
+from flexdrake.world.signs import (
     F32_EPS_M,
     _material_nodes,
-    components,
-    material,
 )
 
 _BITS = np.array(

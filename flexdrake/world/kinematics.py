@@ -141,14 +141,5 @@ class Kinematics:
             p[:, s.link] = pp + np.einsum("mij,mj->mi", Rp, ppc)
         return R, p
 
-    def compiled(self):
-        """The same poses compiled (:class:`.compiled_kin.CompiledKinematics`, made once)."""
-        c = self.__dict__.get("_compiled")
-        if c is None:
-            from flexdrake.world.compiled_kin import CompiledKinematics
-
-            c = self._compiled = CompiledKinematics(self)
-        return c
-
     def link_index(self, name: str) -> int:
         return self.link_names.index(name)

@@ -55,35 +55,15 @@ def clip_above(V: np.ndarray, F: np.ndarray, z: float) -> tuple[np.ndarray, np.n
 
 def edt(features: np.ndarray, h: float) -> np.ndarray:
     """Euclidean distance (float32, m) from every node of a lattice of spacing ``h`` to the
-    nearest True node of ``features`` (a bool array); +inf everywhere without one. The same
-    values as ``scipy.ndimage.distance_transform_edt(~features, sampling=h)`` (exact on the
-    nodes; rounded to float32), at a fraction of its time and memory: in 3-D compiled (three
-    exact 1-D passes, :func:`.lattice_kernels.squared_edt`), else the feature transform gives
-    the nearest node, and its squared index offset is summed in int32."""
+    nearest True node of ``features`` (a 3-D bool array); +inf everywhere without one. The
+    same values as ``scipy.ndimage.distance_transform_edt(~features, sampling=h)`` (exact on
+    the nodes; rounded to float32), at a fraction of its time and memory: compiled, three
+    exact 1-D passes (:func:`.lattice_kernels.squared_edt`)."""
     if not features.any():
         return np.full(features.shape, np.inf, np.float32)
-    if features.ndim == 3:  # compiled (:mod:`.lattice_kernels`): the same values
-        from flexdrake.world.lattice_kernels import squared_edt
+    from flexdrake.world.lattice_kernels import squared_edt
 
-        out = np.sqrt(squared_edt(np.ascontiguousarray(features)))
-        out *= h
-        return out.astype(np.float32)
-    from scipy import ndimage
-
-    ft = ndimage.distance_transform_edt(~features, return_distances=False, return_indices=True)
-    d2 = None
-    for a in range(features.ndim):
-        shape = [1] * features.ndim
-        shape[a] = -1
-        f = ft[a]
-        f -= np.arange(features.shape[a], dtype=f.dtype).reshape(shape)
-        np.multiply(f, f, out=f)
-        if d2 is None:
-            d2 = f
-        else:
-            d2 += f
-    del ft
-    out = np.sqrt(d2, dtype=np.float64)
+    out = np.sqrt(squared_edt(np.ascontiguousarray(features)))
     out *= h
     return out.astype(np.float32)
 

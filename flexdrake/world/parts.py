@@ -67,6 +67,8 @@ def sign_rule(mesh) -> str:
     once, and so does its reverse (each edge has two faces, on opposite turns), as trimesh's
     ``is_watertight and is_winding_consistent``, compiled (a tenth of trimesh's time at 10^6
     faces in numpy, less again compiled); trimesh decides meshes with degenerate edges."""
+    from flexdrake.world.lattice_kernels import closed_and_wound, volume6
+
     F = np.asarray(mesh.faces, np.int64)
     if len(F) == 0:
         return "surface"
@@ -77,13 +79,9 @@ def sign_rule(mesh) -> str:
         except Exception:
             closed = False
     else:  # compiled (:func:`.lattice_kernels.closed_and_wound`)
-        from flexdrake.world.lattice_kernels import closed_and_wound
-
         closed = bool(closed_and_wound(np.ascontiguousarray(F), int(F.max()) + 1))
     if not closed:
         return "surface"
-    from flexdrake.world.lattice_kernels import volume6
-
     volume = volume6(np.ascontiguousarray(mesh.vertices, float), np.ascontiguousarray(F)) / 6.0
     return "solid" if volume > 0 else "hollow"
 

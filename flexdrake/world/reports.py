@@ -79,7 +79,28 @@ class DeferredPoints:
         return self._points[i].copy()
 
 
-class LazyContact(Contact):
+class PlainWhenRead:
+    """For a lazy stand-in of a plain dataclass result (``_plain()`` computes the deferred
+    fields and returns the plain object): equal to what it stands for, unhashable as the
+    dataclass is, and pickled and copied as the plain object."""
+
+    def _plain(self):
+        raise NotImplementedError
+
+    def __eq__(self, other):
+        if isinstance(other, PlainWhenRead):
+            other = other._plain()
+        plain = self._plain()
+        return plain == other if isinstance(other, type(plain)) else NotImplemented
+
+    __hash__ = None
+
+    def __reduce__(self):
+        plain = self._plain()
+        return (type(plain), tuple(getattr(plain, f) for f in plain.__dataclass_fields__))
+
+
+class LazyContact(PlainWhenRead, Contact):
     """A :class:`Contact` whose ``point_W`` is given as a function of no arguments (e.g. one
     point of a :class:`DeferredPoints`, or a self pair's witness point), called when the
     point is first read: the same point as an eager query's. Pickles and copies as a plain
@@ -98,16 +119,6 @@ class LazyContact(Contact):
 
     def _plain(self) -> Contact:
         return Contact(self.link, self.other, self.kind, self.distance_m, self.point_W)
-
-    def __eq__(self, other):  # as the plain Contact it stands for
-        if isinstance(other, LazyContact):
-            other = other._plain()
-        return self._plain() == other if isinstance(other, Contact) else NotImplemented
-
-    __hash__ = None
-
-    def __reduce__(self):
-        return (Contact, (self.link, self.other, self.kind, self.distance_m, self.point_W))
 
 
 @dataclass

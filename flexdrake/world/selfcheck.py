@@ -196,13 +196,14 @@ def _closed_witness(table, k, R, p) -> tuple:
 
 
 def self_distance(world, dm, R, p, horizon: float, detail_below: float):
-    """The robot-robot clearance at the configuration set in ``dm`` (a RobotQuery; link poses
-    R (nl, 3, 3), p (nl, 3)): (d, pairs) as :meth:`RobotQuery.poses_and_self` (d exact,
-    capped at ``horizon``; pairs closer than ``detail_below``), exact (:func:`exact_rows`)
-    pair by pair where the sphere bound (:func:`flexdrake.world.compiled._self_core`) does
-    not rule a pair out: every pair whose bound is below the margin (the contacts come from
-    them), then the others in the order of their bounds while a bound is below the smallest
-    distance found (an unasked pair lies at least its bound away: it is not nearer)."""
+    """The robot-robot clearance at the configuration set in ``dm`` (a RobotQuery; link poses R
+    (nl, 3, 3), p (nl, 3)): (d, pairs), d the smallest robot-robot signed distance (m, exact,
+    capped at ``horizon``) and pairs the :class:`SelfPair` closer than ``detail_below``; exact
+    (:func:`exact_rows`) pair by pair where the sphere bound
+    (:func:`flexdrake.world.compiled._self_core`) does not rule a pair out: every pair whose
+    bound is below the margin (the contacts come from them), then the others in the order of
+    their bounds while a bound is below the smallest distance found (an unasked pair lies at
+    least its bound away: it is not nearer)."""
     kern = world._kernels
     lo = kern.self_one(R, p, world.margin_m, horizon, TIGHT_BUDGET)[0]
     # the closed-form rows' values are exact: their smallest is known; the rest are bounds

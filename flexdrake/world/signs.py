@@ -46,9 +46,7 @@ def components(V: np.ndarray, F: np.ndarray) -> list[tuple[np.ndarray, np.ndarra
     new = np.full(len(V), -1, np.int64)
     for faces in np.split(by, cuts):
         Fc = F[faces]
-        used = np.zeros(len(V), bool)
-        used[Fc.reshape(-1)] = True
-        keep = np.flatnonzero(used)  # what np.unique gives, without its sort
+        keep = np.unique(Fc)  # this component's vertices (sorted), not a pass over all of V
         new[keep] = np.arange(len(keep))
         out.append((V[keep], new[Fc]))
     return out

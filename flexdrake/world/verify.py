@@ -34,9 +34,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexdrake.world.field import F32_EPS_M, FieldPart, material
+from flexdrake.world.field import F32_EPS_M, FieldPart
 from flexdrake.world.intersect import TriangleIndex, extent, triangle_depth
 from flexdrake.world.shapes import RobotShape, signed_distance, surface_samples
+from flexdrake.world.signs import material
 
 #: the figure (m, negative) of a contact proven by a crossing triangle whose depth the
 #: samples cannot resolve

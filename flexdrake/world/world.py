@@ -161,7 +161,10 @@ class World(FastPath, ManyChecks):
         lap = _Laps(self.build_times_s)
         stages = _stages(4, "world")
         self.kin: Kinematics = robot.cached("world.kinematics", lambda: Kinematics(robot))
-        self.fk = self.kin.compiled()  # the same poses compiled: check, check_many
+        # the same poses compiled: check, check_many (cached per robot, as the kinematics)
+        from flexdrake.world.compiled_kin import CompiledKinematics
+
+        self.fk = robot.cached("world.fk", lambda: CompiledKinematics(self.kin))
         self.shapes = robot.cached("world.shapes", lambda: robot_shapes(robot, self.kin.link_names))
         key = ("world.sphere_tree", float(config.leaf_overshoot_m), float(config.root_size_m))
         self.tree: SphereTree = robot.cached(
@@ -336,7 +339,7 @@ class World(FastPath, ManyChecks):
         try:
             yield dm
         finally:
-            dm._pending = None  # positions left unapplied stay with their user
+            dm.set_positions(None)  # positions left unapplied stay with their user
             with self._lock:
                 self._pool.append(dm)
 
