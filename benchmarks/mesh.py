@@ -40,6 +40,8 @@ both too. Per room and input: time, its ratio to the peer's, faces, the visible 
 within 10 mm (coverage), the scan points within 10 mm, the rays from inside stopped (all,
 and those ending on surface a station sees), phantom hits and doorway rays passing
 (:func:`flexdrake.environment.quality.room_report`); then the median and the worst room.
+Before the first room, each mesher meshes a small scan once, untimed (one-off imports and
+compiled kernels loaded from numba's cache would fall on the first room alone).
 """
 
 from __future__ import annotations
@@ -305,6 +307,20 @@ def _without_poses(clouds):
     return PointCloud(points=np.concatenate([c.points for c in clouds]), source="ply")
 
 
+def _warm_up(gen, virtual, seed, peer):
+    """Mesh a small scan of room ``seed`` once with each mesher, untimed: the first mesh of a
+    process pays one-off costs (imports of trimesh and Open3D's modules, numba's compiled
+    kernels loaded from their cache) that would otherwise fall on the first room alone."""
+    room = gen.plant_room(seed, n_stations=ROOM_LAYOUTS[0])
+    small = virtual.scan(
+        room.scene, room.stations_W, virtual.VirtualScanConfig(target_points=50_000), seed=seed
+    )
+    for cloud in (small, _without_poses(small)):
+        run(cloud, "paper", 1)
+        if peer:
+            run_o3d_poisson(cloud, 1)
+
+
 def rooms(n_rooms, first_seed, n_points, peer=True, peer_bare=True):
     """The rooms table (module docstring): per room, input and mesher, then the median and
     the worst room of each measure (the worst: the lowest, the highest for phantom hits and
@@ -324,6 +340,7 @@ def rooms(n_rooms, first_seed, n_points, peer=True, peer_bare=True):
         f"rooms: {n_rooms} from seed {first_seed}; {n_points:,} points each; "
         f"peer: Open3D normals + Poisson d9 on the same input\n"
     )
+    _warm_up(gen, virtual, first_seed, peer)
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
     table = []  # (input, mesher, ratio, report)
