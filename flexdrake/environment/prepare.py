@@ -498,9 +498,9 @@ def outlier_mask(
     def ref(s):
         r = mean[idx[s, :k]]
         if normals is not None:
-            rows = np.arange(n)[s]
-            c = np.abs(np.einsum("cj,ckj->ck", normals[rows], normals[idx[s, :k]]))
-            agree = c >= np.cos(np.pi / 4)
+            from flexdrake.environment.agreement import agreeing
+
+            agree = agreeing(normals, np.arange(n)[s], idx[s, :k], np.cos(np.pi / 4))
             r = np.where(agree | ~agree.any(axis=1, keepdims=True), r, np.nan)
         return _local_median(r)
 

@@ -33,17 +33,23 @@ WIDER = 4
 ROUNDS = 2
 
 
+#: The cosine of DISAGREE_DEG.
+_COS_AGREE = float(np.cos(np.radians(DISAGREE_DEG)))
+
+
 def _agree(normals: np.ndarray, rows: np.ndarray, nb: np.ndarray) -> np.ndarray:
     """(c, k) bool: neighbours ``nb`` (c, k) whose unsigned normal is within DISAGREE_DEG
-    of their row's."""
-    c = np.abs(np.einsum("cj,ckj->ck", normals[rows], normals[nb]))
-    return c >= np.cos(np.radians(DISAGREE_DEG))
+    of their row's (compiled: :mod:`.agreement`)."""
+    from flexdrake.environment.agreement import agreeing
+
+    return agreeing(normals, rows, nb, _COS_AGREE)
 
 
 def own_sheet(coords, idx, dist, nns, rel, ks: int, normals, planarity) -> int:
     """Rows of ``idx``, ``dist`` (n, m) and ``normals`` (n, 3), ``planarity`` (n,) redone in
     place (module docstring); ``coords`` the per-axis float32 columns, ``nns``/``rel`` the
     Open3D search and its points. Returns the number of rows redone."""
+    from flexdrake.environment.agreement import agreeing_count
     from flexdrake.environment.pca import CHUNK, TRUSTED_PLANARITY
     from flexdrake.environment.pca import pca_normals as _pca_normals
     from flexdrake.environment.triangulate import parallel_map, split_map
@@ -54,8 +60,9 @@ def own_sheet(coords, idx, dist, nns, rel, ks: int, normals, planarity) -> int:
     for _ in range(ROUNDS):
 
         def find(s):
-            rows = np.arange(n)[s]
-            return _agree(normals, rows, idx[s].astype(np.int64)).mean(axis=1) < AGREE_SHARE
+            # Fewer than AGREE_SHARE of the row's m kept neighbours agree.
+            count = agreeing_count(normals, np.arange(n)[s], idx[s], _COS_AGREE)
+            return count < AGREE_SHARE * m
 
         todo = np.flatnonzero(split_map(find, n))
         if len(todo) == 0:
