@@ -1,11 +1,12 @@
 """The compiled kernels of the neighbour stage against the numpy they replace
-(environment/agreement.py)."""
+(environment/agreement.py, compiled_pca.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from flexdrake.environment.agreement import agreeing, agreeing_count
+from flexdrake.environment.pca import pca_normals, smallest_eigenvector
 
 
 def _unit_normals(rng, n):
@@ -46,3 +47,93 @@ def test_agreement_is_the_numpy_einsum_test():
     # Empty inputs.
     assert agreeing(normals, rows[:0], nb[:0], 0.5).shape == (0, k)
     assert agreeing_count(normals, rows[:0], nb[:0], 0.5).shape == (0,)
+
+
+def _numpy_pca_normals(cols, rows, nb, d, drop=None):
+    """pca.pca_normals as it was in numpy (before compiled_pca), the reference."""
+    d = d.astype(np.float32, copy=False)
+    if drop is None:
+        sigma = np.maximum(d.mean(axis=1, keepdims=True), np.float32(1e-12))
+        w = np.exp(np.float32(-0.5) * (d / sigma) ** 2)
+    else:
+        keep = ~drop
+        cnt = np.maximum(keep.sum(axis=1, keepdims=True), 1).astype(np.float32)
+        sigma = np.maximum((d * keep).sum(axis=1, keepdims=True) / cnt, np.float32(1e-12))
+        w = np.exp(np.float32(-0.5) * (d / sigma) ** 2) * keep
+    with np.errstate(invalid="ignore"):
+        w /= w.sum(axis=1, keepdims=True)
+    comps = [col[nb] - col[rows][:, None] for col in cols]
+    wc = [w * q for q in comps]
+    mean = [x.sum(axis=1) for x in wc]
+    c = {}
+    for a in range(3):
+        for b in range(a, 3):
+            c[a, b] = np.einsum("ck,ck->c", wc[a], comps[b]).astype(np.float64) - (
+                mean[a].astype(np.float64) * mean[b]
+            )
+    return smallest_eigenvector(c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2])
+
+
+def _cloud_and_neighbours(rng, n, k):
+    """A noisy plane with a crease, collinear points (a line) and exact duplicates; the k
+    nearest of each point (itself first) by brute force per row."""
+    from scipy.spatial import cKDTree
+
+    p = rng.uniform(-1, 1, (n, 3)) * [1.0, 1.0, 0.01]
+    p[: n // 4, 2] = np.abs(p[: n // 4, 0])  # a crease
+    p[n // 4 : n // 4 + 60] = np.c_[np.linspace(2, 3, 60), np.full(60, 2.0), np.full(60, 2.0)]
+    p[-40:] = p[-80:-40]  # duplicates
+    cols = [np.ascontiguousarray(p[:, a] - p[:, a].mean(), dtype=np.float32) for a in range(3)]
+    d, nb = cKDTree(p).query(p, k)
+    nb[:, 0] = np.arange(n)  # (a duplicate may come first)
+    d[:, 0] = 0.0
+    return cols, nb, d.astype(np.float32)
+
+
+def test_compiled_pca_is_the_numpy_pca():
+    import platform
+
+    rng = np.random.default_rng(3)
+    n = 3000
+    # x86-64: numpy's sums and einsum (baseline SIMD, no fused multiply-add) to the bit.
+    exact = platform.machine().lower() in ("x86_64", "amd64")
+    for k in (51, 7, 13, 201):  # one block, below 8, a tail of 4, above 128 (two halves)
+        cols, nb, d = _cloud_and_neighbours(rng, n, k)
+        rows = np.arange(n)
+        drop = rng.random(nb.shape) < 0.4
+        drop[:, 0] = False
+        drop[:20] = True  # all dropped: no weight at all
+        drop[20:40, 1:] = True  # only the point itself
+        for nbi in (nb, nb.astype(np.int32)):
+            for dr in (None, drop):
+                vec, pl = pca_normals(cols, rows, nbi, d, dr)
+                ref_vec, ref_pl = _numpy_pca_normals(cols, rows, nb, d, dr)
+                assert vec.shape == (n, 3) and pl.shape == (n,)
+                if exact:
+                    assert np.array_equal(vec, ref_vec, equal_nan=True)
+                    assert np.array_equal(pl, ref_pl, equal_nan=True)
+                else:  # float32 sums in another order: well-conditioned rows alike
+                    good = np.isfinite(ref_pl) & (ref_pl < 0.01)
+                    cos = np.abs(np.einsum("ij,ij->i", vec[good], ref_vec[good]))
+                    assert (cos > 1 - 1e-6).all()
+                    np.testing.assert_allclose(pl, ref_pl, atol=1e-5)
+            # No weight: NaN planarity (as numpy's); a single point: a unit vector, 0.
+            assert np.isnan(pca_normals(cols, rows, nbi, d, drop)[1][:20]).all()
+            v1, p1 = pca_normals(cols, rows[20:40], nbi[20:40], d[20:40], drop[20:40])
+            assert np.allclose(np.linalg.norm(v1, axis=1), 1.0) and (p1 == 0).all()
+    # Known geometry: points on the plane z = 0.3 x give its normal, planarity 0 up to the
+    # float32 offsets' rounding (relative 6e-8).
+    g = np.random.default_rng(4).uniform(-1, 1, (400, 2))
+    plane = np.c_[g, 0.3 * g[:, 0]]
+    cols, nb, d = _neighbours_of(plane, 30)
+    vec, pl = pca_normals(cols, np.arange(400), nb, d)
+    want = np.array([-0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0)
+    assert (np.abs(vec @ want) > 1 - 1e-6).all() and (pl < 1e-6).all()
+
+
+def _neighbours_of(p, k):
+    from scipy.spatial import cKDTree
+
+    cols = [np.ascontiguousarray(p[:, a] - p[:, a].mean(), dtype=np.float32) for a in range(3)]
+    d, nb = cKDTree(p).query(p, k)
+    return cols, nb, d.astype(np.float32)

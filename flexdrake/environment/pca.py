@@ -29,18 +29,12 @@ def pca_normals(cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np.
         cnt = np.maximum(keep.sum(axis=1, keepdims=True), 1).astype(np.float32)
         sigma = np.maximum((d * keep).sum(axis=1, keepdims=True) / cnt, np.float32(1e-12))
         w = np.exp(np.float32(-0.5) * (d / sigma) ** 2) * keep
-    w /= w.sum(axis=1, keepdims=True)
-    # Per-coordinate (c, k) arrays: broadcasting over a trailing axis of 3 is slow in numpy.
-    comps = [col[nb] - col[rows][:, None] for col in cols]
-    wc = [w * q for q in comps]
-    mean = [x.sum(axis=1) for x in wc]
-    c = {}
-    for a in range(3):
-        for b in range(a, 3):
-            c[a, b] = np.einsum("ck,ck->c", wc[a], comps[b]).astype(np.float64) - (
-                mean[a].astype(np.float64) * mean[b]
-            )
-    return smallest_eigenvector(c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2])
+    # The weighted covariances, compiled (numpy's arithmetic: :mod:`.compiled_pca`).
+    from flexdrake.environment.compiled_pca import covariances
+
+    c = np.empty((6, len(rows)))
+    covariances(cols[0], cols[1], cols[2], rows, nb, w, c)
+    return smallest_eigenvector(*c)
 
 
 def smallest_eigenvector(a00, a01, a02, a11, a12, a22):

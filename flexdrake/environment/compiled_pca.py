@@ -1,0 +1,153 @@
+"""The compiled (numba) weighted covariances of :func:`flexdrake.environment.pca.pca_normals`.
+
+It replaces the numpy of the neighbourhoods' per-coordinate (c, k) float32 arrays (three
+gathers of the neighbours' coordinates, their offsets, the weighted offsets, their sums and
+six einsums: about ten (c, k) temporaries per chunk) with one loop per row and buffers of k
+entries: a chunk of 2 x 10^4 rows of 51 neighbours of a plant room (seed 1001) took 60 ms
+of CPU in numpy, 18-26 ms with this (the Gaussian weights stay numpy's exp, before; the
+eigenvectors numpy's closed form, after).
+
+The arithmetic is numpy's, operation for operation, so that the normals are the same to the
+bit: float32 offsets, weights and products; row sums in numpy's pairwise order (eight
+partial sums, then ((0 + 1) + (2 + 3)) + ((4 + 5) + (6 + 7)), then the rest; halves above
+128 entries); the einsum dot products of two rows in the order of its baseline SIMD loop
+(x86-64-v2: four lanes, blocks of 16 summed last to first, no fused multiply-add, then
+(0 + 1) + (2 + 3)); the covariance entries in float64. numba compiles on first use
+(``cache=True``: once per machine).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: Entries summed in one block by numpy's pairwise summation (``PW_BLOCKSIZE``).
+_PW_BLOCK = 128
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _block(x, s, n):
+    """numpy's pairwise sum (float32) of ``x[s : s + n]``, n <= ``_PW_BLOCK``."""
+    if n < 8:
+        res = np.float32(-0.0)
+        for i in range(s, s + n):
+            res += x[i]
+        return res
+    a0, a1, a2, a3 = x[s], x[s + 1], x[s + 2], x[s + 3]
+    a4, a5, a6, a7 = x[s + 4], x[s + 5], x[s + 6], x[s + 7]
+    i = 8
+    stop = n - n % 8
+    while i < stop:
+        a0 += x[s + i]
+        a1 += x[s + i + 1]
+        a2 += x[s + i + 2]
+        a3 += x[s + i + 3]
+        a4 += x[s + i + 4]
+        a5 += x[s + i + 5]
+        a6 += x[s + i + 6]
+        a7 += x[s + i + 7]
+        i += 8
+    res = ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
+    while i < n:
+        res += x[s + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pairwise(x, n, frames, values):
+    """numpy's pairwise sum (float32) of ``x[:n]``: blocks of at most ``_PW_BLOCK``, halves
+    (rounded down to a multiple of 8) above, summed as the recursion would. ``frames``
+    (d, 3) int64 and ``values`` (d,) float32 are scratch (d = 64 covers any n): the
+    recursion unrolled, as numba's cache does not keep recursive functions."""
+    if n <= _PW_BLOCK:
+        return _block(x, 0, n)
+    top = 0  # frames: start, length, state (0 new, 1 first half done, 2 both done)
+    frames[0, 0], frames[0, 1], frames[0, 2] = 0, n, 0
+    nv = 0
+    while top >= 0:
+        s, m, state = frames[top, 0], frames[top, 1], frames[top, 2]
+        if m <= _PW_BLOCK:
+            values[nv] = _block(x, s, m)
+            nv += 1
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if state == 0:
+            frames[top, 2] = 1
+            top += 1
+            frames[top, 0], frames[top, 1], frames[top, 2] = s, half, 0
+        elif state == 1:
+            frames[top, 2] = 2
+            top += 1
+            frames[top, 0], frames[top, 1], frames[top, 2] = s + half, m - half, 0
+        else:
+            nv -= 1
+            values[nv - 1] = values[nv - 1] + values[nv]
+            top -= 1
+    return values[0]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _dot(x, y, n, acc):
+    """numpy's einsum ``"k,k->"`` (float32) of ``x[:n]``, ``y[:n]`` (module docstring);
+    ``acc`` a scratch of 4 entries."""
+    for lane in range(4):
+        acc[lane] = np.float32(0.0)
+    j = 0
+    while n - j >= 16:
+        for lane in range(4):
+            a = acc[lane]
+            a = x[j + 12 + lane] * y[j + 12 + lane] + a
+            a = x[j + 8 + lane] * y[j + 8 + lane] + a
+            a = x[j + 4 + lane] * y[j + 4 + lane] + a
+            a = x[j + lane] * y[j + lane] + a
+            acc[lane] = a
+        j += 16
+    while j < n:
+        for lane in range(4):
+            if j + lane < n:
+                acc[lane] = x[j + lane] * y[j + lane] + acc[lane]
+        j += 4
+    return (acc[0] + acc[1]) + (acc[2] + acc[3])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def covariances(c0, c1, c2, rows, nb, w, out):
+    """Weighted covariances of the neighbourhoods.
+
+    c0, c1, c2 : (n,) float32, the points' coordinates (metres, relative to any origin)
+    rows : (c,) int, the rows' own points; nb : (c, k) int, their neighbours
+    w : (c, k) float32, the weights (not yet normalised; a row of zeros gives NaN)
+    out : (6, c) float64, filled with the upper entries 00, 01, 02, 11, 12, 22 of
+        sum_j w_j q_j q_j^T - m m^T, q_j the offsets of the neighbours from the row's point,
+        w_j the weights over their sum, m = sum_j w_j q_j (pca.pca_normals)."""
+    c, k = nb.shape
+    wn = np.empty(k, dtype=np.float32)
+    q = np.empty((3, k), dtype=np.float32)
+    wq = np.empty((3, k), dtype=np.float32)
+    acc = np.empty(4, dtype=np.float32)
+    mean = np.empty(3, dtype=np.float64)
+    frames = np.empty((64, 3), dtype=np.int64)
+    values = np.empty(64, dtype=np.float32)
+    for r in range(c):
+        ws = _pairwise(w[r], k, frames, values)
+        i0 = rows[r]
+        x0, y0, z0 = c0[i0], c1[i0], c2[i0]
+        for j in range(k):
+            wn[j] = w[r, j] / ws
+            p = nb[r, j]
+            q[0, j] = c0[p] - x0
+            q[1, j] = c1[p] - y0
+            q[2, j] = c2[p] - z0
+            wq[0, j] = wn[j] * q[0, j]
+            wq[1, j] = wn[j] * q[1, j]
+            wq[2, j] = wn[j] * q[2, j]
+        for a in range(3):
+            mean[a] = np.float64(_pairwise(wq[a], k, frames, values))
+        e = 0
+        for a in range(3):
+            for b in range(a, 3):
+                out[e, r] = np.float64(_dot(wq[a], q[b], k, acc)) - mean[a] * mean[b]
+                e += 1
