@@ -80,3 +80,40 @@ def test_compiled_walk_equals_the_step_by_step_walk():
         np.testing.assert_array_equal(esc, esc_ref)
         np.testing.assert_array_equal(t, t_ref)
         np.testing.assert_array_equal(occ.last_own_m, own_ref)
+
+
+def test_occupancy_is_the_dilated_cells_of_the_points():
+    # The compiled marking against scipy's binary dilation of the points' cells by the
+    # 26-neighbourhood (what it replaced): clustered and scattered points, duplicates, the
+    # extremes of the box (the grid's first and last occupied cells).
+    from scipy import ndimage
+
+    rng = np.random.default_rng(5)
+    pts = np.concatenate(
+        [
+            rng.uniform(0.0, 1.0, (300, 3)),
+            0.5 + 0.01 * rng.standard_normal((200, 3)),
+            np.zeros((3, 3)),
+            np.ones((2, 3)),
+            [[0.0, 1.0, 0.0], [1.0, 0.0, 1.0]],
+        ]
+    )
+    for cell in (0.013, 0.05, 0.2):
+        occ = freespace.Occupancy(pts, cell)
+        grid = np.zeros(tuple(occ.shape), dtype=bool)
+        ijk = np.floor((pts - occ.lo) / occ.cell).astype(np.int64)
+        grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+        ref = ndimage.binary_dilation(grid, np.ones((3, 3, 3), dtype=bool))
+        assert occ.grid.shape == ref.shape and np.array_equal(occ.grid, ref)
+        # Known geometry: a point's cell and the cells a cell away.
+        i, j, k = ijk[0]
+        assert occ.grid[i - 1 : i + 2, j - 1 : j + 2, k - 1 : k + 2].all()
+    # Cells at the grid's faces: the neighbours outside are left out.
+    from flexdrake.environment.marching import mark_dilated
+
+    shape = np.array([4, 5, 6])
+    flat = np.zeros(shape.prod(), dtype=bool)
+    mark_dilated(np.array([[0, 0, 0], [3, 4, 5]]), shape, flat)
+    ref = np.zeros(tuple(shape), dtype=bool)
+    ref[:2, :2, :2] = ref[2:, 3:, 4:] = True
+    assert np.array_equal(flat.reshape(tuple(shape)), ref)

@@ -46,7 +46,7 @@ class Occupancy:
     by one cell (26-neighbourhood)."""
 
     def __init__(self, points: np.ndarray, cell_m: float):
-        from scipy import ndimage
+        from flexdrake.environment.marching import mark_dilated
 
         lo, hi = points.min(axis=0), points.max(axis=0)
         extent = np.maximum(hi - lo, 1e-9)
@@ -54,10 +54,10 @@ class Occupancy:
         self.cell = cell
         self.lo = lo - 2 * cell
         self.shape = np.ceil((hi - self.lo) / cell).astype(np.int64) + 3
-        grid = np.zeros(tuple(self.shape), dtype=bool)
+        self.grid = np.zeros(tuple(self.shape), dtype=bool)
         ijk = np.floor((points - self.lo) / cell).astype(np.int64)
-        grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
-        self.grid = ndimage.binary_dilation(grid, np.ones((3, 3, 3), dtype=bool))
+        # Each point's cell and its 26 neighbours (compiled: no pass over the whole grid).
+        mark_dilated(ijk, np.asarray(self.shape, dtype=np.int64), self.grid.reshape(-1))
 
     def march(
         self, origins: np.ndarray, dirs: np.ndarray, start_m: float, max_m: float

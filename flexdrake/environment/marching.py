@@ -1,4 +1,5 @@
-"""The compiled (numba) walk of :meth:`flexdrake.environment.freespace.Occupancy.march`.
+"""The compiled (numba) walk of :meth:`flexdrake.environment.freespace.Occupancy.march`, and
+the dilated marking of the cells that hold points (:class:`.freespace.Occupancy`).
 
 One loop per ray, stopping where the ray stops, where the numpy walk paid a dozen array
 calls per step for every ray still going (5 s of CPU on a plant room's 5.7 x 10^5 points
@@ -45,3 +46,19 @@ def walk(o, d, flat, shape, k_start, k_max, k_own, cell, t_free, escaped, own):
                 own[i] = (k - k_start) * cell
                 left = True
             k += 1.0
+
+
+@njit(cache=True, nogil=True)
+def mark_dilated(ijk, shape, flat):
+    """Set ``flat`` (bool, the grid of ``shape`` (3,) int64 raveled in C order) True in the
+    3 x 3 x 3 cells around each cell ``ijk`` (p, 3) int64 (those inside the grid): the
+    binary dilation of the points' cells by the 26-neighbourhood, without a pass over the
+    whole grid (scipy's ``binary_dilation`` of a plant room's 64 x 10^6 cells: 0.3 s)."""
+    s0, s1, s2 = shape[0], shape[1], shape[2]
+    for p in range(ijk.shape[0]):
+        i, j, k = ijk[p, 0], ijk[p, 1], ijk[p, 2]
+        for a in range(max(i - 1, 0), min(i + 2, s0)):
+            for b in range(max(j - 1, 0), min(j + 2, s1)):
+                row = (a * s1 + b) * s2
+                for c in range(max(k - 1, 0), min(k + 2, s2)):
+                    flat[row + c] = True
