@@ -137,3 +137,41 @@ def _neighbours_of(p, k):
     cols = [np.ascontiguousarray(p[:, a] - p[:, a].mean(), dtype=np.float32) for a in range(3)]
     d, nb = cKDTree(p).query(p, k)
     return cols, nb, d.astype(np.float32)
+
+
+def _numpy_off_plane(coords, normals, rows, nb, trusted, ratio, off_m):
+    """prepare._off_plane & trusted as it was in numpy (the reference)."""
+    rel = [coords[a][rows][:, None] - coords[a][nb] for a in range(3)]
+    d2 = rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2]
+    z = sum(rel[a] * normals[nb, a].astype(np.float32) for a in range(3))
+    off = z * z > np.float32(ratio**2) * d2
+    if off_m > 0:
+        off |= z * z > np.float32(off_m**2)
+    return off & trusted[nb]
+
+
+def test_off_plane_is_the_numpy_test(monkeypatch):
+    from flexdrake.environment import prepare
+
+    rng = np.random.default_rng(6)
+    n, k = 4000, 24
+    cols, nb, _ = _cloud_and_neighbours(rng, n, k)
+    normals = _unit_normals(rng, n)
+    trusted = rng.random(n) < 0.7
+    rows = rng.permutation(n)[:3000]
+    for off_m in (prepare.OFF_PLANE_M, 0.0, 0.002):
+        monkeypatch.setattr(prepare, "OFF_PLANE_M", off_m)
+        for nbi in (nb[rows], nb[rows].astype(np.int32), nb[rows, :5]):
+            got = prepare._off_plane(cols, normals, rows, nbi, trusted)
+            ref = _numpy_off_plane(cols, normals, rows, nbi, trusted, prepare.OFF_PLANE, off_m)
+            assert got.dtype == bool and np.array_equal(got, ref)
+    # Known geometry: q at the origin with normal z; p 1 cm above at 1 cm away is off
+    # (90 degrees), 1 mm above at 10 cm away it is not; an untrusted q never is.
+    pts = np.array([[0, 0, 0], [0, 0, 0.01], [0.1, 0, 0.001]], dtype=np.float32)
+    c = [np.ascontiguousarray(pts[:, a]) for a in range(3)]
+    nrm = np.array([[0.0, 0.0, 1.0]] * 3)
+    monkeypatch.setattr(prepare, "OFF_PLANE_M", 0.01)
+    got = prepare._off_plane(c, nrm, np.array([1, 2]), np.array([[0], [0]]), np.ones(3, bool))
+    assert got.ravel().tolist() == [True, False]
+    got = prepare._off_plane(c, nrm, np.array([1]), np.array([[0]]), np.zeros(3, bool))
+    assert got.ravel().tolist() == [False]

@@ -1,5 +1,6 @@
-"""The compiled (numba) test of which neighbours' normals agree with their row's, used by
-:mod:`.sheets` and :func:`.prepare.outlier_mask`.
+"""The compiled (numba) tests of which neighbours lie on their row's sheet: whose normals
+agree with the row's (:mod:`.sheets`, :func:`.prepare.outlier_mask`), and from whose plane
+the row's point lies off (:func:`off_plane_mask`, for ``prepare._other_side_normals``).
 
 It replaces ``np.abs(np.einsum("cj,ckj->ck", normals[rows], normals[nb])) >= cos_min``,
 which made two (c, k, 3) gathers and a (c, k) temporary for every row: one loop per row,
@@ -58,3 +59,29 @@ def agreeing_count(normals: np.ndarray, rows: np.ndarray, nb: np.ndarray, cos_mi
     out = np.empty(len(nb), dtype=np.int64)
     agree_count(normals, rows, nb, float(cos_min), out)
     return out
+
+
+@njit(cache=True, nogil=True)
+def off_plane_mask(c0, c1, c2, normals, rows, nb, trusted, ratio2, off2, out):
+    """``out[r, j]`` (c, k) bool: neighbour q = ``nb[r, j]`` is ``trusted`` ((n,) bool) and
+    the point p = ``rows[r]`` lies off q's tangent plane (unit ``normals`` (n, 3) float64,
+    unsigned) by z with z^2 > ``ratio2`` |p - q|^2 or z^2 > ``off2`` (float32 squares;
+    ``off2`` < 0: no such test). ``c0``, ``c1``, ``c2`` (n,) float32 are the coordinates.
+
+    The float32 arithmetic of the numpy it replaces (``prepare._off_plane``), in its order:
+    offsets p - q, |p - q|^2 = (x^2 + y^2) + z^2, z = (x n0 + y n1) + z n2."""
+    for r in range(nb.shape[0]):
+        i = rows[r]
+        px, py, pz = c0[i], c1[i], c2[i]
+        for j in range(nb.shape[1]):
+            q = nb[r, j]
+            if not trusted[q]:
+                out[r, j] = False
+                continue
+            x, y, z = px - c0[q], py - c1[q], pz - c2[q]
+            d2 = (x * x + y * y) + z * z
+            h = (x * np.float32(normals[q, 0]) + y * np.float32(normals[q, 1])) + z * np.float32(
+                normals[q, 2]
+            )
+            h2 = h * h
+            out[r, j] = h2 > ratio2 * d2 or (off2 >= 0 and h2 > off2)

@@ -321,17 +321,18 @@ MIXED_PLANARITY = 0.1
 SIDE_ROUNDS = 2
 
 
-def _off_plane(coords, normals, rows, nb):
-    """(c, k) bool: the neighbours ``nb`` (c, k) of ``rows`` (c,) from whose tangent plane
-    (``normals``, unsigned) the row's point lies more than ``OFF_PLANE`` of their distance,
-    or more than ``OFF_PLANE_M``."""
-    rel = [coords[a][rows][:, None] - coords[a][nb] for a in range(3)]
-    d2 = rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2]
-    z = sum(rel[a] * normals[nb, a].astype(np.float32) for a in range(3))
-    off = z * z > np.float32(OFF_PLANE**2) * d2
-    if OFF_PLANE_M > 0:
-        off |= z * z > np.float32(OFF_PLANE_M**2)
-    return off
+def _off_plane(coords, normals, rows, nb, trusted):
+    """(c, k) bool: the neighbours ``nb`` (c, k) of ``rows`` (c,) that are ``trusted`` (n,)
+    and from whose tangent plane (``normals``, unsigned) the row's point lies more than
+    ``OFF_PLANE`` of their distance, or more than ``OFF_PLANE_M`` (compiled:
+    :func:`flexdrake.environment.agreement.off_plane_mask`, float32)."""
+    from flexdrake.environment.agreement import off_plane_mask
+
+    out = np.empty(nb.shape, dtype=bool)
+    ratio2 = np.float32(OFF_PLANE**2)
+    off2 = np.float32(OFF_PLANE_M**2) if OFF_PLANE_M > 0 else np.float32(-1.0)
+    off_plane_mask(*coords, normals, rows, nb, trusted, ratio2, off2, out)
+    return out
 
 
 def _other_side_normals(coords, idx, nns, rel, k, normals, planarity) -> int:
@@ -355,8 +356,7 @@ def _other_side_normals(coords, idx, nns, rel, k, normals, planarity) -> int:
 
         def find(s, trusted=trusted, maybe=maybe):
             rows = maybe[s]
-            nb = idx[rows].astype(np.int64)
-            return (_off_plane(coords, normals, rows, nb) & trusted[nb]).any(axis=1)
+            return _off_plane(coords, normals, rows, idx[rows], trusted).any(axis=1)
 
         todo = maybe[split_map(find, len(maybe))] if len(maybe) else maybe
         # A row far from flat may have the other sheet among its Ks neighbours only
@@ -373,7 +373,7 @@ def _other_side_normals(coords, idx, nns, rel, k, normals, planarity) -> int:
             i, d2 = nns.knn_search(rel[rows.astype(np.int64)], k + 1)
             i = i.numpy().astype(np.int64)
             d = np.sqrt(d2.numpy())
-            other = _off_plane(coords, normals, rows, i) & trusted[i]
+            other = _off_plane(coords, normals, rows, i, trusted)
             # The other sheet's neighbours weigh nothing; the point itself (column 0) stays.
             other[:, 0] = False
             return rows, *_pca_normals(coords, rows, i, d, other)
