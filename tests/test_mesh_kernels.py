@@ -175,3 +175,45 @@ def test_off_plane_is_the_numpy_test(monkeypatch):
     assert got.ravel().tolist() == [True, False]
     got = prepare._off_plane(c, nrm, np.array([1]), np.array([[0]]), np.zeros(3, bool))
     assert got.ravel().tolist() == [False]
+
+
+def test_compiled_eigenvectors_are_the_numpy_closed_form():
+    from flexdrake.environment.compiled_pca import smallest_eigenvectors
+
+    rng = np.random.default_rng(7)
+    m = 20000
+    a = rng.standard_normal((m, 3, 3)) * 10.0 ** rng.integers(-8, 2, (m, 1, 1))
+    cov = a @ a.transpose(0, 2, 1)  # symmetric positive semi-definite
+    cov[:100, 2] = cov[:100, :, 2] = 0.0  # rank 2
+    cov[100:200] = np.eye(3) * 2.0  # isotropic
+    cov[200:300] = 0.0  # nothing
+    cov[300:400] = np.outer([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])  # a line
+    cov[400:500, 0, 0] = np.nan  # no weights
+    cov[500:600] = -cov[500:600]  # negative definite (not a covariance: the clamps)
+    c = np.stack(
+        [cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2]]
+    )
+    ref_vec, ref_pl = smallest_eigenvector(*c)
+    vec, pl = np.empty((m, 3)), np.empty(m)
+    smallest_eigenvectors(np.ascontiguousarray(c), vec, pl)
+    # Where numpy's float64 acos, cos and pow are libm's (as on x86-64 without AVX-512),
+    # the same to the bit; else alike within their rounding on well-conditioned rows.
+    import math
+
+    x = rng.uniform(-1.0, 1.0, 1000)
+    libm = (
+        np.array_equal(np.arccos(x), [math.acos(v) for v in x])
+        and np.array_equal(np.cos(3 * x), [math.cos(3 * v) for v in x])
+        and np.array_equal((x + 2) ** 3, [math.pow(v + 2, 3.0) for v in x])
+    )
+    if libm:
+        assert np.array_equal(vec, ref_vec, equal_nan=True)
+        assert np.array_equal(pl, ref_pl, equal_nan=True)
+    else:
+        w = np.linalg.eigvalsh(cov[600:])
+        good = 600 + np.flatnonzero(w[:, 1] - w[:, 0] > 1e-6 * w[:, 2])
+        assert (np.abs(np.einsum("ij,ij->i", vec[good], ref_vec[good])) > 1 - 1e-9).all()
+        np.testing.assert_allclose(pl[600:], ref_pl[600:], atol=1e-12)
+    # Known: the isotropic and empty ones any unit vector, a line's planarity 0.
+    assert np.allclose(np.linalg.norm(vec[100:400], axis=1), 1.0)
+    assert (np.abs(pl[300:400]) < 1e-12).all() and np.isnan(pl[400:500]).all()

@@ -18,6 +18,8 @@ partial sums, then ((0 + 1) + (2 + 3)) + ((4 + 5) + (6 + 7)), then the rest; hal
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -151,3 +153,60 @@ def covariances(c0, c1, c2, rows, nb, w, out):
             for b in range(a, 3):
                 out[e, r] = np.float64(_dot(wq[a], q[b], k, acc)) - mean[a] * mean[b]
                 e += 1
+
+
+#: The phase of the smallest root in the trigonometric solution (as numpy evaluated it).
+_THIRD_TURN = 2.0 * np.pi / 3.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _maximum(a, b):
+    """numpy's ``maximum`` of two floats (NaN when either is)."""
+    if np.isnan(a) or np.isnan(b):
+        return a + b
+    return a if a >= b else b
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def smallest_eigenvectors(c, vec, planarity):
+    """``pca.smallest_eigenvector`` of the matrices whose upper entries are the columns of
+    ``c`` (6, m) float64: unit eigenvectors ``vec`` (m, 3) and eigenvalue over trace
+    ``planarity`` (m,), filled in place; its float64 arithmetic in its order (libm's pow,
+    acos, cos, as numpy's on x86-64), no (m,) temporaries."""
+    for r in range(c.shape[1]):
+        a00, a01, a02, a11, a12, a22 = c[0, r], c[1, r], c[2, r], c[3, r], c[4, r], c[5, r]
+        q = (a00 + a11 + a22) / 3.0
+        p1 = a01 * a01 + a02 * a02 + a12 * a12
+        b00, b11, b22 = a00 - q, a11 - q, a22 - q
+        p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+        safe = p if p > 0 else 1.0
+        det = (
+            b00 * (b11 * b22 - a12 * a12)
+            - a01 * (a01 * b22 - a12 * a02)
+            + a02 * (a01 * a12 - b11 * a02)
+        ) / math.pow(safe, 3.0)
+        h = det / 2.0
+        if h < -1.0:
+            h = -1.0
+        elif h > 1.0:
+            h = 1.0
+        phi = math.acos(h) / 3.0
+        lam = q + 2.0 * p * math.cos(phi + _THIRD_TURN) if p > 0 else q
+        d0, d1, d2 = a00 - lam, a11 - lam, a22 - lam
+        x0, y0, z0 = a01 * a12 - a02 * d1, a02 * a01 - d0 * a12, d0 * d1 - a01 * a01
+        x1, y1, z1 = a01 * d2 - a02 * a12, a02 * a02 - d0 * d2, d0 * a12 - a01 * a02
+        x2, y2, z2 = d1 * d2 - a12 * a12, a12 * a02 - a01 * d2, a01 * a12 - d1 * a02
+        n0 = x0 * x0 + y0 * y0 + z0 * z0
+        n1 = x1 * x1 + y1 * y1 + z1 * z1
+        n2 = x2 * x2 + y2 * y2 + z2 * z2
+        x, y, z, nn = x0, y0, z0, n0
+        if n1 > n0:
+            x, y, z, nn = x1, y1, z1, n1
+        if n2 > _maximum(n0, n1):
+            x, y, z, nn = x2, y2, z2, n2
+        size = np.sqrt(nn)
+        if size > 0:
+            vec[r, 0], vec[r, 1], vec[r, 2] = x / size, y / size, z / size
+        else:  # isotropic or degenerate: any unit vector
+            vec[r, 0], vec[r, 1], vec[r, 2] = 0.0, 0.0, 1.0
+        planarity[r] = _maximum(lam, 0.0) / _maximum(a00 + a11 + a22, 1e-30)

@@ -29,12 +29,15 @@ def pca_normals(cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np.
         cnt = np.maximum(keep.sum(axis=1, keepdims=True), 1).astype(np.float32)
         sigma = np.maximum((d * keep).sum(axis=1, keepdims=True) / cnt, np.float32(1e-12))
         w = np.exp(np.float32(-0.5) * (d / sigma) ** 2) * keep
-    # The weighted covariances, compiled (numpy's arithmetic: :mod:`.compiled_pca`).
-    from flexdrake.environment.compiled_pca import covariances
+    # The weighted covariances and their eigenvectors, compiled (the numpy's arithmetic,
+    # :func:`smallest_eigenvector`'s: :mod:`.compiled_pca`).
+    from flexdrake.environment.compiled_pca import covariances, smallest_eigenvectors
 
     c = np.empty((6, len(rows)))
     covariances(cols[0], cols[1], cols[2], rows, nb, w, c)
-    return smallest_eigenvector(*c)
+    vec, planarity = np.empty((len(rows), 3)), np.empty(len(rows))
+    smallest_eigenvectors(c, vec, planarity)
+    return vec, planarity
 
 
 def smallest_eigenvector(a00, a01, a02, a11, a12, a22):
