@@ -1,18 +1,20 @@
-"""The compiled (numba) weighted covariances of :func:`flexdrake.environment.pca.pca_normals`.
+"""The compiled (numba) weighted PCA of :func:`flexdrake.environment.pca.pca_normals`.
 
-It replaces the numpy of the neighbourhoods' per-coordinate (c, k) float32 arrays (three
-gathers of the neighbours' coordinates, their offsets, the weighted offsets, their sums and
-six einsums: about ten (c, k) temporaries per chunk) with one loop per row and buffers of k
-entries: a chunk of 2 x 10^4 rows of 51 neighbours of a plant room (seed 1001) took 60 ms
-of CPU in numpy, 18-26 ms with this (the Gaussian weights stay numpy's exp, before; the
-eigenvectors numpy's closed form, after).
+It replaces the numpy of the neighbourhoods' per-coordinate (c, k) float32 arrays (the
+weights' sigma and exponents, three gathers of the neighbours' coordinates, their offsets,
+the weighted offsets, their sums and six einsums: about fifteen (c, k) temporaries per
+chunk) and of the closed-form eigenvectors' (c,) arrays with one loop per row and buffers
+of k entries; only the weights' exp stays numpy's (in place). A chunk of 2 x 10^4 rows of
+51 neighbours of a plant room (seed 1001): 36-42 ms of CPU in numpy, 15 ms with this
+(measured on the shared machine, load 2.5).
 
 The arithmetic is numpy's, operation for operation, so that the normals are the same to the
 bit: float32 offsets, weights and products; row sums in numpy's pairwise order (eight
 partial sums, then ((0 + 1) + (2 + 3)) + ((4 + 5) + (6 + 7)), then the rest; halves above
 128 entries); the einsum dot products of two rows in the order of its baseline SIMD loop
 (x86-64-v2: four lanes, blocks of 16 summed last to first, no fused multiply-add, then
-(0 + 1) + (2 + 3)); the covariance entries in float64. numba compiles on first use
+(0 + 1) + (2 + 3)); the covariance entries and the eigenvectors in float64 (libm's pow,
+acos and cos, as numpy's loops use them on x86-64). numba compiles on first use
 (``cache=True``: once per machine).
 """
 
@@ -116,12 +118,39 @@ def _dot(x, y, n, acc):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def covariances(c0, c1, c2, rows, nb, w, out):
+def gauss_exponents(d, drop, masked, out):
+    """``out`` (c, k) float32 = -0.5 (d / sigma)^2 for the neighbour distances ``d`` (c, k)
+    float32, metres, sigma the row's mean distance (at least 1e-12) over the entries not
+    ``drop`` (c, k) bool (all of them unless ``masked``): the exponents of the Gaussian
+    weights of :func:`covariances` (numpy's exp makes the weights, in place)."""
+    c, k = d.shape
+    buf = np.empty(k, dtype=np.float32)
+    frames = np.empty((64, 3), dtype=np.int64)
+    values = np.empty(64, dtype=np.float32)
+    for r in range(c):
+        if masked:
+            cnt = 0
+            for j in range(k):
+                keep = not drop[r, j]
+                buf[j] = d[r, j] * np.float32(keep)
+                cnt += keep
+            sigma = _pairwise(buf, k, frames, values) / np.float32(max(cnt, 1))
+        else:
+            sigma = _pairwise(d[r], k, frames, values) / np.float32(k)
+        sigma = max(sigma, np.float32(1e-12))
+        for j in range(k):
+            t = d[r, j] / sigma
+            out[r, j] = np.float32(-0.5) * (t * t)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def covariances(c0, c1, c2, rows, nb, w, drop, masked, out):
     """Weighted covariances of the neighbourhoods.
 
     c0, c1, c2 : (n,) float32, the points' coordinates (metres, relative to any origin)
     rows : (c,) int, the rows' own points; nb : (c, k) int, their neighbours
     w : (c, k) float32, the weights (not yet normalised; a row of zeros gives NaN)
+    drop : (c, k) bool, entries that weigh nothing (used only when ``masked``)
     out : (6, c) float64, filled with the upper entries 00, 01, 02, 11, 12, 22 of
         sum_j w_j q_j q_j^T - m m^T, q_j the offsets of the neighbours from the row's point,
         w_j the weights over their sum, m = sum_j w_j q_j (pca.pca_normals)."""
@@ -134,11 +163,13 @@ def covariances(c0, c1, c2, rows, nb, w, out):
     frames = np.empty((64, 3), dtype=np.int64)
     values = np.empty(64, dtype=np.float32)
     for r in range(c):
-        ws = _pairwise(w[r], k, frames, values)
+        for j in range(k):
+            wn[j] = w[r, j] * np.float32(not drop[r, j]) if masked else w[r, j]
+        ws = _pairwise(wn, k, frames, values)
         i0 = rows[r]
         x0, y0, z0 = c0[i0], c1[i0], c2[i0]
         for j in range(k):
-            wn[j] = w[r, j] / ws
+            wn[j] = wn[j] / ws
             p = nb[r, j]
             q[0, j] = c0[p] - x0
             q[1, j] = c1[p] - y0

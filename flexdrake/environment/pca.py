@@ -20,21 +20,23 @@ def pca_normals(cols: list[np.ndarray], rows: np.ndarray, nb: np.ndarray, d: np.
 
     Weights are Gaussian in the distance, with sigma the mean neighbour distance of the row;
     entries of ``drop`` (c, k) bool (None: none) weigh nothing and are left out of sigma."""
-    d = d.astype(np.float32, copy=False)
-    if drop is None:
-        sigma = np.maximum(d.mean(axis=1, keepdims=True), np.float32(1e-12))
-        w = np.exp(np.float32(-0.5) * (d / sigma) ** 2)
-    else:
-        keep = ~drop
-        cnt = np.maximum(keep.sum(axis=1, keepdims=True), 1).astype(np.float32)
-        sigma = np.maximum((d * keep).sum(axis=1, keepdims=True) / cnt, np.float32(1e-12))
-        w = np.exp(np.float32(-0.5) * (d / sigma) ** 2) * keep
-    # The weighted covariances and their eigenvectors, compiled (the numpy's arithmetic,
-    # :func:`smallest_eigenvector`'s: :mod:`.compiled_pca`).
-    from flexdrake.environment.compiled_pca import covariances, smallest_eigenvectors
+    from flexdrake.environment.compiled_pca import (
+        covariances,
+        gauss_exponents,
+        smallest_eigenvectors,
+    )
 
+    # Compiled (:mod:`.compiled_pca`), with the arithmetic of the numpy it replaced: the
+    # weights' exponents, numpy's exp in place, the weighted covariances, their eigenvectors
+    # (:func:`smallest_eigenvector`'s).
+    d = np.ascontiguousarray(d, dtype=np.float32)
+    masked = drop is not None
+    drop = drop if masked else np.zeros((1, 1), dtype=bool)
+    w = np.empty(d.shape, dtype=np.float32)
+    gauss_exponents(d, drop, masked, w)
+    np.exp(w, out=w)
     c = np.empty((6, len(rows)))
-    covariances(cols[0], cols[1], cols[2], rows, nb, w, c)
+    covariances(cols[0], cols[1], cols[2], rows, nb, w, drop, masked, c)
     vec, planarity = np.empty((len(rows), 3)), np.empty(len(rows))
     smallest_eigenvectors(c, vec, planarity)
     return vec, planarity
