@@ -217,3 +217,62 @@ def test_compiled_eigenvectors_are_the_numpy_closed_form():
     # Known: the isotropic and empty ones any unit vector, a line's planarity 0.
     assert np.allclose(np.linalg.norm(vec[100:400], axis=1), 1.0)
     assert (np.abs(pl[300:400]) < 1e-12).all() and np.isnan(pl[400:500]).all()
+
+
+def _numpy_outlier_reference(mean, idx, normals):
+    """outlier_mask's median of the agreeing neighbours' means as it was in numpy (the
+    reference): masked gathers, one sort, nanmedian for rows with a gap."""
+    import warnings
+
+    n = len(idx)
+    r = mean[idx]
+    if normals is not None:
+        c = np.abs(np.einsum("cj,ckj->ck", normals, normals[idx]))
+        agree = c >= np.cos(np.pi / 4)
+        r = np.where(agree | ~agree.any(axis=1, keepdims=True), r, np.nan)
+    finite = np.isfinite(r)
+    srt = np.sort(np.where(finite, r, 0.0), axis=1)
+    w = srt.shape[1]
+    local = 0.5 * (srt[:, (w - 1) // 2] + srt[:, w // 2])
+    some = ~finite.all(axis=1)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        local[some] = np.nanmedian(np.where(finite[some], r[some], np.nan), axis=1)
+    assert len(local) == n
+    return local
+
+
+def test_outlier_median_is_the_numpy_median():
+    from flexdrake.environment import prepare
+    from flexdrake.environment.agreement import agreeing_median
+
+    rng = np.random.default_rng(8)
+    n = 20000
+    normals = _unit_normals(rng, n)
+    # Means of neighbour distances, some without any (inf) and duplicates (ties).
+    mean = rng.uniform(0.005, 0.05, n).round(4)
+    mean[rng.random(n) < 0.05] = np.inf
+    for k in (10, 7, 1):
+        idx = rng.integers(0, n, (n, k)).astype(np.int32)
+        idx[:50] = np.flatnonzero(~np.isfinite(mean))[:k]  # no finite value at all
+        for nrm in (normals, None):
+            ref = _numpy_outlier_reference(mean, idx, nrm)
+            got = np.empty(n)
+            use = nrm is not None
+            agreeing_median(mean, normals, np.arange(n), idx, np.cos(np.pi / 4), use, got)
+            assert np.array_equal(got, ref, equal_nan=True) and np.isnan(got[:50]).all()
+    # outlier_mask end to end (dist rows in ascending order, as the search gives them).
+    dist = np.sort(rng.uniform(0.005, 0.05, (n, 12)), axis=1).astype(np.float32)
+    dist[:3] = np.inf
+    idx = rng.integers(0, n, (n, 12)).astype(np.int32)
+    d = dist[:, :10].astype(np.float64)
+    fin = np.isfinite(d)
+    m = np.where(fin.any(1), np.where(fin, d, 0).sum(1) / np.maximum(fin.sum(1), 1), np.inf)
+    for nrm in (normals, None):
+        got = prepare.outlier_mask(dist, idx, 10, 1.3, nrm)
+        local = _numpy_outlier_reference(m, idx[:, :10], nrm)
+        ok = np.isfinite(local) & (local > 0)
+        want = ~np.isfinite(m) | (ok & (m > 1.3 * np.where(ok, local, 1.0)))
+        # (float32 row sums against float64 ones: only rows within rounding of the bound.)
+        near = ok & np.isclose(m, 1.3 * np.where(ok, local, 1.0), rtol=1e-6)
+        assert np.array_equal(got[~near], want[~near]) and got[:3].all()

@@ -85,3 +85,35 @@ def off_plane_mask(c0, c1, c2, normals, rows, nb, trusted, ratio2, off2, out):
             )
             h2 = h * h
             out[r, j] = h2 > ratio2 * d2 or (off2 >= 0 and h2 > off2)
+
+
+@njit(cache=True, nogil=True)
+def agreeing_median(values, normals, rows, nb, cos_min, use_normals, out):
+    """``out[r]`` = the median of the finite ``values[nb[r, j]]`` ((n,) float64) over the
+    neighbours ``nb`` (c, k) of point ``rows[r]`` that agree with it (:func:`agree_count`;
+    all of them when none does, or without ``use_normals``); NaN when none is finite.
+
+    It replaces ``prepare._local_median`` of the masked (c, k) gathers (a sort of every
+    row, numpy's nanmedian for rows with a gap): the middle value, or half the sum of the
+    two middle ones, as numpy's."""
+    k = nb.shape[1]
+    v = np.empty(k)
+    ok = np.empty(k, dtype=np.bool_)
+    for r in range(nb.shape[0]):
+        i = rows[r]
+        anyone = False
+        for j in range(k):
+            ok[j] = (not use_normals) or abs(_dot(normals, i, nb[r, j])) >= cos_min
+            anyone |= ok[j]
+        m = 0
+        for j in range(k):
+            x = values[nb[r, j]]
+            if (ok[j] or not anyone) and np.isfinite(x):
+                # Insertion into the sorted v[:m].
+                t = m
+                while t > 0 and v[t - 1] > x:
+                    v[t] = v[t - 1]
+                    t -= 1
+                v[t] = x
+                m += 1
+        out[r] = 0.5 * (v[(m - 1) // 2] + v[m // 2]) if m > 0 else np.nan

@@ -7,7 +7,6 @@ Everything is vectorised numpy/scipy; no Python loop runs over points (only over
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import numpy as np
 
@@ -455,21 +454,6 @@ def orient_normals(points, normals, viewpoints) -> tuple[np.ndarray, int]:
     return normals, int(unknown.sum())
 
 
-def _local_median(ref: np.ndarray) -> np.ndarray:
-    """(c,) median of each row of ``ref`` (c, k), ignoring non-finite entries (NaN when none)."""
-    finite_ref = np.isfinite(ref)
-    # The median of each row by one sort of the (c, k) rows (faster than np.median here).
-    srt = np.sort(np.where(finite_ref, ref, 0.0), axis=1)
-    w = srt.shape[1]
-    local = 0.5 * (srt[:, (w - 1) // 2] + srt[:, w // 2])
-    some = ~finite_ref.all(axis=1)
-    if some.any():  # only those rows need the (slow) NaN-aware median
-        with np.errstate(invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no reference
-            local[some] = np.nanmedian(np.where(finite_ref[some], ref[some], np.nan), axis=1)
-    return local
-
-
 def outlier_mask(
     dist: np.ndarray, idx: np.ndarray, k: int, ratio: float, normals: np.ndarray | None = None
 ) -> np.ndarray:
@@ -495,14 +479,15 @@ def outlier_mask(
     mean = np.where(count > 0, total / np.maximum(count, 1), np.inf)
     # The median of the neighbours' means, row by row (rows split over the cores).
 
-    def ref(s):
-        r = mean[idx[s, :k]]
-        if normals is not None:
-            from flexdrake.environment.agreement import agreeing
+    from flexdrake.environment.agreement import agreeing_median
 
-            agree = agreeing(normals, np.arange(n)[s], idx[s, :k], np.cos(np.pi / 4))
-            r = np.where(agree | ~agree.any(axis=1, keepdims=True), r, np.nan)
-        return _local_median(r)
+    nrm = np.zeros((1, 3)) if normals is None else normals
+
+    def ref(s):
+        out = np.empty(s.stop - s.start)
+        rows = np.arange(s.start, s.stop)
+        agreeing_median(mean, nrm, rows, idx[s, :k], np.cos(np.pi / 4), normals is not None, out)
+        return out
 
     local = split_map(ref, n)
     out = ~np.isfinite(mean)
