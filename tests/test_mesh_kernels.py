@@ -276,3 +276,36 @@ def test_outlier_median_is_the_numpy_median():
         # (float32 row sums against float64 ones: only rows within rounding of the bound.)
         near = ok & np.isclose(m, 1.3 * np.where(ok, local, 1.0), rtol=1e-6)
         assert np.array_equal(got[~near], want[~near]) and got[:3].all()
+
+
+def test_orient_normals_is_the_numpy_orientation():
+    from flexdrake.environment import prepare
+
+    def reference(points, normals, viewpoints):  # as it was in numpy
+        vp = viewpoints.copy()
+        unknown = ~np.isfinite(vp).all(axis=1)
+        if unknown.any():
+            vp[unknown] = 0.5 * (points.min(axis=0) + points.max(axis=0))
+        flip = np.einsum("ij,ij->i", normals, vp - points) < 0
+        return np.where(flip[:, None], -normals, normals), int(unknown.sum())
+
+    rng = np.random.default_rng(9)
+    n = 20000
+    pts = rng.uniform(-5, 5, (n, 3))
+    nrm = _unit_normals(rng, n)
+    stations = rng.uniform(-5, 5, (n, 3))
+    gaps = stations.copy()
+    gaps[rng.random(n) < 0.3] = np.nan
+    gaps[:10, 1] = np.inf  # one bad coordinate is enough
+    for vp in (stations, gaps, np.full((n, 3), np.nan)):
+        got, used = prepare.orient_normals(pts, nrm, vp)
+        want, want_used = reference(pts, nrm, vp)
+        assert np.array_equal(got, want) and used == want_used
+    # Known geometry: a floor point seen from above faces up, from below down; with no
+    # station, the box's centre (a room seen from inside).
+    p = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 2.0]])
+    up = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    got, used = prepare.orient_normals(p, up, np.array([[0, 0, 1.5], [0, 0, 3.0]]))
+    assert got.tolist() == up.tolist() and used == 0
+    got, used = prepare.orient_normals(p, up, np.full((2, 3), np.nan))
+    assert got[:, 2].tolist() == [1.0, -1.0] and used == 2

@@ -117,3 +117,34 @@ def agreeing_median(values, normals, rows, nb, cos_min, use_normals, out):
                 v[t] = x
                 m += 1
         out[r] = 0.5 * (v[(m - 1) // 2] + v[m // 2]) if m > 0 else np.nan
+
+
+@njit(cache=True, nogil=True)
+def face_viewpoints(points, normals, viewpoints, out):
+    """``out`` (n, 3) = ``normals`` (n, 3) flipped where they point away from the row's
+    viewpoint (``viewpoints`` (n, 3); the centre of the points' bounding box for rows with
+    a non-finite one): dot(n, v - p) < 0, summed as numpy's einsum (:func:`_dot`'s order).
+    Returns the rows that used the centre. Replaces ``prepare.orient_normals``' numpy (a
+    copy of the viewpoints, their offsets, a (n, 3) ``where``, the box by axis)."""
+    fallback = np.zeros(3)
+    for i in range(points.shape[0]):
+        if not np.isfinite(viewpoints[i]).all():
+            for a in range(3):
+                lo, hi = points[0, a], points[0, a]
+                for j in range(points.shape[0]):
+                    lo, hi = min(lo, points[j, a]), max(hi, points[j, a])
+                fallback[a] = 0.5 * (lo + hi)
+            break
+    used = 0
+    for i in range(points.shape[0]):
+        v0, v1, v2 = viewpoints[i, 0], viewpoints[i, 1], viewpoints[i, 2]
+        if not (np.isfinite(v0) and np.isfinite(v1) and np.isfinite(v2)):
+            v0, v1, v2 = fallback[0], fallback[1], fallback[2]
+            used += 1
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        dot = (n0 * (v0 - points[i, 0]) + n2 * (v2 - points[i, 2])) + n1 * (v1 - points[i, 1])
+        if dot < 0:
+            out[i, 0], out[i, 1], out[i, 2] = -n0, -n1, -n2
+        else:
+            out[i, 0], out[i, 1], out[i, 2] = n0, n1, n2
+    return used

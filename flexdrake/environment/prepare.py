@@ -445,13 +445,14 @@ def orient_normals(points, normals, viewpoints) -> tuple[np.ndarray, int]:
     """Flip normals to face the viewpoint of each point; points with an unknown viewpoint (NaN)
     face the centre of the bounding box of all points (right for a room scanned from inside).
     Returns the normals and the number of points that used the fallback."""
-    vp = viewpoints.copy()
-    unknown = ~np.isfinite(vp).all(axis=1)
-    if unknown.any():
-        vp[unknown] = 0.5 * (points.min(axis=0) + points.max(axis=0))
-    flip = np.einsum("ij,ij->i", normals, vp - points) < 0
-    normals = np.where(flip[:, None], -normals, normals)
-    return normals, int(unknown.sum())
+    from flexdrake.environment.agreement import face_viewpoints
+
+    points, normals, viewpoints = (
+        np.ascontiguousarray(a, dtype=np.float64) for a in (points, normals, viewpoints)
+    )
+    out = np.empty_like(normals)
+    used = face_viewpoints(points, normals, viewpoints, out)  # compiled
+    return out, int(used)
 
 
 def outlier_mask(
