@@ -94,27 +94,33 @@ def _pairwise(x, n, frames, values):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _dot(x, y, n, acc):
-    """numpy's einsum ``"k,k->"`` (float32) of ``x[:n]``, ``y[:n]`` (module docstring);
-    ``acc`` a scratch of 4 entries."""
-    for lane in range(4):
-        acc[lane] = np.float32(0.0)
+def _dot(x, y, n):
+    """numpy's einsum ``"k,k->"`` (float32) of ``x[:n]``, ``y[:n]`` (module docstring): four
+    lanes, the lanes past the end adding 0 * 0 (as its zero-filled loads do)."""
+    zero = np.float32(0.0)
+    a0 = a1 = a2 = a3 = zero
     j = 0
     while n - j >= 16:
-        for lane in range(4):
-            a = acc[lane]
-            a = x[j + 12 + lane] * y[j + 12 + lane] + a
-            a = x[j + 8 + lane] * y[j + 8 + lane] + a
-            a = x[j + 4 + lane] * y[j + 4 + lane] + a
-            a = x[j + lane] * y[j + lane] + a
-            acc[lane] = a
+        a0 = x[j] * y[j] + (
+            x[j + 4] * y[j + 4] + (x[j + 8] * y[j + 8] + (x[j + 12] * y[j + 12] + a0))
+        )
+        a1 = x[j + 1] * y[j + 1] + (
+            x[j + 5] * y[j + 5] + (x[j + 9] * y[j + 9] + (x[j + 13] * y[j + 13] + a1))
+        )
+        a2 = x[j + 2] * y[j + 2] + (
+            x[j + 6] * y[j + 6] + (x[j + 10] * y[j + 10] + (x[j + 14] * y[j + 14] + a2))
+        )
+        a3 = x[j + 3] * y[j + 3] + (
+            x[j + 7] * y[j + 7] + (x[j + 11] * y[j + 11] + (x[j + 15] * y[j + 15] + a3))
+        )
         j += 16
     while j < n:
-        for lane in range(4):
-            if j + lane < n:
-                acc[lane] = x[j + lane] * y[j + lane] + acc[lane]
+        a0 = x[j] * y[j] + a0
+        a1 = (x[j + 1] * y[j + 1] if j + 1 < n else zero * zero) + a1
+        a2 = (x[j + 2] * y[j + 2] if j + 2 < n else zero * zero) + a2
+        a3 = (x[j + 3] * y[j + 3] if j + 3 < n else zero * zero) + a3
         j += 4
-    return (acc[0] + acc[1]) + (acc[2] + acc[3])
+    return (a0 + a1) + (a2 + a3)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -158,7 +164,6 @@ def covariances(c0, c1, c2, rows, nb, w, drop, masked, out):
     wn = np.empty(k, dtype=np.float32)
     q = np.empty((3, k), dtype=np.float32)
     wq = np.empty((3, k), dtype=np.float32)
-    acc = np.empty(4, dtype=np.float32)
     mean = np.empty(3, dtype=np.float64)
     frames = np.empty((64, 3), dtype=np.int64)
     values = np.empty(64, dtype=np.float32)
@@ -182,7 +187,7 @@ def covariances(c0, c1, c2, rows, nb, w, drop, masked, out):
         e = 0
         for a in range(3):
             for b in range(a, 3):
-                out[e, r] = np.float64(_dot(wq[a], q[b], k, acc)) - mean[a] * mean[b]
+                out[e, r] = np.float64(_dot(wq[a], q[b], k)) - mean[a] * mean[b]
                 e += 1
 
 
