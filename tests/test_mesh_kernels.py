@@ -261,21 +261,34 @@ def test_outlier_median_is_the_numpy_median():
             use = nrm is not None
             agreeing_median(mean, normals, np.arange(n), idx, np.cos(np.pi / 4), use, got)
             assert np.array_equal(got, ref, equal_nan=True) and np.isnan(got[:50]).all()
+    # The rows' means of their k nearest distances, as the numpy did them.
+    from flexdrake.environment.agreement import neighbour_means
+
+    for dt, k in ((np.float32, 10), (np.float32, 5), (np.float32, 200), (np.float64, 10)):
+        dist = rng.uniform(0.005, 0.05, (3000, max(k, 12))).astype(dt)
+        dist[rng.random(dist.shape) < 0.1] = np.inf
+        dist[:5, :k] = np.nan
+        d = dist[:, :k]
+        fin = np.isfinite(d)
+        count = fin.sum(axis=1)
+        want = np.where(count > 0, np.where(fin, d, 0.0).sum(axis=1) / np.maximum(count, 1), np.inf)
+        got = np.empty(len(dist))
+        neighbour_means(dist, k, got)
+        assert np.array_equal(got, want) and np.isinf(got[:5]).all()
     # outlier_mask end to end (dist rows in ascending order, as the search gives them).
     dist = np.sort(rng.uniform(0.005, 0.05, (n, 12)), axis=1).astype(np.float32)
     dist[:3] = np.inf
     idx = rng.integers(0, n, (n, 12)).astype(np.int32)
-    d = dist[:, :10].astype(np.float64)
+    d = dist[:, :10]
     fin = np.isfinite(d)
-    m = np.where(fin.any(1), np.where(fin, d, 0).sum(1) / np.maximum(fin.sum(1), 1), np.inf)
+    count = fin.sum(axis=1)
+    m = np.where(count > 0, np.where(fin, d, 0.0).sum(axis=1) / np.maximum(count, 1), np.inf)
     for nrm in (normals, None):
         got = prepare.outlier_mask(dist, idx, 10, 1.3, nrm)
         local = _numpy_outlier_reference(m, idx[:, :10], nrm)
         ok = np.isfinite(local) & (local > 0)
         want = ~np.isfinite(m) | (ok & (m > 1.3 * np.where(ok, local, 1.0)))
-        # (float32 row sums against float64 ones: only rows within rounding of the bound.)
-        near = ok & np.isclose(m, 1.3 * np.where(ok, local, 1.0), rtol=1e-6)
-        assert np.array_equal(got[~near], want[~near]) and got[:3].all()
+        assert np.array_equal(got, want) and got[:3].all() and 0 < want.sum() < n
 
 
 def test_orient_normals_is_the_numpy_orientation():

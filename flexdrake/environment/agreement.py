@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from flexdrake.environment.compiled_pca import _pairwise
+
 
 @njit(cache=True, nogil=True)
 def _dot(normals, i, q):
@@ -148,3 +150,25 @@ def face_viewpoints(points, normals, viewpoints, out):
         else:
             out[i, 0], out[i, 1], out[i, 2] = n0, n1, n2
     return used
+
+
+@njit(cache=True, nogil=True)
+def neighbour_means(dist, k, out):
+    """``out[r]`` (n,) float64 = the mean of the finite ones of ``dist[r, :k]`` ((n, >= k)
+    float32 or float64, metres; inf when none is): their sum in numpy's pairwise order over
+    the row with the others as 0 (``compiled_pca._pairwise``, in ``dist``'s type), over
+    their count in float64, as ``prepare.outlier_mask``'s numpy did."""
+    buf = np.empty(k, dtype=dist.dtype)
+    frames = np.empty((64, 3), dtype=np.int64)
+    values = np.empty(64, dtype=dist.dtype)
+    for r in range(dist.shape[0]):
+        cnt = 0
+        for j in range(k):
+            x = dist[r, j]
+            if np.isfinite(x):
+                buf[j] = x
+                cnt += 1
+            else:
+                buf[j] = 0.0
+        total = _pairwise(buf, k, frames, values)
+        out[r] = np.float64(total) / cnt if cnt > 0 else np.inf

@@ -473,14 +473,16 @@ def outlier_mask(
     n = len(dist)
     if ratio <= 0 or n == 0:
         return np.zeros(n, dtype=bool)
-    d = dist[:, :k]
-    finite_d = np.isfinite(d)
-    count = finite_d.sum(axis=1)
-    total = np.where(finite_d, d, 0.0).sum(axis=1)
-    mean = np.where(count > 0, total / np.maximum(count, 1), np.inf)
-    # The median of the neighbours' means, row by row (rows split over the cores).
+    from flexdrake.environment.agreement import agreeing_median, neighbour_means
 
-    from flexdrake.environment.agreement import agreeing_median
+    # The mean of each row's k nearest distances, then the median of its neighbours' means,
+    # row by row (compiled; the rows split over the cores).
+    def means(s):
+        out = np.empty(s.stop - s.start)
+        neighbour_means(dist[s], k, out)
+        return out
+
+    mean = split_map(means, n)
 
     nrm = np.zeros((1, 3)) if normals is None else normals
 
