@@ -7,7 +7,6 @@ Everything is vectorised numpy/scipy; no Python loop runs over points (only over
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import numpy as np
 
@@ -321,17 +320,18 @@ MIXED_PLANARITY = 0.1
 SIDE_ROUNDS = 2
 
 
-def _off_plane(coords, normals, rows, nb):
-    """(c, k) bool: the neighbours ``nb`` (c, k) of ``rows`` (c,) from whose tangent plane
-    (``normals``, unsigned) the row's point lies more than ``OFF_PLANE`` of their distance,
-    or more than ``OFF_PLANE_M``."""
-    rel = [coords[a][rows][:, None] - coords[a][nb] for a in range(3)]
-    d2 = rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2]
-    z = sum(rel[a] * normals[nb, a].astype(np.float32) for a in range(3))
-    off = z * z > np.float32(OFF_PLANE**2) * d2
-    if OFF_PLANE_M > 0:
-        off |= z * z > np.float32(OFF_PLANE_M**2)
-    return off
+def _off_plane(coords, normals, rows, nb, trusted):
+    """(c, k) bool: the neighbours ``nb`` (c, k) of ``rows`` (c,) that are ``trusted`` (n,)
+    and from whose tangent plane (``normals``, unsigned) the row's point lies more than
+    ``OFF_PLANE`` of their distance, or more than ``OFF_PLANE_M`` (compiled:
+    :func:`flexdrake.environment.agreement.off_plane_mask`, float32)."""
+    from flexdrake.environment.agreement import off_plane_mask
+
+    out = np.empty(nb.shape, dtype=bool)
+    ratio2 = np.float32(OFF_PLANE**2)
+    off2 = np.float32(OFF_PLANE_M**2) if OFF_PLANE_M > 0 else np.float32(-1.0)
+    off_plane_mask(*coords, normals, rows, nb, trusted, ratio2, off2, out)
+    return out
 
 
 def _other_side_normals(coords, idx, nns, rel, k, normals, planarity) -> int:
@@ -355,8 +355,7 @@ def _other_side_normals(coords, idx, nns, rel, k, normals, planarity) -> int:
 
         def find(s, trusted=trusted, maybe=maybe):
             rows = maybe[s]
-            nb = idx[rows].astype(np.int64)
-            return (_off_plane(coords, normals, rows, nb) & trusted[nb]).any(axis=1)
+            return _off_plane(coords, normals, rows, idx[rows], trusted).any(axis=1)
 
         todo = maybe[split_map(find, len(maybe))] if len(maybe) else maybe
         # A row far from flat may have the other sheet among its Ks neighbours only
@@ -373,7 +372,7 @@ def _other_side_normals(coords, idx, nns, rel, k, normals, planarity) -> int:
             i, d2 = nns.knn_search(rel[rows.astype(np.int64)], k + 1)
             i = i.numpy().astype(np.int64)
             d = np.sqrt(d2.numpy())
-            other = _off_plane(coords, normals, rows, i) & trusted[i]
+            other = _off_plane(coords, normals, rows, i, trusted)
             # The other sheet's neighbours weigh nothing; the point itself (column 0) stays.
             other[:, 0] = False
             return rows, *_pca_normals(coords, rows, i, d, other)
@@ -446,28 +445,14 @@ def orient_normals(points, normals, viewpoints) -> tuple[np.ndarray, int]:
     """Flip normals to face the viewpoint of each point; points with an unknown viewpoint (NaN)
     face the centre of the bounding box of all points (right for a room scanned from inside).
     Returns the normals and the number of points that used the fallback."""
-    vp = viewpoints.copy()
-    unknown = ~np.isfinite(vp).all(axis=1)
-    if unknown.any():
-        vp[unknown] = 0.5 * (points.min(axis=0) + points.max(axis=0))
-    flip = np.einsum("ij,ij->i", normals, vp - points) < 0
-    normals = np.where(flip[:, None], -normals, normals)
-    return normals, int(unknown.sum())
+    from flexdrake.environment.agreement import face_viewpoints
 
-
-def _local_median(ref: np.ndarray) -> np.ndarray:
-    """(c,) median of each row of ``ref`` (c, k), ignoring non-finite entries (NaN when none)."""
-    finite_ref = np.isfinite(ref)
-    # The median of each row by one sort of the (c, k) rows (faster than np.median here).
-    srt = np.sort(np.where(finite_ref, ref, 0.0), axis=1)
-    w = srt.shape[1]
-    local = 0.5 * (srt[:, (w - 1) // 2] + srt[:, w // 2])
-    some = ~finite_ref.all(axis=1)
-    if some.any():  # only those rows need the (slow) NaN-aware median
-        with np.errstate(invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no reference
-            local[some] = np.nanmedian(np.where(finite_ref[some], ref[some], np.nan), axis=1)
-    return local
+    points, normals, viewpoints = (
+        np.ascontiguousarray(a, dtype=np.float64) for a in (points, normals, viewpoints)
+    )
+    out = np.empty_like(normals)
+    used = face_viewpoints(points, normals, viewpoints, out)  # compiled
+    return out, int(used)
 
 
 def outlier_mask(
@@ -488,21 +473,24 @@ def outlier_mask(
     n = len(dist)
     if ratio <= 0 or n == 0:
         return np.zeros(n, dtype=bool)
-    d = dist[:, :k]
-    finite_d = np.isfinite(d)
-    count = finite_d.sum(axis=1)
-    total = np.where(finite_d, d, 0.0).sum(axis=1)
-    mean = np.where(count > 0, total / np.maximum(count, 1), np.inf)
-    # The median of the neighbours' means, row by row (rows split over the cores).
+    from flexdrake.environment.agreement import agreeing_median, neighbour_means
+
+    # The mean of each row's k nearest distances, then the median of its neighbours' means,
+    # row by row (compiled; the rows split over the cores).
+    def means(s):
+        out = np.empty(s.stop - s.start)
+        neighbour_means(dist[s], k, out)
+        return out
+
+    mean = split_map(means, n)
+
+    nrm = np.zeros((1, 3)) if normals is None else normals
 
     def ref(s):
-        r = mean[idx[s, :k]]
-        if normals is not None:
-            rows = np.arange(n)[s]
-            c = np.abs(np.einsum("cj,ckj->ck", normals[rows], normals[idx[s, :k]]))
-            agree = c >= np.cos(np.pi / 4)
-            r = np.where(agree | ~agree.any(axis=1, keepdims=True), r, np.nan)
-        return _local_median(r)
+        out = np.empty(s.stop - s.start)
+        rows = np.arange(s.start, s.stop)
+        agreeing_median(mean, nrm, rows, idx[s, :k], np.cos(np.pi / 4), normals is not None, out)
+        return out
 
     local = split_map(ref, n)
     out = ~np.isfinite(mean)
