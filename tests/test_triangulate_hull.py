@@ -1,4 +1,4 @@
-"""The fans' visible neighbours (flexdrake.environment.triangulate._hull_ring) against an
+"""The fans' visible neighbours (flexdrake.environment.fan_kernels.hull_rows) against an
 independent computation: the neighbours of the centre in scipy's 2D Delaunay triangulation of
 the centre and its candidates, on random rings (centre inside them, and beside them: a gap of
 at least pi)."""
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from flexdrake.environment.triangulate import _hull_ring
+from flexdrake.environment.fan_kernels import hull_rows
 
 
 def _visible(points: np.ndarray) -> list[set[int]]:
@@ -18,7 +18,7 @@ def _visible(points: np.ndarray) -> list[set[int]]:
     x, y = np.take_along_axis(x, order, 1), np.take_along_axis(y, order, 1)
     r2 = x * x + y * y
     alive = np.ones(x.shape, dtype=bool)
-    pos, count = _hull_ring(x / r2, y / r2, alive)
+    pos, count = hull_rows(x / r2, y / r2, alive)
     return [set(order[r, pos[r, : count[r]]].tolist()) for r in range(len(points))]
 
 
@@ -57,7 +57,7 @@ def test_rows_with_invalid_candidates_sorted_anywhere():
     x, y = np.take_along_axis(x, order, 1), np.take_along_axis(y, order, 1)
     alive = rng.random((c, m)) < 0.7
     r2 = x * x + y * y
-    pos, count = _hull_ring(x / r2, y / r2, alive)
+    pos, count = hull_rows(x / r2, y / r2, alive)
     for r in range(c):
         cols = np.flatnonzero(alive[r])
         pts = np.c_[x[r, cols], y[r, cols]].astype(float)

@@ -1,6 +1,7 @@
 """Local projection triangulation with consensus (the ``paper`` mesher's core).
 
-For each point p (vectorised over chunks of points):
+For each point p (in chunks of points, one compiled loop per point:
+:mod:`flexdrake.environment.fan_kernels`):
 
 1. candidates: its nearest neighbours within ``mu`` times the local spacing whose normals agree
    with p's within ``theta_s_max``;
@@ -87,82 +88,6 @@ def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, v
 
 
-def _cross2(ax, ay, bx, by):
-    return ax * by - ay * bx
-
-
-def _compact(keep: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The entries of each (c, m) array where ``keep`` (c, m) is True, moved to the front of
-    their row in order (the rest zero), and the count per row (c,)."""
-    count = keep.sum(axis=1)
-    front = np.arange(keep.shape[1]) < count[:, None]
-    out = []
-    for a in arrays:
-        b = np.zeros_like(a)
-        b[front] = a[keep]
-        out.append(b)
-    return (*out, count)
-
-
-def _ring_next(a: np.ndarray, count: np.ndarray) -> np.ndarray:
-    """For a compact ring (c, m) (the first ``count`` entries of each row), each entry's
-    successor (circular); entries past the count are entries of the row (not meaningful)."""
-    nxt = np.empty_like(a)
-    nxt[:, :-1] = a[:, 1:]
-    nxt[:, -1] = a[:, -1]
-    nxt[np.arange(len(a)), np.maximum(count - 1, 0)] = a[:, 0]
-    return nxt
-
-
-def _ring_prev(a: np.ndarray, count: np.ndarray) -> np.ndarray:
-    """Like :func:`_ring_next`, each entry's predecessor."""
-    prv = np.empty_like(a)
-    prv[:, 1:] = a[:, :-1]
-    prv[:, 0] = a[np.arange(len(a)), np.maximum(count - 1, 0)]
-    return prv
-
-
-def _hull_ring(ix, iy, alive) -> tuple[np.ndarray, np.ndarray]:
-    """The candidates of the inverted, angle-sorted ring (c, m) that are vertices of its hull
-    (together with the centre when the ring has a gap >= pi): (pos (c, m) int16, the
-    columns of the hull vertices in ring order, the first ``count`` of each row valid;
-    count (c,)).
-
-    A vertex is reflex when it lies in the triangle (centre, previous, next); such a vertex is
-    never a hull vertex, so all reflex vertices of a round can be dropped together. The ring
-    is kept compact (the alive candidates at the front of their row, so a neighbour is the
-    next column over), and rows that had no reflex vertex in a round are done and leave the
-    working set."""
-    c, m = alive.shape
-    cols = np.broadcast_to(np.arange(m, dtype=np.int16), (c, m))
-    k = alive.sum(axis=1)
-    if np.array_equal(alive, cols < k[:, None]):
-        x, y, p = ix, iy, cols  # already compact (the usual case: invalid ones sort last)
-    else:
-        x, y, p, k = _compact(alive, ix, iy, cols)
-    pos, count = np.zeros((c, m), dtype=np.int16), np.zeros(c, dtype=np.int64)
-    ids = np.arange(c)
-    for _ in range(m):
-        if len(ids) == 0:
-            break
-        valid = np.arange(m) < k[:, None]
-        ax, ay = _ring_prev(x, k), _ring_prev(y, k)
-        bx, by = _ring_next(x, k), _ring_next(y, k)
-        span = _cross2(ax, ay, bx, by)  # > 0: a -> b turns by less than pi
-        ex, ey = bx - ax, by - ay
-        side_v = _cross2(ex, ey, x - ax, y - ay)
-        side_o = _cross2(ex, ey, -ax, -ay)
-        reflex = valid & (span > 0) & (side_v * side_o >= 0) & (k[:, None] >= 3)
-        hit = reflex.any(axis=1)
-        done = ~hit
-        pos[ids[done]], count[ids[done]] = p[done], k[done]
-        ids = ids[hit]
-        keep = (valid & ~reflex)[hit]
-        x, y, p, k = _compact(keep, x[hit], y[hit], p[hit])
-    pos[ids], count[ids] = p, k
-    return pos, count
-
-
 def fans(points, normals, idx, dist, valid, cfg, centres=None):
     """The fan triangles (f, 3) int64 proposed by every valid point (or by ``centres``),
     counter-clockwise about the centre's normal, every edge within the centre's radius.
@@ -174,91 +99,36 @@ def fans(points, normals, idx, dist, valid, cfg, centres=None):
     valid : (n,) bool, points that take part (outliers excluded)
     cfg : MeshConfig
     """
+    from flexdrake.environment import fan_kernels as K
+
     m = min(cfg.fan_candidates, idx.shape[1])
-    cos_s = np.cos(np.radians(cfg.theta_s_max_deg))
+    cos_s = float(np.cos(np.radians(cfg.theta_s_max_deg)))
     centres_all = np.flatnonzero(valid) if centres is None else np.asarray(centres)
-    # Contiguous float32 columns (relative to the centre of the cloud) make the gathers fast.
-    origin = points.mean(axis=0)
-    pc = [np.ascontiguousarray(points[:, a] - origin[a], dtype=np.float32) for a in range(3)]
-    nc = [np.ascontiguousarray(normals[:, a], dtype=np.float32) for a in range(3)]
+    # One float32 row per point (relative to the centre of the cloud) for the gathers.
+    pts = K.point_rows(points, normals, valid, points.mean(axis=0))
+    no_order = np.empty((0, m), dtype=np.intp)
+    idx = np.ascontiguousarray(idx)
+    dist = np.ascontiguousarray(dist)
+    centres_all = centres_all.astype(np.int64, copy=False)
 
     def chunk(ci, m=m, check=False):
-        c = len(ci)
-        nb = idx[ci, :m].astype(np.int64)
-        d = dist[ci, :m]
-        k6 = min(5, m - 1)
-        spacing = d[:, k6]
-        radius = cfg.mu * spacing
-        n = normals[ci]
-        ok = valid[nb] & (d <= radius[:, None]) & (d > 0) & np.isfinite(d)
-        agree = sum(nc[a][nb] * nc[a][ci][:, None] for a in range(3))
-        ok &= agree >= cos_s
-        u, v = _tangent_frames(n)
+        # The compiled rows (fan_kernels: the arithmetic of the former numpy chunk).
+        radius = cfg.mu * dist[ci, min(5, m - 1)]
+        u, v = _tangent_frames(normals[ci])
         u, v = u.astype(np.float32), v.astype(np.float32)
-        x = np.zeros(nb.shape, dtype=np.float32)
-        y = np.zeros(nb.shape, dtype=np.float32)
-        rel = []
-        for a in range(3):
-            rel.append(pc[a][nb] - pc[a][ci][:, None])
-            x += rel[a] * u[:, a : a + 1]
-            y += rel[a] * v[:, a : a + 1]
-        r2 = x * x + y * y
-        ok &= r2 > 0
-        ang = np.where(ok, np.arctan2(y, x), np.inf)
-        order = np.argsort(ang, axis=1)
-        x = np.take_along_axis(x, order, axis=1)
-        y = np.take_along_axis(y, order, axis=1)
-        alive = np.take_along_axis(ok, order, axis=1)
-        r2 = np.where(alive, x * x + y * y, 1.0)
-        # Inverted candidates: hull vertices are the Delaunay (visible) neighbours of p.
-        ix, iy = x / r2, y / r2
-        # The ring of visible neighbours: columns pos (angle-sorted), count per row.
-        pos, count = _hull_ring(ix, iy, alive)
-        pos_next = _ring_next(pos, count)
-        in_ring = np.arange(m) < count[:, None]
-        pair = in_ring & (pos_next != pos) & (count[:, None] >= 2)
-        ax, ay = np.take_along_axis(x, pos, axis=1), np.take_along_axis(y, pos, axis=1)
-        bx, by = np.take_along_axis(x, pos_next, axis=1), np.take_along_axis(y, pos_next, axis=1)
-        pair &= _cross2(ax, ay, bx, by) > 0
-        r_i, j_i = np.nonzero(pair)
-        k_a, k_b = pos[r_i, j_i], pos_next[r_i, j_i]
-        col_a = order[r_i, k_a]
-        col_b = order[r_i, k_b]
-        # The edges to the centre are candidates (shorter than the radius); the third edge:
-        fa, fb = r_i * m + col_a, r_i * m + col_b
-        l12 = sum((q.ravel()[fb] - q.ravel()[fa]) ** 2 for q in rel)
-        rad = radius[r_i]
-        good = (l12 <= rad * rad) & (l12 > 0)
-        tri = np.stack([ci[r_i], nb[r_i, col_a], nb[r_i, col_b]], axis=1)[good]
-        if not check:
-            return tri, None
-        # Is the fan from the nearest m candidates the fan from all of them? Only when p is
-        # inside its ring (every gap < pi: a bounded Voronoi cell) and every further
-        # candidate q lies outside the circumcircles of the fan triangles, which all pass
-        # through p: |q| > 2 R_max (then q's bisector misses every vertex of p's cell).
-        n_pair = pair.sum(axis=1)
-        closed = (count >= 3) & (n_pair == count)
-        axr, ayr, bxr, byr = x[r_i, k_a], y[r_i, k_a], x[r_i, k_b], y[r_i, k_b]
-        la = np.sqrt(axr * axr + ayr * ayr)
-        lb = np.sqrt(bxr * bxr + byr * byr)
-        lab = np.sqrt((bxr - axr) ** 2 + (byr - ayr) ** 2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            circ = la * lb * lab / (2.0 * np.abs(_cross2(axr, ayr, bxr, byr)))
-        r_max = np.zeros(c, dtype=np.float32)
-        np.maximum.at(r_max, r_i, np.where(np.isfinite(circ), circ, np.inf).astype(np.float32))
-        rest = idx[ci, m:m_full].astype(np.int64)
-        d_rest = dist[ci, m:m_full]
-        near = d_rest <= radius[:, None]
-        xr = np.zeros(rest.shape, dtype=np.float32)
-        yr = np.zeros(rest.shape, dtype=np.float32)
-        for a in range(3):
-            q = pc[a][rest] - pc[a][ci][:, None]
-            xr += q * u[:, a : a + 1]
-            yr += q * v[:, a : a + 1]
-        r_rest = np.where(near, np.sqrt(xr * xr + yr * yr), np.inf).min(axis=1, initial=np.inf)
-        # A margin of 1e-3 relative covers float32 rounding.
-        certain = closed & (r_rest > 2.0 * r_max * (1.0 + 1e-3) + 1e-7)
-        return tri[certain[r_i][good]], ci[~certain]
+        args = (idx, dist, pts, u, v, radius, cos_s, m)
+        tri, per_row, certain, tied = K.fan_rows(ci, *args, m_full, check, no_order)
+        if tied.any():
+            # Rows with two candidates at one angle: numpy's sort order (ties unstable).
+            t = np.flatnonzero(tied)
+            sub = (idx, dist, pts, u[t], v[t], radius[t], cos_s, m)
+            order = np.argsort(K.angles(ci[t], *sub), axis=1)
+            tri_t, per_t, certain[t], _ = K.fan_rows(ci[t], *sub, m_full, check, order)
+            per_row[t] = per_t
+            rows = np.concatenate([np.flatnonzero(~tied), t])
+            row_of = np.repeat(rows, np.concatenate([per_row[~tied], per_t]))
+            tri = np.concatenate([tri, tri_t])[np.argsort(row_of, kind="stable")]
+        return tri, (ci[~certain] if check else None)
 
     chunks = [centres_all[s : s + CHUNK] for s in range(0, len(centres_all), CHUNK)]
     m_full = m
