@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdrake.environment.keys import edge_keys, face_edges, index_bound, sort_with_order, unique
+from flexdrake.environment.keys import edge_keys, sort_with_order, unique
 from flexdrake.environment.triangulate import _edge_keys, parallel_map, split_map
 
 #: Regions with fewer faces than this are left alone.
@@ -83,8 +83,7 @@ def planar_regions(
     ``fn`` (f, 3): smoothed face normals; faces are joined when either their geometric or
     their smoothed normals agree (geometric ones are exact on clean data up to sharp edges,
     smoothed ones are robust to noise)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    from flexdrake.environment import merge_kernels as K
 
     f = len(faces)
     geo, area = face_normals(vertices, faces) if geometric is None else geometric
@@ -99,29 +98,29 @@ def planar_regions(
         lone[:-1] &= ~run
     same = same[lone]
     a, b = fs[same], fs[same + 1]
-    cos_n = np.cos(theta_n_max_rad)
-    close = np.einsum("ij,ij->i", fn[a], fn[b]) >= cos_n
-    close |= np.einsum("ij,ij->i", geo[a], geo[b]) >= cos_n
+    cos_n = float(np.cos(theta_n_max_rad))
+    fn, geo = np.ascontiguousarray(fn), np.ascontiguousarray(geo)
+    close = split_map(lambda s: K.close_pairs(a[s], b[s], fn, geo, cos_n), len(a))
     a, b = a[close], b[close]
-
-    def components(a, b):
-        g = coo_matrix((np.ones(len(a)), (a, b)), shape=(f, f))
-        return connected_components(g, directed=False)[1]
-
-    labels = components(a, b)
+    # Connected components labelled as scipy's connected_components labels them.
+    labels = K.components(a, b, f)
     for _ in range(2):
         nl = labels.max() + 1
         mean = np.stack(
             [np.bincount(labels, weights=fn[:, i] * area, minlength=nl) for i in range(3)], axis=1
         )
         mean /= np.maximum(np.linalg.norm(mean, axis=1), 1e-300)[:, None]
-        inside = np.einsum("ij,ij->i", fn, mean[labels]) >= cos_n
-        inside |= np.einsum("ij,ij->i", geo, mean[labels]) >= cos_n
+        inside = split_map(
+            lambda s, mean=mean, labels=labels: K.inside_mean(
+                fn[s], geo[s], mean, labels[s], cos_n
+            ),
+            f,
+        )
         keep = inside[a] & inside[b]
         if keep.all():
             break
         a, b = a[keep], b[keep]
-        labels = components(a, b)
+        labels = K.components(a, b, f)
     return labels
 
 
@@ -131,32 +130,6 @@ def _sorted_edges(faces: np.ndarray, n: int | None = None) -> tuple[np.ndarray, 
     keys, face_of = _edge_keys(faces, n)
     order, keys = sort_with_order(keys)
     return keys, face_of[order]
-
-
-def _loops(directed: np.ndarray) -> list[np.ndarray] | None:
-    """Closed loops (vertex index arrays) from directed boundary edges (e, 2), or None when
-    they do not split into closed loops (a pinch vertex is shared by its loops)."""
-    from flexdrake.environment.fill import boundary_loops
-
-    loops, closed = boundary_loops(directed)
-    return loops if closed else None
-
-
-def _boundary_half_edges(faces: np.ndarray) -> np.ndarray:
-    """Directed edges (e, 2) of the faces left unmatched by an opposite half-edge. At every
-    vertex they are balanced (as many in as out), so they always split into closed loops."""
-    s, t = face_edges(faces)
-    fwd = s < t
-    lo, hi = np.minimum(s, t), np.maximum(s, t)
-    keys = edge_keys(lo, hi, index_bound(hi))
-    uniq, first, inverse = unique(keys, return_index=True, return_inverse=True)
-    net = np.bincount(inverse, weights=np.where(fwd, 1.0, -1.0), minlength=len(uniq))
-    net = np.rint(net).astype(np.int64)
-    reps = np.abs(net)
-    a, b = lo[first], hi[first]
-    src = np.repeat(np.where(net > 0, a, b), reps)
-    dst = np.repeat(np.where(net > 0, b, a), reps)
-    return np.stack([src, dst], axis=1)
 
 
 def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
@@ -178,60 +151,53 @@ def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None
     round are filled (a missing triangle or two inside a plane)."""
     import mapbox_earcut
 
+    from flexdrake.environment import merge_kernels as K
+
     # Where the region touches itself at a vertex (a pinch: two boundary edges leave it), ear
     # clipping may overlap; faces at pinch vertices leave the region (they are kept as they are).
-    stay = np.zeros(len(faces_r), dtype=bool)
-    for _ in range(PINCH_ROUNDS):
-        boundary = _boundary_half_edges(faces_r[~stay])
-        starts_v, counts_v = unique(boundary[:, 0], return_counts=True)
-        pinch = starts_v[counts_v > 1]
-        if len(pinch) == 0:
-            break
-        stay |= np.isin(faces_r, pinch).any(axis=1)
-    else:
+    stay, boundary, settled = K.pinch_rounds(faces_r, PINCH_ROUNDS)
+    if not settled:
         return None
     kept_faces = faces_r[stay]
     faces_r = faces_r[~stay]
     if len(faces_r) < MIN_REGION_FACES:
         return None
-    n_region_vertices = len(unique(faces_r))
-    if len(unique(boundary)) >= n_region_vertices:
+    if K.count_distinct(boundary) >= K.count_distinct(faces_r):
         return None  # no interior vertex: nothing to gain.
-    loops = _loops(boundary)
-    if not loops:
+    ring_all, lens, closed = K.boundary_loops(boundary)
+    if not closed or len(lens) == 0:
         return None
+    n_loops = len(lens)
     u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
     v = np.cross(normal, u)
-    lens = np.array([len(lp) for lp in loops])
-    ring_all = np.concatenate(loops)
     starts = np.r_[0, np.cumsum(lens)[:-1]]
-    seg = np.repeat(np.arange(len(loops)), lens)
+    seg = np.repeat(np.arange(n_loops), lens)
     nxt = np.arange(len(ring_all)) + 1
     nxt[starts + lens - 1] = starts
     xy = np.c_[vertices[ring_all] @ u, vertices[ring_all] @ v]
     cross = xy[:, 0] * xy[nxt, 1] - xy[nxt, 0] * xy[:, 1]
-    areas = 0.5 * np.bincount(seg, weights=cross, minlength=len(loops))
+    areas = 0.5 * np.bincount(seg, weights=cross, minlength=n_loops)
     outers = np.flatnonzero(areas > 0)
     if len(outers) == 0:
         return None
     outers = outers[np.argsort(areas[outers])]  # smallest first
     holes = np.flatnonzero(areas <= 0)
-    fill = np.zeros(len(loops), dtype=bool)
+    fill = np.zeros(n_loops, dtype=bool)
     if is_open is not None and len(holes):
         small = holes[lens[holes] <= FILL_HOLE_EDGES]
         if len(small):
             idx = np.concatenate([np.arange(starts[h], starts[h] + lens[h]) for h in small])
             open_e = is_open(np.c_[ring_all[idx], ring_all[nxt[idx]]])
-            all_open = np.bincount(seg[idx], weights=~open_e, minlength=len(loops)) == 0
+            all_open = np.bincount(seg[idx], weights=~open_e, minlength=n_loops) == 0
             fill[small[all_open[small]]] = True
     holes = holes[~fill[holes]]
-    owner = np.full(len(loops), outers[-1])
+    owner = np.full(n_loops, outers[-1])
     if len(outers) > 1 and len(holes):
         # Assign each hole to the smallest outer loop holding the mean of its vertices.
         probes = np.c_[
-            np.bincount(seg, weights=xy[:, 0], minlength=len(loops)) / lens,
-            np.bincount(seg, weights=xy[:, 1], minlength=len(loops)) / lens,
+            np.bincount(seg, weights=xy[:, 0], minlength=n_loops) / lens,
+            np.bincount(seg, weights=xy[:, 1], minlength=n_loops) / lens,
         ][holes]
         todo = np.ones(len(holes), dtype=bool)
         for o in outers[:-1]:
@@ -245,7 +211,7 @@ def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None
     pieces = []
     for o in outers:
         order = [o, *holes[owner[holes] == o]]
-        ring = np.concatenate([loops[i] for i in order])
+        ring = np.concatenate([ring_all[starts[i] : starts[i] + lens[i]] for i in order])
         ends = np.cumsum(lens[order]).astype(np.uint32)
         tri = mapbox_earcut.triangulate_float64(
             np.c_[vertices[ring] @ u, vertices[ring] @ v], ends
@@ -257,12 +223,8 @@ def _retriangulate(vertices, faces_r, normal, is_open=None) -> np.ndarray | None
     new = np.concatenate(pieces)
 
     # The new faces must cover the old projected area plus the filled holes (no folds).
-    def proj_area(fc):
-        a, b, c = (vertices[fc[:, i]] for i in range(3))
-        return np.einsum("ij,j->i", np.cross(b - a, c - a), normal) * 0.5
-
-    expected = proj_area(faces_r).sum() - areas[fill].sum()
-    pa = proj_area(new)
+    expected = K.projected_areas(vertices, faces_r, normal).sum() - areas[fill].sum()
+    pa = K.projected_areas(vertices, new, normal)
     flip = pa < 0
     new[flip] = new[flip][:, [0, 2, 1]]
     # Ear clipping of loops that touch at pinch vertices may overlap slightly: allow 0.1 %.
