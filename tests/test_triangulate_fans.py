@@ -333,3 +333,52 @@ def test_rows_with_candidates_at_one_angle_take_numpy_order(monkeypatch):
         want = fans_numpy(points, normals, idx, dist, valid, cfg, n_first=n_first)
         assert len(want) > 3 * len(points)
         np.testing.assert_array_equal(got, want)
+
+
+def orient_numpy(points, normals, faces):
+    """triangulate.orient of main 6a8cf4b."""
+    p = [[points[faces[:, i], a] for a in range(3)] for i in range(3)]
+    u = [p[1][a] - p[0][a] for a in range(3)]
+    v = [p[2][a] - p[0][a] for a in range(3)]
+    fn = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+    vn = [sum(normals[faces[:, i], a] for i in range(3)) for a in range(3)]
+    flip = fn[0] * vn[0] + fn[1] * vn[1] + fn[2] * vn[2] < 0
+    faces[flip] = faces[flip][:, [0, 2, 1]]
+    return faces
+
+
+def test_compiled_shape_and_orientation_are_numpys():
+    """The smallest angle and the angle bounds against the numpy shape (the path with
+    culprits), on random triangles, needles, caps and degenerate ones (a vertex twice, two
+    points at one place); the orientation against the numpy orient."""
+    rng = np.random.default_rng(3)
+    points = rng.standard_normal((3000, 3))
+    points[1] = points[0]  # two points at one place
+    points[2] = points[0] + [1e-9, 0.0, 0.0]  # a needle's short edge
+    faces = rng.integers(0, len(points), (20000, 3))
+    faces[:5] = [[0, 1, 7], [0, 0, 9], [0, 2, 11], [3, 4, 3], [5, 6, 7]]
+    cfg = MeshConfig().validated()
+    q_ref, inb_ref, culprit = T.shape(points, faces, cfg, culprits=True)
+    q, inb, none = T.shape(points, faces, cfg, culprits=False)
+    assert none is None and culprit is not None
+    np.testing.assert_array_equal(inb, inb_ref)
+    np.testing.assert_array_equal(q, q_ref)  # NaN where an edge has length 0
+    assert np.isnan(q[:2]).all() and inb.any() and not inb.all()
+    # Independent: the smallest angle from arccos of the corner cosines, within rounding.
+    ok = np.isfinite(q)
+    p = points[faces[ok]]
+    ang = []
+    for i in range(3):
+        a, b = p[:, (i + 1) % 3] - p[:, i], p[:, (i + 2) % 3] - p[:, i]
+        c = (a * b).sum(1) / np.linalg.norm(a, axis=1) / np.linalg.norm(b, axis=1)
+        ang.append(np.arccos(np.clip(c, -1, 1)))
+    np.testing.assert_allclose(q[ok], np.min(ang, axis=0), atol=1e-6)
+    normals = rng.standard_normal((len(points), 3))
+    got = T.orient(points, normals, faces.copy())
+    want = orient_numpy(points, normals, faces.copy())
+    np.testing.assert_array_equal(got, want)
+    assert (got != faces).any(axis=1).mean() > 0.3  # about half of them turned
+    f32 = normals.astype(np.float32)
+    np.testing.assert_array_equal(
+        T.orient(points, f32, faces.copy()), orient_numpy(points, f32, faces.copy())
+    )

@@ -311,3 +311,90 @@ def fan_rows(ci, idx, dist, pts, u, v, radius, cos_s, m, m_full, check, order):
             t = t_row
         per_row[r] = t - t_row
     return tri[:t], per_row, certain, tied
+
+
+@njit(cache=True, nogil=True)
+def _max_nan(a, b):
+    """``np.maximum`` of two floats (NaN when either is)."""
+    if a != a or b != b:
+        return np.nan
+    return a if a >= b else b
+
+
+@njit(cache=True, nogil=True)
+def _min_nan(a, b):
+    """``np.minimum`` of two floats (NaN when either is)."""
+    if a != a or b != b:
+        return np.nan
+    return a if a <= b else b
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def face_shape(points, faces, cos_min, cos_max):
+    """The smallest angle (f,) float64 radians of each face (f, 3) of ``points`` (n, 3)
+    float64 metres, and whether all its angles lie within the bounds (f,) bool (cosines
+    within [``cos_max``, ``cos_min``]): ``triangulate.shape`` without culprits, float64 as
+    numpy computes it (NaN and out of bounds for a face with an edge of length 0)."""
+    f = faces.shape[0]
+    quality = np.empty(f, dtype=np.float64)
+    inb = np.empty(f, dtype=np.bool_)
+    for i in range(f):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        e01x, e01y, e01z = (
+            points[b, 0] - points[a, 0],
+            points[b, 1] - points[a, 1],
+            points[b, 2] - points[a, 2],
+        )
+        e12x, e12y, e12z = (
+            points[c, 0] - points[b, 0],
+            points[c, 1] - points[b, 1],
+            points[c, 2] - points[b, 2],
+        )
+        e20x, e20y, e20z = (
+            points[a, 0] - points[c, 0],
+            points[a, 1] - points[c, 1],
+            points[a, 2] - points[c, 2],
+        )
+        l01 = math.sqrt(e01x * e01x + e01y * e01y + e01z * e01z)
+        l12 = math.sqrt(e12x * e12x + e12y * e12y + e12z * e12z)
+        l20 = math.sqrt(e20x * e20x + e20y * e20y + e20z * e20z)
+        d0 = e20x * e01x + e20y * e01y + e20z * e01z
+        d1 = e01x * e12x + e01y * e12y + e01z * e12z
+        d2 = e12x * e20x + e12y * e20y + e12z * e20z
+        c0 = -d0 / (l20 * l01)
+        c1 = -d1 / (l01 * l12)
+        c2 = -d2 / (l12 * l20)
+        cmax = _max_nan(_max_nan(c0, c1), c2)
+        cmin = _min_nan(_min_nan(c0, c1), c2)
+        inb[i] = cmax <= cos_min and cmin >= cos_max
+        quality[i] = math.acos(min(max(cmax, -1.0), 1.0)) if cmax == cmax else np.nan
+    return quality, inb
+
+
+@njit(cache=True, nogil=True)
+def orient_faces(points, normals, faces):
+    """Faces (f, 3) int64 turned in place (vertices 1 and 2 swapped) where their geometric
+    normal opposes the sum of their vertices' ``normals`` (``triangulate.orient``, float64
+    as numpy computes it)."""
+    for i in range(faces.shape[0]):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        ux, uy, uz = (
+            points[b, 0] - points[a, 0],
+            points[b, 1] - points[a, 1],
+            points[b, 2] - points[a, 2],
+        )
+        vx, vy, vz = (
+            points[c, 0] - points[a, 0],
+            points[c, 1] - points[a, 1],
+            points[c, 2] - points[a, 2],
+        )
+        f0 = uy * vz - uz * vy
+        f1 = uz * vx - ux * vz
+        f2 = ux * vy - uy * vx
+        # numpy's sum starts from 0 (a -0 becomes +0): no change to the sign test below.
+        n0 = normals[a, 0] + normals[b, 0] + normals[c, 0]
+        n1 = normals[a, 1] + normals[b, 1] + normals[c, 1]
+        n2 = normals[a, 2] + normals[b, 2] + normals[c, 2]
+        if f0 * n0 + f1 * n1 + f2 * n2 < 0:
+            faces[i, 1], faces[i, 2] = c, b
+    return faces

@@ -155,6 +155,12 @@ def shape(points, faces, cfg, culprits: bool = True):
     edge (a needle: two points too close); None without ``culprits``."""
     cos_min = np.cos(np.radians(cfg.theta_t_min_deg))
     cos_max = np.cos(np.radians(cfg.theta_t_max_deg))
+    if not culprits:
+        from flexdrake.environment import fan_kernels as K
+
+        faces = np.ascontiguousarray(faces, dtype=np.int64)
+        quality, inb = K.face_shape(np.ascontiguousarray(points), faces, cos_min, cos_max)
+        return quality, inb, None
     # Per-coordinate columns (numpy is slow over a trailing axis of 3).
     cols = [np.ascontiguousarray(points[:, a]) for a in range(3)]
     v = [[c[faces[:, i]] for c in cols] for i in range(3)]
@@ -415,12 +421,9 @@ def triangulate(points, normals, idx, dist, valid, cfg, return_spare: bool = Fal
 
 
 def orient(points, normals, faces):
-    """Faces turned to agree with the mean normal of their vertices."""
-    p = [[points[faces[:, i], a] for a in range(3)] for i in range(3)]
-    u = [p[1][a] - p[0][a] for a in range(3)]
-    v = [p[2][a] - p[0][a] for a in range(3)]
-    fn = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-    vn = [sum(normals[faces[:, i], a] for i in range(3)) for a in range(3)]
-    flip = fn[0] * vn[0] + fn[1] * vn[1] + fn[2] * vn[2] < 0
-    faces[flip] = faces[flip][:, [0, 2, 1]]
-    return faces
+    """Faces turned to agree with the mean normal of their vertices (in place when ``faces``
+    is a C-contiguous int64 array)."""
+    from flexdrake.environment import fan_kernels as K
+
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    return K.orient_faces(np.ascontiguousarray(points), np.ascontiguousarray(normals), faces)
