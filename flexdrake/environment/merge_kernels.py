@@ -9,8 +9,9 @@ per planar tile, with the same arithmetic, so the merged mesh is the same:
 - :func:`components`: scipy's ``connected_components`` of the face-adjacency pairs by
   union-find, labelled as scipy labels them (in the order of each component's smallest face);
 - :func:`boundary_half_edges`, :func:`pinch_rounds`, :func:`boundary_loops`: a tile's
-  unmatched half-edges, its pinch vertices and its loops (as ``fill.boundary_loops`` walks
-  them), each one loop instead of a dozen numpy calls;
+  unmatched half-edges (net counts in a hash table, no sort of every edge), its pinch
+  vertices and its loops (as ``fill.boundary_loops`` walks them), each one loop instead of
+  a dozen numpy calls;
 - :func:`projected_areas`: the signed areas of faces projected on a plane
   (``np.cross`` then ``np.einsum("ij,j->i", ...)``).
 
@@ -23,6 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+#: 2**64 / golden ratio as a signed int64 (0x9E3779B97F4A7C15), the hash multiplier.
+_GOLDEN = np.int64(-7046029254386353131)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -95,45 +99,73 @@ def components(a, b, n):
 
 
 @njit(cache=True, nogil=True)
+def _table(m):
+    """An empty open-addressing table for ``m`` int64 keys (keys -1: free; load <= 1/2)."""
+    cap = 16
+    while cap < 2 * m:
+        cap <<= 1
+    return np.full(cap, -1, dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _slot(table, key):
+    """The slot of ``key`` (>= 0) in ``table``: where it is, else the free one to put it."""
+    mask = table.shape[0] - 1
+    h = (key * _GOLDEN >> 17) & mask  # Fibonacci hashing (int64 products wrap)
+    while table[h] != key and table[h] != -1:
+        h = (h + 1) & mask
+    return h
+
+
+@njit(cache=True, nogil=True)
 def boundary_half_edges(faces, skip):
     """Directed edges (e, 2) int64 of the faces (f, 3) not ``skip`` left unmatched by an
     opposite half-edge, ordered by (min, max) vertex, an edge repeated as often as it is
-    unmatched (``merge._boundary_half_edges``)."""
+    unmatched (``merge._boundary_half_edges`` of main 6a8cf4b). The net count of each
+    undirected edge in a hash table; only the unmatched ones are sorted."""
     f = faces.shape[0]
     n = 0
     for i in range(f):
         if not skip[i]:
             for j in range(3):
                 n = max(n, faces[i, j] + 1)
-    # Keys (min * n + max) * 2 + (min is the start): sorted, then the net count per edge.
-    keys = np.empty(3 * f, dtype=np.int64)
-    k = 0
+    table = _table(3 * f)
+    net = np.zeros(table.shape[0], dtype=np.int64)
     for i in range(f):
         if skip[i]:
             continue
         for j in range(3):
             s, t = faces[i, j], faces[i, (j + 1) % 3]
-            lo, hi = min(s, t), max(s, t)
-            keys[k] = (lo * n + hi) * 2 + (1 if s < t else 0)
+            key = min(s, t) * n + max(s, t)
+            h = _slot(table, key)
+            table[h] = key
+            net[h] += 1 if s < t else -1
+    k = 0
+    for h in range(table.shape[0]):
+        if table[h] >= 0 and net[h] != 0:
             k += 1
-    keys = np.sort(keys[:k])
-    out = np.empty((k, 2), dtype=np.int64)
+    keys = np.empty(k, dtype=np.int64)
+    nets = np.empty(k, dtype=np.int64)
+    k = 0
+    for h in range(table.shape[0]):
+        if table[h] >= 0 and net[h] != 0:
+            keys[k], nets[k] = table[h], net[h]
+            k += 1
+    order = np.argsort(keys)
     e = 0
-    i = 0
-    while i < k:
-        key = keys[i] >> 1
-        net = 0
-        while i < k and keys[i] >> 1 == key:
-            net += 1 if keys[i] & 1 else -1
-            i += 1
-        lo, hi = key // n, key % n
-        for _ in range(abs(net)):
-            if net > 0:
+    for i in range(k):
+        e += abs(nets[i])
+    out = np.empty((e, 2), dtype=np.int64)
+    e = 0
+    for i in order:
+        lo, hi = keys[i] // n, keys[i] % n
+        for _ in range(abs(nets[i])):
+            if nets[i] > 0:
                 out[e, 0], out[e, 1] = lo, hi
             else:
                 out[e, 0], out[e, 1] = hi, lo
             e += 1
-    return out[:e]
+    return out
 
 
 @njit(cache=True, nogil=True)
@@ -166,11 +198,14 @@ def pinch_rounds(faces, rounds):
 
 @njit(cache=True, nogil=True)
 def count_distinct(values):
-    """The number of distinct entries of an integer array (any shape)."""
-    s = np.sort(values.ravel())
-    k = 1 if s.shape[0] else 0
-    for i in range(1, s.shape[0]):
-        if s[i] != s[i - 1]:
+    """The number of distinct entries of an array of non-negative integers (any shape)."""
+    v = values.ravel()
+    table = _table(v.shape[0])
+    k = 0
+    for x in v:
+        h = _slot(table, x)
+        if table[h] < 0:
+            table[h] = x
             k += 1
     return k
 
