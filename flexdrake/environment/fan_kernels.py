@@ -112,16 +112,15 @@ def angles(ci, idx, dist, pts, u, v, radius, cos_s, m):
 
 
 @njit(cache=True, nogil=True)
-def hull_row(ix, iy, alive, hx, hy, hp):
+def hull_row(ix, iy, alive, hx, hy, hp, reflex):
     """The visible ring of one row (see :func:`hull_rows`): its columns in ``hp[:count]``
-    (``hx``, ``hy`` (m,) float32 scratch); returns ``count``."""
+    (``hx``, ``hy`` (m,) float32 and ``reflex`` (m,) bool scratch); returns ``count``."""
     m = ix.shape[0]
     k = 0
     for j in range(m):
         if alive[j]:
             hx[k], hy[k], hp[k] = ix[j], iy[j], j
             k += 1
-    reflex = np.zeros(m, dtype=np.bool_)
     for _ in range(m):
         if k < 3:
             break
@@ -161,8 +160,9 @@ def hull_rows(ix, iy, alive):
     hx = np.empty(m, dtype=np.float32)
     hy = np.empty(m, dtype=np.float32)
     hp = np.empty(m, dtype=np.int64)
+    reflex = np.empty(m, dtype=np.bool_)
     for r in range(c):
-        k = hull_row(ix[r], iy[r], alive[r], hx, hy, hp)
+        k = hull_row(ix[r], iy[r], alive[r], hx, hy, hp, reflex)
         count[r] = k
         for j in range(k):
             pos[r, j] = hp[j]
@@ -182,7 +182,7 @@ def _tied(so, px, py, pa, m):
         xa, ya, xb, yb = np.float64(px[a]), np.float64(py[a]), np.float64(px[b]), np.float64(py[b])
         cross = xa * yb - ya * xb
         dot = xa * xb + ya * yb
-        if dot > 0 and abs(cross) <= CLOSE * math.sqrt((xa * xa + ya * ya) * (xb * xb + yb * yb)):
+        if dot > 0 and cross * cross <= CLOSE * CLOSE * (xa * xa + ya * ya) * (xb * xb + yb * yb):
             if not math.atan2(py[a], px[a]) < math.atan2(py[b], px[b]):
                 return True
     return False
@@ -216,6 +216,7 @@ def fan_rows(ci, idx, dist, pts, u, v, radius, cos_s, m, m_full, check, order):
     pa = np.empty(m, dtype=np.float64)
     rel = np.empty((m, 3), dtype=np.float32)
     so = np.empty(m, dtype=np.int64)
+    sk = np.empty(m, dtype=np.float64)
     sx = np.empty(m, dtype=np.float32)
     sy = np.empty(m, dtype=np.float32)
     ix = np.empty(m, dtype=np.float32)
@@ -224,6 +225,7 @@ def fan_rows(ci, idx, dist, pts, u, v, radius, cos_s, m, m_full, check, order):
     hx = np.empty(m, dtype=np.float32)
     hy = np.empty(m, dtype=np.float32)
     hp = np.empty(m, dtype=np.int64)
+    reflex = np.empty(m, dtype=np.bool_)
     t = 0
     for r in range(c):
         p = ci[r]
@@ -237,9 +239,11 @@ def fan_rows(ci, idx, dist, pts, u, v, radius, cos_s, m, m_full, check, order):
             for j in range(m):
                 a = pa[j]
                 i = j
-                while i > 0 and pa[so[i - 1]] > a:
+                while i > 0 and sk[i - 1] > a:
+                    sk[i] = sk[i - 1]
                     so[i] = so[i - 1]
                     i -= 1
+                sk[i] = a
                 so[i] = j
             if _tied(so, px, py, pa, m):
                 tied[r] = True
@@ -252,7 +256,7 @@ def fan_rows(ci, idx, dist, pts, u, v, radius, cos_s, m, m_full, check, order):
             alive[j] = pa[o] != _INF
             r2 = xj * xj + yj * yj if alive[j] else _F1
             ix[j], iy[j] = xj / r2, yj / r2
-        count = hull_row(ix, iy, alive, hx, hy, hp)
+        count = hull_row(ix, iy, alive, hx, hy, hp, reflex)
         t_row = t
         n_pair = 0
         r_max = _F0
