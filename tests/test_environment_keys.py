@@ -49,6 +49,28 @@ def test_large_arrays_both_paths(dtype):
         np.testing.assert_array_equal(s, np.sort(k))
 
 
+@pytest.mark.parametrize("dtype", [np.int32, np.uint32, np.uint64, np.int64])
+def test_unique_each_return_and_dtype(dtype):
+    """Every combination of returns, on repeated keys of each dtype (the compiled run pass
+    after the sort), as np.unique gives them, dtypes included; empty and single keys too."""
+    rng = np.random.default_rng(2)
+    for k in (rng.integers(0, 50, 5000).astype(dtype), np.array([], dtype), np.array([7], dtype)):
+        for flags in (
+            (False, False, False),
+            (False, False, True),
+            (True, False, False),
+            (False, True, True),
+            (True, True, True),
+        ):
+            got = keys.unique(k, *flags)
+            want = np.unique(k, *flags)
+            got, want = (got, want) if isinstance(got, tuple) else ((got,), (want,))
+            assert len(got) == len(want) == 1 + sum(flags)
+            for a, b in zip(got, want, strict=True):
+                np.testing.assert_array_equal(a, b)
+                assert a.dtype == b.dtype
+
+
 def test_edge_keys_are_order_free_and_distinct():
     rng = np.random.default_rng(1)
     n = 5000

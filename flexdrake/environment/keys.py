@@ -74,7 +74,10 @@ def argsort(keys: np.ndarray) -> np.ndarray:
 
 def unique(keys, return_index=False, return_inverse=False, return_counts=False):
     """Like ``np.unique`` for a 1-D integer array: the sorted unique keys, then (as asked) the
-    index of each key's first occurrence, the inverse map and the counts."""
+    index of each key's first occurrence, the inverse map and the counts. After the sort, one
+    compiled pass (:func:`flexdrake.environment.key_kernels.runs`) finds the runs."""
+    from flexdrake.environment.key_kernels import runs
+
     keys = np.asarray(keys).ravel()
     n = len(keys)
     if return_index or return_inverse:
@@ -82,17 +85,14 @@ def unique(keys, return_index=False, return_inverse=False, return_counts=False):
     else:
         order = None
         s = np.sort(keys)
-    flag = np.ones(n, dtype=bool)
-    if n > 1:
-        flag[1:] = s[1:] != s[:-1]
-    out = [s[flag]]
+    starts, inverse = runs(
+        s, np.empty(0, dtype=np.intp) if order is None else order, return_inverse
+    )
+    out = [s[starts]]
     if return_index:
-        out.append(order[flag])
+        out.append(order[starts])
     if return_inverse:
-        inverse = np.empty(n, dtype=np.intp)
-        inverse[order] = np.cumsum(flag) - 1
         out.append(inverse)
     if return_counts:
-        starts = np.flatnonzero(flag)
         out.append(np.diff(np.r_[starts, n]))
     return out[0] if len(out) == 1 else tuple(out)

@@ -234,9 +234,11 @@ def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
     """A (f,) key identifying each face as an unordered vertex triple; below
     ``2**TRIPLE_BITS`` vertices the sorted triple packed into bits (:func:`_key_faces`
     unpacks it)."""
-    lo, mid, hi = _sorted_columns(faces)
     if n < 2**TRIPLE_BITS:
-        return (lo << (2 * TRIPLE_BITS)) | (mid << TRIPLE_BITS) | hi
+        from flexdrake.environment.key_kernels import triple_keys
+
+        return triple_keys(np.ascontiguousarray(faces), TRIPLE_BITS)
+    lo, mid, hi = _sorted_columns(faces)
     # Larger meshes: rank the triples with a lexsort instead of bit packing.
     s = np.stack([lo, mid, hi], axis=1)
     order = np.lexsort((hi, mid, lo))
@@ -292,11 +294,13 @@ def manifold_select(faces, priority, rounds: int = 8) -> np.ndarray:
     pending = np.ones(f, dtype=bool)
     if f == 0:
         return accepted
+    from flexdrake.environment.key_kernels import faces_over
+
     keys, face_of = _edge_keys(faces)
     uniq, inverse, counts = unique(keys, return_inverse=True, return_counts=True)
     # Faces whose edges all have at most two faces are accepted at once; only the others
     # (usually well under 1 %) compete in the greedy rounds.
-    conflicted = np.bincount(face_of, weights=counts[inverse] > 2, minlength=f) > 0
+    conflicted = faces_over(inverse, counts, f, 2)
     accepted[~conflicted] = True
     pending[~conflicted] = False
     if not conflicted.any():
