@@ -291,3 +291,72 @@ def test_retriangulated_tile_is_the_numpy_one(seed, open_all):
     else:
         assert len(want) < len(faces)  # fewer faces: the merge did something
         np.testing.assert_array_equal(got, want)
+
+
+def face_normals_numpy(vertices, faces):
+    """merge.face_normals of main 6a8cf4b."""
+    cols = [np.ascontiguousarray(vertices[:, a]) for a in range(3)]
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = [[c[faces[:, i]] for c in cols] for i in range(3)]
+    ux, uy, uz = x1 - x0, y1 - y0, z1 - z0
+    vx, vy, vz = x2 - x0, y2 - y0, z2 - z0
+    c = np.empty((len(faces), 3))
+    c[:, 0] = uy * vz - uz * vy
+    c[:, 1] = uz * vx - ux * vz
+    c[:, 2] = ux * vy - uy * vx
+    norm = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2 + c[:, 2] ** 2)
+    c /= np.maximum(norm, 1e-300)[:, None]
+    return c, 0.5 * norm
+
+
+def smooth_numpy(faces, vertex_normals, geometric):
+    """merge.smooth_face_normals of main 6a8cf4b."""
+    n = np.empty((len(faces), 3))
+    for a in range(3):
+        col = vertex_normals[:, a]
+        n[:, a] = col[faces[:, 0]] + col[faces[:, 1]] + col[faces[:, 2]]
+    size = np.sqrt(n[:, 0] ** 2 + n[:, 1] ** 2 + n[:, 2] ** 2)
+    dot = n[:, 0] * geometric[:, 0] + n[:, 1] * geometric[:, 1] + n[:, 2] * geometric[:, 2]
+    n *= (np.where(dot < 0, -1.0, 1.0) / np.maximum(size, 1e-300))[:, None]
+    return n
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_face_normals_centroids_and_means_are_the_numpy_ones(dtype):
+    """Per-face normals, areas, centroids and smoothed normals against the numpy code they
+    replace (elementwise arithmetic, the same operations: equal), on random faces with
+    degenerate ones (a vertex twice: normal 0, area 0); and against known geometry."""
+    rng = np.random.default_rng(4)
+    vertices = rng.standard_normal((500, 3)).astype(dtype)
+    faces = rng.integers(0, 500, (4000, 3))
+    faces[:3] = [[1, 1, 2], [3, 4, 3], [5, 5, 5]]
+    c, area = M.face_normals(vertices, faces)
+    c_ref, area_ref = face_normals_numpy(vertices, faces)
+    np.testing.assert_array_equal(c, c_ref)
+    np.testing.assert_array_equal(area, area_ref)
+    assert (area[:3] == 0).all() and (c[:3] == 0).all()
+    vn = rng.standard_normal((500, 3)).astype(dtype)
+    np.testing.assert_array_equal(
+        M.smooth_face_normals(faces, vn, c), smooth_numpy(faces, vn, c_ref)
+    )
+    cen = M.centroids_of(vertices, faces)
+    np.testing.assert_allclose(
+        cen, vertices[faces].astype(float).mean(axis=1), rtol=1e-6, atol=1e-6
+    )
+    # A right triangle of legs 2 and 3 in the plane z = 1: area 3, normal +z.
+    v = np.array([[0.0, 0, 1], [2, 0, 1], [0, 3, 1]])
+    c, area = M.face_normals(v, np.array([[0, 1, 2]]))
+    np.testing.assert_allclose(c, [[0, 0, 1]])
+    np.testing.assert_allclose(area, [3.0])
+    np.testing.assert_allclose(M.centroids_of(v, np.array([[0, 1, 2]])), [[2 / 3, 1, 1]])
+
+
+def test_region_sums_are_bincounts():
+    rng = np.random.default_rng(5)
+    labels = rng.integers(0, 30, 5000)
+    fn = rng.standard_normal((5000, 3))
+    area = rng.random(5000)
+    want = np.stack(
+        [np.bincount(labels, weights=fn[:, i] * area, minlength=31) for i in range(3)], 1
+    )
+    np.testing.assert_allclose(K.region_sums(labels, fn, area, 31), want, rtol=1e-12, atol=1e-12)
+    assert (K.region_sums(labels, fn, area, 31)[30] == 0).all()

@@ -29,28 +29,24 @@ TILE_FACES = 5000
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit face normals (f, 3) and face areas (f,) in square metres."""
-    # Per-coordinate columns: np.cross and norms over a trailing axis of 3 are slow in numpy.
-    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = _corner_columns(vertices, faces)
-    ux, uy, uz = x1 - x0, y1 - y0, z1 - z0
-    vx, vy, vz = x2 - x0, y2 - y0, z2 - z0
-    c = np.empty((len(faces), 3))
-    c[:, 0] = uy * vz - uz * vy
-    c[:, 1] = uz * vx - ux * vz
-    c[:, 2] = ux * vy - uy * vx
-    norm = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2 + c[:, 2] ** 2)
-    c /= np.maximum(norm, 1e-300)[:, None]
-    return c, 0.5 * norm
+    """Unit face normals (f, 3) and face areas (f,) in square metres (compiled:
+    :func:`flexdrake.environment.merge_kernels.face_normals`)."""
+    from flexdrake.environment import merge_kernels as K
+
+    return K.face_normals(_rows(vertices), _rows(faces, np.int64))
 
 
-def _corner_columns(vertices, faces):
-    """The coordinates of each face's corners as columns: [[x0, y0, z0], [x1, ...], ...]."""
-    cols = [np.ascontiguousarray(vertices[:, a]) for a in range(3)]
-    return [[c[faces[:, i]] for c in cols] for i in range(3)]
+def _rows(a, dtype=None):
+    """``a`` as a C-contiguous array (of ``dtype`` when given) for the kernels."""
+    return np.ascontiguousarray(a, dtype=dtype)
 
 
 def centroids_of(vertices, faces) -> np.ndarray:
     """(f, 3) face centroids."""
+    if vertices.dtype == np.float64:
+        from flexdrake.environment import merge_kernels as K
+
+        return K.centroids(_rows(vertices), _rows(faces, np.int64))
     out = np.empty((len(faces), 3))
     for a in range(3):
         c = np.ascontiguousarray(vertices[:, a])
@@ -62,14 +58,9 @@ def smooth_face_normals(faces, vertex_normals, geometric) -> np.ndarray:
     """Face normals (f, 3) as the mean of the vertices' (PCA) normals, signed like the
     ``geometric`` face normals; the PCA over Ks neighbours averages out the scanner noise that
     makes the normals of small triangles scatter by several degrees."""
-    n = np.empty((len(faces), 3))
-    for a in range(3):
-        col = vertex_normals[:, a]
-        n[:, a] = col[faces[:, 0]] + col[faces[:, 1]] + col[faces[:, 2]]
-    size = np.sqrt(n[:, 0] ** 2 + n[:, 1] ** 2 + n[:, 2] ** 2)
-    dot = n[:, 0] * geometric[:, 0] + n[:, 1] * geometric[:, 1] + n[:, 2] * geometric[:, 2]
-    n *= (np.where(dot < 0, -1.0, 1.0) / np.maximum(size, 1e-300))[:, None]
-    return n
+    from flexdrake.environment import merge_kernels as K
+
+    return K.smooth_face_normals(_rows(faces, np.int64), _rows(vertex_normals), _rows(geometric))
 
 
 def planar_regions(
@@ -106,9 +97,7 @@ def planar_regions(
     labels = K.components(a, b, f)
     for _ in range(2):
         nl = labels.max() + 1
-        mean = np.stack(
-            [np.bincount(labels, weights=fn[:, i] * area, minlength=nl) for i in range(3)], axis=1
-        )
+        mean = K.region_sums(labels, fn, area, nl)
         mean /= np.maximum(np.linalg.norm(mean, axis=1), 1e-300)[:, None]
         inside = split_map(
             lambda s, mean=mean, labels=labels: K.inside_mean(

@@ -291,3 +291,71 @@ def projected_areas(vertices, faces, normal):
         c2 = u0 * v1 - u1 * v0
         out[i] = _dot3(c0, c1, c2, n0, n1, n2) * 0.5
     return out
+
+
+@njit(cache=True, nogil=True)
+def region_sums(labels, fn, area, nl):
+    """(nl, 3) float64: per label the sum of ``fn * area`` (f, 3) x (f,) over its faces, in
+    face order (``np.bincount(labels, weights=fn[:, i] * area)`` for each i)."""
+    out = np.zeros((nl, 3), dtype=np.float64)
+    for i in range(labels.shape[0]):
+        r = labels[i]
+        out[r, 0] += fn[i, 0] * area[i]
+        out[r, 1] += fn[i, 1] * area[i]
+        out[r, 2] += fn[i, 2] * area[i]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def face_normals(vertices, faces):
+    """Unit normals (f, 3) and areas (f,) (m^2) of faces (f, 3), float64 as
+    ``merge.face_normals`` computed them with numpy columns (a normal of length 0 stays 0)."""
+    f = faces.shape[0]
+    c = np.empty((f, 3), dtype=np.float64)
+    area = np.empty(f, dtype=np.float64)
+    for i in range(f):
+        a, b, d = faces[i, 0], faces[i, 1], faces[i, 2]
+        x0, y0, z0 = vertices[a, 0], vertices[a, 1], vertices[a, 2]
+        ux, uy, uz = vertices[b, 0] - x0, vertices[b, 1] - y0, vertices[b, 2] - z0
+        vx, vy, vz = vertices[d, 0] - x0, vertices[d, 1] - y0, vertices[d, 2] - z0
+        # In the vertices' type, then float64 (numpy's columns went into a float64 array).
+        c0 = np.float64(uy * vz - uz * vy)
+        c1 = np.float64(uz * vx - ux * vz)
+        c2 = np.float64(ux * vy - uy * vx)
+        norm = np.sqrt(c0**2 + c1**2 + c2**2)
+        m = max(norm, 1e-300)
+        c[i, 0], c[i, 1], c[i, 2] = c0 / m, c1 / m, c2 / m
+        area[i] = 0.5 * norm
+    return c, area
+
+
+@njit(cache=True, nogil=True)
+def smooth_face_normals(faces, vertex_normals, geometric):
+    """``merge.smooth_face_normals``: (f, 3) float64 means of the vertices' normals, signed
+    like ``geometric`` (f, 3), scaled as numpy scaled them (one factor sign / length)."""
+    f = faces.shape[0]
+    n = np.empty((f, 3), dtype=np.float64)
+    for i in range(f):
+        a, b, d = faces[i, 0], faces[i, 1], faces[i, 2]
+        for k in range(3):
+            n[i, k] = vertex_normals[a, k] + vertex_normals[b, k] + vertex_normals[d, k]
+        size = np.sqrt(n[i, 0] ** 2 + n[i, 1] ** 2 + n[i, 2] ** 2)
+        dot = n[i, 0] * geometric[i, 0] + n[i, 1] * geometric[i, 1] + n[i, 2] * geometric[i, 2]
+        s = (-1.0 if dot < 0 else 1.0) / max(size, 1e-300)
+        n[i, 0] *= s
+        n[i, 1] *= s
+        n[i, 2] *= s
+    return n
+
+
+@njit(cache=True, nogil=True)
+def centroids(vertices, faces):
+    """(f, 3) float64 face centroids of float64 ``vertices``, (v0 + v1 + v2) / 3 per
+    coordinate."""
+    f = faces.shape[0]
+    out = np.empty((f, 3), dtype=np.float64)
+    for i in range(f):
+        for k in range(3):
+            s = vertices[faces[i, 0], k] + vertices[faces[i, 1], k] + vertices[faces[i, 2], k]
+            out[i, k] = s / 3.0
+    return out
