@@ -118,11 +118,10 @@ def _slot(table, key):
 
 
 @njit(cache=True, nogil=True)
-def boundary_half_edges(faces, skip):
-    """Directed edges (e, 2) int64 of the faces (f, 3) not ``skip`` left unmatched by an
-    opposite half-edge, ordered by (min, max) vertex, an edge repeated as often as it is
-    unmatched (``merge._boundary_half_edges`` of main 6a8cf4b). The net count of each
-    undirected edge in a hash table; only the unmatched ones are sorted."""
+def _edge_table(faces, skip):
+    """The undirected edges of the faces (f, 3) not ``skip`` in a hash table: (table, the
+    keys min * n + max or -1; net, the number of half-edges min -> max less max -> min;
+    slots (f, 3), the slot of each face's edge j -> j + 1 (-1 when skipped); n)."""
     f = faces.shape[0]
     n = 0
     for i in range(f):
@@ -131,6 +130,7 @@ def boundary_half_edges(faces, skip):
                 n = max(n, faces[i, j] + 1)
     table = _table(3 * f)
     net = np.zeros(table.shape[0], dtype=np.int64)
+    slots = np.full((f, 3), -1, dtype=np.int64)
     for i in range(f):
         if skip[i]:
             continue
@@ -140,6 +140,14 @@ def boundary_half_edges(faces, skip):
             h = _slot(table, key)
             table[h] = key
             net[h] += 1 if s < t else -1
+            slots[i, j] = h
+    return table, net, slots, n
+
+
+@njit(cache=True, nogil=True)
+def _unmatched(table, net, n):
+    """The directed edges (e, 2) of the table's entries with a net count, ordered by key,
+    each repeated |net| times, from min to max when net > 0."""
     k = 0
     for h in range(table.shape[0]):
         if table[h] >= 0 and net[h] != 0:
@@ -169,15 +177,27 @@ def boundary_half_edges(faces, skip):
 
 
 @njit(cache=True, nogil=True)
+def boundary_half_edges(faces, skip):
+    """Directed edges (e, 2) int64 of the faces (f, 3) not ``skip`` left unmatched by an
+    opposite half-edge, ordered by (min, max) vertex, an edge repeated as often as it is
+    unmatched (``merge._boundary_half_edges`` of main 6a8cf4b). The net count of each
+    undirected edge in a hash table; only the unmatched ones are sorted."""
+    table, net, _, n = _edge_table(faces, skip)
+    return _unmatched(table, net, n)
+
+
+@njit(cache=True, nogil=True)
 def pinch_rounds(faces, rounds):
     """Rounds (at most ``rounds``) of leaving out of a tile the faces (f, 3) at its pinch
     vertices (where two of its boundary half-edges start). Returns (stay (f,) bool, the
     faces left out; boundary (e, 2) int64, :func:`boundary_half_edges` of the others;
-    settled: no pinch is left, else the boundary is empty)."""
+    settled: no pinch is left, else the boundary is empty). The edge table is built once
+    and the faces left out are taken off it."""
     f = faces.shape[0]
     stay = np.zeros(f, dtype=np.bool_)
+    table, net, slots, n = _edge_table(faces, stay)
     for _ in range(rounds):
-        boundary = boundary_half_edges(faces, stay)
+        boundary = _unmatched(table, net, n)
         starts = np.sort(boundary[:, 0])
         pinch = np.empty(starts.shape[0], dtype=np.int64)
         k = 0
@@ -189,10 +209,16 @@ def pinch_rounds(faces, rounds):
             return stay, boundary, True
         pinch = pinch[:k]
         for i in range(f):
+            if stay[i]:
+                continue
+            hit = False
             for j in range(3):
                 at = np.searchsorted(pinch, faces[i, j])
-                if at < k and pinch[at] == faces[i, j]:
-                    stay[i] = True
+                hit |= at < k and pinch[at] == faces[i, j]
+            if hit:
+                stay[i] = True
+                for j in range(3):
+                    net[slots[i, j]] -= 1 if faces[i, j] < faces[i, (j + 1) % 3] else -1
     return stay, np.empty((0, 2), dtype=np.int64), False
 
 
