@@ -17,8 +17,8 @@ keeps the numpy chunk and compares.
 
 Point data is gathered from one (n, 8) float32 row per point (:func:`point_rows`), a cache
 line, rather than from seven arrays. numba compiles on first use (``cache=True``: once per
-machine, then loaded from ``__pycache__``); ``nogil`` lets the chunks run side by side in
-:func:`flexdrake.environment.triangulate.parallel_map` threads.
+machine, some 7 s for this module, then loaded from ``__pycache__``); ``nogil`` lets the
+chunks run side by side in :func:`flexdrake.environment.triangulate.parallel_map` threads.
 """
 
 from __future__ import annotations

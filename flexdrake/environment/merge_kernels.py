@@ -15,9 +15,10 @@ per planar tile, with the same arithmetic, so the merged mesh is the same:
 - :func:`projected_areas`: the signed areas of faces projected on a plane
   (``np.cross`` then ``np.einsum("ij,j->i", ...)``).
 
-numba compiles on first use (``cache=True``: once per machine, then loaded from
-``__pycache__``); ``nogil`` lets tiles run side by side in
-:func:`flexdrake.environment.triangulate.parallel_map` threads.
+Measured on room 1001 (10^6 points, 2 shared cores, load 3-4): the merge stage 2.2-2.9 s
+of CPU with numpy, 0.9-1.3 s with these. numba compiles on first use (``cache=True``: once
+per machine, some 12 s for this module, then loaded from ``__pycache__``); ``nogil`` lets
+tiles run side by side in :func:`flexdrake.environment.triangulate.parallel_map` threads.
 """
 
 from __future__ import annotations
