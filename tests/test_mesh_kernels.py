@@ -95,8 +95,13 @@ def test_compiled_pca_is_the_numpy_pca():
 
     rng = np.random.default_rng(3)
     n = 3000
-    # x86-64: numpy's sums and einsum (baseline SIMD, no fused multiply-add) to the bit.
-    exact = platform.machine().lower() in ("x86_64", "amd64")
+    # x86-64 without AVX-512 (measured also with numpy's dispatch held to X86_V2): numpy's
+    # sums and einsum (baseline SIMD, no fused multiply-add) to the bit.
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    exact = platform.machine().lower() in ("x86_64", "amd64") and not __cpu_features__.get(
+        "AVX512F", False
+    )
     for k in (51, 7, 13, 201):  # one block, below 8, a tail of 4, above 128 (two halves)
         cols, nb, d = _cloud_and_neighbours(rng, n, k)
         rows = np.arange(n)
