@@ -175,6 +175,10 @@ def fill_holes(
     new = np.concatenate(pieces)
     owner = np.concatenate(owner)
     # Drop fills that would give an edge more than two faces (a diagonal that already exists).
+    # Only the faces with two vertices of the fills can share an edge with one.
+    mark = np.zeros(index_bound(faces, new), dtype=bool)
+    mark[new.ravel()] = True
+    faces = faces[np.count_nonzero(mark[faces], axis=1) >= 2]
     for _ in range(3):
         keys, face_of = _edge_keys(np.concatenate([faces, new]))
         _, inverse, counts = unique(keys, return_inverse=True, return_counts=True)
@@ -194,20 +198,27 @@ def fill_holes(
 def boundary_edges(faces: np.ndarray) -> np.ndarray:
     """Directed edges (e, 2) that only one face has (as that face runs them): the boundary
     of an edge-manifold mesh. One sort of the edge keys."""
+    return _boundary(faces)[0]
+
+
+def _boundary(faces: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(:func:`boundary_edges` of ``faces``, whether no edge has more than two faces)."""
     a, b = face_edges(faces)
     order, k = sort_with_order(edge_keys(a, b, index_bound(a)))
     single = np.ones(len(k), dtype=bool)
+    manifold = True
     if len(k) > 1:
         # A pair of faces matches when they run the edge in opposite directions; two faces
         # running it the same way (an orientation flip) leave both half-edges open, which
         # keeps every vertex balanced (as many boundary edges in as out).
         same = k[1:] == k[:-1]
+        manifold = not (same[1:] & same[:-1]).any()
         src = a[order]
         same &= src[1:] != src[:-1]
         single[1:] &= ~same
         single[:-1] &= ~same
     sel = order[single]
-    return np.stack([a[sel], b[sel]], axis=1)
+    return np.stack([a[sel], b[sel]], axis=1), manifold
 
 
 def boundary_band(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -257,7 +268,7 @@ def stitch(
         on_b0 = on_boundary
     for _ in range(rounds):
         allf = np.concatenate([faces, *added]) if added else faces
-        b_edges = boundary_edges(allf)
+        b_edges, manifold = _boundary(allf)
         b_edges = b_edges[on_b0[b_edges].any(axis=1)]
         if len(b_edges) == 0:
             break
@@ -304,7 +315,7 @@ def stitch(
         first = np.r_[True, key[order][1:] != key[order][:-1]]
         pick = order[first]
         new, prio = new[pick], prio[pick]
-        new, prio = _accept(allf, new, prio)
+        new, prio = _accept(allf, new, prio, manifold)
         if len(new) == 0:
             break
         added.append(new)
@@ -313,12 +324,19 @@ def stitch(
     return out, counts
 
 
-def _accept(faces, new, prio):
+def _accept(faces, new, prio, manifold: bool = False):
     """The new faces that keep the mesh edge-manifold and consistently oriented: greedy by
     ``prio`` (higher first) over faces whose half-edges are not used yet (existing faces
-    first), in a few vectorised rounds."""
+    first), in a few vectorised rounds. ``manifold``: no edge of ``faces`` has more than
+    two faces; then only the faces with two vertices of the new ones take part (the same
+    result: every face on an edge of a new face is among them, the others are accepted at
+    once and change no count on those edges; 5 times fewer)."""
     from flexdrake.environment.triangulate import manifold_select
 
+    if manifold and len(new):
+        mark = np.zeros(index_bound(faces, new), dtype=bool)
+        mark[new.ravel()] = True
+        faces = faces[np.count_nonzero(mark[faces], axis=1) >= 2]
     n_old = len(faces)
     both = np.concatenate([faces, new])
     n_vertices = index_bound(both)
@@ -356,7 +374,7 @@ def relax_vote(faces, spare, priority, on_boundary, rounds: int = 2):
     added = []
     for _ in range(rounds):
         cur = np.concatenate([faces, *added]) if added else faces
-        b = boundary_edges(cur)
+        b, manifold = _boundary(cur)
         b = b[on_boundary[b].any(axis=1)]
         if len(b) == 0 or len(spare) == 0:
             break
@@ -367,7 +385,7 @@ def relax_vote(faces, spare, priority, on_boundary, rounds: int = 2):
         closes = (want[pos] == hk).any(axis=0)
         if not closes.any():
             break
-        new, _ = _accept(cur, spare[closes], priority[closes])
+        new, _ = _accept(cur, spare[closes], priority[closes], manifold)
         if len(new) == 0:
             break
         added.append(new)
