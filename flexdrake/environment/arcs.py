@@ -29,9 +29,18 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = vertices
     fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
     idx = faces.T.ravel()
-    n = _sums(idx, np.tile(fn, (3, 1)), len(v))
+    # Summed over the vertices the faces use only (a ring round some holes: a few per cent
+    # of the mesh), each in the same order.
+    used = np.zeros(len(v), dtype=bool)
+    used[idx] = True
+    used = np.flatnonzero(used)
+    local = np.empty(len(v), dtype=np.int64)
+    local[used] = np.arange(len(used))
+    n = _sums(local[idx], np.tile(fn, (3, 1)), len(used))
     norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+    out = np.zeros((len(v), 3))
+    out[used] = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+    return out
 
 
 def into_hole(vertices: np.ndarray, normals: np.ndarray, loop: np.ndarray) -> np.ndarray:

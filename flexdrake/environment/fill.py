@@ -55,9 +55,14 @@ def boundary_loops(
 
 
 def _plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    # np.cross's arithmetic (each component a product minus a product) on floats: the
+    # same values without its array set-up (2700 calls a room).
+    n0, n1, n2 = normal.tolist()
+    b0, b1, b2 = (1.0, 0.0, 0.0) if abs(n0) < 0.9 else (0.0, 1.0, 0.0)
+    u = np.array([n1 * b2 - n2 * b1, n2 * b0 - n0 * b2, n0 * b1 - n1 * b0])
     u /= np.linalg.norm(u)
-    return u, np.cross(normal, u)
+    u0, u1, u2 = u.tolist()
+    return u, np.array([n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0])
 
 
 def _earclip(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
@@ -66,15 +71,16 @@ def _earclip(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
     import mapbox_earcut
 
     p = vertices[loop]
-    q = np.roll(p, -1, axis=0)
+    q = np.concatenate([p[1:], p[:1]])  # np.roll(p, -1, axis=0)
     newell = np.cross(p, q).sum(axis=0)
     norm = np.linalg.norm(newell)
     if norm == 0.0:
         return None
     u, v = _plane_axes(newell / norm)
-    xy = np.c_[p @ u, p @ v]
+    xy = np.stack([p @ u, p @ v], axis=1)
+    x, y = xy[:, 0], xy[:, 1]
     # The loop runs counter-clockwise about its Newell normal: positive area.
-    area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+    area = 0.5 * np.sum(x * np.r_[y[1:], y[:1]] - np.r_[x[1:], x[:1]] * y)
     tri = mapbox_earcut.triangulate_float64(xy, np.array([len(loop)], dtype=np.uint32))
     tri = tri.reshape(-1, 3)
     if len(tri) != len(loop) - 2:

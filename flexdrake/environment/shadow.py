@@ -142,6 +142,18 @@ def loop_width(vertices: np.ndarray, loop: np.ndarray, tri: np.ndarray) -> float
     return 2.0 * float(_segment_distance(np.concatenate(probes), a, b).max(initial=0.0))
 
 
+def _aside(fn, *args):
+    """``fn(*args)`` started on a thread of its own: a future (``.result()``). For work that
+    lets go of the GIL (Open3D's queries) next to the caller's own."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(1)
+    try:
+        return pool.submit(fn, *args)
+    finally:
+        pool.shutdown(wait=False)
+
+
 def cast_before_ends(rcs, origins: np.ndarray, ends: np.ndarray, margin_m: float):
     """The rays ``origins`` -> ``ends`` (r, 3) cast into the Open3D RaycastingScene ``rcs``.
     Returns (rays (r, 6) float32: origin and unit direction, t (r,) first hit distance, m,
@@ -264,7 +276,8 @@ def close_shadows(
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
         return np.empty((0, 3)), empty, stats
     nv = len(vertices)
-    loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
+    edges = boundary_edges(faces)
+    loops, _ = boundary_loops(edges, MAX_LOOP_EDGES)
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
     flat, widths, kept, wide, bent, pos = [], [], [], [], [], []
@@ -341,9 +354,9 @@ def close_shadows(
     # The rim's tolerance: the margin, at most a quarter of the hole's width (a ray through
     # the middle of a narrow slot counts).
     rim_m = np.minimum(margin_m, 0.25 * np.asarray(widths))
-    hit = crossed(vertices, f, origins, ends, margin_m, rim_rcs, rim_m[owner])
-    ok[np.unique(owner[hit])] = False
-    stats["shadow_crossed"] = int((~ok).sum())
+    # The rays cast on a thread of their own (Open3D lets go of the GIL) while the loops'
+    # normals and the curved fillings' inner points are made (none depends on the rays).
+    hit = _aside(crossed, vertices, f, origins, ends, margin_m, rim_rcs, rim_m[owner])
     # The rim of a patch is a loop too, which runs round the faces' normal the way they do
     # (a hole runs the other way). The open back of a pipe is such a rim, and so is the edge
     # of a strip of wall scanned alone: the pipe's seen surface turns round across the
@@ -351,6 +364,10 @@ def close_shadows(
     # not. Only the rims of such tubes are closed.
     if normals is None:
         normals = vertex_normals(vertices, ring)
+    if curved:
+        on_b = np.zeros(nv, dtype=bool)
+        on_b[edges.ravel()] = True
+        inner = inner_points(vertices, faces[np.isin(faces, np.unique(ring)).any(axis=1)], on_b)
     # All loops at once: Newell's vector and the mean unit normal of each.
     cat = np.concatenate(kept)
     lens = np.array([len(lp) for lp in kept])
@@ -364,6 +381,9 @@ def close_shadows(
     # A tube's sides face apart (their normals over 90 degrees apart: the mean normal is
     # shorter than cos 45 degrees); a flat patch's do not.
     apart = np.linalg.norm(mean_n, axis=1) < np.cos(np.pi / 4)
+    away = _facing_away(vertices, normals, kept) < -np.sin(np.radians(TUBE_AWAY_DEG))
+    ok[np.unique(owner[hit.result()])] = False
+    stats["shadow_crossed"] = int((~ok).sum())
     rim = rim_dir & ~apart & ok
     stats["shadow_rims"] = int(rim.sum())
     ok &= ~rim
@@ -373,7 +393,6 @@ def close_shadows(
     # a crease's face towards it. It is no opening: a ray that crosses its flat filling
     # (past a pipe's end, along its silhouette) leaves its curved filling, face by face
     # where no ray crosses it (of its curved arcs only), not the whole back open.
-    away = _facing_away(vertices, normals, kept) < -np.sin(np.radians(TUBE_AWAY_DEG))
     tube = (rim_dir & apart) | (away & ~rim_dir)
     partial = tube & ~ok & ~np.array(wide, dtype=bool)
     stats["shadow_tubes_crossed"] = int(partial.sum())
@@ -387,11 +406,6 @@ def close_shadows(
     stats["shadow_bent_wide"] = int((ok & is_bent).sum())
     allv = vertices
     if curved:
-        on_b = np.zeros(nv, dtype=bool)
-        on_b[boundary_edges(faces).ravel()] = True
-        ring = faces[np.isin(faces, np.concatenate(kept)).any(axis=1)]
-        ring = faces[np.isin(faces, np.unique(ring)).any(axis=1)]
-        inner = inner_points(vertices, ring, on_b)
         new_v, bent, tol, count = [], [], [], nv
         wide_tube = tube & big & is_bent
         curve = (ok & ~big) | partial | wide_tube
@@ -437,14 +451,16 @@ def close_shadows(
         allv = np.concatenate([vertices, *new_v])
         fb = np.concatenate(bent) if bent else empty
         tol = np.concatenate(tol) if tol else np.empty(0)
-        bad = crossed(allv, fb[:nb], origins, ends, margin_m, rim_rcs, tol[:nb])
-        if strips:
-            rim2 = _scene(vertices, ring2)
-            bad = np.r_[bad, crossed(allv, fb[nb:], origins, ends, margin_m, rim2, tol[nb:])]
-        stats["shadow_strip_faces"] = int((~bad[nb:]).sum())
-        fb = fb[~bad]
-        stats["shadow_curved_faces"] = len(fb)
-        parts.append(fb)
+        rim2 = _scene(vertices, ring2) if strips else None
+
+        def curved_crossed(allv=allv, fb=fb, tol=tol, nb=nb, rim2=rim2):
+            bad = crossed(allv, fb[:nb], origins, ends, margin_m, rim_rcs, tol[:nb])
+            if rim2 is not None:
+                bad = np.r_[bad, crossed(allv, fb[nb:], origins, ends, margin_m, rim2, tol[nb:])]
+            return bad
+
+        # Cast on a thread of their own while the planar patches are made (step 10).
+        bad = _aside(curved_crossed)
     # Step 10: the planar patches of the loops left open (planes.py), where no ray
     # crosses them.
     done = np.zeros(len(loops), dtype=bool)
@@ -454,6 +470,12 @@ def close_shadows(
     pv, pf = _plane_fillings(
         vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, len(allv), stats
     )
+    if curved:
+        bad = bad.result()
+        stats["shadow_strip_faces"] = int((~bad[nb:]).sum())
+        fb = fb[~bad]
+        stats["shadow_curved_faces"] = len(fb)
+        parts.append(fb)
     if len(pv):
         allv = np.concatenate([allv, pv])
         parts.append(pf)
@@ -517,13 +539,12 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
             cell_hit[id(pt)] = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
             at += 2 * k
 
-    test(found)
-    # The runs' own patches of the corner patches rays cross.
-    back = {
-        id(pt): pt.fallback()
-        for pt in found
-        if pt.corner and pt.fallback is not None and cell_hit[id(pt)].any()
-    }
+    # The rays cast on a thread of their own while the runs' own patches of the corner
+    # patches are made (needed only for those that rays cross).
+    cast = _aside(test, found)
+    own = {id(pt): pt.fallback() for pt in found if pt.corner and pt.fallback is not None}
+    cast.result()
+    back = {k: v for k, v in own.items() if cell_hit[k].any()}
     if any(b is not None for b in back.values()):
         test([b for b in back.values() if b is not None])
     out_v, out_f, count = [], [], first
