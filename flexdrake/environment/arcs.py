@@ -73,17 +73,27 @@ def inner_points(vertices: np.ndarray, ring: np.ndarray, on_boundary: np.ndarray
     hole's rim: the mean over its neighbours off the boundary (along the edges of ``ring``
     (f, 3), the faces around the rims and their neighbours) of the mean of their neighbours
     one step further in (NaN where there is none)."""
+    # On the ring's own vertices (numbered in order; the sums run in the same order).
+    used = np.zeros(len(vertices), dtype=bool)
+    used[ring.ravel()] = True
+    used = np.flatnonzero(used)
+    local = np.empty(len(vertices), dtype=np.int64)
+    local[used] = np.arange(len(used))
+    ring = local[ring]
+    v, on_b = vertices[used], on_boundary[used]
     e = np.concatenate([ring[:, [0, 1]], ring[:, [1, 2]], ring[:, [2, 0]]])
     e = np.concatenate([e, e[:, ::-1]])
-    one, ring1, e1 = _step_in(vertices, e, on_boundary, on_boundary)
-    two, _, _ = _step_in(vertices, e, ring1, on_boundary | ring1)
+    one, ring1, e1 = _step_in(v, e, on_b, on_b)
+    two, _, _ = _step_in(v, e, ring1, on_b | ring1)
     # Mean of the second step over each boundary vertex's first-step neighbours.
     ok = np.isfinite(two[e1[:, 1]]).all(axis=1)
-    acc = _sums(e1[ok, 0], two[e1[ok, 1]], len(vertices))
-    cnt = np.bincount(e1[ok, 0], minlength=len(vertices)).astype(float)
+    acc = _sums(e1[ok, 0], two[e1[ok, 1]], len(v))
+    cnt = np.bincount(e1[ok, 0], minlength=len(v)).astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = acc / cnt[:, None]
-    return np.where(np.isfinite(out), out, one)
+    full = np.full((len(vertices), 3), np.nan)
+    full[used] = np.where(np.isfinite(out), out, one)
+    return full
 
 
 def circle_tangents(pi: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
@@ -182,24 +192,10 @@ def zip_pair(vertices: np.ndarray, one: np.ndarray, two: np.ndarray):
     """Two sides zipped (as :func:`zip_sides`): ``one`` (a,) in the loop's way and ``two``
     (b,) against it, from one end of a strip to the other; the first diagonal joins their
     first vertices, the last their last ones."""
-    i = j = 0
-    diag, steps = [(one[0], two[0])], []
-    while i < len(one) - 1 or j < len(two) - 1:
-        if j == len(two) - 1:
-            a = True
-        elif i == len(one) - 1:
-            a = False
-        else:
-            da = np.linalg.norm(vertices[one[i + 1]] - vertices[two[j]])
-            db = np.linalg.norm(vertices[one[i]] - vertices[two[j + 1]])
-            a = da <= db
-        if a:
-            i += 1
-        else:
-            j += 1
-        diag.append((one[i], two[j]))
-        steps.append(0 if a else 1)
-    return np.asarray(diag, dtype=np.int64), np.asarray(steps, dtype=np.int64)
+    from flexdrake.environment.zipping import zip_steps
+
+    i, j, steps = zip_steps(vertices[one], vertices[two])
+    return np.stack([one[i], two[j]], axis=1).astype(np.int64, copy=False), steps
 
 
 def zip_faces(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray:
