@@ -87,6 +87,7 @@ from flexdrake.environment.arcs import (  # noqa: F401 (arcs' names, as before)
     curved_filling,
     inner_points,
     into_hole,
+    principal_axes,
     vertex_normals,
     zip_faces,
     zip_sides,
@@ -281,13 +282,17 @@ def close_shadows(
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
     flat, widths, kept, wide, bent, pos = [], [], [], [], [], []
+    # Each loop's vertices about their mean, and their principal axes (all at once).
+    centred = [vertices[lp] - vertices[lp].mean(axis=0) if len(lp) > 3 else None for lp in loops]
+    many = [i for i, q in enumerate(centred) if q is not None]
+    principal = dict(zip(many, principal_axes([centred[i] for i in many]), strict=True))
     for li, lp in enumerate(loops):
         if len(lp) == 3:
             tri = lp[None, [0, 2, 1]]  # against the loop
             w = 0.0
         else:
-            q = vertices[lp] - vertices[lp].mean(axis=0)
-            axes = np.linalg.svd(q, full_matrices=False)[2]
+            q = centred[li]
+            axes = principal[li]
             # The hole's extent across its long axis bounds the widest disc in it.
             across = float(np.ptp(q @ axes[1]))
             # A flat loop wider than the bound (the unseen floor of a blind cone, the side
@@ -303,7 +308,7 @@ def close_shadows(
             if tri is None:
                 # A loop that folds in its plane (or is not planar): zip its two sides
                 # (a flat one's zipped faces stay in its plane, within FLAT_TOL_M).
-                tri = zip_faces(vertices, lp)
+                tri = zip_faces(vertices, lp, axes[0])
                 if len(tri) == 0:
                     continue
             if wide_flat:
@@ -409,16 +414,16 @@ def close_shadows(
         new_v, bent, tol, count = [], [], [], nv
         wide_tube = tube & big & is_bent
         curve = (ok & ~big) | partial | wide_tube
-        for lp, w, closed, rm, wt, pt in zip(
-            kept, widths, curve, rim_m, wide_tube, partial, strict=True
+        for li, lp, w, closed, rm, wt, pt in zip(
+            pos, kept, widths, curve, rim_m, wide_tube, partial, strict=True
         ):
             if not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
                 continue
-            q = vertices[lp] - vertices[lp].mean(axis=0)
-            length = np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])
+            axis = principal[li][0]
+            length = np.ptp(centred[li] @ axis)
             if length < ELONGATION * w:
                 continue
-            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner, wt or pt)
+            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner, wt or pt, axis=axis)
             new_v.append(v)
             bent.append(fb)
             tol.append(np.full(len(fb), rm))
@@ -583,11 +588,11 @@ def _facing_away(vertices, normals, loops) -> np.ndarray:
     about 0 round a hole in a flat wall or a flat patch, +cos 45 degrees along a concave
     crease."""
     out = np.zeros(len(loops))
+    qs = [vertices[lp].mean(axis=0) - vertices[lp] for lp in loops]
+    axes = principal_axes(qs)
     for i, lp in enumerate(loops):
-        p = vertices[lp]
-        c = p.mean(axis=0)
-        q = c - p
-        axis = np.linalg.svd(q, full_matrices=False)[2][0]
+        q = qs[i]
+        axis = axes[i][0]
         q -= np.outer(q @ axis, axis)
         q /= np.maximum(np.linalg.norm(q, axis=1), 1e-12)[:, None]
         out[i] = float(np.einsum("ij,ij->i", normals[lp], q).mean())
