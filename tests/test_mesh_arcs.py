@@ -81,3 +81,13 @@ def test_inner_points_and_normals_of_a_ring_in_a_larger_mesh():
     used = np.unique(ring)
     np.testing.assert_allclose(n[used], np.tile([0.0, 0.0, 1.0], (len(used), 1)), atol=1e-12)
     assert not n[np.setdiff1d(np.arange(len(v)), used)].any()
+
+
+def test_principal_axes_are_those_of_each_loop_alone():
+    rng = np.random.default_rng(2)
+    qs = [rng.normal(size=(int(n), 3)) * [3.0, 1.0, 0.1] for n in rng.integers(3, 12, 60)]
+    got = arcs.principal_axes(qs)
+    for q, vt in zip(qs, got, strict=True):
+        np.testing.assert_array_equal(vt, np.linalg.svd(q, full_matrices=False)[2])
+        # The long axis first: the spread along it is the largest.
+        assert np.ptp(q @ vt[0]) >= np.ptp(q @ vt[2])
