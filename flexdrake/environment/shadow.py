@@ -73,6 +73,8 @@ doorway rays passing 99.98 %.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from flexdrake.environment import planes, tubes
@@ -342,8 +344,8 @@ def close_shadows(
     if not kept:  # step 10 only
         open_ = [lp for lp in loops if len(lp) >= 2 * planes.MIN_RUN]
         pv, pf = _plane_fillings(
-            vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, nv, stats
-        )
+            vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, stats
+        )(nv)
         stats["shadow_faces"] = len(pf)
         return pv, pf, stats
 
@@ -410,10 +412,18 @@ def close_shadows(
     stats["shadow_flat_width_max_m"] = float(np.array(widths)[ok & big & ~is_bent].max(initial=0.0))
     stats["shadow_bent_wide"] = int((ok & is_bent).sum())
     allv = vertices
+    wide_tube = tube & big & is_bent
+    curve = ((ok & ~big) | partial | wide_tube) if curved else np.zeros(len(kept), dtype=bool)
+    # Step 10: the planar patches of the loops left open (planes.py), where no ray
+    # crosses them; their rays go while the curved fillings are made.
+    done = np.zeros(len(loops), dtype=bool)
+    done[np.asarray(pos, dtype=np.int64)[ok | rim | curve]] = True
+    open_ = [loops[i] for i in np.flatnonzero(~done) if len(loops[i]) >= 2 * planes.MIN_RUN]
+    plane = _plane_fillings(
+        vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, stats
+    )
     if curved:
         new_v, bent, tol, count = [], [], [], nv
-        wide_tube = tube & big & is_bent
-        curve = (ok & ~big) | partial | wide_tube
         for li, lp, w, closed, rm, wt, pt in zip(
             pos, kept, widths, curve, rim_m, wide_tube, partial, strict=True
         ):
@@ -466,15 +476,7 @@ def close_shadows(
 
         # Cast on a thread of their own while the planar patches are made (step 10).
         bad = _aside(curved_crossed)
-    # Step 10: the planar patches of the loops left open (planes.py), where no ray
-    # crosses them.
-    done = np.zeros(len(loops), dtype=bool)
-    shut = ok | rim | (curve if curved else False)
-    done[np.asarray(pos, dtype=np.int64)[shut]] = True
-    open_ = [loops[i] for i in np.flatnonzero(~done) if len(loops[i]) >= 2 * planes.MIN_RUN]
-    pv, pf = _plane_fillings(
-        vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, len(allv), stats
-    )
+    pv, pf = plane(len(allv))
     if curved:
         bad = bad.result()
         stats["shadow_strip_faces"] = int((~bad[nb:]).sum())
@@ -505,21 +507,28 @@ def patch_cell(edge_m: float) -> float:
 PATCH_CROSSED = 0.05
 
 
-def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge_m, first, stats):
-    """The planar patches of ``loops`` (step 10 of the module docstring): (new vertices
-    (q, 3) metres, faces (g, 3) numbered from ``first``), a patch kept but for its crossed
-    faces when rays cross at most ``PATCH_CROSSED`` of them (stats ``shadow_plane_patches``:
-    found, ``shadow_plane_closed``: kept, ``shadow_plane_faces``)."""
+def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge_m, stats):
+    """The planar patches of ``loops`` (step 10 of the module docstring), in two steps: this
+    finds them and starts the rays on a thread of their own (Open3D lets go of the GIL: the
+    caller goes on with its own work), and returns ``finish(first)``, which gives (new
+    vertices (q, 3) metres, faces (g, 3) numbered from ``first``), a patch kept but for
+    its crossed faces when rays cross at most ``PATCH_CROSSED`` of them (stats
+    ``shadow_plane_patches``: found, ``shadow_plane_closed``: kept,
+    ``shadow_plane_faces``)."""
     empty = np.empty((0, 3), dtype=np.int64)
-    if not loops or max_m <= 0:
+
+    def none(first):
         return np.empty((0, 3)), empty
+
+    if not loops or max_m <= 0:
+        return none
     ring = faces[np.isin(faces, np.concatenate(loops)).any(axis=1)]
     normals = vertex_normals(vertices, ring)
     cell = patch_cell(edge_m)
     found = [pt for lp in loops for pt in planes.plane_patches(vertices, normals, lp, cell, max_m)]
     stats["shadow_plane_patches"] = len(found)
     if not found:
-        return np.empty((0, 3)), empty
+        return none
     # Each cell tested on its own (two faces), then the cells kept merged by rows. A patch
     # that goes on to a corner is kept when no ray crosses it, else its fallback (the runs'
     # own) by the rule of the others; the fallbacks are tested apart (a ray reports only
@@ -544,9 +553,17 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
             cell_hit[id(pt)] = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
             at += 2 * k
 
-    # The rays cast on a thread of their own while the runs' own patches of the corner
-    # patches are made (needed only for those that rays cross).
     cast = _aside(test, found)
+    return functools.partial(_plane_finish, found, test, cast, cell_hit, stats)
+
+
+def _plane_finish(found, test, cast, cell_hit, stats, first):
+    """The end of :func:`_plane_fillings` (``finish``), once the rays ``cast`` started there
+    for the patches ``found`` (``cell_hit``: crossed cells by ``id`` of a patch; ``test``:
+    the cast of more)."""
+    empty = np.empty((0, 3), dtype=np.int64)
+    # The runs' own patches of the corner patches, made while the rays go (needed only for
+    # those that rays cross).
     own = {id(pt): pt.fallback() for pt in found if pt.corner and pt.fallback is not None}
     cast.result()
     back = {k: v for k, v in own.items() if cell_hit[k].any()}
