@@ -1,4 +1,4 @@
-"""The shadow stage's geometry helpers on the vertices they use only (arcs.py, zipping.py),
+"""The shadow stage's geometry helpers on the vertices they use only (arcs.py),
 against direct computations."""
 
 import numpy as np

@@ -5,6 +5,8 @@ surface on both sides (exact on a pipe), and ladders of faces between the arcs.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: The direction of a loop at a vertex: from the SMOOTH-th vertex before to the one after.
@@ -210,10 +212,33 @@ def zip_pair(vertices: np.ndarray, one: np.ndarray, two: np.ndarray):
     """Two sides zipped (as :func:`zip_sides`): ``one`` (a,) in the loop's way and ``two``
     (b,) against it, from one end of a strip to the other; the first diagonal joins their
     first vertices, the last their last ones."""
-    from flexdrake.environment.zipping import zip_steps
-
-    i, j, steps = zip_steps(vertices[one], vertices[two])
-    return np.stack([one[i], two[j]], axis=1).astype(np.int64, copy=False), steps
+    # On floats, not numpy scalars (8 times faster a step): the distance as the square
+    # root of the three squares summed in order, which is what np.linalg.norm computes for
+    # a 3-vector, so the steps are the same.
+    p, q = vertices[one].tolist(), vertices[two].tolist()
+    a, b = len(p), len(q)
+    i = j = 0
+    ii, jj, steps = [0], [0], []
+    while i < a - 1 or j < b - 1:
+        if j == b - 1:
+            on_one = True
+        elif i == a - 1:
+            on_one = False
+        else:
+            (x0, x1, x2), (y0, y1, y2) = p[i + 1], q[j]
+            da = math.sqrt((x0 - y0) * (x0 - y0) + (x1 - y1) * (x1 - y1) + (x2 - y2) * (x2 - y2))
+            (x0, x1, x2), (y0, y1, y2) = p[i], q[j + 1]
+            db = math.sqrt((x0 - y0) * (x0 - y0) + (x1 - y1) * (x1 - y1) + (x2 - y2) * (x2 - y2))
+            on_one = da <= db
+        if on_one:
+            i += 1
+        else:
+            j += 1
+        ii.append(i)
+        jj.append(j)
+        steps.append(0 if on_one else 1)
+    diag = np.stack([one[ii], two[jj]], axis=1).astype(np.int64, copy=False)
+    return diag, np.asarray(steps, dtype=np.int64)
 
 
 def zip_faces(vertices: np.ndarray, loop: np.ndarray, axis=None) -> np.ndarray:
