@@ -247,7 +247,11 @@ def zip_faces(vertices: np.ndarray, loop: np.ndarray, axis=None) -> np.ndarray:
     diag, steps = zip_sides(vertices, loop, axis)
     a, b = diag[:-1], diag[1:]
     one = steps == 0
-    f = np.where(one[:, None], np.c_[b[:, 0], a[:, 0], a[:, 1]], np.c_[a[:, 1], b[:, 1], a[:, 0]])
+    f = np.where(
+        one[:, None],
+        np.stack([b[:, 0], a[:, 0], a[:, 1]], axis=1),
+        np.stack([a[:, 1], b[:, 1], a[:, 0]], axis=1),
+    )
     return f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
 
 

@@ -55,9 +55,10 @@ def boundary_loops(
 
 
 def _plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,) spanning the plane square to the unit ``normal`` (3,)."""
     # np.cross's arithmetic (each component a product minus a product) on floats: the
     # same values without its array set-up (2700 calls a room).
-    n0, n1, n2 = normal.tolist()
+    n0, n1, n2 = np.asarray(normal, dtype=float).tolist()
     b0, b1, b2 = (1.0, 0.0, 0.0) if abs(n0) < 0.9 else (0.0, 1.0, 0.0)
     u = np.array([n1 * b2 - n2 * b1, n2 * b0 - n0 * b2, n0 * b1 - n1 * b0])
     u /= np.linalg.norm(u)
@@ -80,7 +81,7 @@ def _earclip(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
     xy = np.stack([p @ u, p @ v], axis=1)
     x, y = xy[:, 0], xy[:, 1]
     # The loop runs counter-clockwise about its Newell normal: positive area.
-    area = 0.5 * np.sum(x * np.r_[y[1:], y[:1]] - np.r_[x[1:], x[:1]] * y)
+    area = 0.5 * np.sum(x * np.concatenate([y[1:], y[:1]]) - np.concatenate([x[1:], x[:1]]) * y)
     tri = mapbox_earcut.triangulate_float64(xy, np.array([len(loop)], dtype=np.uint32))
     tri = tri.reshape(-1, 3)
     if len(tri) != len(loop) - 2:

@@ -148,12 +148,12 @@ def corner_feet(pa, ca, na, pb, cb, nb) -> np.ndarray:
     lies behind the other) or where the way is longer than ``CORNER_MAX_M``. B's points
     may lie on the corner's line (within ``PLANE_TOL_M`` of A): a wall meshed up to the
     ceiling has only its top edge on the loop."""
-    line = np.cross(na, nb)
+    line = _cross3(na, nb)
     if np.linalg.norm(line) < np.sin(np.radians(CORNER_DEG)):
         return np.empty((0, 3))
     if np.median((pa - cb) @ nb) <= PLANE_TOL_M or np.median((pb - ca) @ na) < -PLANE_TOL_M:
         return np.empty((0, 3))
-    d = np.cross(na, line)  # in A, square to the line
+    d = _cross3(na, line)  # in A, square to the line
     t = -((pa - cb) @ nb) / (d @ nb)
     feet = pa + t[:, None] * d
     return feet[np.abs(t) <= CORNER_MAX_M]
@@ -169,8 +169,8 @@ def corner_strips(pa, into, na, nb, cb, u, w, c, cell_m: float, max_m: float) ->
     line is swept too, and one square to it sweeps no area), no farther than ``CORNER_MAX_M``,
     is swept straight across to the corner's line: the surface seen on A goes on to where
     it meets B. Call only for a concave corner (:func:`corner_feet` gives feet)."""
-    line = np.cross(na, nb)
-    d = np.cross(na, line)  # in A, square to the line
+    line = _cross3(na, nb)
+    d = _cross3(na, line)  # in A, square to the line
     t = -((pa - cb) @ nb) / (d @ nb)
     way = d[None] * np.sign(t)[:, None]
     ok = (np.einsum("ij,ij->i", into, way) > 0.0) & (np.abs(t) <= CORNER_MAX_M)
@@ -183,7 +183,7 @@ def corner_strips(pa, into, na, nb, cb, u, w, c, cell_m: float, max_m: float) ->
         run = pa[a:b]
         feet = run + t[a:b, None] * d
         poly = np.concatenate([run, feet[::-1]])
-        xy = np.c_[(poly - c) @ u, (poly - c) @ w]
+        xy = np.stack([(poly - c) @ u, (poly - c) @ w], axis=1)
         # Run as a hole's rim: clockwise about the normal (negative area).
         area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
         if area > 0:
@@ -235,7 +235,7 @@ def _cells(xy, pts, cell_m: float, max_m: float):
     ii = i_lo[jj] + np.arange(len(jj)) - np.repeat(np.cumsum(count) - count, count)
     if len(jj) == 0:
         return None
-    at = lo + 0.5 * cell_m * np.c_[ii, jj]
+    at = lo + 0.5 * cell_m * np.stack([ii, jj], axis=1)
     inside = np.zeros((nx, ny), dtype=bool)
     inside[ii, jj] = winding(at, xy) < 0
     # A cell (i, j): centre (2i+1, 2j+1), corners (2i or 2i+2, 2j or 2j+2).
@@ -250,9 +250,19 @@ def _cells(xy, pts, cell_m: float, max_m: float):
 
 
 def _axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    return u, np.cross(normal, u)
+    """Two unit vectors (3,) spanning the plane square to the unit ``normal`` (3,)
+    (:func:`flexdrake.environment.fill._plane_axes`: the same arithmetic)."""
+    from flexdrake.environment.fill import _plane_axes
+
+    return _plane_axes(normal)
+
+
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors (3,): its arithmetic (each component a product minus a
+    product) on floats, without its array set-up."""
+    a0, a1, a2 = np.asarray(a, dtype=float).tolist()
+    b0, b1, b2 = np.asarray(b, dtype=float).tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 class Patch(NamedTuple):
@@ -278,7 +288,15 @@ def rectangles(patch: Patch, ij0: np.ndarray, ij1: np.ndarray) -> tuple[np.ndarr
     to ``ij1`` (k, 2) int, two faces each (faces 2i, 2i + 1 for rectangle i), facing the
     patch's normal."""
     k = len(ij0)
-    c = np.stack([ij0, np.c_[ij1[:, 0], ij0[:, 1]], ij1, np.c_[ij0[:, 0], ij1[:, 1]]], axis=1)
+    c = np.stack(
+        [
+            ij0,
+            np.stack([ij1[:, 0], ij0[:, 1]], axis=1),
+            ij1,
+            np.stack([ij0[:, 0], ij1[:, 1]], axis=1),
+        ],
+        axis=1,
+    )
     xy = patch.lo + c.reshape(-1, 2) * patch.cell_m
     v = patch.origin + xy[:, :1] * patch.u + xy[:, 1:] * patch.w
     b = 4 * np.arange(k)[:, None]
@@ -330,7 +348,7 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
     into, strips = None, []
     for a, (c, normal, idx) in enumerate(found):
         u, w = _axes(normal)
-        xy = np.c_[(p - c) @ u, (p - c) @ w]
+        xy = np.stack([(p - c) @ u, (p - c) @ w], axis=1)
         # The hole's rim as seen square to the plane, without the loop's vertices farther
         # off it than a patch ever goes (CORNER_MAX_M): a surface that far (a partition
         # 1.1 m in front of the wall, on the same loop) does not bound the hole on this
@@ -348,7 +366,7 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
                 continue
             q = corner_feet(p[idx], c, normal, p[ib], cb, nb)
             if len(q):
-                pts.append(np.c_[(q - c) @ u, (q - c) @ w])
+                pts.append(np.stack([(q - c) @ u, (q - c) @ w], axis=1))
                 # The strips from A's runs straight to the corner, on their own (the hole
                 # as the whole loop winds round it, seen square to A, may not hold them:
                 # a loop over several surfaces folds in projection).
