@@ -351,7 +351,7 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     from scipy.spatial import cKDTree
 
     from flexdrake.environment.quality import _scene
-    from flexdrake.environment.shadow import cast_before_ends, rectangles_of_cells
+    from flexdrake.environment.shadow import _aside, cast_before_ends, rectangles_of_cells
 
     empty = (np.empty((0, 3)), np.empty((0, 3), dtype=np.int64))
     stats.update(sparse_sets=0, sparse_patches=0, sparse_faces=0)
@@ -365,9 +365,14 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     # The small pieces of the mesh (a few lines of a grazing face meshed among themselves,
     # as far from the surfaces beside them as loose lines are) are sets too.
     # (points (k, 3), unit normals (k, 3), a piece of the mesh)
-    sets = [(pos, nrm, True) for pos, nrm in _islands(vertices, faces)]
+    # The loose points' distances to the mesh on a thread of their own (Open3D lets go of
+    # the GIL) while the pieces are found.
+    far = None
     if len(idx) >= MIN_POINTS:
-        idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
+        far = _aside(_uncovered, _scene(vertices, faces), vertices[idx])
+    sets = [(pos, nrm, True) for pos, nrm in _islands(vertices, faces)]
+    if far is not None:
+        idx = idx[far.result()]
     if len(idx) >= MIN_POINTS:
         reps = _voxel_reps(vertices[idx], LINK_VOXEL_M)  # the same voxels for both
         nrm = _set_normals(vertices[idx], normals[idx], reps)
