@@ -145,9 +145,9 @@ def fill_holes(
     mask = ring >= 0
     pts = vertices[np.where(mask, ring, 0)]
     diam = np.zeros(len(cand))
-    for j in range(width):
-        d = np.linalg.norm(pts - pts[:, j : j + 1], axis=2)
-        d = np.where(mask & mask[:, j : j + 1], d, 0.0)
+    for j in range(1, width):  # each pair once: vertex j against those before it
+        d = np.linalg.norm(pts[:, :j] - pts[:, j : j + 1], axis=2)
+        d = np.where(mask[:, :j] & mask[:, j : j + 1], d, 0.0)
         diam = np.maximum(diam, d.max(axis=1))
     sp = np.where(mask, spacing[np.where(mask, ring, 0)], 0.0).sum(axis=1) / mask.sum(axis=1)
     ok = diam <= np.minimum(gap * sp, max_m)
