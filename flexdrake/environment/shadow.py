@@ -94,6 +94,11 @@ from flexdrake.environment.arcs import (  # noqa: F401 (arcs' names, as before)
     zip_faces,
     zip_sides,
 )
+from flexdrake.environment.crossing import (  # noqa: F401 (crossing's names, as before)
+    aside,
+    cast_before_ends,
+    crossed,
+)
 from flexdrake.environment.fill import _earclip, boundary_edges, boundary_loops
 from flexdrake.environment.quality import _scene
 
@@ -143,64 +148,6 @@ def loop_width(vertices: np.ndarray, loop: np.ndarray, tri: np.ndarray) -> float
     a = p[loop]
     b = p[np.roll(loop, -1)]
     return 2.0 * float(_segment_distance(np.concatenate(probes), a, b).max(initial=0.0))
-
-
-def _aside(fn, *args):
-    """``fn(*args)`` started on a thread of its own: a future (``.result()``). For work that
-    lets go of the GIL (Open3D's queries) next to the caller's own."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    pool = ThreadPoolExecutor(1)
-    try:
-        return pool.submit(fn, *args)
-    finally:
-        pool.shutdown(wait=False)
-
-
-def cast_before_ends(rcs, origins: np.ndarray, ends: np.ndarray, margin_m: float):
-    """The rays ``origins`` -> ``ends`` (r, 3) cast into the Open3D RaycastingScene ``rcs``.
-    Returns (rays (r, 6) float32: origin and unit direction, t (r,) first hit distance, m,
-    pid (r,) the triangle hit, sel (k,) the rays hit before their last ``margin_m``)."""
-    import open3d as o3d
-
-    d = ends - origins
-    r = np.linalg.norm(d, axis=1)
-    rays = np.empty((len(d), 6), np.float32)
-    rays[:, :3] = origins
-    rays[:, 3:] = d / np.maximum(r, 1e-12)[:, None]
-    hit = rcs.cast_rays(o3d.core.Tensor(rays))
-    t = hit["t_hit"].numpy()
-    pid = hit["primitive_ids"].numpy().astype(np.int64)
-    return rays, t, pid, np.flatnonzero(t < r - margin_m)
-
-
-def crossed(
-    vertices: np.ndarray,
-    faces: np.ndarray,
-    origins: np.ndarray,
-    ends: np.ndarray,
-    margin_m: float,
-    mesh=None,
-    rim_m: np.ndarray | None = None,
-) -> np.ndarray:
-    """(f,) bool: which ``faces`` some ray ``origins`` -> ``ends`` (r, 3) crosses before its
-    last ``margin_m`` metres. With ``mesh`` (an Open3D RaycastingScene of the mesh around
-    the holes) and ``rim_m`` (f,) metres, a crossing of face i within ``rim_m[i]`` of the
-    mesh does not count: a ray grazing the rim where the surface was last seen says nothing
-    about the hole."""
-    import open3d as o3d
-
-    out = np.zeros(len(faces), dtype=bool)
-    if len(faces) == 0 or len(origins) == 0:
-        return out
-    rcs = _scene(vertices, faces)
-    rays, t, pid, sel = cast_before_ends(rcs, origins, ends, margin_m)
-    if mesh is not None and len(sel):
-        p = origins[sel] + t[sel, None] * rays[sel, 3:]
-        q = o3d.core.Tensor(np.ascontiguousarray(p, dtype=np.float32))
-        sel = sel[mesh.compute_distance(q).numpy() > rim_m[pid[sel]]]
-    out[pid[sel]] = True
-    return out
 
 
 def close_shadows(
@@ -363,7 +310,7 @@ def close_shadows(
     rim_m = np.minimum(margin_m, 0.25 * np.asarray(widths))
     # The rays cast on a thread of their own (Open3D lets go of the GIL) while the loops'
     # normals and the curved fillings' inner points are made (none depends on the rays).
-    hit = _aside(crossed, vertices, f, origins, ends, margin_m, rim_rcs, rim_m[owner])
+    hit = aside(crossed, vertices, f, origins, ends, margin_m, rim_rcs, rim_m[owner])
     # The rim of a patch is a loop too, which runs round the faces' normal the way they do
     # (a hole runs the other way). The open back of a pipe is such a rim, and so is the edge
     # of a strip of wall scanned alone: the pipe's seen surface turns round across the
@@ -475,7 +422,7 @@ def close_shadows(
             return bad
 
         # Cast on a thread of their own while the planar patches are made (step 10).
-        bad = _aside(curved_crossed)
+        bad = aside(curved_crossed)
     pv, pf = plane(len(allv))
     if curved:
         bad = bad.result()
@@ -553,7 +500,7 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
             cell_hit[id(pt)] = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
             at += 2 * k
 
-    cast = _aside(test, found)
+    cast = aside(test, found)
     return functools.partial(_plane_finish, found, test, cast, cell_hit, stats)
 
 

@@ -350,8 +350,9 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     ``sparse_patches`` (kept), ``sparse_faces``."""
     from scipy.spatial import cKDTree
 
+    from flexdrake.environment.crossing import aside, cast_before_ends
     from flexdrake.environment.quality import _scene
-    from flexdrake.environment.shadow import _aside, cast_before_ends, rectangles_of_cells
+    from flexdrake.environment.shadow import rectangles_of_cells
 
     empty = (np.empty((0, 3)), np.empty((0, 3), dtype=np.int64))
     stats.update(sparse_sets=0, sparse_patches=0, sparse_faces=0)
@@ -369,7 +370,7 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     # the GIL) while the pieces are found.
     far = None
     if len(idx) >= MIN_POINTS:
-        far = _aside(_uncovered, _scene(vertices, faces), vertices[idx])
+        far = aside(_uncovered, _scene(vertices, faces), vertices[idx])
     sets = [(pos, nrm, True) for pos, nrm in _islands(vertices, faces)]
     if far is not None:
         idx = idx[far.result()]
