@@ -350,7 +350,7 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     ``sparse_patches`` (kept), ``sparse_faces``."""
     from scipy.spatial import cKDTree
 
-    from flexdrake.environment.crossing import aside, cast_before_ends
+    from flexdrake.environment.crossing import cast_before_ends
     from flexdrake.environment.quality import _scene
     from flexdrake.environment.shadow import rectangles_of_cells
 
@@ -366,14 +366,9 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     # The small pieces of the mesh (a few lines of a grazing face meshed among themselves,
     # as far from the surfaces beside them as loose lines are) are sets too.
     # (points (k, 3), unit normals (k, 3), a piece of the mesh)
-    # The loose points' distances to the mesh on a thread of their own (Open3D lets go of
-    # the GIL) while the pieces are found.
-    far = None
-    if len(idx) >= MIN_POINTS:
-        far = aside(_uncovered, _scene(vertices, faces), vertices[idx])
     sets = [(pos, nrm, True) for pos, nrm in _islands(vertices, faces)]
-    if far is not None:
-        idx = idx[far.result()]
+    if len(idx) >= MIN_POINTS:
+        idx = idx[_uncovered(_scene(vertices, faces), vertices[idx])]
     if len(idx) >= MIN_POINTS:
         reps = _voxel_reps(vertices[idx], LINK_VOXEL_M)  # the same voxels for both
         nrm = _set_normals(vertices[idx], normals[idx], reps)
