@@ -5,6 +5,8 @@ surface on both sides (exact on a pipe), and ladders of faces between the arcs.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: The direction of a loop at a vertex: from the SMOOTH-th vertex before to the one after.
@@ -29,9 +31,18 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = vertices
     fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
     idx = faces.T.ravel()
-    n = _sums(idx, np.tile(fn, (3, 1)), len(v))
+    # Summed over the vertices the faces use only (a ring round some holes: a few per cent
+    # of the mesh), each in the same order.
+    used = np.zeros(len(v), dtype=bool)
+    used[idx] = True
+    used = np.flatnonzero(used)
+    local = np.empty(len(v), dtype=np.int64)
+    local[used] = np.arange(len(used))
+    n = _sums(local[idx], np.tile(fn, (3, 1)), len(used))
     norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+    out = np.zeros((len(v), 3))
+    out[used] = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+    return out
 
 
 def into_hole(vertices: np.ndarray, normals: np.ndarray, loop: np.ndarray) -> np.ndarray:
@@ -64,17 +75,27 @@ def inner_points(vertices: np.ndarray, ring: np.ndarray, on_boundary: np.ndarray
     hole's rim: the mean over its neighbours off the boundary (along the edges of ``ring``
     (f, 3), the faces around the rims and their neighbours) of the mean of their neighbours
     one step further in (NaN where there is none)."""
+    # On the ring's own vertices (numbered in order; the sums run in the same order).
+    used = np.zeros(len(vertices), dtype=bool)
+    used[ring.ravel()] = True
+    used = np.flatnonzero(used)
+    local = np.empty(len(vertices), dtype=np.int64)
+    local[used] = np.arange(len(used))
+    ring = local[ring]
+    v, on_b = vertices[used], on_boundary[used]
     e = np.concatenate([ring[:, [0, 1]], ring[:, [1, 2]], ring[:, [2, 0]]])
     e = np.concatenate([e, e[:, ::-1]])
-    one, ring1, e1 = _step_in(vertices, e, on_boundary, on_boundary)
-    two, _, _ = _step_in(vertices, e, ring1, on_boundary | ring1)
+    one, ring1, e1 = _step_in(v, e, on_b, on_b)
+    two, _, _ = _step_in(v, e, ring1, on_b | ring1)
     # Mean of the second step over each boundary vertex's first-step neighbours.
     ok = np.isfinite(two[e1[:, 1]]).all(axis=1)
-    acc = _sums(e1[ok, 0], two[e1[ok, 1]], len(vertices))
-    cnt = np.bincount(e1[ok, 0], minlength=len(vertices)).astype(float)
+    acc = _sums(e1[ok, 0], two[e1[ok, 1]], len(v))
+    cnt = np.bincount(e1[ok, 0], minlength=len(v)).astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = acc / cnt[:, None]
-    return np.where(np.isfinite(out), out, one)
+    full = np.full((len(vertices), 3), np.nan)
+    full[used] = np.where(np.isfinite(out), out, one)
+    return full
 
 
 def circle_tangents(pi: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
@@ -153,14 +174,32 @@ def arc_curves(
     return np.where(known[:, None, None], arc, line)
 
 
-def zip_sides(vertices: np.ndarray, loop: np.ndarray):
+def principal_axes(qs: list) -> list:
+    """The right singular vectors (3, 3) (``np.linalg.svd(q, full_matrices=False)[2]``) of
+    each of ``qs`` (a list of (L, 3) arrays, L >= 3): those of one length in one stacked
+    call (the same LAPACK call on each matrix as alone: the same values; 4 times faster
+    for a room's thousand loops)."""
+    out: list = [None] * len(qs)
+    by_len: dict = {}
+    for i, q in enumerate(qs):
+        by_len.setdefault(len(q), []).append(i)
+    for ids in by_len.values():
+        vt = np.linalg.svd(np.stack([qs[i] for i in ids]), full_matrices=False)[2]
+        for i, x in zip(ids, vt, strict=True):
+            out[i] = x
+    return out
+
+
+def zip_sides(vertices: np.ndarray, loop: np.ndarray, axis: np.ndarray | None = None):
     """A loop (L,) cut into its two sides at the ends of its principal axis and zipped: the
     diagonals across (m, 2) (vertex ids on side one, on side two; the first and the last are
     the ends themselves) and, for each step, 0 when it moved on side one, 1 on side two.
-    Each step makes one face with two consecutive diagonals and one edge of the loop."""
+    Each step makes one face with two consecutive diagonals and one edge of the loop.
+    ``axis``: the principal axis (3,) when known (:func:`principal_axes`)."""
     p = vertices[loop]
     c = p - p.mean(axis=0)
-    axis = np.linalg.svd(c, full_matrices=False)[2][0]
+    if axis is None:
+        axis = np.linalg.svd(c, full_matrices=False)[2][0]
     s = c @ axis
     i0, i1 = int(np.argmin(s)), int(np.argmax(s))
     n = len(loop)
@@ -173,33 +212,46 @@ def zip_pair(vertices: np.ndarray, one: np.ndarray, two: np.ndarray):
     """Two sides zipped (as :func:`zip_sides`): ``one`` (a,) in the loop's way and ``two``
     (b,) against it, from one end of a strip to the other; the first diagonal joins their
     first vertices, the last their last ones."""
+    # On floats, not numpy scalars (8 times faster a step): the distance as the square
+    # root of the three squares summed in order, which is what np.linalg.norm computes for
+    # a 3-vector, so the steps are the same.
+    p, q = vertices[one].tolist(), vertices[two].tolist()
+    a, b = len(p), len(q)
     i = j = 0
-    diag, steps = [(one[0], two[0])], []
-    while i < len(one) - 1 or j < len(two) - 1:
-        if j == len(two) - 1:
-            a = True
-        elif i == len(one) - 1:
-            a = False
+    ii, jj, steps = [0], [0], []
+    while i < a - 1 or j < b - 1:
+        if j == b - 1:
+            on_one = True
+        elif i == a - 1:
+            on_one = False
         else:
-            da = np.linalg.norm(vertices[one[i + 1]] - vertices[two[j]])
-            db = np.linalg.norm(vertices[one[i]] - vertices[two[j + 1]])
-            a = da <= db
-        if a:
+            (x0, x1, x2), (y0, y1, y2) = p[i + 1], q[j]
+            da = math.sqrt((x0 - y0) * (x0 - y0) + (x1 - y1) * (x1 - y1) + (x2 - y2) * (x2 - y2))
+            (x0, x1, x2), (y0, y1, y2) = p[i], q[j + 1]
+            db = math.sqrt((x0 - y0) * (x0 - y0) + (x1 - y1) * (x1 - y1) + (x2 - y2) * (x2 - y2))
+            on_one = da <= db
+        if on_one:
             i += 1
         else:
             j += 1
-        diag.append((one[i], two[j]))
-        steps.append(0 if a else 1)
-    return np.asarray(diag, dtype=np.int64), np.asarray(steps, dtype=np.int64)
+        ii.append(i)
+        jj.append(j)
+        steps.append(0 if on_one else 1)
+    diag = np.stack([one[ii], two[jj]], axis=1).astype(np.int64, copy=False)
+    return diag, np.asarray(steps, dtype=np.int64)
 
 
-def zip_faces(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray:
-    """(g, 3) faces filling ``loop`` by :func:`zip_sides` (straight diagonals), against
-    the loop (as the faces around it)."""
-    diag, steps = zip_sides(vertices, loop)
+def zip_faces(vertices: np.ndarray, loop: np.ndarray, axis=None) -> np.ndarray:
+    """(g, 3) faces filling ``loop`` by :func:`zip_sides` (straight diagonals, ``axis`` as
+    there), against the loop (as the faces around it)."""
+    diag, steps = zip_sides(vertices, loop, axis)
     a, b = diag[:-1], diag[1:]
     one = steps == 0
-    f = np.where(one[:, None], np.c_[b[:, 0], a[:, 0], a[:, 1]], np.c_[a[:, 1], b[:, 1], a[:, 0]])
+    f = np.where(
+        one[:, None],
+        np.stack([b[:, 0], a[:, 0], a[:, 1]], axis=1),
+        np.stack([a[:, 1], b[:, 1], a[:, 0]], axis=1),
+    )
     return f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
 
 
@@ -212,6 +264,7 @@ def curved_filling(
     inner=None,
     only_curved=False,
     sides=None,
+    axis=None,
 ):
     """A filling of ``loop`` (L,) that continues the surface around it: the loop's two sides
     are zipped (:func:`zip_sides`), each diagonal across becomes an arc between its ends
@@ -220,8 +273,12 @@ def curved_filling(
     faces (g, 3), the new vertices numbered from ``first_id``), faces oriented against the
     loop (as the faces around it). With ``only_curved``, only the faces between two
     consecutive curved arcs (a straight diagonal joins two surfaces, not one). ``sides``:
-    (one, two) to zip (:func:`zip_pair`) instead of the loop cut at its long axis' ends."""
-    diag, steps = zip_pair(vertices, *sides) if sides is not None else zip_sides(vertices, loop)
+    (one, two) to zip (:func:`zip_pair`) instead of the loop cut at its long axis' ends;
+    ``axis``: the loop's principal axis (3,) when known (:func:`principal_axes`)."""
+    if sides is not None:
+        diag, steps = zip_pair(vertices, *sides)
+    else:
+        diag, steps = zip_sides(vertices, loop, axis)
     t = into_hole(vertices, normals, loop)
     at = {int(g): r for r, g in enumerate(loop.tolist())}
     ra = np.array([at[int(x)] for x in diag[:, 0]])
@@ -238,8 +295,9 @@ def curved_filling(
         ta = np.where((np.abs(ca).sum(axis=1) > 0)[:, None], ca, ta)
         tb = np.where((np.abs(cb).sum(axis=1) > 0)[:, None], cb, tb)
     # An oblique diagonal cuts the strip slantwise (an ellipse on a pipe): straight.
-    q = vertices[loop] - vertices[loop].mean(axis=0)
-    axis = np.linalg.svd(q, full_matrices=False)[2][0]
+    if axis is None:
+        q = vertices[loop] - vertices[loop].mean(axis=0)
+        axis = np.linalg.svd(q, full_matrices=False)[2][0]
     u = (pb - pa) / np.maximum(np.linalg.norm(pb - pa, axis=1, keepdims=True), 1e-12)
     oblique = np.abs(u @ axis) > OBLIQUE_COS
     ta[oblique] = 0.0

@@ -55,9 +55,15 @@ def boundary_loops(
 
 
 def _plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    """Two unit vectors (3,) spanning the plane square to the unit ``normal`` (3,)."""
+    # np.cross's arithmetic (each component a product minus a product) on floats: the
+    # same values without its array set-up (2700 calls a room).
+    n0, n1, n2 = np.asarray(normal, dtype=float).tolist()
+    b0, b1, b2 = (1.0, 0.0, 0.0) if abs(n0) < 0.9 else (0.0, 1.0, 0.0)
+    u = np.array([n1 * b2 - n2 * b1, n2 * b0 - n0 * b2, n0 * b1 - n1 * b0])
     u /= np.linalg.norm(u)
-    return u, np.cross(normal, u)
+    u0, u1, u2 = u.tolist()
+    return u, np.array([n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0])
 
 
 def _earclip(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
@@ -66,15 +72,16 @@ def _earclip(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
     import mapbox_earcut
 
     p = vertices[loop]
-    q = np.roll(p, -1, axis=0)
+    q = np.concatenate([p[1:], p[:1]])  # np.roll(p, -1, axis=0)
     newell = np.cross(p, q).sum(axis=0)
     norm = np.linalg.norm(newell)
     if norm == 0.0:
         return None
     u, v = _plane_axes(newell / norm)
-    xy = np.c_[p @ u, p @ v]
+    xy = np.stack([p @ u, p @ v], axis=1)
+    x, y = xy[:, 0], xy[:, 1]
     # The loop runs counter-clockwise about its Newell normal: positive area.
-    area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+    area = 0.5 * np.sum(x * np.concatenate([y[1:], y[:1]]) - np.concatenate([x[1:], x[:1]]) * y)
     tri = mapbox_earcut.triangulate_float64(xy, np.array([len(loop)], dtype=np.uint32))
     tri = tri.reshape(-1, 3)
     if len(tri) != len(loop) - 2:
@@ -138,9 +145,9 @@ def fill_holes(
     mask = ring >= 0
     pts = vertices[np.where(mask, ring, 0)]
     diam = np.zeros(len(cand))
-    for j in range(width):
-        d = np.linalg.norm(pts - pts[:, j : j + 1], axis=2)
-        d = np.where(mask & mask[:, j : j + 1], d, 0.0)
+    for j in range(1, width):  # each pair once: vertex j against those before it
+        d = np.linalg.norm(pts[:, :j] - pts[:, j : j + 1], axis=2)
+        d = np.where(mask[:, :j] & mask[:, j : j + 1], d, 0.0)
         diam = np.maximum(diam, d.max(axis=1))
     sp = np.where(mask, spacing[np.where(mask, ring, 0)], 0.0).sum(axis=1) / mask.sum(axis=1)
     ok = diam <= np.minimum(gap * sp, max_m)
@@ -175,6 +182,10 @@ def fill_holes(
     new = np.concatenate(pieces)
     owner = np.concatenate(owner)
     # Drop fills that would give an edge more than two faces (a diagonal that already exists).
+    # Only the faces with two vertices of the fills can share an edge with one.
+    mark = np.zeros(index_bound(faces, new), dtype=bool)
+    mark[new.ravel()] = True
+    faces = faces[np.count_nonzero(mark[faces], axis=1) >= 2]
     for _ in range(3):
         keys, face_of = _edge_keys(np.concatenate([faces, new]))
         _, inverse, counts = unique(keys, return_inverse=True, return_counts=True)
@@ -194,20 +205,27 @@ def fill_holes(
 def boundary_edges(faces: np.ndarray) -> np.ndarray:
     """Directed edges (e, 2) that only one face has (as that face runs them): the boundary
     of an edge-manifold mesh. One sort of the edge keys."""
+    return _boundary(faces)[0]
+
+
+def _boundary(faces: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(:func:`boundary_edges` of ``faces``, whether no edge has more than two faces)."""
     a, b = face_edges(faces)
     order, k = sort_with_order(edge_keys(a, b, index_bound(a)))
     single = np.ones(len(k), dtype=bool)
+    manifold = True
     if len(k) > 1:
         # A pair of faces matches when they run the edge in opposite directions; two faces
         # running it the same way (an orientation flip) leave both half-edges open, which
         # keeps every vertex balanced (as many boundary edges in as out).
         same = k[1:] == k[:-1]
+        manifold = not (same[1:] & same[:-1]).any()
         src = a[order]
         same &= src[1:] != src[:-1]
         single[1:] &= ~same
         single[:-1] &= ~same
     sel = order[single]
-    return np.stack([a[sel], b[sel]], axis=1)
+    return np.stack([a[sel], b[sel]], axis=1), manifold
 
 
 def boundary_band(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -257,7 +275,7 @@ def stitch(
         on_b0 = on_boundary
     for _ in range(rounds):
         allf = np.concatenate([faces, *added]) if added else faces
-        b_edges = boundary_edges(allf)
+        b_edges, manifold = _boundary(allf)
         b_edges = b_edges[on_b0[b_edges].any(axis=1)]
         if len(b_edges) == 0:
             break
@@ -304,7 +322,7 @@ def stitch(
         first = np.r_[True, key[order][1:] != key[order][:-1]]
         pick = order[first]
         new, prio = new[pick], prio[pick]
-        new, prio = _accept(allf, new, prio)
+        new, prio = _accept(allf, new, prio, manifold)
         if len(new) == 0:
             break
         added.append(new)
@@ -313,12 +331,19 @@ def stitch(
     return out, counts
 
 
-def _accept(faces, new, prio):
+def _accept(faces, new, prio, manifold: bool = False):
     """The new faces that keep the mesh edge-manifold and consistently oriented: greedy by
     ``prio`` (higher first) over faces whose half-edges are not used yet (existing faces
-    first), in a few vectorised rounds."""
+    first), in a few vectorised rounds. ``manifold``: no edge of ``faces`` has more than
+    two faces; then only the faces with two vertices of the new ones take part (the same
+    result: every face on an edge of a new face is among them, the others are accepted at
+    once and change no count on those edges; 5 times fewer)."""
     from flexdrake.environment.triangulate import manifold_select
 
+    if manifold and len(new):
+        mark = np.zeros(index_bound(faces, new), dtype=bool)
+        mark[new.ravel()] = True
+        faces = faces[np.count_nonzero(mark[faces], axis=1) >= 2]
     n_old = len(faces)
     both = np.concatenate([faces, new])
     n_vertices = index_bound(both)
@@ -356,7 +381,7 @@ def relax_vote(faces, spare, priority, on_boundary, rounds: int = 2):
     added = []
     for _ in range(rounds):
         cur = np.concatenate([faces, *added]) if added else faces
-        b = boundary_edges(cur)
+        b, manifold = _boundary(cur)
         b = b[on_boundary[b].any(axis=1)]
         if len(b) == 0 or len(spare) == 0:
             break
@@ -367,7 +392,7 @@ def relax_vote(faces, spare, priority, on_boundary, rounds: int = 2):
         closes = (want[pos] == hk).any(axis=0)
         if not closes.any():
             break
-        new, _ = _accept(cur, spare[closes], priority[closes])
+        new, _ = _accept(cur, spare[closes], priority[closes], manifold)
         if len(new) == 0:
             break
         added.append(new)

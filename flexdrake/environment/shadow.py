@@ -73,6 +73,8 @@ doorway rays passing 99.98 %.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from flexdrake.environment import planes, tubes
@@ -87,9 +89,15 @@ from flexdrake.environment.arcs import (  # noqa: F401 (arcs' names, as before)
     curved_filling,
     inner_points,
     into_hole,
+    principal_axes,
     vertex_normals,
     zip_faces,
     zip_sides,
+)
+from flexdrake.environment.crossing import (  # noqa: F401 (crossing's names, as before)
+    aside,
+    cast_before_ends,
+    crossed,
 )
 from flexdrake.environment.fill import _earclip, boundary_edges, boundary_loops
 from flexdrake.environment.quality import _scene
@@ -140,52 +148,6 @@ def loop_width(vertices: np.ndarray, loop: np.ndarray, tri: np.ndarray) -> float
     a = p[loop]
     b = p[np.roll(loop, -1)]
     return 2.0 * float(_segment_distance(np.concatenate(probes), a, b).max(initial=0.0))
-
-
-def cast_before_ends(rcs, origins: np.ndarray, ends: np.ndarray, margin_m: float):
-    """The rays ``origins`` -> ``ends`` (r, 3) cast into the Open3D RaycastingScene ``rcs``.
-    Returns (rays (r, 6) float32: origin and unit direction, t (r,) first hit distance, m,
-    pid (r,) the triangle hit, sel (k,) the rays hit before their last ``margin_m``)."""
-    import open3d as o3d
-
-    d = ends - origins
-    r = np.linalg.norm(d, axis=1)
-    rays = np.empty((len(d), 6), np.float32)
-    rays[:, :3] = origins
-    rays[:, 3:] = d / np.maximum(r, 1e-12)[:, None]
-    hit = rcs.cast_rays(o3d.core.Tensor(rays))
-    t = hit["t_hit"].numpy()
-    pid = hit["primitive_ids"].numpy().astype(np.int64)
-    return rays, t, pid, np.flatnonzero(t < r - margin_m)
-
-
-def crossed(
-    vertices: np.ndarray,
-    faces: np.ndarray,
-    origins: np.ndarray,
-    ends: np.ndarray,
-    margin_m: float,
-    mesh=None,
-    rim_m: np.ndarray | None = None,
-) -> np.ndarray:
-    """(f,) bool: which ``faces`` some ray ``origins`` -> ``ends`` (r, 3) crosses before its
-    last ``margin_m`` metres. With ``mesh`` (an Open3D RaycastingScene of the mesh around
-    the holes) and ``rim_m`` (f,) metres, a crossing of face i within ``rim_m[i]`` of the
-    mesh does not count: a ray grazing the rim where the surface was last seen says nothing
-    about the hole."""
-    import open3d as o3d
-
-    out = np.zeros(len(faces), dtype=bool)
-    if len(faces) == 0 or len(origins) == 0:
-        return out
-    rcs = _scene(vertices, faces)
-    rays, t, pid, sel = cast_before_ends(rcs, origins, ends, margin_m)
-    if mesh is not None and len(sel):
-        p = origins[sel] + t[sel, None] * rays[sel, 3:]
-        q = o3d.core.Tensor(np.ascontiguousarray(p, dtype=np.float32))
-        sel = sel[mesh.compute_distance(q).numpy() > rim_m[pid[sel]]]
-    out[pid[sel]] = True
-    return out
 
 
 def close_shadows(
@@ -264,17 +226,22 @@ def close_shadows(
     if max_width_m <= 0 or len(faces) == 0 or len(origins) == 0:
         return np.empty((0, 3)), empty, stats
     nv = len(vertices)
-    loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
+    edges = boundary_edges(faces)
+    loops, _ = boundary_loops(edges, MAX_LOOP_EDGES)
     loops = [s for lp in loops for s in simple_loops(lp)]
     stats["shadow_loops"] = len(loops)
     flat, widths, kept, wide, bent, pos = [], [], [], [], [], []
+    # Each loop's vertices about their mean, and their principal axes (all at once).
+    centred = [vertices[lp] - vertices[lp].mean(axis=0) if len(lp) > 3 else None for lp in loops]
+    many = [i for i, q in enumerate(centred) if q is not None]
+    principal = dict(zip(many, principal_axes([centred[i] for i in many]), strict=True))
     for li, lp in enumerate(loops):
         if len(lp) == 3:
             tri = lp[None, [0, 2, 1]]  # against the loop
             w = 0.0
         else:
-            q = vertices[lp] - vertices[lp].mean(axis=0)
-            axes = np.linalg.svd(q, full_matrices=False)[2]
+            q = centred[li]
+            axes = principal[li]
             # The hole's extent across its long axis bounds the widest disc in it.
             across = float(np.ptp(q @ axes[1]))
             # A flat loop wider than the bound (the unseen floor of a blind cone, the side
@@ -290,7 +257,7 @@ def close_shadows(
             if tri is None:
                 # A loop that folds in its plane (or is not planar): zip its two sides
                 # (a flat one's zipped faces stay in its plane, within FLAT_TOL_M).
-                tri = zip_faces(vertices, lp)
+                tri = zip_faces(vertices, lp, axes[0])
                 if len(tri) == 0:
                     continue
             if wide_flat:
@@ -324,8 +291,8 @@ def close_shadows(
     if not kept:  # step 10 only
         open_ = [lp for lp in loops if len(lp) >= 2 * planes.MIN_RUN]
         pv, pf = _plane_fillings(
-            vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, nv, stats
-        )
+            vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, stats
+        )(nv)
         stats["shadow_faces"] = len(pf)
         return pv, pf, stats
 
@@ -341,9 +308,9 @@ def close_shadows(
     # The rim's tolerance: the margin, at most a quarter of the hole's width (a ray through
     # the middle of a narrow slot counts).
     rim_m = np.minimum(margin_m, 0.25 * np.asarray(widths))
-    hit = crossed(vertices, f, origins, ends, margin_m, rim_rcs, rim_m[owner])
-    ok[np.unique(owner[hit])] = False
-    stats["shadow_crossed"] = int((~ok).sum())
+    # The rays cast on a thread of their own (Open3D lets go of the GIL) while the loops'
+    # normals and the curved fillings' inner points are made (none depends on the rays).
+    hit = aside(crossed, vertices, f, origins, ends, margin_m, rim_rcs, rim_m[owner])
     # The rim of a patch is a loop too, which runs round the faces' normal the way they do
     # (a hole runs the other way). The open back of a pipe is such a rim, and so is the edge
     # of a strip of wall scanned alone: the pipe's seen surface turns round across the
@@ -351,6 +318,10 @@ def close_shadows(
     # not. Only the rims of such tubes are closed.
     if normals is None:
         normals = vertex_normals(vertices, ring)
+    if curved:
+        on_b = np.zeros(nv, dtype=bool)
+        on_b[edges.ravel()] = True
+        inner = inner_points(vertices, faces[np.isin(faces, np.unique(ring)).any(axis=1)], on_b)
     # All loops at once: Newell's vector and the mean unit normal of each.
     cat = np.concatenate(kept)
     lens = np.array([len(lp) for lp in kept])
@@ -364,6 +335,9 @@ def close_shadows(
     # A tube's sides face apart (their normals over 90 degrees apart: the mean normal is
     # shorter than cos 45 degrees); a flat patch's do not.
     apart = np.linalg.norm(mean_n, axis=1) < np.cos(np.pi / 4)
+    away = _facing_away(vertices, normals, kept) < -np.sin(np.radians(TUBE_AWAY_DEG))
+    ok[np.unique(owner[hit.result()])] = False
+    stats["shadow_crossed"] = int((~ok).sum())
     rim = rim_dir & ~apart & ok
     stats["shadow_rims"] = int(rim.sum())
     ok &= ~rim
@@ -373,7 +347,6 @@ def close_shadows(
     # a crease's face towards it. It is no opening: a ray that crosses its flat filling
     # (past a pipe's end, along its silhouette) leaves its curved filling, face by face
     # where no ray crosses it (of its curved arcs only), not the whole back open.
-    away = _facing_away(vertices, normals, kept) < -np.sin(np.radians(TUBE_AWAY_DEG))
     tube = (rim_dir & apart) | (away & ~rim_dir)
     partial = tube & ~ok & ~np.array(wide, dtype=bool)
     stats["shadow_tubes_crossed"] = int(partial.sum())
@@ -386,25 +359,28 @@ def close_shadows(
     stats["shadow_flat_width_max_m"] = float(np.array(widths)[ok & big & ~is_bent].max(initial=0.0))
     stats["shadow_bent_wide"] = int((ok & is_bent).sum())
     allv = vertices
+    wide_tube = tube & big & is_bent
+    curve = ((ok & ~big) | partial | wide_tube) if curved else np.zeros(len(kept), dtype=bool)
+    # Step 10: the planar patches of the loops left open (planes.py), where no ray
+    # crosses them; their rays go while the curved fillings are made.
+    done = np.zeros(len(loops), dtype=bool)
+    done[np.asarray(pos, dtype=np.int64)[ok | rim | curve]] = True
+    open_ = [loops[i] for i in np.flatnonzero(~done) if len(loops[i]) >= 2 * planes.MIN_RUN]
+    plane = _plane_fillings(
+        vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, stats
+    )
     if curved:
-        on_b = np.zeros(nv, dtype=bool)
-        on_b[boundary_edges(faces).ravel()] = True
-        ring = faces[np.isin(faces, np.concatenate(kept)).any(axis=1)]
-        ring = faces[np.isin(faces, np.unique(ring)).any(axis=1)]
-        inner = inner_points(vertices, ring, on_b)
         new_v, bent, tol, count = [], [], [], nv
-        wide_tube = tube & big & is_bent
-        curve = (ok & ~big) | partial | wide_tube
-        for lp, w, closed, rm, wt, pt in zip(
-            kept, widths, curve, rim_m, wide_tube, partial, strict=True
+        for li, lp, w, closed, rm, wt, pt in zip(
+            pos, kept, widths, curve, rim_m, wide_tube, partial, strict=True
         ):
             if not closed or len(lp) < 8 or w < CURVED_MIN_WIDTH * edge_m:
                 continue
-            q = vertices[lp] - vertices[lp].mean(axis=0)
-            length = np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])
+            axis = principal[li][0]
+            length = np.ptp(centred[li] @ axis)
             if length < ELONGATION * w:
                 continue
-            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner, wt or pt)
+            v, fb = curved_filling(vertices, normals, lp, edge_m, count, inner, wt or pt, axis=axis)
             new_v.append(v)
             bent.append(fb)
             tol.append(np.full(len(fb), rm))
@@ -437,23 +413,23 @@ def close_shadows(
         allv = np.concatenate([vertices, *new_v])
         fb = np.concatenate(bent) if bent else empty
         tol = np.concatenate(tol) if tol else np.empty(0)
-        bad = crossed(allv, fb[:nb], origins, ends, margin_m, rim_rcs, tol[:nb])
-        if strips:
-            rim2 = _scene(vertices, ring2)
-            bad = np.r_[bad, crossed(allv, fb[nb:], origins, ends, margin_m, rim2, tol[nb:])]
+        rim2 = _scene(vertices, ring2) if strips else None
+
+        def curved_crossed(allv=allv, fb=fb, tol=tol, nb=nb, rim2=rim2):
+            bad = crossed(allv, fb[:nb], origins, ends, margin_m, rim_rcs, tol[:nb])
+            if rim2 is not None:
+                bad = np.r_[bad, crossed(allv, fb[nb:], origins, ends, margin_m, rim2, tol[nb:])]
+            return bad
+
+        # Cast on a thread of their own while the planar patches are made (step 10).
+        bad = aside(curved_crossed)
+    pv, pf = plane(len(allv))
+    if curved:
+        bad = bad.result()
         stats["shadow_strip_faces"] = int((~bad[nb:]).sum())
         fb = fb[~bad]
         stats["shadow_curved_faces"] = len(fb)
         parts.append(fb)
-    # Step 10: the planar patches of the loops left open (planes.py), where no ray
-    # crosses them.
-    done = np.zeros(len(loops), dtype=bool)
-    shut = ok | rim | (curve if curved else False)
-    done[np.asarray(pos, dtype=np.int64)[shut]] = True
-    open_ = [loops[i] for i in np.flatnonzero(~done) if len(loops[i]) >= 2 * planes.MIN_RUN]
-    pv, pf = _plane_fillings(
-        vertices, faces, open_, origins, ends, margin_m, flat_max_m, edge_m, len(allv), stats
-    )
     if len(pv):
         allv = np.concatenate([allv, pv])
         parts.append(pf)
@@ -478,21 +454,28 @@ def patch_cell(edge_m: float) -> float:
 PATCH_CROSSED = 0.05
 
 
-def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge_m, first, stats):
-    """The planar patches of ``loops`` (step 10 of the module docstring): (new vertices
-    (q, 3) metres, faces (g, 3) numbered from ``first``), a patch kept but for its crossed
-    faces when rays cross at most ``PATCH_CROSSED`` of them (stats ``shadow_plane_patches``:
-    found, ``shadow_plane_closed``: kept, ``shadow_plane_faces``)."""
+def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge_m, stats):
+    """The planar patches of ``loops`` (step 10 of the module docstring), in two steps: this
+    finds them and starts the rays on a thread of their own (Open3D lets go of the GIL: the
+    caller goes on with its own work), and returns ``finish(first)``, which gives (new
+    vertices (q, 3) metres, faces (g, 3) numbered from ``first``), a patch kept but for
+    its crossed faces when rays cross at most ``PATCH_CROSSED`` of them (stats
+    ``shadow_plane_patches``: found, ``shadow_plane_closed``: kept,
+    ``shadow_plane_faces``)."""
     empty = np.empty((0, 3), dtype=np.int64)
-    if not loops or max_m <= 0:
+
+    def none(first):
         return np.empty((0, 3)), empty
+
+    if not loops or max_m <= 0:
+        return none
     ring = faces[np.isin(faces, np.concatenate(loops)).any(axis=1)]
     normals = vertex_normals(vertices, ring)
     cell = patch_cell(edge_m)
     found = [pt for lp in loops for pt in planes.plane_patches(vertices, normals, lp, cell, max_m)]
     stats["shadow_plane_patches"] = len(found)
     if not found:
-        return np.empty((0, 3)), empty
+        return none
     # Each cell tested on its own (two faces), then the cells kept merged by rows. A patch
     # that goes on to a corner is kept when no ray crosses it, else its fallback (the runs'
     # own) by the rule of the others; the fallbacks are tested apart (a ray reports only
@@ -517,13 +500,20 @@ def _plane_fillings(vertices, faces, loops, origins, ends, margin_m, max_m, edge
             cell_hit[id(pt)] = hit[at : at + 2 * k].reshape(k, 2).any(axis=1)
             at += 2 * k
 
-    test(found)
-    # The runs' own patches of the corner patches rays cross.
-    back = {
-        id(pt): pt.fallback()
-        for pt in found
-        if pt.corner and pt.fallback is not None and cell_hit[id(pt)].any()
-    }
+    cast = aside(test, found)
+    return functools.partial(_plane_finish, found, test, cast, cell_hit, stats)
+
+
+def _plane_finish(found, test, cast, cell_hit, stats, first):
+    """The end of :func:`_plane_fillings` (``finish``), once the rays ``cast`` started there
+    for the patches ``found`` (``cell_hit``: crossed cells by ``id`` of a patch; ``test``:
+    the cast of more)."""
+    empty = np.empty((0, 3), dtype=np.int64)
+    # The runs' own patches of the corner patches, made while the rays go (needed only for
+    # those that rays cross).
+    own = {id(pt): pt.fallback() for pt in found if pt.corner and pt.fallback is not None}
+    cast.result()
+    back = {k: v for k, v in own.items() if cell_hit[k].any()}
     if any(b is not None for b in back.values()):
         test([b for b in back.values() if b is not None])
     out_v, out_f, count = [], [], first
@@ -562,11 +552,11 @@ def _facing_away(vertices, normals, loops) -> np.ndarray:
     about 0 round a hole in a flat wall or a flat patch, +cos 45 degrees along a concave
     crease."""
     out = np.zeros(len(loops))
+    qs = [vertices[lp].mean(axis=0) - vertices[lp] for lp in loops]
+    axes = principal_axes(qs)
     for i, lp in enumerate(loops):
-        p = vertices[lp]
-        c = p.mean(axis=0)
-        q = c - p
-        axis = np.linalg.svd(q, full_matrices=False)[2][0]
+        q = qs[i]
+        axis = axes[i][0]
         q -= np.outer(q @ axis, axis)
         q /= np.maximum(np.linalg.norm(q, axis=1), 1e-12)[:, None]
         out[i] = float(np.einsum("ij,ij->i", normals[lp], q).mean())

@@ -350,8 +350,9 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
     ``sparse_patches`` (kept), ``sparse_faces``."""
     from scipy.spatial import cKDTree
 
+    from flexdrake.environment.crossing import cast_before_ends
     from flexdrake.environment.quality import _scene
-    from flexdrake.environment.shadow import cast_before_ends, rectangles_of_cells
+    from flexdrake.environment.shadow import rectangles_of_cells
 
     empty = (np.empty((0, 3)), np.empty((0, 3), dtype=np.int64))
     stats.update(sparse_sets=0, sparse_patches=0, sparse_faces=0)
