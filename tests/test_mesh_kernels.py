@@ -90,6 +90,43 @@ def _cloud_and_neighbours(rng, n, k):
     return cols, nb, d.astype(np.float32)
 
 
+def _assert_within_rounding(vec, pl, ref_vec, ref_pl, cols, nb, d, drop):
+    """Both PCAs' normals are the smallest eigenvector of a covariance summed in float32, in
+    different orders: each entry differs by at most about k float32 roundings of the sum of
+    its terms' sizes, |E| <= k eps32 trace. By Davis-Kahan, the eigenvectors then differ by
+    an angle with sin <= |E| / gap, gap = lambda_1 - lambda_0 (eigenvalues of the float64
+    covariance from numpy's eigh, an independent computation); rows with no gap to speak of
+    (fewer than three points kept, a line) have no defined normal and are not compared."""
+    k = nb.shape[1]
+    eps32 = float(np.finfo(np.float32).eps)
+    p = np.stack([c.astype(np.float64) for c in cols], axis=1)
+    off = p[nb] - p[np.arange(len(nb))][:, None]
+    dd = d.astype(np.float64)
+    keep = np.ones(nb.shape, bool) if drop is None else ~drop
+    cnt = np.maximum(keep.sum(axis=1, keepdims=True), 1)
+    sigma = np.maximum((dd * keep).sum(axis=1, keepdims=True) / cnt, 1e-12)
+    w = np.exp(-0.5 * (dd / sigma) ** 2) * keep
+    with np.errstate(invalid="ignore"):
+        w /= w.sum(axis=1, keepdims=True)
+    mean = np.einsum("ck,ckj->cj", w, off)
+    cov = np.einsum("ck,cki,ckj->cij", w, off, off) - mean[:, :, None] * mean[:, None, :]
+    ok = np.isfinite(cov).all(axis=(1, 2))
+    lam = np.full((len(nb), 3), np.nan)
+    lam[ok] = np.linalg.eigvalsh(cov[ok])
+    trace = lam.sum(axis=1)
+    gap = lam[:, 1] - lam[:, 0]
+    err = 4.0 * k * eps32 * trace  # a factor 4 over the bound's k roundings
+    defined = ok & (gap > 100.0 * err)
+    assert defined.mean() > 0.5  # most rows are compared
+    cos = np.abs(np.einsum("ij,ij->i", vec[defined], ref_vec[defined]))
+    sin = np.sqrt(np.clip(1.0 - cos * cos, 0.0, None))
+    assert (sin <= err[defined] / gap[defined] + 4 * eps32).all()
+    # Planarity lambda_0 / trace: within |E| / trace, where it is defined.
+    fin = ok & np.isfinite(ref_pl)
+    assert np.array_equal(np.isfinite(pl), np.isfinite(ref_pl))
+    assert (np.abs(pl[fin] - ref_pl[fin]) <= 4.0 * k * eps32 + 1e-12).all()
+
+
 def test_compiled_pca_is_the_numpy_pca():
     import platform
 
@@ -117,11 +154,8 @@ def test_compiled_pca_is_the_numpy_pca():
                 if exact:
                     assert np.array_equal(vec, ref_vec, equal_nan=True)
                     assert np.array_equal(pl, ref_pl, equal_nan=True)
-                else:  # float32 sums in another order: well-conditioned rows alike
-                    good = np.isfinite(ref_pl) & (ref_pl < 0.01)
-                    cos = np.abs(np.einsum("ij,ij->i", vec[good], ref_vec[good]))
-                    assert (cos > 1 - 1e-6).all()
-                    np.testing.assert_allclose(pl, ref_pl, atol=1e-5)
+                else:  # float32 sums in another order (AVX-512, fused multiply-add)
+                    _assert_within_rounding(vec, pl, ref_vec, ref_pl, cols, nb, d, dr)
             # No weight: NaN planarity (as numpy's); a single point: a unit vector, 0.
             assert np.isnan(pca_normals(cols, rows, nbi, d, drop)[1][:20]).all()
             v1, p1 = pca_normals(cols, rows[20:40], nbi[20:40], d[20:40], drop[20:40])
