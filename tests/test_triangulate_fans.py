@@ -362,7 +362,15 @@ def test_compiled_shape_and_orientation_are_numpys():
     q, inb, none = T.shape(points, faces, cfg, culprits=False)
     assert none is None and culprit is not None
     np.testing.assert_array_equal(inb, inb_ref)
-    np.testing.assert_array_equal(q, q_ref)  # NaN where an edge has length 0
+    # NaN where an edge has length 0. The same to the bit where numpy's float64 arccos is
+    # libm's (as the compiled kernel's is; x86-64 without AVX-512); else within its ulp.
+    import math
+
+    x = np.random.default_rng(0).uniform(-1.0, 1.0, 1000)
+    if np.array_equal(np.arccos(x), [math.acos(v) for v in x]):
+        np.testing.assert_array_equal(q, q_ref)
+    else:
+        np.testing.assert_allclose(q, q_ref, rtol=4 * np.finfo(float).eps, atol=0)
     assert np.isnan(q[:2]).all() and inb.any() and not inb.all()
     # Independent: the smallest angle from arccos of the corner cosines, within rounding.
     ok = np.isfinite(q)
