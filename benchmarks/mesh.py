@@ -29,6 +29,7 @@ from other jobs falls on each alike; read the CPU columns when the machine is sh
     .venv/bin/python benchmarks/mesh.py --quick    # 1e5 field and the pump room only
     .venv/bin/python benchmarks/mesh.py --field-only --runs 3   # the 1e6 walls table only
     .venv/bin/python benchmarks/mesh.py --rooms 5  # generated plant rooms (issue 23 section 3)
+    .venv/bin/python benchmarks/mesh.py --rooms 5 --room-seed 2000 --misses  # and what passes
 
 Rooms (``--rooms N``): N plant rooms of :func:`flexdrake.scans.rooms.plant_room` (ceiling,
 partition with a doorway, pipes, a tank, cabinets), seeds from ``--room-seed`` (1000: no
@@ -40,6 +41,8 @@ both too. Per room and input: time, its ratio to the peer's, faces, the visible 
 within 10 mm (coverage), the scan points within 10 mm, the rays from inside stopped (all,
 and those ending on surface a station sees), phantom hits and doorway rays passing
 (:func:`flexdrake.environment.quality.room_report`); then the median and the worst room.
+With ``--misses``, the seen rays that pass the paper mesh are grouped by the true part they
+hit, with their median incidence on it and from the best station (``mesh_misses.py``).
 Before the first room, each mesher meshes a small scan once, untimed (one-off imports and
 compiled kernels loaded from numba's cache would fall on the first room alone).
 """
@@ -159,6 +162,11 @@ def main(argv=None):
     ap.add_argument(
         "--peer-e57-only", action="store_true", help="rooms: the peer on the E57 input only"
     )
+    ap.add_argument(
+        "--misses",
+        action="store_true",
+        help="rooms: after each paper row, the parts whose seen rays pass the mesh",
+    )
     args = ap.parse_args(argv)
 
     from flexdrake import scans
@@ -171,6 +179,7 @@ def main(argv=None):
             int(args.points),
             peer=not args.no_peer,
             peer_bare=not args.peer_e57_only,
+            misses=args.misses,
         )
         return
     if args.field_only:
@@ -321,7 +330,7 @@ def _warm_up(gen, virtual, seed, peer):
             run_o3d_poisson(cloud, 1)
 
 
-def rooms(n_rooms, first_seed, n_points, peer=True, peer_bare=True):
+def rooms(n_rooms, first_seed, n_points, peer=True, peer_bare=True, misses=False):
     """The rooms table (module docstring): per room, input and mesher, then the median and
     the worst room of each measure (the worst: the lowest, the highest for phantom hits and
     the time ratio)."""
@@ -344,6 +353,7 @@ def rooms(n_rooms, first_seed, n_points, peer=True, peer_bare=True):
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
     table = []  # (input, mesher, ratio, report)
+    miss_lines = []  # --misses: per room and input, the parts whose seen rays pass
     for i in range(n_rooms):
         seed = first_seed + i
         k = ROOM_LAYOUTS[i % len(ROOM_LAYOUTS)]
@@ -376,6 +386,14 @@ def rooms(n_rooms, first_seed, n_points, peer=True, peer_bare=True):
                     + " |",
                     flush=True,
                 )
+                if misses and mesher == "paper":
+                    from mesh_misses import format_misses, misses_by_part
+
+                    parts = misses_by_part(row["mesh"], room, probes)
+                    miss_lines.append(f"- {seed} {label}:" + format_misses(parts, q["rays_seen"]))
+    if miss_lines:
+        print("\nSeen rays passing the paper mesh, by the true part they hit (most first):\n")
+        print("\n".join(miss_lines))
     print("\nMedian and worst room:\n")
     head = (
         "| input | mesher | | x peer time | x peer cpu | "
