@@ -10,7 +10,7 @@ by the environment mesher (floor moved to z = 0). Random configurations: crawler
 middle of the room, all joints uniform within their limits.
 
     .venv/bin/python benchmarks/collision.py [--quick] [--only plant_2e6] [--n 500]
-        [--single 200] [--verify 100]
+        [--single 200] [--verify 100] [--room-seed 1000]
 
 Reported: build s (and per 10^6 triangles, the robot's sphere trees excluded: built once per
 robot), check median / p95, check_many ms per configuration, the penetrating share (exact
@@ -309,6 +309,9 @@ def main():
     ap.add_argument("--n", type=int, default=0, help="configurations for check_many")
     ap.add_argument("--single", type=int, default=0, help="configurations for check")
     ap.add_argument("--verify", type=int, default=0, help="configurations verified exactly")
+    ap.add_argument(
+        "--room-seed", type=int, default=1000, help="plant_2e6: the generated room's seed"
+    )
     args = ap.parse_args()
     from flexdrake.robot import build, load_spec
 
@@ -334,7 +337,8 @@ def main():
                 print(f"\n== {name}: skipped ({note})")
                 continue
         elif name.startswith("plant"):
-            mesh, note = plant_room_mesh(int(target)), "plant_room(1000), subdivided"
+            mesh = plant_room_mesh(int(target), seed=args.room_seed)
+            note = f"plant_room({args.room_seed}), subdivided"
         elif name.startswith("clutter"):
             mesh, note = cluttered_room(int(target)), "test field + 60 random boxes"
         else:
