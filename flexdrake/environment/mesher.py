@@ -37,6 +37,7 @@ from flexdrake import progress
 from flexdrake.environment import freespace, prepare
 from flexdrake.environment.allocator import keep_freed_memory
 from flexdrake.environment.config import MeshConfig
+from flexdrake.environment.cylinders import cylinder_fillings
 from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
@@ -180,6 +181,21 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
             stats,
         )
         if len(new_v):
+            points = np.concatenate([points, new_v])
+            faces = np.concatenate([faces, added])
+        # Then the holes on pipes, on their fitted cylinders (cylinders.py).
+        new_v, added = cylinder_fillings(
+            points,
+            faces,
+            prep.ray_origins,
+            prep.ray_ends,
+            RAY_MARGIN_M,
+            spacing,
+            stats,
+            len(prep.points),
+            0.5 * cfg.shadow_max_m,
+        )
+        if len(added):
             points = np.concatenate([points, new_v])
             faces = np.concatenate([faces, added])
     timings["shadow"] = time.perf_counter() - t

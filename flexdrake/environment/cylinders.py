@@ -1,0 +1,556 @@
+"""Holes on pipes closed on the pipe's fitted cylinder (after the shadow and sparse stages).
+
+A pipe seen only from its sides (two stations facing it across the room, or one far along
+it) is sampled densely where it faces a station and in scan lines far apart where it turns
+away: the spacing round the pipe grows as 1 / cos(incidence), so at 60-90 degrees the points
+lie 2-5 cm apart on a pipe a few centimetres wide. The triangulation meshes the faces that
+look at a station and leaves the grazing flanks in between as holes, often cut up by the
+few faces it did make there (islands of one to a few triangles, bridges across). The shadow
+stage's fillings do not take these: the holes are crossed by the grazing rays to their own
+returns, or their rims run round the islands the way a patch's rim does, or their flat or
+zipped fillings cut inside the pipe (a chord of a thin pipe lies up to a radius behind its
+surface).
+
+The points round such a hole say where the surface is: they lie on one cylinder, with
+normals square to its axis and pointing away from it. :func:`cylinder_fillings` takes each
+boundary loop of the mesh, with the vertices of the faces round it (two rings), and fits a
+cylinder to them by their normals (:func:`fit_cylinder`: the axis is the direction square
+to all normals, the centre the point nearest to all the normal lines in the plane across
+it). A loop is closed on its cylinder when the fit holds (every vertex within ``FIT_TOL``
+of the radius, normals within ``NORMAL_DEG`` of the radial direction, the normals spread
+round the axis by at least ``SPREAD_DEG``, a radius within ``R_MIN_M`` .. ``R_MAX_M``),
+when the loop, unrolled on the cylinder, does not go round it (its largest gap in angle is
+over ``GAP_DEG``) and runs as a hole's (clockwise about the outward normal: the rim of an
+island runs the other way). Its filling is a Delaunay triangulation of the unrolled loop
+and of a grid of cells ``cell_m`` inside it, each new vertex laid on the cylinder.
+
+The rays decide, as for the other fillings: a face crossed by a scanner ray before its last
+``margin_m`` is dropped, unless the ray's return lies on the same cylinder (within
+``ON_TOL_M``: one of the grazing returns from that very pipe, whose noise puts it a few mm
+inside the fitted surface, that is, tens of mm along the ray at 85 degrees). A filling
+crossed on more than ``CROSSED`` of its faces is dropped whole.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Loops with more edges are not fitted (a room's outer rim).
+MAX_LOOP_EDGES = 4000
+#: Every vertex of the fit lies within this of the radius: max(FIT_TOL_M, FIT_TOL * r).
+FIT_TOL_M = 0.006
+FIT_TOL = 0.05
+#: The share of the vertices round a loop that the fit must hold.
+INLIERS = 0.7
+#: Rings of faces round a loop whose vertices the fit takes.
+RINGS = 3
+#: The vertices the circle holds cover at least this much of it round the axis, degrees.
+ARC_DEG = 60.0
+#: The vertices' normals lie within this of the radial direction, degrees.
+NORMAL_DEG = 30.0
+#: The normals spread round the axis by at least this (their second principal spread),
+#: degrees: a plane's normals do not.
+SPREAD_DEG = 25.0
+#: The radii of the cylinders fitted, metres.
+R_MIN_M = 0.01
+R_MAX_M = 0.3
+#: A loop whose largest gap in angle round the axis is smaller goes round the pipe.
+GAP_DEG = 40.0
+#: A ray whose return lies within this of a filling's cylinder does not cross it, metres.
+ON_TOL_M = 0.01
+#: A filling is dropped whole when rays cross more than this fraction of its faces.
+CROSSED = 0.2
+#: Vertices on a pipe's cylinder that leave a gap over this along it end its run, metres.
+RUN_GAP_M = 0.25
+#: A pipe's run is searched this far along its axis from the loop it was found by, metres.
+RUN_MAX_M = 12.0
+#: The median cosine between a pipe's vertices' normals and its radial directions.
+TUBE_COS = 0.9
+#: A pipe holds at most this many vertices inside it (over twice the tolerance in) per
+#: vertex on it: a pipe is solid.
+INSIDE = 0.05
+#: A pipe has at most this many vertices just outside it, not facing away from its axis,
+#: per vertex on it (:func:`_grow`).
+EDGE = 0.1
+#: Rounds of growing a pipe's run along it and fitting it again.
+GROW_ROUNDS = 3
+#: A pipe's run holds a vertex in at least this share of its stretches of ``ALONG_M``.
+DENSE = 0.6
+#: The bins round the axis of :func:`_arc`, degrees.
+ARC_BIN_DEG = 15.0
+#: A pipe's run covers at least this much round it, without a gap, degrees.
+TUBE_ARC_DEG = 90.0
+#: A pipe's run is at least max(TUBE_MIN_M, TUBE_MIN * radius) long, metres.
+TUBE_MIN_M = 0.2
+TUBE_MIN = 4.0
+#: The chord of a side of a laid pipe lies within this of its circle, metres.
+SAG_M = 0.0005
+#: The rings of a laid pipe lie this far apart along it, metres.
+ALONG_M = 0.05
+#: Loops longer than this (the diagonal of their vertices' box) are not fitted, metres.
+LOOP_MAX_M = 10.0
+
+
+def fit_cylinder(points: np.ndarray, normals: np.ndarray):
+    """A cylinder through ``points`` (m, 3), metres, with outward unit ``normals`` (m, 3).
+
+    Returns (axis (3,) unit, centre (3,) a point of the axis, radius m, spread) or None when
+    the normals do not determine it: the axis is the eigenvector of the smallest eigenvalue
+    of sum n n^T (square to the normals), the centre the least-squares meeting point of the
+    normal lines in the plane across the axis; ``spread`` is the normals' second principal
+    spread round the axis (sqrt of the middle eigenvalue's share, about the sine of half
+    the angle they cover)."""
+    n = normals
+    m = n.T @ n
+    w, e = np.linalg.eigh(m)
+    if w.sum() <= 0:
+        return None
+    axis = e[:, 0]
+    spread = float(np.sqrt(max(w[1], 0.0) / w.sum()))
+    # Normals projected across the axis, then the normal lines' meeting point.
+    nq = n - np.outer(n @ axis, axis)
+    nn = np.linalg.norm(nq, axis=1)
+    ok = nn > 0.5
+    if ok.sum() < 3:
+        return None
+    nq = nq[ok] / nn[ok, None]
+    p = points[ok]
+    proj = np.eye(3)[None] - nq[:, :, None] * nq[:, None, :]  # (k, 3, 3)
+    a = proj.sum(axis=0)  # along the axis: the points' mean
+    b = np.einsum("kij,kj->i", proj, p)
+    try:
+        centre = np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return None
+    d = p - centre
+    d -= np.outer(d @ axis, axis)
+    radius = float(np.median(np.linalg.norm(d, axis=1)))
+    return axis, centre, radius, spread
+
+
+def _frame(axis: np.ndarray):
+    """Two unit vectors (3,) square to ``axis`` and to each other, e1 x e2 = axis."""
+    h = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(axis, h)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(axis, e1)
+
+
+def _inside(poly: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(k,) bool: which points ``q`` (k, 2) lie inside the polygon ``poly`` (L, 2)."""
+    from matplotlib.path import Path
+
+    if len(q) == 0:
+        return np.zeros(0, dtype=bool)
+    return Path(poly).contains_points(q)
+
+
+def _unrolled_filling(xy: np.ndarray, cell_m: float):
+    """A triangulation of the polygon ``xy`` (L, 2, clockwise) and of the grid points of
+    cell ``cell_m`` inside it (at least half a cell from its vertices): (grid points (g, 2),
+    triangles (k, 3) numbering the polygon's vertices first, counter-clockwise)."""
+    from scipy.spatial import Delaunay, cKDTree
+
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    nx = int(np.ceil((hi[0] - lo[0]) / cell_m))
+    ny = int(np.ceil((hi[1] - lo[1]) / cell_m))
+    if nx * ny > 4_000_000:
+        return None
+    gx = lo[0] + (np.arange(max(nx, 1)) + 0.5) * cell_m
+    gy = lo[1] + (np.arange(max(ny, 1)) + 0.5) * cell_m
+    g = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
+    g = g[_inside(xy, g)]
+    if len(g):
+        d, _ = cKDTree(xy).query(g)
+        g = g[d > 0.5 * cell_m]
+    pts = np.concatenate([xy, g])
+    if len(pts) < 3:
+        return None
+    try:
+        tri = Delaunay(pts).simplices
+    except Exception:  # qhull: degenerate input
+        return None
+    tri = tri[_inside(xy, pts[tri].mean(axis=1))]
+    a, b, c = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
+    cw = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) < 0
+    tri[cw] = tri[cw][:, [0, 2, 1]]
+    return g, tri
+
+
+def _rings(faces: np.ndarray, n: int):
+    """The faces of each vertex: (start (n + 1,), face ids) in CSR form, for ``faces`` (f, 3)
+    of ``n`` vertices."""
+    owner = np.repeat(np.arange(len(faces)), 3)
+    order = np.argsort(faces.ravel(), kind="stable")
+    start = np.r_[0, np.cumsum(np.bincount(faces.ravel(), minlength=n))]
+    return start, owner[order]
+
+
+def _ring(faces: np.ndarray, vf, ids: np.ndarray) -> np.ndarray:
+    """The vertices (sorted, unique) of the faces round the vertices ``ids``."""
+    start, fid = vf
+    lo, hi = start[ids], start[ids + 1]
+    cnt = hi - lo
+    pos = np.repeat(lo - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
+    return np.unique(faces[fid[pos]])
+
+
+def fit_circle(xy: np.ndarray):
+    """The least-squares (algebraic, Kasa) circle through ``xy`` (m, 2): (centre (2,),
+    radius), or None when the points are collinear."""
+    a = np.c_[2 * xy, np.ones(len(xy))]
+    b = (xy**2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    r2 = sol[2] + sol[0] ** 2 + sol[1] ** 2
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    return sol[:2], float(np.sqrt(r2))
+
+
+def refine_cylinder(points: np.ndarray, axis, centre, radius: float, rounds: int = 6):
+    """The cylinder (axis (3,) unit, centre (3,), radius m) nearest to ``points`` (m, 3),
+    metres, from a first guess: ``rounds`` of Gauss-Newton over the axis's tilt (2), the
+    centre across it (2) and the radius, on the points' distances to the surface, each
+    weighted down beyond the fit's tolerance (Huber's weights: robust to a few points off
+    the pipe)."""
+    tol = max(FIT_TOL_M, FIT_TOL * radius)
+    a, c, r = np.asarray(axis, float), np.asarray(centre, float), float(radius)
+    for _ in range(rounds):
+        e1, e2 = _frame(a)
+        d = points - c
+        t = d @ a
+        q = d - np.outer(t, a)
+        rho = np.maximum(np.linalg.norm(q, axis=1), 1e-12)
+        u1, u2 = (q @ e1) / rho, (q @ e2) / rho
+        res = rho - r
+        # d rho / d(tilt along e_k) = -t u.e_k; d rho / d(centre along e_k) = -u.e_k.
+        jac = np.stack([-t * u1, -t * u2, -u1, -u2, -np.ones_like(t)], axis=1)
+        w = np.sqrt(np.minimum(1.0, tol / np.maximum(np.abs(res), 1e-12)))
+        x, *_ = np.linalg.lstsq(jac * w[:, None], -res * w, rcond=None)
+        a = a + x[0] * e1 + x[1] * e2
+        a /= np.linalg.norm(a)
+        c = c + x[2] * e1 + x[3] * e2
+        r = r + x[4]
+        if np.abs(x[2:]).max() < 1e-5 and np.abs(x[:2]).max() < 1e-4:
+            break
+    return a, c, float(r)
+
+
+def _fit_loop(vertices, normals, faces, vf, lp):
+    """The cylinder of loop ``lp`` (vertex ids) fitted to its vertices and the rings of
+    faces round it (``RINGS``), or None (module docstring): the axis square to the faces'
+    normals, then the circle through the vertices across it, fitted again to the vertices
+    the first circle holds (within the tolerance), which must be at least ``INLIERS`` of
+    them, hold every vertex of the loop, cover ``ARC_DEG`` round the axis and mostly face
+    away from it."""
+    ring = lp
+    for _ in range(RINGS):
+        ring = _ring(faces, vf, ring)
+    p, n = vertices[ring], normals[ring]
+    use = np.linalg.norm(n, axis=1) > 0.5
+    if use.sum() < 6:
+        return None
+    fit = fit_cylinder(p[use], n[use])
+    if fit is None:
+        return None
+    axis, _, _, spread = fit
+    if spread < np.sin(np.radians(SPREAD_DEG) / 2):
+        return None
+    e1, e2 = _frame(axis)
+    xy = np.stack([p @ e1, p @ e2], axis=1)
+    circ = fit_circle(xy)
+    if circ is None or not (R_MIN_M <= circ[1] <= R_MAX_M):
+        return None
+    first = np.abs(np.linalg.norm(xy - circ[0], axis=1) - circ[1])
+    if (first <= 2 * max(FIT_TOL_M, FIT_TOL * circ[1])).mean() < 0.5:
+        return None  # not near a cylinder about this axis
+    axis, c3, radius = refine_cylinder(p, axis, circ[0][0] * e1 + circ[0][1] * e2, circ[1])
+    if not (R_MIN_M <= radius <= R_MAX_M):
+        return None
+    e1, e2 = _frame(axis)
+    tol = max(FIT_TOL_M, FIT_TOL * radius)
+    q = np.stack([(p - c3) @ e1, (p - c3) @ e2], axis=1)
+    rr = np.linalg.norm(q, axis=1)
+    inl = np.abs(rr - radius) <= tol
+    on_loop = np.isin(ring, lp)
+    if inl.sum() < INLIERS * len(ring) or not inl[on_loop].all():
+        return None
+    ang = np.sort(np.arctan2(q[inl, 1], q[inl, 0]))
+    gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
+    if 2 * np.pi - gaps.max() < np.radians(ARC_DEG):
+        return None
+    radial = np.c_[q, np.zeros(len(q))] / np.maximum(rr, 1e-12)[:, None]
+    n2 = np.stack([n @ e1, n @ e2, n @ axis], axis=1)
+    if np.median(np.einsum("ij,ij->i", radial[inl & use], n2[inl & use])) < 0.5:
+        return None  # the inside of a curved wall (or normals too poor to say)
+    centre = c3 - axis * float(axis @ c3) + axis * float(np.mean(p @ axis))
+    return axis, centre, radius
+
+
+def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned=None):
+    """The run along the axis of the vertices on the cylinder (axis, centre, radius) that
+    holds the axial position ``seed_t``: the vertices within the fit's tolerance of it
+    (facing away from its axis where they have a normal), their positions along the axis
+    split where they leave gaps over ``RUN_GAP_M``; searched between ``lo`` and ``hi``
+    along the axis (metres from ``centre``). Returns (the run's vertex ids, how many
+    vertices lie inside the cylinder along the run, more than twice the tolerance in, how
+    many just outside it (one to three tolerances) not facing away from its axis; of
+    those ``scanned`` (bool per vertex) where given)."""
+    tol = max(FIT_TOL_M, FIT_TOL * radius)
+    step = max(radius, 0.02)
+    ts = np.arange(lo, hi + step, step)
+    q = centre + ts[:, None] * axis
+    reach = float(np.hypot(radius + 3 * tol, 0.5 * step))
+    found = tree.query_ball_point(q, reach)
+    ids = np.unique(np.concatenate([np.asarray(f, dtype=np.int64) for f in found]))
+    if len(ids) == 0:
+        return ids, 0, 0
+    d = vertices[ids] - centre
+    t = d @ axis
+    q = d - np.outer(t, axis)
+    rr = np.linalg.norm(q, axis=1)
+    # On it, and facing away from the axis where the faces give a normal (a wall the pipe
+    # runs along touches the cylinder, square to it but along the one line).
+    n = normals[ids]
+    cos = np.einsum("ij,ij->i", q / np.maximum(rr, 1e-12)[:, None], n)
+    facing = (cos >= np.cos(np.radians(NORMAL_DEG))) | (np.abs(n).sum(axis=1) == 0)
+    on = (np.abs(rr - radius) <= tol) & facing
+    if scanned is not None:
+        on &= scanned[ids]  # the evidence: the scan's points, not the fillings' vertices
+    inner = rr < radius - tol
+    if scanned is not None:
+        inner &= scanned[ids]  # the scan's own points (a filling may cut inside a pipe)
+    t_in = t[inner]
+    # Off it just outside, square to the way out: the faces of an edge going on past the
+    # cylinder that touches them (a box's edge, rounded by the voxels), not a pipe's.
+    shell = (rr > radius + tol) & (rr < radius + 3 * tol) & ~facing
+    if scanned is not None:
+        shell &= scanned[ids]
+    t_sh = t[shell]
+    ids, t = ids[on], t[on]
+    if len(ids) == 0:
+        return ids, 0, 0
+    order = np.argsort(t)
+    ids, t = ids[order], t[order]
+    cut = np.flatnonzero(np.diff(t) > RUN_GAP_M)
+    starts = np.r_[0, cut + 1]
+    stops = np.r_[cut + 1, len(t)]
+    k = np.searchsorted(t[starts], seed_t, side="right") - 1
+    k = int(np.clip(k, 0, len(starts) - 1))
+    t0, t1 = t[starts[k]], t[stops[k] - 1]
+    inside = int(((t_in >= t0) & (t_in <= t1)).sum())
+    return ids[starts[k] : stops[k]], inside, int(((t_sh >= t0) & (t_sh <= t1)).sum())
+
+
+def _arc(angles: np.ndarray) -> float:
+    """The longest arc (radians) of consecutive bins of ``ARC_BIN_DEG`` round the axis that
+    all hold some of ``angles`` (radians): a pipe's seen side is covered all along it; the
+    two faces of a box's edge, which a small cylinder touches, leave the bend between
+    them empty."""
+    nb = round(360.0 / ARC_BIN_DEG)
+    full = np.zeros(nb, dtype=bool)
+    full[(np.mod(angles, 2 * np.pi) / (2 * np.pi) * nb).astype(np.int64) % nb] = True
+    if full.all():
+        return 2 * np.pi
+    k = int(np.argmin(full))  # an empty bin: runs do not wrap past it
+    run = best = 0
+    for b in np.roll(full, -k):
+        run = run + 1 if b else 0
+        best = max(best, run)
+    return best * 2 * np.pi / nb
+
+
+def _same(tube, axis, centre, radius, t0, t1) -> bool:
+    """Whether ``tube`` (axis, centre, radius, t0, t1) is the pipe (axis, centre, radius)
+    between ``t0`` and ``t1``: parallel, coaxial and as wide within a third of the radius,
+    their runs overlapping."""
+    a2, c2, r2, s0, s1 = tube
+    dc = centre - c2
+    off = np.linalg.norm(dc - (dc @ a2) * a2)
+    if abs(a2 @ axis) < 0.99 or off > radius / 3 or abs(r2 - radius) > radius / 3:
+        return False
+    ends = ((c2 + s0 * a2) - centre) @ axis, ((c2 + s1 * a2) - centre) @ axis
+    return t0 < max(ends) and t1 > min(ends)
+
+
+def _tube(axis, centre, radius, t0, t1, first):
+    """The faces of a cylinder between ``t0`` and ``t1`` along its axis (metres from
+    ``centre``): (vertices (q, 3), faces (g, 3) numbered from ``first``, outward), with
+    ``ALONG_M`` between rings and enough sides that a side's chord lies within ``SAG_M``
+    of the circle."""
+    sides = int(np.ceil(np.pi / np.arccos(max(1.0 - SAG_M / radius, -1.0))))
+    sides = max(sides, 12)
+    rings = max(int(np.ceil((t1 - t0) / ALONG_M)), 1) + 1
+    e1, e2 = _frame(axis)
+    ang = np.arange(sides) * 2 * np.pi / sides
+    circ = radius * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
+    ts = np.linspace(t0, t1, rings)
+    v = (centre + ts[:, None, None] * axis + circ[None]).reshape(-1, 3)
+    i = np.arange(rings - 1)[:, None] * sides
+    j = np.arange(sides)[None, :]
+    a = i + j
+    b = i + (j + 1) % sides
+    c = a + sides
+    d = b + sides
+    # e1 x e2 = axis: going round (a -> b) then along (a -> c) faces outward.
+    f = np.concatenate(
+        [np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)]
+    )
+    return v, f + first
+
+
+def cylinder_fillings(
+    vertices, faces, origins, ends, margin_m, cell_m, stats, n_scan=None, reach_m=np.inf
+):
+    """Lay the pipes round the holes of a mesh on their fitted cylinders (module docstring).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, metres
+    faces : (f, 3) int, consistently oriented (normals outward, to the scanners)
+    origins, ends : (r, 3) float, metres: the scanner rays (station, return)
+    margin_m : the last stretch of a ray (next to its return) that may cross a filling
+    cell_m : about the points' spacing, metres (unused by the tubes' own faces)
+    reach_m : no face laid farther than this from every vertex and point, metres (half the
+        shadow stage's bound on the width of what it closes)
+    n_scan : the first ``n_scan`` vertices are the scan's points (the others made by the
+        fillings before); None: all
+    stats : dict, updated with ``cylinder_seeds`` (loops fitted with a cylinder),
+        ``cylinder_tubes`` (pipes laid) and ``cylinder_faces``
+
+    Returns
+    -------
+    new_vertices : (q, 3) float, metres, numbered after ``vertices``
+    new_faces : (g, 3) int64, to be appended to ``faces``
+    """
+    from scipy.spatial import cKDTree
+
+    from flexdrake.environment.arcs import vertex_normals
+    from flexdrake.environment.crossing import cast_before_ends
+    from flexdrake.environment.fill import boundary_edges, boundary_loops
+    from flexdrake.environment.quality import _scene
+    from flexdrake.environment.shadow import simple_loops
+
+    faces = np.asarray(faces, dtype=np.int64)
+    stats.update({"cylinder_seeds": 0, "cylinder_tubes": 0, "cylinder_faces": 0})
+    none = np.empty((0, 3)), np.empty((0, 3), dtype=np.int64)
+    if len(faces) == 0 or len(origins) == 0:
+        return none
+    nv = len(vertices)
+    n_scan = nv if n_scan is None else n_scan
+    loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
+    loops = [s for lp in loops for s in simple_loops(lp) if len(s) >= 3]
+    loops = [lp for lp in loops if np.linalg.norm(np.ptp(vertices[lp], axis=0)) <= LOOP_MAX_M]
+    if not loops:
+        return none
+    vf = _rings(faces, nv)
+    # The faces' normals at the vertices (on a thin pipe sampled sparsely, a point's own
+    # normal from its 50 neighbours is that of a wide patch of it).
+    vn = vertex_normals(vertices, faces)
+    # The evidence along a pipe: the mesh's vertices and the scan's points no face uses (a
+    # pipe's stretch sampled too sparsely to triangulate; no normal of the faces there).
+    used = np.zeros(nv, dtype=bool)
+    used[faces.ravel()] = True
+    used[:n_scan] = True
+    mesh_ids = np.flatnonzero(used)
+    tree = cKDTree(vertices[mesh_ids])
+    vm, nm = vertices[mesh_ids], vn[mesh_ids]
+    tubes = []  # (axis, centre, radius, t0, t1)
+    claimed = np.zeros(nv, dtype=bool)
+    # The longest loops first (the most of a pipe round them).
+    loops.sort(key=len, reverse=True)
+    for lp in loops:
+        if claimed[lp].all():
+            continue
+        fit = _fit_loop(vertices, vn, faces, vf, lp)
+        if fit is None:
+            continue
+        stats["cylinder_seeds"] += 1
+        axis, centre, radius = fit
+        seed_t = float(np.mean((vertices[lp] - centre) @ axis))
+        lo, hi = -RUN_MAX_M, RUN_MAX_M
+        scanned = mesh_ids < n_scan
+        inside = shell = 0
+        for _ in range(GROW_ROUNDS):
+            # Grown along the pipe and fitted again to all of it: a seed's axis, from a
+            # few faces, is a few degrees off; the run it finds, a little shorter.
+            run, _, _ = _grow(vm, nm, tree, seed_t, axis, centre, radius, lo, hi, scanned)
+            run = mesh_ids[run]
+            if len(run) < 12:
+                break
+            sub = run if len(run) <= 3000 else run[:: len(run) // 3000 + 1]
+            axis, centre, radius = refine_cylinder(vertices[sub], axis, centre, radius)
+            if not (R_MIN_M <= radius <= R_MAX_M):
+                break
+            t = (vertices[run] - centre) @ axis
+            seed_t = float(np.mean((vertices[lp] - centre) @ axis))
+            lo, hi = t.min() - 1.0, t.max() + 1.0
+        else:
+            run, inside, shell = _grow(vm, nm, tree, seed_t, axis, centre, radius, lo, hi, scanned)
+            run = mesh_ids[run]
+        if len(run) < 12 or not (R_MIN_M <= radius <= R_MAX_M):
+            continue
+        if inside > INSIDE * len(run):
+            continue  # surface inside it: not a pipe (a door jamb's end), or fitted askew
+        if shell > EDGE * len(run):
+            continue  # faces going on past it: an edge
+        d = vertices[run] - centre
+        t = d @ axis
+        q = d - np.outer(t, axis)
+        rr = np.linalg.norm(q, axis=1)
+        # Covered round the axis by at least TUBE_ARC_DEG, mostly facing away from it.
+        e1, e2 = _frame(axis)
+        if _arc(np.arctan2(q @ e2, q @ e1)) < np.radians(TUBE_ARC_DEG):
+            continue
+        good = np.linalg.norm(vn[run], axis=1) > 0.5
+        cosr = np.einsum("ij,ij->i", q[good] / rr[good, None], vn[run][good])
+        if len(cosr) < 12 or np.median(cosr) < TUBE_COS:
+            continue
+        t0, t1 = float(t.min()), float(t.max())
+        if t1 - t0 < max(TUBE_MIN_M, TUBE_MIN * radius):
+            continue
+        # Held all along: most stretches of ALONG_M hold a vertex of it.
+        bins = np.unique(((t - t0) / ALONG_M).astype(np.int64))
+        if len(bins) < DENSE * ((t1 - t0) / ALONG_M):
+            continue
+        claimed[run] = True
+        # The same pipe from another seed: skip.
+        if any(_same(tb, axis, centre, radius, t0, t1) for tb in tubes):
+            continue
+        tubes.append((axis, centre, radius, t0, t1))
+    if not tubes:
+        return none
+    new_v, new_f, owner = [], [], []
+    count = nv
+    for k, (axis, centre, radius, t0, t1) in enumerate(tubes):
+        v, f = _tube(axis, centre, radius, t0, t1, count)
+        new_v.append(v)
+        new_f.append(f)
+        owner.append(np.full(len(f), k))
+        count += len(v)
+    allv = np.concatenate([vertices, *new_v])
+    f = np.concatenate(new_f)
+    owner = np.concatenate(owner)
+    # The rays: a face crossed before a ray's last margin_m is dropped, unless the ray's
+    # return lies on that face's cylinder (a grazing return from the pipe itself).
+    _, _, pid, sel = cast_before_ends(_scene(allv, f), origins, ends, margin_m)
+    bad = np.zeros(len(f), dtype=bool)
+    if len(sel):
+        ax = np.array([c[0] for c in tubes])[owner[pid[sel]]]
+        ce = np.array([c[1] for c in tubes])[owner[pid[sel]]]
+        ra = np.array([c[2] for c in tubes])[owner[pid[sel]]]
+        q = ends[sel] - ce
+        q -= np.einsum("ij,ij->i", q, ax)[:, None] * ax
+        on = np.abs(np.linalg.norm(q, axis=1) - ra) <= ON_TOL_M
+        bad[pid[sel[~on]]] = True
+    far = tree.query(allv[f].mean(axis=1), distance_upper_bound=reach_m)[0] > reach_m
+    f = f[~bad & ~far]
+    stats["cylinder_tubes"] = len(tubes)
+    stats["cylinder_faces"] = len(f)
+    # Only the new vertices the kept faces use, renumbered after ``vertices``.
+    extra = allv[nv:]
+    keep = np.zeros(len(extra), dtype=bool)
+    keep[f.ravel() - nv] = True
+    remap = np.full(len(extra), -1, dtype=np.int64)
+    remap[keep] = nv + np.arange(keep.sum())
+    return extra[keep], remap[f - nv]
