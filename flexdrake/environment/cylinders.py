@@ -72,8 +72,15 @@ INSIDE = 0.05
 #: A pipe has at most this many vertices just outside it, not facing away from its axis,
 #: per vertex on it (:func:`_grow`).
 EDGE = 0.1
+#: Loops whose vertices' mean unit normal is longer than this (normals all within about
+#: 5 degrees) are holes in flat faces, not fitted.
+LOOP_FLAT_COS = 0.998
+#: At most this many loops' cylinders are grown (each 10-30 ms), longest loops first.
+MAX_SEEDS = 80
+#: A seed's first run is searched this far along its axis either way, metres.
+LOCAL_M = 0.5
 #: Rounds of growing a pipe's run along it and fitting it again.
-GROW_ROUNDS = 3
+GROW_ROUNDS = 8
 #: A pipe's run holds a vertex in at least this share of its stretches of ``ALONG_M``.
 DENSE = 0.6
 #: The bins round the axis of :func:`_arc`, degrees.
@@ -360,6 +367,48 @@ def _arc(angles: np.ndarray) -> float:
     return best * 2 * np.pi / nb
 
 
+def _holds(vertices, normals, run, axis, centre, radius, inside, shell) -> bool:
+    """Whether the run ``run`` (vertex ids, from :func:`_grow`, with its counts ``inside``
+    and ``shell``) is a pipe's: radius within bounds, no surface inside it, no faces going
+    on past it, covered round it by ``TUBE_ARC_DEG`` without a gap, normals facing away
+    from its axis (median cosine ``TUBE_COS``), at least max(TUBE_MIN_M, TUBE_MIN * radius)
+    long and holding a vertex in ``DENSE`` of its stretches of ``ALONG_M``."""
+    if not (R_MIN_M <= radius <= R_MAX_M):
+        return False
+    if inside > INSIDE * len(run):
+        return False  # surface inside it: not a pipe (a door jamb's end), or fitted askew
+    if shell > EDGE * len(run):
+        return False  # faces going on past it: an edge
+    d = vertices[run] - centre
+    t = d @ axis
+    q = d - np.outer(t, axis)
+    rr = np.linalg.norm(q, axis=1)
+    e1, e2 = _frame(axis)
+    if _arc(np.arctan2(q @ e2, q @ e1)) < np.radians(TUBE_ARC_DEG):
+        return False
+    n = normals[run]
+    good = np.linalg.norm(n, axis=1) > 0.5
+    cosr = np.einsum("ij,ij->i", q[good] / rr[good, None], n[good])
+    if len(cosr) < 12 or np.median(cosr) < TUBE_COS:
+        return False
+    t0, t1 = float(t.min()), float(t.max())
+    if t1 - t0 < max(TUBE_MIN_M, TUBE_MIN * radius):
+        return False
+    bins = np.unique(((t - t0) / ALONG_M).astype(np.int64))
+    return len(bins) >= DENSE * ((t1 - t0) / ALONG_M)
+
+
+def _on_tube(tube, points: np.ndarray) -> bool:
+    """Whether all ``points`` (m, 3) lie on ``tube`` (axis, centre, radius, t0, t1): within
+    the fit's tolerance of its surface, between its ends."""
+    axis, centre, radius, t0, t1 = tube
+    d = points - centre
+    t = d @ axis
+    rr = np.linalg.norm(d - np.outer(t, axis), axis=1)
+    tol = max(FIT_TOL_M, FIT_TOL * radius)
+    return bool(((np.abs(rr - radius) <= tol) & (t >= t0 - tol) & (t <= t1 + tol)).all())
+
+
 def _same(tube, axis, centre, radius, t0, t1) -> bool:
     """Whether ``tube`` (axis, centre, radius, t0, t1) is the pipe (axis, centre, radius)
     between ``t0`` and ``t1``: parallel, coaxial and as wide within a third of the radius,
@@ -460,59 +509,57 @@ def cylinder_fillings(
     # The longest loops first (the most of a pipe round them).
     loops.sort(key=len, reverse=True)
     for lp in loops:
-        if claimed[lp].all():
+        if claimed[lp].all() or any(_on_tube(tb, vertices[lp]) for tb in tubes):
             continue
+        n_lp = vn[lp]
+        if np.linalg.norm(n_lp.mean(axis=0)) > LOOP_FLAT_COS:
+            continue  # its own normals all alike: a hole in a flat face
         fit = _fit_loop(vertices, vn, faces, vf, lp)
         if fit is None:
             continue
         stats["cylinder_seeds"] += 1
+        if stats["cylinder_seeds"] > MAX_SEEDS:
+            break  # the time bound (the longest loops, round most of a pipe, came first)
         axis, centre, radius = fit
         seed_t = float(np.mean((vertices[lp] - centre) @ axis))
-        lo, hi = -RUN_MAX_M, RUN_MAX_M
+        # First round near the seed, fitted again to it; the second round checked (a false
+        # fit fails there, cheaply); then grown along the pipe and fitted again to all of
+        # it (a seed's axis, from a few faces, is a few degrees off; the run it finds,
+        # shorter) until the run stops growing.
+        lo, hi = seed_t - LOCAL_M, seed_t + LOCAL_M
         scanned = mesh_ids < n_scan
-        inside = shell = 0
-        for _ in range(GROW_ROUNDS):
-            # Grown along the pipe and fitted again to all of it: a seed's axis, from a
-            # few faces, is a few degrees off; the run it finds, a little shorter.
-            run, _, _ = _grow(vm, nm, tree, seed_t, axis, centre, radius, lo, hi, scanned)
+        span = 0.0
+        ok = True
+        for rnd in range(GROW_ROUNDS):
+            run, inside, shell = _grow(vm, nm, tree, seed_t, axis, centre, radius, lo, hi, scanned)
             run = mesh_ids[run]
-            if len(run) < 12:
+            if rnd == 1 or len(run) < 12:
+                ok = len(run) >= 12 and _holds(
+                    vertices, vn, run, axis, centre, radius, inside, shell
+                )
+                if not ok:
+                    break
+            t = (vertices[run] - centre) @ axis
+            if rnd > 0 and np.ptp(t) < span + ALONG_M:
                 break
+            span = float(np.ptp(t))
             sub = run if len(run) <= 3000 else run[:: len(run) // 3000 + 1]
             axis, centre, radius = refine_cylinder(vertices[sub], axis, centre, radius)
             if not (R_MIN_M <= radius <= R_MAX_M):
+                ok = False
                 break
             t = (vertices[run] - centre) @ axis
             seed_t = float(np.mean((vertices[lp] - centre) @ axis))
-            lo, hi = t.min() - 1.0, t.max() + 1.0
-        else:
+            lo, hi = max(t.min() - 1.0, -RUN_MAX_M), min(t.max() + 1.0, RUN_MAX_M)
+        if ok:
             run, inside, shell = _grow(vm, nm, tree, seed_t, axis, centre, radius, lo, hi, scanned)
             run = mesh_ids[run]
-        if len(run) < 12 or not (R_MIN_M <= radius <= R_MAX_M):
+            ok = len(run) >= 12 and _holds(vertices, vn, run, axis, centre, radius, inside, shell)
+        if not ok:
+            claimed[lp] = True  # not tried again from the loops it covers
             continue
-        if inside > INSIDE * len(run):
-            continue  # surface inside it: not a pipe (a door jamb's end), or fitted askew
-        if shell > EDGE * len(run):
-            continue  # faces going on past it: an edge
-        d = vertices[run] - centre
-        t = d @ axis
-        q = d - np.outer(t, axis)
-        rr = np.linalg.norm(q, axis=1)
-        # Covered round the axis by at least TUBE_ARC_DEG, mostly facing away from it.
-        e1, e2 = _frame(axis)
-        if _arc(np.arctan2(q @ e2, q @ e1)) < np.radians(TUBE_ARC_DEG):
-            continue
-        good = np.linalg.norm(vn[run], axis=1) > 0.5
-        cosr = np.einsum("ij,ij->i", q[good] / rr[good, None], vn[run][good])
-        if len(cosr) < 12 or np.median(cosr) < TUBE_COS:
-            continue
+        t = (vertices[run] - centre) @ axis
         t0, t1 = float(t.min()), float(t.max())
-        if t1 - t0 < max(TUBE_MIN_M, TUBE_MIN * radius):
-            continue
-        # Held all along: most stretches of ALONG_M hold a vertex of it.
-        bins = np.unique(((t - t0) / ALONG_M).astype(np.int64))
-        if len(bins) < DENSE * ((t1 - t0) / ALONG_M):
-            continue
         claimed[run] = True
         # The same pipe from another seed: skip.
         if any(_same(tb, axis, centre, radius, t0, t1) for tb in tubes):
