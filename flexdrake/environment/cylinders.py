@@ -58,6 +58,8 @@ R_MAX_M = 0.3
 GAP_DEG = 40.0
 #: A ray whose return lies within this of a filling's cylinder does not cross it, metres.
 ON_TOL_M = 0.01
+#: Rounds of casting the rays that crossed a laid pipe's face again on the faces left.
+RAY_ROUNDS = 3
 #: A filling is dropped whole when rays cross more than this fraction of its faces.
 CROSSED = 0.2
 #: Vertices on a pipe's cylinder that leave a gap over this along it end its run, metres.
@@ -579,17 +581,27 @@ def cylinder_fillings(
     f = np.concatenate(new_f)
     owner = np.concatenate(owner)
     # The rays: a face crossed before a ray's last margin_m is dropped, unless the ray's
-    # return lies on that face's cylinder (a grazing return from the pipe itself).
-    _, _, pid, sel = cast_before_ends(_scene(allv, f), origins, ends, margin_m)
+    # return lies on that face's cylinder (a grazing return from the pipe itself). A ray
+    # that crossed a face is cast again on the faces left (it crosses the far side too).
     bad = np.zeros(len(f), dtype=bool)
-    if len(sel):
-        ax = np.array([c[0] for c in tubes])[owner[pid[sel]]]
-        ce = np.array([c[1] for c in tubes])[owner[pid[sel]]]
-        ra = np.array([c[2] for c in tubes])[owner[pid[sel]]]
-        q = ends[sel] - ce
-        q -= np.einsum("ij,ij->i", q, ax)[:, None] * ax
-        on = np.abs(np.linalg.norm(q, axis=1) - ra) <= ON_TOL_M
-        bad[pid[sel[~on]]] = True
+    ax_all = np.array([c[0] for c in tubes])
+    ce_all = np.array([c[1] for c in tubes])
+    ra_all = np.array([c[2] for c in tubes])
+    o, e = origins, ends
+    for _ in range(RAY_ROUNDS):
+        live = np.flatnonzero(~bad)
+        if len(o) == 0 or len(live) == 0:
+            break
+        _, _, pid, sel = cast_before_ends(_scene(allv, f[live]), o, e, margin_m)
+        if len(sel) == 0:
+            break
+        hit = live[pid[sel]]
+        k = owner[hit]
+        q = e[sel] - ce_all[k]
+        q -= np.einsum("ij,ij->i", q, ax_all[k])[:, None] * ax_all[k]
+        on = np.abs(np.linalg.norm(q, axis=1) - ra_all[k]) <= ON_TOL_M
+        bad[hit[~on]] = True
+        o, e = o[sel[~on]], e[sel[~on]]
     far = tree.query(allv[f].mean(axis=1), distance_upper_bound=reach_m)[0] > reach_m
     f = f[~bad & ~far]
     stats["cylinder_tubes"] = len(tubes)
