@@ -80,7 +80,7 @@ def test_grazing_flanks_are_closed_on_the_cylinder():
     ends = verts[::3]
     origins = stations[(ends[:, 1] < CENTRE[1]).astype(int)]
     stats = {}
-    new_v, new_f = C.cylinder_fillings(verts, faces, origins, ends, 0.02, 0.01, stats)
+    new_v, new_f = C.cylinder_fillings(verts, faces, origins, ends, 0.02, stats)
     assert stats["cylinder_tubes"] == 1
     # The new vertices lie on the true cylinder, within a millimetre.
     d = new_v - CENTRE
@@ -102,7 +102,7 @@ def test_a_ray_through_the_laid_pipe_drops_its_faces():
     ends = np.array([[1.0, -3.0, 1.5]])
     origins = np.array([[1.0, 3.0, 1.5]])  # crosses the pipe's axis at x = 1
     stats = {}
-    new_v, new_f = C.cylinder_fillings(verts, faces, origins, ends, 0.02, 0.01, stats)
+    new_v, new_f = C.cylinder_fillings(verts, faces, origins, ends, 0.02, stats)
     allv = np.concatenate([verts, new_v])
     hit = Q.cast(Q._scene(allv, new_f), origins, (ends - origins) / 6.0)
     assert not np.isfinite(hit).any()
@@ -144,7 +144,7 @@ def test_the_edge_of_a_box_gets_no_pipe():
     ends = verts[::5]
     stats = {}
     _, new_f = C.cylinder_fillings(
-        verts, faces, np.repeat(origins, len(ends), 0), ends, 0.02, 0.01, stats
+        verts, faces, np.repeat(origins, len(ends), 0), ends, 0.02, stats
     )
     assert stats["cylinder_tubes"] == 0
     assert len(new_f) == 0

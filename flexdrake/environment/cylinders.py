@@ -1,34 +1,51 @@
-"""Holes on pipes closed on the pipe's fitted cylinder (after the shadow and sparse stages).
+"""Pipes laid on their fitted cylinders round the holes of the mesh (after the shadow and
+sparse stages).
 
 A pipe seen only from its sides (two stations facing it across the room, or one far along
 it) is sampled densely where it faces a station and in scan lines far apart where it turns
 away: the spacing round the pipe grows as 1 / cos(incidence), so at 60-90 degrees the points
-lie 2-5 cm apart on a pipe a few centimetres wide. The triangulation meshes the faces that
-look at a station and leaves the grazing flanks in between as holes, often cut up by the
-few faces it did make there (islands of one to a few triangles, bridges across). The shadow
-stage's fillings do not take these: the holes are crossed by the grazing rays to their own
-returns, or their rims run round the islands the way a patch's rim does, or their flat or
-zipped fillings cut inside the pipe (a chord of a thin pipe lies up to a radius behind its
-surface).
+lie 2-5 cm apart on a pipe a few centimetres wide (a 7 cm pipe 3 m from the nearest
+station: 60 points per metre from each). The triangulation meshes the sides that look at a
+station and leaves the grazing flanks in between open, cut up by the few faces it did make
+there (islands of one to a few triangles, long chords across); a stretch too sparse to
+triangulate has no face at all. The shadow stage's fillings do not take these: the holes
+are crossed by the grazing rays to their own returns, their rims run round the islands the
+way a patch's rim does, they join the wall's shadow behind the pipe, or their flat and
+zipped fillings cut inside the pipe (a chord of a thin pipe lies up to a radius behind it).
 
-The points round such a hole say where the surface is: they lie on one cylinder, with
-normals square to its axis and pointing away from it. :func:`cylinder_fillings` takes each
-boundary loop of the mesh, with the vertices of the faces round it (two rings), and fits a
-cylinder to them by their normals (:func:`fit_cylinder`: the axis is the direction square
-to all normals, the centre the point nearest to all the normal lines in the plane across
-it). A loop is closed on its cylinder when the fit holds (every vertex within ``FIT_TOL``
-of the radius, normals within ``NORMAL_DEG`` of the radial direction, the normals spread
-round the axis by at least ``SPREAD_DEG``, a radius within ``R_MIN_M`` .. ``R_MAX_M``),
-when the loop, unrolled on the cylinder, does not go round it (its largest gap in angle is
-over ``GAP_DEG``) and runs as a hole's (clockwise about the outward normal: the rim of an
-island runs the other way). Its filling is a Delaunay triangulation of the unrolled loop
-and of a grid of cells ``cell_m`` inside it, each new vertex laid on the cylinder.
+The points say where the surface is: they lie on one cylinder. :func:`cylinder_fillings`:
+
+1. *seeds*: each boundary loop whose vertices' normals are not all alike (a hole in a flat
+   face is none), longest first, with the vertices of ``RINGS`` rings of faces round it:
+   the axis square to their normals (:func:`fit_cylinder`, their spread round it at least
+   ``SPREAD_DEG``), the circle through them across it (:func:`fit_circle`), then robust
+   Gauss-Newton on the distances to the surface (:func:`refine_cylinder`); kept when it
+   holds ``INLIERS`` of the vertices within max(``FIT_TOL_M``, ``FIT_TOL`` r), every vertex
+   of the loop, ``ARC_DEG`` round the axis, with a radius ``R_MIN_M`` .. ``R_MAX_M`` and
+   normals facing away from the axis;
+2. *runs*: the scan's points and the mesh's vertices on the cylinder (within the tolerance,
+   facing away from its axis where the faces give a normal), near the seed first, then
+   along the axis while the run grows, up to gaps of ``RUN_GAP_M`` (:func:`_grow`), the
+   cylinder fitted again to each run;
+3. *checks* (:func:`_holds`): no scan points inside it (a pipe is solid: a door jamb's end
+   or a cylinder fitted askew has some), no faces going on past it just outside (``EDGE``:
+   the two faces of a box's edge, rounded by the voxels, that a small cylinder touches),
+   covered round it by ``TUBE_ARC_DEG`` without a gap of ``ARC_BIN_DEG``, normals facing
+   away from its axis (median cosine ``TUBE_COS``), at least ``TUBE_MIN`` radii long and
+   held all along (``DENSE``);
+4. *the pipe*: the whole cylinder between the run's ends, ``ALONG_M`` between rings and
+   enough sides for a chord within ``SAG_M`` of the circle (exact along a pipe: its lines
+   are straight). Loops already on a laid pipe seed nothing more; at most ``MAX_SEEDS``
+   seeds are grown (the time bound).
 
 The rays decide, as for the other fillings: a face crossed by a scanner ray before its last
 ``margin_m`` is dropped, unless the ray's return lies on the same cylinder (within
 ``ON_TOL_M``: one of the grazing returns from that very pipe, whose noise puts it a few mm
-inside the fitted surface, that is, tens of mm along the ray at 85 degrees). A filling
-crossed on more than ``CROSSED`` of its faces is dropped whole.
+inside the fitted surface, that is, tens of mm along the ray at 85 degrees); a ray that
+crossed is cast again on the faces left (``RAY_ROUNDS``: the pipe's far side). A face
+farther than ``reach_m`` from every point and vertex is dropped (the shadow stage's bound on
+what it closes). Where a pipe ends in free space the rays past its end take the laid faces
+there; where it runs into a wall they are behind the wall's face.
 """
 
 from __future__ import annotations
@@ -54,14 +71,10 @@ SPREAD_DEG = 25.0
 #: The radii of the cylinders fitted, metres.
 R_MIN_M = 0.01
 R_MAX_M = 0.3
-#: A loop whose largest gap in angle round the axis is smaller goes round the pipe.
-GAP_DEG = 40.0
 #: A ray whose return lies within this of a filling's cylinder does not cross it, metres.
 ON_TOL_M = 0.01
 #: Rounds of casting the rays that crossed a laid pipe's face again on the faces left.
 RAY_ROUNDS = 3
-#: A filling is dropped whole when rays cross more than this fraction of its faces.
-CROSSED = 0.2
 #: Vertices on a pipe's cylinder that leave a gap over this along it end its run, metres.
 RUN_GAP_M = 0.25
 #: A pipe's run is searched this far along its axis from the loop it was found by, metres.
@@ -78,9 +91,9 @@ EDGE = 0.1
 #: 5 degrees) are holes in flat faces, not fitted.
 LOOP_FLAT_COS = 0.998
 #: At most this many loops' cylinders are grown (each 10-30 ms), longest loops first.
-MAX_SEEDS = 80
+MAX_SEEDS = 40
 #: A seed's first run is searched this far along its axis either way, metres.
-LOCAL_M = 0.5
+LOCAL_M = 0.3
 #: Rounds of growing a pipe's run along it and fitting it again.
 GROW_ROUNDS = 8
 #: A pipe's run holds a vertex in at least this share of its stretches of ``ALONG_M``.
@@ -139,51 +152,12 @@ def fit_cylinder(points: np.ndarray, normals: np.ndarray):
 
 def _frame(axis: np.ndarray):
     """Two unit vectors (3,) square to ``axis`` and to each other, e1 x e2 = axis."""
-    h = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(axis, h)
+    x, y, z = (float(c) for c in axis)
+    # axis x h for h = (1, 0, 0), or (0, 1, 0) for an axis near x (np.cross is slow on 3).
+    e1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])
     e1 /= np.linalg.norm(e1)
-    return e1, np.cross(axis, e1)
-
-
-def _inside(poly: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """(k,) bool: which points ``q`` (k, 2) lie inside the polygon ``poly`` (L, 2)."""
-    from matplotlib.path import Path
-
-    if len(q) == 0:
-        return np.zeros(0, dtype=bool)
-    return Path(poly).contains_points(q)
-
-
-def _unrolled_filling(xy: np.ndarray, cell_m: float):
-    """A triangulation of the polygon ``xy`` (L, 2, clockwise) and of the grid points of
-    cell ``cell_m`` inside it (at least half a cell from its vertices): (grid points (g, 2),
-    triangles (k, 3) numbering the polygon's vertices first, counter-clockwise)."""
-    from scipy.spatial import Delaunay, cKDTree
-
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
-    nx = int(np.ceil((hi[0] - lo[0]) / cell_m))
-    ny = int(np.ceil((hi[1] - lo[1]) / cell_m))
-    if nx * ny > 4_000_000:
-        return None
-    gx = lo[0] + (np.arange(max(nx, 1)) + 0.5) * cell_m
-    gy = lo[1] + (np.arange(max(ny, 1)) + 0.5) * cell_m
-    g = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
-    g = g[_inside(xy, g)]
-    if len(g):
-        d, _ = cKDTree(xy).query(g)
-        g = g[d > 0.5 * cell_m]
-    pts = np.concatenate([xy, g])
-    if len(pts) < 3:
-        return None
-    try:
-        tri = Delaunay(pts).simplices
-    except Exception:  # qhull: degenerate input
-        return None
-    tri = tri[_inside(xy, pts[tri].mean(axis=1))]
-    a, b, c = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
-    cw = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) < 0
-    tri[cw] = tri[cw][:, [0, 2, 1]]
-    return g, tri
+    a, b, c = e1
+    return e1, np.array([y * c - z * b, z * a - x * c, x * b - y * a])
 
 
 def _rings(faces: np.ndarray, n: int):
@@ -450,9 +424,7 @@ def _tube(axis, centre, radius, t0, t1, first):
     return v, f + first
 
 
-def cylinder_fillings(
-    vertices, faces, origins, ends, margin_m, cell_m, stats, n_scan=None, reach_m=np.inf
-):
+def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=None, reach_m=np.inf):
     """Lay the pipes round the holes of a mesh on their fitted cylinders (module docstring).
 
     Parameters
@@ -461,13 +433,12 @@ def cylinder_fillings(
     faces : (f, 3) int, consistently oriented (normals outward, to the scanners)
     origins, ends : (r, 3) float, metres: the scanner rays (station, return)
     margin_m : the last stretch of a ray (next to its return) that may cross a filling
-    cell_m : about the points' spacing, metres (unused by the tubes' own faces)
-    reach_m : no face laid farther than this from every vertex and point, metres (half the
-        shadow stage's bound on the width of what it closes)
+    stats : dict, updated with ``cylinder_seeds`` (loops fitted with a cylinder),
+        ``cylinder_tubes`` (pipes laid) and ``cylinder_faces`` (their faces kept)
     n_scan : the first ``n_scan`` vertices are the scan's points (the others made by the
         fillings before); None: all
-    stats : dict, updated with ``cylinder_seeds`` (loops fitted with a cylinder),
-        ``cylinder_tubes`` (pipes laid) and ``cylinder_faces``
+    reach_m : no face laid farther than this from every vertex and point, metres (half the
+        shadow stage's bound on the width of what it closes)
 
     Returns
     -------
@@ -542,7 +513,7 @@ def cylinder_fillings(
                 if not ok:
                     break
             t = (vertices[run] - centre) @ axis
-            if rnd > 0 and np.ptp(t) < span + ALONG_M:
+            if rnd > 1 and np.ptp(t) < span + ALONG_M:
                 break
             span = float(np.ptp(t))
             sub = run if len(run) <= 3000 else run[:: len(run) // 3000 + 1]
@@ -552,7 +523,10 @@ def cylinder_fillings(
                 break
             t = (vertices[run] - centre) @ axis
             seed_t = float(np.mean((vertices[lp] - centre) @ axis))
-            lo, hi = max(t.min() - 1.0, -RUN_MAX_M), min(t.max() + 1.0, RUN_MAX_M)
+            if rnd == 0:
+                lo, hi = seed_t - LOCAL_M, seed_t + LOCAL_M  # checked near the seed first
+            else:
+                lo, hi = max(t.min() - 1.0, -RUN_MAX_M), min(t.max() + 1.0, RUN_MAX_M)
         if ok:
             run, inside, shell = _grow(vm, nm, tree, seed_t, axis, centre, radius, lo, hi, scanned)
             run = mesh_ids[run]

@@ -13,7 +13,9 @@ Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
    then ``shadow`` (``paper`` only): holes no wider than ``shadow_max_m`` that no scanner
    ray crosses are closed (:mod:`flexdrake.environment.shadow`), and flat faces sampled
    too sparsely to triangulate (scan lines 10-30 cm apart at grazing incidence) are laid
-   on their planes where no ray crosses them (:mod:`flexdrake.environment.sparse`);
+   on their planes where no ray crosses them (:mod:`flexdrake.environment.sparse`), and the
+   pipes round the holes left (a thin pipe's grazing flanks) are laid on their fitted
+   cylinders where no ray crosses them (:mod:`flexdrake.environment.cylinders`);
 6. ``simplify``: quadric decimation to the preset's face and vertex budget, when over it;
 7. ``deviation``: distances of (a random sample of) the cleaned input points to the output
    mesh (outliers and points merged by the voxels included; a point over a hole is measured to
@@ -65,7 +67,9 @@ class MeshResult(Result):
         ``shadow_faces``, ``shadow_width_max_m``, ``shadow_tubes_crossed``, ...; see
         :func:`flexdrake.environment.shadow.close_shadows`), the sparse faces'
         (``sparse_sets``, ``sparse_patches``, ``sparse_faces``; see
-        :func:`flexdrake.environment.sparse.sparse_patches`),
+        :func:`flexdrake.environment.sparse.sparse_patches`), the laid pipes'
+        (``cylinder_seeds``, ``cylinder_tubes``, ``cylinder_faces``; see
+        :func:`flexdrake.environment.cylinders.cylinder_fillings`),
         ``timings_s`` (per stage) and ``total_s``
     mesh : trimesh.Trimesh (metres), empty when status is not ok (not in :meth:`to_dict`)
 
@@ -183,14 +187,14 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
         if len(new_v):
             points = np.concatenate([points, new_v])
             faces = np.concatenate([faces, added])
-        # Then the holes on pipes, on their fitted cylinders (cylinders.py).
+        # Then the pipes round the holes, on their fitted cylinders (cylinders.py).
+        tc = time.perf_counter()
         new_v, added = cylinder_fillings(
             points,
             faces,
             prep.ray_origins,
             prep.ray_ends,
             RAY_MARGIN_M,
-            spacing,
             stats,
             len(prep.points),
             0.5 * cfg.shadow_max_m,
@@ -198,6 +202,7 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
         if len(added):
             points = np.concatenate([points, new_v])
             faces = np.concatenate([faces, added])
+        stats["cylinder_s"] = time.perf_counter() - tc
     timings["shadow"] = time.perf_counter() - t
     return points, faces
 
