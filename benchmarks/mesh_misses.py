@@ -48,9 +48,13 @@ def misses_by_part(mesh, room, probes: dict, top: int = 6) -> list[tuple[str, in
     t_part = np.stack([Q.cast(Q.raycaster(scene[k]), o[idx[fail]], d[idx[fail]]) for k in names])
     who = np.argmin(t_part, axis=0)
     n_f = n[fail] * np.sign(-np.einsum("ij,ij->i", n[fail], d[idx[fail]]))[:, None]
-    to_st = stations[None, :, :] - p[fail][:, None, :]
-    to_st /= np.linalg.norm(to_st, axis=2, keepdims=True)
-    st_cos = np.einsum("ij,isj->is", n_f, to_st).max(axis=1)
+    st_cos = np.full(len(fail), -1.0)
+    for st in stations:  # the stations that see each point, one at a time
+        sees = Q.seen_from(truth, p[fail], st[None], n[fail])
+        to_st = st - p[fail]
+        to_st /= np.linalg.norm(to_st, axis=1, keepdims=True)
+        c = np.einsum("ij,ij->i", n_f, to_st)
+        st_cos = np.where(sees, np.maximum(st_cos, c), st_cos)
     inc = np.degrees(np.arccos(np.clip(cos[fail], 0.0, 1.0)))
     st_inc = np.degrees(np.arccos(np.clip(st_cos, -1.0, 1.0)))
     counts = np.bincount(who, minlength=len(names))
