@@ -21,3 +21,43 @@ def shared_scans() -> Path:
         print(f"SKIP: {msg}")
         pytest.skip(msg)
     return SHARED_SCANS
+
+
+def _wavy_cloud(n: int, seed: int = 0):
+    """(n, 3) float, metres: noisy samples of a box and a sphere (planes, creases, corners and
+    curvature)."""
+    import numpy as np
+    import trimesh
+
+    rng = np.random.default_rng(seed)
+    box = trimesh.creation.box(extents=(1.0, 0.8, 0.5))
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.3)
+    ball.apply_translation([1.0, 0.0, 0.0])
+    p = np.concatenate(
+        [
+            trimesh.sample.sample_surface(box, n // 2, seed=seed)[0],
+            trimesh.sample.sample_surface(ball, n - n // 2, seed=seed + 1)[0],
+        ]
+    )
+    return p + 0.001 * rng.standard_normal(p.shape)
+
+
+def _wavy_prepared(n: int):
+    """The wavy cloud of ``n`` points through the mesher's neighbour stage: (points (n, 3),
+    oriented normals (n, 3), the neighbourhood, the valid (n,) bool mask, the MeshConfig)."""
+    import numpy as np
+
+    from flexdrake.environment import MeshConfig, prepare
+
+    points = _wavy_cloud(n)
+    cfg = MeshConfig().validated()
+    hood = prepare.neighbours_kdtree(points, cfg.ks, cfg.fan_candidates)
+    normals, _ = prepare.orient_normals(points, hood.normals, np.full_like(points, np.nan))
+    valid = ~prepare.outlier_mask(hood.dist, hood.idx, cfg.outlier_k, cfg.outlier_ratio)
+    return points, normals, hood, valid, cfg
+
+
+@pytest.fixture(scope="session")
+def wavy_prepared():
+    """The function n -> :func:`_wavy_prepared` (a module-scoped fixture picks its size)."""
+    return _wavy_prepared

@@ -10,35 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import trimesh
 
-from flexdrake.environment import MeshConfig, prepare
+from flexdrake.environment import prepare
 from flexdrake.environment import triangulate as T
 
 
-def wavy_cloud(n=30_000, seed=0):
-    """Noisy samples of a box and a sphere: planes, creases, corners and curvature."""
-    rng = np.random.default_rng(seed)
-    box = trimesh.creation.box(extents=(1.0, 0.8, 0.5))
-    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.3)
-    ball.apply_translation([1.0, 0.0, 0.0])
-    p = np.concatenate(
-        [
-            trimesh.sample.sample_surface(box, n // 2, seed=seed)[0],
-            trimesh.sample.sample_surface(ball, n - n // 2, seed=seed + 1)[0],
-        ]
-    )
-    return p + 0.001 * rng.standard_normal(p.shape)
-
-
 @pytest.fixture(scope="module")
-def prepared():
-    points = wavy_cloud()
-    cfg = MeshConfig().validated()
-    hood = prepare.neighbours_kdtree(points, cfg.ks, cfg.fan_candidates)
-    normals, _ = prepare.orient_normals(points, hood.normals, np.full_like(points, np.nan))
-    valid = ~prepare.outlier_mask(hood.dist, hood.idx, cfg.outlier_k, cfg.outlier_ratio)
-    return points, normals, hood, valid, cfg
+def prepared(wavy_prepared):
+    return wavy_prepared(30_000)
 
 
 def sorted_rows(faces):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from flexdrake.environment import MeshConfig, prepare
+from flexdrake.environment import MeshConfig
 from flexdrake.environment import fan_kernels as K
 from flexdrake.environment import triangulate as T
 
@@ -258,31 +258,9 @@ def test_compiled_ring_is_the_numpy_ring(m, kind):
         assert (count > 0).all() and (count < alive.sum(axis=1)).any()
 
 
-def wavy_cloud(n=20_000, seed=0):
-    """Noisy samples of a box and a sphere: planes, creases, corners and curvature."""
-    import trimesh
-
-    rng = np.random.default_rng(seed)
-    box = trimesh.creation.box(extents=(1.0, 0.8, 0.5))
-    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.3)
-    ball.apply_translation([1.0, 0.0, 0.0])
-    p = np.concatenate(
-        [
-            trimesh.sample.sample_surface(box, n // 2, seed=seed)[0],
-            trimesh.sample.sample_surface(ball, n - n // 2, seed=seed + 1)[0],
-        ]
-    )
-    return p + 0.001 * rng.standard_normal(p.shape)
-
-
 @pytest.fixture(scope="module")
-def prepared():
-    points = wavy_cloud()
-    cfg = MeshConfig().validated()
-    hood = prepare.neighbours_kdtree(points, cfg.ks, cfg.fan_candidates)
-    normals, _ = prepare.orient_normals(points, hood.normals, np.full_like(points, np.nan))
-    valid = ~prepare.outlier_mask(hood.dist, hood.idx, cfg.outlier_k, cfg.outlier_ratio)
-    return points, normals, hood, valid, cfg
+def prepared(wavy_prepared):
+    return wavy_prepared(20_000)
 
 
 @pytest.mark.parametrize("n_first", [8, 12, 24])
