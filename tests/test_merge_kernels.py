@@ -36,6 +36,20 @@ def boundary_half_edges_numpy(faces: np.ndarray) -> np.ndarray:
     return np.stack([src, dst], axis=1)
 
 
+def pinch_rounds_numpy(faces, rounds):
+    """The numpy pinch rounds of _retriangulate: (stay (f,) bool, the boundary half-edges of
+    the faces left, settled: no pinch was left within ``rounds``)."""
+    stay = np.zeros(len(faces), dtype=bool)
+    for _ in range(rounds):
+        boundary = boundary_half_edges_numpy(faces[~stay])
+        starts_v, counts_v = unique(boundary[:, 0], return_counts=True)
+        pinch = starts_v[counts_v > 1]
+        if len(pinch) == 0:
+            return stay, boundary, True
+        stay |= np.isin(faces, pinch).any(axis=1)
+    return stay, boundary, False
+
+
 def retriangulate_numpy(vertices, faces_r, normal, is_open=None) -> np.ndarray | None:
     """New faces for one planar region from its boundary loops, or None to keep the old ones.
 
@@ -46,15 +60,8 @@ def retriangulate_numpy(vertices, faces_r, normal, is_open=None) -> np.ndarray |
 
     # Where the region touches itself at a vertex (a pinch: two boundary edges leave it), ear
     # clipping may overlap; faces at pinch vertices leave the region (they are kept as they are).
-    stay = np.zeros(len(faces_r), dtype=bool)
-    for _ in range(M.PINCH_ROUNDS):
-        boundary = boundary_half_edges_numpy(faces_r[~stay])
-        starts_v, counts_v = unique(boundary[:, 0], return_counts=True)
-        pinch = starts_v[counts_v > 1]
-        if len(pinch) == 0:
-            break
-        stay |= np.isin(faces_r, pinch).any(axis=1)
-    else:
+    stay, boundary, settled = pinch_rounds_numpy(faces_r, M.PINCH_ROUNDS)
+    if not settled:
         return None
     kept_faces = faces_r[stay]
     faces_r = faces_r[~stay]
@@ -235,16 +242,9 @@ def test_boundary_and_pinches_are_the_numpy_ones(seed):
     # The pinch rounds of the numpy _retriangulate (fewer rounds: pinches may be left).
     unsettled = 0
     for rounds in (1, 2, M.PINCH_ROUNDS):
-        stay = np.zeros(len(faces), dtype=bool)
-        for _ in range(rounds):
-            boundary = boundary_half_edges_numpy(faces[~stay])
-            starts_v, counts_v = unique(boundary[:, 0], return_counts=True)
-            pinch = starts_v[counts_v > 1]
-            if len(pinch) == 0:
-                break
-            stay |= np.isin(faces, pinch).any(axis=1)
+        stay, boundary, want_settled = pinch_rounds_numpy(faces, rounds)
         got_stay, got_boundary, settled = K.pinch_rounds(faces, rounds)
-        assert settled == (len(pinch) == 0)
+        assert settled == want_settled
         unsettled += not settled
         if settled:
             np.testing.assert_array_equal(got_stay, stay)
