@@ -24,24 +24,14 @@ def misses_by_part(mesh, room, probes: dict, top: int = 6) -> list[tuple[str, in
     Returns a list of (part name, passing rays, median ray incidence in degrees, median
     station incidence in degrees), most rays first.
     """
-    import open3d as o3d
-
     from flexdrake.environment import quality as Q
 
     scene = room.scene
     o, d = probes["origins"], probes["dirs"]
-    truth = Q.raycaster(scene.combined())
-    t_true = Q.cast(truth, o, d)
-    t_mesh = Q.cast(Q.raycaster(mesh), o, d)
-    idx = np.flatnonzero(np.isfinite(t_true))
-    p = o[idx] + t_true[idx, None] * d[idx]
-    q = truth.compute_closest_points(o3d.core.Tensor(p.astype(np.float32)))
-    n = q["primitive_normals"].numpy().astype(np.float64)
-    cos = np.abs(np.einsum("ij,ij->i", n, d[idx]))
-    stopped = t_mesh[idx] <= t_true[idx] + Q.TOL_M / np.maximum(cos, 0.1)
     stations = np.asarray(room.stations_W, float)
-    seen = Q.seen_from(truth, p, stations, n)
-    fail = np.flatnonzero(seen & ~stopped)
+    r = Q.ray_outcomes(mesh, scene, o, d, stations)
+    idx, p, n, cos, truth = r["idx"], r["p"], r["normals"], r["cos"], r["truth"]
+    fail = np.flatnonzero(r["seen"] & ~r["deep"])
     if len(fail) == 0:
         return []
     names = list(scene.keys())

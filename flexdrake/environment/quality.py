@@ -152,6 +152,41 @@ def random_directions(n: int, seed: int = 0) -> np.ndarray:
     return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
+def ray_outcomes(mesh, scene, origins, dirs, stations=None, tol_m: float = TOL_M, view=None):
+    """Each ray from inside against the mesh and the truth, the arrays :func:`ray_stops`
+    sums up.
+
+    Returns a dict: ``idx`` (h,) int, the rays that hit the true scene; ``p`` (h, 3) float,
+    metres, their true hits; ``normals`` (h, 3) the true surface's unit normals there; ``cos``
+    (h,) |cos| of the incidence; ``deep`` (h,) bool, stopped by the mesh before going deeper
+    than ``tol_m`` along the normal; ``along`` (h,) bool, stopped within ``tol_m`` along the
+    ray; ``phantom`` (r,) bool over all rays, the mesh hit more than ``tol_m`` before the
+    truth; ``seen`` (h,) bool, the true hit seen by a station (None without ``stations``);
+    ``truth`` the truth's ray-casting scene."""
+    import open3d as o3d
+
+    truth = scene.combined() if hasattr(scene, "combined") else scene
+    t_rcs = raycaster(truth)
+    t_true = cast(t_rcs, origins, dirs)
+    t_mesh = cast(raycaster(mesh), origins, dirs) if len(mesh.faces) else np.full(len(dirs), np.inf)
+    idx = np.flatnonzero(np.isfinite(t_true))
+    p = origins[idx] + t_true[idx, None] * dirs[idx]
+    q = t_rcs.compute_closest_points(o3d.core.Tensor(p.astype(np.float32)))
+    normals = q["primitive_normals"].numpy().astype(np.float64)
+    cos_inc = np.abs(np.einsum("ij,ij->i", normals, dirs[idx]))
+    return {
+        "idx": idx,
+        "p": p,
+        "normals": normals,
+        "cos": cos_inc,
+        "along": t_mesh[idx] <= t_true[idx] + tol_m,
+        "deep": t_mesh[idx] <= t_true[idx] + tol_m / np.maximum(cos_inc, 0.1),
+        "phantom": t_mesh < t_true - tol_m,
+        "seen": None if stations is None else seen_from(t_rcs, p, stations, normals, view),
+        "truth": t_rcs,
+    }
+
+
 def ray_stops(mesh, scene, origins, dirs, stations=None, tol_m: float = TOL_M, view=None):
     """Rays from inside against the mesh and the truth (see the module docstring).
 
@@ -163,33 +198,22 @@ def ray_stops(mesh, scene, origins, dirs, stations=None, tol_m: float = TOL_M, v
     1.3 mm off at 83 degrees); ``rays_seen`` / ``stopped_seen`` /
     ``stopped_along_ray_seen``: the same for the rays whose true hit a station sees (with
     ``stations``); ``phantom``: the fraction of all rays that hit the mesh more than
-    ``tol_m`` before the truth, or where the truth has none."""
-    import open3d as o3d
-
-    truth = scene.combined() if hasattr(scene, "combined") else scene
-    t_rcs = raycaster(truth)
-    t_true = cast(t_rcs, origins, dirs)
-    t_mesh = cast(raycaster(mesh), origins, dirs) if len(mesh.faces) else np.full(len(dirs), np.inf)
-    hit = np.isfinite(t_true)
-    idx = np.flatnonzero(hit)
-    p = origins[idx] + t_true[idx, None] * dirs[idx]
-    q = t_rcs.compute_closest_points(o3d.core.Tensor(p.astype(np.float32)))
-    normals = q["primitive_normals"].numpy().astype(np.float64)
-    cos_inc = np.abs(np.einsum("ij,ij->i", normals, dirs[idx]))
-    along = t_mesh[idx] <= t_true[idx] + tol_m
-    deep = t_mesh[idx] <= t_true[idx] + tol_m / np.maximum(cos_inc, 0.1)
+    ``tol_m`` before the truth, or where the truth has none. The rays one by one:
+    :func:`ray_outcomes`."""
+    r = ray_outcomes(mesh, scene, origins, dirs, stations, tol_m, view)
+    deep, along = r["deep"], r["along"]
 
     def frac(x):
         return float(x.mean()) if len(x) else float("nan")
 
     out = {
-        "rays": len(idx),
+        "rays": len(r["idx"]),
         "stopped": frac(deep),
         "stopped_along_ray": frac(along),
-        "phantom": float((t_mesh < t_true - tol_m).mean()) if len(dirs) else float("nan"),
+        "phantom": float(r["phantom"].mean()) if len(dirs) else float("nan"),
     }
     if stations is not None:
-        seen = seen_from(t_rcs, p, stations, normals, view)
+        seen = r["seen"]
         out["rays_seen"] = int(seen.sum())
         out["stopped_seen"] = frac(deep[seen])
         out["stopped_along_ray_seen"] = frac(along[seen])
