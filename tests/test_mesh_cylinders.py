@@ -4,6 +4,7 @@ import numpy as np
 
 from flexdrake.environment import cylinders as C
 from flexdrake.environment import quality as Q
+from flexdrake.environment.planes import plane_axes
 
 AXIS = np.array([1.0, 0.0, 0.0])
 CENTRE = np.array([0.0, 0.0, 1.5])
@@ -54,7 +55,7 @@ def test_refine_cylinder_recovers_a_tilted_pipe():
     rng = np.random.default_rng(3)
     axis = np.array([1.0, 0.3, 0.1])
     axis /= np.linalg.norm(axis)
-    e1, e2 = C._frame(axis)
+    e1, e2 = plane_axes(axis)
     th = rng.uniform(-1.2, 1.2, 500)  # a 140-degree strip seen from one side
     t = rng.uniform(-1.0, 1.0, 500)
     p = np.array([0.2, -0.1, 1.0]) + t[:, None] * axis

@@ -380,7 +380,7 @@ def test_corner_strips_go_from_a_run_to_the_corner_only_into_the_hole():
     z = np.linspace(0.0, 1.0, 21)
     run = np.c_[np.zeros_like(z), np.full_like(z, 0.3), z]
     na, nb = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    u, w = P._axes(na)
+    u, w = P.plane_axes(na)
     c = run[0]
     cell = 0.01
     got = P.corner_strips(run, np.tile(-nb, (len(z), 1)), na, nb, np.zeros(3), u, w, c, cell, 3.0)

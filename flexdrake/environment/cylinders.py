@@ -52,6 +52,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexdrake.environment.planes import plane_axes
+
 #: Loops with more edges are not fitted (a room's outer rim).
 MAX_LOOP_EDGES = 4000
 #: Every vertex of the fit lies within this of the radius: max(FIT_TOL_M, FIT_TOL * r).
@@ -150,16 +152,6 @@ def fit_cylinder(points: np.ndarray, normals: np.ndarray):
     return axis, centre, radius, spread
 
 
-def _frame(axis: np.ndarray):
-    """Two unit vectors (3,) square to ``axis`` and to each other, e1 x e2 = axis."""
-    x, y, z = (float(c) for c in axis)
-    # axis x h for h = (1, 0, 0), or (0, 1, 0) for an axis near x (np.cross is slow on 3).
-    e1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])
-    e1 /= np.linalg.norm(e1)
-    a, b, c = e1
-    return e1, np.array([y * c - z * b, z * a - x * c, x * b - y * a])
-
-
 def _rings(faces: np.ndarray, n: int):
     """The faces of each vertex: (start (n + 1,), face ids) in CSR form, for ``faces`` (f, 3)
     of ``n`` vertices."""
@@ -199,7 +191,7 @@ def refine_cylinder(points: np.ndarray, axis, centre, radius: float, rounds: int
     tol = max(FIT_TOL_M, FIT_TOL * radius)
     a, c, r = np.asarray(axis, float), np.asarray(centre, float), float(radius)
     for _ in range(rounds):
-        e1, e2 = _frame(a)
+        e1, e2 = plane_axes(a)
         d = points - c
         t = d @ a
         q = d - np.outer(t, a)
@@ -239,7 +231,7 @@ def _fit_loop(vertices, normals, faces, vf, lp):
     axis, _, _, spread = fit
     if spread < np.sin(np.radians(SPREAD_DEG) / 2):
         return None
-    e1, e2 = _frame(axis)
+    e1, e2 = plane_axes(axis)
     xy = np.stack([p @ e1, p @ e2], axis=1)
     circ = fit_circle(xy)
     if circ is None or not (R_MIN_M <= circ[1] <= R_MAX_M):
@@ -250,7 +242,7 @@ def _fit_loop(vertices, normals, faces, vf, lp):
     axis, c3, radius = refine_cylinder(p, axis, circ[0][0] * e1 + circ[0][1] * e2, circ[1])
     if not (R_MIN_M <= radius <= R_MAX_M):
         return None
-    e1, e2 = _frame(axis)
+    e1, e2 = plane_axes(axis)
     tol = max(FIT_TOL_M, FIT_TOL * radius)
     q = np.stack([(p - c3) @ e1, (p - c3) @ e2], axis=1)
     rr = np.linalg.norm(q, axis=1)
@@ -359,7 +351,7 @@ def _holds(vertices, normals, run, axis, centre, radius, inside, shell) -> bool:
     t = d @ axis
     q = d - np.outer(t, axis)
     rr = np.linalg.norm(q, axis=1)
-    e1, e2 = _frame(axis)
+    e1, e2 = plane_axes(axis)
     if _arc(np.arctan2(q @ e2, q @ e1)) < np.radians(TUBE_ARC_DEG):
         return False
     n = normals[run]
@@ -406,7 +398,7 @@ def _tube(axis, centre, radius, t0, t1, first):
     sides = int(np.ceil(np.pi / np.arccos(max(1.0 - SAG_M / radius, -1.0))))
     sides = max(sides, 12)
     rings = max(int(np.ceil((t1 - t0) / ALONG_M)), 1) + 1
-    e1, e2 = _frame(axis)
+    e1, e2 = plane_axes(axis)
     ang = np.arange(sides) * 2 * np.pi / sides
     circ = radius * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
     ts = np.linspace(t0, t1, rings)

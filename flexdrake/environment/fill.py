@@ -24,6 +24,7 @@ from flexdrake.environment.keys import (
     sort_with_order,
     unique,
 )
+from flexdrake.environment.planes import plane_axes
 from flexdrake.environment.triangulate import _edge_keys, _triple_keys, orient
 
 #: Holes with more boundary edges are never filled.
@@ -54,18 +55,6 @@ def boundary_loops(
     return loops, closed
 
 
-def _plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (3,) spanning the plane square to the unit ``normal`` (3,)."""
-    # np.cross's arithmetic (each component a product minus a product) on floats: the
-    # same values without its array set-up (2700 calls a room).
-    n0, n1, n2 = np.asarray(normal, dtype=float).tolist()
-    b0, b1, b2 = (1.0, 0.0, 0.0) if abs(n0) < 0.9 else (0.0, 1.0, 0.0)
-    u = np.array([n1 * b2 - n2 * b1, n2 * b0 - n0 * b2, n0 * b1 - n1 * b0])
-    u /= np.linalg.norm(u)
-    u0, u1, u2 = u.tolist()
-    return u, np.array([n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0])
-
-
 def _earclip(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
     """Faces (k, 3) filling one loop (oriented against the loop, so they match the faces that
     own its edges), or None when the loop is not a simple polygon in its plane."""
@@ -77,7 +66,7 @@ def _earclip(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
     norm = np.linalg.norm(newell)
     if norm == 0.0:
         return None
-    u, v = _plane_axes(newell / norm)
+    u, v = plane_axes(newell / norm)
     xy = np.stack([p @ u, p @ v], axis=1)
     x, y = xy[:, 0], xy[:, 1]
     # The loop runs counter-clockwise about its Newell normal: positive area.

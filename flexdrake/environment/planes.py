@@ -249,12 +249,17 @@ def _cells(xy, pts, cell_m: float, max_m: float):
     return lo, cell_m, cells, across
 
 
-def _axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (3,) spanning the plane square to the unit ``normal`` (3,)
-    (:func:`flexdrake.environment.fill._plane_axes`: the same arithmetic)."""
-    from flexdrake.environment.fill import _plane_axes
-
-    return _plane_axes(normal)
+def plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,) spanning the plane square to the unit ``normal`` (3,), with
+    u x v = normal (for u = normal x (1, 0, 0), or x (0, 1, 0) for a normal near x)."""
+    # np.cross's arithmetic (each component a product minus a product) on floats: the
+    # same values without its array set-up (2700 calls a room).
+    n0, n1, n2 = np.asarray(normal, dtype=float).tolist()
+    b0, b1, b2 = (1.0, 0.0, 0.0) if abs(n0) < 0.9 else (0.0, 1.0, 0.0)
+    u = np.array([n1 * b2 - n2 * b1, n2 * b0 - n0 * b2, n0 * b1 - n1 * b0])
+    u /= np.linalg.norm(u)
+    u0, u1, u2 = u.tolist()
+    return u, np.array([n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0])
 
 
 def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -347,7 +352,7 @@ def plane_patches(vertices, normals, loop, cell_m: float, max_m: float) -> list[
             runs_of.append(runs)
     into, strips = None, []
     for a, (c, normal, idx) in enumerate(found):
-        u, w = _axes(normal)
+        u, w = plane_axes(normal)
         xy = np.stack([(p - c) @ u, (p - c) @ w], axis=1)
         # The hole's rim as seen square to the plane, without the loop's vertices farther
         # off it than a patch ever goes (CORNER_MAX_M): a surface that far (a partition

@@ -246,7 +246,7 @@ def _close_along(grid: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 def _patch(c, normal, pts, cell_m: float):
     """The :class:`planes.Patch` on the plane (``c``, ``normal``) of the cells holding the
     points ``pts`` (k, 3), closed over gaps up to ``CLOSE_M``; None when empty or too big."""
-    u, w = planes._axes(normal)
+    u, w = planes.plane_axes(normal)
     xy = np.c_[(pts - c) @ u, (pts - c) @ w]
     r = int(np.ceil(0.5 * CLOSE_M / cell_m))
     lo = xy.min(axis=0) - (r + 1) * cell_m
