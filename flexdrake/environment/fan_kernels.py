@@ -333,6 +333,16 @@ def _min_nan(a, b):
     return a if a <= b else b
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _diff(points, i, j):
+    """``points[i] - points[j]`` of an (n, 3) array as three floats."""
+    return (
+        points[i, 0] - points[j, 0],
+        points[i, 1] - points[j, 1],
+        points[i, 2] - points[j, 2],
+    )
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def face_shape(points, faces, cos_min, cos_max):
     """The smallest angle (f,) float64 radians of each face (f, 3) of ``points`` (n, 3)
@@ -344,21 +354,9 @@ def face_shape(points, faces, cos_min, cos_max):
     inb = np.empty(f, dtype=np.bool_)
     for i in range(f):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        e01x, e01y, e01z = (
-            points[b, 0] - points[a, 0],
-            points[b, 1] - points[a, 1],
-            points[b, 2] - points[a, 2],
-        )
-        e12x, e12y, e12z = (
-            points[c, 0] - points[b, 0],
-            points[c, 1] - points[b, 1],
-            points[c, 2] - points[b, 2],
-        )
-        e20x, e20y, e20z = (
-            points[a, 0] - points[c, 0],
-            points[a, 1] - points[c, 1],
-            points[a, 2] - points[c, 2],
-        )
+        e01x, e01y, e01z = _diff(points, b, a)
+        e12x, e12y, e12z = _diff(points, c, b)
+        e20x, e20y, e20z = _diff(points, a, c)
         l01 = math.sqrt(e01x * e01x + e01y * e01y + e01z * e01z)
         l12 = math.sqrt(e12x * e12x + e12y * e12y + e12z * e12z)
         l20 = math.sqrt(e20x * e20x + e20y * e20y + e20z * e20z)
@@ -382,16 +380,8 @@ def orient_faces(points, normals, faces):
     as numpy computes it)."""
     for i in range(faces.shape[0]):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        ux, uy, uz = (
-            points[b, 0] - points[a, 0],
-            points[b, 1] - points[a, 1],
-            points[b, 2] - points[a, 2],
-        )
-        vx, vy, vz = (
-            points[c, 0] - points[a, 0],
-            points[c, 1] - points[a, 1],
-            points[c, 2] - points[a, 2],
-        )
+        ux, uy, uz = _diff(points, b, a)
+        vx, vy, vz = _diff(points, c, a)
         f0 = uy * vz - uz * vy
         f1 = uz * vx - ux * vz
         f2 = ux * vy - uy * vx
