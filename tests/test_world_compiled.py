@@ -40,7 +40,7 @@ def plant():
     from flexdrake.scans.rooms import plant_room
 
     robot = build(load_spec())
-    room = plant_room(1011).scene.combined()
+    room = plant_room(11).scene.combined()  # tests use seeds < 1000 (benchmarks >= 1000)
     world = build_world(robot, {"room": room}, config=WorldConfig(grid_m=0.05, threads=1))
     rng = np.random.default_rng(4242)
     lo, hi = room.bounds

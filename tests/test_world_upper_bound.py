@@ -19,7 +19,7 @@ def plant():
     from flexdrake.scans.rooms import plant_room
 
     robot = build(load_spec())
-    room = plant_room(1007).scene.combined()
+    room = plant_room(17).scene.combined()  # tests use seeds < 1000 (benchmarks >= 1000)
     world = build_world(robot, {"room": room}, config=WorldConfig(grid_m=0.05))
     rng = np.random.default_rng(2023)
     lo, hi = room.bounds
