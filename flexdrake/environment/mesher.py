@@ -15,7 +15,9 @@ Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
    too sparsely to triangulate (scan lines 10-30 cm apart at grazing incidence) are laid
    on their planes where no ray crosses them (:mod:`flexdrake.environment.sparse`), and the
    pipes round the holes left (a thin pipe's grazing flanks) are laid on their fitted
-   cylinders where no ray crosses them (:mod:`flexdrake.environment.cylinders`);
+   cylinders where no ray crosses them (:mod:`flexdrake.environment.cylinders`); last,
+   with the stations' poses, the rims whose view a nearer object cut off are carried on
+   in their plane by about a scan line (:mod:`flexdrake.environment.rims`);
 6. ``simplify``: quadric decimation to the preset's face and vertex budget, when over it;
 7. ``deviation``: distances of (a random sample of) the cleaned input points to the output
    mesh (outliers and points merged by the voxels included; a point over a hole is measured to
@@ -43,6 +45,7 @@ from flexdrake.environment.cylinders import cylinder_fillings
 from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
+from flexdrake.environment.rims import rim_extensions, stations_of
 from flexdrake.environment.shadow import RAY_MARGIN_M, close_shadows, patch_cell
 from flexdrake.environment.sparse import sparse_patches
 from flexdrake.environment.triangulate import triangulate
@@ -94,6 +97,7 @@ class Prepared:
     hood : prepare.Neighbourhood
     ray_origins, ray_ends : (r, 3) float, metres: a sample of the scanner's rays (station to
         return) of the cleaned input, the points with a known scanner position only
+    stations : (s, 3) float, metres: the distinct scanner positions (none without poses)
     """
 
     points: np.ndarray
@@ -102,6 +106,7 @@ class Prepared:
     hood: prepare.Neighbourhood
     ray_origins: np.ndarray | None = None
     ray_ends: np.ndarray | None = None
+    stations: np.ndarray | None = None
 
 
 #: Most scanner rays the shadow stage tests its fillings against.
@@ -203,6 +208,25 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
             points = np.concatenate([points, new_v])
             faces = np.concatenate([faces, added])
         stats["cylinder_s"] = time.perf_counter() - tc
+        # Last, the rims of shadows carried on to where the views were cut off (rims.py).
+        tc = time.perf_counter()
+        if prep.stations is not None and len(prep.stations):
+            new_v, added = rim_extensions(
+                points,
+                faces,
+                prep.stations,
+                prep.ray_origins,
+                prep.ray_ends,
+                RAY_MARGIN_M,
+                stats,
+                prep.hood.dist[:, min(5, prep.hood.dist.shape[1] - 1)],
+                spacing,
+                prep.normals,
+            )
+            if len(added):
+                points = np.concatenate([points, new_v])
+                faces = np.concatenate([faces, added])
+        stats["rim_s"] = time.perf_counter() - tc
     timings["shadow"] = time.perf_counter() - t
     return points, faces
 
@@ -319,7 +343,8 @@ def prepare_cloud(cloud, cfg: MeshConfig, stats: dict, timings: dict):
         origins, ends = freespace.normal_rays(occ, g.points, normals, rows, reach, 4 * occ.cell)
         stats["shadow_rays_from_normals"] = len(origins)
     timings["neighbours"] = time.perf_counter() - t
-    return cleaned.points, Prepared(g.points, normals, valid, hood, origins, ends)
+    stations = stations_of(cleaned.viewpoints)
+    return cleaned.points, Prepared(g.points, normals, valid, hood, origins, ends, stations)
 
 
 def simplify(vertices, faces, max_faces: int, max_vertices: int):
