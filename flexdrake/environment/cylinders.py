@@ -33,22 +33,25 @@ The points say where the surface is: they lie on one cylinder. :func:`cylinder_f
    covered round it by ``TUBE_ARC_DEG`` without a gap of ``ARC_BIN_DEG``, normals facing
    away from its axis (median cosine ``TUBE_COS``), at least ``TUBE_MIN`` radii long and
    held all along (``DENSE``);
-4. *the pipe*: the whole cylinder between the run's ends, ``ALONG_M`` between rings and
-   enough sides for a chord within ``SAG_M`` of the circle (exact along a pipe: its lines
-   are straight). Loops already on a laid pipe seed nothing more; at most ``MAX_SEEDS``
-   seeds are grown (the time bound).
+4. *the pipe*: the whole cylinder between the run's ends, ``ALONG_M`` between rings
+   (:mod:`flexdrake.environment.laying`). Loops already on a laid pipe seed nothing more;
+   at most ``MAX_SEEDS`` seeds are grown (the time bound);
+5. *tanks*: then the cylinders wider than ``R_MAX_M`` (vessels, tanks), by their own seeds
+   and checks (:mod:`flexdrake.environment.tanks`), laid with the pipes.
 
-The rays decide, as for the other fillings: a face crossed by a scanner ray before its last
-``margin_m`` is dropped, unless the ray's return lies on the same cylinder (within
-``ON_TOL_M``: one of the grazing returns from that very pipe, whose noise puts it a few mm
-inside the fitted surface, that is, tens of mm along the ray at 85 degrees); a ray that
-crossed is cast again on the faces left (``RAY_ROUNDS``: the pipe's far side). A face
-farther than ``reach_m`` from every point and vertex is dropped (the shadow stage's bound on
-what it closes). Where a pipe ends in free space the rays past its end take the laid faces
-there; where it runs into a wall they are behind the wall's face.
+The rays decide, as for the other fillings (:func:`flexdrake.environment.laying.lay_tubes`):
+a face crossed by a scanner ray before its last ``margin_m`` is dropped, unless the ray's
+return lies on the same cylinder (a grazing return from that very pipe); a ray that crossed
+is cast again on the faces left (the pipe's far side). A face farther than ``reach_m`` from
+every point and vertex is dropped (the shadow stage's bound on what it closes). Where a
+pipe ends in free space the rays past its end take the laid faces there; where it runs
+into a wall they are behind the wall's face.
 """
 
 from __future__ import annotations
+
+import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -56,9 +59,12 @@ from flexdrake.environment.planes import plane_axes
 
 #: Loops with more edges are not fitted (a room's outer rim).
 MAX_LOOP_EDGES = 4000
-#: Every vertex of the fit lies within this of the radius: max(FIT_TOL_M, FIT_TOL * r).
+#: Every vertex of the fit lies within this of the radius: max(FIT_TOL_M, FIT_TOL * r) on
+#: a pipe, max(FIT_TOL_M, WIDE_TOL * r) on a wider cylinder (:func:`fit_tol`).
 FIT_TOL_M = 0.006
 FIT_TOL = 0.05
+#: A vessel's shell is out of round by up to about 1 % of its radius.
+WIDE_TOL = 0.01
 #: The share of the vertices round a loop that the fit must hold.
 INLIERS = 0.7
 #: Rings of faces round a loop whose vertices the fit takes.
@@ -73,10 +79,6 @@ SPREAD_DEG = 25.0
 #: The radii of the cylinders fitted, metres.
 R_MIN_M = 0.01
 R_MAX_M = 0.3
-#: A ray whose return lies within this of a filling's cylinder does not cross it, metres.
-ON_TOL_M = 0.01
-#: Rounds of casting the rays that crossed a laid pipe's face again on the faces left.
-RAY_ROUNDS = 3
 #: Vertices on a pipe's cylinder that leave a gap over this along it end its run, metres.
 RUN_GAP_M = 0.25
 #: A pipe's run is searched this far along its axis from the loop it was found by, metres.
@@ -107,12 +109,17 @@ TUBE_ARC_DEG = 90.0
 #: A pipe's run is at least max(TUBE_MIN_M, TUBE_MIN * radius) long, metres.
 TUBE_MIN_M = 0.2
 TUBE_MIN = 4.0
-#: The chord of a side of a laid pipe lies within this of its circle, metres.
-SAG_M = 0.0005
 #: The rings of a laid pipe lie this far apart along it, metres.
 ALONG_M = 0.05
 #: Loops longer than this (the diagonal of their vertices' box) are not fitted, metres.
 LOOP_MAX_M = 10.0
+
+
+def fit_tol(radius: float) -> float:
+    """The distance from a cylinder of ``radius`` (metres) within which its points lie:
+    the noise (``FIT_TOL_M``) or ``FIT_TOL`` of a pipe's radius, ``WIDE_TOL`` of a wider
+    one's (beyond ``R_MAX_M``: a vessel's shell, :mod:`flexdrake.environment.tanks`)."""
+    return max(FIT_TOL_M, (FIT_TOL if radius <= R_MAX_M else WIDE_TOL) * radius)
 
 
 def fit_cylinder(points: np.ndarray, normals: np.ndarray):
@@ -188,7 +195,7 @@ def refine_cylinder(points: np.ndarray, axis, centre, radius: float, rounds: int
     centre across it (2) and the radius, on the points' distances to the surface, each
     weighted down beyond the fit's tolerance (Huber's weights: robust to a few points off
     the pipe)."""
-    tol = max(FIT_TOL_M, FIT_TOL * radius)
+    tol = fit_tol(radius)
     a, c, r = np.asarray(axis, float), np.asarray(centre, float), float(radius)
     for _ in range(rounds):
         e1, e2 = plane_axes(a)
@@ -237,13 +244,13 @@ def _fit_loop(vertices, normals, faces, vf, lp):
     if circ is None or not (R_MIN_M <= circ[1] <= R_MAX_M):
         return None
     first = np.abs(np.linalg.norm(xy - circ[0], axis=1) - circ[1])
-    if (first <= 2 * max(FIT_TOL_M, FIT_TOL * circ[1])).mean() < 0.5:
+    if (first <= 2 * fit_tol(circ[1])).mean() < 0.5:
         return None  # not near a cylinder about this axis
     axis, c3, radius = refine_cylinder(p, axis, circ[0][0] * e1 + circ[0][1] * e2, circ[1])
     if not (R_MIN_M <= radius <= R_MAX_M):
         return None
     e1, e2 = plane_axes(axis)
-    tol = max(FIT_TOL_M, FIT_TOL * radius)
+    tol = fit_tol(radius)
     q = np.stack([(p - c3) @ e1, (p - c3) @ e2], axis=1)
     rr = np.linalg.norm(q, axis=1)
     inl = np.abs(rr - radius) <= tol
@@ -262,7 +269,7 @@ def _fit_loop(vertices, normals, faces, vf, lp):
     return axis, centre, radius
 
 
-def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned=None):
+def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned=None, trim=0.0):
     """The run along the axis of the vertices on the cylinder (axis, centre, radius) that
     holds the axial position ``seed_t``: the vertices within the fit's tolerance of it
     (facing away from its axis where they have a normal), their positions along the axis
@@ -270,8 +277,9 @@ def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned
     along the axis (metres from ``centre``). Returns (the run's vertex ids, how many
     vertices lie inside the cylinder along the run, more than twice the tolerance in, how
     many just outside it (one to three tolerances) not facing away from its axis; of
-    those ``scanned`` (bool per vertex) where given)."""
-    tol = max(FIT_TOL_M, FIT_TOL * radius)
+    those ``scanned`` (bool per vertex) where given), ``trim`` in from the run's ends (a
+    vessel's cap or the floor it stands on)."""
+    tol = fit_tol(radius)
     step = max(radius, 0.02)
     ts = np.arange(lo, hi + step, step)
     q = centre + ts[:, None] * axis
@@ -313,6 +321,7 @@ def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned
     k = np.searchsorted(t[starts], seed_t, side="right") - 1
     k = int(np.clip(k, 0, len(starts) - 1))
     t0, t1 = t[starts[k]], t[stops[k] - 1]
+    t0, t1 = t0 + trim, t1 - trim
     inside = int(((t_in >= t0) & (t_in <= t1)).sum())
     return ids[starts[k] : stops[k]], inside, int(((t_sh >= t0) & (t_sh <= t1)).sum())
 
@@ -335,13 +344,15 @@ def _arc(angles: np.ndarray) -> float:
     return best * 2 * np.pi / nb
 
 
-def _holds(vertices, normals, run, axis, centre, radius, inside, shell) -> bool:
+def _holds(vertices, normals, run, axis, centre, radius, inside, shell, wide=False) -> bool:
     """Whether the run ``run`` (vertex ids, from :func:`_grow`, with its counts ``inside``
     and ``shell``) is a pipe's: radius within bounds, no surface inside it, no faces going
     on past it, covered round it by ``TUBE_ARC_DEG`` without a gap, normals facing away
     from its axis (median cosine ``TUBE_COS``), at least max(TUBE_MIN_M, TUBE_MIN * radius)
-    long and holding a vertex in ``DENSE`` of its stretches of ``ALONG_M``."""
-    if not (R_MIN_M <= radius <= R_MAX_M):
+    long and holding a vertex in ``DENSE`` of its stretches of ``ALONG_M``. ``wide``: a
+    tank's (:mod:`flexdrake.environment.tanks`), radius over ``R_MAX_M`` and at least
+    ``TUBE_MIN_M`` long."""
+    if not (R_MIN_M <= radius <= R_MAX_M) and not wide:
         return False
     if inside > INSIDE * len(run):
         return False  # surface inside it: not a pipe (a door jamb's end), or fitted askew
@@ -360,7 +371,7 @@ def _holds(vertices, normals, run, axis, centre, radius, inside, shell) -> bool:
     if len(cosr) < 12 or np.median(cosr) < TUBE_COS:
         return False
     t0, t1 = float(t.min()), float(t.max())
-    if t1 - t0 < max(TUBE_MIN_M, TUBE_MIN * radius):
+    if t1 - t0 < max(TUBE_MIN_M, 0.0 if wide else TUBE_MIN * radius):
         return False
     bins = np.unique(((t - t0) / ALONG_M).astype(np.int64))
     return len(bins) >= DENSE * ((t1 - t0) / ALONG_M)
@@ -373,7 +384,7 @@ def _on_tube(tube, points: np.ndarray) -> bool:
     d = points - centre
     t = d @ axis
     rr = np.linalg.norm(d - np.outer(t, axis), axis=1)
-    tol = max(FIT_TOL_M, FIT_TOL * radius)
+    tol = fit_tol(radius)
     return bool(((np.abs(rr - radius) <= tol) & (t >= t0 - tol) & (t <= t1 + tol)).all())
 
 
@@ -390,30 +401,64 @@ def _same(tube, axis, centre, radius, t0, t1) -> bool:
     return t0 < max(ends) and t1 > min(ends)
 
 
-def _tube(axis, centre, radius, t0, t1, first):
-    """The faces of a cylinder between ``t0`` and ``t1`` along its axis (metres from
-    ``centre``): (vertices (q, 3), faces (g, 3) numbered from ``first``, outward), with
-    ``ALONG_M`` between rings and enough sides that a side's chord lies within ``SAG_M``
-    of the circle."""
-    sides = int(np.ceil(np.pi / np.arccos(max(1.0 - SAG_M / radius, -1.0))))
-    sides = max(sides, 12)
-    rings = max(int(np.ceil((t1 - t0) / ALONG_M)), 1) + 1
-    e1, e2 = plane_axes(axis)
-    ang = np.arange(sides) * 2 * np.pi / sides
-    circ = radius * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
-    ts = np.linspace(t0, t1, rings)
-    v = (centre + ts[:, None, None] * axis + circ[None]).reshape(-1, 3)
-    i = np.arange(rings - 1)[:, None] * sides
-    j = np.arange(sides)[None, :]
-    a = i + j
-    b = i + (j + 1) % sides
-    c = a + sides
-    d = b + sides
-    # e1 x e2 = axis: going round (a -> b) then along (a -> c) faces outward.
-    f = np.concatenate(
-        [np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)]
-    )
-    return v, f + first
+class Evidence(NamedTuple):
+    """What the fits and the runs of :func:`cylinder_fillings` read: the mesh's
+    ``vertices`` (n, 3), their faces' normals ``vn`` (n, 3), ``faces`` and their CSR rings
+    ``vf`` (:func:`_rings`), and the vertices used as evidence along a cylinder: their ids
+    ``mesh_ids``, positions ``vm``, normals ``nm``, kd-tree ``tree`` and whether each is a
+    scan point (``scanned``)."""
+
+    vertices: np.ndarray
+    vn: np.ndarray
+    faces: np.ndarray
+    vf: tuple
+    mesh_ids: np.ndarray
+    vm: np.ndarray
+    nm: np.ndarray
+    tree: object
+    scanned: np.ndarray
+
+
+def follow(ev: Evidence, lp, fit, holds, r_lim, trim=0.0):
+    """The run of the cylinder ``fit`` (axis, centre, radius) of loop ``lp``: grown along
+    its axis and fitted again (:func:`cylinder_fillings`' step 2), its radius within
+    ``r_lim`` (lo, hi) and checked by ``holds`` (:func:`_holds`' arguments; the counts
+    inside and outside ``trim`` in from the run's ends, :func:`_grow`). Returns
+    (axis, centre, radius, run's vertex ids) or None."""
+    vertices = ev.vertices
+    axis, centre, radius = fit
+    seed_t = float(np.mean((vertices[lp] - centre) @ axis))
+    # First round near the seed, fitted again to it; the second round checked (a false fit
+    # fails there, cheaply); then grown along the cylinder and fitted again to all of it (a
+    # seed's axis, from a few faces, is a few degrees off; the run it finds, shorter) until
+    # the run stops growing.
+    lo, hi = seed_t - LOCAL_M, seed_t + LOCAL_M
+    span = 0.0
+    for rnd in range(GROW_ROUNDS + 1):
+        run, inside, shell = _grow(
+            ev.vm, ev.nm, ev.tree, seed_t, axis, centre, radius, lo, hi, ev.scanned, trim
+        )
+        run = ev.mesh_ids[run]
+        t = (vertices[run] - centre) @ axis
+        last = rnd == GROW_ROUNDS or (rnd > 1 and np.ptp(t) < span + ALONG_M)
+        if rnd == 1 or len(run) < 12 or last:
+            if len(run) < 12 or not holds(
+                vertices, ev.vn, run, axis, centre, radius, inside, shell
+            ):
+                return None
+        if last:
+            return axis, centre, radius, run
+        span = float(np.ptp(t))
+        sub = run if len(run) <= 3000 else run[:: len(run) // 3000 + 1]
+        axis, centre, radius = refine_cylinder(vertices[sub], axis, centre, radius)
+        if not (r_lim[0] <= radius <= r_lim[1]):
+            return None
+        t = (vertices[run] - centre) @ axis
+        seed_t = float(np.mean((vertices[lp] - centre) @ axis))
+        if rnd == 0:
+            lo, hi = seed_t - LOCAL_M, seed_t + LOCAL_M  # checked near the seed first
+        else:
+            lo, hi = max(t.min() - 1.0, -RUN_MAX_M), min(t.max() + 1.0, RUN_MAX_M)
 
 
 def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=None, reach_m=np.inf):
@@ -426,7 +471,9 @@ def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=No
     origins, ends : (r, 3) float, metres: the scanner rays (station, return)
     margin_m : the last stretch of a ray (next to its return) that may cross a filling
     stats : dict, updated with ``cylinder_seeds`` (loops fitted with a cylinder),
-        ``cylinder_tubes`` (pipes laid) and ``cylinder_faces`` (their faces kept)
+        ``cylinder_tubes`` (pipes and tanks laid), ``cylinder_faces`` (their faces kept),
+        ``tank_seeds``, ``tank_tubes``, ``tank_faces`` (the tanks', of those) and ``tank_s``
+        (the seconds spent finding the tanks)
     n_scan : the first ``n_scan`` vertices are the scan's points (the others made by the
         fillings before); None: all
     reach_m : no face laid farther than this from every vertex and point, metres (half the
@@ -440,13 +487,14 @@ def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=No
     from scipy.spatial import cKDTree
 
     from flexdrake.environment.arcs import vertex_normals
-    from flexdrake.environment.crossing import cast_before_ends
     from flexdrake.environment.fill import boundary_edges, boundary_loops
-    from flexdrake.environment.quality import _scene
+    from flexdrake.environment.laying import lay_tubes
     from flexdrake.environment.shadow import simple_loops
+    from flexdrake.environment.tanks import tank_tubes
 
     faces = np.asarray(faces, dtype=np.int64)
-    stats.update({"cylinder_seeds": 0, "cylinder_tubes": 0, "cylinder_faces": 0})
+    stats.update({"cylinder_seeds": 0, "cylinder_tubes": 0, "cylinder_faces": 0, "tank_faces": 0})
+    stats.update({"tank_seeds": 0, "tank_tubes": 0, "tank_s": 0.0})
     none = np.empty((0, 3)), np.empty((0, 3), dtype=np.int64)
     if len(faces) == 0 or len(origins) == 0:
         return none
@@ -468,7 +516,9 @@ def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=No
     used[:n_scan] = True
     mesh_ids = np.flatnonzero(used)
     tree = cKDTree(vertices[mesh_ids])
-    vm, nm = vertices[mesh_ids], vn[mesh_ids]
+    ev = Evidence(
+        vertices, vn, faces, vf, mesh_ids, vertices[mesh_ids], vn[mesh_ids], tree, mesh_ids < n_scan
+    )
     tubes = []  # (axis, centre, radius, t0, t1)
     claimed = np.zeros(nv, dtype=bool)
     # The longest loops first (the most of a pipe round them).
@@ -485,47 +535,11 @@ def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=No
         stats["cylinder_seeds"] += 1
         if stats["cylinder_seeds"] > MAX_SEEDS:
             break  # the time bound (the longest loops, round most of a pipe, came first)
-        axis, centre, radius = fit
-        seed_t = float(np.mean((vertices[lp] - centre) @ axis))
-        # First round near the seed, fitted again to it; the second round checked (a false
-        # fit fails there, cheaply); then grown along the pipe and fitted again to all of
-        # it (a seed's axis, from a few faces, is a few degrees off; the run it finds,
-        # shorter) until the run stops growing.
-        lo, hi = seed_t - LOCAL_M, seed_t + LOCAL_M
-        scanned = mesh_ids < n_scan
-        span = 0.0
-        ok = True
-        for rnd in range(GROW_ROUNDS):
-            run, inside, shell = _grow(vm, nm, tree, seed_t, axis, centre, radius, lo, hi, scanned)
-            run = mesh_ids[run]
-            if rnd == 1 or len(run) < 12:
-                ok = len(run) >= 12 and _holds(
-                    vertices, vn, run, axis, centre, radius, inside, shell
-                )
-                if not ok:
-                    break
-            t = (vertices[run] - centre) @ axis
-            if rnd > 1 and np.ptp(t) < span + ALONG_M:
-                break
-            span = float(np.ptp(t))
-            sub = run if len(run) <= 3000 else run[:: len(run) // 3000 + 1]
-            axis, centre, radius = refine_cylinder(vertices[sub], axis, centre, radius)
-            if not (R_MIN_M <= radius <= R_MAX_M):
-                ok = False
-                break
-            t = (vertices[run] - centre) @ axis
-            seed_t = float(np.mean((vertices[lp] - centre) @ axis))
-            if rnd == 0:
-                lo, hi = seed_t - LOCAL_M, seed_t + LOCAL_M  # checked near the seed first
-            else:
-                lo, hi = max(t.min() - 1.0, -RUN_MAX_M), min(t.max() + 1.0, RUN_MAX_M)
-        if ok:
-            run, inside, shell = _grow(vm, nm, tree, seed_t, axis, centre, radius, lo, hi, scanned)
-            run = mesh_ids[run]
-            ok = len(run) >= 12 and _holds(vertices, vn, run, axis, centre, radius, inside, shell)
-        if not ok:
+        got = follow(ev, lp, fit, _holds, (R_MIN_M, R_MAX_M))
+        if got is None:
             claimed[lp] = True  # not tried again from the loops it covers
             continue
+        axis, centre, radius, run = got
         t = (vertices[run] - centre) @ axis
         t0, t1 = float(t.min()), float(t.max())
         claimed[run] = True
@@ -533,49 +547,15 @@ def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=No
         if any(_same(tb, axis, centre, radius, t0, t1) for tb in tubes):
             continue
         tubes.append((axis, centre, radius, t0, t1))
+    # Then the tanks (wider cylinders; tanks.py), laid with the pipes.
+    tk = time.perf_counter()
+    n_pipes = len(tubes)
+    tubes += tank_tubes(ev, loops, tubes, stats)
+    stats["tank_s"] = time.perf_counter() - tk
     if not tubes:
         return none
-    new_v, new_f, owner = [], [], []
-    count = nv
-    for k, (axis, centre, radius, t0, t1) in enumerate(tubes):
-        v, f = _tube(axis, centre, radius, t0, t1, count)
-        new_v.append(v)
-        new_f.append(f)
-        owner.append(np.full(len(f), k))
-        count += len(v)
-    allv = np.concatenate([vertices, *new_v])
-    f = np.concatenate(new_f)
-    owner = np.concatenate(owner)
-    # The rays: a face crossed before a ray's last margin_m is dropped, unless the ray's
-    # return lies on that face's cylinder (a grazing return from the pipe itself). A ray
-    # that crossed a face is cast again on the faces left (it crosses the far side too).
-    bad = np.zeros(len(f), dtype=bool)
-    ax_all = np.array([c[0] for c in tubes])
-    ce_all = np.array([c[1] for c in tubes])
-    ra_all = np.array([c[2] for c in tubes])
-    o, e = origins, ends
-    for _ in range(RAY_ROUNDS):
-        live = np.flatnonzero(~bad)
-        if len(o) == 0 or len(live) == 0:
-            break
-        _, _, pid, sel = cast_before_ends(_scene(allv, f[live]), o, e, margin_m)
-        if len(sel) == 0:
-            break
-        hit = live[pid[sel]]
-        k = owner[hit]
-        q = e[sel] - ce_all[k]
-        q -= np.einsum("ij,ij->i", q, ax_all[k])[:, None] * ax_all[k]
-        on = np.abs(np.linalg.norm(q, axis=1) - ra_all[k]) <= ON_TOL_M
-        bad[hit[~on]] = True
-        o, e = o[sel[~on]], e[sel[~on]]
-    far = tree.query(allv[f].mean(axis=1), distance_upper_bound=reach_m)[0] > reach_m
-    f = f[~bad & ~far]
+    new_v, new_f, owner = lay_tubes(vertices, tubes, origins, ends, margin_m, tree, reach_m)
     stats["cylinder_tubes"] = len(tubes)
-    stats["cylinder_faces"] = len(f)
-    # Only the new vertices the kept faces use, renumbered after ``vertices``.
-    extra = allv[nv:]
-    keep = np.zeros(len(extra), dtype=bool)
-    keep[f.ravel() - nv] = True
-    remap = np.full(len(extra), -1, dtype=np.int64)
-    remap[keep] = nv + np.arange(keep.sum())
-    return extra[keep], remap[f - nv]
+    stats["cylinder_faces"] = len(new_f)
+    stats["tank_faces"] = int((owner >= n_pipes).sum())
+    return new_v, new_f

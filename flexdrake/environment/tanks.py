@@ -1,0 +1,146 @@
+"""Vessels and tanks (cylinders wider than a pipe) laid on their fitted cylinders, found by
+the cylinder stage (:mod:`flexdrake.environment.cylinders`) after its pipes.
+
+A tank 0.7-3 m across seen from stations round the room is sampled densely where it faces
+one and in scan lines far apart on its flanks (75-85 degrees from every station): the
+triangulation leaves slots open there, up and down it, and a ray from inside the room
+passes through them. The pipes' seeds do not find it: beyond ``R_MAX_M`` their tolerance
+(``FIT_TOL`` of the radius: 3 cm on a 0.6 m tank) holds a plane, and their checks assume
+a pipe's shape: a run ``TUBE_MIN`` radii long (a tank is as wide as it is high), normals
+spread ``SPREAD_DEG`` round the axis within three rings of faces of a loop, and the
+surface just inside and just outside its whole run free (a tank's cap and the floor it
+stands on meet its ends). The slot's loop itself is often one with the floor's or the
+cap's holes round it (a loop of hundreds of edges round several surfaces).
+
+:func:`tank_tubes` seeds from the same loops, longest first, each whole and, when it is
+longer than ``PIECE_EDGES`` edges, cut into pieces of that many (the stretch of a joined
+loop that runs along the tank): the cylinder through the vertices of ``RINGS`` rings of
+faces round it (:func:`flexdrake.environment.cylinders.fit_cylinder`, ``fit_circle``,
+``refine_cylinder``), kept when its radius is ``R_MAX_M`` .. ``R_WIDE_M``, it holds
+``INLIERS`` of the vertices and all of the piece's within the tolerance
+(:func:`flexdrake.environment.cylinders.fit_tol`: the noise, or 1 % of the radius, a
+shell's out-of-roundness), their arc round the axis bends away from its chord by over
+``BEND`` tolerances (a plane's points could not lie within the tolerance of it: the
+evidence that the surface is curved, whatever the radius) and their normals face away from
+the axis. Then the pipes' run (:func:`flexdrake.environment.cylinders.follow`) and
+checks, with the counts of surface just inside and outside taken ``ALONG_M`` in from the
+run's ends and no bound on the run's length but ``TUBE_MIN_M``: covered round it by
+``TUBE_ARC_DEG`` without a gap, normals facing away, held all along. At most
+``MAX_SEEDS`` seeds are grown. The cylinder stage lays each tank whole between the ends of
+its run and keeps its faces by the pipes' ray rules (a face crossed by a scanner ray is
+dropped; the reach bound); the caps are the other stages'.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexdrake.environment import cylinders as cyl
+from flexdrake.environment.planes import plane_axes
+
+#: The widest cylinder fitted, metres (radius).
+R_WIDE_M = 1.5
+#: A loop longer than this many edges is tried in pieces of this many too.
+PIECE_EDGES = 24
+#: The arc of a seed's vertices round the axis bends away from its chord by at least this
+#: many times the fit's tolerance.
+BEND = 2.0
+#: At most this many seeds are grown.
+MAX_SEEDS = 6
+#: At most this many loops or pieces are fitted (the time bound: 1-3 ms each).
+MAX_FITS = 400
+
+
+def _fit_wide(ev: cyl.Evidence, piece: np.ndarray):
+    """The cylinder (axis, centre, radius) of the loop or piece of a loop ``piece`` (vertex
+    ids), fitted to the vertices of ``RINGS`` rings of faces round it, or None (module
+    docstring)."""
+    ring = piece
+    for _ in range(cyl.RINGS):
+        ring = cyl._ring(ev.faces, ev.vf, ring)
+    p, n = ev.vertices[ring], ev.vn[ring]
+    use = np.linalg.norm(n, axis=1) > 0.5
+    if use.sum() < 12:
+        return None
+    fit = cyl.fit_cylinder(p[use], n[use])
+    if fit is None:
+        return None
+    axis = fit[0]
+    e1, e2 = plane_axes(axis)
+    circ = cyl.fit_circle(np.stack([p @ e1, p @ e2], axis=1))
+    if circ is None or not (cyl.R_MAX_M < circ[1] <= R_WIDE_M):
+        return None
+    c3 = circ[0][0] * e1 + circ[0][1] * e2
+    axis, c3, radius = cyl.refine_cylinder(p, axis, c3, circ[1])
+    if not (cyl.R_MAX_M < radius <= R_WIDE_M):
+        return None
+    tol = cyl.fit_tol(radius)
+    e1, e2 = plane_axes(axis)
+    q = np.stack([(p - c3) @ e1, (p - c3) @ e2], axis=1)
+    rr = np.linalg.norm(q, axis=1)
+    inl = np.abs(rr - radius) <= tol
+    if inl.sum() < cyl.INLIERS * len(ring) or not inl[np.isin(ring, piece)].all():
+        return None
+    ang = np.sort(np.arctan2(q[inl, 1], q[inl, 0]))
+    gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
+    span = 2 * np.pi - gaps.max()
+    if radius * (1.0 - np.cos(min(span, np.pi) / 2)) < BEND * tol:
+        return None  # no more bent than a plane's points could be
+    radial = np.c_[q, np.zeros(len(q))] / np.maximum(rr, 1e-12)[:, None]
+    n2 = np.stack([n @ e1, n @ e2, n @ axis], axis=1)
+    if np.median(np.einsum("ij,ij->i", radial[inl & use], n2[inl & use])) < 0.5:
+        return None  # the inside of a curved wall
+    centre = c3 - axis * float(axis @ c3) + axis * float(np.mean(p @ axis))
+    return axis, centre, radius
+
+
+def _holds_wide(vertices, normals, run, axis, centre, radius, inside, shell) -> bool:
+    """The pipes' checks (:func:`flexdrake.environment.cylinders._holds`) for a tank: its
+    radius ``R_MAX_M`` .. ``R_WIDE_M`` and its run at least ``TUBE_MIN_M`` long (not
+    ``TUBE_MIN`` radii)."""
+    if not (cyl.R_MAX_M < radius <= R_WIDE_M):
+        return False
+    return cyl._holds(vertices, normals, run, axis, centre, radius, inside, shell, wide=True)
+
+
+def _pieces(lp: np.ndarray):
+    """``lp`` whole, then (when longer than ``PIECE_EDGES``) cut into pieces of that many
+    vertices."""
+    yield lp
+    if len(lp) > PIECE_EDGES:
+        k = len(lp) // PIECE_EDGES
+        yield from np.array_split(lp, k)
+
+
+def tank_tubes(ev: cyl.Evidence, loops, tubes, stats) -> list:
+    """The tanks round the holes (module docstring): (axis, centre, radius, t0, t1) each,
+    not on any of ``tubes`` (the pipes laid); ``loops`` longest first. Updates ``stats``
+    with ``tank_seeds`` and ``tank_tubes``."""
+    found = []
+    fits = 0
+    stats.update({"tank_seeds": 0, "tank_tubes": 0})
+    for lp in loops:
+        if fits >= MAX_FITS or stats["tank_seeds"] >= MAX_SEEDS:
+            break
+        if np.linalg.norm(ev.vn[lp].mean(axis=0)) > cyl.LOOP_FLAT_COS:
+            continue  # a hole in a flat face
+        for piece in _pieces(lp):
+            pv = ev.vertices[piece]
+            if any(cyl._on_tube(tb, pv) for tb in tubes + found):
+                continue
+            fits += 1
+            fit = _fit_wide(ev, piece)
+            if fit is None:
+                continue
+            stats["tank_seeds"] += 1
+            got = cyl.follow(ev, piece, fit, _holds_wide, (cyl.R_MAX_M, R_WIDE_M), cyl.ALONG_M)
+            if got is not None:
+                axis, centre, radius, run = got
+                t = (ev.vertices[run] - centre) @ axis
+                tube = (axis, centre, radius, float(t.min()), float(t.max()))
+                if not any(cyl._same(tb, *tube) for tb in found):
+                    found.append(tube)
+            if fits >= MAX_FITS or stats["tank_seeds"] >= MAX_SEEDS:
+                break
+    stats["tank_tubes"] = len(found)
+    return found
