@@ -269,7 +269,7 @@ def _fit_loop(vertices, normals, faces, vf, lp):
     return axis, centre, radius
 
 
-def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned=None, trim=0.0):
+def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned=None, wide=False):
     """The run along the axis of the vertices on the cylinder (axis, centre, radius) that
     holds the axial position ``seed_t``: the vertices within the fit's tolerance of it
     (facing away from its axis where they have a normal), their positions along the axis
@@ -277,8 +277,10 @@ def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned
     along the axis (metres from ``centre``). Returns (the run's vertex ids, how many
     vertices lie inside the cylinder along the run, more than twice the tolerance in, how
     many just outside it (one to three tolerances) not facing away from its axis; of
-    those ``scanned`` (bool per vertex) where given), ``trim`` in from the run's ends (a
-    vessel's cap or the floor it stands on)."""
+    those ``scanned`` (bool per vertex) where given). ``wide``: a tank's
+    (:mod:`flexdrake.environment.tanks`): its stretches of ``ALONG_M`` holding vertices in
+    fewer than TUBE_ARC_DEG / 2 of bins of ``ARC_BIN_DEG`` round it are gaps, and the
+    counts are taken ``ALONG_M`` in from the run's ends."""
     tol = fit_tol(radius)
     step = max(radius, 0.02)
     ts = np.arange(lo, hi + step, step)
@@ -311,6 +313,16 @@ def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned
         shell &= scanned[ids]
     t_sh = t[shell]
     ids, t = ids[on], t[on]
+    if wide and len(ids):
+        # A tank's seen side covers a wide arc at every height; the stray points of other
+        # surfaces crossing its cylinder past its ends (a pipe above it, the ceiling) do not.
+        nb = round(360.0 / ARC_BIN_DEG)
+        e1, e2 = plane_axes(axis)
+        b = np.floor(np.mod(np.arctan2(q[on] @ e2, q[on] @ e1), 2 * np.pi) / (2 * np.pi) * nb)
+        s = np.floor((t - t.min()) / ALONG_M).astype(np.int64)
+        cover = np.bincount(np.unique(s * nb + b.astype(np.int64) % nb) // nb)
+        keep = cover[s] * ARC_BIN_DEG >= TUBE_ARC_DEG / 2
+        ids, t = ids[keep], t[keep]
     if len(ids) == 0:
         return ids, 0, 0
     order = np.argsort(t)
@@ -321,7 +333,8 @@ def _grow(vertices, normals, tree, seed_t, axis, centre, radius, lo, hi, scanned
     k = np.searchsorted(t[starts], seed_t, side="right") - 1
     k = int(np.clip(k, 0, len(starts) - 1))
     t0, t1 = t[starts[k]], t[stops[k] - 1]
-    t0, t1 = t0 + trim, t1 - trim
+    if wide:
+        t0, t1 = t0 + ALONG_M, t1 - ALONG_M  # a vessel's cap, the floor it stands on
     inside = int(((t_in >= t0) & (t_in <= t1)).sum())
     return ids[starts[k] : stops[k]], inside, int(((t_sh >= t0) & (t_sh <= t1)).sum())
 
@@ -419,11 +432,11 @@ class Evidence(NamedTuple):
     scanned: np.ndarray
 
 
-def follow(ev: Evidence, lp, fit, holds, r_lim, trim=0.0):
+def follow(ev: Evidence, lp, fit, holds, r_lim, wide=False):
     """The run of the cylinder ``fit`` (axis, centre, radius) of loop ``lp``: grown along
     its axis and fitted again (:func:`cylinder_fillings`' step 2), its radius within
-    ``r_lim`` (lo, hi) and checked by ``holds`` (:func:`_holds`' arguments; the counts
-    inside and outside ``trim`` in from the run's ends, :func:`_grow`). Returns
+    ``r_lim`` (lo, hi) and checked by ``holds`` (:func:`_holds`' arguments; ``wide``: a
+    tank's run, :func:`_grow`). Returns
     (axis, centre, radius, run's vertex ids) or None."""
     vertices = ev.vertices
     axis, centre, radius = fit
@@ -436,7 +449,7 @@ def follow(ev: Evidence, lp, fit, holds, r_lim, trim=0.0):
     span = 0.0
     for rnd in range(GROW_ROUNDS + 1):
         run, inside, shell = _grow(
-            ev.vm, ev.nm, ev.tree, seed_t, axis, centre, radius, lo, hi, ev.scanned, trim
+            ev.vm, ev.nm, ev.tree, seed_t, axis, centre, radius, lo, hi, ev.scanned, wide
         )
         run = ev.mesh_ids[run]
         t = (vertices[run] - centre) @ axis

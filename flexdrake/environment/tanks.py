@@ -17,9 +17,10 @@ longer than ``PIECE_EDGES`` edges, cut into pieces of that many (the stretch of 
 loop that runs along the tank): the cylinder through the vertices of ``RINGS`` rings of
 faces round it (:func:`flexdrake.environment.cylinders.fit_cylinder`, ``fit_circle``,
 ``refine_cylinder``), kept when its radius is ``R_MAX_M`` .. ``R_WIDE_M``, it holds
-``INLIERS`` of the vertices and all of the piece's within the tolerance
+``INLIERS`` of the vertices within the tolerance
 (:func:`flexdrake.environment.cylinders.fit_tol`: the noise, or 1 % of the radius, a
-shell's out-of-roundness), their arc round the axis bends away from its chord by over
+shell's out-of-roundness) and all of the piece's within twice that (a rim seen at grazing
+incidence), their arc round the axis bends away from its chord by over
 ``BEND`` tolerances (a plane's points could not lie within the tolerance of it: the
 evidence that the surface is curved, whatever the radius) and their normals face away from
 the axis. Then the pipes' run (:func:`flexdrake.environment.cylinders.follow`) and
@@ -67,9 +68,12 @@ def _fit_wide(ev: cyl.Evidence, piece: np.ndarray):
         return None
     axis = fit[0]
     e1, e2 = plane_axes(axis)
-    circ = cyl.fit_circle(np.stack([p @ e1, p @ e2], axis=1))
+    xy = np.stack([p @ e1, p @ e2], axis=1)
+    circ = cyl.fit_circle(xy)
     if circ is None or not (cyl.R_MAX_M < circ[1] <= R_WIDE_M):
         return None
+    if not _bent(xy - circ[0], circ[1], 0.5, 2.0):
+        return None  # not near a cylinder about this axis, or as flat as a plane
     c3 = circ[0][0] * e1 + circ[0][1] * e2
     axis, c3, radius = cyl.refine_cylinder(p, axis, c3, circ[1])
     if not (cyl.R_MAX_M < radius <= R_WIDE_M):
@@ -79,12 +83,10 @@ def _fit_wide(ev: cyl.Evidence, piece: np.ndarray):
     q = np.stack([(p - c3) @ e1, (p - c3) @ e2], axis=1)
     rr = np.linalg.norm(q, axis=1)
     inl = np.abs(rr - radius) <= tol
-    if inl.sum() < cyl.INLIERS * len(ring) or not inl[np.isin(ring, piece)].all():
+    rim = np.isin(ring, piece)  # the hole's rim, seen at grazing incidence: noisier
+    if inl.sum() < cyl.INLIERS * len(ring) or (np.abs(rr[rim] - radius) > 2 * tol).any():
         return None
-    ang = np.sort(np.arctan2(q[inl, 1], q[inl, 0]))
-    gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
-    span = 2 * np.pi - gaps.max()
-    if radius * (1.0 - np.cos(min(span, np.pi) / 2)) < BEND * tol:
+    if not _bent(q, radius, 0.0):
         return None  # no more bent than a plane's points could be
     radial = np.c_[q, np.zeros(len(q))] / np.maximum(rr, 1e-12)[:, None]
     n2 = np.stack([n @ e1, n @ e2, n @ axis], axis=1)
@@ -94,6 +96,19 @@ def _fit_wide(ev: cyl.Evidence, piece: np.ndarray):
     return axis, centre, radius
 
 
+def _bent(q: np.ndarray, radius: float, share: float, slack: float = 1.0) -> bool:
+    """Whether ``share`` of the points ``q`` (m, 2, from the circle's centre) lie within
+    ``slack`` tolerances of the circle of ``radius`` and the arc they cover bends away from
+    its chord by over ``BEND`` tolerances."""
+    tol = cyl.fit_tol(radius)
+    inl = np.abs(np.linalg.norm(q, axis=1) - radius) <= slack * tol
+    if inl.mean() < share or not inl.any():
+        return False
+    ang = np.sort(np.arctan2(q[inl, 1], q[inl, 0]))
+    span = 2 * np.pi - np.diff(np.r_[ang, ang[0] + 2 * np.pi]).max()
+    return radius * (1.0 - np.cos(min(span, np.pi) / 2)) > BEND * tol
+
+
 def _holds_wide(vertices, normals, run, axis, centre, radius, inside, shell) -> bool:
     """The pipes' checks (:func:`flexdrake.environment.cylinders._holds`) for a tank: its
     radius ``R_MAX_M`` .. ``R_WIDE_M`` and its run at least ``TUBE_MIN_M`` long (not
@@ -101,6 +116,24 @@ def _holds_wide(vertices, normals, run, axis, centre, radius, inside, shell) -> 
     if not (cyl.R_MAX_M < radius <= R_WIDE_M):
         return False
     return cyl._holds(vertices, normals, run, axis, centre, radius, inside, shell, wide=True)
+
+
+def _ends(d: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
+    """The ends of a tank's run (``d`` (m, 3): its vertices from the centre) along ``axis``:
+    the farthest positions past which its vertices still cover TUBE_ARC_DEG / 2 round it
+    in bins of ``ARC_BIN_DEG`` (a stray point past the rim of its cap does not move
+    them)."""
+    t = d @ axis
+    e1, e2 = plane_axes(axis)
+    nb = round(360.0 / cyl.ARC_BIN_DEG)
+    b = np.floor(np.mod(np.arctan2(d @ e2, d @ e1), 2 * np.pi) / (2 * np.pi) * nb) % nb
+    need = int(np.ceil(cyl.TUBE_ARC_DEG / 2 / cyl.ARC_BIN_DEG))
+    ends = []
+    for order in (np.argsort(t), np.argsort(-t)):
+        first = np.unique(b[order], return_index=True)[1]  # each bin's first vertex
+        k = np.sort(first)[min(need, len(first)) - 1]
+        ends.append(float(t[order[k]]))
+    return ends[0], ends[1]
 
 
 def _pieces(lp: np.ndarray):
@@ -126,18 +159,17 @@ def tank_tubes(ev: cyl.Evidence, loops, tubes, stats) -> list:
             continue  # a hole in a flat face
         for piece in _pieces(lp):
             pv = ev.vertices[piece]
-            if any(cyl._on_tube(tb, pv) for tb in tubes + found):
+            if any(cyl._on_tube(tb, pv[:1]) and cyl._on_tube(tb, pv) for tb in tubes + found):
                 continue
             fits += 1
             fit = _fit_wide(ev, piece)
             if fit is None:
                 continue
             stats["tank_seeds"] += 1
-            got = cyl.follow(ev, piece, fit, _holds_wide, (cyl.R_MAX_M, R_WIDE_M), cyl.ALONG_M)
+            got = cyl.follow(ev, piece, fit, _holds_wide, (cyl.R_MAX_M, R_WIDE_M), True)
             if got is not None:
                 axis, centre, radius, run = got
-                t = (ev.vertices[run] - centre) @ axis
-                tube = (axis, centre, radius, float(t.min()), float(t.max()))
+                tube = (axis, centre, radius, *_ends(ev.vertices[run] - centre, axis))
                 if not any(cyl._same(tb, *tube) for tb in found):
                     found.append(tube)
             if fits >= MAX_FITS or stats["tank_seeds"] >= MAX_SEEDS:
