@@ -14,8 +14,9 @@ Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
    ray crosses are closed (:mod:`flexdrake.environment.shadow`), and flat faces sampled
    too sparsely to triangulate (scan lines 10-30 cm apart at grazing incidence) are laid
    on their planes where no ray crosses them (:mod:`flexdrake.environment.sparse`), and the
-   pipes round the holes left (a thin pipe's grazing flanks) are laid on their fitted
-   cylinders where no ray crosses them (:mod:`flexdrake.environment.cylinders`);
+   pipes and tanks round the holes left (their grazing flanks) are laid on their fitted
+   cylinders where no ray crosses them (:mod:`flexdrake.environment.cylinders`,
+   :mod:`flexdrake.environment.tanks`);
 6. ``simplify``: quadric decimation to the preset's face and vertex budget, when over it;
 7. ``deviation``: distances of (a random sample of) the cleaned input points to the output
    mesh (outliers and points merged by the voxels included; a point over a hole is measured to
@@ -68,7 +69,8 @@ class MeshResult(Result):
         :func:`flexdrake.environment.shadow.close_shadows`), the sparse faces'
         (``sparse_sets``, ``sparse_patches``, ``sparse_faces``; see
         :func:`flexdrake.environment.sparse.sparse_patches`), the laid pipes'
-        (``cylinder_seeds``, ``cylinder_tubes``, ``cylinder_faces``; see
+        (``cylinder_seeds``, ``cylinder_tubes``, ``cylinder_faces``, ``cylinder_s``) and
+        tanks' (``tank_seeds``, ``tank_tubes``, ``tank_faces``, ``tank_s``; see
         :func:`flexdrake.environment.cylinders.cylinder_fillings`),
         ``timings_s`` (per stage) and ``total_s``
     mesh : trimesh.Trimesh (metres), empty when status is not ok (not in :meth:`to_dict`)
