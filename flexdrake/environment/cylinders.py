@@ -390,14 +390,14 @@ def _holds(vertices, normals, run, axis, centre, radius, inside, shell, wide=Fal
     return len(bins) >= DENSE * ((t1 - t0) / ALONG_M)
 
 
-def _on_tube(tube, points: np.ndarray) -> bool:
+def _on_tube(tube, points: np.ndarray, slack: float = 1.0) -> bool:
     """Whether all ``points`` (m, 3) lie on ``tube`` (axis, centre, radius, t0, t1): within
-    the fit's tolerance of its surface, between its ends."""
+    ``slack`` times the fit's tolerance of its surface, between its ends."""
     axis, centre, radius, t0, t1 = tube
     d = points - centre
     t = d @ axis
     rr = np.linalg.norm(d - np.outer(t, axis), axis=1)
-    tol = fit_tol(radius)
+    tol = slack * fit_tol(radius)
     return bool(((np.abs(rr - radius) <= tol) & (t >= t0 - tol) & (t <= t1 + tol)).all())
 
 

@@ -159,8 +159,8 @@ def tank_tubes(ev: cyl.Evidence, loops, tubes, stats) -> list:
             continue  # a hole in a flat face
         for piece in _pieces(lp):
             pv = ev.vertices[piece]
-            if any(cyl._on_tube(tb, pv[:1]) and cyl._on_tube(tb, pv) for tb in tubes + found):
-                continue
+            if any(cyl._on_tube(tb, pv[:1], 2) and cyl._on_tube(tb, pv, 2) for tb in tubes + found):
+                continue  # on a pipe or a tank laid (a rim within twice the tolerance, as a seed's)
             fits += 1
             fit = _fit_wide(ev, piece)
             if fit is None:
