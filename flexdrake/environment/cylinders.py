@@ -73,6 +73,9 @@ RINGS = 3
 ARC_DEG = 60.0
 #: The vertices' normals lie within this of the radial direction, degrees.
 NORMAL_DEG = 30.0
+#: A tank's seed's vertices bend away from their chord by over this many tolerances
+#: (:func:`_bends`).
+BEND = 2.0
 #: The normals spread round the axis by at least this (their second principal spread),
 #: degrees: a plane's normals do not.
 SPREAD_DEG = 25.0
@@ -218,13 +221,30 @@ def refine_cylinder(points: np.ndarray, axis, centre, radius: float, rounds: int
     return a, c, float(r)
 
 
-def _fit_loop(vertices, normals, faces, vf, lp):
+def _span(q: np.ndarray, sel: np.ndarray) -> float:
+    """The arc (radians) round the axis that the points ``q[sel]`` ((m, 2) across it, from
+    it) cover: the circle less its widest gap between them."""
+    ang = np.sort(np.arctan2(q[sel, 1], q[sel, 0]))
+    return float(2 * np.pi - np.diff(np.r_[ang, ang[0] + 2 * np.pi]).max()) if len(ang) else 0.0
+
+
+def _bends(q: np.ndarray, radius: float, sel: np.ndarray) -> bool:
+    """Whether the arc of the points ``q[sel]`` round the circle of ``radius`` bends away
+    from its chord by over ``BEND`` tolerances (a plane's points could not all lie within
+    the tolerance of it)."""
+    return radius * (1.0 - np.cos(min(_span(q, sel), np.pi) / 2)) > BEND * fit_tol(radius)
+
+
+def _fit_loop(vertices, normals, faces, vf, lp, r_lim=(R_MIN_M, R_MAX_M), wide=False):
     """The cylinder of loop ``lp`` (vertex ids) fitted to its vertices and the rings of
     faces round it (``RINGS``), or None (module docstring): the axis square to the faces'
-    normals, then the circle through the vertices across it, fitted again to the vertices
-    the first circle holds (within the tolerance), which must be at least ``INLIERS`` of
-    them, hold every vertex of the loop, cover ``ARC_DEG`` round the axis and mostly face
-    away from it."""
+    normals, then the circle through the vertices across it (radius within ``r_lim``),
+    fitted again to the vertices the first circle holds (within the tolerance), which must
+    be at least ``INLIERS`` of them, hold every vertex of the loop, cover ``ARC_DEG`` round
+    the axis and mostly face away from it. ``wide``: a tank's seed
+    (:mod:`flexdrake.environment.tanks`): no bound on the normals' spread, the loop's
+    vertices within twice the tolerance (a rim at grazing incidence), and the vertices'
+    arc bent by over ``BEND`` tolerances (:func:`_bends`) rather than ``ARC_DEG`` long."""
     ring = lp
     for _ in range(RINGS):
         ring = _ring(faces, vf, ring)
@@ -236,18 +256,18 @@ def _fit_loop(vertices, normals, faces, vf, lp):
     if fit is None:
         return None
     axis, _, _, spread = fit
-    if spread < np.sin(np.radians(SPREAD_DEG) / 2):
+    if spread < np.sin(np.radians(SPREAD_DEG) / 2) and not wide:
         return None
     e1, e2 = plane_axes(axis)
     xy = np.stack([p @ e1, p @ e2], axis=1)
     circ = fit_circle(xy)
-    if circ is None or not (R_MIN_M <= circ[1] <= R_MAX_M):
+    if circ is None or not (r_lim[0] <= circ[1] <= r_lim[1]):
         return None
-    first = np.abs(np.linalg.norm(xy - circ[0], axis=1) - circ[1])
-    if (first <= 2 * fit_tol(circ[1])).mean() < 0.5:
-        return None  # not near a cylinder about this axis
+    first = np.abs(np.linalg.norm(xy - circ[0], axis=1) - circ[1]) <= 2 * fit_tol(circ[1])
+    if first.mean() < 0.5 or (wide and not _bends(xy - circ[0], circ[1], first)):
+        return None  # not near a cylinder about this axis (or as flat as a plane)
     axis, c3, radius = refine_cylinder(p, axis, circ[0][0] * e1 + circ[0][1] * e2, circ[1])
-    if not (R_MIN_M <= radius <= R_MAX_M):
+    if not (r_lim[0] <= radius <= r_lim[1]):
         return None
     e1, e2 = plane_axes(axis)
     tol = fit_tol(radius)
@@ -255,11 +275,10 @@ def _fit_loop(vertices, normals, faces, vf, lp):
     rr = np.linalg.norm(q, axis=1)
     inl = np.abs(rr - radius) <= tol
     on_loop = np.isin(ring, lp)
-    if inl.sum() < INLIERS * len(ring) or not inl[on_loop].all():
+    rim = np.abs(rr[on_loop] - radius) <= (2 if wide else 1) * tol
+    if inl.sum() < INLIERS * len(ring) or not rim.all():
         return None
-    ang = np.sort(np.arctan2(q[inl, 1], q[inl, 0]))
-    gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
-    if 2 * np.pi - gaps.max() < np.radians(ARC_DEG):
+    if not (_bends(q, radius, inl) if wide else _span(q, inl) >= np.radians(ARC_DEG)):
         return None
     radial = np.c_[q, np.zeros(len(q))] / np.maximum(rr, 1e-12)[:, None]
     n2 = np.stack([n @ e1, n @ e2, n @ axis], axis=1)

@@ -14,22 +14,24 @@ cap's holes round it (a loop of hundreds of edges round several surfaces).
 
 :func:`tank_tubes` seeds from the same loops, longest first, each whole and, when it is
 longer than ``PIECE_EDGES`` edges, cut into pieces of that many (the stretch of a joined
-loop that runs along the tank): the cylinder through the vertices of ``RINGS`` rings of
-faces round it (:func:`flexdrake.environment.cylinders.fit_cylinder`, ``fit_circle``,
-``refine_cylinder``), kept when its radius is ``R_MAX_M`` .. ``R_WIDE_M``, it holds
-``INLIERS`` of the vertices within the tolerance
+loop that runs along the tank), fitted as the pipes' are
+(:func:`flexdrake.environment.cylinders._fit_loop` with ``wide``: the cylinder through
+the vertices of ``RINGS`` rings of faces round it), kept when its radius is ``R_MAX_M`` ..
+``R_WIDE_M``, it holds ``INLIERS`` of the vertices within the tolerance
 (:func:`flexdrake.environment.cylinders.fit_tol`: the noise, or 1 % of the radius, a
 shell's out-of-roundness) and all of the piece's within twice that (a rim seen at grazing
-incidence), their arc round the axis bends away from its chord by over
-``BEND`` tolerances (a plane's points could not lie within the tolerance of it: the
-evidence that the surface is curved, whatever the radius) and their normals face away from
-the axis. Then the pipes' run (:func:`flexdrake.environment.cylinders.follow`) and
-checks, with the counts of surface just inside and outside taken ``ALONG_M`` in from the
-run's ends and no bound on the run's length but ``TUBE_MIN_M``: covered round it by
-``TUBE_ARC_DEG`` without a gap, normals facing away, held all along. At most
-``MAX_SEEDS`` seeds are grown. The cylinder stage lays each tank whole between the ends of
-its run and keeps its faces by the pipes' ray rules (a face crossed by a scanner ray is
-dropped; the reach bound); the caps are the other stages'.
+incidence), their arc round the axis bends away from its chord by over ``BEND``
+tolerances (a plane's points could not lie within the tolerance of it: the evidence that
+the surface is curved, whatever the radius) and their normals face away from the axis.
+Then the pipes' run (:func:`flexdrake.environment.cylinders.follow` with ``wide``: a
+stretch of ``ALONG_M`` covering under TUBE_ARC_DEG / 2 round it is a gap, and the surface
+just inside and outside is counted ``ALONG_M`` in from the run's ends) and checks, with no
+bound on the run's length but ``TUBE_MIN_M``: covered round it by ``TUBE_ARC_DEG`` without
+a gap, normals facing away, held all along; its ends where it still covers TUBE_ARC_DEG /
+2 (:func:`_ends`). At most ``MAX_FITS`` fits and ``MAX_SEEDS`` seeds grown. The cylinder
+stage lays each tank whole between its ends and keeps its faces by the pipes' ray rules
+(:mod:`flexdrake.environment.laying`: a face crossed by a scanner ray is dropped; the
+reach bound); the caps are the other stages'.
 """
 
 from __future__ import annotations
@@ -41,72 +43,14 @@ from flexdrake.environment.planes import plane_axes
 
 #: The widest cylinder fitted, metres (radius).
 R_WIDE_M = 1.5
+#: The radii of the tanks, metres.
+WIDE = (cyl.R_MAX_M, R_WIDE_M)
 #: A loop longer than this many edges is tried in pieces of this many too.
 PIECE_EDGES = 24
-#: The arc of a seed's vertices round the axis bends away from its chord by at least this
-#: many times the fit's tolerance.
-BEND = 2.0
 #: At most this many seeds are grown.
 MAX_SEEDS = 6
 #: At most this many loops or pieces are fitted (the time bound: 1-3 ms each).
 MAX_FITS = 400
-
-
-def _fit_wide(ev: cyl.Evidence, piece: np.ndarray):
-    """The cylinder (axis, centre, radius) of the loop or piece of a loop ``piece`` (vertex
-    ids), fitted to the vertices of ``RINGS`` rings of faces round it, or None (module
-    docstring)."""
-    ring = piece
-    for _ in range(cyl.RINGS):
-        ring = cyl._ring(ev.faces, ev.vf, ring)
-    p, n = ev.vertices[ring], ev.vn[ring]
-    use = np.linalg.norm(n, axis=1) > 0.5
-    if use.sum() < 12:
-        return None
-    fit = cyl.fit_cylinder(p[use], n[use])
-    if fit is None:
-        return None
-    axis = fit[0]
-    e1, e2 = plane_axes(axis)
-    xy = np.stack([p @ e1, p @ e2], axis=1)
-    circ = cyl.fit_circle(xy)
-    if circ is None or not (cyl.R_MAX_M < circ[1] <= R_WIDE_M):
-        return None
-    if not _bent(xy - circ[0], circ[1], 0.5, 2.0):
-        return None  # not near a cylinder about this axis, or as flat as a plane
-    c3 = circ[0][0] * e1 + circ[0][1] * e2
-    axis, c3, radius = cyl.refine_cylinder(p, axis, c3, circ[1])
-    if not (cyl.R_MAX_M < radius <= R_WIDE_M):
-        return None
-    tol = cyl.fit_tol(radius)
-    e1, e2 = plane_axes(axis)
-    q = np.stack([(p - c3) @ e1, (p - c3) @ e2], axis=1)
-    rr = np.linalg.norm(q, axis=1)
-    inl = np.abs(rr - radius) <= tol
-    rim = np.isin(ring, piece)  # the hole's rim, seen at grazing incidence: noisier
-    if inl.sum() < cyl.INLIERS * len(ring) or (np.abs(rr[rim] - radius) > 2 * tol).any():
-        return None
-    if not _bent(q, radius, 0.0):
-        return None  # no more bent than a plane's points could be
-    radial = np.c_[q, np.zeros(len(q))] / np.maximum(rr, 1e-12)[:, None]
-    n2 = np.stack([n @ e1, n @ e2, n @ axis], axis=1)
-    if np.median(np.einsum("ij,ij->i", radial[inl & use], n2[inl & use])) < 0.5:
-        return None  # the inside of a curved wall
-    centre = c3 - axis * float(axis @ c3) + axis * float(np.mean(p @ axis))
-    return axis, centre, radius
-
-
-def _bent(q: np.ndarray, radius: float, share: float, slack: float = 1.0) -> bool:
-    """Whether ``share`` of the points ``q`` (m, 2, from the circle's centre) lie within
-    ``slack`` tolerances of the circle of ``radius`` and the arc they cover bends away from
-    its chord by over ``BEND`` tolerances."""
-    tol = cyl.fit_tol(radius)
-    inl = np.abs(np.linalg.norm(q, axis=1) - radius) <= slack * tol
-    if inl.mean() < share or not inl.any():
-        return False
-    ang = np.sort(np.arctan2(q[inl, 1], q[inl, 0]))
-    span = 2 * np.pi - np.diff(np.r_[ang, ang[0] + 2 * np.pi]).max()
-    return radius * (1.0 - np.cos(min(span, np.pi) / 2)) > BEND * tol
 
 
 def _holds_wide(vertices, normals, run, axis, centre, radius, inside, shell) -> bool:
@@ -162,11 +106,11 @@ def tank_tubes(ev: cyl.Evidence, loops, tubes, stats) -> list:
             if any(cyl._on_tube(tb, pv[:1], 2) and cyl._on_tube(tb, pv, 2) for tb in tubes + found):
                 continue  # on a pipe or a tank laid (a rim within twice the tolerance, as a seed's)
             fits += 1
-            fit = _fit_wide(ev, piece)
+            fit = cyl._fit_loop(ev.vertices, ev.vn, ev.faces, ev.vf, piece, WIDE, wide=True)
             if fit is None:
                 continue
             stats["tank_seeds"] += 1
-            got = cyl.follow(ev, piece, fit, _holds_wide, (cyl.R_MAX_M, R_WIDE_M), True)
+            got = cyl.follow(ev, piece, fit, _holds_wide, WIDE, True)
             if got is not None:
                 axis, centre, radius, run = got
                 tube = (axis, centre, radius, *_ends(ev.vertices[run] - centre, axis))
