@@ -146,3 +146,17 @@ def test_a_box_corner_and_a_holed_wall_get_no_tank():
     assert stats["tank_tubes"] == 0
     assert stats["cylinder_tubes"] == 0
     assert len(new_f) == 0
+
+
+def test_the_inside_of_a_round_wall_gets_no_tank():
+    # The same strips seen from inside (a round room's wall, its faces turned to the axis):
+    # the normals face the axis, not away from it.
+    verts, faces, _, _ = _tank_scan()
+    faces = faces[:, [0, 2, 1]]
+    station = CENTRE + 0.5 * LENGTH * AXIS
+    stats = {}
+    _, new_f = C.cylinder_fillings(
+        verts, faces, np.repeat(station[None], len(verts), 0), verts, 0.02, stats
+    )
+    assert stats["tank_tubes"] == 0
+    assert len(new_f) == 0
