@@ -14,10 +14,11 @@ Stages (timed one by one in ``MeshResult.stats["timings_s"]``):
    ray crosses are closed (:mod:`flexdrake.environment.shadow`), and flat faces sampled
    too sparsely to triangulate (scan lines 10-30 cm apart at grazing incidence) are laid
    on their planes where no ray crosses them (:mod:`flexdrake.environment.sparse`), and the
-   pipes round the holes left (a thin pipe's grazing flanks) are laid on their fitted
-   cylinders where no ray crosses them (:mod:`flexdrake.environment.cylinders`); last,
-   with the stations' poses, the rims whose view a nearer object cut off are carried on
-   in their plane by about a scan line (:mod:`flexdrake.environment.rims`);
+   pipes and tanks round the holes left (their grazing flanks) are laid on their fitted
+   cylinders where no ray crosses them (:mod:`flexdrake.environment.cylinders`,
+   :mod:`flexdrake.environment.tanks`); last, with the stations' poses, the rims whose
+   view a nearer object cut off are carried on in their plane by about a scan line
+   (:mod:`flexdrake.environment.rims`);
 6. ``simplify``: quadric decimation to the preset's face and vertex budget, when over it;
 7. ``deviation``: distances of (a random sample of) the cleaned input points to the output
    mesh (outliers and points merged by the voxels included; a point over a hole is measured to
@@ -71,8 +72,11 @@ class MeshResult(Result):
         :func:`flexdrake.environment.shadow.close_shadows`), the sparse faces'
         (``sparse_sets``, ``sparse_patches``, ``sparse_faces``; see
         :func:`flexdrake.environment.sparse.sparse_patches`), the laid pipes'
-        (``cylinder_seeds``, ``cylinder_tubes``, ``cylinder_faces``; see
-        :func:`flexdrake.environment.cylinders.cylinder_fillings`),
+        (``cylinder_seeds``, ``cylinder_tubes``, ``cylinder_faces``, ``cylinder_s``) and
+        tanks' (``tank_seeds``, ``tank_tubes``, ``tank_faces``, ``tank_s``; see
+        :func:`flexdrake.environment.cylinders.cylinder_fillings`), the rims carried on
+        (``rim_edges``, ``rim_faces``, ``rim_s``; see
+        :func:`flexdrake.environment.rims.rim_extensions`),
         ``timings_s`` (per stage) and ``total_s``
     mesh : trimesh.Trimesh (metres), empty when status is not ok (not in :meth:`to_dict`)
 
