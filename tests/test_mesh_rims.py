@@ -51,7 +51,8 @@ def _covered(v, f, new_v, new_f, points):
 
     allv = np.r_[v, new_v]
     mesh = trimesh.Trimesh(allv, new_f, process=False)
-    t = Q.cast(Q.raycaster(mesh), points + [0.0, 0.0, 0.5], np.tile([0.0, 0.0, -1.0], (len(points), 1)))
+    up = np.array([0.0, 0.0, 0.5])
+    t = Q.cast(Q.raycaster(mesh), points + up, np.tile(-up / 0.5, (len(points), 1)))
     return np.isfinite(t) & (np.abs(t - 0.5) < 1e-4)
 
 
@@ -110,7 +111,7 @@ def test_a_strip_a_ray_crosses_is_not_laid():
 @pytest.mark.parametrize("stations", [np.zeros((0, 3)), np.zeros((R.MAX_STATIONS + 1, 3))])
 def test_without_known_stations_nothing_is_carried_on(stations):
     v, f = _with_occluder(*_wall())
-    new_v, new_f, stats = _run(v, f, stations=stations, n_wall=len(v) - 4)
+    _, new_f, stats = _run(v, f, stations=stations, n_wall=len(v) - 4)
     assert len(new_f) == 0 and stats["rim_faces"] == 0
 
 
