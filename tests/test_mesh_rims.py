@@ -108,6 +108,21 @@ def test_a_strip_a_ray_crosses_is_not_laid():
     assert cov[(probe_y < 0.35) | (probe_y > 0.65)].all()
 
 
+def test_a_station_behind_that_sees_through_keeps_the_rim_open():
+    # A second station behind the wall (z < 0) looks past its east edge, where it would have
+    # seen a surface from the back: a doorway's jamb, not a shadow.
+    v, f = _with_occluder(*_wall())
+    behind = np.array([[1.3, 0.5, -1.5]])
+    new_v, _, _ = _run(v, f, stations=np.r_[STATION, behind], n_wall=len(v) - 4)
+    assert not (new_v[:, 0] > 1.0 + 1e-9).any()
+    # With a slab behind as well (between that station and the strip), it is laid again.
+    n = len(v)
+    q = np.array([[0.85, -0.5, -0.3], [1.6, -0.5, -0.3], [1.6, 1.5, -0.3], [0.85, 1.5, -0.3]])
+    v2, f2 = np.r_[v, q], np.r_[f, np.array([[n, n + 1, n + 2], [n, n + 2, n + 3]])]
+    new_v, _, _ = _run(v2, f2, stations=np.r_[STATION, behind], n_wall=len(v) - 4)
+    assert (new_v[:, 0] > 1.0 + 1e-9).sum() > 40
+
+
 @pytest.mark.parametrize("stations", [np.zeros((0, 3)), np.zeros((R.MAX_STATIONS + 1, 3))])
 def test_without_known_stations_nothing_is_carried_on(stations):
     v, f = _with_occluder(*_wall())

@@ -14,12 +14,13 @@ its faces, outwards and square to its rim, by ``EXTEND`` times the rim's own edg
 most ``WIDTH_MAX_M``): a strip of two faces per edge, their new vertices shared along the
 rim. A strip is kept only when the scan says the surface went on there:
 
-1. *cut off*: from each station in front of it, the line of sight to the strip's far edge
-   meets the mesh first, at least ``OFF_M`` in front of the surface's plane. An occluder
+1. *cut off*: from each station the line of sight to the strip's far edge meets the mesh
+   first, at least ``OFF_M`` off the surface's plane on the station's side. An occluder
    stood between: the station could not have seen the surface beyond its last line, so
    missing returns there say nothing. Where instead a station's view of the far edge is
-   clear, the surface would have returned there had it gone on: the rim is a real edge (a
-   box's corner, a door jamb, the end of a wall), and the strip is not laid;
+   clear, the surface would have returned there had it gone on (from its front; or from
+   its back, for a station behind it that looks through a doorway): the rim is a real
+   edge (a box's corner, a door jamb, the end of a wall), and the strip is not laid;
 2. *not crossed*: no scanner ray crosses its faces before its last ``margin_m``.
 
 Without the stations' poses (a PLY) nothing is carried on: which view was cut off is not
@@ -179,27 +180,26 @@ def rim_extensions(
 
 
 def _cut_off(vertices, faces, stations, far, n_e) -> np.ndarray:
-    """(e,) bool: from every station in front of the plane (normal ``n_e``) through the far
-    points ``far`` (e, 3), the line of sight meets the mesh first, ``OFF_M`` or more in
-    front of that plane."""
+    """(e,) bool: from every station the line of sight to the far points ``far`` (e, 3)
+    meets the mesh first, ``OFF_M`` or more off the plane (normal ``n_e``) on the station's
+    side: in front of it for a station in front, behind it for one behind (which would have
+    seen a surface there from its back, through a doorway say)."""
     import open3d as o3d
 
     rcs = _scene(vertices, faces)
     ok = np.ones(len(far), dtype=bool)
-    front_any = np.zeros(len(far), dtype=bool)
     for s in stations:
         v = far - s
         dist = np.linalg.norm(v, axis=1)
-        front = np.einsum("ij,ij->i", s - far, n_e) > 0.0
-        idx = np.flatnonzero(front & ok)
-        front_any |= front
+        side = np.sign(np.einsum("ij,ij->i", s - far, n_e))
+        idx = np.flatnonzero(ok)
         if len(idx) == 0:
-            continue
+            break
         rays = np.empty((len(idx), 6), np.float32)
         rays[:, :3] = s
-        rays[:, 3:] = v[idx] / dist[idx, None]
+        rays[:, 3:] = v[idx] / np.maximum(dist[idx], 1e-12)[:, None]
         t = rcs.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
         hit_p = s + np.minimum(t, dist[idx])[:, None] * rays[:, 3:].astype(float)
-        off = np.einsum("ij,ij->i", hit_p - far[idx], n_e[idx])
+        off = side[idx] * np.einsum("ij,ij->i", hit_p - far[idx], n_e[idx])
         ok[idx] = (t < dist[idx]) & (off > OFF_M)
-    return ok & front_any
+    return ok
