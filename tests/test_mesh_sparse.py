@@ -326,7 +326,8 @@ def test_pieces_of_curved_surfaces_make_no_patch(monkeypatch):
     nv, _ = sparse.sparse_patches(v2, cf, n2, o2, e2, 0.02, CELL, len(v2), stats)
     assert len(nv) == 0
     # The same cap on a plane (the points around it flat): a set of its own, besides the
-    # loose points'.
+    # loose points' (when it does not take them in: ``GROW_M`` 0).
+    monkeypatch.setattr(sparse, "GROW_M", 0.0)
     flat = np.column_stack([v2[:, 0], v2[:, 1], np.full(len(v2), r)])
     nf = np.tile([0.0, 0.0, 1.0], (len(v2), 1))
     above = np.tile([0.0, 0.0, 3.0], (len(v2), 1))

@@ -98,6 +98,14 @@ ISLAND_MIN = 2 * planes.MIN_RUN
 #: of a pipe of 14 cm radius 12 cm wide turns by 50 degrees, of a tank's side of 0.48 m
 #: 28 cm wide by 34; a scan line's faces deviate by its noise over the lines' spacing).
 ISLAND_DEG = 0.5 * NORMAL_DEG
+#: A flat set takes in the loose points on its plane reached from it in steps of this,
+#: metres (:func:`_grown`).
+GROW_M = CLOSE_M
+#: Holes of a patch's closed cells (enclosed by them) up to this wide are filled, metres.
+HOLE_M = 1.5 * CLOSE_M
+#: A set's points lie on scan lines when the steps to their nearest neighbours run this
+#: many times more along one direction than across it (second moments).
+LINES = 4.0
 
 
 def _voxel_reps(p: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
@@ -188,6 +196,36 @@ def _set_normals(p: np.ndarray, n: np.ndarray, reps=None) -> np.ndarray:
     return out
 
 
+def _grown(c, normal, pts, cand_p, cand_n, free):
+    """The indices of the candidates ``cand_p`` (k, 3) (loose points with unit normals
+    ``cand_n`` (k, 3), ``free`` (k,) bool those not yet taken) on the plane (``c``,
+    ``normal``) of a flat set with points ``pts`` (m, 3) that are reached from it in steps
+    of at most ``GROW_M`` over points on the plane: within ``FLAT_TOL_M`` of it, their
+    normals within ``NORMAL_DEG`` of its.
+
+    The linking (``LINK_M``) joins a grazing face's scan lines where they come within it;
+    farther along the face the lines are farther apart (the spacing grows as
+    1 / cos(incidence)) and, at 80-87 degrees, broken by the lost returns, so their points
+    fall into sets too small and too narrow to be flat sets of their own. On the plane a
+    set has found they are its own further lines."""
+    from scipy.spatial import cKDTree
+
+    on = free & (np.abs((cand_p - c) @ normal) <= FLAT_TOL_M)
+    on &= np.abs(cand_n @ normal) >= np.cos(np.radians(NORMAL_DEG))
+    cand = np.flatnonzero(on)
+    if len(cand) == 0:
+        return cand
+    tree = cKDTree(cand_p[cand])
+    reached = np.zeros(len(cand), dtype=bool)
+    front = pts
+    while len(front):
+        hit = np.unique(np.concatenate(tree.query_ball_point(front, GROW_M)).astype(np.int64))
+        hit = hit[~reached[hit]]
+        reached[hit] = True
+        front = cand_p[cand[hit]]
+    return cand[reached]
+
+
 def _plane(p: np.ndarray, n: np.ndarray):
     """(centre (3,), unit normal (3,), inliers (m,) bool) of the points ``p`` (m, 3): the
     least-squares plane of those within ``FLAT_TOL_M`` of it (twice refitted), when they
@@ -243,9 +281,43 @@ def _close_along(grid: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return out
 
 
-def _patch(c, normal, pts, cell_m: float):
+def _filled(grid: np.ndarray, width: float) -> np.ndarray:
+    """``grid`` (a, b) bool with its holes (empty regions it encloses) filled where the
+    widest disc in them is at most ``width`` cells across."""
+    from scipy import ndimage
+
+    holes = ndimage.binary_fill_holes(grid) & ~grid
+    if not holes.any():
+        return grid
+    label, k = ndimage.label(holes)
+    across = 2.0 * ndimage.maximum(
+        ndimage.distance_transform_edt(holes), label, np.arange(1, k + 1)
+    )
+    fill = np.r_[False, np.asarray(across) <= width]
+    return grid | fill[label]
+
+
+def _line_angle(xy: np.ndarray):
+    """The angle (radians, in the plane's axes) of the scan lines the points ``xy`` (k, 2)
+    lie on: the principal direction of the steps to each point's nearest neighbour, when
+    they mostly run one way (eigenvalues ``LINES`` to 1 at least); else None."""
+    from scipy.spatial import cKDTree
+
+    if len(xy) < MIN_POINTS:
+        return None
+    _, j = cKDTree(xy).query(xy, k=2)
+    d = xy[j[:, 1]] - xy
+    lam, vec = np.linalg.eigh(d.T @ d)
+    if lam[1] < LINES * max(lam[0], 1e-30):
+        return None
+    return float(np.arctan2(vec[1, 1], vec[0, 1]))
+
+
+def _patch(c, normal, pts, cell_m: float, own: int | None = None):
     """The :class:`planes.Patch` on the plane (``c``, ``normal``) of the cells holding the
-    points ``pts`` (k, 3), closed over gaps up to ``CLOSE_M``; None when empty or too big."""
+    points ``pts`` (k, 3), closed over gaps up to ``CLOSE_M``, also along the scan lines
+    the first ``own`` of them (the set's own points; all when None) lie on; None when
+    empty or too big."""
     u, w = planes.plane_axes(normal)
     xy = np.c_[(pts - c) @ u, (pts - c) @ w]
     r = int(np.ceil(0.5 * CLOSE_M / cell_m))
@@ -263,12 +335,21 @@ def _patch(c, normal, pts, cell_m: float):
     # bay at each end). First the gaps along the lines (up to two linking voxels), then
     # across them.
     grid = _close_disc(grid, int(np.ceil(LINK_VOXEL_M / cell_m)))
-    closed = _close_disc(grid, r)
     t = np.arange(-r, r + 1)
-    for ang in np.radians(np.arange(DIRECTIONS) * 180.0 / DIRECTIONS):
+
+    def segment(ang):
         seg = np.c_[np.rint(r + t * np.cos(ang)), np.rint(r + t * np.sin(ang))].astype(int) - r
-        closed |= _close_along(grid, np.unique(seg, axis=0))
-    grid = closed | grid
+        return np.unique(seg, axis=0)
+
+    along = _line_angle(xy[:own])
+    if along is not None:
+        # The returns a grazing line lost (most of them at 80-87 degrees), bridged along
+        # it as far as across: else two neighbouring lines seldom hold points abreast.
+        grid = _close_along(grid, segment(along))
+    closed = _close_disc(grid, r)
+    for ang in np.radians(np.arange(DIRECTIONS) * 180.0 / DIRECTIONS):
+        closed |= _close_along(grid, segment(ang))
+    grid = _filled(closed | grid, HOLE_M / cell_m)
     cells = np.argwhere(grid)
     if len(cells) == 0 or len(cells) > MAX_CELLS:
         return None
@@ -375,17 +456,30 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
         label = _components(vertices[idx], nrm, reps)
         counts = np.bincount(label)
         for k in np.flatnonzero(counts >= MIN_POINTS):
-            here = label == k
-            sets.append((vertices[idx[here]], nrm[here], False))
+            here = np.flatnonzero(label == k)
+            sets.append((vertices[idx[here]], nrm[here], here))
+    else:
+        idx, nrm = idx[:0], np.empty((0, 3))
+    free = np.ones(len(idx), dtype=bool)  # the loose points no flat set has taken
     found = []
     for pos, nrm_s, piece in sets:
+        if piece is not True:
+            piece = piece[free[piece]]  # less what a set before it took in
+            if len(piece) < MIN_POINTS:
+                continue
+            pos, nrm_s = vertices[idx[piece]], nrm[piece]
         plane = _plane(pos, nrm_s)
         if plane is None:
             continue
         c, normal, inl = plane
-        if piece and np.abs(nrm_s @ normal).min() < np.cos(np.radians(ISLAND_DEG)):
+        if piece is True and np.abs(nrm_s @ normal).min() < np.cos(np.radians(ISLAND_DEG)):
             continue  # a piece of a curved surface (a pipe's, a tank's side), not flat
         pts = pos[inl]
+        if piece is not True:
+            free[piece[inl]] = False
+        more = _grown(c, normal, pts, vertices[idx], nrm, free)
+        free[more] = False
+        pts = np.concatenate([pts, vertices[idx[more]]])
         # The mesh's vertices on the plane beside the set (the outer lines, meshed with
         # the surfaces beside them): within BESIDE_M of one of its points, the widest gap
         # the closing fills (a gap to a meshed line is one too).
@@ -396,7 +490,7 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
         if len(box):
             d, _ = cKDTree(pts).query(vertices[box], distance_upper_bound=BESIDE_M)
             near = np.isfinite(d)
-        if piece and off.any():
+        if piece is True and off.any():
             # A piece of a curved surface (a sphere's, a large tank's) goes on beside it
             # bending off its plane, its normals near the plane's; a flat face ends at the
             # surfaces it meets (at an angle to it). Most points beside it off its plane
@@ -404,8 +498,9 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
             facing = np.abs(normals[box] @ normal) >= np.cos(np.radians(NORMAL_DEG))
             if (near & off & facing).sum() > (near & ~off).sum():
                 continue
+        own = len(pts)
         pts = np.concatenate([pts, vertices[box[near & ~off]]])
-        pt = _patch(c, normal, pts, cell_m)
+        pt = _patch(c, normal, pts, cell_m, own)
         if pt is not None:
             found.append(pt)
     stats["sparse_sets"] = len(found)
