@@ -300,7 +300,8 @@ def _filled(grid: np.ndarray, width: float) -> np.ndarray:
 def _line_angle(xy: np.ndarray):
     """The angle (radians, in the plane's axes) of the scan lines the points ``xy`` (k, 2)
     lie on: the principal direction of the steps to each point's nearest neighbour, when
-    they mostly run one way (eigenvalues ``LINES`` to 1 at least); else None."""
+    they mostly run one way (eigenvalues ``LINES`` to 1 at least) and nine in ten of the
+    points spread ``MIN_WIDTH_M`` across it (several lines); else None."""
     from scipy.spatial import cKDTree
 
     if len(xy) < MIN_POINTS:
@@ -310,14 +311,20 @@ def _line_angle(xy: np.ndarray):
     lam, vec = np.linalg.eigh(d.T @ d)
     if lam[1] < LINES * max(lam[0], 1e-30):
         return None
+    # Several lines, not one with a stray point or two (a lone line's gaps are no lost
+    # returns between lines).
+    lo, hi = np.percentile(xy @ vec[:, 0], [5.0, 95.0])
+    if hi - lo < MIN_WIDTH_M:
+        return None
     return float(np.arctan2(vec[1, 1], vec[0, 1]))
 
 
-def _patch(c, normal, pts, cell_m: float, own: int | None = None):
+def _patch(c, normal, pts, cell_m: float, own: int | None = None, lines: int | None = None):
     """The :class:`planes.Patch` on the plane (``c``, ``normal``) of the cells holding the
     points ``pts`` (k, 3), closed over gaps up to ``CLOSE_M``, also along the scan lines
-    the first ``own`` of them (the set's own points; all when None) lie on; None when
-    empty or too big."""
+    the first ``own`` of them (the set's own and the loose points beside it; all when
+    None) lie on, as the first ``lines`` (the set's own; ``own`` when None) run; None
+    when empty or too big."""
     u, w = planes.plane_axes(normal)
     xy = np.c_[(pts - c) @ u, (pts - c) @ w]
     r = int(np.ceil(0.5 * CLOSE_M / cell_m))
@@ -341,15 +348,24 @@ def _patch(c, normal, pts, cell_m: float, own: int | None = None):
         seg = np.c_[np.rint(r + t * np.cos(ang)), np.rint(r + t * np.sin(ang))].astype(int) - r
         return np.unique(seg, axis=0)
 
-    along = _line_angle(xy[:own])
+    own = len(xy) if own is None else own
+    along = _line_angle(xy[: own if lines is None else lines])
     if along is not None:
         # The returns a grazing line lost (most of them at 80-87 degrees), bridged along
         # it as far as across: else two neighbouring lines seldom hold points abreast.
-        grid = _close_along(grid, segment(along))
+        # The set's own lines only (the mesh's vertices beside may lie on another surface
+        # that crosses the plane there).
+        mine = np.zeros_like(grid)
+        mine[ij[:own, 0], ij[:own, 1]] = True
+        mine = _close_disc(mine, int(np.ceil(LINK_VOXEL_M / cell_m)))
+        grid |= _close_along(mine, segment(along))
     closed = _close_disc(grid, r)
     for ang in np.radians(np.arange(DIRECTIONS) * 180.0 / DIRECTIONS):
         closed |= _close_along(grid, segment(ang))
-    grid = _filled(closed | grid, HOLE_M / cell_m)
+    grid = closed | grid
+    if along is not None:
+        # The holes left where neighbouring lines both lost theirs.
+        grid = _filled(grid, HOLE_M / cell_m)
     cells = np.argwhere(grid)
     if len(cells) == 0 or len(cells) > MAX_CELLS:
         return None
@@ -498,9 +514,14 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
             facing = np.abs(normals[box] @ normal) >= np.cos(np.radians(NORMAL_DEG))
             if (near & off & facing).sum() > (near & ~off).sum():
                 continue
-        own = len(pts)
-        pts = np.concatenate([pts, vertices[box[near & ~off]]])
-        pt = _patch(c, normal, pts, cell_m, own)
+        # The set's points and the loose ones beside it first (its own scan lines; a
+        # surface that crosses the plane there is meshed), then the meshed ones.
+        side = box[near & ~off]
+        side = side[np.argsort(~loose[side], kind="stable")]
+        lines = len(pts)
+        own = lines + int(loose[side].sum())
+        pts = np.concatenate([pts, vertices[side]])
+        pt = _patch(c, normal, pts, cell_m, own, lines)
         if pt is not None:
             found.append(pt)
     stats["sparse_sets"] = len(found)
