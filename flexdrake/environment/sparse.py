@@ -105,7 +105,7 @@ GROW_M = CLOSE_M
 HOLE_M = 1.5 * CLOSE_M
 #: A set's points lie on scan lines when the steps to their nearest neighbours run this
 #: many times more along one direction than across it (second moments).
-LINES = 4.0
+LINES = 3.0
 
 
 def _voxel_reps(p: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
