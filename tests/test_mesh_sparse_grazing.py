@@ -21,8 +21,10 @@ def _grazing_wall(seed=0, y_max=2.5, hole=None):
     a small meshed floor square away from it. Vertical scan lines a column step apart in
     azimuth (12 cm apart at the near end, 40 cm at the far one), a row step apart along
     them; each return kept with the probability of the virtual scanner's grazing ramp
-    (1 at 75 degrees, 0 at 87), 1 mm of noise; normals turned about their line by up to
-    60 degrees (a lone line's own PCA). ``hole`` (y0, y1, z0, z1): no return there."""
+    (1 at 75 degrees, 0 at 87), 1 mm of noise; normals turned about their line (a lone
+    line's own PCA) by up to 20 degrees, one in seven by up to 75 (room 3001's partition
+    face at 84 degrees: 85 % of its loose points' normals within 20 degrees). ``hole``
+    (y0, y1, z0, z1): no return there."""
     rng = np.random.default_rng(seed)
     d = -STATION[0]
     az = np.arange(np.arctan2(d, y_max - STATION[1]), np.arctan2(d, -STATION[1]), STEP)
@@ -43,7 +45,10 @@ def _grazing_wall(seed=0, y_max=2.5, hole=None):
         inside = (wall[:, 1] > y0) & (wall[:, 1] < y1) & (wall[:, 2] > z0) & (wall[:, 2] < z1)
         wall = wall[~inside]
     wall[:, 0] += 0.001 * rng.standard_normal(len(wall))
-    turn = np.radians(rng.uniform(-60.0, 60.0, len(wall)))
+    wide = rng.random(len(wall)) < 0.15
+    turn = np.radians(
+        np.where(wide, rng.uniform(-75.0, 75.0, len(wall)), rng.uniform(-20.0, 20.0, len(wall)))
+    )
     n = np.column_stack([-np.cos(turn), np.sin(turn), np.zeros(len(wall))])
     floor = np.array([[2.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 1.0, 0.0], [2.0, 1.0, 0.0]])
     v = np.concatenate([wall, floor])

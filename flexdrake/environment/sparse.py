@@ -517,11 +517,9 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
         # The set's points and the loose ones beside it first (its own scan lines; a
         # surface that crosses the plane there is meshed), then the meshed ones.
         side = box[near & ~off]
-        side = side[np.argsort(~loose[side], kind="stable")]
-        lines = len(pts)
-        own = lines + int(loose[side].sum())
+        own = len(pts)
         pts = np.concatenate([pts, vertices[side]])
-        pt = _patch(c, normal, pts, cell_m, own, lines)
+        pt = _patch(c, normal, pts, cell_m, own)
         if pt is not None:
             found.append(pt)
     stats["sparse_sets"] = len(found)
