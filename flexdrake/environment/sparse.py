@@ -29,6 +29,16 @@ is wider than ``LINK_M``: the lines' spacing grows as 1 / cos(incidence) along t
 lines of one set are linked where they come nearest; linking further apart would join
 sets across surfaces (the linked set must stay flat).
 
+At 80-87 degrees most returns are lost (the virtual scanner keeps a quarter to a tenth),
+so farther along such a face its lines, 30-40 cm apart, break into sets too small and too
+narrow to be flat sets of their own, and two neighbouring lines seldom hold points abreast.
+A flat set therefore takes in the loose points on its plane reached from it in steps of
+``GROW_M`` (:func:`_grown`); where its own points lie on several scan lines
+(:func:`_line_angle`), its gaps along them (the lost returns) are bridged as far as the
+gaps across (``CLOSE_M``) before the closings, and the holes the closings leave inside it
+(both neighbouring lines lost theirs) are filled up to ``HOLE_M`` wide (:func:`_filled`).
+A doorway (0.8 m and more) is wider than either, and the rays still decide.
+
 A few lines of such a face that the triangulation did join among themselves (lines 11-13
 cm apart at 83 degrees) make a small piece of the mesh apart from the surfaces beside it,
 across gaps as wide: each connected piece of ``ISLAND_MIN`` to ``ISLAND_MAX`` vertices,
@@ -319,12 +329,11 @@ def _line_angle(xy: np.ndarray):
     return float(np.arctan2(vec[1, 1], vec[0, 1]))
 
 
-def _patch(c, normal, pts, cell_m: float, own: int | None = None, lines: int | None = None):
+def _patch(c, normal, pts, cell_m: float, own: int | None = None):
     """The :class:`planes.Patch` on the plane (``c``, ``normal``) of the cells holding the
     points ``pts`` (k, 3), closed over gaps up to ``CLOSE_M``, also along the scan lines
-    the first ``own`` of them (the set's own and the loose points beside it; all when
-    None) lie on, as the first ``lines`` (the set's own; ``own`` when None) run; None
-    when empty or too big."""
+    the first ``own`` of them (the set's own; all when None) lie on, and its holes up to
+    ``HOLE_M`` wide then filled (:func:`_filled`); None when empty or too big."""
     u, w = planes.plane_axes(normal)
     xy = np.c_[(pts - c) @ u, (pts - c) @ w]
     r = int(np.ceil(0.5 * CLOSE_M / cell_m))
@@ -349,12 +358,12 @@ def _patch(c, normal, pts, cell_m: float, own: int | None = None, lines: int | N
         return np.unique(seg, axis=0)
 
     own = len(xy) if own is None else own
-    along = _line_angle(xy[: own if lines is None else lines])
+    along = _line_angle(xy[:own])
     if along is not None:
         # The returns a grazing line lost (most of them at 80-87 degrees), bridged along
         # it as far as across: else two neighbouring lines seldom hold points abreast.
-        # The set's own lines only (the mesh's vertices beside may lie on another surface
-        # that crosses the plane there).
+        # The set's own lines only (the points beside it on its plane may be another
+        # surface's, crossing the plane there).
         mine = np.zeros_like(grid)
         mine[ij[:own, 0], ij[:own, 1]] = True
         mine = _close_disc(mine, int(np.ceil(LINK_VOXEL_M / cell_m)))
@@ -514,11 +523,8 @@ def sparse_patches(vertices, faces, normals, origins, ends, margin_m, cell_m, fi
             facing = np.abs(normals[box] @ normal) >= np.cos(np.radians(NORMAL_DEG))
             if (near & off & facing).sum() > (near & ~off).sum():
                 continue
-        # The set's points and the loose ones beside it first (its own scan lines; a
-        # surface that crosses the plane there is meshed), then the meshed ones.
-        side = box[near & ~off]
-        own = len(pts)
-        pts = np.concatenate([pts, vertices[side]])
+        own = len(pts)  # the set's own points first (its scan lines), then those beside
+        pts = np.concatenate([pts, vertices[box[near & ~off]]])
         pt = _patch(c, normal, pts, cell_m, own)
         if pt is not None:
             found.append(pt)
