@@ -78,7 +78,7 @@ def test_a_wall_seen_at_grazing_incidence_is_closed_on_its_plane():
     mesh = _mesh(v, f, nv, nf)
     near = (distance(mesh, _samples(0.0, 1.2, 0.2, 2.2)) <= 0.01).mean()
     far = (distance(mesh, _samples(1.2, last, 0.2, 2.2)) <= 0.01).mean()
-    assert near >= 0.99 and far >= 0.85, (near, far)  # before: 0.93 and 0.54
+    assert near >= 0.99 and far >= 0.85, (near, far)  # main: 0.93 and 0.59; this 0.99, 0.93
     # Nothing beyond the points' outline by more than a cell and a half.
     assert nv[:, 1].max() <= last + 1.5 * CELL
     assert nv[:, 2].min() >= -1.5 * CELL and nv[:, 2].max() <= 2.4 + 1.5 * CELL
