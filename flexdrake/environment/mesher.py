@@ -42,11 +42,12 @@ from flexdrake import progress
 from flexdrake.environment import freespace, prepare
 from flexdrake.environment.allocator import keep_freed_memory
 from flexdrake.environment.config import MeshConfig
+from flexdrake.environment.crossing import aside
 from flexdrake.environment.cylinders import cylinder_fillings
 from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
 from flexdrake.environment.merge import merge_planar
-from flexdrake.environment.rims import rim_extensions, stations_of
+from flexdrake.environment.rims import occluder_scene, rim_extensions, stations_of
 from flexdrake.environment.shadow import RAY_MARGIN_M, close_shadows, patch_cell
 from flexdrake.environment.sparse import sparse_patches
 from flexdrake.environment.triangulate import triangulate
@@ -196,6 +197,10 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
         if len(new_v):
             points = np.concatenate([points, new_v])
             faces = np.concatenate([faces, added])
+        # The rims' occluders (rims.py): the mesh so far, its ray-casting tree built on a
+        # thread of its own while the pipes are laid.
+        poses = prep.stations is not None and len(prep.stations) > 0
+        occluders = aside(occluder_scene, points, faces) if poses else None
         # Then the pipes round the holes, on their fitted cylinders (cylinders.py).
         tc = time.perf_counter()
         new_v, added = cylinder_fillings(
@@ -214,7 +219,10 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
         stats["cylinder_s"] = time.perf_counter() - tc
         # Last, the rims of shadows carried on to where the views were cut off (rims.py).
         tc = time.perf_counter()
-        if prep.stations is not None and len(prep.stations):
+        if poses:
+            scenes = [occluders.result()]
+            if len(added):
+                scenes.append(occluder_scene(points, added))  # the pipes just laid
             new_v, added = rim_extensions(
                 points,
                 faces,
@@ -226,6 +234,7 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
                 prep.hood.dist[:, min(5, prep.hood.dist.shape[1] - 1)],
                 spacing,
                 prep.normals,
+                scenes,
             )
             if len(added):
                 points = np.concatenate([points, new_v])

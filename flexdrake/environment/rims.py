@@ -72,6 +72,7 @@ def rim_extensions(
     spacing: np.ndarray,
     default_spacing: float,
     point_normals: np.ndarray | None = None,
+    scenes: list | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The strips along the mesh's rims that the stations' views say go on.
 
@@ -84,6 +85,8 @@ def rim_extensions(
     default_spacing : float, metres, the spacing at the vertices the fillings laid
     point_normals : (p, 3) float, unit: the scan's normals at its points (their local
         plane, steadier at a rim than the faces'); the faces' elsewhere
+    scenes : :func:`occluder_scene` s whose faces together are ``faces`` (built ahead, on a
+        thread of its own); None: one built here
 
     Returns (new vertices (k, 3) float, numbered from ``len(vertices)``; new faces (m, 3)
     int). Sets ``stats["rim_edges"]`` (boundary edges tried) and ``stats["rim_faces"]``.
@@ -155,7 +158,9 @@ def rim_extensions(
     far = 0.5 * (new_p[a2] + new_p[b2])
 
     # 1. cut off: every station in front of the strip sees something else first.
-    cut = _cut_off(vertices, faces, stations, far, n_e)
+    if scenes is None:
+        scenes = [occluder_scene(vertices, faces)]
+    cut = _cut_off(scenes, stations, far, n_e)
     a, b, a2, b2 = a[cut], b[cut], a2[cut], b2[cut]
     if len(a) == 0:
         return empty
@@ -179,14 +184,24 @@ def rim_extensions(
     return pts[used2], renum2[f]
 
 
-def _cut_off(vertices, faces, stations, far, n_e) -> np.ndarray:
-    """(e,) bool: from every station the line of sight to the far points ``far`` (e, 3)
-    meets the mesh first, ``OFF_M`` or more off the plane (normal ``n_e``) on the station's
-    side: in front of it for a station in front, behind it for one behind (which would have
-    seen a surface there from its back, through a doorway say)."""
+def occluder_scene(vertices: np.ndarray, faces: np.ndarray):
+    """An Open3D RaycastingScene of ``faces`` (f, 3) int of ``vertices`` (n, 3) float, metres,
+    its tree built (one ray cast: 0.7 s at 7.5 x 10^5 faces, which the mesher spends on a
+    thread of its own while the pipes are laid)."""
     import open3d as o3d
 
     rcs = _scene(vertices, faces)
+    rcs.cast_rays(o3d.core.Tensor(np.zeros((1, 6), np.float32)))
+    return rcs
+
+
+def _cut_off(scenes, stations, far, n_e) -> np.ndarray:
+    """(e,) bool: from every station the line of sight to the far points ``far`` (e, 3)
+    meets the mesh (the ``scenes`` together) first, ``OFF_M`` or more off the plane (normal
+    ``n_e``) on the station's side: in front of it for a station in front, behind it for one
+    behind (which would have seen a surface there from its back, through a doorway say)."""
+    import open3d as o3d
+
     ok = np.ones(len(far), dtype=bool)
     for s in stations:
         v = far - s
@@ -198,7 +213,9 @@ def _cut_off(vertices, faces, stations, far, n_e) -> np.ndarray:
         rays = np.empty((len(idx), 6), np.float32)
         rays[:, :3] = s
         rays[:, 3:] = v[idx] / np.maximum(dist[idx], 1e-12)[:, None]
-        t = rcs.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
+        ray_t = o3d.core.Tensor(rays)
+        t = np.min([sc.cast_rays(ray_t)["t_hit"].numpy() for sc in scenes], axis=0)
+        t = t.astype(float)
         hit_p = s + np.minimum(t, dist[idx])[:, None] * rays[:, 3:].astype(float)
         off = side[idx] * np.einsum("ij,ij->i", hit_p - far[idx], n_e[idx])
         ok[idx] = (t < dist[idx]) & (off > OFF_M)
