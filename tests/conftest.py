@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -61,3 +62,20 @@ def _wavy_prepared(n: int):
 def wavy_prepared():
     """The function n -> :func:`_wavy_prepared` (a module-scoped fixture picks its size)."""
     return _wavy_prepared
+
+
+def _closes(verts, faces, new_v, new_f, samples, tol_m: float = 0.01):
+    """The share of ``samples`` (k, 3) within ``tol_m`` of the mesh (verts, faces) before and
+    after the new vertices and faces ``new_v``, ``new_f`` are added: (before, after)."""
+    from flexdrake.environment import quality as Q
+
+    before = Q.distance(Q._scene(verts, faces), samples)
+    allv = np.concatenate([verts, new_v])
+    after = Q.distance(Q._scene(allv, np.concatenate([faces, new_f])), samples)
+    return float((before <= tol_m).mean()), float((after <= tol_m).mean())
+
+
+@pytest.fixture(scope="session")
+def closes():
+    """The function :func:`_closes`: how much of a surface a filling closes."""
+    return _closes

@@ -70,7 +70,7 @@ def test_refine_cylinder_recovers_a_tilted_pipe():
     assert np.linalg.norm(d - (d @ axis) * axis) < 0.001
 
 
-def test_grazing_flanks_are_closed_on_the_cylinder():
+def test_grazing_flanks_are_closed_on_the_cylinder(closes):
     # A 7 cm pipe seen from two sides (bearings -50..50 and 130..230 degrees, as two stations
     # across the room see it); its flanks round 90 and 270 degrees, seen at grazing
     # incidence or not at all, are open: two long slots of the mesh.
@@ -89,11 +89,9 @@ def test_grazing_flanks_are_closed_on_the_cylinder():
     assert np.abs(rr - R).max() < 0.001
     flanks = [(60, 120), (240, 300)]
     samples = _flank_samples(flanks)
-    before = Q.distance(Q._scene(verts, faces), samples)
-    allv = np.concatenate([verts, new_v])
-    after = Q.distance(Q._scene(allv, np.concatenate([faces, new_f])), samples)
-    assert (before <= 0.01).mean() < 0.5  # open without it
-    assert (after <= 0.01).mean() >= 0.99
+    before, after = closes(verts, faces, new_v, new_f, samples)
+    assert before < 0.5  # open without it
+    assert after >= 0.99
 
 
 def test_a_ray_through_the_laid_pipe_drops_its_faces():

@@ -72,7 +72,7 @@ def _flank_samples(flanks, n=4000, seed=1):
     return _on(rng.uniform(0.1, LENGTH - 0.1, n), rng.uniform(lo[k], hi[k]), np.full(n, R))
 
 
-def test_a_tanks_open_flanks_are_closed_on_its_cylinder():
+def test_a_tanks_open_flanks_are_closed_on_its_cylinder(closes):
     verts, faces, stations, flanks = _tank_scan()
     origins, ends = _rays(verts, stations)
     stats = {}
@@ -84,11 +84,9 @@ def test_a_tanks_open_flanks_are_closed_on_its_cylinder():
     rr = np.linalg.norm(d - np.outer(d @ AXIS, AXIS), axis=1)
     assert np.abs(rr - R).max() < 0.002
     samples = _flank_samples(flanks)
-    before = Q.distance(Q._scene(verts, faces), samples)
-    allv = np.concatenate([verts, new_v])
-    after = Q.distance(Q._scene(allv, np.concatenate([faces, new_f])), samples)
-    assert (before <= 0.01).mean() < 0.5  # open without it
-    assert (after <= 0.01).mean() >= 0.99
+    before, after = closes(verts, faces, new_v, new_f, samples)
+    assert before < 0.5  # open without it
+    assert after >= 0.99
 
 
 def test_a_ray_through_the_tank_keeps_its_faces_out():
