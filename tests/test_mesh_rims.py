@@ -131,8 +131,9 @@ def test_without_known_stations_nothing_is_carried_on(stations):
 
 
 def test_stations_of_keeps_the_distinct_known_positions():
-    vp = np.array([[0.0, 0.0, 1.5], [0.0, 0.0, 1.5], [np.nan] * 3, [2.0, 1.0, 1.4]])
+    a, b = [0.0, 0.0, 1.5], [2.0, 1.0, 1.4]
+    vp = np.array([a, a, [np.nan] * 3, b, a, b, b])  # runs of one station, interleaved
     s = R.stations_of(vp)
     assert s.shape == (2, 3)
-    assert np.allclose(sorted(s[:, 0]), [0.0, 2.0])
+    assert np.allclose(s, np.unique(vp[np.isfinite(vp).all(axis=1)], axis=0))
     assert R.stations_of(np.full((3, 3), np.nan)).shape == (0, 3)

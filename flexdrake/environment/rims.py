@@ -55,10 +55,13 @@ MAX_STATIONS = 64
 def stations_of(viewpoints: np.ndarray) -> np.ndarray:
     """(s, 3) float, metres: the distinct scanner positions among ``viewpoints`` (n, 3)
     (NaN rows unknown), to 1 mm."""
-    vp = viewpoints[np.isfinite(viewpoints).all(axis=1)]
+    vp = np.round(viewpoints[np.isfinite(viewpoints).all(axis=1)], 3)
     if len(vp) == 0:
         return np.zeros((0, 3))
-    return np.unique(np.round(vp, 3), axis=0)
+    # The runs of one position first (a scan's points come together): the distinct rows of
+    # 10^6 in 10 ms, where a unique over all of them takes 2 s.
+    starts = np.r_[0, np.flatnonzero((vp[1:] != vp[:-1]).any(axis=1)) + 1]
+    return np.unique(vp[starts], axis=0)
 
 
 def rim_extensions(
