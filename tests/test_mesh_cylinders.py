@@ -3,6 +3,7 @@
 import numpy as np
 
 from flexdrake.environment import cylinders as C
+from flexdrake.environment import laying as L
 from flexdrake.environment import quality as Q
 from flexdrake.environment.planes import plane_axes
 
@@ -81,7 +82,7 @@ def test_grazing_flanks_are_closed_on_the_cylinder(closes):
     ends = verts[::3]
     origins = stations[(ends[:, 1] < CENTRE[1]).astype(int)]
     stats = {}
-    new_v, new_f = C.cylinder_fillings(verts, faces, origins, ends, 0.02, stats)
+    new_v, new_f = L.cylinder_fillings(verts, faces, origins, ends, 0.02, stats)
     assert stats["cylinder_tubes"] == 1
     # The new vertices lie on the true cylinder, within a millimetre.
     d = new_v - CENTRE
@@ -101,7 +102,7 @@ def test_a_ray_through_the_laid_pipe_drops_its_faces():
     ends = np.array([[1.0, -3.0, 1.5]])
     origins = np.array([[1.0, 3.0, 1.5]])  # crosses the pipe's axis at x = 1
     stats = {}
-    new_v, new_f = C.cylinder_fillings(verts, faces, origins, ends, 0.02, stats)
+    new_v, new_f = L.cylinder_fillings(verts, faces, origins, ends, 0.02, stats)
     allv = np.concatenate([verts, new_v])
     hit = Q.cast(Q._scene(allv, new_f), origins, (ends - origins) / 6.0)
     assert not np.isfinite(hit).any()
@@ -142,7 +143,7 @@ def test_the_edge_of_a_box_gets_no_pipe():
     origins = np.array([[0.5, 2.0, 2.0]])
     ends = verts[::5]
     stats = {}
-    _, new_f = C.cylinder_fillings(
+    _, new_f = L.cylinder_fillings(
         verts, faces, np.repeat(origins, len(ends), 0), ends, 0.02, stats
     )
     assert stats["cylinder_tubes"] == 0

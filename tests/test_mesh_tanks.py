@@ -1,9 +1,9 @@
 """Tanks (cylinders wider than a pipe) laid on their fitted cylinders
-(flexdrake.environment.tanks, through flexdrake.environment.cylinders.cylinder_fillings)."""
+(flexdrake.environment.tanks, through flexdrake.environment.laying.cylinder_fillings)."""
 
 import numpy as np
 
-from flexdrake.environment import cylinders as C
+from flexdrake.environment import laying as L
 from flexdrake.environment import quality as Q
 from flexdrake.environment.planes import plane_axes
 
@@ -76,7 +76,7 @@ def test_a_tanks_open_flanks_are_closed_on_its_cylinder(closes):
     verts, faces, stations, flanks = _tank_scan()
     origins, ends = _rays(verts, stations)
     stats = {}
-    new_v, new_f = C.cylinder_fillings(verts, faces, origins, ends, 0.02, stats, reach_m=0.125)
+    new_v, new_f = L.cylinder_fillings(verts, faces, origins, ends, 0.02, stats, reach_m=0.125)
     assert stats["tank_tubes"] == 1
     assert stats["tank_faces"] > 0 and "tank_s" in stats
     # The new vertices lie on the true cylinder, within 2 mm.
@@ -99,7 +99,7 @@ def test_a_ray_through_the_tank_keeps_its_faces_out():
     origins = np.concatenate([origins, o[None]])
     ends = np.concatenate([ends, e[None]])
     stats = {}
-    new_v, new_f = C.cylinder_fillings(verts, faces, origins, ends, 0.02, stats)
+    new_v, new_f = L.cylinder_fillings(verts, faces, origins, ends, 0.02, stats)
     assert stats["tank_tubes"] == 1
     hit = Q.cast(Q._scene(np.concatenate([verts, new_v]), new_f), o[None], ((e - o) / 8.0)[None])
     assert not np.isfinite(hit).any()
@@ -138,7 +138,7 @@ def test_a_box_corner_and_a_holed_wall_get_no_tank():
     station = np.array([0.75, 2.0, 1.5])
     ends = verts[::3]
     stats = {}
-    _, new_f = C.cylinder_fillings(
+    _, new_f = L.cylinder_fillings(
         verts, faces, np.repeat(station[None], len(ends), 0), ends, 0.02, stats
     )
     assert stats["tank_tubes"] == 0
@@ -153,7 +153,7 @@ def test_the_inside_of_a_round_wall_gets_no_tank():
     faces = faces[:, [0, 2, 1]]
     station = CENTRE + 0.5 * LENGTH * AXIS
     stats = {}
-    _, new_f = C.cylinder_fillings(
+    _, new_f = L.cylinder_fillings(
         verts, faces, np.repeat(station[None], len(verts), 0), verts, 0.02, stats
     )
     assert stats["tank_tubes"] == 0

@@ -13,7 +13,8 @@ are crossed by the grazing rays to their own returns, their rims run round the i
 way a patch's rim does, they join the wall's shadow behind the pipe, or their flat and
 zipped fillings cut inside the pipe (a chord of a thin pipe lies up to a radius behind it).
 
-The points say where the surface is: they lie on one cylinder. :func:`cylinder_fillings`:
+The points say where the surface is: they lie on one cylinder.
+:func:`flexdrake.environment.laying.cylinder_fillings`:
 
 1. *seeds*: each boundary loop whose vertices' normals are not all alike (a hole in a flat
    face is none), longest first, with the vertices of ``RINGS`` rings of faces round it:
@@ -50,7 +51,6 @@ into a wall they are behind the wall's face.
 
 from __future__ import annotations
 
-import time
 from typing import NamedTuple
 
 import numpy as np
@@ -434,7 +434,8 @@ def _same(tube, axis, centre, radius, t0, t1) -> bool:
 
 
 class Evidence(NamedTuple):
-    """What the fits and the runs of :func:`cylinder_fillings` read: the mesh's
+    """What the fits and the runs of the cylinder stage
+    (:func:`flexdrake.environment.laying.cylinder_fillings`) read: the mesh's
     ``vertices`` (n, 3), their faces' normals ``vn`` (n, 3), ``faces`` and their CSR rings
     ``vf`` (:func:`_rings`), and the vertices used as evidence along a cylinder: their ids
     ``mesh_ids``, positions ``vm``, normals ``nm``, kd-tree ``tree`` and whether each is a
@@ -453,7 +454,7 @@ class Evidence(NamedTuple):
 
 def follow(ev: Evidence, lp, fit, holds, r_lim, wide=False):
     """The run of the cylinder ``fit`` (axis, centre, radius) of loop ``lp``: grown along
-    its axis and fitted again (:func:`cylinder_fillings`' step 2), its radius within
+    its axis and fitted again (the stage's step 2), its radius within
     ``r_lim`` (lo, hi) and checked by ``holds`` (:func:`_holds`' arguments; ``wide``: a
     tank's run, :func:`_grow`). Returns
     (axis, centre, radius, run's vertex ids) or None."""
@@ -491,103 +492,3 @@ def follow(ev: Evidence, lp, fit, holds, r_lim, wide=False):
             lo, hi = seed_t - LOCAL_M, seed_t + LOCAL_M  # checked near the seed first
         else:
             lo, hi = max(t.min() - 1.0, -RUN_MAX_M), min(t.max() + 1.0, RUN_MAX_M)
-
-
-def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=None, reach_m=np.inf):
-    """Lay the pipes round the holes of a mesh on their fitted cylinders (module docstring).
-
-    Parameters
-    ----------
-    vertices : (n, 3) float, metres
-    faces : (f, 3) int, consistently oriented (normals outward, to the scanners)
-    origins, ends : (r, 3) float, metres: the scanner rays (station, return)
-    margin_m : the last stretch of a ray (next to its return) that may cross a filling
-    stats : dict, updated with ``cylinder_seeds`` (loops fitted with a cylinder),
-        ``cylinder_tubes`` (pipes and tanks laid), ``cylinder_faces`` (their faces kept),
-        ``tank_seeds``, ``tank_tubes``, ``tank_faces`` (the tanks', of those) and ``tank_s``
-        (the seconds spent finding the tanks)
-    n_scan : the first ``n_scan`` vertices are the scan's points (the others made by the
-        fillings before); None: all
-    reach_m : no face laid farther than this from every vertex and point, metres (half the
-        shadow stage's bound on the width of what it closes)
-
-    Returns
-    -------
-    new_vertices : (q, 3) float, metres, numbered after ``vertices``
-    new_faces : (g, 3) int64, to be appended to ``faces``
-    """
-    from scipy.spatial import cKDTree
-
-    from flexdrake.environment.arcs import vertex_normals
-    from flexdrake.environment.fill import boundary_edges, boundary_loops
-    from flexdrake.environment.laying import lay_tubes
-    from flexdrake.environment.shadow import simple_loops
-    from flexdrake.environment.tanks import tank_tubes
-
-    faces = np.asarray(faces, dtype=np.int64)
-    stats.update({"cylinder_seeds": 0, "cylinder_tubes": 0, "cylinder_faces": 0, "tank_faces": 0})
-    stats.update({"tank_seeds": 0, "tank_tubes": 0, "tank_s": 0.0})
-    none = np.empty((0, 3)), np.empty((0, 3), dtype=np.int64)
-    if len(faces) == 0 or len(origins) == 0:
-        return none
-    nv = len(vertices)
-    n_scan = nv if n_scan is None else n_scan
-    loops, _ = boundary_loops(boundary_edges(faces), MAX_LOOP_EDGES)
-    loops = [s for lp in loops for s in simple_loops(lp) if len(s) >= 3]
-    loops = [lp for lp in loops if np.linalg.norm(np.ptp(vertices[lp], axis=0)) <= LOOP_MAX_M]
-    if not loops:
-        return none
-    vf = _rings(faces, nv)
-    # The faces' normals at the vertices (on a thin pipe sampled sparsely, a point's own
-    # normal from its 50 neighbours is that of a wide patch of it).
-    vn = vertex_normals(vertices, faces)
-    # The evidence along a pipe: the mesh's vertices and the scan's points no face uses (a
-    # pipe's stretch sampled too sparsely to triangulate; no normal of the faces there).
-    used = np.zeros(nv, dtype=bool)
-    used[faces.ravel()] = True
-    used[:n_scan] = True
-    mesh_ids = np.flatnonzero(used)
-    tree = cKDTree(vertices[mesh_ids])
-    ev = Evidence(
-        vertices, vn, faces, vf, mesh_ids, vertices[mesh_ids], vn[mesh_ids], tree, mesh_ids < n_scan
-    )
-    tubes = []  # (axis, centre, radius, t0, t1)
-    claimed = np.zeros(nv, dtype=bool)
-    # The longest loops first (the most of a pipe round them).
-    loops.sort(key=len, reverse=True)
-    for lp in loops:
-        if claimed[lp].all() or any(_on_tube(tb, vertices[lp]) for tb in tubes):
-            continue
-        n_lp = vn[lp]
-        if np.linalg.norm(n_lp.mean(axis=0)) > LOOP_FLAT_COS:
-            continue  # its own normals all alike: a hole in a flat face
-        fit = _fit_loop(vertices, vn, faces, vf, lp)
-        if fit is None:
-            continue
-        stats["cylinder_seeds"] += 1
-        if stats["cylinder_seeds"] > MAX_SEEDS:
-            break  # the time bound (the longest loops, round most of a pipe, came first)
-        got = follow(ev, lp, fit, _holds, (R_MIN_M, R_MAX_M))
-        if got is None:
-            claimed[lp] = True  # not tried again from the loops it covers
-            continue
-        axis, centre, radius, run = got
-        t = (vertices[run] - centre) @ axis
-        t0, t1 = float(t.min()), float(t.max())
-        claimed[run] = True
-        # The same pipe from another seed: skip.
-        if any(_same(tb, axis, centre, radius, t0, t1) for tb in tubes):
-            continue
-        tubes.append((axis, centre, radius, t0, t1))
-    # Then the tanks (wider cylinders; tanks.py), laid with the pipes.
-    tk = time.perf_counter()
-    n_pipes = len(tubes)
-    tubes += tank_tubes(ev, loops, tubes, stats)
-    stats["tank_s"] = time.perf_counter() - tk
-    if not tubes:
-        return none
-    new_v, new_f, owner = lay_tubes(vertices, tubes, origins, ends, margin_m, tree, reach_m)
-    stats["cylinder_tubes"] = len(tubes)
-    stats["cylinder_faces"] = len(new_f)
-    stats["tank_faces"] = int((owner >= n_pipes).sum())
-    return new_v, new_f

@@ -43,9 +43,9 @@ from flexdrake.environment import freespace, prepare
 from flexdrake.environment.allocator import keep_freed_memory
 from flexdrake.environment.config import MeshConfig
 from flexdrake.environment.crossing import aside
-from flexdrake.environment.cylinders import cylinder_fillings
 from flexdrake.environment.fill import close_gaps
 from flexdrake.environment.keys import unique
+from flexdrake.environment.laying import cylinder_fillings
 from flexdrake.environment.merge import merge_planar
 from flexdrake.environment.rims import occluder_scene, rim_extensions, stations_of
 from flexdrake.environment.shadow import RAY_MARGIN_M, close_shadows, patch_cell
@@ -75,7 +75,7 @@ class MeshResult(Result):
         :func:`flexdrake.environment.sparse.sparse_patches`), the laid pipes'
         (``cylinder_seeds``, ``cylinder_tubes``, ``cylinder_faces``, ``cylinder_s``) and
         tanks' (``tank_seeds``, ``tank_tubes``, ``tank_faces``, ``tank_s``; see
-        :func:`flexdrake.environment.cylinders.cylinder_fillings`), the rims carried on
+        :func:`flexdrake.environment.laying.cylinder_fillings`), the rims carried on
         (``rim_edges``, ``rim_faces``, ``rim_s``; see
         :func:`flexdrake.environment.rims.rim_extensions`),
         ``timings_s`` (per stage) and ``total_s``
