@@ -124,7 +124,8 @@ def lay_tubes(vertices, tubes, origins, ends, margin_m, tree, reach_m):
 
 
 def cylinder_fillings(vertices, faces, origins, ends, margin_m, stats, n_scan=None, reach_m=np.inf):
-    """Lay the pipes round the holes of a mesh on their fitted cylinders (module docstring).
+    """Lay the pipes and tanks round the holes of a mesh on their fitted cylinders (the steps:
+    :mod:`flexdrake.environment.cylinders`).
 
     Parameters
     ----------
