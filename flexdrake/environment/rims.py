@@ -112,7 +112,10 @@ def rim_extensions(
         return empty
     stats["rim_edges"] = len(edges)
     a, b = edges[:, 0], edges[:, 1]
-    normals = vertex_normals(vertices, faces)
+    # The faces' normals at the rim's vertices, from their ring of faces only.
+    on_rim = np.zeros(nv, dtype=bool)
+    on_rim[edges.ravel()] = True
+    normals = vertex_normals(vertices, faces[on_rim[faces].any(axis=1)])
     cos_flat = np.cos(np.radians(FLAT_DEG))
     if point_normals is not None and len(point_normals):
         # The scan's normal where it agrees with the faces' (a rim vertex whose two
@@ -160,19 +163,17 @@ def rim_extensions(
         return empty
     far = 0.5 * (new_p[a2] + new_p[b2])
 
-    # 1. cut off: every station in front of the strip sees something else first.
+    # 1. cut off: every station's line of sight to the strip meets something else first.
     if scenes is None:
         scenes = [occluder_scene(vertices, faces)]
     cut = _cut_off(scenes, stations, far, n_e)
     a, b, a2, b2 = a[cut], b[cut], a2[cut], b2[cut]
     if len(a) == 0:
         return empty
-    # The strip's faces, wound as the rim's face runs b -> a across the edge.
-    used = np.unique(np.r_[a2, b2])
-    renum = np.full(len(new_p), -1, dtype=np.int64)
-    renum[used] = nv + np.arange(len(used))
-    pts = np.concatenate([vertices, new_p[used]])
-    f = np.concatenate([np.c_[b, a, renum[a2]], np.c_[b, renum[a2], renum[b2]]])
+    # The strip's faces (new vertex i numbered nv + i), wound as the rim's face runs b -> a
+    # across the edge.
+    pts = np.concatenate([vertices, new_p])
+    f = np.concatenate([np.c_[b, a, nv + a2], np.c_[b, nv + a2, nv + b2]])
     # 2. not crossed: a strip one of whose faces a ray crosses goes.
     hit = crossed(pts, f, origins, ends, margin_m)
     k = len(a)
@@ -180,11 +181,12 @@ def rim_extensions(
     f = np.concatenate([f[:k][good], f[k:][good]])
     if len(f) == 0:
         return empty
-    used2 = np.unique(f[f >= nv])
-    renum2 = np.arange(len(pts))
-    renum2[used2] = nv + np.arange(len(used2))
+    # Only the new vertices the kept faces use, numbered on from nv.
+    used = np.unique(f[f >= nv])
+    renum = np.arange(len(pts))
+    renum[used] = nv + np.arange(len(used))
     stats["rim_faces"] = len(f)
-    return pts[used2], renum2[f]
+    return pts[used], renum[f]
 
 
 def occluder_scene(vertices: np.ndarray, faces: np.ndarray):
