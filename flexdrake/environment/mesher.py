@@ -133,6 +133,9 @@ def _rays(g, n: int = SHADOW_RAYS) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
+    # The scan's spacing at each point (its 6th neighbour's distance): the fill stage's and
+    # the rims' length scale.
+    point_spacing = prep.hood.dist[:, min(5, prep.hood.dist.shape[1] - 1)]
     t = time.perf_counter()
     faces, tri_stats, spare, spare_priority = triangulate(
         prep.points, prep.normals, prep.hood.idx, prep.hood.dist, prep.valid, cfg, True
@@ -142,13 +145,12 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
     t = time.perf_counter()
     if cfg.fill_gap > 0:
         m = min(cfg.fan_candidates, prep.hood.idx.shape[1])
-        spacing = prep.hood.dist[:, min(5, prep.hood.dist.shape[1] - 1)]
         added, fill_stats = close_gaps(
             prep.points,
             prep.normals,
             faces,
             prep.hood.idx[:, :m],
-            spacing,
+            point_spacing,
             cfg,
             spare,
             spare_priority,
@@ -231,7 +233,7 @@ def _paper(prep: Prepared, cfg: MeshConfig, stats: dict, timings: dict):
                 prep.ray_ends,
                 RAY_MARGIN_M,
                 stats,
-                prep.hood.dist[:, min(5, prep.hood.dist.shape[1] - 1)],
+                point_spacing,
                 spacing,
                 prep.normals,
                 scenes,
